@@ -1,0 +1,172 @@
+"""Simulation throughput of every registered GrOMP env, against raw MuJoCo physics.
+
+For each task and each tactile mode the benchmark interleaves, in chunks, ``env.step`` on the
+environment and raw ``mujoco.mj_step(model, data, n_substeps)`` on a copy of the same compiled
+model started from the same state (so both see the same CPU load and the same contacts), and a
+separate tactile sensor's ``update`` on the raw copy. It reports
+
+* env steps per second (control steps of ``control_dt``),
+* ``env.step`` time / raw physics time for the same number of substeps,
+* the tactile pipeline's cost per control step,
+* the rest of the env's own overhead per step (``core ms`` = env - raw - tactile: action
+  validation, observation, info, success precondition),
+
+and checks the goals: direct mode within 1.25x of raw physics, flow pipeline <= 1 ms per step.
+
+Usage::
+
+    python -m benchmarks.throughput [--tasks PegInsertion ...] [--modes direct flow] [--steps N]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+from dataclasses import asdict, dataclass
+
+import gymnasium as gym
+import mujoco
+import numpy as np
+
+import gromp_envs  # noqa: F401  (registers the envs)
+from gromp_envs.core.sensing import make_tactile_sensor
+
+#: Goal: env.step in direct mode costs at most this multiple of raw physics.
+DIRECT_RATIO_GOAL = 1.25
+#: Goal: tactile flow pipeline cost per control step (ms).
+FLOW_MS_GOAL = 1.0
+
+
+@dataclass
+class Result:
+    """Throughput of one (task, tactile mode) pair."""
+
+    env_id: str
+    mode: str
+    steps: int
+    substeps: int
+    env_steps_per_s: float
+    env_ms_per_step: float
+    raw_ms_per_step: float
+    ratio_env_to_raw: float
+    tactile_ms_per_step: float
+    core_overhead_ms_per_step: float
+
+
+def registered_ids() -> list[str]:
+    """All registered ``gromp_envs/*`` ids, sorted."""
+    return sorted(k for k in gym.registry if k.startswith("gromp_envs/"))
+
+
+def _resolve(tasks: list[str] | None) -> list[str]:
+    ids = registered_ids()
+    if not tasks:
+        return ids
+    out = []
+    for t in tasks:
+        match = [i for i in ids if i == t or i.split("/")[-1].split("-")[0] == t]
+        if not match:
+            raise SystemExit(f"unknown task {t!r}; registered: {ids}")
+        out.extend(match)
+    return out
+
+
+def measure(env_id: str, mode: str, steps: int, chunk: int = 10, seed: int = 0) -> Result:
+    """Interleaved timing of ``env.step``, raw ``mj_step`` and the tactile update."""
+    env = gym.make(env_id, tactile=mode).unwrapped
+    model = env.model
+    n_sub = env.n_substeps
+    raw = mujoco.MjData(model)
+    sensor = make_tactile_sensor(model, mode=mode)
+    rng = np.random.default_rng(seed)
+    obs, _ = env.reset(seed=seed)
+    hold = obs["proprio"].astype(np.float32)
+    t_env = t_raw = t_tac = 0.0
+    done = 0
+    while done < steps:
+        n = min(chunk, steps - done)
+        actions = [hold.copy() for _ in range(n)]
+        for a in actions:
+            a[:3] += rng.normal(0.0, 0.001, 3).astype(np.float32)
+        # raw physics from the same state, same target sequence
+        mujoco.mj_copyData(raw, model, env.data)
+        sensor.reset(raw)
+        for a in actions:
+            env.controller.set_target(raw, env._action_to_target(a))
+            t0 = time.perf_counter()
+            mujoco.mj_step(model, raw, n_sub)
+            t1 = time.perf_counter()
+            sensor.update(raw)
+            t2 = time.perf_counter()
+            t_raw += t1 - t0
+            t_tac += t2 - t1
+        reset_needed = False
+        for a in actions:
+            t0 = time.perf_counter()
+            obs, _, terminated, truncated, _ = env.step(a)
+            t_env += time.perf_counter() - t0
+            if terminated or truncated:
+                reset_needed = True
+                break
+        done += n
+        if reset_needed:
+            obs, _ = env.reset()
+            hold = obs["proprio"].astype(np.float32)
+    env.close()
+    env_ms = 1e3 * t_env / steps
+    raw_ms = 1e3 * t_raw / steps
+    return Result(
+        env_id=env_id,
+        mode=mode,
+        steps=steps,
+        substeps=n_sub,
+        env_steps_per_s=steps / t_env,
+        env_ms_per_step=env_ms,
+        raw_ms_per_step=raw_ms,
+        ratio_env_to_raw=env_ms / raw_ms,
+        tactile_ms_per_step=1e3 * t_tac / steps,
+        core_overhead_ms_per_step=env_ms - raw_ms - 1e3 * t_tac / steps,
+    )
+
+
+def main(argv: list[str] | None = None) -> list[Result]:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("--tasks", nargs="*", help="env ids or short names (default: all)")
+    parser.add_argument("--modes", nargs="*", default=["direct", "flow"], help="tactile modes")
+    parser.add_argument("--steps", type=int, default=200, help="control steps per measurement")
+    parser.add_argument("--json", help="also write the results to this JSON file")
+    args = parser.parse_args(argv)
+    if args.steps < 1:
+        parser.error("--steps must be >= 1")
+    results = []
+    header = (
+        f"{'env id':34s} {'mode':6s} {'steps/s':>8s} {'env ms':>7s} {'raw ms':>7s} "
+        f"{'ratio':>6s} {'tactile ms':>10s} {'core ms':>7s}  goal"
+    )
+    print(header)
+    print("-" * len(header))
+    for env_id in _resolve(args.tasks):
+        for mode in args.modes:
+            r = measure(env_id, mode, args.steps)
+            results.append(r)
+            if mode == "direct":
+                ok = r.ratio_env_to_raw <= DIRECT_RATIO_GOAL
+                goal = f"ratio <= {DIRECT_RATIO_GOAL}: {'PASS' if ok else 'FAIL'}"
+            else:
+                ok = r.tactile_ms_per_step <= FLOW_MS_GOAL
+                goal = f"tactile <= {FLOW_MS_GOAL} ms: {'PASS' if ok else 'FAIL'}"
+            print(
+                f"{r.env_id:34s} {r.mode:6s} {r.env_steps_per_s:8.1f} {r.env_ms_per_step:7.2f} "
+                f"{r.raw_ms_per_step:7.2f} {r.ratio_env_to_raw:6.2f} "
+                f"{r.tactile_ms_per_step:10.3f} {r.core_overhead_ms_per_step:7.3f}  {goal}",
+                flush=True,
+            )
+    if args.json:
+        with open(args.json, "w") as f:
+            json.dump([asdict(r) for r in results], f, indent=2)
+    return results
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,619 @@
+"""Base class of the GrOMP assembly environments (a floating gel-pad gripper holding an object).
+
+HOOK API STABLE
+
+:class:`GrompEnv` owns everything the four tasks share: MJCF loading and compilation, the
+Cartesian impedance controller and force-closing gripper, the handoff reset, action validation,
+observations, ``info``, the tactile sensor, physics-error handling, rendering and pickling.
+A task is a small subclass that sets a few class attributes and overrides a few hooks, in the
+style of Gymnasium's ``MujocoEnv`` and robosuite.
+
+Class attributes a task sets
+----------------------------
+``model_file`` (str)
+    Task MJCF relative to ``gromp_envs/assets`` (it ``<include>``-s ``../common/scene.xml`` and
+    ``../common/gripper.xml`` and defines the fixed part, the free body ``object`` and a camera).
+``object_width`` (float, m)
+    Width of the object between the pads (along tool x); the fingers start at half of it.
+``workspace_low`` / ``workspace_high`` (3-tuples, m)
+    Box the commanded tool position is clipped to (also the ``proprio``-position action bounds).
+``default_grip_force`` (float, N), ``render_camera`` (str), ``lost_distance`` (float, m),
+``settle_time`` (float, s).
+
+Override hooks (all optional unless marked)
+-------------------------------------------
+``_build_task(spec: mujoco.MjSpec) -> None``
+    Edit the loaded spec before compilation (add parameterised geoms, set sizes).
+``_init_task() -> None``
+    Called once after compilation; cache ids (``self.model``, ``self.data``, ``self.physics``
+    exist).
+``reset_task() -> None``
+    Task randomisation at every reset, after ``mj_resetData`` and before the grasp is placed
+    (use ``self.np_random``).
+``_sample_tool_pose() -> (4, 4)``  **required**
+    Initial commanded/actual tool pose ``T_st`` of the handoff (use ``self.np_random``).
+``_sample_inhand_se2() -> (3,)``
+    Initial in-hand pose ``(y, z, theta)``; default ``self.inhand_nominal +`` uniform noise in
+    ``+-self.inhand_range``.
+``_success_precondition() -> bool``
+    Cheap geometric test run every step; only when it holds is the success primitive run.
+``_success_primitive(physics: Physics, controller: HandController) -> bool``  **required**
+    The paper's success test (release-and-fall, lift test, straight insertion ...), run on a
+    scratch copy of the state by :meth:`check_success`; it may step the physics freely.
+``_check_success() -> bool``
+    Per-step success; default ``_success_precondition() and check_success()``.
+``_object_lost() -> bool``
+    Whether the object left the grasp (terminates); default: no pad touches the object or it is
+    farther than ``lost_distance`` from the pinch centre.
+``_dense_reward_terms(success: bool) -> dict[str, float]``
+    Components ``reward_*`` summed into the reward when ``dense_reward=True``.
+``_get_rew(success: bool) -> tuple[float, dict[str, float]]``
+    Reward and its logged components; default sparse ``1.0`` on success (or the dense sum).
+``_get_obs() -> dict`` / ``_get_info(success: bool) -> dict`` / ``_task_info() -> dict``
+    Observation and info builders; ``_task_info`` adds task-specific info keys.
+``_after_reset() -> None``
+    Called at the end of :meth:`reset`, after the grasp settled and the sensor was reset.
+
+Helpers for hooks
+-----------------
+``self._simulate(nstep, data=None) -> str | None``
+    Step ``data`` (default the env's) ``nstep`` substeps; returns a physics-error message or
+    ``None``.
+``self._simulate_until(data, done, max_steps, chunk=50) -> str | None``
+    Step in chunks until ``done(data)`` is true or ``max_steps`` ran (for success primitives).
+``self.check_success()``
+    Public: the success primitive on a scratch copy of the state (the env state is untouched).
+
+Pickling: an env pickles by its constructor arguments plus the full MuJoCo integration state,
+the commanded pose and the RNG, so a copy continues bit-identically; a tactile sensor that cannot
+be pickled (e.g. one holding an OpenCV flow object) is rebuilt and reset on the restored state.
+
+Frames: at a zero in-hand offset the object's body frame coincides with the tool frame, so
+``T_to = inhand_se2_to_matrix((y, z, theta))`` at the handoff; a task defines its ``object``
+body frame accordingly (x = normal of the held faces, z = along the fingers). ``reset`` accepts
+``options={"T_st": (4, 4), "inhand_se2": (3,)}`` to fix the handoff (scripted tests, experts).
+
+Collisions: the gel pads have ``contype=2, conaffinity=1`` so they touch every default geom;
+convex pieces of an object that can never reach the pads may use ``contype=4, conaffinity=1`` to
+skip redundant pad contacts (the peg does this for two of its three boxes). ``object_width`` may
+also be a property when it follows a constructor keyword.
+
+Named read-outs go through ``self.physics`` (:class:`gromp_envs.core.physics.Physics`):
+``tool_pose()``, ``object_pose()``, ``inhand_pose()``, ``finger_contacts()``, ...
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import pickle
+from collections.abc import Callable
+from typing import Any, ClassVar
+
+import gymnasium as gym
+import mujoco
+import numpy as np
+from gymnasium import spaces
+from numpy.typing import NDArray
+
+from gromp_envs.core.controller import (
+    HandController,
+    ImpedanceGains,
+    apply_gains,
+    apply_twist_increment,
+    clip_position,
+    set_grip_range,
+)
+from gromp_envs.core.mjcf import load_spec
+from gromp_envs.core.physics import Physics
+from gromp_envs.core.sensing import IMAGE_SHAPE, SHEAR_SHAPE, make_tactile_sensor
+from gromp_policies.lie import GRAM_SCHMIDT_EPS, inhand_se2_to_matrix, matrix_to_inhand_se2
+
+#: MuJoCo warnings that mean the physics state is no longer trustworthy.
+PHYSICS_ERROR_WARNINGS = (
+    mujoco.mjtWarning.mjWARN_BADQACC,
+    mujoco.mjtWarning.mjWARN_BADQPOS,
+    mujoco.mjtWarning.mjWARN_BADQVEL,
+    mujoco.mjtWarning.mjWARN_CONTACTFULL,
+    mujoco.mjtWarning.mjWARN_CNSTRFULL,
+)
+#: Accepted ``action_mode`` values.
+ACTION_MODES = ("absolute", "delta")
+#: Largest physics timestep accepted (s).
+MAX_TIMESTEP = 0.002
+
+
+def _pose9_to_matrix_fast(a: NDArray[np.float64]) -> NDArray[np.float64]:
+    """Scalar fast path of :func:`gromp_policies.lie.pose9_to_matrix` for one pose9."""
+    x, y, z, a1, a2, a3, b1, b2, b3 = a.tolist()
+    n1 = math.sqrt(a1 * a1 + a2 * a2 + a3 * a3)
+    if n1 < GRAM_SCHMIDT_EPS:
+        raise ValueError("pose9 rotation column r1 has (near) zero norm")
+    a1, a2, a3 = a1 / n1, a2 / n1, a3 / n1
+    dot = a1 * b1 + a2 * b2 + a3 * b3
+    b1, b2, b3 = b1 - dot * a1, b2 - dot * a2, b3 - dot * a3
+    n2 = math.sqrt(b1 * b1 + b2 * b2 + b3 * b3)
+    if n2 < GRAM_SCHMIDT_EPS:
+        raise ValueError("pose9 rotation columns r1 and r2 are (near) parallel")
+    b1, b2, b3 = b1 / n2, b2 / n2, b3 / n2
+    c1, c2, c3 = a2 * b3 - a3 * b2, a3 * b1 - a1 * b3, a1 * b2 - a2 * b1
+    return np.array(
+        [[a1, b1, c1, x], [a2, b2, c2, y], [a3, b3, c3, z], [0.0, 0.0, 0.0, 1.0]],
+        dtype=np.float64,
+    )
+
+
+def _positive(name: str, value: float) -> float:
+    value = float(value)
+    if not (math.isfinite(value) and value > 0):
+        raise ValueError(f"{name} must be a positive finite number, got {value}")
+    return value
+
+
+class GrompEnv(gym.Env[dict[str, np.ndarray], np.ndarray]):
+    """Shared machinery of the GrOMP tasks; see the module docstring for the hook API.
+
+    Args:
+        render_mode: ``None`` or ``"rgb_array"`` (headless with ``MUJOCO_GL=egl``).
+        action_mode: ``"absolute"``: action = commanded tool pose ``T_st`` as pose9 ``(9,)``;
+            ``"delta"``: action = twist increment ``[omega, v]`` in ``[-1, 1]^6`` scaled by
+            ``delta_rot_scale`` (rad) and ``delta_pos_scale`` (m) and applied, in world axes, to
+            the previous command.
+        tactile: Tactile pipeline of the sensor: ``"flow"`` (optical flow on rendered gel
+            images, as the paper) or ``"direct"`` (displacement field straight from the gel model).
+        obs_tactile_rgb: Add the raw gel images ``"tactile_rgb"`` to the observation.
+        control_dt: Control period (s); each step runs ``control_dt / timestep`` substeps.
+        timestep: Physics timestep (s), at most 2 ms.
+        grip_force: Squeezing force per pad (N); ``None`` uses the task default.
+        gains: Impedance gains; individual ``stiffness_*`` / ``damping_*`` keywords override them.
+        stiffness_trans: Translational stiffness (N/m).
+        stiffness_rot: Rotational stiffness (N m/rad).
+        damping_trans: Translational damping (N s/m).
+        damping_rot: Rotational damping (N m s/rad).
+        dense_reward: Use the task's shaped reward (``reward_*`` components in ``info``).
+        delta_rot_scale: Rotation (rad) of a unit ``omega`` delta action.
+        delta_pos_scale: Translation (m) of a unit ``v`` delta action.
+        render_width: Width of rendered frames (px).
+        render_height: Height of rendered frames (px).
+    """
+
+    metadata: ClassVar[dict[str, Any]] = {"render_modes": ["rgb_array"], "render_fps": 10}
+
+    # ---- task class attributes -------------------------------------------------------------
+    model_file: ClassVar[str] = ""
+    object_width: ClassVar[float] = 0.02
+    workspace_low: ClassVar[tuple[float, float, float]] = (-0.15, -0.15, 0.0)
+    workspace_high: ClassVar[tuple[float, float, float]] = (0.15, 0.15, 0.3)
+    default_grip_force: ClassVar[float] = 10.0
+    render_camera: ClassVar[str] = "task_cam"
+    lost_distance: ClassVar[float] = 0.04
+    settle_time: ClassVar[float] = 0.2
+    #: Nominal in-hand pose (y, z, theta) and the half-width of its uniform reset noise.
+    inhand_nominal: ClassVar[tuple[float, float, float]] = (0.0, 0.0, 0.0)
+    inhand_range: ClassVar[tuple[float, float, float]] = (0.0, 0.0, 0.0)
+    #: Duration of the success primitive's simulation (s).
+    primitive_time: ClassVar[float] = 0.5
+
+    def __new__(cls, *args: Any, **kwargs: Any) -> GrompEnv:
+        obj = super().__new__(cls)
+        # remembered for pickling: the env is rebuilt from its constructor arguments
+        obj._init_args = (args, dict(kwargs))
+        return obj
+
+    def __init__(
+        self,
+        *,
+        render_mode: str | None = None,
+        action_mode: str = "absolute",
+        tactile: str = "flow",
+        obs_tactile_rgb: bool = False,
+        control_dt: float = 0.1,
+        timestep: float = 0.001,
+        grip_force: float | None = None,
+        gains: ImpedanceGains | None = None,
+        stiffness_trans: float | None = None,
+        stiffness_rot: float | None = None,
+        damping_trans: float | None = None,
+        damping_rot: float | None = None,
+        dense_reward: bool = False,
+        delta_rot_scale: float = 0.05,
+        delta_pos_scale: float = 0.01,
+        render_width: int = 320,
+        render_height: int = 240,
+    ) -> None:
+        if not self.model_file:
+            raise TypeError(f"{type(self).__name__} must set the class attribute model_file")
+        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
+            raise ValueError(
+                f"render_mode must be None or one of {self.metadata['render_modes']}, "
+                f"got {render_mode!r}"
+            )
+        if action_mode not in ACTION_MODES:
+            raise ValueError(f"action_mode must be one of {ACTION_MODES}, got {action_mode!r}")
+        self.render_mode = render_mode
+        self.action_mode = action_mode
+        self.tactile_mode = tactile
+        self.obs_tactile_rgb = bool(obs_tactile_rgb)
+        self.dense_reward = bool(dense_reward)
+        timestep = _positive("timestep", timestep)
+        if timestep > MAX_TIMESTEP:
+            raise ValueError(f"timestep must be <= {MAX_TIMESTEP} s, got {timestep}")
+        control_dt = _positive("control_dt", control_dt)
+        self.metadata = {**self.metadata, "render_fps": max(1, round(1.0 / control_dt))}
+        n_sub = control_dt / timestep
+        if abs(n_sub - round(n_sub)) > 1e-6 or round(n_sub) < 1:
+            raise ValueError(
+                f"control_dt ({control_dt}) must be a positive multiple of timestep ({timestep})"
+            )
+        self.n_substeps = int(round(n_sub))
+        self.control_dt = control_dt
+        self.grip_force = _positive(
+            "grip_force", self.default_grip_force if grip_force is None else grip_force
+        )
+        base_gains = ImpedanceGains() if gains is None else gains
+        if not isinstance(base_gains, ImpedanceGains):
+            raise TypeError(f"gains must be an ImpedanceGains, got {type(gains).__name__}")
+        overrides = {
+            k: float(v)
+            for k, v in (
+                ("stiffness_trans", stiffness_trans),
+                ("stiffness_rot", stiffness_rot),
+                ("damping_trans", damping_trans),
+                ("damping_rot", damping_rot),
+            )
+            if v is not None
+        }
+        self.gains = dataclasses.replace(base_gains, **overrides) if overrides else base_gains
+        self.delta_rot_scale = _positive("delta_rot_scale", delta_rot_scale)
+        self.delta_pos_scale = _positive("delta_pos_scale", delta_pos_scale)
+        self.render_width = int(render_width)
+        self.render_height = int(render_height)
+        self._ws_low = np.asarray(self.workspace_low, dtype=np.float64)
+        self._ws_high = np.asarray(self.workspace_high, dtype=np.float64)
+
+        # ---- model ----
+        spec = self._load_model()
+        spec.option.timestep = timestep
+        apply_gains(spec, self.gains)
+        set_grip_range(spec, max(60.0, 2.0 * self.grip_force))
+        vis = spec.visual.global_
+        vis.offwidth = max(int(vis.offwidth), self.render_width)
+        vis.offheight = max(int(vis.offheight), self.render_height)
+        self.model: mujoco.MjModel = spec.compile()
+        self.data = mujoco.MjData(self.model)
+        self.physics = Physics(self.model, self.data)
+        self.controller = HandController(self.model)
+        self.tactile = make_tactile_sensor(
+            self.model, mode=tactile, render_images=self.obs_tactile_rgb
+        )
+        self._scratch = mujoco.MjData(self.model)
+        self._renderer: mujoco.Renderer | None = None
+        self._target = np.eye(4)
+        self._last_success = False
+        self._warn_ids = [int(w) for w in PHYSICS_ERROR_WARNINGS]
+        self._warn_seen = 0
+        self._init_task()
+
+        # ---- spaces ----
+        if self.action_mode == "absolute":
+            low = np.concatenate([self._ws_low, -np.ones(6)]).astype(np.float32)
+            high = np.concatenate([self._ws_high, np.ones(6)]).astype(np.float32)
+            self.action_space = spaces.Box(low=low, high=high, dtype=np.float32)
+        else:
+            self.action_space = spaces.Box(-1.0, 1.0, shape=(6,), dtype=np.float32)
+        obs_spaces: dict[str, spaces.Space] = {
+            "proprio": spaces.Box(-np.inf, np.inf, shape=(9,), dtype=np.float32),
+            "shear": spaces.Box(-np.inf, np.inf, shape=SHEAR_SHAPE, dtype=np.float32),
+        }
+        if self.obs_tactile_rgb:
+            obs_spaces["tactile_rgb"] = spaces.Box(0, 255, shape=IMAGE_SHAPE, dtype=np.uint8)
+        self.observation_space = spaces.Dict(obs_spaces)
+
+    # ======================================================================== hooks
+    def _load_model(self) -> mujoco.MjSpec:
+        """Load ``model_file`` into a spec and let the task edit it (``_build_task``)."""
+        spec = load_spec(self.model_file)
+        self._build_task(spec)
+        return spec
+
+    def _build_task(self, spec: mujoco.MjSpec) -> None:
+        """Hook: edit the task spec before compilation (default: nothing)."""
+
+    def _init_task(self) -> None:
+        """Hook: called once after compilation to cache task ids (default: nothing)."""
+
+    def reset_task(self) -> None:
+        """Hook: task randomisation at reset, before the grasp is placed (default: nothing)."""
+
+    def _sample_tool_pose(self) -> NDArray[np.float64]:
+        """Hook (required): initial tool pose ``T_st`` (4x4) of the handoff."""
+        raise NotImplementedError
+
+    def _sample_inhand_se2(self) -> NDArray[np.float64]:
+        """Hook: initial in-hand pose ``(y, z, theta)``; default nominal + uniform noise."""
+        rng = np.asarray(self.inhand_range, dtype=np.float64)
+        return np.asarray(self.inhand_nominal, dtype=np.float64) + self.np_random.uniform(-rng, rng)
+
+    def _success_precondition(self) -> bool:
+        """Hook: cheap test gating the success primitive (default: always run it)."""
+        return True
+
+    def _success_primitive(self, physics: Physics, controller: HandController) -> bool:
+        """Hook (required): the task's success test, run on a scratch copy of the state."""
+        raise NotImplementedError
+
+    def _check_success(self) -> bool:
+        """Hook: per-step success (default: precondition, then the primitive on a copy)."""
+        return bool(self._success_precondition() and self.check_success())
+
+    def _object_lost(self) -> bool:
+        """Hook: whether the object left the grasp (terminates the episode)."""
+        if self.physics.pads_touching_object() == 0:
+            return True
+        return self.physics.object_distance() > self.lost_distance
+
+    def _dense_reward_terms(self, success: bool) -> dict[str, float]:
+        """Hook: shaped reward components (keys ``reward_*``); default success only."""
+        return {"reward_success": float(success)}
+
+    def _get_rew(self, success: bool) -> tuple[float, dict[str, float]]:
+        """Hook: reward and its components (sparse 1 on success unless ``dense_reward``)."""
+        if not self.dense_reward:
+            return float(success), {}
+        terms = self._dense_reward_terms(success)
+        return float(sum(terms.values())), terms
+
+    def _task_info(self) -> dict[str, Any]:
+        """Hook: task-specific ``info`` entries (default: none)."""
+        return {}
+
+    def _after_reset(self) -> None:
+        """Hook: end of :meth:`reset`, after settling and the sensor reset (default: nothing)."""
+
+    def _get_obs(self) -> dict[str, np.ndarray]:
+        """Hook: observation dict (proprio = measured tool pose9, shear, optional images)."""
+        T_st = self.physics.tool_pose()
+        obs = {
+            "proprio": np.concatenate([T_st[:3, 3], T_st[:3, 0], T_st[:3, 1]]).astype(np.float32),
+            "shear": np.array(self.tactile.shear, dtype=np.float32, copy=True),
+        }
+        if self.obs_tactile_rgb:
+            obs["tactile_rgb"] = np.asarray(self.tactile.images(), dtype=np.uint8)
+        return obs
+
+    def _get_info(self, success: bool) -> dict[str, Any]:
+        """Hook: ``info`` with the ground-truth frames, in-hand pose and success flag."""
+        T_st = self.physics.tool_pose()
+        T_so = self.physics.object_pose()
+        R = T_st[:3, :3]
+        T_to = np.eye(4)
+        T_to[:3, :3] = R.T @ T_so[:3, :3]
+        T_to[:3, 3] = R.T @ (T_so[:3, 3] - T_st[:3, 3])
+        info: dict[str, Any] = {
+            "T_st": T_st,
+            "T_so": T_so,
+            "T_to": T_to,
+            "inhand_se2": matrix_to_inhand_se2(T_to),
+            "is_success": bool(success),
+        }
+        info.update(self._task_info())
+        return info
+
+    # ==================================================================== public API
+    @property
+    def dt(self) -> float:
+        """Control period in seconds."""
+        return self.control_dt
+
+    @property
+    def target_pose(self) -> NDArray[np.float64]:
+        """The commanded tool pose ``T_st`` (4x4) of the last step or reset."""
+        return self._target.copy()
+
+    def check_success(self) -> bool:
+        """Run the task's success primitive on a scratch copy of the current state.
+
+        The environment's own state is not modified, so benchmarks can call this after the
+        policy horizon (the paper's protocol) and still inspect or render the final state.
+        """
+        mujoco.mj_copyData(self._scratch, self.model, self.data)
+        physics = Physics(self.model, self._scratch)
+        return bool(self._success_primitive(physics, self.controller))
+
+    def reset(
+        self, *, seed: int | None = None, options: dict[str, Any] | None = None
+    ) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
+        """Handoff reset: object in the grasp with a random in-hand offset, hand near the part.
+
+        Args:
+            seed: Seed of ``self.np_random``.
+            options: Optional overrides: ``"T_st"`` (4x4 initial tool pose) and
+                ``"inhand_se2"`` ((3,) initial in-hand pose ``(y, z, theta)``).
+        """
+        super().reset(seed=seed)
+        options = {} if options is None else dict(options)
+        unknown = set(options) - {"T_st", "inhand_se2"}
+        if unknown:
+            raise ValueError(f"unknown reset options {sorted(unknown)}; use 'T_st', 'inhand_se2'")
+        mujoco.mj_resetData(self.model, self.data)
+        self._warn_seen = 0
+        self.reset_task()
+        T_st = self._sample_tool_pose() if "T_st" not in options else options["T_st"]
+        T_st = np.asarray(T_st, dtype=np.float64)
+        if T_st.shape != (4, 4) or not np.isfinite(T_st).all():
+            raise ValueError(f"T_st must be a finite 4x4 transform, got shape {T_st.shape}")
+        se2 = self._sample_inhand_se2() if "inhand_se2" not in options else options["inhand_se2"]
+        se2 = np.asarray(se2, dtype=np.float64)
+        if se2.shape != (3,) or not np.isfinite(se2).all():
+            raise ValueError(f"inhand_se2 must be a finite (3,) array, got shape {se2.shape}")
+        self._place_grasp(T_st, inhand_se2_to_matrix(se2))
+        error = self._simulate(int(round(self.settle_time / self.model.opt.timestep)))
+        if error is not None:
+            raise RuntimeError(f"physics error while settling the handoff grasp: {error}")
+        self.tactile.reset(self.data)
+        self._last_success = False
+        self._after_reset()
+        return self._get_obs(), self._get_info(False)
+
+    def step(
+        self, action: np.ndarray
+    ) -> tuple[dict[str, np.ndarray], float, bool, bool, dict[str, Any]]:
+        """Command a tool pose (or twist increment), simulate ``control_dt``, observe.
+
+        Raises:
+            ValueError: on a wrongly shaped or non-finite action (the state is left untouched).
+        """
+        target = self._action_to_target(action)
+        self._target = target
+        self.controller.set_target(self.data, target)
+        error = self._simulate(self.n_substeps)
+        if error is not None:
+            info = self._get_info(False)
+            info["physics_error"] = error
+            return self._get_obs(), 0.0, False, True, info
+        self.tactile.update(self.data)
+        success = self._check_success()
+        self._last_success = success
+        lost = (not success) and self._object_lost()
+        reward, terms = self._get_rew(success)
+        info = self._get_info(success)
+        info["object_lost"] = bool(lost)
+        info.update(terms)
+        return self._get_obs(), reward, bool(success or lost), False, info
+
+    def render(self) -> NDArray[np.uint8] | None:
+        """RGB frame ``(render_height, render_width, 3)`` from ``render_camera``."""
+        if self.render_mode is None:
+            gym.logger.warn("render() called with render_mode=None; pass render_mode='rgb_array'")
+            return None
+        if self._renderer is None:
+            self._renderer = mujoco.Renderer(self.model, self.render_height, self.render_width)
+        self._renderer.update_scene(self.data, camera=self.render_camera)
+        return self._renderer.render().copy()
+
+    def close(self) -> None:
+        """Release the renderer and the sensor's resources."""
+        if self._renderer is not None:
+            self._renderer.close()
+            self._renderer = None
+        close = getattr(self.tactile, "close", None)
+        if callable(close):
+            close()
+
+    # ================================================================= internals
+    def _place_grasp(self, T_st: NDArray[np.float64], T_to: NDArray[np.float64]) -> None:
+        self._target = T_st.copy()
+        self.controller.set_target(self.data, T_st)
+        self.physics.set_hand_pose(T_st)
+        self.physics.set_object_pose(T_st @ T_to)
+        self.physics.set_finger_opening(0.5 * self.object_width)
+        self.controller.set_grip(self.data, self.grip_force)
+        mujoco.mj_forward(self.model, self.data)
+
+    def _warning_count(self, data: mujoco.MjData) -> int:
+        warning = data.warning
+        return sum(warning[w].number for w in self._warn_ids)
+
+    def _simulate(self, nstep: int, data: mujoco.MjData | None = None) -> str | None:
+        """Run ``nstep`` substeps; return a description of a physics error, or ``None``."""
+        data = self.data if data is None else data
+        own = data is self.data
+        before = self._warn_seen if own else self._warning_count(data)
+        if nstep > 0:
+            mujoco.mj_step(self.model, data, nstep)
+        after = self._warning_count(data)
+        if own:
+            self._warn_seen = after
+        if after > before:
+            names = [
+                mujoco.mjtWarning(w).name for w in self._warn_ids if data.warning[w].number > 0
+            ]
+            return f"MuJoCo warning(s) {names} at t={data.time:.3f}s"
+        if not (
+            np.isfinite(data.qpos).all()
+            and np.isfinite(data.qvel).all()
+            and np.isfinite(data.qacc).all()
+        ):
+            return f"non-finite state at t={data.time:.3f}s"
+        return None
+
+    def _simulate_until(
+        self,
+        data: mujoco.MjData,
+        done: Callable[[mujoco.MjData], bool],
+        max_steps: int,
+        chunk: int = 50,
+    ) -> str | None:
+        """Step ``data`` in chunks of ``chunk`` substeps until ``done(data)`` or ``max_steps``."""
+        steps = 0
+        while steps < max_steps:
+            n = min(chunk, max_steps - steps)
+            error = self._simulate(n, data)
+            if error is not None:
+                return error
+            steps += n
+            if done(data):
+                break
+        return None
+
+    def _action_to_target(self, action: np.ndarray) -> NDArray[np.float64]:
+        try:
+            a = np.asarray(action, dtype=np.float64)
+        except (TypeError, ValueError) as exc:
+            kind = type(action).__name__
+            raise ValueError(f"action must be a numeric array, got {kind}") from exc
+        expected = self.action_space.shape
+        if a.shape != expected:
+            raise ValueError(
+                f"action must have shape {expected} ({self.action_mode} mode), got {a.shape}"
+            )
+        if not np.isfinite(a).all():
+            raise ValueError(f"action contains NaN or inf: {a.tolist()}")
+        if self.action_mode == "absolute":
+            T = _pose9_to_matrix_fast(a)
+        else:
+            T = apply_twist_increment(
+                self._target,
+                np.clip(a, -1.0, 1.0),
+                self.delta_rot_scale,
+                self.delta_pos_scale,
+            )
+        return clip_position(T, self._ws_low, self._ws_high)
+
+    # ================================================================== pickling
+    def __getstate__(self) -> dict[str, Any]:
+        size = mujoco.mj_stateSize(self.model, mujoco.mjtState.mjSTATE_INTEGRATION)
+        state = np.zeros(size)
+        mujoco.mj_getState(self.model, self.data, state, mujoco.mjtState.mjSTATE_INTEGRATION)
+        try:
+            sensor = pickle.dumps(self.tactile)
+        except Exception:  # sensors holding unpicklable resources are re-referenced on load
+            sensor = None
+        return {
+            "init_args": self._init_args,
+            "physics_state": state,
+            "target": self._target,
+            "np_random": self._np_random,
+            "np_random_seed": getattr(self, "_np_random_seed", None),
+            "last_success": self._last_success,
+            "sensor": sensor,
+        }
+
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        args, kwargs = state["init_args"]
+        self._init_args = (args, kwargs)
+        self.__init__(*args, **kwargs)
+        mujoco.mj_setState(
+            self.model, self.data, state["physics_state"], mujoco.mjtState.mjSTATE_INTEGRATION
+        )
+        mujoco.mj_forward(self.model, self.data)
+        self._warn_seen = self._warning_count(self.data)
+        self._target = state["target"]
+        self._np_random = state["np_random"]
+        if state["np_random_seed"] is not None:
+            self._np_random_seed = state["np_random_seed"]
+        self._last_success = state["last_success"]
+        if state["sensor"] is not None:
+            self.tactile = pickle.loads(state["sensor"])
+        else:
+            self.tactile.reset(self.data)

@@ -1,0 +1,1 @@
+"""GrOMP task environments, one module per task (see :mod:`gromp_envs.core.base`)."""
