@@ -7,3 +7,29 @@ Importing this package registers the environments with Gymnasium::
 
     env = gym.make("gromp_envs/PegInsertion-v0")
 """
+
+from gymnasium.envs.registration import register
+
+register(
+    id="gromp_envs/PegInsertion-v0",
+    entry_point="gromp_envs.tasks.peg_insertion:PegInsertionEnv",
+    max_episode_steps=256,
+)
+
+register(
+    id="gromp_envs/NutThreading-v0",
+    entry_point="gromp_envs.tasks.nut_threading:NutThreadingEnv",
+    max_episode_steps=256,
+)
+
+register(
+    id="gromp_envs/USBInsertion-v0",
+    entry_point="gromp_envs.tasks.usb_insertion:USBInsertionEnv",
+    max_episode_steps=256,
+)
+
+register(
+    id="gromp_envs/BatteryCover-v0",
+    entry_point="gromp_envs.tasks.battery_cover:BatteryCoverEnv",
+    max_episode_steps=256,
+)

@@ -1,0 +1,270 @@
+"""Battery cover placement in a slip-prone grasp (``gromp_envs/BatteryCover-v0``).
+
+The geometry lives in ``assets/battery_cover/`` (``remote_body.xml``: the remote body lying on
+the table with its rail grooves, end stop and spring-loaded latch catch; ``battery_cover_part.xml``:
+the slide-on cover, the free body ``object``). :func:`cover_seat_state` is the pure read-out of
+the cover's pose relative to its closed position.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any, ClassVar
+
+import mujoco
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from gromp_envs.core.base import GrompEnv
+from gromp_envs.core.controller import HandController
+from gromp_envs.core.physics import Physics
+from gromp_envs.tasks.usb_insertion import GRASP_ROT, guarded_linear_move, rot_xyz
+from gromp_policies.lie import inhand_se2_to_matrix, se3_inv
+
+#: Top plate of the cover: length (closing direction), width, thickness (m).
+COVER_PLATE = (0.045, 0.035, 0.002)
+#: Clearances of the cover on the remote body (m): skirts/block per side, rail/groove top.
+SIDE_CLEARANCE = 0.0002
+RAIL_CLEARANCE = 0.0002
+
+
+@dataclass(frozen=True)
+class SeatState:
+    """Pose of the cover relative to its closed position (the ``battery_seat`` frame).
+
+    Attributes:
+        offset: Position ``(3,)`` of the cover frame in the seat frame (m): x along the closing
+            direction (negative: not yet closed), y across, z up.
+        tilt: Rotation angle between the cover frame and the seat frame (rad).
+    """
+
+    offset: NDArray[np.float64]
+    tilt: float
+
+
+def cover_seat_state(T_s_seat: ArrayLike, T_s_cover: ArrayLike) -> SeatState:
+    """Seat read-out from the world poses (4x4) of the seat frame and the cover frame.
+
+    Raises:
+        ValueError: if either pose is not a 4x4 array.
+    """
+    Ts = np.asarray(T_s_seat, dtype=np.float64)
+    Tc = np.asarray(T_s_cover, dtype=np.float64)
+    if Ts.shape != (4, 4) or Tc.shape != (4, 4):
+        raise ValueError(f"poses must be 4x4, got {Ts.shape} and {Tc.shape}")
+    R = Ts[:3, :3].T @ Tc[:3, :3]
+    cos = float(np.clip((np.trace(R) - 1.0) / 2.0, -1.0, 1.0))
+    return SeatState(offset=Ts[:3, :3].T @ (Tc[:3, 3] - Ts[:3, 3]), tilt=math.acos(cos))
+
+
+class BatteryCoverEnv(GrompEnv):
+    """Slide a remote-control battery cover, held in a gel-pad grasp, onto the remote body.
+
+    ## Description
+
+    The simulated battery-cover task of GrOMP: a slide-on battery cover of a TV remote (top
+    plate 45 x 35 x 2 mm with 1.5 mm side skirts reaching 4 mm down, an inward rail 41 x 1.0 x
+    0.8 mm along the bottom of each skirt and a latch tab under its back end; 4 g) is held by
+    its skirts between two GelSlim-like gel pads and must be mated with the remote body lying on
+    the table. The cover closes along world +x like a drawer: its rails ride on the body's rail
+    ledges and enter the grooves under the compartment block (0.2 mm clearance to the groove
+    top, 0.2 mm per side between skirts and block, behind 0.5 mm radius lead-ins) until the
+    plate hits the end stop, where the latch tab has ridden over a spring-loaded catch (about
+    2 N) that then springs up behind it. Contact with the body makes the cover slide and rotate
+    in the grasp, which the tactile shear field observes.
+
+    ## Action Space
+
+    ``action_mode="absolute"`` (default): ``Box(9,)`` float32, the commanded tool pose ``T_st``
+    as pose9 ``[x, y, z, r1(3), r2(3)]`` (world frame, metres); the position is clipped to
+    ``x in [-0.12, 0.08]``, ``y in [-0.08, 0.08]``, ``z in [0.01, 0.2]`` m.
+    ``action_mode="delta"``: ``Box(-1, 1, (6,))``, a scaled world-frame twist increment
+    ``[omega, v]`` applied to the previous command.
+
+    ## Observation Space
+
+    | key | shape | dtype | content |
+    |-----|-------|-------|---------|
+    | ``proprio`` | (9,) | float32 | measured tool pose ``T_st`` as pose9 |
+    | ``shear`` | (4, 13, 18) | float32 | gel displacement (mm): ``x_L, y_L, x_R, y_R`` |
+    | ``tactile_rgb`` | (2, 104, 144, 3) | uint8 | raw gel images, if ``obs_tactile_rgb`` |
+
+    Shear channels: left pad ``u`` = tool -y, ``v`` = tool +z; right pad ``u`` = tool +y,
+    ``v`` = tool +z; 13 rows (v) x 18 columns (u), 1.75 mm pitch.
+
+    ## Rewards
+
+    Sparse (default): ``1.0`` on success. ``dense_reward=True``: ``reward_align =
+    1 - tanh(200 e)`` (``e``: lateral and vertical offset of the cover from its closed pose,
+    m), ``reward_slide`` (``1 - |x offset| / 50 mm`` clipped to [0, 1]), ``reward_success = 5``.
+
+    ## Starting State
+
+    Handoff: in-hand pose ``y ~ U(-3, 3) mm`` (along the closing direction), ``z ~ -2 mm +
+    U(-1, 1) mm``, ``theta ~ U(-4, 4) deg``. The hand holds the cover top-down (pads on the
+    skirts) ``50-60 mm`` behind its closed position and ``3-8 mm`` above it, offset
+    ``U(-3, 3) mm`` sideways, yawed ``U(-8, 8) deg`` and tilted ``U(-3, 3) deg``; the grasp
+    settles for 0.2 s.
+
+    ## Episode End
+
+    Terminated on success or when the cover leaves the grasp. Success is judged as in the paper:
+    whenever the cover is on the rails (at most 44 mm behind its closed position, i.e. the skirts
+    at least 1.5 mm over the compartment block, within 1 mm sideways, 0.8 mm vertically and
+    4 deg), a straight, force-limited horizontal sliding primitive along the closing direction
+    (command lead at most 3 mm, about 9 N) is run on a scratch copy of the state; it succeeds
+    when the cover ends seated (within 0.6 mm of the stop, 0.5 mm sideways and vertically,
+    2 deg) and latched (the tab has passed the catch's face and the catch has sprung back up).
+    :meth:`check_success` runs the same test on demand. Truncated at 256 steps by
+    ``TimeLimit`` and on a physics error.
+
+    ## Arguments
+
+    All :class:`~gromp_envs.core.base.GrompEnv` keywords plus:
+
+    | keyword | default | meaning |
+    |---------|---------|---------|
+    | ``primitive_speed`` | 0.06 | speed of the sliding primitive (m/s) |
+
+    ## Version History
+
+    * v0: initial release.
+    """
+
+    model_file: ClassVar[str] = "battery_cover/battery_cover.xml"
+    object_width: ClassVar[float] = 0.035
+    workspace_low: ClassVar[tuple[float, float, float]] = (-0.12, -0.08, 0.01)
+    workspace_high: ClassVar[tuple[float, float, float]] = (0.08, 0.08, 0.2)
+    default_grip_force: ClassVar[float] = 8.0
+    inhand_nominal: ClassVar[tuple[float, float, float]] = (0.0, -0.002, 0.0)
+    inhand_range: ClassVar[tuple[float, float, float]] = (0.003, 0.001, math.radians(4.0))
+    #: Handoff ranges: distance behind / height above the closed pose (m), lateral offset (m),
+    #: yaw and tilt (rad).
+    start_back_range: ClassVar[tuple[float, float]] = (0.05, 0.06)
+    start_height_range: ClassVar[tuple[float, float]] = (0.003, 0.008)
+    start_lateral_range: ClassVar[float] = 0.003
+    start_yaw_range: ClassVar[float] = math.radians(8.0)
+    start_tilt_range: ClassVar[float] = math.radians(3.0)
+    #: Gate of the success primitive (m, m, m, rad).
+    precondition_back: ClassVar[float] = 0.044
+    precondition_lateral: ClassVar[float] = 0.001
+    precondition_height: ClassVar[float] = 0.0008
+    precondition_tilt: ClassVar[float] = math.radians(4.0)
+    #: Seated tolerances: along the stop, sideways, vertical (m), tilt (rad).
+    seat_x_tol: ClassVar[float] = 0.0006
+    seat_yz_tol: ClassVar[float] = 0.0005
+    seat_tilt_tol: ClassVar[float] = math.radians(2.0)
+    #: The catch counts as sprung back when less than this far down (m); the tab counts as past
+    #: the catch's face when no more than this behind it (m: contact penetration when pulled).
+    catch_up_tol: ClassVar[float] = 0.00025
+    latch_face_tol: ClassVar[float] = 0.0002
+    primitive_overtravel: ClassVar[float] = 0.001
+    primitive_max_lead: ClassVar[float] = 0.003
+
+    def __init__(self, *, primitive_speed: float = 0.06, **kwargs: Any) -> None:
+        if not (math.isfinite(primitive_speed) and primitive_speed > 0):
+            raise ValueError(f"primitive_speed must be positive, got {primitive_speed}")
+        self.primitive_speed = float(primitive_speed)
+        super().__init__(**kwargs)
+
+    # ------------------------------------------------------------------ model
+    def _init_task(self) -> None:
+        model = self.model
+        self._body_id = int(model.body("battery_body").id)
+        self._seat_site = int(model.site("battery_seat").id)
+        self._tab_site = int(model.site("battery_latch_tab").id)
+        self._catch_face_site = int(model.site("battery_catch_face").id)
+        self._catch_qpos = int(model.joint("battery_catch_slide").qposadr[0])
+        data = mujoco.MjData(model)
+        mujoco.mj_kinematics(model, data)
+        self._T_s_seat = Physics(model, data).site_pose(self._seat_site)
+        # the cover frame is the object frame turned by GRASP_ROT (see battery_cover_part.xml)
+        self._T_o_cover = np.eye(4)
+        self._T_o_cover[:3, :3] = GRASP_ROT.T
+        self._T_so_seated = self._T_s_seat @ se3_inv(self._T_o_cover)
+
+    # ------------------------------------------------------------------ reset
+    def _sample_tool_pose(self) -> NDArray[np.float64]:
+        rng = self.np_random
+        back = rng.uniform(*self.start_back_range)
+        up = rng.uniform(*self.start_height_range)
+        side = rng.uniform(-self.start_lateral_range, self.start_lateral_range)
+        tilt = rng.uniform(-self.start_tilt_range, self.start_tilt_range, size=2)
+        yaw = rng.uniform(-self.start_yaw_range, self.start_yaw_range)
+        T_so = self._T_so_seated.copy()
+        T_so[:3, :3] = rot_xyz([tilt[0], tilt[1], yaw]) @ T_so[:3, :3]
+        T_so[:3, 3] = T_so[:3, 3] + self._T_s_seat[:3, :3] @ np.array([-back, side, up])
+        return T_so @ se3_inv(inhand_se2_to_matrix(self.inhand_nominal))
+
+    @property
+    def seat_pose(self) -> NDArray[np.float64]:
+        """World pose (4x4) of the seat frame (x the closing direction, z up)."""
+        return self._T_s_seat.copy()
+
+    @property
+    def seated_object_pose(self) -> NDArray[np.float64]:
+        """Object pose ``T_so`` (4x4) of the closed cover."""
+        return self._T_so_seated.copy()
+
+    # ---------------------------------------------------------------- success
+    def seat_state(self, data: mujoco.MjData | None = None) -> SeatState:
+        """Cover pose relative to its closed position (:class:`SeatState`)."""
+        physics = self.physics if data is None else Physics(self.model, data)
+        return cover_seat_state(self._T_s_seat, physics.object_pose() @ self._T_o_cover)
+
+    def latched(self, data: mujoco.MjData | None = None) -> bool:
+        """Whether the latch tab is past the catch and the catch has sprung back up."""
+        data = self.data if data is None else data
+        x_seat = self._T_s_seat[:3, 0]
+        tab = float(data.site_xpos[self._tab_site] @ x_seat)
+        face = float(data.site_xpos[self._catch_face_site] @ x_seat)
+        return bool(
+            tab > face - self.latch_face_tol and data.qpos[self._catch_qpos] > -self.catch_up_tol
+        )
+
+    def seated(self, data: mujoco.MjData | None = None) -> bool:
+        """Whether the cover is closed: against the stop, in the rails and not tilted."""
+        st = self.seat_state(data)
+        return bool(
+            abs(st.offset[0]) <= self.seat_x_tol
+            and np.all(np.abs(st.offset[1:]) <= self.seat_yz_tol)
+            and st.tilt <= self.seat_tilt_tol
+        )
+
+    def _success_precondition(self) -> bool:
+        st = self.seat_state()
+        return bool(
+            -self.precondition_back < st.offset[0] < self.seat_x_tol
+            and abs(st.offset[1]) < self.precondition_lateral
+            and abs(st.offset[2]) < self.precondition_height
+            and st.tilt < self.precondition_tilt
+        )
+
+    def _success_primitive(self, physics: Physics, controller: HandController) -> bool:
+        st = self.seat_state(physics.data)
+        stroke = float(np.clip(-st.offset[0], 0.0, 0.06)) + self.primitive_overtravel
+        error = guarded_linear_move(
+            physics,
+            controller,
+            self._simulate,
+            self._T_s_seat[:3, 0],
+            stroke,
+            speed=self.primitive_speed,
+            max_lead=self.primitive_max_lead,
+        )
+        data = physics.data
+        return error is None and self.seated(data) and self.latched(data)
+
+    # ----------------------------------------------------------------- reward
+    def _dense_reward_terms(self, success: bool) -> dict[str, float]:
+        st = self.seat_state()
+        return {
+            "reward_align": 1.0 - math.tanh(200.0 * float(np.linalg.norm(st.offset[1:]))),
+            "reward_slide": float(np.clip(1.0 - abs(st.offset[0]) / 0.05, 0.0, 1.0)),
+            "reward_success": 5.0 * float(success),
+        }
+
+    def _task_info(self) -> dict[str, Any]:
+        st = self.seat_state()
+        return {"cover_offset": st.offset.copy(), "cover_tilt": st.tilt, "latched": self.latched()}
