@@ -1,0 +1,251 @@
+"""``GrOMPWrapper``: project every commanded pose's grasped object onto the task manifold.
+
+Implements the paper's eq. (taskspaceconstraint) around any environment that follows the GrOMP
+env contract (absolute pose9 actions of ``T_st``, ``info["T_to"]`` / ``info["is_success"]``):
+
+    T_so = T_st^pi @ T_to,   T_st = proj_T(T_so) @ T_to^-1
+
+with the manifold dimension fixed or chosen per episode by a :class:`ManifoldBandit`.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from typing import Any, SupportsFloat
+
+import gymnasium as gym
+import numpy as np
+from gymnasium import spaces
+from numpy.typing import ArrayLike, NDArray
+
+from gromp_policies.bandit import ManifoldBandit
+from gromp_policies.lie import check_rigid, matrix_to_pose9, pose9_to_matrix, se3_inv
+from gromp_policies.manifold import TaskManifold
+
+#: Signature of an in-hand pose estimator: ``(obs, info) -> T_to`` (4, 4).
+InHandEstimator = Callable[[Any, dict[str, Any]], ArrayLike]
+
+
+class GrOMPWrapper(gym.Wrapper):
+    """Grasped Object Manifold Projection around a pose-commanded assembly env.
+
+    On every :meth:`step` the pose9 action ``T_st^pi`` is turned into the object pose it implies,
+    ``T_so = T_st^pi T_to``, projected onto the first ``dim`` PGA axes of ``manifold``, and the
+    tool pose that realises the projected object pose, ``proj(T_so) T_to^-1``, is sent to the
+    inner env as pose9 (cast to the action dtype, clipped to the action bounds). The action's two
+    rotation columns are Gram-Schmidt orthonormalised first, so with ``dim=6`` a valid pose9 action
+    passes through unchanged up to round-off.
+
+    ``T_to`` comes from ``info["T_to"]`` of the last reset/step (``inhand="oracle"``), or from a
+    callable estimator ``inhand(obs, info) -> T_to`` evaluated on the last observation and info.
+
+    Dimension choice:
+        * ``dim`` given: that dimension for every episode.
+        * ``bandit`` given: ``bandit.select()`` at every :meth:`reset`, and
+          ``bandit.record(info["is_success"])`` once when an episode ends (terminated or
+          truncated). An episode that is reset before it ended has no outcome and is not
+          recorded; the bandit then keeps the arm it had selected (see
+          :meth:`ManifoldBandit.select`).
+        * neither: the prior's best arm ``argmin_i L_proj^i`` of ``manifold``, fixed.
+
+    ``info["gromp"]`` of every step is ``dict(dim, raw_action, projected_action, residual)``:
+    the dimension used, the policy's action (float64 copy), the action sent, and the residual
+    (off-manifold norm in normalised twist space) of the policy's object pose. At reset it holds
+    ``dim`` only.
+
+    Args:
+        env: env with a ``Box(9,)`` pose9 action space following the GrOMP contract.
+        manifold: the fitted :class:`TaskManifold` of the task.
+        bandit: optional :class:`ManifoldBandit` choosing ``dim`` per episode.
+        dim: optional fixed dimension 0..6 (exclusive with ``bandit``).
+        inhand: ``"oracle"`` or an estimator callable ``(obs, info) -> T_to``.
+
+    Raises:
+        TypeError: if the action space is not ``Box`` of shape ``(9,)``, ``manifold`` / ``bandit``
+            have the wrong type, or ``inhand`` is neither ``"oracle"`` nor callable.
+        ValueError: if both ``bandit`` and ``dim`` are given or ``dim`` is out of range.
+
+    Example:
+        >>> import numpy as np
+        >>> from gymnasium.wrappers import TimeLimit
+        >>> from gromp_policies.lie import se3_exp
+        >>> from tests.fake_env import FakeAssemblyEnv
+        >>> s = np.linspace(-0.05, 0.05, 40)[:, None]
+        >>> line = FakeAssemblyEnv.GOAL @ se3_exp(s * np.array([0, 0, 0, 0, 0, 1.0]))
+        >>> env = GrOMPWrapper(TimeLimit(FakeAssemblyEnv(), 8), TaskManifold.fit(line), dim=1)
+        >>> obs, info = env.reset(seed=0)
+        >>> obs, reward, terminated, truncated, info = env.step(env.action_space.sample())
+        >>> info["gromp"]["dim"]
+        1
+    """
+
+    def __init__(
+        self,
+        env: gym.Env,
+        manifold: TaskManifold,
+        bandit: ManifoldBandit | None = None,
+        dim: int | None = None,
+        inhand: str | InHandEstimator = "oracle",
+    ) -> None:
+        space = env.action_space
+        if not isinstance(space, spaces.Box) or space.shape != (9,):
+            raise TypeError(
+                f"GrOMPWrapper needs a Box(9,) pose9 action space, got {space!r} "
+                "(use the env's absolute pose action mode)"
+            )
+        if not isinstance(manifold, TaskManifold):
+            raise TypeError(f"manifold must be a TaskManifold, got {type(manifold).__name__}")
+        if bandit is not None and not isinstance(bandit, ManifoldBandit):
+            raise TypeError(f"bandit must be a ManifoldBandit, got {type(bandit).__name__}")
+        if bandit is not None and dim is not None:
+            raise ValueError("give either bandit or dim, not both")
+        if dim is not None:
+            dim = TaskManifold._check_dim(dim)
+        if not (inhand == "oracle" or callable(inhand)):
+            raise TypeError(
+                f"inhand must be 'oracle' or a callable (obs, info) -> T_to, got {inhand!r}"
+            )
+        super().__init__(env)
+        self.manifold = manifold
+        self.bandit = bandit
+        self.fixed_dim = dim
+        self.inhand = inhand
+        self._dim = dim if dim is not None else (manifold.best_dim if bandit is None else None)
+        self._last_obs: Any = None
+        self._last_info: dict[str, Any] | None = None
+        self._episode_open = False  # an episode is running and its outcome not yet recorded
+        self._low = space.low.astype(np.float64)
+        self._high = space.high.astype(np.float64)
+
+    # ------------------------------------------------------------------ properties
+
+    @property
+    def dim(self) -> int | None:
+        """Manifold dimension used in the current episode (None before the first bandit reset)."""
+        return self._dim
+
+    def current_T_to(self) -> NDArray[np.float64]:
+        """``T_to`` (4, 4) from the oracle or the estimator, on the last observation and info.
+
+        Raises:
+            RuntimeError: before the first :meth:`reset`.
+            ValueError: if the oracle info has no valid ``"T_to"`` or the estimator returns an
+                invalid transform.
+        """
+        if self._last_info is None:
+            raise RuntimeError("GrOMPWrapper: call reset() before step() / project_chunk()")
+        if self.inhand == "oracle":
+            if "T_to" not in self._last_info:
+                raise ValueError("inhand='oracle' needs info['T_to'] from the env (GrOMP contract)")
+            T_to = self._last_info["T_to"]
+            name = "info['T_to']"
+        else:
+            T_to = self.inhand(self._last_obs, self._last_info)
+            name = "in-hand estimator output"
+        T_to = check_rigid(T_to, name=name)
+        if T_to.shape != (4, 4):
+            raise ValueError(f"{name} must be a (4, 4) transform, got {T_to.shape}")
+        return T_to
+
+    # ------------------------------------------------------------------ projection
+
+    @staticmethod
+    def _validate_actions(actions: ArrayLike, single: bool) -> NDArray[np.float64]:
+        """Float64 copy of pose9 action(s): ``(9,)`` if ``single`` else ``(..., 9)``."""
+        a = np.asarray(actions)
+        if not np.issubdtype(a.dtype, np.number) or np.issubdtype(a.dtype, np.complexfloating):
+            raise ValueError(f"GrOMPWrapper: actions must be real numbers, got dtype {a.dtype}")
+        a = a.astype(np.float64)
+        if (a.shape != (9,)) if single else (a.ndim == 0 or a.shape[-1] != 9):
+            want = "(9,)" if single else "(..., 9)"
+            raise ValueError(f"GrOMPWrapper: action must have shape {want}, got {a.shape}")
+        if not np.isfinite(a).all():
+            raise ValueError("GrOMPWrapper: action contains NaN or inf")
+        return a
+
+    def _project(
+        self, a: NDArray[np.float64], T_to: NDArray[np.float64], dim: int, residual: bool
+    ) -> tuple[NDArray[Any], NDArray[np.float64] | None]:
+        """Project pose9 actions ``(..., 9)``; returns (sent actions, residuals or None)."""
+        # T_so is rigid by construction (Gram-Schmidt pose9, validated T_to): skip re-checking.
+        T_so = pose9_to_matrix(a) @ T_to
+        proj, res = self.manifold._project_unchecked(T_so, dim, residual)
+        sent = matrix_to_pose9(proj @ se3_inv(T_to))
+        sent = np.clip(sent, self._low, self._high).astype(self.action_space.dtype)
+        return sent, res
+
+    def project_chunk(
+        self, actions: ArrayLike, T_to: ArrayLike | None = None, dim: int | None = None
+    ) -> NDArray[Any]:
+        """Project a predicted ``(H, 9)`` pose9 action sequence at once (batched).
+
+        Args:
+            actions: ``(H, 9)`` (or any ``(..., 9)``) pose9 tool poses.
+            T_to: in-hand pose ``(4, 4)`` (or one per action, ``(..., 4, 4)``); default: the
+                current one from the oracle / estimator.
+            dim: manifold dimension; default: the current episode's.
+
+        Returns:
+            The actions :meth:`step` would send, same shape, in the action space's dtype.
+
+        Raises:
+            ValueError: on a wrong shape, NaN/inf or an invalid ``T_to``.
+            RuntimeError: without ``T_to`` before the first reset, or without ``dim`` before the
+                bandit selected one.
+        """
+        a = self._validate_actions(actions, single=False)
+        T_to = self.current_T_to() if T_to is None else check_rigid(T_to, name="T_to")
+        if dim is None:
+            if self._dim is None:
+                raise RuntimeError("GrOMPWrapper: no dimension selected yet; call reset() first")
+            dim = self._dim
+        else:
+            dim = TaskManifold._check_dim(dim)
+        return self._project(a, T_to, dim, residual=False)[0]
+
+    # ------------------------------------------------------------------ gymnasium API
+
+    def reset(
+        self, *, seed: int | None = None, options: dict[str, Any] | None = None
+    ) -> tuple[Any, dict[str, Any]]:
+        """Reset the inner env; with a bandit, select this episode's dimension."""
+        obs, info = self.env.reset(seed=seed, options=options)
+        if self.bandit is not None:
+            # An episode left unfinished has no outcome: it is not recorded (select() then
+            # keeps the running arm).
+            self._dim = self.bandit.select()
+        self._episode_open = True
+        self._last_obs, self._last_info = obs, info
+        info = dict(info)
+        info["gromp"] = {"dim": self._dim}
+        return obs, info
+
+    def step(self, action: ArrayLike) -> tuple[Any, SupportsFloat, bool, bool, dict[str, Any]]:
+        """Project ``action`` onto the manifold and step the inner env with the result.
+
+        Raises:
+            ValueError: on a wrongly shaped / non-finite action, before anything is sent.
+            RuntimeError: before the first :meth:`reset`.
+        """
+        a = self._validate_actions(action, single=True)
+        T_to = self.current_T_to()
+        dim = self._dim
+        sent, residual = self._project(a, T_to, dim, residual=True)
+        obs, reward, terminated, truncated, info = self.env.step(sent)
+        self._last_obs, self._last_info = obs, info
+        info = dict(info)
+        info["gromp"] = {
+            "dim": dim,
+            "raw_action": a,
+            "projected_action": sent.copy(),
+            "residual": float(residual),
+        }
+        if (terminated or truncated) and self._episode_open:
+            self._episode_open = False
+            if self.bandit is not None:
+                if "is_success" not in info:
+                    raise ValueError(
+                        "GrOMPWrapper with a bandit needs info['is_success'] from the env"
+                    )
+                self.bandit.record(bool(info["is_success"]))
+        return obs, reward, terminated, truncated, info

@@ -1,0 +1,262 @@
+"""Tests of gromp_policies.wrapper.GrOMPWrapper on the contract-following fake env."""
+
+import doctest
+
+import gymnasium as gym
+import numpy as np
+import pytest
+from gymnasium import spaces
+from gymnasium.utils.env_checker import check_env
+from gymnasium.wrappers import TimeLimit
+
+import gromp_policies.wrapper
+from gromp_policies.bandit import ManifoldBandit
+from gromp_policies.lie import inhand_se2_to_matrix, matrix_to_pose9, pose9_to_matrix, se3_inv
+from gromp_policies.manifold import TaskManifold
+from gromp_policies.wrapper import GrOMPWrapper
+from tests.fake_env import FakeAssemblyEnv
+
+MAX_STEPS = 16
+
+
+def make_env(**kw):
+    return TimeLimit(FakeAssemblyEnv(**kw), MAX_STEPS)
+
+
+@pytest.fixture(scope="module")
+def manifold():
+    env = make_env()
+    eps = []
+    for seed in range(6):
+        _, info = env.reset(seed=seed)
+        poses = [info["T_so"]]
+        for _ in range(MAX_STEPS):
+            _, _, term, trunc, info = env.step(env.unwrapped.expert_action())
+            poses.append(info["T_so"])
+            if term or trunc:
+                break
+        eps.append(np.stack(poses))
+    return TaskManifold.fit(eps)
+
+
+def rollout(env, policy, seed, n=MAX_STEPS):
+    obs, info = env.reset(seed=seed)
+    infos = [info]
+    for _ in range(n):
+        obs, _, term, trunc, info = env.step(policy(obs, info))
+        infos.append(info)
+        if term or trunc:
+            break
+    return infos
+
+
+def expert(env):
+    return lambda obs, info: env.unwrapped.expert_action()
+
+
+def test_doctests():
+    for mod in (gromp_policies.wrapper,):
+        assert doctest.testmod(mod).failed == 0
+
+
+def test_rejects_non_pose_action_spaces(manifold):
+    env = FakeAssemblyEnv()
+    env.action_space = spaces.Box(-1, 1, (6,))
+    with pytest.raises(TypeError, match=r"Box\(9,\)"):
+        GrOMPWrapper(env, manifold)
+    env.action_space = spaces.Discrete(3)
+    with pytest.raises(TypeError, match=r"Box\(9,\)"):
+        GrOMPWrapper(env, manifold)
+    with pytest.raises(TypeError, match="TaskManifold"):
+        GrOMPWrapper(FakeAssemblyEnv(), "manifold")
+    with pytest.raises(ValueError, match="not both"):
+        GrOMPWrapper(FakeAssemblyEnv(), manifold, ManifoldBandit([0.0] * 7), dim=2)
+    with pytest.raises(ValueError, match="dim"):
+        GrOMPWrapper(FakeAssemblyEnv(), manifold, dim=9)
+    with pytest.raises(TypeError, match="inhand"):
+        GrOMPWrapper(FakeAssemblyEnv(), manifold, inhand="tactile")
+
+
+def test_default_dim_is_prior_best(manifold):
+    env = GrOMPWrapper(make_env(), manifold)
+    assert env.dim == manifold.best_dim == int(np.argmin(manifold.projection_loss()))
+    _, info = env.reset(seed=0)
+    assert info["gromp"] == {"dim": manifold.best_dim}
+
+
+def test_dim6_passes_actions_through(manifold):
+    env = GrOMPWrapper(make_env(action_dtype=np.float64), manifold, dim=6)
+    infos = rollout(env, expert(env), seed=1)
+    assert len(infos) > 3
+    for info in infos[1:]:
+        g = info["gromp"]
+        np.testing.assert_allclose(g["projected_action"], g["raw_action"], atol=1e-9)
+        np.testing.assert_allclose(info["T_st"], pose9_to_matrix(g["raw_action"]), atol=1e-9)
+        assert g["residual"] == pytest.approx(0.0, abs=1e-9)
+    env32 = GrOMPWrapper(make_env(), manifold, dim=6)
+    for info in rollout(env32, expert(env32), seed=1)[1:]:
+        g = info["gromp"]
+        assert g["projected_action"].dtype == np.float32
+        np.testing.assert_allclose(g["projected_action"], g["raw_action"], atol=1e-6)
+
+
+def test_dim0_puts_object_at_manifold_mean(manifold):
+    env = GrOMPWrapper(make_env(action_dtype=np.float64, slip_std=0.0), manifold, dim=0)
+    obs, info = env.reset(seed=2)
+    T_to = info["T_to"]
+    rng = np.random.default_rng(0)
+    for _ in range(3):
+        a = matrix_to_pose9(info["T_st"] @ inhand_se2_to_matrix(rng.normal(size=3) * 0.01))
+        obs, _, _, _, info = env.step(a)
+        sent = pose9_to_matrix(info["gromp"]["projected_action"])
+        np.testing.assert_allclose(sent @ T_to, manifold.mean, atol=1e-9)
+        np.testing.assert_allclose(info["T_so"], manifold.mean, atol=1e-9)  # no slip
+
+
+def test_projection_math_matches_paper(manifold):
+    env = GrOMPWrapper(make_env(action_dtype=np.float64), manifold, dim=2)
+    _, info = env.reset(seed=3)
+    T_to = info["T_to"]
+    a = env.unwrapped.expert_action() + np.r_[0.01, -0.01, 0.0, np.zeros(6)]
+    _, _, _, _, info = env.step(a)
+    T_so = pose9_to_matrix(a) @ T_to
+    expected = manifold.project(T_so, 2) @ se3_inv(T_to)
+    np.testing.assert_allclose(
+        pose9_to_matrix(info["gromp"]["projected_action"]), expected, atol=1e-12
+    )
+    assert info["gromp"]["residual"] == pytest.approx(float(manifold.residual(T_so, 2)))
+
+
+def test_oracle_vs_estimator(manifold):
+    oracle = GrOMPWrapper(make_env(), manifold, dim=2)
+    same = GrOMPWrapper(make_env(), manifold, dim=2, inhand=lambda obs, info: info["T_to"])
+    a = rollout(oracle, expert(oracle), seed=4)
+    b = rollout(same, expert(same), seed=4)
+    for ia, ib in zip(a[1:], b[1:]):
+        np.testing.assert_array_equal(
+            ia["gromp"]["projected_action"], ib["gromp"]["projected_action"]
+        )
+
+    calls = []
+
+    def biased(obs, info):
+        calls.append((obs, info))
+        return info["T_to"] @ inhand_se2_to_matrix([2e-3, 0.0, 0.0])
+
+    est = GrOMPWrapper(make_env(), manifold, dim=2, inhand=biased)
+    obs0, _ = est.reset(seed=4)
+    oracle.reset(seed=4)
+    act = oracle.unwrapped.expert_action()
+    _, _, _, _, i_est = est.step(act)
+    _, _, _, _, i_orc = oracle.step(act)
+    assert calls and calls[0][0] is obs0 and "T_to" in calls[0][1]
+    diff = i_est["gromp"]["projected_action"] - i_orc["gromp"]["projected_action"]
+    assert np.abs(diff).max() > 1e-4
+
+    bad = GrOMPWrapper(make_env(), manifold, dim=2, inhand=lambda obs, info: np.eye(3))
+    bad.reset(seed=0)
+    with pytest.raises(ValueError, match="estimator"):
+        bad.step(act)
+
+
+def test_invalid_actions_raise_before_sending(manifold):
+    env = GrOMPWrapper(make_env(), manifold, dim=2)
+    env.reset(seed=0)
+    before = env.unwrapped._T_st.copy()
+    for a in (np.zeros(8), np.zeros((2, 9)), np.full(9, np.nan), np.r_[np.zeros(8), np.inf]):
+        with pytest.raises(ValueError):
+            env.step(a)
+    with pytest.raises(ValueError, match="parallel|zero norm"):
+        env.step(np.zeros(9))  # degenerate rotation columns
+    np.testing.assert_array_equal(env.unwrapped._T_st, before)
+    fresh = GrOMPWrapper(make_env(), manifold, dim=2)
+    with pytest.raises(RuntimeError, match="reset"):
+        fresh.step(np.zeros(9))
+
+
+def test_bandit_select_and_record_over_episodes(manifold):
+    q0 = 1.0 - manifold.projection_loss()
+    bandit = ManifoldBandit(q0, step_size=0.5, epsilon=0.0, seed=0)
+    env = GrOMPWrapper(make_env(), manifold, bandit=bandit)
+    q = q0.copy()
+    hold = lambda obs, info: obs["proprio"]  # noqa: E731 - never reaches the goal
+    for ep, policy in enumerate([expert(env), hold, expert(env), hold, hold]):
+        arm = int(np.argmax(q))
+        infos = rollout(env, policy, seed=10 + ep)
+        assert env.dim == arm
+        assert all(i["gromp"]["dim"] == arm for i in infos)
+        success = bool(infos[-1]["is_success"])
+        assert success == (policy is not hold)
+        q[arm] += 0.5 * (float(success) - q[arm])
+        np.testing.assert_allclose(bandit.values, q)
+    assert len(bandit.history) == 6
+    # an episode reset before it ended is not recorded
+    env.reset(seed=0)
+    env.step(env.unwrapped.expert_action())
+    env.reset(seed=1)
+    np.testing.assert_allclose(bandit.values, q)
+    assert len(bandit.history) == 6
+
+
+def test_project_chunk_equals_per_action(manifold):
+    env = GrOMPWrapper(make_env(), manifold, dim=1)
+    _, info = env.reset(seed=5)
+    rng = np.random.default_rng(1)
+    base = env.unwrapped.expert_action().astype(np.float64)
+    chunk = base + rng.normal(size=(8, 9)) * 0.01
+    out = env.project_chunk(chunk)
+    assert out.shape == (8, 9) and out.dtype == np.float32
+    for k in range(8):
+        np.testing.assert_allclose(out[k], env.project_chunk(chunk[k]), atol=1e-7)
+    np.testing.assert_allclose(env.project_chunk(chunk, T_to=info["T_to"]), out, atol=0)
+    np.testing.assert_allclose(
+        env.project_chunk(chunk, T_to=np.broadcast_to(info["T_to"], (8, 4, 4))), out, atol=1e-7
+    )
+    _, _, _, _, step_info = env.step(chunk[0])
+    np.testing.assert_allclose(step_info["gromp"]["projected_action"], out[0], atol=1e-7)
+    with pytest.raises(ValueError, match="shape"):
+        env.project_chunk(np.zeros((8, 7)))
+
+
+@pytest.mark.filterwarnings("ignore:.*different from the unwrapped version")
+def test_check_env_passes(manifold):
+    check_env(GrOMPWrapper(FakeAssemblyEnv(), manifold, dim=2), skip_render_check=True)
+    bandit = ManifoldBandit.from_manifold(manifold, seed=0)
+    check_env(GrOMPWrapper(FakeAssemblyEnv(), manifold, bandit=bandit), skip_render_check=True)
+    check_env(FakeAssemblyEnv(), skip_render_check=True)
+
+
+def test_sb3_model_drives_wrapped_env(manifold):
+    torch = pytest.importorskip("torch")
+    sb3 = pytest.importorskip("stable_baselines3")
+    torch.set_num_threads(1)
+    env = GrOMPWrapper(make_env(), manifold, dim=2)
+    model = sb3.PPO(
+        "MultiInputPolicy",
+        env,
+        n_steps=8,
+        batch_size=8,
+        policy_kwargs={"net_arch": [8]},
+        device="cpu",
+        seed=0,
+    )
+    obs, _ = env.reset(seed=0)
+    for _ in range(4):
+        action, _ = model.predict(obs, deterministic=True)
+        assert action.shape == (9,)
+        obs, _, term, trunc, info = env.step(action)
+        assert env.observation_space.contains(obs)
+        assert info["gromp"]["dim"] == 2
+        if term or trunc:
+            obs, _ = env.reset()
+
+
+def test_plain_callable_policy(manifold):
+    env = GrOMPWrapper(make_env(), manifold)
+
+    def policy(obs, info):
+        return env.unwrapped.expert_action()
+
+    infos = rollout(env, policy, seed=6)
+    assert infos[-1]["is_success"]
+    assert gym.Wrapper in type(env).__mro__
