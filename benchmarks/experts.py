@@ -1,0 +1,139 @@
+"""Success rate and episode lengths of the scripted experts.
+
+Usage::
+
+    python -m benchmarks.experts [--tasks peg nut usb battery] [--episodes 100] [--seed 0]
+                                 [--collect-dir DIR]
+
+Episode ``k`` uses the same seeds as attempt ``k`` of ``python -m gromp_envs.data.collect``
+with the same ``--seed``, so the printed success rate is the fraction of collection attempts
+that become demonstrations. ``--collect-dir`` additionally collects ``--episodes`` successful
+demonstrations per task into ``DIR`` (a fresh datasets root) and reports the collection time
+and the dataset size on disk. Tasks whose environment is not available are reported and skipped.
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+
+@dataclass(frozen=True)
+class ExpertStats:
+    """Outcome of :func:`evaluate_expert`."""
+
+    task: str
+    episodes: int
+    success_rate: float
+    mean_length: float
+    std_length: float
+    mean_success_length: float
+    seconds: float
+
+    def format(self) -> str:
+        return (
+            f"{self.task:8s} success {self.success_rate * 100:5.1f}% over {self.episodes} "
+            f"episodes | length {self.mean_length:6.1f} +- {self.std_length:5.1f} steps "
+            f"(successful: {self.mean_success_length:6.1f}) | {self.seconds / self.episodes:.2f}"
+            " s/episode"
+        )
+
+
+def evaluate_expert(task: str, episodes: int = 100, seed: int = 0, **env_kwargs) -> ExpertStats:
+    """Run the task's expert for ``episodes`` seeded episodes and summarise the outcome."""
+    import gymnasium as gym
+
+    import gromp_envs  # noqa: F401
+    from gromp_envs.data import attempt_seeds, get_task
+    from gromp_envs.experts import make_expert
+
+    info = get_task(task)
+    env = gym.make(info.env_id, **env_kwargs)
+    expert = make_expert(env)
+    lengths, success = [], []
+    t0 = time.perf_counter()
+    try:
+        for k in range(episodes):
+            env_seed, expert_seed = attempt_seeds(seed, k)
+            obs, inf = env.reset(seed=env_seed)
+            expert.reset(seed=expert_seed)
+            steps, done = 0, False
+            while not done:
+                action, _ = expert.predict(obs)
+                obs, _r, term, trunc, inf = env.step(action)
+                steps += 1
+                done = term or trunc
+            lengths.append(steps)
+            success.append(bool(inf["is_success"]))
+    finally:
+        env.close()
+    seconds = time.perf_counter() - t0
+    lengths_a, success_a = np.asarray(lengths, float), np.asarray(success)
+    return ExpertStats(
+        task=info.name,
+        episodes=episodes,
+        success_rate=float(success_a.mean()),
+        mean_length=float(lengths_a.mean()),
+        std_length=float(lengths_a.std()),
+        mean_success_length=float(lengths_a[success_a].mean()) if success_a.any() else float("nan"),
+        seconds=seconds,
+    )
+
+
+def _available(task: str) -> str | None:
+    """``None`` if the task's env and expert can be built, else the reason."""
+    import gymnasium as gym
+
+    import gromp_envs  # noqa: F401
+    from gromp_envs.data import get_task
+    from gromp_envs.experts import make_expert
+
+    try:
+        env = gym.make(get_task(task).env_id)
+    except Exception as err:  # env not landed / not registered
+        return f"env unavailable ({type(err).__name__}: {err})"
+    try:
+        make_expert(env)
+    except Exception as err:
+        return f"expert unavailable ({type(err).__name__}: {err})"
+    finally:
+        env.close()
+    return None
+
+
+def main(argv: list[str] | None = None) -> int:
+    from gromp_envs.data import TASKS
+
+    p = argparse.ArgumentParser(
+        prog="python -m benchmarks.experts", description=__doc__.split("\n")[0]
+    )
+    p.add_argument("--tasks", nargs="+", choices=sorted(TASKS), default=list(TASKS))
+    p.add_argument("--episodes", type=int, default=100)
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument(
+        "--collect-dir",
+        default=None,
+        help="also collect --episodes demos per task into this (fresh) datasets root",
+    )
+    args = p.parse_args(argv)
+    for task in args.tasks:
+        reason = _available(task)
+        if reason is not None:
+            print(f"{task:8s} skipped: {reason}")
+            continue
+        print(evaluate_expert(task, args.episodes, args.seed).format(), flush=True)
+        if args.collect_dir is not None:
+            from gromp_envs.data import collect_demos
+
+            s = collect_demos(
+                task, args.episodes, args.seed, data_dir=args.collect_dir, progress=False
+            )
+            print(f"{'':8s} collected: {s.format()}", flush=True)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,422 @@
+"""Collect demonstration datasets with the scripted experts.
+
+Command line::
+
+    python -m gromp_envs.data.collect --task peg --episodes 100 --seed 0 \
+        [--data-dir D] [--tactile-rgb] [--kind demos|inhand] [--resume | --overwrite]
+
+Demonstrations (``--kind demos``, the default) go to a Minari dataset
+``gromp/<task-slug>/expert-v0`` (``expert-rgb-v0`` with ``--tactile-rgb``) under the datasets
+root: ``--data-dir`` if given, else ``$MINARI_DATASETS_PATH``, else ``~/.minari/datasets``
+(Minari's default, so ``minari.load_dataset`` finds it). In this repository use
+``--data-dir datasets`` (gitignored). ``--kind inhand`` writes the tactile in-hand pose dataset
+(see :mod:`gromp_envs.data.inhand`).
+
+Seeding: attempt ``k`` of a run with base seed ``s`` resets the env and the expert with seeds
+drawn from ``numpy.random.SeedSequence(s, spawn_key=(k,))``. Only successful attempts
+(``info["is_success"]`` true at the episode's end) become demonstrations; failed attempts are
+counted, recorded in the metadata, and the next attempt follows. The same base seed therefore
+always gives the same dataset, whether collected in one run or resumed after an interruption.
+
+Writing is atomic: episodes accumulate in a hidden partial store and the dataset appears under
+its id only when all episodes are done (see :mod:`gromp_envs.data.writer`).
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from collections.abc import Callable, Mapping
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from gromp_envs.data.schema import (
+    INFO_SHAPES,
+    OBS_SHAPES,
+    SCHEMA_VERSION,
+    TASKS,
+    check_episode_arrays,
+    get_task,
+    resolve_data_dir,
+    split_env_id,
+)
+from gromp_envs.data.writer import PartialStore, partial_dir, publish_dataset
+
+ExpertFactory = Callable[[Any], Any]
+
+
+def attempt_seeds(base_seed: int, attempt: int) -> tuple[int, int]:
+    """``(env_seed, expert_seed)`` for attempt ``attempt`` of a run with ``base_seed``."""
+    if not isinstance(base_seed, int | np.integer) or base_seed < 0:
+        raise ValueError(f"seed must be a non-negative int, got {base_seed!r}")
+    if attempt < 0:
+        raise ValueError(f"attempt must be >= 0, got {attempt}")
+    state = np.random.SeedSequence(int(base_seed), spawn_key=(int(attempt),)).generate_state(2)
+    return int(state[0]), int(state[1])
+
+
+def record_episode(
+    env, policy, env_seed: int, policy_seed: int, *, tactile_rgb: bool = False
+) -> tuple[dict[str, np.ndarray], bool]:
+    """Run one episode of ``policy`` in ``env`` and return its arrays and success.
+
+    The arrays use the stored layout (``obs/<key>`` and ``info/<key>`` with ``T + 1`` rows,
+    ``action``, ``reward``, ``terminated``, ``truncated`` with ``T`` rows).
+    """
+    obs, info = env.reset(seed=env_seed)
+    policy.reset(seed=policy_seed)
+    obs_keys = ["proprio", "shear"] + (["tactile_rgb"] if tactile_rgb else [])
+    cols: dict[str, list] = {f"obs/{k}": [] for k in obs_keys}
+    cols.update({f"info/{k}": [] for k in INFO_SHAPES})
+    for k in ("action", "reward", "terminated", "truncated"):
+        cols[k] = []
+
+    def push(o: Mapping[str, Any], inf: Mapping[str, Any]) -> None:
+        for k in obs_keys:
+            cols[f"obs/{k}"].append(np.array(o[k], copy=True))
+        for k in INFO_SHAPES:
+            cols[f"info/{k}"].append(np.array(inf[k], copy=True))
+
+    push(obs, info)
+    spec = getattr(env, "spec", None)
+    limit = (spec.max_episode_steps if spec is not None else None) or 100_000
+    episode_start = True
+    for _ in range(limit):
+        action, _state = policy.predict(obs, episode_start=episode_start, deterministic=False)
+        episode_start = False
+        action = np.asarray(action, dtype=np.float32).reshape(9)
+        obs, reward, terminated, truncated, info = env.step(action)
+        cols["action"].append(action)
+        cols["reward"].append(float(reward))
+        cols["terminated"].append(bool(terminated))
+        cols["truncated"].append(bool(truncated))
+        push(obs, info)
+        if terminated or truncated:
+            break
+    dtypes = {"obs/proprio": np.float32, "obs/shear": np.float32, "obs/tactile_rgb": np.uint8}
+    dtypes.update({f"info/{k}": np.float64 for k in INFO_SHAPES if k != "is_success"})
+    dtypes.update({"info/is_success": bool, "action": np.float32, "reward": np.float64})
+    dtypes.update({"terminated": bool, "truncated": bool})
+    arrays = {k: np.asarray(v, dtype=dtypes[k]) for k, v in cols.items()}
+    check_episode_arrays(arrays, source="recorded episode", tactile_rgb=tactile_rgb)
+    return arrays, bool(arrays["info/is_success"][-1])
+
+
+@dataclass(frozen=True)
+class CollectionSummary:
+    """Outcome of a collection run (printed by the CLI)."""
+
+    dataset_id: str
+    path: str
+    episodes: int
+    attempts: int
+    failed_attempts: int
+    mean_length: float
+    std_length: float
+    seconds: float
+    size_bytes: int
+
+    def format(self) -> str:
+        return (
+            f"{self.dataset_id}: {self.episodes} demos from {self.attempts} attempts "
+            f"({self.failed_attempts} failed), length {self.mean_length:.1f} +- "
+            f"{self.std_length:.1f} steps, {self.seconds:.1f} s, "
+            f"{self.size_bytes / 2**20:.1f} MiB at {self.path}"
+        )
+
+
+def _dir_size(path: Path) -> int:
+    return sum(p.stat().st_size for p in path.rglob("*") if p.is_file())
+
+
+def _default_expert_factory(env) -> Any:
+    from gromp_envs.experts import make_expert
+
+    return make_expert(env)
+
+
+def collect_demos(
+    task: str,
+    n_episodes: int,
+    seed: int = 0,
+    *,
+    data_dir: str | Path | None = None,
+    dataset_id: str | None = None,
+    tactile_rgb: bool = False,
+    resume: bool = False,
+    overwrite: bool = False,
+    env_kwargs: Mapping[str, Any] | None = None,
+    expert_factory: ExpertFactory | None = None,
+    max_attempts: int | None = None,
+    progress: bool = True,
+) -> CollectionSummary:
+    """Collect ``n_episodes`` successful expert demonstrations into a Minari dataset.
+
+    Args:
+        task: short task name (``peg``, ``nut``, ``usb``, ``battery``) or a Gymnasium env id.
+        n_episodes: number of successful demonstrations to keep.
+        seed: base seed; per-attempt seeds come from :func:`attempt_seeds`.
+        data_dir: datasets root (see :func:`~gromp_envs.data.schema.resolve_data_dir`).
+        dataset_id: Minari id; defaults to ``gromp/<slug>/expert[-rgb]-v0`` for known tasks.
+        tactile_rgb: also record the raw gel images (env built with ``obs_tactile_rgb=True``).
+        resume: continue an interrupted collection with the same settings.
+        overwrite: discard an interrupted collection and replace an existing dataset.
+        env_kwargs: extra keyword arguments for ``gym.make``.
+        expert_factory: ``env -> policy``; defaults to :func:`gromp_envs.experts.make_expert`.
+        max_attempts: give up (``RuntimeError``) after this many attempts in total; default
+            ``2 * n_episodes + 20``.
+        progress: show a tqdm progress bar.
+
+    Raises:
+        FileExistsError: the dataset or an unfinished collection exists and neither
+            ``resume`` nor ``overwrite`` was given.
+        RuntimeError: the expert failed too often.
+    """
+    import gymnasium as gym
+
+    if n_episodes < 1:
+        raise ValueError(f"n_episodes must be >= 1, got {n_episodes}")
+    if resume and overwrite:
+        raise ValueError("resume and overwrite are mutually exclusive")
+    try:
+        info = get_task(task)
+        env_id = info.env_id
+        dataset_id = dataset_id or info.dataset_id(tactile_rgb)
+    except ValueError:
+        env_id = task
+        split_env_id(env_id)
+        if dataset_id is None:
+            raise ValueError(f"{task!r} is not a known task; pass dataset_id") from None
+    if env_id.startswith("gromp_envs/"):
+        import gromp_envs  # noqa: F401
+    root = resolve_data_dir(data_dir)
+    target = root / dataset_id
+    if target.exists() and not overwrite:
+        raise FileExistsError(
+            f"dataset {dataset_id!r} already exists at {target}; pass --overwrite to replace it "
+            "(or choose another --data-dir)"
+        )
+    kwargs = dict(env_kwargs or {})
+    if tactile_rgb:
+        kwargs["obs_tactile_rgb"] = True
+    env = gym.make(env_id, **kwargs)
+    try:
+        policy = (expert_factory or _default_expert_factory)(env)
+        expert_name = str(getattr(policy, "name", type(policy).__name__))
+        expert_version = int(getattr(policy, "version", 0))
+        config = {
+            "kind": "demos",
+            "schema_version": SCHEMA_VERSION,
+            "dataset_id": dataset_id,
+            "env_id": env_id,
+            "env_kwargs": kwargs,
+            "base_seed": int(seed),
+            "n_episodes": int(n_episodes),
+            "tactile_rgb": bool(tactile_rgb),
+            "expert_name": expert_name,
+            "expert_version": expert_version,
+        }
+        store = PartialStore(
+            partial_dir(root, dataset_id), config, resume=resume, overwrite=overwrite
+        )
+        limit = max_attempts if max_attempts is not None else 2 * n_episodes + 20
+        bar = None
+        if progress:
+            from tqdm.auto import tqdm
+
+            bar = tqdm(
+                total=n_episodes,
+                initial=min(store.n_episodes, n_episodes),
+                desc=dataset_id,
+                unit="demo",
+            )
+        try:
+            while store.n_episodes < n_episodes:
+                attempt = store.next_attempt
+                if attempt >= limit:
+                    raise RuntimeError(
+                        f"expert {expert_name} reached only {store.n_episodes}/{n_episodes} "
+                        f"successes in {attempt} attempts on {env_id}; partial store kept at "
+                        f"{store.path}"
+                    )
+                env_seed, expert_seed = attempt_seeds(seed, attempt)
+                arrays, ok = record_episode(
+                    env, policy, env_seed, expert_seed, tactile_rgb=tactile_rgb
+                )
+                entry = {
+                    "attempt": attempt,
+                    "env_seed": env_seed,
+                    "expert_seed": expert_seed,
+                    "steps": int(arrays["action"].shape[0]),
+                    "is_success": ok,
+                }
+                if ok:
+                    store.add_episode(arrays, entry)
+                    if bar is not None:
+                        bar.update(1)
+                else:
+                    store.add_failure(entry)
+                if bar is not None:
+                    bar.set_postfix(failed=len(store.failures))
+        finally:
+            if bar is not None:
+                bar.close()
+        entries = store.entries[:n_episodes]
+        if len(entries) != store.n_episodes:  # resumed with a smaller n_episodes
+            raise ValueError(
+                f"the partial store holds {store.n_episodes} episodes, more than the "
+                f"{n_episodes} requested; rerun with --episodes {store.n_episodes} or --overwrite"
+            )
+        lengths = np.array([e["steps"] for e in entries], dtype=float)
+        seconds = store.seconds
+        gromp_meta = {
+            "kind": "demos",
+            "env_id": env_id,
+            "env_version": split_env_id(env_id)[1],
+            "env_kwargs": kwargs,
+            "base_seed": int(seed),
+            "episode_seeds": [int(e["env_seed"]) for e in entries],
+            "expert_seeds": [int(e["expert_seed"]) for e in entries],
+            "attempts": store.next_attempt,
+            "failed_attempts": [int(f["attempt"]) for f in store.failures],
+            "expert_name": expert_name,
+            "expert_version": expert_version,
+            "tactile_rgb": bool(tactile_rgb),
+            "obs_shapes": {
+                k: list(OBS_SHAPES[k])
+                for k in (["proprio", "shear"] + (["tactile_rgb"] if tactile_rgb else []))
+            },
+            "collection_seconds": seconds,
+            "gromp_envs_version": _package_version(),
+        }
+        description = (
+            f"{n_episodes} successful scripted-expert demonstrations ({expert_name} "
+            f"v{expert_version}) on {env_id}; observations proprio/shear"
+            f"{'/tactile_rgb' if tactile_rgb else ''}, actions = absolute tool pose (pose9), "
+            "ground-truth T_so/T_st/T_to/inhand_se2/is_success in infos."
+        )
+        path = publish_dataset(
+            store,
+            root,
+            dataset_id,
+            env,
+            gromp_meta=gromp_meta,
+            description=description,
+            overwrite=overwrite,
+        )
+        store.remove()
+    finally:
+        env.close()
+    return CollectionSummary(
+        dataset_id=dataset_id,
+        path=str(path),
+        episodes=len(entries),
+        attempts=int(gromp_meta["attempts"]),
+        failed_attempts=len(gromp_meta["failed_attempts"]),
+        mean_length=float(lengths.mean()),
+        std_length=float(lengths.std()),
+        seconds=float(seconds),
+        size_bytes=_dir_size(path),
+    )
+
+
+def _package_version() -> str:
+    try:
+        from importlib.metadata import version
+
+        return version("gromp-gym")
+    except Exception:  # not installed as a distribution (plain checkout)
+        return "unknown"
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(
+        prog="python -m gromp_envs.data.collect",
+        description="Collect GrOMP expert demonstrations or an in-hand pose dataset.",
+    )
+    p.add_argument("--task", required=True, choices=sorted(TASKS), help="assembly task")
+    p.add_argument(
+        "--episodes",
+        type=int,
+        default=100,
+        help="successful demonstrations (demos) or handling sessions (inhand)",
+    )
+    p.add_argument("--seed", type=int, default=0, help="base seed (default 0)")
+    p.add_argument(
+        "--data-dir",
+        default=None,
+        help="datasets root (default: $MINARI_DATASETS_PATH or ~/.minari/datasets)",
+    )
+    p.add_argument("--dataset-id", default=None, help="override the dataset id / output file")
+    p.add_argument(
+        "--tactile-rgb",
+        action="store_true",
+        help="also record raw gel images (demos; always on for inhand)",
+    )
+    p.add_argument("--kind", choices=("demos", "inhand"), default="demos")
+    g = p.add_mutually_exclusive_group()
+    g.add_argument("--resume", action="store_true", help="continue an interrupted collection")
+    g.add_argument(
+        "--overwrite",
+        action="store_true",
+        help="discard an interrupted collection / replace an existing dataset",
+    )
+    p.add_argument("--no-progress", action="store_true", help="disable the progress bar")
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    start = time.perf_counter()
+    try:
+        if args.kind == "demos":
+            summary = collect_demos(
+                args.task,
+                args.episodes,
+                args.seed,
+                data_dir=args.data_dir,
+                dataset_id=args.dataset_id,
+                tactile_rgb=args.tactile_rgb,
+                resume=args.resume,
+                overwrite=args.overwrite,
+                progress=not args.no_progress,
+            )
+            print(summary.format())
+        else:
+            from gromp_envs.data.inhand import collect_inhand
+
+            isum = collect_inhand(
+                args.task,
+                args.episodes,
+                args.seed,
+                data_dir=args.data_dir,
+                path=args.dataset_id,
+                resume=args.resume,
+                overwrite=args.overwrite,
+                progress=not args.no_progress,
+            )
+            print(isum.format())
+    except (FileExistsError, ValueError, RuntimeError) as err:
+        print(f"error: {err}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print(
+            "\ninterrupted: finished episodes are kept; rerun with --resume to continue",
+            file=sys.stderr,
+        )
+        return 130
+    print(f"done in {time.perf_counter() - start:.1f} s")
+    return 0
+
+
+def summary_dict(summary: CollectionSummary) -> dict[str, Any]:
+    """Plain-dict view of a summary (for JSON logs)."""
+    return asdict(summary)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,371 @@
+"""Tactile in-hand pose dataset: raw gel images with the true in-hand pose.
+
+The paper trains its in-hand pose estimator on GelSlim images recorded while a person moves the
+grasped object within the grasp (regrasps, pushes, twists), with AprilTag ground truth. Here a
+scripted handler does the same in simulation (see :mod:`gromp_envs.experts.inhand`) and the
+env's ``info["inhand_se2"]`` is the ground truth.
+
+File format (one compressed ``.npz``):
+
+=================  ==========================  ==============================================
+key                shape / dtype               meaning
+=================  ==========================  ==============================================
+``tactile_rgb``    ``(N, 2, 104, 144, 3)`` u8  raw gel images, left and right finger
+``inhand_se2``     ``(N, 3)`` float64          ``(y, z, theta)`` of the object in the grasp
+``T_to``           ``(N, 4, 4)`` float64       full in-hand pose (for SE(3) extensions)
+``task``           ``(N,)`` str                task short name per frame (``peg``, ...)
+``session``        ``(N,)`` int64              handling session index per frame
+``meta_json``      ``()`` str                  JSON metadata (schema/env version, seeds, ...)
+=================  ==========================  ==============================================
+
+Default location: ``<datasets root>/gromp/inhand/<task-slug>-v0.npz``. Written atomically
+(sessions accumulate in a partial store; the file appears only when complete).
+"""
+
+from __future__ import annotations
+
+import json
+import zipfile
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from gromp_envs.data.schema import (
+    OBS_SHAPES,
+    SCHEMA_VERSION,
+    DatasetError,
+    get_task,
+    resolve_data_dir,
+)
+from gromp_envs.data.writer import PartialStore, atomic_savez, partial_dir
+
+_IMG_SHAPE = OBS_SHAPES["tactile_rgb"]
+
+
+def _check_inhand_arrays(images: np.ndarray, se2: np.ndarray, task: np.ndarray, src: str) -> None:
+    if images.dtype != np.uint8 or images.ndim != 5 or images.shape[1:] != _IMG_SHAPE:
+        raise DatasetError(
+            f"{src}: tactile_rgb has shape {images.shape} dtype {images.dtype}, expected "
+            f"(N, {', '.join(map(str, _IMG_SHAPE))}) uint8"
+        )
+    n = images.shape[0]
+    if se2.shape != (n, 3):
+        raise DatasetError(f"{src}: inhand_se2 has shape {se2.shape}, expected ({n}, 3)")
+    if task.shape != (n,):
+        raise DatasetError(f"{src}: task has shape {task.shape}, expected ({n},)")
+
+
+def save_inhand(
+    path: str | Path,
+    images: np.ndarray,
+    se2: np.ndarray,
+    task: np.ndarray | str,
+    meta: Mapping[str, Any],
+    *,
+    T_to: np.ndarray | None = None,
+    session: np.ndarray | None = None,
+) -> Path:
+    """Atomically write an in-hand pose dataset (see the module docstring for the layout).
+
+    ``meta`` must hold ``env_ids`` (list of env ids the frames came from); ``schema_version``
+    is added.
+    """
+    images = np.asarray(images)
+    se2 = np.asarray(se2, dtype=np.float64)
+    n = images.shape[0] if images.ndim else 0
+    task_arr = np.full(n, task) if isinstance(task, str) else np.asarray(task).astype(str)
+    _check_inhand_arrays(images, se2, task_arr, str(path))
+    if "env_ids" not in meta:
+        raise ValueError("meta must list the 'env_ids' the frames were recorded on")
+    meta_full = {**json.loads(json.dumps(dict(meta))), "schema_version": SCHEMA_VERSION}
+    arrays = {
+        "tactile_rgb": images,
+        "inhand_se2": se2,
+        "task": task_arr,
+        "session": np.zeros(n, np.int64) if session is None else np.asarray(session, np.int64),
+        "meta_json": np.array(json.dumps(meta_full)),
+    }
+    if T_to is not None:
+        arrays["T_to"] = np.asarray(T_to, dtype=np.float64)
+    path = Path(path)
+    atomic_savez(path, arrays)
+    return path
+
+
+def _resolve_inhand_path(path: str | Path, data_dir: str | Path | None) -> Path:
+    p = Path(path).expanduser()
+    if p.exists():
+        return p
+    try:
+        info = get_task(str(path))
+    except ValueError:
+        raise FileNotFoundError(f"in-hand dataset {p} not found") from None
+    q = resolve_data_dir(data_dir) / info.inhand_relpath()
+    if not q.exists():
+        raise FileNotFoundError(
+            f"in-hand dataset for {info.name!r} not found at {q}; collect it with "
+            f"`python -m gromp_envs.data.collect --task {info.name} --kind inhand`"
+        )
+    return q
+
+
+def load_inhand(
+    path: str | Path, *, data_dir: str | Path | None = None
+) -> tuple[np.ndarray, np.ndarray, dict[str, Any]]:
+    """Load an in-hand pose dataset.
+
+    Args:
+        path: the ``.npz`` file, or a task name (``"peg"``) for the default location.
+        data_dir: datasets root used for a task name.
+
+    Returns:
+        ``(images, se2, meta)``: ``images`` ``(N, 2, 104, 144, 3)`` uint8, ``se2`` ``(N, 3)``
+        float64 ``(y, z, theta)``, and ``meta`` (the stored metadata plus ``"task"`` ``(N,)``,
+        ``"session"`` ``(N,)`` and, when stored, ``"T_to"`` ``(N, 4, 4)``).
+
+    Raises:
+        FileNotFoundError: no such file.
+        DatasetError: corrupt/truncated file, wrong schema or env version, wrong shapes.
+    """
+    from gromp_envs.data.reader import _check_env_version
+
+    p = _resolve_inhand_path(path, data_dir)
+    try:
+        with np.load(p, allow_pickle=False) as z:
+            missing = {"tactile_rgb", "inhand_se2", "task", "meta_json"} - set(z.files)
+            if missing:
+                raise DatasetError(f"{p}: not an in-hand dataset (missing {sorted(missing)})")
+            data = {k: z[k] for k in z.files}
+    except (zipfile.BadZipFile, EOFError, OSError, ValueError) as err:
+        if isinstance(err, DatasetError):
+            raise
+        raise DatasetError(f"{p} is corrupt or truncated ({type(err).__name__}: {err})") from None
+    try:
+        meta = json.loads(str(data["meta_json"]))
+    except json.JSONDecodeError as err:
+        raise DatasetError(f"{p}: metadata is corrupt ({err})") from None
+    if meta.get("schema_version") != SCHEMA_VERSION:
+        raise DatasetError(
+            f"schema version mismatch: {p} has schema_version={meta.get('schema_version')!r}, "
+            f"this gromp_envs reads schema_version={SCHEMA_VERSION}"
+        )
+    for env_id in meta.get("env_ids", []):
+        _check_env_version(env_id, None)
+    images, se2, task = data["tactile_rgb"], data["inhand_se2"], data["task"]
+    _check_inhand_arrays(images, se2, task, str(p))
+    meta["task"] = task
+    meta["session"] = data.get("session", np.zeros(len(task), np.int64))
+    if "T_to" in data:
+        meta["T_to"] = data["T_to"]
+    return images, se2.astype(np.float64), meta
+
+
+@dataclass(frozen=True)
+class InhandSummary:
+    """Outcome of an in-hand collection run."""
+
+    path: str
+    sessions: int
+    frames: int
+    seconds: float
+    size_bytes: int
+    se2_min: tuple[float, float, float]
+    se2_max: tuple[float, float, float]
+
+    def format(self) -> str:
+        lo = ", ".join(f"{v:+.4f}" for v in self.se2_min)
+        hi = ", ".join(f"{v:+.4f}" for v in self.se2_max)
+        return (
+            f"{self.path}: {self.frames} frames from {self.sessions} sessions, "
+            f"in-hand (y, z, theta) range [{lo}] .. [{hi}], {self.seconds:.1f} s, "
+            f"{self.size_bytes / 2**20:.1f} MiB"
+        )
+
+
+HandlerFactory = Callable[[Any], Any]
+
+
+def _default_handler_factory(env) -> Any:
+    from gromp_envs.experts.inhand import make_inhand_handler
+
+    return make_inhand_handler(env)
+
+
+def record_session(env, handler, env_seed: int, handler_seed: int) -> dict[str, np.ndarray]:
+    """One handling session: reset (a fresh grasp), then let ``handler`` move the object.
+
+    ``handler`` follows the policy API and may also implement ``keep(obs, info) -> bool``
+    (default: keep every frame) and ``done() -> bool`` (default: run to the env's time limit).
+    Frames are recorded after every kept step, plus the reset frame.
+    """
+    obs, info = env.reset(seed=env_seed)
+    handler.reset(seed=handler_seed)
+    keep = getattr(handler, "keep", lambda o, i: True)
+    done = getattr(handler, "done", lambda: False)
+    imgs, se2, tto = [], [], []
+
+    def push(o, i):
+        imgs.append(np.array(o["tactile_rgb"], dtype=np.uint8, copy=True))
+        se2.append(np.array(i["inhand_se2"], dtype=np.float64, copy=True))
+        tto.append(np.array(i["T_to"], dtype=np.float64, copy=True))
+
+    if keep(obs, info):
+        push(obs, info)
+    start = True
+    while not done():
+        action, _ = handler.predict(obs, episode_start=start)
+        start = False
+        obs, _r, terminated, truncated, info = env.step(np.asarray(action, np.float32))
+        if keep(obs, info):
+            push(obs, info)
+        if terminated or truncated:
+            break
+    if not imgs:
+        return {
+            "tactile_rgb": np.zeros((0, *_IMG_SHAPE), np.uint8),
+            "inhand_se2": np.zeros((0, 3)),
+            "T_to": np.zeros((0, 4, 4)),
+        }
+    return {"tactile_rgb": np.stack(imgs), "inhand_se2": np.stack(se2), "T_to": np.stack(tto)}
+
+
+def collect_inhand(
+    task: str,
+    n_sessions: int,
+    seed: int = 0,
+    *,
+    data_dir: str | Path | None = None,
+    path: str | Path | None = None,
+    resume: bool = False,
+    overwrite: bool = False,
+    env_kwargs: Mapping[str, Any] | None = None,
+    handler_factory: HandlerFactory | None = None,
+    progress: bool = True,
+) -> InhandSummary:
+    """Collect an in-hand pose dataset of ``n_sessions`` handling sessions.
+
+    Args:
+        task: short task name or Gymnasium env id (then ``path`` is required).
+        n_sessions: number of handling sessions (each a fresh grasp of the object).
+        seed: base seed; session ``k`` uses :func:`~gromp_envs.data.collect.attempt_seeds`.
+        data_dir: datasets root for the default path.
+        path: output ``.npz``; default ``<root>/gromp/inhand/<slug>-v0.npz``.
+        resume, overwrite: as for :func:`~gromp_envs.data.collect.collect_demos`.
+        env_kwargs: extra ``gym.make`` keyword arguments (``obs_tactile_rgb=True`` is forced).
+        handler_factory: ``env -> handler``; default
+            :func:`gromp_envs.experts.inhand.make_inhand_handler`.
+        progress: tqdm progress bar.
+    """
+    import gymnasium as gym
+
+    from gromp_envs.data.collect import attempt_seeds
+    from gromp_envs.data.schema import split_env_id
+
+    if n_sessions < 1:
+        raise ValueError(f"n_sessions must be >= 1, got {n_sessions}")
+    if resume and overwrite:
+        raise ValueError("resume and overwrite are mutually exclusive")
+    root = resolve_data_dir(data_dir)
+    try:
+        tinfo = get_task(task)
+        env_id, task_name = tinfo.env_id, tinfo.name
+        out = Path(path) if path is not None else root / tinfo.inhand_relpath()
+    except ValueError:
+        env_id, task_name = task, task
+        split_env_id(env_id)
+        if path is None:
+            raise ValueError(f"{task!r} is not a known task; pass path") from None
+        out = Path(path)
+    out = out.expanduser().resolve()
+    if out.exists() and not overwrite:
+        raise FileExistsError(f"in-hand dataset {out} already exists; pass --overwrite")
+    if env_id.startswith("gromp_envs/"):
+        import gromp_envs  # noqa: F401
+    kwargs = {**dict(env_kwargs or {}), "obs_tactile_rgb": True}
+    env = gym.make(env_id, **kwargs)
+    try:
+        handler = (handler_factory or _default_handler_factory)(env)
+        name = str(getattr(handler, "name", type(handler).__name__))
+        version = int(getattr(handler, "version", 0))
+        config = {
+            "kind": "inhand",
+            "schema_version": SCHEMA_VERSION,
+            "path": str(out),
+            "env_id": env_id,
+            "env_kwargs": kwargs,
+            "base_seed": int(seed),
+            "n_episodes": int(n_sessions),
+            "handler_name": name,
+            "handler_version": version,
+        }
+        store = PartialStore(
+            partial_dir(root, "inhand" + str(out)), config, resume=resume, overwrite=overwrite
+        )
+        bar = None
+        if progress:
+            from tqdm.auto import tqdm
+
+            bar = tqdm(
+                total=n_sessions,
+                initial=min(store.n_episodes, n_sessions),
+                desc=out.name,
+                unit="session",
+            )
+        try:
+            while store.n_episodes < n_sessions:
+                k = store.next_attempt
+                env_seed, h_seed = attempt_seeds(seed, k)
+                arrays = record_session(env, handler, env_seed, h_seed)
+                entry = {
+                    "attempt": k,
+                    "env_seed": env_seed,
+                    "expert_seed": h_seed,
+                    "steps": int(arrays["inhand_se2"].shape[0]),
+                    "is_success": True,
+                }
+                if arrays["inhand_se2"].shape[0] > 0:
+                    store.add_episode(arrays, entry)
+                    if bar is not None:
+                        bar.update(1)
+                else:
+                    store.add_failure({**entry, "is_success": False})
+                if k > 2 * n_sessions + 20:
+                    raise RuntimeError(f"too many empty handling sessions on {env_id}")
+        finally:
+            if bar is not None:
+                bar.close()
+        entries = store.entries[:n_sessions]
+        parts = [store.load(i) for i in range(len(entries))]
+        images = np.concatenate([p["tactile_rgb"] for p in parts])
+        se2 = np.concatenate([p["inhand_se2"] for p in parts])
+        tto = np.concatenate([p["T_to"] for p in parts])
+        session = np.concatenate([np.full(len(p["inhand_se2"]), i) for i, p in enumerate(parts)])
+        seconds = store.seconds
+        meta = {
+            "kind": "inhand",
+            "env_ids": [env_id],
+            "env_version": split_env_id(env_id)[1],
+            "env_kwargs": kwargs,
+            "base_seed": int(seed),
+            "session_seeds": [int(e["env_seed"]) for e in entries],
+            "handler_seeds": [int(e["expert_seed"]) for e in entries],
+            "handler_name": name,
+            "handler_version": version,
+            "collection_seconds": seconds,
+        }
+        save_inhand(out, images, se2, task_name, meta, T_to=tto, session=session)
+        store.remove()
+    finally:
+        env.close()
+    return InhandSummary(
+        path=str(out),
+        sessions=len(entries),
+        frames=int(se2.shape[0]),
+        seconds=float(seconds),
+        size_bytes=out.stat().st_size,
+        se2_min=tuple(float(v) for v in se2.min(axis=0)),
+        se2_max=tuple(float(v) for v in se2.max(axis=0)),
+    )

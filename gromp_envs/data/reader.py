@@ -1,0 +1,321 @@
+"""Reading GrOMP demonstration datasets for the learning code.
+
+Two consumers: the Diffusion Policy baseline wants per-episode observation/action arrays
+(:func:`load_episodes`), the PGA task manifold wants the object's pose trajectories
+(:func:`object_pose_trajectories`). Both validate the dataset first (:func:`open_dataset`):
+GrOMP schema version, environment version, array shapes and file integrity, and raise a
+:class:`~gromp_envs.data.schema.DatasetError` naming the problem.
+
+Alignment: Minari stores ``T + 1`` observations/infos (the reset one first) and ``T`` actions.
+The episode dicts drop the last observation/info so that row ``t`` holds the observation, the
+ground truth *at that observation* and the action commanded in response to it.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from gromp_envs.data.schema import (
+    EPISODE_KEYS,
+    OBS_SHAPES,
+    PARTIAL_DIRNAME,
+    SCHEMA_VERSION,
+    DatasetError,
+    check_episode_arrays,
+    resolve_data_dir,
+    split_env_id,
+)
+
+_H5_NAME = "main_data.hdf5"
+
+PathOrId = str | os.PathLike[str]
+Order = Sequence[int] | np.ndarray | int | np.random.Generator | None
+
+
+@dataclass(frozen=True)
+class DatasetHandle:
+    """A validated dataset on disk.
+
+    Attributes:
+        data_path: the Minari ``data`` folder (holds ``metadata.json`` and ``main_data.hdf5``).
+        metadata: Minari's metadata dict.
+        gromp: the GrOMP block of the metadata (env id, seeds, expert, schema version, ...).
+    """
+
+    data_path: Path
+    metadata: dict[str, Any]
+    gromp: dict[str, Any] = field(repr=False)
+
+    @property
+    def dataset_id(self) -> str:
+        return str(self.metadata.get("dataset_id", self.data_path.parent.name))
+
+    @property
+    def total_episodes(self) -> int:
+        return int(self.metadata["total_episodes"])
+
+    @property
+    def has_tactile_rgb(self) -> bool:
+        return bool(self.gromp.get("tactile_rgb", False))
+
+
+def _locate(dataset: PathOrId, data_dir: PathOrId | None) -> Path:
+    """Resolve an id or a path to the Minari ``data`` folder."""
+    p = Path(dataset).expanduser()
+    candidates = []
+    if p.exists():
+        candidates = [p, p / "data"]
+    else:
+        root = resolve_data_dir(data_dir)
+        candidates = [root / str(dataset) / "data"]
+    for c in candidates:
+        if (c / "metadata.json").is_file():
+            return c
+    if p.exists():
+        raise FileNotFoundError(f"{p} is not a Minari dataset folder (no metadata.json found)")
+    root = resolve_data_dir(data_dir)
+    partial = root / PARTIAL_DIRNAME / str(dataset).replace("/", "__")
+    hint = ""
+    if partial.exists():
+        hint = (
+            f"; an unfinished collection exists at {partial} "
+            "(finish it with `python -m gromp_envs.data.collect ... --resume`)"
+        )
+    raise FileNotFoundError(f"dataset {str(dataset)!r} not found under {root}{hint}")
+
+
+def _check_env_version(env_id: str, expected: str | None) -> None:
+    if expected is not None and env_id != expected:
+        raise DatasetError(f"dataset was recorded on {env_id!r}, expected {expected!r}")
+    name, version = split_env_id(env_id)
+    import gymnasium as gym
+
+    if name.startswith("gromp_envs/"):
+        import gromp_envs  # noqa: F401  (registers the environments)
+    registered = []
+    for rid in gym.registry:
+        try:
+            rname, rversion = split_env_id(rid)
+        except ValueError:
+            continue
+        if rname == name:
+            registered.append(rversion)
+    if registered and version not in registered:
+        newest = max(registered)
+        raise DatasetError(
+            f"environment version mismatch: dataset was recorded on {env_id!r} but this "
+            f"installation registers {name}-v{newest}; recollect the dataset"
+        )
+
+
+def open_dataset(
+    dataset: PathOrId, *, data_dir: PathOrId | None = None, env_id: str | None = None
+) -> DatasetHandle:
+    """Locate and validate a GrOMP demonstration dataset without loading its episodes.
+
+    Args:
+        dataset: a Minari dataset id (looked up under ``data_dir``, see
+            :func:`~gromp_envs.data.schema.resolve_data_dir`) or a path to the dataset folder
+            or to its ``data`` folder.
+        data_dir: datasets root for id lookup.
+        env_id: if given, the dataset must have been recorded on exactly this env id.
+
+    Raises:
+        FileNotFoundError: nothing there (mentions an unfinished collection if one exists).
+        DatasetError: not a GrOMP dataset, wrong schema/env version, bad shapes, corrupt file.
+    """
+    data_path = _locate(dataset, data_dir)
+    try:
+        metadata = json.loads((data_path / "metadata.json").read_text())
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as err:
+        raise DatasetError(f"{data_path / 'metadata.json'} is corrupt: {err}") from None
+    gromp = metadata.get("gromp")
+    if not isinstance(gromp, dict):
+        raise DatasetError(f"{data_path.parent} is a Minari dataset but not a GrOMP one")
+    schema = gromp.get("schema_version")
+    if schema != SCHEMA_VERSION:
+        raise DatasetError(
+            f"schema version mismatch: dataset has schema_version={schema!r}, this "
+            f"gromp_envs reads schema_version={SCHEMA_VERSION}; recollect the dataset"
+        )
+    rec_env = gromp.get("env_id")
+    if not isinstance(rec_env, str):
+        raise DatasetError(f"{data_path.parent}: metadata has no env_id")
+    _check_env_version(rec_env, env_id)
+    shapes = gromp.get("obs_shapes", {})
+    for key, shape in shapes.items():
+        if key in OBS_SHAPES and tuple(shape) != OBS_SHAPES[key]:
+            raise DatasetError(
+                f"shape mismatch: dataset stores {key!r} with shape {tuple(shape)}, "
+                f"expected {OBS_SHAPES[key]}"
+            )
+    h5 = data_path / _H5_NAME
+    if not h5.is_file():
+        raise DatasetError(f"{data_path}: {_H5_NAME} is missing (truncated dataset)")
+    import h5py
+
+    try:
+        with h5py.File(h5, "r") as f:
+            n_groups = sum(1 for k in f if k.startswith("episode_"))
+    except OSError as err:
+        raise DatasetError(f"{h5} is corrupt or truncated (h5py: {err})") from None
+    total = metadata.get("total_episodes")
+    if n_groups != total:
+        raise DatasetError(
+            f"{h5} holds {n_groups} episodes but metadata says {total} (truncated dataset)"
+        )
+    return DatasetHandle(data_path=data_path, metadata=metadata, gromp=gromp)
+
+
+def _order_indices(n: int, order: Order, max_episodes: int | None) -> list[int]:
+    if order is None:
+        idx = np.arange(n)
+    elif isinstance(order, np.random.Generator):
+        idx = order.permutation(n)
+    elif isinstance(order, int | np.integer) and not isinstance(order, bool):
+        idx = np.random.default_rng(int(order)).permutation(n)
+    else:
+        idx = np.asarray(order)
+        if idx.ndim != 1 or not np.issubdtype(idx.dtype, np.integer):
+            raise TypeError("order must be None, an int seed, a Generator or 1-D int indices")
+        if idx.size and (idx.min() < 0 or idx.max() >= n):
+            raise ValueError(f"order has indices outside [0, {n})")
+        if len(np.unique(idx)) != len(idx):
+            raise ValueError("order has repeated indices")
+    if max_episodes is not None:
+        if max_episodes < 0:
+            raise ValueError(f"max_episodes must be >= 0, got {max_episodes}")
+        if max_episodes > len(idx):
+            raise ValueError(f"max_episodes={max_episodes} but the dataset has {len(idx)}")
+        idx = idx[:max_episodes]
+    return [int(i) for i in idx]
+
+
+def read_raw_episodes(handle: DatasetHandle, indices: Sequence[int]) -> list[dict[str, Any]]:
+    """Episodes in the stored layout (``obs/*``, ``info/*``, ``action``, ...), validated."""
+    import h5py
+
+    out = []
+    tactile = handle.has_tactile_rgb
+    try:
+        with h5py.File(handle.data_path / _H5_NAME, "r") as f:
+            for i in indices:
+                name = f"episode_{i}"
+                if name not in f:
+                    raise DatasetError(f"{handle.dataset_id}: {name} missing (truncated dataset)")
+                g = f[name]
+                arrays: dict[str, Any] = {
+                    "action": g["actions"][()],
+                    "reward": g["rewards"][()],
+                    "terminated": g["terminations"][()],
+                    "truncated": g["truncations"][()],
+                }
+                for k in g["observations"]:
+                    arrays[f"obs/{k}"] = g["observations"][k][()]
+                for k in g["infos"]:
+                    arrays[f"info/{k}"] = g["infos"][k][()]
+                check_episode_arrays(
+                    arrays, source=f"{handle.dataset_id} {name}", tactile_rgb=tactile
+                )
+                arrays["seed"] = g.attrs.get("seed")
+                out.append(arrays)
+    except (OSError, KeyError) as err:
+        raise DatasetError(
+            f"{handle.data_path / _H5_NAME} is corrupt or truncated ({type(err).__name__}: {err})"
+        ) from None
+    return out
+
+
+def load_episodes(
+    dataset: PathOrId,
+    max_episodes: int | None = None,
+    order: Order = None,
+    *,
+    data_dir: PathOrId | None = None,
+    env_id: str | None = None,
+    include_tactile_rgb: bool = False,
+) -> list[dict[str, np.ndarray]]:
+    """Load demonstration episodes as plain dicts of numpy arrays.
+
+    Args:
+        dataset: Minari dataset id (e.g. ``"gromp/peg-insertion/expert-v0"``) or path.
+        max_episodes: keep only the first ``max_episodes`` episodes *after* ordering, so
+            ``order=seed`` with growing ``max_episodes`` gives nested subsets (the paper adds
+            demonstrations 10, 20, 40, ... in a random order per replication).
+        order: ``None`` (stored order), an int seed or ``np.random.Generator`` (random
+            permutation), or explicit episode indices.
+        data_dir: datasets root used to resolve an id.
+        env_id: require the dataset to come from exactly this environment id.
+        include_tactile_rgb: also return ``"tactile_rgb"`` ``(T, 2, 104, 144, 3)`` uint8
+            (only for datasets collected with ``--tactile-rgb``).
+
+    Returns:
+        One dict per episode: ``proprio (T, 9) float32``, ``shear (T, 4, 13, 18) float32``,
+        ``action (T, 9) float32``, ``T_so``, ``T_st``, ``T_to`` ``(T, 4, 4) float64``,
+        ``inhand_se2 (T, 3) float64``. Row ``t``: observation and ground truth before action
+        ``t``, and action ``t``.
+
+    Raises:
+        DatasetError: see :func:`open_dataset`.
+    """
+    handle = open_dataset(dataset, data_dir=data_dir, env_id=env_id)
+    if include_tactile_rgb and not handle.has_tactile_rgb:
+        raise ValueError(f"{handle.dataset_id} has no tactile_rgb; collect it with --tactile-rgb")
+    idx = _order_indices(handle.total_episodes, order, max_episodes)
+    episodes = []
+    for raw in read_raw_episodes(handle, idx):
+        ep = {
+            "proprio": raw["obs/proprio"][:-1],
+            "shear": raw["obs/shear"][:-1],
+            "action": raw["action"],
+            "T_so": raw["info/T_so"][:-1],
+            "T_st": raw["info/T_st"][:-1],
+            "T_to": raw["info/T_to"][:-1],
+            "inhand_se2": raw["info/inhand_se2"][:-1],
+        }
+        ep = {k: np.ascontiguousarray(v, dtype=EPISODE_KEYS[k]) for k, v in ep.items()}
+        if include_tactile_rgb:
+            ep["tactile_rgb"] = np.ascontiguousarray(raw["obs/tactile_rgb"][:-1])
+        episodes.append(ep)
+    return episodes
+
+
+def object_pose_trajectories(
+    dataset: PathOrId | Sequence[dict[str, np.ndarray]],
+    max_episodes: int | None = None,
+    order: Order = None,
+    *,
+    data_dir: PathOrId | None = None,
+    env_id: str | None = None,
+    include_final: bool = True,
+) -> list[np.ndarray]:
+    """Object pose trajectories ``T_so`` for ``TaskManifold.fit``.
+
+    Args:
+        dataset: dataset id/path, or a list of episode dicts from :func:`load_episodes`.
+        max_episodes, order, data_dir, env_id: as in :func:`load_episodes`.
+        include_final: append the pose reached after the last action (the assembled pose),
+            giving ``T + 1`` poses per episode. Ignored for episode dicts (they hold ``T``).
+
+    Returns:
+        List of ``(T, 4, 4)`` (or ``(T + 1, 4, 4)``) float64 arrays, one per episode.
+    """
+    if isinstance(dataset, Sequence) and not isinstance(dataset, str | bytes):
+        eps = list(dataset)
+        idx = _order_indices(len(eps), order, max_episodes)
+        for i in idx:
+            if not isinstance(eps[i], dict) or "T_so" not in eps[i]:
+                raise TypeError("episode dicts must hold a 'T_so' array")
+        return [np.asarray(eps[i]["T_so"], dtype=np.float64) for i in idx]
+    handle = open_dataset(dataset, data_dir=data_dir, env_id=env_id)
+    idx = _order_indices(handle.total_episodes, order, max_episodes)
+    raws = read_raw_episodes(handle, idx)
+    sl = slice(None) if include_final else slice(None, -1)
+    return [np.ascontiguousarray(r["info/T_so"][sl], dtype=np.float64) for r in raws]

@@ -1,0 +1,177 @@
+"""Dataset schema: task table, array shapes, versions, dataset ids and validation.
+
+Everything here is pure and cheap to import (no h5py, no minari), so readers, writers and
+tests share one definition of what a GrOMP demonstration looks like.
+"""
+
+from __future__ import annotations
+
+import os
+import re
+from collections.abc import Mapping
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+#: Version of the on-disk layout written by :mod:`gromp_envs.data`. Bump it whenever the set
+#: of stored keys, their meaning or their alignment changes; readers refuse other versions.
+SCHEMA_VERSION = 1
+
+#: Per-step shapes (without the leading time axis) of the observation keys.
+OBS_SHAPES: dict[str, tuple[int, ...]] = {
+    "proprio": (9,),
+    "shear": (4, 13, 18),
+    "tactile_rgb": (2, 104, 144, 3),
+}
+#: Per-step shape of an action (absolute tool pose as pose9).
+ACTION_SHAPE: tuple[int, ...] = (9,)
+#: Per-step shapes of the ground-truth ``info`` keys stored with every step.
+INFO_SHAPES: dict[str, tuple[int, ...]] = {
+    "T_so": (4, 4),
+    "T_st": (4, 4),
+    "T_to": (4, 4),
+    "inhand_se2": (3,),
+    "is_success": (),
+}
+#: Keys (and dtypes) of one episode dict returned by :func:`gromp_envs.data.load_episodes`.
+EPISODE_KEYS: dict[str, np.dtype] = {
+    "proprio": np.dtype(np.float32),
+    "shear": np.dtype(np.float32),
+    "action": np.dtype(np.float32),
+    "T_so": np.dtype(np.float64),
+    "T_st": np.dtype(np.float64),
+    "T_to": np.dtype(np.float64),
+    "inhand_se2": np.dtype(np.float64),
+}
+EPISODE_SHAPES: dict[str, tuple[int, ...]] = {
+    "proprio": OBS_SHAPES["proprio"],
+    "shear": OBS_SHAPES["shear"],
+    "action": ACTION_SHAPE,
+    "T_so": INFO_SHAPES["T_so"],
+    "T_st": INFO_SHAPES["T_st"],
+    "T_to": INFO_SHAPES["T_to"],
+    "inhand_se2": INFO_SHAPES["inhand_se2"],
+}
+
+#: Environment variable Minari itself reads for its datasets root.
+MINARI_PATH_ENV = "MINARI_DATASETS_PATH"
+#: Hidden folder (inside the datasets root) holding unfinished collections. Minari's
+#: ``list_local_datasets`` skips hidden folders, so nothing in it is ever listed as a dataset.
+PARTIAL_DIRNAME = ".gromp-partial"
+
+_ENV_ID_RE = re.compile(r"^(?P<name>.+)-v(?P<version>\d+)$")
+
+
+class DatasetError(ValueError):
+    """A dataset on disk does not match what this version of ``gromp_envs`` expects.
+
+    Raised for a wrong schema or environment version, wrong array shapes, inconsistent
+    episode lengths, missing keys, and for corrupt or truncated files.
+    """
+
+
+@dataclass(frozen=True)
+class TaskInfo:
+    """One assembly task: its short CLI name, Gymnasium id and dataset slug."""
+
+    name: str
+    env_id: str
+    slug: str
+
+    def dataset_id(self, tactile_rgb: bool = False, version: int = 0) -> str:
+        """Default Minari dataset id, e.g. ``gromp/peg-insertion/expert-v0``."""
+        kind = "expert-rgb" if tactile_rgb else "expert"
+        return f"gromp/{self.slug}/{kind}-v{version}"
+
+    def inhand_relpath(self, version: int = 0) -> str:
+        """Default in-hand dataset file, relative to the datasets root."""
+        return f"gromp/inhand/{self.slug}-v{version}.npz"
+
+
+TASKS: dict[str, TaskInfo] = {
+    "peg": TaskInfo("peg", "gromp_envs/PegInsertion-v0", "peg-insertion"),
+    "nut": TaskInfo("nut", "gromp_envs/NutThreading-v0", "nut-threading"),
+    "usb": TaskInfo("usb", "gromp_envs/USBInsertion-v0", "usb-insertion"),
+    "battery": TaskInfo("battery", "gromp_envs/BatteryCover-v0", "battery-cover"),
+}
+
+
+def get_task(name: str) -> TaskInfo:
+    """Look a task up by short name (``peg``), slug (``peg-insertion``) or env id."""
+    for task in TASKS.values():
+        if name in (task.name, task.slug, task.env_id):
+            return task
+    raise ValueError(f"unknown task {name!r}; expected one of {sorted(TASKS)}")
+
+
+def split_env_id(env_id: str) -> tuple[str, int]:
+    """``"gromp_envs/PegInsertion-v0"`` -> ``("gromp_envs/PegInsertion", 0)``."""
+    m = _ENV_ID_RE.match(env_id)
+    if m is None:
+        raise ValueError(f"environment id {env_id!r} has no '-vN' version suffix")
+    return m.group("name"), int(m.group("version"))
+
+
+def resolve_data_dir(data_dir: str | os.PathLike[str] | None = None) -> Path:
+    """Datasets root: ``data_dir`` if given, else ``$MINARI_DATASETS_PATH``, else Minari's
+    default ``~/.minari/datasets``.
+
+    Using Minari's own rule means ``minari.load_dataset(dataset_id)`` finds what
+    ``python -m gromp_envs.data.collect`` wrote. Inside the repository, pass
+    ``--data-dir datasets`` (gitignored) to keep everything local.
+    """
+    if data_dir is not None:
+        return Path(data_dir).expanduser().resolve()
+    env = os.environ.get(MINARI_PATH_ENV)
+    if env:
+        return Path(env).expanduser().resolve()
+    return (Path.home() / ".minari" / "datasets").resolve()
+
+
+def check_episode_arrays(
+    arrays: Mapping[str, np.ndarray], *, source: str = "episode", tactile_rgb: bool | None = None
+) -> int:
+    """Validate one episode in the stored (Minari-aligned) layout; return its length ``T``.
+
+    The stored layout has ``T + 1`` observations and infos (the reset one first) and ``T``
+    actions, rewards, terminations and truncations. Keys are ``obs/<key>``, ``info/<key>``,
+    ``action``, ``reward``, ``terminated``, ``truncated``.
+
+    Raises:
+        DatasetError: naming the first missing key, wrong shape or length mismatch.
+    """
+    if "action" not in arrays:
+        raise DatasetError(f"{source}: missing 'action'")
+    action = np.asarray(arrays["action"])
+    if action.ndim != 2 or action.shape[1:] != ACTION_SHAPE:
+        raise DatasetError(
+            f"{source}: 'action' has shape {action.shape}, expected (T, {ACTION_SHAPE[0]})"
+        )
+    T = action.shape[0]
+    if T < 1:
+        raise DatasetError(f"{source}: episode has no steps")
+    for key in ("reward", "terminated", "truncated"):
+        if key not in arrays:
+            raise DatasetError(f"{source}: missing {key!r}")
+        if np.shape(arrays[key]) != (T,):
+            raise DatasetError(
+                f"{source}: {key!r} has shape {np.shape(arrays[key])}, expected ({T},)"
+            )
+    obs_keys = ["proprio", "shear"]
+    if tactile_rgb:
+        obs_keys.append("tactile_rgb")
+    checks = [(f"obs/{k}", OBS_SHAPES[k]) for k in obs_keys]
+    checks += [(f"info/{k}", shape) for k, shape in INFO_SHAPES.items()]
+    for key, shape in checks:
+        if key not in arrays:
+            raise DatasetError(f"{source}: missing {key!r}")
+        got = np.shape(arrays[key])
+        if got != (T + 1, *shape):
+            raise DatasetError(
+                f"{source}: {key!r} has shape {got}, expected {(T + 1, *shape)} "
+                f"(T + 1 = {T + 1} entries for an episode of {T} steps)"
+            )
+    if tactile_rgb and np.asarray(arrays["obs/tactile_rgb"]).dtype != np.uint8:
+        raise DatasetError(f"{source}: 'obs/tactile_rgb' must be uint8")
+    return T

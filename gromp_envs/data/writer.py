@@ -1,0 +1,363 @@
+"""Crash-safe dataset writing: a resumable partial store and the final Minari dataset.
+
+Collection never writes into the place a reader looks. Finished episodes go, one compressed
+``.npz`` each, into a *partial store* under ``<root>/.gromp-partial/<key>/`` (hidden, so Minari
+never lists it), and a ``progress.json`` records which attempts are done. Each file is written
+to a temporary name and moved into place with :func:`os.replace`, so a crash at any moment
+leaves either the old or the new state, never half a file. When the requested number of
+episodes is reached the Minari dataset is built inside the partial store and moved to
+``<root>/<dataset_id>`` with a single :func:`os.replace`: a dataset that loads is complete.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import os
+import shutil
+import tempfile
+import time
+import warnings
+from collections.abc import Iterator, Mapping
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from gromp_envs.data.schema import MINARI_PATH_ENV, PARTIAL_DIRNAME, SCHEMA_VERSION
+
+_PROGRESS = "progress.json"
+_MANIFEST = "manifest.json"
+_BUILD = "build"
+
+#: Config keys that may differ between an interrupted run and its ``--resume``.
+_RESUMABLE_KEYS = frozenset({"n_episodes"})
+
+
+def atomic_write_bytes(path: Path, data: bytes) -> None:
+    """Write ``data`` to ``path`` via a temporary file in the same folder and ``os.replace``."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "wb") as f:
+            f.write(data)
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        with contextlib.suppress(FileNotFoundError):
+            os.unlink(tmp)
+        raise
+
+
+def atomic_write_json(path: Path, obj: Any) -> None:
+    """Atomically write ``obj`` as JSON."""
+    atomic_write_bytes(path, json.dumps(obj, indent=1, sort_keys=True).encode())
+
+
+def atomic_savez(path: Path, arrays: Mapping[str, np.ndarray]) -> None:
+    """Atomically write ``arrays`` as a compressed ``.npz``."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "wb") as f:
+            np.savez_compressed(f, **arrays)
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        with contextlib.suppress(FileNotFoundError):
+            os.unlink(tmp)
+        raise
+
+
+def partial_dir(root: Path, key: str) -> Path:
+    """Folder of the partial store for ``key`` (a dataset id or in-hand file path)."""
+    return root / PARTIAL_DIRNAME / key.replace("/", "__")
+
+
+class PartialStore:
+    """Episodes of an unfinished collection, kept so a run can resume where it stopped.
+
+    Args:
+        path: the store's folder.
+        config: everything that determines the collected data (env id and kwargs, base seed,
+            expert name/version, ...). A resume must present the same config, except for
+            ``n_episodes``.
+        resume: continue an existing store instead of refusing.
+        overwrite: discard an existing store and start afresh.
+
+    Raises:
+        FileExistsError: a store exists and neither ``resume`` nor ``overwrite`` is set.
+        ValueError: ``resume`` with a different config (the mismatching keys are named).
+    """
+
+    def __init__(
+        self,
+        path: Path,
+        config: Mapping[str, Any],
+        *,
+        resume: bool = False,
+        overwrite: bool = False,
+    ) -> None:
+        if resume and overwrite:
+            raise ValueError("resume and overwrite are mutually exclusive")
+        self.path = Path(path)
+        self.config = json.loads(json.dumps(dict(config)))
+        manifest = self.path / _MANIFEST
+        if self.path.exists() and overwrite:
+            shutil.rmtree(self.path)
+        if manifest.exists():
+            if not resume:
+                n_done = len(self._read_progress()["episodes"])
+                raise FileExistsError(
+                    f"an unfinished collection ({n_done} episodes done) exists at {self.path}; "
+                    "pass resume=True (--resume) to continue it or overwrite=True (--overwrite) "
+                    "to discard it"
+                )
+            old = json.loads(manifest.read_text())
+            diff = sorted(
+                k
+                for k in set(old) | set(self.config)
+                if k not in _RESUMABLE_KEYS and old.get(k) != self.config.get(k)
+            )
+            if diff:
+                details = ", ".join(f"{k}: {old.get(k)!r} != {self.config.get(k)!r}" for k in diff)
+                raise ValueError(
+                    f"cannot resume the collection at {self.path}: settings differ ({details})"
+                )
+            self.progress = self._read_progress()
+            # Drop entries whose file vanished (should not happen, but never trust the disk).
+            self.progress["episodes"] = [
+                e for e in self.progress["episodes"] if (self.path / e["file"]).exists()
+            ]
+        else:
+            if self.path.exists():  # a store whose manifest never got written: nothing usable
+                shutil.rmtree(self.path)
+            self.path.mkdir(parents=True)
+            self.progress = {"next_attempt": 0, "episodes": [], "failures": [], "seconds": 0.0}
+            atomic_write_json(self.path / _PROGRESS, self.progress)
+            atomic_write_json(manifest, self.config)
+        self._t0 = time.perf_counter()
+        self._seconds0 = float(self.progress.get("seconds", 0.0))
+
+    def _read_progress(self) -> dict[str, Any]:
+        try:
+            return json.loads((self.path / _PROGRESS).read_text())
+        except (OSError, json.JSONDecodeError) as err:
+            raise ValueError(
+                f"the partial store at {self.path} is unreadable ({err}); rerun with --overwrite"
+            ) from None
+
+    @property
+    def n_episodes(self) -> int:
+        """Number of finished (kept) episodes."""
+        return len(self.progress["episodes"])
+
+    @property
+    def next_attempt(self) -> int:
+        """Index of the next attempt to run (attempt seeds are derived from it)."""
+        return int(self.progress["next_attempt"])
+
+    @property
+    def failures(self) -> list[dict[str, Any]]:
+        """Attempts that were run and discarded (index, steps, reason)."""
+        return list(self.progress["failures"])
+
+    @property
+    def seconds(self) -> float:
+        """Wall-clock seconds spent collecting, summed over resumed runs."""
+        return self._seconds0 + time.perf_counter() - self._t0
+
+    @property
+    def entries(self) -> list[dict[str, Any]]:
+        """Per-episode bookkeeping (file, attempt, seeds, steps), in collection order."""
+        return list(self.progress["episodes"])
+
+    def _commit(self) -> None:
+        self.progress["seconds"] = self.seconds
+        atomic_write_json(self.path / _PROGRESS, self.progress)
+
+    def add_episode(self, arrays: Mapping[str, np.ndarray], entry: Mapping[str, Any]) -> None:
+        """Store one finished episode (arrays to its own file) and advance ``next_attempt``."""
+        attempt = int(entry["attempt"])
+        fname = f"episode_{self.n_episodes:05d}_attempt_{attempt:05d}.npz"
+        atomic_savez(self.path / fname, arrays)
+        self.progress["episodes"].append({**json.loads(json.dumps(dict(entry))), "file": fname})
+        self.progress["next_attempt"] = attempt + 1
+        self._commit()
+
+    def add_failure(self, entry: Mapping[str, Any]) -> None:
+        """Record a discarded attempt and advance ``next_attempt``."""
+        self.progress["failures"].append(json.loads(json.dumps(dict(entry))))
+        self.progress["next_attempt"] = int(entry["attempt"]) + 1
+        self._commit()
+
+    def load(self, index: int) -> dict[str, np.ndarray]:
+        """Arrays of the ``index``-th kept episode."""
+        with np.load(self.path / self.progress["episodes"][index]["file"]) as z:
+            return {k: z[k] for k in z.files}
+
+    def iter_episodes(self) -> Iterator[tuple[dict[str, np.ndarray], dict[str, Any]]]:
+        """Yield ``(arrays, entry)`` for every kept episode, loading one at a time."""
+        for i, entry in enumerate(self.progress["episodes"]):
+            yield self.load(i), dict(entry)
+
+    def build_dir(self) -> Path:
+        """Scratch folder (inside the store) in which the final dataset is assembled."""
+        d = self.path / _BUILD
+        if d.exists():
+            shutil.rmtree(d)
+        d.mkdir()
+        return d
+
+    def remove(self) -> None:
+        """Delete the store (after the final dataset was moved into place)."""
+        shutil.rmtree(self.path, ignore_errors=True)
+        with contextlib.suppress(OSError):  # tidy the hidden parent when it is empty
+            self.path.parent.rmdir()
+
+
+@contextlib.contextmanager
+def _minari_root(path: Path) -> Iterator[None]:
+    """Point Minari's datasets root at ``path`` for the duration of the block."""
+    old = os.environ.get(MINARI_PATH_ENV)
+    os.environ[MINARI_PATH_ENV] = str(path)
+    try:
+        yield
+    finally:
+        if old is None:
+            os.environ.pop(MINARI_PATH_ENV, None)
+        else:
+            os.environ[MINARI_PATH_ENV] = old
+
+
+def _episode_buffer(index: int, arrays: Mapping[str, np.ndarray], seed: int | None):
+    from minari.data_collector import EpisodeBuffer
+
+    obs = {k[4:]: arrays[k] for k in arrays if k.startswith("obs/")}
+    infos = {k[5:]: arrays[k] for k in arrays if k.startswith("info/")}
+    return EpisodeBuffer(
+        id=index,
+        seed=seed,
+        observations=obs,
+        actions=arrays["action"],
+        rewards=list(arrays["reward"].astype(np.float64)),
+        terminations=list(arrays["terminated"].astype(bool)),
+        truncations=list(arrays["truncated"].astype(bool)),
+        infos=infos,
+    )
+
+
+def _serializable_spec(env):
+    """The env's spec in a form Minari can store as JSON, or ``None``.
+
+    Specs registered with a class (not a ``"module:Class"`` string) as entry point cannot be
+    serialised by Gymnasium; they are stored with the equivalent string.
+    """
+    import dataclasses
+
+    spec = getattr(env, "spec", None)
+    if spec is None:
+        return None
+    try:
+        spec.to_json()
+        return spec
+    except (TypeError, ValueError):
+        pass
+    ep = spec.entry_point
+    if callable(ep):
+        spec = dataclasses.replace(spec, entry_point=f"{ep.__module__}:{ep.__qualname__}")
+    try:
+        spec.to_json()
+        return spec
+    except (TypeError, ValueError):
+        return None
+
+
+def publish_dataset(
+    store: PartialStore,
+    root: Path,
+    dataset_id: str,
+    env,
+    *,
+    gromp_meta: dict,
+    description: str,
+    overwrite: bool = False,
+) -> Path:
+    """Build the Minari dataset from ``store`` and move it to ``root / dataset_id`` atomically.
+
+    Args:
+        store: the finished partial store.
+        root: the datasets root.
+        dataset_id: Minari id, e.g. ``gromp/peg-insertion/expert-v0``.
+        env: the (unwrapped or wrapped) environment the data came from; its spec and spaces
+            go into the dataset metadata.
+        gromp_meta: GrOMP-specific metadata (stored under the ``"gromp"`` key).
+        description: human-readable dataset description.
+        overwrite: replace an existing dataset at the destination.
+
+    Returns:
+        The dataset folder.
+    """
+    import minari
+
+    target = root / dataset_id
+    if target.exists() and not overwrite:
+        raise FileExistsError(
+            f"dataset {dataset_id!r} already exists at {target}; pass overwrite=True "
+            "(--overwrite) to replace it"
+        )
+    build_root = store.build_dir()
+    entries = store.entries
+    with _minari_root(build_root), warnings.catch_warnings():
+        # Minari nags about optional provenance fields (permalink, e-mail, eval env); our
+        # provenance lives in the "gromp" metadata block instead.
+        warnings.filterwarnings("ignore", message=r"`(code_permalink|author_email|eval_env)`")
+        ds = minari.create_dataset_from_buffers(
+            dataset_id=dataset_id,
+            buffer=[],
+            env=_serializable_spec(env),
+            observation_space=env.observation_space,
+            action_space=env.action_space,
+            algorithm_name=f"{gromp_meta['expert_name']}-v{gromp_meta['expert_version']}",
+            author="gromp-gym",
+            description=description,
+            jpeg_encoding=False,  # lossless: tactile images and all arrays round-trip exactly
+        )
+        storage = ds.storage
+        storage.update_episodes(
+            _episode_buffer(i, arrays, int(entry["env_seed"]))
+            for i, (arrays, entry) in enumerate(store.iter_episodes())
+        )
+        storage.update_episode_metadata(
+            (
+                {
+                    "attempt": int(e["attempt"]),
+                    "expert_seed": int(e["expert_seed"]),
+                    "is_success": bool(e["is_success"]),
+                }
+                for e in entries
+            ),
+            range(len(entries)),
+        )
+        storage.update_metadata({"gromp": {**gromp_meta, "schema_version": SCHEMA_VERSION}})
+    built = build_root / dataset_id
+    # Copy Minari namespace markers that do not exist yet at the destination.
+    rel_parts = Path(dataset_id).parts[:-1]
+    for depth in range(1, len(rel_parts) + 1):
+        rel = Path(*rel_parts[:depth])
+        src = build_root / rel / "namespace_metadata.json"
+        dst = root / rel / "namespace_metadata.json"
+        if src.exists() and not dst.exists():
+            dst.parent.mkdir(parents=True, exist_ok=True)
+            atomic_write_bytes(dst, src.read_bytes())
+    target.parent.mkdir(parents=True, exist_ok=True)
+    if target.exists():
+        trash = target.parent / f".{target.name}.old-{os.getpid()}"
+        os.replace(target, trash)
+        os.replace(built, target)
+        shutil.rmtree(trash, ignore_errors=True)
+    else:
+        os.replace(built, target)
+    return target

@@ -1,0 +1,40 @@
+"""Scripted experts that generate the demonstrations (one per task).
+
+Every expert follows the project's policy API (``predict(obs, state=None, episode_start=None,
+deterministic=False) -> (action, state)`` and ``reset(seed=None)``), reads privileged state from
+the env it is bound to, and plans the grasped object's path (see
+:mod:`gromp_envs.experts.base`). :func:`make_expert` picks the right one for an env.
+"""
+
+from __future__ import annotations
+
+import importlib
+from typing import Any
+
+from gromp_envs.experts.base import ObjectPathExpert, Waypoint
+
+#: Env id -> "module:Class" of its expert.
+EXPERTS: dict[str, str] = {
+    "gromp_envs/PegInsertion-v0": "gromp_envs.experts.peg_insertion:PegInsertionExpert",
+    "gromp_envs/NutThreading-v0": "gromp_envs.experts.nut_threading:NutThreadingExpert",
+    "gromp_envs/USBInsertion-v0": "gromp_envs.experts.usb_insertion:USBInsertionExpert",
+    "gromp_envs/BatteryCover-v0": "gromp_envs.experts.battery_cover:BatteryCoverExpert",
+}
+
+
+def make_expert(env: Any, **kwargs: Any) -> ObjectPathExpert:
+    """The scripted expert for ``env`` (chosen by ``env.spec.id``), bound to it.
+
+    Raises:
+        ValueError: the env has no spec or no expert is registered for its id.
+    """
+    spec = getattr(env, "spec", None) or getattr(getattr(env, "unwrapped", None), "spec", None)
+    if spec is None:
+        raise ValueError("make_expert needs an env created with gym.make (it has no spec)")
+    if spec.id not in EXPERTS:
+        raise ValueError(f"no scripted expert for {spec.id!r}; known: {sorted(EXPERTS)}")
+    module, cls = EXPERTS[spec.id].split(":")
+    return getattr(importlib.import_module(module), cls)(env, **kwargs)
+
+
+__all__ = ["EXPERTS", "ObjectPathExpert", "Waypoint", "make_expert"]

@@ -1,0 +1,187 @@
+"""Scripted handler for the tactile in-hand pose dataset.
+
+The paper records GelSlim images while a person moves the grasped object within the grasp -
+frequent regrasps, pushes, twists - with AprilTag ground truth. :class:`InhandHandler` does the
+same to a GrOMP env, with ``info["inhand_se2"]`` as ground truth. Each session (one env reset,
+i.e. a fresh handoff grasp) is a random sequence of
+
+* **regrasp**: between two frames the grip opens, the object is put back between the pads at
+  a new in-hand pose drawn from the reset distribution widened 1.5x in y and theta (the
+  person's other hand), and the grip closes again;
+* **push**: the object is pressed against the fixed part or the table along a random direction
+  (down, tilted sideways), optionally **twisted** about the pad normal while in contact, so the
+  contact makes it slide and rotate in the grasp; then the hand backs off;
+* **wander**: a small free-space motion of the hand (sideways and up).
+
+It follows the policy API and adds ``keep(obs, info)`` (frames with the object held by both pads
+and not lost) and ``done()`` (after ``steps`` control steps), which
+:func:`gromp_envs.data.inhand.record_session` uses.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import deque
+from typing import Any
+
+import mujoco
+import numpy as np
+from numpy.typing import NDArray
+
+from gromp_envs.experts.base import so3_exp, translate
+from gromp_policies.lie import inhand_se2_to_matrix, matrix_to_inhand_se2, matrix_to_pose9
+
+#: Widening of the reset in-hand range for regrasps, per (y, z, theta); z (along the fingers)
+#: is not widened, some parts are held by a narrow rim.
+REGRASP_WIDEN = (1.5, 1.0, 1.5)
+#: A push stops once the object slid this far in the grasp (m in y/z, rad in theta).
+MAX_PUSH_SLIP = (0.0025, math.radians(10.0))
+
+
+class InhandHandler:
+    """Moves the grasped object around in the grasp (see the module docstring).
+
+    Args:
+        env: A GrOMP env built with ``obs_tactile_rgb=True``.
+        steps: Control steps per session.
+    """
+
+    name = "inhand-handler"
+    version = 1
+
+    def __init__(self, env: Any, steps: int = 40) -> None:
+        if steps < 1:
+            raise ValueError(f"steps must be >= 1, got {steps}")
+        self.env = env
+        self.steps = int(steps)
+        self.rng = np.random.default_rng()
+        self._queue: deque[tuple[str, NDArray[np.float64]]] = deque()
+        self._t = 0
+        self._home: NDArray[np.float64] | None = None
+        self._segment_se2 = np.zeros(3)
+
+    @property
+    def task(self):
+        return self.env.unwrapped
+
+    def reset(self, seed: int | None = None) -> None:
+        """Start a session; its randomness is drawn from ``seed``."""
+        self.rng = np.random.default_rng(seed)
+        self._queue.clear()
+        self._t = 0
+        self._home = None
+
+    def done(self) -> bool:
+        """Whether the session's steps are used up."""
+        return self._t >= self.steps
+
+    def keep(self, obs: Any, info: dict[str, Any]) -> bool:
+        """Keep frames where both pads hold the object (labels are meaningless otherwise)."""
+        if info.get("object_lost", False):
+            return False
+        left, right = self.task.physics.finger_contacts()
+        return left.count > 0 and right.count > 0
+
+    # ------------------------------------------------------------------ segments
+    def _tool(self) -> NDArray[np.float64]:
+        return np.asarray(self.task.physics.tool_pose())
+
+    def _touching_fixture(self) -> bool:
+        """Whether the object touches a static body (fixed part or table)."""
+        u = self.task
+        m, d = u.model, u.data
+        obj = u.physics.object_body
+        for i in range(d.ncon):
+            b1 = m.geom_bodyid[d.contact.geom1[i]]
+            b2 = m.geom_bodyid[d.contact.geom2[i]]
+            if obj in (b1, b2):
+                other = b2 if b1 == obj else b1
+                if m.body_weldid[other] == 0:  # welded to the world: static
+                    return True
+        return False
+
+    def _inhand_se2(self) -> NDArray[np.float64]:
+        return matrix_to_inhand_se2(self.task.physics.inhand_pose())
+
+    def _slipped_too_far(self) -> bool:
+        """Whether the object slid more than :data:`MAX_PUSH_SLIP` since the push began."""
+        d = np.abs(self._inhand_se2() - self._segment_se2)
+        return bool(max(d[0], d[1]) > MAX_PUSH_SLIP[0] or d[2] > MAX_PUSH_SLIP[1])
+
+    def _plan_segment(self) -> None:
+        rng = self.rng
+        start = self._tool() if self._home is None else self._home
+        kind = rng.choice(["regrasp", "push", "wander"], p=[0.35, 0.4, 0.25])
+        self._segment_se2 = self._inhand_se2()
+        if kind == "regrasp":
+            self._queue.append(("place", start))
+            for _ in range(int(rng.integers(1, 3))):
+                self._queue.append(("hold", start))
+        elif kind == "push":
+            d = np.array([*rng.normal(0.0, 0.4, 2), -1.0])
+            d /= np.linalg.norm(d)
+            step = rng.uniform(0.0008, 0.002)
+            T = start
+            for _ in range(12):
+                T = translate(T, step * d)
+                self._queue.append(("approach", T))
+            twist = rng.uniform(-1.0, 1.0) * math.radians(8.0) if rng.random() < 0.6 else 0.0
+            self._queue.append(("press", np.array([step, twist, rng.uniform(0.0005, 0.002)])))
+            self._queue.append(("retract", start))
+        else:
+            # free space is up: the handoff holds the object just above the fixed part
+            T = translate(start, [*rng.uniform(-0.006, 0.006, 2), rng.uniform(0.0, 0.008)])
+            T[:3, :3] = so3_exp(rng.normal(0.0, math.radians(3.0), 3)) @ start[:3, :3]
+            for _ in range(int(rng.integers(2, 5))):
+                self._queue.append(("move", T))
+
+    def _regrasp(self) -> None:
+        """Open, put the object back at a new in-hand pose, close (between two frames)."""
+        u = self.task
+        nominal = np.asarray(u.inhand_nominal, dtype=np.float64)
+        spread = np.asarray(REGRASP_WIDEN) * np.asarray(u.inhand_range, dtype=np.float64)
+        se2 = nominal + self.rng.uniform(-spread, spread)
+        u.physics.set_object_pose(self._tool() @ inhand_se2_to_matrix(se2))
+        u.controller.set_grip(u.data, u.grip_force)
+        mujoco.mj_forward(u.model, u.data)
+
+    def predict(
+        self, obs: Any, state: Any = None, episode_start: Any = None, deterministic: bool = False
+    ) -> tuple[NDArray[np.float32], Any]:
+        """Next tool command (pose9); regrasps act on the gripper directly, like a person."""
+        if self._home is None:
+            self._home = self._tool()
+        self._t += 1
+        while True:
+            if not self._queue:
+                self._plan_segment()
+            kind, arg = self._queue[0]
+            if kind in ("approach", "press") and self._slipped_too_far():
+                # the part slides a lot: a person stops pushing before it leaves the grasp
+                while self._queue and self._queue[0][0] in ("approach", "press"):
+                    self._queue.popleft()
+                continue
+            if kind == "approach" and self._touching_fixture():
+                # contact reached: drop the rest of the approach, go on to the press
+                while self._queue and self._queue[0][0] == "approach":
+                    self._queue.popleft()
+                continue
+            self._queue.popleft()
+            break
+        if kind == "place":
+            self._regrasp()
+            target = self.task.target_pose
+        elif kind == "press":
+            step, twist, depth = arg
+            T = translate(self.task.target_pose, [0.0, 0.0, -depth])
+            R_tool = T[:3, :3]
+            T[:3, :3] = R_tool @ so3_exp([twist, 0.0, 0.0])  # about tool x: the pad normal
+            target = T
+        else:
+            target = arg
+        return matrix_to_pose9(target).astype(np.float32), state
+
+
+def make_inhand_handler(env: Any, **kwargs: Any) -> InhandHandler:
+    """The in-hand data handler for any GrOMP env."""
+    return InhandHandler(env, **kwargs)

@@ -1,0 +1,126 @@
+"""Scripted expert for ``gromp_envs/PegInsertion-v0``."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numpy.typing import NDArray
+
+from gromp_envs.experts.base import ObjectPathExpert, Waypoint, so3_exp, so3_log
+
+#: Symmetry of the hexagonal peg about its axis (rad).
+HEX_SYMMETRY = math.pi / 3.0
+
+
+def hex_goal_rotation(R_so: NDArray[np.float64], R_hole: NDArray[np.float64]) -> NDArray:
+    """Peg orientation in the hole closest to ``R_so``: axis (object z) down the hole axis,
+    flats (object x) on one of the six flat directions of the hole."""
+    R_rel = R_hole.T @ R_so
+    yaw = math.atan2(R_rel[1, 0], R_rel[0, 0])
+    psi = round(yaw / HEX_SYMMETRY) * HEX_SYMMETRY
+    return R_hole @ so3_exp([0.0, 0.0, psi]) @ np.diag([1.0, -1.0, -1.0])
+
+
+class PegInsertionExpert(ObjectPathExpert):
+    """Human-like peg insertion: swing over the hole, line up, let it in, push to the bottom.
+
+    Plan of the peg's pose (the tool follows through the current grasp): a detour waypoint
+    (random lateral offset and height) on the way to a pre-insertion pose a few millimetres above
+    the mouth with the peg upright and its flats turned to the nearest hole flats, a slow
+    approach to the mouth, then the insertion at a random speed to a random depth; the env's
+    release test succeeds once the peg is in.
+    """
+
+    name = "peg-insertion-expert"
+    version = 1
+
+    def plan(self) -> list[Waypoint]:
+        u = self.task
+        rng = self.rng
+        T_so = self.object_pose()
+        T_hole = u.physics.site_pose("hole_mouth")
+        T_hole[:3, :3] = u.physics.body_pose("collar")[:3, :3]
+        up = T_hole[:3, 2]
+        half = 0.5 * float(u.peg_length)
+        R_goal = hex_goal_rotation(T_so[:3, :3], T_hole[:3, :3])
+
+        def tip_at(height: float, lateral: NDArray | None = None, R=R_goal) -> NDArray:
+            """Object pose whose tip is ``height`` above the mouth centre (+ lateral offset)."""
+            T = np.eye(4)
+            T[:3, :3] = R
+            tip = T_hole[:3, 3] + height * up
+            if lateral is not None:
+                tip = tip + lateral
+            T[:3, 3] = tip - R[:, 2] * half
+            return T
+
+        speed = rng.uniform(0.6, 1.4)  # this demonstrator's pace
+        tip_now = T_so[:3, 3] + T_so[:3, 2] * half
+        height_now = float(np.dot(tip_now - T_hole[:3, 3], up))
+        # Detour: halfway over, sideways by a few mm, never lower than 8 mm above the mouth.
+        mid_lat = 0.5 * (tip_now - T_hole[:3, 3])
+        mid_lat -= np.dot(mid_lat, up) * up
+        side = np.cross(up, mid_lat if np.linalg.norm(mid_lat) > 1e-4 else [1.0, 0.0, 0.0])
+        side /= max(np.linalg.norm(side), 1e-9)
+        mid_lat = mid_lat + rng.uniform(-0.006, 0.006) * side
+        mid_h = max(height_now, 0.008) + rng.uniform(0.0, 0.008)
+        R_mid = so3_exp(0.5 * so3_log(R_goal @ T_so[:3, :3].T)) @ T_so[:3, :3]
+        pre_h = rng.uniform(0.004, 0.009)
+        depth = rng.uniform(0.008, 0.02)
+        return [
+            Waypoint(
+                tip_at(mid_h, mid_lat, R_mid),
+                0.004 * speed,
+                0.03 * speed,
+                tol_lin=0.003,
+                tol_ang=0.05,
+                max_steps=10,
+                tag="detour",
+            ),
+            Waypoint(
+                tip_at(pre_h),
+                0.003 * speed,
+                0.02 * speed,
+                tol_lin=2e-4,
+                tol_ang=0.006,
+                hold=int(rng.integers(0, 3)),
+                max_steps=25,
+                tag="pre",
+                track_gain=0.3,
+            ),
+            Waypoint(
+                tip_at(0.0005),
+                0.0012 * speed,
+                0.01,
+                tol_lin=1.2e-4,
+                tol_ang=0.005,
+                hold=int(rng.integers(0, 2)),
+                max_steps=20,
+                tag="mouth",
+                track_gain=0.3,
+                tremor=0.2,
+            ),
+            Waypoint(
+                tip_at(-depth),
+                0.0015 * speed,
+                0.01,
+                tol_lin=5e-4,
+                tol_ang=0.01,
+                max_steps=30,
+                tag="insert",
+                track_gain=0.15,
+                tremor=0.0,
+            ),
+            Waypoint(
+                tip_at(-float(u.hole_depth)),
+                0.001,
+                0.01,
+                tol_lin=5e-4,
+                tol_ang=0.01,
+                max_steps=None,
+                tag="bottom",
+                track_gain=0.1,
+                tremor=0.0,
+            ),
+        ]
