@@ -1,0 +1,162 @@
+"""Configuration of the tactile in-hand pose estimator (IHP).
+
+One typed dataclass, :class:`IHPConfig`, holds the architecture, the input preprocessing and
+the training hyper-parameters. It is written verbatim into every checkpoint directory
+(``config.json``), so a saved estimator can be rebuilt exactly.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+from typing import Any, Literal
+
+#: Version of the on-disk checkpoint layout (``config.json`` + ``weights.pt`` + ...).
+#: Bump it whenever the layout or the meaning of a saved field changes.
+IHP_FORMAT_VERSION = 1
+
+#: Raw gel image shape of one finger, ``(H, W, 3)`` (see the env contract: 13 x 18 cells at
+#: 8 px per cell).
+GEL_IMAGE_SHAPE = (104, 144, 3)
+
+#: Number of fingers (left, right) stacked into the 6-channel network input.
+NUM_FINGERS = 2
+
+InputMode = Literal["raw", "diff"]
+PoseLoss = Literal["mse", "l1", "smooth_l1"]
+LRSchedule = Literal["constant", "cosine"]
+
+
+@dataclass
+class IHPConfig:
+    """Architecture, preprocessing and training settings of the IHP.
+
+    The layer widths default to the paper's table (``conv_channels=(12, 32)``,
+    ``enc_hidden=256``, ``latent_dim=256``, ``pred_hidden=84``, ``dec_hidden=256``).
+
+    Args:
+        image_shape: raw per-finger gel image ``(H, W, 3)`` the estimator accepts.
+        downsample: integer factor by which each gel image is area-averaged before the network.
+            The paper downsamples its GelSlim camera images 16x; our simulated gel images are
+            already small (104 x 144), so the default 4x gives a 26 x 36 network input, which
+            keeps about one pixel per 0.9 mm of gel.
+        input_mode: ``"raw"`` feeds the images scaled to ``[0, 1]``; ``"diff"`` feeds the
+            difference to an undeformed reference frame (range ``[-1, 1]``), which removes the
+            static gel appearance and leaves only the contact imprint.
+        conv_channels: output channels of the two encoder convolutions.
+        enc_hidden: width of the encoder's linear layer after flattening.
+        latent_dim: size of the VAE latent (``mu`` and log-variance heads).
+        pred_hidden: hidden width of the pose predictor MLP.
+        dec_hidden: hidden width of the decoder's first linear layer.
+        w_rec: weight of the image reconstruction loss (mean squared error per pixel).
+        w_kl: weight of ``KL(N(mu, sigma) || N(0, 1))`` (summed over latent dims, batch mean).
+        w_pose: weight of the pose regression loss on normalised ``(y, z, theta)``.
+        pose_loss: ``"mse"``, ``"l1"`` or ``"smooth_l1"`` for the regression term.
+        epochs: training epochs.
+        batch_size: minibatch size.
+        lr: Adam learning rate.
+        weight_decay: AdamW weight decay.
+        lr_schedule: ``"cosine"`` anneals the learning rate to 1 % of ``lr`` over the run;
+            ``"constant"`` keeps it.
+        val_fraction: held-out fraction of the dataset (paper: 80:20 split).
+        seed: seed for the split, initialisation, minibatch order and the VAE noise.
+        num_threads: ``torch.set_num_threads`` used during training.
+        augment_noise: standard deviation of Gaussian noise (in input units) added to training
+            inputs; 0 disables it.
+    """
+
+    image_shape: tuple[int, int, int] = GEL_IMAGE_SHAPE
+    downsample: int = 4
+    input_mode: InputMode = "diff"
+    conv_channels: tuple[int, int] = (12, 32)
+    enc_hidden: int = 256
+    latent_dim: int = 256
+    pred_hidden: int = 84
+    dec_hidden: int = 256
+    w_rec: float = 1.0
+    w_kl: float = 1e-4
+    w_pose: float = 1.0
+    pose_loss: PoseLoss = "mse"
+    epochs: int = 60
+    batch_size: int = 64
+    lr: float = 1e-3
+    weight_decay: float = 0.0
+    lr_schedule: LRSchedule = "cosine"
+    val_fraction: float = 0.2
+    seed: int = 0
+    num_threads: int = 1
+    augment_noise: float = 0.0
+
+    def __post_init__(self) -> None:
+        self.image_shape = tuple(int(v) for v in self.image_shape)  # type: ignore[assignment]
+        self.conv_channels = tuple(int(v) for v in self.conv_channels)  # type: ignore[assignment]
+        self.validate()
+
+    @property
+    def input_hw(self) -> tuple[int, int]:
+        """Network input size ``(h, w)`` after downsampling."""
+        return self.image_shape[0] // self.downsample, self.image_shape[1] // self.downsample
+
+    def validate(self) -> None:
+        """Check every field; raises ``ValueError``/``TypeError`` naming the bad one."""
+        if len(self.image_shape) != 3 or self.image_shape[2] != 3:
+            raise ValueError(f"image_shape must be (H, W, 3), got {self.image_shape}")
+        if isinstance(self.downsample, bool) or not isinstance(self.downsample, int):
+            raise TypeError(f"downsample must be an int, got {type(self.downsample).__name__}")
+        if self.downsample < 1:
+            raise ValueError(f"downsample must be >= 1, got {self.downsample}")
+        h, w = self.input_hw
+        if h < 4 or w < 4:
+            raise ValueError(
+                f"downsample={self.downsample} leaves a {h}x{w} input for image_shape "
+                f"{self.image_shape}; the two conv+pool stages need at least 4x4"
+            )
+        if self.input_mode not in ("raw", "diff"):
+            raise ValueError(f"input_mode must be 'raw' or 'diff', got {self.input_mode!r}")
+        if self.pose_loss not in ("mse", "l1", "smooth_l1"):
+            raise ValueError(
+                f"pose_loss must be 'mse', 'l1' or 'smooth_l1', got {self.pose_loss!r}"
+            )
+        if self.lr_schedule not in ("constant", "cosine"):
+            raise ValueError(
+                f"lr_schedule must be 'constant' or 'cosine', got {self.lr_schedule!r}"
+            )
+        if len(self.conv_channels) != 2:
+            raise ValueError(f"conv_channels must have two entries, got {self.conv_channels}")
+        for name in ("enc_hidden", "latent_dim", "pred_hidden", "dec_hidden", "epochs"):
+            v = getattr(self, name)
+            if not isinstance(v, int) or v < 1:
+                raise ValueError(f"{name} must be a positive int, got {v!r}")
+        if any(c < 1 for c in self.conv_channels):
+            raise ValueError(f"conv_channels must be positive, got {self.conv_channels}")
+        if not isinstance(self.batch_size, int) or self.batch_size < 1:
+            raise ValueError(f"batch_size must be a positive int, got {self.batch_size!r}")
+        for name in ("w_rec", "w_kl", "w_pose", "weight_decay", "augment_noise"):
+            if getattr(self, name) < 0:
+                raise ValueError(f"{name} must be >= 0, got {getattr(self, name)}")
+        if self.lr <= 0:
+            raise ValueError(f"lr must be > 0, got {self.lr}")
+        if not 0.0 < self.val_fraction < 1.0:
+            raise ValueError(f"val_fraction must be in (0, 1), got {self.val_fraction}")
+        if self.num_threads < 1:
+            raise ValueError(f"num_threads must be >= 1, got {self.num_threads}")
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-serialisable dict (tuples become lists)."""
+        d = dataclasses.asdict(self)
+        d["image_shape"] = list(self.image_shape)
+        d["conv_channels"] = list(self.conv_channels)
+        return d
+
+    @classmethod
+    def from_dict(cls, d: dict[str, Any]) -> IHPConfig:
+        """Inverse of :meth:`to_dict`; unknown keys raise ``ValueError``."""
+        names = {f.name for f in dataclasses.fields(cls)}
+        unknown = sorted(set(d) - names)
+        if unknown:
+            raise ValueError(f"unknown IHPConfig fields: {unknown}")
+        return cls(**d)
+
+    def replace(self, **changes: Any) -> IHPConfig:
+        """Copy with some fields changed (validated)."""
+        return dataclasses.replace(self, **changes)
