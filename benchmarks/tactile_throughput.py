@@ -1,0 +1,151 @@
+"""Throughput of the simulated tactile sensor, per control step (both fingers).
+
+Runs the two-pad test scene (``gromp_envs/assets/tactile_test/two_pads.xml``) through a scripted
+press, slide and twist and times :meth:`TactileSensor.update` alone (physics excluded), in
+``direct`` mode, ``direct`` with images, and ``flow`` mode, plus the flow-mode stages.
+
+Usage::
+
+    python -m benchmarks.tactile_throughput [--steps 400] [--repeats 5] [--cv-threads 1]
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+
+import cv2
+import numpy as np
+
+from gromp_envs.tactile import TactileSensor
+from gromp_envs.tactile.contacts import read_pad_contacts
+from gromp_envs.tactile.scene import PressScene
+
+
+def _trajectory(steps: int) -> list[tuple[float, float, float]]:
+    """In-hand poses (y, z, theta) of a slow slide-and-twist, metres / radians."""
+    s = np.linspace(0.0, 1.0, steps)
+    return [
+        (0.002 * np.sin(2 * np.pi * a), 0.001 * np.sin(4 * np.pi * a), 0.05 * np.sin(2 * np.pi * a))
+        for a in s
+    ]
+
+
+def _min_time(fn, repeats: int) -> tuple[float, float]:
+    """Best wall-clock and best process-CPU time (s) of ``fn`` over ``repeats`` runs.
+
+    CPU time counts every thread of the process (OpenCV's too) and is robust to other jobs on a
+    shared machine; wall-clock time is what a single-process rollout sees.
+    """
+    wall = cpu = np.inf
+    for _ in range(repeats):
+        w0, c0 = time.perf_counter(), time.process_time()
+        fn()
+        wall = min(wall, time.perf_counter() - w0)
+        cpu = min(cpu, time.process_time() - c0)
+    return wall, cpu
+
+
+def time_update(mode: str, render_images: bool, steps: int, repeats: int) -> tuple[float, float]:
+    """Best-of-``repeats`` (wall, CPU) time (s) per ``TactileSensor.update`` over ``steps``.
+
+    The scene is simulated live (one ``MjData``, as in an env); only the sensor calls are timed.
+    """
+    wall = cpu = np.inf
+    for _ in range(repeats):
+        scene = PressScene()
+        scene.step(20)
+        sensor = TactileSensor(scene.model, mode=mode, render_images=render_images)
+        sensor.reset(scene.data)
+        w = c = 0.0
+        for y, z, th in _trajectory(steps):
+            scene.set_object(y, z, th)
+            scene.step(1)
+            w0, c0 = time.perf_counter(), time.process_time()
+            sensor.update(scene.data)
+            w += time.perf_counter() - w0
+            c += time.process_time() - c0
+        wall, cpu = min(wall, w), min(cpu, c)
+    return wall / steps, cpu / steps
+
+
+def time_stages(steps: int, repeats: int) -> dict[str, tuple[float, float]]:
+    """Per-step (wall, CPU) time (s) of the flow-mode stages, both fingers."""
+    scene = PressScene()
+    scene.step(20)
+    scene.set_object(0.0005, 0.0, 0.02)
+    scene.step(2)
+    sensor = TactileSensor(scene.model, mode="flow")
+    sensor.reset(scene.data)
+    sensor.update(scene.data)
+    m, d = scene.model, scene.data
+    sites, pads = sensor._site_ids, sensor._pad_ids
+    field, pressure = sensor._field, sensor._pressure
+    raster = sensor._raster
+
+    def contacts() -> None:
+        for _ in range(steps):
+            canvas = raster.new_canvas(2)
+            for k, c in enumerate(read_pad_contacts(m, d, pads, sites)):
+                raster.add_patch_unchecked(canvas[k], c.uv_mm, c.normal_force)
+            raster.to_cells(canvas)
+
+    def render_gray() -> None:
+        for _ in range(steps):
+            for k in range(2):
+                sensor._renderers[k].render_gray(field[k], pressure[k])
+
+    def render_rgb() -> None:
+        for _ in range(steps):
+            for k in range(2):
+                sensor._renderers[k].render(field[k], pressure[k])
+
+    grays = [sensor._renderers[k].render_gray(field[k], pressure[k]) for k in range(2)]
+
+    def flow() -> None:
+        for _ in range(steps):
+            for k in range(2):
+                sensor._flows[k].shear(grays[k])
+
+    stages = {
+        "contacts + pressure": contacts,
+        "grey frames, flow input (2)": render_gray,
+        "optical flow + pooling (2)": flow,
+        "RGB images, if observed (2)": render_rgb,
+    }
+    out = {}
+    for name, fn in stages.items():
+        wall, cpu = _min_time(fn, repeats)
+        out[name] = (wall / steps, cpu / steps)
+    return out
+
+
+def main(argv: list[str] | None = None) -> None:
+    """Print the per-step timings."""
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--steps", type=int, default=400, help="control steps per repeat")
+    parser.add_argument("--repeats", type=int, default=5, help="best of this many repeats")
+    parser.add_argument(
+        "--cv-threads", type=int, default=None, help="cv2.setNumThreads (default: OpenCV's)"
+    )
+    args = parser.parse_args(argv)
+    if args.steps < 1 or args.repeats < 1:
+        parser.error("--steps and --repeats must be >= 1")
+    if args.cv_threads is not None:
+        cv2.setNumThreads(args.cv_threads)
+    print(
+        f"TactileSensor.update per control step (both fingers), best of {args.repeats}, "
+        f"OpenCV threads: {cv2.getNumThreads()}"
+    )
+    print(f"  {'':16s} {'wall ms':>8s} {'CPU ms':>8s}")
+    for mode, imgs in (("direct", False), ("direct", True), ("flow", True)):
+        wall, cpu = time_update(mode, imgs, args.steps, args.repeats)
+        label = f"{mode}{' + images' if imgs and mode == 'direct' else ''}"
+        print(f"  {label:16s} {wall * 1e3:8.3f} {cpu * 1e3:8.3f}")
+    print("flow-mode stages per control step:")
+    for name, (wall, cpu) in time_stages(max(args.steps // 4, 1), args.repeats).items():
+        print(f"  {name:28s} {wall * 1e3:8.3f} {cpu * 1e3:8.3f}")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,129 @@
+"""Shear field from gel images by dense optical flow, as done with real GelSlim sensors.
+
+``(x, y) = flow(I_0, I_t)``: the flow from the undeformed reference frame ``I_0`` to the current
+frame ``I_t`` (OpenCV DIS optical flow on the grey images), converted from pixels to millimetres
+and pooled over each cell's ``8 x 8`` pixel block to the ``13 x 18`` grid.
+"""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from gromp_envs.tactile.gel import GRID_COLS, GRID_ROWS, MM_PER_PX
+
+#: DIS settings by preset name: (OpenCV base preset, finest scale, patch size, patch stride,
+#: gradient-descent iterations, variational refinement iterations). ``"gelslim"`` (default) is
+#: tuned for the 104 x 144 gel images: half-resolution finest scale (OpenCV's ``ultrafast``
+#: stops at quarter resolution, too coarse for a 13 x 18 field), non-overlapping 8 x 8 patches
+#: (16 x 16 px of the full image, one per 2 x 2 cells), no variational refinement.
+DIS_PRESETS: dict[str, tuple[int, int, int, int, int, int]] = {
+    "gelslim": (cv2.DISOPTICAL_FLOW_PRESET_ULTRAFAST, 1, 8, 8, 8, 0),
+    "ultrafast": (cv2.DISOPTICAL_FLOW_PRESET_ULTRAFAST, 2, 8, 4, 12, 0),
+    "fast": (cv2.DISOPTICAL_FLOW_PRESET_FAST, 2, 8, 4, 16, 5),
+    "medium": (cv2.DISOPTICAL_FLOW_PRESET_MEDIUM, 1, 8, 3, 25, 5),
+}
+
+
+def make_dis(preset: str = "gelslim") -> cv2.DISOpticalFlow:
+    """A configured :class:`cv2.DISOpticalFlow` for a preset name of :data:`DIS_PRESETS`."""
+    if preset not in DIS_PRESETS:
+        raise ValueError(f"unknown DIS preset {preset!r}; choose from {sorted(DIS_PRESETS)}")
+    base, finest, patch, stride, iters, var_iters = DIS_PRESETS[preset]
+    dis = cv2.DISOpticalFlow_create(base)
+    dis.setFinestScale(finest)
+    dis.setPatchSize(patch)
+    dis.setPatchStride(stride)
+    dis.setGradientDescentIterations(iters)
+    dis.setVariationalRefinementIterations(var_iters)
+    return dis
+
+
+def pool_to_cells(
+    flow: ArrayLike, rows: int = GRID_ROWS, cols: int = GRID_COLS
+) -> NDArray[np.float32]:
+    """Average a ``(H, W[, C])`` per-pixel field over equal blocks to ``(rows, cols[, C])``.
+
+    ``H`` and ``W`` must be multiples of ``rows`` and ``cols``.
+    """
+    f = np.asarray(flow, dtype=np.float32)
+    if f.ndim not in (2, 3):
+        raise ValueError(f"flow must be (H, W[, C]), got shape {f.shape}")
+    if f.shape[0] % rows or f.shape[1] % cols:
+        raise ValueError(f"flow of shape {f.shape[:2]} does not tile into {rows} x {cols} cells")
+    return cv2.resize(f, (cols, rows), interpolation=cv2.INTER_AREA)
+
+
+def to_gray(image: ArrayLike) -> NDArray[np.uint8]:
+    """Grey uint8 image from an ``(H, W, 3)`` RGB or ``(H, W)`` uint8 image."""
+    img = np.asarray(image)
+    if img.dtype != np.uint8:
+        raise TypeError(f"images must be uint8, got {img.dtype}")
+    if img.ndim == 2:
+        return img
+    if img.ndim == 3 and img.shape[2] == 3:
+        return cv2.cvtColor(img, cv2.COLOR_RGB2GRAY)
+    raise ValueError(f"expected an (H, W, 3) or (H, W) image, got shape {img.shape}")
+
+
+class ShearFlow:
+    """Optical-flow shear estimator for one gel image stream.
+
+    Args:
+        reference: The undeformed frame ``I_0`` (RGB or grey uint8).
+        preset: DIS preset name from :data:`DIS_PRESETS`: ``"gelslim"`` (default, about
+            0.2 ms per 104 x 144 frame), or OpenCV's ``"ultrafast"``, ``"fast"``, ``"medium"``.
+        rows, cols: Output grid.
+        mm_per_px: Pixel size on the gel (mm).
+
+    Example:
+        >>> ref = np.random.default_rng(0).integers(0, 255, (104, 144), dtype=np.uint8)
+        >>> ShearFlow(ref).shear(ref).shape
+        (13, 18, 2)
+    """
+
+    def __init__(
+        self,
+        reference: ArrayLike,
+        preset: str = "gelslim",
+        rows: int = GRID_ROWS,
+        cols: int = GRID_COLS,
+        mm_per_px: float = MM_PER_PX,
+    ) -> None:
+        if not mm_per_px > 0:
+            raise ValueError(f"mm_per_px must be > 0, got {mm_per_px}")
+        self.rows, self.cols, self.mm_per_px = rows, cols, float(mm_per_px)
+        self.preset = preset
+        self._dis = make_dis(preset)
+        self.set_reference(reference)
+
+    def __getstate__(self) -> dict:
+        # The OpenCV DIS object cannot be pickled; it holds no state between frames.
+        state = self.__dict__.copy()
+        del state["_dis"]
+        return state
+
+    def __setstate__(self, state: dict) -> None:
+        self.__dict__.update(state)
+        self._dis = make_dis(self.preset)
+
+    def set_reference(self, reference: ArrayLike) -> None:
+        """Replace the undeformed frame ``I_0``."""
+        ref = to_gray(reference)
+        if ref.shape[0] % self.rows or ref.shape[1] % self.cols:
+            raise ValueError(f"reference {ref.shape} does not tile into {self.rows}x{self.cols}")
+        self._ref = np.ascontiguousarray(ref)
+
+    def pixel_flow(self, image: ArrayLike) -> NDArray[np.float32]:
+        """Dense flow ``(H, W, 2)`` in pixels (x along columns, y along rows) from ``I_0``."""
+        gray = to_gray(image)
+        if gray.shape != self._ref.shape:
+            raise ValueError(f"image {gray.shape} does not match reference {self._ref.shape}")
+        return self._dis.calc(self._ref, np.ascontiguousarray(gray), None)
+
+    def shear(self, image: ArrayLike) -> NDArray[np.float32]:
+        """Shear ``(rows, cols, 2)`` in mm (u, v components) of ``image`` relative to ``I_0``."""
+        cells = pool_to_cells(self.pixel_flow(image), self.rows, self.cols)
+        cells *= self.mm_per_px
+        return cells

@@ -1,0 +1,53 @@
+"""Optical-flow shear from gel images and pooling to the cell grid."""
+
+import numpy as np
+import pytest
+
+from gromp_envs.tactile.flow import DIS_PRESETS, ShearFlow, make_dis, pool_to_cells, to_gray
+from gromp_envs.tactile.gel import GRID_COLS, GRID_ROWS
+from gromp_envs.tactile.render import GelRenderer
+
+ZERO_P = np.zeros((GRID_ROWS, GRID_COLS))
+
+
+def test_pool_to_cells_block_average():
+    f = np.zeros((104, 144, 2), np.float32)
+    f[:8, :8, 0] = 1.0  # cell (0, 0)
+    f[8:16, 8:16, 1] = np.arange(64).reshape(8, 8)
+    c = pool_to_cells(f)
+    assert c.shape == (GRID_ROWS, GRID_COLS, 2)
+    assert c[0, 0, 0] == pytest.approx(1.0) and c[0, 1, 0] == 0.0
+    assert c[1, 1, 1] == pytest.approx(31.5)
+    with pytest.raises(ValueError):
+        pool_to_cells(np.zeros((100, 144, 2)))
+
+
+def test_identical_frames_give_zero_shear():
+    r = GelRenderer(seed=0)
+    est = ShearFlow(r.reference)
+    assert np.abs(est.shear(r.reference)).max() < 1e-3
+
+
+@pytest.mark.parametrize("preset", sorted(DIS_PRESETS))
+def test_uniform_shift_is_measured_in_mm(preset):
+    r = GelRenderer(seed=0)
+    d = np.zeros((GRID_ROWS, GRID_COLS, 2))
+    d[..., 0], d[..., 1] = 0.4, -0.25
+    est = ShearFlow(r.reference, preset=preset)
+    s = est.shear(r.render(d, ZERO_P))
+    assert s.shape == (GRID_ROWS, GRID_COLS, 2) and s.dtype == np.float32
+    inner = s[2:-2, 2:-2].reshape(-1, 2)
+    np.testing.assert_allclose(np.median(inner, axis=0), [0.4, -0.25], atol=0.05)
+
+
+def test_flow_validation():
+    r = GelRenderer(seed=0)
+    with pytest.raises(ValueError):
+        ShearFlow(r.reference, preset="turbo")
+    with pytest.raises(ValueError):
+        make_dis("nope")
+    with pytest.raises(TypeError):
+        to_gray(r.reference.astype(np.float32))
+    est = ShearFlow(r.reference)
+    with pytest.raises(ValueError):
+        est.shear(r.reference[:-8])
