@@ -1,0 +1,403 @@
+"""Typed configuration of the Diffusion Policy baseline, with ``quick`` and ``paper`` presets.
+
+The configuration is split the way the original Diffusion Policy splits it:
+
+- :class:`EncoderConfig` — the shear-field CNN (the paper's ``VF encoder`` table).
+- :class:`UnetConfig` — the noise-prediction network, a 1D temporal CNN U-Net with FiLM.
+- :class:`NoiseConfig` — the cosine noise schedule (``K`` forward steps) and DDIM sampling
+  (``K / c`` reverse steps, ``eta``).
+- :class:`PolicyConfig` — shapes (horizon 8, 4 executed actions, pose9 actions) plus the three
+  above. This is what a saved policy stores.
+- :class:`DataConfig` — demonstration processing (64 pairs per episode, 8x augmentation with
+  ``N(0, 0.1)`` noise on the normalised shear field, 80:20 split by episode).
+- :class:`TrainConfig` — optimiser, cosine LR with warmup, EMA, validation and checkpointing.
+- :class:`DiffusionConfig` — all of it; :func:`get_profile` returns a preset.
+
+Presets:
+
+- ``quick``: CPU-sized network (two levels, ``down_dims=(64, 128)``, kernel 3) that trains on 10
+  demonstrations in minutes on a laptop CPU and samples a chunk (10 DDIM steps) in about 15 ms
+  on one core.
+- ``paper``: the Diffusion Policy network size (``down_dims=(256, 512, 1024)``, kernel 5,
+  step embedding 128) with a GPU-sized training budget.
+- ``tiny``: a miniature network and dataset for tests.
+
+Everything here is plain Python (no torch import), so configs can be built and serialised
+without touching the network code.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass, field
+from typing import Any
+
+#: Number of pose9 components (translation + two rotation columns).
+POSE_DIM = 9
+#: Shear field layout of the env contract: ``[x_L, y_L, x_R, y_R]`` x 13 rows x 18 columns.
+SHEAR_SHAPE = (4, 13, 18)
+
+
+def _check_positive(obj: Any, *names: str) -> None:
+    for name in names:
+        value = getattr(obj, name)
+        if not isinstance(value, int) or isinstance(value, bool) or value < 1:
+            raise ValueError(f"{type(obj).__name__}.{name} must be a positive int, got {value!r}")
+
+
+@dataclass(frozen=True)
+class EncoderConfig:
+    """Shear-field CNN ``VF`` of the paper's encoder table.
+
+    Two ``Conv2D(k x k) -> ReLU -> MaxPool(pool)`` stages with ``channels`` output channels
+    (paper: 4 -> 16 -> 64, 4x4 kernels, max-pool 2), flatten, ``Linear -> feature_dim`` (128).
+
+    Args:
+        channels: output channels of the two convolution stages.
+        kernel_size: square convolution kernel size.
+        pool: max-pool kernel and stride after each convolution.
+        padding: ``"same"`` keeps each convolution's output at its input size (for the even
+            4x4 kernel PyTorch pads one more row/column at the bottom/right), so the 13 x 18
+            field becomes 13x18 -> pool 6x9 -> 6x9 -> pool 3x4 and ``h = 64 * 3 * 4 = 768``;
+            ``"valid"`` uses no padding (13x18 -> 10x15 -> 5x7 -> 2x4 -> 1x2, ``h = 128``).
+        feature_dim: size of the shear feature (paper: 128).
+        shear_shape: ``(C, H, W)`` of the shear input.
+    """
+
+    channels: tuple[int, ...] = (16, 64)
+    kernel_size: int = 4
+    pool: int = 2
+    padding: str = "same"
+    feature_dim: int = 128
+    shear_shape: tuple[int, int, int] = SHEAR_SHAPE
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "channels", tuple(int(c) for c in self.channels))
+        object.__setattr__(self, "shear_shape", tuple(int(s) for s in self.shear_shape))
+        if not self.channels or any(c < 1 for c in self.channels):
+            raise ValueError(f"EncoderConfig.channels must be positive ints, got {self.channels}")
+        if len(self.shear_shape) != 3 or any(s < 1 for s in self.shear_shape):
+            raise ValueError(f"EncoderConfig.shear_shape must be (C, H, W), got {self.shear_shape}")
+        if self.padding not in ("same", "valid"):
+            raise ValueError(
+                f"EncoderConfig.padding must be 'same' or 'valid', got {self.padding!r}"
+            )
+        _check_positive(self, "kernel_size", "pool", "feature_dim")
+
+
+@dataclass(frozen=True)
+class UnetConfig:
+    """Conditional 1D temporal U-Net (Diffusion Policy's ``ConditionalUnet1D``).
+
+    Args:
+        down_dims: channels per resolution level; the temporal length halves between levels,
+            so the action horizon must be divisible by ``2 ** (len(down_dims) - 1)``.
+        kernel_size: temporal convolution kernel size (odd).
+        n_groups: GroupNorm groups; must divide every entry of ``down_dims``.
+        diffusion_step_embed_dim: size of the sinusoidal diffusion-step embedding.
+    """
+
+    down_dims: tuple[int, ...] = (64, 128)
+    kernel_size: int = 3
+    n_groups: int = 8
+    diffusion_step_embed_dim: int = 32
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "down_dims", tuple(int(d) for d in self.down_dims))
+        if not self.down_dims or any(d < 1 for d in self.down_dims):
+            raise ValueError(f"UnetConfig.down_dims must be positive ints, got {self.down_dims}")
+        _check_positive(self, "kernel_size", "n_groups", "diffusion_step_embed_dim")
+        if self.kernel_size % 2 != 1:
+            raise ValueError(f"UnetConfig.kernel_size must be odd, got {self.kernel_size}")
+        bad = [d for d in self.down_dims if d % self.n_groups]
+        if bad:
+            raise ValueError(f"UnetConfig.n_groups={self.n_groups} must divide down_dims {bad}")
+        if self.diffusion_step_embed_dim % 2:
+            raise ValueError(
+                "UnetConfig.diffusion_step_embed_dim must be even, got "
+                f"{self.diffusion_step_embed_dim}"
+            )
+
+
+@dataclass(frozen=True)
+class NoiseConfig:
+    """Noise schedule and sampler.
+
+    Args:
+        num_train_timesteps: ``K``, forward diffusion steps of the training schedule.
+        inference_scale: ``c``; DDIM samples with ``K / c`` reverse steps (must divide ``K``).
+        eta: DDIM ``eta`` (0 = deterministic DDIM given the initial noise, 1 = DDPM-like).
+        beta_schedule: diffusers schedule name; ``"squaredcos_cap_v2"`` is the cosine schedule
+            of Nichol & Dhariwal (2021).
+        clip_sample: clip the predicted clean sample to ``[-1, 1]`` during sampling. Valid here
+            because every action channel lies in ``[-1, 1]``: normalised translations by
+            construction and raw rotation-matrix columns as unit vectors.
+        prediction_type: what the network predicts; the paper's loss is on the noise.
+    """
+
+    num_train_timesteps: int = 100
+    inference_scale: int = 10
+    eta: float = 0.0
+    beta_schedule: str = "squaredcos_cap_v2"
+    clip_sample: bool = True
+    prediction_type: str = "epsilon"
+
+    def __post_init__(self) -> None:
+        _check_positive(self, "num_train_timesteps", "inference_scale")
+        if self.num_train_timesteps % self.inference_scale:
+            raise ValueError(
+                f"NoiseConfig.inference_scale={self.inference_scale} must divide "
+                f"num_train_timesteps={self.num_train_timesteps}"
+            )
+        if not 0.0 <= self.eta <= 1.0:
+            raise ValueError(f"NoiseConfig.eta must be in [0, 1], got {self.eta}")
+        if self.prediction_type not in ("epsilon", "sample"):
+            raise ValueError(
+                f"NoiseConfig.prediction_type must be 'epsilon' or 'sample', "
+                f"got {self.prediction_type!r}"
+            )
+
+    @property
+    def num_inference_steps(self) -> int:
+        """``K / c``, the DDIM reverse steps."""
+        return self.num_train_timesteps // self.inference_scale
+
+
+@dataclass(frozen=True)
+class PolicyConfig:
+    """Everything a trained policy needs to rebuild its network.
+
+    Args:
+        horizon: ``H_a``, poses per predicted chunk (paper: 8).
+        n_action_steps: ``H_e``, poses executed per prediction (paper: 4).
+        action_dim: pose9.
+        proprio_dim: pose9 of the measured ``T_st``.
+        orthonormalize_actions: Gram-Schmidt the rotation columns of returned actions so each
+            is an exact pose9 (the raw sample is only approximately orthonormal).
+        encoder, unet, noise: sub-configs.
+    """
+
+    horizon: int = 8
+    n_action_steps: int = 4
+    action_dim: int = POSE_DIM
+    proprio_dim: int = POSE_DIM
+    orthonormalize_actions: bool = True
+    encoder: EncoderConfig = field(default_factory=EncoderConfig)
+    unet: UnetConfig = field(default_factory=UnetConfig)
+    noise: NoiseConfig = field(default_factory=NoiseConfig)
+
+    def __post_init__(self) -> None:
+        _check_positive(self, "horizon", "n_action_steps", "action_dim", "proprio_dim")
+        if self.n_action_steps > self.horizon:
+            raise ValueError(
+                f"PolicyConfig.n_action_steps={self.n_action_steps} exceeds horizon={self.horizon}"
+            )
+        factor = 2 ** (len(self.unet.down_dims) - 1)
+        if self.horizon % factor:
+            raise ValueError(
+                f"PolicyConfig.horizon={self.horizon} must be divisible by {factor} "
+                f"(2 ** (len(unet.down_dims) - 1))"
+            )
+        if self.action_dim != POSE_DIM or self.proprio_dim != POSE_DIM:
+            raise ValueError("action_dim and proprio_dim must be 9 (pose9)")
+
+    @property
+    def obs_feature_dim(self) -> int:
+        """Size of ``O = VF(shear) (+) proprio``."""
+        return self.encoder.feature_dim + self.proprio_dim
+
+
+@dataclass(frozen=True)
+class DataConfig:
+    """Demonstration processing (paper, "Demonstration Processing").
+
+    Args:
+        pairs_per_episode: ``H_E``, (observation, chunk) pairs sampled per episode (64).
+        augment_copies: copies of every pair in the dataset (8); see ``clean_first_copy``.
+        shear_noise_std: std of the Gaussian noise added to the *normalised* shear field (0.1).
+        clean_first_copy: keep copy 0 of each pair noise-free (the other copies are noisy), so
+            the clean observations seen at test time are in the training set too.
+        val_ratio: fraction of *episodes* held out for validation (20 %).
+    """
+
+    pairs_per_episode: int = 64
+    augment_copies: int = 8
+    shear_noise_std: float = 0.1
+    clean_first_copy: bool = True
+    val_ratio: float = 0.2
+
+    def __post_init__(self) -> None:
+        _check_positive(self, "pairs_per_episode", "augment_copies")
+        if self.shear_noise_std < 0:
+            raise ValueError(f"DataConfig.shear_noise_std must be >= 0, got {self.shear_noise_std}")
+        if not 0.0 <= self.val_ratio < 1.0:
+            raise ValueError(f"DataConfig.val_ratio must be in [0, 1), got {self.val_ratio}")
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    """Training loop.
+
+    Args:
+        num_steps: gradient steps.
+        batch_size: samples per step.
+        lr: peak learning rate of AdamW.
+        weight_decay: AdamW weight decay.
+        betas: AdamW betas.
+        warmup_steps: linear warmup, then cosine decay to 0 at ``num_steps``.
+        ema_power, ema_max_decay: EMA warmup ``decay = 1 - (1 + step) ** -power`` capped at
+            ``ema_max_decay`` (as in Diffusion Policy); the EMA weights are the ones evaluated
+            and deployed.
+        val_every: steps between validation passes (and the final step always validates).
+        checkpoint_every: steps between resumable checkpoints when an ``out_dir`` is given.
+        seed: seeds the split, the noise augmentation, batches and the diffusion noise.
+        num_threads: torch CPU threads during training (``None`` leaves torch's setting alone;
+            the previous setting is restored afterwards).
+        device: torch device string.
+        progress: show a tqdm progress bar.
+    """
+
+    num_steps: int = 3000
+    batch_size: int = 256
+    lr: float = 1e-3
+    weight_decay: float = 1e-6
+    betas: tuple[float, float] = (0.95, 0.999)
+    warmup_steps: int = 100
+    ema_power: float = 0.75
+    ema_max_decay: float = 0.9999
+    val_every: int = 250
+    checkpoint_every: int = 500
+    seed: int = 0
+    num_threads: int | None = None
+    device: str = "cpu"
+    progress: bool = True
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "betas", tuple(float(b) for b in self.betas))
+        _check_positive(self, "num_steps", "batch_size", "val_every", "checkpoint_every")
+        if self.warmup_steps < 0:
+            raise ValueError(f"TrainConfig.warmup_steps must be >= 0, got {self.warmup_steps}")
+        if self.lr <= 0:
+            raise ValueError(f"TrainConfig.lr must be > 0, got {self.lr}")
+        if not 0.0 < self.ema_max_decay < 1.0:
+            raise ValueError(
+                f"TrainConfig.ema_max_decay must be in (0, 1), got {self.ema_max_decay}"
+            )
+
+
+@dataclass(frozen=True)
+class DiffusionConfig:
+    """Full configuration: policy (saved with the weights), data processing and training."""
+
+    policy: PolicyConfig = field(default_factory=PolicyConfig)
+    data: DataConfig = field(default_factory=DataConfig)
+    train: TrainConfig = field(default_factory=TrainConfig)
+
+    def replace(self, **changes: Any) -> DiffusionConfig:
+        """Copy with top-level sections replaced, e.g. ``cfg.replace(train=...)``."""
+        return dataclasses.replace(self, **changes)
+
+    def with_train(self, **changes: Any) -> DiffusionConfig:
+        """Copy with some :class:`TrainConfig` fields changed (``None`` values ignored)."""
+        changes = {k: v for k, v in changes.items() if v is not None}
+        return dataclasses.replace(self, train=dataclasses.replace(self.train, **changes))
+
+    def to_dict(self) -> dict[str, Any]:
+        return dataclasses.asdict(self)
+
+    @classmethod
+    def preset(cls, name: str, **train_overrides: Any) -> DiffusionConfig:
+        """The preset ``name`` with some :class:`TrainConfig` fields changed, e.g.
+        ``DiffusionConfig.preset("quick", seed=3, num_steps=500)`` (``None`` values ignored)."""
+        return get_profile(name).with_train(**train_overrides)
+
+    @classmethod
+    def from_dict(cls, d: dict[str, Any]) -> DiffusionConfig:
+        return cls(
+            policy=policy_config_from_dict(d.get("policy", {})),
+            data=_build(DataConfig, d.get("data", {})),
+            train=_build(TrainConfig, d.get("train", {})),
+        )
+
+
+def _build(cls: type, d: dict[str, Any]) -> Any:
+    if not isinstance(d, dict):
+        raise TypeError(f"{cls.__name__} section must be a dict, got {type(d).__name__}")
+    names = {f.name for f in dataclasses.fields(cls)}
+    unknown = sorted(set(d) - names)
+    if unknown:
+        raise ValueError(f"unknown {cls.__name__} field(s): {unknown}")
+    return cls(**d)
+
+
+def policy_config_from_dict(d: dict[str, Any]) -> PolicyConfig:
+    """Rebuild a :class:`PolicyConfig` from ``dataclasses.asdict`` output (e.g. JSON)."""
+    d = dict(d)
+    sub = {
+        "encoder": _build(EncoderConfig, d.pop("encoder", {})),
+        "unet": _build(UnetConfig, d.pop("unet", {})),
+        "noise": _build(NoiseConfig, d.pop("noise", {})),
+    }
+    return _build(PolicyConfig, {**d, **sub})
+
+
+def quick() -> DiffusionConfig:
+    """CPU preset: small U-Net, 100 forward / 10 DDIM steps, a few thousand steps of training."""
+    return DiffusionConfig(
+        policy=PolicyConfig(
+            unet=UnetConfig(down_dims=(64, 128), kernel_size=3, diffusion_step_embed_dim=32),
+            noise=NoiseConfig(num_train_timesteps=100, inference_scale=10),
+        ),
+        train=TrainConfig(num_steps=2000, batch_size=128, lr=1e-3, warmup_steps=100, val_every=250),
+    )
+
+
+def paper() -> DiffusionConfig:
+    """GPU preset: Diffusion Policy's U-Net size (256/512/1024, kernel 5, step embedding 128)."""
+    return DiffusionConfig(
+        policy=PolicyConfig(
+            unet=UnetConfig(
+                down_dims=(256, 512, 1024), kernel_size=5, diffusion_step_embed_dim=128
+            ),
+            noise=NoiseConfig(num_train_timesteps=100, inference_scale=10),
+        ),
+        train=TrainConfig(
+            num_steps=20000,
+            batch_size=256,
+            lr=1e-4,
+            weight_decay=1e-6,
+            warmup_steps=500,
+            val_every=1000,
+            checkpoint_every=2000,
+            device="cuda",
+        ),
+    )
+
+
+def tiny() -> DiffusionConfig:
+    """Test preset: a miniature network and dataset (seconds on one core, no quality)."""
+    return DiffusionConfig(
+        policy=PolicyConfig(
+            encoder=EncoderConfig(channels=(4, 8), feature_dim=16),
+            unet=UnetConfig(down_dims=(16, 32), n_groups=4, diffusion_step_embed_dim=8),
+            noise=NoiseConfig(num_train_timesteps=20, inference_scale=4),
+        ),
+        data=DataConfig(pairs_per_episode=16, augment_copies=2),
+        train=TrainConfig(
+            num_steps=50, batch_size=32, warmup_steps=5, val_every=25, progress=False
+        ),
+    )
+
+
+PROFILES = {"quick": quick, "paper": paper, "tiny": tiny}
+
+
+def get_profile(name: str) -> DiffusionConfig:
+    """The preset ``"quick"``, ``"paper"`` or ``"tiny"``.
+
+    Raises:
+        ValueError: on an unknown name.
+    """
+    if name not in PROFILES:
+        raise ValueError(f"unknown profile {name!r}; choose from {sorted(PROFILES)}")
+    return PROFILES[name]()

@@ -1,0 +1,186 @@
+"""Training loop, checkpoints/resume and CLI of the Diffusion Policy baseline."""
+
+import dataclasses
+import json
+
+import numpy as np
+import pytest
+import torch
+
+from gromp_policies.diffusion.config import (
+    DataConfig,
+    DiffusionConfig,
+    EncoderConfig,
+    NoiseConfig,
+    UnetConfig,
+    get_profile,
+)
+from gromp_policies.diffusion.policy import DiffusionPolicy
+from gromp_policies.diffusion.synthetic import make_synthetic_episodes
+from gromp_policies.diffusion.train import (
+    load_episodes,
+    load_episodes_npz,
+    main,
+    save_episodes_npz,
+    train_policy,
+)
+
+torch.set_num_threads(1)
+
+
+def _tiny(**train) -> DiffusionConfig:
+    return get_profile("tiny").with_train(**train)
+
+
+@pytest.fixture(scope="module")
+def episodes():
+    return make_synthetic_episodes(3, length=48, seed=0)
+
+
+def test_loss_falls_on_synthetic_problem(episodes):
+    cfg = _tiny(num_steps=300, batch_size=64, lr=3e-3, warmup_steps=20, val_every=100, seed=0)
+    policy_cfg = dataclasses.replace(
+        cfg.policy,
+        encoder=EncoderConfig(channels=(8, 16), feature_dim=32),
+        unet=UnetConfig(down_dims=(32, 64), n_groups=8, diffusion_step_embed_dim=16),
+        noise=NoiseConfig(num_train_timesteps=100, inference_scale=10),
+    )
+    cfg = cfg.replace(policy=policy_cfg, data=DataConfig(pairs_per_episode=16, augment_copies=2))
+    losses = []
+    policy = train_policy(episodes, cfg, callback=lambda step, m: losses.append(m["train_loss"]))
+    assert len(losses) == 300
+    initial, final = np.mean(losses[:10]), np.mean(losses[-20:])
+    assert final < 0.5 * initial, (initial, final)
+    history = policy.train_history
+    assert [r["step"] for r in history] == [100, 200, 300]
+    assert history[-1]["val_loss"] < history[0]["val_loss"]
+    assert not policy.training
+    chunk = policy.predict_chunk(
+        {"shear": episodes[0]["shear"][0], "proprio": episodes[0]["proprio"][0]}
+    )
+    assert chunk.shape == (8, 9) and np.all(np.isfinite(chunk))
+
+
+def test_keeps_weights_with_lowest_validation_loss(episodes, tmp_path):
+    cfg = _tiny(num_steps=12, val_every=3)
+    policy = train_policy(episodes, cfg, tmp_path)
+    metrics = json.loads((tmp_path / "metrics.json").read_text())
+    vals = [r["val_loss"] for r in metrics["history"]]
+    assert metrics["best_val"] == min(vals)
+    assert metrics["best_step"] == metrics["history"][int(np.argmin(vals))]["step"]
+    saved = DiffusionPolicy.load(tmp_path / "policy")
+    for k, v in policy.state_dict().items():
+        torch.testing.assert_close(saved.state_dict()[k], v, rtol=0, atol=0)
+
+
+def test_resume_continues_identically(episodes, tmp_path):
+    cfg = _tiny(num_steps=6, val_every=3, checkpoint_every=100)
+    straight = train_policy(episodes, cfg, tmp_path / "a")
+    train_policy(episodes, cfg, tmp_path / "b", callback=lambda step, m: step == 3)
+    ckpt = torch.load(tmp_path / "b" / "checkpoint.pt", weights_only=False)
+    assert ckpt["step"] == 3
+    resumed = train_policy(episodes, cfg, tmp_path / "b", resume=True)
+    for k, v in straight.state_dict().items():
+        torch.testing.assert_close(resumed.state_dict()[k], v, rtol=0, atol=0)
+    a = torch.load(tmp_path / "a" / "checkpoint.pt", weights_only=False)
+    b = torch.load(tmp_path / "b" / "checkpoint.pt", weights_only=False)
+    for k, v in a["model"].items():
+        torch.testing.assert_close(b["model"][k], v, rtol=0, atol=0)
+    strip = [{k: r[k] for k in ("step", "train_loss", "val_loss", "lr")} for r in a["history"]]
+    assert strip == [
+        {k: r[k] for k in ("step", "train_loss", "val_loss", "lr")} for r in b["history"]
+    ]
+
+
+def test_resume_rejects_other_config_or_data(episodes, tmp_path):
+    cfg = _tiny(num_steps=3, val_every=3)
+    train_policy(episodes, cfg, tmp_path)
+    with pytest.raises(ValueError, match="configuration"):
+        train_policy(episodes, _tiny(num_steps=3, val_every=3, lr=0.5), tmp_path, resume=True)
+    with pytest.raises(ValueError, match="other data"):
+        train_policy(make_synthetic_episodes(3, 48, seed=9), cfg, tmp_path, resume=True)
+    with pytest.raises(FileNotFoundError):
+        train_policy(episodes, cfg, tmp_path / "empty", resume=True)
+    with pytest.raises(ValueError, match="out_dir"):
+        train_policy(episodes, cfg, None, resume=True)
+
+
+def test_single_episode_and_bad_input(episodes):
+    policy = train_policy(episodes[:1], _tiny(num_steps=2, val_every=2))
+    assert len(policy.train_history) == 1
+    with pytest.raises(ValueError, match="at least one"):
+        train_policy([], _tiny())
+    with pytest.raises(ValueError, match="misses keys"):
+        train_policy([{"proprio": episodes[0]["proprio"]}], _tiny())
+    with pytest.raises(TypeError):
+        train_policy(episodes, dataclasses.asdict(_tiny()))
+
+
+def test_npz_episode_round_trip(episodes, tmp_path):
+    path = tmp_path / "eps.npz"
+    save_episodes_npz(path, episodes)
+    back = load_episodes_npz(path)
+    assert len(back) == 3
+    for a, b in zip(episodes, back):
+        assert set(a) == set(b)
+        for k in a:
+            np.testing.assert_array_equal(a[k], b[k])
+    assert len(load_episodes(path, max_demos=2)) == 2
+    np.savez(tmp_path / "bad.npz", proprio=np.zeros((2, 9)))
+    with pytest.raises(ValueError, match="field"):
+        load_episodes_npz(tmp_path / "bad.npz")
+
+
+def test_cli_trains_saves_and_resumes(episodes, tmp_path, capsys):
+    data = tmp_path / "eps.npz"
+    save_episodes_npz(data, episodes)
+    out = tmp_path / "run"
+    args = [
+        "--dataset",
+        str(data),
+        "--out",
+        str(out),
+        "--profile",
+        "tiny",
+        "--steps",
+        "4",
+        "--max-demos",
+        "2",
+        "--seed",
+        "1",
+        "--no-progress",
+        "--threads",
+        "1",
+    ]
+    assert main(args) == 0
+    assert "policy saved" in capsys.readouterr().out
+    policy = DiffusionPolicy.load(out / "policy")
+    assert policy.config == get_profile("tiny").policy
+    cfg = json.loads((out / "train_config.json").read_text())
+    assert cfg["train"]["seed"] == 1 and cfg["train"]["num_steps"] == 4
+    assert main(args + ["--resume"]) == 0  # already finished: reloads the checkpoint
+    with pytest.raises(ValueError, match="configuration"):
+        main([*args[:7], "5", *args[8:], "--resume"])
+
+
+@pytest.mark.slow
+def test_quick_profile_fits_demonstrations():
+    """The quick preset fits shear-conditioned trajectories: on its training episodes its chunks
+    are far closer to the demonstrated ones than holding the current pose. (Selection by the
+    clean training pairs, val_ratio=0: six demonstrations of a continuous latent are too few to
+    ask for generalisation.)"""
+    from gromp_policies.diffusion.dataset import action_chunk
+
+    episodes = make_synthetic_episodes(6, length=64, seed=0)
+    cfg = get_profile("quick").with_train(num_steps=1000, val_every=250, progress=False)
+    cfg = cfg.replace(data=DataConfig(val_ratio=0.0))
+    policy = train_policy(episodes, cfg)
+    for ep in episodes[:2]:
+        errors, hold = [], []
+        for t in range(0, 56, 4):
+            obs = {"shear": ep["shear"][t], "proprio": ep["proprio"][t]}
+            chunk = policy.predict_chunk(obs, deterministic=True)
+            truth = action_chunk(ep["action"], t, 8)
+            errors.append(np.abs(chunk[:, :3] - truth[:, :3]).max())
+            hold.append(np.abs(ep["proprio"][t][:3] - truth[:, :3]).max())
+        assert np.mean(errors) < 0.5 * np.mean(hold), (np.mean(errors), np.mean(hold))
