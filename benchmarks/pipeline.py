@@ -186,9 +186,7 @@ def rollout(
         out.residual = np.asarray(residual)
         # The paper's success test runs after the policy horizon (release-and-fall, lift,
         # straight insertion primitive); an episode that already succeeded keeps its success.
-        out.success = bool(info.get("is_success", False)) or bool(
-            env.unwrapped.check_success()
-        )
+        out.success = bool(info.get("is_success", False)) or bool(env.unwrapped.check_success())
         return out
     finally:
         env.close()

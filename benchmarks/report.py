@@ -62,7 +62,11 @@ def success_table(rows: list[dict]) -> dict:
         grouped[(task, method, count)].append((np.mean(succ), len(succ)))
     for (task, method, count), vals in grouped.items():
         rates = np.array([v[0] for v in vals])
-        table[task][method][count] = (float(rates.mean()), float(rates.std()), sum(v[1] for v in vals))
+        table[task][method][count] = (
+            float(rates.mean()),
+            float(rates.std()),
+            sum(v[1] for v in vals),
+        )
     return table
 
 
@@ -131,8 +135,9 @@ def plot_success(rows: list[dict], path: Path) -> None:
             mean = np.array([data[n][0] for n in counts])
             std = np.array([data[n][1] for n in counts])
             ax.plot(counts, mean, "o-", color=color, label=label)
-            ax.fill_between(counts, np.clip(mean - std, 0, 1), np.clip(mean + std, 0, 1),
-                            color=color, alpha=0.2)
+            ax.fill_between(
+                counts, np.clip(mean - std, 0, 1), np.clip(mean + std, 0, 1), color=color, alpha=0.2
+            )
         ax.set(title=task, xlabel="demonstrations", ylabel="success rate", ylim=(-0.05, 1.05))
         ax.grid(alpha=0.3)
     axes[0][0].legend(loc="best", fontsize=8)
@@ -175,8 +180,7 @@ def plot_priors(cells: list[dict], path: Path) -> None:
     fig, ax = plt.subplots(figsize=(5, 3.2))
     for task in sorted(priors):
         loss = np.asarray(priors[task])
-        ax.errorbar(np.arange(7), loss.mean(0), yerr=loss.std(0), marker="o", capsize=3,
-                    label=task)
+        ax.errorbar(np.arange(7), loss.mean(0), yerr=loss.std(0), marker="o", capsize=3, label=task)
     ax.set(xlabel="manifold dimension i", ylabel=r"$L_{proj}^i$", title="projection-loss priors")
     ax.grid(alpha=0.3)
     ax.legend(fontsize=8)
@@ -203,8 +207,13 @@ def plot_actions(cells: list[dict], path: Path) -> None:
             ax.plot(t, 1e3 * raw[:, k], color="tab:orange", label="diffused")
             ax.plot(t, 1e3 * proj[:, k], color="tab:blue", label="projected")
             if trace.get("object_position"):
-                ax.plot(t, 1e3 * np.asarray(trace["object_position"])[:, k], "k:", lw=1,
-                        label="object (observed)")
+                ax.plot(
+                    t,
+                    1e3 * np.asarray(trace["object_position"])[:, k],
+                    "k:",
+                    lw=1,
+                    label="object (observed)",
+                )
             ax.set(xlabel="step", ylabel=f"tool {name} [mm]")
             ax.grid(alpha=0.3)
         axes[0].legend(fontsize=7)
@@ -219,8 +228,11 @@ def plot_off_manifold(cells: list[dict], path: Path) -> None:
     fig, axes = plt.subplots(1, len(tasks), figsize=(4 * len(tasks), 3.2), squeeze=False)
     for ax, task in zip(axes[0], tasks):
         for method, (label, color) in METHOD_STYLE.items():
-            curves = [np.asarray(c["traces"][method]["residual"]) for c in cells
-                      if c["cell"]["task"] == task and method in c.get("traces", {})]
+            curves = [
+                np.asarray(c["traces"][method]["residual"])
+                for c in cells
+                if c["cell"]["task"] == task and method in c.get("traces", {})
+            ]
             curves = [x for x in curves if x.size]
             if not curves:
                 continue

@@ -323,8 +323,11 @@ def run_sweep(
     cells_dir = out / "cells"
 
     cells = plan_cells(config)
-    finished = {c.key: json.loads((cells_dir / f"{c.key}.json").read_text())
-                for c in cells if (cells_dir / f"{c.key}.json").exists()}
+    finished = {
+        c.key: json.loads((cells_dir / f"{c.key}.json").read_text())
+        for c in cells
+        if (cells_dir / f"{c.key}.json").exists()
+    }
     todo = [c for c in cells if c.key not in finished]
 
     # Demonstrations are collected once per task in the driver (workers only read them).
@@ -380,10 +383,14 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--profile", default="quick", help="paper | quick | tiny")
     parser.add_argument("--tasks", nargs="+", choices=sorted(TASK_ENV_IDS), default=None)
-    parser.add_argument("--out", default=None, help="results directory (default outputs/sweep-<profile>)")
+    parser.add_argument(
+        "--out", default=None, help="results directory (default outputs/sweep-<profile>)"
+    )
     parser.add_argument("--data-dir", default=None, help="demonstration cache (default <out>/data)")
     parser.add_argument("--workers", type=int, default=None, help="local worker processes")
-    parser.add_argument("--ray-address", default=None, help="run cells on Ray ('auto', 'local', ...)")
+    parser.add_argument(
+        "--ray-address", default=None, help="run cells on Ray ('auto', 'local', ...)"
+    )
     parser.add_argument("--seed", type=int, default=None)
     parser.add_argument("--replications", type=int, default=None)
     parser.add_argument("--trials", type=int, default=None, help="trials per count and method")
