@@ -564,3 +564,16 @@ def _karcher_mean(
         prev = xi
         M = M @ _se3_exp(step)
     return M, _relative_log_soa(M, Ts)
+
+
+def rot_xyz(angles: ArrayLike) -> NDArray[np.float64]:
+    """Rotation ``Rz(c) @ Ry(b) @ Rx(a)`` of fixed-axis angles ``(..., 3)`` = ``(a, b, c)`` (rad).
+
+    Rotations about world x, then y, then z (scipy's extrinsic ``"xyz"`` Euler convention).
+    """
+    from scipy.spatial.transform import Rotation
+
+    a = _as_float(angles)
+    if a.shape[-1:] != (3,):
+        raise ValueError(f"rot_xyz expects (..., 3) angles, got shape {a.shape}")
+    return Rotation.from_euler("xyz", a.reshape(-1, 3)).as_matrix().reshape(a.shape[:-1] + (3, 3))

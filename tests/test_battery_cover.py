@@ -16,8 +16,7 @@ from gromp_envs.tasks.battery_cover import (
     BatteryCoverEnv,
     cover_seat_state,
 )
-from gromp_envs.tasks.usb_insertion import rot_xyz
-from gromp_policies.lie import inhand_se2_to_matrix, matrix_to_pose9, se3_inv
+from gromp_policies.lie import inhand_se2_to_matrix, matrix_to_pose9, rot_xyz, se3_inv
 
 MM = 1e-3
 #: (x, z) waypoints of the cover relative to its closed pose: lower it onto the rail ledges

@@ -12,6 +12,7 @@ from gromp_policies.lie import (
     geodesic_mean,
     matrix_to_pose9,
     pose9_to_matrix,
+    rot_xyz,
     se3_exp,
     se3_inv,
     se3_log,
@@ -250,3 +251,14 @@ def test_geodesic_mean_errors():
 def test_existing_pose9_helpers_still_round_trip():
     T = se3_exp(np.array([0.1, 0.2, -0.3, 0.5, 0.6, 0.7]))
     np.testing.assert_allclose(pose9_to_matrix(matrix_to_pose9(T)), T, atol=1e-15)
+
+
+def test_rot_xyz_is_fixed_axis_x_then_y_then_z():
+    a, b, c = 0.3, -0.7, 1.9
+    expected = so3_exp([0.0, 0.0, c]) @ so3_exp([0.0, b, 0.0]) @ so3_exp([a, 0.0, 0.0])
+    np.testing.assert_allclose(rot_xyz([a, b, c]), expected, atol=1e-12)
+    batch = rot_xyz(np.zeros((2, 5, 3)))
+    assert batch.shape == (2, 5, 3, 3)
+    np.testing.assert_allclose(batch, np.broadcast_to(np.eye(3), (2, 5, 3, 3)), atol=0)
+    with pytest.raises(ValueError, match="angles"):
+        rot_xyz([1.0, 2.0])

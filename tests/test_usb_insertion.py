@@ -9,16 +9,15 @@ import numpy as np
 import pytest
 
 from gromp_envs.core.mjcf import load_spec
+from gromp_envs.core.primitives import guarded_linear_move
 from gromp_envs.tasks.usb_insertion import (
     FULL_DEPTH,
     PLUG_SHELL_OUTER,
     RECEPTACLE_INNER,
     USBInsertionEnv,
-    guarded_linear_move,
-    rot_xyz,
     usb_mating_state,
 )
-from gromp_policies.lie import inhand_se2_to_matrix, matrix_to_pose9, se3_inv
+from gromp_policies.lie import inhand_se2_to_matrix, matrix_to_pose9, rot_xyz, se3_inv
 
 MM = 1e-3
 

@@ -25,6 +25,8 @@ import mujoco
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from gromp_policies.lie import so3_exp
+
 #: Names of the six impedance actuators (translation x, y, z then rotation x, y, z).
 IMPEDANCE_ACTUATORS = ("imp_x", "imp_y", "imp_z", "imp_rx", "imp_ry", "imp_rz")
 #: Name of the gripper's force actuator.
@@ -135,16 +137,6 @@ def clip_position(T: ArrayLike, low: ArrayLike, high: ArrayLike) -> NDArray[np.f
     out = np.array(T, dtype=np.float64)
     out[:3, 3] = np.minimum(np.maximum(out[:3, 3], low), high)
     return out
-
-
-def so3_exp(omega: ArrayLike) -> NDArray[np.float64]:
-    """Rotation matrix ``exp([omega]^)`` (Rodrigues) of a rotation vector ``(3,)``."""
-    w = np.asarray(omega, dtype=np.float64)
-    th = float(np.linalg.norm(w))
-    K = np.array([[0.0, -w[2], w[1]], [w[2], 0.0, -w[0]], [-w[1], w[0], 0.0]])
-    if th < 1e-9:
-        return np.eye(3) + K
-    return np.eye(3) + math.sin(th) / th * K + (1.0 - math.cos(th)) / th**2 * (K @ K)
 
 
 def apply_twist_increment(

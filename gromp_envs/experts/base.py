@@ -17,7 +17,6 @@ Subclasses implement :meth:`ObjectPathExpert.plan` (the task's waypoints) and ma
 
 from __future__ import annotations
 
-import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Any
@@ -25,45 +24,13 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from gromp_policies.lie import matrix_to_pose9, se3_inv
+from gromp_policies.lie import matrix_to_pose9, se3_inv, so3_exp, so3_log
 
-#: Below this rotation angle (rad) the SO(3) log uses its first-order expansion.
-SMALL_ANGLE = 1e-9
 #: Standard deviation (m) of the hand tremor added to commands at full tremor.
 TREMOR_STD = 1e-4
 #: Bounds of the accumulated tracking correction (m, rad).
 MAX_CORR_LIN = 0.004
 MAX_CORR_ANG = 0.05
-
-
-def so3_log(R: ArrayLike) -> NDArray[np.float64]:
-    """Rotation vector ``omega`` with ``exp([omega]^) = R`` for a ``(3, 3)`` rotation."""
-    R = np.asarray(R, dtype=np.float64)
-    cos = np.clip((np.trace(R) - 1.0) / 2.0, -1.0, 1.0)
-    th = math.acos(cos)
-    w = np.array([R[2, 1] - R[1, 2], R[0, 2] - R[2, 0], R[1, 0] - R[0, 1]])
-    if th < 1e-6:
-        return 0.5 * w
-    if math.pi - th < 1e-4:  # near pi: axis from the symmetric part
-        M = (R + np.eye(3)) / 2.0
-        axis = np.sqrt(np.clip(np.diag(M), 0.0, None))
-        i = int(np.argmax(axis))
-        axis = M[:, i] / max(axis[i], SMALL_ANGLE)
-        axis /= np.linalg.norm(axis)
-        if np.dot(axis, w) < 0:
-            axis = -axis
-        return th * axis
-    return th / (2.0 * math.sin(th)) * w
-
-
-def so3_exp(omega: ArrayLike) -> NDArray[np.float64]:
-    """Rotation matrix of a rotation vector ``(3,)`` (Rodrigues)."""
-    w = np.asarray(omega, dtype=np.float64)
-    th = float(np.linalg.norm(w))
-    K = np.array([[0.0, -w[2], w[1]], [w[2], 0.0, -w[0]], [-w[1], w[0], 0.0]])
-    if th < SMALL_ANGLE:
-        return np.eye(3) + K
-    return np.eye(3) + math.sin(th) / th * K + (1.0 - math.cos(th)) / th**2 * (K @ K)
 
 
 def pose_error(T_from: ArrayLike, T_to: ArrayLike) -> tuple[float, float]:

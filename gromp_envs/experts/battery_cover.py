@@ -99,7 +99,7 @@ class BatteryCoverExpert(ObjectPathExpert):
 def cover_in_object() -> NDArray[np.float64]:
     """Pose ``T_o_cover`` of the cover frame (x closing direction, z up when seated) in the
     object frame: the object frame turned by the task's nominal grasp rotation."""
-    from gromp_envs.tasks.battery_cover import GRASP_ROT
+    from gromp_envs.core.primitives import GRASP_ROT
 
     T = np.eye(4)
     T[:3, :3] = np.asarray(GRASP_ROT).T

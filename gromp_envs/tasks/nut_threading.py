@@ -40,6 +40,8 @@ from gromp_envs.core.base import GrompEnv
 from gromp_envs.core.controller import HandController
 from gromp_envs.core.mjcf import load_spec
 from gromp_envs.core.physics import Physics
+from gromp_envs.core.primitives import TOP_DOWN
+from gromp_policies.lie import rot_xyz
 
 #: Asset files of the task, relative to ``gromp_envs/assets``.
 BOLT_XML = "nut_threading/bolt.xml"
@@ -454,16 +456,6 @@ def lift_test(
 # ------------------------------------------------------------------------------------ env
 
 #: Tool orientation of the nominal top-down grasp: tool z = world -z, tool x = world x.
-TOP_DOWN = np.diag([1.0, -1.0, -1.0])
-
-
-def _rot_xyz(rx: float, ry: float, rz: float) -> NDArray[np.float64]:
-    """Rotation ``Rz(rz) Ry(ry) Rx(rx)``."""
-    quat = np.zeros(4)
-    mujoco.mju_euler2Quat(quat, np.array([rx, ry, rz]), "XYZ")
-    mat = np.zeros(9)
-    mujoco.mju_quat2Mat(mat, quat)
-    return mat.reshape(3, 3)
 
 
 class NutThreadingEnv(GrompEnv):
@@ -622,7 +614,7 @@ class NutThreadingEnv(GrompEnv):
         xy = rng.uniform(-self.start_xy_range, self.start_xy_range, size=2)
         height = rng.uniform(*self.start_height_range)
         T = np.eye(4)
-        T[:3, :3] = _rot_xyz(tilt[0], tilt[1], yaw) @ TOP_DOWN
+        T[:3, :3] = rot_xyz([tilt[0], tilt[1], yaw]) @ TOP_DOWN
         top = self.T_sb[:3, 3] + self.thread.bolt_thread_top * self.T_sb[:3, 2]
         above = height + self.thread.nut_thickness / 2.0 + self.inhand_nominal[1]
         T[:3, 3] = top + np.array([xy[0], xy[1], above])

@@ -13,24 +13,10 @@ from gromp_envs.core.base import GrompEnv
 from gromp_envs.core.controller import HandController
 from gromp_envs.core.mjcf import add_boxes, hex_prism_boxes, hex_tube_boxes
 from gromp_envs.core.physics import Physics
+from gromp_envs.core.primitives import TOP_DOWN
+from gromp_policies.lie import rot_xyz
 
 #: Tool orientation of the nominal top-down grasp: tool z = world -z, tool x = world x.
-TOP_DOWN = np.diag([1.0, -1.0, -1.0])
-
-
-def _rot_xyz(rx: float, ry: float, rz: float) -> NDArray[np.float64]:
-    cx, sx, cy, sy, cz, sz = (
-        math.cos(rx),
-        math.sin(rx),
-        math.cos(ry),
-        math.sin(ry),
-        math.cos(rz),
-        math.sin(rz),
-    )
-    Rx = np.array([[1, 0, 0], [0, cx, -sx], [0, sx, cx]])
-    Ry = np.array([[cy, 0, sy], [0, 1, 0], [-sy, 0, cy]])
-    Rz = np.array([[cz, -sz, 0], [sz, cz, 0], [0, 0, 1]])
-    return Rz @ Ry @ Rx
 
 
 class PegInsertionEnv(GrompEnv):
@@ -234,7 +220,7 @@ class PegInsertionEnv(GrompEnv):
         xy = rng.uniform(-self.start_xy_range, self.start_xy_range, size=2)
         height = rng.uniform(*self.start_height_range)
         T = np.eye(4)
-        T[:3, :3] = _rot_xyz(tilt[0], tilt[1], yaw) @ TOP_DOWN
+        T[:3, :3] = rot_xyz([tilt[0], tilt[1], yaw]) @ TOP_DOWN
         tip_below_tool = self.inhand_nominal[1] + self.peg_length / 2
         mouth = np.array([0.0, 0.0, self.collar_height])
         T[:3, 3] = mouth + np.array([xy[0], xy[1], height + tip_below_tool])
