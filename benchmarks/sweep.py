@@ -40,7 +40,7 @@ from typing import Any
 import numpy as np
 from tqdm import tqdm
 
-from benchmarks.config import TASK_ENV_IDS, SweepConfig, profile
+from benchmarks.config import PROFILES, TASK_ENV_IDS, SweepConfig, profile
 
 #: Columns of ``results.csv``, in order.
 RESULT_COLUMNS = (
@@ -89,7 +89,7 @@ def plan_cells(config: SweepConfig) -> list[Cell]:
     ]
 
 
-def _seed_for(config: SweepConfig, *keys: int | str) -> int:
+def derive_seed(config: SweepConfig, *keys: int | str) -> int:
     """A 32-bit seed derived from the master seed and ``keys`` (stable across runs)."""
     words = [config.seed] + [
         int.from_bytes(k.encode(), "little") % (2**32) if isinstance(k, str) else int(k)
@@ -100,13 +100,13 @@ def _seed_for(config: SweepConfig, *keys: int | str) -> int:
 
 def demo_order(config: SweepConfig, task: str, replication: int) -> np.ndarray:
     """The replication's random order of the task's demonstration pool."""
-    rng = np.random.default_rng(_seed_for(config, "order", task, replication))
+    rng = np.random.default_rng(derive_seed(config, "order", task, replication))
     return rng.permutation(config.demo_pool)
 
 
 def trial_seed(config: SweepConfig, cell: Cell, trial: int) -> int:
     """Env reset seed of a trial; DP and GrOMP share it so their outcomes pair up."""
-    return _seed_for(config, "trial", cell.task, cell.replication, cell.count, trial)
+    return derive_seed(config, "trial", cell.task, cell.replication, cell.count, trial)
 
 
 def run_cell(
@@ -141,14 +141,14 @@ def run_cell(
             step_size=config.bandit_step_size,
             epsilon=config.bandit_epsilon,
             trials_per_update=config.bandit_trials_per_update,
-            seed=_seed_for(config, "bandit", cell.task, cell.replication),
+            seed=derive_seed(config, "bandit", cell.task, cell.replication),
         )
     else:
         bandit = ManifoldBandit.from_state_dict(bandit_state)
 
     manifold = TaskManifold.fit([ep["T_so"] for ep in episodes])
     policy = pipeline.train_policy(
-        episodes, config, seed=_seed_for(config, "train", cell.task, cell.replication, cell.count)
+        episodes, config, seed=derive_seed(config, "train", cell.task, cell.replication, cell.count)
     )
     estimator = pipeline.load_estimator(config)
 
@@ -408,6 +408,11 @@ def main(argv: list[str] | None = None) -> int:
             replications=args.replications,
             trials_per_count=args.trials,
             demo_counts=tuple(args.counts) if args.counts else None,
+            # the pool must hold the largest count; the prior needs no more than the smallest
+            demo_pool=max(args.counts) if args.counts else None,
+            prior_demos=min(PROFILES[args.profile].prior_demos, *args.counts)
+            if args.counts and args.profile in PROFILES
+            else None,
             inhand=args.inhand,
             ihp_dir=args.ihp_dir,
         )
