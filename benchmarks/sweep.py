@@ -202,6 +202,7 @@ def _atomic_write_json(path: Path, obj: Any) -> None:
     try:
         with os.fdopen(fd, "w") as f:
             json.dump(obj, f)
+        os.chmod(tmp, 0o644)  # mkstemp makes it private; results are for everyone to read
         os.replace(tmp, path)
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
@@ -219,6 +220,7 @@ def write_results_csv(out_dir: Path) -> Path:
         writer = csv.DictWriter(f, fieldnames=RESULT_COLUMNS)
         writer.writeheader()
         writer.writerows(rows)
+    os.chmod(tmp, 0o644)
     os.replace(tmp, path)
     return path
 
