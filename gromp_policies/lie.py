@@ -152,6 +152,9 @@ _ALIGN_COS = 0.9
 _TINY = 1e-300
 _SMALL_BATCH = 64
 _BLAS_BLOCK = 2048
+#: Large batches are processed in column blocks of this many poses so that the intermediates of
+#: the element-wise kernels stay in cache (the results do not depend on the block size).
+_CACHE_BLOCK = 4096
 _EYE3 = np.eye(3)
 _BOTTOM = np.array([0.0, 0.0, 0.0, 1.0])
 _MIN = np.minimum.reduce
@@ -345,6 +348,12 @@ def _relative_log_soa(
     """Unchecked ``se3_log(se3_inv(M) @ T3)`` as ``(6, n)``; ``G = _relative_features_map(M)``."""
     if G is None:
         G = _relative_features_map(M)
+    n = T3.shape[0]
+    if n > 2 * _CACHE_BLOCK:
+        out = np.empty((6, n))
+        for i in range(0, n, _CACHE_BLOCK):
+            out[:, i : i + _CACHE_BLOCK] = _relative_log_soa(M, T3[i : i + _CACHE_BLOCK], G)
+        return out
     RmT = M[:3, :3].T
     F = _matmul_cols(G, T3.reshape(-1, 16).T)
     return _log_from_features(F, lambda m: RmT @ T3[m, :3, :3])
@@ -456,18 +465,27 @@ def check_rigid(T: ArrayLike, name: str = "T", tol: float = RIGID_TOL) -> NDArra
         err = _MAX(np.abs(R @ np.swapaxes(R, -1, -2) - _EYE3), axis=None)
         det = np.linalg.det(R)
     else:  # many poses: the same quantities from the rows r_i of R, component-wise
-        C = T3.reshape(-1, 16).T
-        r0, r1, r2 = C[0:3], C[4:7], C[8:11]
-        gram = ((r0, r0, 1.0), (r1, r1, 1.0), (r2, r2, 1.0), (r0, r1, 0), (r0, r2, 0), (r1, r2, 0))
-        err = max(float(_MAX(np.abs(_ADD(a * b, axis=0) - e))) for a, b, e in gram)
-        det = _ADD(_cross(r0, r1) * r2, axis=0)
+        err, det = 0.0, np.inf
+        for i in range(0, T3.shape[0], _CACHE_BLOCK):  # blocks: intermediates stay in cache
+            e_i, d_i = _rigid_errors(T3[i : i + _CACHE_BLOCK])
+            err, det = max(err, e_i), min(det, d_i)
     if err > tol:
         raise ValueError(f"{name} is not a rigid transform: |R R^T - I| = {err:.3g} > {tol:g}")
-    if _MIN(det) < 0.0:
+    if _MIN(det, axis=None) < 0.0:
         raise ValueError(f"{name} is not a rigid transform: rotation block has det -1")
     if _MAX(np.abs(T3[:, 3] - _BOTTOM), axis=None) > tol:
         raise ValueError(f"{name} is not a homogeneous transform: bottom row != [0, 0, 0, 1]")
     return T
+
+
+def _rigid_errors(T3: NDArray[np.float64]) -> tuple[float, float]:
+    """``(max |R R^T - I|, min det R)`` of ``(n, 4, 4)`` transforms, from the rows of R."""
+    C = np.ascontiguousarray(T3[:, :3, :3].reshape(-1, 9).T)  # (9, n): rows r0, r1, r2
+    r0, r1, r2 = C[0:3], C[3:6], C[6:9]
+    gram = ((r0, r0, 1.0), (r1, r1, 1.0), (r2, r2, 1.0), (r0, r1, 0), (r0, r2, 0), (r1, r2, 0))
+    err = max(float(_MAX(np.abs(_ADD(a * b, axis=0) - e))) for a, b, e in gram)
+    det = float(_MIN(_ADD(_cross(r0, r1) * r2, axis=0)))
+    return err, det
 
 
 def geodesic_mean(

@@ -7,7 +7,7 @@ import pytest
 
 import gromp_policies.manifold
 from gromp_policies.lie import se3_exp, se3_inv, se3_log
-from gromp_policies.manifold import FORMAT_VERSION, TaskManifold
+from gromp_policies.manifold import _QR_BLOCK, FORMAT_VERSION, TaskManifold, _tall_qr_r
 
 PITCH = 2.5e-3  # M20 coarse thread, m per turn
 SCREW = np.array([0.0, 0.0, 1.0, 0.0, 0.0, PITCH / (2 * np.pi)])  # per rad about z
@@ -279,4 +279,63 @@ def test_project_near_pi_relative_rotation(screw):
     np.testing.assert_allclose(screw.project(T, 6), T, atol=1e-9)
     np.testing.assert_allclose(
         screw.residual(T, 0), np.linalg.norm(xi / np.repeat(screw.scale, 3), axis=1), rtol=1e-6
+    )
+
+
+def paper_projection(m, T, dim):
+    """The rollout projection written out with the public Lie helpers, as a reference."""
+    s6 = np.repeat(m.scale, 3)
+    xn = se3_log(se3_inv(m.mean) @ T) / s6
+    Pi = m.components[:, :dim]
+    return m.mean @ se3_exp((xn @ Pi @ Pi.T) * s6)
+
+
+@pytest.mark.parametrize("spread", [0.0, 1e-9, 1e-3, 0.3, 1.5])
+def test_short_chunk_projection_matches_reference(screw, spread):
+    """Chunks take the fused small-batch kernel: same values as the formula, all dims."""
+    rng = np.random.default_rng(int(spread * 1e9) % 1000)
+    xi = rng.normal(size=(8, 6)) * spread
+    xi[:, 3:] *= 0.05
+    T = screw.mean @ se3_exp(xi)
+    T[0] = screw.mean  # exactly at the mean: zero twist
+    for dim in range(7):
+        expected = paper_projection(screw, T, dim)
+        np.testing.assert_allclose(screw.project(T, dim), expected, rtol=0, atol=1e-12)
+        res = screw.residual(T, dim)
+        out, res2 = screw._project_unchecked(T, dim, residual=True)
+        np.testing.assert_allclose(out, expected, rtol=0, atol=1e-12)
+        np.testing.assert_allclose(res2, res, rtol=1e-12, atol=1e-15)
+    # float32-stored poses are accepted (within RIGID_TOL) like check_rigid does
+    T32 = T.astype(np.float32)
+    np.testing.assert_allclose(screw.project(T32, 2), paper_projection(screw, T32, 2), atol=1e-12)
+
+
+def test_short_chunk_projection_rejects_invalid_poses(screw):
+    T = screw.mean @ se3_exp(np.random.default_rng(3).normal(size=(8, 6)) * 0.1)
+    mirrored = T.copy()
+    mirrored[2, :3, 0] *= -1
+    infinite = T.copy()
+    infinite[5, 1, 3] = np.inf
+    bottom = T.copy()
+    bottom[1, 3, 3] = 1.0 + 3e-5
+    scaled = T.copy()
+    scaled[7, :3, :3] *= 1.0 + 3e-5
+    cases = [("det", mirrored), ("NaN or inf", infinite), ("bottom row", bottom)]
+    for message, bad in cases + [("not a rigid", scaled)]:
+        with pytest.raises(ValueError, match=message):
+            screw.project(bad, 2)
+    nan = T.copy()
+    nan[0, 0, 3] = np.nan
+    with pytest.raises(ValueError, match="NaN"):
+        screw.project(nan, 2)
+
+
+def test_tall_qr_matches_lapack_qr():
+    rng = np.random.default_rng(4)
+    X = rng.normal(size=(3 * _QR_BLOCK + 17, 6)) * np.array([10.0, 1.0, 1.0, 0.1, 1e-3, 1e-3])
+    R = _tall_qr_r(X)
+    R_ref = np.linalg.qr(X, mode="r")
+    np.testing.assert_allclose(np.abs(R), np.abs(R_ref), rtol=1e-10, atol=1e-12)
+    np.testing.assert_allclose(
+        np.linalg.svd(R, compute_uv=False), np.linalg.svd(X, compute_uv=False), rtol=1e-12
     )
