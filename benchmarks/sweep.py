@@ -244,27 +244,40 @@ def _check_or_write_config(out_dir: Path, config: SweepConfig) -> None:
         _atomic_write_json(path, record)
 
 
+class _InlineCell:
+    """A cell run in the driver process when it is waited for (the one-worker backend)."""
+
+    def __init__(self, args: tuple) -> None:
+        self.args = args
+        self.outcome: dict | None = None
+
+    def run(self) -> None:
+        if self.outcome is None:
+            self.outcome = run_cell(*self.args, progress=True)
+
+
 class _LocalBackend:
+    """A process pool over the machine's cores; with one worker, cells run in the driver."""
+
     def __init__(self, workers: int) -> None:
         self.pool = ProcessPoolExecutor(max_workers=workers) if workers > 1 else None
 
-    def submit(self, *args: Any) -> Future:
+    def submit(self, *args: Any) -> Future | _InlineCell:
         if self.pool is None:
-            fut: Future = Future()
-            try:
-                fut.set_result(run_cell(*args, progress=True))
-            except BaseException as err:  # surfaced by fut.result()
-                fut.set_exception(err)
-            return fut
+            return _InlineCell(args)
         return self.pool.submit(run_cell, *args)
 
-    def wait_any(self, pending: Iterable[Future]) -> set:
+    def wait_any(self, pending: Iterable[Any]) -> set:
+        if self.pool is None:
+            cell = next(iter(pending))  # oldest first
+            cell.run()
+            return {cell}
         done, _ = wait(list(pending), return_when=FIRST_COMPLETED)
         return done
 
     @staticmethod
-    def result(handle: Future) -> dict:
-        return handle.result()
+    def result(handle: Future | _InlineCell) -> dict:
+        return handle.outcome if isinstance(handle, _InlineCell) else handle.result()
 
     def close(self) -> None:
         if self.pool is not None:
