@@ -5,8 +5,8 @@ Usage::
     python -m benchmarks.inhand_vs_oracle --task peg --demos 20 --trials 20 [--ihp-dir DIR]
 
 Trains a Diffusion Policy (quick preset) on ``--demos`` expert demonstrations, fits the task
-manifold on them, and runs ``--trials`` paired trials of GrOMP + DP at the prior's best
-dimension: once with the env's ground-truth in-hand pose (``inhand="oracle"``) and once with the
+manifold on them, and runs ``--trials`` paired trials of GrOMP + DP at one manifold dimension
+(``--dim``, default the prior's best): once with the env's ground-truth in-hand pose (``inhand="oracle"``) and once with the
 tactile in-hand pose estimator (``inhand=estimator``, the env observing raw gel images). Without
 ``--ihp-dir`` an estimator is trained first on a freshly collected in-hand dataset of the task.
 Prints both success rates and the estimator's error on the poses it met during the rollouts.
@@ -64,6 +64,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--ihp-dir", default=None, help="a trained estimator (else one is trained)")
     parser.add_argument("--ihp-sessions", type=int, default=60)
     parser.add_argument("--ihp-epochs", type=int, default=40)
+    parser.add_argument(
+        "--dim", type=int, default=None, help="manifold dimension (default: the prior's best)"
+    )
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--out", default="outputs/inhand-vs-oracle")
     args = parser.parse_args(argv)
@@ -89,7 +92,7 @@ def main(argv: list[str] | None = None) -> int:
     )
     demos = pipeline.load_demos(args.task, config, str(out / "data"))
     manifold = TaskManifold.fit([ep["T_so"] for ep in demos])
-    dim = int(manifold.best_dim)
+    dim = int(manifold.best_dim) if args.dim is None else args.dim
     policy = pipeline.train_policy(demos, config, seed=derive_seed(config, "train", args.task))
     losses = np.round(manifold.projection_loss(), 3)
     print(f"{args.task}: {len(demos)} demos, manifold dim {dim}, L_proj {losses}")
