@@ -2,7 +2,7 @@
 
 Runs the two-pad test scene (``gromp_envs/assets/tactile_test/two_pads.xml``) through a scripted
 press, slide and twist and times :meth:`TactileSensor.update` alone (physics excluded), in
-``direct`` mode, ``direct`` with images, and ``flow`` mode, plus the flow-mode stages.
+``direct`` and ``flow`` mode, each without and with RGB images, plus the flow-mode stages.
 
 Usage::
 
@@ -18,8 +18,9 @@ import cv2
 import numpy as np
 
 from gromp_envs.tactile import TactileSensor
-from gromp_envs.tactile.contacts import read_pad_contacts
+from gromp_envs.tactile.contacts import PadContactReader
 from gromp_envs.tactile.scene import PressScene
+from gromp_envs.tactile.sensor import _cv_threads
 
 
 def _trajectory(steps: int) -> list[tuple[float, float, float]]:
@@ -82,11 +83,13 @@ def time_stages(steps: int, repeats: int) -> dict[str, tuple[float, float]]:
     sites, pads = sensor._site_ids, sensor._pad_ids
     field, pressure = sensor._field, sensor._pressure
     raster = sensor._raster
+    reader = PadContactReader(m, pads, sites)
+    canvas = raster.new_canvas(2)
 
     def contacts() -> None:
         for _ in range(steps):
-            canvas = raster.new_canvas(2)
-            for k, c in enumerate(read_pad_contacts(m, d, pads, sites)):
+            canvas.fill(0.0)
+            for k, c in enumerate(reader(d)):
                 raster.add_patch_unchecked(canvas[k], c.uv_mm, c.normal_force)
             raster.to_cells(canvas)
 
@@ -115,7 +118,8 @@ def time_stages(steps: int, repeats: int) -> dict[str, tuple[float, float]]:
     }
     out = {}
     for name, fn in stages.items():
-        wall, cpu = _min_time(fn, repeats)
+        with _cv_threads(sensor.cv_threads):  # as inside TactileSensor.update
+            wall, cpu = _min_time(fn, repeats)
         out[name] = (wall / steps, cpu / steps)
     return out
 
@@ -126,7 +130,11 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--steps", type=int, default=400, help="control steps per repeat")
     parser.add_argument("--repeats", type=int, default=5, help="best of this many repeats")
     parser.add_argument(
-        "--cv-threads", type=int, default=None, help="cv2.setNumThreads (default: OpenCV's)"
+        "--cv-threads",
+        type=int,
+        default=None,
+        help="cv2.setNumThreads outside the sensor (default: OpenCV's; the sensor itself "
+        "runs with its cv_threads, 1 by default)",
     )
     args = parser.parse_args(argv)
     if args.steps < 1 or args.repeats < 1:
@@ -138,9 +146,9 @@ def main(argv: list[str] | None = None) -> None:
         f"OpenCV threads: {cv2.getNumThreads()}"
     )
     print(f"  {'':16s} {'wall ms':>8s} {'CPU ms':>8s}")
-    for mode, imgs in (("direct", False), ("direct", True), ("flow", True)):
+    for mode, imgs in (("direct", False), ("direct", True), ("flow", False), ("flow", True)):
         wall, cpu = time_update(mode, imgs, args.steps, args.repeats)
-        label = f"{mode}{' + images' if imgs and mode == 'direct' else ''}"
+        label = f"{mode}{' + images' if imgs else ''}"
         print(f"  {label:16s} {wall * 1e3:8.3f} {cpu * 1e3:8.3f}")
     print("flow-mode stages per control step:")
     for name, (wall, cpu) in time_stages(max(args.steps // 4, 1), args.repeats).items():

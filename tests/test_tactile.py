@@ -7,13 +7,16 @@ Left gel: u = -y, v = +z; right gel: u = +y, v = +z (shear channels x_L, y_L, x_
 import copy
 import pickle
 
+import cv2
 import mujoco
 import numpy as np
 import pytest
 
 from gromp_envs.tactile import GelParams, TactileSensor
-from gromp_envs.tactile.gel import slip_limit
+from gromp_envs.tactile.contacts import PadContacts
+from gromp_envs.tactile.gel import bristle_update, rigid_increment, slip_limit, spread_field
 from gromp_envs.tactile.scene import TEST_SCENE_PATH, PressScene, load_test_model
+from tests.test_tactile_contacts import ReferenceRaster, reference_read_pad_contacts
 
 #: Interior cells of the 16 x 12 mm contact patch of the test box (rows 4..8, cols 5..12).
 PATCH = (slice(4, 9), slice(5, 13))
@@ -275,3 +278,149 @@ def test_flow_shear_does_not_depend_on_rgb_rendering():
     shear = _drive(scene, (a, b), [(0.0001 * k, 0.0, 0.01 * k) for k in range(1, 4)])
     np.testing.assert_array_equal(shear[:, 0], shear[:, 1])
     np.testing.assert_array_equal(a.images(), b.images())
+
+
+class _ReferenceSensor(TactileSensor):
+    """The sensor as first written (per-pad contact reading, original rasteriser, numpy motion
+    and stick-slip step), to check the optimised update against."""
+
+    def __init__(self, model, mode="direct", **kw):
+        super().__init__(model, mode, **kw)
+        self._raster = ReferenceRaster(self.params.pressure_sigma_mm)
+
+    def _planar_motion(self, data, site, body):
+        xpos0, xmat0, spos0, smat0 = self._prev
+        Rs0 = smat0[site].reshape(3, 3)
+        Rs1 = data.site_xmat[site].reshape(3, 3)
+        R0 = Rs0.T @ xmat0[body].reshape(3, 3)
+        R1 = Rs1.T @ data.xmat[body].reshape(3, 3)
+        p0 = (xpos0[body] - spos0[site]) @ Rs0
+        p1 = (data.xpos[body] - data.site_xpos[site]) @ Rs1
+        Rd = R1 @ R0.T
+        td = (p1 - Rd @ p0) * 1000.0
+        return float(np.arctan2(Rd[1, 0] - Rd[0, 1], Rd[0, 0] + Rd[1, 1])), td[:2]
+
+    def _measure(self, data, move):
+        p = self.params
+        contacts = reference_read_pad_contacts(self.model, data, self._pad_ids, self._site_ids)
+        if contacts[0].count == 0 and contacts[1].count == 0:
+            self._no_contact()
+            return
+        canvas = self._raster.new_canvas(2)
+        bodies = [np.unique(c.body) for c in contacts]
+        for k, c in enumerate(contacts):
+            if bodies[k].size == 1:
+                self._add_patches(canvas[k], c)
+        pressure = self._raster.to_cells(canvas)
+        mu, theta, trans = np.full(2, 1.0), np.zeros(2), np.zeros((2, 2))
+        owners = [None, None]
+        for k, c in enumerate(contacts):
+            self._normal_force[k] = c.normal_force.sum()
+            if c.count == 0:
+                continue
+            mu[k] = float(c.friction @ c.normal_force) / float(c.normal_force.sum())
+            if p.friction is not None:
+                mu[k] = p.friction
+            if bodies[k].size > 1:
+                layers = self._raster.new_canvas(bodies[k].size)
+                for j, b in enumerate(bodies[k]):
+                    sel = c.body == b
+                    sub = [a[sel] for a in (c.uv_mm, c.normal_mm, c.normal_force)]
+                    self._add_patches(
+                        layers[j], PadContacts(*sub, c.friction[sel], c.geom[sel], c.body[sel])
+                    )
+                per_body = self._raster.to_cells(layers)
+                pressure[k] = per_body.sum(axis=0)
+                owners[k] = (bodies[k], bodies[k][np.argmax(per_body, axis=0)])
+            elif move:
+                theta[k], trans[k] = self._planar_motion(data, self._site_ids[k], bodies[k][0])
+        self._pressure[:] = pressure
+        points = self._centers + self._state
+        increment = rigid_increment(points, theta[:, None, None], trans[:, None, None, :])
+        for k, own in enumerate(owners):
+            if own is not None and move:
+                for b in own[0]:
+                    th, t = self._planar_motion(data, self._site_ids[k], int(b))
+                    sel = own[1] == b
+                    increment[k][sel] = rigid_increment(points[k][sel], th, t)
+        limit = slip_limit(
+            pressure,
+            mu[:, None, None],
+            p.shear_stiffness_kpa_per_mm,
+            p.max_displacement_mm,
+            p.min_pressure_kpa,
+        )
+        self._state[:] = bristle_update(self._state, increment, limit)
+        both = spread_field(np.concatenate([self._state[0], self._state[1]], axis=-1), 0.9 / 1.75)
+        self._field[0], self._field[1] = both[..., :2], both[..., 2:]
+        self._outputs()
+
+
+def _tilt(scene: PressScene, y: float, z: float, theta: float, yaw: float) -> None:
+    """Object pose with an extra rotation ``yaw`` about tool z (tilts its faces off the pads)."""
+    qx = np.array([np.cos(theta / 2), np.sin(theta / 2), 0.0, 0.0])
+    qz = np.array([np.cos(yaw / 2), 0.0, 0.0, np.sin(yaw / 2)])
+    q = np.empty(4)
+    mujoco.mju_mulQuat(q, qz, qx)
+    scene.data.mocap_pos[0] = (0.0, y, z)
+    scene.data.mocap_quat[0] = q
+
+
+@pytest.mark.parametrize("object_type", ["box", "capsule", "two boxes"])
+def test_optimised_update_matches_reference_over_press_tilt_twist_slide(object_type):
+    if object_type == "two boxes":
+        spec = mujoco.MjSpec.from_file(str(TEST_SCENE_PATH))
+        spec.geom("object_geom").size = (0.008, 0.004, 0.006)
+        other = spec.worldbody.add_body(name="other", mocap=True, pos=(0.0, -0.006, 0.0))
+        other.add_geom(type=mujoco.mjtGeom.mjGEOM_BOX, size=(0.008, 0.004, 0.006))
+        scene = PressScene(model=spec.compile(), grip_force=0.0)
+    else:
+        scene = PressScene(object_type=object_type, grip_force=0.0)
+    scene.step(5)
+    fast = TactileSensor(scene.model, mode="direct", render_images=True)
+    ref = _ReferenceSensor(scene.model, mode="direct", render_images=True)
+    for s in (fast, ref):
+        s.reset(scene.data)
+    poses = [(0.0, 0.0, 0.0, 0.0)] * 5
+    poses += [(0.0, 0.0, 0.0, 0.004 * k) for k in range(1, 6)]  # tilt: uneven pressure
+    poses += [(0.0, 0.0, 0.008 * k, 0.02) for k in range(1, 7)]  # twist
+    poses += [(0.0001 * k, -0.00005 * k, 0.048, 0.02 - 0.004 * k) for k in range(1, 9)]  # slide
+    peak, uneven = 0.0, 0.0
+    for k, pose in enumerate(poses):
+        scene.grip(min(2.0 * k, 10.0))
+        _tilt(scene, *pose)
+        scene.step(1)
+        for s in (fast, ref):
+            s.update(scene.data)
+        scale = max(float(np.abs(ref.shear).max()), 1e-3)
+        np.testing.assert_allclose(fast.shear, ref.shear, rtol=0, atol=1e-5 * scale)
+        np.testing.assert_allclose(
+            fast.pressure, ref.pressure, rtol=0, atol=1e-5 * max(ref.pressure.max(), 1e-3)
+        )
+        np.testing.assert_allclose(fast.normal_force, ref.normal_force, rtol=1e-12)
+        assert np.abs(fast.images().astype(int) - ref.images().astype(int)).max() <= 1
+        peak = max(peak, float(np.abs(ref.shear).max()))
+        f = reference_read_pad_contacts(scene.model, scene.data, ref._pad_ids, ref._site_ids)
+        f = f[0].normal_force
+        if f.size >= 3:
+            uneven = max(uneven, float(f.max() / max(f.min(), 1e-9)))
+    assert peak > 0.3  # the sequence shears the gel
+    if object_type != "capsule":  # (line contacts have no plane fit)
+        assert uneven > 1.5  # and loads the faces unevenly: the fitted force plane is used
+
+
+def test_cv_threads_are_scoped_to_the_sensor():
+    scene = _pressed()
+    before = cv2.getNumThreads()
+    s = TactileSensor(scene.model, mode="flow", cv_threads=1)
+    s.reset(scene.data)
+    s.update(scene.data)
+    s.images()
+    assert cv2.getNumThreads() == before
+    other = TactileSensor(scene.model, mode="flow", cv_threads=None)
+    other.reset(scene.data)
+    other.update(scene.data)
+    np.testing.assert_array_equal(s.shear, other.shear)
+    for bad in (0, 1.5, True):
+        with pytest.raises(ValueError, match="cv_threads"):
+            TactileSensor(scene.model, cv_threads=bad)

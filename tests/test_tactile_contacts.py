@@ -1,11 +1,17 @@
 """Pad contacts from MuJoCo and their rasterisation into pressure maps."""
 
+import cv2
 import mujoco
 import numpy as np
 import pytest
 
 from gromp_envs.tactile.contacts import (
+    MIN_PLANE_FRACTION,
+    PadContactReader,
+    PadContacts,
     PressureRaster,
+    _inset,
+    _plane_fit,
     contact_normal_forces,
     convex_hull_2d,
     read_pad_contacts,
@@ -146,3 +152,180 @@ def test_normal_forces_match_mj_contact_force(cone, condims):
     got = contact_normal_forces(m, d, np.arange(d.ncon))
     np.testing.assert_allclose(got, expected, rtol=1e-12, atol=1e-12)
     assert expected.sum() == pytest.approx(20.0, rel=1e-3)
+
+
+# --------------------------------------------------------------------------------------------
+# Regression references: the straightforward implementations the optimised code replaced.
+
+
+class ReferenceRaster(PressureRaster):
+    """:class:`PressureRaster` with the original polygon rasteriser (np.mgrid grid, lstsq plane
+    fit, numpy hull offset), to check the optimised one against."""
+
+    def _add_polygon(self, canvas, pts, f, hull, total) -> None:
+        xy = self.to_pixels(hull)
+        lo, hi = xy.min(axis=0), xy.max(axis=0)
+        x0, y0 = max(int(np.floor(lo[0])) - 1, 0), max(int(np.floor(lo[1])) - 1, 0)
+        x1 = min(int(np.ceil(hi[0])) + 2, self.width)
+        y1 = min(int(np.ceil(hi[1])) + 2, self.height)
+        if x0 >= x1 or y0 >= y1:
+            return
+        mask = np.zeros((y1 - y0, x1 - x0), dtype=np.float32)
+        inset = np.array(_inset(xy.tolist(), 0.5))
+        pix = np.round((inset - (x0, y0)) * 16).astype(np.int32)
+        cv2.fillConvexPoly(mask, pix, 1.0, cv2.LINE_8, 4)
+        inside = lo[0] >= 0 and lo[1] >= 0 and hi[0] <= self.width - 1 and hi[1] <= self.height - 1
+        if pts.shape[0] >= 3 and float(f.max() - f.min()) > 1e-6 * total:
+            A = np.column_stack([np.ones(pts.shape[0]), pts])
+            coef = np.linalg.lstsq(A, f, rcond=None)[0]
+            ys, xs = np.mgrid[y0:y1, x0:x1]
+            u = self._u0 + (xs + 0.5) * self.px_mm
+            v = self._v0 + (ys + 0.5) * self.px_mm
+            plane = coef[0] + coef[1] * u + coef[2] * v
+            mean = float((plane * mask).sum() / max(mask.sum(), 1.0))
+            if mean > 0:
+                mask *= np.clip(plane / mean, MIN_PLANE_FRACTION, 1 / MIN_PLANE_FRACTION).astype(
+                    np.float32
+                )
+        drawn = float(mask.sum()) * self.px_mm**2 if inside else 0.0
+        x, y = hull[:, 0], hull[:, 1]
+        area = 0.5 * abs(float(x @ np.roll(y, -1) - np.roll(x, -1) @ y))
+        denom = drawn if drawn > 0 else max(area, 1e-12)
+        canvas[y0:y1, x0:x1] += mask * np.float32(1000.0 * total / denom)
+
+
+def reference_read_pad_contacts(model, data, pad_geoms, sites):
+    """The original pad-by-pad contact reader (one ``mj_contactForce`` call per contact)."""
+    out = []
+    con = data.contact
+    buf = np.zeros(6)
+    for pad, site in zip(pad_geoms, sites):
+        idx = [
+            i
+            for i in range(data.ncon)
+            if pad in con.geom[i] and con.exclude[i] == 0 and con.efc_address[i] >= 0
+        ]
+        force = []
+        for i in idx:
+            mujoco.mj_contactForce(model, data, i, buf)
+            force.append(buf[0])
+        keep = [j for j, fk in enumerate(force) if fk > 1e-9]
+        idx = np.array([idx[j] for j in keep], dtype=np.int64)
+        force = np.array([force[j] for j in keep])
+        pair = con.geom[idx]
+        other = np.where(pair[:, 0] == pad, pair[:, 1], pair[:, 0]).astype(np.int64)
+        R = data.site_xmat[site].reshape(3, 3)
+        local = (
+            ((con.pos[idx] - data.site_xpos[site]) @ R) * 1000.0 if idx.size else np.zeros((0, 3))
+        )
+        out.append(
+            PadContacts(
+                local[:, :2],
+                local[:, 2],
+                force,
+                con.friction[idx, 0].astype(np.float64),
+                other,
+                model.geom_bodyid[other].astype(np.int64),
+            )
+        )
+    return out
+
+
+def _random_patches(rng: np.random.Generator, count: int):
+    """Convex patches of 3-6 contacts: random sizes, positions (some off the raster), tilts."""
+    for k in range(count):
+        n = int(rng.integers(3, 7))
+        ang = np.sort(rng.uniform(0, 2 * np.pi, n))
+        radius = rng.uniform(0.3, 14.0, 2)
+        centre = rng.uniform([-22.0, -17.0], [22.0, 17.0])
+        pts = centre + np.stack([radius[0] * np.cos(ang), radius[1] * np.sin(ang)], axis=-1)
+        tilt = rng.uniform(0.0, 0.4 if k % 3 else 2.0)  # every third patch clips the plane
+        forces = np.maximum(1.0 + tilt * rng.standard_normal(n), 0.0) * rng.uniform(0.1, 5.0)
+        if k % 5 == 0:
+            forces[:] = forces.mean()  # uniform patches too
+        yield pts, forces
+
+
+def test_optimised_raster_matches_reference_implementation():
+    fast, ref = PressureRaster(sigma_mm=1.0), ReferenceRaster(sigma_mm=1.0)
+    rng = np.random.default_rng(3)
+    clipped = 0
+    for pts, forces in _random_patches(rng, 300):
+        a, b = fast.new_canvas(1), ref.new_canvas(1)
+        fast.add_patch(a[0], pts, forces)
+        ref.add_patch(b[0], pts, forces)
+        scale = max(float(np.abs(b).max()), 1e-9)
+        np.testing.assert_allclose(a, b, rtol=0, atol=1e-5 * scale)
+        np.testing.assert_allclose(fast.to_cells(a), ref.to_cells(b), rtol=0, atol=1e-5 * scale)
+        clipped += int(forces.min() < 0.2 * forces.mean())
+    assert clipped > 10  # the clipped-plane path was exercised
+
+
+def test_plane_fit_equals_least_squares():
+    rng = np.random.default_rng(4)
+    for n in (3, 4, 7):
+        pts = rng.uniform(-10, 10, (n, 2))
+        f = rng.uniform(0.1, 3.0, n)
+        A = np.column_stack([np.ones(n), pts])
+        np.testing.assert_allclose(
+            _plane_fit(pts, f), np.linalg.lstsq(A, f, rcond=None)[0], rtol=1e-9, atol=1e-12
+        )
+    # (nearly) collinear points fall back to the minimum-norm least-squares solution
+    pts = np.array([[0.0, 0.0], [1.0, 1.0], [2.0, 2.0]])
+    f = np.array([1.0, 2.0, 3.0])
+    A = np.column_stack([np.ones(3), pts])
+    np.testing.assert_allclose(_plane_fit(pts, f), np.linalg.lstsq(A, f, rcond=None)[0])
+
+
+@pytest.mark.parametrize("cone", [mujoco.mjtCone.mjCONE_PYRAMIDAL, mujoco.mjtCone.mjCONE_ELLIPTIC])
+def test_reader_matches_reference_reader_with_two_bodies(cone):
+    spec = mujoco.MjSpec.from_file(str(TEST_SCENE_PATH))
+    spec.geom("object_geom").size = (0.008, 0.004, 0.006)
+    other = spec.worldbody.add_body(name="other", mocap=True, pos=(0.0, -0.006, 0.0))
+    other.add_geom(type=mujoco.mjtGeom.mjGEOM_BOX, size=(0.008, 0.004, 0.006))
+    model = spec.compile()
+    model.opt.cone = cone
+    scene = PressScene(model=model)
+    scene.set_object(y=0.006, theta=0.05)
+    scene.step(30)
+    m = scene.model
+    pads = (m.geom("left_pad").id, m.geom("right_pad").id)
+    sites = (m.site("left_gel").id, m.site("right_gel").id)
+    reader = PadContactReader(m, pads, sites)
+    for _ in range(3):
+        got, want = reader(scene.data), reference_read_pad_contacts(m, scene.data, pads, sites)
+        assert [c.count for c in got] == [c.count for c in want] and got[0].count >= 4
+        for g, w in zip(got, want):
+            for name in ("uv_mm", "normal_mm", "normal_force", "friction"):
+                np.testing.assert_allclose(getattr(g, name), getattr(w, name), atol=1e-9)
+            np.testing.assert_array_equal(g.geom, w.geom)
+            np.testing.assert_array_equal(g.body, w.body)
+        assert len(set(got[0].body.tolist())) == 2  # both boxes touch the left pad
+        scene.set_object(y=0.006, z=0.0005)
+        scene.step(1)
+
+
+def test_reader_counts_a_pad_on_pad_contact_for_both_pads():
+    scene = PressScene(grip_force=10.0)
+    scene.set_object(y=0.05)  # move the object out: the pads close onto each other
+    scene.step(60)
+    m = scene.model
+    pads = (m.geom("left_pad").id, m.geom("right_pad").id)
+    sites = (m.site("left_gel").id, m.site("right_gel").id)
+    got = PadContactReader(m, pads, sites)(scene.data)
+    want = reference_read_pad_contacts(m, scene.data, pads, sites)
+    assert [c.count for c in got] == [c.count for c in want] and got[0].count > 0
+    assert set(got[0].geom.tolist()) == {pads[1]} and set(got[1].geom.tolist()) == {pads[0]}
+    for g, w in zip(got, want):
+        np.testing.assert_allclose(g.uv_mm, w.uv_mm, atol=1e-9)
+        np.testing.assert_array_equal(g.geom, w.geom)
+
+
+def test_reader_validation():
+    m = PressScene().model
+    with pytest.raises(ValueError, match="one site per pad"):
+        PadContactReader(m, (0, 1), (0,))
+    with pytest.raises(ValueError, match="distinct"):
+        PadContactReader(m, (1, 1), (0, 1))
+    with pytest.raises(ValueError, match="out of range"):
+        PadContactReader(m, (0, m.ngeom), (0, 1))

@@ -76,3 +76,27 @@ def test_gray_render_matches_rgb_luma():
     diff = np.abs(gray.astype(int) - luma)
     assert diff.max() <= 1  # equal up to rounding
     np.testing.assert_array_equal(r.reference_gray, r.render_gray(ZERO_D, ZERO_P))
+
+
+def test_render_pair_and_saturating_compose_match_the_float_pipeline():
+    r = GelRenderer(seed=5)
+    rng = np.random.default_rng(0)
+    d = rng.uniform(-1.5, 1.5, (GRID_ROWS, GRID_COLS, 2))
+    p = rng.uniform(0.0, 400.0, (GRID_ROWS, GRID_COLS))  # bright enough to saturate at 255
+    rgb, gray = r.render_pair(d, p)
+    np.testing.assert_array_equal(rgb, r.render(d, p))
+    np.testing.assert_array_equal(gray, r.render_gray(d, p))
+    # The one-call uint8 products equal the float product clipped to 0..255 and rounded, also
+    # where it over- and undershoots (light scaled up and shifted below zero).
+    dots, shade = r._layers(d, p)
+    shade = rng.uniform(-300.0, 700.0, shade.shape).astype(np.float32)
+    img = upsample_cells(shade) * cv2.merge([dots] * 3)
+    assert img.max() > 255 and img.min() < 0
+    np.testing.assert_array_equal(
+        r._compose_rgb(dots, shade), cv2.convertScaleAbs(np.maximum(img, 0.0))
+    )
+    luma = upsample_cells(cv2.transform(shade, r._luma)) * dots
+    assert luma.max() > 255 and luma.min() < 0
+    np.testing.assert_array_equal(
+        r._compose_gray(dots, shade), cv2.convertScaleAbs(np.maximum(luma, 0.0))
+    )

@@ -2,7 +2,8 @@
 
 :func:`read_pad_contacts` collects every active contact of the pad geoms, expressed in each
 pad's gel site frame (millimetres; ``u, v`` in the gel plane, ``n`` along the inward normal),
-with its normal force from :func:`mujoco.mj_contactForce`.
+with its normal force as :func:`mujoco.mj_contactForce` gives it; :class:`PadContactReader` does
+the same for fixed pads every step (the sensor's hot path).
 
 :class:`PressureRaster` turns them into pressure maps on the gel grid. MuJoCo reports a flat
 face-on-face contact as the vertices of the overlap polygon, and a curved or edge contact as one
@@ -18,7 +19,7 @@ border cells.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from math import hypot
+from math import ceil, floor, hypot
 
 import cv2
 import mujoco
@@ -77,7 +78,7 @@ def read_pad_contacts(
     """All active contacts of each pad geom, expressed in the frame of its gel site.
 
     Requires ``data`` to hold a current constraint solution (after ``mj_step`` or
-    ``mj_forward``).
+    ``mj_forward``). To read the same pads every step, build a :class:`PadContactReader` once.
 
     Args:
         model: The MuJoCo model.
@@ -88,74 +89,139 @@ def read_pad_contacts(
     Returns:
         One :class:`PadContacts` per pad; forces below :data:`MIN_CONTACT_FORCE_N` are dropped.
     """
-    if len(pad_geoms) != len(sites):
-        raise ValueError(f"need one site per pad geom, got {len(pad_geoms)} and {len(sites)}")
-    out = [PadContacts.empty() for _ in pad_geoms]
-    if data.ncon == 0:
+    return PadContactReader(model, pad_geoms, sites)(data)
+
+
+class PadContactReader:
+    """Reads the contacts of fixed pad geoms every step (:func:`read_pad_contacts`, cached).
+
+    The geom-to-pad lookup is built once, and all pads are read with one set of array
+    operations over the contact list.
+
+    Args:
+        model: The MuJoCo model.
+        pad_geoms: Geom ids of the gel pads (distinct).
+        sites: Site ids of their gel frames, same order.
+
+    Example:
+        >>> from gromp_envs.tactile.scene import PressScene
+        >>> scene = PressScene()
+        >>> scene.step(20)
+        >>> m = scene.model
+        >>> reader = PadContactReader(m, (m.geom("left_pad").id, m.geom("right_pad").id),
+        ...                           (m.site("left_gel").id, m.site("right_gel").id))
+        >>> [round(float(c.normal_force.sum()), 2) for c in reader(scene.data)]
+        [10.0, 10.0]
+    """
+
+    def __init__(
+        self, model: mujoco.MjModel, pad_geoms: tuple[int, ...], sites: tuple[int, ...]
+    ) -> None:
+        if len(pad_geoms) != len(sites):
+            raise ValueError(f"need one site per pad geom, got {len(pad_geoms)} and {len(sites)}")
+        pads = [int(g) for g in pad_geoms]
+        if len(set(pads)) != len(pads):
+            raise ValueError(f"pad geoms must be distinct, got {pads}")
+        if not 1 <= len(pads) <= 16:
+            raise ValueError(f"need 1 to 16 pads, got {len(pads)}")
+        for g in pads:
+            if not 0 <= g < model.ngeom:
+                raise ValueError(f"geom id {g} out of range (model has {model.ngeom} geoms)")
+        self.model = model
+        self.pad_geoms = tuple(pads)
+        self.sites = tuple(int(s) for s in sites)
+        self._site_index = np.array(self.sites, dtype=np.int64)
+        self._pad_index = np.array(pads, dtype=np.int64)
+        # Bit flag of every geom (1 << pad index; 0: not a pad), one more entry for geom -1,
+        # and the pad index of every sum of two flags (-1: no pad, -2: two pads).
+        self._flag = np.zeros(model.ngeom + 1, dtype=np.int64)
+        self._flag[pads] = 1 << np.arange(len(pads))
+        self._pad_of_code = np.full(1 << len(pads), -2, dtype=np.int64)
+        self._pad_of_code[0] = -1
+        self._pad_of_code[1 << np.arange(len(pads))] = np.arange(len(pads))
+        self._bounds = np.arange(len(pads) + 1)
+        self._bodyid = model.geom_bodyid.astype(np.int64)
+
+    def __call__(self, data: mujoco.MjData) -> list[PadContacts]:
+        """One :class:`PadContacts` per pad, as :func:`read_pad_contacts` returns them."""
+        npad = len(self.pad_geoms)
+        if data.ncon == 0:
+            return [PadContacts.empty() for _ in range(npad)]
+        con = data.contact
+        geoms = con.geom
+        flags = self._flag[geoms]
+        pad_of = self._pad_of_code[flags[:, 0] + flags[:, 1]]
+        idx = np.flatnonzero((pad_of != -1) & (con.exclude == 0) & (con.efc_address >= 0))
+        if idx.size == 0:
+            return [PadContacts.empty() for _ in range(npad)]
+        pad_of = pad_of[idx]
+        if pad_of.min() < 0:  # a pad touching another pad: counted for both pads
+            return self._per_pad(data)
+        force = contact_normal_forces(self.model, data, idx)
+        if force.min() <= MIN_CONTACT_FORCE_N:
+            keep = force > MIN_CONTACT_FORCE_N
+            idx, force, pad_of = idx[keep], force[keep], pad_of[keep]
+        if npad > 1 and (pad_of[1:] < pad_of[:-1]).any():  # group by pad, keeping the order
+            order = np.argsort(pad_of, kind="stable")
+            idx, force, pad_of = idx[order], force[order], pad_of[order]
+        # The other geom of each pair: the pair's sum minus the pad.
+        other = geoms[idx].sum(axis=1, dtype=np.int64) - self._pad_index[pad_of]
+        body = self._bodyid[other]
+        frict = con.friction[idx, 0].astype(np.float64, copy=False)
+        site = self._site_index[pad_of]
+        rel = con.pos[idx] - data.site_xpos[site]
+        R = data.site_xmat[site].reshape(-1, 3, 3)
+        local = np.matmul(rel[:, None, :], R)[:, 0] * 1000.0
+        bounds = np.searchsorted(pad_of, self._bounds).tolist()
+        out = []
+        for k in range(npad):
+            a, b = bounds[k], bounds[k + 1]
+            if a == b:
+                out.append(PadContacts.empty())
+                continue
+            out.append(
+                PadContacts(
+                    uv_mm=local[a:b, :2],
+                    normal_mm=local[a:b, 2],
+                    normal_force=force[a:b],
+                    friction=frict[a:b],
+                    geom=other[a:b],
+                    body=body[a:b],
+                )
+            )
         return out
-    con = data.contact
-    geoms = con.geom
-    g0, g1 = geoms[:, 0], geoms[:, 1]
-    active = (con.exclude == 0) & (con.efc_address >= 0)
-    pos = frict = None
-    for k, (pad, site) in enumerate(zip(pad_geoms, sites)):
-        idx = np.flatnonzero(((g0 == pad) | (g1 == pad)) & active)
-        if idx.size == 0:
-            continue
-        force = contact_normal_forces(model, data, idx)
-        keep = force > MIN_CONTACT_FORCE_N
-        if not keep.all():
-            idx, force = idx[keep], force[keep]
+
+    def _per_pad(self, data: mujoco.MjData) -> list[PadContacts]:
+        """Pad by pad (contacts between two pads belong to both)."""
+        con = data.contact
+        geoms = con.geom
+        g0, g1 = geoms[:, 0], geoms[:, 1]
+        active = (con.exclude == 0) & (con.efc_address >= 0)
+        out = []
+        for pad, site in zip(self.pad_geoms, self.sites):
+            idx = np.flatnonzero(((g0 == pad) | (g1 == pad)) & active)
+            if idx.size:
+                force = contact_normal_forces(self.model, data, idx)
+                keep = force > MIN_CONTACT_FORCE_N
+                idx, force = idx[keep], force[keep]
             if idx.size == 0:
+                out.append(PadContacts.empty())
                 continue
-        if pos is None:
-            pos, frict = con.pos, con.friction
-        pair = geoms[idx]
-        other = np.where(pair[:, 0] == pad, pair[:, 1], pair[:, 0]).astype(np.int64)
-        R = data.site_xmat[site].reshape(3, 3)
-        local = ((pos[idx] - data.site_xpos[site]) @ R) * 1000.0
-        out[k] = PadContacts(
-            uv_mm=local[:, :2],
-            normal_mm=local[:, 2],
-            normal_force=force,
-            friction=frict[idx, 0].astype(np.float64),
-            geom=other,
-            body=model.geom_bodyid[other].astype(np.int64),
-        )
-    return out
-    con = data.contact
-    geoms = con.geom
-    active = (con.exclude == 0) & (con.efc_address >= 0)
-    pos = frict = None
-    buf = np.zeros(6)
-    for k, (pad, site) in enumerate(zip(pad_geoms, sites)):
-        idx = np.flatnonzero(((geoms[:, 0] == pad) | (geoms[:, 1] == pad)) & active)
-        if idx.size == 0:
-            continue
-        force = np.empty(idx.size)
-        for j, i in enumerate(idx.tolist()):
-            mujoco.mj_contactForce(model, data, i, buf)
-            force[j] = buf[0]
-        keep = force > MIN_CONTACT_FORCE_N
-        if not keep.all():
-            idx, force = idx[keep], force[keep]
-            if idx.size == 0:
-                continue
-        if pos is None:
-            pos, frict = con.pos, con.friction
-        pair = geoms[idx]
-        other = np.where(pair[:, 0] == pad, pair[:, 1], pair[:, 0]).astype(np.int64)
-        R = data.site_xmat[site].reshape(3, 3)
-        local = ((pos[idx] - data.site_xpos[site]) @ R) * 1000.0
-        out[k] = PadContacts(
-            uv_mm=local[:, :2],
-            normal_mm=local[:, 2],
-            normal_force=force,
-            friction=frict[idx, 0].astype(np.float64),
-            geom=other,
-            body=model.geom_bodyid[other].astype(np.int64),
-        )
-    return out
+            pair = geoms[idx]
+            other = np.where(pair[:, 0] == pad, pair[:, 1], pair[:, 0]).astype(np.int64)
+            R = data.site_xmat[site].reshape(3, 3)
+            local = ((con.pos[idx] - data.site_xpos[site]) @ R) * 1000.0
+            out.append(
+                PadContacts(
+                    uv_mm=local[:, :2],
+                    normal_mm=local[:, 2],
+                    normal_force=force,
+                    friction=con.friction[idx, 0].astype(np.float64),
+                    geom=other,
+                    body=self._bodyid[other],
+                )
+            )
+        return out
 
 
 def contact_normal_forces(
@@ -171,7 +237,7 @@ def contact_normal_forces(
     adr = con.efc_address[index]
     efc = data.efc_force
     if model.opt.cone == mujoco.mjtCone.mjCONE_ELLIPTIC:
-        return efc[adr].astype(np.float64)
+        return efc[adr].astype(np.float64, copy=False)
     edges = np.maximum(2 * (con.dim[index] - 1), 1)
     if np.all(edges == edges[0]):
         return efc[adr[:, None] + np.arange(int(edges[0]))].sum(axis=1)
@@ -200,12 +266,13 @@ def convex_hull_2d(points: ArrayLike) -> NDArray[np.float64]:
 def _hull(p: NDArray[np.float64]) -> NDArray[np.float64]:
     """:func:`convex_hull_2d` without input checks."""
     if p.shape[0] >= 3:
-        hull = cv2.convexHull(p.astype(np.float32).reshape(-1, 1, 2)).reshape(-1, 2)
-        hull = hull.astype(np.float64)
+        hull = cv2.convexHull(p.astype(np.float32)).reshape(-1, 2).astype(np.float64)
         if hull.shape[0] >= 3:
-            area2 = _signed_area2(hull)
-            span = hull.max(axis=0) - hull.min(axis=0)
-            scale = max(float(span[0]), float(span[1]), 1e-12)
+            pts = hull.tolist()
+            area2 = _area2(pts)
+            xs = [q[0] for q in pts]
+            ys = [q[1] for q in pts]
+            scale = max(max(xs) - min(xs), max(ys) - min(ys), 1e-12)
             if abs(area2) > 1e-9 * scale * scale:
                 return hull if area2 > 0 else hull[::-1].copy()
         p = hull if hull.shape[0] >= 2 else p
@@ -217,15 +284,21 @@ def _hull(p: NDArray[np.float64]) -> NDArray[np.float64]:
     return p[[i, j]].copy()
 
 
-def _signed_area2(poly: NDArray) -> float:
-    """Twice the signed area of a polygon (positive when counter-clockwise)."""
-    x, y = poly[:, 0], poly[:, 1]
-    return float(x[:-1] @ y[1:] - x[1:] @ y[:-1] + x[-1] * y[0] - x[0] * y[-1])
+def _area2(pts: list[list[float]]) -> float:
+    """Twice the signed area of a polygon given as ``[[x, y], ...]`` (positive when
+    counter-clockwise; a handful of vertices: plain floats beat numpy calls here)."""
+    n = len(pts)
+    acc = 0.0
+    for i in range(n):
+        x0, y0 = pts[i - 1]
+        x1, y1 = pts[i]
+        acc += x0 * y1 - x1 * y0
+    return acc
 
 
-def _inset(poly: NDArray[np.float64], d: float) -> NDArray[np.float64]:
+def _inset(poly: list[list[float]], d: float) -> list[list[float]]:
     """Counter-clockwise convex polygon offset inwards by ``d`` (unchanged if that collapses)."""
-    pts = poly.tolist()  # a handful of vertices: plain floats beat numpy calls here
+    pts = poly
     n = len(pts)
     normals = []
     for i in range(n):
@@ -242,9 +315,38 @@ def _inset(poly: NDArray[np.float64], d: float) -> NDArray[np.float64]:
         denom = 1.0 + ax * bx + ay * by
         if denom < 0.2:  # very sharp corner: the offset vertex would shoot off
             return poly
-        out.append((pts[i][0] + d * (ax + bx) / denom, pts[i][1] + d * (ay + by) / denom))
-    res = np.array(out)
-    return res if _signed_area2(res) > 0 else poly
+        out.append([pts[i][0] + d * (ax + bx) / denom, pts[i][1] + d * (ay + by) / denom])
+    return out if _area2(out) > 0 else poly
+
+
+def _plane_fit(pts: NDArray[np.float64], f: NDArray[np.float64]) -> tuple[float, float, float]:
+    """Least-squares plane ``f ~ c0 + c1 u + c2 v`` through >= 3 non-collinear points.
+
+    Closed form of the normal equations in centred coordinates (well conditioned, a 2 x 2
+    solve); equals ``np.linalg.lstsq([1, u, v], f)`` to rounding.
+    """
+    uv = pts.tolist()
+    fl = f.tolist()
+    n = len(fl)
+    mu = sum(p[0] for p in uv) / n
+    mv = sum(p[1] for p in uv) / n
+    mf = sum(fl) / n
+    suu = suv = svv = suf = svf = 0.0
+    for (u, v), w in zip(uv, fl):
+        du, dv, dw = u - mu, v - mv, w - mf
+        suu += du * du
+        suv += du * dv
+        svv += dv * dv
+        suf += du * dw
+        svf += dv * dw
+    det = suu * svv - suv * suv
+    if not det > 1e-12 * (suu * svv):  # (nearly) collinear points: minimum-norm solution
+        A = np.column_stack([np.ones(n), pts])
+        c0, c1, c2 = np.linalg.lstsq(A, f, rcond=None)[0].tolist()
+        return c0, c1, c2
+    c1 = (svv * suf - suv * svf) / det
+    c2 = (suu * svf - suv * suf) / det
+    return mf - c1 * mu - c2 * mv, c1, c2
 
 
 class PressureRaster:
@@ -294,6 +396,10 @@ class PressureRaster:
         k = 2 * int(np.ceil(3.0 * self._sigma_cells)) + 1
         self._ksize = (k, k)
         self._px_area = self.px_mm**2
+        self._inv_px = 1.0 / self.px_mm
+        # Pixel-centre coordinates (mm) of the raster columns (u) and rows (v).
+        self._u_px = self._u0 + (np.arange(self.width) + 0.5) * self.px_mm
+        self._v_px = self._v0 + (np.arange(self.height) + 0.5) * self.px_mm
 
     def new_canvas(self, count: int) -> NDArray[np.float32]:
         """``(count, H, W)`` zero raster, one layer per pad."""
@@ -336,38 +442,63 @@ class PressureRaster:
             self._add_segment(canvas, hull, total)
 
     def _add_polygon(self, canvas, pts, f, hull, total) -> None:
-        xy = self.to_pixels(hull)
-        lo = xy.min(axis=0).tolist()
-        hi = xy.max(axis=0).tolist()
-        x0, y0 = max(int(np.floor(lo[0])) - 1, 0), max(int(np.floor(lo[1])) - 1, 0)
-        x1 = min(int(np.ceil(hi[0])) + 2, self.width)
-        y1 = min(int(np.ceil(hi[1])) + 2, self.height)
+        # Plain floats for the handful of hull vertices (same arithmetic as to_pixels).
+        inv, u0, v0 = self._inv_px, self._u0, self._v0
+        xy = [[(x - u0) * inv - 0.5, (y - v0) * inv - 0.5] for x, y in hull.tolist()]
+        xs = [q[0] for q in xy]
+        ys = [q[1] for q in xy]
+        lo0, lo1, hi0, hi1 = min(xs), min(ys), max(xs), max(ys)
+        x0, y0 = max(floor(lo0) - 1, 0), max(floor(lo1) - 1, 0)
+        x1 = min(ceil(hi0) + 2, self.width)
+        y1 = min(ceil(hi1) + 2, self.height)
         if x0 >= x1 or y0 >= y1:
             return  # entirely outside the raster
         mask = np.zeros((y1 - y0, x1 - x0), dtype=np.float32)
         # OpenCV fills the pixels under the (rounded) outline inclusively, about one pixel
         # too many per direction: fill the outline offset inwards by half a pixel.
-        pix = np.round((_inset(xy, 0.5) - (x0, y0)) * (1 << _SHIFT)).astype(np.int32)
+        one = 1 << _SHIFT
+        pix = np.array(
+            [[round((x - x0) * one), round((y - y0) * one)] for x, y in _inset(xy, 0.5)],
+            dtype=np.int32,
+        )
         cv2.fillConvexPoly(mask, pix, 1.0, cv2.LINE_8, _SHIFT)
-        inside = lo[0] >= 0 and lo[1] >= 0 and hi[0] <= self.width - 1 and hi[1] <= self.height - 1
-        if pts.shape[0] >= 3 and float(f.max() - f.min()) > 1e-6 * total:
-            # Linear force density fitted through the contact points (least squares).
-            A = np.column_stack([np.ones(pts.shape[0]), pts])
-            coef = np.linalg.lstsq(A, f, rcond=None)[0]
-            ys, xs = np.mgrid[y0:y1, x0:x1]
-            u = self._u0 + (xs + 0.5) * self.px_mm
-            v = self._v0 + (ys + 0.5) * self.px_mm
-            plane = coef[0] + coef[1] * u + coef[2] * v
-            mean = float((plane * mask).sum() / max(mask.sum(), 1.0))
+        inside = lo0 >= 0 and lo1 >= 0 and hi0 <= self.width - 1 and hi1 <= self.height - 1
+        fl = f.tolist()
+        if len(fl) >= 3 and max(fl) - min(fl) > 1e-6 * total:
+            # Linear force density fitted through the contact points (least squares), on the
+            # pixel-centre coordinates of the bounding box: plane = a[col] + b[row].
+            c0, c1, c2 = _plane_fit(pts, f)
+            a = c0 + c1 * self._u_px[x0:x1]
+            b = c2 * self._v_px[y0:y1]
+            colsum = mask.sum(axis=0)  # exact: the mask is 0 / 1 and far below 2**24 pixels
+            rowsum = mask.sum(axis=1)
+            area_px = float(colsum.sum())
+            mean = (float(a @ colsum) + float(b @ rowsum)) / max(area_px, 1.0)
             if mean > 0:
-                mask *= np.clip(plane / mean, MIN_PLANE_FRACTION, 1 / MIN_PLANE_FRACTION).astype(
-                    np.float32
-                )
+                # The plane is linear: its extremes over the box are at the corners.
+                a0, a1, b0, b1 = float(a[0]), float(a[-1]), float(b[0]), float(b[-1])
+                low = (min(a0, a1) + min(b0, b1)) / mean
+                high = (max(a0, a1) + max(b0, b1)) / mean
+                if low >= MIN_PLANE_FRACTION and high <= 1 / MIN_PLANE_FRACTION:
+                    # No clipping: the modulated mask sums to the unmodulated area (the plane's
+                    # mean over the mask is ``mean``), so scale the plane once and add it.
+                    drawn = area_px * self._px_area if inside else 0.0
+                    denom = drawn if drawn > 0 else max(0.5 * abs(_area2(hull.tolist())), 1e-12)
+                    k = 1000.0 * total / (denom * mean)
+                    ak = (a * k).astype(np.float32)
+                    bk = (b * k).astype(np.float32)
+                    canvas[y0:y1, x0:x1] += mask * (ak[None, :] + bk[:, None])
+                    return
+                plane = a[None, :] + b[:, None]
+                plane /= mean
+                np.clip(plane, MIN_PLANE_FRACTION, 1 / MIN_PLANE_FRACTION, out=plane)
+                mask *= plane.astype(np.float32)
         # Normalise by the rasterised area when the hull is fully drawn (exact total force),
         # else by the true area (the part outside the raster is not felt).
         drawn = float(mask.sum()) * self._px_area if inside else 0.0
-        denom = drawn if drawn > 0 else max(0.5 * abs(_signed_area2(hull)), 1e-12)
-        canvas[y0:y1, x0:x1] += mask * np.float32(1000.0 * total / denom)
+        denom = drawn if drawn > 0 else max(0.5 * abs(_area2(hull.tolist())), 1e-12)
+        mask *= np.float32(1000.0 * total / denom)
+        canvas[y0:y1, x0:x1] += mask
 
     def _add_segment(self, canvas, hull, total) -> None:
         xy = self.to_pixels(hull)

@@ -191,8 +191,13 @@ def slip_limit(
         raise ValueError(f"max displacement must be >= 0, got {max_displacement_mm}")
     p = np.asarray(pressure_kpa, dtype=np.float64)
     mu = np.asarray(friction, dtype=np.float64)
-    lim = np.minimum(mu * p / shear_stiffness_kpa_per_mm, max_displacement_mm)
-    return np.where(p > min_pressure_kpa, np.maximum(lim, 0.0), 0.0)
+    return _slip_limit(p, mu, shear_stiffness_kpa_per_mm, max_displacement_mm, min_pressure_kpa)
+
+
+def _slip_limit(p: NDArray, mu: NDArray, k: float, d_max: float, p_min: float) -> NDArray:
+    """:func:`slip_limit` on float64 arrays, without checks."""
+    lim = np.minimum(mu * p / k, d_max)
+    return np.where(p > p_min, np.maximum(lim, 0.0), 0.0)
 
 
 def bristle_update(
@@ -222,6 +227,11 @@ def bristle_update(
         raise ValueError(f"limit must have shape {d.shape[:-1]}, got {lim.shape}")
     if np.any(lim < 0):
         raise ValueError("slip limit must be non-negative")
+    return _bristle_update(d, inc, lim)
+
+
+def _bristle_update(d: NDArray, inc: NDArray, lim: NDArray) -> NDArray:
+    """:func:`bristle_update` on float64 arrays, without checks."""
     new = d + inc
     mag = np.sqrt(new[..., 0] ** 2 + new[..., 1] ** 2)
     scale = np.where(mag > lim, lim / np.maximum(mag, 1e-300), 1.0)

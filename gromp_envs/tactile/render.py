@@ -154,9 +154,7 @@ class GelRenderer:
         Returns:
             ``(H, W, 3)`` uint8 RGB image.
         """
-        dots, shade = self._layers(displacement_mm, pressure_kpa)
-        img = cv2.multiply(upsample_cells(shade, self.height, self.width), cv2.merge([dots] * 3))
-        return cv2.convertScaleAbs(cv2.max(img, 0.0))
+        return self._compose_rgb(*self._layers(displacement_mm, pressure_kpa))
 
     def render_gray(self, displacement_mm: ArrayLike, pressure_kpa: ArrayLike) -> NDArray[np.uint8]:
         """Grey version of :meth:`render` (ITU-R 601 luma), composed in one channel.
@@ -164,9 +162,23 @@ class GelRenderer:
         Equals ``cv2.cvtColor(render(...), cv2.COLOR_RGB2GRAY)`` up to rounding (and where a
         colour channel saturates at 255), at a fraction of the cost: the optical-flow input.
         """
-        dots, shade = self._layers(displacement_mm, pressure_kpa)
+        return self._compose_gray(*self._layers(displacement_mm, pressure_kpa))
+
+    def render_pair(
+        self, displacement_mm: ArrayLike, pressure_kpa: ArrayLike
+    ) -> tuple[NDArray[np.uint8], NDArray[np.uint8]]:
+        """``(render(...), render_gray(...))`` of one state, sharing their common layers."""
+        layers = self._layers(displacement_mm, pressure_kpa)
+        return self._compose_rgb(*layers), self._compose_gray(*layers)
+
+    def _compose_rgb(self, dots: NDArray[np.float32], shade: NDArray[np.float32]):
+        # Product saturated to uint8 in one call (negative -> 0, rounded, > 255 -> 255).
+        up = upsample_cells(shade, self.height, self.width)
+        return cv2.multiply(up, cv2.merge([dots] * 3), dtype=cv2.CV_8U)
+
+    def _compose_gray(self, dots: NDArray[np.float32], shade: NDArray[np.float32]):
         luma = upsample_cells(cv2.transform(shade, self._luma), self.height, self.width)
-        return cv2.convertScaleAbs(cv2.max(cv2.multiply(luma, dots), 0.0))
+        return cv2.multiply(luma, dots, dtype=cv2.CV_8U)
 
     def _layers(self, displacement_mm: ArrayLike, pressure_kpa: ArrayLike):
         """Full-resolution dot transmittance (1 - darkening) and per-cell RGB light."""
