@@ -16,6 +16,10 @@ and checks the goals: direct mode within 1.25x of raw physics, flow pipeline <= 
 Usage::
 
     python -m benchmarks.throughput [--tasks PegInsertion ...] [--modes direct flow] [--steps N]
+                                    [--clock wall|cpu]
+
+``--clock cpu`` times with the process's CPU time instead of wall time: on a shared machine it
+is not inflated by other processes' load (both sides of every ratio use the same clock).
 """
 
 from __future__ import annotations
@@ -23,6 +27,7 @@ from __future__ import annotations
 import argparse
 import json
 import time
+from collections.abc import Callable
 from dataclasses import asdict, dataclass
 
 import gymnasium as gym
@@ -72,7 +77,14 @@ def _resolve(tasks: list[str] | None) -> list[str]:
     return out
 
 
-def measure(env_id: str, mode: str, steps: int, chunk: int = 10, seed: int = 0) -> Result:
+def measure(
+    env_id: str,
+    mode: str,
+    steps: int,
+    chunk: int = 10,
+    seed: int = 0,
+    clock: Callable[[], float] = time.perf_counter,
+) -> Result:
     """Interleaved timing of ``env.step``, raw ``mj_step`` and the tactile update."""
     env = gym.make(env_id, tactile=mode).unwrapped
     model = env.model
@@ -94,18 +106,18 @@ def measure(env_id: str, mode: str, steps: int, chunk: int = 10, seed: int = 0) 
         sensor.reset(raw)
         for a in actions:
             env.controller.set_target(raw, env._action_to_target(a))
-            t0 = time.perf_counter()
+            t0 = clock()
             mujoco.mj_step(model, raw, n_sub)
-            t1 = time.perf_counter()
+            t1 = clock()
             sensor.update(raw)
-            t2 = time.perf_counter()
+            t2 = clock()
             t_raw += t1 - t0
             t_tac += t2 - t1
         reset_needed = False
         for a in actions:
-            t0 = time.perf_counter()
+            t0 = clock()
             obs, _, terminated, truncated, _ = env.step(a)
-            t_env += time.perf_counter() - t0
+            t_env += clock() - t0
             if terminated or truncated:
                 reset_needed = True
                 break
@@ -136,6 +148,9 @@ def main(argv: list[str] | None = None) -> list[Result]:
     parser.add_argument("--modes", nargs="*", default=["direct", "flow"], help="tactile modes")
     parser.add_argument("--steps", type=int, default=200, help="control steps per measurement")
     parser.add_argument("--json", help="also write the results to this JSON file")
+    parser.add_argument(
+        "--clock", choices=("wall", "cpu"), default="wall", help="wall time or process CPU time"
+    )
     args = parser.parse_args(argv)
     if args.steps < 1:
         parser.error("--steps must be >= 1")
@@ -144,11 +159,13 @@ def main(argv: list[str] | None = None) -> list[Result]:
         f"{'env id':34s} {'mode':6s} {'steps/s':>8s} {'env ms':>7s} {'raw ms':>7s} "
         f"{'ratio':>6s} {'tactile ms':>10s} {'core ms':>7s}  goal"
     )
+    print(f"clock: {args.clock}")
     print(header)
     print("-" * len(header))
     for env_id in _resolve(args.tasks):
         for mode in args.modes:
-            r = measure(env_id, mode, args.steps)
+            clock = time.process_time if args.clock == "cpu" else time.perf_counter
+            r = measure(env_id, mode, args.steps, clock=clock)
             results.append(r)
             if mode == "direct":
                 ok = r.ratio_env_to_raw <= DIRECT_RATIO_GOAL
