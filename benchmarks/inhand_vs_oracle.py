@@ -6,8 +6,9 @@ Usage::
 
 Trains a Diffusion Policy (quick preset) on ``--demos`` expert demonstrations, fits the task
 manifold on them, and runs ``--trials`` paired trials of GrOMP + DP at one manifold dimension
-(``--dim``, default the prior's best): once with the env's ground-truth in-hand pose (``inhand="oracle"``) and once with the
-tactile in-hand pose estimator (``inhand=estimator``, the env observing raw gel images). Without
+(``--dim``, default the prior's best): once with the env's ground-truth in-hand pose
+(``inhand="oracle"``) and once with the tactile in-hand pose estimator (``inhand=estimator``,
+the env observing raw gel images). Without
 ``--ihp-dir`` an estimator is trained first on a freshly collected in-hand dataset of the task.
 Prints both success rates and the estimator's error on the poses it met during the rollouts.
 """
