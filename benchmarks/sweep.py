@@ -27,6 +27,7 @@ from __future__ import annotations
 import argparse
 import csv
 import json
+import multiprocessing
 import os
 import sys
 import tempfile
@@ -260,7 +261,11 @@ class _LocalBackend:
     """A process pool over the machine's cores; with one worker, cells run in the driver."""
 
     def __init__(self, workers: int) -> None:
-        self.pool = ProcessPoolExecutor(max_workers=workers) if workers > 1 else None
+        # "spawn": forked workers inherit torch's and OpenCV's thread pools, which can deadlock
+        spawn = multiprocessing.get_context("spawn")
+        self.pool = (
+            ProcessPoolExecutor(max_workers=workers, mp_context=spawn) if workers > 1 else None
+        )
 
     def submit(self, *args: Any) -> Future | _InlineCell:
         if self.pool is None:

@@ -134,7 +134,7 @@ def main(argv: list[str] | None = None) -> None:
         type=int,
         default=None,
         help="cv2.setNumThreads outside the sensor (default: OpenCV's; the sensor itself "
-        "runs with its cv_threads, 1 by default)",
+        "runs with its cv_threads, by default OpenCV's own setting)",
     )
     args = parser.parse_args(argv)
     if args.steps < 1 or args.repeats < 1:

@@ -92,9 +92,11 @@ class TactileSensor:
         texture_seed: Seed of the gel speckle texture (left uses it, right ``seed + 1``).
         flow_preset: DIS optical-flow preset (:data:`~gromp_envs.tactile.flow.DIS_PRESETS`).
         cv_threads: OpenCV threads used inside :meth:`reset`, :meth:`update` and
-            :meth:`images` (OpenCV's global setting is restored afterwards). The default 1 is
-            fastest for these small images, whose work is too little to share out across
-            threads; ``None`` leaves OpenCV's own setting.
+            :meth:`images` (OpenCV's global setting is restored afterwards); ``None`` (the
+            default) leaves OpenCV's own setting. 1 is fastest for these small images, but
+            switching OpenCV's thread pool deadlocks in a process forked after the parent ran
+            OpenCV threads (``fork``-started vector-env or pool workers): prefer calling
+            ``cv2.setNumThreads(1)`` once at the start of such a program.
 
     Example:
         >>> import mujoco
@@ -120,7 +122,7 @@ class TactileSensor:
         pads: tuple[str, str] = DEFAULT_PADS,
         texture_seed: int = 0,
         flow_preset: str = "gelslim",
-        cv_threads: int | None = 1,
+        cv_threads: int | None = None,
     ) -> None:
         if not isinstance(model, mujoco.MjModel):
             raise TypeError(f"model must be a mujoco.MjModel, got {type(model).__name__}")
