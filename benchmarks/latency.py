@@ -46,7 +46,6 @@ import numpy as np
 #: Optional modules that register more sections on import (in this order).
 PLUGIN_MODULES: tuple[str, ...] = (
     "benchmarks.latency_diffusion",  # DiffusionPolicy inference (gromp_policies.diffusion)
-    "benchmarks.latency_inhand",  # tactile in-hand pose estimator (gromp_policies.inhand)
 )
 
 
