@@ -15,7 +15,7 @@ Three presets:
 from __future__ import annotations
 
 import dataclasses
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 from gromp_envs.data.schema import TASKS
 
@@ -64,7 +64,6 @@ class SweepConfig:
     tactile: str = "flow"
     inhand: str = "oracle"
     ihp_dir: str | None = None
-    extra: dict = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         unknown = [t for t in self.tasks if t not in TASK_ENV_IDS]

@@ -26,11 +26,11 @@ from __future__ import annotations
 
 import argparse
 import csv
+import io
 import json
 import multiprocessing
 import os
 import sys
-import tempfile
 import time
 from collections.abc import Callable, Iterable
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
@@ -42,6 +42,7 @@ import numpy as np
 from tqdm import tqdm
 
 from benchmarks.config import PROFILES, TASK_ENV_IDS, SweepConfig, profile
+from gromp_envs.data.writer import atomic_write_bytes, atomic_write_json
 
 #: Columns of ``results.csv``, in order.
 RESULT_COLUMNS = (
@@ -197,17 +198,12 @@ def run_cell(
     }
 
 
-def _atomic_write_json(path: Path, obj: Any) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "w") as f:
-            json.dump(obj, f)
-        os.chmod(tmp, 0o644)  # mkstemp makes it private; results are for everyone to read
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+#: Permission bits of result files: results are for everyone to read.
+RESULT_FILE_MODE = 0o644
+
+
+def _write_json(path: Path, obj: Any) -> None:
+    atomic_write_json(path, obj, mode=RESULT_FILE_MODE)
 
 
 def write_results_csv(out_dir: Path) -> Path:
@@ -215,14 +211,12 @@ def write_results_csv(out_dir: Path) -> Path:
     rows: list[dict] = []
     for cell_file in sorted((out_dir / "cells").glob("*.json")):
         rows.extend(json.loads(cell_file.read_text())["rows"])
+    text = io.StringIO(newline="")
+    writer = csv.DictWriter(text, fieldnames=RESULT_COLUMNS)
+    writer.writeheader()
+    writer.writerows(rows)
     path = out_dir / "results.csv"
-    fd, tmp = tempfile.mkstemp(dir=out_dir, prefix=".results.", suffix=".tmp")
-    with os.fdopen(fd, "w", newline="") as f:
-        writer = csv.DictWriter(f, fieldnames=RESULT_COLUMNS)
-        writer.writeheader()
-        writer.writerows(rows)
-    os.chmod(tmp, 0o644)
-    os.replace(tmp, path)
+    atomic_write_bytes(path, text.getvalue().encode(), mode=RESULT_FILE_MODE)
     return path
 
 
@@ -242,7 +236,7 @@ def _check_or_write_config(out_dir: Path, config: SweepConfig) -> None:
                 "or remove it (see config.json there)"
             )
     else:
-        _atomic_write_json(path, record)
+        _write_json(path, record)
 
 
 class _InlineCell:
@@ -382,7 +376,7 @@ def run_sweep(
             for handle in backend.wait_any(pending):
                 cell = pending.pop(handle)
                 result = backend.result(handle)
-                _atomic_write_json(cells_dir / f"{cell.key}.json", result)
+                _write_json(cells_dir / f"{cell.key}.json", result)
                 finished[cell.key] = result
                 write_results_csv(out)
                 bar.update(1)

@@ -34,8 +34,11 @@ _BUILD = "build"
 _RESUMABLE_KEYS = frozenset({"n_episodes"})
 
 
-def atomic_write_bytes(path: Path, data: bytes) -> None:
-    """Write ``data`` to ``path`` via a temporary file in the same folder and ``os.replace``."""
+def atomic_write_bytes(path: Path, data: bytes, mode: int | None = None) -> None:
+    """Write ``data`` to ``path`` via a temporary file in the same folder and ``os.replace``.
+
+    ``mode`` sets the file's permission bits (default: ``mkstemp``'s private ``0o600``).
+    """
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
     try:
@@ -43,6 +46,8 @@ def atomic_write_bytes(path: Path, data: bytes) -> None:
             f.write(data)
             f.flush()
             os.fsync(f.fileno())
+        if mode is not None:
+            os.chmod(tmp, mode)
         os.replace(tmp, path)
     except BaseException:
         with contextlib.suppress(FileNotFoundError):
@@ -50,9 +55,9 @@ def atomic_write_bytes(path: Path, data: bytes) -> None:
         raise
 
 
-def atomic_write_json(path: Path, obj: Any) -> None:
-    """Atomically write ``obj`` as JSON."""
-    atomic_write_bytes(path, json.dumps(obj, indent=1, sort_keys=True).encode())
+def atomic_write_json(path: Path, obj: Any, mode: int | None = None) -> None:
+    """Atomically write ``obj`` as JSON (``mode`` as for :func:`atomic_write_bytes`)."""
+    atomic_write_bytes(path, json.dumps(obj, indent=1, sort_keys=True).encode(), mode)
 
 
 def atomic_savez(path: Path, arrays: Mapping[str, np.ndarray]) -> None:
