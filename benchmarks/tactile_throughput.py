@@ -20,7 +20,7 @@ import numpy as np
 from gromp_envs.tactile import TactileSensor
 from gromp_envs.tactile.contacts import PadContactReader
 from gromp_envs.tactile.scene import PressScene
-from gromp_envs.tactile.sensor import _cv_threads
+from gromp_envs.tactile.sensor import FLOW_BINNING, _cv_threads
 
 
 def _trajectory(steps: int) -> list[tuple[float, float, float]]:
@@ -90,20 +90,21 @@ def time_stages(steps: int, repeats: int) -> dict[str, tuple[float, float]]:
         for _ in range(steps):
             canvas.fill(0.0)
             for k, c in enumerate(reader(d)):
-                raster.add_patch_unchecked(canvas[k], c.uv_mm, c.normal_force)
+                raster.add_patches(canvas[k], c.uv_mm, c.normal_force, c.geom)
             raster.to_cells(canvas)
 
     def render_gray() -> None:
         for _ in range(steps):
             for k in range(2):
-                sensor._renderers[k].render_gray(field[k], pressure[k])
+                sensor._renderers[k].render_gray(field[k], pressure[k], FLOW_BINNING)
 
     def render_rgb() -> None:
         for _ in range(steps):
             for k in range(2):
                 sensor._renderers[k].render(field[k], pressure[k])
 
-    grays = [sensor._renderers[k].render_gray(field[k], pressure[k]) for k in range(2)]
+    renderers = sensor._renderers
+    grays = [renderers[k].render_gray(field[k], pressure[k], FLOW_BINNING) for k in range(2)]
 
     def flow() -> None:
         for _ in range(steps):
@@ -112,7 +113,7 @@ def time_stages(steps: int, repeats: int) -> dict[str, tuple[float, float]]:
 
     stages = {
         "contacts + pressure": contacts,
-        "grey frames, flow input (2)": render_gray,
+        "binned grey frames (2)": render_gray,
         "optical flow + pooling (2)": flow,
         "RGB images, if observed (2)": render_rgb,
     }

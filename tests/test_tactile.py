@@ -14,7 +14,14 @@ import pytest
 
 from gromp_envs.tactile import GelParams, TactileSensor
 from gromp_envs.tactile.contacts import PadContacts
-from gromp_envs.tactile.gel import bristle_update, rigid_increment, slip_limit, spread_field
+from gromp_envs.tactile.gel import (
+    GRID_COLS,
+    GRID_ROWS,
+    bristle_update,
+    rigid_increment,
+    slip_limit,
+    spread_field,
+)
 from gromp_envs.tactile.scene import TEST_SCENE_PATH, PressScene, load_test_model
 from tests.test_tactile_contacts import ReferenceRaster, reference_read_pad_contacts
 
@@ -353,6 +360,7 @@ class _ReferenceSensor(TactileSensor):
         self._state[:] = bristle_update(self._state, increment, limit)
         both = spread_field(np.concatenate([self._state[0], self._state[1]], axis=-1), 0.9 / 1.75)
         self._field[0], self._field[1] = both[..., :2], both[..., 2:]
+        self._shear[:] = self._field.transpose(0, 3, 1, 2).reshape(4, GRID_ROWS, GRID_COLS)
         self._outputs()
 
 

@@ -1,22 +1,21 @@
 """Pad contacts from MuJoCo and their rasterisation into pressure maps."""
 
-import cv2
 import mujoco
 import numpy as np
 import pytest
+from scipy.spatial import ConvexHull, QhullError
 
 from gromp_envs.tactile.contacts import (
     MIN_PLANE_FRACTION,
     PadContactReader,
     PadContacts,
     PressureRaster,
-    _inset,
-    _plane_fit,
     contact_normal_forces,
     convex_hull_2d,
     read_pad_contacts,
 )
 from gromp_envs.tactile.gel import CELL_AREA_MM2, GRID_COLS, GRID_ROWS
+from gromp_envs.tactile.kernels import plane_fit
 from gromp_envs.tactile.scene import TEST_SCENE_PATH, PressScene
 
 SQUARE = np.array([[-5.0, -4.0], [5.0, -4.0], [5.0, 4.0], [-5.0, 4.0]])
@@ -159,39 +158,74 @@ def test_normal_forces_match_mj_contact_force(cone, condims):
 
 
 class ReferenceRaster(PressureRaster):
-    """:class:`PressureRaster` with the original polygon rasteriser (np.mgrid grid, lstsq plane
-    fit, numpy hull offset), to check the optimised one against."""
+    """:class:`PressureRaster` written plainly in numpy, to check the compiled one against:
+    scipy's hull, a full ``np.mgrid`` pixel grid, ``lstsq`` for the force plane."""
 
-    def _add_polygon(self, canvas, pts, f, hull, total) -> None:
-        xy = self.to_pixels(hull)
-        lo, hi = xy.min(axis=0), xy.max(axis=0)
-        x0, y0 = max(int(np.floor(lo[0])) - 1, 0), max(int(np.floor(lo[1])) - 1, 0)
-        x1 = min(int(np.ceil(hi[0])) + 2, self.width)
-        y1 = min(int(np.ceil(hi[1])) + 2, self.height)
-        if x0 >= x1 or y0 >= y1:
+    def add_patches(self, canvas, points_uv, forces, patch) -> None:
+        for g in dict.fromkeys(patch.tolist()):  # patches in order of first appearance
+            sel = patch == g
+            self.add_patch_unchecked(canvas, points_uv[sel], forces[sel])
+
+    def add_patch_unchecked(self, canvas, pts, f) -> None:
+        total = float(f.sum())
+        if total <= 0:
             return
-        mask = np.zeros((y1 - y0, x1 - x0), dtype=np.float32)
-        inset = np.array(_inset(xy.tolist(), 0.5))
-        pix = np.round((inset - (x0, y0)) * 16).astype(np.int32)
-        cv2.fillConvexPoly(mask, pix, 1.0, cv2.LINE_8, 4)
-        inside = lo[0] >= 0 and lo[1] >= 0 and hi[0] <= self.width - 1 and hi[1] <= self.height - 1
+        extent = max(float(np.ptp(pts[:, 0])), float(np.ptp(pts[:, 1])), 1e-12)
+        try:
+            hull = ConvexHull(pts)
+            polygon = hull.volume > 0.5e-9 * extent**2
+        except QhullError:  # coincident or collinear points
+            polygon = False
+        if polygon:
+            self._polygon(canvas, pts, f, pts[hull.vertices], total)  # scipy: counter-clockwise
+        else:
+            self._segment(canvas, pts, total)
+
+    def _polygon(self, canvas, pts, f, hull, total) -> None:
+        xy = self.to_pixels(hull)
+        ys, xs = np.mgrid[0 : self.height, 0 : self.width].astype(np.float64)
+        inside = np.ones(xs.shape, dtype=bool)
+        for a, b in zip(xy, np.roll(xy, -1, axis=0)):
+            inside &= (b[0] - a[0]) * (ys - a[1]) - (b[1] - a[1]) * (xs - a[0]) >= 0
+        if not inside.any():
+            self._deposit(canvas, xy.mean(axis=0, keepdims=True), 1000.0 * total / self.px_mm**2)
+            return
+        w = np.ones(xs.shape)
         if pts.shape[0] >= 3 and float(f.max() - f.min()) > 1e-6 * total:
             A = np.column_stack([np.ones(pts.shape[0]), pts])
-            coef = np.linalg.lstsq(A, f, rcond=None)[0]
-            ys, xs = np.mgrid[y0:y1, x0:x1]
+            coef, _, rank, _ = np.linalg.lstsq(A, f, rcond=None)
             u = self._u0 + (xs + 0.5) * self.px_mm
             v = self._v0 + (ys + 0.5) * self.px_mm
             plane = coef[0] + coef[1] * u + coef[2] * v
-            mean = float((plane * mask).sum() / max(mask.sum(), 1.0))
-            if mean > 0:
-                mask *= np.clip(plane / mean, MIN_PLANE_FRACTION, 1 / MIN_PLANE_FRACTION).astype(
-                    np.float32
-                )
-        drawn = float(mask.sum()) * self.px_mm**2 if inside else 0.0
-        x, y = hull[:, 0], hull[:, 1]
-        area = 0.5 * abs(float(x @ np.roll(y, -1) - np.roll(x, -1) @ y))
-        denom = drawn if drawn > 0 else max(area, 1e-12)
-        canvas[y0:y1, x0:x1] += mask * np.float32(1000.0 * total / denom)
+            mean = float(plane[inside].mean())
+            if rank == 3 and mean > 0:
+                w = np.clip(plane / mean, MIN_PLANE_FRACTION, 1 / MIN_PLANE_FRACTION)
+        lo, hi = xy.min(axis=0), xy.max(axis=0)
+        if lo.min() >= 0 and hi[0] <= self.width - 1 and hi[1] <= self.height - 1:
+            denom = float(w[inside].sum()) * self.px_mm**2
+        else:
+            x, y = hull[:, 0], hull[:, 1]
+            denom = 0.5 * abs(float(x @ np.roll(y, -1) - np.roll(x, -1) @ y))
+        canvas += np.where(inside, w * (1000.0 * total / denom), 0.0).astype(np.float32)
+
+    def _segment(self, canvas, pts, total) -> None:
+        d2 = np.sum((pts[:, None, :] - pts[None, :, :]) ** 2, axis=-1)
+        i, j = np.unravel_index(np.argmax(d2), d2.shape)
+        xy = self.to_pixels(pts[[i, j]])
+        n = int(np.ceil(np.hypot(*(xy[1] - xy[0])))) + 1 if d2[i, j] > 1e-18 else 1
+        s = np.linspace(0.0, 1.0, n)[:, None]
+        self._deposit(canvas, xy[0] + s * (xy[1] - xy[0]), 1000.0 * total / (n * self.px_mm**2))
+
+    def _deposit(self, canvas, p, value) -> None:
+        """Bilinear deposit of equal point loads ``value`` at raster positions ``p``."""
+        i0 = np.floor(p).astype(int)
+        w1 = p - i0
+        for dx, dy in ((0, 0), (1, 0), (0, 1), (1, 1)):
+            wx = w1[:, 0] if dx else 1 - w1[:, 0]
+            wy = w1[:, 1] if dy else 1 - w1[:, 1]
+            cx, cy = i0[:, 0] + dx, i0[:, 1] + dy
+            ok = (cx >= 0) & (cx < self.width) & (cy >= 0) & (cy < self.height)
+            np.add.at(canvas, (cy[ok], cx[ok]), (value * wx * wy)[ok].astype(np.float32))
 
 
 def reference_read_pad_contacts(model, data, pad_geoms, sites):
@@ -267,14 +301,13 @@ def test_plane_fit_equals_least_squares():
         pts = rng.uniform(-10, 10, (n, 2))
         f = rng.uniform(0.1, 3.0, n)
         A = np.column_stack([np.ones(n), pts])
-        np.testing.assert_allclose(
-            _plane_fit(pts, f), np.linalg.lstsq(A, f, rcond=None)[0], rtol=1e-9, atol=1e-12
-        )
-    # (nearly) collinear points fall back to the minimum-norm least-squares solution
-    pts = np.array([[0.0, 0.0], [1.0, 1.0], [2.0, 2.0]])
-    f = np.array([1.0, 2.0, 3.0])
-    A = np.column_stack([np.ones(3), pts])
-    np.testing.assert_allclose(_plane_fit(pts, f), np.linalg.lstsq(A, f, rcond=None)[0])
+        ok, *coef = plane_fit(pts[:, 0].copy(), pts[:, 1].copy(), f)
+        assert ok
+        expected = np.linalg.lstsq(A, f, rcond=None)[0]
+        np.testing.assert_allclose(coef, expected, rtol=1e-9, atol=1e-12)
+    # collinear points have no plane
+    line = np.array([0.0, 1.0, 2.0])
+    assert not plane_fit(line, line.copy(), np.array([1.0, 2.0, 3.0]))[0]
 
 
 @pytest.mark.parametrize("cone", [mujoco.mjtCone.mjCONE_PYRAMIDAL, mujoco.mjtCone.mjCONE_ELLIPTIC])

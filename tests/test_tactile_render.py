@@ -5,7 +5,16 @@ import numpy as np
 import pytest
 
 from gromp_envs.tactile.gel import GRID_COLS, GRID_ROWS, IMAGE_HEIGHT, IMAGE_WIDTH, MM_PER_PX
-from gromp_envs.tactile.render import GelRenderer, speckle_texture, upsample_cells
+from gromp_envs.tactile.render import (
+    CONTACT_RGB,
+    SHADING_HALF_PRESSURE_KPA,
+    SLOPE_RGB_U,
+    SLOPE_RGB_V,
+    TEXTURE_MARGIN_PX,
+    GelRenderer,
+    speckle_texture,
+    upsample_cells,
+)
 
 ZERO_D = np.zeros((GRID_ROWS, GRID_COLS, 2))
 ZERO_P = np.zeros((GRID_ROWS, GRID_COLS))
@@ -78,25 +87,34 @@ def test_gray_render_matches_rgb_luma():
     np.testing.assert_array_equal(r.reference_gray, r.render_gray(ZERO_D, ZERO_P))
 
 
-def test_render_pair_and_saturating_compose_match_the_float_pipeline():
+def _reference_render(r: GelRenderer, d: np.ndarray, p: np.ndarray) -> np.ndarray:
+    """The render spelled out with OpenCV (bilinear resize, Sobel, remap) in float, for the
+    compiled one to match: the dots advected by the displacement times the per-cell light."""
+    m = TEXTURE_MARGIN_PX
+    d = np.clip(d, -(m - 1) * r.mm_per_px, (m - 1) * r.mm_per_px).astype(np.float32)
+    yy, xx = np.mgrid[0 : r.height, 0 : r.width].astype(np.float32)
+    shift = upsample_cells(d) / r.mm_per_px
+    dots = cv2.remap(r._texture, xx + m - shift[..., 0], yy + m - shift[..., 1], cv2.INTER_LINEAR)
+    h = (p / (p + SHADING_HALF_PRESSURE_KPA)).astype(np.float32)
+    gu = cv2.Sobel(h, cv2.CV_32F, 1, 0, ksize=1, scale=0.5, borderType=cv2.BORDER_REPLICATE)
+    gv = cv2.Sobel(h, cv2.CV_32F, 0, 1, ksize=1, scale=0.5, borderType=cv2.BORDER_REPLICATE)
+    light = r._illum + np.einsum(
+        "ijk,kc->ijc", np.stack([h, gu, gv], -1), np.array([CONTACT_RGB, SLOPE_RGB_U, SLOPE_RGB_V])
+    )
+    return upsample_cells(light.astype(np.float32)) * dots[..., None]
+
+
+def test_compiled_render_matches_an_opencv_reference():
     r = GelRenderer(seed=5)
     rng = np.random.default_rng(0)
-    d = rng.uniform(-1.5, 1.5, (GRID_ROWS, GRID_COLS, 2))
-    p = rng.uniform(0.0, 400.0, (GRID_ROWS, GRID_COLS))  # bright enough to saturate at 255
-    rgb, gray = r.render_pair(d, p)
-    np.testing.assert_array_equal(rgb, r.render(d, p))
-    np.testing.assert_array_equal(gray, r.render_gray(d, p))
-    # The one-call uint8 products equal the float product clipped to 0..255 and rounded, also
-    # where it over- and undershoots (light scaled up and shifted below zero).
-    dots, shade = r._layers(d, p)
-    shade = rng.uniform(-300.0, 700.0, shade.shape).astype(np.float32)
-    img = upsample_cells(shade) * cv2.merge([dots] * 3)
-    assert img.max() > 255 and img.min() < 0
-    np.testing.assert_array_equal(
-        r._compose_rgb(dots, shade), cv2.convertScaleAbs(np.maximum(img, 0.0))
-    )
-    luma = upsample_cells(cv2.transform(shade, r._luma)) * dots
-    assert luma.max() > 255 and luma.min() < 0
-    np.testing.assert_array_equal(
-        r._compose_gray(dots, shade), cv2.convertScaleAbs(np.maximum(luma, 0.0))
-    )
+    for k in range(4):
+        d = rng.uniform(-1.5, 1.5, (GRID_ROWS, GRID_COLS, 2))
+        p = rng.uniform(0.0, 400.0 if k else 0.0, (GRID_ROWS, GRID_COLS))
+        rgb, gray = r.render_pair(d, p)
+        np.testing.assert_array_equal(rgb, r.render(d, p))
+        np.testing.assert_array_equal(gray, r.render_gray(d, p))
+        ref = _reference_render(r, d, p)
+        # (OpenCV's remap quantises its weights to 1/32 px: equal to a few grey levels)
+        diff = np.abs(rgb.astype(float) - np.clip(np.rint(ref), 0, 255))
+        assert diff.max() <= 4 and diff.mean() < 0.3
+        assert np.abs(gray.astype(float) - cv2.cvtColor(rgb, cv2.COLOR_RGB2GRAY)).max() <= 1

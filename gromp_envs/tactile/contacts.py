@@ -8,18 +8,18 @@ the same for fixed pads every step (the sensor's hot path).
 :class:`PressureRaster` turns them into pressure maps on the gel grid. MuJoCo reports a flat
 face-on-face contact as the vertices of the overlap polygon, and a curved or edge contact as one
 or two points. The contacts of one geom pair are therefore treated as one convex *patch*: its
-force is spread uniformly over the patch's convex hull (modulated by a plane fitted through the
-per-contact forces, so a tilted object presses harder on one side), a point or segment patch is
-splatted along its extent, and the result is blurred by a Gaussian of width ``sigma`` (the gel
-spreading the load) and averaged over each cell. Everything is rasterised with OpenCV on a
-4x finer grid with a margin around the active area, so contacts just outside it still load its
-border cells.
+force is spread uniformly over the pixels whose centres lie in the patch's convex hull
+(modulated by a plane fitted through the per-contact forces, so a tilted object presses harder
+on one side), a point or segment patch is splatted along its extent, and the result is averaged
+over each cell and blurred by a Gaussian of width ``sigma`` (the gel spreading the load). The
+raster is 4x finer than the gel grid, with a margin around the active area so contacts just
+outside it still load its border cells. The per-contact loops run compiled
+(:mod:`gromp_envs.tactile.kernels`).
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
-from math import ceil, floor, hypot
 
 import cv2
 import mujoco
@@ -27,13 +27,17 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from gromp_envs.tactile.gel import CELL_PITCH_MM, GRID_COLS, GRID_ROWS
+from gromp_envs.tactile.kernels import (
+    gather_pad_contacts,
+    hull_indices,
+    raster_patches,
+    raster_to_cells,
+)
 
 #: Contacts whose normal force is below this (N) are ignored (inactive margin contacts).
 MIN_CONTACT_FORCE_N = 1e-9
 #: Lower clip of the force-plane modulation, as a fraction of the patch mean.
 MIN_PLANE_FRACTION = 0.2
-#: Sub-pixel bits of the OpenCV polygon rasteriser.
-_SHIFT = 4
 
 
 @dataclass(frozen=True)
@@ -131,15 +135,9 @@ class PadContactReader:
         self.pad_geoms = tuple(pads)
         self.sites = tuple(int(s) for s in sites)
         self._site_index = np.array(self.sites, dtype=np.int64)
-        self._pad_index = np.array(pads, dtype=np.int64)
-        # Bit flag of every geom (1 << pad index; 0: not a pad), one more entry for geom -1,
-        # and the pad index of every sum of two flags (-1: no pad, -2: two pads).
-        self._flag = np.zeros(model.ngeom + 1, dtype=np.int64)
-        self._flag[pads] = 1 << np.arange(len(pads))
-        self._pad_of_code = np.full(1 << len(pads), -2, dtype=np.int64)
-        self._pad_of_code[0] = -1
-        self._pad_of_code[1 << np.arange(len(pads))] = np.arange(len(pads))
-        self._bounds = np.arange(len(pads) + 1)
+        # Pad index of every geom (-1: not a pad).
+        self._pad_of_geom = np.full(model.ngeom, -1, dtype=np.int64)
+        self._pad_of_geom[pads] = np.arange(len(pads))
         self._bodyid = model.geom_bodyid.astype(np.int64)
 
     def __call__(self, data: mujoco.MjData) -> list[PadContacts]:
@@ -148,34 +146,24 @@ class PadContactReader:
         if data.ncon == 0:
             return [PadContacts.empty() for _ in range(npad)]
         con = data.contact
-        geoms = con.geom
-        flags = self._flag[geoms]
-        pad_of = self._pad_of_code[flags[:, 0] + flags[:, 1]]
-        idx = np.flatnonzero((pad_of != -1) & (con.exclude == 0) & (con.efc_address >= 0))
-        if idx.size == 0:
-            return [PadContacts.empty() for _ in range(npad)]
-        pad_of = pad_of[idx]
-        if pad_of.min() < 0:  # a pad touching another pad: counted for both pads
-            return self._per_pad(data)
-        force = contact_normal_forces(self.model, data, idx)
-        if force.min() <= MIN_CONTACT_FORCE_N:
-            keep = force > MIN_CONTACT_FORCE_N
-            idx, force, pad_of = idx[keep], force[keep], pad_of[keep]
-        if npad > 1 and (pad_of[1:] < pad_of[:-1]).any():  # group by pad, keeping the order
-            order = np.argsort(pad_of, kind="stable")
-            idx, force, pad_of = idx[order], force[order], pad_of[order]
-        # The other geom of each pair: the pair's sum minus the pad.
-        other = geoms[idx].sum(axis=1, dtype=np.int64) - self._pad_index[pad_of]
-        body = self._bodyid[other]
-        frict = con.friction[idx, 0].astype(np.float64, copy=False)
-        site = self._site_index[pad_of]
-        rel = con.pos[idx] - data.site_xpos[site]
-        R = data.site_xmat[site].reshape(-1, 3, 3)
-        local = np.matmul(rel[:, None, :], R)[:, 0] * 1000.0
-        bounds = np.searchsorted(pad_of, self._bounds).tolist()
+        start, local, force, frict, other, body = gather_pad_contacts(
+            con.geom,
+            con.exclude,
+            con.efc_address,
+            con.dim,
+            con.pos,
+            con.friction,
+            data.efc_force,
+            bool(self.model.opt.cone == mujoco.mjtCone.mjCONE_ELLIPTIC),
+            self._pad_of_geom,
+            self._site_index,
+            data.site_xpos,
+            data.site_xmat,
+            self._bodyid,
+            MIN_CONTACT_FORCE_N,
+        )
         out = []
-        for k in range(npad):
-            a, b = bounds[k], bounds[k + 1]
+        for a, b in zip(start[:-1].tolist(), start[1:].tolist()):
             if a == b:
                 out.append(PadContacts.empty())
                 continue
@@ -187,38 +175,6 @@ class PadContactReader:
                     friction=frict[a:b],
                     geom=other[a:b],
                     body=body[a:b],
-                )
-            )
-        return out
-
-    def _per_pad(self, data: mujoco.MjData) -> list[PadContacts]:
-        """Pad by pad (contacts between two pads belong to both)."""
-        con = data.contact
-        geoms = con.geom
-        g0, g1 = geoms[:, 0], geoms[:, 1]
-        active = (con.exclude == 0) & (con.efc_address >= 0)
-        out = []
-        for pad, site in zip(self.pad_geoms, self.sites):
-            idx = np.flatnonzero(((g0 == pad) | (g1 == pad)) & active)
-            if idx.size:
-                force = contact_normal_forces(self.model, data, idx)
-                keep = force > MIN_CONTACT_FORCE_N
-                idx, force = idx[keep], force[keep]
-            if idx.size == 0:
-                out.append(PadContacts.empty())
-                continue
-            pair = geoms[idx]
-            other = np.where(pair[:, 0] == pad, pair[:, 1], pair[:, 0]).astype(np.int64)
-            R = data.site_xmat[site].reshape(3, 3)
-            local = ((con.pos[idx] - data.site_xpos[site]) @ R) * 1000.0
-            out.append(
-                PadContacts(
-                    uv_mm=local[:, :2],
-                    normal_mm=local[:, 2],
-                    normal_force=force,
-                    friction=con.friction[idx, 0].astype(np.float64),
-                    geom=other,
-                    body=self._bodyid[other],
                 )
             )
         return out
@@ -252,101 +208,15 @@ def convex_hull_2d(points: ArrayLike) -> NDArray[np.float64]:
         points: ``(n, 2)`` points, ``n >= 1``.
 
     Returns:
-        ``(h, 2)`` hull vertices; a single point for coincident points and the two extreme
-        points for collinear ones.
+        ``(h, 2)`` hull vertices (collinear points on an edge dropped); a single point for
+        coincident points and the two extreme points for collinear ones.
     """
     p = np.asarray(points, dtype=np.float64)
     if p.ndim != 2 or p.shape[1] != 2 or p.shape[0] == 0:
         raise ValueError(f"points must be a non-empty (n, 2) array, got shape {p.shape}")
     if not np.all(np.isfinite(p)):
         raise ValueError("points must be finite")
-    return _hull(p)
-
-
-def _hull(p: NDArray[np.float64]) -> NDArray[np.float64]:
-    """:func:`convex_hull_2d` without input checks."""
-    if p.shape[0] >= 3:
-        hull = cv2.convexHull(p.astype(np.float32)).reshape(-1, 2).astype(np.float64)
-        if hull.shape[0] >= 3:
-            pts = hull.tolist()
-            area2 = _area2(pts)
-            xs = [q[0] for q in pts]
-            ys = [q[1] for q in pts]
-            scale = max(max(xs) - min(xs), max(ys) - min(ys), 1e-12)
-            if abs(area2) > 1e-9 * scale * scale:
-                return hull if area2 > 0 else hull[::-1].copy()
-        p = hull if hull.shape[0] >= 2 else p
-    # Points, or collinear: the two points farthest apart.
-    d2 = np.sum((p[:, None, :] - p[None, :, :]) ** 2, axis=-1)
-    i, j = np.unravel_index(np.argmax(d2), d2.shape)
-    if d2[i, j] <= 1e-18:
-        return p[:1].copy()
-    return p[[i, j]].copy()
-
-
-def _area2(pts: list[list[float]]) -> float:
-    """Twice the signed area of a polygon given as ``[[x, y], ...]`` (positive when
-    counter-clockwise; a handful of vertices: plain floats beat numpy calls here)."""
-    n = len(pts)
-    acc = 0.0
-    for i in range(n):
-        x0, y0 = pts[i - 1]
-        x1, y1 = pts[i]
-        acc += x0 * y1 - x1 * y0
-    return acc
-
-
-def _inset(poly: list[list[float]], d: float) -> list[list[float]]:
-    """Counter-clockwise convex polygon offset inwards by ``d`` (unchanged if that collapses)."""
-    pts = poly
-    n = len(pts)
-    normals = []
-    for i in range(n):
-        (x0, y0), (x1, y1) = pts[i], pts[(i + 1) % n]
-        ex, ey = x1 - x0, y1 - y0
-        length = hypot(ex, ey)
-        if length <= 2 * d:
-            return poly
-        normals.append((-ey / length, ex / length))  # inward (left of a CCW edge)
-    out = []
-    for i in range(n):
-        ax, ay = normals[i - 1]
-        bx, by = normals[i]
-        denom = 1.0 + ax * bx + ay * by
-        if denom < 0.2:  # very sharp corner: the offset vertex would shoot off
-            return poly
-        out.append([pts[i][0] + d * (ax + bx) / denom, pts[i][1] + d * (ay + by) / denom])
-    return out if _area2(out) > 0 else poly
-
-
-def _plane_fit(pts: NDArray[np.float64], f: NDArray[np.float64]) -> tuple[float, float, float]:
-    """Least-squares plane ``f ~ c0 + c1 u + c2 v`` through >= 3 non-collinear points.
-
-    Closed form of the normal equations in centred coordinates (well conditioned, a 2 x 2
-    solve); equals ``np.linalg.lstsq([1, u, v], f)`` to rounding.
-    """
-    uv = pts.tolist()
-    fl = f.tolist()
-    n = len(fl)
-    mu = sum(p[0] for p in uv) / n
-    mv = sum(p[1] for p in uv) / n
-    mf = sum(fl) / n
-    suu = suv = svv = suf = svf = 0.0
-    for (u, v), w in zip(uv, fl):
-        du, dv, dw = u - mu, v - mv, w - mf
-        suu += du * du
-        suv += du * dv
-        svv += dv * dv
-        suf += du * dw
-        svf += dv * dw
-    det = suu * svv - suv * suv
-    if not det > 1e-12 * (suu * svv):  # (nearly) collinear points: minimum-norm solution
-        A = np.column_stack([np.ones(n), pts])
-        c0, c1, c2 = np.linalg.lstsq(A, f, rcond=None)[0].tolist()
-        return c0, c1, c2
-    c1 = (svv * suf - suv * svf) / det
-    c2 = (suu * svf - suv * suf) / det
-    return mf - c1 * mu - c2 * mv, c1, c2
+    return p[hull_indices(np.ascontiguousarray(p[:, 0]), np.ascontiguousarray(p[:, 1]))]
 
 
 class PressureRaster:
@@ -394,12 +264,7 @@ class PressureRaster:
         # The load spreading is applied after cell averaging (both are linear filters).
         self._sigma_cells = self.sigma_mm / pitch_mm
         k = 2 * int(np.ceil(3.0 * self._sigma_cells)) + 1
-        self._ksize = (k, k)
-        self._px_area = self.px_mm**2
-        self._inv_px = 1.0 / self.px_mm
-        # Pixel-centre coordinates (mm) of the raster columns (u) and rows (v).
-        self._u_px = self._u0 + (np.arange(self.width) + 0.5) * self.px_mm
-        self._v_px = self._v0 + (np.arange(self.height) + 0.5) * self.px_mm
+        self._kernel = cv2.getGaussianKernel(k, self._sigma_cells).ravel()
 
     def new_canvas(self, count: int) -> NDArray[np.float32]:
         """``(count, H, W)`` zero raster, one layer per pad."""
@@ -431,91 +296,28 @@ class PressureRaster:
     def add_patch_unchecked(
         self, canvas: NDArray[np.float32], pts: NDArray[np.float64], f: NDArray[np.float64]
     ) -> None:
-        """:meth:`add_patch` without input validation (for the sensor's hot loop)."""
-        total = float(f.sum())
-        if total <= 0:
-            return
-        hull = _hull(pts)
-        if hull.shape[0] >= 3:
-            self._add_polygon(canvas, pts, f, hull, total)
-        else:
-            self._add_segment(canvas, hull, total)
+        """:meth:`add_patch` without input validation."""
+        self.add_patches(canvas, pts, f, np.zeros(pts.shape[0], dtype=np.int64))
 
-    def _add_polygon(self, canvas, pts, f, hull, total) -> None:
-        # Plain floats for the handful of hull vertices (same arithmetic as to_pixels).
-        inv, u0, v0 = self._inv_px, self._u0, self._v0
-        xy = [[(x - u0) * inv - 0.5, (y - v0) * inv - 0.5] for x, y in hull.tolist()]
-        xs = [q[0] for q in xy]
-        ys = [q[1] for q in xy]
-        lo0, lo1, hi0, hi1 = min(xs), min(ys), max(xs), max(ys)
-        x0, y0 = max(floor(lo0) - 1, 0), max(floor(lo1) - 1, 0)
-        x1 = min(ceil(hi0) + 2, self.width)
-        y1 = min(ceil(hi1) + 2, self.height)
-        if x0 >= x1 or y0 >= y1:
-            return  # entirely outside the raster
-        mask = np.zeros((y1 - y0, x1 - x0), dtype=np.float32)
-        # OpenCV fills the pixels under the (rounded) outline inclusively, about one pixel
-        # too many per direction: fill the outline offset inwards by half a pixel.
-        one = 1 << _SHIFT
-        pix = np.array(
-            [[round((x - x0) * one), round((y - y0) * one)] for x, y in _inset(xy, 0.5)],
-            dtype=np.int32,
+    def add_patches(
+        self,
+        canvas: NDArray[np.float32],
+        points_uv: NDArray[np.float64],
+        forces: NDArray[np.float64],
+        patch: NDArray[np.int64],
+    ) -> None:
+        """Add several convex patches at once (the sensor's hot path; inputs not validated).
+
+        Args:
+            canvas: One ``(H, W)`` float32 layer of :meth:`new_canvas` (modified in place).
+            points_uv: ``(n, 2)`` float64 contact points (mm).
+            forces: ``(n,)`` float64 normal forces (N, >= 0).
+            patch: ``(n,)`` int64 patch id of each contact (e.g. the other geom of the pair):
+                contacts sharing an id form one patch.
+        """
+        raster_patches(
+            canvas, points_uv, forces, patch, self._u0, self._v0, self.px_mm, MIN_PLANE_FRACTION
         )
-        cv2.fillConvexPoly(mask, pix, 1.0, cv2.LINE_8, _SHIFT)
-        inside = lo0 >= 0 and lo1 >= 0 and hi0 <= self.width - 1 and hi1 <= self.height - 1
-        fl = f.tolist()
-        if len(fl) >= 3 and max(fl) - min(fl) > 1e-6 * total:
-            # Linear force density fitted through the contact points (least squares), on the
-            # pixel-centre coordinates of the bounding box: plane = a[col] + b[row].
-            c0, c1, c2 = _plane_fit(pts, f)
-            a = c0 + c1 * self._u_px[x0:x1]
-            b = c2 * self._v_px[y0:y1]
-            colsum = mask.sum(axis=0)  # exact: the mask is 0 / 1 and far below 2**24 pixels
-            rowsum = mask.sum(axis=1)
-            area_px = float(colsum.sum())
-            mean = (float(a @ colsum) + float(b @ rowsum)) / max(area_px, 1.0)
-            if mean > 0:
-                # The plane is linear: its extremes over the box are at the corners.
-                a0, a1, b0, b1 = float(a[0]), float(a[-1]), float(b[0]), float(b[-1])
-                low = (min(a0, a1) + min(b0, b1)) / mean
-                high = (max(a0, a1) + max(b0, b1)) / mean
-                if low >= MIN_PLANE_FRACTION and high <= 1 / MIN_PLANE_FRACTION:
-                    # No clipping: the modulated mask sums to the unmodulated area (the plane's
-                    # mean over the mask is ``mean``), so scale the plane once and add it.
-                    drawn = area_px * self._px_area if inside else 0.0
-                    denom = drawn if drawn > 0 else max(0.5 * abs(_area2(hull.tolist())), 1e-12)
-                    k = 1000.0 * total / (denom * mean)
-                    ak = (a * k).astype(np.float32)
-                    bk = (b * k).astype(np.float32)
-                    canvas[y0:y1, x0:x1] += mask * (ak[None, :] + bk[:, None])
-                    return
-                plane = a[None, :] + b[:, None]
-                plane /= mean
-                np.clip(plane, MIN_PLANE_FRACTION, 1 / MIN_PLANE_FRACTION, out=plane)
-                mask *= plane.astype(np.float32)
-        # Normalise by the rasterised area when the hull is fully drawn (exact total force),
-        # else by the true area (the part outside the raster is not felt).
-        drawn = float(mask.sum()) * self._px_area if inside else 0.0
-        denom = drawn if drawn > 0 else max(0.5 * abs(_area2(hull.tolist())), 1e-12)
-        mask *= np.float32(1000.0 * total / denom)
-        canvas[y0:y1, x0:x1] += mask
-
-    def _add_segment(self, canvas, hull, total) -> None:
-        xy = self.to_pixels(hull)
-        length = float(np.hypot(*(xy[-1] - xy[0]))) if hull.shape[0] == 2 else 0.0
-        n = int(np.ceil(length)) + 1
-        s = np.linspace(0.0, 1.0, n)[:, None]
-        p = xy[0] + s * (xy[-1] - xy[0])
-        # Bilinear deposit of n equal point loads.
-        i0 = np.floor(p).astype(int)
-        w1 = p - i0
-        value = 1000.0 * total / (n * self._px_area)
-        for dx, dy in ((0, 0), (1, 0), (0, 1), (1, 1)):
-            wx = w1[:, 0] if dx else 1 - w1[:, 0]
-            wy = w1[:, 1] if dy else 1 - w1[:, 1]
-            cx, cy = i0[:, 0] + dx, i0[:, 1] + dy
-            ok = (cx >= 0) & (cx < self.width) & (cy >= 0) & (cy < self.height)
-            np.add.at(canvas, (cy[ok], cx[ok]), (value * wx * wy)[ok].astype(np.float32))
 
     def to_cells(self, canvas: NDArray[np.float32]) -> NDArray[np.float32]:
         """Blur a ``(k, H, W)`` raster by the gel kernel and average it per cell.
@@ -526,16 +328,11 @@ class PressureRaster:
         k = canvas.shape[0]
         if canvas.shape[1:] != (self.height, self.width):
             raise ValueError(f"canvas must be (k, {self.height}, {self.width}), got {canvas.shape}")
-        # Average per cell (margin included), then blur by the gel kernel; the layers are
-        # blurred as one stacked image, their margins keep them apart.
-        m = self.margin
-        cells = cv2.resize(
-            canvas.reshape(k * self.height, self.width),
-            (self.cols + 2 * m, k * (self.rows + 2 * m)),
-            interpolation=cv2.INTER_AREA,
-        )
-        cells = cv2.GaussianBlur(
-            cells, self._ksize, self._sigma_cells, borderType=cv2.BORDER_CONSTANT
-        ).reshape(k, self.rows + 2 * m, self.cols + 2 * m)
-        out = cells[:, m : m + self.rows, m : m + self.cols]
-        return np.maximum(out, 0.0)
+        out = np.empty((k, self.rows, self.cols), dtype=np.float32)
+        self.to_cells_into(np.ascontiguousarray(canvas, dtype=np.float32), out)
+        return out
+
+    def to_cells_into(self, canvas: NDArray[np.float32], out: NDArray[np.float32]) -> None:
+        """:meth:`to_cells` into ``out`` ``(k, rows, cols)`` float32, without input checks."""
+        # Average per cell (margin included), then blur by the gel kernel (both linear).
+        raster_to_cells(canvas, self.upsample, self.margin, self._kernel, out)

@@ -2,7 +2,10 @@
 
 ``(x, y) = flow(I_0, I_t)``: the flow from the undeformed reference frame ``I_0`` to the current
 frame ``I_t`` (OpenCV DIS optical flow on the grey images), converted from pixels to millimetres
-and pooled over each cell's ``8 x 8`` pixel block to the ``13 x 18`` grid.
+and pooled over each cell's pixel block to the ``13 x 18`` grid. The frames may be the full
+``104 x 144`` images or the camera's binned frames (``binning`` ``b``: ``104 / b x 144 / b``);
+DIS then starts ``log2 b`` scales finer, so a preset computes the flow at the same resolution
+either way.
 """
 
 from __future__ import annotations
@@ -13,11 +16,11 @@ from numpy.typing import ArrayLike, NDArray
 
 from gromp_envs.tactile.gel import GRID_COLS, GRID_ROWS, MM_PER_PX
 
-#: DIS settings by preset name: (OpenCV base preset, finest scale, patch size, patch stride,
-#: gradient-descent iterations, variational refinement iterations). ``"gelslim"`` (default) is
-#: tuned for the 104 x 144 gel images: half-resolution finest scale (OpenCV's ``ultrafast``
-#: stops at quarter resolution, too coarse for a 13 x 18 field), non-overlapping 8 x 8 patches
-#: (16 x 16 px of the full image, one per 2 x 2 cells), no variational refinement.
+#: DIS settings by preset name: (OpenCV base preset, finest scale of the full 104 x 144 frame,
+#: patch size, patch stride, gradient-descent iterations, variational refinement iterations).
+#: ``"gelslim"`` (default) is tuned for the gel images: half-resolution finest scale (OpenCV's
+#: ``ultrafast`` stops at quarter resolution, too coarse for a 13 x 18 field), non-overlapping
+#: 8 x 8 patches (16 x 16 px of the full image, one per 2 x 2 cells), no variational refinement.
 DIS_PRESETS: dict[str, tuple[int, int, int, int, int, int]] = {
     "gelslim": (cv2.DISOPTICAL_FLOW_PRESET_ULTRAFAST, 1, 8, 8, 8, 0),
     "ultrafast": (cv2.DISOPTICAL_FLOW_PRESET_ULTRAFAST, 2, 8, 4, 12, 0),
@@ -26,13 +29,18 @@ DIS_PRESETS: dict[str, tuple[int, int, int, int, int, int]] = {
 }
 
 
-def make_dis(preset: str = "gelslim") -> cv2.DISOpticalFlow:
-    """A configured :class:`cv2.DISOpticalFlow` for a preset name of :data:`DIS_PRESETS`."""
+def make_dis(preset: str = "gelslim", binning: int = 1) -> cv2.DISOpticalFlow:
+    """A configured :class:`cv2.DISOpticalFlow` for a preset name of :data:`DIS_PRESETS`, for
+    frames binned by ``binning`` (a power of two)."""
     if preset not in DIS_PRESETS:
         raise ValueError(f"unknown DIS preset {preset!r}; choose from {sorted(DIS_PRESETS)}")
+    if isinstance(binning, bool) or not isinstance(binning, int) or binning < 1:
+        raise ValueError(f"binning must be a positive int, got {binning!r}")
+    if binning & (binning - 1):
+        raise ValueError(f"binning must be a power of two, got {binning}")
     base, finest, patch, stride, iters, var_iters = DIS_PRESETS[preset]
     dis = cv2.DISOpticalFlow_create(base)
-    dis.setFinestScale(finest)
+    dis.setFinestScale(max(finest - (binning.bit_length() - 1), 0))
     dis.setPatchSize(patch)
     dis.setPatchStride(stride)
     dis.setGradientDescentIterations(iters)
@@ -73,9 +81,11 @@ class ShearFlow:
     Args:
         reference: The undeformed frame ``I_0`` (RGB or grey uint8).
         preset: DIS preset name from :data:`DIS_PRESETS`: ``"gelslim"`` (default, about
-            0.2 ms per 104 x 144 frame), or OpenCV's ``"ultrafast"``, ``"fast"``, ``"medium"``.
+            0.2-0.3 ms per frame), or OpenCV's ``"ultrafast"``, ``"fast"``, ``"medium"``.
         rows, cols: Output grid.
-        mm_per_px: Pixel size on the gel (mm).
+        mm_per_px: Pixel size on the gel (mm) of the full frame.
+        binning: The frames are binned ``binning x binning`` (a power of two; their pixels are
+            ``binning * mm_per_px`` wide).
 
     Example:
         >>> ref = np.random.default_rng(0).integers(0, 255, (104, 144), dtype=np.uint8)
@@ -90,12 +100,14 @@ class ShearFlow:
         rows: int = GRID_ROWS,
         cols: int = GRID_COLS,
         mm_per_px: float = MM_PER_PX,
+        binning: int = 1,
     ) -> None:
         if not mm_per_px > 0:
             raise ValueError(f"mm_per_px must be > 0, got {mm_per_px}")
-        self.rows, self.cols, self.mm_per_px = rows, cols, float(mm_per_px)
-        self.preset = preset
-        self._dis = make_dis(preset)
+        self.preset, self.binning = preset, binning
+        self._dis = make_dis(preset, binning)
+        self.rows, self.cols = rows, cols
+        self.mm_per_px = float(mm_per_px) * binning  # of the frames given
         self.set_reference(reference)
 
     def __getstate__(self) -> dict:
@@ -106,7 +118,12 @@ class ShearFlow:
 
     def __setstate__(self, state: dict) -> None:
         self.__dict__.update(state)
-        self._dis = make_dis(self.preset)
+        self._dis = make_dis(self.preset, self.binning)
+
+    @property
+    def reference(self) -> NDArray[np.uint8]:
+        """The undeformed grey frame ``I_0``."""
+        return self._ref
 
     def set_reference(self, reference: ArrayLike) -> None:
         """Replace the undeformed frame ``I_0``."""

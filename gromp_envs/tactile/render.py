@@ -11,8 +11,10 @@ composed of
 * contact shading from the pressure map: a brightening of the loaded area plus coloured
   shading of its slopes (photometric-stereo-like, one colour per light direction).
 
-The whole render works on ``104 x 144`` images with precomputed remap grids; it takes a few
-tens of microseconds per finger.
+The per-cell light and the displacement are upsampled bilinearly in one compiled pass
+(:func:`gromp_envs.tactile.kernels.gel_maps`), the texture is sampled with :func:`cv2.remap`
+and the product is rounded to uint8 in another (:func:`~gromp_envs.tactile.kernels.compose_gel`);
+a ``104 x 144`` frame takes well under 0.1 ms.
 """
 
 from __future__ import annotations
@@ -28,6 +30,7 @@ from gromp_envs.tactile.gel import (
     IMAGE_WIDTH,
     MM_PER_PX,
 )
+from gromp_envs.tactile.kernels import compose_gel, gel_maps
 
 #: Texture margin (px) around the visible image, so advected dots never run out of texture.
 TEXTURE_MARGIN_PX = 16
@@ -133,13 +136,11 @@ class GelRenderer:
         self._illum = cv2.resize(
             illumination(self.height, self.width), (cols, rows), interpolation=cv2.INTER_AREA
         )
-        yy, xx = np.mgrid[0 : self.height, 0 : self.width].astype(np.float32)
-        self._grid = np.stack([xx + m, yy + m], axis=-1)  # (H, W, 2) remap base, (x, y)
-        self._shade_matrix = np.array(
-            [CONTACT_RGB, SLOPE_RGB_U, SLOPE_RGB_V], dtype=np.float32
-        ).T  # maps (h, dh/du, dh/dv) -> RGB
-        self._luma = np.array([[0.299, 0.587, 0.114]], dtype=np.float32)  # RGB -> Y (601)
+        # Rows: light per unit contact height, per unit slope along u and v; RGB -> Y (601).
+        self._colors = np.array([CONTACT_RGB, SLOPE_RGB_U, SLOPE_RGB_V, (0.299, 0.587, 0.114)])
+        self._no_rgb = np.empty((0, 0, 3), dtype=np.uint8)
         self._max_shift_mm = float(m - 1) * self.mm_per_px
+        self._frames: dict[int, _Frame] = {1: _Frame(self._texture, m, self.mm_per_px)}
         zero_d, zero_p = np.zeros((rows, cols, 2)), np.zeros((rows, cols))
         self.reference = self.render(zero_d, zero_p)
         self.reference_gray = self.render_gray(zero_d, zero_p)
@@ -154,55 +155,87 @@ class GelRenderer:
         Returns:
             ``(H, W, 3)`` uint8 RGB image.
         """
-        return self._compose_rgb(*self._layers(displacement_mm, pressure_kpa))
+        return self.render_pair(displacement_mm, pressure_kpa)[0]
 
-    def render_gray(self, displacement_mm: ArrayLike, pressure_kpa: ArrayLike) -> NDArray[np.uint8]:
+    def render_gray(
+        self, displacement_mm: ArrayLike, pressure_kpa: ArrayLike, binning: int = 1
+    ) -> NDArray[np.uint8]:
         """Grey version of :meth:`render` (ITU-R 601 luma), composed in one channel.
 
-        Equals ``cv2.cvtColor(render(...), cv2.COLOR_RGB2GRAY)`` up to rounding (and where a
-        colour channel saturates at 255), at a fraction of the cost: the optical-flow input.
+        Equals ``cv2.cvtColor(render(...), cv2.COLOR_RGB2GRAY)`` up to rounding, at a fraction
+        of the cost: the optical-flow input.
+
+        Args:
+            displacement_mm, pressure_kpa: As in :meth:`render`.
+            binning: Pixel binning ``b`` (1, 2, 4, ... dividing the cell size): the frame the
+                camera would give with ``b x b`` pixels summed, ``(H / b, W / b)``, rendered
+                directly at that size from the texture binned once (``cv2.INTER_AREA``). It
+                equals the full frame binned up to a grey level or two.
         """
-        return self._compose_gray(*self._layers(displacement_mm, pressure_kpa))
+        frame = self._frame(binning)
+        gray = np.empty(frame.shape, dtype=np.uint8)
+        self._compose(frame, displacement_mm, pressure_kpa, gray, self._no_rgb)
+        return gray
 
     def render_pair(
         self, displacement_mm: ArrayLike, pressure_kpa: ArrayLike
     ) -> tuple[NDArray[np.uint8], NDArray[np.uint8]]:
-        """``(render(...), render_gray(...))`` of one state, sharing their common layers."""
-        layers = self._layers(displacement_mm, pressure_kpa)
-        return self._compose_rgb(*layers), self._compose_gray(*layers)
+        """``(render(...), render_gray(...))`` of one state, composed in one pass."""
+        gray = np.empty((self.height, self.width), dtype=np.uint8)
+        rgb = np.empty((self.height, self.width, 3), dtype=np.uint8)
+        self._compose(self._frames[1], displacement_mm, pressure_kpa, gray, rgb)
+        return rgb, gray
 
-    def _compose_rgb(self, dots: NDArray[np.float32], shade: NDArray[np.float32]):
-        # Product saturated to uint8 in one call (negative -> 0, rounded, > 255 -> 255).
-        up = upsample_cells(shade, self.height, self.width)
-        return cv2.multiply(up, cv2.merge([dots] * 3), dtype=cv2.CV_8U)
+    def _frame(self, binning: int) -> _Frame:
+        frame = self._frames.get(binning)
+        if frame is None:
+            ppc = self.height // self.rows
+            if isinstance(binning, bool) or not isinstance(binning, int) or binning < 1:
+                raise ValueError(f"binning must be a positive int, got {binning!r}")
+            if ppc % binning or TEXTURE_MARGIN_PX % binning:
+                raise ValueError(f"binning {binning} does not divide the {ppc} px cells")
+            th, tw = self._texture.shape
+            tex = cv2.resize(
+                self._texture, (tw // binning, th // binning), interpolation=cv2.INTER_AREA
+            )
+            frame = _Frame(tex, TEXTURE_MARGIN_PX // binning, self.mm_per_px * binning)
+            self._frames[binning] = frame
+        return frame
 
-    def _compose_gray(self, dots: NDArray[np.float32], shade: NDArray[np.float32]):
-        luma = upsample_cells(cv2.transform(shade, self._luma), self.height, self.width)
-        return cv2.multiply(luma, dots, dtype=cv2.CV_8U)
-
-    def _layers(self, displacement_mm: ArrayLike, pressure_kpa: ArrayLike):
-        """Full-resolution dot transmittance (1 - darkening) and per-cell RGB light."""
+    def _compose(self, frame: _Frame, displacement_mm, pressure_kpa, gray, rgb) -> None:
         d = np.asarray(displacement_mm, dtype=np.float32)
         p = np.asarray(pressure_kpa, dtype=np.float32)
         if d.shape != (self.rows, self.cols, 2):
             raise ValueError(f"displacement must be {(self.rows, self.cols, 2)}, got {d.shape}")
         if p.shape != (self.rows, self.cols):
             raise ValueError(f"pressure must be {(self.rows, self.cols)}, got {p.shape}")
-        # Dots: the dot at rest position x shows at x + d(x); sample the texture at x - d(x).
-        # (Bilinear upsampling keeps the cell-level clip.)
-        d = np.clip(d, -self._max_shift_mm, self._max_shift_mm)
-        shift = upsample_cells(d, self.height, self.width)
-        dots = cv2.remap(
-            self._texture,
-            cv2.scaleAdd(shift, -1.0 / self.mm_per_px, self._grid),
-            None,
-            cv2.INTER_LINEAR,
-            borderMode=cv2.BORDER_REPLICATE,
+        light = frame.light4 if rgb.shape[0] else frame.light1
+        gel_maps(
+            frame.margin,
+            frame.mm_per_px,
+            self._max_shift_mm,
+            d,
+            p,
+            self._illum,
+            SHADING_HALF_PRESSURE_KPA,
+            self._colors,
+            frame.map_x,
+            frame.map_y,
+            light,
         )
-        # Background plus contact shading from a saturating "height" of the pressure and its
-        # slopes; all smooth, so composed per cell and upsampled once (linear ops commute).
-        h = p / (p + SHADING_HALF_PRESSURE_KPA)
-        gu = cv2.Sobel(h, cv2.CV_32F, 1, 0, ksize=1, scale=0.5, borderType=cv2.BORDER_REPLICATE)
-        gv = cv2.Sobel(h, cv2.CV_32F, 0, 1, ksize=1, scale=0.5, borderType=cv2.BORDER_REPLICATE)
-        shade = cv2.add(cv2.transform(cv2.merge([h, gu, gv]), self._shade_matrix), self._illum)
-        return dots, shade
+        dots = cv2.remap(frame.texture, frame.map_x, frame.map_y, cv2.INTER_LINEAR)
+        compose_gel(dots, light, gray, rgb)
+
+
+class _Frame:
+    """Texture and per-pixel buffers of one render resolution."""
+
+    def __init__(self, texture: NDArray[np.float32], margin: int, mm_per_px: float) -> None:
+        self.texture = texture
+        self.margin = margin
+        self.mm_per_px = mm_per_px
+        self.shape = (texture.shape[0] - 2 * margin, texture.shape[1] - 2 * margin)
+        self.map_x = np.empty(self.shape, dtype=np.float32)
+        self.map_y = np.empty(self.shape, dtype=np.float32)
+        self.light1 = np.empty((1, *self.shape), dtype=np.float32)
+        self.light4 = np.empty((4, *self.shape), dtype=np.float32)

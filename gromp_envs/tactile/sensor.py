@@ -29,7 +29,6 @@ from __future__ import annotations
 
 from collections.abc import Iterator
 from contextlib import contextmanager
-from math import atan2, cos, sin
 from typing import Literal
 
 import cv2
@@ -46,16 +45,17 @@ from gromp_envs.tactile.gel import (
     IMAGE_HEIGHT,
     IMAGE_WIDTH,
     GelParams,
-    _bristle_update,
-    _slip_limit,
     cell_centers_mm,
-    rigid_increment,
 )
+from gromp_envs.tactile.kernels import gel_step, planar_motions
 from gromp_envs.tactile.render import GelRenderer
 
 #: Site and pad geom names of the two fingers, in output order (left, right).
 DEFAULT_SITES = ("left_gel", "right_gel")
 DEFAULT_PADS = ("left_pad", "right_pad")
+#: Pixel binning of the grey frames the flow mode measures the shear on (DIS's finest scale of
+#: the full frame is half resolution: the same flow, without rendering the full frame).
+FLOW_BINNING = 2
 #: Friction coefficient used when ``GelParams.friction`` is None and a pad has no contacts.
 FALLBACK_FRICTION = 1.0
 
@@ -150,20 +150,24 @@ class TactileSensor:
         self._reader = PadContactReader(model, self._pad_ids, self._site_ids)
         self._canvas = self._raster.new_canvas(2)  # reused raster buffer, zeroed every step
         self._renderers = [GelRenderer(seed=texture_seed + k) for k in range(2)]
-        self._flows = (
-            [ShearFlow(r.reference_gray, preset=flow_preset) for r in self._renderers]
-            if mode == "flow"
-            else None
-        )
-        self._spread_cells = params.spread_sigma_mm / CELL_PITCH_MM
-        k = 2 * int(np.ceil(2.5 * self._spread_cells)) + 1  # as in spread_field
-        self._spread_ksize = (k, k)
-        self._both = np.zeros((GRID_ROWS, GRID_COLS, 4), dtype=np.float32)
+        self._flows = None
+        if mode == "flow":  # flow from the undeformed, unloaded (binned) frame
+            rest = (np.zeros((GRID_ROWS, GRID_COLS, 2)), np.zeros((GRID_ROWS, GRID_COLS)))
+            self._flows = [
+                ShearFlow(r.render_gray(*rest, FLOW_BINNING), flow_preset, binning=FLOW_BINNING)
+                for r in self._renderers
+            ]
+        spread_cells = params.spread_sigma_mm / CELL_PITCH_MM
+        if spread_cells > 0:  # the kernel of gel.spread_field
+            k = 2 * int(np.ceil(2.5 * spread_cells)) + 1
+            self._spread_kernel = cv2.getGaussianKernel(k, spread_cells).ravel()
+        else:
+            self._spread_kernel = np.ones(1)
         self._rest_shear = np.zeros((4, GRID_ROWS, GRID_COLS), dtype=np.float32)
         if self._flows is not None:  # flow of the undeformed frame onto itself (~0)
             for k in range(2):
                 with _cv_threads(cv_threads):
-                    rest = self._flows[k].shear(self._renderers[k].reference_gray)
+                    rest = self._flows[k].shear(self._flows[k].reference)
                 self._rest_shear[2 * k : 2 * k + 2] = rest.transpose(2, 0, 1)
         shape = (2, GRID_ROWS, GRID_COLS)
         self._state = np.zeros((*shape, 2))  # bristle displacement (mm), (finger, r, c, uv)
@@ -171,6 +175,8 @@ class TactileSensor:
         self._pressure = np.zeros(shape, dtype=np.float32)
         self._shear = np.zeros((4, GRID_ROWS, GRID_COLS), dtype=np.float32)
         self._normal_force = np.zeros(2)
+        self._mu = np.zeros(2)
+        self._motion_of_cell = np.zeros(shape, dtype=np.int64)
         self._images = np.empty((2, IMAGE_HEIGHT, IMAGE_WIDTH, 3), dtype=np.uint8)
         self._images_current = False
         self._prev: tuple[NDArray, NDArray, NDArray, NDArray] | None = None
@@ -250,117 +256,94 @@ class TactileSensor:
             data.site_xmat.copy(),
         )
 
-    def _planar_motion(self, data: mujoco.MjData, site: int, body: int) -> tuple[float, NDArray]:
-        """In-plane motion (rad, mm) of ``body`` relative to the pad ``site`` since last step."""
-        theta, trans = self._planar_motions(data, [site], [body])
-        return float(theta[0]), trans[0]
-
     def _planar_motions(
         self, data: mujoco.MjData, sites: list[int], bodies: list[int]
-    ) -> tuple[NDArray, NDArray]:
-        """:meth:`_planar_motion` of several (site, body) pairs at once: ``(n,)``, ``(n, 2)``."""
+    ) -> NDArray[np.float64]:
+        """In-plane motions ``(n, 3)`` = ``(theta, du, dv)`` (rad, mm) of ``bodies`` relative to
+        the pad ``sites`` since the last step."""
         assert self._prev is not None
-        xpos0, xmat0, spos0, smat0 = self._prev
-        theta = np.empty(len(sites))
-        trans = np.empty((len(sites), 2))
-        for i, (site, body) in enumerate(zip(sites, bodies)):
-            theta[i], trans[i, 0], trans[i, 1] = _planar_motion(
-                smat0[site].tolist(),
-                data.site_xmat[site].tolist(),
-                xmat0[body].tolist(),
-                data.xmat[body].tolist(),
-                (xpos0[body] - spos0[site]).tolist(),
-                (data.xpos[body] - data.site_xpos[site]).tolist(),
-            )
-        return theta, trans
+        out = np.empty((len(sites), 3))
+        planar_motions(
+            *self._prev,
+            data.xpos,
+            data.xmat,
+            data.site_xpos,
+            data.site_xmat,
+            np.array(sites, dtype=np.int64),
+            np.array(bodies, dtype=np.int64),
+            out,
+        )
+        return out
 
     def _measure(self, data: mujoco.MjData, move: bool) -> None:
         p = self.params
         contacts = self._reader(data)
-        counts = [c.count for c in contacts]
-        if counts[0] == 0 and counts[1] == 0:
+        if contacts[0].count == 0 and contacts[1].count == 0:
             self._no_contact()
             return
         raster = self._raster
         canvas = self._canvas
         canvas.fill(0.0)
-        bodies: list[NDArray] = []
+        mu = self._mu
+        mu[:] = FALLBACK_FRICTION
+        # Motion of the body stuck to each cell: motion k for finger k's single body (zero when
+        # not moving), more when several bodies touch one pad.
+        motion_of_cell = self._motion_of_cell
+        motion_of_cell[0], motion_of_cell[1] = 0, 1
+        sites = [self._site_ids[0], self._site_ids[1]]
+        bodies = [-1, -1]
+        shared: list[tuple[int, PadContacts, NDArray]] = []
         for k, c in enumerate(contacts):
-            if counts[k] == 0:
-                ub = c.body[:1]
-            elif counts[k] == 1 or (c.body == c.body[0]).all():
-                ub = c.body[:1]
-                self._add_patches(canvas[k], c)
-            else:
-                ub = np.unique(c.body)
-            bodies.append(ub)
-        pressure = raster.to_cells(canvas)
-        mu = np.full(2, FALLBACK_FRICTION)
-        theta = np.zeros(2)
-        trans = np.zeros((2, 2))
-        owners: list[tuple[NDArray, NDArray] | None] = [None, None]
-        moving: list[int] = []
-        for k, c in enumerate(contacts):
-            if counts[k] == 0:
+            if c.count == 0:
                 self._normal_force[k] = 0.0
                 continue
             total = float(c.normal_force.sum())
             self._normal_force[k] = total
-            mu[k] = (
-                p.friction if p.friction is not None else float(c.friction @ c.normal_force) / total
-            )
-            if bodies[k].size > 1:
-                # Several bodies touch this pad: one pressure layer each, cells owned by the
-                # body pressing hardest on them.
-                layers = raster.new_canvas(bodies[k].size)
-                for j, b in enumerate(bodies[k]):
-                    sel = c.body == b
-                    self._add_patches(layers[j], _subset(c, sel))
-                per_body = raster.to_cells(layers)
-                pressure[k] = per_body.sum(axis=0)
-                owners[k] = (bodies[k], bodies[k][np.argmax(per_body, axis=0)])
-            elif move:
-                moving.append(k)
-        if moving:
-            sites = [self._site_ids[k] for k in moving]
-            th, tr = self._planar_motions(data, sites, [int(bodies[k][0]) for k in moving])
-            theta[moving] = th
-            trans[moving] = tr
-        self._pressure[:] = pressure
-        state = self._state
-        points = self._centers + state
-        # In-plane rigid motion of each finger's body, ``R(theta) x + t - x`` for all cells at
-        # once: row vectors times ``(R - I)^T``.
-        rot = []
-        for th in theta.tolist():
-            c, s = cos(th) - 1.0, sin(th)
-            rot.append(((c, s), (-s, c)))
-        increment = np.matmul(points.reshape(2, -1, 2), np.array(rot)).reshape(points.shape)
-        increment += trans[:, None, None, :]
+            if p.friction is not None:
+                mu[k] = p.friction
+            else:
+                mu[k] = float(c.friction @ c.normal_force) / total
+            b = c.body
+            if c.count == 1 or b.min() == b.max():
+                bodies[k] = int(b[0])
+                raster.add_patches(canvas[k], c.uv_mm, c.normal_force, c.geom)
+            else:
+                shared.append((k, c, np.unique(b)))
+        pressure = self._pressure
+        raster.to_cells_into(canvas, pressure)
+        for k, c, ubodies in shared:
+            # Several bodies touch this pad: one pressure layer each, cells owned by the body
+            # pressing hardest on them.
+            layers = raster.new_canvas(ubodies.size)
+            for j, b in enumerate(ubodies):
+                sel = c.body == b
+                raster.add_patches(layers[j], c.uv_mm[sel], c.normal_force[sel], c.geom[sel])
+            per_body = raster.to_cells(layers)
+            pressure[k] = per_body.sum(axis=0)
+            motion_of_cell[k] = len(sites) + np.argmax(per_body, axis=0)
+            sites.extend([self._site_ids[k]] * ubodies.size)
+            bodies.extend(ubodies.tolist())
+        motions = np.zeros((len(sites), 3))
         if move:
-            for k, own in enumerate(owners):
-                if own is None:
-                    continue
-                for b in own[0]:
-                    th, t = self._planar_motion(data, self._site_ids[k], int(b))
-                    sel = own[1] == b
-                    increment[k][sel] = rigid_increment(points[k][sel], th, t)
-        limit = _slip_limit(
-            pressure.astype(np.float64),
-            mu[:, None, None],
+            moving = [n for n, b in enumerate(bodies) if b >= 0]
+            if moving:
+                motions[moving] = self._planar_motions(
+                    data, [sites[n] for n in moving], [bodies[n] for n in moving]
+                )
+        gel_step(
+            self._state,
+            self._centers,
+            motion_of_cell,
+            motions,
+            pressure,
+            mu,
             p.shear_stiffness_kpa_per_mm,
             p.max_displacement_mm,
             p.min_pressure_kpa,
+            self._spread_kernel,
+            self._field,
+            self._shear,
         )
-        state[:] = _bristle_update(state, increment, limit)
-        # Both fingers' (u, v) smoothed as one 4-channel image [u_L, v_L, u_R, v_R].
-        both = self._both
-        both.reshape(GRID_ROWS, GRID_COLS, 2, 2)[:] = state.transpose(1, 2, 0, 3)
-        if self._spread_cells > 0:
-            both = cv2.GaussianBlur(
-                both, self._spread_ksize, self._spread_cells, borderType=cv2.BORDER_REPLICATE
-            )
-        self._field[:] = both.reshape(GRID_ROWS, GRID_COLS, 2, 2).transpose(2, 0, 1, 3)
         self._outputs()
 
     def _no_contact(self) -> None:
@@ -379,89 +362,28 @@ class TactileSensor:
         if self.mode == "flow":
             assert self._flows is not None
             for k in range(2):
-                # The flow input is the grey frame, composed directly (same as the RGB image's
-                # luma up to rounding), so the shear does not depend on ``render_images``.
+                # The flow input is the camera's 2 x 2-binned grey frame, composed directly (the
+                # resolution DIS works at anyway), so the shear does not depend on the images.
                 renderer = self._renderers[k]
-                if self.render_images:
-                    self._images[k], gray = renderer.render_pair(self._field[k], self._pressure[k])
-                else:
-                    gray = renderer.render_gray(self._field[k], self._pressure[k])
+                gray = renderer.render_gray(self._field[k], self._pressure[k], FLOW_BINNING)
                 s = self._flows[k].shear(gray)
                 self._shear[2 * k] = s[..., 0]
                 self._shear[2 * k + 1] = s[..., 1]
-            self._images_current = self.render_images
-        else:
             if self.render_images:
                 self._render()
-            self._shear[:] = self._field.transpose(0, 3, 1, 2).reshape(4, *self._shape2)
+            self._images_current = self.render_images
+        elif self.render_images:  # (direct mode: gel_step wrote the shear)
+            self._render()
 
     def _add_patches(self, layer: NDArray[np.float32], c: PadContacts) -> None:
         """Rasterise the contacts of ``c`` into ``layer``, one convex patch per geom."""
-        if c.count == 0:
-            return
-        if c.count == 1 or (c.geom == c.geom[0]).all():
-            self._raster.add_patch_unchecked(layer, c.uv_mm, c.normal_force)
-            return
-        for g in np.unique(c.geom):
-            sel = c.geom == g
-            self._raster.add_patch_unchecked(layer, c.uv_mm[sel], c.normal_force[sel])
+        if c.count:
+            self._raster.add_patches(layer, c.uv_mm, c.normal_force, c.geom)
 
     def _render(self) -> None:
         for k in range(2):
             self._images[k] = self._renderers[k].render(self._field[k], self._pressure[k])
         self._images_current = True
-
-
-def _planar_motion(
-    s0: list[float],
-    s1: list[float],
-    b0: list[float],
-    b1: list[float],
-    e0: list[float],
-    e1: list[float],
-) -> tuple[float, float, float]:
-    """In-plane motion ``(theta, du, dv)`` (rad, mm) of a body relative to a pad frame.
-
-    ``s0, s1`` (pad) and ``b0, b1`` (body) are the row-major world rotations before and after,
-    ``e0, e1`` the body origin minus the pad origin (world, m). With ``R = Rs^T Rb`` and
-    ``p = Rs^T e`` the body pose in the pad frame, the motion is ``Rd = R1 R0^T``,
-    ``td = p1 - Rd p0``, i.e. ``Rd = Rs1^T A Rs0`` and ``td = Rs1^T (e1 - A e0)`` with the world
-    rotation increment ``A = Rb1 Rb0^T``. Plain floats: a 3 x 3 product is cheaper this way than
-    as numpy calls.
-    """
-    # A = Rb1 Rb0^T (row-major), written out: comprehensions cost more than the arithmetic.
-    p0, p1, p2, p3, p4, p5, p6, p7, p8 = b1
-    q0, q1, q2, q3, q4, q5, q6, q7, q8 = b0
-    a0 = p0 * q0 + p1 * q1 + p2 * q2
-    a1 = p0 * q3 + p1 * q4 + p2 * q5
-    a2 = p0 * q6 + p1 * q7 + p2 * q8
-    a3 = p3 * q0 + p4 * q1 + p5 * q2
-    a4 = p3 * q3 + p4 * q4 + p5 * q5
-    a5 = p3 * q6 + p4 * q7 + p5 * q8
-    a6 = p6 * q0 + p7 * q1 + p8 * q2
-    a7 = p6 * q3 + p7 * q4 + p8 * q5
-    a8 = p6 * q6 + p7 * q7 + p8 * q8
-    # w = e1 - A e0, then (du, dv) = first two components of Rs1^T w
-    x, y, z = e0
-    w0 = e1[0] - (a0 * x + a1 * y + a2 * z)
-    w1 = e1[1] - (a3 * x + a4 * y + a5 * z)
-    w2 = e1[2] - (a6 * x + a7 * y + a8 * z)
-    r0, r1, _, r3, r4, _, r6, r7, _ = s1
-    du = (r0 * w0 + r3 * w1 + r6 * w2) * 1000.0
-    dv = (r1 * w0 + r4 * w1 + r7 * w2) * 1000.0
-    # rows 0, 1 of B = Rs1^T A, then the upper 2 x 2 block of Rd = B Rs0
-    b00 = r0 * a0 + r3 * a3 + r6 * a6
-    b01 = r0 * a1 + r3 * a4 + r6 * a7
-    b02 = r0 * a2 + r3 * a5 + r6 * a8
-    b10 = r1 * a0 + r4 * a3 + r7 * a6
-    b11 = r1 * a1 + r4 * a4 + r7 * a7
-    b12 = r1 * a2 + r4 * a5 + r7 * a8
-    t0, t1, _, t3, t4, _, t6, t7, _ = s0
-    d00 = b00 * t0 + b01 * t3 + b02 * t6
-    d01 = b00 * t1 + b01 * t4 + b02 * t7
-    d10 = b10 * t0 + b11 * t3 + b12 * t6
-    d11 = b10 * t1 + b11 * t4 + b12 * t7
-    return atan2(d10 - d01, d00 + d11), du, dv
 
 
 @contextmanager
@@ -476,14 +398,3 @@ def _cv_threads(n: int | None) -> Iterator[None]:
         yield
     finally:
         cv2.setNumThreads(prev)
-
-
-def _subset(c: PadContacts, sel: NDArray[np.bool_]) -> PadContacts:
-    return PadContacts(
-        c.uv_mm[sel],
-        c.normal_mm[sel],
-        c.normal_force[sel],
-        c.friction[sel],
-        c.geom[sel],
-        c.body[sel],
-    )
