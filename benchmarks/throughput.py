@@ -13,13 +13,20 @@ separate tactile sensor's ``update`` on the raw copy. It reports
 
 and checks the goals: direct mode within 1.25x of raw physics, flow pipeline <= 1 ms per step.
 
+Each (task, mode) is measured ``--repeats`` times and the repeat with the fastest ``env.step``
+is reported, as :mod:`timeit` does (slower repeats are other load on the machine; on a shared
+or virtual machine the whole CPU's speed drifts by tens of percent); the last column gives the
+range of the tactile cost over the repeats.
+
 Usage::
 
     python -m benchmarks.throughput [--tasks PegInsertion ...] [--modes direct flow] [--steps N]
-                                    [--clock wall|cpu]
+                                    [--repeats R] [--clock wall|cpu] [--cv-threads N]
 
 ``--clock cpu`` times with the process's CPU time instead of wall time: on a shared machine it
 is not inflated by other processes' load (both sides of every ratio use the same clock).
+``--cv-threads`` (default 1, as the README recommends: the gel images are too small for OpenCV's
+thread pool to pay off) calls ``cv2.setNumThreads`` first; ``0`` keeps OpenCV's default.
 """
 
 from __future__ import annotations
@@ -30,6 +37,7 @@ import time
 from collections.abc import Callable
 from dataclasses import asdict, dataclass
 
+import cv2
 import gymnasium as gym
 import mujoco
 import numpy as np
@@ -147,25 +155,43 @@ def main(argv: list[str] | None = None) -> list[Result]:
     parser.add_argument("--tasks", nargs="*", help="env ids or short names (default: all)")
     parser.add_argument("--modes", nargs="*", default=["direct", "flow"], help="tactile modes")
     parser.add_argument("--steps", type=int, default=200, help="control steps per measurement")
+    parser.add_argument(
+        "--repeats", type=int, default=3, help="measurements per task and mode; the best is shown"
+    )
     parser.add_argument("--json", help="also write the results to this JSON file")
     parser.add_argument(
         "--clock", choices=("wall", "cpu"), default="wall", help="wall time or process CPU time"
     )
+    parser.add_argument(
+        "--cv-threads",
+        type=int,
+        default=1,
+        help="cv2.setNumThreads before measuring (default 1; 0: keep OpenCV's default)",
+    )
     args = parser.parse_args(argv)
-    if args.steps < 1:
-        parser.error("--steps must be >= 1")
+    if args.steps < 1 or args.repeats < 1:
+        parser.error("--steps and --repeats must be >= 1")
+    if args.cv_threads < 0:
+        parser.error("--cv-threads must be >= 0")
+    if args.cv_threads:
+        cv2.setNumThreads(args.cv_threads)
     results = []
     header = (
         f"{'env id':34s} {'mode':6s} {'steps/s':>8s} {'env ms':>7s} {'raw ms':>7s} "
-        f"{'ratio':>6s} {'tactile ms':>10s} {'core ms':>7s}  goal"
+        f"{'ratio':>6s} {'tactile ms':>10s} {'core ms':>7s}  {'goal':30s}  tactile ms, all repeats"
     )
-    print(f"clock: {args.clock}")
+    print(
+        f"clock: {args.clock}, OpenCV threads: {cv2.getNumThreads()}, "
+        f"best of {args.repeats} x {args.steps} steps"
+    )
     print(header)
     print("-" * len(header))
     for env_id in _resolve(args.tasks):
         for mode in args.modes:
             clock = time.process_time if args.clock == "cpu" else time.perf_counter
-            r = measure(env_id, mode, args.steps, clock=clock)
+            runs = [measure(env_id, mode, args.steps, clock=clock) for _ in range(args.repeats)]
+            r = min(runs, key=lambda run: run.env_ms_per_step)
+            spread = " ".join(f"{run.tactile_ms_per_step:.3f}" for run in runs)
             results.append(r)
             if mode == "direct":
                 ok = r.ratio_env_to_raw <= DIRECT_RATIO_GOAL
@@ -176,7 +202,8 @@ def main(argv: list[str] | None = None) -> list[Result]:
             print(
                 f"{r.env_id:34s} {r.mode:6s} {r.env_steps_per_s:8.1f} {r.env_ms_per_step:7.2f} "
                 f"{r.raw_ms_per_step:7.2f} {r.ratio_env_to_raw:6.2f} "
-                f"{r.tactile_ms_per_step:10.3f} {r.core_overhead_ms_per_step:7.3f}  {goal}",
+                f"{r.tactile_ms_per_step:10.3f} {r.core_overhead_ms_per_step:7.3f}  {goal:30s}  "
+                f"{spread}",
                 flush=True,
             )
     if args.json:

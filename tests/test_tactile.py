@@ -307,10 +307,16 @@ class _ReferenceSensor(TactileSensor):
         td = (p1 - Rd @ p0) * 1000.0
         return float(np.arctan2(Rd[1, 0] - Rd[0, 1], Rd[0, 0] + Rd[1, 1])), td[:2]
 
+    def _add_patches(self, layer, c):
+        if c.count:
+            self._raster.add_patches(layer, c.uv_mm, c.normal_force, c.geom)
+
     def _measure(self, data, move):
         p = self.params
         contacts = reference_read_pad_contacts(self.model, data, self._pad_ids, self._site_ids)
         if contacts[0].count == 0 and contacts[1].count == 0:
+            for a in (self._state, self._field, self._pressure, self._normal_force):
+                a[:] = 0.0
             self._no_contact()
             return
         canvas = self._raster.new_canvas(2)

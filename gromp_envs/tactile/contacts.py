@@ -134,11 +134,11 @@ class PadContactReader:
         self.model = model
         self.pad_geoms = tuple(pads)
         self.sites = tuple(int(s) for s in sites)
-        self._site_index = np.array(self.sites, dtype=np.int64)
-        # Pad index of every geom (-1: not a pad).
-        self._pad_of_geom = np.full(model.ngeom, -1, dtype=np.int64)
-        self._pad_of_geom[pads] = np.arange(len(pads))
-        self._bodyid = model.geom_bodyid.astype(np.int64)
+        #: Site id of each pad, the pad index of every geom (-1: not a pad), each geom's body.
+        self.site_index = np.array(self.sites, dtype=np.int64)
+        self.pad_of_geom = np.full(model.ngeom, -1, dtype=np.int64)
+        self.pad_of_geom[pads] = np.arange(len(pads))
+        self.geom_bodyid = model.geom_bodyid.astype(np.int64)
 
     def __call__(self, data: mujoco.MjData) -> list[PadContacts]:
         """One :class:`PadContacts` per pad, as :func:`read_pad_contacts` returns them."""
@@ -155,11 +155,11 @@ class PadContactReader:
             con.friction,
             data.efc_force,
             bool(self.model.opt.cone == mujoco.mjtCone.mjCONE_ELLIPTIC),
-            self._pad_of_geom,
-            self._site_index,
+            self.pad_of_geom,
+            self.site_index,
             data.site_xpos,
             data.site_xmat,
-            self._bodyid,
+            self.geom_bodyid,
             MIN_CONTACT_FORCE_N,
         )
         out = []
@@ -265,6 +265,16 @@ class PressureRaster:
         self._sigma_cells = self.sigma_mm / pitch_mm
         k = 2 * int(np.ceil(3.0 * self._sigma_cells)) + 1
         self._kernel = cv2.getGaussianKernel(k, self._sigma_cells).ravel()
+        #: The raster's geometry and blur kernel as :func:`~.kernels.sensor_update` takes them.
+        self.kernel_args = (
+            self._u0,
+            self._v0,
+            self.px_mm,
+            MIN_PLANE_FRACTION,
+            self.upsample,
+            self.margin,
+            self._kernel,
+        )
 
     def new_canvas(self, count: int) -> NDArray[np.float32]:
         """``(count, H, W)`` zero raster, one layer per pad."""
@@ -316,7 +326,14 @@ class PressureRaster:
                 contacts sharing an id form one patch.
         """
         raster_patches(
-            canvas, points_uv, forces, patch, self._u0, self._v0, self.px_mm, MIN_PLANE_FRACTION
+            canvas,
+            np.ascontiguousarray(points_uv, dtype=np.float64),
+            np.ascontiguousarray(forces, dtype=np.float64),
+            np.ascontiguousarray(patch, dtype=np.int64),
+            self._u0,
+            self._v0,
+            self.px_mm,
+            MIN_PLANE_FRACTION,
         )
 
     def to_cells(self, canvas: NDArray[np.float32]) -> NDArray[np.float32]:

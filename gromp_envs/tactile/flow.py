@@ -15,6 +15,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from gromp_envs.tactile.gel import GRID_COLS, GRID_ROWS, MM_PER_PX
+from gromp_envs.tactile.kernels import pool_flow
 
 #: DIS settings by preset name: (OpenCV base preset, finest scale of the full 104 x 144 frame,
 #: patch size, patch stride, gradient-descent iterations, variational refinement iterations).
@@ -144,3 +145,10 @@ class ShearFlow:
         cells = pool_to_cells(self.pixel_flow(image), self.rows, self.cols)
         cells *= self.mm_per_px
         return cells
+
+    def shear_into(
+        self, gray: NDArray[np.uint8], out_u: NDArray[np.float32], out_v: NDArray[np.float32]
+    ) -> None:
+        """:meth:`shear` of a C-contiguous grey frame of the reference's shape, written into
+        the ``(rows, cols)`` arrays ``out_u, out_v`` (no input checks: the sensor's hot path)."""
+        pool_flow(self._dis.calc(self._ref, gray, None), self.mm_per_px, out_u, out_v)

@@ -226,8 +226,11 @@ def _patch(canvas, u, v, f, u0, v0, px_mm, min_fraction):
     for a in range(h):
         hx[a] = (u[hull[a]] - u0) * inv - 0.5
         hy[a] = (v[hull[a]] - v0) * inv - 0.5
-    lox, hix = hx.min(), hx.max()
-    loy, hiy = hy.min(), hy.max()
+    lox = hix = hx[0]
+    loy = hiy = hy[0]
+    for a in range(1, h):
+        lox, hix = min(lox, hx[a]), max(hix, hx[a])
+        loy, hiy = min(loy, hy[a]), max(hiy, hy[a])
     x0 = max(math.floor(lox), 0)
     y0 = max(math.floor(loy), 0)
     x1 = min(math.ceil(hix) + 1, W)
@@ -241,30 +244,37 @@ def _patch(canvas, u, v, f, u0, v0, px_mm, min_fraction):
     c0 = c1 = c2 = 0.0
     if n >= 3 and fmax - fmin > 1e-6 * total:
         plane, c0, c1, c2 = plane_fit(u, v, f)
-    # Covered columns of every row (half-open spans), then the plane's mean over them.
+    # Covered columns of every row (half-open spans), then the plane's mean over them (in
+    # closed form per row: the plane is linear along it).
     span_lo = np.zeros(y1 - y0, np.int64)
     span_hi = np.zeros(y1 - y0, np.int64)
     count = 0
     acc = 0.0
+    wmin, wmax = np.inf, -np.inf  # the plane's extremes over the covered pixels
     for r in range(y0, y1):
         lo, hi = _row_span(hx, hy, r)
         lo, hi = max(lo, x0), min(hi, x1)
         if hi <= lo:
             continue
         span_lo[r - y0], span_hi[r - y0] = lo, hi
-        count += hi - lo
+        n_row = hi - lo
+        count += n_row
         if plane:
-            for c in range(lo, hi):
-                acc += c0 + c1 * (u0 + (c + 0.5) * px_mm) + c2 * (v0 + (r + 0.5) * px_mm)
+            base = c0 + c2 * (v0 + (r + 0.5) * px_mm) + c1 * u0
+            acc += n_row * base + c1 * px_mm * 0.5 * n_row * (lo + hi)
+            first, last = base + c1 * (lo + 0.5) * px_mm, base + c1 * (hi - 0.5) * px_mm
+            wmin, wmax = min(wmin, first, last), max(wmax, first, last)
     if count == 0:  # covers no pixel centre: a point load at its vertex centroid
-        _deposit(canvas, hx.mean(), hy.mean(), scale_kpa / px_area)
+        _deposit(canvas, np.sum(hx) / h, np.sum(hy) / h, scale_kpa / px_area)
         return
     mean = acc / count if plane else 1.0
     modulate = plane and mean > 0
     hi_fraction = 1.0 / min_fraction
-    # The modulated area, to normalise to the exact total force.
+    clip = modulate and (wmin / mean < min_fraction or wmax / mean > hi_fraction)
+    # The modulated area, to normalise to the exact total force (without clipping the plane's
+    # mean over the pixels is ``mean``: the weights sum to the pixel count).
     weight_sum = float(count)
-    if modulate:
+    if clip:
         weight_sum = 0.0
         for r in range(y0, y1):
             for c in range(span_lo[r - y0], span_hi[r - y0]):
@@ -276,10 +286,18 @@ def _patch(canvas, u, v, f, u0, v0, px_mm, min_fraction):
         k = scale_kpa / max(0.5 * area2, 1e-12)
     for r in range(y0, y1):
         row = canvas[r]
-        for c in range(span_lo[r - y0], span_hi[r - y0]):
-            w = 1.0
-            if modulate:
-                w = (c0 + c1 * (u0 + (c + 0.5) * px_mm) + c2 * (v0 + (r + 0.5) * px_mm)) / mean
+        lo, hi = span_lo[r - y0], span_hi[r - y0]
+        if not modulate:
+            value = np.float32(k)
+            for c in range(lo, hi):
+                row[c] += value
+            continue
+        # weight of column c: (a + b c) / mean, clipped
+        a = (c0 + c2 * (v0 + (r + 0.5) * px_mm) + c1 * (u0 + 0.5 * px_mm)) / mean
+        b = c1 * px_mm / mean
+        for c in range(lo, hi):
+            w = a + b * c
+            if clip:
                 w = min(max(w, min_fraction), hi_fraction)
             row[c] += np.float32(w * k)
 
@@ -627,3 +645,166 @@ def gel_step(
                 field[k, i, j, 1] = ay
                 shear[2 * k, i, j] = ax
                 shear[2 * k + 1, i, j] = ay
+
+
+# ----------------------------------------------------------------------------- whole update
+@_jit
+def _distinct(values):
+    """The distinct values of a short int array, ascending (``np.unique`` for a handful)."""
+    out = np.empty(values.shape[0], np.int64)
+    n = 0
+    for v in values:
+        t = 0
+        while t < n and out[t] < v:
+            t += 1
+        if t < n and out[t] == v:
+            continue
+        for q in range(n, t, -1):  # insert at t
+            out[q] = out[q - 1]
+        out[t] = v
+        n += 1
+    return out[:n].copy()
+
+
+@_jit
+def sensor_update(
+    contacts, efc_force, elliptic, pad_of_geom, site_ids, geom_bodyid, min_force,
+    now, before, move, friction_override, fallback_friction,
+    raster, canvas, state, centers, gel, spread,
+    pressure, field, shear, normal_force,
+):  # fmt: skip
+    """One tactile update of all pads, from the contact list to the shear (direct mode).
+
+    ``contacts`` is ``(geom, exclude, efc_address, dim, pos, friction)`` of ``data.contact``,
+    ``now`` and ``before`` are ``(xpos, xmat, site_xpos, site_xmat)`` of this and the previous
+    step; ``raster`` is ``(u0, v0, px_mm, min_fraction, upsample, margin, kernel)`` of the
+    pressure raster (``canvas`` its scratch layers, one per pad) and ``gel`` is ``(stiffness,
+    max_disp, min_p)``. The contacts of each pad are gathered (:func:`gather_pad_contacts`) and
+    rasterised per geom pair (:func:`raster_patches`, :func:`raster_to_cells`). A pad touched by
+    several bodies gets one pressure layer per body, and each cell follows the body pressing
+    hardest on it. Each body's planar motion relative to its pad (:func:`planar_motions`, zero
+    unless ``move``) then drives the stick-slip step (:func:`gel_step`). The friction of a pad is
+    ``friction_override`` unless NaN, else the force-weighted mean of its contacts
+    (``fallback_friction`` without contacts). Returns the number of pad contacts; with none,
+    the state, pressure, field, shear and forces are zeroed.
+    """
+    geom, exclude, efc_address, dim, pos, friction = contacts
+    xpos, xmat, site_xpos, site_xmat = now
+    u0, v0, px_mm, min_fraction, upsample, margin, kernel = raster
+    stiffness, max_disp, min_p = gel
+    npad = site_ids.shape[0]
+    start, local, force, frict, other, body = gather_pad_contacts(
+        geom, exclude, efc_address, dim, pos, friction, efc_force, elliptic,
+        pad_of_geom, site_ids, site_xpos, site_xmat, geom_bodyid, min_force,
+    )  # fmt: skip
+    total = start[npad]
+    if total == 0:
+        state.fill(0.0)
+        pressure.fill(0.0)
+        field.fill(0.0)
+        shear.fill(0.0)
+        normal_force.fill(0.0)
+        return 0
+    uv = np.empty((total, 2))
+    for i in range(total):
+        uv[i, 0] = local[i, 0]
+        uv[i, 1] = local[i, 1]
+    canvas.fill(0.0)
+    mu = np.full(npad, fallback_friction)
+    motion_of_cell = np.empty(pressure.shape, np.int64)
+    # (site, body) of each motion: motion k is pad k's single body, extra ones for shared pads.
+    motion_site = np.empty(npad + total, np.int64)
+    motion_body = np.full(npad + total, -1, np.int64)
+    nmotion = npad
+    for k in range(npad):
+        motion_site[k] = site_ids[k]
+        motion_of_cell[k].fill(k)
+        a, b = start[k], start[k + 1]
+        fsum = 0.0
+        fmu = 0.0
+        for i in range(a, b):
+            fsum += force[i]
+            fmu += force[i] * frict[i]
+        normal_force[k] = fsum
+        if b == a:
+            continue
+        mu[k] = fmu / fsum if np.isnan(friction_override) else friction_override
+        bodies = _distinct(body[a:b])
+        if bodies.shape[0] == 1:
+            motion_body[k] = bodies[0]
+            raster_patches(canvas[k], uv[a:b], force[a:b], other[a:b], u0, v0, px_mm,
+                           min_fraction)  # fmt: skip
+            continue
+        # Several bodies on this pad: one layer each.
+        nb = bodies.shape[0]
+        layers = np.zeros((nb, canvas.shape[1], canvas.shape[2]), np.float32)
+        for j in range(nb):
+            m = 0
+            for i in range(a, b):
+                m += body[i] == bodies[j]
+            uv_j, f_j, g_j = np.empty((m, 2)), np.empty(m), np.empty(m, np.int64)
+            m = 0
+            for i in range(a, b):
+                if body[i] == bodies[j]:
+                    uv_j[m, 0], uv_j[m, 1], f_j[m], g_j[m] = uv[i, 0], uv[i, 1], force[i], other[i]
+                    m += 1
+            raster_patches(layers[j], uv_j, f_j, g_j, u0, v0, px_mm, min_fraction)
+            motion_site[nmotion + j] = site_ids[k]
+            motion_body[nmotion + j] = bodies[j]
+        per_body = np.empty((nb, pressure.shape[1], pressure.shape[2]), np.float32)
+        raster_to_cells(layers, upsample, margin, kernel, per_body)
+        for r in range(pressure.shape[1]):
+            for c in range(pressure.shape[2]):
+                best = 0
+                for j in range(nb):
+                    if per_body[j, r, c] > per_body[best, r, c]:
+                        best = j
+                motion_of_cell[k, r, c] = nmotion + best
+        nmotion += nb
+        for j in range(nb):  # (the cell average and blur are linear: sum the layers)
+            for r in range(canvas.shape[1]):
+                for c in range(canvas.shape[2]):
+                    canvas[k, r, c] += layers[j, r, c]
+    raster_to_cells(canvas, upsample, margin, kernel, pressure)
+    motions = np.zeros((nmotion, 3))
+    if move:
+        n_moving = 0
+        for n in range(nmotion):
+            n_moving += motion_body[n] >= 0
+        sites_m, bodies_m = np.empty(n_moving, np.int64), np.empty(n_moving, np.int64)
+        index = np.empty(n_moving, np.int64)
+        q = 0
+        for n in range(nmotion):
+            if motion_body[n] >= 0:
+                sites_m[q], bodies_m[q], index[q] = motion_site[n], motion_body[n], n
+                q += 1
+        out = np.empty((n_moving, 3))
+        planar_motions(
+            before[0], before[1], before[2], before[3], xpos, xmat, site_xpos, site_xmat,
+            sites_m, bodies_m, out,
+        )  # fmt: skip
+        for q in range(n_moving):
+            for t in range(3):
+                motions[index[q], t] = out[q, t]
+    gel_step(state, centers, motion_of_cell, motions, pressure, mu, stiffness, max_disp, min_p,
+             spread, field, shear)  # fmt: skip
+    return total
+
+
+@_jit
+def pool_flow(flow, scale, out_u, out_v):
+    """Block means of a ``(H, W, 2)`` pixel flow over the cells of ``out_u, out_v`` ``(rows,
+    cols)``, times ``scale`` (pixels to mm), written into them."""
+    H, W = flow.shape[0], flow.shape[1]
+    rows, cols = out_u.shape
+    by, bx = H // rows, W // cols
+    k = scale / (by * bx)
+    for i in range(rows):
+        for j in range(cols):
+            su = sv = 0.0
+            for y in range(i * by, (i + 1) * by):
+                for x in range(j * bx, (j + 1) * bx):
+                    su += flow[y, x, 0]
+                    sv += flow[y, x, 1]
+            out_u[i, j] = su * k
+            out_v[i, j] = sv * k

@@ -202,6 +202,17 @@ class GelRenderer:
             self._frames[binning] = frame
         return frame
 
+    def render_gray_into(
+        self,
+        displacement_mm: NDArray[np.float32],
+        pressure_kpa: NDArray[np.float32],
+        binning: int,
+        gray: NDArray[np.uint8],
+    ) -> None:
+        """:meth:`render_gray` into ``gray`` (the sensor's hot path: float32 C-contiguous
+        inputs of the right shapes, no checks)."""
+        self._compose_unchecked(self._frame(binning), displacement_mm, pressure_kpa, gray)
+
     def _compose(self, frame: _Frame, displacement_mm, pressure_kpa, gray, rgb) -> None:
         d = np.asarray(displacement_mm, dtype=np.float32)
         p = np.asarray(pressure_kpa, dtype=np.float32)
@@ -209,6 +220,11 @@ class GelRenderer:
             raise ValueError(f"displacement must be {(self.rows, self.cols, 2)}, got {d.shape}")
         if p.shape != (self.rows, self.cols):
             raise ValueError(f"pressure must be {(self.rows, self.cols)}, got {p.shape}")
+        self._compose_unchecked(frame, np.ascontiguousarray(d), np.ascontiguousarray(p), gray, rgb)
+
+    def _compose_unchecked(self, frame: _Frame, d, p, gray, rgb=None) -> None:
+        if rgb is None:
+            rgb = self._no_rgb
         light = frame.light4 if rgb.shape[0] else frame.light1
         gel_maps(
             frame.margin,

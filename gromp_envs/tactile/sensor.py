@@ -36,7 +36,7 @@ import mujoco
 import numpy as np
 from numpy.typing import NDArray
 
-from gromp_envs.tactile.contacts import PadContactReader, PadContacts, PressureRaster
+from gromp_envs.tactile.contacts import MIN_CONTACT_FORCE_N, PadContactReader, PressureRaster
 from gromp_envs.tactile.flow import ShearFlow
 from gromp_envs.tactile.gel import (
     CELL_PITCH_MM,
@@ -47,7 +47,7 @@ from gromp_envs.tactile.gel import (
     GelParams,
     cell_centers_mm,
 )
-from gromp_envs.tactile.kernels import gel_step, planar_motions
+from gromp_envs.tactile.kernels import sensor_update
 from gromp_envs.tactile.render import GelRenderer
 
 #: Site and pad geom names of the two fingers, in output order (left, right).
@@ -157,6 +157,7 @@ class TactileSensor:
                 ShearFlow(r.render_gray(*rest, FLOW_BINNING), flow_preset, binning=FLOW_BINNING)
                 for r in self._renderers
             ]
+            self._flow_frames = [np.empty_like(f.reference) for f in self._flows]
         spread_cells = params.spread_sigma_mm / CELL_PITCH_MM
         if spread_cells > 0:  # the kernel of gel.spread_field
             k = 2 * int(np.ceil(2.5 * spread_cells)) + 1
@@ -175,8 +176,11 @@ class TactileSensor:
         self._pressure = np.zeros(shape, dtype=np.float32)
         self._shear = np.zeros((4, GRID_ROWS, GRID_COLS), dtype=np.float32)
         self._normal_force = np.zeros(2)
-        self._mu = np.zeros(2)
-        self._motion_of_cell = np.zeros(shape, dtype=np.int64)
+        self._gel_args = (
+            float(params.shear_stiffness_kpa_per_mm),
+            float(params.max_displacement_mm),
+            float(params.min_pressure_kpa),
+        )
         self._images = np.empty((2, IMAGE_HEIGHT, IMAGE_WIDTH, 3), dtype=np.uint8)
         self._images_current = False
         self._prev: tuple[NDArray, NDArray, NDArray, NDArray] | None = None
@@ -202,8 +206,11 @@ class TactileSensor:
         if self._prev is None:
             raise RuntimeError("TactileSensor.update() called before reset()")
         self._check_data(data)
-        with _cv_threads(self.cv_threads):
+        if self.cv_threads is None:
             self._measure(data, move=True)
+        else:
+            with _cv_threads(self.cv_threads):
+                self._measure(data, move=True)
         self._prev = self._snapshot(data)
 
     # ------------------------------------------------------------------ outputs
@@ -256,102 +263,39 @@ class TactileSensor:
             data.site_xmat.copy(),
         )
 
-    def _planar_motions(
-        self, data: mujoco.MjData, sites: list[int], bodies: list[int]
-    ) -> NDArray[np.float64]:
-        """In-plane motions ``(n, 3)`` = ``(theta, du, dv)`` (rad, mm) of ``bodies`` relative to
-        the pad ``sites`` since the last step."""
-        assert self._prev is not None
-        out = np.empty((len(sites), 3))
-        planar_motions(
-            *self._prev,
-            data.xpos,
-            data.xmat,
-            data.site_xpos,
-            data.site_xmat,
-            np.array(sites, dtype=np.int64),
-            np.array(bodies, dtype=np.int64),
-            out,
-        )
-        return out
-
     def _measure(self, data: mujoco.MjData, move: bool) -> None:
-        p = self.params
-        contacts = self._reader(data)
-        if contacts[0].count == 0 and contacts[1].count == 0:
-            self._no_contact()
-            return
-        raster = self._raster
-        canvas = self._canvas
-        canvas.fill(0.0)
-        mu = self._mu
-        mu[:] = FALLBACK_FRICTION
-        # Motion of the body stuck to each cell: motion k for finger k's single body (zero when
-        # not moving), more when several bodies touch one pad.
-        motion_of_cell = self._motion_of_cell
-        motion_of_cell[0], motion_of_cell[1] = 0, 1
-        sites = [self._site_ids[0], self._site_ids[1]]
-        bodies = [-1, -1]
-        shared: list[tuple[int, PadContacts, NDArray]] = []
-        for k, c in enumerate(contacts):
-            if c.count == 0:
-                self._normal_force[k] = 0.0
-                continue
-            total = float(c.normal_force.sum())
-            self._normal_force[k] = total
-            if p.friction is not None:
-                mu[k] = p.friction
-            else:
-                mu[k] = float(c.friction @ c.normal_force) / total
-            b = c.body
-            if c.count == 1 or b.min() == b.max():
-                bodies[k] = int(b[0])
-                raster.add_patches(canvas[k], c.uv_mm, c.normal_force, c.geom)
-            else:
-                shared.append((k, c, np.unique(b)))
-        pressure = self._pressure
-        raster.to_cells_into(canvas, pressure)
-        for k, c, ubodies in shared:
-            # Several bodies touch this pad: one pressure layer each, cells owned by the body
-            # pressing hardest on them.
-            layers = raster.new_canvas(ubodies.size)
-            for j, b in enumerate(ubodies):
-                sel = c.body == b
-                raster.add_patches(layers[j], c.uv_mm[sel], c.normal_force[sel], c.geom[sel])
-            per_body = raster.to_cells(layers)
-            pressure[k] = per_body.sum(axis=0)
-            motion_of_cell[k] = len(sites) + np.argmax(per_body, axis=0)
-            sites.extend([self._site_ids[k]] * ubodies.size)
-            bodies.extend(ubodies.tolist())
-        motions = np.zeros((len(sites), 3))
-        if move:
-            moving = [n for n, b in enumerate(bodies) if b >= 0]
-            if moving:
-                motions[moving] = self._planar_motions(
-                    data, [sites[n] for n in moving], [bodies[n] for n in moving]
-                )
-        gel_step(
+        con = data.contact
+        count = sensor_update(
+            (con.geom, con.exclude, con.efc_address, con.dim, con.pos, con.friction),
+            data.efc_force,
+            self.model.opt.cone == mujoco.mjtCone.mjCONE_ELLIPTIC,
+            self._reader.pad_of_geom,
+            self._reader.site_index,
+            self._reader.geom_bodyid,
+            MIN_CONTACT_FORCE_N,
+            (data.xpos, data.xmat, data.site_xpos, data.site_xmat),
+            self._prev,
+            move,
+            np.nan if self.params.friction is None else self.params.friction,
+            FALLBACK_FRICTION,
+            self._raster.kernel_args,
+            self._canvas,
             self._state,
             self._centers,
-            motion_of_cell,
-            motions,
-            pressure,
-            mu,
-            p.shear_stiffness_kpa_per_mm,
-            p.max_displacement_mm,
-            p.min_pressure_kpa,
+            self._gel_args,
             self._spread_kernel,
+            self._pressure,
             self._field,
             self._shear,
+            self._normal_force,
         )
-        self._outputs()
+        if count == 0:
+            self._no_contact()
+        else:
+            self._outputs()
 
     def _no_contact(self) -> None:
-        """Nothing touches either pad: the gel is unloaded and relaxed."""
-        self._state[:] = 0.0
-        self._field[:] = 0.0
-        self._pressure[:] = 0.0
-        self._normal_force[:] = 0.0
+        """Nothing touches either pad: the gel is unloaded and relaxed (zeroed by the update)."""
         self._images_current = False
         # In flow mode the frames equal the reference frames: reuse their (cached) flow.
         self._shear[:] = self._rest_shear if self.mode == "flow" else 0.0
@@ -364,21 +308,16 @@ class TactileSensor:
             for k in range(2):
                 # The flow input is the camera's 2 x 2-binned grey frame, composed directly (the
                 # resolution DIS works at anyway), so the shear does not depend on the images.
-                renderer = self._renderers[k]
-                gray = renderer.render_gray(self._field[k], self._pressure[k], FLOW_BINNING)
-                s = self._flows[k].shear(gray)
-                self._shear[2 * k] = s[..., 0]
-                self._shear[2 * k + 1] = s[..., 1]
+                gray = self._flow_frames[k]
+                self._renderers[k].render_gray_into(
+                    self._field[k], self._pressure[k], FLOW_BINNING, gray
+                )
+                self._flows[k].shear_into(gray, self._shear[2 * k], self._shear[2 * k + 1])
             if self.render_images:
                 self._render()
             self._images_current = self.render_images
         elif self.render_images:  # (direct mode: gel_step wrote the shear)
             self._render()
-
-    def _add_patches(self, layer: NDArray[np.float32], c: PadContacts) -> None:
-        """Rasterise the contacts of ``c`` into ``layer``, one convex patch per geom."""
-        if c.count:
-            self._raster.add_patches(layer, c.uv_mm, c.normal_force, c.geom)
 
     def _render(self) -> None:
         for k in range(2):
