@@ -81,11 +81,12 @@ class TactileSensor:
     Args:
         model: MuJoCo model with the two gel sites and pad geoms.
         mode: ``"flow"`` (default) renders both gel images and measures the shear by DIS optical
-            flow from the undeformed frame, as with the real sensor; ``"direct"`` returns the
-            analytic displacement field (much faster).
+            flow from the undeformed frame, as with the real sensor (on the camera's 2 x 2-binned
+            grey frame, :data:`FLOW_BINNING`: the resolution DIS's finest scale works at);
+            ``"direct"`` returns the analytic displacement field (much faster).
         render_images: Render the RGB images at every :meth:`update` (set it when they are
             observed every step). Otherwise they are rendered lazily when :meth:`images` is
-            called, and flow mode composes only the grey frame it needs for the flow.
+            called, and flow mode composes only the binned grey frame it needs for the flow.
         params: Gel parameters (:class:`~gromp_envs.tactile.gel.GelParams`).
         sites: Names of the (left, right) gel sites.
         pads: Names of the (left, right) pad geoms.
@@ -97,6 +98,9 @@ class TactileSensor:
             switching OpenCV's thread pool deadlocks in a process forked after the parent ran
             OpenCV threads (``fork``-started vector-env or pool workers): prefer calling
             ``cv2.setNumThreads(1)`` once at the start of such a program.
+
+    The contact-to-shear update runs as one compiled (numba) call; its first use in a fresh
+    install compiles the kernels (about 20 s, cached on disk afterwards).
 
     Example:
         >>> import mujoco
