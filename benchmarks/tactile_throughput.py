@@ -18,7 +18,6 @@ import cv2
 import numpy as np
 
 from gromp_envs.tactile import TactileSensor
-from gromp_envs.tactile.contacts import PadContactReader
 from gromp_envs.tactile.scene import PressScene
 from gromp_envs.tactile.sensor import FLOW_BINNING, _cv_threads
 
@@ -79,19 +78,14 @@ def time_stages(steps: int, repeats: int) -> dict[str, tuple[float, float]]:
     sensor = TactileSensor(scene.model, mode="flow")
     sensor.reset(scene.data)
     sensor.update(scene.data)
-    m, d = scene.model, scene.data
-    sites, pads = sensor._site_ids, sensor._pad_ids
+    d = scene.data
     field, pressure = sensor._field, sensor._pressure
-    raster = sensor._raster
-    reader = PadContactReader(m, pads, sites)
-    canvas = raster.new_canvas(2)
+    direct = TactileSensor(scene.model, mode="direct")
+    direct.reset(d)
 
-    def contacts() -> None:
+    def contacts() -> None:  # the compiled update: contacts, pressure, stick-slip step
         for _ in range(steps):
-            canvas.fill(0.0)
-            for k, c in enumerate(reader(d)):
-                raster.add_patches(canvas[k], c.uv_mm, c.normal_force, c.geom)
-            raster.to_cells(canvas)
+            direct.update(d)
 
     def render_gray() -> None:
         for _ in range(steps):
@@ -112,7 +106,7 @@ def time_stages(steps: int, repeats: int) -> dict[str, tuple[float, float]]:
                 sensor._flows[k].shear(grays[k])
 
     stages = {
-        "contacts + pressure": contacts,
+        "contacts, pressure, gel step": contacts,
         "binned grey frames (2)": render_gray,
         "optical flow + pooling (2)": flow,
         "RGB images, if observed (2)": render_rgb,

@@ -10,7 +10,6 @@ from gromp_envs.tactile.contacts import (
     PadContactReader,
     PadContacts,
     PressureRaster,
-    contact_normal_forces,
     convex_hull_2d,
     read_pad_contacts,
 )
@@ -148,8 +147,14 @@ def test_normal_forces_match_mj_contact_force(cone, condims):
     for i in range(d.ncon):
         mujoco.mj_contactForce(m, d, i, buf)
         expected[i] = buf[0]
-    got = contact_normal_forces(m, d, np.arange(d.ncon))
-    np.testing.assert_allclose(got, expected, rtol=1e-12, atol=1e-12)
+    # The reader's forces (read from efc_force in the compiled gather), pad by pad in contact order.
+    pads = (m.geom("left_pad").id, m.geom("right_pad").id)
+    sites = (m.site("left_gel").id, m.site("right_gel").id)
+    got = [c.normal_force for c in PadContactReader(m, pads, sites)(d)]
+    for pad, forces in zip(pads, got):
+        mine = [i for i in range(d.ncon) if pad in d.contact.geom[i]]
+        np.testing.assert_allclose(forces, expected[mine], rtol=1e-12, atol=1e-12)
+    assert sum(f.size for f in got) == d.ncon
     assert expected.sum() == pytest.approx(20.0, rel=1e-3)
 
 

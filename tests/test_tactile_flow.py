@@ -3,23 +3,24 @@
 import numpy as np
 import pytest
 
-from gromp_envs.tactile.flow import DIS_PRESETS, ShearFlow, make_dis, pool_to_cells, to_gray
+from gromp_envs.tactile.flow import DIS_PRESETS, ShearFlow, make_dis, to_gray
 from gromp_envs.tactile.gel import GRID_COLS, GRID_ROWS
+from gromp_envs.tactile.kernels import pool_flow
 from gromp_envs.tactile.render import GelRenderer
 
 ZERO_P = np.zeros((GRID_ROWS, GRID_COLS))
 
 
-def test_pool_to_cells_block_average():
+def test_pool_flow_block_average():
     f = np.zeros((104, 144, 2), np.float32)
     f[:8, :8, 0] = 1.0  # cell (0, 0)
     f[8:16, 8:16, 1] = np.arange(64).reshape(8, 8)
-    c = pool_to_cells(f)
-    assert c.shape == (GRID_ROWS, GRID_COLS, 2)
-    assert c[0, 0, 0] == pytest.approx(1.0) and c[0, 1, 0] == 0.0
-    assert c[1, 1, 1] == pytest.approx(31.5)
-    with pytest.raises(ValueError):
-        pool_to_cells(np.zeros((100, 144, 2)))
+    u, v = np.empty((2, GRID_ROWS, GRID_COLS), np.float32)
+    pool_flow(f, 1.0, u, v)
+    assert u[0, 0] == pytest.approx(1.0) and u[0, 1] == 0.0
+    assert v[1, 1] == pytest.approx(31.5)
+    with pytest.raises(ValueError):  # frames that do not tile into the cells
+        ShearFlow(np.zeros((100, 144), np.uint8))
 
 
 def test_identical_frames_give_zero_shear():

@@ -140,27 +140,28 @@ class PadContactReader:
         self.pad_of_geom[pads] = np.arange(len(pads))
         self.geom_bodyid = model.geom_bodyid.astype(np.int64)
 
+    def contact_inputs(self, data: mujoco.MjData) -> tuple:
+        """The contact list and pad lookups as the compiled kernels take them:
+        ``(contacts, efc_force, elliptic, pad_of_geom, site_index, geom_bodyid, min_force)``,
+        ``contacts`` being ``(geom, exclude, efc_address, dim, pos, friction)``."""
+        con = data.contact
+        return (
+            (con.geom, con.exclude, con.efc_address, con.dim, con.pos, con.friction),
+            data.efc_force,
+            bool(self.model.opt.cone == mujoco.mjtCone.mjCONE_ELLIPTIC),
+            self.pad_of_geom,
+            self.site_index,
+            self.geom_bodyid,
+            MIN_CONTACT_FORCE_N,
+        )
+
     def __call__(self, data: mujoco.MjData) -> list[PadContacts]:
         """One :class:`PadContacts` per pad, as :func:`read_pad_contacts` returns them."""
         npad = len(self.pad_geoms)
         if data.ncon == 0:
             return [PadContacts.empty() for _ in range(npad)]
-        con = data.contact
         start, local, force, frict, other, body = gather_pad_contacts(
-            con.geom,
-            con.exclude,
-            con.efc_address,
-            con.dim,
-            con.pos,
-            con.friction,
-            data.efc_force,
-            bool(self.model.opt.cone == mujoco.mjtCone.mjCONE_ELLIPTIC),
-            self.pad_of_geom,
-            self.site_index,
-            data.site_xpos,
-            data.site_xmat,
-            self.geom_bodyid,
-            MIN_CONTACT_FORCE_N,
+            *self.contact_inputs(data), data.site_xpos, data.site_xmat
         )
         out = []
         for a, b in zip(start[:-1].tolist(), start[1:].tolist()):
@@ -178,27 +179,6 @@ class PadContactReader:
                 )
             )
         return out
-
-
-def contact_normal_forces(
-    model: mujoco.MjModel, data: mujoco.MjData, index: NDArray[np.int64]
-) -> NDArray[np.float64]:
-    """Normal forces (N) of the contacts ``index``, as :func:`mujoco.mj_contactForce` gives them.
-
-    Read straight from ``data.efc_force`` without a Python loop: with elliptic cones (or
-    frictionless contacts) the normal force is the first row of each contact's constraint block;
-    with pyramidal cones it is the sum of the ``2 (dim - 1)`` pyramid-edge forces.
-    """
-    con = data.contact
-    adr = con.efc_address[index]
-    efc = data.efc_force
-    if model.opt.cone == mujoco.mjtCone.mjCONE_ELLIPTIC:
-        return efc[adr].astype(np.float64, copy=False)
-    edges = np.maximum(2 * (con.dim[index] - 1), 1)
-    if np.all(edges == edges[0]):
-        return efc[adr[:, None] + np.arange(int(edges[0]))].sum(axis=1)
-    rows = np.repeat(adr - np.cumsum(edges) + edges, edges) + np.arange(int(edges.sum()))
-    return np.add.reduceat(efc[rows], np.cumsum(edges) - edges)
 
 
 def convex_hull_2d(points: ArrayLike) -> NDArray[np.float64]:

@@ -49,21 +49,6 @@ def make_dis(preset: str = "gelslim", binning: int = 1) -> cv2.DISOpticalFlow:
     return dis
 
 
-def pool_to_cells(
-    flow: ArrayLike, rows: int = GRID_ROWS, cols: int = GRID_COLS
-) -> NDArray[np.float32]:
-    """Average a ``(H, W[, C])`` per-pixel field over equal blocks to ``(rows, cols[, C])``.
-
-    ``H`` and ``W`` must be multiples of ``rows`` and ``cols``.
-    """
-    f = np.asarray(flow, dtype=np.float32)
-    if f.ndim not in (2, 3):
-        raise ValueError(f"flow must be (H, W[, C]), got shape {f.shape}")
-    if f.shape[0] % rows or f.shape[1] % cols:
-        raise ValueError(f"flow of shape {f.shape[:2]} does not tile into {rows} x {cols} cells")
-    return cv2.resize(f, (cols, rows), interpolation=cv2.INTER_AREA)
-
-
 def to_gray(image: ArrayLike) -> NDArray[np.uint8]:
     """Grey uint8 image from an ``(H, W, 3)`` RGB or ``(H, W)`` uint8 image."""
     img = np.asarray(image)
@@ -142,9 +127,9 @@ class ShearFlow:
 
     def shear(self, image: ArrayLike) -> NDArray[np.float32]:
         """Shear ``(rows, cols, 2)`` in mm (u, v components) of ``image`` relative to ``I_0``."""
-        cells = pool_to_cells(self.pixel_flow(image), self.rows, self.cols)
-        cells *= self.mm_per_px
-        return cells
+        cells = np.empty((2, self.rows, self.cols), dtype=np.float32)
+        pool_flow(self.pixel_flow(image), self.mm_per_px, cells[0], cells[1])
+        return np.ascontiguousarray(cells.transpose(1, 2, 0))
 
     def shear_into(
         self, gray: NDArray[np.uint8], out_u: NDArray[np.float32], out_v: NDArray[np.float32]

@@ -31,16 +31,19 @@ _jit = numba.njit(cache=True, nogil=True)
 # ----------------------------------------------------------------------------- contacts
 @_jit
 def gather_pad_contacts(
-    geom, exclude, efc_address, dim, pos, friction, efc_force, elliptic,
-    pad_of_geom, site_ids, site_xpos, site_xmat, geom_bodyid, min_force,
+    contacts, efc_force, elliptic, pad_of_geom, site_ids, geom_bodyid, min_force,
+    site_xpos, site_xmat,
 ):  # fmt: skip
     """Active contacts of every pad, grouped by pad (contact order kept within a pad).
 
-    A contact between two pads belongs to both. Returns ``(start, local, force, frict, other,
-    body)``: pad ``k`` owns rows ``start[k]:start[k + 1]``; ``local`` is ``(m, 3)`` position in
-    the pad's site frame (mm), then the normal force (N), the sliding friction, and the other
-    geom of the pair and its body.
+    ``contacts`` is ``(geom, exclude, efc_address, dim, pos, friction)`` of ``data.contact``
+    (:meth:`~gromp_envs.tactile.contacts.PadContactReader.contact_inputs` gives the arguments
+    up to ``min_force``). A contact between two pads belongs to both. Returns ``(start, local,
+    force, frict, other, body)``: pad ``k`` owns rows ``start[k]:start[k + 1]``; ``local`` is
+    ``(m, 3)`` position in the pad's site frame (mm), then the normal force (N), the sliding
+    friction, and the other geom of the pair and its body.
     """
+    geom, exclude, efc_address, dim, pos, friction = contacts
     ncon = geom.shape[0]
     npad = site_ids.shape[0]
     ngeom = pad_of_geom.shape[0]
@@ -277,9 +280,9 @@ def _patch(canvas, u, v, f, u0, v0, px_mm, min_fraction):
     if clip:
         weight_sum = 0.0
         for r in range(y0, y1):
+            a, b = _row_weights(r, c0, c1, c2, u0, v0, px_mm, mean)
             for c in range(span_lo[r - y0], span_hi[r - y0]):
-                w = (c0 + c1 * (u0 + (c + 0.5) * px_mm) + c2 * (v0 + (r + 0.5) * px_mm)) / mean
-                weight_sum += min(max(w, min_fraction), hi_fraction)
+                weight_sum += min(max(a + b * c, min_fraction), hi_fraction)
     if inside:
         k = scale_kpa / (weight_sum * px_area)
     else:  # partly outside the raster: the part outside is not felt
@@ -292,14 +295,20 @@ def _patch(canvas, u, v, f, u0, v0, px_mm, min_fraction):
             for c in range(lo, hi):
                 row[c] += value
             continue
-        # weight of column c: (a + b c) / mean, clipped
-        a = (c0 + c2 * (v0 + (r + 0.5) * px_mm) + c1 * (u0 + 0.5 * px_mm)) / mean
-        b = c1 * px_mm / mean
+        a, b = _row_weights(r, c0, c1, c2, u0, v0, px_mm, mean)
         for c in range(lo, hi):
             w = a + b * c
             if clip:
                 w = min(max(w, min_fraction), hi_fraction)
             row[c] += np.float32(w * k)
+
+
+@_jit
+def _row_weights(r, c0, c1, c2, u0, v0, px_mm, mean):
+    """``(a, b)``: the force plane over the mean at raster row ``r`` is ``a + b c`` along the
+    columns ``c`` (pixel centres at ``u0 + (c + 0.5) px_mm``, ``v0 + (r + 0.5) px_mm``)."""
+    a = (c0 + c2 * (v0 + (r + 0.5) * px_mm) + c1 * (u0 + 0.5 * px_mm)) / mean
+    return a, c1 * px_mm / mean
 
 
 @_jit
@@ -688,14 +697,13 @@ def sensor_update(
     (``fallback_friction`` without contacts). Returns the number of pad contacts; with none,
     the state, pressure, field, shear and forces are zeroed.
     """
-    geom, exclude, efc_address, dim, pos, friction = contacts
     xpos, xmat, site_xpos, site_xmat = now
     u0, v0, px_mm, min_fraction, upsample, margin, kernel = raster
     stiffness, max_disp, min_p = gel
     npad = site_ids.shape[0]
     start, local, force, frict, other, body = gather_pad_contacts(
-        geom, exclude, efc_address, dim, pos, friction, efc_force, elliptic,
-        pad_of_geom, site_ids, site_xpos, site_xmat, geom_bodyid, min_force,
+        contacts, efc_force, elliptic, pad_of_geom, site_ids, geom_bodyid, min_force,
+        site_xpos, site_xmat,
     )  # fmt: skip
     total = start[npad]
     if total == 0:

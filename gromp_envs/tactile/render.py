@@ -97,7 +97,7 @@ def upsample_cells(field: ArrayLike, height: int = IMAGE_HEIGHT, width: int = IM
     """Bilinear upsampling of a ``(rows, cols[, C])`` cell field to ``(height, width[, C])``.
 
     Cell ``(i, j)`` is centred on pixel ``((i + 0.5) * s - 0.5, (j + 0.5) * s - 0.5)`` with
-    ``s`` the pixels per cell, consistent with block pooling (:func:`~.flow.pool_to_cells`).
+    ``s`` the pixels per cell, consistent with block pooling (:func:`~.kernels.pool_flow`).
     """
     f = np.asarray(field, dtype=np.float32)
     if f.ndim not in (2, 3):

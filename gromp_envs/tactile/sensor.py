@@ -28,7 +28,7 @@ keep ``multiccd`` enabled). A single contact point is read as a small round patc
 from __future__ import annotations
 
 from collections.abc import Iterator
-from contextlib import contextmanager
+from contextlib import AbstractContextManager, contextmanager, nullcontext
 from typing import Literal
 
 import cv2
@@ -36,7 +36,7 @@ import mujoco
 import numpy as np
 from numpy.typing import NDArray
 
-from gromp_envs.tactile.contacts import MIN_CONTACT_FORCE_N, PadContactReader, PressureRaster
+from gromp_envs.tactile.contacts import PadContactReader, PressureRaster
 from gromp_envs.tactile.flow import ShearFlow
 from gromp_envs.tactile.gel import (
     CELL_PITCH_MM,
@@ -210,11 +210,8 @@ class TactileSensor:
         if self._prev is None:
             raise RuntimeError("TactileSensor.update() called before reset()")
         self._check_data(data)
-        if self.cv_threads is None:
+        with _cv_threads(self.cv_threads):
             self._measure(data, move=True)
-        else:
-            with _cv_threads(self.cv_threads):
-                self._measure(data, move=True)
         self._prev = self._snapshot(data)
 
     # ------------------------------------------------------------------ outputs
@@ -268,15 +265,8 @@ class TactileSensor:
         )
 
     def _measure(self, data: mujoco.MjData, move: bool) -> None:
-        con = data.contact
         count = sensor_update(
-            (con.geom, con.exclude, con.efc_address, con.dim, con.pos, con.friction),
-            data.efc_force,
-            self.model.opt.cone == mujoco.mjtCone.mjCONE_ELLIPTIC,
-            self._reader.pad_of_geom,
-            self._reader.site_index,
-            self._reader.geom_bodyid,
-            MIN_CONTACT_FORCE_N,
+            *self._reader.contact_inputs(data),
             (data.xpos, data.xmat, data.site_xpos, data.site_xmat),
             self._prev,
             move,
@@ -329,13 +319,16 @@ class TactileSensor:
         self._images_current = True
 
 
+def _cv_threads(n: int | None) -> AbstractContextManager[None]:
+    """Context running its block with ``n`` OpenCV threads (``None``: unchanged, no cost)."""
+    if n is None or cv2.getNumThreads() == n:
+        return nullcontext()
+    return _switched_cv_threads(n)
+
+
 @contextmanager
-def _cv_threads(n: int | None) -> Iterator[None]:
-    """Run the block with ``n`` OpenCV threads (``None``: unchanged), then restore them."""
-    prev = cv2.getNumThreads() if n is not None else None
-    if prev is None or prev == n:
-        yield
-        return
+def _switched_cv_threads(n: int) -> Iterator[None]:
+    prev = cv2.getNumThreads()
     cv2.setNumThreads(n)
     try:
         yield
