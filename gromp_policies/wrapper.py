@@ -38,6 +38,8 @@ class GrOMPWrapper(gym.Wrapper):
 
     ``T_to`` comes from ``info["T_to"]`` of the last reset/step (``inhand="oracle"``), or from a
     callable estimator ``inhand(obs, info) -> T_to`` evaluated on the last observation and info.
+    An estimator with a ``reset()`` method (a temporal filter, e.g.
+    :class:`gromp_policies.inhand.InHandPoseEstimator`) is reset at every :meth:`reset`.
 
     Dimension choice:
         * ``dim`` given: that dimension for every episode.
@@ -208,8 +210,12 @@ class GrOMPWrapper(gym.Wrapper):
     def reset(
         self, *, seed: int | None = None, options: dict[str, Any] | None = None
     ) -> tuple[Any, dict[str, Any]]:
-        """Reset the inner env; with a bandit, select this episode's dimension."""
+        """Reset the inner env (and a stateful in-hand estimator); with a bandit, select this
+        episode's dimension."""
         obs, info = self.env.reset(seed=seed, options=options)
+        reset_inhand = getattr(self.inhand, "reset", None)
+        if callable(reset_inhand):
+            reset_inhand()
         if self.bandit is not None:
             # An episode left unfinished has no outcome: it is not recorded (select() then
             # keeps the running arm).

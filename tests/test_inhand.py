@@ -287,7 +287,7 @@ def test_cli_trains_and_saves(tmp_path, capsys):
     args = ["--dataset", str(tmp_path / "inhand.npz"), "--out", str(tmp_path / "ckpt")]
     metrics = train_main([*args, "--epochs", "1", "--downsample", "8", "--no-progress"])
     assert set(metrics) >= {"mae_y_mm", "mae_z_mm", "mae_theta_deg"}
-    assert "held-out MAE" in capsys.readouterr().out
+    assert "validation (selection split) MAE" in capsys.readouterr().out
     est = InHandPoseEstimator.load(tmp_path / "ckpt")
     assert est.predict(ds.images[0]).shape == (3,)
     assert (tmp_path / "ckpt" / "history.json").is_file()

@@ -14,9 +14,18 @@ key                shape / dtype               meaning
 ``inhand_se2``     ``(N, 3)`` float64          ``(y, z, theta)`` of the object in the grasp
 ``T_to``           ``(N, 4, 4)`` float64       full in-hand pose (for SE(3) extensions)
 ``task``           ``(N,)`` str                task short name per frame (``peg``, ...)
-``session``        ``(N,)`` int64              handling session index per frame
+``session``        ``(N,)`` int64              handling session (or rollout) index per frame
 ``meta_json``      ``()`` str                  JSON metadata (schema/env version, seeds, ...)
+``shear``          ``(N, 4, 13, 18)`` float32  ``obs["shear"]`` of the frame (optional)
+``step``           ``(N,)`` int64              step of the frame in its session (optional)
+``held``           ``(N,)`` bool               both pads hold the object (optional)
+``kind``           ``(N,)`` str                how the frame was recorded (optional)
 =================  ==========================  ==============================================
+
+The optional keys are written by this version's collector; files without them still load.
+Handling sessions (``kind="session"``) keep only held frames; policy rollouts
+(``keep_all=True``) keep every frame so that each rollout is a complete sequence for a
+temporal filter, with ``held`` marking the frames whose labels are meaningful.
 
 Default location: ``<datasets root>/gromp/inhand/<task-slug>-v0.npz``. Written atomically
 (sessions accumulate in a partial store; the file appears only when complete).
@@ -43,6 +52,14 @@ from gromp_envs.data.schema import (
 from gromp_envs.data.writer import PartialStore, atomic_savez, partial_dir
 
 _IMG_SHAPE = OBS_SHAPES["tactile_rgb"]
+_SHEAR_SHAPE = OBS_SHAPES["shear"]
+#: Optional per-frame arrays of the format and their dtypes.
+OPTIONAL_ARRAYS: dict[str, Any] = {
+    "shear": np.float32,
+    "step": np.int64,
+    "held": np.bool_,
+    "kind": str,
+}
 
 
 def _check_inhand_arrays(images: np.ndarray, se2: np.ndarray, task: np.ndarray, src: str) -> None:
@@ -67,11 +84,12 @@ def save_inhand(
     *,
     T_to: np.ndarray | None = None,
     session: np.ndarray | None = None,
+    extra: Mapping[str, np.ndarray] | None = None,
 ) -> Path:
     """Atomically write an in-hand pose dataset (see the module docstring for the layout).
 
     ``meta`` must hold ``env_ids`` (list of env ids the frames came from); ``schema_version``
-    is added.
+    is added. ``extra`` holds optional per-frame arrays (:data:`OPTIONAL_ARRAYS`).
     """
     images = np.asarray(images)
     se2 = np.asarray(se2, dtype=np.float64)
@@ -90,6 +108,15 @@ def save_inhand(
     }
     if T_to is not None:
         arrays["T_to"] = np.asarray(T_to, dtype=np.float64)
+    for key, value in (extra or {}).items():
+        if key not in OPTIONAL_ARRAYS:
+            raise ValueError(f"unknown in-hand array {key!r}; known: {sorted(OPTIONAL_ARRAYS)}")
+        arr = np.asarray(value).astype(OPTIONAL_ARRAYS[key])
+        if arr.shape[:1] != (n,):
+            raise DatasetError(f"{path}: {key} has {arr.shape[:1]} rows, expected {n}")
+        if key == "shear" and arr.shape[1:] != _SHEAR_SHAPE:
+            raise DatasetError(f"{path}: shear has shape {arr.shape}, expected (N, 4, 13, 18)")
+        arrays[key] = arr
     path = Path(path)
     atomic_savez(path, arrays)
     return path
@@ -124,7 +151,8 @@ def load_inhand(
     Returns:
         ``(images, se2, meta)``: ``images`` ``(N, 2, 104, 144, 3)`` uint8, ``se2`` ``(N, 3)``
         float64 ``(y, z, theta)``, and ``meta`` (the stored metadata plus ``"task"`` ``(N,)``,
-        ``"session"`` ``(N,)`` and, when stored, ``"T_to"`` ``(N, 4, 4)``).
+        ``"session"`` ``(N,)`` and, when stored, ``"T_to"`` ``(N, 4, 4)`` and the optional
+        arrays of :data:`OPTIONAL_ARRAYS`).
 
     Raises:
         FileNotFoundError: no such file.
@@ -160,6 +188,9 @@ def load_inhand(
     meta["session"] = data.get("session", np.zeros(len(task), np.int64))
     if "T_to" in data:
         meta["T_to"] = data["T_to"]
+    for key in OPTIONAL_ARRAYS:
+        if key in data:
+            meta[key] = data[key]
     return images, se2.astype(np.float64), meta
 
 
@@ -194,42 +225,73 @@ def _default_handler_factory(env) -> Any:
     return make_inhand_handler(env)
 
 
-def record_session(env, handler, env_seed: int, handler_seed: int) -> dict[str, np.ndarray]:
-    """One handling session: reset (a fresh grasp), then let ``handler`` move the object.
+def object_held(env, info: Mapping[str, Any]) -> bool:
+    """Whether both pads touch the object and it is not lost (its in-hand label is meaningful)."""
+    if info.get("object_lost", False):
+        return False
+    left, right = env.unwrapped.physics.finger_contacts()
+    return left.count > 0 and right.count > 0
 
-    ``handler`` follows the policy API and may also implement ``keep(obs, info) -> bool``
-    (default: keep every frame) and ``done() -> bool`` (default: run to the env's time limit).
-    Frames are recorded after every kept step, plus the reset frame.
+
+def record_session(
+    env, handler, env_seed: int, handler_seed: int, *, keep_all: bool = False
+) -> dict[str, np.ndarray]:
+    """One handling session or policy rollout: reset (a fresh grasp), then run ``handler``.
+
+    ``handler`` follows the policy API (``reset(seed=...)``, ``predict(obs, ...)``) and may also
+    implement ``keep(obs, info) -> bool`` (default: :func:`object_held`) and ``done() -> bool``
+    (default: run until the episode terminates or is truncated). Frames are recorded at the
+    reset and after every step: only the kept ones, or all with ``keep_all`` (then ``held``
+    marks the kept ones, and the rollout is a complete sequence).
+
+    Returns:
+        ``tactile_rgb``, ``inhand_se2``, ``T_to``, ``shear``, ``step`` and ``held`` arrays
+        (one row per recorded frame).
     """
     obs, info = env.reset(seed=env_seed)
     handler.reset(seed=handler_seed)
-    keep = getattr(handler, "keep", lambda o, i: True)
+    keep = getattr(handler, "keep", None)
+    if keep is None:
+        keep = lambda o, i: object_held(env, i)  # noqa: E731
     done = getattr(handler, "done", lambda: False)
-    imgs, se2, tto = [], [], []
+    rows: dict[str, list] = {k: [] for k in ("tactile_rgb", "inhand_se2", "T_to", "shear")}
+    steps: list[int] = []
+    held: list[bool] = []
 
-    def push(o, i):
-        imgs.append(np.array(o["tactile_rgb"], dtype=np.uint8, copy=True))
-        se2.append(np.array(i["inhand_se2"], dtype=np.float64, copy=True))
-        tto.append(np.array(i["T_to"], dtype=np.float64, copy=True))
+    def push(o, i, t):
+        ok = bool(keep(o, i))
+        if not (ok or keep_all):
+            return
+        rows["tactile_rgb"].append(np.array(o["tactile_rgb"], dtype=np.uint8, copy=True))
+        rows["inhand_se2"].append(np.array(i["inhand_se2"], dtype=np.float64, copy=True))
+        rows["T_to"].append(np.array(i["T_to"], dtype=np.float64, copy=True))
+        rows["shear"].append(np.array(o["shear"], dtype=np.float32, copy=True))
+        steps.append(t)
+        held.append(ok)
 
-    if keep(obs, info):
-        push(obs, info)
-    start = True
+    push(obs, info, 0)
+    start, t = True, 0
     while not done():
         action, _ = handler.predict(obs, episode_start=start)
         start = False
         obs, _r, terminated, truncated, info = env.step(np.asarray(action, np.float32))
-        if keep(obs, info):
-            push(obs, info)
+        t += 1
+        push(obs, info, t)
         if terminated or truncated:
             break
-    if not imgs:
+    if not steps:
         return {
             "tactile_rgb": np.zeros((0, *_IMG_SHAPE), np.uint8),
             "inhand_se2": np.zeros((0, 3)),
             "T_to": np.zeros((0, 4, 4)),
+            "shear": np.zeros((0, *_SHEAR_SHAPE), np.float32),
+            "step": np.zeros(0, np.int64),
+            "held": np.zeros(0, bool),
         }
-    return {"tactile_rgb": np.stack(imgs), "inhand_se2": np.stack(se2), "T_to": np.stack(tto)}
+    out = {k: np.stack(v) for k, v in rows.items()}
+    out["step"] = np.asarray(steps, np.int64)
+    out["held"] = np.asarray(held, bool)
+    return out
 
 
 def collect_inhand(
@@ -244,8 +306,11 @@ def collect_inhand(
     env_kwargs: Mapping[str, Any] | None = None,
     handler_factory: HandlerFactory | None = None,
     progress: bool = True,
+    env_wrapper: Callable[[Any], Any] | None = None,
+    keep_all: bool = False,
+    kind: str = "session",
 ) -> InhandSummary:
-    """Collect an in-hand pose dataset of ``n_sessions`` handling sessions.
+    """Collect an in-hand pose dataset of ``n_sessions`` handling sessions (or rollouts).
 
     Args:
         task: short task name or Gymnasium env id (then ``path`` is required).
@@ -256,8 +321,13 @@ def collect_inhand(
         resume, overwrite: as for :func:`~gromp_envs.data.collect.collect_demos`.
         env_kwargs: extra ``gym.make`` keyword arguments (``obs_tactile_rgb=True`` is forced).
         handler_factory: ``env -> handler``; default
-            :func:`gromp_envs.experts.inhand.make_inhand_handler`.
+            :func:`gromp_envs.experts.inhand.make_inhand_handler`. Any policy with
+            ``reset(seed=...)`` and ``predict`` works (e.g. a scripted expert: its rollouts).
         progress: tqdm progress bar.
+        env_wrapper: applied to the env after ``gym.make`` (e.g. a ``GrOMPWrapper``); the
+            handler is built on the wrapped env.
+        keep_all: record every frame of a session (see :func:`record_session`).
+        kind: name stored per frame (``"session"``, ``"expert"``, ...).
     """
     import gymnasium as gym
 
@@ -286,6 +356,8 @@ def collect_inhand(
         import gromp_envs  # noqa: F401
     kwargs = {**dict(env_kwargs or {}), "obs_tactile_rgb": True}
     env = gym.make(env_id, **kwargs)
+    if env_wrapper is not None:
+        env = env_wrapper(env)
     try:
         handler = (handler_factory or _default_handler_factory)(env)
         name = str(getattr(handler, "name", type(handler).__name__))
@@ -300,6 +372,8 @@ def collect_inhand(
             "n_episodes": int(n_sessions),
             "handler_name": name,
             "handler_version": version,
+            "keep_all": bool(keep_all),
+            "frame_kind": str(kind),
         }
         store = PartialStore(
             partial_dir(root, "inhand" + str(out)), config, resume=resume, overwrite=overwrite
@@ -318,7 +392,7 @@ def collect_inhand(
             while store.n_episodes < n_sessions:
                 k = store.next_attempt
                 env_seed, h_seed = attempt_seeds(seed, k)
-                arrays = record_session(env, handler, env_seed, h_seed)
+                arrays = record_session(env, handler, env_seed, h_seed, keep_all=keep_all)
                 entry = {
                     "attempt": k,
                     "env_seed": env_seed,
@@ -343,6 +417,12 @@ def collect_inhand(
         se2 = np.concatenate([p["inhand_se2"] for p in parts])
         tto = np.concatenate([p["T_to"] for p in parts])
         session = np.concatenate([np.full(len(p["inhand_se2"]), i) for i, p in enumerate(parts)])
+        extra = {
+            key: np.concatenate([p[key] for p in parts])
+            for key in ("shear", "step", "held")
+            if all(key in p for p in parts)
+        }
+        extra["kind"] = np.full(len(se2), str(kind))
         seconds = store.seconds
         meta = {
             "kind": "inhand",
@@ -355,8 +435,9 @@ def collect_inhand(
             "handler_name": name,
             "handler_version": version,
             "collection_seconds": seconds,
+            "frame_kind": str(kind),
         }
-        save_inhand(out, images, se2, task_name, meta, T_to=tto, session=session)
+        save_inhand(out, images, se2, task_name, meta, T_to=tto, session=session, extra=extra)
         store.remove()
     finally:
         env.close()

@@ -16,6 +16,12 @@ i.e. a fresh handoff grasp) is a random sequence of
 It follows the policy API and adds ``keep(obs, info)`` (frames with the object held by both pads
 and not lost) and ``done()`` (after ``steps`` control steps), which
 :func:`gromp_envs.data.inhand.record_session` uses.
+
+:class:`CommandErrorExpert` wraps a task's scripted expert and makes its commands wrong the way
+a controller's are: the in-hand pose it compensates for is off by a per-episode error (what a
+wrong in-hand estimate does to GrOMP), the commands jitter, and now and then a shove pushes the
+part a few millimetres off its path. Its rollouts run into the fixed part's rims and chamfers
+and make the part slip in the grasp: the states an estimator meets in use.
 """
 
 from __future__ import annotations
@@ -185,3 +191,95 @@ class InhandHandler:
 def make_inhand_handler(env: Any, **kwargs: Any) -> InhandHandler:
     """The in-hand data handler for any GrOMP env."""
     return InhandHandler(env, **kwargs)
+
+
+def _pose9_to_matrix(a: NDArray[np.float64]) -> NDArray[np.float64]:
+    """pose9 ``[p, r1, r2]`` -> 4x4 (Gram-Schmidt on the two rotation columns)."""
+    a = np.asarray(a, dtype=np.float64)
+    r1 = a[3:6] / np.linalg.norm(a[3:6])
+    r2 = a[6:9] - np.dot(r1, a[6:9]) * r1
+    r2 /= np.linalg.norm(r2)
+    T = np.eye(4)
+    T[:3, 0], T[:3, 1], T[:3, 2], T[:3, 3] = r1, r2, np.cross(r1, r2), a[:3]
+    return T
+
+
+#: Default half-ranges of the per-episode in-hand belief error (y, z m; theta rad).
+BELIEF_ERROR = (0.0015, 0.0015, math.radians(3.0))
+
+
+class CommandErrorExpert:
+    """A scripted expert whose commands carry a controller's errors (see the module docstring).
+
+    Per episode the expert compensates a wrong in-hand pose: its tool command
+    ``T_so^cmd T_to^-1`` becomes ``T_so^cmd (E T_to)^-1`` with ``E = SE2(e)``, ``e`` uniform in
+    ``+-belief_error`` (tool frame ``y, z, theta``). Every command is also jittered (Gaussian,
+    ``jitter`` metres and radians), and with probability ``shove_prob`` per step a shove starts:
+    for 2-5 steps the command is offset by up to ``shove`` metres (random direction, biased
+    downwards, into the part).
+
+    Args:
+        expert: a scripted expert bound to the env (:func:`gromp_envs.experts.make_expert`).
+        belief_error: half-ranges of ``e``.
+        jitter: ``(metres, radians)`` standard deviation of the per-step command noise.
+        shove_prob: probability per step of starting a shove.
+        shove: largest shove offset (m).
+    """
+
+    name = "command-error-expert"
+    version = 1
+
+    def __init__(
+        self,
+        expert: Any,
+        belief_error: tuple[float, float, float] = BELIEF_ERROR,
+        jitter: tuple[float, float] = (2e-4, math.radians(0.3)),
+        shove_prob: float = 0.05,
+        shove: float = 0.003,
+    ) -> None:
+        if not 0.0 <= shove_prob <= 1.0:
+            raise ValueError(f"shove_prob must be in [0, 1], got {shove_prob}")
+        if min(belief_error) < 0 or min(jitter) < 0 or shove < 0:
+            raise ValueError("belief_error, jitter and shove must be non-negative")
+        self.expert = expert
+        self.env = expert.env
+        self.belief_error = np.asarray(belief_error, dtype=np.float64)
+        self.jitter = (float(jitter[0]), float(jitter[1]))
+        self.shove_prob = float(shove_prob)
+        self.shove = float(shove)
+        self.rng = np.random.default_rng()
+        self._E_inv = np.eye(4)
+        self._shove_left = 0
+        self._shove_dp = np.zeros(3)
+
+    def reset(self, seed: int | None = None) -> None:
+        """Start an episode: draw its belief error; the inner expert gets a derived seed."""
+        ss = np.random.SeedSequence(seed)
+        own, inner = ss.spawn(2)
+        self.rng = np.random.default_rng(own)
+        self.expert.reset(seed=int(inner.generate_state(1)[0]))
+        e = self.rng.uniform(-self.belief_error, self.belief_error)
+        E = inhand_se2_to_matrix(e)
+        self._E_inv = np.linalg.inv(E)
+        self.error = e
+        self._shove_left = 0
+
+    def predict(
+        self, obs: Any, state: Any = None, episode_start: Any = None, deterministic: bool = False
+    ) -> tuple[NDArray[np.float32], Any]:
+        """The expert's command with the episode's errors applied (pose9 float32)."""
+        action, state = self.expert.predict(
+            obs, state=state, episode_start=episode_start, deterministic=deterministic
+        )
+        T = _pose9_to_matrix(action) @ self._E_inv
+        rng = self.rng
+        if self._shove_left == 0 and rng.random() < self.shove_prob:
+            d = np.array([*rng.normal(0.0, 1.0, 2), -abs(rng.normal(0.0, 1.0))])
+            self._shove_dp = rng.uniform(0.3, 1.0) * self.shove * d / np.linalg.norm(d)
+            self._shove_left = int(rng.integers(2, 6))
+        if self._shove_left > 0:
+            T = translate(T, self._shove_dp)
+            self._shove_left -= 1
+        T = translate(T, rng.normal(0.0, self.jitter[0], 3))
+        T[:3, :3] = so3_exp(rng.normal(0.0, self.jitter[1], 3)) @ T[:3, :3]
+        return matrix_to_pose9(T).astype(np.float32), state

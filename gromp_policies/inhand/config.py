@@ -12,8 +12,12 @@ from dataclasses import dataclass
 from typing import Any, Literal
 
 #: Version of the on-disk checkpoint layout (``config.json`` + ``weights.pt`` + ...).
-#: Bump it whenever the layout or the meaning of a saved field changes.
-IHP_FORMAT_VERSION = 1
+#: Bump it whenever the layout or the meaning of a saved field changes. Version 2 added the
+#: temporal filter, the measurement uncertainty and the ``"cnn"`` model; version-1 checkpoints
+#: (the paper's VAE, no filter) still load.
+IHP_FORMAT_VERSION = 2
+#: Checkpoint format versions :meth:`InHandPoseEstimator.load` reads.
+READABLE_FORMAT_VERSIONS = (1, 2)
 
 #: Raw gel image shape of one finger, ``(H, W, 3)`` (see the env contract: 13 x 18 cells at
 #: 8 px per cell).
@@ -22,19 +26,28 @@ GEL_IMAGE_SHAPE = (104, 144, 3)
 #: Number of fingers (left, right) stacked into the 6-channel network input.
 NUM_FINGERS = 2
 
+#: Shear channels (``x_L, y_L, x_R, y_R``) appended to the input when ``use_shear``.
+SHEAR_CHANNELS = 4
+
 InputMode = Literal["raw", "diff"]
-PoseLoss = Literal["mse", "l1", "smooth_l1"]
+PoseLoss = Literal["mse", "l1", "smooth_l1", "nll"]
 LRSchedule = Literal["constant", "cosine"]
+ModelKind = Literal["vae", "cnn"]
+MODEL_KINDS = ("vae", "cnn")
 
 
 @dataclass
 class IHPConfig:
     """Architecture, preprocessing and training settings of the IHP.
 
-    The layer widths default to the paper's table (``conv_channels=(12, 32)``,
-    ``enc_hidden=256``, ``latent_dim=256``, ``pred_hidden=84``, ``dec_hidden=256``).
+    Two networks are available: ``model="vae"`` is the paper's convolutional VAE + MLP (the
+    reference; its widths default to the paper's table, ``conv_channels=(12, 32)``,
+    ``enc_hidden=256``, ``latent_dim=256``, ``pred_hidden=84``, ``dec_hidden=256``), and
+    ``model="cnn"`` a plain convolutional regressor that also predicts the standard deviation of
+    each estimate (``cnn_channels``, ``cnn_hidden``; train it with ``pose_loss="nll"``).
 
     Args:
+        model: ``"vae"`` (paper) or ``"cnn"``.
         image_shape: raw per-finger gel image ``(H, W, 3)`` the estimator accepts.
         downsample: integer factor by which each gel image is area-averaged before the network.
             The paper downsamples its GelSlim camera images 16x; our simulated gel images are
@@ -43,6 +56,13 @@ class IHPConfig:
         input_mode: ``"raw"`` feeds the images scaled to ``[0, 1]``; ``"diff"`` feeds the
             difference to an undeformed reference frame (range ``[-1, 1]``), which removes the
             static gel appearance and leaves only the contact imprint.
+        despeckle: side (px, odd) of a grey-level dilation applied to each raw image before
+            downsampling, which fills the gel's dark marker dots with the surrounding light and
+            so leaves the contact shading without the marker pattern that moves with the shear;
+            ``0`` disables it (the paper's preprocessing).
+        use_shear: append the shear field ``obs["shear"]`` (4 channels, resized to the input
+            grid, divided by ``shear_scale`` mm) to the network input.
+        shear_scale: shear (mm) that maps to 1 in the input.
         conv_channels: output channels of the two encoder convolutions.
         enc_hidden: width of the encoder's linear layer after flattening.
         latent_dim: size of the VAE latent (``mu`` and log-variance heads).
@@ -51,7 +71,10 @@ class IHPConfig:
         w_rec: weight of the image reconstruction loss (mean squared error per pixel).
         w_kl: weight of ``KL(N(mu, sigma) || N(0, 1))`` (summed over latent dims, batch mean).
         w_pose: weight of the pose regression loss on normalised ``(y, z, theta)``.
-        pose_loss: ``"mse"``, ``"l1"`` or ``"smooth_l1"`` for the regression term.
+        pose_loss: ``"mse"``, ``"l1"``, ``"smooth_l1"`` or ``"nll"`` (Gaussian negative
+            log-likelihood with the predicted std; ``"cnn"`` only, the VAE uses MSE for it).
+        cnn_channels: widths of the three convolutions of ``model="cnn"``.
+        cnn_hidden: width of its hidden linear layer.
         epochs: training epochs.
         batch_size: minibatch size.
         lr: Adam learning rate.
@@ -63,16 +86,27 @@ class IHPConfig:
         num_threads: ``torch.set_num_threads`` used during training.
         augment_noise: standard deviation of Gaussian noise (in input units) added to training
             inputs; 0 disables it.
+        augment_gain: standard deviation of a random per-sample, per-finger brightness gain
+            (relative) applied to the image channels during training (gel and lighting
+            variation); 0 disables it.
+        augment_shear: standard deviation (mm) of Gaussian noise added to the shear channels
+            during training; 0 disables it.
     """
 
+    model: ModelKind = "vae"
     image_shape: tuple[int, int, int] = GEL_IMAGE_SHAPE
     downsample: int = 4
     input_mode: InputMode = "diff"
+    despeckle: int = 0
+    use_shear: bool = False
+    shear_scale: float = 0.5
     conv_channels: tuple[int, int] = (12, 32)
     enc_hidden: int = 256
     latent_dim: int = 256
     pred_hidden: int = 84
     dec_hidden: int = 256
+    cnn_channels: tuple[int, int, int] = (32, 32, 64)
+    cnn_hidden: int = 128
     w_rec: float = 1.0
     w_kl: float = 1e-4
     w_pose: float = 1.0
@@ -86,11 +120,19 @@ class IHPConfig:
     seed: int = 0
     num_threads: int = 1
     augment_noise: float = 0.0
+    augment_gain: float = 0.0
+    augment_shear: float = 0.0
 
     def __post_init__(self) -> None:
         self.image_shape = tuple(int(v) for v in self.image_shape)  # type: ignore[assignment]
         self.conv_channels = tuple(int(v) for v in self.conv_channels)  # type: ignore[assignment]
+        self.cnn_channels = tuple(int(v) for v in self.cnn_channels)  # type: ignore[assignment]
         self.validate()
+
+    @property
+    def in_channels(self) -> int:
+        """Network input channels: 6 image channels, plus 4 shear channels with ``use_shear``."""
+        return 3 * NUM_FINGERS + (SHEAR_CHANNELS if self.use_shear else 0)
 
     @property
     def input_hw(self) -> tuple[int, int]:
@@ -111,19 +153,36 @@ class IHPConfig:
                 f"downsample={self.downsample} leaves a {h}x{w} input for image_shape "
                 f"{self.image_shape}; the two conv+pool stages need at least 4x4"
             )
+        if self.model not in MODEL_KINDS:
+            raise ValueError(f"model must be one of {MODEL_KINDS}, got {self.model!r}")
         if self.input_mode not in ("raw", "diff"):
             raise ValueError(f"input_mode must be 'raw' or 'diff', got {self.input_mode!r}")
-        if self.pose_loss not in ("mse", "l1", "smooth_l1"):
+        if self.pose_loss not in ("mse", "l1", "smooth_l1", "nll"):
             raise ValueError(
-                f"pose_loss must be 'mse', 'l1' or 'smooth_l1', got {self.pose_loss!r}"
+                f"pose_loss must be 'mse', 'l1', 'smooth_l1' or 'nll', got {self.pose_loss!r}"
             )
+        if isinstance(self.despeckle, bool) or not isinstance(self.despeckle, int):
+            raise TypeError(f"despeckle must be an int, got {type(self.despeckle).__name__}")
+        if self.despeckle < 0 or (self.despeckle > 0 and self.despeckle % 2 == 0):
+            raise ValueError(f"despeckle must be 0 or a positive odd int, got {self.despeckle}")
+        if not self.shear_scale > 0:
+            raise ValueError(f"shear_scale must be > 0, got {self.shear_scale}")
+        if len(self.cnn_channels) != 3 or any(c < 1 for c in self.cnn_channels):
+            raise ValueError(f"cnn_channels must be three positive ints, got {self.cnn_channels}")
         if self.lr_schedule not in ("constant", "cosine"):
             raise ValueError(
                 f"lr_schedule must be 'constant' or 'cosine', got {self.lr_schedule!r}"
             )
         if len(self.conv_channels) != 2:
             raise ValueError(f"conv_channels must have two entries, got {self.conv_channels}")
-        for name in ("enc_hidden", "latent_dim", "pred_hidden", "dec_hidden", "epochs"):
+        for name in (
+            "enc_hidden",
+            "latent_dim",
+            "pred_hidden",
+            "dec_hidden",
+            "cnn_hidden",
+            "epochs",
+        ):
             v = getattr(self, name)
             if not isinstance(v, int) or v < 1:
                 raise ValueError(f"{name} must be a positive int, got {v!r}")
@@ -131,7 +190,15 @@ class IHPConfig:
             raise ValueError(f"conv_channels must be positive, got {self.conv_channels}")
         if not isinstance(self.batch_size, int) or self.batch_size < 1:
             raise ValueError(f"batch_size must be a positive int, got {self.batch_size!r}")
-        for name in ("w_rec", "w_kl", "w_pose", "weight_decay", "augment_noise"):
+        for name in (
+            "w_rec",
+            "w_kl",
+            "w_pose",
+            "weight_decay",
+            "augment_noise",
+            "augment_gain",
+            "augment_shear",
+        ):
             if getattr(self, name) < 0:
                 raise ValueError(f"{name} must be >= 0, got {getattr(self, name)}")
         if self.lr <= 0:
@@ -146,6 +213,7 @@ class IHPConfig:
         d = dataclasses.asdict(self)
         d["image_shape"] = list(self.image_shape)
         d["conv_channels"] = list(self.conv_channels)
+        d["cnn_channels"] = list(self.cnn_channels)
         return d
 
     @classmethod

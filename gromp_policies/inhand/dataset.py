@@ -7,8 +7,10 @@ The training input of the IHP is a pair of arrays:
 - ``se2``: float ``(N, 3)`` ground-truth in-hand pose ``(y, z, theta)`` in metres / radians,
   as in ``info["inhand_se2"]``;
 
-plus optional per-sample task names. Everything here is numpy only; torch is used by the model
-and the training loop.
+plus optional per-sample task names, shear fields (``obs["shear"]``), and, for frames recorded
+as sequences (handling sessions, policy rollouts), the group (episode) and step index of each
+frame, its kind (``"session"``, ``"expert"``, ...) and whether the object was held. Everything
+here is numpy only; torch is used by the model and the training loop.
 """
 
 from __future__ import annotations
@@ -31,6 +33,12 @@ NPZ_TASK_KEY = "task"
 NPZ_REFERENCE_KEY = "reference"
 NPZ_GROUP_KEY = "group"
 NPZ_T_TO_KEY = "T_to"
+NPZ_SHEAR_KEY = "shear"
+NPZ_STEP_KEY = "step"
+NPZ_KIND_KEY = "kind"
+NPZ_VALID_KEY = "held"
+#: Shear field shape of one frame (the env's ``obs["shear"]``).
+SHEAR_SHAPE = (4, 13, 18)
 
 #: Smallest per-dimension target spread used by :class:`TargetNormalizer` (avoids dividing by
 #: zero on a dataset where one coordinate never changes).
@@ -89,10 +97,30 @@ def downsample_images(images: NDArray, factor: int) -> NDArray[np.float32]:
     return out.reshape(*lead, h, w, C)
 
 
+def despeckle_images(images: NDArray, size: int) -> NDArray[np.uint8]:
+    """Grey-level dilation (``size x size`` square) of each ``(..., H, W, 3)`` uint8 image.
+
+    The gel's printed markers are dark dots (a few pixels across) on a smooth, lit background;
+    the local maximum fills every dot with the light around it, leaving the contact shading
+    (the object's imprint) without the marker pattern, which moves with the shear.
+    """
+    images = np.asarray(images)
+    if size <= 1:
+        return images
+    kernel = np.ones((size, size), np.uint8)
+    *lead, H, W, C = images.shape
+    flat = images.reshape(-1, H, W, C)
+    out = np.empty_like(flat)
+    for i, im in enumerate(flat):
+        out[i] = cv2.dilate(im, kernel).reshape(H, W, C)
+    return out.reshape(*lead, H, W, C)
+
+
 def preprocess_tactile(
     images: ArrayLike,
     downsample: int,
     reference: NDArray[np.float32] | None = None,
+    despeckle: int = 0,
 ) -> NDArray[np.float32]:
     """Turn raw gel images into the IHP's 6-channel network input.
 
@@ -101,12 +129,16 @@ def preprocess_tactile(
         downsample: integer area-averaging factor.
         reference: optional float32 ``(6, h, w)`` undeformed reference in the same units
             (see :func:`reference_from_images`); when given it is subtracted ("diff" input).
+        despeckle: side of the marker-removing dilation (:func:`despeckle_images`), applied
+            before downsampling; ``0`` skips it.
 
     Returns:
         float32 ``(..., 6, h, w)`` with channels ``[L_r, L_g, L_b, R_r, R_g, R_b]``, scaled to
         ``[0, 1]`` (or ``[-1, 1]`` as a difference).
     """
     arr = check_tactile_images(images)
+    if despeckle > 1:
+        arr = despeckle_images(arr, despeckle)
     x = downsample_images(arr, downsample)  # (..., 2, h, w, 3)
     x = np.moveaxis(x, -1, -3)  # (..., 2, 3, h, w)
     x = x.reshape(*x.shape[:-4], 2 * 3, *x.shape[-2:])
@@ -120,7 +152,60 @@ def preprocess_tactile(
     return x
 
 
-def reference_from_images(images: ArrayLike, downsample: int) -> NDArray[np.float32]:
+def check_shear(shear: ArrayLike) -> NDArray[np.float32]:
+    """Validate shear fields ``(..., 4, 13, 18)`` (mm) and return them as float32."""
+    arr = np.asarray(shear)
+    if arr.shape[-3:] != SHEAR_SHAPE or not np.issubdtype(arr.dtype, np.floating):
+        raise ValueError(
+            f"shear must be float (..., 4, 13, 18) (the env's obs['shear']), got "
+            f"{arr.shape} {arr.dtype}"
+        )
+    return arr.astype(np.float32, copy=False)
+
+
+def shear_channels(shear: ArrayLike, hw: tuple[int, int], scale: float) -> NDArray[np.float32]:
+    """Shear fields ``(..., 4, 13, 18)`` resized (bilinear) to ``(..., 4, h, w)``, / ``scale``."""
+    s = check_shear(shear)
+    h, w = hw
+    if (h, w) != SHEAR_SHAPE[1:]:
+        lead = s.shape[:-3]
+        flat = s.reshape(-1, *SHEAR_SHAPE)
+        out = np.empty((flat.shape[0], 4, h, w), np.float32)
+        for i, f in enumerate(flat):
+            r = cv2.resize(np.moveaxis(f, 0, -1), (w, h), interpolation=cv2.INTER_LINEAR)
+            out[i] = np.moveaxis(r, -1, 0)
+        s = out.reshape(*lead, 4, h, w)
+    return np.multiply(s, np.float32(1.0 / scale), dtype=np.float32)
+
+
+def preprocess_inputs(
+    images: ArrayLike,
+    shear: ArrayLike | None,
+    config: Any,
+    reference: NDArray[np.float32] | None = None,
+) -> NDArray[np.float32]:
+    """The network input ``(..., C, h, w)`` for an :class:`~gromp_policies.inhand.IHPConfig`.
+
+    The six image channels of :func:`preprocess_tactile` (with ``config.downsample``,
+    ``config.despeckle`` and ``reference`` for ``input_mode="diff"``), followed by the four
+    :func:`shear_channels` when ``config.use_shear`` (then ``shear`` is required).
+    """
+    x = preprocess_tactile(images, config.downsample, reference, config.despeckle)
+    if not config.use_shear:
+        return x
+    if shear is None:
+        raise ValueError(
+            "this estimator reads the shear field too (use_shear=True): pass obs['shear']"
+        )
+    s = shear_channels(shear, config.input_hw, config.shear_scale)
+    if s.shape[:-3] != x.shape[:-3]:
+        raise ValueError(f"shear {s.shape[:-3]} and images {x.shape[:-3]} have different batches")
+    return np.concatenate([x, s], axis=-3)
+
+
+def reference_from_images(
+    images: ArrayLike, downsample: int, despeckle: int = 0
+) -> NDArray[np.float32]:
     """Undeformed reference frame ``(6, h, w)`` for ``input_mode="diff"``.
 
     Given one ``(2, H, W, 3)`` frame of the unloaded gel, that frame is used. Given a batch
@@ -129,7 +214,7 @@ def reference_from_images(images: ArrayLike, downsample: int) -> NDArray[np.floa
     contact, a constant offset that the network absorbs).
     """
     arr = check_tactile_images(images)
-    x = preprocess_tactile(arr, downsample)
+    x = preprocess_tactile(arr, downsample, despeckle=despeckle)
     if x.ndim == 4:
         x = np.median(x, axis=0)
     return np.ascontiguousarray(x, dtype=np.float32)
@@ -183,6 +268,13 @@ class InHandDataset:
             frames.
         T_to: optional ``(N, 4, 4)`` full ground-truth in-hand poses (for the nominal
             out-of-plane part, see :func:`gromp_policies.inhand.estimator.mean_nominal`).
+        shear: optional float32 ``(N, 4, 13, 18)`` shear fields of the same frames.
+        steps: optional ``(N,)`` step index of each frame within its group; frames of a group in
+            increasing step order form a sequence (for the temporal filter).
+        kinds: optional ``(N,)`` names of how each frame was recorded (``"session"``,
+            ``"expert"``, ``"expert-noisy"``, ``"dp"``, ``"gromp-dp"``, ...).
+        valid: optional ``(N,)`` bools: the object was held by both pads (labels of other frames
+            are kept for sequences but not trained or scored on).
 
     Raises:
         TypeError / ValueError: on wrong dtypes, shapes or lengths, or non-finite poses.
@@ -196,6 +288,10 @@ class InHandDataset:
         reference: ArrayLike | None = None,
         groups: ArrayLike | None = None,
         T_to: ArrayLike | None = None,
+        shear: ArrayLike | None = None,
+        steps: ArrayLike | None = None,
+        kinds: Sequence[str] | NDArray | None = None,
+        valid: ArrayLike | None = None,
     ) -> None:
         self.images = check_tactile_images(images)
         if self.images.ndim != 5:
@@ -230,6 +326,28 @@ class InHandDataset:
             self.T_to = np.asarray(T_to, dtype=np.float64)
             if self.T_to.shape != (n, 4, 4):
                 raise ValueError(f"T_to must be ({n}, 4, 4), got {self.T_to.shape}")
+        self.shear: NDArray | None = None
+        if shear is not None:
+            self.shear = check_shear(shear)
+            if self.shear.shape != (n, *SHEAR_SHAPE):
+                raise ValueError(f"shear must be ({n}, 4, 13, 18), got {self.shear.shape}")
+        self.steps: NDArray | None = None
+        if steps is not None:
+            self.steps = np.asarray(steps)
+            if self.steps.shape != (n,) or not np.issubdtype(self.steps.dtype, np.integer):
+                raise ValueError(f"steps must be ({n},) integers, got {self.steps.shape}")
+        self.kinds: NDArray | None = None
+        if kinds is not None:
+            self.kinds = np.asarray(kinds, dtype=str)
+            if self.kinds.shape != (n,):
+                raise ValueError(
+                    f"kinds must have one name per sample ({n}), got {self.kinds.shape}"
+                )
+        self.valid: NDArray | None = None
+        if valid is not None:
+            self.valid = np.asarray(valid, dtype=bool)
+            if self.valid.shape != (n,):
+                raise ValueError(f"valid must be ({n},) bools, got {self.valid.shape}")
 
     def __len__(self) -> int:
         return len(self.images)
@@ -256,7 +374,42 @@ class InHandDataset:
             self.reference,
             pick(self.groups),
             pick(self.T_to),
+            pick(self.shear),
+            pick(self.steps),
+            pick(self.kinds),
+            pick(self.valid),
         )
+
+    def select_kinds(self, names: Sequence[str]) -> InHandDataset:
+        """Frames whose kind is in ``names``."""
+        if self.kinds is None:
+            raise ValueError("this dataset has no frame kinds to select from")
+        mask = np.isin(self.kinds, list(names))
+        if not mask.any():
+            raise ValueError(
+                f"no frames of kinds {list(names)}; available: {sorted(set(self.kinds))}"
+            )
+        return self.subset(mask)
+
+    def held_frames(self) -> InHandDataset:
+        """Frames with the object held (all of them when ``valid`` is unknown)."""
+        return self if self.valid is None else self.subset(self.valid)
+
+    def sequences(self) -> list[NDArray[np.int64]]:
+        """Index arrays of the frame sequences: one per group, in step order.
+
+        Without ``groups`` the whole dataset is one sequence (in stored order).
+        """
+        if self.groups is None:
+            return [np.arange(len(self))]
+        order = (
+            np.arange(len(self)) if self.steps is None else np.argsort(self.steps, kind="stable")
+        )
+        out = []
+        for g in np.unique(self.groups):
+            idx = order[self.groups[order] == g]
+            out.append(idx.astype(np.int64))
+        return out
 
     def select_tasks(self, names: Sequence[str]) -> InHandDataset:
         """Samples whose task name is in ``names``."""
@@ -300,6 +453,10 @@ class InHandDataset:
             NPZ_REFERENCE_KEY: self.reference,
             NPZ_GROUP_KEY: self.groups,
             NPZ_T_TO_KEY: self.T_to,
+            NPZ_SHEAR_KEY: self.shear,
+            NPZ_STEP_KEY: self.steps,
+            NPZ_KIND_KEY: self.kinds,
+            NPZ_VALID_KEY: self.valid,
         }
         arrays.update({k: v for k, v in optional.items() if v is not None})
         np.savez_compressed(path, **arrays)
@@ -360,6 +517,10 @@ def concatenate(parts: Sequence[InHandDataset]) -> InHandDataset:
         parts[0].reference,
         groups,
         cat("T_to"),
+        cat("shear"),
+        cat("steps"),
+        cat("kinds"),
+        cat("valid"),
     )
 
 
@@ -380,10 +541,17 @@ def _load_file(path: str, data_dir: str | os.PathLike | None) -> InHandDataset:
                     f"{path} is not an in-hand dataset: missing keys {missing} "
                     f"(has {sorted(f.files)})"
                 )
-            opt = {
-                k: (f[k] if k in f.files else None)
-                for k in (NPZ_TASK_KEY, NPZ_REFERENCE_KEY, NPZ_GROUP_KEY, NPZ_T_TO_KEY)
-            }
+            keys = (
+                NPZ_TASK_KEY,
+                NPZ_REFERENCE_KEY,
+                NPZ_GROUP_KEY,
+                NPZ_T_TO_KEY,
+                NPZ_SHEAR_KEY,
+                NPZ_STEP_KEY,
+                NPZ_KIND_KEY,
+                NPZ_VALID_KEY,
+            )
+            opt = {k: (f[k] if k in f.files else None) for k in keys}
             plain = InHandDataset(
                 f[NPZ_IMAGES_KEY],
                 f[NPZ_SE2_KEY],
@@ -391,6 +559,10 @@ def _load_file(path: str, data_dir: str | os.PathLike | None) -> InHandDataset:
                 reference=opt[NPZ_REFERENCE_KEY],
                 groups=opt[NPZ_GROUP_KEY],
                 T_to=opt[NPZ_T_TO_KEY],
+                shear=opt[NPZ_SHEAR_KEY],
+                steps=opt[NPZ_STEP_KEY],
+                kinds=opt[NPZ_KIND_KEY],
+                valid=opt[NPZ_VALID_KEY],
             )
     if collected:
         return _from_collected(*load_inhand(path))
@@ -404,4 +576,14 @@ def _from_collected(images: NDArray, se2: NDArray, meta: dict[str, Any]) -> InHa
     # One group per (task, session): session numbers restart for every task.
     keys = np.char.add(np.char.add(tasks, "/"), session.astype(str))
     _, groups = np.unique(keys, return_inverse=True)
-    return InHandDataset(images, se2, tasks, groups=groups.astype(np.int64), T_to=meta.get("T_to"))
+    return InHandDataset(
+        images,
+        se2,
+        tasks,
+        groups=groups.astype(np.int64),
+        T_to=meta.get("T_to"),
+        shear=meta.get("shear"),
+        steps=meta.get("step"),
+        kinds=meta.get("kind"),
+        valid=meta.get("held"),
+    )

@@ -1,9 +1,21 @@
-"""``InHandPoseEstimator``: the trained IHP as a tactile-image -> ``T_to`` function.
+"""``InHandPoseEstimator``: the trained IHP as a tactile-observation -> ``T_to`` function.
 
-The estimator turns the two raw gel images of an observation into the in-hand pose
-``(y, z, theta)`` and into the 4x4 ``T_to`` that :class:`gromp_policies.wrapper.GrOMPWrapper`
-needs; it is itself a callable ``(obs, info) -> T_to``, so
-``GrOMPWrapper(env, manifold, inhand=estimator)`` runs on estimates alone.
+The estimator turns the two raw gel images of an observation (and, for some models, the shear
+field) into the in-hand pose ``(y, z, theta)`` and into the 4x4 ``T_to`` that
+:class:`gromp_policies.wrapper.GrOMPWrapper` needs; it is itself a callable
+``(obs, info) -> T_to``, so ``GrOMPWrapper(env, manifold, inhand=estimator)`` runs on estimates
+alone.
+
+Single frames and episodes
+--------------------------
+:meth:`~InHandPoseEstimator.predict` is the single-frame network estimate (stateless, batched).
+The callable, :meth:`~InHandPoseEstimator.estimate_se2` and
+:meth:`~InHandPoseEstimator.estimate_episode` run the temporal filter of
+:mod:`gromp_policies.inhand.filter` across the frames of an episode: call
+:meth:`~InHandPoseEstimator.reset` at every episode start (``GrOMPWrapper.reset`` does), then
+once per step. Calling it again on the same observation returns the cached estimate without
+advancing the filter, so one instance can serve the GrOMP wrapper and a policy that reads the
+in-hand pose in the same step. ``last_std`` is the standard deviation of the last estimate.
 
 In-hand frame model
 -------------------
@@ -22,18 +34,21 @@ fingers, or a battery cover held flat). It must have no in-plane part itself
 
 Checkpoint layout (one directory, see :meth:`InHandPoseEstimator.save`)::
 
-    config.json       {"format": "gromp-ihp", "format_version": 1, "config": {...},
-                       "T_nominal": 4x4, "input_hw": [h, w]}
+    config.json       {"format": "gromp-ihp", "format_version": 2, "config": {...},
+                       "T_nominal": 4x4, "input_hw": [h, w], "filter": {...},
+                       "measurement_std": [3] | null}
     normalizer.json   {"mean": [3], "std": [3]}  (targets in metres / radians)
-    weights.pt        torch state_dict of IHPNet
+    weights.pt        torch state_dict of the network (IHPNet or IHPConvNet)
     reference.npy     float32 (6, h, w) undeformed reference (input_mode="diff" only)
+
+Version-1 checkpoints (the paper's VAE without filter) load with the filter disabled.
 """
 
 from __future__ import annotations
 
 import json
 import os
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -41,9 +56,19 @@ import numpy as np
 import torch
 from numpy.typing import ArrayLike, NDArray
 
-from gromp_policies.inhand.config import IHP_FORMAT_VERSION, IHPConfig
-from gromp_policies.inhand.dataset import TargetNormalizer, check_tactile_images, preprocess_tactile
-from gromp_policies.inhand.model import IN_CHANNELS, IHPNet
+from gromp_policies.inhand.config import (
+    IHP_FORMAT_VERSION,
+    READABLE_FORMAT_VERSIONS,
+    IHPConfig,
+)
+from gromp_policies.inhand.dataset import (
+    TargetNormalizer,
+    check_shear,
+    check_tactile_images,
+    preprocess_inputs,
+)
+from gromp_policies.inhand.filter import FilterParams, SlipFilter, run_filter, shear_increment
+from gromp_policies.inhand.model import IN_CHANNELS, IHPConvNet, IHPNet, build_net
 from gromp_policies.lie import (
     check_rigid,
     geodesic_mean,
@@ -63,6 +88,11 @@ REFERENCE_FILE = "reference.npy"
 NOMINAL_INPLANE_TOL = 1e-6
 #: ``T_nominal`` must not map tool y (nearly) onto tool x: the planar angle would be undefined.
 NOMINAL_MIN_Y_PROJECTION = 1e-3
+#: Frames per network call in :meth:`InHandPoseEstimator.estimate_episode`.
+EPISODE_BATCH = 256
+#: Measurement standard deviation (m, m, rad) assumed for a network without an uncertainty
+#: output when none was calibrated (version-1 checkpoints).
+DEFAULT_MEASUREMENT_STD = (5e-4, 5e-4, np.deg2rad(1.0))
 
 
 def nominal_from_T_to(T_to: ArrayLike) -> NDArray[np.float64]:
@@ -120,31 +150,44 @@ class InHandPoseEstimator:
     """Tactile in-hand pose estimator (paper's IHP) for a parallel-jaw gripper with two gels.
 
     Args:
-        net: a trained :class:`~gromp_policies.inhand.model.IHPNet` (its ``config`` defines the
-            accepted image size, the downsampling and the input mode).
+        net: a trained :class:`~gromp_policies.inhand.model.IHPNet` (the paper's VAE) or
+            :class:`~gromp_policies.inhand.model.IHPConvNet`; its ``config`` defines the
+            accepted image size, the preprocessing and the inputs.
         normalizer: target normaliser the network was trained with.
         reference: float32 ``(6, h, w)`` undeformed reference frame, required when
             ``net.config.input_mode == "diff"``, ignored otherwise.
         T_nominal: ``(4, 4)`` out-of-plane part of the in-hand pose (default identity; the
             module docstring explains the composition ``T_to = SE2(y, z, theta) @ T_nominal``).
         device: torch device for inference (default CPU).
+        filter_params: settings of the temporal filter (default: filter disabled, every
+            estimate is the single-frame one).
+        measurement_std: ``(3,)`` standard deviation (m, m, rad) of a single-frame estimate,
+            for a network that predicts none (the VAE); default
+            :data:`DEFAULT_MEASUREMENT_STD`. Ignored for networks with an uncertainty output.
+
+    Attributes:
+        last_std: ``(3,)`` standard deviation of the last :meth:`estimate_se2` (``None`` before).
+        last_measurement: ``(3,)`` single-frame estimate of the last new frame.
+        last_measurement_std: its standard deviation.
 
     Example:
         >>> est = InHandPoseEstimator.load("outputs/ihp")  # doctest: +SKIP
-        >>> y, z, theta = est.predict(obs["tactile_rgb"])  # doctest: +SKIP
-        >>> wrapped = GrOMPWrapper(env, manifold, inhand=est)  # doctest: +SKIP
+        >>> y, z, theta = est.predict(obs["tactile_rgb"])  # single frame  # doctest: +SKIP
+        >>> wrapped = GrOMPWrapper(env, manifold, inhand=est)  # filtered  # doctest: +SKIP
     """
 
     def __init__(
         self,
-        net: IHPNet,
+        net: IHPNet | IHPConvNet,
         normalizer: TargetNormalizer,
         reference: NDArray[np.float32] | None = None,
         T_nominal: ArrayLike | None = None,
         device: str | torch.device = "cpu",
+        filter_params: FilterParams | None = None,
+        measurement_std: ArrayLike | None = None,
     ) -> None:
-        if not isinstance(net, IHPNet):
-            raise TypeError(f"net must be an IHPNet, got {type(net).__name__}")
+        if not isinstance(net, IHPNet | IHPConvNet):
+            raise TypeError(f"net must be an IHPNet or IHPConvNet, got {type(net).__name__}")
         if not isinstance(normalizer, TargetNormalizer):
             raise TypeError(f"normalizer must be a TargetNormalizer, got {type(normalizer)}")
         self.config: IHPConfig = net.config
@@ -162,48 +205,113 @@ class InHandPoseEstimator:
         else:
             self.reference = None
         self.T_nominal = check_nominal(T_nominal)
+        if filter_params is None:
+            filter_params = FilterParams(enabled=False)
+        if not isinstance(filter_params, FilterParams):
+            raise TypeError(f"filter_params must be a FilterParams, got {type(filter_params)}")
+        self.filter_params = filter_params
+        std = DEFAULT_MEASUREMENT_STD if measurement_std is None else measurement_std
+        self.measurement_std = np.asarray(std, dtype=np.float64).reshape(3)
+        if not np.all(self.measurement_std > 0):
+            raise ValueError(f"measurement_std must be positive, got {self.measurement_std}")
+        self._filter = SlipFilter(self.filter_params)
+        self.reset()
 
-    # ------------------------------------------------------------------ inference
-    def preprocess(self, tactile_rgb: ArrayLike) -> NDArray[np.float32]:
-        """Raw images ``(..., 2, H, W, 3)`` uint8 -> network input ``(..., 6, h, w)``."""
+    # ------------------------------------------------------------------ properties
+    @property
+    def required_obs_keys(self) -> tuple[str, ...]:
+        """Observation keys the callable reads: ``"tactile_rgb"``, and ``"shear"`` when the
+        network or the filter uses the shear field (build envs with ``obs_tactile_rgb=True``)."""
+        return ("tactile_rgb", "shear") if self._needs_shear else ("tactile_rgb",)
+
+    @property
+    def _needs_shear(self) -> bool:
+        return self.config.use_shear or self._filter_uses_motion
+
+    @property
+    def _filter_uses_motion(self) -> bool:
+        p = self.filter_params
+        return p.enabled and (any(g != 0 for g in p.motion_gain) or any(p.motion_std))
+
+    def set_filter(self, params: FilterParams) -> None:
+        """Replace the temporal filter's settings (resets the episode state)."""
+        if not isinstance(params, FilterParams):
+            raise TypeError(f"params must be a FilterParams, got {type(params).__name__}")
+        self.filter_params = params
+        self._filter = SlipFilter(params)
+        self.reset()
+
+    # ------------------------------------------------------------------ single frames
+    def preprocess(
+        self, tactile_rgb: ArrayLike, shear: ArrayLike | None = None
+    ) -> NDArray[np.float32]:
+        """Raw images ``(..., 2, H, W, 3)`` uint8 (+ shear) -> network input ``(..., C, h, w)``."""
         images = check_tactile_images(tactile_rgb, self.config.image_shape)
-        return preprocess_tactile(images, self.config.downsample, self.reference)
+        return preprocess_inputs(images, shear, self.config, self.reference)
 
-    def predict(self, tactile_rgb: ArrayLike) -> NDArray[np.float64]:
-        """Deterministic in-hand pose estimate (the latent mean ``mu``, no sampling).
+    def predict_with_std(
+        self, tactile_rgb: ArrayLike, shear: ArrayLike | None = None
+    ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """Single-frame estimate and its standard deviation (no filter).
+
+        Args:
+            tactile_rgb: uint8 ``(2, H, W, 3)`` (left, right gel image) or ``(B, 2, H, W, 3)``.
+            shear: the matching ``obs["shear"]`` ``(4, 13, 18)`` / ``(B, 4, 13, 18)``; needed
+                only by a network trained with ``use_shear``.
+
+        Returns:
+            ``(se2, std)``: ``(3,)`` or ``(B, 3)`` float64 ``(y, z, theta)`` (metres / radians,
+            tool frame) and the standard deviation in the same units (the network's own for a
+            ``"cnn"`` model, the calibrated constant ``measurement_std`` for the VAE).
+        """
+        x = self.preprocess(tactile_rgb, shear)
+        single = x.ndim == 3
+        xt = torch.from_numpy(x[None] if single else x).to(self.device)
+        with torch.inference_mode():
+            z, s = self.net.infer_with_std(xt)
+        se2 = self.normalizer.denormalize(z.cpu().numpy())
+        if s is None:
+            std = np.broadcast_to(self.measurement_std, se2.shape).copy()
+        else:
+            std = s.cpu().numpy().astype(np.float64) * self.normalizer.std
+        return (se2[0], std[0]) if single else (se2, std)
+
+    def predict(self, tactile_rgb: ArrayLike, shear: ArrayLike | None = None) -> NDArray:
+        """Deterministic single-frame in-hand pose estimate (no filter, no sampling).
 
         Args:
             tactile_rgb: uint8 ``(2, H, W, 3)`` (left, right gel image) or a batch
                 ``(B, 2, H, W, 3)``.
+            shear: matching shear field(s), for a network trained with ``use_shear``.
 
         Returns:
             ``(3,)`` or ``(B, 3)`` float64 ``(y, z, theta)`` in metres / radians (tool frame).
         """
-        x = self.preprocess(tactile_rgb)
-        single = x.ndim == 3
-        xt = torch.from_numpy(x[None] if single else x).to(self.device)
-        with torch.inference_mode():
-            z = self.net.infer(xt).cpu().numpy()
-        se2 = self.normalizer.denormalize(z)
-        return se2[0] if single else se2
+        return self.predict_with_std(tactile_rgb, shear)[0]
 
-    def T_to(self, tactile_rgb: ArrayLike) -> NDArray[np.float64]:
-        """In-hand pose ``T_to = inhand_se2_to_matrix(predict(img)) @ T_nominal``.
+    def T_to(self, tactile_rgb: ArrayLike, shear: ArrayLike | None = None) -> NDArray[np.float64]:
+        """Single-frame ``T_to = inhand_se2_to_matrix(predict(img)) @ T_nominal``.
 
         Returns ``(4, 4)`` for one image pair, ``(B, 4, 4)`` for a batch.
         """
-        return inhand_se2_to_matrix(self.predict(tactile_rgb)) @ self.T_nominal
+        return self.se2_to_T_to(self.predict(tactile_rgb, shear))
 
-    def __call__(self, obs: Mapping[str, Any], info: Mapping[str, Any] | None = None) -> NDArray:
-        """``(obs, info) -> T_to`` for ``GrOMPWrapper(..., inhand=estimator)``.
+    def se2_to_T_to(self, se2: ArrayLike) -> NDArray[np.float64]:
+        """``(..., 3)`` in-hand poses -> ``(..., 4, 4)`` ``T_to`` (composed with ``T_nominal``)."""
+        return inhand_se2_to_matrix(se2) @ self.T_nominal
 
-        Reads only ``obs["tactile_rgb"]`` (``info`` is accepted for the interface and unused,
-        so no ground truth leaks into the estimate).
+    # ------------------------------------------------------------------ episodes (filtered)
+    def reset(self) -> None:
+        """Start a new episode: forget the filter's track and the cached frame."""
+        self._filter.reset()
+        self._last_frame: NDArray | None = None
+        self._last_shear: NDArray | None = None
+        self._last_se2: NDArray[np.float64] | None = None
+        self.last_std: NDArray[np.float64] | None = None
+        self.last_measurement: NDArray[np.float64] | None = None
+        self.last_measurement_std: NDArray[np.float64] | None = None
 
-        Raises:
-            TypeError: if ``obs`` is not a dict-like observation.
-            ValueError: if the observation has no ``"tactile_rgb"`` entry.
-        """
+    def _obs_arrays(self, obs: Any) -> tuple[NDArray, NDArray | None]:
         if not isinstance(obs, Mapping):
             raise TypeError(
                 f"InHandPoseEstimator expects a Dict observation, got {type(obs).__name__}"
@@ -214,7 +322,142 @@ class InHandPoseEstimator:
                 "the env with gym.make(env_id, obs_tactile_rgb=True). Available keys: "
                 f"{sorted(obs)}"
             )
-        return self.T_to(obs["tactile_rgb"])
+        img = check_tactile_images(obs["tactile_rgb"], self.config.image_shape)
+        if img.ndim != 4:
+            raise ValueError(f"expected one observation's images (2, H, W, 3), got {img.shape}")
+        shear = None
+        if self._needs_shear:
+            if "shear" not in obs:
+                raise ValueError(
+                    f"observation has no 'shear'; this estimator reads {self.required_obs_keys}"
+                )
+            shear = check_shear(obs["shear"])
+        return img, shear
+
+    def estimate_se2(self, obs: Mapping[str, Any]) -> NDArray[np.float64]:
+        """Filtered in-hand pose ``(3,)`` ``(y, z, theta)`` for the episode's next observation.
+
+        Updates ``last_std`` (and ``last_measurement``). The same observation twice in a row
+        (same images and shear) returns the cached estimate and leaves the filter as it is.
+
+        Raises:
+            TypeError: if ``obs`` is not a dict-like observation.
+            ValueError: if a required key (:attr:`required_obs_keys`) is missing.
+        """
+        img, shear = self._obs_arrays(obs)
+        if (
+            self._last_se2 is not None
+            and np.array_equal(img, self._last_frame)
+            and (shear is None or np.array_equal(shear, self._last_shear))
+        ):
+            return self._last_se2.copy()
+        z, s = self.predict_with_std(img, shear if self.config.use_shear else None)
+        motion = None
+        if self._filter_uses_motion and self._last_shear is not None:
+            motion = shear_increment(self._last_shear, shear)
+        mean, std = self._filter.step(z, s, motion)
+        self._last_frame = img.copy()
+        self._last_shear = None if shear is None else shear.copy()
+        self._last_se2 = mean
+        self.last_std = std
+        self.last_measurement, self.last_measurement_std = z, s
+        return mean.copy()
+
+    def __call__(self, obs: Mapping[str, Any], info: Mapping[str, Any] | None = None) -> NDArray:
+        """``(obs, info) -> T_to`` (filtered, see :meth:`estimate_se2`) for
+        ``GrOMPWrapper(..., inhand=estimator)``.
+
+        Reads only :attr:`required_obs_keys` of ``obs`` (``info`` is accepted for the interface
+        and unused, so no ground truth leaks into the estimate).
+
+        Raises:
+            TypeError: if ``obs`` is not a dict-like observation.
+            ValueError: if the observation lacks a required key.
+        """
+        return self.se2_to_T_to(self.estimate_se2(obs))
+
+    def estimate_episode(
+        self, frames: Mapping[str, ArrayLike] | Sequence[Mapping[str, Any]]
+    ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """Run the estimator causally over one episode's frames, as it runs online.
+
+        Row ``t`` of the result is what :meth:`estimate_se2` returns at step ``t`` after a
+        :meth:`reset` (frames ``0..t`` seen), computed with batched network calls. The online
+        state of this instance is not touched.
+
+        Args:
+            frames: the episode's observations, either stacked (a mapping with
+                ``"tactile_rgb"`` ``(T, 2, H, W, 3)`` and, when required, ``"shear"``
+                ``(T, 4, 13, 18)``, e.g. a Minari episode's ``observations``) or a sequence of
+                per-step observation dicts.
+
+        Returns:
+            ``(se2, std)``, each ``(T, 3)`` float64 ``(y, z, theta)`` (metres / radians).
+        """
+        if isinstance(frames, Mapping):
+            stacked = frames
+        else:
+            frames = list(frames)
+            if not frames:
+                raise ValueError("estimate_episode needs at least one frame")
+            stacked = {
+                k: np.stack([np.asarray(f[k]) for f in frames])
+                for k in self.required_obs_keys
+                if k in frames[0]
+            }
+        if "tactile_rgb" not in stacked:
+            raise ValueError(
+                "frames have no 'tactile_rgb'; record the episode with obs_tactile_rgb=True"
+            )
+        images = check_tactile_images(stacked["tactile_rgb"], self.config.image_shape)
+        if images.ndim != 5:
+            raise ValueError(f"frames['tactile_rgb'] must be (T, 2, H, W, 3), got {images.shape}")
+        shear = None
+        if self._needs_shear:
+            if "shear" not in stacked:
+                raise ValueError(
+                    f"frames have no 'shear'; this estimator reads {self.required_obs_keys}"
+                )
+            shear = check_shear(stacked["shear"])
+            if shear.shape[0] != images.shape[0]:
+                raise ValueError(
+                    f"{shear.shape[0]} shear frames for {images.shape[0]} image frames"
+                )
+        z, s = self.predict_frames(images, shear)
+        motion = None
+        if self._filter_uses_motion:
+            motion = np.zeros_like(z)
+            if len(z) > 1:
+                motion[1:] = shear_increment(shear[:-1], shear[1:])
+        # Repeated frames do not advance the online filter: drop them here too.
+        keep = np.ones(len(z), bool)
+        if len(z) > 1:
+            same = np.all(images[1:] == images[:-1], axis=(1, 2, 3, 4))
+            if shear is not None:
+                same &= np.all(shear[1:] == shear[:-1], axis=(1, 2, 3))
+            keep[1:] = ~same
+        idx = np.flatnonzero(keep)
+        m, sd = run_filter(
+            self.filter_params, z[idx], s[idx], None if motion is None else motion[idx]
+        )
+        pos = np.cumsum(keep) - 1
+        return m[pos], sd[pos]
+
+    def predict_frames(
+        self, images: ArrayLike, shear: ArrayLike | None = None
+    ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """:meth:`predict_with_std` over ``(T, 2, H, W, 3)`` frames in batches."""
+        images = np.asarray(images)
+        use = shear if self.config.use_shear else None
+        out_z, out_s = [], []
+        for i in range(0, len(images), EPISODE_BATCH):
+            sl = slice(i, i + EPISODE_BATCH)
+            z, s = self.predict_with_std(images[sl], None if use is None else use[sl])
+            out_z.append(z)
+            out_s.append(s)
+        if not out_z:
+            return np.zeros((0, 3)), np.zeros((0, 3))
+        return np.concatenate(out_z), np.concatenate(out_s)
 
     # ------------------------------------------------------------------ persistence
     def save(self, path: str | os.PathLike) -> Path:
@@ -227,6 +470,8 @@ class InHandPoseEstimator:
             "config": self.config.to_dict(),
             "input_hw": list(self.config.input_hw),
             "T_nominal": self.T_nominal.tolist(),
+            "filter": self.filter_params.to_dict(),
+            "measurement_std": self.measurement_std.tolist(),
         }
         _write_json(out / CONFIG_FILE, meta)
         _write_json(out / NORMALIZER_FILE, self.normalizer.to_dict())
@@ -245,6 +490,7 @@ class InHandPoseEstimator:
         path: str | os.PathLike,
         T_nominal: ArrayLike | None = None,
         device: str | torch.device = "cpu",
+        filter_params: FilterParams | None = None,
     ) -> InHandPoseEstimator:
         """Load an estimator written by :meth:`save`.
 
@@ -253,6 +499,7 @@ class InHandPoseEstimator:
             T_nominal: override of the saved nominal out-of-plane transform (e.g. to reuse one
                 network for another object); ``None`` keeps the saved one.
             device: torch device.
+            filter_params: override of the saved temporal filter; ``None`` keeps it.
 
         Raises:
             FileNotFoundError: if the directory or one of its files is missing.
@@ -269,10 +516,11 @@ class InHandPoseEstimator:
                 f"expected {CHECKPOINT_FORMAT!r})"
             )
         version = meta.get("format_version")
-        if version != IHP_FORMAT_VERSION:
+        if version not in READABLE_FORMAT_VERSIONS:
             raise ValueError(
                 f"IHP checkpoint {root} has format_version {version!r}; this version of "
-                f"gromp_policies reads format_version {IHP_FORMAT_VERSION}. Retrain or convert it."
+                f"gromp_policies reads format_version {list(READABLE_FORMAT_VERSIONS)}. "
+                "Retrain or convert it."
             )
         config = IHPConfig.from_dict(meta["config"])
         if list(config.input_hw) != list(meta.get("input_hw", config.input_hw)):
@@ -283,7 +531,7 @@ class InHandPoseEstimator:
         normalizer = TargetNormalizer.from_dict(
             json.loads((root / NORMALIZER_FILE).read_text(encoding="utf-8"))
         )
-        net = IHPNet(config)
+        net = build_net(config)
         state = torch.load(root / WEIGHTS_FILE, map_location="cpu", weights_only=True)
         expected = net.state_dict()
         if set(state) != set(expected):
@@ -310,7 +558,17 @@ class InHandPoseEstimator:
             reference = np.load(ref_path)
         if T_nominal is None:
             T_nominal = np.asarray(meta["T_nominal"], dtype=np.float64)
-        return cls(net, normalizer, reference, T_nominal, device)
+        if filter_params is None and meta.get("filter") is not None:
+            filter_params = FilterParams.from_dict(meta["filter"])
+        return cls(
+            net,
+            normalizer,
+            reference,
+            T_nominal,
+            device,
+            filter_params=filter_params,
+            measurement_std=meta.get("measurement_std"),
+        )
 
 
 def _write_json(path: Path, obj: Any) -> None:

@@ -41,7 +41,8 @@ from torch import nn
 
 from gromp_policies.inhand.config import NUM_FINGERS, IHPConfig
 
-#: Network input channels: RGB of the left and of the right gel image.
+#: Image input channels: RGB of the left and of the right gel image (``config.in_channels``
+#: adds the four shear channels when ``config.use_shear``).
 IN_CHANNELS = 3 * NUM_FINGERS
 
 #: Log-variance is clamped to this range before ``exp`` (numerical safety only).
@@ -74,8 +75,9 @@ class IHPNet(nn.Module):
         self.feature_shape = (c2, h2, w2)
         self.flat_dim = c2 * h2 * w2
 
+        self.in_channels = config.in_channels
         self.encoder_conv = nn.Sequential(
-            nn.Conv2d(IN_CHANNELS, c1, kernel_size=3, padding=1),
+            nn.Conv2d(self.in_channels, c1, kernel_size=3, padding=1),
             nn.ReLU(),
             nn.MaxPool2d(2),
             nn.Conv2d(c1, c2, kernel_size=3, padding=1),
@@ -105,17 +107,18 @@ class IHPNet(nn.Module):
             ),
             nn.ReLU(),
             nn.ConvTranspose2d(
-                c1, IN_CHANNELS, 4, stride=2, padding=1, output_padding=(h0 - 2 * h1, w0 - 2 * w1)
+                c1,
+                self.in_channels,
+                4,
+                stride=2,
+                padding=1,
+                output_padding=(h0 - 2 * h1, w0 - 2 * w1),
             ),
         )
         self.output_activation = torch.sigmoid if config.input_mode == "raw" else torch.tanh
 
     def _check_input(self, x: torch.Tensor) -> None:
-        if x.ndim != 4 or x.shape[1] != IN_CHANNELS or tuple(x.shape[2:]) != self.input_hw:
-            raise ValueError(
-                f"IHPNet expects input (B, {IN_CHANNELS}, {self.input_hw[0]}, "
-                f"{self.input_hw[1]}), got {tuple(x.shape)}"
-            )
+        _check_input(x, self.in_channels, self.input_hw, type(self).__name__)
 
     def encode(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """``(B, 6, h, w)`` -> ``(mu, logvar)``, each ``(B, latent_dim)``."""
@@ -169,6 +172,110 @@ class IHPNet(nn.Module):
         mu, _ = self.encode(x)
         return self.predict_pose(mu)
 
+    @torch.no_grad()
+    def infer_with_std(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor | None]:
+        """``(infer(x), None)``: the paper's network predicts no uncertainty."""
+        return self.infer(x), None
+
+
+def _check_input(x: torch.Tensor, channels: int, hw: tuple[int, int], name: str) -> None:
+    if x.ndim != 4 or x.shape[1] != channels or tuple(x.shape[2:]) != hw:
+        raise ValueError(
+            f"{name} expects input (B, {channels}, {hw[0]}, {hw[1]}), got {tuple(x.shape)}"
+        )
+
+
+class IHPConvNet(nn.Module):
+    """Plain convolutional regressor with a per-estimate uncertainty (``model="cnn"``).
+
+    Three 3x3 convolutions (ReLU; a 2x max-pool after the second), a hidden linear layer and
+    a linear head giving the normalised pose mean ``(B, 3)`` and its log standard deviation
+    ``(B, 3)`` (trained with the Gaussian negative log-likelihood, ``pose_loss="nll"``). Shapes
+    for the cell-grid input ``(B, C, 13, 18)`` of ``downsample=8``: ``(B, c1, 13, 18)``,
+    ``(B, c2, 6, 9)`` after the pool, ``(B, c3, 6, 9)``, flattened, ``(B, cnn_hidden)``,
+    ``(B, 6)``.
+
+    Args:
+        config: gives the input size (``input_hw``, ``in_channels``) and the widths
+            (``cnn_channels``, ``cnn_hidden``).
+    """
+
+    def __init__(self, config: IHPConfig) -> None:
+        super().__init__()
+        self.config = config
+        c1, c2, c3 = config.cnn_channels
+        h, w = config.input_hw
+        self.input_hw = (h, w)
+        self.in_channels = config.in_channels
+        self.features = nn.Sequential(
+            nn.Conv2d(self.in_channels, c1, 3, padding=1),
+            nn.ReLU(),
+            nn.Conv2d(c1, c2, 3, padding=1),
+            nn.ReLU(),
+            nn.MaxPool2d(2),
+            nn.Conv2d(c2, c3, 3, padding=1),
+            nn.ReLU(),
+            nn.Flatten(),
+        )
+        self.flat_dim = c3 * (h // 2) * (w // 2)
+        self.head = nn.Sequential(
+            nn.Linear(self.flat_dim, config.cnn_hidden),
+            nn.ReLU(),
+            nn.Linear(config.cnn_hidden, 6),
+        )
+
+    def forward(self, x: torch.Tensor) -> dict[str, torch.Tensor]:
+        """``(B, C, h, w)`` -> ``{"pose": (B, 3), "log_std": (B, 3)}`` (normalised units)."""
+        _check_input(x, self.in_channels, self.input_hw, type(self).__name__)
+        out = self.head(self.features(x))
+        return {"pose": out[:, :3], "log_std": out[:, 3:].clamp(*LOG_STD_CLAMP)}
+
+    @torch.no_grad()
+    def infer(self, x: torch.Tensor) -> torch.Tensor:
+        """Normalised pose estimate ``(B, 3)``."""
+        return self.forward(x)["pose"]
+
+    @torch.no_grad()
+    def infer_with_std(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor | None]:
+        """Normalised pose estimate and its standard deviation, each ``(B, 3)``."""
+        out = self.forward(x)
+        return out["pose"], out["log_std"].exp()
+
+
+#: Range of the predicted log standard deviation (normalised units) of :class:`IHPConvNet`.
+LOG_STD_CLAMP = (-7.0, 3.0)
+
+
+def build_net(config: IHPConfig) -> IHPNet | IHPConvNet:
+    """The network ``config.model`` names: ``"vae"`` (the paper's) or ``"cnn"``."""
+    if config.model == "vae":
+        return IHPNet(config)
+    return IHPConvNet(config)
+
+
+def gaussian_nll(pose: torch.Tensor, log_std: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
+    """Mean Gaussian negative log-likelihood (without the constant) of ``target (B, 3)``."""
+    return (0.5 * ((target - pose) * torch.exp(-log_std)).pow(2) + log_std).mean()
+
+
+def cnn_loss(
+    out: dict[str, torch.Tensor], target: torch.Tensor, config: IHPConfig
+) -> dict[str, torch.Tensor]:
+    """Loss of :class:`IHPConvNet`: ``pose_loss`` on the mean (``"nll"`` also fits the std).
+
+    Returns ``"loss"`` and ``"pose"`` (the mean squared error of the mean, for monitoring).
+    """
+    mse = F.mse_loss(out["pose"], target)
+    if config.pose_loss == "nll":
+        loss = gaussian_nll(out["pose"], out["log_std"], target)
+    elif config.pose_loss == "mse":
+        loss = mse
+    elif config.pose_loss == "l1":
+        loss = F.l1_loss(out["pose"], target)
+    else:
+        loss = F.smooth_l1_loss(out["pose"], target)
+    return {"loss": config.w_pose * loss, "pose": mse}
+
 
 def kl_to_standard_normal(mu: torch.Tensor, logvar: torch.Tensor) -> torch.Tensor:
     """``KL(N(mu, diag(exp(logvar))) || N(0, I))`` summed over latent dims, mean over batch."""
@@ -195,7 +302,7 @@ def ihp_loss(
     """
     rec = F.mse_loss(out["recon"], x)
     kl = kl_to_standard_normal(out["mu"], out["logvar"])
-    if config.pose_loss == "mse":
+    if config.pose_loss in ("mse", "nll"):
         pose = F.mse_loss(out["pose"], target)
     elif config.pose_loss == "l1":
         pose = F.l1_loss(out["pose"], target)

@@ -1,15 +1,23 @@
 """Training loop and CLI of the tactile in-hand pose estimator (IHP).
 
-The network is trained on the paper's joint loss (reconstruction + KL + pose regression) on an
-80:20 seeded split; the weights with the lowest validation pose error (deterministic, from the
-latent mean) are kept.
+The network (the paper's VAE on its joint loss, reconstruction + KL + pose regression, or the
+``"cnn"`` regressor on the Gaussian negative log-likelihood) is trained on a seeded split by
+groups (handling sessions, rollouts); the weights with the lowest validation pose error are
+kept. That validation split *selects* the weights, so its error is not a test figure: test on
+frames of seeds never used in training (``python -m benchmarks.inhand_eval --on rollouts``).
+
+After training, the single-frame uncertainty is calibrated on the validation split (a constant
+per coordinate for the VAE, a scale on the predicted std for the CNN) and, when the data hold
+frame sequences, the temporal filter (:mod:`gromp_policies.inhand.filter`) is fitted on the
+validation sequences (:func:`calibrate_filter`).
 
 CLI::
 
-    python -m gromp_policies.inhand.train --dataset PATH --out DIR [--epochs N] [--seed S]
+    python -m gromp_policies.inhand.train --dataset PATH --out DIR [--model cnn] [--epochs N]
 
-``PATH`` is an in-hand dataset (see :func:`gromp_policies.inhand.dataset.load_inhand_dataset`);
-``--synthetic N`` trains on ``N`` synthetic samples instead (for a smoke test).
+``PATH`` is an in-hand dataset (see :func:`gromp_policies.inhand.dataset.load_inhand_dataset`),
+or several (``--dataset`` repeated, concatenated); ``--synthetic N`` trains on ``N`` synthetic
+samples instead (for a smoke test).
 """
 
 from __future__ import annotations
@@ -33,12 +41,14 @@ from gromp_policies.inhand.config import IHPConfig
 from gromp_policies.inhand.dataset import (
     InHandDataset,
     TargetNormalizer,
+    concatenate,
     load_inhand_dataset,
-    preprocess_tactile,
+    preprocess_inputs,
     reference_from_images,
 )
 from gromp_policies.inhand.estimator import InHandPoseEstimator, mean_nominal
-from gromp_policies.inhand.model import IHPNet, ihp_loss
+from gromp_policies.inhand.filter import FilterParams, run_filter, wrap_angle
+from gromp_policies.inhand.model import IHPConvNet, IHPNet, build_net, cnn_loss, ihp_loss
 
 #: File with the per-epoch training history, written next to the checkpoint.
 HISTORY_FILE = "history.json"
@@ -51,16 +61,22 @@ class TrainResult:
     """Outcome of :func:`train_ihp`.
 
     Attributes:
-        estimator: the estimator with the best-validation weights.
+        estimator: the estimator with the best-validation weights (and calibrated filter).
         history: one dict per epoch (train/val loss terms, val MAE in mm / deg, lr).
         best_epoch: index of the kept epoch.
-        metrics: held-out errors of the kept weights (see :func:`pose_errors`).
+        metrics: single-frame errors of the kept weights on the validation split (see
+            :func:`pose_errors`); this split selected the weights, so it is not a test figure.
+        filter_metrics: errors of the filtered estimates on the validation sequences (empty
+            when the data hold no sequences).
+        test_metrics: single-frame and filtered errors on ``test_dataset`` (empty without one).
     """
 
     estimator: InHandPoseEstimator
     history: list[dict[str, float]] = field(default_factory=list)
     best_epoch: int = -1
     metrics: dict[str, float] = field(default_factory=dict)
+    filter_metrics: dict[str, float] = field(default_factory=dict)
+    test_metrics: dict[str, float] = field(default_factory=dict)
 
 
 def pose_errors(pred: ArrayLike, target: ArrayLike) -> dict[str, float]:
@@ -85,26 +101,181 @@ def pose_errors(pred: ArrayLike, target: ArrayLike) -> dict[str, float]:
 
 
 def evaluate(estimator: InHandPoseEstimator, dataset: InHandDataset) -> dict[str, float]:
-    """Held-out errors of ``estimator`` on ``dataset`` (batched deterministic inference)."""
-    preds = [
-        estimator.predict(dataset.images[i : i + EVAL_BATCH])
-        for i in range(0, len(dataset), EVAL_BATCH)
-    ]
-    return pose_errors(np.concatenate(preds), dataset.se2)
+    """Single-frame held-out errors of ``estimator`` on the held frames of ``dataset``."""
+    ds = dataset.held_frames()
+    pred, _ = estimator.predict_frames(ds.images, ds.shear)
+    return pose_errors(pred, ds.se2)
+
+
+def filtered_estimates(
+    estimator: InHandPoseEstimator,
+    dataset: InHandDataset,
+    params: FilterParams | None = None,
+    frames: tuple[NDArray, NDArray] | None = None,
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """Causal filtered estimates ``(N, 3)`` and stds ``(N, 3)`` for every frame of ``dataset``.
+
+    Each of :meth:`InHandDataset.sequences` is filtered from its first frame, as the estimator
+    runs online (``params`` overrides the estimator's filter). ``frames`` may pass precomputed
+    single-frame ``(estimates, stds)`` of the whole dataset.
+    """
+    params = estimator.filter_params if params is None else params
+    if frames is None:
+        frames = estimator.predict_frames(dataset.images, dataset.shear)
+    z, s = frames
+    motion = sequence_motion(dataset) if estimator_uses_motion(params) else None
+    mean = np.empty_like(z)
+    std = np.empty_like(z)
+    for idx in dataset.sequences():
+        m, sd = run_filter(params, z[idx], s[idx], None if motion is None else motion[idx])
+        mean[idx], std[idx] = m, sd
+    return mean, std
+
+
+def estimator_uses_motion(params: FilterParams) -> bool:
+    """Whether a filter with ``params`` reads shear-derived motion."""
+    return params.enabled and (any(g != 0 for g in params.motion_gain) or any(params.motion_std))
+
+
+def sequence_motion(dataset: InHandDataset) -> NDArray[np.float64]:
+    """Shear-derived motion of every frame since the previous frame of its sequence ``(N, 3)``."""
+    from gromp_policies.inhand.filter import shear_increment
+
+    if dataset.shear is None:
+        raise ValueError("the dataset has no shear fields; the filter's motion model needs them")
+    out = np.zeros((len(dataset), 3))
+    for idx in dataset.sequences():
+        if len(idx) > 1:
+            out[idx[1:]] = shear_increment(dataset.shear[idx[:-1]], dataset.shear[idx[1:]])
+    return out
+
+
+def sequence_errors(
+    estimator: InHandPoseEstimator,
+    dataset: InHandDataset,
+    params: FilterParams | None = None,
+    frames: tuple[NDArray, NDArray] | None = None,
+) -> dict[str, float]:
+    """:func:`pose_errors` of the filtered estimates over the held frames of ``dataset``."""
+    mean, _ = filtered_estimates(estimator, dataset, params, frames)
+    held = np.ones(len(dataset), bool) if dataset.valid is None else dataset.valid
+    return pose_errors(mean[held], dataset.se2[held])
+
+
+def reset_prior(dataset: InHandDataset) -> tuple[NDArray[np.float64], NDArray[np.float64]] | None:
+    """Mean and std of the in-hand pose at the first frame of each sequence (the reset grasp).
+
+    ``None`` when the dataset holds fewer than 5 sequences with step indices.
+    """
+    if dataset.steps is None or dataset.groups is None:
+        return None
+    firsts = [idx[0] for idx in dataset.sequences() if dataset.steps[idx[0]] == 0]
+    if len(firsts) < 5:
+        return None
+    se2 = dataset.se2[firsts]
+    return se2.mean(axis=0), se2.std(axis=0) + np.array([1e-5, 1e-5, 1e-4])
+
+
+#: Candidate factors of the grid search in :func:`calibrate_filter`.
+PROCESS_STD_GRID = {
+    "y": (1e-6, 1e-5, 3e-5, 1e-4, 3e-4, 1e-3),
+    "z": (1e-6, 1e-5, 3e-5, 1e-4, 3e-4, 1e-3),
+    "theta": tuple(np.deg2rad([0.001, 0.01, 0.03, 0.1, 0.3, 1.0])),
+}
+MOTION_GAIN_GRID = (0.0, 0.5, 1.0)
+MOTION_STD_GRID = (0.0, 0.5, 2.0)
+
+
+def calibrate_filter(
+    estimator: InHandPoseEstimator,
+    dataset: InHandDataset,
+    base: FilterParams | None = None,
+    use_prior: bool = True,
+    use_motion: bool = True,
+) -> tuple[FilterParams, dict[str, float]]:
+    """Fit the temporal filter to validation sequences (coordinate by coordinate).
+
+    Per coordinate a grid search over the process std ``q``, the motion gain ``g`` and the
+    motion std ``k`` (:data:`PROCESS_STD_GRID`, :data:`MOTION_GAIN_GRID`,
+    :data:`MOTION_STD_GRID`) minimises the mean absolute error of the filtered estimate over the
+    held frames; the prior is the dataset's reset distribution (:func:`reset_prior`). A
+    coordinate whose single-frame measurement is not better than tracking from the prior alone
+    is left unmeasured.
+
+    Returns:
+        ``(params, errors)``: the fitted settings and the validation errors with them.
+    """
+    base = base or estimator.filter_params.replace(enabled=True)
+    base = base.replace(enabled=True)
+    if dataset.steps is None or dataset.groups is None:
+        raise ValueError("calibrate_filter needs frame sequences (groups and steps)")
+    prior = reset_prior(dataset) if use_prior else None
+    if prior is not None:
+        base = base.replace(prior_mean=tuple(prior[0]), prior_std=tuple(prior[1]))
+    frames = estimator.predict_frames(dataset.images, dataset.shear)
+    z, s = frames
+    held = np.ones(len(dataset), bool) if dataset.valid is None else dataset.valid
+    motion = sequence_motion(dataset) if (use_motion and dataset.shear is not None) else None
+    seqs = dataset.sequences()
+
+    def mae(params: FilterParams, dim: int) -> float:
+        err = []
+        for idx in seqs:
+            m, _ = run_filter(params, z[idx], s[idx], None if motion is None else motion[idx])
+            e = m[:, dim] - dataset.se2[idx, dim]
+            if dim == 2:
+                e = wrap_angle(e)
+            err.append(np.abs(e[held[idx]]))
+        return float(np.concatenate(err).mean())
+
+    fields = {k: list(getattr(base, k)) for k in ("process_std", "motion_gain", "motion_std")}
+    measure = list(base.measure)
+    gains = MOTION_GAIN_GRID if motion is not None else (0.0,)
+    kstds = MOTION_STD_GRID if motion is not None else (0.0,)
+    for dim, name in enumerate(("y", "z", "theta")):
+        best = (math.inf, None)
+        options = [True, False] if prior is not None else [True]
+        for meas in options:
+            for q in PROCESS_STD_GRID[name]:
+                for g in gains:
+                    for k in kstds:
+                        trial = {key: list(v) for key, v in fields.items()}
+                        trial["process_std"][dim] = q
+                        trial["motion_gain"][dim] = g
+                        trial["motion_std"][dim] = k
+                        mm = list(measure)
+                        mm[dim] = meas
+                        params = base.replace(
+                            **{key: tuple(v) for key, v in trial.items()}, measure=tuple(mm)
+                        )
+                        err = mae(params, dim)
+                        if err < best[0]:
+                            best = (err, (q, g, k, meas))
+        q, g, k, meas = best[1]
+        fields["process_std"][dim] = q
+        fields["motion_gain"][dim] = g
+        fields["motion_std"][dim] = k
+        measure[dim] = meas
+    params = base.replace(**{key: tuple(v) for key, v in fields.items()}, measure=tuple(measure))
+    return params, sequence_errors(estimator, dataset, params, frames)
 
 
 def _batched_eval(
-    net: IHPNet, x: torch.Tensor, y: torch.Tensor, config: IHPConfig
+    net: IHPNet | IHPConvNet, x: torch.Tensor, y: torch.Tensor, config: IHPConfig
 ) -> tuple[dict[str, float], NDArray]:
-    """Deterministic loss terms (latent mean) and normalised predictions over a tensor set."""
+    """Deterministic loss terms and normalised predictions over a tensor set."""
     totals: dict[str, float] = {}
     preds = []
     net.eval()
     with torch.no_grad():
         for i in range(0, len(x), EVAL_BATCH):
             xb, yb = x[i : i + EVAL_BATCH], y[i : i + EVAL_BATCH]
-            out = net(xb, sample=False)
-            terms = ihp_loss(out, xb, yb, config)
+            if isinstance(net, IHPNet):
+                out = net(xb, sample=False)
+                terms = ihp_loss(out, xb, yb, config)
+            else:
+                out = net(xb)
+                terms = cnn_loss(out, yb, config)
             for k, v in terms.items():
                 totals[k] = totals.get(k, 0.0) + float(v) * len(xb)
             preds.append(out["pose"].cpu().numpy())
@@ -118,11 +289,15 @@ def train_ihp(
     T_nominal: ArrayLike | Literal["auto"] | None = "auto",
     progress: bool = True,
     device: str | torch.device = "cpu",
+    *,
+    filter: FilterParams | Literal["auto"] | None = "auto",
+    test_dataset: InHandDataset | None = None,
 ) -> TrainResult:
     """Train an IHP on ``dataset`` and return the best-validation estimator.
 
     Args:
-        dataset: image pairs and ground-truth ``(y, z, theta)``.
+        dataset: image pairs and ground-truth ``(y, z, theta)`` (and optionally shear fields,
+            sequences and held flags; only held frames are trained on).
         config: architecture and hyper-parameters (default :class:`IHPConfig()`); its
             ``image_shape`` is set from the dataset.
         out_dir: if given, the estimator is saved there (plus ``history.json``).
@@ -133,6 +308,11 @@ def train_ihp(
         progress: show a tqdm bar over epochs.
         device: torch device for training (``"cpu"``, ``"cuda"``); the returned estimator
             runs on the CPU (use :meth:`InHandPoseEstimator.load` with ``device`` to move it).
+        filter: temporal filter of the estimator: ``"auto"`` fits it on the validation
+            sequences (:func:`calibrate_filter`; disabled when the data hold no sequences),
+            a :class:`FilterParams` is used as given, ``None`` disables it.
+        test_dataset: optional frames of other seeds, scored after training
+            (``TrainResult.test_metrics``).
 
     Returns:
         :class:`TrainResult`.
@@ -140,18 +320,57 @@ def train_ihp(
     if not isinstance(dataset, InHandDataset):
         raise TypeError(f"dataset must be an InHandDataset, got {type(dataset).__name__}")
     config = (config or IHPConfig()).replace(image_shape=dataset.image_shape)
+    if config.use_shear and dataset.shear is None:
+        raise ValueError("config.use_shear needs a dataset with shear fields")
     if isinstance(T_nominal, str):
         if T_nominal != "auto":
             raise ValueError(
                 f"T_nominal must be a 4x4 transform, None or 'auto', got {T_nominal!r}"
             )
         T_nominal = auto_nominal(dataset)
+    if isinstance(filter, str) and filter != "auto":
+        raise ValueError(f"filter must be a FilterParams, 'auto' or None, got {filter!r}")
     prev_threads = torch.get_num_threads()
     torch.set_num_threads(config.num_threads)
     try:
-        return _train(dataset, config, out_dir, T_nominal, progress, torch.device(device))
+        result = _train(dataset, config, T_nominal, progress, torch.device(device))
+        est = result.estimator
+        _, val_set = dataset.split(config.val_fraction, config.seed)
+        if filter == "auto":
+            if val_set.steps is not None and len(val_set.sequences()) >= 2:
+                params, errs = calibrate_filter(est, val_set)
+                est.set_filter(params)
+                result.filter_metrics = errs
+        elif filter is not None:
+            est.set_filter(filter)
+            if val_set.steps is not None:
+                result.filter_metrics = sequence_errors(est, val_set)
+        if test_dataset is not None:
+            single = evaluate(est, test_dataset)
+            result.test_metrics = {f"single_{k}": v for k, v in single.items()}
+            if est.filter_params.enabled:
+                filt = sequence_errors(est, test_dataset)
+                result.test_metrics.update({f"filtered_{k}": v for k, v in filt.items()})
     finally:
         torch.set_num_threads(prev_threads)
+    if out_dir is not None:
+        out = result.estimator.save(out_dir)
+        (out / HISTORY_FILE).write_text(
+            json.dumps(
+                {
+                    "history": result.history,
+                    "best_epoch": result.best_epoch,
+                    "val_metrics": result.metrics,
+                    "val_filter_metrics": result.filter_metrics,
+                    "test_metrics": result.test_metrics,
+                    "train_frames": int(len(dataset.held_frames())),
+                },
+                indent=2,
+            )
+            + "\n",
+            encoding="utf-8",
+        )
+    return result
 
 
 def auto_nominal(dataset: InHandDataset) -> NDArray[np.float64] | None:
@@ -163,32 +382,69 @@ def auto_nominal(dataset: InHandDataset) -> NDArray[np.float64] | None:
     return mean_nominal(dataset.T_to)
 
 
+def _augment(
+    xb: torch.Tensor,
+    config: IHPConfig,
+    reference: torch.Tensor | None,
+    gen: torch.Generator,
+) -> torch.Tensor:
+    """Training-time input augmentation (brightness gain per finger, pixel and shear noise)."""
+    x = xb
+    device = xb.device
+    if config.augment_gain > 0:
+        g = 1.0 + config.augment_gain * torch.randn(
+            (xb.shape[0], 2, 1, 1, 1), generator=gen, device=device
+        )
+        img = xb[:, :6]
+        if reference is not None:
+            img = img + reference
+        img = (img.view(xb.shape[0], 2, 3, *xb.shape[2:]) * g).view_as(xb[:, :6])
+        if reference is not None:
+            img = img - reference
+        x = torch.cat([img, xb[:, 6:]], dim=1)
+    if config.augment_noise > 0:
+        noise = torch.randn(x[:, :6].shape, generator=gen, device=device) * config.augment_noise
+        x = torch.cat([x[:, :6] + noise, x[:, 6:]], dim=1)
+    if config.use_shear and config.augment_shear > 0:
+        noise = torch.randn(x[:, 6:].shape, generator=gen, device=device)
+        x = torch.cat([x[:, :6], x[:, 6:] + noise * (config.augment_shear / config.shear_scale)], 1)
+    return x
+
+
 def _train(
     dataset: InHandDataset,
     config: IHPConfig,
-    out_dir: str | os.PathLike | None,
     T_nominal: ArrayLike | None,
     progress: bool,
     device: torch.device,
 ) -> TrainResult:
     train_set, val_set = dataset.split(config.val_fraction, config.seed)
+    train_set, val_set = train_set.held_frames(), val_set.held_frames()
+    if len(train_set) == 0 or len(val_set) == 0:
+        raise ValueError("no held frames on one side of the train/validation split")
     reference = None
     if config.input_mode == "diff":
         ref_images = dataset.reference if dataset.reference is not None else train_set.images
-        reference = reference_from_images(ref_images, config.downsample)
+        reference = reference_from_images(ref_images, config.downsample, config.despeckle)
     normalizer = TargetNormalizer.fit(train_set.se2)
 
     def tensors(ds: InHandDataset) -> tuple[torch.Tensor, torch.Tensor]:
-        x = preprocess_tactile(ds.images, config.downsample, reference)
+        parts = []
+        for i in range(0, len(ds), 1024):
+            sh = None if ds.shear is None else ds.shear[i : i + 1024]
+            parts.append(preprocess_inputs(ds.images[i : i + 1024], sh, config, reference))
+        x = np.concatenate(parts)
         y = normalizer.normalize(ds.se2).astype(np.float32)
         return torch.from_numpy(x).to(device), torch.from_numpy(y).to(device)
 
     x_tr, y_tr = tensors(train_set)
     x_va, y_va = tensors(val_set)
+    ref_t = None if reference is None else torch.from_numpy(reference).to(device)
 
     with torch.random.fork_rng(devices=[]):  # seeded init without touching the global RNG
         torch.manual_seed(config.seed)
-        net = IHPNet(config).to(device)
+        net = build_net(config).to(device)
+    is_vae = isinstance(net, IHPNet)
     gen = torch.Generator().manual_seed(config.seed)  # minibatch order (CPU)
     noise_gen = torch.Generator(device=device).manual_seed(config.seed)  # VAE / input noise
     opt = torch.optim.AdamW(net.parameters(), lr=config.lr, weight_decay=config.weight_decay)
@@ -205,24 +461,23 @@ def _train(
     for epoch in bar:
         net.train()
         perm = torch.randperm(len(x_tr), generator=gen)
-        sums = {"loss": 0.0, "rec": 0.0, "kl": 0.0, "pose": 0.0}
+        sums: dict[str, float] = {}
         for i in range(0, len(perm), config.batch_size):
             idx = perm[i : i + config.batch_size].to(device)
             xb, yb = x_tr[idx], y_tr[idx]
-            x_in = xb
-            if config.augment_noise > 0:
-                noise = torch.randn(xb.shape, generator=noise_gen, device=device)
-                noise *= config.augment_noise
-                x_in = xb + noise
-            out = net(x_in, sample=True, generator=noise_gen)
-            terms = ihp_loss(out, xb, yb, config)
+            x_in = _augment(xb, config, ref_t, noise_gen)
+            if is_vae:
+                out = net(x_in, sample=True, generator=noise_gen)
+                terms = ihp_loss(out, xb, yb, config)
+            else:
+                terms = cnn_loss(net(x_in), yb, config)
             opt.zero_grad(set_to_none=True)
             terms["loss"].backward()
             opt.step()
             if sched is not None:
                 sched.step()
-            for k in sums:
-                sums[k] += terms[k].item() * len(idx)
+            for k, v in terms.items():
+                sums[k] = sums.get(k, 0.0) + v.item() * len(idx)
         val_terms, val_pred = _batched_eval(net, x_va, y_va, config)
         errs = pose_errors(normalizer.denormalize(val_pred), val_set.se2)
         row = {"epoch": epoch, "lr": opt.param_groups[0]["lr"]}
@@ -240,19 +495,20 @@ def _train(
             th_deg=f"{errs['mae_theta_deg']:.2f}",
         )
     net.load_state_dict(best_state)
-    estimator = InHandPoseEstimator(net.cpu(), normalizer, reference, T_nominal)
-    metrics = evaluate(estimator, val_set)
-    result = TrainResult(estimator, history, best_epoch, metrics)
-    if out_dir is not None:
-        out = estimator.save(out_dir)
-        (out / HISTORY_FILE).write_text(
-            json.dumps(
-                {"history": history, "best_epoch": best_epoch, "val_metrics": metrics}, indent=2
-            )
-            + "\n",
-            encoding="utf-8",
-        )
-    return result
+    net = net.cpu().eval()
+    estimator = InHandPoseEstimator(net, normalizer, reference, T_nominal)
+    # Calibrate the single-frame uncertainty on the validation split.
+    pred, std = estimator.predict_frames(val_set.images, val_set.shear)
+    err = pred - val_set.se2
+    err[:, 2] = wrap_angle(err[:, 2])
+    if is_vae:
+        estimator.measurement_std = np.sqrt(np.mean(err**2, axis=0)) + 1e-9
+        scale = (1.0, 1.0, 1.0)
+    else:
+        scale = tuple(float(v) for v in np.sqrt(np.mean((err / std) ** 2, axis=0)))
+    estimator.set_filter(FilterParams(enabled=False, meas_std_scale=scale))
+    metrics = pose_errors(pred, val_set.se2)
+    return TrainResult(estimator, history, best_epoch, metrics)
 
 
 def _parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
@@ -263,42 +519,69 @@ def _parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
     src = p.add_mutually_exclusive_group(required=True)
     src.add_argument(
         "--dataset",
-        help="in-hand dataset: .npz file, directory of them, or a task name (peg, nut, ...)",
+        action="append",
+        help="in-hand dataset: .npz file, directory of them, or a task name (peg, nut, ...); "
+        "repeat to concatenate several",
     )
     src.add_argument("--synthetic", type=int, metavar="N", help="train on N synthetic samples")
     p.add_argument("--out", type=Path, required=True, help="checkpoint directory to write")
     p.add_argument("--data-dir", default=None, help="datasets root for a task name")
+    p.add_argument("--test-dataset", action="append", help="frames of other seeds to score")
+    p.add_argument("--model", choices=("vae", "cnn"), default=IHPConfig.model)
     p.add_argument("--epochs", type=int, default=IHPConfig.epochs)
     p.add_argument("--seed", type=int, default=IHPConfig.seed)
     p.add_argument("--task", action="append", help="train only on these task names")
     p.add_argument("--downsample", type=int, default=IHPConfig.downsample)
     p.add_argument("--input-mode", choices=("raw", "diff"), default=IHPConfig.input_mode)
+    p.add_argument("--despeckle", type=int, default=IHPConfig.despeckle)
+    p.add_argument("--use-shear", action="store_true", help="feed the shear field too")
+    p.add_argument(
+        "--pose-loss", choices=("mse", "l1", "smooth_l1", "nll"), default=IHPConfig.pose_loss
+    )
     p.add_argument("--batch-size", type=int, default=IHPConfig.batch_size)
     p.add_argument("--lr", type=float, default=IHPConfig.lr)
     p.add_argument("--w-rec", type=float, default=IHPConfig.w_rec)
     p.add_argument("--w-kl", type=float, default=IHPConfig.w_kl)
     p.add_argument("--w-pose", type=float, default=IHPConfig.w_pose)
+    p.add_argument("--augment-noise", type=float, default=IHPConfig.augment_noise)
+    p.add_argument("--augment-gain", type=float, default=IHPConfig.augment_gain)
+    p.add_argument("--augment-shear", type=float, default=IHPConfig.augment_shear)
+    p.add_argument("--no-filter", action="store_true", help="do not fit the temporal filter")
     p.add_argument("--threads", type=int, default=IHPConfig.num_threads)
     p.add_argument("--device", default="cpu", help="torch device for training, e.g. cuda")
     p.add_argument("--no-progress", action="store_true", help="hide the progress bar")
     return p.parse_args(argv)
 
 
+def _load_many(paths: Sequence[str], data_dir: str | None) -> InHandDataset:
+    parts = [load_inhand_dataset(path, data_dir=data_dir) for path in paths]
+    return parts[0] if len(parts) == 1 else concatenate(parts)
+
+
 def main(argv: Sequence[str] | None = None) -> dict[str, Any]:
-    """CLI entry point; returns the held-out metrics (also printed)."""
+    """CLI entry point; returns the validation metrics (also printed)."""
     args = _parse_args(argv)
     if args.dataset is not None:
-        dataset = load_inhand_dataset(args.dataset, data_dir=args.data_dir)
+        dataset = _load_many(args.dataset, args.data_dir)
     else:
         from gromp_policies.inhand.synthetic import make_synthetic_dataset
 
         dataset = make_synthetic_dataset(args.synthetic, seed=args.seed)
     if args.task:
         dataset = dataset.select_tasks(args.task)
+    test = None
+    if args.test_dataset:
+        test = _load_many(args.test_dataset, args.data_dir)
+        if args.task:
+            test = test.select_tasks(args.task)
     config = IHPConfig(
+        model=args.model,
         image_shape=dataset.image_shape,
         downsample=args.downsample,
         input_mode=args.input_mode,
+        despeckle=args.despeckle,
+        use_shear=args.use_shear,
+        pose_loss=args.pose_loss,
         epochs=args.epochs,
         seed=args.seed,
         batch_size=args.batch_size,
@@ -306,17 +589,34 @@ def main(argv: Sequence[str] | None = None) -> dict[str, Any]:
         w_rec=args.w_rec,
         w_kl=args.w_kl,
         w_pose=args.w_pose,
+        augment_noise=args.augment_noise,
+        augment_gain=args.augment_gain,
+        augment_shear=args.augment_shear,
         num_threads=args.threads,
     )
     result = train_ihp(
-        dataset, config, out_dir=args.out, progress=not args.no_progress, device=args.device
+        dataset,
+        config,
+        out_dir=args.out,
+        progress=not args.no_progress,
+        device=args.device,
+        filter=None if args.no_filter else "auto",
+        test_dataset=test,
     )
     m = result.metrics
     print(
-        f"IHP trained on {len(dataset)} samples; best epoch {result.best_epoch}; held-out MAE "
-        f"y {m['mae_y_mm']:.3f} mm, z {m['mae_z_mm']:.3f} mm, theta {m['mae_theta_deg']:.3f} deg"
-        f"; saved to {args.out}"
+        f"IHP ({config.model}) trained on {len(dataset.held_frames())} frames; best epoch "
+        f"{result.best_epoch}; validation (selection split) MAE y {m['mae_y_mm']:.3f} mm, "
+        f"z {m['mae_z_mm']:.3f} mm, theta {m['mae_theta_deg']:.3f} deg; saved to {args.out}"
     )
+    if result.filter_metrics:
+        f = result.filter_metrics
+        print(
+            f"  filtered on validation sequences: y {f['mae_y_mm']:.3f} mm, "
+            f"z {f['mae_z_mm']:.3f} mm, theta {f['mae_theta_deg']:.3f} deg"
+        )
+    for k, v in result.test_metrics.items():
+        print(f"  test {k}: {v:.3f}")
     return m
 
 

@@ -1,0 +1,359 @@
+"""Temporal filtering of in-hand pose estimates: the grasp changes only through slip.
+
+Between two control steps the object moves in the grasp only by slipping (or by the gel's
+elastic shear, which is small), so successive single-frame estimates of ``(y, z, theta)`` are
+noisy readings of a slowly changing quantity. :class:`SlipFilter` is a per-coordinate Kalman
+filter over the in-hand pose with
+
+* a **prior** at the episode's first frame (the reset distribution of the handoff grasp, e.g.
+  ``nominal +- range`` of the task, or nothing: then the first measurement is taken as is);
+* a **motion model** ``x_t = x_{t-1} + g * u_t + w_t``: ``u_t`` is the object's in-plane motion
+  relative to the pads that the shear field shows between the two frames
+  (:func:`shear_increment`, the gel stuck to the object follows it until the contact slips),
+  ``g`` a calibrated gain, and the process noise ``w_t`` has the standard deviation
+  ``sqrt(q^2 + (k |u_t|)^2)`` (a constant random walk plus a part that grows with the
+  observed motion: large shear changes mean the contact is slipping and the gel's record of
+  the motion becomes unreliable);
+* a **measurement** per frame (the network's estimate) with its own standard deviation
+  (predicted by the network, scaled by a calibration factor, plus a floor). A coordinate can be
+  left unmeasured (``measure=False``: tracked from the prior through the shear alone, e.g. the
+  nut's spin, whose single-frame angle is ambiguous), and ``theta_period`` declares the angle
+  measurement ambiguous modulo a symmetry period (the innovation is wrapped into
+  ``[-period / 2, period / 2)``, so a hex face read 60 deg off pulls the track by 0 deg).
+
+All functions here are pure numpy (no torch); the filter state is two ``(3,)`` arrays.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from gromp_envs.tactile.gel import GRID_COLS, GRID_ROWS, cell_centers_mm
+
+#: Names of the three in-hand coordinates, in order.
+SE2_NAMES = ("y", "z", "theta")
+#: Shear field shape ``(x_L, y_L, x_R, y_R) x rows x cols`` (the env's ``obs["shear"]``).
+SHEAR_SHAPE = (4, GRID_ROWS, GRID_COLS)
+#: A cell takes part in :func:`shear_increment` when its displacement exceeds this (mm) in
+#: either frame (unloaded cells read zero).
+MOTION_CELL_THRESHOLD_MM = 0.02
+#: Fewest cells a pad needs to contribute a rigid-motion fit.
+MIN_MOTION_CELLS = 3
+
+_CENTERS = cell_centers_mm()  # (rows, cols, 2) u, v in mm
+
+
+def _vec3(value: ArrayLike, name: str) -> tuple[float, float, float]:
+    arr = np.asarray(value, dtype=np.float64).reshape(-1)
+    if arr.shape == (1,):
+        arr = np.repeat(arr, 3)
+    if arr.shape != (3,):
+        raise ValueError(f"{name} must have 3 entries (y, z, theta), got {np.shape(value)}")
+    if np.any(np.isnan(arr)):
+        raise ValueError(f"{name} contains NaN: {arr.tolist()}")
+    return (float(arr[0]), float(arr[1]), float(arr[2]))
+
+
+def wrap_angle(a: ArrayLike, period: float = 2 * math.pi) -> NDArray[np.float64]:
+    """Wrap angles into ``[-period / 2, period / 2)``."""
+    a = np.asarray(a, dtype=np.float64)
+    return (a + 0.5 * period) % period - 0.5 * period
+
+
+@dataclass(frozen=True)
+class FilterParams:
+    """Settings of :class:`SlipFilter` (all per coordinate ``(y, z, theta)``, metres/radians).
+
+    Attributes:
+        enabled: ``False`` passes every measurement through unchanged (std = measurement std).
+        prior_mean: in-hand pose expected at the episode's first frame; ``None``: no prior (the
+            first measurement initialises the track).
+        prior_std: standard deviation of that prior (``inf``: uninformative).
+        process_std: random-walk standard deviation per step ``q``.
+        motion_gain: gain ``g`` on the shear-derived motion increment (0 ignores the shear).
+        motion_std: process standard deviation per unit of observed motion ``k`` (unitless).
+        meas_std_scale: factor on the measurement standard deviation the network predicts.
+        meas_std_floor: added in quadrature to the measurement standard deviation.
+        measure: coordinates that use the measurement; the others are tracked from the prior
+            (which must then be given) through the shear.
+        theta_period: symmetry period (rad) of the angle measurement, or ``None`` (``2 pi``).
+    """
+
+    enabled: bool = True
+    prior_mean: tuple[float, float, float] | None = None
+    prior_std: tuple[float, float, float] = (math.inf, math.inf, math.inf)
+    process_std: tuple[float, float, float] = (5e-5, 5e-5, math.radians(0.1))
+    motion_gain: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    motion_std: tuple[float, float, float] = (0.5, 0.5, 0.5)
+    meas_std_scale: tuple[float, float, float] = (1.0, 1.0, 1.0)
+    meas_std_floor: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    measure: tuple[bool, bool, bool] = (True, True, True)
+    theta_period: float | None = None
+
+    def __post_init__(self) -> None:
+        set_ = object.__setattr__
+        if self.prior_mean is not None:
+            set_(self, "prior_mean", _vec3(self.prior_mean, "prior_mean"))
+        for name in (
+            "prior_std",
+            "process_std",
+            "motion_gain",
+            "motion_std",
+            "meas_std_scale",
+            "meas_std_floor",
+        ):
+            set_(self, name, _vec3(getattr(self, name), name))
+        for name in ("prior_std", "process_std", "motion_std", "meas_std_scale", "meas_std_floor"):
+            if min(getattr(self, name)) < 0:
+                raise ValueError(f"{name} must be >= 0, got {getattr(self, name)}")
+        measure = tuple(bool(v) for v in np.asarray(self.measure).reshape(-1))
+        if len(measure) != 3:
+            raise ValueError(f"measure must have 3 entries, got {self.measure}")
+        set_(self, "measure", measure)
+        if self.theta_period is not None:
+            if not (math.isfinite(self.theta_period) and self.theta_period > 0):
+                raise ValueError(f"theta_period must be a positive angle, got {self.theta_period}")
+            set_(self, "theta_period", float(self.theta_period))
+        unmeasured = [n for n, m in zip(SE2_NAMES, measure, strict=True) if not m]
+        if unmeasured and self.prior_mean is None:
+            raise ValueError(f"coordinates {unmeasured} are not measured: they need a prior_mean")
+        for i, name in enumerate(SE2_NAMES):
+            if not measure[i] and not math.isfinite(self.prior_std[i]):
+                raise ValueError(f"unmeasured coordinate {name!r} needs a finite prior_std")
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-serialisable dict (``inf`` written as the string ``"inf"``)."""
+
+        def enc(v: Any) -> Any:
+            if isinstance(v, tuple):
+                return [enc(x) for x in v]
+            if isinstance(v, float) and math.isinf(v):
+                return "inf"
+            return v
+
+        return {f.name: enc(getattr(self, f.name)) for f in dataclasses.fields(self)}
+
+    @classmethod
+    def from_dict(cls, d: dict[str, Any]) -> FilterParams:
+        """Inverse of :meth:`to_dict`; unknown keys raise ``ValueError``."""
+        names = {f.name for f in dataclasses.fields(cls)}
+        unknown = sorted(set(d) - names)
+        if unknown:
+            raise ValueError(f"unknown FilterParams fields: {unknown}")
+
+        def dec(v: Any) -> Any:
+            if isinstance(v, list):
+                return tuple(dec(x) for x in v)
+            if v == "inf":
+                return math.inf
+            return v
+
+        return cls(**{k: dec(v) for k, v in d.items()})
+
+    def replace(self, **changes: Any) -> FilterParams:
+        """Copy with some fields changed (validated)."""
+        return dataclasses.replace(self, **changes)
+
+
+@dataclass
+class SlipFilter:
+    """Per-coordinate Kalman filter of the in-hand pose (see the module docstring).
+
+    Call :meth:`reset` at every episode start and :meth:`step` once per frame.
+
+    Example:
+        >>> f = SlipFilter(FilterParams(process_std=(1e-4, 1e-4, 1e-3)))
+        >>> mean, std = f.step([0.001, 0.0, 0.0], [5e-4, 5e-4, 0.01])
+        >>> mean, std = f.step([0.002, 0.0, 0.0], [5e-4, 5e-4, 0.01])
+        >>> bool(0.001 < mean[0] < 0.002), bool(std[0] < 5e-4)
+        (True, True)
+    """
+
+    params: FilterParams = field(default_factory=FilterParams)
+    mean: NDArray[np.float64] | None = None
+    var: NDArray[np.float64] | None = None
+
+    def reset(self) -> None:
+        """Forget the track (new episode)."""
+        self.mean = None
+        self.var = None
+
+    @property
+    def std(self) -> NDArray[np.float64] | None:
+        """Standard deviation of the current estimate, or ``None`` before the first step."""
+        return None if self.var is None else np.sqrt(self.var)
+
+    def step(
+        self,
+        measurement: ArrayLike,
+        measurement_std: ArrayLike,
+        motion: ArrayLike | None = None,
+    ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """Advance by one frame.
+
+        Args:
+            measurement: single-frame estimate ``(3,)`` ``(y, z, theta)``.
+            measurement_std: its standard deviation ``(3,)`` (before calibration).
+            motion: shear-derived motion since the previous frame ``(3,)``
+                (:func:`shear_increment`); ignored at the first frame; ``None`` means zero.
+
+        Returns:
+            ``(mean, std)`` of the filtered estimate, each ``(3,)``.
+        """
+        p = self.params
+        z = np.asarray(measurement, dtype=np.float64).reshape(3)
+        s = np.asarray(measurement_std, dtype=np.float64).reshape(3)
+        r = (np.asarray(p.meas_std_scale) * s) ** 2 + np.asarray(p.meas_std_floor) ** 2
+        if not p.enabled:
+            self.mean, self.var = z.copy(), r
+            return self.mean.copy(), np.sqrt(r)
+        measured = np.asarray(p.measure)
+        r = np.where(measured, r, np.inf)
+        if self.mean is None:
+            if p.prior_mean is None:
+                m, P = z.copy(), np.full(3, np.inf)
+            else:
+                m, P = np.asarray(p.prior_mean, dtype=np.float64), np.asarray(p.prior_std) ** 2
+        else:
+            u = np.zeros(3) if motion is None else np.asarray(motion, np.float64).reshape(3)
+            m = self.mean + np.asarray(p.motion_gain) * u
+            P = (
+                self.var
+                + np.asarray(p.process_std) ** 2
+                + (np.asarray(p.motion_std) * np.abs(u)) ** 2
+            )
+        innov = z - m
+        period = 2 * math.pi if p.theta_period is None else p.theta_period
+        innov[2] = float(wrap_angle(innov[2], period))
+        mean, var = m.copy(), P.copy()
+        for i in range(3):
+            if not math.isfinite(r[i]):
+                continue  # unmeasured (or infinitely uncertain) coordinate: prediction only
+            if not math.isfinite(P[i]):
+                mean[i], var[i] = m[i] + innov[i], r[i]
+                continue
+            gain = P[i] / (P[i] + r[i]) if P[i] + r[i] > 0 else 1.0
+            mean[i] = m[i] + gain * innov[i]
+            var[i] = (1.0 - gain) * P[i]
+        mean[2] = float(wrap_angle(mean[2]))
+        self.mean, self.var = mean, var
+        return mean.copy(), np.sqrt(var)
+
+
+def run_filter(
+    params: FilterParams,
+    measurements: ArrayLike,
+    measurement_std: ArrayLike,
+    motion: ArrayLike | None = None,
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """Filter one episode causally: ``(T, 3)`` measurements -> ``(T, 3)`` means and stds.
+
+    ``motion[t]`` is the shear-derived motion between frames ``t - 1`` and ``t``
+    (``motion[0]`` is ignored); ``None`` means no motion information.
+    """
+    z = np.asarray(measurements, dtype=np.float64)
+    s = np.asarray(measurement_std, dtype=np.float64)
+    if z.ndim != 2 or z.shape[1] != 3 or s.shape != z.shape:
+        raise ValueError(f"measurements and stds must both be (T, 3), got {z.shape}, {s.shape}")
+    u = None if motion is None else np.asarray(motion, dtype=np.float64)
+    if u is not None and u.shape != z.shape:
+        raise ValueError(f"motion must be {z.shape}, got {u.shape}")
+    f = SlipFilter(params)
+    means = np.empty_like(z)
+    stds = np.empty_like(z)
+    for t in range(len(z)):
+        means[t], stds[t] = f.step(z[t], s[t], None if u is None else u[t])
+    return means, stds
+
+
+def _check_shear(shear: ArrayLike, name: str) -> NDArray[np.float64]:
+    a = np.asarray(shear, dtype=np.float64)
+    if a.shape[-3:] != SHEAR_SHAPE:
+        raise ValueError(f"{name} must be (..., 4, 13, 18) (the env's obs['shear']), got {a.shape}")
+    return a
+
+
+def _pad_rigid_fit(
+    d: NDArray[np.float64], mask: NDArray[np.bool_]
+) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.bool_]]:
+    """Least-squares rigid in-plane motion ``(t_u, t_v, omega)`` of ``(..., 2, rows, cols)``.
+
+    Returns translation ``(..., 2)`` (mm), rotation ``(...)`` (rad, counter-clockwise in the
+    pad's ``u, v`` plane) and whether the pad had enough cells.
+    """
+    w = mask.astype(np.float64)
+    n = w.sum(axis=(-2, -1))
+    ok = n >= MIN_MOTION_CELLS
+    n_safe = np.maximum(n, 1.0)
+    cu = (w * _CENTERS[..., 0]).sum(axis=(-2, -1)) / n_safe
+    cv = (w * _CENTERS[..., 1]).sum(axis=(-2, -1)) / n_safe
+    ru = _CENTERS[..., 0] - cu[..., None, None]
+    rv = _CENTERS[..., 1] - cv[..., None, None]
+    du, dv = d[..., 0, :, :], d[..., 1, :, :]
+    t = np.stack([(w * du).sum(axis=(-2, -1)), (w * dv).sum(axis=(-2, -1))], axis=-1)
+    t /= n_safe[..., None]
+    num = (w * (ru * dv - rv * du)).sum(axis=(-2, -1))
+    den = (w * (ru * ru + rv * rv)).sum(axis=(-2, -1))
+    omega = np.where(den > 0, num / np.maximum(den, 1e-12), 0.0)
+    t = np.where(ok[..., None], t, 0.0)
+    omega = np.where(ok, omega, 0.0)
+    return t, omega, ok
+
+
+def shear_increment(shear_prev: ArrayLike, shear: ArrayLike) -> NDArray[np.float64]:
+    """In-plane motion of the object relative to the pads between two shear fields.
+
+    While the gel sticks to the object, its surface follows the object's motion relative to the
+    pad, so the change of the displacement field over the loaded cells is that rigid motion. Per
+    pad a rigid in-plane motion (translation along ``u, v`` and a rotation about the pad normal)
+    is fitted by least squares to the change of the field over the cells displaced in either
+    frame (more than :data:`MOTION_CELL_THRESHOLD_MM`), then mapped into the tool frame with the
+    env's pad convention (left pad ``u = -y``, ``v = +z``, normal ``-x``; right pad ``u = +y``,
+    ``v = +z``, normal ``+x``) and averaged over the pads that had cells:
+
+    ``dy = (t_uR - t_uL) / 2``, ``dz = (t_vL + t_vR) / 2``, ``dtheta = (omega_R - omega_L) / 2``.
+
+    Args:
+        shear_prev, shear: ``(..., 4, 13, 18)`` displacement fields (mm), channels
+            ``x_L, y_L, x_R, y_R`` as in ``obs["shear"]``.
+
+    Returns:
+        ``(..., 3)`` motion ``(dy, dz, dtheta)`` in metres / radians.
+    """
+    a = _check_shear(shear_prev, "shear_prev")
+    b = _check_shear(shear, "shear")
+    a, b = np.broadcast_arrays(a, b)
+    delta = b - a
+    lead = delta.shape[:-3]
+    out = np.zeros((*lead, 3))
+    weight = np.zeros(lead)
+    for pad, sign in ((0, -1.0), (1, 1.0)):
+        ch = slice(2 * pad, 2 * pad + 2)
+        mag = np.maximum(np.hypot(a[..., 2 * pad, :, :], a[..., 2 * pad + 1, :, :]), 0.0)
+        mag = np.maximum(mag, np.hypot(b[..., 2 * pad, :, :], b[..., 2 * pad + 1, :, :]))
+        t, omega, ok = _pad_rigid_fit(delta[..., ch, :, :], mag > MOTION_CELL_THRESHOLD_MM)
+        okf = ok.astype(np.float64)
+        out[..., 0] += okf * sign * t[..., 0]
+        out[..., 1] += okf * t[..., 1]
+        out[..., 2] += okf * sign * omega
+        weight += okf
+    out /= np.maximum(weight, 1.0)[..., None]
+    out[..., :2] *= 1e-3  # mm -> m
+    return out
+
+
+def episode_increments(shear: ArrayLike) -> NDArray[np.float64]:
+    """:func:`shear_increment` between consecutive frames of ``(T, 4, 13, 18)``; row 0 is 0."""
+    s = _check_shear(shear, "shear")
+    if s.ndim != 4:
+        raise ValueError(f"shear must be (T, 4, 13, 18), got {s.shape}")
+    out = np.zeros((len(s), 3))
+    if len(s) > 1:
+        out[1:] = shear_increment(s[:-1], s[1:])
+    return out
