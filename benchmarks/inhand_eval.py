@@ -1,43 +1,69 @@
-"""Held-out accuracy and CPU latency of the tactile in-hand pose estimator (IHP).
+"""Accuracy of the tactile in-hand pose estimator where it is used, and its CPU latency.
 
 Usage::
 
-    python -m benchmarks.inhand_eval                          # synthetic data, quick profile
-    python -m benchmarks.inhand_eval --dataset peg            # collected in-hand dataset
-    python -m benchmarks.inhand_eval --dataset D --ckpt DIR   # evaluate a trained estimator
+    python -m benchmarks.inhand_eval --on rollouts --task peg           # the default: env images
+    python -m benchmarks.inhand_eval --on rollouts --task peg --ckpt DIR
+    python -m benchmarks.inhand_eval --on sessions --dataset peg        # handling sessions only
+    python -m benchmarks.inhand_eval --on synthetic                     # rendered faces, no env
 
-Trains an IHP (unless ``--ckpt`` is given) on the 80 % split of the dataset, reports the mean
-absolute error of ``(y, z, theta)`` on the held-out 20 % (millimetres / degrees; goals
-<= 0.5 mm and <= 1 degree), then times single estimates on the CPU (goal <= 2 ms per image pair,
-``torch.set_num_threads(--threads)``): ``predict`` (preprocessing + network) and the full
-``estimator(obs, info) -> T_to`` call used by ``GrOMPWrapper``.
+``--on rollouts`` (default) measures the error of ``(y, z, theta)`` on the frames of whole
+policy rollouts on seeds never used in training: the scripted expert (``expert``), the expert
+with a controller's command errors (``expert-noisy``: a wrong in-hand pose compensated, command
+jitter and shoves, so the part hits rims and slips), a Diffusion Policy (``dp``) and the same
+policy through GrOMP with the simulator's ``T_to`` (``gromp-dp``). Each kind is a fixed test set
+recorded once (:mod:`gromp_policies.inhand.rollouts`) with ``tactile="flow"`` (the paper's
+pipeline). The estimator runs on each rollout causally, from the reset, as it runs online (the
+temporal filter of :mod:`gromp_policies.inhand.filter`); the table also gives the single-frame
+network error and a control that answers the mean reset pose at every frame (what an estimator
+blind to the images scores).
 
-With ``--ckpt`` the held-out split is rebuilt from the checkpoint's ``val_fraction`` and
-``seed``, so it is the training run's own held-out set only when the same dataset is given.
-Without ``--dataset`` the data are synthetic (:mod:`gromp_policies.inhand.synthetic`: the
-env's gel renderer imaging a pressed rectangular face).
+Without ``--ckpt`` the one re-runnable command path is run: the training frames (handling
+sessions with pushes against the fixed part, expert and command-error rollouts, and, with
+``--train-kinds`` naming them, DP / GrOMP + DP rollouts, all on training seeds) are recorded into
+``--data-dir`` unless present, an estimator is trained (validation split for model selection
+only), written to ``--out``, and scored. The Diffusion Policy of the ``dp`` kinds is loaded from
+``--dp-dir`` or trained (quick preset, ``--demos`` expert demonstrations with flow shear) and
+kept under ``--data-dir``. ``--fresh`` records and trains everything again (after a change of
+the physics or the gel model).
+
+The latency of single estimates on one CPU thread (goal <= 2 ms) is printed as well.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import math
+import os
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-#: Accuracy and latency goals of the IHP.
+#: Accuracy goals on rollout frames of held-out seeds (issue "in-hand pose estimates that hold
+#: where they are used"), per task: coordinate -> MAE goal (mm for y/z, degrees for theta).
+ROLLOUT_GOALS: dict[str, dict[str, float]] = {
+    "peg": {"y": 0.3, "theta": 0.5},
+    "usb": {"y": 0.3, "z": 0.3},
+    "battery": {"y": 0.5, "z": 0.5},
+    "nut": {"theta": 3.0},
+}
+#: Accuracy goals of the handling-session / synthetic evaluation and the latency goal.
 GOAL_MAE_MM = 0.5
 GOAL_MAE_DEG = 1.0
 GOAL_LATENCY_MS = 2.0
+#: Rollout kinds scored by default and recorded for training by default.
+DEFAULT_TEST_KINDS = ("expert", "expert-noisy", "dp", "gromp-dp")
+DEFAULT_TRAIN_KINDS = ("session", "expert", "expert-noisy", "dp", "gromp-dp")
 
 
 @dataclass(frozen=True)
 class Profile:
-    """Benchmark size: synthetic sample count and training epochs."""
+    """Benchmark size: synthetic sample count and training epochs (``--on synthetic``)."""
 
     samples: int
     epochs: int
@@ -50,29 +76,50 @@ PROFILES: dict[str, Profile] = {
 }
 
 
+# ============================================================================ latency
 def measure_latency(
     estimator: Any,
     tactile_rgb: np.ndarray,
     iters: int = 500,
     warmup: int = 50,
     threads: int = 1,
+    shear: np.ndarray | None = None,
 ) -> dict[str, float]:
     """Wall-clock latency of single estimates on one image pair ``(2, H, W, 3)``.
 
+    ``call`` is the filtered ``estimator(obs, info) -> T_to`` on a new frame every time (two
+    frames alternate, so the repeat-frame cache never answers).
+
     Returns:
-        ``predict_ms_median``, ``predict_ms_p90``, ``call_ms_median``, ``call_ms_p90``
-        (``estimator(obs, info) -> T_to``), and ``threads``.
+        ``predict_ms_median``, ``predict_ms_p90``, ``call_ms_median``, ``call_ms_p90`` and
+        ``threads``.
     """
     import torch
 
     prev = torch.get_num_threads()
     torch.set_num_threads(threads)
     try:
-        obs = {"tactile_rgb": tactile_rgb}
+        if shear is None:
+            shear = np.zeros((4, 13, 18), np.float32)
+        other = tactile_rgb.copy()
+        other[0, 0, 0, 0] ^= 1
+        obs_pair = (
+            {"tactile_rgb": tactile_rgb, "shear": shear},
+            {"tactile_rgb": other, "shear": shear + np.float32(0.01)},
+        )
         out: dict[str, float] = {"threads": float(threads)}
+        counter = [0]
+
+        def call() -> None:
+            counter[0] += 1
+            estimator(obs_pair[counter[0] % 2], {})
+
+        reset = getattr(estimator, "reset", None)
+        if callable(reset):
+            reset()
         for name, fn in (
-            ("predict", lambda: estimator.predict(tactile_rgb)),
-            ("call", lambda: estimator(obs, {})),
+            ("predict", lambda: estimator.predict(tactile_rgb, shear)),
+            ("call", call),
         ):
             for _ in range(warmup):
                 fn()
@@ -88,6 +135,275 @@ def measure_latency(
         torch.set_num_threads(prev)
 
 
+# ============================================================================ rollouts
+def _errors(pred: np.ndarray, target: np.ndarray) -> dict[str, float]:
+    from gromp_policies.inhand.train import pose_errors
+
+    if len(pred) == 0:
+        return {"mae_y_mm": math.nan, "mae_z_mm": math.nan, "mae_theta_deg": math.nan}
+    return pose_errors(pred, target)
+
+
+def score_rollouts(estimator: Any, frames: Any) -> dict[str, Any]:
+    """Errors of ``estimator`` on a rollout frame set (an ``InHandDataset`` of sequences).
+
+    Returns a dict with ``rollouts``, ``frames`` (held frames scored), ``filtered``,
+    ``single`` and ``reset_mean`` (each :func:`~gromp_policies.inhand.train.pose_errors`), the
+    mean in-hand travel per rollout (``slip_mm``/``slip_deg``: range of the true pose), and
+    ``mean_std`` (the estimator's average reported std, mm / mm / deg).
+    """
+    from gromp_policies.inhand.train import filtered_estimates, reset_prior
+
+    single, single_std = estimator.predict_frames(frames.images, frames.shear)
+    if estimator.filter_params.enabled:
+        mean, std = filtered_estimates(estimator, frames, frames=(single, single_std))
+    else:
+        mean, std = single, single_std
+    held = np.ones(len(frames), bool) if frames.valid is None else frames.valid
+    prior = reset_prior(frames)
+    base = frames.se2[held].mean(axis=0) if prior is None else prior[0]
+    seqs = frames.sequences()
+    travel = np.array([np.ptp(frames.se2[idx], axis=0) for idx in seqs])
+    return {
+        "rollouts": len(seqs),
+        "frames": int(held.sum()),
+        "filtered": _errors(mean[held], frames.se2[held]),
+        "single": _errors(single[held], frames.se2[held]),
+        "reset_mean": _errors(np.broadcast_to(base, frames.se2[held].shape), frames.se2[held]),
+        "slip_mm": (travel[:, :2].mean(axis=0) * 1e3).tolist(),
+        "slip_deg": float(np.rad2deg(travel[:, 2].mean())),
+        "mean_std": (std[held].mean(axis=0) * np.array([1e3, 1e3, 180 / math.pi])).tolist(),
+    }
+
+
+def _pooled(parts: list[tuple[dict[str, Any], Any, Any]]) -> dict[str, float]:
+    """Frame-weighted mean of the filtered errors over kinds."""
+    total = sum(p[0]["frames"] for p in parts)
+    out = {}
+    for key in ("mae_y_mm", "mae_z_mm", "mae_theta_deg"):
+        out[key] = sum(p[0]["filtered"][key] * p[0]["frames"] for p in parts) / max(total, 1)
+    out["frames"] = total
+    return out
+
+
+def goal_status(task: str, errors: dict[str, float]) -> tuple[bool, str]:
+    """Whether ``errors`` (a :func:`pose_errors` dict) meet the task's rollout goals."""
+    goals = ROLLOUT_GOALS.get(task, {})
+    keys = {"y": "mae_y_mm", "z": "mae_z_mm", "theta": "mae_theta_deg"}
+    unit = {"y": "mm", "z": "mm", "theta": "deg"}
+    ok = all(errors[keys[c]] <= g for c, g in goals.items())
+    text = ", ".join(f"{c} <= {g} {unit[c]}" for c, g in goals.items())
+    return ok, text
+
+
+def ensure_policy(task: str, args: argparse.Namespace) -> tuple[Any, Any, int]:
+    """The Diffusion Policy, task manifold and GrOMP dimension of the policy kinds.
+
+    Loaded from ``--dp-dir`` when given; else trained once (quick preset, ``--demos`` expert
+    demonstrations collected with flow shear) and stored under ``--data-dir/<task>/dp``.
+    """
+    from benchmarks import pipeline
+    from benchmarks.config import profile
+    from benchmarks.sweep import derive_seed
+    from gromp_policies.diffusion import DiffusionPolicy
+    from gromp_policies.manifold import TaskManifold
+
+    config = profile(
+        "quick",
+        tasks=(task,),
+        demo_counts=(args.demos,),
+        demo_pool=args.demos,
+        prior_demos=min(10, args.demos),
+        seed=args.seed,
+        tactile="flow",
+    )
+    data_dir = Path(args.data_dir) / "demos"
+    demos = pipeline.load_demos(task, config, str(data_dir))
+    manifold = TaskManifold.fit([ep["T_so"] for ep in demos])
+    dim = int(manifold.best_dim) if args.dim is None else int(args.dim)
+    dp_dir = Path(args.dp_dir) if args.dp_dir else Path(args.data_dir) / task / "dp"
+    if (dp_dir / "config.json").is_file() and not args.fresh:
+        policy = DiffusionPolicy.load(dp_dir)
+    else:
+        t0 = time.perf_counter()
+        policy = pipeline.train_policy(demos, config, seed=derive_seed(config, "train", task))
+        policy.save(dp_dir)
+        print(f"trained the {task} Diffusion Policy in {time.perf_counter() - t0:.0f} s")
+    return policy, manifold, dim
+
+
+def ensure_frames(
+    task: str,
+    kinds: Sequence[str],
+    split: str,
+    episodes: dict[str, int],
+    args: argparse.Namespace,
+) -> list[Path]:
+    """Record (unless stored) the frame files of ``kinds`` in ``split``; returns their paths."""
+    from gromp_policies.inhand.rollouts import POLICY_KINDS, collect_kind
+
+    policy = manifold = dim = None
+    if any(k in POLICY_KINDS for k in kinds):
+        policy, manifold, dim = ensure_policy(task, args)
+    paths = []
+    for kind in kinds:
+        t0 = time.perf_counter()
+        path = collect_kind(
+            task,
+            kind,
+            episodes[kind],
+            split,
+            args.data_dir,
+            policy=policy,
+            manifold=manifold,
+            dim=dim,
+            tactile="flow",
+            max_episode_steps=args.max_steps if kind in POLICY_KINDS else None,
+            overwrite=args.fresh,
+            progress=not args.no_progress,
+        )
+        dt = time.perf_counter() - t0
+        if dt > 1.0:
+            size = path.stat().st_size / 2**20
+            print(f"recorded {split} {kind} frames of {task}: {dt:.0f} s, {size:.0f} MiB")
+        paths.append(path)
+    return paths
+
+
+def train_estimator(task: str, train_paths: list[Path], args: argparse.Namespace):
+    """Train the estimator of ``task`` on the training frames (``--out``)."""
+    from gromp_policies.inhand import IHPConfig, train_ihp
+    from gromp_policies.inhand.rollouts import load_frames
+
+    dataset = load_frames(train_paths)
+    config = IHPConfig(
+        model=args.model,
+        epochs=args.epochs,
+        seed=args.seed,
+        **RECOMMENDED[args.model],
+    )
+    t0 = time.perf_counter()
+    out = Path(args.out) if args.out else Path(args.data_dir) / task / f"ihp-{args.model}"
+    result = train_ihp(dataset, config, out_dir=out, progress=not args.no_progress)
+    print(
+        f"trained the {task} estimator ({args.model}) on {len(dataset.held_frames())} frames in "
+        f"{time.perf_counter() - t0:.0f} s -> {out}"
+    )
+    return result.estimator, str(out)
+
+
+#: Preprocessing and training settings used by the command path, per model.
+RECOMMENDED: dict[str, dict[str, Any]] = {
+    "vae": {},
+    "cnn": {
+        "downsample": 8,
+        "despeckle": 5,
+        "use_shear": True,
+        "pose_loss": "nll",
+        "augment_noise": 0.01,
+        "augment_gain": 0.03,
+        "augment_shear": 0.02,
+    },
+}
+
+
+def run_rollouts(args: argparse.Namespace) -> dict[str, Any]:
+    """``--on rollouts``: score (and, without ``--ckpt``, build) the estimator of each task."""
+    import torch
+
+    from gromp_policies.inhand import InHandPoseEstimator
+    from gromp_policies.inhand.rollouts import check_disjoint, load_frames
+
+    torch.set_num_threads(args.threads)
+    results: dict[str, Any] = {"tasks": {}, "command": args.command}
+    for task in args.task:
+        test_eps = {k: args.test_episodes for k in args.kinds}
+        test_paths = ensure_frames(task, args.kinds, "test", test_eps, args)
+        train_paths: list[Path] = []
+        if args.ckpt:
+            estimator = InHandPoseEstimator.load(args.ckpt)
+            ckpt = args.ckpt
+        else:
+            train_eps = {k: args.train_episodes for k in args.train_kinds}
+            train_paths = ensure_frames(task, args.train_kinds, "train", train_eps, args)
+            out = Path(args.out) if args.out else Path(args.data_dir) / task / f"ihp-{args.model}"
+            if (out / "config.json").is_file() and not args.fresh and not args.retrain:
+                estimator, ckpt = InHandPoseEstimator.load(out), str(out)
+            else:
+                estimator, ckpt = train_estimator(task, train_paths, args)
+        train_seed_files = [
+            p
+            for p in Path(args.data_dir, task).glob("train-*.npz")
+            if p.name.endswith(".npz")
+        ]
+        check_disjoint(train_seed_files, test_paths)
+        rows = {}
+        for kind, path in zip(args.kinds, test_paths, strict=True):
+            frames = load_frames([path])
+            rows[kind] = score_rollouts(estimator, frames)
+            del frames
+        pooled = _pooled([(r, None, None) for r in rows.values()])
+        ok, goal_text = goal_status(task, pooled)
+        probe = load_frames([test_paths[0]])
+        latency = measure_latency(
+            estimator,
+            probe.images[0],
+            iters=args.latency_iters,
+            threads=1,
+            shear=None if probe.shear is None else probe.shear[0],
+        )
+        results["tasks"][task] = {
+            "ckpt": ckpt,
+            "kinds": rows,
+            "pooled": pooled,
+            "goal": goal_text,
+            "goal_met": ok,
+            "latency": latency,
+            "filter": estimator.filter_params.to_dict(),
+            "model": estimator.config.model,
+        }
+    return results
+
+
+def format_rollouts(r: dict[str, Any]) -> str:
+    """Markdown table (one row per task and rollout kind) plus the goal lines."""
+    lines = [
+        "| task | rollouts | kind | frames | travel y/z mm, theta deg | y mm | z mm | theta deg "
+        "| single-frame y / z / theta | reset-mean control y / z / theta |",
+        "|---|---|---|---|---|---|---|---|---|---|",
+    ]
+    for task, t in r["tasks"].items():
+        for kind, k in t["kinds"].items():
+            f, s, b = k["filtered"], k["single"], k["reset_mean"]
+            lines.append(
+                f"| {task} | {k['rollouts']} | {kind} | {k['frames']} | "
+                f"{k['slip_mm'][0]:.2f} / {k['slip_mm'][1]:.2f} / {k['slip_deg']:.1f} | "
+                f"{f['mae_y_mm']:.3f} | {f['mae_z_mm']:.3f} | {f['mae_theta_deg']:.2f} | "
+                f"{s['mae_y_mm']:.3f} / {s['mae_z_mm']:.3f} / {s['mae_theta_deg']:.2f} | "
+                f"{b['mae_y_mm']:.2f} / {b['mae_z_mm']:.2f} / {b['mae_theta_deg']:.1f} |"
+            )
+        p = t["pooled"]
+        lines.append(
+            f"| {task} | | **all kinds** | {p['frames']} | | **{p['mae_y_mm']:.3f}** | "
+            f"**{p['mae_z_mm']:.3f}** | **{p['mae_theta_deg']:.2f}** | | |"
+        )
+    lines.append("")
+    for task, t in r["tasks"].items():
+        lat = t["latency"]
+        status = "met" if t["goal_met"] else "MISSED"
+        lines.append(
+            f"{task}: goal {t['goal']} on all kinds pooled: {status}; model {t['model']}, "
+            f"estimator(obs, info) median {lat['call_ms_median']:.3f} ms (p90 "
+            f"{lat['call_ms_p90']:.3f} ms) on 1 thread; checkpoint {t['ckpt']}"
+        )
+    lines.append(
+        "MAE over held frames of held-out seeds; y, z, theta filtered causally from each "
+        "rollout's reset, as online."
+    )
+    return "\n".join(lines)
+
+
+# ============================================================================ sessions / synthetic
 def run(
     dataset_path: str | None = None,
     data_dir: str | None = None,
@@ -102,7 +418,13 @@ def run(
     input_mode: str | None = None,
     progress: bool = True,
 ) -> dict[str, Any]:
-    """Run the benchmark and return its results (see the module docstring)."""
+    """``--on sessions`` / ``--on synthetic``: single-frame held-out error and latency.
+
+    Trains an IHP (unless ``ckpt``) on the 80 % split of the dataset and reports the error on
+    the held-out 20 %, which is also the split that picks the best epoch (a selection figure,
+    not a test); with ``ckpt`` the split is rebuilt from the checkpoint's ``val_fraction`` and
+    ``seed``. Without ``dataset_path`` the data are synthetic.
+    """
     import torch
 
     from gromp_policies.inhand import (
@@ -150,7 +472,10 @@ def run(
     if val.tasks is not None and len(np.unique(val.tasks)) > 1:
         for task in np.unique(val.tasks):
             per_task[str(task)] = evaluate(estimator, val.select_tasks([str(task)]))
-    latency = measure_latency(estimator, val.images[0], iters=latency_iters, threads=threads)
+    shear0 = None if val.shear is None else val.shear[0]
+    latency = measure_latency(
+        estimator, val.images[0], iters=latency_iters, threads=threads, shear=shear0
+    )
     return {
         "source": source,
         "train_samples": len(dataset) - len(val),
@@ -168,7 +493,7 @@ def run(
 
 
 def format_report(r: dict[str, Any]) -> str:
-    """Human-readable summary with the goals."""
+    """Human-readable summary of :func:`run` with the goals."""
 
     def mark(ok: bool) -> str:
         return "ok" if ok else "MISSED"
@@ -177,7 +502,7 @@ def format_report(r: dict[str, Any]) -> str:
         f"loaded from {r['ckpt']}" if r.get("ckpt") else f"trained in {r['train_seconds']:.0f} s"
     )
     lines = [
-        f"IHP held-out evaluation on {r['source']}",
+        f"IHP validation-split evaluation on {r['source']} (the split also selects the epoch)",
         f"  train / held-out samples: {r['train_samples']} / {r['held_out_samples']}  "
         f"(input {r['input_mode']}, downsample {r['downsample']}x, {r['epochs']} epochs, "
         f"{origin})",
@@ -208,15 +533,36 @@ def format_report(r: dict[str, Any]) -> str:
     return "\n".join(lines)
 
 
-def main(argv: Sequence[str] | None = None) -> dict[str, Any]:
+def _parser() -> argparse.ArgumentParser:
+    from gromp_policies.inhand.rollouts import ROLLOUT_KINDS
+
     p = argparse.ArgumentParser(
         prog="python -m benchmarks.inhand_eval",
-        description="Held-out accuracy and CPU latency of the tactile in-hand pose estimator.",
+        description="Accuracy (where it is used) and CPU latency of the in-hand pose estimator.",
     )
     p.add_argument(
-        "--dataset", default=None, help=".npz / directory / task name; default synthetic"
+        "--on",
+        choices=("rollouts", "sessions", "synthetic"),
+        default="rollouts",
+        help="frames to score: policy rollouts of held-out seeds (default), a handling-session "
+        "dataset (--dataset) or synthetic renders",
     )
-    p.add_argument("--data-dir", default=None, help="datasets root for a task name")
+    p.add_argument("--task", action="append", choices=("peg", "nut", "usb", "battery"))
+    p.add_argument("--kinds", nargs="+", choices=ROLLOUT_KINDS, default=list(DEFAULT_TEST_KINDS))
+    p.add_argument(
+        "--train-kinds", nargs="+", choices=ROLLOUT_KINDS, default=list(DEFAULT_TRAIN_KINDS)
+    )
+    p.add_argument("--data-dir", default="outputs/inhand", help="frames, policies, estimators")
+    p.add_argument("--test-episodes", type=int, default=20, help="test rollouts per kind")
+    p.add_argument("--train-episodes", type=int, default=60, help="training rollouts per kind")
+    p.add_argument("--model", choices=("vae", "cnn"), default="cnn")
+    p.add_argument("--dp-dir", default=None, help="a trained Diffusion Policy for dp kinds")
+    p.add_argument("--demos", type=int, default=20, help="demonstrations of the trained DP")
+    p.add_argument("--dim", type=int, default=None, help="GrOMP dimension (default: prior's)")
+    p.add_argument("--max-steps", type=int, default=256, help="time limit of DP rollouts")
+    p.add_argument("--fresh", action="store_true", help="record and train everything again")
+    p.add_argument("--retrain", action="store_true", help="train the estimator again")
+    p.add_argument("--dataset", default=None, help="--on sessions: .npz / directory / task")
     p.add_argument("--profile", choices=sorted(PROFILES), default="quick")
     p.add_argument("--samples", type=int, default=None, help="synthetic sample count")
     p.add_argument("--epochs", type=int, default=None)
@@ -228,25 +574,46 @@ def main(argv: Sequence[str] | None = None) -> dict[str, Any]:
     p.add_argument("--latency-iters", type=int, default=500)
     p.add_argument("--json", default=None, help="also write the results to this JSON file")
     p.add_argument("--no-progress", action="store_true")
-    args = p.parse_args(argv)
-    r = run(
-        dataset_path=args.dataset,
-        data_dir=args.data_dir,
-        profile=args.profile,
-        samples=args.samples,
-        epochs=args.epochs,
-        seed=args.seed,
-        ckpt=args.ckpt,
-        out=args.out,
-        threads=args.threads,
-        latency_iters=args.latency_iters,
-        input_mode=args.input_mode,
-        progress=not args.no_progress,
+    return p
+
+
+def main(argv: Sequence[str] | None = None) -> dict[str, Any]:
+    import sys
+
+    args = _parser().parse_args(argv)
+    args.command = "python -m benchmarks.inhand_eval " + " ".join(
+        sys.argv[1:] if argv is None else list(argv)
     )
-    print(format_report(r))
+    if args.on == "rollouts":
+        if not args.task:
+            args.task = ["peg"]
+        if args.epochs is None:
+            args.epochs = 40
+        if hasattr(os, "getloadavg"):
+            print(f"load average before: {os.getloadavg()[0]:.2f} on {os.cpu_count()} CPUs")
+        r = run_rollouts(args)
+        print(format_rollouts(r))
+    else:
+        if args.on == "sessions" and args.dataset is None:
+            raise SystemExit("--on sessions needs --dataset (a handling-session dataset)")
+        r = run(
+            dataset_path=args.dataset if args.on == "sessions" else None,
+            data_dir=None,
+            profile=args.profile,
+            samples=args.samples,
+            epochs=args.epochs,
+            seed=args.seed,
+            ckpt=args.ckpt,
+            out=args.out,
+            threads=args.threads,
+            latency_iters=args.latency_iters,
+            input_mode=args.input_mode,
+            progress=not args.no_progress,
+        )
+        print(format_report(r))
     if args.json:
         with open(args.json, "w", encoding="utf-8") as fh:
-            json.dump(r, fh, indent=2)
+            json.dump(r, fh, indent=2, default=float)
             fh.write("\n")
     return r
 

@@ -230,8 +230,7 @@ class InHandPoseEstimator:
 
     @property
     def _filter_uses_motion(self) -> bool:
-        p = self.filter_params
-        return p.enabled and (any(g != 0 for g in p.motion_gain) or any(p.motion_std))
+        return self.filter_params.uses_motion
 
     def set_filter(self, params: FilterParams) -> None:
         """Replace the temporal filter's settings (resets the episode state)."""

@@ -7,13 +7,19 @@ filter over the in-hand pose with
 
 * a **prior** at the episode's first frame (the reset distribution of the handoff grasp, e.g.
   ``nominal +- range`` of the task, or nothing: then the first measurement is taken as is);
-* a **motion model** ``x_t = x_{t-1} + g * u_t + w_t``: ``u_t`` is the object's in-plane motion
-  relative to the pads that the shear field shows between the two frames
-  (:func:`shear_increment`, the gel stuck to the object follows it until the contact slips),
-  ``g`` a calibrated gain, and the process noise ``w_t`` has the standard deviation
-  ``sqrt(q^2 + (k |u_t|)^2)`` (a constant random walk plus a part that grows with the
-  observed motion: large shear changes mean the contact is slipping and the gel's record of
-  the motion becomes unreliable);
+* a **stick-or-slip motion model** ``x_t = x_{t-1} + g * u_t + w_t``: ``u_t`` is the object's
+  in-plane motion relative to the pads that the shear field shows between the two frames
+  (:func:`shear_increment`: while the contact sticks, the gel surface follows the object), ``g``
+  a calibrated gain, and ``w_t`` is drawn from a two-component mixture: with probability
+  ``1 - pi_t`` the contact sticks (small random walk, std ``q``), with probability ``pi_t`` it
+  slips (a jump with std ``q_slip``). The gel can only shear a fraction of a millimetre before
+  the contact slips, so a slip of millimetres leaves the shear saturated and is seen only in
+  the imprint, i.e. in the measurement: the mixture lets the track follow a measurement that
+  jumps by many standard deviations while it averages small measurement noise when nothing
+  slips. ``pi_t`` grows with the observed shear motion (the onset of a slip shows as a burst
+  of shear change), ``pi_t = 1 - (1 - pi_0) exp(-c |u_t / u_ref|)``. Each step the two branches
+  are weighted by how well they explain the measurement (jointly over the measured
+  coordinates) and merged into one Gaussian (first-order generalised pseudo-Bayes);
 * a **measurement** per frame (the network's estimate) with its own standard deviation
   (predicted by the network, scaled by a calibration factor, plus a floor). A coordinate can be
   left unmeasured (``measure=False``: tracked from the prior through the shear alone, e.g. the
@@ -45,6 +51,8 @@ SHEAR_SHAPE = (4, GRID_ROWS, GRID_COLS)
 MOTION_CELL_THRESHOLD_MM = 0.02
 #: Fewest cells a pad needs to contribute a rigid-motion fit.
 MIN_MOTION_CELLS = 3
+#: Reference shear motion per step ``(m, m, rad)`` of the slip probability (``u_ref``).
+SLIP_MOTION_REF = (2e-5, 2e-5, 5e-4)
 
 _CENTERS = cell_centers_mm()  # (rows, cols, 2) u, v in mm
 
@@ -75,9 +83,14 @@ class FilterParams:
         prior_mean: in-hand pose expected at the episode's first frame; ``None``: no prior (the
             first measurement initialises the track).
         prior_std: standard deviation of that prior (``inf``: uninformative).
-        process_std: random-walk standard deviation per step ``q``.
+        process_std: random-walk standard deviation per step ``q`` while the contact sticks.
         motion_gain: gain ``g`` on the shear-derived motion increment (0 ignores the shear).
-        motion_std: process standard deviation per unit of observed motion ``k`` (unitless).
+        motion_std: extra stick-branch standard deviation per unit of observed motion
+            (unitless, multiplies ``|u_t|``).
+        slip_std: standard deviation ``q_slip`` of a slip jump (0 disables the slip branch).
+        slip_prob: probability ``pi_0`` of a slip at a step without shear motion.
+        slip_shear_gain: ``c``, how fast the slip probability rises with the shear motion
+            measured in units of :data:`SLIP_MOTION_REF`.
         meas_std_scale: factor on the measurement standard deviation the network predicts.
         meas_std_floor: added in quadrature to the measurement standard deviation.
         measure: coordinates that use the measurement; the others are tracked from the prior
@@ -90,7 +103,10 @@ class FilterParams:
     prior_std: tuple[float, float, float] = (math.inf, math.inf, math.inf)
     process_std: tuple[float, float, float] = (5e-5, 5e-5, math.radians(0.1))
     motion_gain: tuple[float, float, float] = (0.0, 0.0, 0.0)
-    motion_std: tuple[float, float, float] = (0.5, 0.5, 0.5)
+    motion_std: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    slip_std: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    slip_prob: float = 0.0
+    slip_shear_gain: float = 0.0
     meas_std_scale: tuple[float, float, float] = (1.0, 1.0, 1.0)
     meas_std_floor: tuple[float, float, float] = (0.0, 0.0, 0.0)
     measure: tuple[bool, bool, bool] = (True, True, True)
@@ -105,13 +121,27 @@ class FilterParams:
             "process_std",
             "motion_gain",
             "motion_std",
+            "slip_std",
             "meas_std_scale",
             "meas_std_floor",
         ):
             set_(self, name, _vec3(getattr(self, name), name))
-        for name in ("prior_std", "process_std", "motion_std", "meas_std_scale", "meas_std_floor"):
+        for name in (
+            "prior_std",
+            "process_std",
+            "motion_std",
+            "slip_std",
+            "meas_std_scale",
+            "meas_std_floor",
+        ):
             if min(getattr(self, name)) < 0:
                 raise ValueError(f"{name} must be >= 0, got {getattr(self, name)}")
+        if not 0.0 <= self.slip_prob <= 1.0:
+            raise ValueError(f"slip_prob must be in [0, 1], got {self.slip_prob}")
+        if not self.slip_shear_gain >= 0:
+            raise ValueError(f"slip_shear_gain must be >= 0, got {self.slip_shear_gain}")
+        set_(self, "slip_prob", float(self.slip_prob))
+        set_(self, "slip_shear_gain", float(self.slip_shear_gain))
         measure = tuple(bool(v) for v in np.asarray(self.measure).reshape(-1))
         if len(measure) != 3:
             raise ValueError(f"measure must have 3 entries, got {self.measure}")
@@ -126,6 +156,15 @@ class FilterParams:
         for i, name in enumerate(SE2_NAMES):
             if not measure[i] and not math.isfinite(self.prior_std[i]):
                 raise ValueError(f"unmeasured coordinate {name!r} needs a finite prior_std")
+
+    @property
+    def uses_motion(self) -> bool:
+        """Whether the filter reads the shear-derived motion (then it needs ``obs["shear"]``)."""
+        return self.enabled and (
+            any(g != 0 for g in self.motion_gain)
+            or any(k != 0 for k in self.motion_std)
+            or self.slip_shear_gain > 0
+        )
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-serialisable dict (``inf`` written as the string ``"inf"``)."""
@@ -178,11 +217,14 @@ class SlipFilter:
     params: FilterParams = field(default_factory=FilterParams)
     mean: NDArray[np.float64] | None = None
     var: NDArray[np.float64] | None = None
+    #: Posterior weight of the slip branch at the last step (0 before any slip evidence).
+    slip_weight: float = 0.0
 
     def reset(self) -> None:
         """Forget the track (new episode)."""
         self.mean = None
         self.var = None
+        self.slip_weight = 0.0
 
     @property
     def std(self) -> NDArray[np.float64] | None:
@@ -212,38 +254,87 @@ class SlipFilter:
         r = (np.asarray(p.meas_std_scale) * s) ** 2 + np.asarray(p.meas_std_floor) ** 2
         if not p.enabled:
             self.mean, self.var = z.copy(), r
+            self.slip_weight = 0.0
             return self.mean.copy(), np.sqrt(r)
-        measured = np.asarray(p.measure)
+        measured = np.asarray(p.measure) & np.isfinite(r)
         r = np.where(measured, r, np.inf)
+        period = 2 * math.pi if p.theta_period is None else p.theta_period
+        self.slip_weight = 0.0
         if self.mean is None:
             if p.prior_mean is None:
-                m, P = z.copy(), np.full(3, np.inf)
+                mean, var = z.copy(), r.copy()
             else:
-                m, P = np.asarray(p.prior_mean, dtype=np.float64), np.asarray(p.prior_std) ** 2
+                m = np.asarray(p.prior_mean, dtype=np.float64)
+                P = np.asarray(p.prior_std, dtype=np.float64) ** 2
+                mean, var = _update(m, P, z, r, measured, period)
         else:
             u = np.zeros(3) if motion is None else np.asarray(motion, np.float64).reshape(3)
             m = self.mean + np.asarray(p.motion_gain) * u
-            P = (
+            P_stick = (
                 self.var
                 + np.asarray(p.process_std) ** 2
                 + (np.asarray(p.motion_std) * np.abs(u)) ** 2
             )
-        innov = z - m
-        period = 2 * math.pi if p.theta_period is None else p.theta_period
-        innov[2] = float(wrap_angle(innov[2], period))
-        mean, var = m.copy(), P.copy()
-        for i in range(3):
-            if not math.isfinite(r[i]):
-                continue  # unmeasured (or infinitely uncertain) coordinate: prediction only
-            if not math.isfinite(P[i]):
-                mean[i], var[i] = m[i] + innov[i], r[i]
-                continue
-            gain = P[i] / (P[i] + r[i]) if P[i] + r[i] > 0 else 1.0
-            mean[i] = m[i] + gain * innov[i]
-            var[i] = (1.0 - gain) * P[i]
+            mean, var = _update(m, P_stick, z, r, measured, period)
+            q_slip = np.asarray(p.slip_std) ** 2
+            if p.slip_prob > 0 or p.slip_shear_gain > 0:
+                pi = slip_probability(p, u)
+                P_slip = P_stick + q_slip
+                if measured.any() and 0.0 < pi:
+                    innov = z - m
+                    innov[2] = float(wrap_angle(innov[2], period))
+                    ll_stick = _log_normal(innov[measured], P_stick[measured] + r[measured])
+                    ll_slip = _log_normal(innov[measured], P_slip[measured] + r[measured])
+                    a = math.log(pi) + ll_slip if pi > 0 else -math.inf
+                    b = math.log1p(-pi) + ll_stick if pi < 1 else -math.inf
+                    w = 1.0 / (1.0 + math.exp(min(b - a, 700.0)))
+                else:
+                    w = pi
+                if w > 0:
+                    m_slip, v_slip = _update(m, P_slip, z, r, measured, period)
+                    merged = (1 - w) * mean + w * m_slip
+                    var = (1 - w) * (var + (mean - merged) ** 2) + w * (
+                        v_slip + (m_slip - merged) ** 2
+                    )
+                    mean = merged
+                self.slip_weight = float(w)
         mean[2] = float(wrap_angle(mean[2]))
         self.mean, self.var = mean, var
         return mean.copy(), np.sqrt(var)
+
+
+def slip_probability(params: FilterParams, motion: ArrayLike) -> float:
+    """Prior slip probability ``pi_t`` of a step with shear motion ``motion`` ``(3,)``."""
+    u = np.abs(np.asarray(motion, dtype=np.float64).reshape(3)) / np.asarray(SLIP_MOTION_REF)
+    return float(1.0 - (1.0 - params.slip_prob) * math.exp(-params.slip_shear_gain * u.max()))
+
+
+def _log_normal(x: NDArray[np.float64], var: NDArray[np.float64]) -> float:
+    return float(-0.5 * np.sum(x * x / var + np.log(2 * math.pi * var)))
+
+
+def _update(
+    m: NDArray[np.float64],
+    P: NDArray[np.float64],
+    z: NDArray[np.float64],
+    r: NDArray[np.float64],
+    measured: NDArray[np.bool_],
+    period: float,
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """Kalman update per coordinate (``P`` may be ``inf``: the measurement is taken as is)."""
+    innov = z - m
+    innov[2] = float(wrap_angle(innov[2], period))
+    mean, var = m.copy(), P.copy()
+    for i in range(3):
+        if not measured[i]:
+            continue
+        if not math.isfinite(P[i]):
+            mean[i], var[i] = m[i] + innov[i], r[i]
+            continue
+        gain = P[i] / (P[i] + r[i]) if P[i] + r[i] > 0 else 1.0
+        mean[i] = m[i] + gain * innov[i]
+        var[i] = (1.0 - gain) * P[i]
+    return mean, var
 
 
 def run_filter(

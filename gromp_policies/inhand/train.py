@@ -123,18 +123,13 @@ def filtered_estimates(
     if frames is None:
         frames = estimator.predict_frames(dataset.images, dataset.shear)
     z, s = frames
-    motion = sequence_motion(dataset) if estimator_uses_motion(params) else None
+    motion = sequence_motion(dataset) if params.uses_motion else None
     mean = np.empty_like(z)
     std = np.empty_like(z)
     for idx in dataset.sequences():
         m, sd = run_filter(params, z[idx], s[idx], None if motion is None else motion[idx])
         mean[idx], std[idx] = m, sd
     return mean, std
-
-
-def estimator_uses_motion(params: FilterParams) -> bool:
-    """Whether a filter with ``params`` reads shear-derived motion."""
-    return params.enabled and (any(g != 0 for g in params.motion_gain) or any(params.motion_std))
 
 
 def sequence_motion(dataset: InHandDataset) -> NDArray[np.float64]:
@@ -176,14 +171,19 @@ def reset_prior(dataset: InHandDataset) -> tuple[NDArray[np.float64], NDArray[np
     return se2.mean(axis=0), se2.std(axis=0) + np.array([1e-5, 1e-5, 1e-4])
 
 
-#: Candidate factors of the grid search in :func:`calibrate_filter`.
+#: Candidate values of the grid search in :func:`calibrate_filter`.
 PROCESS_STD_GRID = {
     "y": (1e-6, 1e-5, 3e-5, 1e-4, 3e-4, 1e-3),
     "z": (1e-6, 1e-5, 3e-5, 1e-4, 3e-4, 1e-3),
-    "theta": tuple(np.deg2rad([0.001, 0.01, 0.03, 0.1, 0.3, 1.0])),
+    "theta": tuple(float(v) for v in np.deg2rad([0.001, 0.01, 0.03, 0.1, 0.3, 1.0])),
 }
 MOTION_GAIN_GRID = (0.0, 0.5, 1.0)
-MOTION_STD_GRID = (0.0, 0.5, 2.0)
+SLIP_STD_UNIT = (1e-3, 1e-3, float(np.deg2rad(3.0)))
+SLIP_STD_SCALE_GRID = (0.3, 1.0, 3.0)
+SLIP_PROB_GRID = (0.0, 0.003, 0.01, 0.03, 0.1)
+SLIP_SHEAR_GAIN_GRID = (0.0, 0.1, 0.3, 1.0)
+#: Units that make the three coordinates comparable in the calibration objective (1 mm ~ 1 deg).
+OBJECTIVE_UNITS = (1e-3, 1e-3, float(np.deg2rad(1.0)))
 
 
 def calibrate_filter(
@@ -193,20 +193,20 @@ def calibrate_filter(
     use_prior: bool = True,
     use_motion: bool = True,
 ) -> tuple[FilterParams, dict[str, float]]:
-    """Fit the temporal filter to validation sequences (coordinate by coordinate).
+    """Fit the temporal filter to validation sequences by grid search.
 
-    Per coordinate a grid search over the process std ``q``, the motion gain ``g`` and the
-    motion std ``k`` (:data:`PROCESS_STD_GRID`, :data:`MOTION_GAIN_GRID`,
-    :data:`MOTION_STD_GRID`) minimises the mean absolute error of the filtered estimate over the
-    held frames; the prior is the dataset's reset distribution (:func:`reset_prior`). A
-    coordinate whose single-frame measurement is not better than tracking from the prior alone
-    is left unmeasured.
+    Three passes minimise the mean absolute error of the filtered estimate over the held frames
+    (coordinates weighted 1 mm ~ 1 deg, :data:`OBJECTIVE_UNITS`): (1) per coordinate, the stick
+    random walk ``q``, the shear-motion gain ``g`` and whether the single-frame measurement is
+    used at all (a coordinate tracked better from the prior alone is left unmeasured);
+    (2) jointly, the slip branch (``slip_std`` as a multiple of :data:`SLIP_STD_UNIT`,
+    ``slip_prob``, ``slip_shear_gain``); (3) ``q`` again with the slip branch on. The prior is
+    the dataset's reset distribution (:func:`reset_prior`).
 
     Returns:
         ``(params, errors)``: the fitted settings and the validation errors with them.
     """
-    base = base or estimator.filter_params.replace(enabled=True)
-    base = base.replace(enabled=True)
+    base = (base or estimator.filter_params).replace(enabled=True)
     if dataset.steps is None or dataset.groups is None:
         raise ValueError("calibrate_filter needs frame sequences (groups and steps)")
     prior = reset_prior(dataset) if use_prior else None
@@ -217,46 +217,56 @@ def calibrate_filter(
     held = np.ones(len(dataset), bool) if dataset.valid is None else dataset.valid
     motion = sequence_motion(dataset) if (use_motion and dataset.shear is not None) else None
     seqs = dataset.sequences()
+    units = np.asarray(OBJECTIVE_UNITS)
 
-    def mae(params: FilterParams, dim: int) -> float:
+    def errors(params: FilterParams) -> NDArray[np.float64]:
         err = []
         for idx in seqs:
             m, _ = run_filter(params, z[idx], s[idx], None if motion is None else motion[idx])
-            e = m[:, dim] - dataset.se2[idx, dim]
-            if dim == 2:
-                e = wrap_angle(e)
+            e = m - dataset.se2[idx]
+            e[:, 2] = wrap_angle(e[:, 2])
             err.append(np.abs(e[held[idx]]))
-        return float(np.concatenate(err).mean())
+        return np.concatenate(err).mean(axis=0) / units
 
-    fields = {k: list(getattr(base, k)) for k in ("process_std", "motion_gain", "motion_std")}
-    measure = list(base.measure)
-    gains = MOTION_GAIN_GRID if motion is not None else (0.0,)
-    kstds = MOTION_STD_GRID if motion is not None else (0.0,)
-    for dim, name in enumerate(("y", "z", "theta")):
-        best = (math.inf, None)
-        options = [True, False] if prior is not None else [True]
-        for meas in options:
-            for q in PROCESS_STD_GRID[name]:
-                for g in gains:
-                    for k in kstds:
-                        trial = {key: list(v) for key, v in fields.items()}
-                        trial["process_std"][dim] = q
-                        trial["motion_gain"][dim] = g
-                        trial["motion_std"][dim] = k
-                        mm = list(measure)
-                        mm[dim] = meas
-                        params = base.replace(
-                            **{key: tuple(v) for key, v in trial.items()}, measure=tuple(mm)
-                        )
-                        err = mae(params, dim)
+    def with_dim(params: FilterParams, name: str, dim: int, value: Any) -> FilterParams:
+        vals = list(getattr(params, name))
+        vals[dim] = value
+        return params.replace(**{name: tuple(vals)})
+
+    def tune_stick(params: FilterParams) -> FilterParams:
+        for dim, name in enumerate(("y", "z", "theta")):
+            best = (math.inf, params)
+            for meas in [True, False] if prior is not None else [True]:
+                for q in PROCESS_STD_GRID[name]:
+                    for g in MOTION_GAIN_GRID if motion is not None else (0.0,):
+                        trial = with_dim(params, "measure", dim, meas)
+                        trial = with_dim(trial, "process_std", dim, q)
+                        trial = with_dim(trial, "motion_gain", dim, g)
+                        err = float(errors(trial)[dim])
                         if err < best[0]:
-                            best = (err, (q, g, k, meas))
-        q, g, k, meas = best[1]
-        fields["process_std"][dim] = q
-        fields["motion_gain"][dim] = g
-        fields["motion_std"][dim] = k
-        measure[dim] = meas
-    params = base.replace(**{key: tuple(v) for key, v in fields.items()}, measure=tuple(measure))
+                            best = (err, trial)
+            params = best[1]
+        return params
+
+    params = tune_stick(base.replace(slip_prob=0.0, slip_shear_gain=0.0))
+    best = (float(errors(params).sum()), params)
+    gains = SLIP_SHEAR_GAIN_GRID if motion is not None else (0.0,)
+    for scale in SLIP_STD_SCALE_GRID:
+        for prob in SLIP_PROB_GRID:
+            for c in gains:
+                if prob == 0.0 and c == 0.0:
+                    continue
+                trial = params.replace(
+                    slip_std=tuple(scale * np.asarray(SLIP_STD_UNIT)),
+                    slip_prob=prob,
+                    slip_shear_gain=c,
+                )
+                err = float(errors(trial).sum())
+                if err < best[0]:
+                    best = (err, trial)
+    params = best[1]
+    if params.slip_prob > 0 or params.slip_shear_gain > 0:
+        params = tune_stick(params)
     return params, sequence_errors(estimator, dataset, params, frames)
 
 
