@@ -30,6 +30,10 @@ CLOSE_PATH = (
 )
 
 
+#: ... and on along the rails to 3 mm behind the closed pose.
+NEAR_PATH = (*ENGAGE_PATH, *((x, -0.5) for x in (-35.0, -30.0, -25.0, -20.0, -15.0, -10.0, -3.0)))
+
+
 @pytest.fixture(scope="module")
 def env():
     e = BatteryCoverEnv(tactile="direct")
@@ -102,18 +106,23 @@ def test_dimensions_and_clearances_in_compiled_model(env):
 
 
 def test_cover_on_the_rails_slides_home_and_latches(env):
-    # resting on the ledges 50 mm behind, not yet on the rails: the primitive's gate is closed
+    # resting on the ledges 50 mm behind, not yet on the rails: not mated, the judge says no
     info = _engage(env, path=ENGAGE_PATH[:2] + ((-50.0, -0.5),))
     assert not info["is_success"] and info["cover_offset"][0] < -44 * MM
+    assert not env.check_success()
+    # on the rails but 10 mm short of the seat: more than a short stroke away
+    info = _engage(env, path=NEAR_PATH[:-2])
+    assert not info["is_success"] and not env.check_success()
+    # within the primitive's stroke the step itself reports success and terminates
+    info = _engage(env, path=NEAR_PATH)
+    assert info["is_success"]
+    assert -env.primitive_stroke <= info["cover_offset"][0] < -1.0 * MM
     qpos = env.data.qpos.copy()
     assert env.check_success()
     np.testing.assert_array_equal(env.data.qpos, qpos)  # the test ran on a scratch copy
     scratch = env._scratch
     assert env.seated(scratch) and env.latched(scratch)
     assert env.seat_state(scratch).offset[0] == pytest.approx(0.0, abs=0.3 * MM)
-    # a few millimetres on the rails the gate opens: the step itself reports success
-    info = _engage(env)
-    assert info["is_success"] and info["cover_offset"][0] < -35 * MM
 
 
 def test_latch_holds_the_closed_cover(env):
@@ -142,10 +151,11 @@ def test_latch_holds_the_closed_cover(env):
     ],
 )
 def test_cover_off_the_rails_fails(env, y, z, rot):
-    info = _engage(env, y=y, z=z, rot=rot)
+    # driven the whole way to the seat: an aligned cover would have succeeded on the way
+    info = _engage(env, y=y, z=z, rot=rot, path=CLOSE_PATH)
     assert not info["is_success"]
     assert not env.check_success()
-    assert not env.latched(env._scratch)
+    assert not env.latched()
 
 
 def test_contact_with_the_body_makes_the_cover_slip(env):

@@ -244,3 +244,49 @@ def test_memory_stable_over_10k_steps(env_id):
     after = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
     env.close()
     assert after - before < 50 * 1024, f"max RSS grew by {(after - before) / 1024:.1f} MiB"
+
+
+def _spread_defaults(env_id: str) -> dict:
+    env = gym.make(env_id, tactile="direct")
+    u = env.unwrapped
+    defaults = {k: getattr(u, k) for k in u.start_spread_keys}
+    env.close()
+    return defaults
+
+
+@pytest.mark.parametrize("env_id", ENV_IDS)
+def test_start_spread_keywords_narrow_the_handoff(env_id):
+    defaults = _spread_defaults(env_id)
+    assert "inhand_range" in defaults and len(defaults) >= 4
+
+    def reset_poses(**kwargs):
+        env = gym.make(env_id, tactile="direct", **kwargs)
+        poses = [env.reset(seed=seed)[1] for seed in range(6)]
+        env.close()
+        return np.stack([i["T_st"][:3, 3] for i in poses]), np.stack(
+            [i["inhand_se2"] for i in poses]
+        )
+
+    wide_pos, wide_se2 = reset_poses()
+    narrow = {k: 0.0 for k, v in defaults.items() if isinstance(v, float)}
+    narrow["inhand_range"] = (0.0, 0.0, 0.0)
+    tight_pos, tight_se2 = reset_poses(**narrow)
+    # the in-hand pose no longer varies (settling moves it a little), the hand pose less
+    assert np.ptp(tight_se2, axis=0).max() < 1e-4 < np.ptp(wide_se2, axis=0).max()
+    assert np.ptp(tight_pos, axis=0).max() < np.ptp(wide_pos, axis=0).max()
+
+
+@pytest.mark.parametrize("env_id", ENV_IDS)
+def test_start_spread_keywords_are_validated(env_id):
+    defaults = _spread_defaults(env_id)
+    with pytest.raises(TypeError, match="unexpected keyword"):
+        gym.make(env_id, start_spin_range=0.1)
+    with pytest.raises(ValueError, match="inhand_range"):
+        gym.make(env_id, inhand_range=(0.001, -0.001, 0.0))
+    with pytest.raises(ValueError, match="start_yaw_range"):
+        gym.make(env_id, start_yaw_range=float("nan"))
+    with pytest.raises(ValueError, match="start_yaw_range"):
+        gym.make(env_id, start_yaw_range=True)
+    interval = next(k for k, v in defaults.items() if isinstance(v, tuple) and len(v) == 2)
+    with pytest.raises(ValueError, match="low <= high"):
+        gym.make(env_id, **{interval: (0.02, 0.01)})

@@ -99,15 +99,21 @@ def test_real_dimensions_and_clearances_in_compiled_model(env):
 
 
 def test_aligned_insertion_succeeds_and_check_leaves_state(env):
+    # aligned 5 mm in front of the mouth: never inserted, so the one judge says no
     info = _approach(env, gap_end=5.0 * MM)
-    assert not info["is_success"]  # 5 mm in front of the mouth: the primitive's gate is closed
+    assert not info["is_success"] and not env.check_success()
+    # 5 mm on the plug: engaged, but more than a short stroke from mated
+    info = _approach(env, gap_end=-5.0 * MM, n=11)
+    assert not info["is_success"] and not env.check_success()
+    assert env.mating_state().depth == pytest.approx(5.0 * MM, abs=1.0 * MM)
+    # pushed on past the engagement depth: the step itself reports success and terminates
+    info = _approach(env, gap_end=-9.0 * MM, n=15)
+    assert info["is_success"]
+    assert env.engaged_depth <= env.mating_state().depth < FULL_DEPTH
     qpos = env.data.qpos.copy()
     assert env.check_success()
-    np.testing.assert_array_equal(env.data.qpos, qpos)
+    np.testing.assert_array_equal(env.data.qpos, qpos)  # the primitive ran on a scratch copy
     assert env.mating_state(env._scratch).depth == pytest.approx(FULL_DEPTH, abs=0.2 * MM)
-    # close to the mouth the gate opens: the step itself reports success and terminates
-    info = _approach(env, gap_end=0.5 * MM)
-    assert info["is_success"]
 
 
 @pytest.mark.parametrize(
@@ -121,18 +127,20 @@ def test_aligned_insertion_succeeds_and_check_leaves_state(env):
     ],
 )
 def test_misaligned_insertion_fails(env, lateral, rot):
-    _approach(env, gap_end=0.5 * MM, lateral=lateral, rot=rot)
+    # pushed as far as an aligned receptacle would go on: it jams at the mouth
+    info = _approach(env, gap_end=-9.0 * MM, lateral=lateral, rot=rot, n=15)
+    assert not info["is_success"]
     assert not env.check_success()
-    assert env.mating_state(env._scratch).depth < 2 * MM
+    assert env.mating_state().depth < 2 * MM
 
 
 def test_flipped_receptacle_stops_on_the_blade():
     env = USBInsertionEnv(tactile="direct", plug_roll=math.pi)
     try:
-        _approach(env, gap_end=0.5 * MM)
-        assert not env.check_success()
+        info = _approach(env, gap_end=-9.0 * MM, n=15)
+        assert not info["is_success"] and not env.check_success()
         # the tongue lands on the contact blade 1.5 mm in
-        assert env.mating_state(env._scratch).depth == pytest.approx(1.5 * MM, abs=0.3 * MM)
+        assert env.mating_state().depth == pytest.approx(1.5 * MM, abs=0.3 * MM)
     finally:
         env.close()
 

@@ -36,12 +36,15 @@ Override hooks (all optional unless marked)
     Initial in-hand pose ``(y, z, theta)``; default ``self.inhand_nominal +`` uniform noise in
     ``+-self.inhand_range``.
 ``_success_precondition() -> bool``
-    Cheap geometric test run every step; only when it holds is the success primitive run.
+    The task's contact-phase precondition on the current state (peg tip inside the mouth, USB
+    shell engaged, cover on its rails near its seat, nut on the thread): cheap, geometric,
+    part of the judge; only when it holds is the success primitive run.
 ``_success_primitive(physics: Physics, controller: HandController) -> bool``  **required**
     The paper's success test (release-and-fall, lift test, straight insertion ...), run on a
     scratch copy of the state by :meth:`check_success`; it may step the physics freely.
 ``_check_success() -> bool``
-    Per-step success; default ``_success_precondition() and check_success()``.
+    Per-step success; default :meth:`check_success` (override only to update task state, e.g.
+    the nut's thread tracker, before calling it).
 ``_object_lost() -> bool``
     Whether the object left the grasp (terminates); default: no pad touches the object or it is
     farther than ``lost_distance`` from the pinch centre.
@@ -62,7 +65,8 @@ Helpers for hooks
 ``self._simulate_until(data, done, max_steps, chunk=50) -> str | None``
     Step in chunks until ``done(data)`` is true or ``max_steps`` ran (for success primitives).
 ``self.check_success()``
-    Public: the success primitive on a scratch copy of the state (the env state is untouched).
+    Public: *the* judge: the precondition on the current state, then the success primitive on a
+    scratch copy of the state (the env state is untouched).
 
 Pickling: an env pickles by its constructor arguments plus the full MuJoCo integration state,
 the commanded pose and the RNG, so a copy continues bit-identically; a tactile sensor that cannot
@@ -121,6 +125,10 @@ PHYSICS_ERROR_WARNINGS = (
 ACTION_MODES = ("absolute", "delta")
 #: Largest physics timestep accepted (s).
 MAX_TIMESTEP = 0.002
+#: Version of the success judge (:meth:`GrompEnv.check_success`), recorded with every result.
+#: 1: the success primitive alone (it passed parts hovering aligned above the fixed part);
+#: 2: the task's contact-phase precondition, then the primitive with a stroke of a few mm.
+JUDGE_VERSION = 2
 
 
 def _pose9_to_matrix_fast(a: NDArray[np.float64]) -> NDArray[np.float64]:
@@ -150,6 +158,28 @@ def _positive(name: str, value: float) -> float:
     return value
 
 
+def _spread_value(name: str, value: Any, default: Any) -> float | tuple[float, ...]:
+    """``value`` checked against the form of the class default ``default`` of spread ``name``."""
+    if isinstance(default, tuple):
+        try:
+            vals = tuple(float(v) for v in value)
+        except TypeError:
+            raise ValueError(f"{name} must be a sequence of {len(default)} numbers") from None
+        if len(vals) != len(default) or not all(math.isfinite(v) for v in vals):
+            raise ValueError(f"{name} must be {len(default)} finite numbers, got {value!r}")
+        if len(default) == 2:
+            if vals[0] > vals[1]:
+                raise ValueError(f"{name} must be an interval (low <= high), got {value!r}")
+        elif min(vals) < 0:
+            raise ValueError(f"{name} must be non-negative half-widths, got {value!r}")
+        return vals
+    if isinstance(value, bool) or not isinstance(value, int | float):
+        raise ValueError(f"{name} must be a number, got {value!r}")
+    if not (math.isfinite(value) and value >= 0):
+        raise ValueError(f"{name} must be a finite half-width >= 0, got {value!r}")
+    return float(value)
+
+
 class GrompEnv(gym.Env[dict[str, np.ndarray], np.ndarray]):
     """Shared machinery of the GrOMP tasks; see the module docstring for the hook API.
 
@@ -175,6 +205,12 @@ class GrompEnv(gym.Env[dict[str, np.ndarray], np.ndarray]):
         delta_pos_scale: Translation (m) of a unit ``v`` delta action.
         render_width: Width of rendered frames (px).
         render_height: Height of rendered frames (px).
+        **start_spread: Reset spread of the task, one keyword per name in
+            ``start_spread_keys`` (e.g. ``start_xy_range=0.004``, ``start_yaw_range=0.05``,
+            ``inhand_range=(0.001, 0.001, 0.02)``); each overrides the class attribute of the
+            same name for this env. Scalars are half-widths (>= 0), pairs ``(low, high)``
+            intervals, ``inhand_range`` three half-widths ``(y, z, theta)``. The task docstring
+            lists its keys and defaults.
     """
 
     metadata: ClassVar[dict[str, Any]] = {"render_modes": ["rgb_array"], "render_fps": 10}
@@ -191,6 +227,8 @@ class GrompEnv(gym.Env[dict[str, np.ndarray], np.ndarray]):
     #: Nominal in-hand pose (y, z, theta) and the half-width of its uniform reset noise.
     inhand_nominal: ClassVar[tuple[float, float, float]] = (0.0, 0.0, 0.0)
     inhand_range: ClassVar[tuple[float, float, float]] = (0.0, 0.0, 0.0)
+    #: Class attributes that set the reset spread; each is also a constructor keyword.
+    start_spread_keys: ClassVar[tuple[str, ...]] = ("inhand_range",)
     #: Duration of the success primitive's simulation (s).
     primitive_time: ClassVar[float] = 0.5
 
@@ -220,6 +258,7 @@ class GrompEnv(gym.Env[dict[str, np.ndarray], np.ndarray]):
         delta_pos_scale: float = 0.01,
         render_width: int = 320,
         render_height: int = 240,
+        **start_spread: Any,
     ) -> None:
         if not self.model_file:
             raise TypeError(f"{type(self).__name__} must set the class attribute model_file")
@@ -270,6 +309,7 @@ class GrompEnv(gym.Env[dict[str, np.ndarray], np.ndarray]):
         self.render_height = int(render_height)
         self._ws_low = np.asarray(self.workspace_low, dtype=np.float64)
         self._ws_high = np.asarray(self.workspace_high, dtype=np.float64)
+        self._set_start_spread(start_spread)
 
         # ---- model ----
         spec = self._load_model()
@@ -335,7 +375,13 @@ class GrompEnv(gym.Env[dict[str, np.ndarray], np.ndarray]):
         return np.asarray(self.inhand_nominal, dtype=np.float64) + self.np_random.uniform(-rng, rng)
 
     def _success_precondition(self) -> bool:
-        """Hook: cheap test gating the success primitive (default: always run it)."""
+        """Hook: the contact-phase precondition of the judge on the current state.
+
+        Every task overrides it: a part that never reached the contact phase (hovering aligned
+        above the fixed part, stopped short of it) must be judged a failure whatever the
+        primitive would do from there. The default (no precondition) exists only for toy
+        subclasses in tests.
+        """
         return True
 
     def _success_primitive(self, physics: Physics, controller: HandController) -> bool:
@@ -343,8 +389,8 @@ class GrompEnv(gym.Env[dict[str, np.ndarray], np.ndarray]):
         raise NotImplementedError
 
     def _check_success(self) -> bool:
-        """Hook: per-step success (default: precondition, then the primitive on a copy)."""
-        return bool(self._success_precondition() and self.check_success())
+        """Hook: per-step success (default: :meth:`check_success`, the one judge)."""
+        return self.check_success()
 
     def _object_lost(self) -> bool:
         """Hook: whether the object left the grasp (terminates the episode)."""
@@ -411,11 +457,17 @@ class GrompEnv(gym.Env[dict[str, np.ndarray], np.ndarray]):
         return self._target.copy()
 
     def check_success(self) -> bool:
-        """Run the task's success primitive on a scratch copy of the current state.
+        """The task's success judge (:data:`JUDGE_VERSION`) on the current state.
 
-        The environment's own state is not modified, so benchmarks can call this after the
-        policy horizon (the paper's protocol) and still inspect or render the final state.
+        First the task's contact-phase precondition (:meth:`_success_precondition`, e.g. the peg
+        tip inside the mouth); only if it holds, the paper's success primitive (release-and-fall,
+        lift test, a short straight insertion or slide) runs on a scratch copy of the state.
+        Every caller uses this one test: the step loop (``info["is_success"]``), benchmarks
+        after the policy horizon, and the GrOMP bandit's reward. The environment's own state is
+        not modified, so callers can still inspect or render the final state.
         """
+        if not self._success_precondition():
+            return False
         mujoco.mj_copyData(self._scratch, self.model, self.data)
         physics = Physics(self.model, self._scratch)
         return bool(self._success_primitive(physics, self.controller))
@@ -501,6 +553,17 @@ class GrompEnv(gym.Env[dict[str, np.ndarray], np.ndarray]):
             close()
 
     # ================================================================= internals
+    def _set_start_spread(self, spread: dict[str, Any]) -> None:
+        """Validate the reset-spread keywords and set them as instance attributes."""
+        unknown = sorted(set(spread) - set(self.start_spread_keys))
+        if unknown:
+            raise TypeError(
+                f"{type(self).__name__} got unexpected keyword argument(s) {unknown}; its "
+                f"reset-spread keywords are {list(self.start_spread_keys)}"
+            )
+        for name, value in spread.items():
+            setattr(self, name, _spread_value(name, value, getattr(type(self), name)))
+
     def _place_grasp(self, T_st: NDArray[np.float64], T_to: NDArray[np.float64]) -> None:
         self._target = T_st.copy()
         self.controller.set_target(self.data, T_st)

@@ -109,15 +109,18 @@ class BatteryCoverEnv(GrompEnv):
 
     ## Episode End
 
-    Terminated on success or when the cover leaves the grasp. Success is judged as in the paper:
-    whenever the cover is on the rails (at most 44 mm behind its closed position, i.e. the skirts
-    at least 1.5 mm over the compartment block, within 1 mm sideways, 0.8 mm vertically and
-    4 deg), a straight, force-limited horizontal sliding primitive along the closing direction
-    (command lead at most 3 mm, about 9 N) is run on a scratch copy of the state; it succeeds
-    when the cover ends seated (within 0.6 mm of the stop, 0.5 mm sideways and vertically,
-    2 deg) and latched (the tab has passed the catch's face and the catch has sprung back up).
-    :meth:`check_success` runs the same test on demand. Truncated at 256 steps by
-    ``TimeLimit`` and on a physics error.
+    Terminated on success or when the cover leaves the grasp. Success is judged as in the paper
+    by one judge, :meth:`~gromp_envs.core.base.GrompEnv.check_success` (judge version 2), used
+    every step and after the policy horizon alike. Precondition (the cover was slid onto its
+    rails): it is at most ``primitive_stroke`` = 5 mm behind its closed position (its rails deep
+    in the grooves), within 1 mm sideways, 0.8 mm vertically and 4 deg. Primitive ("a horizontal
+    movement primitive can complete the mating"): on a scratch copy of the state, a straight,
+    force-limited horizontal slide along the closing direction of at most 5 mm + 1 mm
+    overtravel (command lead at most 3 mm, about 9 N); it succeeds when the cover ends seated
+    (within 0.6 mm of the stop, 0.5 mm sideways and vertically, 2 deg) and latched (the tab has
+    passed the catch's face and the catch has sprung back up). A cover left on the rail line
+    behind its seat is a failure. Truncated at 256 steps by ``TimeLimit`` and on a physics
+    error.
 
     ## Arguments
 
@@ -127,12 +130,32 @@ class BatteryCoverEnv(GrompEnv):
     |---------|---------|---------|
     | ``primitive_speed`` | 0.06 | speed of the sliding primitive (m/s) |
 
+    Reset spread (see Starting State; scalars are half-widths of uniform noise, pairs
+    intervals; narrow them for a "handoff" close to the part as in the paper's demonstrations):
+
+    | keyword | default | meaning |
+    |---------|---------|---------|
+    | ``start_back_range`` | (0.05, 0.06) | distance behind the closed position (m) |
+    | ``start_height_range`` | (0.003, 0.008) | height above the closed position (m) |
+    | ``start_lateral_range`` | 0.003 | half-width of the sideways offset (m) |
+    | ``start_yaw_range`` | 8 deg | half-width of the yaw (rad) |
+    | ``start_tilt_range`` | 3 deg | half-width of the tilt (rad) |
+    | ``inhand_range`` | (3 mm, 1 mm, 4 deg) | half-widths of the in-hand ``(y, z, theta)`` noise |
+
     ## Version History
 
     * v0: initial release.
     """
 
     model_file: ClassVar[str] = "battery_cover/battery_cover.xml"
+    start_spread_keys: ClassVar[tuple[str, ...]] = (
+        "start_back_range",
+        "start_height_range",
+        "start_lateral_range",
+        "start_yaw_range",
+        "start_tilt_range",
+        "inhand_range",
+    )
     object_width: ClassVar[float] = 0.035
     workspace_low: ClassVar[tuple[float, float, float]] = (-0.12, -0.08, 0.01)
     workspace_high: ClassVar[tuple[float, float, float]] = (0.08, 0.08, 0.2)
@@ -146,8 +169,10 @@ class BatteryCoverEnv(GrompEnv):
     start_lateral_range: ClassVar[float] = 0.003
     start_yaw_range: ClassVar[float] = math.radians(8.0)
     start_tilt_range: ClassVar[float] = math.radians(3.0)
-    #: Gate of the success primitive (m, m, m, rad).
-    precondition_back: ClassVar[float] = 0.044
+    #: Judge precondition (the cover is on its rails near its seat): at most
+    #: ``primitive_stroke`` behind the closed position (m), and within these sideways and
+    #: vertical offsets (m) and tilt (rad).
+    primitive_stroke: ClassVar[float] = 0.005
     precondition_lateral: ClassVar[float] = 0.001
     precondition_height: ClassVar[float] = 0.0008
     precondition_tilt: ClassVar[float] = math.radians(4.0)
@@ -233,9 +258,11 @@ class BatteryCoverEnv(GrompEnv):
         )
 
     def _success_precondition(self) -> bool:
+        # The contact phase was reached: the cover rides in the grooves within a short stroke of
+        # its seat. A cover lowered onto the rail line far behind the seat has not been slid.
         st = self.seat_state()
         return bool(
-            -self.precondition_back < st.offset[0] < self.seat_x_tol
+            -self.primitive_stroke <= st.offset[0] < self.seat_x_tol
             and abs(st.offset[1]) < self.precondition_lateral
             and abs(st.offset[2]) < self.precondition_height
             and st.tilt < self.precondition_tilt
@@ -243,7 +270,8 @@ class BatteryCoverEnv(GrompEnv):
 
     def _success_primitive(self, physics: Physics, controller: HandController) -> bool:
         st = self.seat_state(physics.data)
-        stroke = float(np.clip(-st.offset[0], 0.0, 0.06)) + self.primitive_overtravel
+        remaining = float(np.clip(-st.offset[0], 0.0, self.primitive_stroke))
+        stroke = remaining + self.primitive_overtravel
         error = guarded_linear_move(
             physics,
             controller,

@@ -523,13 +523,19 @@ class NutThreadingEnv(GrompEnv):
     ## Episode End
 
     Terminated on success or when the nut leaves the grasp (no pad touches it or it is more than
-    4 cm from the pinch centre). Success is judged as in the paper, by a lift test: whenever the
-    nut overlaps the thread by ``success_engagement`` (default two pitches, i.e. at least one
-    full turn past the thread start), a scratch copy of the state releases the gripper, retracts
-    the hand and pulls the nut straight up with ``lift_force`` newtons; the nut must stay on
-    (rise below one pitch). :meth:`~gromp_envs.core.base.GrompEnv.check_success` runs the same
-    test on demand, e.g. after the policy horizon. Truncated at 256 steps by ``TimeLimit`` and on
-    a physics error (``info["physics_error"]``).
+    4 cm from the pinch centre). Success is judged as in the paper by one judge,
+    :meth:`~gromp_envs.core.base.GrompEnv.check_success` (judge version 2), used every step and
+    after the policy horizon alike. Precondition (the nut is on the thread): its axial overlap
+    with the bolt's threaded shank is at least ``success_engagement`` (default two pitches,
+    5 mm: two turns of the nut's internal thread interleave with the bolt's; since the nut only
+    advances by turning and a straight push stops on the first thread with less than one pitch
+    of overlap, this takes about 1.5-2 tightening turns from first contact), its centre within
+    0.5 mm of the bolt axis and its axis within 3 deg of the bolt's. Primitive (the paper's lift
+    test): on a scratch copy of the state the gripper is released, the hand retracts, and the
+    nut is pulled straight up with ``lift_force`` newtons; it must stay on (rise below one
+    pitch). A nut placed on the thread start without turning, or turned less than the
+    engagement, is a failure. Truncated at 256 steps by ``TimeLimit`` and on a physics error
+    (``info["physics_error"]``).
 
     ## Arguments
 
@@ -544,12 +550,30 @@ class NutThreadingEnv(GrompEnv):
     | ``lift_force`` | 30.0 | pull of the success lift test (N) |
     | ``success_engagement`` | ``2 * pitch`` | overlap that triggers the lift test (m) |
 
+    Reset spread (see Starting State; scalars are half-widths of uniform noise, pairs
+    intervals; narrow them for a "handoff" close to the part as in the paper's demonstrations):
+
+    | keyword | default | meaning |
+    |---------|---------|---------|
+    | ``start_height_range`` | (0.003, 0.010) | nut bottom above the thread end (m) |
+    | ``start_xy_range`` | 0.003 | half-width of the hand's x and y offset (m) |
+    | ``start_yaw_range`` | 30 deg | half-width of the yaw about world z (rad) |
+    | ``start_tilt_range`` | 2 deg | half-width of the tilt about world x and y (rad) |
+    | ``inhand_range`` | (2 mm, 2 mm, 3 deg) | half-widths of the in-hand ``(y, z, theta)`` noise |
+
     ## Version History
 
     * v0: initial release.
     """
 
     model_file: ClassVar[str] = "nut_threading/nut_threading.xml"
+    start_spread_keys: ClassVar[tuple[str, ...]] = (
+        "start_height_range",
+        "start_xy_range",
+        "start_yaw_range",
+        "start_tilt_range",
+        "inhand_range",
+    )
     object_width: ClassVar[float] = 0.030
     workspace_low: ClassVar[tuple[float, float, float]] = (-0.12, -0.12, 0.0)
     workspace_high: ClassVar[tuple[float, float, float]] = (0.12, 0.12, 0.25)
@@ -561,6 +585,11 @@ class NutThreadingEnv(GrompEnv):
     start_xy_range: ClassVar[float] = 0.003
     start_yaw_range: ClassVar[float] = math.radians(30.0)
     start_tilt_range: ClassVar[float] = math.radians(2.0)
+    #: Judge precondition besides the engagement: nut centre at most this far from the bolt axis
+    #: (m; a threaded M20 nut sits within about 0.1 mm) and its axis within this of the bolt's
+    #: (rad; a nut tilted by 3-4 deg jams on the thread start).
+    precondition_radial: ClassVar[float] = 0.0005
+    precondition_tilt: ClassVar[float] = math.radians(3.0)
     #: Success primitive: time to open the fingers, then to retract the hand by 3 cm (s).
     primitive_time: ClassVar[float] = 0.3
     lift_time: ClassVar[float] = 0.3
@@ -641,7 +670,16 @@ class NutThreadingEnv(GrompEnv):
         return super()._check_success()
 
     def _success_precondition(self) -> bool:
-        return self._state.engagement >= self.success_engagement
+        # The contact phase was reached: the nut is on the thread, which it can only be by
+        # turning (a straight push stops on the first thread with less than one pitch of
+        # overlap), centred on the bolt axis and coaxial with it. Read from the current pose,
+        # so the judge holds on any state, also right after a reset.
+        T_so = self.physics.object_pose()
+        return bool(
+            thread_engagement(self.T_sb, T_so, self.thread) >= self.success_engagement
+            and self._radial_offset() < self.precondition_radial
+            and nut_tilt(self.T_sb, T_so) < self.precondition_tilt
+        )
 
     def _success_primitive(self, physics: Physics, controller: HandController) -> bool:
         data = physics.data

@@ -78,11 +78,15 @@ class PegInsertionEnv(GrompEnv):
     ## Episode End
 
     Terminated on success or when the peg leaves the grasp (no pad touches it or it is more than
-    4 cm from the pinch centre). Success is judged as in the paper: the gripper is released (on a
-    scratch copy of the state, whenever the peg tip is at least 1 mm inside the mouth) and the peg
-    must fall to the bottom of the hole (tip within 2 mm of the bottom, axis within 3 deg of
-    vertical). :meth:`check_success` runs the same test on demand. Truncated at 256 steps by
-    ``TimeLimit`` and on a physics error (``info["physics_error"]``).
+    4 cm from the pinch centre). Success is judged as in the paper by one judge,
+    :meth:`~gromp_envs.core.base.GrompEnv.check_success` (judge version 2), used every step and
+    after the policy horizon alike. Precondition (the contact phase was reached): the peg tip is
+    at least ``precondition_depth`` = 2 mm below the mouth, inside the bore, within
+    ``precondition_radial`` = 1 mm of the hole axis. Primitive: on a scratch copy of the state
+    the gripper is released and the peg must fall to the bottom of the hole (tip within 2 mm of
+    the bottom, axis within 3 deg of vertical, within 2 mm of the axis). A peg hovering aligned
+    above the mouth is a failure, however close. Truncated at 256 steps by ``TimeLimit`` and on a
+    physics error (``info["physics_error"]``).
 
     ## Arguments
 
@@ -99,12 +103,30 @@ class PegInsertionEnv(GrompEnv):
     | ``hole_depth`` | 0.035 | hole depth (m) |
     | ``collar_height`` | 0.04 | collar height above the table (m) |
 
+    Reset spread (see Starting State; scalars are half-widths of uniform noise, pairs
+    intervals; narrow them for a "handoff" close to the part as in the paper's demonstrations):
+
+    | keyword | default | meaning |
+    |---------|---------|---------|
+    | ``start_height_range`` | (0.01, 0.03) | interval of the peg tip's height above the mouth (m) |
+    | ``start_xy_range`` | 0.012 | half-width of the hand's x and y offset (m) |
+    | ``start_yaw_range`` | 10 deg | half-width of the yaw about world z (rad) |
+    | ``start_tilt_range`` | 3 deg | half-width of the tilt about world x and y (rad) |
+    | ``inhand_range`` | (3 mm, 3 mm, 5 deg) | half-widths of the in-hand ``(y, z, theta)`` noise |
+
     ## Version History
 
     * v0: initial release.
     """
 
     model_file: ClassVar[str] = "peg_insertion/peg_insertion.xml"
+    start_spread_keys: ClassVar[tuple[str, ...]] = (
+        "start_height_range",
+        "start_xy_range",
+        "start_yaw_range",
+        "start_tilt_range",
+        "inhand_range",
+    )
     workspace_low: ClassVar[tuple[float, float, float]] = (-0.12, -0.12, 0.0)
     workspace_high: ClassVar[tuple[float, float, float]] = (0.12, 0.12, 0.25)
     default_grip_force: ClassVar[float] = 5.0
@@ -115,6 +137,10 @@ class PegInsertionEnv(GrompEnv):
     start_xy_range: ClassVar[float] = 0.012
     start_yaw_range: ClassVar[float] = math.radians(10.0)
     start_tilt_range: ClassVar[float] = math.radians(3.0)
+    #: Judge precondition: peg tip at least this far below the mouth (m) and at most this far
+    #: from the hole axis (m), i.e. inside the bore with 0.25 mm clearance.
+    precondition_depth: ClassVar[float] = 0.002
+    precondition_radial: ClassVar[float] = 0.001
     #: Success tolerances: tip above the bottom (m), axis tilt (rad).
     success_bottom_tol: ClassVar[float] = 0.002
     success_tilt_tol: ClassVar[float] = math.radians(3.0)
@@ -249,7 +275,13 @@ class PegInsertionEnv(GrompEnv):
         return float(np.hypot(tip[0] - mouth[0], tip[1] - mouth[1]))
 
     def _success_precondition(self) -> bool:
-        return self.peg_depth() > 0.001 and self._radial_offset(self.data) < 0.003
+        # The contact phase was reached: the tip is inside the bore, past the mouth's edge, and
+        # near the hole axis. A peg hovering aligned above the mouth would fall in on release;
+        # it has not been inserted and is judged a failure.
+        return bool(
+            self.peg_depth() >= self.precondition_depth
+            and self._radial_offset(self.data) < self.precondition_radial
+        )
 
     def _success_primitive(self, physics: Physics, controller: HandController) -> bool:
         data = physics.data

@@ -126,12 +126,16 @@ class USBInsertionEnv(GrompEnv):
     ## Episode End
 
     Terminated on success or when the receptacle leaves the grasp. Success is judged as in the
-    paper: whenever the receptacle face is within 3 mm of the mouth, 1 mm of the axis and
-    4 deg of it, a straight, force-limited horizontal insertion primitive along the plug axis
-    (command lead at most 3 mm, i.e. about 9 N) is run on a scratch copy of the state; it succeeds
-    when the plug ends at least 11 mm deep (fully mated at 12 mm) with the receptacle upright.
-    :meth:`check_success` runs the same test on demand (e.g. after the policy horizon).
-    Truncated at 256 steps by ``TimeLimit`` and on a physics error.
+    paper by one judge, :meth:`~gromp_envs.core.base.GrompEnv.check_success` (judge version 2),
+    used every step and after the policy horizon alike. Precondition (the shell is engaged): the
+    plug is at least 7 mm inside the receptacle (``FULL_DEPTH`` 12 mm minus
+    ``primitive_stroke`` 5 mm), the face centre within 1 mm of the plug axis and within 4 deg of
+    it. Primitive ("a horizontal movement primitive can complete the insertion"): on a scratch
+    copy of the state, a straight, force-limited horizontal insertion along the plug axis of at
+    most 5 mm + 1 mm overtravel (command lead at most 3 mm, i.e. about 9 N); it succeeds when the
+    plug ends at least 11 mm deep (fully mated at 12 mm) with the receptacle upright. A
+    receptacle held aligned in front of the plug is a failure, however close. Truncated at 256
+    steps by ``TimeLimit`` and on a physics error.
 
     ## Arguments
 
@@ -143,12 +147,30 @@ class USBInsertionEnv(GrompEnv):
     |  |  | turns the plug upside down (equivalent to a flipped receptacle) |
     | ``primitive_speed`` | 0.03 | speed of the insertion primitive (m/s) |
 
+    Reset spread (see Starting State; scalars are half-widths of uniform noise, pairs
+    intervals; narrow them for a "handoff" close to the part as in the paper's demonstrations):
+
+    | keyword | default | meaning |
+    |---------|---------|---------|
+    | ``start_gap_range`` | (0.008, 0.02) | face distance in front of the mouth (m) |
+    | ``start_lateral_range`` | 0.003 | half-width of the offset across and along the vertical (m) |
+    | ``start_yaw_range`` | 8 deg | half-width of the yaw (rad) |
+    | ``start_tilt_range`` | 3 deg | half-width of the roll and pitch (rad) |
+    | ``inhand_range`` | (3 mm, 2 mm, 4 deg) | half-widths of the in-hand ``(y, z, theta)`` noise |
+
     ## Version History
 
     * v0: initial release.
     """
 
     model_file: ClassVar[str] = "usb_insertion/usb_insertion.xml"
+    start_spread_keys: ClassVar[tuple[str, ...]] = (
+        "start_gap_range",
+        "start_lateral_range",
+        "start_yaw_range",
+        "start_tilt_range",
+        "inhand_range",
+    )
     object_width: ClassVar[float] = 0.0165
     workspace_low: ClassVar[tuple[float, float, float]] = (-0.05, -0.08, 0.02)
     workspace_high: ClassVar[tuple[float, float, float]] = (0.15, 0.08, 0.2)
@@ -161,11 +183,13 @@ class USBInsertionEnv(GrompEnv):
     start_lateral_range: ClassVar[float] = 0.003
     start_yaw_range: ClassVar[float] = math.radians(8.0)
     start_tilt_range: ClassVar[float] = math.radians(3.0)
-    #: Gate of the success primitive: face at most this far in front of the mouth (m), this far
+    #: Judge precondition (the shell is engaged on the plug): the plug at least
+    #: ``FULL_DEPTH - primitive_stroke`` inside the receptacle, the face centre at most this far
     #: off the axis (m) and tilted at most this much (rad).
-    precondition_gap: ClassVar[float] = 0.003
     precondition_lateral: ClassVar[float] = 0.001
     precondition_tilt: ClassVar[float] = math.radians(4.0)
+    #: Longest straight stroke the insertion primitive may make to complete the mating (m).
+    primitive_stroke: ClassVar[float] = 0.005
     #: Success: depth at least this (m), tilt at most this (rad), roll at most this (rad).
     success_depth: ClassVar[float] = 0.011
     success_tilt: ClassVar[float] = math.radians(3.0)
@@ -249,17 +273,25 @@ class USBInsertionEnv(GrompEnv):
             and abs(st.roll) <= self.success_roll
         )
 
+    @property
+    def engaged_depth(self) -> float:
+        """Depth (m) from which the shell counts as engaged: a short stroke completes it."""
+        return FULL_DEPTH - self.primitive_stroke
+
     def _success_precondition(self) -> bool:
+        # The contact phase was reached: the plug is well inside the receptacle shell. A
+        # receptacle held aligned in front of the plug has not been inserted.
         st = self.mating_state()
         return bool(
-            st.depth > -self.precondition_gap
+            st.depth >= self.engaged_depth
             and float(np.linalg.norm(st.lateral)) < self.precondition_lateral
             and st.tilt < self.precondition_tilt
         )
 
     def _success_primitive(self, physics: Physics, controller: HandController) -> bool:
         st = self.mating_state(physics.data)
-        stroke = float(np.clip(FULL_DEPTH - st.depth, 0.0, 0.03)) + self.primitive_overtravel
+        remaining = float(np.clip(FULL_DEPTH - st.depth, 0.0, self.primitive_stroke))
+        stroke = remaining + self.primitive_overtravel
         error = guarded_linear_move(
             physics,
             controller,
