@@ -12,6 +12,31 @@ sections (see ``paper/gromp-paper.tex``):
    ``i = 0..6``, with ``xi^i_n = xi*_n P_i P_i^T`` (``P_i`` = first ``i`` columns);
 6. the rollout projection ``proj(T) = M exp(unnorm(norm(log(M^-1 T)) P_i P_i^T))``.
 
+Variants (``TaskManifold.fit(trajectories, variant=NAME)``, names in :data:`VARIANTS`):
+
+* ``"paper"`` (default): exactly the steps above.
+* ``"goal"``: the same PGA with the tangent space *anchored at the assembled pose*: ``M`` is
+  replaced by ``G``, the geodesic mean of the demonstrations' final poses, so
+  ``xi* = log(G^-1 T_so)`` and ``proj(T) = G exp(unnorm(norm(log(G^-1 T)) P_i P_i^T))``. The goal
+  ``G`` lies on every sub-manifold (``xi = 0`` projects to itself), and the projection is an
+  orthogonal projection in normalised twist coordinates, so it never moves a pose further
+  from ``G`` in that metric.
+* ``"phase"``: a progress-indexed (local) manifold, see
+  :class:`gromp_policies.manifold_phase.PhaseManifold`: the goal-anchored PGA computed per
+  phase of progress (normalised distance to the goal), blended between neighbouring phases.
+
+Every variant keeps the paper's normalisation, its projection loss ``L_proj^i`` (the ratio of
+summed residuals of the variant's own projection over the summed twist norms, plus ``i/6``)
+and therefore the bandit's prior ``Q_0 = 1 - L_proj``.
+
+The manifold may be fitted on object poses ``T_so`` (``frame="object"``, the paper) or on tool
+poses ``T_st`` (``frame="tool"``, the ablation the paper argues against); the frame is
+recorded so that :class:`~gromp_policies.wrapper.GrOMPWrapper` can refuse a mismatch.
+
+:meth:`TaskManifold.coverage` checks on held-out demonstrations whether there are enough of
+them for each dimension; :meth:`TaskManifold.fit` warns (:class:`ManifoldCoverageWarning`) with
+the numbers when the prior's dimension moves held-out assembled poses by more than a tolerance.
+
 Twists are only meaningful inside the injectivity radius of the log map: object rotations more
 than ``pi`` away from the mean wrap around (a multi-turn screw is not a straight line in the
 tangent space). Keep the demonstrated rotation spread below ``pi`` about the mean.
@@ -46,14 +71,26 @@ _MIN = np.minimum.reduce
 _MAX = np.maximum.reduce
 _ADD = np.add.reduce
 
-#: Version of the ``.npz`` layout written by :meth:`TaskManifold.save`.
-FORMAT_VERSION = 1
+#: Version of the ``.npz`` layout written by :meth:`TaskManifold.save` (1: paper variant only).
+FORMAT_VERSION = 2
+#: Layout versions :meth:`TaskManifold.load` reads.
+READABLE_VERSIONS = (1, 2)
 #: Value of the ``kind`` entry identifying a task-manifold file.
 FILE_KIND = "gromp.TaskManifold"
 #: Number of candidate projection dimensions (arms): ``dim = 0 .. 6``.
 N_DIMS = 7
 #: A rotation (rad) or translation (m) spread whose maximum norm is below this is degenerate.
 SCALE_EPS = 1e-12
+
+#: Names of the manifold variants, the default first (see the module docstring).
+VARIANTS: tuple[str, ...] = ("paper", "goal", "phase")
+#: Pose frames a manifold can be fitted in, and the episode-dict key each one reads.
+FRAMES: dict[str, str] = {"object": "T_so", "tool": "T_st"}
+#: Default tolerance (m) of the held-out check in :meth:`TaskManifold.fit`: the smallest radial
+#: clearance of the four GrOMP tasks (USB-A, 0.15 mm). Pass your task's clearance instead.
+DEFAULT_TOLERANCE = 1.5e-4
+#: Folds (by episode) of the held-out check of :meth:`TaskManifold.coverage`.
+COVERAGE_FOLDS = 5
 
 _ARRAY_KEYS = ("mean", "components", "singular_values", "scale", "twists")
 #: Rows per block of the tall QR factorisation in :meth:`TaskManifold.fit`.
@@ -293,40 +330,87 @@ def _fused_project(maps, T: NDArray[np.float64], dim: int, residual: bool, check
     return out, res
 
 
-def _collect_poses(object_poses: Any) -> NDArray[np.float64]:
-    """Stack ``(N, 4, 4)`` / list of ``(T_i, 4, 4)`` / list of episode dicts into ``(N, 4, 4)``."""
-    if isinstance(object_poses, np.ndarray):
-        parts = [object_poses]
-    elif isinstance(object_poses, Mapping):
-        parts = [object_poses["T_so"]]
-    elif isinstance(object_poses, Sequence) and not isinstance(object_poses, str | bytes):
-        if len(object_poses) == 0:
+def _as_pose_array(arr: Any, what: str) -> NDArray[np.float64]:
+    a = np.asarray(arr, dtype=np.float64)
+    if a.ndim < 2 or a.shape[-2:] != (4, 4):
+        raise ValueError(f"TaskManifold.fit: {what} must be (..., 4, 4) poses, got {a.shape}")
+    return a
+
+
+def _collect_episodes(trajectories: Any, key: str) -> list[NDArray[np.float64]]:
+    """Split the accepted containers into per-episode ``(T_e, 4, 4)`` pose arrays.
+
+    An ``(N, 4, 4)`` array (or a single ``(4, 4)`` pose) is one trajectory; an array with more
+    leading axes, ``(E, T, 4, 4)`` or deeper, holds ``E`` (flattened) trajectories of ``T``
+    poses; a sequence holds one trajectory (array or episode dict with ``key``) per entry.
+    """
+    if isinstance(trajectories, np.ndarray):
+        a = _as_pose_array(trajectories, "poses")
+        if a.ndim <= 3:
+            eps = [a.reshape(-1, 4, 4)]
+        else:
+            eps = list(a.reshape(-1, a.shape[-3], 4, 4))
+    elif isinstance(trajectories, Mapping):
+        if key not in trajectories:
+            raise ValueError(f"TaskManifold.fit: the episode dict has no {key!r} entry")
+        eps = [_as_pose_array(trajectories[key], f"episode {key!r}").reshape(-1, 4, 4)]
+    elif isinstance(trajectories, Sequence) and not isinstance(trajectories, str | bytes):
+        if len(trajectories) == 0:
             raise ValueError("TaskManifold.fit: no episodes given")
-        parts = []
-        for k, ep in enumerate(object_poses):
+        eps = []
+        for k, ep in enumerate(trajectories):
             if isinstance(ep, Mapping):
-                if "T_so" not in ep:
-                    raise ValueError(f"TaskManifold.fit: episode {k} has no 'T_so' entry")
-                ep = ep["T_so"]
+                if key not in ep:
+                    raise ValueError(f"TaskManifold.fit: episode {k} has no {key!r} entry")
+                ep = ep[key]
             arr = np.asarray(ep, dtype=np.float64)
             if arr.shape[-2:] != (4, 4) or arr.ndim not in (2, 3):
                 raise ValueError(
                     f"TaskManifold.fit: episode {k} must be (T_i, 4, 4) poses, got {arr.shape}"
                 )
-            parts.append(arr.reshape(-1, 4, 4))
+            eps.append(arr.reshape(-1, 4, 4))
     else:
         raise TypeError(
-            "TaskManifold.fit expects an (N, 4, 4) array, a list of (T_i, 4, 4) arrays or a list "
-            f"of episode dicts with 'T_so', got {type(object_poses).__name__}"
+            "TaskManifold.fit expects an (N, 4, 4) or (E, T, 4, 4) array, a list of (T_i, 4, 4) "
+            f"arrays or a list of episode dicts with {key!r}, got {type(trajectories).__name__}"
         )
-    parts = [np.asarray(p, dtype=np.float64) for p in parts]
-    for p in parts:
-        if p.shape[-2:] != (4, 4):
-            raise ValueError(f"TaskManifold.fit: poses must be (..., 4, 4), got {p.shape}")
-    T = np.concatenate([p.reshape(-1, 4, 4) for p in parts], axis=0)
-    if T.shape[0] == 0:
+    eps = [e for e in eps if e.shape[0] > 0]
+    if not eps:
         raise ValueError("TaskManifold.fit: no poses given")
-    return check_rigid(T, name="object_poses")
+    return [check_rigid(e, name="object_poses") for e in eps]
+
+
+def _pga(
+    logs: NDArray[np.float64],
+) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
+    """Normalisation scale and PGA axes of ``(6, N)`` twists (paper eqs. normalize_twist, SVD).
+
+    Returns ``(scale (2,), components (6, 6), singular_values (6,))``; see
+    :meth:`TaskManifold.fit` for the degenerate cases.
+    """
+    # Column-wise on the (6, N) twists (contiguous rows); same values as on (N, 6).
+    sq = logs * logs
+    max_w = np.sqrt(_MAX(sq[0] + sq[1] + sq[2]))
+    max_v = np.sqrt(_MAX(sq[3] + sq[4] + sq[5]))
+    scale = np.array([max_w if max_w >= SCALE_EPS else 1.0, max_v if max_v >= SCALE_EPS else 1.0])
+    XnT = logs / np.repeat(scale, 3)[:, None]
+    if max_w < SCALE_EPS:
+        XnT[:3] = 0.0
+    if max_v < SCALE_EPS:
+        XnT[3:] = 0.0
+    components, sv = _pga_axes(XnT.T)  # (N, 6), Fortran-ordered as LAPACK wants it
+    return scale, components, sv
+
+
+def _pga_axes(Xn: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """Right singular vectors (sign-fixed) and singular values of an ``(N, 6)`` twist matrix."""
+    if not Xn.any():
+        return np.eye(6), np.zeros(6)
+    X = Xn if Xn.shape[0] >= 6 else np.vstack([Xn, np.zeros((6 - Xn.shape[0], 6))])
+    # Xi* = Q R (Householder, backward stable) and R = U' Sigma P^T share Sigma and P with Xi*;
+    # this is several times faster than an SVD of the tall matrix.
+    _, sv, Vt = np.linalg.svd(_tall_qr_r(X))
+    return _fix_signs(Vt.T), sv
 
 
 def _normalize(twists: NDArray[np.float64], scale: NDArray[np.float64]) -> NDArray[np.float64]:
@@ -361,20 +445,59 @@ def _fix_signs(P: NDArray[np.float64]) -> NDArray[np.float64]:
     return P * signs
 
 
+class ManifoldCoverageWarning(UserWarning):
+    """Raised (as a warning) by :meth:`TaskManifold.fit` when the demonstrations are too few for
+    the prior's dimension; the message carries the held-out numbers."""
+
+
+def _check_variant(variant: Any) -> str:
+    if not isinstance(variant, str) or variant not in VARIANTS:
+        raise ValueError(f"unknown manifold variant {variant!r}; choose from {list(VARIANTS)}")
+    return variant
+
+
+def _check_frame(frame: Any) -> str:
+    if not isinstance(frame, str) or frame not in FRAMES:
+        raise ValueError(f"frame must be one of {list(FRAMES)}, got {frame!r}")
+    return frame
+
+
+def _episode_ends(episode_ends: Any, n: int) -> NDArray[np.int64]:
+    """Validated end indices (exclusive, increasing, last == n) of the episodes of n poses."""
+    if episode_ends is None:
+        ends = np.array([n], dtype=np.int64)
+    else:
+        ends = np.array(episode_ends)
+        if ends.ndim != 1 or ends.size == 0 or not np.issubdtype(ends.dtype, np.integer):
+            raise ValueError(f"episode_ends must be a non-empty 1-D int array, got {ends!r}")
+        ends = ends.astype(np.int64)
+        if ends[0] < 1 or np.any(np.diff(ends) < 1) or ends[-1] != n:
+            raise ValueError(
+                f"episode_ends must increase strictly from >= 1 to the number of poses {n}"
+            )
+    return ends
+
+
 class TaskManifold:
     """PGA task manifold of grasped-object poses, fitted with :meth:`fit`.
 
-    ``TaskManifold.fit(object_poses)`` is a classmethod returning a new instance; the
+    ``TaskManifold.fit(trajectories, variant=...)`` is a classmethod returning a new instance
+    (of :class:`~gromp_policies.manifold_phase.PhaseManifold` for ``variant="phase"``); the
     constructor takes already-computed fields (as :meth:`load` does) and validates them.
 
     Attributes:
-        mean: ``(4, 4)`` geodesic mean ``M`` of the demonstrated ``T_so``.
+        mean: ``(4, 4)`` anchor of the tangent space: the geodesic mean ``M`` of all the
+            demonstrated poses (``"paper"``), or ``G``, the geodesic mean of the demonstrations'
+            final (assembled) poses (``"goal"``, ``"phase"``).
         components: ``(6, 6)`` PGA axes, columns ``p_1 .. p_6`` in normalised twist space,
             sorted by decreasing singular value; each column's largest entry is positive.
         singular_values: ``(6,)`` singular values of the normalised twist matrix (descending).
         scale: ``(2,)`` ``[max ||omega||, max ||v||]`` used for normalisation (1.0 for a
             degenerate part, see :meth:`fit`).
-        twists: ``(N, 6)`` un-normalised twists ``log(M^-1 T_so)`` of the fitted poses.
+        twists: ``(N, 6)`` un-normalised twists ``log(mean^-1 T)`` of the fitted poses.
+        variant: name of the variant (one of :data:`VARIANTS`).
+        frame: ``"object"`` (fitted on ``T_so``) or ``"tool"`` (fitted on ``T_st``).
+        episode_ends: ``(E,)`` exclusive end index in ``twists`` of each fitted trajectory.
 
     Example:
         >>> import numpy as np
@@ -387,7 +510,16 @@ class TaskManifold:
         >>> off = se3_exp(np.array([0.01, 0.0, 0.5, 0.0, 0.001, 0.0]))
         >>> bool(m.residual(m.project(off, 1), 1) < 1e-9)
         True
+        >>> TaskManifold.VARIANTS
+        ('paper', 'goal', 'phase')
     """
+
+    #: Names of the variants :meth:`fit` accepts (the default, ``"paper"``, first).
+    VARIANTS: tuple[str, ...] = VARIANTS
+    #: Variants whose fields this class holds (a subclass holds the others).
+    _own_variants: tuple[str, ...] = ("paper", "goal")
+    #: Whether the fused small-batch projection kernel applies (one projection per dim).
+    _fusable = True
 
     def __init__(
         self,
@@ -396,22 +528,23 @@ class TaskManifold:
         singular_values: ArrayLike,
         scale: ArrayLike,
         twists: ArrayLike,
+        *,
+        variant: str = "paper",
+        frame: str = "object",
+        episode_ends: ArrayLike | None = None,
     ) -> None:
+        variant = _check_variant(variant)
+        if variant not in self._own_variants:
+            raise ValueError(
+                f"{type(self).__name__} holds the variants {list(self._own_variants)}, "
+                f"not {variant!r} (use TaskManifold.fit or TaskManifold.load)"
+            )
+        frame = _check_frame(frame)
         mean = check_rigid(np.array(mean, dtype=np.float64), name="mean")
         if mean.shape != (4, 4):
             raise ValueError(f"mean must be a (4, 4) transform, got {mean.shape}")
-        components = np.array(components, dtype=np.float64)
-        if components.shape != (6, 6) or not np.isfinite(components).all():
-            raise ValueError(f"components must be a finite (6, 6) array, got {components.shape}")
-        if np.abs(components.T @ components - np.eye(6)).max() > 1e-8:
-            raise ValueError("components must be orthonormal (P^T P = I)")
-        singular_values = np.array(singular_values, dtype=np.float64)
-        if (
-            singular_values.shape != (6,)
-            or not np.isfinite(singular_values).all()
-            or np.any(singular_values < 0)
-        ):
-            raise ValueError("singular_values must be 6 finite non-negative values")
+        components = self._check_components(components, "components")
+        singular_values = self._check_singular_values(singular_values, "singular_values")
         scale = np.array(scale, dtype=np.float64)
         if scale.shape != (2,) or not np.isfinite(scale).all() or np.any(scale <= 0):
             raise ValueError(f"scale must be 2 finite positive values, got {scale!r}")
@@ -420,53 +553,97 @@ class TaskManifold:
             raise ValueError(f"twists must be a non-empty (N, 6) array, got {twists.shape}")
         if not np.isfinite(twists).all():
             raise ValueError("twists contain NaN or inf")
+        ends = _episode_ends(episode_ends, twists.shape[0])
 
         self.mean = mean
         self.components = components
         self.singular_values = singular_values
         self.scale = scale
         self.twists = twists
-        for a in (mean, components, singular_values, scale, twists):
+        self.variant = variant
+        self.frame = frame
+        self.episode_ends = ends
+        for a in (mean, components, singular_values, scale, twists, ends):
             a.flags.writeable = False
 
         self._feat_map = _relative_features_map(mean)  # flat T -> log features of M^-1 T
         self._mean_map = _left_mult_map(mean)  # [R9, t, 1] of X -> (M X).flat
         self._scale6 = np.repeat(scale, 3)
-        # Column-vector projection in un-normalised twist space, one matrix per dim:
-        #   xi' = diag(s) P_i P_i^T diag(1/s) xi   (normalise, project, un-normalise)
+        self._proj_mats = self._projection_matrices(components)
+        self._fused = None
+        if self._fusable:
+            # Off-manifold coordinates (rows dim..5 of P^T diag(1/s)) for the residual.
+            res_mats = [(components.T / self._scale6[None, :])[i:] for i in range(N_DIMS)]
+            self._fused = _fused_maps(mean, self._proj_mats, res_mats)
+        self._losses: NDArray[np.float64] | None = None
+
+    @staticmethod
+    def _check_components(components: ArrayLike, name: str) -> NDArray[np.float64]:
+        components = np.array(components, dtype=np.float64)
+        if components.shape != (6, 6) or not np.isfinite(components).all():
+            raise ValueError(f"{name} must be a finite (6, 6) array, got {components.shape}")
+        if np.abs(components.T @ components - np.eye(6)).max() > 1e-8:
+            raise ValueError(f"{name} must be orthonormal (P^T P = I)")
+        return components
+
+    @staticmethod
+    def _check_singular_values(sv: ArrayLike, name: str) -> NDArray[np.float64]:
+        sv = np.array(sv, dtype=np.float64)
+        if sv.shape != (6,) or not np.isfinite(sv).all() or np.any(sv < 0):
+            raise ValueError(f"{name} must be 6 finite non-negative values")
+        return sv
+
+    def _projection_matrices(self, components: NDArray[np.float64]) -> NDArray[np.float64]:
+        """``(7, 6, 6)`` projections in un-normalised twist space, one per dim:
+        ``xi' = diag(s) P_i P_i^T diag(1/s) xi`` (normalise, project, un-normalise)."""
         mats = np.zeros((N_DIMS, 6, 6))
         for i in range(N_DIMS):
             Pi = components[:, :i]
             mats[i] = (Pi @ Pi.T) * (self._scale6[:, None] / self._scale6[None, :])
         mats.flags.writeable = False
-        self._proj_mats = mats
-        # Off-manifold coordinates (rows dim..5 of P^T diag(1/s)) for the residual.
-        res_mats = [(components.T / self._scale6[None, :])[i:] for i in range(N_DIMS)]
-        self._fused = _fused_maps(mean, mats, res_mats)
-        self._losses: NDArray[np.float64] | None = None
+        return mats
 
     # ------------------------------------------------------------------ fitting
 
     @classmethod
     def fit(
         cls,
-        object_poses: Any,
+        trajectories: Any,
+        variant: str = "paper",
+        *,
+        frame: str = "object",
+        n_phases: int | None = None,
+        tolerance: float | None = DEFAULT_TOLERANCE,
         max_iter: int = KARCHER_MAX_ITER,
         tol: float = KARCHER_TOL,
     ) -> TaskManifold:
-        """Fit the manifold to demonstrated object poses ``T_so``.
+        """Fit the manifold to demonstrated poses (object poses ``T_so`` by default).
 
         Args:
-            object_poses: ``(N, 4, 4)`` poses (any leading shape is flattened), a list of
-                per-episode ``(T_i, 4, 4)`` arrays, or a list of episode dicts with a ``"T_so"``
-                entry (the dataset format of ``gromp_envs.data``).
+            trajectories: the demonstrations: an ``(N, 4, 4)`` array (one trajectory), an
+                ``(E, T, 4, 4)`` array (``E`` trajectories), a list of per-episode
+                ``(T_i, 4, 4)`` arrays, or a list of episode dicts (the dataset format of
+                ``gromp_envs.data``) read at ``"T_so"`` (``frame="object"``) or ``"T_st"``
+                (``frame="tool"``). The last pose of each trajectory is its assembled pose
+                (used by the ``"goal"`` and ``"phase"`` variants).
+            variant: one of :data:`VARIANTS`: ``"paper"`` (PGA at the Karcher mean of all
+                poses), ``"goal"`` (PGA at the geodesic mean of the final poses) or ``"phase"``
+                (progress-indexed PGA at the final poses, see
+                :class:`~gromp_policies.manifold_phase.PhaseManifold`).
+            frame: ``"object"`` or ``"tool"``: which pose the trajectories hold (recorded).
+            n_phases: number of progress phases of the ``"phase"`` variant (default
+                :data:`~gromp_policies.manifold_phase.DEFAULT_PHASES`); only for that variant.
+            tolerance: held-out check (see :meth:`coverage`): with two or more trajectories, a
+                :class:`ManifoldCoverageWarning` is issued when the prior's dimension
+                (:attr:`best_dim`) moves held-out final poses by more than ``tolerance``
+                metres. ``None`` skips the check (and its cost: one refit per fold).
             max_iter: iteration cap of the geodesic mean.
             tol: convergence tolerance of the geodesic mean (norm of the tangent update).
 
         Returns:
             A new :class:`TaskManifold`.
 
-        Degenerate data has a defined result. If every pose has the same rotation as the mean
+        Degenerate data has a defined result. If every pose has the same rotation as the anchor
         (``max ||omega|| < SCALE_EPS``) the rotation scale is 1, the rotational twist part is
         exactly zero and its three directions get zero singular values, so any projection with
         ``dim < 6`` that keeps only the non-zero axes removes rotation changes. The same holds for
@@ -475,38 +652,69 @@ class TaskManifold:
         as 0, so ``L^i = i / 6``.
 
         Raises:
-            ValueError: on no poses, NaN/inf entries, or non-rigid matrices.
+            ValueError: on no poses, NaN/inf entries, non-rigid matrices, an unknown variant or
+                frame, or ``n_phases`` given for another variant than ``"phase"``.
             TypeError: on an unsupported container.
         """
-        T = _collect_poses(object_poses)
+        variant = _check_variant(variant)
+        frame = _check_frame(frame)
+        if n_phases is not None and variant != "phase":
+            raise ValueError(f"n_phases applies to variant 'phase' only, not {variant!r}")
         if max_iter < 1:
             raise ValueError(f"TaskManifold.fit: max_iter must be >= 1, got {max_iter}")
+        if tolerance is not None and not (np.isfinite(tolerance) and tolerance > 0):
+            raise ValueError(f"tolerance must be a positive number or None, got {tolerance!r}")
+        episodes = _collect_episodes(trajectories, FRAMES[frame])
+        options = {"n_phases": n_phases} if variant == "phase" else {}
+        m = _fit_episodes(episodes, variant, frame, max_iter, tol, options)
+        if tolerance is not None and len(episodes) >= 2:
+            cov = m.coverage(tolerance=tolerance)
+            msg = cov.warning(m.best_dim)
+            if msg:
+                import warnings
+
+                warnings.warn(msg, ManifoldCoverageWarning, stacklevel=2)
+        return m
+
+    @classmethod
+    def _fit_core(
+        cls,
+        episodes: list[NDArray[np.float64]],
+        variant: str,
+        frame: str,
+        max_iter: int,
+        tol: float,
+        options: dict[str, Any],
+    ) -> TaskManifold:
+        """Fit the ``"paper"`` or ``"goal"`` variant on checked per-episode poses."""
+        T = np.concatenate(episodes, axis=0)
         n = T.shape[0]
-        mean, logs = _karcher_mean(T, np.full(n, 1.0 / n), max_iter, tol)  # (6, N)
-        # Column-wise on the (6, N) twists (contiguous rows); same values as on (N, 6).
-        sq = logs * logs
-        max_w = np.sqrt(_MAX(sq[0] + sq[1] + sq[2]))
-        max_v = np.sqrt(_MAX(sq[3] + sq[4] + sq[5]))
-        scale = np.array(
-            [max_w if max_w >= SCALE_EPS else 1.0, max_v if max_v >= SCALE_EPS else 1.0]
-        )
-        XnT = logs / np.repeat(scale, 3)[:, None]
-        if max_w < SCALE_EPS:
-            XnT[:3] = 0.0
-        if max_v < SCALE_EPS:
-            XnT[3:] = 0.0
-        Xn = XnT.T  # (N, 6), Fortran-ordered as LAPACK wants it
-        twists = np.ascontiguousarray(logs.T)  # (N, 6)
-        if not Xn.any():
-            components = np.eye(6)
-            sv = np.zeros(6)
+        if variant == "paper":
+            mean, logs = _karcher_mean(T, np.full(n, 1.0 / n), max_iter, tol)  # (6, N)
         else:
-            X = Xn if Xn.shape[0] >= 6 else np.vstack([Xn, np.zeros((6 - Xn.shape[0], 6))])
-            # Xi* = Q R (Householder, backward stable) and R = U' Sigma P^T share Sigma and P
-            # with Xi*; this is several times faster than an SVD of the tall matrix.
-            _, sv, Vt = np.linalg.svd(_tall_qr_r(X))
-            components = _fix_signs(Vt.T)
-        return cls(mean, components, sv, scale, twists)
+            mean = final_pose_mean(episodes, max_iter, tol)
+            logs = _relative_log_soa(mean, T)
+        scale, components, sv = _pga(logs)
+        return cls(
+            mean,
+            components,
+            sv,
+            scale,
+            np.ascontiguousarray(logs.T),
+            variant=variant,
+            frame=frame,
+            episode_ends=np.cumsum([len(e) for e in episodes]),
+        )
+
+    def _refit(self, episodes: list[NDArray[np.float64]]) -> TaskManifold:
+        """The same variant and options fitted on other episodes (no held-out check)."""
+        return _fit_episodes(
+            episodes, self.variant, self.frame, KARCHER_MAX_ITER, KARCHER_TOL, self._options()
+        )
+
+    def _options(self) -> dict[str, Any]:
+        """Variant options needed to refit (none for ``"paper"`` / ``"goal"``)."""
+        return {}
 
     # ------------------------------------------------------------------ derived quantities
 
@@ -514,6 +722,16 @@ class TaskManifold:
     def n_poses(self) -> int:
         """Number of poses the manifold was fitted on."""
         return int(self.twists.shape[0])
+
+    @property
+    def n_episodes(self) -> int:
+        """Number of trajectories the manifold was fitted on."""
+        return int(self.episode_ends.shape[0])
+
+    def episodes(self) -> list[NDArray[np.float64]]:
+        """The fitted trajectories, ``(T_e, 4, 4)`` each, rebuilt as ``mean exp(twist)``."""
+        T = _se3_exp_soa(self.twists.T, self._mean_map)
+        return np.split(T, self.episode_ends[:-1])
 
     @property
     def normalized_twists(self) -> NDArray[np.float64]:
@@ -535,15 +753,39 @@ class TaskManifold:
             # ||xi_n - xi_n P_i P_i^T|| = norm of the coordinates i..5 (P is orthonormal).
             tail = np.cumsum(sq[:, ::-1], axis=1)[:, ::-1]  # tail[:, i] = sum_{j >= i}
             resid = np.sqrt(np.concatenate([tail, np.zeros((len(Y), 1))], axis=1))
-            total = resid[:, 0].sum()
-            ratio = resid.sum(axis=0) / total if total > 0 else np.zeros(N_DIMS)
-            self._losses = ratio + np.arange(N_DIMS) / 6.0
+            self._losses = _loss_from_residuals(resid)
         return self._losses.copy()
 
     @property
     def best_dim(self) -> int:
         """``argmin_i L_proj^i`` (lowest index on ties): the prior's preferred dimension."""
         return int(np.argmin(self.projection_loss()))
+
+    def coverage(self, tolerance: float | None = DEFAULT_TOLERANCE, folds: int = COVERAGE_FOLDS):
+        """Whether the fitted demonstrations suffice for each dimension, checked on held-out ones.
+
+        The trajectories are split by episode into ``min(folds, E)`` folds (episode ``k`` in fold
+        ``k mod folds``); for each fold the same variant is refitted on the other folds and the
+        final (assembled) poses of the held-out trajectories are projected at every dim
+        ``0..6``. Reported per dim: how far the projection moves them (translation, mean and
+        max), how much further from the training goal (the mean position of the training
+        trajectories' final poses) it puts them, and the paper's loss ``L_proj^i`` evaluated on
+        all held-out poses. A manifold whose projection moves an assembled pose by more than the
+        task's clearance cannot keep the part in the hole, whatever the policy does.
+
+        Args:
+            tolerance: distance (m) above which a dimension is reported as too thin (the task's
+                radial clearance; :data:`DEFAULT_TOLERANCE` by default); ``None``: no verdict.
+            folds: number of folds (>= 2).
+
+        Returns:
+            A :class:`~gromp_policies.manifold_coverage.ManifoldCoverage` (``.format()`` prints
+            it). With a single trajectory nothing can be held out: ``checked`` is false and the
+            per-dim arrays are NaN.
+        """
+        from gromp_policies.manifold_coverage import manifold_coverage
+
+        return manifold_coverage(self, tolerance=tolerance, folds=folds)
 
     # ------------------------------------------------------------------ projection
 
@@ -556,16 +798,17 @@ class TaskManifold:
         return int(dim)
 
     def project(self, T: ArrayLike, dim: int) -> NDArray[np.float64]:
-        """Project object poses onto the ``dim``-dimensional task manifold.
+        """Project poses onto the ``dim``-dimensional task manifold.
 
         ``proj(T) = M exp(((log(M^-1 T) / s) P_dim P_dim^T) * s)`` (paper, "Trajectory
-        Rollout"). ``dim = 6`` is the identity up to round-off. ``dim = 0`` maps every pose to
-        the mean ``M``: this is what the paper's formula gives (``Xi^0_P = 0``), although one
-        sentence of the paper calls ``i = 0`` "a case of no projection"; the mathematics is
-        implemented here.
+        Rollout"; ``M`` is the variant's anchor, see :attr:`mean`; the ``"phase"`` variant blends
+        per-phase axes, see its class). ``dim = 6`` is the identity up to round-off. ``dim = 0``
+        maps every pose to the anchor ``M``: this is what the paper's formula gives
+        (``Xi^0_P = 0``), although one sentence of the paper calls ``i = 0`` "a case of no
+        projection"; the mathematics is implemented here.
 
         Args:
-            T: object poses ``(..., 4, 4)`` in the world frame.
+            T: poses ``(..., 4, 4)`` in the world frame (of the manifold's :attr:`frame`).
             dim: number of PGA axes kept, 0..6.
 
         Returns:
@@ -577,7 +820,12 @@ class TaskManifold:
         """
         dim = self._check_dim(dim)
         T = np.asarray(T, dtype=np.float64)
-        if T.ndim >= 2 and T.shape[-2:] == (4, 4) and 0 < T.size <= 16 * _FUSED_MAX_BATCH:
+        if (
+            self._fused is not None
+            and T.ndim >= 2
+            and T.shape[-2:] == (4, 4)
+            and 0 < T.size <= 16 * _FUSED_MAX_BATCH
+        ):
             # Short chunk: fused kernel with a built-in rigidity check; on failure (or a
             # near-pi relative rotation) the generic path below raises or computes.
             got = _fused_project(self._fused, T.reshape(-1, 4, 4), dim, False, True)
@@ -588,8 +836,9 @@ class TaskManifold:
     def residual(self, T: ArrayLike, dim: int) -> NDArray[np.float64]:
         """Norm of the off-manifold part of ``T`` in normalised twist space.
 
-        ``|| (xi_n P)[dim:] ||`` with ``xi_n = log(M^-1 T) / s``: the distance the projection
-        onto ``dim`` axes removes. Zero for poses on the manifold.
+        ``||xi_n - proj_dim(xi_n)||`` with ``xi_n = log(M^-1 T) / s``; for the ``"paper"`` and
+        ``"goal"`` variants this is ``|| (xi_n P)[dim:] ||``, the distance the projection onto
+        ``dim`` axes removes. Zero for poses on the manifold.
 
         Returns:
             ``T.shape[:-2]`` float64 array.
@@ -600,9 +849,13 @@ class TaskManifold:
         return self._residual_of(xi, dim).reshape(T.shape[:-2])
 
     def _residual_of(self, xi: NDArray[np.float64], dim: int) -> NDArray[np.float64]:
-        """Residuals ``(n,)`` of ``(6, n)`` twists at the mean."""
+        """Residuals ``(n,)`` of ``(6, n)`` twists at the anchor."""
         Y = self.components.T @ (xi / self._scale6[:, None])
         return np.sqrt(np.add.reduce(Y[dim:] ** 2, axis=0))
+
+    def _project_twists(self, xi: NDArray[np.float64], dim: int) -> NDArray[np.float64]:
+        """Projected ``(6, n)`` twists (un-normalised) of ``(6, n)`` twists at the anchor."""
+        return _matmul_cols(self._proj_mats[dim], xi)
 
     def _project_unchecked(
         self, T: NDArray[np.float64], dim: int, residual: bool
@@ -610,45 +863,63 @@ class TaskManifold:
         """:meth:`project` (and optionally :meth:`residual` from the same log map) without
         input checks, for callers whose poses are rigid by construction (the wrapper)."""
         lead = T.shape[:-2]
-        if 0 < T.size <= 16 * _FUSED_MAX_BATCH:
+        if self._fused is not None and 0 < T.size <= 16 * _FUSED_MAX_BATCH:
             got = _fused_project(self._fused, T.reshape(-1, 4, 4), dim, residual, False)
             if got is not None:
                 out, res = got
                 return out.reshape(lead + (4, 4)), None if res is None else res.reshape(lead)
         xi = _relative_log_soa(self.mean, T.reshape(-1, 4, 4), self._feat_map)
-        out = _se3_exp_soa(_matmul_cols(self._proj_mats[dim], xi), self._mean_map)
+        out = _se3_exp_soa(self._project_twists(xi, dim), self._mean_map)
         res = self._residual_of(xi, dim).reshape(lead) if residual else None
         return out.reshape(lead + (4, 4)), res
 
     # ------------------------------------------------------------------ persistence
 
+    def _arrays(self) -> dict[str, NDArray[Any]]:
+        """Array entries of the ``.npz`` file (besides kind, version, variant and frame)."""
+        return {k: getattr(self, k) for k in _ARRAY_KEYS} | {"episode_ends": self.episode_ends}
+
+    @classmethod
+    def _from_arrays(cls, data: dict[str, NDArray[Any]], variant: str, frame: str):
+        missing = [k for k in _ARRAY_KEYS if k not in data]
+        if missing:
+            raise KeyError(missing)
+        return cls(
+            **{k: data[k] for k in _ARRAY_KEYS},
+            variant=variant,
+            frame=frame,
+            episode_ends=data.get("episode_ends"),
+        )
+
     def save(self, path: str | os.PathLike[str]) -> None:
         """Write the manifold to ``path`` as an uncompressed ``.npz`` (exact path, no suffix added).
 
-        Layout (``format_version`` 1): ``kind`` (str ``"gromp.TaskManifold"``),
-        ``format_version`` (int), ``mean`` (4, 4), ``components`` (6, 6),
-        ``singular_values`` (6,), ``scale`` (2,), ``twists`` (N, 6), all float64.
+        Layout (``format_version`` 2): ``kind`` (str ``"gromp.TaskManifold"``),
+        ``format_version`` (int), ``variant`` and ``frame`` (str), ``mean`` (4, 4),
+        ``components`` (6, 6), ``singular_values`` (6,), ``scale`` (2,), ``twists`` (N, 6),
+        ``episode_ends`` (E,) int64, plus the variant's own arrays (``"phase"``:
+        ``phase_components`` (K, 6, 6), ``phase_singular_values`` (K, 6), ``phase_centres``
+        (K,), ``phase_edges`` (K - 1,)). Version-1 files (paper variant, object frame, one
+        trajectory) are still read.
         """
         with open(path, "wb") as f:
             np.savez(
                 f,
                 kind=np.array(FILE_KIND),
                 format_version=np.array(FORMAT_VERSION),
-                mean=self.mean,
-                components=self.components,
-                singular_values=self.singular_values,
-                scale=self.scale,
-                twists=self.twists,
+                variant=np.array(self.variant),
+                frame=np.array(self.frame),
+                **self._arrays(),
             )
 
     @classmethod
     def load(cls, path: str | os.PathLike[str]) -> TaskManifold:
-        """Read a manifold written by :meth:`save`.
+        """Read a manifold written by :meth:`save` (any variant; the right class is returned).
 
         Raises:
             ValueError: if the file is not a readable ``.npz`` (corrupt/truncated), is not a
-                task-manifold file, has another ``format_version``, misses an entry or holds
-                inconsistent arrays.
+                task-manifold file, has an unsupported ``format_version``, misses an entry or
+                holds inconsistent arrays.
             FileNotFoundError: if ``path`` does not exist.
         """
         try:
@@ -662,21 +933,67 @@ class TaskManifold:
         if kind is None or kind.shape != () or str(kind) != FILE_KIND:
             raise ValueError(f"{path}: not a task-manifold file (kind={kind!r})")
         version = data.get("format_version")
-        if version is None or version.shape != () or int(version) != FORMAT_VERSION:
+        if version is None or version.shape != () or int(version) not in READABLE_VERSIONS:
             raise ValueError(
                 f"{path}: unsupported task-manifold format_version {version!r} "
-                f"(this code reads version {FORMAT_VERSION})"
+                f"(this code reads versions {list(READABLE_VERSIONS)})"
             )
-        missing = [k for k in _ARRAY_KEYS if k not in data]
-        if missing:
-            raise ValueError(f"{path}: task-manifold file misses entries {missing}")
+        variant, frame = "paper", "object"
+        if int(version) >= 2:
+            for name in ("variant", "frame"):
+                if name not in data or data[name].shape != ():
+                    raise ValueError(f"{path}: task-manifold file misses entries [{name!r}]")
+            variant, frame = str(data["variant"]), str(data["frame"])
+            if variant not in VARIANTS:
+                raise ValueError(f"{path}: unknown manifold variant {variant!r}")
+        klass = _variant_class(variant)
         try:
-            return cls(**{k: data[k] for k in _ARRAY_KEYS})
+            return klass._from_arrays(data, variant, frame)
+        except KeyError as e:
+            raise ValueError(f"{path}: task-manifold file misses entries {e.args[0]}") from e
         except ValueError as e:
             raise ValueError(f"{path}: invalid task-manifold data: {e}") from e
 
     def __repr__(self) -> str:
         sv = np.array2string(self.singular_values, precision=3)
         return (
-            f"TaskManifold(n_poses={self.n_poses}, singular_values={sv}, best_dim={self.best_dim})"
+            f"{type(self).__name__}(variant={self.variant!r}, frame={self.frame!r}, "
+            f"n_episodes={self.n_episodes}, n_poses={self.n_poses}, singular_values={sv}, "
+            f"best_dim={self.best_dim})"
         )
+
+
+def _loss_from_residuals(resid: NDArray[np.float64]) -> NDArray[np.float64]:
+    """``L_proj^i`` from per-pose residual norms ``(N, 7)`` (column 0 = the twist norms)."""
+    total = resid[:, 0].sum()
+    ratio = resid.sum(axis=0) / total if total > 0 else np.zeros(N_DIMS)
+    return ratio + np.arange(N_DIMS) / 6.0
+
+
+def final_pose_mean(
+    episodes: Sequence[NDArray[np.float64]],
+    max_iter: int = KARCHER_MAX_ITER,
+    tol: float = KARCHER_TOL,
+) -> NDArray[np.float64]:
+    """Geodesic mean ``G`` of the final (assembled) pose of each trajectory: the goal anchor."""
+    F = np.stack([np.asarray(e)[-1] for e in episodes])
+    return _karcher_mean(F, np.full(len(F), 1.0 / len(F)), max_iter, tol)[0]
+
+
+def _variant_class(variant: str) -> type[TaskManifold]:
+    if variant == "phase":
+        from gromp_policies.manifold_phase import PhaseManifold
+
+        return PhaseManifold
+    return TaskManifold
+
+
+def _fit_episodes(
+    episodes: list[NDArray[np.float64]],
+    variant: str,
+    frame: str,
+    max_iter: int,
+    tol: float,
+    options: dict[str, Any],
+) -> TaskManifold:
+    return _variant_class(variant)._fit_core(episodes, variant, frame, max_iter, tol, options)

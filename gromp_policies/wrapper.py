@@ -5,7 +5,9 @@ env contract (absolute pose9 actions of ``T_st``, ``info["T_to"]`` / ``info["is_
 
     T_so = T_st^pi @ T_to,   T_st = proj_T(T_so) @ T_to^-1
 
-with the manifold dimension fixed or chosen per episode by a :class:`ManifoldBandit`.
+with the manifold dimension fixed or chosen per episode by a :class:`ManifoldBandit`. With
+``frame="tool"`` the tool pose itself is projected instead, ``T_st = proj_T(T_st^pi)``, on a
+manifold fitted to the demonstrations' ``T_st`` (the ablation the paper argues against).
 """
 
 from __future__ import annotations
@@ -20,7 +22,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from gromp_policies.bandit import ManifoldBandit
 from gromp_policies.lie import check_rigid, matrix_to_pose9, pose9_to_matrix, se3_inv
-from gromp_policies.manifold import TaskManifold
+from gromp_policies.manifold import FRAMES, TaskManifold
 
 #: Signature of an in-hand pose estimator: ``(obs, info) -> T_to`` (4, 4).
 InHandEstimator = Callable[[Any, dict[str, Any]], ArrayLike]
@@ -39,6 +41,13 @@ class GrOMPWrapper(gym.Wrapper):
     ``T_to`` comes from ``info["T_to"]`` of the last reset/step (``inhand="oracle"``), or from a
     callable estimator ``inhand(obs, info) -> T_to`` evaluated on the last observation and info.
 
+    Frame (``frame``): ``"object"`` (default, the paper) projects the object pose as above.
+    ``"tool"`` projects the commanded tool pose directly, ``proj(T_st^pi)``, ignoring ``T_to``
+    (no in-hand estimate is read); ``manifold`` must then be fitted on tool poses
+    (``TaskManifold.fit(demos, frame="tool")``, which reads the episodes' ``"T_st"``). The
+    manifold's recorded :attr:`~TaskManifold.frame` must match. This is the paper's argued-only
+    ablation: under slip the tool pose stops telling where the part is.
+
     Dimension choice:
         * ``dim`` given: that dimension for every episode.
         * ``bandit`` given: ``bandit.select()`` at every :meth:`reset`, and
@@ -50,8 +59,8 @@ class GrOMPWrapper(gym.Wrapper):
 
     ``info["gromp"]`` of every step is ``dict(dim, raw_action, projected_action, residual)``:
     the dimension used, the policy's action (float64 copy), the action sent, and the residual
-    (off-manifold norm in normalised twist space) of the policy's object pose. At reset it holds
-    ``dim`` only.
+    (off-manifold norm in normalised twist space) of the policy's object pose (tool pose with
+    ``frame="tool"``). At reset it holds ``dim`` only.
 
     Args:
         env: env with a ``Box(9,)`` pose9 action space following the GrOMP contract.
@@ -59,11 +68,13 @@ class GrOMPWrapper(gym.Wrapper):
         bandit: optional :class:`ManifoldBandit` choosing ``dim`` per episode.
         dim: optional fixed dimension 0..6 (exclusive with ``bandit``).
         inhand: ``"oracle"`` or an estimator callable ``(obs, info) -> T_to``.
+        frame: ``"object"`` (project ``T_so``) or ``"tool"`` (project ``T_st``).
 
     Raises:
         TypeError: if the action space is not ``Box`` of shape ``(9,)``, ``manifold`` / ``bandit``
             have the wrong type, or ``inhand`` is neither ``"oracle"`` nor callable.
-        ValueError: if both ``bandit`` and ``dim`` are given or ``dim`` is out of range.
+        ValueError: if both ``bandit`` and ``dim`` are given, ``dim`` is out of range, ``frame``
+            is unknown or differs from the manifold's.
 
     Example:
         >>> import numpy as np
@@ -86,6 +97,7 @@ class GrOMPWrapper(gym.Wrapper):
         bandit: ManifoldBandit | None = None,
         dim: int | None = None,
         inhand: str | InHandEstimator = "oracle",
+        frame: str = "object",
     ) -> None:
         space = env.action_space
         if not isinstance(space, spaces.Box) or space.shape != (9,):
@@ -105,11 +117,20 @@ class GrOMPWrapper(gym.Wrapper):
             raise TypeError(
                 f"inhand must be 'oracle' or a callable (obs, info) -> T_to, got {inhand!r}"
             )
+        if frame not in FRAMES:
+            raise ValueError(f"frame must be one of {list(FRAMES)}, got {frame!r}")
+        if manifold.frame != frame:
+            raise ValueError(
+                f"GrOMPWrapper(frame={frame!r}) needs a manifold fitted in the {frame} frame, "
+                f"got one fitted in the {manifold.frame} frame (TaskManifold.fit(..., "
+                f"frame={frame!r}) reads the episodes' {FRAMES[frame]!r})"
+            )
         super().__init__(env)
         self.manifold = manifold
         self.bandit = bandit
         self.fixed_dim = dim
         self.inhand = inhand
+        self.frame = frame
         self._dim = dim if dim is not None else (manifold.best_dim if bandit is None else None)
         self._last_obs: Any = None
         self._last_info: dict[str, Any] | None = None
@@ -166,11 +187,18 @@ class GrOMPWrapper(gym.Wrapper):
     def _project(
         self, a: NDArray[np.float64], T_to: NDArray[np.float64], dim: int, residual: bool
     ) -> tuple[NDArray[Any], NDArray[np.float64] | None]:
-        """Project pose9 actions ``(..., 9)``; returns (sent actions, residuals or None)."""
-        # T_so is rigid by construction (Gram-Schmidt pose9, validated T_to): skip re-checking.
-        T_so = pose9_to_matrix(a) @ T_to
-        proj, res = self.manifold._project_unchecked(T_so, dim, residual)
-        sent = matrix_to_pose9(proj @ se3_inv(T_to))
+        """Project pose9 actions ``(..., 9)``; returns (sent actions, residuals or None).
+
+        ``T_to`` is None for ``frame="tool"`` (the tool pose is projected as it is).
+        """
+        # Poses are rigid by construction (Gram-Schmidt pose9, validated T_to): skip re-checking.
+        T_st = pose9_to_matrix(a)
+        if T_to is None:
+            proj, res = self.manifold._project_unchecked(T_st, dim, residual)
+            sent = matrix_to_pose9(proj)
+        else:
+            proj, res = self.manifold._project_unchecked(T_st @ T_to, dim, residual)
+            sent = matrix_to_pose9(proj @ se3_inv(T_to))
         sent = np.clip(sent, self._low, self._high).astype(self.action_space.dtype)
         return sent, res
 
@@ -182,7 +210,7 @@ class GrOMPWrapper(gym.Wrapper):
         Args:
             actions: ``(H, 9)`` (or any ``(..., 9)``) pose9 tool poses.
             T_to: in-hand pose ``(4, 4)`` (or one per action, ``(..., 4, 4)``); default: the
-                current one from the oracle / estimator.
+                current one from the oracle / estimator. Ignored with ``frame="tool"``.
             dim: manifold dimension; default: the current episode's.
 
         Returns:
@@ -194,7 +222,14 @@ class GrOMPWrapper(gym.Wrapper):
                 bandit selected one.
         """
         a = self._validate_actions(actions, single=False)
-        T_to = self.current_T_to() if T_to is None else check_rigid(T_to, name="T_to")
+        if self.frame == "tool":
+            if self._last_info is None and dim is None:
+                raise RuntimeError("GrOMPWrapper: no dimension selected yet; call reset() first")
+            T_to = None
+        elif T_to is None:
+            T_to = self.current_T_to()
+        else:
+            T_to = check_rigid(T_to, name="T_to")
         if dim is None:
             if self._dim is None:
                 raise RuntimeError("GrOMPWrapper: no dimension selected yet; call reset() first")
@@ -228,7 +263,9 @@ class GrOMPWrapper(gym.Wrapper):
             RuntimeError: before the first :meth:`reset`.
         """
         a = self._validate_actions(action, single=True)
-        T_to = self.current_T_to()
+        if self._last_info is None:
+            raise RuntimeError("GrOMPWrapper: call reset() before step() / project_chunk()")
+        T_to = None if self.frame == "tool" else self.current_T_to()
         dim = self._dim
         sent, residual = self._project(a, T_to, dim, residual=True)
         obs, reward, terminated, truncated, info = self.env.step(sent)

@@ -36,7 +36,7 @@ def manifold():
             if term or trunc:
                 break
         eps.append(np.stack(poses))
-    return TaskManifold.fit(eps)
+    return TaskManifold.fit(eps, tolerance=None)
 
 
 def rollout(env, policy, seed, n=MAX_STEPS):
@@ -260,3 +260,73 @@ def test_plain_callable_policy(manifold):
     infos = rollout(env, policy, seed=6)
     assert infos[-1]["is_success"]
     assert gym.Wrapper in type(env).__mro__
+
+
+def _fit_tool_frame(slip_std=2e-4):
+    env = make_env(slip_std=slip_std)
+    eps = []
+    for seed in range(6):
+        _, info = env.reset(seed=seed)
+        ep = [{"T_so": info["T_so"], "T_st": info["T_st"]}]
+        for _ in range(MAX_STEPS):
+            _, _, term, trunc, info = env.step(env.unwrapped.expert_action())
+            ep.append({"T_so": info["T_so"], "T_st": info["T_st"]})
+            if term or trunc:
+                break
+        eps.append({k: np.stack([p[k] for p in ep]) for k in ("T_so", "T_st")})
+    return eps
+
+
+def test_tool_frame_projects_the_tool_pose_and_ignores_T_to():
+    eps = _fit_tool_frame()
+    tool = TaskManifold.fit(eps, frame="tool", tolerance=None)
+    assert tool.frame == "tool"
+    np.testing.assert_allclose(
+        tool.mean, TaskManifold.fit([e["T_st"] for e in eps], tolerance=None).mean, atol=1e-12
+    )
+
+    def no_estimate(obs, info):
+        raise AssertionError("the tool frame must not read T_to")
+
+    env = GrOMPWrapper(
+        make_env(action_dtype=np.float64), tool, dim=2, inhand=no_estimate, frame="tool"
+    )
+    env.reset(seed=3)
+    a = env.unwrapped.expert_action() + np.r_[0.01, -0.01, 0.0, np.zeros(6)]
+    _, _, _, _, info = env.step(a)
+    expected = tool.project(pose9_to_matrix(a), 2)
+    np.testing.assert_allclose(
+        pose9_to_matrix(info["gromp"]["projected_action"]), expected, atol=1e-12
+    )
+    assert info["gromp"]["residual"] == pytest.approx(float(tool.residual(pose9_to_matrix(a), 2)))
+    chunk = np.stack([a, a + 0.001])
+    out = env.project_chunk(chunk)
+    np.testing.assert_allclose(pose9_to_matrix(out), tool.project(pose9_to_matrix(chunk), 2))
+
+
+def test_frame_must_match_the_manifold(manifold):
+    with pytest.raises(ValueError, match="tool frame.*object frame"):
+        GrOMPWrapper(FakeAssemblyEnv(), manifold, dim=1, frame="tool")
+    tool = TaskManifold.fit(_fit_tool_frame(), frame="tool", tolerance=None)
+    with pytest.raises(ValueError, match="object frame.*tool frame"):
+        GrOMPWrapper(FakeAssemblyEnv(), tool, dim=1)
+    with pytest.raises(ValueError, match="frame must be one of"):
+        GrOMPWrapper(FakeAssemblyEnv(), manifold, dim=1, frame="world")
+
+
+def test_object_frame_holds_the_part_under_slip_and_tool_frame_does_not():
+    """The paper's argument: with dim 0 the object frame keeps the part still while it slips in
+    the grasp; projecting the tool pose keeps the tool still and lets the part drift."""
+    eps = _fit_tool_frame(slip_std=0.0)
+    obj = TaskManifold.fit(eps, tolerance=None)
+    tool = TaskManifold.fit(eps, frame="tool", tolerance=None)
+    errors = {}
+    for name, m in (("object", obj), ("tool", tool)):
+        env = GrOMPWrapper(make_env(slip_std=2e-3, action_dtype=np.float64), m, dim=0, frame=name)
+        err = []
+        for seed in range(3):
+            infos = rollout(env, lambda obs, info: obs["proprio"], seed=20 + seed)
+            err += [np.linalg.norm(i["T_so"][:3, 3] - obj.mean[:3, 3]) for i in infos[8:]]
+        errors[name] = float(np.mean(err))
+    # one step of slip (~2 mm) vs the accumulated random walk
+    assert errors["object"] < 0.4 * errors["tool"]
