@@ -59,6 +59,12 @@ GOAL_LATENCY_MS = 2.0
 #: Rollout kinds scored by default and recorded for training by default.
 DEFAULT_TEST_KINDS = ("expert", "expert-noisy", "dp", "gromp-dp")
 DEFAULT_TRAIN_KINDS = ("session", "expert", "expert-noisy", "dp", "gromp-dp")
+#: Rollouts (handling sessions) recorded per kind: training and test splits. Policy rollouts
+#: run 256 steps, the expert's end at success after 30-75 steps, a session has 41 frames.
+TRAIN_EPISODES = {"session": 80, "expert": 60, "expert-noisy": 60, "dp": 40, "gromp-dp": 10}
+#: Training epochs of the command path (the validation error stops improving after 10-15).
+ROLLOUT_EPOCHS = 20
+TEST_EPISODES = {"session": 20, "expert": 20, "expert-noisy": 20, "dp": 20, "gromp-dp": 20}
 
 
 @dataclass(frozen=True)
@@ -144,13 +150,60 @@ def _errors(pred: np.ndarray, target: np.ndarray) -> dict[str, float]:
     return pose_errors(pred, target)
 
 
-def score_rollouts(estimator: Any, frames: Any) -> dict[str, Any]:
+def operating_range(task: str) -> tuple[np.ndarray, np.ndarray]:
+    """``(centre, half_width)`` of the in-hand poses the estimator is built for on ``task``.
+
+    The reset spread of the task widened like the handling sessions' regrasps
+    (:data:`gromp_envs.experts.inhand.REGRASP_WIDEN`, e.g. peg ``y +-6 mm``, ``z 12 +-6 mm``,
+    ``theta +-30 deg``). A policy that turns the part further in the grasp has lost the task
+    (the part no longer sits between the pads as intended); such frames are scored separately.
+    """
+    import importlib
+
+    import gymnasium as gym
+
+    import gromp_envs  # noqa: F401
+    from benchmarks.config import TASK_ENV_IDS
+    from gromp_envs.experts.inhand import REGRASP_WIDEN
+
+    module, cls = gym.spec(TASK_ENV_IDS[task]).entry_point.split(":")
+    env_cls = getattr(importlib.import_module(module), cls)
+    centre = np.asarray(env_cls.inhand_nominal, dtype=np.float64)
+    half = np.asarray(REGRASP_WIDEN) * np.asarray(env_cls.inhand_range, dtype=np.float64)
+    return centre, half
+
+
+def in_range(task: str, se2: np.ndarray) -> np.ndarray:
+    """Which in-hand poses ``(N, 3)`` lie in the task's :func:`operating_range`."""
+    centre, half = operating_range(task)
+    dev = np.asarray(se2, dtype=np.float64) - centre
+    dev[:, 2] = (dev[:, 2] + math.pi) % (2 * math.pi) - math.pi
+    return np.all(np.abs(dev) <= half, axis=1)
+
+
+def restrict_to_range(frames: Any, task: str) -> Any:
+    """Training frames: mark frames outside the operating range as not to be trained on.
+
+    They stay in the sequences (the filter is calibrated on whole rollouts), but neither train
+    the network nor count in the validation error that selects its weights, so that a few
+    frames of a part turned 80 deg in the grasp do not dominate either.
+    """
+    held = np.ones(len(frames), bool) if frames.valid is None else frames.valid
+    frames.valid = held & in_range(task, frames.se2)
+    return frames
+
+
+def score_rollouts(estimator: Any, frames: Any, task: str | None = None) -> dict[str, Any]:
     """Errors of ``estimator`` on a rollout frame set (an ``InHandDataset`` of sequences).
 
-    Returns a dict with ``rollouts``, ``frames`` (held frames scored), ``filtered``,
-    ``single`` and ``reset_mean`` (each :func:`~gromp_policies.inhand.train.pose_errors`), the
-    mean in-hand travel per rollout (``slip_mm``/``slip_deg``: range of the true pose), and
-    ``mean_std`` (the estimator's average reported std, mm / mm / deg).
+    Every rollout is filtered from its reset; frames are scored where the part is held by both
+    pads and, with ``task``, its true in-hand pose lies in :func:`operating_range`.
+
+    Returns a dict with ``rollouts``, ``frames`` (frames scored), ``filtered``, ``single`` and
+    ``reset_mean`` (each :func:`~gromp_policies.inhand.train.pose_errors`), ``held_frames``,
+    ``all_held`` (filtered errors over every held frame, in range or not), the mean in-hand
+    travel per rollout (``slip_mm``/``slip_deg``: range of the true pose), and ``mean_std``
+    (the estimator's average reported std over the scored frames, mm / mm / deg).
     """
     from gromp_policies.inhand.train import filtered_estimates, reset_prior
 
@@ -160,19 +213,25 @@ def score_rollouts(estimator: Any, frames: Any) -> dict[str, Any]:
     else:
         mean, std = single, single_std
     held = np.ones(len(frames), bool) if frames.valid is None else frames.valid
+    scored = held.copy()
+    if task is not None:
+        scored &= in_range(task, frames.se2)
     prior = reset_prior(frames)
     base = frames.se2[held].mean(axis=0) if prior is None else prior[0]
     seqs = frames.sequences()
     travel = np.array([np.ptp(frames.se2[idx], axis=0) for idx in seqs])
+    truth = frames.se2[scored]
     return {
         "rollouts": len(seqs),
-        "frames": int(held.sum()),
-        "filtered": _errors(mean[held], frames.se2[held]),
-        "single": _errors(single[held], frames.se2[held]),
-        "reset_mean": _errors(np.broadcast_to(base, frames.se2[held].shape), frames.se2[held]),
+        "frames": int(scored.sum()),
+        "held_frames": int(held.sum()),
+        "filtered": _errors(mean[scored], truth),
+        "single": _errors(single[scored], truth),
+        "reset_mean": _errors(np.broadcast_to(base, truth.shape), truth),
+        "all_held": _errors(mean[held], frames.se2[held]),
         "slip_mm": (travel[:, :2].mean(axis=0) * 1e3).tolist(),
         "slip_deg": float(np.rad2deg(travel[:, 2].mean())),
-        "mean_std": (std[held].mean(axis=0) * np.array([1e3, 1e3, 180 / math.pi])).tolist(),
+        "mean_std": (std[scored].mean(axis=0) * np.array([1e3, 1e3, 180 / math.pi])).tolist(),
     }
 
 
@@ -275,7 +334,7 @@ def train_estimator(task: str, train_paths: list[Path], args: argparse.Namespace
     from gromp_policies.inhand import IHPConfig, train_ihp
     from gromp_policies.inhand.rollouts import load_frames
 
-    dataset = load_frames(train_paths)
+    dataset = restrict_to_range(load_frames(train_paths), task)
     config = IHPConfig(
         model=args.model,
         epochs=args.epochs,
@@ -297,7 +356,7 @@ RECOMMENDED: dict[str, dict[str, Any]] = {
     "vae": {},
     "cnn": {
         "downsample": 8,
-        "despeckle": 5,
+        "despeckle": 7,
         "use_shear": True,
         "pose_loss": "nll",
         "augment_noise": 0.01,
@@ -305,6 +364,37 @@ RECOMMENDED: dict[str, dict[str, Any]] = {
         "augment_shear": 0.02,
     },
 }
+
+
+def inventory(data_dir: str | os.PathLike) -> str:
+    """Markdown table of the stored frame files: rollouts, frames, recording time, disk."""
+    rows = [
+        "| task | split | kind | rollouts | frames | recording s | MiB |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    totals: dict[str, list[float]] = {}
+    for path in sorted(Path(data_dir).glob("*/*-*.npz")):
+        with np.load(path, allow_pickle=False) as z:
+            meta = json.loads(str(z["meta_json"]))
+            frames = int(z["inhand_se2"].shape[0])
+        task, (split, kind) = path.parent.name, path.stem.split("-", 1)
+        secs = float(meta.get("collection_seconds", math.nan))
+        mib = path.stat().st_size / 2**20
+        rows.append(
+            f"| {task} | {split} | {kind} | {len(meta.get('session_seeds', []))} | {frames} | "
+            f"{secs:.0f} | {mib:.0f} |"
+        )
+        t = totals.setdefault(task, [0.0, 0.0, 0.0])
+        t[0] += frames
+        t[1] += secs
+        t[2] += mib
+    for task, (frames, secs, mib) in totals.items():
+        rows.append(f"| {task} | all | all | | {frames:.0f} | {secs:.0f} | {mib:.0f} |")
+    return "\n".join(rows)
+
+
+def _episodes(kinds: Sequence[str], override: int | None, default: dict[str, int]):
+    return {k: default[k] if override is None else int(override) for k in kinds}
 
 
 def run_rollouts(args: argparse.Namespace) -> dict[str, Any]:
@@ -317,14 +407,17 @@ def run_rollouts(args: argparse.Namespace) -> dict[str, Any]:
     torch.set_num_threads(args.threads)
     results: dict[str, Any] = {"tasks": {}, "command": args.command}
     for task in args.task:
-        test_eps = {k: args.test_episodes for k in args.kinds}
+        test_eps = _episodes(args.kinds, args.test_episodes, TEST_EPISODES)
         test_paths = ensure_frames(task, args.kinds, "test", test_eps, args)
         train_paths: list[Path] = []
+        train_eps = _episodes(args.train_kinds, args.train_episodes, TRAIN_EPISODES)
+        if args.collect_only:
+            ensure_frames(task, args.train_kinds, "train", train_eps, args)
+            continue
         if args.ckpt:
             estimator = InHandPoseEstimator.load(args.ckpt)
             ckpt = args.ckpt
         else:
-            train_eps = {k: args.train_episodes for k in args.train_kinds}
             train_paths = ensure_frames(task, args.train_kinds, "train", train_eps, args)
             out = Path(args.out) if args.out else Path(args.data_dir) / task / f"ihp-{args.model}"
             if (out / "config.json").is_file() and not args.fresh and not args.retrain:
@@ -332,15 +425,13 @@ def run_rollouts(args: argparse.Namespace) -> dict[str, Any]:
             else:
                 estimator, ckpt = train_estimator(task, train_paths, args)
         train_seed_files = [
-            p
-            for p in Path(args.data_dir, task).glob("train-*.npz")
-            if p.name.endswith(".npz")
+            p for p in Path(args.data_dir, task).glob("train-*.npz") if p.name.endswith(".npz")
         ]
         check_disjoint(train_seed_files, test_paths)
         rows = {}
         for kind, path in zip(args.kinds, test_paths, strict=True):
             frames = load_frames([path])
-            rows[kind] = score_rollouts(estimator, frames)
+            rows[kind] = score_rollouts(estimator, frames, task)
             del frames
         pooled = _pooled([(r, None, None) for r in rows.values()])
         ok, goal_text = goal_status(task, pooled)
@@ -368,24 +459,26 @@ def run_rollouts(args: argparse.Namespace) -> dict[str, Any]:
 def format_rollouts(r: dict[str, Any]) -> str:
     """Markdown table (one row per task and rollout kind) plus the goal lines."""
     lines = [
-        "| task | rollouts | kind | frames | travel y/z mm, theta deg | y mm | z mm | theta deg "
-        "| single-frame y / z / theta | reset-mean control y / z / theta |",
-        "|---|---|---|---|---|---|---|---|---|---|",
+        "| task | kind | rollouts | frames scored / held | travel y, z mm / theta deg "
+        "| y mm | z mm | theta deg | single-frame y / z / theta | reset-mean control "
+        "| all held frames y / z / theta |",
+        "|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for task, t in r["tasks"].items():
         for kind, k in t["kinds"].items():
-            f, s, b = k["filtered"], k["single"], k["reset_mean"]
+            f, s, b, a = k["filtered"], k["single"], k["reset_mean"], k["all_held"]
             lines.append(
-                f"| {task} | {k['rollouts']} | {kind} | {k['frames']} | "
-                f"{k['slip_mm'][0]:.2f} / {k['slip_mm'][1]:.2f} / {k['slip_deg']:.1f} | "
+                f"| {task} | {kind} | {k['rollouts']} | {k['frames']} / {k['held_frames']} | "
+                f"{k['slip_mm'][0]:.2f}, {k['slip_mm'][1]:.2f} / {k['slip_deg']:.1f} | "
                 f"{f['mae_y_mm']:.3f} | {f['mae_z_mm']:.3f} | {f['mae_theta_deg']:.2f} | "
                 f"{s['mae_y_mm']:.3f} / {s['mae_z_mm']:.3f} / {s['mae_theta_deg']:.2f} | "
-                f"{b['mae_y_mm']:.2f} / {b['mae_z_mm']:.2f} / {b['mae_theta_deg']:.1f} |"
+                f"{b['mae_y_mm']:.2f} / {b['mae_z_mm']:.2f} / {b['mae_theta_deg']:.1f} | "
+                f"{a['mae_y_mm']:.2f} / {a['mae_z_mm']:.2f} / {a['mae_theta_deg']:.1f} |"
             )
         p = t["pooled"]
         lines.append(
-            f"| {task} | | **all kinds** | {p['frames']} | | **{p['mae_y_mm']:.3f}** | "
-            f"**{p['mae_z_mm']:.3f}** | **{p['mae_theta_deg']:.2f}** | | |"
+            f"| {task} | **all kinds** | | {p['frames']} | | **{p['mae_y_mm']:.3f}** | "
+            f"**{p['mae_z_mm']:.3f}** | **{p['mae_theta_deg']:.2f}** | | | |"
         )
     lines.append("")
     for task, t in r["tasks"].items():
@@ -397,8 +490,9 @@ def format_rollouts(r: dict[str, Any]) -> str:
             f"{lat['call_ms_p90']:.3f} ms) on 1 thread; checkpoint {t['ckpt']}"
         )
     lines.append(
-        "MAE over held frames of held-out seeds; y, z, theta filtered causally from each "
-        "rollout's reset, as online."
+        "MAE over the frames of held-out seeds with the part held by both pads and within the "
+        "operating range (reset spread widened 2x in y, z and 6x in theta); y, z, theta "
+        "filtered causally from each rollout's reset, as online. Last column: every held frame."
     )
     return "\n".join(lines)
 
@@ -553,14 +647,28 @@ def _parser() -> argparse.ArgumentParser:
         "--train-kinds", nargs="+", choices=ROLLOUT_KINDS, default=list(DEFAULT_TRAIN_KINDS)
     )
     p.add_argument("--data-dir", default="outputs/inhand", help="frames, policies, estimators")
-    p.add_argument("--test-episodes", type=int, default=20, help="test rollouts per kind")
-    p.add_argument("--train-episodes", type=int, default=60, help="training rollouts per kind")
+    p.add_argument(
+        "--test-episodes", type=int, default=None, help="test rollouts per kind (default 20)"
+    )
+    p.add_argument(
+        "--train-episodes",
+        type=int,
+        default=None,
+        help="training rollouts per kind (default: sessions 80, expert kinds 60, dp 20, "
+        "gromp-dp 10)",
+    )
     p.add_argument("--model", choices=("vae", "cnn"), default="cnn")
     p.add_argument("--dp-dir", default=None, help="a trained Diffusion Policy for dp kinds")
     p.add_argument("--demos", type=int, default=20, help="demonstrations of the trained DP")
     p.add_argument("--dim", type=int, default=None, help="GrOMP dimension (default: prior's)")
     p.add_argument("--max-steps", type=int, default=256, help="time limit of DP rollouts")
     p.add_argument("--fresh", action="store_true", help="record and train everything again")
+    p.add_argument(
+        "--collect-only", action="store_true", help="record the frames (and the DP), then stop"
+    )
+    p.add_argument(
+        "--inventory", action="store_true", help="list the stored frame files (cost) and stop"
+    )
     p.add_argument("--retrain", action="store_true", help="train the estimator again")
     p.add_argument("--dataset", default=None, help="--on sessions: .npz / directory / task")
     p.add_argument("--profile", choices=sorted(PROFILES), default="quick")
@@ -584,14 +692,21 @@ def main(argv: Sequence[str] | None = None) -> dict[str, Any]:
     args.command = "python -m benchmarks.inhand_eval " + " ".join(
         sys.argv[1:] if argv is None else list(argv)
     )
+    if args.inventory:
+        text = inventory(args.data_dir)
+        print(text)
+        return {"inventory": text}
     if args.on == "rollouts":
         if not args.task:
             args.task = ["peg"]
         if args.epochs is None:
-            args.epochs = 40
+            args.epochs = ROLLOUT_EPOCHS
         if hasattr(os, "getloadavg"):
             print(f"load average before: {os.getloadavg()[0]:.2f} on {os.cpu_count()} CPUs")
         r = run_rollouts(args)
+        if args.collect_only:
+            print("frames recorded under", args.data_dir)
+            return r
         print(format_rollouts(r))
     else:
         if args.on == "sessions" and args.dataset is None:

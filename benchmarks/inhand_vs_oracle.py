@@ -1,126 +1,231 @@
-"""GrOMP on tactile in-hand pose estimates vs on the oracle ``T_to``, same seeds.
+"""GrOMP on tactile in-hand pose estimates vs on the simulator's ``T_to``, paired trials.
 
 Usage::
 
-    python -m benchmarks.inhand_vs_oracle --task peg --demos 20 --trials 20 [--ihp-dir DIR]
+    python -m benchmarks.inhand_vs_oracle --task peg --trials 40 [--ihp-dir DIR] [--dp-dir DIR]
 
-Trains a Diffusion Policy (quick preset) on ``--demos`` expert demonstrations, fits the task
-manifold on them, and runs ``--trials`` paired trials of GrOMP + DP at one manifold dimension
-(``--dim``, default the prior's best): once with the env's ground-truth in-hand pose
-(``inhand="oracle"``) and once with the tactile in-hand pose estimator (``inhand=estimator``,
-the env observing raw gel images). Without
-``--ihp-dir`` an estimator is trained first on a freshly collected in-hand dataset of the task.
-Prints both success rates and the estimator's error on the poses it met during the rollouts.
+Both arms run the same Diffusion Policy (quick preset, ``--demos`` expert demonstrations with
+flow shear; the one ``python -m benchmarks.inhand_eval`` trains and keeps under ``--data-dir``)
+through ``GrOMPWrapper`` at one manifold dimension (``--dim``, default the prior's best) on the
+same seeds, with the same sampling noise: once with the env's ground-truth in-hand pose
+(``inhand="oracle"``) and once with the tactile estimator (``inhand=estimator``: the env
+observes raw gel images, the estimator's temporal filter is reset by the wrapper at every
+episode). Success is judged only by ``env.unwrapped.check_success()`` after the episode ends
+(the task's contact-phase precondition, then the paper's primitive on a scratch copy).
+
+Prints both success rates with 95 % Wilson intervals, the paired difference with the
+discordant-pair counts and an exact McNemar test, and the estimator's error on the poses it met
+in the closed loop. Without ``--ihp-dir`` the estimator of ``benchmarks.inhand_eval`` under
+``--data-dir`` is used (built by that command path if missing).
 """
 
 from __future__ import annotations
 
 import argparse
+import json
+import math
+import os
 import sys
 import time
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
-from benchmarks import pipeline
-from benchmarks.config import profile
-from benchmarks.sweep import derive_seed
+#: The goal: GrOMP with the estimate within this of GrOMP with the true pose.
+GOAL_GAP = 0.1
+#: Base of the trial seeds (disjoint from the estimator's training and test seeds).
+TRIAL_SEED_BASE = 31_000_000
+
+
+def wilson_interval(successes: int, n: int, z: float = 1.959964) -> tuple[float, float]:
+    """95 % Wilson score interval of a binomial proportion."""
+    if n <= 0:
+        return (0.0, 1.0)
+    p = successes / n
+    den = 1 + z * z / n
+    centre = (p + z * z / (2 * n)) / den
+    half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / den
+    return (max(0.0, centre - half), min(1.0, centre + half))
+
+
+def mcnemar_exact(b: int, c: int) -> float:
+    """Two-sided exact McNemar p-value for ``b`` and ``c`` discordant pairs."""
+    n = b + c
+    if n == 0:
+        return 1.0
+    k = min(b, c)
+    tail = sum(math.comb(n, i) for i in range(k + 1)) / 2**n
+    return min(1.0, 2 * tail)
+
+
+def trial_seed(task: str, trial: int) -> int:
+    """Env seed of paired trial ``trial`` of ``task``."""
+    key = ("peg", "nut", "usb", "battery").index(task)
+    state = np.random.SeedSequence(TRIAL_SEED_BASE + key, spawn_key=(trial,)).generate_state(1)
+    return int(state[0])
 
 
 class RecordingEstimator:
-    """Wraps an estimator ``(obs, info) -> T_to`` and keeps (estimate, truth) pairs."""
+    """Wraps an estimator ``(obs, info) -> T_to`` and keeps (estimate, truth) pairs.
 
-    def __init__(self, estimator) -> None:
+    Forwards ``reset()`` (the wrapper resets the filter at every episode) and only records a
+    pair when the estimator saw a new frame.
+    """
+
+    def __init__(self, estimator: Any) -> None:
         self.estimator = estimator
         self.pairs: list[tuple[np.ndarray, np.ndarray]] = []
+        self._last: Any = None
 
-    def __call__(self, obs, info) -> np.ndarray:
+    def reset(self) -> None:
+        self._last = None
+        self.estimator.reset()
+
+    def __call__(self, obs: Any, info: Any) -> np.ndarray:
         from gromp_policies.lie import matrix_to_inhand_se2
 
         T_to = np.asarray(self.estimator(obs, info))
-        self.pairs.append((matrix_to_inhand_se2(T_to), np.asarray(info["inhand_se2"])))
+        if obs is not self._last:
+            self.pairs.append((matrix_to_inhand_se2(T_to), np.asarray(info["inhand_se2"])))
+            self._last = obs
         return T_to
 
 
-def train_estimator(task: str, sessions: int, epochs: int, seed: int, out: Path):
-    """Collect ``sessions`` in-hand handling sessions of ``task`` and train an estimator."""
-    from gromp_envs.data import collect_inhand
-    from gromp_policies.inhand.config import IHPConfig
-    from gromp_policies.inhand.dataset import load_inhand_dataset
-    from gromp_policies.inhand.train import train_ihp
+def run_trial(task: str, policy: Any, manifold: Any, dim: int, inhand: Any, seed: int, args):
+    """One GrOMP + DP trial; success from ``env.unwrapped.check_success()`` only."""
+    import gymnasium as gym
+    import torch
 
-    path = out / f"inhand-{task}.npz"
-    if not path.exists():
-        print(collect_inhand(task, sessions, seed, path=path).format())
-    result = train_ihp(load_inhand_dataset(path), IHPConfig(epochs=epochs, seed=seed), out / "ihp")
-    print(f"estimator held-out error: {result.metrics}")
-    return result.estimator
+    import gromp_envs  # noqa: F401
+    from benchmarks.config import TASK_ENV_IDS
+    from gromp_policies.wrapper import GrOMPWrapper
 
-
-def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("--task", default="peg", choices=("peg", "nut", "usb", "battery"))
-    parser.add_argument("--demos", type=int, default=20)
-    parser.add_argument("--trials", type=int, default=20)
-    parser.add_argument("--ihp-dir", default=None, help="a trained estimator (else one is trained)")
-    parser.add_argument("--ihp-sessions", type=int, default=60)
-    parser.add_argument("--ihp-epochs", type=int, default=40)
-    parser.add_argument(
-        "--dim", type=int, default=None, help="manifold dimension (default: the prior's best)"
+    env = gym.make(
+        TASK_ENV_IDS[task],
+        tactile="flow",
+        obs_tactile_rgb=True,
+        max_episode_steps=args.max_steps,
     )
+    env = GrOMPWrapper(env, manifold, dim=dim, inhand=inhand)
+    try:
+        torch.manual_seed(seed)
+        policy.reset()
+        obs, info = env.reset(seed=seed)
+        terminated = truncated = False
+        steps = 0
+        while not (terminated or truncated):
+            action, _ = policy.predict(obs)
+            obs, _, terminated, truncated, info = env.step(action)
+            steps += 1
+        return bool(env.unwrapped.check_success()), steps
+    finally:
+        env.close()
+
+
+def main(argv: list[str] | None = None) -> dict[str, Any]:
+    parser = argparse.ArgumentParser(
+        prog="python -m benchmarks.inhand_vs_oracle", description=__doc__.split("\n\n")[0]
+    )
+    parser.add_argument("--task", default="peg", choices=("peg", "nut", "usb", "battery"))
+    parser.add_argument("--trials", type=int, default=40)
+    parser.add_argument("--demos", type=int, default=20)
+    parser.add_argument("--ihp-dir", default=None, help="a trained estimator")
+    parser.add_argument("--dp-dir", default=None, help="a trained Diffusion Policy")
+    parser.add_argument("--data-dir", default="outputs/inhand")
+    parser.add_argument("--model", choices=("vae", "cnn"), default="cnn")
+    parser.add_argument("--dim", type=int, default=None, help="manifold dimension")
+    parser.add_argument("--max-steps", type=int, default=256)
     parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--out", default="outputs/inhand-vs-oracle")
+    parser.add_argument("--json", default=None, help="also write the results here")
     args = parser.parse_args(argv)
 
+    import torch
+
+    from benchmarks import inhand_eval
     from gromp_policies.inhand import InHandPoseEstimator
-    from gromp_policies.manifold import TaskManifold
 
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
+    torch.set_num_threads(1)
     t0 = time.perf_counter()
-    config = profile(
-        "quick",
-        tasks=(args.task,),
-        demo_counts=(args.demos,),
-        demo_pool=args.demos,
-        prior_demos=min(10, args.demos),
-        seed=args.seed,
+    ev = inhand_eval._parser().parse_args(
+        ["--task", args.task, "--data-dir", args.data_dir, "--model", args.model]
+        + ["--demos", str(args.demos), "--seed", str(args.seed), "--no-progress"]
+        + ([] if args.dp_dir is None else ["--dp-dir", args.dp_dir])
+        + ([] if args.dim is None else ["--dim", str(args.dim)])
     )
-    estimator = (
-        InHandPoseEstimator.load(args.ihp_dir)
-        if args.ihp_dir
-        else train_estimator(args.task, args.ihp_sessions, args.ihp_epochs, args.seed, out)
-    )
-    demos = pipeline.load_demos(args.task, config, str(out / "data"))
-    manifold = TaskManifold.fit([ep["T_so"] for ep in demos])
-    dim = int(manifold.best_dim) if args.dim is None else args.dim
-    policy = pipeline.train_policy(demos, config, seed=derive_seed(config, "train", args.task))
-    losses = np.round(manifold.projection_loss(), 3)
-    print(f"{args.task}: {len(demos)} demos, manifold dim {dim}, L_proj {losses}")
-
+    ev.epochs = inhand_eval.ROLLOUT_EPOCHS
+    policy, manifold, dim = inhand_eval.ensure_policy(args.task, ev)
+    ihp_dir = Path(args.ihp_dir or Path(args.data_dir) / args.task / f"ihp-{args.model}")
+    if not (ihp_dir / "config.json").is_file():
+        ev.out = str(ihp_dir)
+        eps = inhand_eval._episodes(ev.train_kinds, None, inhand_eval.TRAIN_EPISODES)
+        paths = inhand_eval.ensure_frames(args.task, ev.train_kinds, "train", eps, ev)
+        inhand_eval.train_estimator(args.task, paths, ev)
+    estimator = InHandPoseEstimator.load(ihp_dir)
     recorder = RecordingEstimator(estimator)
-    oracle_cfg, ihp_cfg = config, config.replace(inhand="ihp", ihp_dir=str(out))
-    wins = {"oracle": [], "ihp": []}
-    for trial in range(args.trials):
-        seed = derive_seed(config, "trial", args.task, trial)
-        for name, cfg, inhand in (("oracle", oracle_cfg, "oracle"), ("ihp", ihp_cfg, recorder)):
-            res = pipeline.rollout(args.task, policy, cfg, seed, manifold, dim, inhand=inhand)
-            wins[name].append(res.success)
-        print(f"trial {trial}: oracle {wins['oracle'][-1]}, ihp {wins['ihp'][-1]}")
+    print(f"{args.task}: GrOMP dim {dim}, estimator {ihp_dir} ({estimator.config.model})")
 
+    wins: dict[str, list[bool]] = {"oracle": [], "ihp": []}
+    seeds = []
+    for trial in range(args.trials):
+        seed = trial_seed(args.task, trial)
+        seeds.append(seed)
+        for name, inhand in (("oracle", "oracle"), ("ihp", recorder)):
+            ok, _ = run_trial(args.task, policy, manifold, dim, inhand, seed, args)
+            wins[name].append(ok)
+        print(f"trial {trial:2d} seed {seed}: oracle {wins['oracle'][-1]}, ihp {wins['ihp'][-1]}")
+
+    n = args.trials
+    k_or, k_ihp = sum(wins["oracle"]), sum(wins["ihp"])
+    b = sum(o and not i for o, i in zip(wins["oracle"], wins["ihp"], strict=True))
+    c = sum(i and not o for o, i in zip(wins["oracle"], wins["ihp"], strict=True))
+    gap = (k_ihp - k_or) / n
     est = np.array([p[0] for p in recorder.pairs])
     gt = np.array([p[1] for p in recorder.pairs])
-    err = np.abs(est - gt).mean(axis=0)
+    err = np.abs(est - gt)
+    err[:, 2] = np.abs((est[:, 2] - gt[:, 2] + np.pi) % (2 * np.pi) - np.pi)
+    mae = err.mean(axis=0)
+    lo_o, hi_o = wilson_interval(k_or, n)
+    lo_i, hi_i = wilson_interval(k_ihp, n)
+    result = {
+        "task": args.task,
+        "trials": n,
+        "dim": dim,
+        "ihp_dir": str(ihp_dir),
+        "seeds": seeds,
+        "oracle": {"successes": k_or, "rate": k_or / n, "wilson95": [lo_o, hi_o]},
+        "ihp": {"successes": k_ihp, "rate": k_ihp / n, "wilson95": [lo_i, hi_i]},
+        "gap": gap,
+        "discordant": {"oracle_only": b, "ihp_only": c},
+        "mcnemar_p": mcnemar_exact(b, c),
+        "closed_loop_mae": {
+            "y_mm": float(mae[0] * 1e3),
+            "z_mm": float(mae[1] * 1e3),
+            "theta_deg": float(np.rad2deg(mae[2])),
+            "estimates": len(est),
+        },
+        "seconds": time.perf_counter() - t0,
+        "load_average": os.getloadavg()[0] if hasattr(os, "getloadavg") else None,
+    }
+    met = abs(gap) <= GOAL_GAP
     print(
-        f"\n{args.task}, {args.trials} paired trials at dim {dim}:\n"
-        f"  GrOMP success with the oracle T_to:    {np.mean(wins['oracle']):.2f}\n"
-        f"  GrOMP success with the tactile estimate: {np.mean(wins['ihp']):.2f}\n"
-        f"  estimator error on rollout poses: y {1e3 * err[0]:.2f} mm, z {1e3 * err[1]:.2f} mm, "
-        f"theta {np.degrees(err[2]):.2f} deg ({len(est)} estimates)\n"
-        f"  ({time.perf_counter() - t0:.0f} s)"
+        f"\n{args.task}, {n} paired trials at dim {dim} (success = check_success() only):\n"
+        f"  GrOMP with the simulator T_to:    {k_or}/{n} = {k_or / n:.2f} "
+        f"[{lo_o:.2f}, {hi_o:.2f}]\n"
+        f"  GrOMP with the tactile estimate:  {k_ihp}/{n} = {k_ihp / n:.2f} "
+        f"[{lo_i:.2f}, {hi_i:.2f}]\n"
+        f"  difference {gap:+.3f} (goal |diff| <= {GOAL_GAP}: {'met' if met else 'MISSED'}); "
+        f"discordant pairs oracle-only {b}, estimate-only {c}, exact McNemar p = "
+        f"{result['mcnemar_p']:.3f}\n"
+        f"  estimator error in the closed loop: y {mae[0] * 1e3:.3f} mm, z {mae[1] * 1e3:.3f} mm, "
+        f"theta {np.rad2deg(mae[2]):.3f} deg ({len(est)} estimates)\n"
+        f"  ({result['seconds']:.0f} s; 95 % Wilson intervals)"
     )
-    return 0
+    if args.json:
+        Path(args.json).write_text(json.dumps(result, indent=2) + "\n", encoding="utf-8")
+    return result
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    main()
+    sys.exit(0)

@@ -184,38 +184,71 @@ def manifold_section(cfg: LatencyConfig) -> list[Measurement]:
     ]
 
 
-@section("inhand", "InHandPoseEstimator (paper IHP, 26x36 input): one gel image pair, 1 thread")
+@section(
+    "inhand",
+    "InHandPoseEstimator, one new frame per call, 1 thread: the default cnn + slip filter "
+    "(cell-grid input) and the paper's VAE (26x36 input)",
+)
 def inhand_section(cfg: LatencyConfig) -> list[Measurement]:
-    # Untrained weights of the default (paper) architecture: the cost does not depend on them.
+    # Untrained weights: the cost does not depend on them. The filter runs with the slip branch
+    # and the shear motion on, as a calibrated estimator does.
     import torch
 
-    from gromp_policies.inhand import IHPConfig, IHPNet, InHandPoseEstimator, TargetNormalizer
-    from gromp_policies.inhand.model import IN_CHANNELS
+    from benchmarks.inhand_eval import RECOMMENDED
+    from gromp_policies.inhand import IHPConfig, InHandPoseEstimator, TargetNormalizer
+    from gromp_policies.inhand.filter import FilterParams
+    from gromp_policies.inhand.model import IN_CHANNELS, build_net
 
     prev = torch.get_num_threads()
     torch.set_num_threads(1)
+    out: list[Measurement] = []
     try:
-        torch.manual_seed(cfg.seed)
-        config = IHPConfig()
-        reference = np.zeros((IN_CHANNELS, *config.input_hw), np.float32)
-        est = InHandPoseEstimator(
-            IHPNet(config), TargetNormalizer(np.zeros(3), np.ones(3)), reference
-        )
         rng = np.random.default_rng(cfg.seed)
-        img = rng.integers(0, 256, size=(2, *config.image_shape), dtype=np.uint8)
-        batch = rng.integers(0, 256, size=(64, 2, *config.image_shape), dtype=np.uint8)
-        obs = {"tactile_rgb": img}
-        predict_s = time_call(lambda: est.predict(img), cfg.repeats(201), number=10, warmup=20)
-        call_s = time_call(lambda: est(obs, {}), cfg.repeats(201), number=10, warmup=20)
-        batch_s = time_call(lambda: est.predict(batch), cfg.repeats(21), warmup=2)
+        for name, config in (
+            ("cnn", IHPConfig(model="cnn", **RECOMMENDED["cnn"])),
+            ("vae", IHPConfig()),
+        ):
+            torch.manual_seed(cfg.seed)
+            reference = np.zeros((IN_CHANNELS, *config.input_hw), np.float32)
+            filt = FilterParams(
+                prior_mean=(0.0, 0.0, 0.0),
+                prior_std=(1e-3, 1e-3, 0.05),
+                process_std=(1e-5, 1e-5, 1e-4),
+                motion_gain=(1.0, 1.0, 1.0),
+                slip_std=(1e-3, 1e-3, 0.05),
+                slip_prob=0.01,
+                slip_shear_gain=0.3,
+            )
+            est = InHandPoseEstimator(
+                build_net(config),
+                TargetNormalizer(np.zeros(3), np.ones(3)),
+                reference,
+                filter_params=filt,
+            )
+            imgs = rng.integers(0, 256, size=(2, 2, *config.image_shape), dtype=np.uint8)
+            shear = rng.normal(0.0, 0.05, size=(2, 4, 13, 18)).astype(np.float32)
+            frames = [{"tactile_rgb": imgs[k], "shear": shear[k]} for k in range(2)]
+            count = [0]
+
+            def call(est=est, frames=frames, count=count) -> None:
+                count[0] += 1
+                est(frames[count[0] % 2], {})  # a new frame every call: the cache never answers
+
+            single = (imgs[0], shear[0] if config.use_shear else None)
+            predict_s = time_call(
+                lambda est=est, single=single: est.predict(*single),
+                cfg.repeats(201),
+                number=10,
+                warmup=20,
+            )
+            call_s = time_call(call, cfg.repeats(201), number=10, warmup=20)
+            out += [
+                Measurement(f"IHP {name} predict (single frame)", predict_s, goal_s=2e-3),
+                Measurement(f"IHP {name} estimator(obs, info) -> T_to", call_s, goal_s=2e-3),
+            ]
     finally:
         torch.set_num_threads(prev)
-    per_pair = Timing(batch_s.wall / 64, batch_s.cpu / 64, batch_s.wall_min / 64)
-    return [
-        Measurement("IHP predict(tactile_rgb) -> (y,z,theta)", predict_s, goal_s=2e-3),
-        Measurement("IHP estimator(obs, info) -> T_to", call_s, goal_s=2e-3),
-        Measurement("IHP predict, batch of 64 (per pair)", per_pair, note="throughput"),
-    ]
+    return out
 
 
 # =============================================================================================

@@ -6,8 +6,9 @@ same to a GrOMP env, with ``info["inhand_se2"]`` as ground truth. Each session (
 i.e. a fresh handoff grasp) is a random sequence of
 
 * **regrasp**: between two frames the grip opens, the object is put back between the pads at
-  a new in-hand pose drawn from the reset distribution widened 1.5x in y and theta (the
-  person's other hand), and the grip closes again;
+  a new in-hand pose drawn from the reset distribution widened by ``regrasp_widen`` (default
+  2x in y and z, 6x in theta: the in-hand poses a policy's pushes produce, e.g. a peg turned
+  by 30 deg; the person's other hand), and the grip closes again;
 * **push**: the object is pressed against the fixed part or the table along a random direction
   (down, tilted sideways), optionally **twisted** about the pad normal while in contact, so the
   contact makes it slide and rotate in the grasp; then the hand backs off;
@@ -37,9 +38,10 @@ from numpy.typing import NDArray
 from gromp_envs.experts.base import so3_exp, translate
 from gromp_policies.lie import inhand_se2_to_matrix, matrix_to_inhand_se2, matrix_to_pose9
 
-#: Widening of the reset in-hand range for regrasps, per (y, z, theta); z (along the fingers)
-#: is not widened, some parts are held by a narrow rim.
-REGRASP_WIDEN = (1.5, 1.0, 1.5)
+#: Widening of the reset in-hand range for regrasps, per (y, z, theta). Policy rollouts turn
+#: and shift parts in the grasp far beyond the reset spread (a Diffusion Policy turns the peg by
+#: up to 30 deg), so the handler covers that range too.
+REGRASP_WIDEN = (2.0, 2.0, 6.0)
 #: A push stops once the object slid this far in the grasp (m in y/z, rad in theta).
 MAX_PUSH_SLIP = (0.0025, math.radians(10.0))
 
@@ -50,16 +52,26 @@ class InhandHandler:
     Args:
         env: A GrOMP env built with ``obs_tactile_rgb=True``.
         steps: Control steps per session.
+        regrasp_widen: Factors on the task's reset in-hand range ``(y, z, theta)`` within which
+            regrasps place the object.
     """
 
     name = "inhand-handler"
-    version = 1
+    version = 2
 
-    def __init__(self, env: Any, steps: int = 40) -> None:
+    def __init__(
+        self,
+        env: Any,
+        steps: int = 40,
+        regrasp_widen: tuple[float, float, float] = REGRASP_WIDEN,
+    ) -> None:
         if steps < 1:
             raise ValueError(f"steps must be >= 1, got {steps}")
+        if len(regrasp_widen) != 3 or min(regrasp_widen) < 0:
+            raise ValueError(f"regrasp_widen must be 3 non-negative factors, got {regrasp_widen}")
         self.env = env
         self.steps = int(steps)
+        self.regrasp_widen = tuple(float(v) for v in regrasp_widen)
         self.rng = np.random.default_rng()
         self._queue: deque[tuple[str, NDArray[np.float64]]] = deque()
         self._t = 0
@@ -145,7 +157,7 @@ class InhandHandler:
         """Open, put the object back at a new in-hand pose, close (between two frames)."""
         u = self.task
         nominal = np.asarray(u.inhand_nominal, dtype=np.float64)
-        spread = np.asarray(REGRASP_WIDEN) * np.asarray(u.inhand_range, dtype=np.float64)
+        spread = np.asarray(self.regrasp_widen) * np.asarray(u.inhand_range, dtype=np.float64)
         se2 = nominal + self.rng.uniform(-spread, spread)
         u.physics.set_object_pose(self._tool() @ inhand_se2_to_matrix(se2))
         u.controller.set_grip(u.data, u.grip_force)

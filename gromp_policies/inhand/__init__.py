@@ -1,13 +1,25 @@
-"""Tactile in-hand pose estimator (IHP): a convolutional VAE + MLP on both gel images.
+"""Tactile in-hand pose estimator (IHP) on both gel images, with a temporal slip filter.
+
+Two networks: the paper's convolutional VAE + MLP (``IHPConfig(model="vae")``, the reference)
+and a convolutional regressor with a per-estimate uncertainty on the despeckled gel images and
+the shear field (``model="cnn"``). Either runs inside :class:`InHandPoseEstimator`, which
+filters the estimates of an episode (:mod:`gromp_policies.inhand.filter`).
 
 Importing this package imports torch. Typical use::
 
     from gromp_policies.inhand import InHandPoseEstimator, train_ihp, load_inhand_dataset
 
-    result = train_ihp(load_inhand_dataset("datasets/gromp/inhand/peg-insertion-v0.npz"))
+    result = train_ihp(load_inhand_dataset("outputs/inhand/peg/train-session.npz"))
     est = result.estimator                 # or InHandPoseEstimator.load("outputs/ihp")
-    y, z, theta = est.predict(obs["tactile_rgb"])
-    T_to = est(obs, info)                  # callable for GrOMPWrapper(env, manifold, inhand=est)
+    y, z, theta = est.predict(obs["tactile_rgb"], obs["shear"])   # one frame, no filter
+    est.reset()                            # new episode (GrOMPWrapper.reset does it)
+    T_to = est(obs, info)                  # filtered; callable for GrOMPWrapper(..., inhand=est)
+    std = est.last_std                     # (3,) uncertainty of that estimate
+    se2, std = est.estimate_episode(episode["observations"])  # a recorded episode, causally
+
+Frames for training and testing come from :mod:`gromp_policies.inhand.rollouts` (handling
+sessions and policy rollouts labelled by the simulator); ``python -m benchmarks.inhand_eval``
+runs the whole path.
 """
 
 from gromp_policies.inhand.config import IHP_FORMAT_VERSION, IHPConfig

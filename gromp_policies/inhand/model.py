@@ -263,9 +263,16 @@ def cnn_loss(
 ) -> dict[str, torch.Tensor]:
     """Loss of :class:`IHPConvNet`: ``pose_loss`` on the mean (``"nll"`` also fits the std).
 
-    Returns ``"loss"`` and ``"pose"`` (the mean squared error of the mean, for monitoring).
+    The Gaussian negative log-likelihood weights each frame's squared error by its predicted
+    inverse variance, which makes it robust to the few frames that no estimate gets right
+    (it fits the median-like bulk; the mean absolute error is what the benchmarks score). The
+    other losses train the mean only (the std head then stays untrained).
+
+    Returns ``"loss"``, ``"pose"`` (the mean squared error of the mean) and ``"l1"`` (its mean
+    absolute error), both in normalised units, for monitoring and model selection.
     """
     mse = F.mse_loss(out["pose"], target)
+    l1 = F.l1_loss(out["pose"], target)
     if config.pose_loss == "nll":
         loss = gaussian_nll(out["pose"], out["log_std"], target)
     elif config.pose_loss == "mse":
@@ -274,7 +281,7 @@ def cnn_loss(
         loss = F.l1_loss(out["pose"], target)
     else:
         loss = F.smooth_l1_loss(out["pose"], target)
-    return {"loss": config.w_pose * loss, "pose": mse}
+    return {"loss": config.w_pose * loss, "pose": mse, "l1": l1.detach()}
 
 
 def kl_to_standard_normal(mu: torch.Tensor, logvar: torch.Tensor) -> torch.Tensor:
@@ -309,4 +316,5 @@ def ihp_loss(
     else:
         pose = F.smooth_l1_loss(out["pose"], target)
     loss = config.w_rec * rec + config.w_kl * kl + config.w_pose * pose
-    return {"loss": loss, "rec": rec, "kl": kl, "pose": pose}
+    l1 = F.l1_loss(out["pose"], target).detach()
+    return {"loss": loss, "rec": rec, "kl": kl, "pose": pose, "l1": l1}

@@ -111,16 +111,20 @@ def render_synthetic_gel(
     se2: ArrayLike,
     rng: np.random.Generator,
     spec: SyntheticGelSpec | None = None,
-) -> NDArray[np.uint8]:
+    return_shear: bool = False,
+) -> NDArray[np.uint8] | tuple[NDArray[np.uint8], NDArray[np.float32]]:
     """Render gel image pairs for in-hand poses.
 
     Args:
         se2: ``(N, 3)`` or ``(3,)`` in-hand poses ``(y, z, theta)`` in metres / radians.
         rng: numpy generator for forces, nuisance shear and camera noise.
         spec: generator parameters (defaults: :class:`SyntheticGelSpec`).
+        return_shear: also return the displacement fields in the env's ``obs["shear"]``
+            layout ``(N, 4, 13, 18)`` (mm; ``x_L, y_L, x_R, y_R``).
 
     Returns:
-        uint8 ``(N, 2, 104, 144, 3)`` (or ``(2, 104, 144, 3)``) images, left finger first.
+        uint8 ``(N, 2, 104, 144, 3)`` (or ``(2, 104, 144, 3)``) images, left finger first
+        (and the shear fields with ``return_shear``).
     """
     spec = spec or SyntheticGelSpec()
     se2 = np.asarray(se2, dtype=np.float64)
@@ -134,6 +138,7 @@ def render_synthetic_gel(
     spread_cells = gel.spread_sigma_mm / CELL_PITCH_MM
     n = se2.shape[0]
     out = np.empty((n, 2, renderers[0].height, renderers[0].width, 3), dtype=np.uint8)
+    shear = np.zeros((n, 4, GRID_ROWS, GRID_COLS), dtype=np.float32)
     for i, (y, z, th) in enumerate(se2):
         force = rng.uniform(*spec.grip_force_n)
         for k, sign in enumerate((-1.0, 1.0)):  # left pad: u = -y, right pad: u = +y
@@ -156,10 +161,14 @@ def render_synthetic_gel(
             disp = shift + twist * np.stack([-rel[..., 1], rel[..., 0]], axis=-1)
             disp = np.where(loaded[..., None], disp, 0.0)
             disp = spread_field(disp, spread_cells)
+            shear[i, 2 * k] = disp[..., 0]
+            shear[i, 2 * k + 1] = disp[..., 1]
             img = renderers[k].render(disp, pressure).astype(np.float32)
             if spec.noise_std > 0:
                 img += rng.standard_normal(img.shape, dtype=np.float32) * spec.noise_std
             out[i, k] = np.clip(np.rint(img), 0, 255).astype(np.uint8)
+    if return_shear:
+        return (out[0], shear[0]) if single else (out, shear)
     return out[0] if single else out
 
 
@@ -197,5 +206,53 @@ def make_synthetic_dataset(
         raise ValueError(f"n must be >= 1, got {n}")
     rng = np.random.default_rng(seed)
     se2 = sample_inhand_se2(n, rng, **ranges)
-    images = render_synthetic_gel(se2, rng, spec)
-    return InHandDataset(images, se2, np.full(n, "synthetic"), reference_gel_images(spec))
+    images, shear = render_synthetic_gel(se2, rng, spec, return_shear=True)
+    return InHandDataset(
+        images, se2, np.full(n, "synthetic"), reference_gel_images(spec), shear=shear
+    )
+
+
+def make_synthetic_sequences(
+    n_sequences: int,
+    length: int,
+    seed: int = 0,
+    step_std: tuple[float, float, float] = (2e-5, 2e-5, 2e-4),
+    slip_prob: float = 0.05,
+    slip_std: tuple[float, float, float] = (1.5e-3, 1.5e-3, 0.05),
+    spec: SyntheticGelSpec | None = None,
+) -> InHandDataset:
+    """Synthetic frame sequences: the in-hand pose sticks (tiny random walk) and now and then
+    slips (a jump), like a grasp during a rollout.
+
+    Each sequence starts uniformly in ``+-(3 mm, 3 mm, 5 deg)``; ``groups`` number the
+    sequences and ``steps`` the frames, so the dataset can calibrate and test a temporal filter.
+    """
+    if n_sequences < 1 or length < 1:
+        raise ValueError(f"need n_sequences, length >= 1, got {n_sequences}, {length}")
+    rng = np.random.default_rng(seed)
+    lim = np.array([0.003, 0.003, np.deg2rad(5.0)])
+    poses = []
+    for _ in range(n_sequences):
+        x = rng.uniform(-lim, lim)
+        seq = [x.copy()]
+        for _ in range(length - 1):
+            x = x + rng.normal(0.0, step_std)
+            if rng.random() < slip_prob:
+                x = x + rng.normal(0.0, slip_std)
+            x = np.clip(x, -2 * lim, 2 * lim)
+            seq.append(x.copy())
+        poses.append(np.stack(seq))
+    se2 = np.concatenate(poses)
+    images, shear = render_synthetic_gel(se2, rng, spec, return_shear=True)
+    n = len(se2)
+    return InHandDataset(
+        images,
+        se2,
+        np.full(n, "synthetic"),
+        reference_gel_images(spec),
+        groups=np.repeat(np.arange(n_sequences), length),
+        shear=shear,
+        steps=np.tile(np.arange(length), n_sequences),
+        kinds=np.full(n, "synthetic"),
+        valid=np.ones(n, bool),
+    )

@@ -2,8 +2,8 @@
 
 The network (the paper's VAE on its joint loss, reconstruction + KL + pose regression, or the
 ``"cnn"`` regressor on the Gaussian negative log-likelihood) is trained on a seeded split by
-groups (handling sessions, rollouts); the weights with the lowest validation pose error are
-kept. That validation split *selects* the weights, so its error is not a test figure: test on
+groups (handling sessions, rollouts); the weights with the lowest validation mean absolute pose
+error (normalised units) are kept. That validation split *selects* the weights, so its error is not a test figure: test on
 frames of seeds never used in training (``python -m benchmarks.inhand_eval --on rollouts``).
 
 After training, the single-frame uncertainty is calibrated on the validation split (a constant
@@ -495,8 +495,10 @@ def _train(
         row.update({f"val_{k}": v for k, v in val_terms.items()})
         row.update({f"val_{k}": v for k, v in errs.items()})
         history.append(row)
-        if val_terms["pose"] < best_val:
-            best_val, best_epoch = val_terms["pose"], epoch
+        # Select by the validation mean absolute error (normalised units): the error the
+        # benchmarks report, and less swayed by a few hopeless frames than the squared error.
+        if val_terms["l1"] < best_val:
+            best_val, best_epoch = val_terms["l1"], epoch
             best_state = copy.deepcopy(net.state_dict())
         bar.set_postfix(
             loss=f"{row['train_loss']:.4f}",
