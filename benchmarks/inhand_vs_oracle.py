@@ -6,10 +6,12 @@ Usage::
 
 Both arms run the same Diffusion Policy (quick preset, ``--demos`` expert demonstrations with
 flow shear; the one ``python -m benchmarks.inhand_eval`` trains and keeps under ``--data-dir``)
-through ``GrOMPWrapper`` at one manifold dimension (``--dim``, default the prior's best) on the
-same seeds, with the same sampling noise: once with the env's ground-truth in-hand pose
-(``inhand="oracle"``) and once with the tactile estimator (``inhand=estimator``: the env
-observes raw gel images, the estimator's temporal filter is reset by the wrapper at every
+through ``GrOMPWrapper`` at one manifold dimension (``--dim``, default the prior's best) of a
+manifold fitted on the same demonstrations (``--variant``, default ``"goal"``: with the paper's
+variant GrOMP + this DP inserts no peg under the gated judge, which would make the comparison
+empty), on the same seeds and with the same sampling noise: once with the env's ground-truth
+in-hand pose (``inhand="oracle"``) and once with the tactile estimator (``inhand=estimator``;
+the env observes raw gel images and the wrapper resets the estimator's temporal filter at every
 episode). Success is judged only by ``env.unwrapped.check_success()`` after the episode ends
 (the task's contact-phase precondition, then the paper's primitive on a scratch copy).
 
@@ -135,6 +137,7 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     parser.add_argument("--data-dir", default="outputs/inhand")
     parser.add_argument("--model", choices=("vae", "cnn"), default="cnn")
     parser.add_argument("--dim", type=int, default=None, help="manifold dimension")
+    parser.add_argument("--variant", default="goal", help="task manifold variant")
     parser.add_argument("--max-steps", type=int, default=256)
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--json", default=None, help="also write the results here")
@@ -152,6 +155,7 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
         + ["--demos", str(args.demos), "--seed", str(args.seed), "--no-progress"]
         + ([] if args.dp_dir is None else ["--dp-dir", args.dp_dir])
         + ([] if args.dim is None else ["--dim", str(args.dim)])
+        + ["--variant", args.variant]
     )
     ev.epochs = inhand_eval.ROLLOUT_EPOCHS
     policy, manifold, dim = inhand_eval.ensure_policy(args.task, ev)
@@ -163,7 +167,10 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
         inhand_eval.train_estimator(args.task, paths, ev)
     estimator = InHandPoseEstimator.load(ihp_dir)
     recorder = RecordingEstimator(estimator)
-    print(f"{args.task}: GrOMP dim {dim}, estimator {ihp_dir} ({estimator.config.model})")
+    print(
+        f"{args.task}: GrOMP dim {dim} (manifold variant {args.variant}), estimator {ihp_dir} "
+        f"({estimator.config.model})"
+    )
 
     wins: dict[str, list[bool]] = {"oracle": [], "ihp": []}
     seeds = []
@@ -191,6 +198,7 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
         "task": args.task,
         "trials": n,
         "dim": dim,
+        "variant": args.variant,
         "ihp_dir": str(ihp_dir),
         "seeds": seeds,
         "oracle": {"successes": k_or, "rate": k_or / n, "wilson95": [lo_o, hi_o]},
