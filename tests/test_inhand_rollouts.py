@@ -84,6 +84,10 @@ def test_policy_rollouts_keep_every_frame_with_shear_and_held_flags(tmp_path):
     with pytest.raises(ValueError, match="reuses"):
         check_disjoint([path], [path])
     assert split_seed("expert", "train") != split_seed("expert", "test")
+    from benchmarks.inhand_eval import inventory
+
+    table = inventory(tmp_path)
+    assert "| peg | train | expert-noisy | 2 | 14 |" in table and "| peg | all | all |" in table
     with pytest.raises(ValueError, match="needs a policy"):
         collect_kind("peg", "dp", 1, "train", tmp_path, progress=False)
 
@@ -103,3 +107,18 @@ def test_handling_sessions_cover_the_widened_pose_range(tmp_path):
     assert summary.frames == len(se2) > 10
     with pytest.raises(ValueError, match="regrasp_widen"):
         InhandHandler(None, regrasp_widen=(1.0, 1.0))
+
+
+@pytest.mark.slow
+def test_rollout_benchmark_command_path(tmp_path, capsys):
+    """The whole path on a miniature: record, train, filter, score (expert kinds only)."""
+    from benchmarks.inhand_eval import main
+
+    args = ["--on", "rollouts", "--task", "peg", "--data-dir", str(tmp_path), "--no-progress"]
+    args += ["--kinds", "expert", "--train-kinds", "session", "expert", "--epochs", "2"]
+    args += ["--train-episodes", "3", "--test-episodes", "2", "--latency-iters", "5"]
+    r = main(args)
+    row = r["tasks"]["peg"]["kinds"]["expert"]
+    assert row["rollouts"] == 2 and row["frames"] > 0
+    assert (tmp_path / "peg" / "ihp-cnn" / "config.json").is_file()
+    assert "| peg | expert | 2 |" in capsys.readouterr().out

@@ -226,10 +226,17 @@ def _default_handler_factory(env) -> Any:
 
 
 def object_held(env, info: Mapping[str, Any]) -> bool:
-    """Whether both pads touch the object and it is not lost (its in-hand label is meaningful)."""
+    """Whether both pads touch the object and it is not lost (its in-hand label is meaningful).
+
+    An env without the GrOMP physics read-outs (a test double) counts as holding the object
+    unless its info says it is lost.
+    """
     if info.get("object_lost", False):
         return False
-    left, right = env.unwrapped.physics.finger_contacts()
+    physics = getattr(env.unwrapped, "physics", None)
+    if physics is None:
+        return True
+    left, right = physics.finger_contacts()
     return left.count > 0 and right.count > 0
 
 
