@@ -3,24 +3,167 @@
 Three presets:
 
 - ``paper``: the protocol of the paper's "Experiments and Results" — demonstration counts
-  10, 20, 40, 60, 80, 100; 10 trials per count and method; 4 replications, each adding the
+  10, 20, 40, 60, 80, 100; 10 trials per count and arm; 4 replications, each adding the
   demonstrations in a new random order; bandit prior from the first 10 demonstrations; K = 1,
-  gamma = 0.025, epsilon = 0.1; at most 64 action predictions per trial. Sized for a GPU
-  cluster (the paper-size diffusion network).
-- ``quick``: the same protocol shrunk for a laptop CPU (fewer counts, trials and training steps,
-  the CPU-sized network).
-- ``tiny``: a miniature sweep for tests (seconds per cell, no statistical meaning).
+  gamma = 0.025, epsilon = 0.1; at most 64 action predictions per trial; GrOMP on the trained
+  tactile in-hand pose estimator; optical-flow tactile sensing. Sized for a GPU cluster (the
+  paper-size diffusion network).
+- ``quick``: the same protocol shrunk for a laptop CPU (counts 10 and 20, one replication,
+  the CPU-sized network, a smaller in-hand dataset); still flow tactile and the estimator.
+- ``tiny``: a miniature sweep for tests (seconds per cell, direct tactile, no statistical
+  meaning).
+
+Every cell runs the same *arms* on the same seeds (see :data:`BASE_ARMS` and
+:func:`resolve_arm`): the Diffusion Policy alone (``dp``), GrOMP + DP with the configured
+in-hand source (``gromp``), two controls (``hold``: the hand keeps its reset pose, which no
+correct judge passes; ``expert``: the scripted expert, the ceiling) and GrOMP on the
+simulator's true in-hand pose (``gromp-oracle``, an upper bound, always labelled so).
 """
 
 from __future__ import annotations
 
 import dataclasses
+import inspect
 from dataclasses import dataclass
 
-from gromp_envs.data.schema import TASKS
+from gromp_envs.data.schema import EXPERT_STYLES, TASKS
 
 #: Short task names used on the command line, mapped to registered env ids.
 TASK_ENV_IDS: dict[str, str] = {name: task.env_id for name, task in TASKS.items()}
+
+#: Arms every cell runs unless ``arms`` says otherwise, in table order.
+BASE_ARMS: tuple[str, ...] = ("dp", "gromp", "gromp-oracle", "hold", "expert")
+
+
+class ManifoldVariantsUnavailable(ValueError):
+    """An arm or ``--manifold`` needs manifold variants / the tool frame, which this
+    installation's ``gromp_policies`` does not offer yet."""
+
+
+@dataclass(frozen=True)
+class ArmSpec:
+    """How one arm acts in a trial.
+
+    Attributes:
+        name: the arm's name (``dp``, ``gromp``, ``gromp-tool``, ...), the ``arm`` column.
+        label: human-readable name for tables and figures.
+        controller: ``"policy"`` (the cell's trained Diffusion Policy), ``"hold"`` (command
+            the reset pose every step) or ``"expert"`` (the scripted expert).
+        gromp: whether actions go through ``GrOMPWrapper`` (with a per-arm bandit).
+        inhand: in-hand pose source of a GrOMP arm: ``"ihp"`` (tactile estimator) or
+            ``"oracle"`` (simulator ``T_to``); ``None`` otherwise.
+        frame: ``"object"`` (the paper) or ``"tool"`` (project ``T_st``; ablation).
+        variant: manifold variant (a name in ``TaskManifold.VARIANTS``) of a GrOMP arm.
+        upper_bound: uses privileged simulator state; reported as a bound, not a result.
+    """
+
+    name: str
+    label: str
+    controller: str
+    gromp: bool = False
+    inhand: str | None = None
+    frame: str = "object"
+    variant: str | None = None
+    upper_bound: bool = False
+
+    @property
+    def needs_policy(self) -> bool:
+        return self.controller == "policy"
+
+    @property
+    def needs_estimator(self) -> bool:
+        return self.inhand == "ihp"
+
+    @property
+    def source(self) -> str:
+        """The ``inhand`` column: the in-hand pose the arm's actions use."""
+        if self.controller == "expert":
+            return "oracle"  # the scripted expert plans with the true in-hand pose
+        return self.inhand if self.inhand is not None else "none"
+
+
+def manifold_variants() -> tuple[str, ...] | None:
+    """``TaskManifold.VARIANTS`` of the installed ``gromp_policies`` (``None`` before it
+    existed)."""
+    from gromp_policies.manifold import TaskManifold
+
+    variants = getattr(TaskManifold, "VARIANTS", None)
+    return None if variants is None else tuple(variants)
+
+
+def wrapper_has_frames() -> bool:
+    """Whether ``GrOMPWrapper`` takes ``frame="object" | "tool"``."""
+    from gromp_policies.wrapper import GrOMPWrapper
+
+    return "frame" in inspect.signature(GrOMPWrapper.__init__).parameters
+
+
+def resolve_arm(name: str, config: SweepConfig) -> ArmSpec:
+    """The :class:`ArmSpec` of arm ``name`` under ``config``.
+
+    Known arms: ``dp``, ``gromp`` (in-hand source ``config.inhand``, manifold variant
+    ``config.manifold``), ``gromp-oracle``, ``hold``, ``expert``, ``gromp-tool`` (tool-frame
+    ablation) and ``gromp-<variant>`` for every name in ``TaskManifold.VARIANTS``.
+
+    Raises:
+        ManifoldVariantsUnavailable: ``gromp-tool`` or ``gromp-<variant>`` without the API.
+        ValueError: an unknown arm.
+    """
+    inhand = config.inhand
+    if name == "dp":
+        return ArmSpec("dp", "Diffusion Policy", "policy")
+    if name == "gromp":
+        return ArmSpec(
+            "gromp", f"GrOMP + DP ({inhand})", "policy", True, inhand, variant=config.manifold
+        )
+    if name == "gromp-oracle":
+        return ArmSpec(
+            "gromp-oracle",
+            "GrOMP + DP, oracle in-hand pose (upper bound)",
+            "policy",
+            True,
+            "oracle",
+            variant=config.manifold,
+            upper_bound=True,
+        )
+    if name == "hold":
+        return ArmSpec("hold", "hold reset pose (control)", "hold")
+    if name == "expert":
+        return ArmSpec("expert", "scripted expert (ceiling)", "expert", upper_bound=True)
+    if name == "gromp-tool":
+        if not wrapper_has_frames():
+            raise ManifoldVariantsUnavailable(
+                "arm 'gromp-tool' needs manifold variants: GrOMPWrapper(frame='tool') is not "
+                "in this installation's gromp_policies yet"
+            )
+        return ArmSpec(
+            "gromp-tool",
+            f"GrOMP + DP, tool frame ({inhand})",
+            "policy",
+            True,
+            inhand,
+            frame="tool",
+            variant=config.manifold,
+        )
+    if name.startswith("gromp-"):
+        variant = name[len("gromp-") :]
+        variants = manifold_variants()
+        if variants is None:
+            raise ManifoldVariantsUnavailable(
+                f"arm {name!r} needs manifold variants: TaskManifold.VARIANTS is not in this "
+                "installation's gromp_policies yet"
+            )
+        if variant not in variants:
+            raise ValueError(
+                f"unknown arm {name!r}: {variant!r} is not a manifold variant "
+                f"(TaskManifold.VARIANTS = {list(variants)})"
+            )
+        label = f"GrOMP + DP, {variant} manifold ({inhand})"
+        return ArmSpec(name, label, "policy", True, inhand, variant=variant)
+    raise ValueError(
+        f"unknown arm {name!r}; choose from {list(BASE_ARMS)}, 'gromp-tool' or "
+        "'gromp-<variant>' (a TaskManifold variant)"
+    )
 
 
 @dataclass(frozen=True)
@@ -28,9 +171,11 @@ class SweepConfig:
     """One benchmark sweep.
 
     Args:
+        name: profile the configuration came from (``paper``, ``quick``, ``tiny``,
+            ``custom``); recorded with every result.
         tasks: short task names (keys of :data:`TASK_ENV_IDS`).
         demo_counts: demonstration counts at which a policy is trained and evaluated, in order.
-        trials_per_count: trials per count *and* method (DP and GrOMP run on the same seeds).
+        trials_per_count: trials per count *and* arm (all arms run on the same seeds).
         replications: independent repetitions, each with its own random demonstration order.
         prior_demos: demonstrations used for the bandit prior ``Q0 = 1 - L_proj``.
         max_predictions: action predictions per trial (each executes ``actions_per_prediction``).
@@ -38,15 +183,23 @@ class SweepConfig:
         bandit_step_size: gamma of the bandit's value update.
         bandit_epsilon: exploration probability of the epsilon-greedy selection.
         bandit_trials_per_update: K, trials between value updates.
-        dp_profile: diffusion policy preset (``"quick"`` or ``"paper"``).
+        dp_profile: diffusion policy preset (``"quick"``, ``"paper"`` or ``"tiny"``).
         dp_train_steps: overrides the preset's number of gradient steps when set.
         demo_pool: demonstrations collected per task (the largest count must fit).
+        demo_style: expert style of the demonstrations (``"clean"`` or ``"kinesthetic"``).
         seed: master seed; every trial, order and training seed derives from it.
-        tactile: tactile mode of the evaluation envs (``"flow"`` or ``"direct"``).
-        inhand: ``"oracle"`` (the env's ground truth ``T_to``) or ``"ihp"`` (tactile estimator).
-        ihp_dir: directory of a trained in-hand pose estimator, for ``inhand="ihp"``.
+        tactile: tactile mode of the demonstration and evaluation envs (``"flow"`` or
+            ``"direct"``).
+        inhand: in-hand pose source of the ``gromp`` arm: ``"ihp"`` (the tactile estimator,
+            the paper) or ``"oracle"`` (the simulator's ``T_to``).
+        ihp_dir: a trained in-hand pose estimator to use instead of training one per task.
+        ihp_sessions: handling sessions of the in-hand dataset the sweep collects per task.
+        ihp_epochs: training epochs of the sweep's estimator.
+        arms: the arms every cell runs (see :func:`resolve_arm`).
+        manifold: manifold variant of the GrOMP arms (``"paper"``: the paper's PGA).
     """
 
+    name: str = "custom"
     tasks: tuple[str, ...] = ("peg", "nut", "usb", "battery")
     demo_counts: tuple[int, ...] = (10, 20, 40, 60, 80, 100)
     trials_per_count: int = 10
@@ -60,15 +213,25 @@ class SweepConfig:
     dp_profile: str = "paper"
     dp_train_steps: int | None = None
     demo_pool: int = 100
+    demo_style: str = "clean"
     seed: int = 0
     tactile: str = "flow"
-    inhand: str = "oracle"
+    inhand: str = "ihp"
     ihp_dir: str | None = None
+    ihp_sessions: int = 60
+    ihp_epochs: int = 40
+    arms: tuple[str, ...] = BASE_ARMS
+    manifold: str = "paper"
 
     def __post_init__(self) -> None:
+        object.__setattr__(self, "tasks", tuple(self.tasks))
+        object.__setattr__(self, "demo_counts", tuple(int(n) for n in self.demo_counts))
+        object.__setattr__(self, "arms", tuple(self.arms))
         unknown = [t for t in self.tasks if t not in TASK_ENV_IDS]
         if unknown:
             raise ValueError(f"unknown task(s) {unknown}; choose from {sorted(TASK_ENV_IDS)}")
+        if not self.tasks or len(set(self.tasks)) != len(self.tasks):
+            raise ValueError(f"tasks must be distinct and non-empty, got {self.tasks}")
         if not self.demo_counts or list(self.demo_counts) != sorted(set(self.demo_counts)):
             raise ValueError(f"demo_counts must be strictly increasing, got {self.demo_counts}")
         if self.demo_counts[0] < 1 or self.demo_counts[-1] > self.demo_pool:
@@ -80,15 +243,51 @@ class SweepConfig:
                 f"prior_demos ({self.prior_demos}) must be in 1..first demo count "
                 f"({self.demo_counts[0]})"
             )
-        for name in ("trials_per_count", "replications", "max_predictions"):
+        for name in (
+            "trials_per_count",
+            "replications",
+            "max_predictions",
+            "ihp_sessions",
+            "ihp_epochs",
+        ):
             if getattr(self, name) < 1:
                 raise ValueError(f"{name} must be >= 1, got {getattr(self, name)}")
         if self.inhand not in ("oracle", "ihp"):
             raise ValueError(f"inhand must be 'oracle' or 'ihp', got {self.inhand!r}")
-        if self.inhand == "ihp" and not self.ihp_dir:
-            raise ValueError("inhand='ihp' needs ihp_dir, a trained estimator's directory")
         if self.tactile not in ("flow", "direct"):
             raise ValueError(f"tactile must be 'flow' or 'direct', got {self.tactile!r}")
+        if self.demo_style not in EXPERT_STYLES:
+            raise ValueError(
+                f"demo_style must be one of {list(EXPERT_STYLES)}, got {self.demo_style!r}"
+            )
+        if not self.arms or len(set(self.arms)) != len(self.arms):
+            raise ValueError(f"arms must be distinct and non-empty, got {self.arms}")
+        if self.manifold != "paper":
+            variants = manifold_variants()
+            if variants is None:
+                raise ManifoldVariantsUnavailable(
+                    f"--manifold {self.manifold!r} needs manifold variants: "
+                    "TaskManifold.VARIANTS is not in this installation's gromp_policies yet"
+                )
+            if self.manifold not in variants:
+                raise ValueError(
+                    f"unknown manifold variant {self.manifold!r}; choose from {list(variants)}"
+                )
+        self.arm_specs()  # every arm must resolve
+
+    def arm_specs(self) -> tuple[ArmSpec, ...]:
+        """The :class:`ArmSpec` of every arm, in ``arms`` order."""
+        return tuple(resolve_arm(a, self) for a in self.arms)
+
+    @property
+    def needs_estimator(self) -> bool:
+        """Whether some arm runs on the tactile in-hand pose estimator."""
+        return any(a.needs_estimator for a in self.arm_specs())
+
+    @property
+    def needs_policy(self) -> bool:
+        """Whether some arm runs the cell's Diffusion Policy."""
+        return any(a.needs_policy for a in self.arm_specs())
 
     @property
     def max_episode_steps(self) -> int:
@@ -104,16 +303,19 @@ class SweepConfig:
 
 
 PROFILES: dict[str, SweepConfig] = {
-    "paper": SweepConfig(),
+    "paper": SweepConfig(name="paper"),
     "quick": SweepConfig(
+        name="quick",
         demo_counts=(10, 20),
         trials_per_count=10,
         replications=1,
         dp_profile="quick",
         demo_pool=20,
-        tactile="direct",
+        ihp_sessions=30,
+        ihp_epochs=30,
     ),
     "tiny": SweepConfig(
+        name="tiny",
         demo_counts=(2, 3),
         trials_per_count=1,
         replications=1,
@@ -123,6 +325,8 @@ PROFILES: dict[str, SweepConfig] = {
         dp_train_steps=4,
         demo_pool=3,
         tactile="direct",
+        ihp_sessions=2,
+        ihp_epochs=1,
     ),
 }
 

@@ -1,26 +1,484 @@
-"""The steps of one sweep cell, each a thin call into the project's packages.
+"""The steps of the sweep, each a thin call into the project's packages.
 
-``load_demos`` (collect once, then read the Minari dataset), ``train_policy`` (the Diffusion
-Policy baseline), ``load_estimator`` (oracle or tactile in-hand pose estimator) and
-``rollout`` (one trial of a policy, optionally through ``GrOMPWrapper``, followed by the task's
-success check after the policy horizon).
+Data (collected once per task and datasets root, identity-checked on every read):
+
+- :func:`ensure_demos`: the task's pool of expert demonstrations, a Minari dataset whose id
+  names everything that decides its contents (task, expert style, tactile mode, raw gel images
+  or not, seed and pool size), collected under a file lock;
+- :func:`ensure_inhand`: the task's tactile in-hand pose dataset (``collect_inhand``);
+- :func:`ensure_estimator`: the tactile in-hand pose estimator trained on it (``train_ihp``),
+  cached by the digest of its dataset and its training configuration.
+
+Learning and acting:
+
+- :func:`train_policy`: the Diffusion Policy baseline (``gromp_policies.diffusion``);
+- :func:`run_trial`: one trial of one arm (policy, policy through ``GrOMPWrapper``, the hold
+  control or the scripted expert), judged by ``env.unwrapped.check_success()`` after the
+  policy horizon.
 """
 
 from __future__ import annotations
 
 import functools
+import hashlib
+import json
 import os
+import shutil
+import tempfile
+from collections.abc import Callable
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from benchmarks.config import TASK_ENV_IDS, SweepConfig
+from benchmarks.config import TASK_ENV_IDS, ArmSpec, SweepConfig, resolve_arm
 
 #: Steps of a rollout trace kept for the report (every step up to this many).
 TRACE_MAX_STEPS = 512
 #: Torch CPU threads per sweep worker (workers run in parallel, one per core).
 WORKER_THREADS = 1
+#: Manifold dimensions (bandit arms) ``0..6``.
+N_DIMS = 7
+
+#: ``reporter(stage, n=None, total=None, **postfix)``: progress of a long step.
+Reporter = Callable[..., None]
+
+
+def _quiet(stage: str, n: int | None = None, total: int | None = None, **postfix: Any) -> None:
+    """A reporter that reports nothing."""
+
+
+def derive_seed(config: SweepConfig, *keys: int | str) -> int:
+    """A 32-bit seed derived from the master seed and ``keys`` (stable across runs)."""
+    words = [config.seed] + [
+        int.from_bytes(k.encode(), "little") % (2**32) if isinstance(k, str) else int(k)
+        for k in keys
+    ]
+    return int(np.random.SeedSequence(words).generate_state(1)[0])
+
+
+def _root(data_dir: str | os.PathLike) -> Path:
+    from gromp_envs.data import resolve_data_dir
+
+    return resolve_data_dir(data_dir)
+
+
+def file_digest(path: str | os.PathLike, exclude: tuple[str, ...] = ()) -> str:
+    """SHA-256 of a file, or of every file of a directory (relative names and bytes) except
+    those named in ``exclude``."""
+    p = Path(path)
+    h = hashlib.sha256()
+    files = sorted(q for q in p.rglob("*") if q.is_file()) if p.is_dir() else [p]
+    files = [q for q in files if q.name not in exclude]
+    for q in files:
+        h.update(str(q.relative_to(p) if p.is_dir() else q.name).encode() + b"\0")
+        with q.open("rb") as f:
+            for block in iter(lambda: f.read(1 << 20), b""):
+                h.update(block)
+    return h.hexdigest()
+
+
+# --------------------------------------------------------------------------------- demos
+
+
+def demos_need_tactile_rgb(config: SweepConfig) -> bool:
+    """Whether the demonstrations must carry raw gel images (a DP that reads the in-hand
+    pose estimate is trained on the estimator run over the demonstrations' own frames)."""
+    return dp_inhand_input(config) == "ihp"
+
+
+def demo_identity(task: str, config: SweepConfig):
+    """The :class:`~gromp_envs.data.DatasetIdentity` the sweep requires of ``task``'s pool."""
+    from gromp_envs.data import DatasetIdentity, judge_version
+
+    rgb = demos_need_tactile_rgb(config)
+    kwargs: dict[str, Any] = {"tactile": config.tactile}
+    if rgb:
+        kwargs["obs_tactile_rgb"] = True
+    return DatasetIdentity(
+        task=task,
+        env_id=TASK_ENV_IDS[task],
+        seed=config.seed,
+        n_episodes=config.demo_pool,
+        tactile=config.tactile,
+        tactile_rgb=rgb,
+        style=config.demo_style,
+        judge_version=judge_version(),
+        env_kwargs=kwargs,
+    )
+
+
+def demo_dataset_id(task: str, config: SweepConfig) -> str:
+    """Minari id of the sweep's demonstration pool of ``task``.
+
+    Every field that decides the contents is in the id, the pool size included, so sweeps
+    with other settings never share (let alone overwrite) a dataset; the metadata records the
+    same identity and is checked on every read. The same seed makes a smaller pool the prefix
+    of a larger one, but the sweep does not rely on that.
+    """
+    from gromp_envs.data import get_task
+
+    rgb = "-rgb" if demos_need_tactile_rgb(config) else ""
+    return (
+        f"gromp/{get_task(task).slug}/sweep-{config.demo_style}-{config.tactile}{rgb}"
+        f"-s{config.seed}-n{config.demo_pool}-v0"
+    )
+
+
+@dataclass(frozen=True)
+class DemoPool:
+    """A task's demonstration pool as the sweep uses it."""
+
+    dataset_id: str
+    path: str
+    digest: str
+    episodes: tuple[dict[str, np.ndarray], ...] = field(repr=False)
+
+    def record(self) -> dict[str, Any]:
+        """What results record about the pool (id, path, digest, size)."""
+        return {
+            "dataset_id": self.dataset_id,
+            "path": self.path,
+            "digest": self.digest,
+            "episodes": len(self.episodes),
+        }
+
+
+def _open_pool(task: str, config: SweepConfig, root: Path):
+    from gromp_envs.data import open_dataset
+
+    return open_dataset(
+        demo_dataset_id(task, config), data_dir=root, expect=demo_identity(task, config)
+    )
+
+
+@functools.lru_cache(maxsize=4)
+def _read_pool(path: str, digest: str, tactile_rgb: bool) -> tuple:
+    from gromp_envs.data import load_episodes
+
+    return tuple(load_episodes(path, include_tactile_rgb=tactile_rgb))
+
+
+def ensure_demos(
+    task: str,
+    config: SweepConfig,
+    data_dir: str | os.PathLike,
+    *,
+    expect_digest: str | None = None,
+    reporter: Reporter = _quiet,
+) -> DemoPool:
+    """``task``'s pool of ``config.demo_pool`` expert demonstrations, collected if absent.
+
+    The check and the collection run under the dataset's collection lock, so concurrent
+    sweeps (processes, Ray workers, machines sharing ``data_dir``) collect it once.
+
+    Args:
+        task: short task name.
+        config: the sweep (pool size, seed, tactile mode, expert style).
+        data_dir: datasets root.
+        expect_digest: refuse the pool unless its episodes have this digest (the one this
+            sweep's results were computed on).
+        reporter: progress reporter.
+
+    Raises:
+        DatasetMismatchError: a dataset under the pool's id that is another one (names both).
+        ValueError: the pool's digest is not ``expect_digest``.
+    """
+    from gromp_envs.data import collect_demos, collection_lock
+
+    root = _root(data_dir)
+    dataset_id = demo_dataset_id(task, config)
+    identity = demo_identity(task, config)
+    with collection_lock(root, dataset_id, announce=False):
+        if not (root / dataset_id).exists():
+            reporter(f"collect {config.demo_pool} demos")
+            collect_demos(
+                task,
+                config.demo_pool,
+                config.seed,
+                data_dir=root,
+                dataset_id=dataset_id,
+                tactile_rgb=bool(identity.tactile_rgb),
+                style=config.demo_style,
+                resume=True,  # an interrupted collection continues where it stopped
+                env_kwargs={"tactile": config.tactile},
+                progress=False,
+            )
+        handle = _open_pool(task, config, root)
+    digest = handle.pool_digest()
+    if digest is None:
+        raise ValueError(f"{dataset_id} at {handle.data_path.parent} records no episode digests")
+    if expect_digest is not None and digest != expect_digest:
+        raise ValueError(
+            f"the demonstrations {dataset_id} at {handle.data_path.parent} changed since this "
+            f"sweep used them (digest {digest[:12]} != {expect_digest[:12]}); use another --out"
+        )
+    episodes = _read_pool(str(handle.data_path), digest, bool(identity.tactile_rgb))
+    return DemoPool(dataset_id, str(handle.data_path.parent), digest, episodes)
+
+
+def load_demos(task: str, config: SweepConfig, data_dir: str | os.PathLike) -> list[dict]:
+    """The task's pool of ``config.demo_pool`` expert demonstrations (collected on first use)."""
+    return list(ensure_demos(task, config, data_dir).episodes)
+
+
+# ------------------------------------------------------------------------ in-hand estimator
+
+
+def inhand_path(task: str, config: SweepConfig, data_dir: str | os.PathLike) -> Path:
+    """File of the sweep's in-hand pose dataset of ``task`` (seed and size in the name)."""
+    from gromp_envs.data import get_task
+
+    name = (
+        f"sweep-{get_task(task).slug}-{config.tactile}-s{config.seed}-n{config.ihp_sessions}-v0.npz"
+    )
+    return _root(data_dir) / "gromp" / "inhand" / name
+
+
+def _check_inhand_meta(path: Path, task: str, config: SweepConfig) -> None:
+    from gromp_envs.data import DatasetMismatchError, load_inhand
+
+    _images, _se2, meta = load_inhand(path)
+    found = {
+        "env_ids": meta.get("env_ids"),
+        "base_seed": meta.get("base_seed"),
+        "sessions": len(meta.get("session_seeds", [])),
+        "tactile": (meta.get("env_kwargs") or {}).get("tactile"),
+    }
+    want = {
+        "env_ids": [TASK_ENV_IDS[task]],
+        "base_seed": config.seed,
+        "sessions": config.ihp_sessions,
+        "tactile": config.tactile,
+    }
+    if found != want:
+        bad = "; ".join(
+            f"{k}: expected {want[k]!r}, found {found[k]!r}" for k in want if found[k] != want[k]
+        )
+        raise DatasetMismatchError(
+            f"in-hand dataset {path} is not the one asked for ({bad}); remove it or use "
+            "another data directory"
+        )
+
+
+def ensure_inhand(
+    task: str, config: SweepConfig, data_dir: str | os.PathLike, *, reporter: Reporter = _quiet
+) -> Path:
+    """``task``'s in-hand pose dataset (``config.ihp_sessions`` handling sessions), collected
+    under its lock if absent and checked (env, seed, sessions, tactile mode) when present."""
+    from gromp_envs.data import collect_inhand, collection_lock
+
+    path = inhand_path(task, config, data_dir)
+    with collection_lock(_root(data_dir), str(path.relative_to(_root(data_dir))), announce=False):
+        if not path.exists():
+            reporter(f"collect {config.ihp_sessions} in-hand sessions")
+            collect_inhand(
+                task,
+                config.ihp_sessions,
+                config.seed,
+                data_dir=_root(data_dir),
+                path=path,
+                resume=True,
+                env_kwargs={"tactile": config.tactile},
+                progress=False,
+            )
+    _check_inhand_meta(path, task, config)
+    return path
+
+
+def ihp_config(task: str, config: SweepConfig):
+    """The estimator's training configuration: the package's defaults, the sweep's epochs and
+    a seed derived from the sweep's, one thread."""
+    from gromp_policies.inhand import IHPConfig
+
+    return IHPConfig(
+        epochs=config.ihp_epochs,
+        seed=derive_seed(config, "ihp", task) % (2**31),
+        num_threads=WORKER_THREADS,
+    )
+
+
+#: File of a cached estimator's folder recording what it was trained on.
+_ESTIMATOR_MANIFEST = "sweep-estimator.json"
+
+
+@dataclass(frozen=True)
+class EstimatorRecord:
+    """Where an estimator came from: its directory, digest and held-out errors."""
+
+    path: str
+    digest: str
+    dataset: str | None
+    dataset_digest: str | None
+    metrics: dict[str, float]
+
+    def record(self) -> dict[str, Any]:
+        return dict(self.__dict__)
+
+
+def ensure_estimator(
+    task: str,
+    config: SweepConfig,
+    data_dir: str | os.PathLike,
+    *,
+    reporter: Reporter = _quiet,
+) -> EstimatorRecord:
+    """The tactile in-hand pose estimator the ``ihp`` arms of ``task`` use.
+
+    ``config.ihp_dir`` if set; otherwise one trained with :func:`train_ihp` on the task's
+    in-hand dataset (:func:`ensure_inhand`), cached under ``<data_dir>/gromp/ihp/`` in a folder
+    named by the digest of the dataset and of the training configuration (so a changed
+    dataset or configuration never reuses a stale estimator).
+    """
+    if config.ihp_dir:
+        path = Path(config.ihp_dir)
+        return EstimatorRecord(str(path), file_digest(path), None, None, {})
+    from gromp_envs.data import collection_lock
+
+    dataset = ensure_inhand(task, config, data_dir, reporter=reporter)
+    dataset_digest = file_digest(dataset)
+    ihp = ihp_config(task, config)
+    key = hashlib.sha256(
+        json.dumps(
+            {"dataset": dataset_digest, "config": _jsonable(ihp), "T_nominal": "auto"},
+            sort_keys=True,
+        ).encode()
+    ).hexdigest()[:16]
+    root = _root(data_dir)
+    target = root / "gromp" / "ihp" / f"{dataset.stem}-{key}"
+    with collection_lock(root, str(target.relative_to(root)), announce=False):
+        if not (target / _ESTIMATOR_MANIFEST).exists():
+            from gromp_policies.inhand import load_inhand_dataset, train_ihp
+
+            reporter(f"train in-hand estimator ({config.ihp_epochs} epochs)")
+            tmp = Path(tempfile.mkdtemp(prefix=f".{target.name}.", dir=target.parent.parent))
+            try:
+                result = train_ihp(load_inhand_dataset(dataset), ihp, tmp / "ihp", progress=False)
+                manifest = {
+                    "dataset": str(dataset),
+                    "dataset_digest": dataset_digest,
+                    "config": _jsonable(ihp),
+                    "metrics": {k: float(v) for k, v in result.metrics.items()},
+                }
+                (tmp / "ihp" / _ESTIMATOR_MANIFEST).write_text(json.dumps(manifest, indent=1))
+                target.parent.mkdir(parents=True, exist_ok=True)
+                os.replace(tmp / "ihp", target)
+            finally:
+                shutil.rmtree(tmp, ignore_errors=True)
+    manifest = json.loads((target / _ESTIMATOR_MANIFEST).read_text())
+    if manifest.get("dataset_digest") != dataset_digest:
+        raise ValueError(f"estimator cache {target} was trained on other data; remove it")
+    return EstimatorRecord(
+        str(target),
+        file_digest(target, exclude=(_ESTIMATOR_MANIFEST,)),
+        str(dataset),
+        dataset_digest,
+        manifest["metrics"],
+    )
+
+
+def _jsonable(obj: Any) -> Any:
+    import dataclasses
+
+    d = dataclasses.asdict(obj) if dataclasses.is_dataclass(obj) else obj
+    return json.loads(json.dumps(d, default=str))
+
+
+@functools.lru_cache(maxsize=2)
+def _estimator(path: str, digest: str):
+    from gromp_policies.inhand import InHandPoseEstimator
+
+    return InHandPoseEstimator.load(path)
+
+
+def load_estimator(record: EstimatorRecord | SweepConfig | str):
+    """The estimator of an :class:`EstimatorRecord` (loaded once per process), or
+    ``"oracle"`` for a configuration whose ``gromp`` arm runs on the oracle (legacy use)."""
+    if isinstance(record, SweepConfig):
+        if record.inhand == "oracle":
+            return "oracle"
+        if not record.ihp_dir:
+            raise ValueError("load_estimator(config) needs config.ihp_dir; use ensure_estimator")
+        record = EstimatorRecord(record.ihp_dir, file_digest(record.ihp_dir), None, None, {})
+    if isinstance(record, str):
+        record = EstimatorRecord(record, file_digest(record), None, None, {})
+    return _estimator(record.path, record.digest)
+
+
+# ------------------------------------------------------------------------ diffusion policy
+
+
+def diffusion_config(config: SweepConfig, seed: int, progress: bool = False):
+    """The :class:`DiffusionConfig` of the sweep's preset (CPU fallback for CUDA presets)."""
+    import torch
+
+    from gromp_policies.diffusion import DiffusionConfig
+
+    cfg = DiffusionConfig.preset(
+        config.dp_profile,
+        seed=seed,
+        num_steps=config.dp_train_steps,
+        progress=progress,
+        num_threads=WORKER_THREADS,
+    )
+    if cfg.train.device.startswith("cuda") and not torch.cuda.is_available():
+        cfg = cfg.with_train(device="cpu")
+    return cfg
+
+
+def dp_inhand_input(config: SweepConfig) -> str:
+    """The in-hand input of the sweep's Diffusion Policy preset (``"none"`` where the preset
+    has no such setting)."""
+    from gromp_policies.diffusion import get_profile
+
+    cfg = get_profile(config.dp_profile)
+    for section in (cfg, getattr(cfg, "policy", None)):
+        value = getattr(section, "inhand_input", None)
+        if value is not None:
+            return str(value)
+    return "none"
+
+
+def train_policy(
+    episodes: list[dict],
+    config: SweepConfig,
+    seed: int,
+    *,
+    reporter: Reporter = _quiet,
+    estimator: Any = None,
+):
+    """Train the Diffusion Policy baseline of the configured preset on ``episodes``.
+
+    A thin call into :func:`gromp_policies.diffusion.train_policy` with the preset's
+    configuration; ``reporter`` gets the step and the training loss. Cells run in parallel
+    worker processes, so each trains on one CPU thread (which also makes a cell's numbers
+    independent of the backend it ran on).
+    """
+    from gromp_policies.diffusion import train_policy as train
+
+    cfg = diffusion_config(config, seed)
+    total = cfg.train.num_steps
+    every = max(1, total // 200)
+
+    def callback(step: int, metrics: dict[str, float]) -> None:
+        if step % every == 0 or step == total:
+            reporter("train dp", step, total, loss=float(metrics.get("train_loss", np.nan)))
+
+    policy = train(episodes, cfg, callback=callback)
+    if dp_inhand_input(config) == "ihp":
+        attach_estimator(policy, estimator)
+    return policy
+
+
+def attach_estimator(policy: Any, estimator: Any) -> None:
+    """Give a policy that reads the in-hand pose estimate its estimator (``set_inhand``)."""
+    if estimator is None:
+        raise ValueError("the Diffusion Policy preset reads the in-hand estimate: pass estimator")
+    policy.set_inhand(estimator)
+
+
+# ------------------------------------------------------------------------------- rollouts
 
 
 @dataclass
@@ -30,10 +488,15 @@ class TrialOutcome:
     success: bool
     steps: int
     dim: int | None
-    residual: np.ndarray  # (steps,) off-manifold residual of the object pose T_so
+    residual: np.ndarray  # (steps,) off-manifold residual of T_so at ``dim`` (if known)
+    residual_by_dim: np.ndarray = field(default_factory=lambda: np.zeros((0, N_DIMS)))
     raw_action: list = field(default_factory=list)
     projected_action: list = field(default_factory=list)
     object_position: list = field(default_factory=list)
+
+    def residual_at(self, dim: int) -> np.ndarray:
+        """Off-manifold residual of the object pose over the trial, at dimension ``dim``."""
+        return self.residual_by_dim[:, dim] if self.residual_by_dim.size else np.zeros(0)
 
     def trace(self) -> dict[str, Any]:
         """A JSON-serialisable trace for the report's plots."""
@@ -41,101 +504,154 @@ class TrialOutcome:
         return {
             "dim": self.dim,
             "residual": self.residual[:n].tolist(),
+            "residual_by_dim": self.residual_by_dim[:n].tolist(),
             "raw_action": np.asarray(self.raw_action[:n]).tolist(),
             "projected_action": np.asarray(self.projected_action[:n]).tolist(),
             "object_position": np.asarray(self.object_position[:n]).tolist(),
         }
 
 
-def demo_dataset_id(task: str, tactile: str) -> str:
-    """Minari id of the sweep's demonstration pool (the tactile mode is part of the data)."""
-    from gromp_envs.data import get_task
+def make_env(task: str, config: SweepConfig, tactile_rgb: bool | None = None):
+    """The task's env as the sweep evaluates it (policy horizon as the time limit).
 
-    return f"gromp/{get_task(task).slug}/expert-{tactile}-v0"
-
-
-@functools.lru_cache(maxsize=8)
-def _cached_demos(task: str, pool: int, seed: int, tactile: str, data_dir: str) -> tuple:
-    from gromp_envs import data
-
-    dataset_id = demo_dataset_id(task, tactile)
-    try:
-        episodes = data.load_episodes(dataset_id, data_dir=data_dir)
-    except FileNotFoundError:
-        episodes = None  # not collected yet (an interrupted collection is resumed)
-    if episodes is None or len(episodes) < pool:
-        summary = data.collect_demos(
-            task,
-            pool,
-            seed,
-            data_dir=data_dir,
-            dataset_id=dataset_id,
-            resume=episodes is None,
-            overwrite=episodes is not None,  # a smaller pool of an earlier run is replaced
-            env_kwargs={"tactile": tactile},
-        )
-        print(summary.format())
-        episodes = data.load_episodes(dataset_id, data_dir=data_dir)
-    return tuple(episodes[:pool])
-
-
-def load_demos(task: str, config: SweepConfig, data_dir: str) -> list[dict]:
-    """The task's pool of ``config.demo_pool`` expert demonstrations (collected on first use)."""
-    return list(
-        _cached_demos(task, config.demo_pool, config.seed, config.tactile, os.fspath(data_dir))
-    )
-
-
-def train_policy(episodes: list[dict], config: SweepConfig, seed: int):
-    """Train the Diffusion Policy baseline of the configured preset on ``episodes``.
-
-    A preset that asks for CUDA falls back to the CPU when no GPU is present. Cells run in
-    parallel worker processes, so each trains on one CPU thread (which also makes a cell's
-    numbers independent of the backend it ran on).
+    ``tactile_rgb`` (default: whether some arm needs the estimator) adds the raw gel images.
     """
-    import torch
-
-    from gromp_policies.diffusion import DiffusionConfig
-    from gromp_policies.diffusion import train_policy as train
-
-    cfg = DiffusionConfig.preset(
-        config.dp_profile,
-        seed=seed,
-        num_steps=config.dp_train_steps,
-        progress=False,
-        num_threads=WORKER_THREADS,
-    )
-    if cfg.train.device.startswith("cuda") and not torch.cuda.is_available():
-        cfg = cfg.with_train(device="cpu")
-    return train(episodes, cfg)
-
-
-@functools.lru_cache(maxsize=2)
-def _estimator(path: str):
-    from gromp_policies.inhand import InHandPoseEstimator
-
-    return InHandPoseEstimator.load(path)
-
-
-def load_estimator(config: SweepConfig):
-    """``"oracle"`` or the trained tactile in-hand pose estimator of ``config.ihp_dir``."""
-    if config.inhand == "oracle":
-        return "oracle"
-    return _estimator(os.fspath(config.ihp_dir))
-
-
-def make_env(task: str, config: SweepConfig):
-    """The task's env as the sweep evaluates it (policy horizon as the time limit)."""
     import gymnasium as gym
 
     import gromp_envs  # noqa: F401  (registers the envs)
 
+    if tactile_rgb is None:
+        tactile_rgb = config.needs_estimator or demos_need_tactile_rgb(config)
     return gym.make(
         TASK_ENV_IDS[task],
         tactile=config.tactile,
-        obs_tactile_rgb=config.inhand == "ihp",
+        obs_tactile_rgb=bool(tactile_rgb),
         max_episode_steps=config.max_episode_steps,
     )
+
+
+class HoldPolicy:
+    """The ``hold`` control: commands the tool pose of the reset (the env's reset target)
+    at every step, so the hand keeps its handoff pose."""
+
+    def __init__(self, env) -> None:
+        self.env = env
+        self._action: np.ndarray | None = None
+
+    def reset(self) -> None:
+        from gromp_policies.lie import matrix_to_pose9
+
+        self._action = matrix_to_pose9(self.env.unwrapped.target_pose).astype(np.float32)
+
+    def predict(self, obs, state=None, episode_start=None, deterministic=False):
+        if self._action is None:
+            raise RuntimeError("HoldPolicy.reset() must follow env.reset()")
+        return self._action.copy(), state
+
+
+def expert_seed(seed: int) -> int:
+    """Seed of the scripted expert in the trial with env seed ``seed``."""
+    return int(np.random.SeedSequence([int(seed), 0x6578]).generate_state(1)[0])
+
+
+def run_trial(
+    task: str,
+    arm: ArmSpec | str,
+    config: SweepConfig,
+    seed: int,
+    *,
+    policy: Any = None,
+    manifold: Any = None,
+    dim: int | None = None,
+    estimator: Any = None,
+    score_manifold: Any = None,
+) -> TrialOutcome:
+    """Run one trial of ``arm`` from the env reset with ``seed`` and judge it as the paper does.
+
+    Args:
+        task: short task name.
+        arm: the arm (or its name under ``config``).
+        config: the sweep.
+        seed: env reset seed, shared by every arm of the trial; also seeds torch (the
+            diffusion noise), so the policy arms start from the same noise.
+        policy: the cell's Diffusion Policy (policy arms).
+        manifold: the task manifold GrOMP arms project onto.
+        score_manifold: the manifold the object pose ``T_so`` is scored against at every
+            step and dimension (``residual_by_dim``); default ``manifold``.
+        dim: manifold dimension of a GrOMP arm.
+        estimator: the in-hand pose estimator of an ``ihp`` arm (``reset()`` is called at the
+            start of the trial when it has one).
+
+    Returns:
+        The outcome; ``success`` is the in-episode success or, after the policy horizon,
+        ``env.unwrapped.check_success()`` (the task's gated success primitive).
+    """
+    import torch
+
+    if isinstance(arm, str):
+        arm = resolve_arm(arm, config)
+    torch.set_num_threads(WORKER_THREADS)
+    env = make_env(task, config, tactile_rgb=None)
+    try:
+        if arm.gromp:
+            from gromp_policies.wrapper import GrOMPWrapper
+
+            inhand = "oracle" if arm.inhand == "oracle" else estimator
+            if inhand is None:
+                raise ValueError(f"arm {arm.name!r} runs on the in-hand estimator: pass estimator")
+            kwargs = {"frame": arm.frame} if arm.frame != "object" else {}
+            env = GrOMPWrapper(env, manifold, dim=dim, inhand=inhand, **kwargs)
+        if estimator is not None and hasattr(estimator, "reset"):
+            estimator.reset()
+        if arm.controller == "policy":
+            if policy is None:
+                raise ValueError(f"arm {arm.name!r} needs the cell's policy")
+            actor = policy
+        elif arm.controller == "hold":
+            actor = HoldPolicy(env)
+        else:
+            from gromp_envs.data import make_styled_expert
+
+            actor = make_styled_expert(env, config.demo_style)
+        torch.manual_seed(seed)
+        obs, info = env.reset(seed=seed)
+        if arm.controller == "expert":
+            actor.reset(seed=expert_seed(seed))
+        else:
+            actor.reset()
+        out = TrialOutcome(success=False, steps=0, dim=dim, residual=np.zeros(0))
+        scoring = manifold if score_manifold is None else score_manifold
+        by_dim: list[np.ndarray] = []
+        terminated = truncated = False
+        start = True
+        while not (terminated or truncated):
+            if arm.controller == "expert":
+                action, _ = actor.predict(obs, episode_start=start)
+            else:
+                action, _ = actor.predict(obs)
+            start = False
+            obs, _, terminated, truncated, info = env.step(action)
+            out.steps += 1
+            if scoring is not None:
+                T_so = np.asarray(info["T_so"])
+                by_dim.append(np.array([float(scoring.residual(T_so, d)) for d in range(N_DIMS)]))
+            if "gromp" in info:
+                out.raw_action.append(np.asarray(info["gromp"]["raw_action"], dtype=float))
+                out.projected_action.append(
+                    np.asarray(info["gromp"]["projected_action"], dtype=float)
+                )
+            else:
+                out.raw_action.append(np.asarray(action, dtype=float))
+                out.projected_action.append(np.asarray(action, dtype=float))
+            out.object_position.append(np.asarray(info["T_so"])[:3, 3].copy())
+        out.residual_by_dim = np.asarray(by_dim).reshape(-1, N_DIMS)
+        out.residual = out.residual_at(dim) if dim is not None else np.zeros(0)
+        # The paper's success test runs after the policy horizon (release-and-fall, lift,
+        # straight insertion primitive); an episode that already succeeded keeps its success.
+        out.success = bool(info.get("is_success", False)) or bool(env.unwrapped.check_success())
+        return out
+    finally:
+        env.close()
 
 
 def rollout(
@@ -147,46 +663,17 @@ def rollout(
     dim: int | None = None,
     inhand: Any = None,
 ) -> TrialOutcome:
-    """Run one trial and judge it as the paper does.
-
-    With ``inhand`` set the policy's actions go through ``GrOMPWrapper(env, manifold, dim=dim,
-    inhand=inhand)``; without it the policy drives the env directly (vanilla DP) and ``manifold``
-    and ``dim`` only score the object's off-manifold residual.
-    """
-    import torch
-
-    from gromp_policies.wrapper import GrOMPWrapper
-
-    torch.set_num_threads(WORKER_THREADS)
-    env = make_env(task, config)
-    if inhand is not None:
-        env = GrOMPWrapper(env, manifold, dim=dim, inhand=inhand)
-    try:
-        torch.manual_seed(seed)
-        policy.reset()
-        obs, info = env.reset(seed=seed)
-        out = TrialOutcome(success=False, steps=0, dim=dim, residual=np.zeros(0))
-        residual = []
-        terminated = truncated = False
-        while not (terminated or truncated):
-            action, _ = policy.predict(obs)
-            obs, _, terminated, truncated, info = env.step(action)
-            out.steps += 1
-            if manifold is not None and dim is not None:
-                residual.append(float(manifold.residual(info["T_so"], dim)))
-            if "gromp" in info:
-                out.raw_action.append(np.asarray(info["gromp"]["raw_action"], dtype=float))
-                out.projected_action.append(
-                    np.asarray(info["gromp"]["projected_action"], dtype=float)
-                )
-            else:
-                out.raw_action.append(np.asarray(action, dtype=float))
-                out.projected_action.append(np.asarray(action, dtype=float))
-            out.object_position.append(np.asarray(info["T_so"])[:3, 3].copy())
-        out.residual = np.asarray(residual)
-        # The paper's success test runs after the policy horizon (release-and-fall, lift,
-        # straight insertion primitive); an episode that already succeeded keeps its success.
-        out.success = bool(info.get("is_success", False)) or bool(env.unwrapped.check_success())
-        return out
-    finally:
-        env.close()
+    """One trial of ``policy``: through ``GrOMPWrapper(env, manifold, dim=dim, inhand=inhand)``
+    when ``inhand`` is set (``"oracle"`` or an estimator), else the policy alone."""
+    if inhand is None:
+        arm = resolve_arm("dp", config)
+        estimator = None
+    elif isinstance(inhand, str):
+        arm = resolve_arm("gromp-oracle", config)
+        estimator = None
+    else:
+        arm = ArmSpec("gromp", "GrOMP + DP (ihp)", "policy", True, "ihp")
+        estimator = inhand
+    return run_trial(
+        task, arm, config, seed, policy=policy, manifold=manifold, dim=dim, estimator=estimator
+    )

@@ -1,18 +1,22 @@
 """Figures and tables of a sweep: ``python -m benchmarks.report RESULTS_DIR``.
 
-Reads what :mod:`benchmarks.sweep` wrote (``results.csv`` and ``cells/*.json``) and writes,
-next to them:
+Reads what :mod:`benchmarks.sweep` wrote (``results.csv``, ``cells/*.json``, ``config.json``,
+``data.json``) and writes, next to them:
 
-- ``success_vs_demos.png``: success rate against demonstration count, GrOMP vs DP per task,
-  mean over replications with a shaded band of one standard deviation (the paper's left panels);
-- ``bandit_q.png``: the bandit's Q(i) of every arm over the trial horizon, averaged over
-  replications (the paper's right panels);
+- ``summary.md``: the provenance of the numbers (profile, judge version, tactile mode, in-hand
+  source, manifold variant, demonstration style, datasets and estimator), then per task and
+  over all tasks, for every demonstration count and pooled over counts and replications: each
+  arm's success rate ``k/n`` with its 95 % Wilson interval, and the paired GrOMP-minus-DP
+  difference (same seeds) with Newcombe's 95 % interval and the exact McNemar p-value
+  (:mod:`benchmarks.stats`). Controls are checked: ``hold`` must be 0, ``expert`` near 1;
+- ``success_vs_demos.png``: success rate against demonstration count per arm and task, with
+  the Wilson interval as a band (the paper's left panels);
+- ``bandit_q.png``: the ``gromp`` arm's bandit values Q(i) over the trial horizon, averaged
+  over replications (the paper's right panels);
 - ``projection_loss.png``: the projection-loss priors ``L_proj^i`` per task (paper Fig. 3a);
 - ``actions.png``: diffused vs projected actions of one GrOMP rollout (paper Fig. 3c);
-- ``off_manifold.png``: the object's off-manifold error over the episode with and without
-  projection — the compounding error that GrOMP claims to remove (beyond the paper);
-- ``summary.md``: per task, success mean and spread per count and method, and the arm the
-  bandit settled on.
+- ``off_manifold.png``: the object's off-manifold error over the episode per arm (beyond the
+  paper).
 """
 
 from __future__ import annotations
@@ -23,6 +27,7 @@ import json
 import sys
 from collections import defaultdict
 from pathlib import Path
+from typing import Any
 
 import matplotlib
 
@@ -30,17 +35,45 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-METHOD_STYLE = {"dp": ("Diffusion Policy", "tab:orange"), "gromp": ("GrOMP + DP", "tab:blue")}
+from benchmarks import stats  # noqa: E402
+
+#: Colours and labels of the known arms (others get the default cycle).
+ARM_STYLE: dict[str, tuple[str, str]] = {
+    "dp": ("Diffusion Policy", "tab:orange"),
+    "gromp": ("GrOMP + DP", "tab:blue"),
+    "gromp-oracle": ("GrOMP + DP, oracle T_to (bound)", "tab:cyan"),
+    "gromp-tool": ("GrOMP + DP, tool frame", "tab:purple"),
+    "hold": ("hold (control)", "tab:gray"),
+    "expert": ("expert (ceiling)", "tab:green"),
+}
+#: The pair compared in the tables: first minus second.
+COMPARISON = ("gromp", "dp")
+#: The expert control should succeed at least this often (else the judge or expert is off).
+EXPERT_FLOOR = 0.95
+
+_INT_COLUMNS = (
+    "replication",
+    "count",
+    "trial",
+    "seed",
+    "success",
+    "steps",
+    "dim",
+    "upper_bound",
+    "judge_version",
+)
 
 
 def load_rows(out_dir: Path) -> list[dict]:
-    path = out_dir / "results.csv"
+    path = Path(out_dir) / "results.csv"
     if not path.exists():
         raise FileNotFoundError(f"{path} not found: run `python -m benchmarks.sweep` first")
     with path.open() as f:
         rows = list(csv.DictReader(f))
+    if rows and "arm" not in rows[0]:
+        raise ValueError(f"{path} is from an older sweep format (no 'arm' column); rerun it")
     for r in rows:
-        for k in ("replication", "count", "trial", "arm", "success", "steps", "seed"):
+        for k in _INT_COLUMNS:
             r[k] = int(r[k])
         for k in ("residual_mean", "residual_final"):
             r[k] = float(r[k])
@@ -48,156 +81,329 @@ def load_rows(out_dir: Path) -> list[dict]:
 
 
 def load_cells(out_dir: Path) -> list[dict]:
-    return [json.loads(p.read_text()) for p in sorted((out_dir / "cells").glob("*.json"))]
+    return [json.loads(p.read_text()) for p in sorted((Path(out_dir) / "cells").glob("*.json"))]
+
+
+def _load_json(path: Path) -> dict:
+    return json.loads(path.read_text()) if path.exists() else {}
+
+
+def arm_order(rows: list[dict], config: dict | None = None) -> list[str]:
+    """Arms in the configuration's order (else in order of appearance)."""
+    present = list(dict.fromkeys(r["arm"] for r in rows))
+    if config and "arms" in config:
+        return [a for a in config["arms"] if a in present] + [
+            a for a in present if a not in config["arms"]
+        ]
+    return present
 
 
 def success_table(rows: list[dict]) -> dict:
-    """``{task: {method: {count: (mean, std over replications, n_trials)}}}``."""
-    per_rep: dict = defaultdict(list)
+    """``{task: {arm: {count: Proportion}}}`` plus ``"all"`` counts (pooled over counts and
+    replications) and an ``"all"`` task (pooled over tasks)."""
+    groups: dict = defaultdict(list)
     for r in rows:
-        per_rep[(r["task"], r["method"], r["count"], r["replication"])].append(r["success"])
+        for task in (r["task"], "all"):
+            for count in (r["count"], "all"):
+                groups[(task, r["arm"], count)].append(r["success"])
     table: dict = defaultdict(lambda: defaultdict(dict))
-    grouped: dict = defaultdict(list)
-    for (task, method, count, _rep), succ in per_rep.items():
-        grouped[(task, method, count)].append((np.mean(succ), len(succ)))
-    for (task, method, count), vals in grouped.items():
-        rates = np.array([v[0] for v in vals])
-        table[task][method][count] = (
-            float(rates.mean()),
-            float(rates.std()),
-            sum(v[1] for v in vals),
-        )
+    for (task, arm, count), succ in groups.items():
+        table[task][arm][count] = stats.proportion(int(sum(succ)), len(succ))
     return table
 
 
-def settled_arms(cells: list[dict]) -> dict[str, list[int]]:
-    """The greedy arm of each replication's bandit after its last finished cell, per task."""
+def paired_table(rows: list[dict], a: str = COMPARISON[0], b: str = COMPARISON[1]) -> dict:
+    """``{task: {count: PairedComparison}}`` of arm ``a`` minus arm ``b`` on shared seeds
+    (with ``"all"`` pooled entries as in :func:`success_table`).
+
+    Raises:
+        ValueError: if two paired trials do not share their seed.
+    """
+    by_key: dict = defaultdict(dict)
+    for r in rows:
+        if r["arm"] in (a, b):
+            by_key[(r["task"], r["replication"], r["count"], r["trial"])][r["arm"]] = r
+    groups: dict = defaultdict(lambda: ([], []))
+    for (task, _rep, count, _trial), pair in sorted(by_key.items(), key=lambda kv: str(kv[0])):
+        if a not in pair or b not in pair:
+            continue
+        if pair[a]["seed"] != pair[b]["seed"]:
+            raise ValueError(
+                f"{task} count {count}: trials of {a} and {b} do not share their seed "
+                f"({pair[a]['seed']} vs {pair[b]['seed']})"
+            )
+        for t in (task, "all"):
+            for c in (count, "all"):
+                groups[(t, c)][0].append(pair[a]["success"])
+                groups[(t, c)][1].append(pair[b]["success"])
+    table: dict = defaultdict(dict)
+    for (task, count), (xa, xb) in groups.items():
+        table[task][count] = stats.paired_comparison(xa, xb)
+    return table
+
+
+def settled_arms(cells: list[dict], arm: str = "gromp") -> dict[str, list[int]]:
+    """The greedy dimension of each replication's ``arm`` bandit after its last finished
+    cell, per task."""
     last: dict = {}
     for c in cells:
         cell = c["cell"]
+        if arm not in c.get("arms", {}) or not c["arms"][arm].get("bandit_history"):
+            continue
         key = (cell["task"], cell["replication"])
         if key not in last or cell["index"] > last[key]["cell"]["index"]:
             last[key] = c
-    arms: dict[str, list[int]] = defaultdict(list)
+    dims: dict[str, list[int]] = defaultdict(list)
     for (task, _rep), c in sorted(last.items()):
-        q = np.asarray(c["bandit_history"])[-1]
-        arms[task].append(int(np.argmax(q)))
-    return arms
+        q = np.asarray(c["arms"][arm]["bandit_history"])[-1]
+        dims[task].append(int(np.argmax(q)))
+    return dims
 
 
-def summary_markdown(rows: list[dict], cells: list[dict]) -> str:
+def provenance(out_dir: Path, rows: list[dict]) -> list[str]:
+    """Markdown lines saying what the numbers were computed with."""
+    record = _load_json(out_dir / "config.json")
+    config = record.get("config", {})
+    data = _load_json(out_dir / "data.json")
+    judges = sorted({r["judge_version"] for r in rows})
+    sources = {r["arm"]: r["inhand"] for r in rows}
+    lines = [
+        f"- profile `{config.get('name', '?')}`; tasks {', '.join(config.get('tasks', []))}; "
+        f"demonstration counts {config.get('demo_counts')}; {config.get('trials_per_count')} "
+        f"trials per count and arm, all arms on the same seeds; {config.get('replications')} "
+        f"replication(s); master seed {config.get('seed')}",
+        f"- judge version {', '.join(map(str, judges))} (`env.unwrapped.check_success()` after "
+        f"the horizon of {config.get('max_predictions')} predictions x "
+        f"{config.get('actions_per_prediction')} actions)",
+        f"- tactile mode `{config.get('tactile')}`; demonstrations: scripted expert, style "
+        f"`{config.get('demo_style')}`, pool of {config.get('demo_pool')}",
+        "- in-hand pose source per arm: " + ", ".join(f"`{a}` {s}" for a, s in sources.items()),
+        f"- manifold variant `{config.get('manifold')}`; bandit prior from "
+        f"{config.get('prior_demos')} demos, gamma {config.get('bandit_step_size')}, epsilon "
+        f"{config.get('bandit_epsilon')}, K {config.get('bandit_trials_per_update')}",
+        f"- Diffusion Policy preset `{config.get('dp_profile')}`"
+        + (
+            f", {config['dp_train_steps']} training steps"
+            if config.get("dp_train_steps")
+            else " (its training steps)"
+        ),
+    ]
+    for task in sorted(data):
+        demos = data[task].get("demos")
+        if demos:
+            lines.append(
+                f"- {task}: demonstrations `{demos['dataset_id']}` ({demos['episodes']} "
+                f"episodes, digest {demos['digest'][:12]})"
+            )
+        est = data[task].get("estimator")
+        if est:
+            m = est.get("metrics") or {}
+            err = (
+                f"held-out error y {m['mae_y_mm']:.2f} mm, z {m['mae_z_mm']:.2f} mm, theta "
+                f"{m['mae_theta_deg']:.2f} deg"
+                if {"mae_y_mm", "mae_z_mm", "mae_theta_deg"} <= set(m)
+                else "given by --ihp-dir"
+            )
+            lines.append(
+                f"- {task}: in-hand estimator digest {est['digest'][:12]}"
+                + (
+                    f", trained on `{Path(est['dataset']).name}` "
+                    f"({config.get('ihp_sessions')} sessions, {config.get('ihp_epochs')} "
+                    "epochs)"
+                    if est.get("dataset")
+                    else ""
+                )
+                + f"; {err}"
+            )
+    return lines
+
+
+def _arm_header(arm: str) -> str:
+    return {"gromp-oracle": "gromp-oracle (bound)", "hold": "hold (control)"}.get(
+        arm, "expert (ceiling)" if arm == "expert" else arm
+    )
+
+
+def task_table(
+    task: str, table: dict, paired: dict, arms: list[str], counts: list[Any]
+) -> list[str]:
+    has_pair = task in paired
+    head = [_arm_header(a) for a in arms] + (["GrOMP - DP (paired, p)"] if has_pair else [])
+    lines = ["| demos | " + " | ".join(head) + " |", "|---" * (len(head) + 1) + "|"]
+    for n in counts:
+        cols = [table[task][a][n].format() if n in table[task].get(a, {}) else "–" for a in arms]
+        if has_pair:
+            cols.append(paired[task][n].format() if n in paired[task] else "–")
+        label = "all" if n == "all" else str(n)
+        lines.append(f"| {label} | " + " | ".join(cols) + " |")
+    return lines
+
+
+def control_checks(table: dict, tasks: list[str]) -> list[str]:
+    """Warnings when the controls contradict the judge (hold > 0) or the ceiling (expert)."""
+    notes = []
+    for task in tasks:
+        hold = table[task].get("hold", {}).get("all")
+        if hold is not None and hold.successes > 0:
+            notes.append(
+                f"- **{task}: the `hold` control passed {hold.successes}/{hold.trials}.** A hand "
+                "that never moves must fail; the judge accepts states the task never reached, "
+                "so this task's success rates are not meaningful."
+            )
+        expert = table[task].get("expert", {}).get("all")
+        if expert is not None and expert.rate < EXPERT_FLOOR:
+            notes.append(
+                f"- {task}: the `expert` ceiling reached only {expert.format()} (below "
+                f"{EXPERT_FLOOR:.0%}) under this horizon and judge."
+            )
+    return notes
+
+
+def summary_markdown(out_dir: Path, rows: list[dict], cells: list[dict]) -> str:
+    config = _load_json(out_dir / "config.json").get("config", {})
     table = success_table(rows)
-    arms = settled_arms(cells)
-    seconds = defaultdict(list)
+    paired = paired_table(rows)
+    arms = arm_order(rows, config)
+    settled = settled_arms(cells)
+    seconds: dict = defaultdict(list)
     for c in cells:
-        seconds[c["cell"]["task"]].append(c["seconds"])
-    lines = ["# Sweep summary", ""]
-    for task in sorted(table):
-        lines += [f"## {task}", ""]
-        lines += ["| demos | DP success | GrOMP success | trials per method |", "|---|---|---|---|"]
-        counts = sorted(set(table[task].get("dp", {})) | set(table[task].get("gromp", {})))
-        for n in counts:
-            cols = []
-            for m in ("dp", "gromp"):
-                if n in table[task].get(m, {}):
-                    mean, std, k = table[task][m][n]
-                    cols.append(f"{mean:.2f} ± {std:.2f}")
-                else:
-                    cols.append("–")
-            k = table[task].get("gromp", table[task].get("dp"))[n][2]
-            lines.append(f"| {n} | {cols[0]} | {cols[1]} | {k} |")
-        task_rows = [r for r in rows if r["task"] == task]
-        dp = np.mean([r["success"] for r in task_rows if r["method"] == "dp"])
-        gr = np.mean([r["success"] for r in task_rows if r["method"] == "gromp"])
-        res_dp = np.mean([r["residual_mean"] for r in task_rows if r["method"] == "dp"])
-        res_gr = np.mean([r["residual_mean"] for r in task_rows if r["method"] == "gromp"])
-        lines += [
-            "",
-            f"Overall success: DP {dp:.2f}, GrOMP {gr:.2f}. Mean off-manifold residual of the "
-            f"object pose: DP {res_dp:.3f}, GrOMP {res_gr:.3f}. Bandit's settled arm per "
-            f"replication: {arms.get(task, [])}. Mean time per cell: "
-            f"{np.mean(seconds[task]):.0f} s.",
-            "",
-        ]
+        seconds[c["cell"]["task"]].append(c["seconds"] + (c.get("train_seconds") or 0.0))
+    tasks = sorted(t for t in table if t != "all")
+    lines = ["# Sweep summary", "", *provenance(out_dir, rows), ""]
+    lines += [
+        "Cells: `k/n = rate [95% Wilson interval]`. The last column is the paired difference "
+        "of success rates, GrOMP minus DP on the same seeds, with Newcombe's 95% interval, "
+        "the exact McNemar p-value and the discordant pairs (GrOMP-only : DP-only "
+        "successes). `gromp-oracle` reads the simulator's true in-hand pose and `expert` "
+        "the true state: upper bounds, not results.",
+        "",
+    ]
+    checks = control_checks(table, tasks)
+    if checks:
+        lines += ["## Control checks", "", *checks, ""]
+    for task in [*tasks, "all"] if len(tasks) > 1 else tasks:
+        counts = sorted(n for n in table[task][arms[0]] if n != "all") + ["all"]
+        title = "All tasks (pooled)" if task == "all" else task
+        lines += [f"## {title}", "", *task_table(task, table, paired, arms, counts), ""]
+        if task != "all":
+            task_rows = [r for r in rows if r["task"] == task]
+            res = {
+                a: np.mean([r["residual_mean"] for r in task_rows if r["arm"] == a]) for a in arms
+            }
+            lines += [
+                "Mean off-manifold residual of the object pose: "
+                + ", ".join(f"{a} {v:.3f}" for a, v in res.items())
+                + f". `gromp` bandit's settled dimension per replication: "
+                f"{settled.get(task, [])}. Mean compute per cell: {np.mean(seconds[task]):.0f} s "
+                "(training and rollouts of every arm, summed over workers).",
+                "",
+            ]
     return "\n".join(lines)
 
 
-def plot_success(rows: list[dict], path: Path) -> None:
+def _style(arm: str, k: int) -> tuple[str, str]:
+    if arm in ARM_STYLE:
+        return ARM_STYLE[arm]
+    return arm, f"C{k % 10}"
+
+
+def _subtitle(out_dir: Path, rows: list[dict]) -> str:
+    config = _load_json(out_dir / "config.json").get("config", {})
+    judges = ",".join(str(j) for j in sorted({r["judge_version"] for r in rows}))
+    gromp_src = next((r["inhand"] for r in rows if r["arm"] == "gromp"), "-")
+    return (
+        f"profile {config.get('name')}, judge v{judges}, tactile {config.get('tactile')}, "
+        f"GrOMP in-hand {gromp_src}, manifold {config.get('manifold')}, demos "
+        f"{config.get('demo_style')}; 95% Wilson bands"
+    )
+
+
+def plot_success(rows: list[dict], path: Path, subtitle: str = "") -> None:
     table = success_table(rows)
-    tasks = sorted(table)
-    fig, axes = plt.subplots(1, len(tasks), figsize=(4 * len(tasks), 3.2), squeeze=False)
+    tasks = sorted(t for t in table if t != "all")
+    arms = arm_order(rows)
+    fig, axes = plt.subplots(1, len(tasks), figsize=(4 * len(tasks), 3.4), squeeze=False)
     for ax, task in zip(axes[0], tasks):
-        for method, (label, color) in METHOD_STYLE.items():
-            data = table[task].get(method, {})
-            if not data:
+        for k, arm in enumerate(arms):
+            label, color = _style(arm, k)
+            data = table[task].get(arm, {})
+            counts = sorted(n for n in data if n != "all")
+            if not counts:
                 continue
-            counts = sorted(data)
-            mean = np.array([data[n][0] for n in counts])
-            std = np.array([data[n][1] for n in counts])
-            ax.plot(counts, mean, "o-", color=color, label=label)
-            ax.fill_between(
-                counts, np.clip(mean - std, 0, 1), np.clip(mean + std, 0, 1), color=color, alpha=0.2
-            )
+            rate = np.array([data[n].rate for n in counts])
+            lo = np.array([data[n].low for n in counts])
+            hi = np.array([data[n].high for n in counts])
+            dashed = arm in ("hold", "expert", "gromp-oracle")
+            ax.plot(counts, rate, "o--" if dashed else "o-", color=color, label=label)
+            ax.fill_between(counts, lo, hi, color=color, alpha=0.12)
         ax.set(title=task, xlabel="demonstrations", ylabel="success rate", ylim=(-0.05, 1.05))
         ax.grid(alpha=0.3)
-    axes[0][0].legend(loc="best", fontsize=8)
+    axes[0][0].legend(loc="best", fontsize=7)
+    if subtitle:
+        fig.suptitle(subtitle, fontsize=8)
     fig.tight_layout()
     fig.savefig(path, dpi=120)
     plt.close(fig)
 
 
-def plot_bandit(cells: list[dict], path: Path) -> None:
+def plot_bandit(cells: list[dict], path: Path, arm: str = "gromp") -> None:
     chains: dict = defaultdict(dict)
     for c in cells:
-        chains[(c["cell"]["task"], c["cell"]["replication"])][c["cell"]["index"]] = c
+        if c.get("arms", {}).get(arm, {}).get("bandit_history"):
+            chains[(c["cell"]["task"], c["cell"]["replication"])][c["cell"]["index"]] = c
     per_task: dict = defaultdict(list)
     for (task, _rep), by_index in chains.items():
         # the history of the last cell of the chain covers the whole horizon so far
-        per_task[task].append(np.asarray(by_index[max(by_index)]["bandit_history"]))
+        per_task[task].append(np.asarray(by_index[max(by_index)]["arms"][arm]["bandit_history"]))
     tasks = sorted(per_task)
-    fig, axes = plt.subplots(1, len(tasks), figsize=(4 * len(tasks), 3.2), squeeze=False)
-    for ax, task in zip(axes[0], tasks):
+    fig, axes = plt.subplots(1, max(1, len(tasks)), figsize=(4 * max(1, len(tasks)), 3.2))
+    axes = np.atleast_1d(axes)
+    for ax, task in zip(axes, tasks):
         length = min(len(h) for h in per_task[task])
         hist = np.stack([h[:length] for h in per_task[task]])  # (reps, updates+1, 7)
         mean, std = hist.mean(0), hist.std(0)
         x = np.arange(length)
-        for arm in range(mean.shape[1]):
-            ax.plot(x, mean[:, arm], label=f"i={arm}")
-            ax.fill_between(x, mean[:, arm] - std[:, arm], mean[:, arm] + std[:, arm], alpha=0.15)
-        ax.set(title=task, xlabel="trial", ylabel="Q(i)")
+        for i in range(mean.shape[1]):
+            ax.plot(x, mean[:, i], label=f"i={i}")
+            ax.fill_between(x, mean[:, i] - std[:, i], mean[:, i] + std[:, i], alpha=0.15)
+        ax.set(title=f"{task} ({arm})", xlabel="trial", ylabel="Q(i)")
         ax.grid(alpha=0.3)
-    axes[0][-1].legend(fontsize=7, ncol=2)
+    if tasks:
+        axes[-1].legend(fontsize=7, ncol=2)
     fig.tight_layout()
     fig.savefig(path, dpi=120)
     plt.close(fig)
 
 
-def plot_priors(cells: list[dict], path: Path) -> None:
+def plot_priors(cells: list[dict], path: Path, arm: str = "gromp") -> None:
     priors: dict = defaultdict(list)
     for c in cells:
-        if c.get("prior_losses"):
-            priors[c["cell"]["task"]].append(c["prior_losses"])
+        p = c.get("arms", {}).get(arm, {}).get("prior_losses")
+        if p:
+            priors[c["cell"]["task"]].append(p)
     fig, ax = plt.subplots(figsize=(5, 3.2))
     for task in sorted(priors):
         loss = np.asarray(priors[task])
         ax.errorbar(np.arange(7), loss.mean(0), yerr=loss.std(0), marker="o", capsize=3, label=task)
     ax.set(xlabel="manifold dimension i", ylabel=r"$L_{proj}^i$", title="projection-loss priors")
     ax.grid(alpha=0.3)
-    ax.legend(fontsize=8)
+    if priors:
+        ax.legend(fontsize=8)
     fig.tight_layout()
     fig.savefig(path, dpi=120)
     plt.close(fig)
 
 
-def _first_trace(cells: list[dict], method: str) -> dict | None:
+def _trace(c: dict, arm: str) -> dict | None:
+    return (c.get("arms", {}).get(arm) or {}).get("trace")
+
+
+def plot_actions(cells: list[dict], path: Path, arm: str = "gromp") -> None:
+    trace, where = None, None
     for c in sorted(cells, key=lambda c: (c["cell"]["task"], -c["cell"]["count"])):
-        if method in c.get("traces", {}):
-            return c["traces"][method] | {"task": c["cell"]["task"], "count": c["cell"]["count"]}
-    return None
-
-
-def plot_actions(cells: list[dict], path: Path) -> None:
-    trace = _first_trace(cells, "gromp")
+        if _trace(c, arm):
+            trace, where = _trace(c, arm), c["cell"]
+            break
     fig, axes = plt.subplots(1, 3, figsize=(11, 3.2))
     if trace is not None and trace.get("raw_action"):
         raw = np.asarray(trace["raw_action"])
@@ -207,17 +413,12 @@ def plot_actions(cells: list[dict], path: Path) -> None:
             ax.plot(t, 1e3 * raw[:, k], color="tab:orange", label="diffused")
             ax.plot(t, 1e3 * proj[:, k], color="tab:blue", label="projected")
             if trace.get("object_position"):
-                ax.plot(
-                    t,
-                    1e3 * np.asarray(trace["object_position"])[:, k],
-                    "k:",
-                    lw=1,
-                    label="object (observed)",
-                )
+                obj = 1e3 * np.asarray(trace["object_position"])[:, k]
+                ax.plot(t, obj, "k:", lw=1, label="object (observed)")
             ax.set(xlabel="step", ylabel=f"tool {name} [mm]")
             ax.grid(alpha=0.3)
         axes[0].legend(fontsize=7)
-        fig.suptitle(f"{trace['task']}, {trace['count']} demos, arm {trace.get('dim')}")
+        fig.suptitle(f"{where['task']}, {where['count']} demos, {arm}, dim {trace.get('dim')}")
     fig.tight_layout()
     fig.savefig(path, dpi=120)
     plt.close(fig)
@@ -225,15 +426,21 @@ def plot_actions(cells: list[dict], path: Path) -> None:
 
 def plot_off_manifold(cells: list[dict], path: Path) -> None:
     tasks = sorted({c["cell"]["task"] for c in cells})
+    arms = list(dict.fromkeys(a for c in cells for a in c.get("arms", {})))
     fig, axes = plt.subplots(1, len(tasks), figsize=(4 * len(tasks), 3.2), squeeze=False)
     for ax, task in zip(axes[0], tasks):
-        for method, (label, color) in METHOD_STYLE.items():
-            curves = [
-                np.asarray(c["traces"][method]["residual"])
-                for c in cells
-                if c["cell"]["task"] == task and method in c.get("traces", {})
-            ]
-            curves = [x for x in curves if x.size]
+        for k, arm in enumerate(arms):
+            label, color = _style(arm, k)
+            curves = []
+            for c in cells:
+                tr = _trace(c, arm)
+                if c["cell"]["task"] != task or not tr or not tr.get("residual_by_dim"):
+                    continue
+                gromp = _trace(c, "gromp")
+                d = tr.get("dim")
+                if d is None:
+                    d = gromp.get("dim") if gromp else c["arms"][arm].get("best_dim", 0)
+                curves.append(np.asarray(tr["residual_by_dim"])[:, int(d)])
             if not curves:
                 continue
             length = max(len(x) for x in curves)
@@ -242,10 +449,10 @@ def plot_off_manifold(cells: list[dict], path: Path) -> None:
             mean, std = padded.mean(0), padded.std(0)
             x = np.arange(length)
             ax.plot(x, mean, color=color, label=label)
-            ax.fill_between(x, np.maximum(mean - std, 0), mean + std, color=color, alpha=0.2)
+            ax.fill_between(x, np.maximum(mean - std, 0), mean + std, color=color, alpha=0.15)
         ax.set(title=task, xlabel="step", ylabel="off-manifold residual")
         ax.grid(alpha=0.3)
-    axes[0][0].legend(fontsize=8)
+    axes[0][0].legend(fontsize=7)
     fig.tight_layout()
     fig.savefig(path, dpi=120)
     plt.close(fig)
@@ -265,12 +472,12 @@ def make_report(out_dir: str | Path) -> dict[str, Path]:
         "off_manifold": out / "off_manifold.png",
         "summary": out / "summary.md",
     }
-    plot_success(rows, paths["success"])
+    plot_success(rows, paths["success"], _subtitle(out, rows))
     plot_bandit(cells, paths["bandit"])
     plot_priors(cells, paths["priors"])
     plot_actions(cells, paths["actions"])
     plot_off_manifold(cells, paths["off_manifold"])
-    paths["summary"].write_text(summary_markdown(rows, cells))
+    paths["summary"].write_text(summary_markdown(out, rows, cells))
     return paths
 
 

@@ -5,34 +5,47 @@ Usage::
     python -m benchmarks.sweep --profile quick --tasks peg --out outputs/sweep-quick
     python -m benchmarks.sweep --profile paper --ray-address auto --out outputs/sweep-paper
 
-The unit of work is a *cell* ``(task, replication, demo count)``: train a Diffusion Policy on
-the first ``count`` demonstrations of the replication's random order, fit the task manifold on
-the same demonstrations, then run ``trials_per_count`` trials of vanilla DP and as many of
-GrOMP + DP on the same seeds. The bandit that picks GrOMP's manifold dimension is created from
-the first ``prior_demos`` demonstrations (``Q0 = 1 - L_proj``) and carries over from cell to
-cell within a replication, so the cells of one replication form a chain; chains of different
-tasks and replications run in parallel (a local process pool, or Ray tasks with
-``--ray-address``). The driver passes the bandit state from cell to cell, so workers need no
-shared disk.
+A *cell* is ``(task, replication, demo count)``: a Diffusion Policy is trained on the first
+``count`` demonstrations of the replication's random order, the task manifold is fitted on the
+same demonstrations, and every *arm* runs ``trials_per_count`` trials **on the same seeds**
+(trial ``i`` of every arm starts from the same env reset): ``dp`` (the policy alone), ``gromp``
+(the policy through ``GrOMPWrapper``, on the tactile in-hand pose estimator by default),
+``gromp-oracle`` (on the simulator's true in-hand pose: an upper bound), and the controls
+``hold`` (the hand keeps its reset pose; it must score 0) and ``expert`` (the scripted expert:
+the ceiling). ``--arms`` selects a subset. Each GrOMP arm has its own bandit choosing the
+manifold dimension, created from the first ``prior_demos`` demonstrations (``Q0 = 1 -
+L_proj``) and carried from cell to cell within a replication.
 
-Outputs under ``--out``: ``cells/<key>.json`` (one per finished cell: trial rows, bandit state
-and history, projection-loss prior, rollout traces), ``results.csv`` (every trial as a row:
-task, replication, count, method, arm, success, steps, seed, mean/final off-manifold residual),
-and ``config.json``. A rerun with the same ``--out`` skips finished cells, so a killed sweep
-resumes where it stopped; a different configuration in the same directory is refused.
+Only the GrOMP arms chain (their bandit state); so the work is a graph of *jobs*: per task
+the demonstrations and the in-hand estimator (collected / trained once, identity-checked);
+per cell a training job; per cell and arm an evaluation job, which waits for the cell's
+policy and, for a GrOMP arm, for the same arm's previous cell. A local process pool (or Ray
+with ``--ray-address``) runs whatever is ready, so the trainings of a chain's cells run in
+parallel with the rollouts of earlier cells.
+
+Outputs under ``--out``: ``cells/<key>.json`` (one per finished cell: trial rows of every
+arm, each GrOMP arm's bandit state and history, projection-loss priors, rollout traces),
+``results.csv`` (every trial of every arm as a row, with its provenance), ``data.json`` (the
+datasets and estimators used, with digests) and ``config.json``. A rerun with the same ``--out``
+skips finished work (cells, single arms of a cell, trained policies), so a killed sweep resumes
+where it stopped; another configuration, judge version or changed data is refused.
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import csv
 import io
 import json
 import multiprocessing
 import os
+import queue as queue_mod
+import shutil
 import sys
+import threading
 import time
-from collections.abc import Callable, Iterable
+from collections.abc import Callable
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from dataclasses import dataclass
 from pathlib import Path
@@ -41,8 +54,31 @@ from typing import Any
 import numpy as np
 from tqdm import tqdm
 
-from benchmarks.config import PROFILES, TASK_ENV_IDS, SweepConfig, profile
+from benchmarks.config import (
+    BASE_ARMS,
+    PROFILES,
+    TASK_ENV_IDS,
+    SweepConfig,
+    profile,
+    resolve_arm,
+)
+from benchmarks.pipeline import N_DIMS, derive_seed
 from gromp_envs.data.writer import atomic_write_bytes, atomic_write_json
+
+__all__ = [
+    "RESULT_COLUMNS",
+    "Cell",
+    "Job",
+    "SweepError",
+    "demo_order",
+    "derive_seed",
+    "main",
+    "plan_cells",
+    "plan_jobs",
+    "run_job",
+    "run_sweep",
+    "trial_seed",
+]
 
 #: Columns of ``results.csv``, in order.
 RESULT_COLUMNS = (
@@ -50,17 +86,32 @@ RESULT_COLUMNS = (
     "replication",
     "count",
     "trial",
-    "method",
+    "seed",
     "arm",
     "success",
     "steps",
-    "seed",
+    "dim",
+    "inhand",
+    "upper_bound",
     "residual_mean",
     "residual_final",
+    "manifold",
+    "frame",
+    "profile",
+    "tactile",
+    "judge_version",
+    "demo_style",
+    "dp_profile",
 )
 
 #: Written into ``config.json``; a results directory of another format is refused.
-RESULTS_FORMAT_VERSION = 1
+RESULTS_FORMAT_VERSION = 2
+#: Permission bits of result files: results are for everyone to read.
+RESULT_FILE_MODE = 0o644
+
+
+class SweepError(ValueError):
+    """A sweep cannot run as asked (another configuration or changed data in ``--out``)."""
 
 
 @dataclass(frozen=True)
@@ -91,15 +142,6 @@ def plan_cells(config: SweepConfig) -> list[Cell]:
     ]
 
 
-def derive_seed(config: SweepConfig, *keys: int | str) -> int:
-    """A 32-bit seed derived from the master seed and ``keys`` (stable across runs)."""
-    words = [config.seed] + [
-        int.from_bytes(k.encode(), "little") % (2**32) if isinstance(k, str) else int(k)
-        for k in keys
-    ]
-    return int(np.random.SeedSequence(words).generate_state(1)[0])
-
-
 def demo_order(config: SweepConfig, task: str, replication: int) -> np.ndarray:
     """The replication's random order of the task's demonstration pool."""
     rng = np.random.default_rng(derive_seed(config, "order", task, replication))
@@ -107,103 +149,630 @@ def demo_order(config: SweepConfig, task: str, replication: int) -> np.ndarray:
 
 
 def trial_seed(config: SweepConfig, cell: Cell, trial: int) -> int:
-    """Env reset seed of a trial; DP and GrOMP share it so their outcomes pair up."""
+    """Env reset seed of a trial; every arm of the cell shares it, so outcomes pair up."""
     return derive_seed(config, "trial", cell.task, cell.replication, cell.count, trial)
 
 
-def run_cell(
-    cell: Cell,
-    config: SweepConfig,
-    bandit_state: dict | None,
-    data_dir: str,
-    progress: bool = False,
-) -> dict[str, Any]:
-    """Train, fit and evaluate one cell. Pure in its inputs: safe to run in any worker.
+# ------------------------------------------------------------------------------------ jobs
 
-    Returns:
-        A JSON-serialisable dict with ``rows`` (trial rows), ``bandit_state`` (to hand to the
-        next cell of the chain), ``bandit_history``, ``prior_losses`` (``L_proj`` of the prior),
-        ``losses`` (``L_proj`` of this cell's manifold), ``traces`` and ``seconds``.
+
+@dataclass(frozen=True)
+class Job:
+    """One unit of work.
+
+    ``kind`` is ``"demos"`` (collect/check a task's demonstrations), ``"ihp"`` (collect the
+    in-hand dataset and train the estimator), ``"train"`` (a cell's Diffusion Policy) or
+    ``"eval"`` (one arm's trials in a cell).
     """
-    from benchmarks import pipeline
-    from gromp_policies.bandit import ManifoldBandit
+
+    kind: str
+    task: str
+    cell: Cell | None = None
+    arm: str | None = None
+
+    @property
+    def key(self) -> str:
+        if self.kind in ("demos", "ihp"):
+            return f"{self.kind}/{self.task}"
+        assert self.cell is not None
+        if self.kind == "train":
+            return f"train/{self.cell.key}"
+        return f"eval/{self.cell.key}/{self.arm}"
+
+    @property
+    def label(self) -> str:
+        if self.cell is None:
+            return f"{self.task} {self.kind}"
+        return self.cell.key + (f" {self.arm}" if self.arm else "")
+
+
+def _arm_needs_estimator(config: SweepConfig, arm: str, dp_inhand: str) -> bool:
+    spec = resolve_arm(arm, config)
+    return spec.needs_estimator or (spec.needs_policy and dp_inhand == "ihp")
+
+
+def plan_jobs(config: SweepConfig, dp_inhand: str = "none") -> dict[str, tuple[Job, list[str]]]:
+    """Every job of the sweep with the keys of the jobs it waits for.
+
+    Args:
+        config: the sweep.
+        dp_inhand: the Diffusion Policy preset's in-hand input (``"ihp"``: its training and
+            every policy arm need the estimator).
+    """
+    jobs: dict[str, tuple[Job, list[str]]] = {}
+    needs_ihp_task = config.needs_estimator or dp_inhand == "ihp"
+    for task in config.tasks:
+        demos = Job("demos", task)
+        jobs[demos.key] = (demos, [])
+        if needs_ihp_task:
+            ihp = Job("ihp", task)
+            jobs[ihp.key] = (ihp, [])
+    for cell in plan_cells(config):
+        demos_key, ihp_key = f"demos/{cell.task}", f"ihp/{cell.task}"
+        train = Job("train", cell.task, cell)
+        if config.needs_policy:
+            jobs[train.key] = (train, [demos_key] + ([ihp_key] if dp_inhand == "ihp" else []))
+        for arm in config.arms:
+            spec = resolve_arm(arm, config)
+            deps = [demos_key]
+            if spec.needs_policy:
+                deps.append(train.key)
+            if _arm_needs_estimator(config, arm, dp_inhand):
+                deps.append(ihp_key)
+            if spec.gromp and cell.index > 0:
+                prev = Cell(
+                    cell.task, cell.replication, cell.index - 1, config.demo_counts[cell.index - 1]
+                )
+                deps.append(Job("eval", cell.task, prev, arm).key)
+            job = Job("eval", cell.task, cell, arm)
+            jobs[job.key] = (job, deps)
+    return jobs
+
+
+def _priority(job: Job, config: SweepConfig) -> tuple:
+    """Order among ready jobs: data first, then trainings, then the chained (GrOMP) arms,
+    then the rest; earlier cells first within each."""
+    if job.kind == "demos":
+        return (0, 0, 0, job.task)
+    if job.kind == "ihp":
+        return (1, 0, 0, job.task)
+    assert job.cell is not None
+    pos = (job.cell.index, job.cell.replication, job.task)
+    if job.kind == "train":
+        return (2, *pos)
+    spec = resolve_arm(job.arm or "", config)
+    rank = 3 if spec.gromp else (4 if spec.needs_policy else 5)
+    return (rank, *pos, config.arms.index(job.arm))
+
+
+def _fit_manifold(trajectories: list[np.ndarray], variant: str | None):
     from gromp_policies.manifold import TaskManifold
 
+    if variant is None or getattr(TaskManifold, "VARIANTS", None) is None:
+        return TaskManifold.fit(trajectories)
+    return TaskManifold.fit(trajectories, variant=variant)
+
+
+def _eval_arm(
+    job: Job,
+    config: SweepConfig,
+    data_dir: str,
+    inputs: dict[str, Any],
+    policy: Any,
+    reporter: Callable[..., None],
+) -> dict[str, Any]:
+    from benchmarks import pipeline
+    from gromp_policies.bandit import ManifoldBandit
+
+    cell, arm = job.cell, job.arm
+    assert cell is not None and arm is not None
+    spec = resolve_arm(arm, config)
     start = time.perf_counter()
-    order = demo_order(config, cell.task, cell.replication)
-    demos = pipeline.load_demos(cell.task, config, data_dir)
-    episodes = [demos[i] for i in order[: cell.count]]
-
-    prior_losses: list[float] | None = None
-    if bandit_state is None:
-        prior = TaskManifold.fit([ep["T_so"] for ep in episodes[: config.prior_demos]])
-        prior_losses = [float(x) for x in prior.projection_loss()]
-        bandit = ManifoldBandit.from_manifold(
-            prior,
-            step_size=config.bandit_step_size,
-            epsilon=config.bandit_epsilon,
-            trials_per_update=config.bandit_trials_per_update,
-            seed=derive_seed(config, "bandit", cell.task, cell.replication),
-        )
-    else:
-        bandit = ManifoldBandit.from_state_dict(bandit_state)
-
-    manifold = TaskManifold.fit([ep["T_so"] for ep in episodes])
-    policy = pipeline.train_policy(
-        episodes, config, seed=derive_seed(config, "train", cell.task, cell.replication, cell.count)
+    pool = pipeline.ensure_demos(
+        cell.task, config, data_dir, expect_digest=inputs["demos"]["digest"]
     )
-    estimator = pipeline.load_estimator(config)
+    order = demo_order(config, cell.task, cell.replication)
+    episodes = [pool.episodes[i] for i in order[: cell.count]]
+    # every arm's object pose is scored against the object-frame manifold of the cell
+    scoring = _fit_manifold([ep["T_so"] for ep in episodes], config.manifold)
+    frame_key = "T_st" if spec.frame == "tool" else "T_so"
 
-    rows: list[dict[str, Any]] = []
-    traces: dict[str, Any] = {}
-    trials = range(config.trials_per_count)
-    for trial in tqdm(trials, desc=cell.key, leave=False, disable=not progress):
-        seed = trial_seed(config, cell, trial)
-        arm = int(bandit.select())
-        gromp = pipeline.rollout(
-            cell.task, policy, config, seed, manifold=manifold, dim=arm, inhand=estimator
+    estimator = None
+    if inputs.get("estimator") is not None:
+        record = pipeline.EstimatorRecord(**inputs["estimator"])
+        estimator = pipeline.load_estimator(record)
+        if policy is not None and pipeline.dp_inhand_input(config) == "ihp":
+            pipeline.attach_estimator(policy, estimator)
+    if spec.needs_policy and policy is None:
+        raise RuntimeError(f"{job.key}: the cell's policy was not passed")
+
+    bandit = None
+    prior_losses = None
+    manifold = scoring
+    if spec.gromp:
+        manifold = (
+            scoring
+            if frame_key == "T_so" and spec.variant == config.manifold
+            else _fit_manifold([ep[frame_key] for ep in episodes], spec.variant)
         )
-        bandit.record(bool(gromp.success))
-        # The DP trial is scored against the same manifold and arm, so that its off-manifold
-        # error is comparable with GrOMP's (the projection is *not* applied to it).
-        vanilla = pipeline.rollout(cell.task, policy, config, seed, manifold=manifold, dim=arm)
-        for method, out in (("dp", vanilla), ("gromp", gromp)):
+        if inputs.get("bandit_state") is None:
+            prior = _fit_manifold(
+                [ep[frame_key] for ep in episodes[: config.prior_demos]], spec.variant
+            )
+            prior_losses = [float(x) for x in prior.projection_loss()]
+            bandit = ManifoldBandit.from_manifold(
+                prior,
+                step_size=config.bandit_step_size,
+                epsilon=config.bandit_epsilon,
+                trials_per_update=config.bandit_trials_per_update,
+                seed=derive_seed(config, "bandit", cell.task, cell.replication, arm),
+            )
+        else:
+            bandit = ManifoldBandit.from_state_dict(inputs["bandit_state"])
+
+    trials: list[dict[str, Any]] = []
+    trace = None
+    wins = 0
+    for trial in range(config.trials_per_count):
+        reporter(f"rollout {arm}", trial, config.trials_per_count, success=wins)
+        seed = trial_seed(config, cell, trial)
+        dim = int(bandit.select()) if bandit is not None else None
+        out = pipeline.run_trial(
+            cell.task,
+            spec,
+            config,
+            seed,
+            policy=policy if spec.needs_policy else None,
+            manifold=manifold,
+            dim=dim,
+            estimator=estimator if spec.needs_estimator or spec.needs_policy else None,
+            score_manifold=scoring,  # every arm's object pose on the object-frame manifold
+        )
+        if bandit is not None:
+            bandit.record(bool(out.success))
+        res = out.residual_by_dim
+        wins += int(out.success)
+        trials.append(
+            {
+                "trial": trial,
+                "seed": seed,
+                "success": int(out.success),
+                "steps": out.steps,
+                "dim": -1 if dim is None else dim,
+                "residual_mean": res.mean(0).tolist() if res.size else [0.0] * N_DIMS,
+                "residual_final": res[-1].tolist() if res.size else [0.0] * N_DIMS,
+            }
+        )
+        if trial == 0:
+            trace = out.trace()
+    reporter(f"rollout {arm}", config.trials_per_count, config.trials_per_count, success=wins)
+    return {
+        "arm": arm,
+        "trials": trials,
+        "best_dim": int(scoring.best_dim),
+        "losses": [float(x) for x in scoring.projection_loss()],
+        "prior_losses": prior_losses,
+        "bandit_state": None if bandit is None else bandit.state_dict(),
+        "bandit_history": None if bandit is None else np.asarray(bandit.history).tolist(),
+        "trace": trace,
+        "seconds": time.perf_counter() - start,
+    }
+
+
+def run_job(
+    job: Job,
+    config: SweepConfig,
+    data_dir: str,
+    inputs: dict[str, Any],
+    policy: Any = None,
+    reporter: Callable[..., None] | None = None,
+) -> dict[str, Any]:
+    """Run one job; pure in its inputs, so any worker (process pool, Ray, the driver) can.
+
+    Args:
+        job: what to do.
+        config: the sweep.
+        data_dir: datasets root (demonstrations, in-hand datasets, estimator cache).
+        inputs: results of the jobs it waited for (``demos``: the pool's record with its
+            digest; ``estimator``: the estimator record; ``bandit_state`` of the arm's
+            previous cell).
+        policy: the cell's trained Diffusion Policy (``eval`` jobs of policy arms).
+        reporter: ``reporter(stage, n, total, **postfix)`` progress callback.
+
+    Returns:
+        A picklable dict (``train``: ``{"policy": DiffusionPolicy, "seconds"}``).
+    """
+    from benchmarks import pipeline
+
+    report = reporter or pipeline._quiet
+    start = time.perf_counter()
+    if job.kind == "demos":
+        pool = pipeline.ensure_demos(job.task, config, data_dir, reporter=report)
+        return {"demos": pool.record(), "seconds": time.perf_counter() - start}
+    if job.kind == "ihp":
+        record = pipeline.ensure_estimator(job.task, config, data_dir, reporter=report)
+        return {"estimator": record.record(), "seconds": time.perf_counter() - start}
+    if job.kind == "train":
+        cell = job.cell
+        assert cell is not None
+        report("load demos")
+        pool = pipeline.ensure_demos(
+            cell.task, config, data_dir, expect_digest=inputs["demos"]["digest"]
+        )
+        order = demo_order(config, cell.task, cell.replication)
+        episodes = [pool.episodes[i] for i in order[: cell.count]]
+        estimator = None
+        if inputs.get("estimator") is not None:
+            estimator = pipeline.load_estimator(pipeline.EstimatorRecord(**inputs["estimator"]))
+        trained = pipeline.train_policy(
+            episodes,
+            config,
+            seed=derive_seed(config, "train", cell.task, cell.replication, cell.count),
+            reporter=report,
+            estimator=estimator,
+        )
+        return {"policy": trained, "seconds": time.perf_counter() - start}
+    if job.kind == "eval":
+        return _eval_arm(job, config, data_dir, inputs, policy, report)
+    raise ValueError(f"unknown job kind {job.kind!r}")
+
+
+# --------------------------------------------------------------------------------- workers
+
+_PROGRESS_QUEUE: Any = None
+
+
+def _watch_parent(parent_pid: int) -> None:
+    """Exit the worker as soon as the driver is gone (re-parented process)."""
+    while True:
+        if os.getppid() != parent_pid:
+            os._exit(3)
+        time.sleep(0.25)
+
+
+def _init_worker(parent_pid: int, progress_queue: Any) -> None:
+    global _PROGRESS_QUEUE
+    _PROGRESS_QUEUE = progress_queue
+    threading.Thread(target=_watch_parent, args=(parent_pid,), daemon=True).start()
+
+
+def _pool_run(job: Job, config: SweepConfig, data_dir: str, inputs: dict, policy: Any) -> dict:
+    q = _PROGRESS_QUEUE
+    last = [0.0]
+
+    def reporter(stage: str, n: int | None = None, total: int | None = None, **postfix) -> None:
+        now = time.monotonic()
+        if q is None or (now - last[0] < 0.2 and n is not None and n != total):
+            return
+        last[0] = now
+        with contextlib.suppress(Exception):
+            q.put_nowait((job.key, stage, n, total, postfix))
+
+    return run_job(job, config, data_dir, inputs, policy, reporter)
+
+
+class _Deferred:
+    """A job submitted to the inline backend (run when waited for)."""
+
+    def __init__(self, args: tuple) -> None:
+        self.args = args
+        self.outcome: dict | None = None
+
+
+class _Inline:
+    """One worker: jobs run in the driver process when waited for."""
+
+    def __init__(self, reporter_for: Callable[[Job], Callable[..., None]]) -> None:
+        self.reporter_for = reporter_for
+
+    def submit(self, job, config, data_dir, inputs, policy) -> _Deferred:
+        return _Deferred((job, config, data_dir, inputs, policy))
+
+    def wait(self, handles, timeout):
+        handle = next(iter(handles))  # oldest first
+        handle.outcome = run_job(*handle.args, self.reporter_for(handle.args[0]))
+        return [handle]
+
+    @staticmethod
+    def result(handle: _Deferred) -> dict:
+        assert handle.outcome is not None
+        return handle.outcome
+
+    def progress(self) -> list:
+        return []
+
+    def put(self, obj):
+        return obj
+
+    def close(self, abort: bool = False) -> None:
+        pass
+
+
+class _LocalPool:
+    """A process pool over the machine's cores ("spawn" workers, one torch thread each).
+
+    Workers watch the driver and exit within a fraction of a second when it dies; an
+    interrupted driver terminates them.
+    """
+
+    def __init__(self, workers: int) -> None:
+        # "spawn": forked workers inherit torch's and OpenCV's thread pools, which can deadlock
+        ctx = multiprocessing.get_context("spawn")
+        self.queue = ctx.Queue()
+        self.pool = ProcessPoolExecutor(
+            max_workers=workers,
+            mp_context=ctx,
+            initializer=_init_worker,
+            initargs=(os.getpid(), self.queue),
+        )
+
+    def submit(self, job, config, data_dir, inputs, policy) -> Future:
+        return self.pool.submit(_pool_run, job, config, data_dir, inputs, policy)
+
+    def wait(self, handles, timeout):
+        done, _ = wait(list(handles), timeout=timeout, return_when=FIRST_COMPLETED)
+        return done
+
+    @staticmethod
+    def result(handle: Future) -> dict:
+        return handle.result()
+
+    def progress(self) -> list:
+        out = []
+        while True:
+            try:
+                out.append(self.queue.get_nowait())
+            except (queue_mod.Empty, OSError, ValueError):
+                return out
+
+    def put(self, obj):
+        return obj
+
+    def close(self, abort: bool = False) -> None:
+        if abort:
+            for proc in list(getattr(self.pool, "_processes", {}).values()):
+                with contextlib.suppress(Exception):
+                    proc.terminate()
+        self.pool.shutdown(wait=not abort, cancel_futures=True)
+
+
+class _RayBackend:
+    """Jobs as Ray tasks (one CPU each); a dead driver's tasks are killed by Ray."""
+
+    def __init__(self, address: str, num_cpus: int | None) -> None:
+        import ray
+
+        self.ray = ray
+        if not ray.is_initialized():
+            if address == "local":
+                ray.init(num_cpus=num_cpus, include_dashboard=False, log_to_driver=False)
+            else:
+                ray.init(address=address, log_to_driver=False)
+        self.remote = ray.remote(num_cpus=1, max_retries=0)(run_job)
+
+    def submit(self, job, config, data_dir, inputs, policy):
+        return self.remote.remote(job, config, data_dir, inputs, policy)
+
+    def wait(self, handles, timeout):
+        done, _ = self.ray.wait(list(handles), num_returns=1, timeout=timeout)
+        return done
+
+    def result(self, handle) -> dict:
+        return self.ray.get(handle)
+
+    def progress(self) -> list:
+        return []
+
+    def put(self, obj):
+        return self.ray.put(obj)
+
+    def cpus(self) -> int:
+        return max(1, int(self.ray.cluster_resources().get("CPU", 1)))
+
+    def close(self, abort: bool = False) -> None:
+        pass
+
+
+class _Display:
+    """The cells bar plus one bar per running job (stage, step, loss or successes)."""
+
+    def __init__(self, total: int, initial: int, enabled: bool) -> None:
+        self.enabled = enabled
+        self.cells = tqdm(
+            total=total, initial=initial, desc="cells", unit="cell", disable=not enabled
+        )
+        self.bars: dict[str, tqdm] = {}
+        self.labels: dict[str, str] = {}
+        self.stages: dict[str, str] = {}
+        self._free: list[int] = []
+        self._next = 1
+
+    def start(self, job: Job) -> None:
+        pos = self._free.pop(0) if self._free else self._next
+        if pos == self._next:
+            self._next += 1
+        self.labels[job.key] = job.label
+        self.stages[job.key] = job.kind
+        self.bars[job.key] = tqdm(
+            total=None,
+            desc=f"{job.label} {job.kind}",
+            position=pos,
+            leave=False,
+            disable=not self.enabled,
+            bar_format="{desc}: {n_fmt}/{total_fmt} {bar} {elapsed}<{remaining}{postfix}",
+        )
+        self._summary()
+
+    def update(self, key: str, stage: str, n, total, postfix: dict) -> None:
+        bar = self.bars.get(key)
+        if bar is None:
+            return
+        self.stages[key] = stage
+        bar.set_description_str(f"{self.labels[key]} {stage}", refresh=False)
+        if total is not None and bar.total != total:
+            bar.reset(total=total)
+        if n is not None:
+            bar.n = n
+        bar.set_postfix(
+            {k: (f"{v:.4f}" if isinstance(v, float) else v) for k, v in postfix.items()},
+            refresh=False,
+        )
+        bar.refresh()
+        self._summary()
+
+    def reporter(self, job: Job) -> Callable[..., None]:
+        def report(stage, n=None, total=None, **postfix):
+            self.update(job.key, stage, n, total, postfix)
+
+        return report
+
+    def finish(self, job: Job) -> None:
+        bar = self.bars.pop(job.key, None)
+        if bar is not None:
+            pos = abs(int(getattr(bar, "pos", 0) or 0))
+            bar.close()
+            if pos > 0:
+                self._free.append(pos)
+                self._free.sort()
+        self.labels.pop(job.key, None)
+        self.stages.pop(job.key, None)
+        self._summary()
+
+    def _summary(self) -> None:
+        running = ", ".join(f"{self.labels[k]}: {self.stages[k]}" for k in self.bars)
+        self.cells.set_postfix_str(running[:120], refresh=True)
+
+    def cell_done(self, key: str, seconds: float) -> None:
+        self.cells.update(1)
+
+    def close(self) -> None:
+        for bar in self.bars.values():
+            bar.close()
+        self.cells.close()
+
+
+# ------------------------------------------------------------------------------ results
+
+
+def _write_json(path: Path, obj: Any) -> None:
+    atomic_write_json(path, obj, mode=RESULT_FILE_MODE)
+
+
+def _run_record(config: SweepConfig) -> dict[str, Any]:
+    from gromp_envs.data import judge_version
+
+    record = {
+        "format_version": RESULTS_FORMAT_VERSION,
+        "judge_version": judge_version(),
+        "config": config.to_dict(),
+    }
+    return json.loads(json.dumps(record))  # JSON turns tuples into lists: compare serialised
+
+
+def _check_or_write_config(out_dir: Path, config: SweepConfig) -> None:
+    path = out_dir / "config.json"
+    record = _run_record(config)
+    if path.exists():
+        try:
+            old = json.loads(path.read_text())
+        except json.JSONDecodeError as err:
+            raise SweepError(f"{path} is corrupt ({err}); remove it or use another --out") from err
+        if old != record:
+            diff = _dict_diff(old, record)
+            raise SweepError(
+                f"{out_dir} holds results of another configuration ({diff}); use another --out "
+                "or remove it"
+            )
+    else:
+        _write_json(path, record)
+
+
+def _dict_diff(old: dict, new: dict, prefix: str = "") -> str:
+    parts = []
+    for k in sorted(set(old) | set(new)):
+        a, b = old.get(k), new.get(k)
+        if isinstance(a, dict) and isinstance(b, dict):
+            sub = _dict_diff(a, b, f"{prefix}{k}.")
+            if sub:
+                parts.append(sub)
+        elif a != b:
+            parts.append(f"{prefix}{k}: {a!r} there, {b!r} now")
+    return "; ".join(parts)
+
+
+def _check_data_record(out_dir: Path, task: str, name: str, record: dict) -> None:
+    """Record the data a task's results rest on; refuse a resume on other data."""
+    path = out_dir / "data.json"
+    data = json.loads(path.read_text()) if path.exists() else {}
+    comparable = {k: v for k, v in record.items() if k not in ("path", "dataset")}
+    old = data.get(task, {}).get(name)
+    if old is not None:
+        old_cmp = {k: v for k, v in old.items() if k not in ("path", "dataset")}
+        if old_cmp != json.loads(json.dumps(comparable)):
+            raise SweepError(
+                f"the {name} of task {task!r} differ from those this sweep's results were "
+                f"computed on ({_dict_diff(old_cmp, comparable)}); use another --out"
+            )
+        return
+    data.setdefault(task, {})[name] = record
+    _write_json(path, data)
+
+
+def _scoring_dim(trials_by_arm: dict[str, dict], arm: str, trial: int, best_dim: int) -> int:
+    """Dimension at which an arm's residual is reported: a GrOMP arm's own; for the others
+    the ``gromp`` arm's on the same seed when it ran, else the manifold's best prior."""
+    own = trials_by_arm[arm]["trials"][trial]["dim"]
+    if own >= 0:
+        return own
+    gromp = trials_by_arm.get("gromp")
+    if gromp is not None:
+        return gromp["trials"][trial]["dim"]
+    return best_dim
+
+
+def assemble_cell(cell: Cell, config: SweepConfig, arms: dict[str, dict]) -> dict[str, Any]:
+    """The cell's file: every arm's trial rows (with provenance) and per-arm state."""
+    from gromp_envs.data import judge_version
+
+    rows = []
+    judge = judge_version()
+    for arm in config.arms:
+        spec = resolve_arm(arm, config)
+        result = arms[arm]
+        for t in result["trials"]:
+            d = _scoring_dim(arms, arm, t["trial"], result["best_dim"])
             rows.append(
                 {
                     "task": cell.task,
                     "replication": cell.replication,
                     "count": cell.count,
-                    "trial": trial,
-                    "method": method,
-                    "arm": arm if method == "gromp" else -1,
-                    "success": int(out.success),
-                    "steps": out.steps,
-                    "seed": seed,
-                    "residual_mean": float(np.mean(out.residual)) if out.residual.size else 0.0,
-                    "residual_final": float(out.residual[-1]) if out.residual.size else 0.0,
+                    "trial": t["trial"],
+                    "seed": t["seed"],
+                    "arm": arm,
+                    "success": t["success"],
+                    "steps": t["steps"],
+                    "dim": t["dim"],
+                    "inhand": spec.source,
+                    "upper_bound": int(spec.upper_bound),
+                    "residual_mean": float(t["residual_mean"][d]),
+                    "residual_final": float(t["residual_final"][d]),
+                    "manifold": spec.variant if spec.gromp else "",
+                    "frame": spec.frame if spec.gromp else "",
+                    "profile": config.name,
+                    "tactile": config.tactile,
+                    "judge_version": judge,
+                    "demo_style": config.demo_style,
+                    "dp_profile": config.dp_profile if spec.needs_policy else "",
                 }
             )
-            if trial == 0:
-                traces[method] = out.trace()
-
     return {
         "cell": cell.__dict__,
         "rows": rows,
-        "bandit_state": bandit.state_dict(),
-        "bandit_history": np.asarray(bandit.history).tolist(),
-        "prior_losses": prior_losses,
-        "losses": [float(x) for x in manifold.projection_loss()],
-        "traces": traces,
-        "seconds": time.perf_counter() - start,
+        "arms": {
+            arm: {k: v for k, v in result.items() if k != "trials"} for arm, result in arms.items()
+        },
+        "seconds": float(sum(r["seconds"] for r in arms.values())),
     }
-
-
-#: Permission bits of result files: results are for everyone to read.
-RESULT_FILE_MODE = 0o644
-
-
-def _write_json(path: Path, obj: Any) -> None:
-    atomic_write_json(path, obj, mode=RESULT_FILE_MODE)
 
 
 def write_results_csv(out_dir: Path) -> Path:
@@ -220,93 +789,7 @@ def write_results_csv(out_dir: Path) -> Path:
     return path
 
 
-def _check_or_write_config(out_dir: Path, config: SweepConfig) -> None:
-    path = out_dir / "config.json"
-    record = {"format_version": RESULTS_FORMAT_VERSION, "config": config.to_dict()}
-    # JSON turns tuples into lists: compare in the serialised form.
-    record = json.loads(json.dumps(record))
-    if path.exists():
-        try:
-            old = json.loads(path.read_text())
-        except json.JSONDecodeError as err:
-            raise ValueError(f"{path} is corrupt ({err}); remove it or use another --out") from err
-        if old != record:
-            raise ValueError(
-                f"{out_dir} holds results of another configuration or format; use another --out "
-                "or remove it (see config.json there)"
-            )
-    else:
-        _write_json(path, record)
-
-
-class _InlineCell:
-    """A cell run in the driver process when it is waited for (the one-worker backend)."""
-
-    def __init__(self, args: tuple) -> None:
-        self.args = args
-        self.outcome: dict | None = None
-
-    def run(self) -> None:
-        if self.outcome is None:
-            self.outcome = run_cell(*self.args, progress=True)
-
-
-class _LocalBackend:
-    """A process pool over the machine's cores; with one worker, cells run in the driver."""
-
-    def __init__(self, workers: int) -> None:
-        # "spawn": forked workers inherit torch's and OpenCV's thread pools, which can deadlock
-        spawn = multiprocessing.get_context("spawn")
-        self.pool = (
-            ProcessPoolExecutor(max_workers=workers, mp_context=spawn) if workers > 1 else None
-        )
-
-    def submit(self, *args: Any) -> Future | _InlineCell:
-        if self.pool is None:
-            return _InlineCell(args)
-        return self.pool.submit(run_cell, *args)
-
-    def wait_any(self, pending: Iterable[Any]) -> set:
-        if self.pool is None:
-            cell = next(iter(pending))  # oldest first
-            cell.run()
-            return {cell}
-        done, _ = wait(list(pending), return_when=FIRST_COMPLETED)
-        return done
-
-    @staticmethod
-    def result(handle: Future | _InlineCell) -> dict:
-        return handle.outcome if isinstance(handle, _InlineCell) else handle.result()
-
-    def close(self) -> None:
-        if self.pool is not None:
-            self.pool.shutdown(cancel_futures=True)
-
-
-class _RayBackend:
-    def __init__(self, address: str, num_cpus: int | None) -> None:
-        import ray
-
-        self.ray = ray
-        if not ray.is_initialized():
-            if address == "local":
-                ray.init(num_cpus=num_cpus, include_dashboard=False, log_to_driver=False)
-            else:
-                ray.init(address=address, log_to_driver=False)
-        self.remote = ray.remote(num_cpus=1)(run_cell)
-
-    def submit(self, *args: Any) -> Any:
-        return self.remote.remote(*args)
-
-    def wait_any(self, pending: Iterable[Any]) -> set:
-        done, _ = self.ray.wait(list(pending), num_returns=1)
-        return set(done)
-
-    def result(self, handle: Any) -> dict:
-        return self.ray.get(handle)
-
-    def close(self) -> None:
-        pass
+# ------------------------------------------------------------------------------- driver
 
 
 def run_sweep(
@@ -316,80 +799,205 @@ def run_sweep(
     workers: int | None = None,
     ray_address: str | None = None,
     on_cell: Callable[[dict], None] | None = None,
+    progress: bool = True,
+    keep_policies: bool = False,
 ) -> Path:
     """Run (or resume) a sweep and return the path of ``results.csv``.
 
     Args:
         config: what to run.
-        out_dir: results directory; finished cells in it are skipped.
-        data_dir: where demonstration datasets are collected/cached (default ``out_dir/data``).
-        workers: local worker processes (default: the machine's cores, at most one per chain).
-        ray_address: run the cells as Ray tasks on this cluster (``"auto"``, ``"ray://..."``,
+        out_dir: results directory; finished work in it is skipped.
+        data_dir: datasets root for demonstrations, in-hand datasets and estimators
+            (default ``out_dir/data``); shared safely between sweeps (identity-checked, and
+            collections are serialised by file locks).
+        workers: local worker processes (default: the machine's cores; 1 runs every job in
+            the driver process).
+        ray_address: run the jobs as Ray tasks on this cluster (``"auto"``, ``"ray://..."``,
             or ``"local"`` for a fresh local Ray instance) instead of the local pool.
         on_cell: called in the driver with each finished cell's result.
-    """
-    from benchmarks import pipeline
+        progress: show progress bars.
+        keep_policies: keep each cell's trained policy under ``out_dir/policies`` after the
+            cell finished (they are always kept until then, for resuming).
 
+    Raises:
+        SweepError: ``out_dir`` holds another configuration, or the data changed.
+    """
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     _check_or_write_config(out, config)
-    data = str(Path(data_dir) if data_dir is not None else out / "data")
-    cells_dir = out / "cells"
+    data = str(Path(data_dir).resolve() if data_dir is not None else (out / "data").resolve())
+    cells_dir, jobs_dir, policies_dir = out / "cells", out / "jobs", out / "policies"
 
+    from benchmarks import pipeline
+
+    dp_inhand = pipeline.dp_inhand_input(config) if config.needs_policy else "none"
+    if dp_inhand == "oracle":
+        raise SweepError(
+            f"DP preset {config.dp_profile!r} reads the oracle in-hand pose: its arms would be "
+            "privileged; use a preset with inhand_input 'none' or 'ihp'"
+        )
+    graph = plan_jobs(config, dp_inhand)
     cells = plan_cells(config)
-    finished = {
-        c.key: json.loads((cells_dir / f"{c.key}.json").read_text())
-        for c in cells
-        if (cells_dir / f"{c.key}.json").exists()
-    }
-    todo = [c for c in cells if c.key not in finished]
+    results: dict[str, dict] = {}
 
-    # Demonstrations are collected once per task in the driver (workers only read them).
-    if ray_address is None:
-        for task in sorted({c.task for c in todo}):
-            pipeline.load_demos(task, config, data)
+    # finished cells and arms from an earlier run
+    finished_cells = {c.key for c in cells if (cells_dir / f"{c.key}.json").exists()}
+    for key, (job, _deps) in graph.items():
+        if job.kind != "eval":
+            continue
+        assert job.cell is not None
+        if job.cell.key in finished_cells:
+            cell_file = json.loads((cells_dir / f"{job.cell.key}.json").read_text())
+            results[key] = cell_file["arms"][job.arm] | {"from_cell": True}
+        elif (jobs_dir / job.cell.key / f"{job.arm}.json").exists():
+            results[key] = json.loads((jobs_dir / job.cell.key / f"{job.arm}.json").read_text())
 
-    chains: dict[tuple[str, int], list[Cell]] = {}
-    for c in todo:
-        chains.setdefault(c.chain, []).append(c)
+    # what is still needed: unfinished evals and (recursively) their unfinished inputs
+    needed: set[str] = set()
 
-    def previous_state(cell: Cell) -> dict | None:
-        if cell.index == 0:
-            return None
-        prev = Cell(cell.task, cell.replication, cell.index - 1, config.demo_counts[cell.index - 1])
-        return finished[prev.key]["bandit_state"]
+    def need(key: str) -> None:
+        if key in needed or key in results:
+            return
+        job = graph[key][0]
+        if job.kind == "train":
+            assert job.cell is not None
+            saved = policies_dir / job.cell.key
+            if (saved / "sweep-policy.json").exists():
+                return  # loaded below when an eval needs it
+        needed.add(key)
+        for dep in graph[key][1]:
+            need(dep)
+
+    for key, (job, _deps) in graph.items():
+        if job.kind == "eval" and key not in results:
+            need(key)
+    for key, (job, _deps) in graph.items():
+        # data jobs run whenever anything of their task runs (cheap when the data exist)
+        if job.kind in ("demos", "ihp") and any(
+            graph[k][0].task == job.task and k in needed for k in needed
+        ):
+            needed.add(key)
 
     n_workers = workers or os.cpu_count() or 1
-    backend: _LocalBackend | _RayBackend
+    display = _Display(len(cells), len(finished_cells), progress)
+    backend: Any
     if ray_address is not None:
         backend = _RayBackend(ray_address, num_cpus=workers)
+    elif n_workers <= 1:
+        backend = _Inline(display.reporter)
     else:
-        backend = _LocalBackend(min(n_workers, max(1, len(chains))))
+        backend = _LocalPool(n_workers)
+    slots = n_workers if ray_address is None else (workers or backend.cpus())
 
-    pending: dict[Any, Cell] = {}
-    bar = tqdm(total=len(cells), initial=len(cells) - len(todo), desc="cells", unit="cell")
-    try:
-        for chain in chains.values():
-            first = chain.pop(0)
-            pending[backend.submit(first, config, previous_state(first), data)] = first
-        while pending:
-            for handle in backend.wait_any(pending):
-                cell = pending.pop(handle)
-                result = backend.result(handle)
-                _write_json(cells_dir / f"{cell.key}.json", result)
-                finished[cell.key] = result
+    policies: dict[str, Any] = {}  # cell key -> policy handle (backend.put)
+
+    def policy_for(cell: Cell) -> Any:
+        if cell.key not in policies:
+            from gromp_policies.diffusion import DiffusionPolicy
+
+            policies[cell.key] = backend.put(DiffusionPolicy.load(policies_dir / cell.key))
+        return policies[cell.key]
+
+    def inputs_for(job: Job) -> tuple[dict[str, Any], Any]:
+        inputs: dict[str, Any] = {}
+        for dep in graph[job.key][1]:
+            dj = graph[dep][0]
+            if dj.kind == "demos":
+                inputs["demos"] = results[dep]["demos"]
+            elif dj.kind == "ihp":
+                inputs["estimator"] = results[dep]["estimator"]
+            elif dj.kind == "eval":
+                inputs["bandit_state"] = results[dep]["bandit_state"]
+        policy = None
+        if job.kind == "eval" and resolve_arm(job.arm or "", config).needs_policy:
+            assert job.cell is not None
+            policy = policy_for(job.cell)
+        return inputs, policy
+
+    def deps_done(key: str) -> bool:
+        for dep in graph[key][1]:
+            if dep in results:
+                continue
+            dj = graph[dep][0]
+            if dj.kind == "train" and dj.cell is not None and dj.cell.key in policies:
+                continue
+            if dj.kind == "train" and dep not in needed:
+                continue  # saved policy on disk
+            return False
+        return True
+
+    def on_done(job: Job, result: dict) -> None:
+        if job.kind == "demos":
+            _check_data_record(out, job.task, "demos", result["demos"])
+            results[job.key] = result
+        elif job.kind == "ihp":
+            _check_data_record(out, job.task, "estimator", result["estimator"])
+            results[job.key] = result
+        elif job.kind == "train":
+            assert job.cell is not None
+            target = policies_dir / job.cell.key
+            tmp = policies_dir / f".{job.cell.key}.tmp"
+            shutil.rmtree(tmp, ignore_errors=True)
+            result["policy"].save(tmp)
+            (tmp / "sweep-policy.json").write_text(json.dumps({"seconds": result["seconds"]}))
+            shutil.rmtree(target, ignore_errors=True)
+            os.replace(tmp, target)
+            policies[job.cell.key] = backend.put(result["policy"])
+            results[job.key] = {"seconds": result["seconds"]}
+        else:
+            assert job.cell is not None
+            _write_json(jobs_dir / job.cell.key / f"{job.arm}.json", result)
+            results[job.key] = result
+            cell = job.cell
+            arm_keys = [Job("eval", cell.task, cell, a).key for a in config.arms]
+            if all(k in results for k in arm_keys) and cell.key not in finished_cells:
+                arms = {a: results[k] for a, k in zip(config.arms, arm_keys)}
+                cell_result = assemble_cell(cell, config, arms)
+                train = results.get(Job("train", cell.task, cell).key)
+                if train is None and (policies_dir / cell.key / "sweep-policy.json").exists():
+                    train = json.loads((policies_dir / cell.key / "sweep-policy.json").read_text())
+                cell_result["train_seconds"] = None if train is None else train["seconds"]
+                _write_json(cells_dir / f"{cell.key}.json", cell_result)
+                finished_cells.add(cell.key)
                 write_results_csv(out)
-                bar.update(1)
-                bar.set_postfix_str(f"{cell.key} {result['seconds']:.0f}s")
+                shutil.rmtree(jobs_dir / cell.key, ignore_errors=True)
+                if not keep_policies:
+                    shutil.rmtree(policies_dir / cell.key, ignore_errors=True)
+                    policies.pop(cell.key, None)
+                display.cell_done(cell.key, cell_result["seconds"])
                 if on_cell is not None:
-                    on_cell(result)
-                rest = chains[cell.chain]
-                if rest:
-                    nxt = rest.pop(0)
-                    pending[backend.submit(nxt, config, previous_state(nxt), data)] = nxt
+                    on_cell(cell_result)
+
+    pending: dict[Any, Job] = {}
+    todo = {k for k in needed}
+    aborted = True
+    try:
+        while todo or pending:
+            ready = sorted(
+                (graph[k][0] for k in todo if deps_done(k)), key=lambda j: _priority(j, config)
+            )
+            while ready and len(pending) < slots:
+                job = ready.pop(0)
+                todo.discard(job.key)
+                inputs, policy = inputs_for(job)
+                display.start(job)
+                pending[backend.submit(job, config, data, inputs, policy)] = job
+            if not pending:
+                raise RuntimeError(f"sweep jobs cannot start (unmet dependencies): {sorted(todo)}")
+            for handle in backend.wait(pending, timeout=0.2):
+                job = pending.pop(handle)
+                result = backend.result(handle)
+                display.finish(job)
+                on_done(job, result)
+            for key, stage, n, total, postfix in backend.progress():
+                display.update(key, stage, n, total, postfix)
+        aborted = False
     finally:
-        bar.close()
-        backend.close()
+        display.close()
+        backend.close(abort=aborted)
+    for d in (jobs_dir, policies_dir):
+        with contextlib.suppress(OSError):
+            d.rmdir()  # only when empty
     return write_results_csv(out)
 
 
@@ -400,17 +1008,31 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument(
         "--out", default=None, help="results directory (default outputs/sweep-<profile>)"
     )
-    parser.add_argument("--data-dir", default=None, help="demonstration cache (default <out>/data)")
+    parser.add_argument("--data-dir", default=None, help="datasets root (default <out>/data)")
     parser.add_argument("--workers", type=int, default=None, help="local worker processes")
     parser.add_argument(
-        "--ray-address", default=None, help="run cells on Ray ('auto', 'local', ...)"
+        "--ray-address", default=None, help="run jobs on Ray ('auto', 'local', ...)"
     )
     parser.add_argument("--seed", type=int, default=None)
     parser.add_argument("--replications", type=int, default=None)
-    parser.add_argument("--trials", type=int, default=None, help="trials per count and method")
+    parser.add_argument("--trials", type=int, default=None, help="trials per count and arm")
     parser.add_argument("--counts", type=int, nargs="+", default=None, help="demo counts")
+    parser.add_argument(
+        "--arms",
+        nargs="+",
+        default=None,
+        help=f"arms to run (default {' '.join(BASE_ARMS)}; also gromp-tool, gromp-<variant>)",
+    )
+    parser.add_argument("--manifold", default=None, help="manifold variant (default paper)")
     parser.add_argument("--inhand", choices=("oracle", "ihp"), default=None)
-    parser.add_argument("--ihp-dir", default=None)
+    parser.add_argument("--ihp-dir", default=None, help="a trained estimator (else trained)")
+    parser.add_argument("--ihp-sessions", type=int, default=None)
+    parser.add_argument("--ihp-epochs", type=int, default=None)
+    parser.add_argument("--tactile", choices=("flow", "direct"), default=None)
+    parser.add_argument("--style", default=None, help="demonstration style (clean|kinesthetic)")
+    parser.add_argument("--dp-steps", type=int, default=None, help="DP training steps")
+    parser.add_argument("--keep-policies", action="store_true", help="keep trained policies")
+    parser.add_argument("--no-progress", action="store_true", help="no progress bars")
     parser.add_argument("--no-report", action="store_true", help="skip the report at the end")
     args = parser.parse_args(argv)
 
@@ -427,19 +1049,45 @@ def main(argv: list[str] | None = None) -> int:
             prior_demos=min(PROFILES[args.profile].prior_demos, *args.counts)
             if args.counts and args.profile in PROFILES
             else None,
+            arms=tuple(args.arms) if args.arms else None,
+            manifold=args.manifold,
             inhand=args.inhand,
             ihp_dir=args.ihp_dir,
+            ihp_sessions=args.ihp_sessions,
+            ihp_epochs=args.ihp_epochs,
+            tactile=args.tactile,
+            demo_style=args.style,
+            dp_train_steps=args.dp_steps,
         )
     except ValueError as err:
-        parser.error(str(err))
+        print(f"error: {err}", file=sys.stderr)
+        return 2
     out = Path(args.out or f"outputs/sweep-{args.profile}")
     t0 = time.perf_counter()
-    results = run_sweep(config, out, args.data_dir, args.workers, args.ray_address)
+    try:
+        results = run_sweep(
+            config,
+            out,
+            args.data_dir,
+            args.workers,
+            args.ray_address,
+            progress=not args.no_progress,
+            keep_policies=args.keep_policies,
+        )
+    except (ValueError, FileNotFoundError, FileExistsError) as err:
+        print(f"error: {err}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print(
+            "\ninterrupted: finished work is kept; rerun the same command to resume",
+            file=sys.stderr,
+        )
+        return 130
     print(f"results: {results}  ({time.perf_counter() - t0:.0f} s)")
     if not args.no_report:
         from benchmarks import report
 
-        report.main([str(out)])
+        return report.main([str(out)])
     return 0
 
 

@@ -1,19 +1,37 @@
-"""The benchmark sweep end to end on a miniature profile: local pool, Ray, resume, report."""
+"""The benchmark sweep end to end on a miniature profile: arms, pairing, local pool, resume,
+refusals (changed configuration, wrong data), a killed driver, the report, Ray."""
 
 from __future__ import annotations
 
 import csv
 import json
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
 
 import pytest
 
-from benchmarks import report, sweep
-from benchmarks.config import SweepConfig, profile
+from benchmarks import pipeline, report, sweep
+from benchmarks.config import (
+    BASE_ARMS,
+    ManifoldVariantsUnavailable,
+    SweepConfig,
+    manifold_variants,
+    profile,
+    resolve_arm,
+    wrapper_has_frames,
+)
+from gromp_envs.data import DatasetMismatchError
+
+REPO = Path(__file__).resolve().parents[1]
 
 
-def _tiny() -> SweepConfig:
-    # two replications -> two chains, so the local pool really runs two workers
-    return profile("tiny", tasks=("peg",), replications=2)
+def _tiny(**kw) -> SweepConfig:
+    return profile("tiny", tasks=("peg",), **kw)
 
 
 def _rows(path):
@@ -29,12 +47,12 @@ def data_dir(tmp_path_factory):
 @pytest.fixture(scope="module")
 def local_run(tmp_path_factory, data_dir):
     out = tmp_path_factory.mktemp("sweep-local")
-    results = sweep.run_sweep(_tiny(), out, data_dir=data_dir, workers=2)
+    results = sweep.run_sweep(_tiny(), out, data_dir=data_dir, workers=2, progress=False)
     return out, results
 
 
 def test_plan_and_seeds_pair_up():
-    cfg = _tiny()
+    cfg = _tiny(replications=2)
     cells = sweep.plan_cells(cfg)
     assert [c.key for c in cells] == ["peg_r0_n002", "peg_r0_n003", "peg_r1_n002", "peg_r1_n003"]
     # each replication sees the whole pool in its own (stable) random order
@@ -47,57 +65,256 @@ def test_plan_and_seeds_pair_up():
     assert sweep.trial_seed(cfg, cells[0], 0) != sweep.trial_seed(cfg, cells[1], 0)
 
 
-def test_config_validation():
+def test_arm_table_and_validation():
+    cfg = _tiny()
+    assert cfg.arms == BASE_ARMS
+    specs = {a: resolve_arm(a, cfg) for a in BASE_ARMS}
+    assert specs["gromp"].gromp and specs["gromp"].inhand == specs["gromp"].source == "ihp"
+    assert specs["gromp-oracle"].inhand == "oracle" and specs["gromp-oracle"].upper_bound
+    assert not specs["dp"].gromp and specs["dp"].source == "none"
+    assert specs["hold"].controller == "hold" and not specs["hold"].needs_policy
+    assert specs["expert"].upper_bound and specs["expert"].source == "oracle"
+    assert cfg.needs_estimator and not cfg.replace(arms=("dp", "gromp-oracle")).needs_estimator
+    assert resolve_arm("gromp", cfg.replace(inhand="oracle")).source == "oracle"
+    with pytest.raises(ValueError, match="unknown arm"):
+        cfg.replace(arms=("dp", "bogus"))
+    with pytest.raises(ValueError, match="distinct"):
+        cfg.replace(arms=("dp", "dp"))
+    if not wrapper_has_frames():
+        with pytest.raises(ManifoldVariantsUnavailable, match="needs manifold variants"):
+            cfg.replace(arms=("dp", "gromp-tool"))
+    if manifold_variants() is None:
+        with pytest.raises(ManifoldVariantsUnavailable, match="needs manifold variants"):
+            cfg.replace(arms=("gromp-paper",))
+        with pytest.raises(ManifoldVariantsUnavailable, match="needs manifold variants"):
+            cfg.replace(manifold="local")
     with pytest.raises(ValueError, match="unknown task"):
         SweepConfig(tasks=("screwdriver",))
     with pytest.raises(ValueError, match="strictly increasing"):
         SweepConfig(demo_counts=(20, 10))
     with pytest.raises(ValueError, match="demo_pool"):
         SweepConfig(demo_counts=(10, 200))
+    with pytest.raises(ValueError, match="demo_style"):
+        SweepConfig(demo_style="sloppy")
     with pytest.raises(ValueError, match="unknown profile"):
         profile("huge")
+    # the reported profiles measure with optical flow and the paper's in-hand estimator
+    for name in ("paper", "quick"):
+        assert profile(name).tactile == "flow" and profile(name).inhand == "ihp"
 
 
-def test_local_pool_writes_every_trial(local_run):
+def test_job_graph_chains_only_the_bandit_arms():
+    cfg = _tiny()
+    graph = sweep.plan_jobs(cfg)
+    deps = {k: set(v[1]) for k, v in graph.items()}
+    assert deps["train/peg_r0_n003"] == {"demos/peg"}
+    assert deps["eval/peg_r0_n003/gromp"] == {
+        "demos/peg",
+        "train/peg_r0_n003",
+        "ihp/peg",
+        "eval/peg_r0_n002/gromp",
+    }
+    assert "eval/peg_r0_n002/gromp-oracle" in deps["eval/peg_r0_n003/gromp-oracle"]
+    assert "ihp/peg" not in deps["eval/peg_r0_n003/gromp-oracle"]
+    assert deps["eval/peg_r0_n003/dp"] == {"demos/peg", "train/peg_r0_n003"}
+    assert deps["eval/peg_r0_n003/hold"] == {"demos/peg"}
+    assert deps["eval/peg_r0_n003/expert"] == {"demos/peg"}
+    # without arms on the estimator there is no estimator job
+    assert "ihp/peg" not in sweep.plan_jobs(cfg.replace(arms=("dp", "gromp-oracle")))
+
+
+def test_every_arm_runs_on_the_same_seeds(local_run):
     out, results = local_run
     cfg = _tiny()
     rows = _rows(results)
-    expected = len(cfg.tasks) * cfg.replications * len(cfg.demo_counts) * cfg.trials_per_count * 2
-    assert len(rows) == expected
     assert set(rows[0]) == set(sweep.RESULT_COLUMNS)
-    by_seed: dict = {}
+    assert len(rows) == len(cfg.demo_counts) * cfg.trials_per_count * len(cfg.arms)
+    by_trial: dict = {}
     for r in rows:
-        by_seed.setdefault((r["replication"], r["count"], r["trial"]), {})[r["method"]] = r
-    for pair in by_seed.values():
-        assert set(pair) == {"dp", "gromp"}
-        assert pair["dp"]["seed"] == pair["gromp"]["seed"]
-        assert 0 <= int(pair["gromp"]["arm"]) <= 6
-        assert int(pair["dp"]["steps"]) <= cfg.max_episode_steps
-    # the bandit carries over from cell to cell within a replication
-    first = json.loads((out / "cells" / "peg_r0_n002.json").read_text())
-    second = json.loads((out / "cells" / "peg_r0_n003.json").read_text())
-    assert first["prior_losses"] is not None and second["prior_losses"] is None
-    assert len(second["bandit_history"]) == len(first["bandit_history"]) + cfg.trials_per_count
+        by_trial.setdefault((r["replication"], r["count"], r["trial"]), {})[r["arm"]] = r
+    for arms in by_trial.values():
+        assert set(arms) == set(cfg.arms)
+        assert len({r["seed"] for r in arms.values()}) == 1
+        for arm, r in arms.items():
+            spec = resolve_arm(arm, cfg)
+            assert (0 <= int(r["dim"]) <= 6) if spec.gromp else int(r["dim"]) == -1
+            assert int(r["steps"]) <= cfg.max_episode_steps
+            assert r["inhand"] == spec.source and r["profile"] == "tiny"
+            assert r["tactile"] == "direct" and r["demo_style"] == "clean"
+            assert int(r["judge_version"]) >= 1
+    # each GrOMP arm has its own bandit, carried over from cell to cell
+    first = json.loads((out / "cells" / "peg_r0_n002.json").read_text())["arms"]
+    second = json.loads((out / "cells" / "peg_r0_n003.json").read_text())["arms"]
+    for arm in ("gromp", "gromp-oracle"):
+        assert first[arm]["prior_losses"] is not None and second[arm]["prior_losses"] is None
+        assert len(second[arm]["bandit_history"]) == len(first[arm]["bandit_history"]) + 1
+    assert first["dp"]["bandit_state"] is None
+    data = json.loads((out / "data.json").read_text())["peg"]
+    assert data["demos"]["dataset_id"] == pipeline.demo_dataset_id("peg", cfg)
+    assert len(data["demos"]["digest"]) == 64 and len(data["estimator"]["digest"]) == 64
 
 
 def test_rerun_resumes_without_recomputing(local_run, data_dir):
     out, results = local_run
     before = _rows(results)
     ran = []
-    sweep.run_sweep(_tiny(), out, data_dir=data_dir, workers=1, on_cell=ran.append)
+    sweep.run_sweep(_tiny(), out, data_dir=data_dir, workers=1, on_cell=ran.append, progress=False)
     assert ran == []
     assert _rows(out / "results.csv") == before
-    # a killed sweep: drop one finished cell, the rerun computes only that one
-    (out / "cells" / "peg_r1_n003.json").unlink()
-    sweep.run_sweep(_tiny(), out, data_dir=data_dir, workers=1, on_cell=ran.append)
+    # a lost cell is recomputed alone, with the same numbers
+    (out / "cells" / "peg_r0_n003.json").unlink()
+    sweep.run_sweep(_tiny(), out, data_dir=data_dir, workers=1, on_cell=ran.append, progress=False)
     assert [r["cell"]["count"] for r in ran] == [3]
     assert _rows(out / "results.csv") == before
 
 
-def test_other_config_in_same_dir_is_refused(local_run, data_dir):
+def test_interrupted_sweep_resumes_to_the_same_results(tmp_path, local_run, data_dir):
+    _, results = local_run
+
+    def stop(cell):
+        raise KeyboardInterrupt
+
+    with pytest.raises(KeyboardInterrupt):
+        sweep.run_sweep(_tiny(), tmp_path, data_dir=data_dir, workers=1, on_cell=stop)
+    assert len(list((tmp_path / "cells").glob("*.json"))) == 1
+    # unfinished arms and the trained policy of the second cell are on disk
+    assert list((tmp_path / "jobs").glob("*/*.json")) or list((tmp_path / "policies").iterdir())
+    sweep.run_sweep(_tiny(), tmp_path, data_dir=data_dir, workers=1, progress=False)
+    assert _rows(tmp_path / "results.csv") == _rows(results)
+    assert not list((tmp_path / "policies").glob("*/sweep-policy.json"))
+
+
+def _cli(*args: str) -> subprocess.CompletedProcess:
+    env = {**os.environ, "MUJOCO_GL": "egl", "OMP_NUM_THREADS": "1"}
+    return subprocess.run(
+        [sys.executable, "-m", "benchmarks.sweep", *args],
+        cwd=REPO,
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+
+
+def test_changed_config_is_refused_in_one_line(local_run, data_dir):
     out, _ = local_run
-    with pytest.raises(ValueError, match="another configuration"):
-        sweep.run_sweep(_tiny().replace(seed=5), out, data_dir=data_dir)
+    with pytest.raises(sweep.SweepError, match="another configuration.*seed"):
+        sweep.run_sweep(_tiny(seed=5), out, data_dir=data_dir)
+    proc = _cli(
+        "--profile", "tiny", "--tasks", "peg", "--seed", "5", "--out", str(out),
+        "--data-dir", str(data_dir), "--workers", "1", "--no-progress",
+    )  # fmt: skip
+    assert proc.returncode == 2
+    assert "Traceback" not in proc.stderr
+    lines = [ln for ln in proc.stderr.splitlines() if ln.strip()]
+    assert len(lines) == 1 and lines[0].startswith("error:") and "another configuration" in lines[0]
+
+
+@pytest.mark.parametrize(
+    ("change", "message"),
+    [
+        ({"tasks": ("usb",)}, "task: expected 'usb', found 'peg'"),
+        ({"seed": 1}, "seed: expected 1, found 0"),
+        ({"tactile": "flow"}, "tactile: expected 'flow', found 'direct'"),
+    ],
+)
+def test_wrong_dataset_in_data_dir_is_refused(local_run, data_dir, tmp_path, change, message):
+    # a copy of the peg/seed-0/direct pool placed where another sweep looks for its pool
+    root = tmp_path / "data"
+    cfg = _tiny()
+    src = Path(data_dir) / pipeline.demo_dataset_id("peg", cfg)
+    other = cfg.replace(**change)
+    task = other.tasks[0]
+    shutil.copytree(src, root / pipeline.demo_dataset_id(task, other))
+    with pytest.raises(DatasetMismatchError, match=message):
+        pipeline.ensure_demos(task, other, root)
+    if "seed" in change:
+        proc = _cli(
+            "--profile", "tiny", "--tasks", "peg", "--seed", "1", "--out", str(tmp_path / "o"),
+            "--data-dir", str(root), "--workers", "1", "--no-progress", "--arms", "hold",
+        )  # fmt: skip
+        assert proc.returncode == 2 and "Traceback" not in proc.stderr
+        assert message in proc.stderr and "Expected [" in proc.stderr
+
+
+def test_changed_data_is_refused_on_resume(local_run, data_dir, tmp_path):
+    out, _ = local_run
+    shutil.copytree(out, tmp_path / "o")
+    record = json.loads((tmp_path / "o" / "data.json").read_text())
+    record["peg"]["demos"]["digest"] = "0" * 64
+    (tmp_path / "o" / "data.json").write_text(json.dumps(record))
+    (tmp_path / "o" / "cells" / "peg_r0_n003.json").unlink()
+    with pytest.raises(sweep.SweepError, match="demos of task 'peg' differ"):
+        sweep.run_sweep(_tiny(), tmp_path / "o", data_dir=data_dir, workers=1, progress=False)
+
+
+def _descendants(pid: int) -> set[int]:
+    children: dict[int, list[int]] = {}
+    for entry in os.listdir("/proc"):
+        if not entry.isdigit():
+            continue
+        try:
+            stat = Path(f"/proc/{entry}/stat").read_text()
+        except OSError:
+            continue
+        ppid = int(stat.rsplit(")", 1)[1].split()[1])
+        children.setdefault(ppid, []).append(int(entry))
+    out, todo = set(), [pid]
+    while todo:
+        for c in children.get(todo.pop(), []):
+            out.add(c)
+            todo.append(c)
+    return out
+
+
+def _comm(pid: int) -> str:
+    try:
+        return Path(f"/proc/{pid}/comm").read_text()
+    except OSError:
+        return ""
+
+
+def _alive(pid: int) -> bool:
+    try:
+        state = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
+    except OSError:
+        return False
+    return state != "Z"
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="reads /proc")
+def test_killed_driver_leaves_no_workers(local_run, data_dir, tmp_path):
+    env = {**os.environ, "MUJOCO_GL": "egl", "OMP_NUM_THREADS": "1"}
+    driver = subprocess.Popen(
+        [
+            sys.executable, "-m", "benchmarks.sweep", "--profile", "tiny", "--tasks", "peg",
+            "--out", str(tmp_path / "o"), "--data-dir", str(data_dir), "--workers", "2",
+            "--dp-steps", "100000", "--arms", "dp", "--no-progress", "--no-report",
+        ],
+        cwd=REPO,
+        env=env,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )  # fmt: skip
+    try:
+        deadline = time.monotonic() + 120
+        workers: set[int] = set()
+        while time.monotonic() < deadline and len(workers) < 2:
+            time.sleep(0.5)
+            workers = {p for p in _descendants(driver.pid) if "python" in _comm(p)}
+        assert len(workers) >= 2, "the pool did not start"
+        time.sleep(3.0)  # both workers busy: the data check, then a long DP training
+        everyone = _descendants(driver.pid)
+    finally:
+        driver.send_signal(signal.SIGKILL)
+        driver.wait()
+    deadline = time.monotonic() + 10
+    while time.monotonic() < deadline and any(_alive(p) for p in everyone):
+        time.sleep(0.2)
+    survivors = [p for p in everyone if _alive(p)]
+    for p in survivors:  # do not leave them running if the test fails
+        os.kill(p, signal.SIGKILL)
+    assert survivors == []
 
 
 def test_report_writes_figures_and_table(local_run):
@@ -106,7 +323,13 @@ def test_report_writes_figures_and_table(local_run):
     for name, path in paths.items():
         assert path.exists() and path.stat().st_size > 0, name
     text = paths["summary"].read_text()
-    assert "## peg" in text and "| 2 |" in text and "| 3 |" in text
+    assert "## peg" in text and "| 2 |" in text and "| 3 |" in text and "| all |" in text
+    assert "judge version" in text and "tactile mode `direct`" in text
+    assert "`gromp` ihp" in text and "`gromp-oracle` oracle" in text
+    assert "GrOMP - DP (paired, p)" in text and "p = " in text
+    # every cell of the table carries k/n and a Wilson interval
+    row = next(line for line in text.splitlines() if line.startswith("| all |"))
+    assert row.count("/2 = ") == len(BASE_ARMS)
 
 
 def test_ray_backend_matches_local_pool(tmp_path, local_run, data_dir):
@@ -114,10 +337,12 @@ def test_ray_backend_matches_local_pool(tmp_path, local_run, data_dir):
     _, local_results = local_run
     try:
         ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False)
-        results = sweep.run_sweep(_tiny(), tmp_path, data_dir=data_dir, ray_address="local")
+        results = sweep.run_sweep(
+            _tiny(), tmp_path, data_dir=data_dir, ray_address="local", progress=False
+        )
     finally:
         ray.shutdown()
-    # same seeds, same cells: Ray reproduces the local pool's trials (floats to round-off)
+    # same seeds, same jobs: Ray reproduces the local pool's trials (floats to round-off)
     ray_rows, pool_rows = _rows(results), _rows(local_results)
     assert len(ray_rows) == len(pool_rows)
     for a, b in zip(ray_rows, pool_rows):

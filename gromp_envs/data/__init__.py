@@ -18,28 +18,38 @@ from gromp_envs.data.reader import (
     open_dataset,
 )
 from gromp_envs.data.schema import (
+    EXPERT_STYLES,
     SCHEMA_VERSION,
     TASKS,
     DatasetError,
+    DatasetIdentity,
+    DatasetMismatchError,
     TaskInfo,
     get_task,
     resolve_data_dir,
 )
+from gromp_envs.data.writer import collection_lock
 
 __all__ = [
+    "EXPERT_STYLES",
     "SCHEMA_VERSION",
     "TASKS",
     "CollectionSummary",
     "DatasetError",
     "DatasetHandle",
+    "DatasetIdentity",
+    "DatasetMismatchError",
     "InhandSummary",
     "TaskInfo",
     "attempt_seeds",
     "collect_demos",
     "collect_inhand",
+    "collection_lock",
     "get_task",
+    "judge_version",
     "load_episodes",
     "load_inhand",
+    "make_styled_expert",
     "object_pose_trajectories",
     "open_dataset",
     "record_episode",
@@ -49,7 +59,14 @@ __all__ = [
 
 #: Names served lazily from :mod:`gromp_envs.data.collect`, so that
 #: ``python -m gromp_envs.data.collect`` does not find its module pre-imported by the package.
-_FROM_COLLECT = ("CollectionSummary", "attempt_seeds", "collect_demos", "record_episode")
+_FROM_COLLECT = (
+    "CollectionSummary",
+    "attempt_seeds",
+    "collect_demos",
+    "judge_version",
+    "make_styled_expert",
+    "record_episode",
+)
 
 
 def __getattr__(name: str) -> Any:

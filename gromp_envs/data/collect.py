@@ -3,7 +3,8 @@
 Command line::
 
     python -m gromp_envs.data.collect --task peg --episodes 100 --seed 0 \
-        [--data-dir D] [--tactile-rgb] [--kind demos|inhand] [--resume | --overwrite]
+        [--data-dir D] [--tactile-rgb] [--tactile flow|direct] [--style clean|kinesthetic] \
+        [--kind demos|inhand] [--resume | --overwrite]
 
 Demonstrations (``--kind demos``, the default) go to a Minari dataset
 ``gromp/<task-slug>/expert-v0`` (``expert-rgb-v0`` with ``--tactile-rgb``) under the datasets
@@ -19,12 +20,20 @@ counted, recorded in the metadata, and the next attempt follows. The same base s
 always gives the same dataset, whether collected in one run or resumed after an interruption.
 
 Writing is atomic: episodes accumulate in a hidden partial store and the dataset appears under
-its id only when all episodes are done (see :mod:`gromp_envs.data.writer`).
+its id only when all episodes are done (see :mod:`gromp_envs.data.writer`). Two collections of
+the same dataset id never run at once: the second waits on a file lock
+(:func:`~gromp_envs.data.writer.collection_lock`) and then finds the first one's dataset.
+
+Identity: the metadata records what the dataset is (:class:`~gromp_envs.data.schema.
+DatasetIdentity`: task, env id, base seed, number of episodes, tactile mode, raw gel images or
+not, expert style and version, judge version, env keyword arguments) and a SHA-256 digest of
+every episode; readers given an expected identity refuse a dataset that differs.
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import sys
 import time
 from collections.abc import Callable, Mapping
@@ -35,18 +44,28 @@ from typing import Any
 import numpy as np
 
 from gromp_envs.data.schema import (
+    EXPERT_STYLES,
     INFO_SHAPES,
     OBS_SHAPES,
     SCHEMA_VERSION,
     TASKS,
+    DatasetIdentity,
     check_episode_arrays,
     get_task,
     resolve_data_dir,
     split_env_id,
 )
-from gromp_envs.data.writer import PartialStore, partial_dir, publish_dataset
+from gromp_envs.data.writer import PartialStore, collection_lock, partial_dir, publish_dataset
 
 ExpertFactory = Callable[[Any], Any]
+
+
+def judge_version() -> int:
+    """Version of the success test of the installed envs (``gromp_envs.core.base.JUDGE_VERSION``;
+    1 for installations from before the gated judge, which had no version number)."""
+    from gromp_envs.core import base
+
+    return int(getattr(base, "JUDGE_VERSION", 1))
 
 
 def attempt_seeds(base_seed: int, attempt: int) -> tuple[int, int]:
@@ -133,10 +152,25 @@ def _dir_size(path: Path) -> int:
     return sum(p.stat().st_size for p in path.rglob("*") if p.is_file())
 
 
-def _default_expert_factory(env) -> Any:
+def make_styled_expert(env, style: str = "clean") -> Any:
+    """``gromp_envs.experts.make_expert(env, style=style)``; ``"clean"`` is the default expert.
+
+    Raises:
+        ValueError: an unknown style, or a style this installation's experts do not offer.
+    """
     from gromp_envs.experts import make_expert
 
-    return make_expert(env)
+    if style not in EXPERT_STYLES:
+        raise ValueError(f"unknown expert style {style!r}; choose from {list(EXPERT_STYLES)}")
+    if style == "clean":
+        return make_expert(env)
+    try:
+        return make_expert(env, style=style)
+    except TypeError as err:
+        raise ValueError(
+            f"expert style {style!r} is not available in this installation "
+            f"(make_expert has no style keyword: {err})"
+        ) from None
 
 
 def collect_demos(
@@ -147,6 +181,7 @@ def collect_demos(
     data_dir: str | Path | None = None,
     dataset_id: str | None = None,
     tactile_rgb: bool = False,
+    style: str = "clean",
     resume: bool = False,
     overwrite: bool = False,
     env_kwargs: Mapping[str, Any] | None = None,
@@ -163,6 +198,9 @@ def collect_demos(
         data_dir: datasets root (see :func:`~gromp_envs.data.schema.resolve_data_dir`).
         dataset_id: Minari id; defaults to ``gromp/<slug>/expert[-rgb]-v0`` for known tasks.
         tactile_rgb: also record the raw gel images (env built with ``obs_tactile_rgb=True``).
+        style: expert style, ``"clean"`` (default) or ``"kinesthetic"`` (see
+            :func:`make_styled_expert`); recorded in the metadata. With ``expert_factory`` it
+            is only recorded.
         resume: continue an interrupted collection with the same settings.
         overwrite: discard an interrupted collection and replace an existing dataset.
         env_kwargs: extra keyword arguments for ``gym.make``.
@@ -171,29 +209,71 @@ def collect_demos(
             ``2 * n_episodes + 20``.
         progress: show a tqdm progress bar.
 
+    The collection holds :func:`~gromp_envs.data.writer.collection_lock` on ``dataset_id``
+    from the existence check to the publication, so concurrent collectors of one dataset run
+    one after the other.
+
     Raises:
         FileExistsError: the dataset or an unfinished collection exists and neither
             ``resume`` nor ``overwrite`` was given.
         RuntimeError: the expert failed too often.
     """
-    import gymnasium as gym
-
     if n_episodes < 1:
         raise ValueError(f"n_episodes must be >= 1, got {n_episodes}")
     if resume and overwrite:
         raise ValueError("resume and overwrite are mutually exclusive")
+    if style not in EXPERT_STYLES:
+        raise ValueError(f"unknown expert style {style!r}; choose from {list(EXPERT_STYLES)}")
     try:
         info = get_task(task)
-        env_id = info.env_id
+        env_id, task_name = info.env_id, info.name
         dataset_id = dataset_id or info.dataset_id(tactile_rgb)
     except ValueError:
-        env_id = task
+        env_id = task_name = task
         split_env_id(env_id)
         if dataset_id is None:
             raise ValueError(f"{task!r} is not a known task; pass dataset_id") from None
     if env_id.startswith("gromp_envs/"):
         import gromp_envs  # noqa: F401
     root = resolve_data_dir(data_dir)
+    with collection_lock(root, dataset_id, announce=progress):
+        return _collect_locked(
+            root,
+            dataset_id,
+            env_id,
+            task_name,
+            n_episodes,
+            seed,
+            tactile_rgb=tactile_rgb,
+            style=style,
+            resume=resume,
+            overwrite=overwrite,
+            env_kwargs=env_kwargs,
+            expert_factory=expert_factory,
+            max_attempts=max_attempts,
+            progress=progress,
+        )
+
+
+def _collect_locked(
+    root: Path,
+    dataset_id: str,
+    env_id: str,
+    task_name: str,
+    n_episodes: int,
+    seed: int,
+    *,
+    tactile_rgb: bool,
+    style: str,
+    resume: bool,
+    overwrite: bool,
+    env_kwargs: Mapping[str, Any] | None,
+    expert_factory: ExpertFactory | None,
+    max_attempts: int | None,
+    progress: bool,
+) -> CollectionSummary:
+    import gymnasium as gym
+
     target = root / dataset_id
     if target.exists() and not overwrite:
         raise FileExistsError(
@@ -205,9 +285,24 @@ def collect_demos(
         kwargs["obs_tactile_rgb"] = True
     env = gym.make(env_id, **kwargs)
     try:
-        policy = (expert_factory or _default_expert_factory)(env)
+        if expert_factory is None:
+            policy = make_styled_expert(env, style)
+        else:
+            policy = expert_factory(env)
         expert_name = str(getattr(policy, "name", type(policy).__name__))
         expert_version = int(getattr(policy, "version", 0))
+        identity = DatasetIdentity(
+            task=task_name,
+            env_id=env_id,
+            seed=int(seed),
+            n_episodes=int(n_episodes),
+            tactile=getattr(env.unwrapped, "tactile_mode", kwargs.get("tactile")),
+            tactile_rgb=bool(tactile_rgb),
+            style=style,
+            judge_version=judge_version(),
+            expert=f"{expert_name}-v{expert_version}",
+            env_kwargs=json.loads(json.dumps(kwargs, sort_keys=True)),
+        )
         config = {
             "kind": "demos",
             "schema_version": SCHEMA_VERSION,
@@ -219,6 +314,9 @@ def collect_demos(
             "tactile_rgb": bool(tactile_rgb),
             "expert_name": expert_name,
             "expert_version": expert_version,
+            "expert_style": style,
+            "tactile": identity.tactile,
+            "judge_version": identity.judge_version,
         }
         store = PartialStore(
             partial_dir(root, dataset_id), config, resume=resume, overwrite=overwrite
@@ -274,6 +372,7 @@ def collect_demos(
         lengths = np.array([e["steps"] for e in entries], dtype=float)
         seconds = store.seconds
         gromp_meta = {
+            **identity.to_meta(),
             "kind": "demos",
             "env_id": env_id,
             "env_version": split_env_id(env_id)[1],
@@ -295,7 +394,8 @@ def collect_demos(
         }
         description = (
             f"{n_episodes} successful scripted-expert demonstrations ({expert_name} "
-            f"v{expert_version}) on {env_id}; observations proprio/shear"
+            f"v{expert_version}, style {style}, judge v{identity.judge_version}, tactile "
+            f"{identity.tactile}, seed {seed}) on {env_id}; observations proprio/shear"
             f"{'/tactile_rgb' if tactile_rgb else ''}, actions = absolute tool pose (pose9), "
             "ground-truth T_so/T_st/T_to/inhand_se2/is_success in infos."
         )
@@ -357,6 +457,18 @@ def build_parser() -> argparse.ArgumentParser:
         action="store_true",
         help="also record raw gel images (demos; always on for inhand)",
     )
+    p.add_argument(
+        "--tactile",
+        choices=("flow", "direct"),
+        default=None,
+        help="tactile pipeline of the env (default: the env's, flow)",
+    )
+    p.add_argument(
+        "--style",
+        choices=EXPERT_STYLES,
+        default="clean",
+        help="expert style of the demonstrations (demos only; default clean)",
+    )
     p.add_argument("--kind", choices=("demos", "inhand"), default="demos")
     g = p.add_mutually_exclusive_group()
     g.add_argument("--resume", action="store_true", help="continue an interrupted collection")
@@ -381,8 +493,10 @@ def main(argv: list[str] | None = None) -> int:
                 data_dir=args.data_dir,
                 dataset_id=args.dataset_id,
                 tactile_rgb=args.tactile_rgb,
+                style=args.style,
                 resume=args.resume,
                 overwrite=args.overwrite,
+                env_kwargs={"tactile": args.tactile} if args.tactile else None,
                 progress=not args.no_progress,
             )
             print(summary.format())
@@ -397,6 +511,7 @@ def main(argv: list[str] | None = None) -> int:
                 path=args.dataset_id,
                 resume=args.resume,
                 overwrite=args.overwrite,
+                env_kwargs={"tactile": args.tactile} if args.tactile else None,
                 progress=not args.no_progress,
             )
             print(isum.format())

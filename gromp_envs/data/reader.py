@@ -28,6 +28,7 @@ from gromp_envs.data.schema import (
     PARTIAL_DIRNAME,
     SCHEMA_VERSION,
     DatasetError,
+    DatasetIdentity,
     check_episode_arrays,
     resolve_data_dir,
     split_env_id,
@@ -64,6 +65,30 @@ class DatasetHandle:
     @property
     def has_tactile_rgb(self) -> bool:
         return bool(self.gromp.get("tactile_rgb", False))
+
+    @property
+    def identity(self) -> DatasetIdentity:
+        """What the dataset is, as recorded in its metadata (see :class:`DatasetIdentity`)."""
+        return DatasetIdentity.from_meta(self.gromp)
+
+    @property
+    def episode_digests(self) -> list[str] | None:
+        """SHA-256 of every episode as written (``None`` for datasets from before digests)."""
+        digests = self.gromp.get("episode_digests")
+        return None if digests is None else [str(d) for d in digests]
+
+    def pool_digest(self, n: int | None = None) -> str | None:
+        """One digest of the first ``n`` episodes (all by default), or ``None`` without
+        per-episode digests. Equal digests mean bit-identical episodes in the same order."""
+        from gromp_envs.data.writer import pool_digest
+
+        digests = self.episode_digests
+        if digests is None:
+            return None
+        n = len(digests) if n is None else n
+        if not 0 <= n <= len(digests):
+            raise ValueError(f"n={n} outside 0..{len(digests)} episodes")
+        return pool_digest(digests[:n])
 
 
 def _locate(dataset: PathOrId, data_dir: PathOrId | None) -> Path:
@@ -116,7 +141,11 @@ def _check_env_version(env_id: str, expected: str | None) -> None:
 
 
 def open_dataset(
-    dataset: PathOrId, *, data_dir: PathOrId | None = None, env_id: str | None = None
+    dataset: PathOrId,
+    *,
+    data_dir: PathOrId | None = None,
+    env_id: str | None = None,
+    expect: DatasetIdentity | None = None,
 ) -> DatasetHandle:
     """Locate and validate a GrOMP demonstration dataset without loading its episodes.
 
@@ -126,10 +155,13 @@ def open_dataset(
             or to its ``data`` folder.
         data_dir: datasets root for id lookup.
         env_id: if given, the dataset must have been recorded on exactly this env id.
+        expect: if given, the dataset's recorded identity must match it in every field it
+            sets (task, seed, pool size, tactile mode, expert style, ...).
 
     Raises:
         FileNotFoundError: nothing there (mentions an unfinished collection if one exists).
         DatasetError: not a GrOMP dataset, wrong schema/env version, bad shapes, corrupt file.
+        DatasetMismatchError: the identity differs from ``expect`` (the message names both).
     """
     data_path = _locate(dataset, data_dir)
     try:
@@ -148,6 +180,10 @@ def open_dataset(
     rec_env = gromp.get("env_id")
     if not isinstance(rec_env, str):
         raise DatasetError(f"{data_path.parent}: metadata has no env_id")
+    if expect is not None:
+        # before the env version check, so that another task's dataset is named as such
+        name = metadata.get("dataset_id", data_path.parent.name)
+        expect.check(DatasetIdentity.from_meta(gromp), f"dataset {name!r} at {data_path.parent}")
     _check_env_version(rec_env, env_id)
     shapes = gromp.get("obs_shapes", {})
     for key, shape in shapes.items():
@@ -198,9 +234,21 @@ def _order_indices(n: int, order: Order, max_episodes: int | None) -> list[int]:
     return [int(i) for i in idx]
 
 
-def read_raw_episodes(handle: DatasetHandle, indices: Sequence[int]) -> list[dict[str, Any]]:
-    """Episodes in the stored layout (``obs/*``, ``info/*``, ``action``, ...), validated."""
+def read_raw_episodes(
+    handle: DatasetHandle, indices: Sequence[int], *, verify: bool = False
+) -> list[dict[str, Any]]:
+    """Episodes in the stored layout (``obs/*``, ``info/*``, ``action``, ...), validated.
+
+    With ``verify`` every episode's arrays are hashed and compared with the digest recorded
+    when it was written (:attr:`DatasetHandle.episode_digests`).
+    """
     import h5py
+
+    from gromp_envs.data.writer import episode_digest
+
+    digests = handle.episode_digests if verify else None
+    if verify and digests is None:
+        raise DatasetError(f"{handle.dataset_id} records no episode digests to verify against")
 
     out = []
     tactile = handle.has_tactile_rgb
@@ -224,6 +272,11 @@ def read_raw_episodes(handle: DatasetHandle, indices: Sequence[int]) -> list[dic
                 check_episode_arrays(
                     arrays, source=f"{handle.dataset_id} {name}", tactile_rgb=tactile
                 )
+                if digests is not None and episode_digest(arrays) != digests[i]:
+                    raise DatasetError(
+                        f"{handle.dataset_id} {name}: contents differ from the digest recorded "
+                        "when it was written (modified or corrupt file)"
+                    )
                 arrays["seed"] = g.attrs.get("seed")
                 out.append(arrays)
     except (OSError, KeyError) as err:
@@ -241,6 +294,7 @@ def load_episodes(
     data_dir: PathOrId | None = None,
     env_id: str | None = None,
     include_tactile_rgb: bool = False,
+    expect: DatasetIdentity | None = None,
 ) -> list[dict[str, np.ndarray]]:
     """Load demonstration episodes as plain dicts of numpy arrays.
 
@@ -255,6 +309,7 @@ def load_episodes(
         env_id: require the dataset to come from exactly this environment id.
         include_tactile_rgb: also return ``"tactile_rgb"`` ``(T, 2, 104, 144, 3)`` uint8
             (only for datasets collected with ``--tactile-rgb``).
+        expect: required identity (see :func:`open_dataset`).
 
     Returns:
         One dict per episode: ``proprio (T, 9) float32``, ``shear (T, 4, 13, 18) float32``,
@@ -265,7 +320,7 @@ def load_episodes(
     Raises:
         DatasetError: see :func:`open_dataset`.
     """
-    handle = open_dataset(dataset, data_dir=data_dir, env_id=env_id)
+    handle = open_dataset(dataset, data_dir=data_dir, env_id=env_id, expect=expect)
     if include_tactile_rgb and not handle.has_tactile_rgb:
         raise ValueError(f"{handle.dataset_id} has no tactile_rgb; collect it with --tactile-rgb")
     idx = _order_indices(handle.total_episodes, order, max_episodes)
@@ -295,12 +350,13 @@ def object_pose_trajectories(
     data_dir: PathOrId | None = None,
     env_id: str | None = None,
     include_final: bool = True,
+    expect: DatasetIdentity | None = None,
 ) -> list[np.ndarray]:
     """Object pose trajectories ``T_so`` for ``TaskManifold.fit``.
 
     Args:
         dataset: dataset id/path, or a list of episode dicts from :func:`load_episodes`.
-        max_episodes, order, data_dir, env_id: as in :func:`load_episodes`.
+        max_episodes, order, data_dir, env_id, expect: as in :func:`load_episodes`.
         include_final: append the pose reached after the last action (the assembled pose),
             giving ``T + 1`` poses per episode. Ignored for episode dicts (they hold ``T``).
 
@@ -314,7 +370,7 @@ def object_pose_trajectories(
             if not isinstance(eps[i], dict) or "T_so" not in eps[i]:
                 raise TypeError("episode dicts must hold a 'T_so' array")
         return [np.asarray(eps[i]["T_so"], dtype=np.float64) for i in idx]
-    handle = open_dataset(dataset, data_dir=data_dir, env_id=env_id)
+    handle = open_dataset(dataset, data_dir=data_dir, env_id=env_id, expect=expect)
     idx = _order_indices(handle.total_episodes, order, max_episodes)
     raws = read_raw_episodes(handle, idx)
     sl = slice(None) if include_final else slice(None, -1)

@@ -6,11 +6,13 @@ tests share one definition of what a GrOMP demonstration looks like.
 
 from __future__ import annotations
 
+import json
 import os
 import re
 from collections.abc import Mapping
-from dataclasses import dataclass
+from dataclasses import dataclass, field, fields
 from pathlib import Path
+from typing import Any, ClassVar
 
 import numpy as np
 
@@ -59,6 +61,8 @@ MINARI_PATH_ENV = "MINARI_DATASETS_PATH"
 #: Hidden folder (inside the datasets root) holding unfinished collections. Minari's
 #: ``list_local_datasets`` skips hidden folders, so nothing in it is ever listed as a dataset.
 PARTIAL_DIRNAME = ".gromp-partial"
+#: Hidden folder (inside the datasets root) holding the collection locks.
+LOCK_DIRNAME = ".gromp-locks"
 
 _ENV_ID_RE = re.compile(r"^(?P<name>.+)-v(?P<version>\d+)$")
 
@@ -69,6 +73,106 @@ class DatasetError(ValueError):
     Raised for a wrong schema or environment version, wrong array shapes, inconsistent
     episode lengths, missing keys, and for corrupt or truncated files.
     """
+
+
+class DatasetMismatchError(DatasetError):
+    """A dataset is valid but is not the one the caller asked for (see
+    :class:`DatasetIdentity`): another task, seed, pool size, tactile mode, expert style, ..."""
+
+
+#: Expert styles of the scripted demonstrations (``make_expert(env, style=...)``).
+EXPERT_STYLES = ("clean", "kinesthetic")
+
+
+def _canonical(value: Any) -> Any:
+    """JSON round trip (tuples become lists, keys sorted on comparison) for comparisons."""
+    return json.loads(json.dumps(value, sort_keys=True))
+
+
+@dataclass(frozen=True)
+class DatasetIdentity:
+    """What a demonstration dataset *is*: everything that decides its contents.
+
+    Recorded in the ``"gromp"`` metadata block of every dataset written by
+    :func:`gromp_envs.data.collect_demos` (:meth:`to_meta`) and read back with
+    :meth:`from_meta`. A reader given an expected identity (``open_dataset(..., expect=...)``)
+    refuses a dataset whose identity differs in any field the expectation sets; ``None`` in
+    an expectation means "any".
+
+    Attributes:
+        task: short task name (``"peg"``) or, for unregistered tasks, the env id.
+        env_id: Gymnasium id the episodes were recorded on.
+        seed: base collection seed (per-attempt seeds derive from it).
+        n_episodes: number of episodes (the pool size).
+        tactile: tactile pipeline of the env (``"flow"`` or ``"direct"``).
+        tactile_rgb: whether the raw gel images were recorded (``obs_tactile_rgb``).
+        style: expert style (``"clean"`` or ``"kinesthetic"``).
+        judge_version: ``gromp_envs.core.base.JUDGE_VERSION`` of the success test that decided
+            which attempts became demonstrations (1 before the gated judge existed).
+        expert: expert name and version, e.g. ``"peg-insertion-expert-v1"``.
+        env_kwargs: the remaining ``gym.make`` keyword arguments.
+    """
+
+    task: str | None = None
+    env_id: str | None = None
+    seed: int | None = None
+    n_episodes: int | None = None
+    tactile: str | None = None
+    tactile_rgb: bool | None = None
+    style: str | None = None
+    judge_version: int | None = None
+    expert: str | None = None
+    env_kwargs: dict[str, Any] | None = field(default=None, hash=False)
+
+    #: Metadata keys (in the ``"gromp"`` block) of the fields, where they differ from the name.
+    _META_KEYS: ClassVar[dict[str, str]] = {
+        "seed": "base_seed",
+        "style": "expert_style",
+        "expert": "expert_id",
+    }
+
+    def to_meta(self) -> dict[str, Any]:
+        """The identity as ``"gromp"`` metadata entries."""
+        return {self._META_KEYS.get(f.name, f.name): getattr(self, f.name) for f in fields(self)}
+
+    @classmethod
+    def from_meta(cls, meta: Mapping[str, Any]) -> DatasetIdentity:
+        """The identity recorded in a ``"gromp"`` metadata block (missing entries: ``None``)."""
+        values = {f.name: meta.get(cls._META_KEYS.get(f.name, f.name)) for f in fields(cls)}
+        if values["n_episodes"] is None and "episode_seeds" in meta:
+            values["n_episodes"] = len(meta["episode_seeds"])
+        return cls(**values)
+
+    def mismatches(self, found: DatasetIdentity) -> list[str]:
+        """Fields set in ``self`` (the expectation) that ``found`` does not match."""
+        out = []
+        for f in fields(self):
+            want = getattr(self, f.name)
+            if want is not None and _canonical(want) != _canonical(getattr(found, f.name)):
+                out.append(f.name)
+        return out
+
+    def describe(self, only: list[str] | None = None) -> str:
+        """``task=peg, seed=0, ...`` (all fields, or those in ``only``)."""
+        names = only if only is not None else [f.name for f in fields(self)]
+        return ", ".join(f"{n}={getattr(self, n)!r}" for n in names)
+
+    def check(self, found: DatasetIdentity, what: str) -> None:
+        """Raise :class:`DatasetMismatchError` naming both identities if ``found`` differs.
+
+        Args:
+            found: the identity read from the dataset.
+            what: how to name the dataset in the message (id and path).
+        """
+        bad = self.mismatches(found)
+        if bad:
+            diff = "; ".join(
+                f"{n}: expected {getattr(self, n)!r}, found {getattr(found, n)!r}" for n in bad
+            )
+            raise DatasetMismatchError(
+                f"{what} is not the dataset asked for ({diff}). Expected [{self.describe()}], "
+                f"found [{found.describe()}]. Remove it or use another data directory."
+            )
 
 
 @dataclass(frozen=True)

@@ -12,10 +12,13 @@ episodes is reached the Minari dataset is built inside the partial store and mov
 from __future__ import annotations
 
 import contextlib
+import hashlib
 import json
 import os
 import shutil
+import sys
 import tempfile
+import threading
 import time
 import warnings
 from collections.abc import Iterator, Mapping
@@ -24,7 +27,7 @@ from typing import Any
 
 import numpy as np
 
-from gromp_envs.data.schema import MINARI_PATH_ENV, PARTIAL_DIRNAME, SCHEMA_VERSION
+from gromp_envs.data.schema import LOCK_DIRNAME, MINARI_PATH_ENV, PARTIAL_DIRNAME, SCHEMA_VERSION
 
 _PROGRESS = "progress.json"
 _MANIFEST = "manifest.json"
@@ -74,6 +77,100 @@ def atomic_savez(path: Path, arrays: Mapping[str, np.ndarray]) -> None:
         with contextlib.suppress(FileNotFoundError):
             os.unlink(tmp)
         raise
+
+
+def episode_digest(arrays: Mapping[str, np.ndarray]) -> str:
+    """SHA-256 of an episode's arrays (names, dtypes, shapes and bytes, in name order).
+
+    Stored per episode in the dataset metadata, so that a consumer can tell whether the
+    episodes it used are still the ones on disk (:meth:`DatasetHandle.pool_digest`).
+    """
+    h = hashlib.sha256()
+    for key in sorted(arrays):
+        a = np.ascontiguousarray(arrays[key])
+        h.update(f"{key}|{a.dtype.str}|{a.shape}|".encode())
+        h.update(a.tobytes())
+    return h.hexdigest()
+
+
+def pool_digest(episode_digests: list[str]) -> str:
+    """SHA-256 over a sequence of episode digests (identifies a pool of episodes, in order)."""
+    return hashlib.sha256("\n".join(episode_digests).encode()).hexdigest()
+
+
+_LOCKS_HELD: dict[str, tuple[int, int]] = {}  # lock path -> (fd, depth) in this process
+_LOCKS_GUARD = threading.Lock()
+
+
+def lock_path(root: Path, key: str) -> Path:
+    """File locked while ``key`` (a dataset id or file path) is being collected."""
+    return Path(root) / LOCK_DIRNAME / (key.strip("/").replace("/", "__") + ".lock")
+
+
+@contextlib.contextmanager
+def collection_lock(root: Path, key: str, *, announce: bool = True) -> Iterator[Path]:
+    """Hold an exclusive lock on the collection of ``key`` under datasets root ``root``.
+
+    Collections of the same dataset, from several processes on one machine or several
+    machines sharing the datasets root, run one after the other: the second waits here and
+    then finds the first one's finished dataset. The lock is an advisory ``flock`` on
+    ``<root>/.gromp-locks/<key>.lock`` (on NFS, Linux emulates it with POSIX byte-range
+    locks); the kernel drops it when its holder dies, so a killed collector never leaves a
+    stale lock. It is re-entrant within a process: it excludes other processes, not other
+    threads of the holder.
+
+    Args:
+        root: datasets root.
+        key: dataset id or in-hand file path.
+        announce: print a line to stderr while waiting for another holder.
+
+    Yields:
+        The lock file's path.
+    """
+    import fcntl
+
+    path = lock_path(root, key)
+    name = str(path)
+    with _LOCKS_GUARD:
+        if name in _LOCKS_HELD:
+            fd, depth = _LOCKS_HELD[name]
+            _LOCKS_HELD[name] = (fd, depth + 1)
+            reentered = True
+        else:
+            reentered = False
+    if not reentered:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o644)
+        try:
+            try:
+                fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            except BlockingIOError:
+                if announce:
+                    holder = os.pread(fd, 64, 0).decode(errors="replace").strip() or "?"
+                    print(
+                        f"waiting for another collection of {key} (lock {path}, held by {holder})",
+                        file=sys.stderr,
+                        flush=True,
+                    )
+                fcntl.flock(fd, fcntl.LOCK_EX)
+            os.ftruncate(fd, 0)
+            os.pwrite(fd, f"pid {os.getpid()} on {os.uname().nodename}\n".encode(), 0)
+        except BaseException:
+            os.close(fd)
+            raise
+        with _LOCKS_GUARD:
+            _LOCKS_HELD[name] = (fd, 1)
+    try:
+        yield path
+    finally:
+        with _LOCKS_GUARD:
+            fd, depth = _LOCKS_HELD[name]
+            if depth > 1:
+                _LOCKS_HELD[name] = (fd, depth - 1)
+            else:
+                del _LOCKS_HELD[name]
+                fcntl.flock(fd, fcntl.LOCK_UN)
+                os.close(fd)
 
 
 def partial_dir(root: Path, key: str) -> Path:
@@ -298,7 +395,8 @@ def publish_dataset(
         dataset_id: Minari id, e.g. ``gromp/peg-insertion/expert-v0``.
         env: the (unwrapped or wrapped) environment the data came from; its spec and spaces
             go into the dataset metadata.
-        gromp_meta: GrOMP-specific metadata (stored under the ``"gromp"`` key).
+        gromp_meta: GrOMP-specific metadata (stored under the ``"gromp"`` key, with
+            ``schema_version`` and ``episode_digests``, one :func:`episode_digest` per episode).
         description: human-readable dataset description.
         overwrite: replace an existing dataset at the destination.
 
@@ -331,10 +429,14 @@ def publish_dataset(
             jpeg_encoding=False,  # lossless: tactile images and all arrays round-trip exactly
         )
         storage = ds.storage
-        storage.update_episodes(
-            _episode_buffer(i, arrays, int(entry["env_seed"]))
-            for i, (arrays, entry) in enumerate(store.iter_episodes())
-        )
+        digests: list[str] = []
+
+        def buffers() -> Iterator[Any]:
+            for i, (arrays, entry) in enumerate(store.iter_episodes()):
+                digests.append(episode_digest(arrays))
+                yield _episode_buffer(i, arrays, int(entry["env_seed"]))
+
+        storage.update_episodes(buffers())
         storage.update_episode_metadata(
             (
                 {
@@ -346,7 +448,15 @@ def publish_dataset(
             ),
             range(len(entries)),
         )
-        storage.update_metadata({"gromp": {**gromp_meta, "schema_version": SCHEMA_VERSION}})
+        storage.update_metadata(
+            {
+                "gromp": {
+                    **gromp_meta,
+                    "schema_version": SCHEMA_VERSION,
+                    "episode_digests": digests,
+                }
+            }
+        )
     built = build_root / dataset_id
     # Copy Minari namespace markers that do not exist yet at the destination.
     rel_parts = Path(dataset_id).parts[:-1]
