@@ -112,17 +112,18 @@ def demo_identity(task: str, config: SweepConfig):
 def demo_dataset_id(task: str, config: SweepConfig) -> str:
     """Minari id of the sweep's demonstration pool of ``task``.
 
-    Every field that decides the contents is in the id, the pool size included, so sweeps
-    with other settings never share (let alone overwrite) a dataset; the metadata records the
-    same identity and is checked on every read. The same seed makes a smaller pool the prefix
+    Every field that decides the contents is in the id (expert style, tactile mode, raw gel
+    images, seed, pool size and the judge version that decided which attempts became
+    demonstrations), so sweeps with other settings never share (let alone overwrite) a
+    dataset; the metadata records the same identity and is checked on every read. The same seed makes a smaller pool the prefix
     of a larger one, but the sweep does not rely on that.
     """
-    from gromp_envs.data import get_task
+    from gromp_envs.data import get_task, judge_version
 
     rgb = "-rgb" if demos_need_tactile_rgb(config) else ""
     return (
         f"gromp/{get_task(task).slug}/sweep-{config.demo_style}-{config.tactile}{rgb}"
-        f"-s{config.seed}-n{config.demo_pool}-v0"
+        f"-s{config.seed}-n{config.demo_pool}-j{judge_version()}-v0"
     )
 
 

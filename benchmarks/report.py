@@ -259,6 +259,35 @@ def control_checks(table: dict, tasks: list[str]) -> list[str]:
     return notes
 
 
+def timing_lines(out_dir: Path) -> list[str]:
+    """Stages of the last sweep run (``timing.json``): compute per stage and the wall time."""
+    timing = _load_json(Path(out_dir) / "timing.json")
+    jobs = timing.get("jobs", {})
+    if not jobs:
+        return []
+    stages: dict[str, list[dict]] = defaultdict(list)
+    for key, t in jobs.items():
+        parts = key.split("/")
+        name = {"demos": "demonstrations", "ihp": "in-hand dataset + estimator"}.get(parts[0])
+        if name is None:
+            name = "DP training" if parts[0] == "train" else f"rollouts `{parts[-1]}`"
+        stages[name].append(t)
+    lines = [
+        f"Last run: {timing['wall_seconds'] / 60:.1f} min wall on {timing['workers']} "
+        f"worker(s) ({timing['backend']}){'' if timing.get('completed') else ', interrupted'}; "
+        "compute per stage (jobs, sum of job seconds, wall span):",
+        "",
+    ]
+    for name, ts in sorted(stages.items(), key=lambda kv: min(t["start"] for t in kv[1])):
+        done = [t for t in ts if "end" in t]
+        if not done:
+            continue
+        span = max(t["end"] for t in done) - min(t["start"] for t in done)
+        total = sum(t.get("seconds", 0.0) for t in done)
+        lines.append(f"- {name}: {len(done)} job(s), {total:.0f} s, {span:.0f} s wall")
+    return lines
+
+
 def summary_markdown(out_dir: Path, rows: list[dict], cells: list[dict]) -> str:
     config = _load_json(out_dir / "config.json").get("config", {})
     table = success_table(rows)
@@ -298,6 +327,9 @@ def summary_markdown(out_dir: Path, rows: list[dict], cells: list[dict]) -> str:
                 "(training and rollouts of every arm, summed over workers).",
                 "",
             ]
+    timing = timing_lines(out_dir)
+    if timing:
+        lines += ["## Timing", "", *timing, ""]
     return "\n".join(lines)
 
 

@@ -970,6 +970,8 @@ def run_sweep(
 
     pending: dict[Any, Job] = {}
     todo = {k for k in needed}
+    timing: dict[str, dict[str, float]] = {}
+    t_start = time.perf_counter()
     aborted = True
     try:
         while todo or pending:
@@ -981,12 +983,15 @@ def run_sweep(
                 todo.discard(job.key)
                 inputs, policy = inputs_for(job)
                 display.start(job)
+                timing[job.key] = {"start": time.perf_counter() - t_start}
                 pending[backend.submit(job, config, data, inputs, policy)] = job
             if not pending:
                 raise RuntimeError(f"sweep jobs cannot start (unmet dependencies): {sorted(todo)}")
             for handle in backend.wait(pending, timeout=0.2):
                 job = pending.pop(handle)
                 result = backend.result(handle)
+                timing[job.key]["end"] = time.perf_counter() - t_start
+                timing[job.key]["seconds"] = float(result.get("seconds", 0.0))
                 display.finish(job)
                 on_done(job, result)
             for key, stage, n, total, postfix in backend.progress():
@@ -995,6 +1000,16 @@ def run_sweep(
     finally:
         display.close()
         backend.close(abort=aborted)
+        _write_json(
+            out / "timing.json",
+            {
+                "wall_seconds": time.perf_counter() - t_start,
+                "workers": slots,
+                "backend": "ray" if ray_address is not None else f"local:{n_workers}",
+                "completed": not aborted,
+                "jobs": timing,
+            },
+        )
     for d in (jobs_dir, policies_dir):
         with contextlib.suppress(OSError):
             d.rmdir()  # only when empty

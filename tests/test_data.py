@@ -448,3 +448,99 @@ def test_real_env_collection_is_deterministic_with_tactile_images(tmp_path):
     _assert_same_episodes(a, load_episodes(ds, data_dir=tmp_path / "b", include_tactile_rgb=True))
     assert a[0]["tactile_rgb"].shape[1:] == (2, 104, 144, 3)
     assert a[0]["tactile_rgb"].std() > 0  # real gel images, not a constant stand-in
+
+
+# ----------------------------------------------------------------------- dataset identity
+
+
+def test_identity_recorded_and_checked_on_read(tmp_path):
+    from gromp_envs.data import DatasetIdentity, DatasetMismatchError, judge_version
+
+    _collect(tmp_path, 2, seed=4)
+    h = open_dataset(DS_ID, data_dir=tmp_path)
+    ident = h.identity
+    assert (ident.task, ident.env_id, ident.seed, ident.n_episodes) == (FAKE_ID, FAKE_ID, 4, 2)
+    assert ident.style == "clean" and ident.tactile_rgb is False
+    assert ident.judge_version == judge_version() >= 2
+    assert ident.expert == "fake-expert-v3" and ident.env_kwargs == {"jam_prob": 0.0}
+    # a matching expectation (fields left None are "any") passes
+    open_dataset(DS_ID, data_dir=tmp_path, expect=DatasetIdentity(seed=4, n_episodes=2))
+    for want, field in (
+        (DatasetIdentity(seed=5), "seed: expected 5, found 4"),
+        (DatasetIdentity(n_episodes=3), "n_episodes: expected 3, found 2"),
+        (DatasetIdentity(task="peg"), "task: expected 'peg'"),
+        (DatasetIdentity(tactile_rgb=True), "tactile_rgb: expected True, found False"),
+        (DatasetIdentity(style="kinesthetic"), "style: expected 'kinesthetic', found 'clean'"),
+    ):
+        with pytest.raises(DatasetMismatchError, match=field) as err:
+            load_episodes(DS_ID, data_dir=tmp_path, expect=want)
+        # the message names both identities in full
+        assert "Expected [" in str(err.value) and "found [task=" in str(err.value)
+    # a dataset from before identities were recorded is refused, not trusted
+    _edit_meta(tmp_path, lambda m: m["gromp"].pop("expert_style"))
+    with pytest.raises(DatasetMismatchError, match="style: expected 'clean', found None"):
+        object_pose_trajectories(DS_ID, data_dir=tmp_path, expect=DatasetIdentity(style="clean"))
+
+
+def test_episode_digests_identify_the_data(tmp_path):
+    from gromp_envs.data.reader import read_raw_episodes
+
+    _collect(tmp_path / "a", 2, seed=6)
+    _collect(tmp_path / "b", 3, seed=6)
+    a = open_dataset(DS_ID, data_dir=tmp_path / "a")
+    b = open_dataset(DS_ID, data_dir=tmp_path / "b")
+    assert len(a.episode_digests) == 2 and len(set(b.episode_digests)) == 3
+    # same seed: the smaller pool is the prefix of the larger, bit for bit
+    assert a.pool_digest() == b.pool_digest(2) != b.pool_digest()
+    read_raw_episodes(b, range(3), verify=True)  # stored arrays hash to the recorded digests
+    h5 = tmp_path / "b" / DS_ID / "data" / "main_data.hdf5"
+    with h5py.File(h5, "a") as f:
+        f["episode_1/actions"][0, 0] += 1e-3
+    with pytest.raises(DatasetError, match="episode_1: contents differ"):
+        read_raw_episodes(b, range(3), verify=True)
+
+
+def test_collection_lock_serialises_processes_and_dies_with_its_holder(tmp_path):
+    import subprocess
+    import sys
+    import time
+
+    from gromp_envs.data.writer import collection_lock
+
+    script = (
+        "import sys, time\n"
+        "from pathlib import Path\n"
+        "from gromp_envs.data.writer import collection_lock\n"
+        "print('ready', flush=True)\n"
+        "with collection_lock(Path(sys.argv[1]), 'gromp/x/y-v0'):\n"
+        "    print(time.time(), flush=True)\n"
+        "    if sys.argv[2] == 'die':\n"
+        "        import os, signal; os.kill(os.getpid(), signal.SIGKILL)\n"
+    )
+    env = {**os.environ, "PYTHONPATH": str(Path(__file__).resolve().parents[1])}
+    with collection_lock(tmp_path, "gromp/x/y-v0"):
+        with collection_lock(tmp_path, "gromp/x/y-v0"):  # re-entrant in the holder
+            pass
+        child = subprocess.Popen(
+            [sys.executable, "-c", script, str(tmp_path), "ok"],
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+            text=True,
+            env=env,
+        )
+        assert child.stdout.readline().strip() == "ready"
+        time.sleep(1.0)  # the child is blocked on the lock meanwhile
+        released = time.time()
+    out, err = child.communicate(timeout=60)
+    assert float(out.split()[0]) >= released  # the child got the lock only after release
+    assert "waiting for another collection of gromp/x/y-v0" in err
+    # a holder killed while holding it leaves no stale lock
+    subprocess.run([sys.executable, "-c", script, str(tmp_path), "die"], env=env, timeout=60)
+    start = time.time()
+    with collection_lock(tmp_path, "gromp/x/y-v0"):
+        assert time.time() - start < 1.0
+
+
+def test_unknown_expert_style_is_refused(tmp_path):
+    with pytest.raises(ValueError, match="unknown expert style"):
+        _collect(tmp_path, 1, style="sloppy")
