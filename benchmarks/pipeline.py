@@ -115,8 +115,8 @@ def demo_dataset_id(task: str, config: SweepConfig) -> str:
     Every field that decides the contents is in the id (expert style, tactile mode, raw gel
     images, seed, pool size and the judge version that decided which attempts became
     demonstrations), so sweeps with other settings never share (let alone overwrite) a
-    dataset; the metadata records the same identity and is checked on every read. The same seed makes a smaller pool the prefix
-    of a larger one, but the sweep does not rely on that.
+    dataset; the metadata records the same identity and is checked on every read. The same
+    seed makes a smaller pool the prefix of a larger one, but the sweep does not rely on it.
     """
     from gromp_envs.data import get_task, judge_version
 
@@ -334,7 +334,8 @@ def ensure_estimator(
     """
     if config.ihp_dir:
         path = Path(config.ihp_dir)
-        return EstimatorRecord(str(path), file_digest(path), None, None, {})
+        digest = file_digest(path, exclude=(_ESTIMATOR_MANIFEST,))
+        return EstimatorRecord(str(path), digest, None, None, {})
     from gromp_envs.data import collection_lock
 
     dataset = ensure_inhand(task, config, data_dir, reporter=reporter)
@@ -390,7 +391,33 @@ def _jsonable(obj: Any) -> Any:
 def _estimator(path: str, digest: str):
     from gromp_policies.inhand import InHandPoseEstimator
 
+    found = file_digest(path, exclude=(_ESTIMATOR_MANIFEST,))
+    if found != digest:
+        raise ValueError(
+            f"the in-hand estimator at {path} changed since this sweep used it (digest "
+            f"{found[:12]} != {digest[:12]}); use another --out"
+        )
     return InHandPoseEstimator.load(path)
+
+
+def estimator_for(
+    record: dict[str, Any], task: str, config: SweepConfig, data_dir: str | os.PathLike
+):
+    """The estimator of a job's input ``record`` (an :class:`EstimatorRecord` as a dict).
+
+    A worker without the driver's disk (a remote Ray node) builds it with
+    :func:`ensure_estimator` and must arrive at the same digest.
+    """
+    rec = EstimatorRecord(**record)
+    if not Path(rec.path).exists():
+        rebuilt = ensure_estimator(task, config, data_dir)
+        if rebuilt.digest != rec.digest:
+            raise ValueError(
+                f"the in-hand estimator rebuilt on this worker ({rebuilt.digest[:12]}) differs "
+                f"from the driver's ({rec.digest[:12]})"
+            )
+        rec = rebuilt
+    return load_estimator(rec)
 
 
 def load_estimator(record: EstimatorRecord | SweepConfig | str):
@@ -401,9 +428,16 @@ def load_estimator(record: EstimatorRecord | SweepConfig | str):
             return "oracle"
         if not record.ihp_dir:
             raise ValueError("load_estimator(config) needs config.ihp_dir; use ensure_estimator")
-        record = EstimatorRecord(record.ihp_dir, file_digest(record.ihp_dir), None, None, {})
+        record = EstimatorRecord(
+            record.ihp_dir,
+            file_digest(record.ihp_dir, exclude=(_ESTIMATOR_MANIFEST,)),
+            None,
+            None,
+            {},
+        )
     if isinstance(record, str):
-        record = EstimatorRecord(record, file_digest(record), None, None, {})
+        digest = file_digest(record, exclude=(_ESTIMATOR_MANIFEST,))
+        record = EstimatorRecord(record, digest, None, None, {})
     return _estimator(record.path, record.digest)
 
 

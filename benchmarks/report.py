@@ -354,10 +354,13 @@ def plot_success(rows: list[dict], path: Path, subtitle: str = "") -> None:
     table = success_table(rows)
     tasks = sorted(t for t in table if t != "all")
     arms = arm_order(rows)
-    fig, axes = plt.subplots(1, len(tasks), figsize=(4 * len(tasks), 3.4), squeeze=False)
+    sources = {r["arm"]: r["inhand"] for r in rows}
+    fig, axes = plt.subplots(1, len(tasks), figsize=(4 * len(tasks), 3.6), squeeze=False)
     for ax, task in zip(axes[0], tasks):
         for k, arm in enumerate(arms):
             label, color = _style(arm, k)
+            if arm == "gromp":
+                label = f"{label} ({sources[arm]})"
             data = table[task].get(arm, {})
             counts = sorted(n for n in data if n != "all")
             if not counts:
@@ -372,7 +375,9 @@ def plot_success(rows: list[dict], path: Path, subtitle: str = "") -> None:
         ax.grid(alpha=0.3)
     axes[0][0].legend(loc="best", fontsize=7)
     if subtitle:
-        fig.suptitle(subtitle, fontsize=8)
+        import textwrap
+
+        fig.suptitle(textwrap.fill(subtitle, width=70 * len(tasks)), fontsize=8)
     fig.tight_layout()
     fig.savefig(path, dpi=120)
     plt.close(fig)

@@ -279,8 +279,7 @@ def _eval_arm(
 
     estimator = None
     if inputs.get("estimator") is not None:
-        record = pipeline.EstimatorRecord(**inputs["estimator"])
-        estimator = pipeline.load_estimator(record)
+        estimator = pipeline.estimator_for(inputs["estimator"], cell.task, config, data_dir)
         if policy is not None and pipeline.dp_inhand_input(config) == "ihp":
             pipeline.attach_estimator(policy, estimator)
     if spec.needs_policy and policy is None:
@@ -403,7 +402,7 @@ def run_job(
         episodes = [pool.episodes[i] for i in order[: cell.count]]
         estimator = None
         if inputs.get("estimator") is not None:
-            estimator = pipeline.load_estimator(pipeline.EstimatorRecord(**inputs["estimator"]))
+            estimator = pipeline.estimator_for(inputs["estimator"], cell.task, config, data_dir)
         trained = pipeline.train_policy(
             episodes,
             config,

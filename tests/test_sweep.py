@@ -248,6 +248,34 @@ def test_changed_data_is_refused_on_resume(local_run, data_dir, tmp_path):
         sweep.run_sweep(_tiny(), tmp_path / "o", data_dir=data_dir, workers=1, progress=False)
 
 
+def test_concurrent_sweeps_collect_a_pool_once(tmp_path):
+    # Without the collection lock the second collector finds the first one's partial store or
+    # dataset and fails; with it, it waits and reads the same pool.
+    script = (
+        "import sys\n"
+        "from benchmarks import pipeline\n"
+        "from benchmarks.config import profile\n"
+        "pool = pipeline.ensure_demos('peg', profile('tiny', tasks=('peg',)), sys.argv[1])\n"
+        "print(pool.digest)\n"
+    )
+    env = {**os.environ, "MUJOCO_GL": "egl", "OMP_NUM_THREADS": "1"}
+    procs = [
+        subprocess.Popen(
+            [sys.executable, "-c", script, str(tmp_path)],
+            cwd=REPO,
+            env=env,
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+            text=True,
+        )
+        for _ in range(2)
+    ]
+    outs = [p.communicate(timeout=300) for p in procs]
+    assert [p.returncode for p in procs] == [0, 0], [err[-2000:] for _, err in outs]
+    digests = {out.strip() for out, _ in outs}
+    assert len(digests) == 1 and len(digests.pop()) == 64
+
+
 def _descendants(pid: int) -> set[int]:
     children: dict[int, list[int]] = {}
     for entry in os.listdir("/proc"):
