@@ -88,6 +88,13 @@ def _load_json(path: Path) -> dict:
     return json.loads(path.read_text()) if path.exists() else {}
 
 
+def _task_order(rows: list[dict], config: dict | None = None) -> list[str]:
+    """Tasks in the configuration's order (else in order of appearance)."""
+    present = list(dict.fromkeys(r["task"] for r in rows))
+    order = list((config or {}).get("tasks", []))
+    return [t for t in order if t in present] + [t for t in present if t not in order]
+
+
 def arm_order(rows: list[dict], config: dict | None = None) -> list[str]:
     """Arms in the configuration's order (else in order of appearance)."""
     present = list(dict.fromkeys(r["arm"] for r in rows))
@@ -188,7 +195,9 @@ def provenance(out_dir: Path, rows: list[dict]) -> list[str]:
             else " (its training steps)"
         ),
     ]
-    for task in sorted(data):
+    for task in _task_order(rows, config):
+        if task not in data:
+            continue
         demos = data[task].get("demos")
         if demos:
             lines.append(
@@ -297,7 +306,7 @@ def summary_markdown(out_dir: Path, rows: list[dict], cells: list[dict]) -> str:
     seconds: dict = defaultdict(list)
     for c in cells:
         seconds[c["cell"]["task"]].append(c["seconds"] + (c.get("train_seconds") or 0.0))
-    tasks = sorted(t for t in table if t != "all")
+    tasks = _task_order(rows, config)
     lines = ["# Sweep summary", "", *provenance(out_dir, rows), ""]
     lines += [
         "Cells: `k/n = rate [95% Wilson interval]`. The last column is the paired difference "
@@ -350,10 +359,12 @@ def _subtitle(out_dir: Path, rows: list[dict]) -> str:
     )
 
 
-def plot_success(rows: list[dict], path: Path, subtitle: str = "") -> None:
+def plot_success(
+    rows: list[dict], path: Path, subtitle: str = "", config: dict | None = None
+) -> None:
     table = success_table(rows)
-    tasks = sorted(t for t in table if t != "all")
-    arms = arm_order(rows)
+    tasks = _task_order(rows, config)
+    arms = arm_order(rows, config)
     sources = {r["arm"]: r["inhand"] for r in rows}
     fig, axes = plt.subplots(1, len(tasks), figsize=(4 * len(tasks), 3.6), squeeze=False)
     for ax, task in zip(axes[0], tasks):
@@ -509,7 +520,8 @@ def make_report(out_dir: str | Path) -> dict[str, Path]:
         "off_manifold": out / "off_manifold.png",
         "summary": out / "summary.md",
     }
-    plot_success(rows, paths["success"], _subtitle(out, rows))
+    config = _load_json(out / "config.json").get("config", {})
+    plot_success(rows, paths["success"], _subtitle(out, rows), config)
     plot_bandit(cells, paths["bandit"])
     plot_priors(cells, paths["priors"])
     plot_actions(cells, paths["actions"])
