@@ -430,9 +430,12 @@ def test_attempt_seeds_are_stable_and_validated():
 
 def test_cli_collects_real_demos_and_inhand(tmp_path, capsys):
     args = ["--task", "peg", "--episodes", "1", "--data-dir", str(tmp_path), "--no-progress"]
-    assert collect_main(args) == 0
+    assert collect_main([*args, "--tactile", "direct"]) == 0
     assert "1 demos from 1 attempts" in capsys.readouterr().out
     assert len(load_episodes("gromp/peg-insertion/expert-v0", data_dir=tmp_path)) == 1
+    ident = open_dataset("gromp/peg-insertion/expert-v0", data_dir=tmp_path).identity
+    assert (ident.task, ident.tactile, ident.style, ident.seed) == ("peg", "direct", "clean", 0)
+    assert ident.env_kwargs == {"tactile": "direct"} and ident.expert.endswith("-v1")
     assert collect_main(args) == 2  # refuses to overwrite
     assert collect_main([*args, "--kind", "inhand"]) == 0
     images, se2, meta = load_inhand("peg", data_dir=tmp_path)
