@@ -23,7 +23,6 @@ simulator's true in-hand pose (``gromp-oracle``, an upper bound, always labelled
 from __future__ import annotations
 
 import dataclasses
-import inspect
 from dataclasses import dataclass
 
 from gromp_envs.data.schema import EXPERT_STYLES, TASKS
@@ -33,11 +32,6 @@ TASK_ENV_IDS: dict[str, str] = {name: task.env_id for name, task in TASKS.items(
 
 #: Arms every cell runs unless ``arms`` says otherwise, in table order.
 BASE_ARMS: tuple[str, ...] = ("dp", "gromp", "gromp-oracle", "hold", "expert")
-
-
-class ManifoldVariantsUnavailable(ValueError):
-    """An arm or ``--manifold`` needs manifold variants / the tool frame, which this
-    installation's ``gromp_policies`` does not offer yet."""
 
 
 @dataclass(frozen=True)
@@ -82,20 +76,11 @@ class ArmSpec:
         return self.inhand if self.inhand is not None else "none"
 
 
-def manifold_variants() -> tuple[str, ...] | None:
-    """``TaskManifold.VARIANTS`` of the installed ``gromp_policies`` (``None`` before it
-    existed)."""
+def manifold_variants() -> tuple[str, ...]:
+    """``TaskManifold.VARIANTS``: the manifold variants a GrOMP arm can project on."""
     from gromp_policies.manifold import TaskManifold
 
-    variants = getattr(TaskManifold, "VARIANTS", None)
-    return None if variants is None else tuple(variants)
-
-
-def wrapper_has_frames() -> bool:
-    """Whether ``GrOMPWrapper`` takes ``frame="object" | "tool"``."""
-    from gromp_policies.wrapper import GrOMPWrapper
-
-    return "frame" in inspect.signature(GrOMPWrapper.__init__).parameters
+    return tuple(TaskManifold.VARIANTS)
 
 
 def resolve_arm(name: str, config: SweepConfig) -> ArmSpec:
@@ -106,7 +91,6 @@ def resolve_arm(name: str, config: SweepConfig) -> ArmSpec:
     ablation) and ``gromp-<variant>`` for every name in ``TaskManifold.VARIANTS``.
 
     Raises:
-        ManifoldVariantsUnavailable: ``gromp-tool`` or ``gromp-<variant>`` without the API.
         ValueError: an unknown arm.
     """
     inhand = config.inhand
@@ -131,11 +115,6 @@ def resolve_arm(name: str, config: SweepConfig) -> ArmSpec:
     if name == "expert":
         return ArmSpec("expert", "scripted expert (ceiling)", "expert", upper_bound=True)
     if name == "gromp-tool":
-        if not wrapper_has_frames():
-            raise ManifoldVariantsUnavailable(
-                "arm 'gromp-tool' needs manifold variants: GrOMPWrapper(frame='tool') is not "
-                "in this installation's gromp_policies yet"
-            )
         return ArmSpec(
             "gromp-tool",
             f"GrOMP + DP, tool frame ({inhand})",
@@ -148,11 +127,6 @@ def resolve_arm(name: str, config: SweepConfig) -> ArmSpec:
     if name.startswith("gromp-"):
         variant = name[len("gromp-") :]
         variants = manifold_variants()
-        if variants is None:
-            raise ManifoldVariantsUnavailable(
-                f"arm {name!r} needs manifold variants: TaskManifold.VARIANTS is not in this "
-                "installation's gromp_policies yet"
-            )
         if variant not in variants:
             raise ValueError(
                 f"unknown arm {name!r}: {variant!r} is not a manifold variant "
@@ -262,17 +236,11 @@ class SweepConfig:
             )
         if not self.arms or len(set(self.arms)) != len(self.arms):
             raise ValueError(f"arms must be distinct and non-empty, got {self.arms}")
-        if self.manifold != "paper":
-            variants = manifold_variants()
-            if variants is None:
-                raise ManifoldVariantsUnavailable(
-                    f"--manifold {self.manifold!r} needs manifold variants: "
-                    "TaskManifold.VARIANTS is not in this installation's gromp_policies yet"
-                )
-            if self.manifold not in variants:
-                raise ValueError(
-                    f"unknown manifold variant {self.manifold!r}; choose from {list(variants)}"
-                )
+        if self.manifold not in manifold_variants():
+            raise ValueError(
+                f"unknown manifold variant {self.manifold!r}; choose from "
+                f"{list(manifold_variants())}"
+            )
         self.arm_specs()  # every arm must resolve
 
     def arm_specs(self) -> tuple[ArmSpec, ...]:

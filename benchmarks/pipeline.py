@@ -129,12 +129,21 @@ def demo_dataset_id(task: str, config: SweepConfig) -> str:
 
 @dataclass(frozen=True)
 class DemoPool:
-    """A task's demonstration pool as the sweep uses it."""
+    """A task's demonstration pool as the sweep uses it.
+
+    Attributes:
+        dataset_id, path, digest: the Minari dataset and the digest of its episodes.
+        episodes: the episode dicts of :func:`gromp_envs.data.load_episodes` (Diffusion
+            Policy training).
+        trajectories: per episode ``{"T_so", "T_st"}`` pose arrays *with* the final
+            (assembled) pose (``TaskManifold.fit``).
+    """
 
     dataset_id: str
     path: str
     digest: str
     episodes: tuple[dict[str, np.ndarray], ...] = field(repr=False)
+    trajectories: tuple[dict[str, np.ndarray], ...] = field(repr=False, default=())
 
     def record(self) -> dict[str, Any]:
         """What results record about the pool (id, path, digest, size)."""
@@ -155,10 +164,11 @@ def _open_pool(task: str, config: SweepConfig, root: Path):
 
 
 @functools.lru_cache(maxsize=4)
-def _read_pool(path: str, digest: str, tactile_rgb: bool) -> tuple:
-    from gromp_envs.data import load_episodes
+def _read_pool(path: str, digest: str, tactile_rgb: bool) -> tuple[tuple, tuple]:
+    from gromp_envs.data import load_episodes, pose_trajectories
 
-    return tuple(load_episodes(path, include_tactile_rgb=tactile_rgb))
+    episodes = tuple(load_episodes(path, include_tactile_rgb=tactile_rgb))
+    return episodes, tuple(pose_trajectories(path, ("T_so", "T_st")))
 
 
 def ensure_demos(
@@ -215,8 +225,8 @@ def ensure_demos(
             f"the demonstrations {dataset_id} at {handle.data_path.parent} changed since this "
             f"sweep used them (digest {digest[:12]} != {expect_digest[:12]}); use another --out"
         )
-    episodes = _read_pool(str(handle.data_path), digest, bool(identity.tactile_rgb))
-    return DemoPool(dataset_id, str(handle.data_path.parent), digest, episodes)
+    episodes, trajectories = _read_pool(str(handle.data_path), digest, bool(identity.tactile_rgb))
+    return DemoPool(dataset_id, str(handle.data_path.parent), digest, episodes, trajectories)
 
 
 def load_demos(task: str, config: SweepConfig, data_dir: str | os.PathLike) -> list[dict]:
@@ -634,8 +644,7 @@ def run_trial(
             inhand = "oracle" if arm.inhand == "oracle" else estimator
             if inhand is None:
                 raise ValueError(f"arm {arm.name!r} runs on the in-hand estimator: pass estimator")
-            kwargs = {"frame": arm.frame} if arm.frame != "object" else {}
-            env = GrOMPWrapper(env, manifold, dim=dim, inhand=inhand, **kwargs)
+            env = GrOMPWrapper(env, manifold, dim=dim, inhand=inhand, frame=arm.frame)
         if estimator is not None and hasattr(estimator, "reset"):
             estimator.reset()
         if arm.controller == "policy":

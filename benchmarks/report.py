@@ -297,6 +297,29 @@ def timing_lines(out_dir: Path) -> list[str]:
     return lines
 
 
+def coverage_lines(cells: list[dict], tasks: list[str]) -> list[str]:
+    """Per task and GrOMP arm: in how many cells the manifold was too thin at the prior's
+    dimension on held-out demonstrations (``TaskManifold.coverage``), with the message of the
+    largest count."""
+    found: dict = defaultdict(list)
+    for c in cells:
+        for arm, result in c.get("arms", {}).items():
+            if "coverage_warning" in result:
+                found[(c["cell"]["task"], arm)].append((c["cell"]["count"], result))
+    lines = []
+    for task in tasks:
+        for (t, arm), entries in found.items():
+            if t != task:
+                continue
+            warned = [(n, r["coverage_warning"]) for n, r in entries if r["coverage_warning"]]
+            if warned:
+                n, message = max(warned, key=lambda e: e[0])
+                lines.append(
+                    f"- {task} `{arm}`: {len(warned)}/{len(entries)} cells; at {n} demos: {message}"
+                )
+    return lines
+
+
 def summary_markdown(out_dir: Path, rows: list[dict], cells: list[dict]) -> str:
     config = _load_json(out_dir / "config.json").get("config", {})
     table = success_table(rows)
@@ -336,6 +359,17 @@ def summary_markdown(out_dir: Path, rows: list[dict], cells: list[dict]) -> str:
                 "(training and rollouts of every arm, summed over workers).",
                 "",
             ]
+    coverage = coverage_lines(cells, tasks)
+    if coverage:
+        lines += [
+            "## Manifold coverage",
+            "",
+            "Cells whose manifold was too thin at the prior's dimension on held-out "
+            "demonstrations (`TaskManifold.coverage()`; the bandit may still pick another):",
+            "",
+            *coverage,
+            "",
+        ]
     timing = timing_lines(out_dir)
     if timing:
         lines += ["## Timing", "", *timing, ""]

@@ -245,12 +245,22 @@ def _priority(job: Job, config: SweepConfig) -> tuple:
     return (rank, *pos, config.arms.index(job.arm))
 
 
-def _fit_manifold(trajectories: list[np.ndarray], variant: str | None):
+#: Manifold on which every arm's object pose is scored (the residual columns): the paper's.
+SCORING_VARIANT = "paper"
+
+
+def _fit_manifold(trajectories: list[dict[str, np.ndarray]], variant: str, frame: str = "object"):
+    """``TaskManifold.fit`` on pose trajectories (final poses included); the held-out coverage
+    check is run separately where it is reported (:func:`_coverage_warning`)."""
     from gromp_policies.manifold import TaskManifold
 
-    if variant is None or getattr(TaskManifold, "VARIANTS", None) is None:
-        return TaskManifold.fit(trajectories)
-    return TaskManifold.fit(trajectories, variant=variant)
+    return TaskManifold.fit(list(trajectories), variant, frame=frame, tolerance=None)
+
+
+def _coverage_warning(manifold) -> str | None:
+    """The manifold's held-out coverage warning at its prior's dimension, if any."""
+    message = manifold.coverage().warning(manifold.best_dim)
+    return message or None
 
 
 def _eval_arm(
@@ -272,10 +282,9 @@ def _eval_arm(
         cell.task, config, data_dir, expect_digest=inputs["demos"]["digest"]
     )
     order = demo_order(config, cell.task, cell.replication)
-    episodes = [pool.episodes[i] for i in order[: cell.count]]
-    # every arm's object pose is scored against the object-frame manifold of the cell
-    scoring = _fit_manifold([ep["T_so"] for ep in episodes], config.manifold)
-    frame_key = "T_st" if spec.frame == "tool" else "T_so"
+    trajectories = [pool.trajectories[i] for i in order[: cell.count]]
+    # every arm's object pose is scored against the cell's paper manifold (object frame)
+    scoring = _fit_manifold(trajectories, SCORING_VARIANT)
 
     estimator = None
     if inputs.get("estimator") is not None:
@@ -287,17 +296,15 @@ def _eval_arm(
 
     bandit = None
     prior_losses = None
+    coverage = None
     manifold = scoring
     if spec.gromp:
-        manifold = (
-            scoring
-            if frame_key == "T_so" and spec.variant == config.manifold
-            else _fit_manifold([ep[frame_key] for ep in episodes], spec.variant)
-        )
+        variant = spec.variant or config.manifold
+        if (variant, spec.frame) != (SCORING_VARIANT, "object"):
+            manifold = _fit_manifold(trajectories, variant, spec.frame)
+        coverage = _coverage_warning(manifold)
         if inputs.get("bandit_state") is None:
-            prior = _fit_manifold(
-                [ep[frame_key] for ep in episodes[: config.prior_demos]], spec.variant
-            )
+            prior = _fit_manifold(trajectories[: config.prior_demos], variant, spec.frame)
             prior_losses = [float(x) for x in prior.projection_loss()]
             bandit = ManifoldBandit.from_manifold(
                 prior,
@@ -351,6 +358,7 @@ def _eval_arm(
         "best_dim": int(scoring.best_dim),
         "losses": [float(x) for x in scoring.projection_loss()],
         "prior_losses": prior_losses,
+        "coverage_warning": coverage,
         "bandit_state": None if bandit is None else bandit.state_dict(),
         "bandit_history": None if bandit is None else np.asarray(bandit.history).tolist(),
         "trace": trace,

@@ -16,15 +16,7 @@ from pathlib import Path
 import pytest
 
 from benchmarks import pipeline, report, sweep
-from benchmarks.config import (
-    BASE_ARMS,
-    ManifoldVariantsUnavailable,
-    SweepConfig,
-    manifold_variants,
-    profile,
-    resolve_arm,
-    wrapper_has_frames,
-)
+from benchmarks.config import BASE_ARMS, SweepConfig, manifold_variants, profile, resolve_arm
 from gromp_envs.data import DatasetMismatchError
 
 REPO = Path(__file__).resolve().parents[1]
@@ -80,14 +72,16 @@ def test_arm_table_and_validation():
         cfg.replace(arms=("dp", "bogus"))
     with pytest.raises(ValueError, match="distinct"):
         cfg.replace(arms=("dp", "dp"))
-    if not wrapper_has_frames():
-        with pytest.raises(ManifoldVariantsUnavailable, match="needs manifold variants"):
-            cfg.replace(arms=("dp", "gromp-tool"))
-    if manifold_variants() is None:
-        with pytest.raises(ManifoldVariantsUnavailable, match="needs manifold variants"):
-            cfg.replace(arms=("gromp-paper",))
-        with pytest.raises(ManifoldVariantsUnavailable, match="needs manifold variants"):
-            cfg.replace(manifold="local")
+    tool = resolve_arm("gromp-tool", cfg)
+    assert tool.frame == "tool" and tool.variant == "paper" and tool.inhand == "ihp"
+    for variant in manifold_variants():
+        spec = resolve_arm(f"gromp-{variant}", cfg)
+        assert spec.gromp and spec.variant == variant and spec.frame == "object"
+    assert resolve_arm("gromp", cfg.replace(manifold="goal")).variant == "goal"
+    with pytest.raises(ValueError, match="not a manifold variant"):
+        cfg.replace(arms=("gromp-bogus",))
+    with pytest.raises(ValueError, match="unknown manifold variant"):
+        cfg.replace(manifold="bogus")
     with pytest.raises(ValueError, match="unknown task"):
         SweepConfig(tasks=("screwdriver",))
     with pytest.raises(ValueError, match="strictly increasing"):
@@ -152,6 +146,22 @@ def test_every_arm_runs_on_the_same_seeds(local_run):
     data = json.loads((out / "data.json").read_text())["peg"]
     assert data["demos"]["dataset_id"] == pipeline.demo_dataset_id("peg", cfg)
     assert len(data["demos"]["digest"]) == 64 and len(data["estimator"]["digest"]) == 64
+
+
+def test_ablation_arms_run_on_their_manifolds(tmp_path, local_run, data_dir):
+    arms = ("gromp-tool", *(f"gromp-{v}" for v in manifold_variants()))
+    cfg = _tiny(arms=arms, inhand="oracle", demo_counts=(3,), prior_demos=2)
+    results = sweep.run_sweep(cfg, tmp_path, data_dir=data_dir, workers=1, progress=False)
+    rows = _rows(results)
+    assert [r["arm"] for r in rows] == list(arms)
+    assert len({r["seed"] for r in rows}) == 1
+    assert {(r["arm"], r["manifold"], r["frame"]) for r in rows} >= {
+        ("gromp-tool", "paper", "tool"),
+        ("gromp-goal", "goal", "object"),
+    }
+    cell = json.loads((tmp_path / "cells" / "peg_r0_n003.json").read_text())["arms"]
+    # each arm's bandit prior comes from its own manifold
+    assert cell["gromp-tool"]["prior_losses"] != cell["gromp-paper"]["prior_losses"]
 
 
 def test_rerun_resumes_without_recomputing(local_run, data_dir):

@@ -16,6 +16,7 @@ from gromp_envs.data.reader import (
     load_episodes,
     object_pose_trajectories,
     open_dataset,
+    pose_trajectories,
 )
 from gromp_envs.data.schema import (
     EXPERT_STYLES,
@@ -52,6 +53,7 @@ __all__ = [
     "make_styled_expert",
     "object_pose_trajectories",
     "open_dataset",
+    "pose_trajectories",
     "record_episode",
     "resolve_data_dir",
     "save_inhand",

@@ -342,6 +342,61 @@ def load_episodes(
     return episodes
 
 
+def pose_trajectories(
+    dataset: PathOrId,
+    keys: Sequence[str] = ("T_so", "T_st"),
+    max_episodes: int | None = None,
+    order: Order = None,
+    *,
+    data_dir: PathOrId | None = None,
+    env_id: str | None = None,
+    expect: DatasetIdentity | None = None,
+) -> list[dict[str, np.ndarray]]:
+    """Ground-truth pose trajectories of every episode, the final (assembled) pose included.
+
+    Reads only the requested ``info`` arrays (not the observations), so it is cheap even for
+    datasets with raw gel images.
+
+    Args:
+        dataset: dataset id or path.
+        keys: ``info`` keys to read (``"T_so"``, ``"T_st"``, ``"T_to"``).
+        max_episodes, order, data_dir, env_id, expect: as in :func:`load_episodes`.
+
+    Returns:
+        One dict per episode mapping each key to a ``(T + 1, 4, 4)`` float64 array (the pose
+        at every observation, the one after the last action last); the dicts are what
+        ``TaskManifold.fit(..., frame=...)`` reads.
+    """
+    import h5py
+
+    bad = [k for k in keys if k not in ("T_so", "T_st", "T_to")]
+    if bad:
+        raise ValueError(f"unknown pose key(s) {bad}; choose from T_so, T_st, T_to")
+    handle = open_dataset(dataset, data_dir=data_dir, env_id=env_id, expect=expect)
+    idx = _order_indices(handle.total_episodes, order, max_episodes)
+    out = []
+    try:
+        with h5py.File(handle.data_path / _H5_NAME, "r") as f:
+            for i in idx:
+                g = f[f"episode_{i}"]
+                T = g["actions"].shape[0]
+                ep = {}
+                for k in keys:
+                    arr = np.ascontiguousarray(g["infos"][k][()], dtype=np.float64)
+                    if arr.shape != (T + 1, 4, 4):
+                        raise DatasetError(
+                            f"{handle.dataset_id} episode_{i}: 'info/{k}' has shape "
+                            f"{arr.shape}, expected {(T + 1, 4, 4)}"
+                        )
+                    ep[k] = arr
+                out.append(ep)
+    except (OSError, KeyError) as err:
+        raise DatasetError(
+            f"{handle.data_path / _H5_NAME} is corrupt or truncated ({type(err).__name__}: {err})"
+        ) from None
+    return out
+
+
 def object_pose_trajectories(
     dataset: PathOrId | Sequence[dict[str, np.ndarray]],
     max_episodes: int | None = None,
