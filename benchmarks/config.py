@@ -171,6 +171,10 @@ class SweepConfig:
         ihp_epochs: training epochs of the sweep's estimator.
         arms: the arms every cell runs (see :func:`resolve_arm`).
         manifold: manifold variant of the GrOMP arms (``"paper"``: the paper's PGA).
+        dp_inhand: in-hand pose input of the Diffusion Policy itself (``PolicyConfig.
+            inhand_input``): ``"none"`` (the paper's DP) or ``"ihp"`` (the tactile estimate as
+            a third observation part; demonstrations then carry gel images). The same policy
+            serves every policy arm.
     """
 
     name: str = "custom"
@@ -196,6 +200,7 @@ class SweepConfig:
     ihp_epochs: int = 40
     arms: tuple[str, ...] = BASE_ARMS
     manifold: str = "paper"
+    dp_inhand: str = "none"
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "tasks", tuple(self.tasks))
@@ -228,6 +233,11 @@ class SweepConfig:
                 raise ValueError(f"{name} must be >= 1, got {getattr(self, name)}")
         if self.inhand not in ("oracle", "ihp"):
             raise ValueError(f"inhand must be 'oracle' or 'ihp', got {self.inhand!r}")
+        if self.dp_inhand not in ("none", "ihp"):
+            raise ValueError(
+                f"dp_inhand must be 'none' or 'ihp', got {self.dp_inhand!r} (a DP on the oracle "
+                "in-hand pose would make every policy arm privileged)"
+            )
         if self.tactile not in ("flow", "direct"):
             raise ValueError(f"tactile must be 'flow' or 'direct', got {self.tactile!r}")
         if self.demo_style not in EXPERT_STYLES:
@@ -249,7 +259,10 @@ class SweepConfig:
 
     @property
     def needs_estimator(self) -> bool:
-        """Whether some arm runs on the tactile in-hand pose estimator."""
+        """Whether some arm runs on the tactile in-hand pose estimator (in the GrOMP wrapper,
+        or inside a Diffusion Policy with ``dp_inhand="ihp"``)."""
+        if self.dp_inhand == "ihp" and self.needs_policy:
+            return True
         return any(a.needs_estimator for a in self.arm_specs())
 
     @property

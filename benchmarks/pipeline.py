@@ -85,7 +85,7 @@ def file_digest(path: str | os.PathLike, exclude: tuple[str, ...] = ()) -> str:
 def demos_need_tactile_rgb(config: SweepConfig) -> bool:
     """Whether the demonstrations must carry raw gel images (a DP that reads the in-hand
     pose estimate is trained on the estimator run over the demonstrations' own frames)."""
-    return dp_inhand_input(config) == "ihp"
+    return config.dp_inhand == "ihp"
 
 
 def demo_identity(task: str, config: SweepConfig):
@@ -455,7 +455,15 @@ def load_estimator(record: EstimatorRecord | SweepConfig | str):
 
 
 def diffusion_config(config: SweepConfig, seed: int, progress: bool = False):
-    """The :class:`DiffusionConfig` of the sweep's preset (CPU fallback for CUDA presets)."""
+    """The :class:`DiffusionConfig` of the sweep's preset (CPU fallback for CUDA presets),
+    with the sweep's in-hand input (``config.dp_inhand``) when it is not ``"none"``.
+
+    Raises:
+        ValueError: ``dp_inhand`` set but this ``gromp_policies.diffusion`` has no
+            ``PolicyConfig.inhand_input``.
+    """
+    import dataclasses
+
     import torch
 
     from gromp_policies.diffusion import DiffusionConfig
@@ -469,20 +477,15 @@ def diffusion_config(config: SweepConfig, seed: int, progress: bool = False):
     )
     if cfg.train.device.startswith("cuda") and not torch.cuda.is_available():
         cfg = cfg.with_train(device="cpu")
+    preset_inhand = getattr(cfg.policy, "inhand_input", "none")
+    if config.dp_inhand != preset_inhand:
+        if not hasattr(cfg.policy, "inhand_input"):
+            raise ValueError(
+                f"dp_inhand={config.dp_inhand!r} needs PolicyConfig.inhand_input, which this "
+                "installation's gromp_policies.diffusion does not have"
+            )
+        cfg = cfg.replace(policy=dataclasses.replace(cfg.policy, inhand_input=config.dp_inhand))
     return cfg
-
-
-def dp_inhand_input(config: SweepConfig) -> str:
-    """The in-hand input of the sweep's Diffusion Policy preset (``"none"`` where the preset
-    has no such setting)."""
-    from gromp_policies.diffusion import get_profile
-
-    cfg = get_profile(config.dp_profile)
-    for section in (cfg, getattr(cfg, "policy", None)):
-        value = getattr(section, "inhand_input", None)
-        if value is not None:
-            return str(value)
-    return "none"
 
 
 def train_policy(
@@ -496,9 +499,11 @@ def train_policy(
     """Train the Diffusion Policy baseline of the configured preset on ``episodes``.
 
     A thin call into :func:`gromp_policies.diffusion.train_policy` with the preset's
-    configuration; ``reporter`` gets the step and the training loss. Cells run in parallel
-    worker processes, so each trains on one CPU thread (which also makes a cell's numbers
-    independent of the backend it ran on).
+    configuration (:func:`diffusion_config`); ``reporter`` gets the step and the training
+    loss. With ``config.dp_inhand == "ihp"`` the estimator is passed as ``inhand=`` (its
+    estimates over the demonstrations' gel images are training inputs, and it is attached to
+    the policy). Cells run in parallel worker processes, so each trains on one CPU thread
+    (which also makes a cell's numbers independent of the backend it ran on).
     """
     from gromp_policies.diffusion import train_policy as train
 
@@ -510,16 +515,18 @@ def train_policy(
         if step % every == 0 or step == total:
             reporter("train dp", step, total, loss=float(metrics.get("train_loss", np.nan)))
 
-    policy = train(episodes, cfg, callback=callback)
-    if dp_inhand_input(config) == "ihp":
-        attach_estimator(policy, estimator)
-    return policy
+    if config.dp_inhand == "ihp":
+        if estimator is None:
+            raise ValueError("dp_inhand='ihp' trains on the in-hand estimator: pass estimator")
+        return train(episodes, cfg, callback=callback, inhand=estimator)
+    return train(episodes, cfg, callback=callback)
 
 
 def attach_estimator(policy: Any, estimator: Any) -> None:
-    """Give a policy that reads the in-hand pose estimate its estimator (``set_inhand``)."""
+    """Give a policy that reads the in-hand pose estimate its estimator (``set_inhand``); the
+    same instance drives the GrOMP wrapper of the trial, so the two share its filter."""
     if estimator is None:
-        raise ValueError("the Diffusion Policy preset reads the in-hand estimate: pass estimator")
+        raise ValueError("the Diffusion Policy reads the in-hand estimate: pass estimator")
     policy.set_inhand(estimator)
 
 

@@ -102,6 +102,7 @@ RESULT_COLUMNS = (
     "judge_version",
     "demo_style",
     "dp_profile",
+    "dp_inhand",
 )
 
 #: Written into ``config.json``; a results directory of another format is refused.
@@ -186,21 +187,18 @@ class Job:
         return self.cell.key + (f" {self.arm}" if self.arm else "")
 
 
-def _arm_needs_estimator(config: SweepConfig, arm: str, dp_inhand: str) -> bool:
+def _arm_needs_estimator(config: SweepConfig, arm: str) -> bool:
     spec = resolve_arm(arm, config)
-    return spec.needs_estimator or (spec.needs_policy and dp_inhand == "ihp")
+    return spec.needs_estimator or (spec.needs_policy and config.dp_inhand == "ihp")
 
 
-def plan_jobs(config: SweepConfig, dp_inhand: str = "none") -> dict[str, tuple[Job, list[str]]]:
-    """Every job of the sweep with the keys of the jobs it waits for.
-
-    Args:
-        config: the sweep.
-        dp_inhand: the Diffusion Policy preset's in-hand input (``"ihp"``: its training and
-            every policy arm need the estimator).
+def plan_jobs(config: SweepConfig) -> dict[str, tuple[Job, list[str]]]:
+    """Every job of the sweep with the keys of the jobs it waits for (with
+    ``config.dp_inhand == "ihp"`` the trainings and every policy arm wait for the estimator).
     """
+    dp_inhand = config.dp_inhand
     jobs: dict[str, tuple[Job, list[str]]] = {}
-    needs_ihp_task = config.needs_estimator or dp_inhand == "ihp"
+    needs_ihp_task = config.needs_estimator
     for task in config.tasks:
         demos = Job("demos", task)
         jobs[demos.key] = (demos, [])
@@ -217,7 +215,7 @@ def plan_jobs(config: SweepConfig, dp_inhand: str = "none") -> dict[str, tuple[J
             deps = [demos_key]
             if spec.needs_policy:
                 deps.append(train.key)
-            if _arm_needs_estimator(config, arm, dp_inhand):
+            if _arm_needs_estimator(config, arm):
                 deps.append(ihp_key)
             if spec.gromp and cell.index > 0:
                 prev = Cell(
@@ -289,7 +287,7 @@ def _eval_arm(
     estimator = None
     if inputs.get("estimator") is not None:
         estimator = pipeline.estimator_for(inputs["estimator"], cell.task, config, data_dir)
-        if policy is not None and pipeline.dp_inhand_input(config) == "ihp":
+        if policy is not None and config.dp_inhand == "ihp":
             pipeline.attach_estimator(policy, estimator)
     if spec.needs_policy and policy is None:
         raise RuntimeError(f"{job.key}: the cell's policy was not passed")
@@ -759,7 +757,9 @@ def assemble_cell(cell: Cell, config: SweepConfig, arms: dict[str, dict]) -> dic
                     "success": t["success"],
                     "steps": t["steps"],
                     "dim": t["dim"],
-                    "inhand": spec.source,
+                    "inhand": spec.source
+                    if spec.gromp or not spec.needs_policy
+                    else config.dp_inhand,
                     "upper_bound": int(spec.upper_bound),
                     "residual_mean": float(t["residual_mean"][d]),
                     "residual_final": float(t["residual_final"][d]),
@@ -770,6 +770,7 @@ def assemble_cell(cell: Cell, config: SweepConfig, arms: dict[str, dict]) -> dic
                     "judge_version": judge,
                     "demo_style": config.demo_style,
                     "dp_profile": config.dp_profile if spec.needs_policy else "",
+                    "dp_inhand": config.dp_inhand if spec.needs_policy else "",
                 }
             )
     return {
@@ -837,13 +838,9 @@ def run_sweep(
 
     from benchmarks import pipeline
 
-    dp_inhand = pipeline.dp_inhand_input(config) if config.needs_policy else "none"
-    if dp_inhand == "oracle":
-        raise SweepError(
-            f"DP preset {config.dp_profile!r} reads the oracle in-hand pose: its arms would be "
-            "privileged; use a preset with inhand_input 'none' or 'ihp'"
-        )
-    graph = plan_jobs(config, dp_inhand)
+    if config.needs_policy:
+        pipeline.diffusion_config(config, seed=0)  # refuse an unsupported dp_inhand up front
+    graph = plan_jobs(config)
     cells = plan_cells(config)
     results: dict[str, dict] = {}
 
@@ -1053,6 +1050,12 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--tactile", choices=("flow", "direct"), default=None)
     parser.add_argument("--style", default=None, help="demonstration style (clean|kinesthetic)")
     parser.add_argument("--dp-steps", type=int, default=None, help="DP training steps")
+    parser.add_argument(
+        "--dp-inhand",
+        choices=("none", "ihp"),
+        default=None,
+        help="in-hand input of the Diffusion Policy itself (default none)",
+    )
     parser.add_argument("--keep-policies", action="store_true", help="keep trained policies")
     parser.add_argument("--no-progress", action="store_true", help="no progress bars")
     parser.add_argument("--no-report", action="store_true", help="skip the report at the end")
@@ -1080,6 +1083,7 @@ def main(argv: list[str] | None = None) -> int:
             tactile=args.tactile,
             demo_style=args.style,
             dp_train_steps=args.dp_steps,
+            dp_inhand=args.dp_inhand,
         )
     except ValueError as err:
         print(f"error: {err}", file=sys.stderr)

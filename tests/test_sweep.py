@@ -164,6 +164,25 @@ def test_ablation_arms_run_on_their_manifolds(tmp_path, local_run, data_dir):
     assert cell["gromp-tool"]["prior_losses"] != cell["gromp-paper"]["prior_losses"]
 
 
+def test_dp_reading_the_estimator_shares_it_with_gromp(tmp_path, data_dir):
+    from gromp_policies.diffusion import PolicyConfig
+
+    cfg = _tiny(dp_inhand="ihp", arms=("dp", "gromp"), demo_counts=(3,), prior_demos=2)
+    graph = sweep.plan_jobs(cfg)
+    assert "ihp/peg" in graph["train/peg_r0_n003"][1]
+    assert "ihp/peg" in graph["eval/peg_r0_n003/dp"][1]
+    assert pipeline.demo_dataset_id("peg", cfg).endswith("-rgb-s0-n3-j2-v0")
+    if not hasattr(PolicyConfig(), "inhand_input"):
+        with pytest.raises(ValueError, match="needs PolicyConfig.inhand_input"):
+            sweep.run_sweep(cfg, tmp_path, data_dir=data_dir, workers=1, progress=False)
+        return
+    rows = _rows(sweep.run_sweep(cfg, tmp_path, data_dir=data_dir, workers=1, progress=False))
+    assert [(r["arm"], r["inhand"], r["dp_inhand"]) for r in rows] == [
+        ("dp", "ihp", "ihp"),
+        ("gromp", "ihp", "ihp"),
+    ]
+
+
 def test_rerun_resumes_without_recomputing(local_run, data_dir):
     out, results = local_run
     before = _rows(results)
