@@ -339,39 +339,86 @@ def _alive(pid: int) -> bool:
     return state != "Z"
 
 
-@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="reads /proc")
-def test_killed_driver_leaves_no_workers(local_run, data_dir, tmp_path):
+def _cmdline(pid: int) -> str:
+    try:
+        return Path(f"/proc/{pid}/cmdline").read_bytes().replace(b"\0", b" ").decode()
+    except OSError:
+        return ""
+
+
+def _kill_driver_when_busy(args: list[str], is_worker, n_workers: int) -> set[int]:
+    """Start a sweep driver, SIGKILL it once ``n_workers`` of its descendants are workers,
+    and return every descendant it had then."""
     env = {**os.environ, "MUJOCO_GL": "egl", "OMP_NUM_THREADS": "1"}
     driver = subprocess.Popen(
-        [
-            sys.executable, "-m", "benchmarks.sweep", "--profile", "tiny", "--tasks", "peg",
-            "--out", str(tmp_path / "o"), "--data-dir", str(data_dir), "--workers", "2",
-            "--dp-steps", "100000", "--arms", "dp", "--no-progress", "--no-report",
-        ],
+        [sys.executable, "-m", "benchmarks.sweep", *args],
         cwd=REPO,
         env=env,
         stdout=subprocess.DEVNULL,
         stderr=subprocess.DEVNULL,
-    )  # fmt: skip
+    )
     try:
-        deadline = time.monotonic() + 120
+        deadline = time.monotonic() + 180
         workers: set[int] = set()
-        while time.monotonic() < deadline and len(workers) < 2:
+        while time.monotonic() < deadline and len(workers) < n_workers:
             time.sleep(0.5)
-            workers = {p for p in _descendants(driver.pid) if "python" in _comm(p)}
-        assert len(workers) >= 2, "the pool did not start"
-        time.sleep(3.0)  # both workers busy: the data check, then a long DP training
-        everyone = _descendants(driver.pid)
+            workers = {p for p in _descendants(driver.pid) if is_worker(p)}
+        assert len(workers) >= n_workers, "the workers did not start"
+        time.sleep(3.0)  # busy: the data check, then a long DP training
+        return _descendants(driver.pid)
     finally:
         driver.send_signal(signal.SIGKILL)
         driver.wait()
-    deadline = time.monotonic() + 10
-    while time.monotonic() < deadline and any(_alive(p) for p in everyone):
+
+
+def _wait_gone(pids: set[int], seconds: float) -> list[int]:
+    deadline = time.monotonic() + seconds
+    while time.monotonic() < deadline and any(_alive(p) for p in pids):
         time.sleep(0.2)
-    survivors = [p for p in everyone if _alive(p)]
+    return sorted(p for p in pids if _alive(p))
+
+
+def _long_sweep_args(tmp_path, data_dir, *extra: str) -> list[str]:
+    return [
+        "--profile", "tiny", "--tasks", "peg", "--out", str(tmp_path / "o"),
+        "--data-dir", str(data_dir), "--dp-steps", "100000", "--arms", "dp", "--counts", "2", "3",
+        "--no-progress", "--no-report", *extra,
+    ]  # fmt: skip
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="reads /proc")
+def test_killed_driver_leaves_no_workers(local_run, data_dir, tmp_path):
+    # two trainings run at once on the pool's two workers when the driver is killed
+    everyone = _kill_driver_when_busy(
+        _long_sweep_args(tmp_path, data_dir, "--workers", "2"),
+        lambda p: "python" in _comm(p) and "resource_tracker" not in _cmdline(p),
+        n_workers=2,
+    )
+    t0 = time.monotonic()
+    survivors = _wait_gone(everyone, 10)
     for p in survivors:  # do not leave them running if the test fails
         os.kill(p, signal.SIGKILL)
     assert survivors == []
+    assert time.monotonic() - t0 < 5
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="reads /proc")
+def test_killed_ray_local_driver_leaves_no_workers(local_run, data_dir, tmp_path):
+    pytest.importorskip("ray")
+    everyone = _kill_driver_when_busy(
+        _long_sweep_args(tmp_path, data_dir, "--workers", "2", "--ray-address", "local"),
+        lambda p: "ray::run_job" in _cmdline(p),
+        n_workers=2,
+    )
+    workers = {p for p in everyone if "ray::run_job" in _cmdline(p)}
+    assert len(workers) >= 2
+    survivors = _wait_gone(workers, 10)
+    # Ray's own node agents notice the dead raylet later (about two minutes here)
+    rest = _wait_gone(everyone - workers, 240)
+    for p in survivors + rest:
+        os.kill(p, signal.SIGKILL)
+    assert survivors == [] and rest == []
 
 
 def test_report_writes_figures_and_table(local_run):
