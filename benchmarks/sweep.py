@@ -489,7 +489,7 @@ class _Inline:
     def put(self, obj):
         return obj
 
-    def close(self, abort: bool = False) -> None:
+    def close(self, abort: bool = False, pending: list | None = None) -> None:
         pass
 
 
@@ -533,7 +533,7 @@ class _LocalPool:
     def put(self, obj):
         return obj
 
-    def close(self, abort: bool = False) -> None:
+    def close(self, abort: bool = False, pending: list | None = None) -> None:
         if abort:
             for proc in list(getattr(self.pool, "_processes", {}).values()):
                 with contextlib.suppress(Exception):
@@ -574,8 +574,11 @@ class _RayBackend:
     def cpus(self) -> int:
         return max(1, int(self.ray.cluster_resources().get("CPU", 1)))
 
-    def close(self, abort: bool = False) -> None:
-        pass
+    def close(self, abort: bool = False, pending: list | None = None) -> None:
+        if abort:
+            for ref in pending or []:
+                with contextlib.suppress(Exception):
+                    self.ray.cancel(ref, force=True)
 
 
 class _Display:
@@ -952,25 +955,29 @@ def run_sweep(
             assert job.cell is not None
             _write_json(jobs_dir / job.cell.key / f"{job.arm}.json", result)
             results[job.key] = result
-            cell = job.cell
-            arm_keys = [Job("eval", cell.task, cell, a).key for a in config.arms]
-            if all(k in results for k in arm_keys) and cell.key not in finished_cells:
-                arms = {a: results[k] for a, k in zip(config.arms, arm_keys)}
-                cell_result = assemble_cell(cell, config, arms)
-                train = results.get(Job("train", cell.task, cell).key)
-                if train is None and (policies_dir / cell.key / "sweep-policy.json").exists():
-                    train = json.loads((policies_dir / cell.key / "sweep-policy.json").read_text())
-                cell_result["train_seconds"] = None if train is None else train["seconds"]
-                _write_json(cells_dir / f"{cell.key}.json", cell_result)
-                finished_cells.add(cell.key)
-                write_results_csv(out)
-                shutil.rmtree(jobs_dir / cell.key, ignore_errors=True)
-                if not keep_policies:
-                    shutil.rmtree(policies_dir / cell.key, ignore_errors=True)
-                    policies.pop(cell.key, None)
-                display.cell_done(cell.key, cell_result["seconds"])
-                if on_cell is not None:
-                    on_cell(cell_result)
+            finish_cell(job.cell)
+
+    def finish_cell(cell: Cell) -> None:
+        """Assemble the cell's file once every arm of it is done."""
+        arm_keys = [Job("eval", cell.task, cell, a).key for a in config.arms]
+        if cell.key in finished_cells or not all(k in results for k in arm_keys):
+            return
+        arms = {a: results[k] for a, k in zip(config.arms, arm_keys)}
+        cell_result = assemble_cell(cell, config, arms)
+        train = results.get(Job("train", cell.task, cell).key)
+        if train is None and (policies_dir / cell.key / "sweep-policy.json").exists():
+            train = json.loads((policies_dir / cell.key / "sweep-policy.json").read_text())
+        cell_result["train_seconds"] = None if train is None else train["seconds"]
+        _write_json(cells_dir / f"{cell.key}.json", cell_result)
+        finished_cells.add(cell.key)
+        write_results_csv(out)
+        shutil.rmtree(jobs_dir / cell.key, ignore_errors=True)
+        if not keep_policies:
+            shutil.rmtree(policies_dir / cell.key, ignore_errors=True)
+            policies.pop(cell.key, None)
+        display.cell_done(cell.key, cell_result["seconds"])
+        if on_cell is not None:
+            on_cell(cell_result)
 
     pending: dict[Any, Job] = {}
     todo = {k for k in needed}
@@ -978,6 +985,8 @@ def run_sweep(
     t_start = time.perf_counter()
     aborted = True
     try:
+        for cell in cells:  # arms all done in an earlier run that stopped before assembling
+            finish_cell(cell)
         while todo or pending:
             ready = sorted(
                 (graph[k][0] for k in todo if deps_done(k)), key=lambda j: _priority(j, config)
@@ -1003,7 +1012,7 @@ def run_sweep(
         aborted = False
     finally:
         display.close()
-        backend.close(abort=aborted)
+        backend.close(abort=aborted, pending=list(pending))
         _write_json(
             out / "timing.json",
             {

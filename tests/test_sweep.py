@@ -213,6 +213,28 @@ def test_interrupted_sweep_resumes_to_the_same_results(tmp_path, local_run, data
     assert not list((tmp_path / "policies").glob("*/sweep-policy.json"))
 
 
+def test_crash_before_a_cell_is_assembled_loses_nothing(tmp_path, local_run, data_dir, monkeypatch):
+    _, results = local_run
+    real = sweep.assemble_cell
+    calls = []
+
+    def crash_on_second(*args, **kwargs):
+        calls.append(1)
+        if len(calls) == 2:
+            raise OSError("disk full")
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(sweep, "assemble_cell", crash_on_second)
+    with pytest.raises(OSError, match="disk full"):
+        sweep.run_sweep(_tiny(), tmp_path, data_dir=data_dir, workers=1, progress=False)
+    monkeypatch.setattr(sweep, "assemble_cell", real)
+    assert len(list((tmp_path / "jobs" / "peg_r0_n003").glob("*.json"))) == len(BASE_ARMS)
+    ran = []
+    sweep.run_sweep(_tiny(), tmp_path, data_dir=data_dir, workers=1, on_cell=ran.append)
+    assert [r["cell"]["count"] for r in ran] == [3]  # assembled from the saved arms, not rerun
+    assert _rows(tmp_path / "results.csv") == _rows(results)
+
+
 def _cli(*args: str) -> subprocess.CompletedProcess:
     env = {**os.environ, "MUJOCO_GL": "egl", "OMP_NUM_THREADS": "1"}
     return subprocess.run(
