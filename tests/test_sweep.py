@@ -57,6 +57,25 @@ def test_plan_and_seeds_pair_up():
     assert sweep.trial_seed(cfg, cells[0], 0) != sweep.trial_seed(cfg, cells[1], 0)
 
 
+def test_pool_ids_name_everything_that_decides_the_data():
+    cfg = _tiny()
+    base = pipeline.demo_dataset_id("peg", cfg)
+    assert base == "gromp/peg-insertion/sweep-clean-direct-s0-n3-j2-v0"
+    others = [
+        cfg.replace(demo_pool=20, demo_counts=(10, 20), prior_demos=2),  # a larger pool
+        cfg.replace(seed=1),
+        cfg.replace(tactile="flow"),
+        cfg.replace(demo_style="kinesthetic"),
+        cfg.replace(dp_inhand="ihp"),  # gel images recorded
+    ]
+    ids = {pipeline.demo_dataset_id("peg", c) for c in others}
+    assert len(ids) == len(others) and base not in ids
+    assert pipeline.demo_dataset_id("usb", cfg).startswith("gromp/usb-insertion/")
+    ident = pipeline.demo_identity("peg", cfg)
+    assert (ident.task, ident.seed, ident.n_episodes, ident.tactile) == ("peg", 0, 3, "direct")
+    assert (ident.tactile_rgb, ident.style, ident.judge_version) == (False, "clean", 2)
+
+
 def test_arm_table_and_validation():
     cfg = _tiny()
     assert cfg.arms == BASE_ARMS
