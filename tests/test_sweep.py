@@ -17,7 +17,7 @@ import pytest
 
 from benchmarks import pipeline, report, sweep
 from benchmarks.config import BASE_ARMS, SweepConfig, manifold_variants, profile, resolve_arm
-from gromp_envs.data import DatasetMismatchError
+from gromp_envs.data import DatasetMismatchError, judge_version
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -60,7 +60,7 @@ def test_plan_and_seeds_pair_up():
 def test_pool_ids_name_everything_that_decides_the_data():
     cfg = _tiny()
     base = pipeline.demo_dataset_id("peg", cfg)
-    assert base == "gromp/peg-insertion/sweep-clean-direct-s0-n3-j2-v0"
+    assert base == f"gromp/peg-insertion/sweep-clean-direct-s0-n3-j{judge_version()}-v0"
     others = [
         cfg.replace(demo_pool=20, demo_counts=(10, 20), prior_demos=2),  # a larger pool
         cfg.replace(seed=1),
@@ -73,7 +73,8 @@ def test_pool_ids_name_everything_that_decides_the_data():
     assert pipeline.demo_dataset_id("usb", cfg).startswith("gromp/usb-insertion/")
     ident = pipeline.demo_identity("peg", cfg)
     assert (ident.task, ident.seed, ident.n_episodes, ident.tactile) == ("peg", 0, 3, "direct")
-    assert (ident.tactile_rgb, ident.style, ident.judge_version) == (False, "clean", 2)
+    assert (ident.tactile_rgb, ident.style) == (False, "clean")
+    assert ident.judge_version == judge_version() >= 2
 
 
 def test_arm_table_and_validation():
@@ -190,7 +191,7 @@ def test_dp_reading_the_estimator_shares_it_with_gromp(tmp_path, data_dir):
     graph = sweep.plan_jobs(cfg)
     assert "ihp/peg" in graph["train/peg_r0_n003"][1]
     assert "ihp/peg" in graph["eval/peg_r0_n003/dp"][1]
-    assert pipeline.demo_dataset_id("peg", cfg).endswith("-rgb-s0-n3-j2-v0")
+    assert pipeline.demo_dataset_id("peg", cfg).endswith(f"-rgb-s0-n3-j{judge_version()}-v0")
     if not hasattr(PolicyConfig(), "inhand_input"):
         with pytest.raises(ValueError, match="needs PolicyConfig.inhand_input"):
             sweep.run_sweep(cfg, tmp_path, data_dir=data_dir, workers=1, progress=False)
