@@ -138,7 +138,9 @@ def _free_hand_pose(z: float = 0.2) -> np.ndarray:
 def test_model_contract_names_and_frames(env):
     m = env.model
     for name in ("left_pad", "right_pad"):
-        assert m.geom(name).type == mujoco.mjtGeom.mjGEOM_BOX
+        # a convex mesh box: MuJoCo's dedicated box-box test loses the face contact of a
+        # slightly tilted part (one corner point); the general convex path keeps the patch
+        assert m.geom(name).type == mujoco.mjtGeom.mjGEOM_MESH
     assert m.body("object").id > 0
     assert m.opt.timestep <= 0.002
     env.reset(seed=0)

@@ -137,7 +137,7 @@ class BatteryCoverEnv(GrompEnv):
     workspace_low: ClassVar[tuple[float, float, float]] = (-0.12, -0.08, 0.01)
     workspace_high: ClassVar[tuple[float, float, float]] = (0.08, 0.08, 0.2)
     default_grip_force: ClassVar[float] = 8.0
-    inhand_nominal: ClassVar[tuple[float, float, float]] = (0.0, -0.002, 0.0)
+    inhand_nominal: ClassVar[tuple[float, float, float]] = (0.0, 0.009, 0.0)
     inhand_range: ClassVar[tuple[float, float, float]] = (0.003, 0.001, math.radians(4.0))
     #: Handoff ranges: distance behind / height above the closed pose (m), lateral offset (m),
     #: yaw and tilt (rad).

@@ -16,8 +16,8 @@
   <compiler angle="radian" autolimits="true"/>
   <default>
     <default class="battery_part">
-      <geom type="box" condim="3" friction="0.3 0.005 0.0001" solref="0.002 1"
-            solimp="0.95 0.99 0.0002 0.5 2" density="1050" material="battery_cover"/>
+      <geom type="box" contype="4" conaffinity="1" condim="3" friction="0.3 0.005 0.0001"
+            solref="0.002 1" solimp="0.95 0.99 0.0002 0.5 2" density="1050" material="battery_cover"/>
       <default class="battery_part_visual">
         <geom contype="0" conaffinity="0" group="1" density="0"/>
       </default>
@@ -33,7 +33,7 @@
       <frame name="battery_cover" xyaxes="0 1 0 1 0 0">
         <site name="battery_latch_tab" pos="-0.022 0 -0.0016" type="sphere" size="0.0003"
               rgba="1 1 0 0.5" group="5"/>
-        <site name="battery_cover_grip" pos="0 0 -0.002" type="sphere" size="0.0005"
+        <site name="battery_cover_grip" pos="0 0 0.009" type="sphere" size="0.0005"
               rgba="0 0 1 0.5" group="5"/>
         <geom name="battery_plate" pos="0 0 0" size="0.0225 0.0175 0.001"/>
         <geom name="battery_skirt_left" pos="0 0.01675 -0.003" size="0.0225 0.00075 0.002"/>
@@ -41,6 +41,10 @@
         <geom name="battery_rail_left" pos="0 0.0155 -0.0046" size="0.0205 0.0005 0.0004"/>
         <geom name="battery_rail_right" pos="0 -0.0155 -0.0046" size="0.0205 0.0005 0.0004"/>
         <geom name="battery_tab" pos="-0.0205 0 -0.0016" size="0.0015 0.002 0.0006"/>
+        <!-- what the gel pads touch: the outer faces of the skirts and the plate edge (pads only,
+             no mass) -->
+        <geom name="battery_grip" pos="0 0 -0.002" size="0.0225 0.0175 0.003" contype="0"
+              conaffinity="2" density="0" group="3"/>
         <!-- finger grip ridges on the outer face (visual only) -->
         <geom name="battery_grip_mark0" class="battery_part_visual" pos="-0.018 0 0.00105"
               size="0.0004 0.008 0.0001" material="battery_cover_mark"/>

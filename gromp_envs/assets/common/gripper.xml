@@ -17,6 +17,10 @@
      gel image column direction u, local y = row direction v, local z = the pad's inward normal. -->
 <mujoco model="gromp_gripper">
   <compiler angle="radian" autolimits="true"/>
+  <asset>
+    <mesh name="gel_pad" vertex="-0.002 -0.017 -0.013  0.002 -0.017 -0.013  -0.002 0.017 -0.013  0.002 0.017 -0.013
+                                 -0.002 -0.017  0.013  0.002 -0.017  0.013  -0.002 0.017  0.013  0.002 0.017  0.013"/>
+  </asset>
   <default>
     <default class="gripper">
       <geom material="dark" friction="0.5 0.005 0.0001" solref="0.004 1"/>
@@ -26,7 +30,7 @@
              contype 2 / conaffinity 1: pads touch every default geom (contype 1) but not each
              other, and not geoms with contype 4 / conaffinity 1 (an object's inner convex pieces
              that cannot reach the pads; fewer redundant contacts). -->
-        <geom type="box" size="0.002 0.017 0.013" material="gel" priority="1" condim="4"
+        <geom type="mesh" mesh="gel_pad" material="gel" priority="1" condim="4"
               contype="2" conaffinity="1"
               friction="1.0 0.004 0.0001" solref="0.01 1" solimp="0.9 0.99 0.002 0.5 2"/>
       </default>

@@ -5,9 +5,11 @@
 <mujoco model="gromp_scene">
   <compiler angle="radian" autolimits="true"/>
   <!-- implicitfast integrates the controller's damping implicitly; elliptic cones with a high
-       impratio give stiff static friction (little creep) for the friction-held grasp. -->
+       impratio give stiff static friction, and the no-slip post-solver removes the creep that
+       MuJoCo's soft friction leaves (a friction-held grasp then sticks until the load reaches
+       the friction limit, as a real one does). -->
   <option timestep="0.001" integrator="implicitfast" cone="elliptic" impratio="100"
-          gravity="0 0 -9.81"/>
+          noslip_iterations="10" noslip_tolerance="1e-10" gravity="0 0 -9.81"/>
   <size memory="8M"/>
   <visual>
     <global offwidth="640" offheight="480"/>

@@ -36,8 +36,10 @@
       <freejoint name="object_free"/>
       <inertial pos="0 0 0" mass="0.055" diaginertia="5.7e-6 5.7e-6 9.0e-6"/>
       <geom name="nut_hex0" class="nut_body" size="0.015 0.00866025 0.008"/>
-      <geom name="nut_hex1" class="nut_body" size="0.015 0.00866025 0.008" euler="0 0 1.04719755"/>
-      <geom name="nut_hex2" class="nut_body" size="0.015 0.00866025 0.008" euler="0 0 2.09439510"/>
+      <geom name="nut_hex1" class="nut_body" size="0.015 0.00866025 0.008" euler="0 0 1.04719755"
+            conaffinity="1"/>
+      <geom name="nut_hex2" class="nut_body" size="0.015 0.00866025 0.008" euler="0 0 2.09439510"
+            conaffinity="1"/>
       <site name="nut_bottom" pos="0 0 -0.008" type="sphere" size="0.0005" rgba="1 0 0 0.5"
             group="5"/>
     </body>

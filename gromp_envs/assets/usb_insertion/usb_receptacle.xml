@@ -21,8 +21,8 @@
   <compiler angle="radian" autolimits="true"/>
   <default>
     <default class="usb_part">
-      <geom type="box" condim="3" friction="0.3 0.005 0.0001" solref="0.002 1"
-            solimp="0.95 0.99 0.0002 0.5 2" density="1300" material="usb_housing"/>
+      <geom type="box" contype="4" conaffinity="1" condim="3" friction="0.3 0.005 0.0001"
+            solref="0.002 1" solimp="0.95 0.99 0.0002 0.5 2" density="1300" material="usb_housing"/>
       <default class="usb_shell">
         <geom density="7900" material="usb_receptacle_metal"/>
       </default>
@@ -76,6 +76,9 @@
         <!-- tongue, x in [5, 17] mm, z in [0.10, 1.80] mm -->
         <geom name="usb_rec_tongue" pos="0.011 0 0.00095" size="0.006 0.0055 0.00085"
               material="usb_tongue"/>
+        <!-- what the gel pads touch: the housing's outer hull (pads only, no mass) -->
+        <geom name="usb_rec_grip" pos="0 0 0" size="0.018 0.00825 0.0045" contype="0" conaffinity="2"
+              density="0" group="3"/>
         <geom name="usb_rec_cable" class="usb_part_visual" type="cylinder"
               fromto="-0.018 0 0 -0.045 0 0" size="0.0025" material="usb_housing"/>
       </frame>
