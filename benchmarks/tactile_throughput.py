@@ -1,7 +1,7 @@
 """Throughput of the simulated tactile sensor, per control step (both fingers).
 
 Runs the two-pad test scene (``gromp_envs/assets/tactile_test/two_pads.xml``) through a scripted
-press, slide and twist and times :meth:`TactileSensor.update` alone (physics excluded), in
+load cycle (a push along the gel plane and a twist, below the slip load) and times :meth:`TactileSensor.update` alone (physics excluded), in
 ``direct`` and ``flow`` mode, each without and with RGB images, plus the flow-mode stages.
 
 Usage::
@@ -23,10 +23,10 @@ from gromp_envs.tactile.sensor import FLOW_BINNING, _cv_threads
 
 
 def _trajectory(steps: int) -> list[tuple[float, float, float]]:
-    """In-hand poses (y, z, theta) of a slow slide-and-twist, metres / radians."""
+    """Loads ``(fy, fz, tx)`` (N, N, N m) on the held box: a slow push-and-twist cycle."""
     s = np.linspace(0.0, 1.0, steps)
     return [
-        (0.002 * np.sin(2 * np.pi * a), 0.001 * np.sin(4 * np.pi * a), 0.05 * np.sin(2 * np.pi * a))
+        (8.0 * np.sin(2 * np.pi * a), 4.0 * np.sin(4 * np.pi * a), 0.03 * np.sin(2 * np.pi * a))
         for a in s
     ]
 
@@ -58,8 +58,8 @@ def time_update(mode: str, render_images: bool, steps: int, repeats: int) -> tup
         sensor = TactileSensor(scene.model, mode=mode, render_images=render_images)
         sensor.reset(scene.data)
         w = c = 0.0
-        for y, z, th in _trajectory(steps):
-            scene.set_object(y, z, th)
+        for fy, fz, tx in _trajectory(steps):
+            scene.push(fy, fz, tx)
             scene.step(1)
             w0, c0 = time.perf_counter(), time.process_time()
             sensor.update(scene.data)
@@ -73,7 +73,7 @@ def time_stages(steps: int, repeats: int) -> dict[str, tuple[float, float]]:
     """Per-step (wall, CPU) time (s) of the flow-mode stages, both fingers."""
     scene = PressScene()
     scene.step(20)
-    scene.set_object(0.0005, 0.0, 0.02)
+    scene.push(8.0, 0.0, 0.02)
     scene.step(2)
     sensor = TactileSensor(scene.model, mode="flow")
     sensor.reset(scene.data)
@@ -83,7 +83,7 @@ def time_stages(steps: int, repeats: int) -> dict[str, tuple[float, float]]:
     direct = TactileSensor(scene.model, mode="direct")
     direct.reset(d)
 
-    def contacts() -> None:  # the compiled update: contacts, pressure, stick-slip step
+    def contacts() -> None:  # the compiled update: contacts, pressure, gel displacement
         for _ in range(steps):
             direct.update(d)
 
@@ -106,7 +106,7 @@ def time_stages(steps: int, repeats: int) -> dict[str, tuple[float, float]]:
                 sensor._flows[k].shear(grays[k])
 
     stages = {
-        "contacts, pressure, gel step": contacts,
+        "contacts, pressure, gel displacement": contacts,
         "binned grey frames (2)": render_gray,
         "optical flow + pooling (2)": flow,
         "RGB images, if observed (2)": render_rgb,

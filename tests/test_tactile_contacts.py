@@ -139,7 +139,10 @@ def test_normal_forces_match_mj_contact_force(cone, condims):
     spec.geom("right_pad").condim = condims[0]
     scene = PressScene(model=spec.compile())
     scene.set_object(0.0, 0.0, 0.05)
-    scene.step(30)
+    scene.step(20)
+    if condims[0] > 1 and condims[1] > 1:
+        scene.push(fy=3.0, fz=-1.0)  # a tangential load the friction holds
+    scene.step(10)
     m, d = scene.model, scene.data
     assert d.ncon == 8
     expected = np.empty(d.ncon)
@@ -150,12 +153,24 @@ def test_normal_forces_match_mj_contact_force(cone, condims):
     # The reader's forces (read from efc_force in the compiled gather), pad by pad in contact order.
     pads = (m.geom("left_pad").id, m.geom("right_pad").id)
     sites = (m.site("left_gel").id, m.site("right_gel").id)
-    got = [c.normal_force for c in PadContactReader(m, pads, sites)(d)]
+    read = PadContactReader(m, pads, sites)(d)
+    got = [c.normal_force for c in read]
     for pad, forces in zip(pads, got):
         mine = [i for i in range(d.ncon) if pad in d.contact.geom[i]]
         np.testing.assert_allclose(forces, expected[mine], rtol=1e-12, atol=1e-12)
     assert sum(f.size for f in got) == d.ncon
     assert expected.sum() == pytest.approx(20.0, rel=1e-3)
+    # Tangential forces and torsion as mj_contactForce gives them (pyramidal cones rebuilt from
+    # their edge forces), and they balance the load on the held object.
+    want = reference_read_pad_contacts(m, d, pads, sites)
+    for g, w in zip(read, want):
+        np.testing.assert_allclose(g.tangential_force, w.tangential_force, atol=1e-9)
+        np.testing.assert_allclose(g.torsion, w.torsion, atol=1e-9)
+    if condims[0] > 1 and condims[1] > 1:
+        # the pads hold the object against the push: left u = -y, right u = +y, v = +z
+        (fu_l, fv_l), (fu_r, fv_r) = (c.tangential_force.sum(axis=0) for c in read)
+        assert fu_r - fu_l == pytest.approx(3.0, rel=0.02)
+        assert fv_l + fv_r == pytest.approx(-1.0, rel=0.02)
 
 
 # --------------------------------------------------------------------------------------------
@@ -244,27 +259,36 @@ def reference_read_pad_contacts(model, data, pad_geoms, sites):
             for i in range(data.ncon)
             if pad in con.geom[i] and con.exclude[i] == 0 and con.efc_address[i] >= 0
         ]
-        force = []
+        wrench = []
         for i in idx:
             mujoco.mj_contactForce(model, data, i, buf)
-            force.append(buf[0])
-        keep = [j for j, fk in enumerate(force) if fk > 1e-9]
+            wrench.append(buf.copy())
+        keep = [j for j, w in enumerate(wrench) if w[0] > 1e-9]
         idx = np.array([idx[j] for j in keep], dtype=np.int64)
-        force = np.array([force[j] for j in keep])
+        wrench = np.array([wrench[j] for j in keep]).reshape(-1, 6)
         pair = con.geom[idx]
         other = np.where(pair[:, 0] == pad, pair[:, 1], pair[:, 0]).astype(np.int64)
         R = data.site_xmat[site].reshape(3, 3)
         local = (
             ((con.pos[idx] - data.site_xpos[site]) @ R) * 1000.0 if idx.size else np.zeros((0, 3))
         )
+        # mj_contactForce gives the wrench on geom 2 in the contact frame (rows: normal first);
+        # the pad feels it with the opposite sign when it is geom 1
+        sign = np.where(pair[:, 1] == pad, 1.0, -1.0) if idx.size else np.zeros(0)
+        frames = con.frame[idx].reshape(-1, 3, 3)
+        f_world = np.einsum("nij,ni->nj", frames, wrench[:, :3]) * sign[:, None]
+        tangential = (f_world @ R)[:, :2]
+        torsion = sign * wrench[:, 3] * (frames[:, 0, :] @ R[:, 2]) * 1000.0
         out.append(
             PadContacts(
                 local[:, :2],
                 local[:, 2],
-                force,
+                wrench[:, 0],
                 con.friction[idx, 0].astype(np.float64),
                 other,
                 model.geom_bodyid[other].astype(np.int64),
+                tangential,
+                torsion,
             )
         )
     return out
@@ -319,8 +343,9 @@ def test_plane_fit_equals_least_squares():
 def test_reader_matches_reference_reader_with_two_bodies(cone):
     spec = mujoco.MjSpec.from_file(str(TEST_SCENE_PATH))
     spec.geom("object_geom").size = (0.008, 0.004, 0.006)
-    other = spec.worldbody.add_body(name="other", mocap=True, pos=(0.0, -0.006, 0.0))
-    other.add_geom(type=mujoco.mjtGeom.mjGEOM_BOX, size=(0.008, 0.004, 0.006))
+    other = spec.worldbody.add_body(name="other", pos=(0.0, -0.006, 0.0))
+    other.add_freejoint()
+    other.add_geom(type=mujoco.mjtGeom.mjGEOM_BOX, size=(0.008, 0.004, 0.006), mass=0.02)
     model = spec.compile()
     model.opt.cone = cone
     scene = PressScene(model=model)
@@ -334,12 +359,12 @@ def test_reader_matches_reference_reader_with_two_bodies(cone):
         got, want = reader(scene.data), reference_read_pad_contacts(m, scene.data, pads, sites)
         assert [c.count for c in got] == [c.count for c in want] and got[0].count >= 4
         for g, w in zip(got, want):
-            for name in ("uv_mm", "normal_mm", "normal_force", "friction"):
+            for name in ("uv_mm", "normal_mm", "normal_force", "friction", "tangential_force"):
                 np.testing.assert_allclose(getattr(g, name), getattr(w, name), atol=1e-9)
             np.testing.assert_array_equal(g.geom, w.geom)
             np.testing.assert_array_equal(g.body, w.body)
         assert len(set(got[0].body.tolist())) == 2  # both boxes touch the left pad
-        scene.set_object(y=0.006, z=0.0005)
+        scene.push(fz=1.0 + len(want))
         scene.step(1)
 
 

@@ -2,7 +2,8 @@
 
 :func:`read_pad_contacts` collects every active contact of the pad geoms, expressed in each
 pad's gel site frame (millimetres; ``u, v`` in the gel plane, ``n`` along the inward normal),
-with its normal force as :func:`mujoco.mj_contactForce` gives it; :class:`PadContactReader` does
+with its normal force, the tangential force it exerts on the pad and its torsional torque, as
+:func:`mujoco.mj_contactForce` gives them; :class:`PadContactReader` does
 the same for fixed pads every step (the sensor's hot path).
 
 :class:`PressureRaster` turns them into pressure maps on the gel grid. MuJoCo reports a flat
@@ -51,6 +52,10 @@ class PadContacts:
         friction: ``(n,)`` sliding friction coefficients of the contacts.
         geom: ``(n,)`` ids of the other geom of each contact.
         body: ``(n,)`` ids of the body owning that geom.
+        tangential_force: ``(n, 2)`` tangential force ``(f_u, f_v)`` the other geom exerts on
+            the pad (N), in the gel plane.
+        torsion: ``(n,)`` torsional friction torque it exerts about the pad normal (N mm; zero
+            unless the contact has ``condim >= 4``).
     """
 
     uv_mm: NDArray[np.float64]
@@ -59,6 +64,8 @@ class PadContacts:
     friction: NDArray[np.float64]
     geom: NDArray[np.int64]
     body: NDArray[np.int64]
+    tangential_force: NDArray[np.float64]
+    torsion: NDArray[np.float64]
 
     @property
     def count(self) -> int:
@@ -70,7 +77,7 @@ class PadContacts:
         """A contact set with no contacts."""
         z = np.zeros(0)
         zi = np.zeros(0, dtype=np.int64)
-        return cls(np.zeros((0, 2)), z, z, z, zi, zi)
+        return cls(np.zeros((0, 2)), z, z, z, zi, zi, np.zeros((0, 2)), z)
 
 
 def read_pad_contacts(
@@ -143,10 +150,10 @@ class PadContactReader:
     def contact_inputs(self, data: mujoco.MjData) -> tuple:
         """The contact list and pad lookups as the compiled kernels take them:
         ``(contacts, efc_force, elliptic, pad_of_geom, site_index, geom_bodyid, min_force)``,
-        ``contacts`` being ``(geom, exclude, efc_address, dim, pos, friction)``."""
+        ``contacts`` being ``(geom, exclude, efc_address, dim, pos, frame, friction)``."""
         con = data.contact
         return (
-            (con.geom, con.exclude, con.efc_address, con.dim, con.pos, con.friction),
+            (con.geom, con.exclude, con.efc_address, con.dim, con.pos, con.frame, con.friction),
             data.efc_force,
             bool(self.model.opt.cone == mujoco.mjtCone.mjCONE_ELLIPTIC),
             self.pad_of_geom,
@@ -160,7 +167,7 @@ class PadContactReader:
         npad = len(self.pad_geoms)
         if data.ncon == 0:
             return [PadContacts.empty() for _ in range(npad)]
-        start, local, force, frict, other, body = gather_pad_contacts(
+        start, local, force, frict, other, body, load = gather_pad_contacts(
             *self.contact_inputs(data), data.site_xpos, data.site_xmat
         )
         out = []
@@ -176,6 +183,8 @@ class PadContactReader:
                     friction=frict[a:b],
                     geom=other[a:b],
                     body=body[a:b],
+                    tangential_force=load[a:b, :2],
+                    torsion=load[a:b, 2],
                 )
             )
         return out

@@ -1,24 +1,27 @@
-"""Gel geometry and the stick-slip (elasto-plastic bristle) shear-displacement model.
+"""Gel geometry and the elastic stick-slip shear-displacement model.
 
 The gel of each finger is sampled on a ``13 x 18`` grid of cells (rows along the pad's ``v``
 axis, columns along ``u``; see :mod:`gromp_envs.tactile` for the frame convention) with a
 pitch of 1.75 mm. All lengths here are millimetres, forces newtons and pressures kilopascals.
 
-Model, per cell and per control step:
+The gel is a tangential spring layer of stiffness ``k`` per unit area (``G / h``) between the
+rigid pad and the part it holds. Its displacement follows the *current* tangential load, the
+way a real gel's does:
 
-1. While a cell is loaded (normal pressure ``p > 0``) its gel surface point is stuck to the
-   contacting body and follows that body's in-plane rigid motion relative to the pad
-   (translation in ``u, v`` plus rotation about the pad normal), see :func:`rigid_increment`.
-2. Its displacement is then clipped to the friction (slip) limit
-   ``mu * p / k_shear`` (capped at ``max_displacement_mm``): beyond it the contact slips and the
-   displacement saturates (:func:`slip_limit`, :func:`bristle_update`).
-3. An unloaded cell has a zero slip limit, so it relaxes elastically to zero displacement at
-   once; partial unloading lets the displacement slip back to the lower limit.
+1. The cells in contact (normal pressure ``p > 0``) are stuck to the rigid part, so together
+   they move rigidly: a small in-plane translation and rotation about the pad normal.
+2. Each cell pulls back with the elastic traction ``k d``, up to its friction traction
+   ``mu p``; a cell that would need more slides and carries exactly ``mu p``
+   (:func:`slip_limit`). The rigid motion is the one whose tractions add up to the load and
+   torque the part exerts on the pad, which MuJoCo's contact solution gives
+   (:func:`gel_displacement`): the displacement is ``F / (k A)`` while the part sticks, it
+   saturates at ``mu p / k`` while the part slides, and it springs back to zero when the load
+   is removed.
+3. The observed displacement is that cell field smoothed by a small Gaussian
+   (:func:`spread_field`), standing for the elastic coupling of neighbouring gel material.
 
-The observed displacement is the bristle state smoothed by a small Gaussian
-(:func:`spread_field`), standing for the elastic coupling of neighbouring gel material.
-
-Everything in this module is a pure numpy/OpenCV function of its arguments.
+Everything in this module is a pure numpy/OpenCV function of its arguments; it is the plain
+reference of the compiled update in :mod:`gromp_envs.tactile.kernels`.
 """
 
 from __future__ import annotations
@@ -118,55 +121,6 @@ def cell_centers_mm(
     return np.stack([uu, vv], axis=-1)
 
 
-def planar_delta(T_prev: ArrayLike, T_now: ArrayLike) -> tuple[NDArray, NDArray]:
-    """In-plane part of the rigid motion from ``T_prev`` to ``T_now`` (both in the pad frame).
-
-    The motion ``D = T_now @ inv(T_prev)`` maps body points from their previous to their
-    current pad-frame position. Its projection onto the pad plane is a rotation ``theta``
-    about the pad normal (z) and a translation ``(du, dv)``.
-
-    Args:
-        T_prev: ``(..., 4, 4)`` previous body poses in the pad frame (metres or mm).
-        T_now: ``(..., 4, 4)`` current body poses, same unit.
-
-    Returns:
-        ``(theta, t)``: ``(...,)`` angles in radians and ``(..., 2)`` translations in the unit
-        of the inputs.
-    """
-    T_prev = np.asarray(T_prev, dtype=np.float64)
-    T_now = np.asarray(T_now, dtype=np.float64)
-    if T_prev.shape[-2:] != (4, 4) or T_now.shape[-2:] != (4, 4):
-        raise ValueError(f"expected (..., 4, 4) poses, got {T_prev.shape} and {T_now.shape}")
-    R_d = T_now[..., :3, :3] @ np.swapaxes(T_prev[..., :3, :3], -1, -2)
-    t_d = T_now[..., :3, 3] - np.einsum("...ij,...j->...i", R_d, T_prev[..., :3, 3])
-    theta = np.arctan2(R_d[..., 1, 0] - R_d[..., 0, 1], R_d[..., 0, 0] + R_d[..., 1, 1])
-    return theta, t_d[..., :2]
-
-
-def rigid_increment(points: ArrayLike, theta: ArrayLike, translation: ArrayLike) -> NDArray:
-    """Displacement of material points under an in-plane rigid motion.
-
-    Args:
-        points: ``(..., 2)`` current point positions ``(u, v)``.
-        theta: Rotation angle about the pad normal (radians), broadcastable to ``points[..., 0]``.
-        translation: ``(..., 2)`` translation, broadcastable to ``points``.
-
-    Returns:
-        ``(..., 2)`` increment ``R(theta) @ x + t - x``.
-    """
-    x = np.asarray(points, dtype=np.float64)
-    if x.shape[-1:] != (2,):
-        raise ValueError(f"points must have last dimension 2, got shape {x.shape}")
-    th = np.asarray(theta, dtype=np.float64)
-    t = np.asarray(translation, dtype=np.float64)
-    if t.shape[-1:] != (2,):
-        raise ValueError(f"translation must have last dimension 2, got shape {t.shape}")
-    c, s = np.cos(th), np.sin(th)
-    du = (c - 1.0) * x[..., 0] - s * x[..., 1]
-    dv = s * x[..., 0] + (c - 1.0) * x[..., 1]
-    return np.stack([du, dv], axis=-1) + t
-
-
 def slip_limit(
     pressure_kpa: ArrayLike,
     friction: ArrayLike,
@@ -174,9 +128,11 @@ def slip_limit(
     max_displacement_mm: float,
     min_pressure_kpa: float = 0.0,
 ) -> NDArray[np.float64]:
-    """Largest stuck tangential displacement per cell, ``min(mu p / k, d_max)`` (mm).
+    """Largest tangential displacement per cell, ``min(mu p / k, d_max)`` (mm).
 
-    Cells with ``p <= min_pressure_kpa`` get a limit of exactly zero.
+    A cell displaced this far carries its full friction traction ``mu p``: beyond it the contact
+    slides. Cells with ``p <= min_pressure_kpa`` are not in contact and get a limit of exactly
+    zero.
 
     Args:
         pressure_kpa: Normal pressure per cell (kPa), any shape.
@@ -191,51 +147,129 @@ def slip_limit(
         raise ValueError(f"max displacement must be >= 0, got {max_displacement_mm}")
     p = np.asarray(pressure_kpa, dtype=np.float64)
     mu = np.asarray(friction, dtype=np.float64)
-    return _slip_limit(p, mu, shear_stiffness_kpa_per_mm, max_displacement_mm, min_pressure_kpa)
+    lim = np.minimum(mu * p / shear_stiffness_kpa_per_mm, max_displacement_mm)
+    return np.where(p > min_pressure_kpa, np.maximum(lim, 0.0), 0.0)
 
 
-def _slip_limit(p: NDArray, mu: NDArray, k: float, d_max: float, p_min: float) -> NDArray:
-    """:func:`slip_limit` on float64 arrays, without checks."""
-    lim = np.minimum(mu * p / k, d_max)
-    return np.where(p > p_min, np.maximum(lim, 0.0), 0.0)
+#: Newton iterations and relative tolerance of :func:`gel_displacement`.
+GEL_SOLVE_ITERATIONS = 40
+GEL_SOLVE_TOL = 1e-9
 
 
-def bristle_update(
-    displacement: ArrayLike, increment: ArrayLike, limit: ArrayLike
+def gel_displacement(
+    limit_mm: ArrayLike,
+    load_n: ArrayLike,
+    torque_nmm: float,
+    shear_stiffness_kpa_per_mm: float,
+    centers_mm: ArrayLike | None = None,
+    cell_area_mm2: float = CELL_AREA_MM2,
 ) -> NDArray[np.float64]:
-    """One elasto-plastic bristle step: stick (add the increment), then slip (clip to limit).
+    """Tangential displacement of the gel cells under a rigid part's in-plane load (mm).
+
+    The part is rigid and the gel surface in contact with it is stuck to it, so the contact
+    cells move together: ``d(x) = t + phi * n x (x - c)`` (a small in-plane translation ``t`` and
+    rotation ``phi`` about the pad normal ``n``, ``c`` the centroid of the contact cells). Each
+    cell pulls back with the elastic traction ``k d`` up to its friction traction ``mu p = k
+    limit``; where ``|d|`` would exceed ``limit`` the cell slides and carries exactly
+    ``mu p`` along ``d`` (Cattaneo-Mindlin partial slip on the cell grid). ``(t, phi)`` is the
+    rigid motion whose tractions sum to the given load and torque: the minimum of the convex
+    elastic-plastic energy ``sum_i A psi_i(d_i) - F . t - M phi``, found by Newton's method with a
+    backtracking line search. A load beyond the cells' total friction (gross slip) leaves
+    every cell at its limit along the sliding direction.
+
+    The result is a pure function of the current load: it follows the load while the part
+    sticks, saturates at the friction limit while it slides, and is zero without load.
 
     Args:
-        displacement: ``(..., 2)`` current tangential displacement (mm).
-        increment: ``(..., 2)`` motion of the contacting surface under each cell since the last
-            step (mm), e.g. from :func:`rigid_increment`.
-        limit: ``(...)`` slip limit per cell (mm), e.g. from :func:`slip_limit`; zero for an
-            unloaded cell, which resets it to zero displacement.
+        limit_mm: ``(rows, cols)`` displacement limit per cell (:func:`slip_limit`); cells with
+            limit 0 are not in contact and stay undeformed.
+        load_n: ``(2,)`` tangential force ``(f_u, f_v)`` (N) the part exerts on these cells.
+        torque_nmm: Torque (N mm) the part exerts about the pad normal through the gel origin
+            ``(u, v) = (0, 0)``.
+        shear_stiffness_kpa_per_mm: Gel shear stiffness per area ``k`` (kPa/mm), > 0.
+        centers_mm: ``(rows, cols, 2)`` cell centres (default :func:`cell_centers_mm`).
+        cell_area_mm2: Area of one cell (mm^2).
 
     Returns:
-        ``(..., 2)`` new displacement with ``|d| <= limit`` everywhere; its direction is kept
-        when it is clipped (the contact slides along the stuck direction).
+        ``(rows, cols, 2)`` displacement ``(u, v)`` per cell, ``|d| <= limit``.
     """
-    d = np.asarray(displacement, dtype=np.float64)
-    inc = np.asarray(increment, dtype=np.float64)
-    lim = np.asarray(limit, dtype=np.float64)
-    if d.shape[-1:] != (2,) or inc.shape != d.shape:
+    lim = np.asarray(limit_mm, dtype=np.float64)
+    if lim.ndim != 2 or np.any(lim < 0) or not np.all(np.isfinite(lim)):
         raise ValueError(
-            f"displacement and increment must share a (..., 2) shape, got {d.shape}, {inc.shape}"
+            f"limit_mm must be a finite non-negative (rows, cols) array, got {lim.shape}"
         )
-    if lim.shape != d.shape[:-1]:
-        raise ValueError(f"limit must have shape {d.shape[:-1]}, got {lim.shape}")
-    if np.any(lim < 0):
-        raise ValueError("slip limit must be non-negative")
-    return _bristle_update(d, inc, lim)
+    x_all = cell_centers_mm(*lim.shape) if centers_mm is None else np.asarray(centers_mm, float)
+    if x_all.shape != (*lim.shape, 2):
+        raise ValueError(f"centers_mm must have shape {(*lim.shape, 2)}, got {x_all.shape}")
+    F = np.asarray(load_n, dtype=np.float64)
+    if F.shape != (2,):
+        raise ValueError(f"load_n must have shape (2,), got {F.shape}")
+    k = float(shear_stiffness_kpa_per_mm)
+    if not k > 0:
+        raise ValueError(f"shear stiffness must be > 0, got {k}")
+    out = np.zeros((*lim.shape, 2))
+    mask = lim > 0
+    if not mask.any():
+        return out
+    x = x_all[mask]
+    cap = k * lim[mask]  # friction traction of each cell (kPa)
+    a = cell_area_mm2 * 1e-3  # N per kPa of one cell
+    c = x.mean(axis=0)
+    r = x - c
+    jr = np.stack([-r[:, 1], r[:, 0]], axis=1)  # n x r
+    M = float(torque_nmm) - (c[0] * F[1] - c[1] * F[0])  # torque about c
+    n, inertia = len(x), float((r * r).sum())
+    scale_r = np.sqrt(inertia / n) if inertia > 0 else 1.0
 
+    def tractions(t, phi):
+        d = t + phi * jr
+        mag = np.hypot(d[:, 0], d[:, 1])
+        slip = k * mag > cap
+        tau = np.where(slip[:, None], cap[:, None] * d / np.maximum(mag, 1e-300)[:, None], k * d)
+        energy = np.where(slip, cap * mag - cap * cap / (2 * k), 0.5 * k * mag * mag)
+        return d, mag, slip, tau, a * energy.sum() - F @ t - M * phi
 
-def _bristle_update(d: NDArray, inc: NDArray, lim: NDArray) -> NDArray:
-    """:func:`bristle_update` on float64 arrays, without checks."""
-    new = d + inc
-    mag = np.sqrt(new[..., 0] ** 2 + new[..., 1] ** 2)
-    scale = np.where(mag > lim, lim / np.maximum(mag, 1e-300), 1.0)
-    return new * scale[..., None]
+    t = F / (k * a * n)  # the elastic solution: exact while no cell slides
+    phi = M / (k * a * inertia) if inertia > 0 else 0.0
+    bound = 1e3 * (float(lim.max()) + 1.0)  # gross slip: only the directions matter
+    d, mag, slip, tau, energy = tractions(t, phi)
+    for _ in range(GEL_SOLVE_ITERATIONS):
+        g = np.array(
+            [
+                a * tau[:, 0].sum() - F[0],
+                a * tau[:, 1].sum() - F[1],
+                a * (r[:, 0] * tau[:, 1] - r[:, 1] * tau[:, 0]).sum() - M,
+            ]
+        )
+        if abs(g[0]) + abs(g[1]) + abs(g[2]) / scale_r <= GEL_SOLVE_TOL * (
+            1.0 + abs(F[0]) + abs(F[1]) + abs(M) / scale_r
+        ):
+            break
+        H = np.zeros((3, 3))
+        for i in range(n):
+            if slip[i]:
+                dh = d[i] / max(mag[i], 1e-300)
+                K = cap[i] / max(mag[i], 1e-300) * (np.eye(2) - np.outer(dh, dh))
+            else:
+                K = k * np.eye(2)
+            B = np.array([[1.0, 0.0, -r[i, 1]], [0.0, 1.0, r[i, 0]]])
+            H += a * B.T @ K @ B
+        H += 1e-9 * k * a * n * np.diag([1.0, 1.0, scale_r * scale_r])
+        step = -np.linalg.solve(H, g)
+        alpha = 1.0
+        while True:  # backtracking (Armijo) on the energy
+            t_new = np.clip(t + alpha * step[:2], -bound, bound)
+            phi_new = float(np.clip(phi + alpha * step[2], -bound / scale_r, bound / scale_r))
+            trial = tractions(t_new, phi_new)
+            if trial[4] <= energy + 1e-4 * alpha * float(g @ step) or alpha < 1e-6:
+                break
+            alpha *= 0.5
+        if trial[4] >= energy and alpha < 1e-6:
+            break
+        t, phi = t_new, phi_new
+        d, mag, slip, tau, energy = trial
+    out[mask] = tau / k
+    return out
 
 
 def spread_field(field: ArrayLike, sigma_cells: float) -> NDArray[np.float32]:

@@ -4,11 +4,14 @@ The sensor runs once per control step on a handful of contacts and two small ima
 cost is the per-call overhead of many small numpy/OpenCV operations rather than arithmetic.
 These kernels do the per-contact and per-pixel work in one compiled call each:
 
-* :func:`gather_pad_contacts`: the active contacts of the pad geoms, their normal forces from
-  ``efc_force`` and their positions in each pad's gel frame (used by
+* :func:`gather_pad_contacts`: the active contacts of the pad geoms, their normal and
+  tangential forces from ``efc_force`` and their positions in each pad's gel frame (used by
   :class:`~gromp_envs.tactile.contacts.PadContactReader`);
 * :func:`raster_patches`: contact patches splatted into a pressure raster (used by
   :class:`~gromp_envs.tactile.contacts.PressureRaster`);
+* :func:`gel_solve`: the elastic stick-slip displacement of the contact cells under a load
+  (the compiled :func:`gromp_envs.tactile.gel.gel_displacement`), and :func:`sensor_update`,
+  the whole update from the contact list to the shear field;
 * :func:`gel_maps` and :func:`compose_gel`: a raw gel image (grey and optionally RGB) from a
   displacement field and a pressure map, around OpenCV's texture remap (used by
   :class:`~gromp_envs.tactile.render.GelRenderer`).
@@ -30,40 +33,53 @@ _jit = numba.njit(cache=True, nogil=True)
 
 # ----------------------------------------------------------------------------- contacts
 @_jit
+def _contact_wrench(efc_force, adr, dim, elliptic, friction, out):
+    """Contact-frame force ``(normal, tangent 1, tangent 2, torsion)`` of one contact into
+    ``out`` (as :func:`mujoco.mj_contactForce`: elliptic cones store it directly; a pyramidal
+    cone stores ``2 (dim - 1)`` edge forces, summed for the normal and differenced, times the
+    friction coefficient, along each friction direction)."""
+    for c in range(4):
+        out[c] = 0.0
+    if elliptic or dim == 1:
+        for c in range(min(dim, 4)):
+            out[c] = efc_force[adr + c]
+        return
+    for e in range(2 * (dim - 1)):
+        out[0] += efc_force[adr + e]
+    for j in range(min(dim - 1, 3)):
+        out[1 + j] = (efc_force[adr + 2 * j] - efc_force[adr + 2 * j + 1]) * friction[j]
+
+
+@_jit
 def gather_pad_contacts(
     contacts, efc_force, elliptic, pad_of_geom, site_ids, geom_bodyid, min_force,
     site_xpos, site_xmat,
 ):  # fmt: skip
     """Active contacts of every pad, grouped by pad (contact order kept within a pad).
 
-    ``contacts`` is ``(geom, exclude, efc_address, dim, pos, friction)`` of ``data.contact``
-    (:meth:`~gromp_envs.tactile.contacts.PadContactReader.contact_inputs` gives the arguments
-    up to ``min_force``). A contact between two pads belongs to both. Returns ``(start, local,
-    force, frict, other, body)``: pad ``k`` owns rows ``start[k]:start[k + 1]``; ``local`` is
-    ``(m, 3)`` position in the pad's site frame (mm), then the normal force (N), the sliding
-    friction, and the other geom of the pair and its body.
+    ``contacts`` is ``(geom, exclude, efc_address, dim, pos, frame, friction)`` of
+    ``data.contact`` (:meth:`~gromp_envs.tactile.contacts.PadContactReader.contact_inputs`
+    gives the arguments up to ``min_force``). A contact between two pads belongs to both.
+    Returns ``(start, local, force, frict, other, body, load)``: pad ``k`` owns rows
+    ``start[k]:start[k + 1]``; ``local`` is ``(m, 3)`` position in the pad's site frame (mm),
+    then the normal force (N), the sliding friction, the other geom of the pair and its body,
+    and ``load`` ``(m, 3)``: the tangential force ``(f_u, f_v)`` (N) the other geom exerts on
+    the pad in the site frame and its torsional torque about the pad normal (N mm).
     """
-    geom, exclude, efc_address, dim, pos, friction = contacts
+    geom, exclude, efc_address, dim, pos, frame, friction = contacts
     ncon = geom.shape[0]
     npad = site_ids.shape[0]
     ngeom = pad_of_geom.shape[0]
     counts = np.zeros(npad, np.int64)
-    forces = np.zeros(ncon)
+    wrench = np.zeros((ncon, 4))
     for i in range(ncon):
         g0, g1 = geom[i, 0], geom[i, 1]
         p0 = pad_of_geom[g0] if 0 <= g0 < ngeom else -1
         p1 = pad_of_geom[g1] if 0 <= g1 < ngeom else -1
         if (p0 < 0 and p1 < 0) or exclude[i] != 0 or efc_address[i] < 0:
             continue
-        adr = efc_address[i]
-        if elliptic or dim[i] == 1:
-            f = efc_force[adr]
-        else:  # pyramidal cone: the normal force is the sum of the pyramid-edge forces
-            f = 0.0
-            for e in range(2 * (dim[i] - 1)):
-                f += efc_force[adr + e]
-        forces[i] = f
-        if f > min_force:
+        _contact_wrench(efc_force, efc_address[i], dim[i], elliptic, friction[i], wrench[i])
+        if wrench[i, 0] > min_force:
             if p0 >= 0:
                 counts[p0] += 1
             if p1 >= 0:
@@ -78,15 +94,21 @@ def gather_pad_contacts(
     frict = np.empty(total)
     other = np.empty(total, np.int64)
     body = np.empty(total, np.int64)
+    load = np.empty((total, 3))
+    fw = np.empty(3)
     for i in range(ncon):
-        f = forces[i]
+        f = wrench[i, 0]
         if not f > min_force:
             continue
+        # force and torsional torque on geom 2 (the normal points from geom 1 to geom 2)
+        for w in range(3):
+            fw[w] = f * frame[i, w] + wrench[i, 1] * frame[i, 3 + w] + wrench[i, 2] * frame[i, 6 + w]
         for side in range(2):
             g = geom[i, side]
             k = pad_of_geom[g] if 0 <= g < ngeom else -1
             if k < 0:
                 continue
+            sign = 1.0 if side == 1 else -1.0
             j = fill[k]
             fill[k] += 1
             s = site_ids[k]
@@ -97,12 +119,18 @@ def gather_pad_contacts(
                 local[j, c] = (
                     dx * site_xmat[s, c] + dy * site_xmat[s, 3 + c] + dz * site_xmat[s, 6 + c]
                 ) * 1000.0
+            for c in range(2):
+                load[j, c] = sign * (
+                    fw[0] * site_xmat[s, c] + fw[1] * site_xmat[s, 3 + c] + fw[2] * site_xmat[s, 6 + c]
+                )
+            n_dot = frame[i, 0] * site_xmat[s, 2] + frame[i, 1] * site_xmat[s, 5] + frame[i, 2] * site_xmat[s, 8]
+            load[j, 2] = sign * wrench[i, 3] * n_dot * 1000.0
             o = geom[i, 1 - side]
             force[j] = f
             frict[j] = friction[i, 0]
             other[j] = o
             body[j] = geom_bodyid[o] if o >= 0 else -1
-    return start, local, force, frict, other, body
+    return start, local, force, frict, other, body, load
 
 
 # ----------------------------------------------------------------------------- raster
@@ -549,88 +577,161 @@ def raster_to_cells(canvas, upsample, margin, kernel, out):
 
 
 @_jit
-def planar_motions(xpos0, xmat0, spos0, smat0, xpos1, xmat1, spos1, smat1, sites, bodies, out):
-    """In-plane motion of each ``bodies[n]`` relative to the pad frame ``sites[n]`` between two
-    states (world body/site positions and row-major rotations ``0`` before, ``1`` after).
-
-    With ``R = Rs^T Rb`` and ``p = Rs^T e`` (``e`` = body origin minus site origin) the body
-    pose in the pad frame, the motion is ``Rd = R1 R0^T``, ``td = p1 - Rd p0``, i.e.
-    ``Rd = Rs1^T A Rs0`` and ``td = Rs1^T (e1 - A e0)`` with ``A = Rb1 Rb0^T``. Writes
-    ``out[n] = (theta, du, dv)`` (rad, mm): the rotation about the pad normal and the in-plane
-    translation.
-    """
-    A = np.empty((3, 3))
-    for n in range(sites.shape[0]):
-        s, b = sites[n], bodies[n]
-        for i in range(3):
-            for j in range(3):
-                A[i, j] = (
-                    xmat1[b, 3 * i] * xmat0[b, 3 * j]
-                    + xmat1[b, 3 * i + 1] * xmat0[b, 3 * j + 1]
-                    + xmat1[b, 3 * i + 2] * xmat0[b, 3 * j + 2]
-                )
-        e0x = xpos0[b, 0] - spos0[s, 0]
-        e0y = xpos0[b, 1] - spos0[s, 1]
-        e0z = xpos0[b, 2] - spos0[s, 2]
-        w0 = xpos1[b, 0] - spos1[s, 0] - (A[0, 0] * e0x + A[0, 1] * e0y + A[0, 2] * e0z)
-        w1 = xpos1[b, 1] - spos1[s, 1] - (A[1, 0] * e0x + A[1, 1] * e0y + A[1, 2] * e0z)
-        w2 = xpos1[b, 2] - spos1[s, 2] - (A[2, 0] * e0x + A[2, 1] * e0y + A[2, 2] * e0z)
-        # first two rows of Rs1^T: the columns u, v of the site rotation
-        du = (smat1[s, 0] * w0 + smat1[s, 3] * w1 + smat1[s, 6] * w2) * 1000.0
-        dv = (smat1[s, 1] * w0 + smat1[s, 4] * w1 + smat1[s, 7] * w2) * 1000.0
-        d = np.zeros((2, 2))
-        for i in range(2):
-            # row i of B = Rs1^T A
-            b0 = smat1[s, i] * A[0, 0] + smat1[s, 3 + i] * A[1, 0] + smat1[s, 6 + i] * A[2, 0]
-            b1 = smat1[s, i] * A[0, 1] + smat1[s, 3 + i] * A[1, 1] + smat1[s, 6 + i] * A[2, 1]
-            b2 = smat1[s, i] * A[0, 2] + smat1[s, 3 + i] * A[1, 2] + smat1[s, 6 + i] * A[2, 2]
-            for j in range(2):  # (B Rs0)[i, j]
-                d[i, j] = b0 * smat0[s, j] + b1 * smat0[s, 3 + j] + b2 * smat0[s, 6 + j]
-        out[n, 0] = math.atan2(d[1, 0] - d[0, 1], d[0, 0] + d[1, 1])
-        out[n, 1] = du
-        out[n, 2] = dv
+def _region_energy(t0, t1, phi, idx, r, cap, k, a, F0, F1, M, tau):
+    """Elastic-plastic energy of the rigid cell motion ``(t, phi)`` (see :func:`gel_solve`);
+    the cell tractions are written into ``tau``."""
+    e = 0.0
+    for q in range(idx.shape[0]):
+        d0 = t0 - phi * r[q, 1]
+        d1 = t1 + phi * r[q, 0]
+        mag = math.sqrt(d0 * d0 + d1 * d1)
+        c = cap[q]
+        if k * mag > c:
+            s = c / max(mag, 1e-300)
+            tau[q, 0], tau[q, 1] = s * d0, s * d1
+            e += c * mag - c * c / (2.0 * k)
+        else:
+            tau[q, 0], tau[q, 1] = k * d0, k * d1
+            e += 0.5 * k * mag * mag
+    return a * e - F0 * t0 - F1 * t1 - M * phi
 
 
 @_jit
-def gel_step(
-    state, centers, motion_of_cell, motions, pressure, friction, stiffness, max_disp, min_p,
-    spread, field, shear,
-):  # fmt: skip
-    """One stick-slip step of both gels, then their smoothed displacement.
+def gel_solve(limit, centers, region_of_cell, region, load, k, cell_area, iters, tol, out):
+    """Displacement of the contact cells of one region under its load (:func:`~gromp_envs.
+    tactile.gel.gel_displacement`, compiled).
 
-    Every cell of finger ``k`` follows the in-plane rigid motion ``motions[motion_of_cell[k, i,
-    j]] = (theta, du, dv)`` of the body stuck to it (stick: ``d += R(theta) x + t - x`` at its
-    current point ``x = centre + d``), then is clipped to its slip limit ``min(mu_k p / k,
-    max_disp)`` (zero where ``p <= min_p``), keeping its direction (slip). ``state`` ``(2, rows,
-    cols, 2)`` is updated in place; ``field`` ``(2, rows, cols, 2)`` receives it blurred by the
-    separable odd ``spread`` kernel (borders replicated) and ``shear`` ``(4, rows, cols)`` the
-    same as ``[u_L, v_L, u_R, v_R]``.
+    ``limit`` ``(rows, cols)`` is the slip limit of the pad's cells, ``region_of_cell`` says
+    which region each cell belongs to; the cells of ``region`` with a positive limit move as one
+    rigid patch under ``load = (f_u, f_v, torque about the gel origin)`` (N, N mm) and their
+    displacement is written into ``out`` ``(rows, cols, 2)`` (other cells are left alone).
     """
-    nf, rows, cols = pressure.shape
-    nm = motions.shape[0]
-    cs = np.empty(nm)
-    sn = np.empty(nm)
-    for m in range(nm):
-        cs[m] = math.cos(motions[m, 0]) - 1.0
-        sn[m] = math.sin(motions[m, 0])
-    for k in range(nf):
-        mu = friction[k]
-        for i in range(rows):
-            for j in range(cols):
-                m = motion_of_cell[k, i, j]
-                dx, dy = state[k, i, j, 0], state[k, i, j, 1]
-                px, py = centers[i, j, 0] + dx, centers[i, j, 1] + dy
-                nx = dx + cs[m] * px - sn[m] * py + motions[m, 1]
-                ny = dy + sn[m] * px + cs[m] * py + motions[m, 2]
-                p = pressure[k, i, j]
-                limit = max(min(mu * p / stiffness, max_disp), 0.0) if p > min_p else 0.0
-                mag = math.sqrt(nx * nx + ny * ny)
-                if mag > limit:
-                    scale = limit / max(mag, 1e-300)
-                    nx *= scale
-                    ny *= scale
-                state[k, i, j, 0] = nx
-                state[k, i, j, 1] = ny
+    rows, cols = limit.shape
+    n = 0
+    for i in range(rows):
+        for j in range(cols):
+            if region_of_cell[i, j] == region and limit[i, j] > 0:
+                n += 1
+    if n == 0:
+        return
+    idx = np.empty((n, 2), np.int64)
+    r = np.empty((n, 2))
+    cap = np.empty(n)
+    cu = cv = 0.0
+    q = 0
+    lim_max = 0.0
+    for i in range(rows):
+        for j in range(cols):
+            if region_of_cell[i, j] == region and limit[i, j] > 0:
+                idx[q, 0], idx[q, 1] = i, j
+                cu += centers[i, j, 0]
+                cv += centers[i, j, 1]
+                cap[q] = k * limit[i, j]
+                lim_max = max(lim_max, limit[i, j])
+                q += 1
+    cu /= n
+    cv /= n
+    inertia = 0.0
+    for q in range(n):
+        r[q, 0] = centers[idx[q, 0], idx[q, 1], 0] - cu
+        r[q, 1] = centers[idx[q, 0], idx[q, 1], 1] - cv
+        inertia += r[q, 0] * r[q, 0] + r[q, 1] * r[q, 1]
+    a = cell_area * 1e-3
+    F0, F1 = load[0], load[1]
+    M = load[2] - (cu * F1 - cv * F0)
+    scale_r = math.sqrt(inertia / n) if inertia > 0 else 1.0
+    t0, t1 = F0 / (k * a * n), F1 / (k * a * n)
+    phi = M / (k * a * inertia) if inertia > 0 else 0.0
+    bound = 1e3 * (lim_max + 1.0)
+    tau = np.empty((n, 2))
+    trial = np.empty((n, 2))
+    energy = _region_energy(t0, t1, phi, idx, r, cap, k, a, F0, F1, M, tau)
+    H = np.empty((3, 3))
+    for _ in range(iters):
+        g0, g1, g2 = -F0, -F1, -M
+        for q in range(n):
+            g0 += a * tau[q, 0]
+            g1 += a * tau[q, 1]
+            g2 += a * (r[q, 0] * tau[q, 1] - r[q, 1] * tau[q, 0])
+        if abs(g0) + abs(g1) + abs(g2) / scale_r <= tol * (
+            1.0 + abs(F0) + abs(F1) + abs(M) / scale_r
+        ):
+            break
+        H[:] = 0.0
+        for q in range(n):
+            d0 = t0 - phi * r[q, 1]
+            d1 = t1 + phi * r[q, 0]
+            mag = math.sqrt(d0 * d0 + d1 * d1)
+            if k * mag > cap[q]:
+                s = cap[q] / max(mag, 1e-300)
+                h0, h1 = d0 / max(mag, 1e-300), d1 / max(mag, 1e-300)
+                k00, k01, k11 = s * (1.0 - h0 * h0), -s * h0 * h1, s * (1.0 - h1 * h1)
+            else:
+                k00, k01, k11 = k, 0.0, k
+            # B = [[1, 0, -r_v], [0, 1, r_u]]; H += a B^T K B
+            ru, rv = r[q, 0], r[q, 1]
+            b2_0 = -rv * k00 + ru * k01  # (K B)[0, 2]
+            b2_1 = -rv * k01 + ru * k11  # (K B)[1, 2]
+            H[0, 0] += a * k00
+            H[0, 1] += a * k01
+            H[1, 1] += a * k11
+            H[0, 2] += a * b2_0
+            H[1, 2] += a * b2_1
+            H[2, 2] += a * (-rv * b2_0 + ru * b2_1)
+        reg = 1e-9 * k * a * n
+        H[0, 0] += reg
+        H[1, 1] += reg
+        H[2, 2] += reg * scale_r * scale_r
+        H[1, 0], H[2, 0], H[2, 1] = H[0, 1], H[0, 2], H[1, 2]
+        # solve H step = -g (3 x 3, Cramer)
+        det = (
+            H[0, 0] * (H[1, 1] * H[2, 2] - H[1, 2] * H[2, 1])
+            - H[0, 1] * (H[1, 0] * H[2, 2] - H[1, 2] * H[2, 0])
+            + H[0, 2] * (H[1, 0] * H[2, 1] - H[1, 1] * H[2, 0])
+        )
+        if not abs(det) > 0:
+            break
+        b0, b1, b2 = -g0, -g1, -g2
+        s0 = (
+            b0 * (H[1, 1] * H[2, 2] - H[1, 2] * H[2, 1])
+            - H[0, 1] * (b1 * H[2, 2] - H[1, 2] * b2)
+            + H[0, 2] * (b1 * H[2, 1] - H[1, 1] * b2)
+        ) / det
+        s1 = (
+            H[0, 0] * (b1 * H[2, 2] - H[1, 2] * b2)
+            - b0 * (H[1, 0] * H[2, 2] - H[1, 2] * H[2, 0])
+            + H[0, 2] * (H[1, 0] * b2 - b1 * H[2, 0])
+        ) / det
+        s2 = (
+            H[0, 0] * (H[1, 1] * b2 - b1 * H[2, 1])
+            - H[0, 1] * (H[1, 0] * b2 - b1 * H[2, 0])
+            + b0 * (H[1, 0] * H[2, 1] - H[1, 1] * H[2, 0])
+        ) / det
+        slope = g0 * s0 + g1 * s1 + g2 * s2
+        alpha = 1.0
+        while True:  # backtracking (Armijo) on the energy
+            n0 = min(max(t0 + alpha * s0, -bound), bound)
+            n1 = min(max(t1 + alpha * s1, -bound), bound)
+            n2 = min(max(phi + alpha * s2, -bound / scale_r), bound / scale_r)
+            e_new = _region_energy(n0, n1, n2, idx, r, cap, k, a, F0, F1, M, trial)
+            if e_new <= energy + 1e-4 * alpha * slope or alpha < 1e-6:
+                break
+            alpha *= 0.5
+        if e_new >= energy and alpha < 1e-6:
+            break
+        t0, t1, phi, energy = n0, n1, n2, e_new
+        tau[:] = trial
+    for q in range(n):
+        out[idx[q, 0], idx[q, 1], 0] = tau[q, 0] / k
+        out[idx[q, 0], idx[q, 1], 1] = tau[q, 1] / k
+
+
+@_jit
+def spread_cells(state, spread, field, shear):
+    """``field`` ``(2, rows, cols, 2)`` = ``state`` blurred by the separable odd ``spread``
+    kernel (borders replicated), and ``shear`` ``(4, rows, cols)`` the same as
+    ``[u_L, v_L, u_R, v_R]``."""
+    nf, rows, cols = state.shape[0], state.shape[1], state.shape[2]
     rad = spread.shape[0] // 2
     tmp = np.empty((rows, cols, 2))
     for k in range(nf):
@@ -678,36 +779,41 @@ def _distinct(values):
 @_jit
 def sensor_update(
     contacts, efc_force, elliptic, pad_of_geom, site_ids, geom_bodyid, min_force,
-    now, before, move, friction_override, fallback_friction,
+    site_xpos, site_xmat, friction_override, fallback_friction,
     raster, canvas, state, centers, gel, spread,
-    pressure, field, shear, normal_force,
+    pressure, field, shear, normal_force, pad_load,
 ):  # fmt: skip
     """One tactile update of all pads, from the contact list to the shear (direct mode).
 
-    ``contacts`` is ``(geom, exclude, efc_address, dim, pos, friction)`` of ``data.contact``,
-    ``now`` and ``before`` are ``(xpos, xmat, site_xpos, site_xmat)`` of this and the previous
-    step; ``raster`` is ``(u0, v0, px_mm, min_fraction, upsample, margin, kernel)`` of the
-    pressure raster (``canvas`` its scratch layers, one per pad) and ``gel`` is ``(stiffness,
-    max_disp, min_p)``. The contacts of each pad are gathered (:func:`gather_pad_contacts`) and
+    ``contacts`` is ``(geom, exclude, efc_address, dim, pos, frame, friction)`` of
+    ``data.contact``; ``raster`` is ``(u0, v0, px_mm, min_fraction, upsample, margin, kernel)``
+    of the pressure raster (``canvas`` its scratch layers, one per pad) and ``gel`` is
+    ``(stiffness, max_disp, min_p, cell_area, iterations, tolerance)``. The contacts of each pad
+    are gathered with their normal and tangential forces (:func:`gather_pad_contacts`) and
     rasterised per geom pair (:func:`raster_patches`, :func:`raster_to_cells`). A pad touched by
-    several bodies gets one pressure layer per body, and each cell follows the body pressing
-    hardest on it. Each body's planar motion relative to its pad (:func:`planar_motions`, zero
-    unless ``move``) then drives the stick-slip step (:func:`gel_step`). The friction of a pad is
-    ``friction_override`` unless NaN, else the force-weighted mean of its contacts
-    (``fallback_friction`` without contacts). Returns the number of pad contacts; with none,
-    the state, pressure, field, shear and forces are zeroed.
+    several bodies gets one pressure layer per body, and each cell belongs to the body pressing
+    hardest on it. The cells of each (pad, body) region then deform under that body's
+    tangential load and torque on the pad (:func:`gel_solve`), scaled by the fraction of its
+    normal force that falls on the active area (the part of the contact outside it carries its
+    share of the load unseen), with slip limits ``min(mu p / k, max_disp)`` (zero where ``p <=
+    min_p``); ``state`` receives the cell displacement, ``field`` and ``shear`` its spread
+    (:func:`spread_cells`). The friction of a pad is ``friction_override`` unless NaN, else the
+    force-weighted mean of its contacts (``fallback_friction`` without contacts).
+    ``pad_load`` ``(npad, 3)`` receives each pad's whole tangential load ``(f_u, f_v)`` (N) and
+    torque about its gel origin (N mm). Returns the number of pad contacts; with none, the
+    state, pressure, field, shear, forces and loads are zeroed.
     """
-    xpos, xmat, site_xpos, site_xmat = now
     u0, v0, px_mm, min_fraction, upsample, margin, kernel = raster
-    stiffness, max_disp, min_p = gel
+    stiffness, max_disp, min_p, cell_area, iters, tol = gel
     npad = site_ids.shape[0]
-    start, local, force, frict, other, body = gather_pad_contacts(
+    start, local, force, frict, other, body, load = gather_pad_contacts(
         contacts, efc_force, elliptic, pad_of_geom, site_ids, geom_bodyid, min_force,
         site_xpos, site_xmat,
     )  # fmt: skip
     total = start[npad]
+    state.fill(0.0)
+    pad_load.fill(0.0)
     if total == 0:
-        state.fill(0.0)
         pressure.fill(0.0)
         field.fill(0.0)
         shear.fill(0.0)
@@ -719,31 +825,41 @@ def sensor_update(
         uv[i, 1] = local[i, 1]
     canvas.fill(0.0)
     mu = np.full(npad, fallback_friction)
-    motion_of_cell = np.empty(pressure.shape, np.int64)
-    # (site, body) of each motion: motion k is pad k's single body, extra ones for shared pads.
-    motion_site = np.empty(npad + total, np.int64)
-    motion_body = np.full(npad + total, -1, np.int64)
-    nmotion = npad
+    rows, cols = pressure.shape[1], pressure.shape[2]
+    region_of_cell = np.empty(pressure.shape, np.int64)
+    # Region k is pad k's single body; extra regions for pads touched by several bodies.
+    nmax = npad + total
+    region_pad = np.empty(nmax, np.int64)
+    region_load = np.zeros((nmax, 3))
+    region_fn = np.zeros(nmax)
+    region_seen = np.full(nmax, -1.0)  # visible normal force (N), -1: from the pad's pressure
+    nregion = npad
+    a_cell = cell_area * 1e-3
     for k in range(npad):
-        motion_site[k] = site_ids[k]
-        motion_of_cell[k].fill(k)
+        region_pad[k] = k
+        region_of_cell[k].fill(k)
         a, b = start[k], start[k + 1]
         fsum = 0.0
         fmu = 0.0
         for i in range(a, b):
             fsum += force[i]
             fmu += force[i] * frict[i]
+            pad_load[k, 0] += load[i, 0]
+            pad_load[k, 1] += load[i, 1]
+            pad_load[k, 2] += local[i, 0] * load[i, 1] - local[i, 1] * load[i, 0] + load[i, 2]
         normal_force[k] = fsum
         if b == a:
             continue
         mu[k] = fmu / fsum if np.isnan(friction_override) else friction_override
         bodies = _distinct(body[a:b])
         if bodies.shape[0] == 1:
-            motion_body[k] = bodies[0]
+            for t in range(3):
+                region_load[k, t] = pad_load[k, t]
+            region_fn[k] = fsum
             raster_patches(canvas[k], uv[a:b], force[a:b], other[a:b], u0, v0, px_mm,
                            min_fraction)  # fmt: skip
             continue
-        # Several bodies on this pad: one layer each.
+        # Several bodies on this pad: one layer and one region each.
         nb = bodies.shape[0]
         layers = np.zeros((nb, canvas.shape[1], canvas.shape[2]), np.float32)
         for j in range(nb):
@@ -752,50 +868,58 @@ def sensor_update(
                 m += body[i] == bodies[j]
             uv_j, f_j, g_j = np.empty((m, 2)), np.empty(m), np.empty(m, np.int64)
             m = 0
+            g = nregion + j
+            region_pad[g] = k
             for i in range(a, b):
                 if body[i] == bodies[j]:
                     uv_j[m, 0], uv_j[m, 1], f_j[m], g_j[m] = uv[i, 0], uv[i, 1], force[i], other[i]
                     m += 1
+                    region_fn[g] += force[i]
+                    region_load[g, 0] += load[i, 0]
+                    region_load[g, 1] += load[i, 1]
+                    region_load[g, 2] += local[i, 0] * load[i, 1] - local[i, 1] * load[i, 0]
+                    region_load[g, 2] += load[i, 2]
             raster_patches(layers[j], uv_j, f_j, g_j, u0, v0, px_mm, min_fraction)
-            motion_site[nmotion + j] = site_ids[k]
-            motion_body[nmotion + j] = bodies[j]
-        per_body = np.empty((nb, pressure.shape[1], pressure.shape[2]), np.float32)
+        per_body = np.empty((nb, rows, cols), np.float32)
         raster_to_cells(layers, upsample, margin, kernel, per_body)
-        for r in range(pressure.shape[1]):
-            for c in range(pressure.shape[2]):
+        for j in range(nb):
+            region_seen[nregion + j] = 0.0
+        for r in range(rows):
+            for c in range(cols):
                 best = 0
                 for j in range(nb):
                     if per_body[j, r, c] > per_body[best, r, c]:
                         best = j
-                motion_of_cell[k, r, c] = nmotion + best
-        nmotion += nb
+                region_of_cell[k, r, c] = nregion + best
+                region_seen[nregion + best] += per_body[best, r, c] * a_cell
+        nregion += nb
         for j in range(nb):  # (the cell average and blur are linear: sum the layers)
             for r in range(canvas.shape[1]):
                 for c in range(canvas.shape[2]):
                     canvas[k, r, c] += layers[j, r, c]
     raster_to_cells(canvas, upsample, margin, kernel, pressure)
-    motions = np.zeros((nmotion, 3))
-    if move:
-        n_moving = 0
-        for n in range(nmotion):
-            n_moving += motion_body[n] >= 0
-        sites_m, bodies_m = np.empty(n_moving, np.int64), np.empty(n_moving, np.int64)
-        index = np.empty(n_moving, np.int64)
-        q = 0
-        for n in range(nmotion):
-            if motion_body[n] >= 0:
-                sites_m[q], bodies_m[q], index[q] = motion_site[n], motion_body[n], n
-                q += 1
-        out = np.empty((n_moving, 3))
-        planar_motions(
-            before[0], before[1], before[2], before[3], xpos, xmat, site_xpos, site_xmat,
-            sites_m, bodies_m, out,
-        )  # fmt: skip
-        for q in range(n_moving):
-            for t in range(3):
-                motions[index[q], t] = out[q, t]
-    gel_step(state, centers, motion_of_cell, motions, pressure, mu, stiffness, max_disp, min_p,
-             spread, field, shear)  # fmt: skip
+    limit = np.zeros((npad, rows, cols))
+    for k in range(npad):
+        seen = 0.0
+        for r in range(rows):
+            for c in range(cols):
+                p = pressure[k, r, c]
+                seen += p * a_cell
+                if p > min_p:
+                    limit[k, r, c] = max(min(mu[k] * p / stiffness, max_disp), 0.0)
+        if region_seen[k] < 0:
+            region_seen[k] = seen
+    scaled = np.empty(3)
+    for g in range(nregion):
+        if not region_fn[g] > 0:
+            continue
+        frac = min(region_seen[g] / region_fn[g], 1.0)
+        for t in range(3):
+            scaled[t] = frac * region_load[g, t]
+        k = region_pad[g]
+        gel_solve(limit[k], centers, region_of_cell[k], g, scaled, stiffness, cell_area, iters,
+                  tol, state[k])  # fmt: skip
+    spread_cells(state, spread, field, shear)
     return total
 
 

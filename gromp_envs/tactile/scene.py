@@ -1,8 +1,9 @@
 """A tiny two-pad MuJoCo scene for testing and benchmarking the tactile sensor in isolation.
 
 ``assets/tactile_test/two_pads.xml``: two force-driven gel pads (sliding along tool x) squeeze a
-mocap-driven ``object`` whose in-hand pose is scripted exactly. The world frame is the tool
-frame (fingers close along x, z along the fingers).
+free ``object`` held by friction alone (no gravity), which a test places and loads with an
+external force and torque. The world frame is the tool frame (fingers close along x, z along
+the fingers).
 """
 
 from __future__ import annotations
@@ -52,7 +53,7 @@ def load_test_model(
 
 
 class PressScene:
-    """Two pads pressing a scripted object.
+    """Two pads pressing a free object that a test places and loads.
 
     Args:
         object_type: See :func:`load_test_model`.
@@ -63,6 +64,14 @@ class PressScene:
 
     Attributes:
         model, data: The MuJoCo model and data.
+
+    Example:
+        >>> scene = PressScene(grip_force=10.0)
+        >>> scene.step(20)
+        >>> scene.push(fy=2.0)  # 2 N along tool +y on the held box: it sticks
+        >>> scene.step(5)
+        >>> bool(abs(scene.object_offset()[0]) < 1e-5)
+        True
     """
 
     def __init__(
@@ -77,7 +86,10 @@ class PressScene:
         self.model = load_test_model(object_type) if model is None else model
         self.data = mujoco.MjData(self.model)
         self.substeps = int(substeps)
-        self._mocap = int(self.model.body_mocapid[self.model.body("object").id])
+        self._body = int(self.model.body("object").id)
+        joint = int(self.model.body_jntadr[self._body])
+        self._qpos = int(self.model.jnt_qposadr[joint])
+        self._qvel = int(self.model.jnt_dofadr[joint])
         self.grip(grip_force)
         mujoco.mj_forward(self.model, self.data)
 
@@ -86,11 +98,24 @@ class PressScene:
         self.data.ctrl[:] = force
 
     def set_object(self, y: float = 0.0, z: float = 0.0, theta: float = 0.0) -> None:
-        """Place the object at in-hand offset ``(y, z)`` (m) and rotation ``theta`` about tool x."""
-        self.data.mocap_pos[self._mocap] = (0.0, y, z)
-        self.data.mocap_quat[self._mocap] = (np.cos(theta / 2), np.sin(theta / 2), 0.0, 0.0)
+        """Place the object (at rest) at offset ``(y, z)`` (m) and rotation ``theta`` about x."""
+        a = self._qpos
+        self.data.qpos[a : a + 3] = (0.0, y, z)
+        self.data.qpos[a + 3 : a + 7] = (np.cos(theta / 2), np.sin(theta / 2), 0.0, 0.0)
+        self.data.qvel[self._qvel : self._qvel + 6] = 0.0
+        mujoco.mj_forward(self.model, self.data)
+
+    def push(self, fy: float = 0.0, fz: float = 0.0, tx: float = 0.0) -> None:
+        """Load the object with a force ``(0, fy, fz)`` (N) through its centre and a torque
+        ``tx`` (N m) about x; the load stays until the next call."""
+        self.data.xfrc_applied[self._body] = (0.0, fy, fz, tx, 0.0, 0.0)
+
+    def object_offset(self) -> np.ndarray:
+        """The object's ``(y, z, theta)`` (m, m, rad about x)."""
+        a = self._qpos
+        w, x = self.data.qpos[a + 3], self.data.qpos[a + 4]
+        return np.array([self.data.qpos[a + 1], self.data.qpos[a + 2], 2.0 * np.arctan2(x, w)])
 
     def step(self, n: int = 1) -> None:
         """Run ``n`` control steps of :attr:`substeps` physics steps each."""
-        for _ in range(n * self.substeps):
-            mujoco.mj_step(self.model, self.data)
+        mujoco.mj_step(self.model, self.data, n * self.substeps)

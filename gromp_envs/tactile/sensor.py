@@ -17,9 +17,11 @@ Frames and layout (the project contract):
 * ``pressure`` is ``(2, 13, 18)`` float32 normal pressure in kPa (cell averages);
   ``images()`` is ``(2, 104, 144, 3)`` uint8 RGB, left then right.
 
-Physics: every contact of a pad geom loads its gel, whatever body it touches; a loaded cell
-sticks to the body pressing it (the ``object`` body in the tasks) and follows that body's
-in-plane motion relative to the pad until it reaches its slip limit ``mu p / k``. MuJoCo
+Physics: every contact of a pad geom loads its gel, whatever body it touches. The cells a body
+presses are stuck to it and deform under the tangential force and torque that body exerts on
+the pad (MuJoCo's contact forces): ``F / (k A)`` while it sticks, saturating at the slip limit
+``mu p / k`` where it slides, back to zero when the load goes (see
+:mod:`gromp_envs.tactile.gel`). MuJoCo
 describes a flat face contact by the corners of the overlap polygon and a line contact by its
 end points (for mesh and other convex pairs through multi-point CCD, on by default in MuJoCo 4;
 keep ``multiccd`` enabled). A single contact point is read as a small round patch.
@@ -44,6 +46,9 @@ from gromp_envs.tactile.gel import (
     GRID_ROWS,
     IMAGE_HEIGHT,
     IMAGE_WIDTH,
+    CELL_AREA_MM2,
+    GEL_SOLVE_ITERATIONS,
+    GEL_SOLVE_TOL,
     GelParams,
     cell_centers_mm,
 )
@@ -74,9 +79,10 @@ def _name_id(model: mujoco.MjModel, objtype: mujoco.mjtObj, name: str, what: str
 class TactileSensor:
     """Shear field, pressure map and raw images of two GelSlim-like gel pads.
 
-    The sensor keeps a per-cell stick-slip state (see :mod:`gromp_envs.tactile.gel`), so call
-    :meth:`reset` after every ``mj_resetData``/handoff and :meth:`update` once per control step,
-    after the physics substeps.
+    The gel displacement is a function of the current contact forces (see
+    :mod:`gromp_envs.tactile.gel`): call :meth:`reset` at the start of an episode (after
+    ``mj_forward``/the handoff) and :meth:`update` once per control step, after the physics
+    substeps.
 
     Args:
         model: MuJoCo model with the two gel sites and pad geoms.
@@ -175,31 +181,34 @@ class TactileSensor:
                     rest = self._flows[k].shear(self._flows[k].reference)
                 self._rest_shear[2 * k : 2 * k + 2] = rest.transpose(2, 0, 1)
         shape = (2, GRID_ROWS, GRID_COLS)
-        self._state = np.zeros((*shape, 2))  # bristle displacement (mm), (finger, r, c, uv)
+        self._state = np.zeros((*shape, 2))  # cell displacement (mm), (finger, r, c, uv)
         self._field = np.zeros((*shape, 2), dtype=np.float32)  # observed displacement
         self._pressure = np.zeros(shape, dtype=np.float32)
         self._shear = np.zeros((4, GRID_ROWS, GRID_COLS), dtype=np.float32)
         self._normal_force = np.zeros(2)
+        self._load = np.zeros((2, 3))
         self._gel_args = (
             float(params.shear_stiffness_kpa_per_mm),
             float(params.max_displacement_mm),
             float(params.min_pressure_kpa),
+            float(CELL_AREA_MM2),
+            int(GEL_SOLVE_ITERATIONS),
+            float(GEL_SOLVE_TOL),
         )
         self._images = np.empty((2, IMAGE_HEIGHT, IMAGE_WIDTH, 3), dtype=np.uint8)
         self._images_current = False
-        self._prev: tuple[NDArray, NDArray, NDArray, NDArray] | None = None
+        self._started = False
 
     # ------------------------------------------------------------------ lifecycle
     def reset(self, data: mujoco.MjData) -> None:
         """Start a new episode from the current state of ``data`` (after ``mj_forward``).
 
-        The gel starts undeformed (zero shear); the pressure reflects the current contacts.
+        The shear, pressure and images reflect the current contacts and their forces.
         """
         self._check_data(data)
-        self._state[:] = 0.0
-        self._prev = self._snapshot(data)
+        self._started = True
         with _cv_threads(self.cv_threads):
-            self._measure(data, move=False)
+            self._measure(data)
 
     def update(self, data: mujoco.MjData) -> None:
         """Advance the gel state to the current ``data`` (once per control step).
@@ -207,12 +216,11 @@ class TactileSensor:
         Raises:
             RuntimeError: if :meth:`reset` was not called first.
         """
-        if self._prev is None:
+        if not self._started:
             raise RuntimeError("TactileSensor.update() called before reset()")
         self._check_data(data)
         with _cv_threads(self.cv_threads):
-            self._measure(data, move=True)
-        self._prev = self._snapshot(data)
+            self._measure(data)
 
     # ------------------------------------------------------------------ outputs
     @property
@@ -235,9 +243,17 @@ class TactileSensor:
         """``(2,)`` total normal contact force (N) on the (left, right) pad."""
         return self._normal_force.copy()
 
+    @property
+    def tangential_load(self) -> NDArray[np.float64]:
+        """``(2, 3)`` load on the (left, right) pad from MuJoCo's contact forces: the tangential
+        force ``(f_u, f_v)`` (N) in its gel plane and the torque about its normal through the
+        gel origin (N mm). The gel's traction ``k d`` over its cells carries the part of this
+        load that falls on the active area."""
+        return self._load.copy()
+
     def images(self) -> NDArray[np.uint8]:
         """``(2, 104, 144, 3)`` uint8 raw RGB gel images (left, right) of the current state."""
-        if self._prev is None:
+        if not self._started:
             raise RuntimeError("TactileSensor.images() called before reset()")
         if not self._images_current:
             with _cv_threads(self.cv_threads):
@@ -255,21 +271,11 @@ class TactileSensor:
         if not isinstance(data, mujoco.MjData):
             raise TypeError(f"data must be a mujoco.MjData, got {type(data).__name__}")
 
-    @staticmethod
-    def _snapshot(data: mujoco.MjData) -> tuple[NDArray, NDArray, NDArray, NDArray]:
-        return (
-            data.xpos.copy(),
-            data.xmat.copy(),
-            data.site_xpos.copy(),
-            data.site_xmat.copy(),
-        )
-
-    def _measure(self, data: mujoco.MjData, move: bool) -> None:
+    def _measure(self, data: mujoco.MjData) -> None:
         count = sensor_update(
             *self._reader.contact_inputs(data),
-            (data.xpos, data.xmat, data.site_xpos, data.site_xmat),
-            self._prev,
-            move,
+            data.site_xpos,
+            data.site_xmat,
             np.nan if self.params.friction is None else self.params.friction,
             FALLBACK_FRICTION,
             self._raster.kernel_args,
@@ -282,6 +288,7 @@ class TactileSensor:
             self._field,
             self._shear,
             self._normal_force,
+            self._load,
         )
         if count == 0:
             self._no_contact()
@@ -310,7 +317,7 @@ class TactileSensor:
             if self.render_images:
                 self._render()
             self._images_current = self.render_images
-        elif self.render_images:  # (direct mode: gel_step wrote the shear)
+        elif self.render_images:  # (direct mode: sensor_update wrote the shear)
             self._render()
 
     def _render(self) -> None:
