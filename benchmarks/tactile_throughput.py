@@ -1,7 +1,8 @@
 """Throughput of the simulated tactile sensor, per control step (both fingers).
 
 Runs the two-pad test scene (``gromp_envs/assets/tactile_test/two_pads.xml``) through a scripted
-load cycle (a push along the gel plane and a twist, below the slip load) and times :meth:`TactileSensor.update` alone (physics excluded), in
+load cycle (a push along the gel plane and a twist, below the slip load) and times
+:meth:`TactileSensor.update` alone (physics excluded), in
 ``direct`` and ``flow`` mode, each without and with RGB images, plus the flow-mode stages.
 
 Usage::

@@ -102,7 +102,9 @@ def gather_pad_contacts(
             continue
         # force and torsional torque on geom 2 (the normal points from geom 1 to geom 2)
         for w in range(3):
-            fw[w] = f * frame[i, w] + wrench[i, 1] * frame[i, 3 + w] + wrench[i, 2] * frame[i, 6 + w]
+            fw[w] = (
+                f * frame[i, w] + wrench[i, 1] * frame[i, 3 + w] + wrench[i, 2] * frame[i, 6 + w]
+            )
         for side in range(2):
             g = geom[i, side]
             k = pad_of_geom[g] if 0 <= g < ngeom else -1
@@ -121,9 +123,15 @@ def gather_pad_contacts(
                 ) * 1000.0
             for c in range(2):
                 load[j, c] = sign * (
-                    fw[0] * site_xmat[s, c] + fw[1] * site_xmat[s, 3 + c] + fw[2] * site_xmat[s, 6 + c]
+                    fw[0] * site_xmat[s, c]
+                    + fw[1] * site_xmat[s, 3 + c]
+                    + fw[2] * site_xmat[s, 6 + c]
                 )
-            n_dot = frame[i, 0] * site_xmat[s, 2] + frame[i, 1] * site_xmat[s, 5] + frame[i, 2] * site_xmat[s, 8]
+            n_dot = (
+                frame[i, 0] * site_xmat[s, 2]
+                + frame[i, 1] * site_xmat[s, 5]
+                + frame[i, 2] * site_xmat[s, 8]
+            )
             load[j, 2] = sign * wrench[i, 3] * n_dot * 1000.0
             o = geom[i, 1 - side]
             force[j] = f

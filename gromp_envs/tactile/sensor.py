@@ -41,14 +41,14 @@ from numpy.typing import NDArray
 from gromp_envs.tactile.contacts import PadContactReader, PressureRaster
 from gromp_envs.tactile.flow import ShearFlow
 from gromp_envs.tactile.gel import (
+    CELL_AREA_MM2,
     CELL_PITCH_MM,
+    GEL_SOLVE_ITERATIONS,
+    GEL_SOLVE_TOL,
     GRID_COLS,
     GRID_ROWS,
     IMAGE_HEIGHT,
     IMAGE_WIDTH,
-    CELL_AREA_MM2,
-    GEL_SOLVE_ITERATIONS,
-    GEL_SOLVE_TOL,
     GelParams,
     cell_centers_mm,
 )
