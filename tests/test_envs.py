@@ -269,6 +269,7 @@ def test_start_spread_keywords_narrow_the_handoff(env_id):
 
     wide_pos, wide_se2 = reset_poses()
     narrow = {k: 0.0 for k, v in defaults.items() if isinstance(v, float)}
+    narrow.update({k: (v[0], v[0]) for k, v in defaults.items() if isinstance(v, tuple)})
     narrow["inhand_range"] = (0.0, 0.0, 0.0)
     tight_pos, tight_se2 = reset_poses(**narrow)
     # the in-hand pose no longer varies (settling moves it a little), the hand pose less
