@@ -237,6 +237,54 @@ def test_reset_option_validation(env):
         env.reset(options={"bogus": 1})
     with pytest.raises(ValueError, match="inhand_se2"):
         env.reset(options={"inhand_se2": [0.0, 0.0]})
+    good = _free_hand_pose()
+    env.reset(seed=0, options={"T_st": good, "inhand_se2": [0.002, 0.012, 0.05]})
+    sheared = good.copy()
+    sheared[:3, :3] = sheared[:3, :3] @ np.diag([1.0, 1.3, 1.0])  # not a rotation
+    mirrored = good.copy()
+    mirrored[:3, 0] *= -1.0  # det -1
+    bottom = good.copy()
+    bottom[3, 0] = 0.1
+    for bad in (sheared, mirrored, bottom):
+        with pytest.raises(ValueError, match="rigid transform"):
+            env.reset(options={"T_st": bad})
+    far = good.copy()
+    far[:3, 3] = [0.5, 0.0, 0.2]
+    with pytest.raises(ValueError, match="outside the workspace"):
+        env.reset(options={"T_st": far})
+    # the peg 0.5 m off the pads (it was thrown 1.5 m): refused, not simulated
+    for se2 in ([0.5, 0.0, 0.0], [0.0, 0.06, 0.0], [0.03, 0.012, 0.0]):
+        with pytest.raises(ValueError, match="off the pads"):
+            env.reset(options={"T_st": good, "inhand_se2": se2})
+    # the hand pushed into the collar: the peg would start 5 mm inside the fixed part
+    inside = _free_hand_pose(z=0.04 + 0.037 - 0.005)
+    inside[:3, 3] = [0.015, 0.0, inside[2, 3]]
+    with pytest.raises(ValueError, match="interpenetrates"):
+        env.reset(options={"T_st": inside, "inhand_se2": [0.0, 0.012, 0.0]})
+    env.reset(seed=0)  # sampled handoffs pass the checks
+
+
+def test_every_physics_blowup_truncates(env):
+    """MuJoCo resets a blown-up state and zeroes its warning counters: the second and later
+    blow-ups (in the same episode or the next) are still reported."""
+    for episode in range(2):
+        obs, _ = env.reset(seed=episode)
+        hold = obs["proprio"]
+        for k in range(3):
+            if k != 1:
+                env.data.qvel[:] = 1e12  # blow up (again)
+            _, _, terminated, truncated, info = env.step(hold)
+            assert truncated and not terminated
+            assert "MuJoCo" in info["physics_error"]
+        _, info = env.reset(seed=5)
+        _, _, _, truncated, info = env.step(info["T_st"][:3, 3].tolist() + [1, 0, 0, 0, -1, 0])
+        assert not truncated and "physics_error" not in info
+    # also on the raw simulate helper: a reset inside mj_step (time jumps back) is an error
+    env.reset(seed=0)
+    env.data.qvel[:] = 1e12
+    assert env._simulate(5) is not None
+    env.data.qvel[:] = 1e12
+    assert env._simulate(5) is not None
 
 
 # -------------------------------------------------------------------------------- sensing

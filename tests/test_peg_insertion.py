@@ -5,6 +5,7 @@ from __future__ import annotations
 import math
 
 import gymnasium as gym
+import mujoco
 import numpy as np
 import pytest
 
@@ -212,3 +213,59 @@ def test_size_keyword_validation():
         PegInsertionEnv(clearance=-1e-4)
     with pytest.raises(ValueError, match="hole_depth"):
         PegInsertionEnv(hole_depth=0.05, collar_height=0.04)
+
+
+def _mouth_surface(env, radial: float) -> float:
+    """Height (m) of the collar's top surface at ``radial`` from the axis (along +x, across a
+    flat), probed by a ray with the hand and peg moved away."""
+    d = env.data
+    p = env.physics
+    d.qpos[p.hand_qpos : p.hand_qpos + 3] = (0.5, 0.5, 0.5)
+    d.qpos[p.object_qpos : p.object_qpos + 3] = (-0.5, 0.5, 0.5)
+    mujoco.mj_forward(env.model, d)
+    gid = np.zeros(1, np.int32)
+    start = np.array([radial, 0.0, 0.1])
+    return 0.1 - mujoco.mj_ray(env.model, d, start, np.array([0.0, 0.0, -1.0]), None, 1, -1, gid)
+
+
+def test_chamfer_bevels_the_mouth_and_keeps_the_clearance():
+    sharp = PegInsertionEnv(tactile="direct", chamfer=0.0)
+    broken = PegInsertionEnv(tactile="direct")  # the default C0.5 edge break
+    assert broken.chamfer == pytest.approx(0.0005)
+    r_in = (0.025 + 2 * 0.00025) / 2
+    for env in (sharp, broken):
+        env.reset(seed=0)
+        c = env.chamfer
+        for dr in (0.0001, 0.00025, 0.0004):  # on the 45 deg bevel: z = H - c + dr
+            expected = env.collar_height - max(c - dr, 0.0)
+            assert _mouth_surface(env, r_in + dr) == pytest.approx(expected, abs=2e-6)
+        assert _mouth_surface(env, r_in + 0.002) == pytest.approx(env.collar_height, abs=2e-6)
+        assert _mouth_surface(env, r_in - 0.0001) < 0.006  # the bore, down to its bottom
+    # below the chamfer the walls are the 0.25 mm clearance bore
+    walls = [broken.model.geom(f"hole_wall{k}") for k in range(6)]
+    inner = [float(np.hypot(*g.pos[:2])) - float(g.size[0]) for g in walls]
+    np.testing.assert_allclose(inner, r_in, atol=1e-9)
+    top = max(float(g.pos[2] + g.size[2]) for g in walls)
+    assert top == pytest.approx(broken.collar_height - 0.0005)
+    with pytest.raises(ValueError, match="chamfer"):
+        PegInsertionEnv(chamfer=0.005)  # wider than the 4 mm wall
+    with pytest.raises(ValueError, match="chamfer"):
+        PegInsertionEnv(chamfer=-0.0001)
+    sharp.close()
+    broken.close()
+
+
+@pytest.mark.parametrize("offset", [(0.0006, 0.0), (0.0, -0.0006)])
+def test_chamfer_guides_a_small_offset_into_the_bore(offset):
+    """A straight descent 0.6 mm off the axis: the edge break leads the peg in, a sharp edge
+    stops it on the rim."""
+    depths = {}
+    for chamfer in (0.0, 0.0005):
+        env = PegInsertionEnv(tactile="direct", chamfer=chamfer)
+        T0 = _start_pose(env, xy=offset)
+        env.reset(seed=0, options={"T_st": T0, "inhand_se2": NOMINAL_SE2})
+        _, (obs, reward, terminated, truncated, info) = _descend(env, T0, 0.02)
+        depths[chamfer] = (info["peg_depth"], info["is_success"])
+        env.close()
+    assert depths[0.0][0] < 0.001 and not depths[0.0][1]
+    assert depths[0.0005][1] and depths[0.0005][0] > 0.002

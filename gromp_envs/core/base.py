@@ -125,6 +125,11 @@ PHYSICS_ERROR_WARNINGS = (
 ACTION_MODES = ("absolute", "delta")
 #: Largest physics timestep accepted (s).
 MAX_TIMESTEP = 0.002
+#: Reset-option checks: tolerance of a rigid ``T_st`` (orthonormality, bottom row), the deepest
+#: initial interpenetration accepted (m) and the widest gap between a pad and the object (m).
+RIGID_TOL = 1e-6
+MAX_INITIAL_PENETRATION = 0.001
+MAX_PAD_GAP = 0.0005
 #: Version of the success judge (:meth:`GrompEnv.check_success`), recorded with every result.
 #: 1: the success primitive alone (it passed parts hovering aligned above the fixed part);
 #: 2: the task's contact-phase precondition, then the primitive with a stroke of a few mm.
@@ -331,7 +336,7 @@ class GrompEnv(gym.Env[dict[str, np.ndarray], np.ndarray]):
         self._target = np.eye(4)
         self._last_success = False
         self._warn_ids = [int(w) for w in PHYSICS_ERROR_WARNINGS]
-        self._warn_seen = 0
+        self._physics_error: str | None = None
         self._init_task()
 
         # ---- spaces ----
@@ -481,6 +486,14 @@ class GrompEnv(gym.Env[dict[str, np.ndarray], np.ndarray]):
             seed: Seed of ``self.np_random``.
             options: Optional overrides: ``"T_st"`` (4x4 initial tool pose) and
                 ``"inhand_se2"`` ((3,) initial in-hand pose ``(y, z, theta)``).
+
+        Raises:
+            ValueError: on an unknown option or a handoff that cannot be simulated: ``T_st`` not
+                a rigid transform (orthonormal rotation with det +1, bottom row ``0 0 0 1``,
+                within :data:`RIGID_TOL`) or outside the workspace box; an ``inhand_se2`` that
+                puts the object off a pad (more than :data:`MAX_PAD_GAP` from it); or a
+                handoff in which parts interpenetrate by more than
+                :data:`MAX_INITIAL_PENETRATION` (e.g. the object inside the fixed part).
         """
         super().reset(seed=seed)
         options = {} if options is None else dict(options)
@@ -488,17 +501,16 @@ class GrompEnv(gym.Env[dict[str, np.ndarray], np.ndarray]):
         if unknown:
             raise ValueError(f"unknown reset options {sorted(unknown)}; use 'T_st', 'inhand_se2'")
         mujoco.mj_resetData(self.model, self.data)
-        self._warn_seen = 0
+        self._physics_error = None
         self.reset_task()
         T_st = self._sample_tool_pose() if "T_st" not in options else options["T_st"]
-        T_st = np.asarray(T_st, dtype=np.float64)
-        if T_st.shape != (4, 4) or not np.isfinite(T_st).all():
-            raise ValueError(f"T_st must be a finite 4x4 transform, got shape {T_st.shape}")
+        T_st = self._checked_tool_pose(T_st)
         se2 = self._sample_inhand_se2() if "inhand_se2" not in options else options["inhand_se2"]
         se2 = np.asarray(se2, dtype=np.float64)
         if se2.shape != (3,) or not np.isfinite(se2).all():
             raise ValueError(f"inhand_se2 must be a finite (3,) array, got shape {se2.shape}")
         self._place_grasp(T_st, inhand_se2_to_matrix(se2))
+        self._check_handoff(se2)
         error = self._simulate(int(round(self.settle_time / self.model.opt.timestep)))
         if error is not None:
             raise RuntimeError(f"physics error while settling the handoff grasp: {error}")
@@ -517,9 +529,14 @@ class GrompEnv(gym.Env[dict[str, np.ndarray], np.ndarray]):
         """
         target = self._action_to_target(action)
         self._target = target
+        if self._physics_error is not None:  # the state is not trustworthy until a reset
+            info = self._get_info(False)
+            info["physics_error"] = f"{self._physics_error} (earlier; call reset())"
+            return self._get_obs(), 0.0, False, True, info
         self.controller.set_target(self.data, target)
         error = self._simulate(self.n_substeps)
         if error is not None:
+            self._physics_error = error
             info = self._get_info(False)
             info["physics_error"] = error
             return self._get_obs(), 0.0, False, True, info
@@ -573,25 +590,70 @@ class GrompEnv(gym.Env[dict[str, np.ndarray], np.ndarray]):
         self.controller.set_grip(self.data, self.grip_force)
         mujoco.mj_forward(self.model, self.data)
 
-    def _warning_count(self, data: mujoco.MjData) -> int:
+    def _checked_tool_pose(self, T_st: Any) -> NDArray[np.float64]:
+        """``T_st`` as a float array, or a ValueError if it is not a rigid pose in the workspace."""
+        T = np.asarray(T_st, dtype=np.float64)
+        if T.shape != (4, 4) or not np.isfinite(T).all():
+            raise ValueError(f"T_st must be a finite 4x4 transform, got shape {T.shape}")
+        R = T[:3, :3]
+        ortho = float(np.abs(R.T @ R - np.eye(3)).max())
+        if (
+            ortho > RIGID_TOL
+            or np.linalg.det(R) < 0
+            or np.abs(T[3] - [0, 0, 0, 1]).max() > RIGID_TOL
+        ):
+            raise ValueError(
+                "T_st must be a rigid transform (orthonormal rotation with det +1, bottom row "
+                f"0 0 0 1); got |R^T R - I| = {ortho:.2e}, det R = {np.linalg.det(R):.4f}, "
+                f"bottom row {T[3].tolist()}"
+            )
+        p = T[:3, 3]
+        if np.any(p < self._ws_low - 1e-9) or np.any(p > self._ws_high + 1e-9):
+            raise ValueError(
+                f"T_st position {p.round(4).tolist()} m is outside the workspace "
+                f"{self._ws_low.tolist()} .. {self._ws_high.tolist()}"
+            )
+        return T
+
+    def _check_handoff(self, se2: NDArray[np.float64]) -> None:
+        """ValueError if the placed grasp misses a pad or parts interpenetrate (after forward)."""
+        gaps = self.physics.pad_object_gaps()
+        if np.any(gaps > MAX_PAD_GAP):
+            raise ValueError(
+                f"inhand_se2 {se2.round(4).tolist()} puts the object off the pads: it is "
+                f"{1e3 * gaps[0]:.1f} mm from the left pad and {1e3 * gaps[1]:.1f} mm from the "
+                f"right pad (at most {1e3 * MAX_PAD_GAP:.1f} mm allowed)"
+            )
+        deep = self.physics.penetrations(MAX_INITIAL_PENETRATION)
+        if deep:
+            worst = max(deep, key=lambda c: c[2])
+            raise ValueError(
+                f"the handoff interpenetrates: {len(deep)} contact(s) deeper than "
+                f"{1e3 * MAX_INITIAL_PENETRATION:.1f} mm, the deepest {1e3 * worst[2]:.2f} mm "
+                f"between geoms {worst[0]!r} and {worst[1]!r} (move T_st or inhand_se2)"
+            )
+
+    def _warning_counts(self, data: mujoco.MjData) -> list[int]:
         warning = data.warning
-        return sum(warning[w].number for w in self._warn_ids)
+        return [warning[w].number for w in self._warn_ids]
 
     def _simulate(self, nstep: int, data: mujoco.MjData | None = None) -> str | None:
-        """Run ``nstep`` substeps; return a description of a physics error, or ``None``."""
+        """Run ``nstep`` substeps; return a description of a physics error, or ``None``.
+
+        A physics error is a new MuJoCo warning of :data:`PHYSICS_ERROR_WARNINGS` or a
+        non-finite state. MuJoCo answers a bad acceleration by resetting the data (which zeroes
+        its warning counters and the time), so any change of the counters, and time going
+        backwards, count as errors too: every blow-up is reported, not only the first.
+        """
         data = self.data if data is None else data
-        own = data is self.data
-        before = self._warn_seen if own else self._warning_count(data)
+        before = self._warning_counts(data)
+        t_before = data.time
         if nstep > 0:
             mujoco.mj_step(self.model, data, nstep)
-        after = self._warning_count(data)
-        if own:
-            self._warn_seen = after
-        if after > before:
-            names = [
-                mujoco.mjtWarning(w).name for w in self._warn_ids if data.warning[w].number > 0
-            ]
-            return f"MuJoCo warning(s) {names} at t={data.time:.3f}s"
+        after = self._warning_counts(data)
+        if after != before or data.time < t_before + 0.5 * nstep * self.model.opt.timestep:
+            names = [mujoco.mjtWarning(w).name for w, n in zip(self._warn_ids, after) if n > 0]
+            return f"MuJoCo warning(s) {names or ['auto-reset']} at t={data.time:.3f}s"
         if not (
             np.isfinite(data.qpos).all()
             and np.isfinite(data.qvel).all()
@@ -659,6 +721,7 @@ class GrompEnv(gym.Env[dict[str, np.ndarray], np.ndarray]):
             "np_random": self._np_random,
             "np_random_seed": getattr(self, "_np_random_seed", None),
             "last_success": self._last_success,
+            "physics_error": self._physics_error,
             "sensor": sensor,
         }
 
@@ -670,7 +733,7 @@ class GrompEnv(gym.Env[dict[str, np.ndarray], np.ndarray]):
             self.model, self.data, state["physics_state"], mujoco.mjtState.mjSTATE_INTEGRATION
         )
         mujoco.mj_forward(self.model, self.data)
-        self._warn_seen = self._warning_count(self.data)
+        self._physics_error = state.get("physics_error")
         self._target = state["target"]
         self._np_random = state["np_random"]
         if state["np_random_seed"] is not None:

@@ -133,6 +133,78 @@ def hex_tube_boxes(
     return boxes
 
 
+def hex_tube_chamfer_prisms(
+    inner_across_flats: float,
+    wall: float,
+    chamfer: float,
+    top_z: float,
+    flat_angle: float = 0.0,
+) -> list[np.ndarray]:
+    """The top ``chamfer`` of a hexagonal tube's six walls with a 45 deg chamfer on the mouth.
+
+    Wall ``k`` (as in :func:`hex_tube_boxes`) ends at ``top_z``; its top ``chamfer`` metres are
+    a convex prism whose cross-section is the wall's rectangle with the inner top corner cut at
+    45 deg: the hole is ``chamfer`` wider (per side) at ``top_z`` and its nominal width from
+    ``top_z - chamfer`` down (the wall boxes below end there). The prisms overlap at the outer
+    corners like the boxes, and their union with the boxes is exactly the chamfered tube: at each
+    inner corner the two bevel planes meet along the hexagonal countersink's edge.
+
+    Returns:
+        Six ``(8, 3)`` vertex arrays (convex hulls) in the tube's frame.
+    """
+    if not wall > 0:
+        raise ValueError(f"wall must be positive, got {wall}")
+    if not 0 < chamfer < wall:
+        raise ValueError(f"chamfer must be in (0, wall = {wall}), got {chamfer}")
+    r_in = inner_across_flats / 2.0
+    half_len = hexagon_side(inner_across_flats + 2.0 * wall) / 2.0
+    # (radial, z) corners of the cross-section: bottom inner, bottom outer, top outer, top inner
+    section = [
+        (r_in, top_z - chamfer),
+        (r_in + wall, top_z - chamfer),
+        (r_in + wall, top_z),
+        (r_in + chamfer, top_z),
+    ]
+    prisms = []
+    for k in range(6):
+        ang = flat_angle + k * math.pi / 3.0
+        n = np.array([math.cos(ang), math.sin(ang), 0.0])
+        t = np.array([-math.sin(ang), math.cos(ang), 0.0])
+        verts = [
+            r * n + side * half_len * t + np.array([0.0, 0.0, z])
+            for side in (-1.0, 1.0)
+            for r, z in section
+        ]
+        prisms.append(np.array(verts))
+    return prisms
+
+
+def add_convex_meshes(
+    spec: mujoco.MjSpec,
+    body: mujoco.MjsBody,
+    vertices: list[np.ndarray],
+    name_prefix: str,
+    default: mujoco.MjsDefault | None = None,
+    **attrs: object,
+) -> list[mujoco.MjsGeom]:
+    """Add convex mesh geoms ``{name_prefix}{k}`` (meshes of the same names, one per vertex
+    array, in the body frame) to a spec body; ``attrs`` set geom fields."""
+    geoms = []
+    for k, verts in enumerate(vertices):
+        mesh = spec.add_mesh()
+        mesh.name = f"{name_prefix}{k}"
+        mesh.uservert = np.asarray(verts, dtype=np.float64).ravel().tolist()
+        kwargs = {} if default is None else {"default": default}
+        geom = body.add_geom(**kwargs)
+        geom.name = f"{name_prefix}{k}"
+        geom.type = mujoco.mjtGeom.mjGEOM_MESH
+        geom.meshname = mesh.name
+        for key, value in attrs.items():
+            setattr(geom, key, value)
+        geoms.append(geom)
+    return geoms
+
+
 def add_boxes(
     body: mujoco.MjsBody,
     boxes: list[BoxPlacement],

@@ -209,6 +209,39 @@ class Physics:
         d = self.data.xpos[self.object_body] - self.data.site_xpos[self.tool_site]
         return float(np.sqrt(d @ d))
 
+    def pad_object_gaps(self, distmax: float = 0.05) -> NDArray[np.float64]:
+        """Distance (m) from each gel pad (left, right) to the nearest object geom it can touch.
+
+        Uses the current geom poses (call after ``mj_kinematics``/``mj_forward``); 0 or negative
+        where the pad touches or overlaps the object, ``distmax`` when it is farther than that.
+        """
+        m = self.model
+        obj = [
+            g
+            for g in range(m.ngeom)
+            if m.geom_bodyid[g] == self.object_body
+            and any(
+                (m.geom_contype[g] & m.geom_conaffinity[p])
+                or (m.geom_contype[p] & m.geom_conaffinity[g])
+                for p in self._pad_list
+            )
+        ]
+        out = np.full(2, float(distmax))
+        for k, pad in enumerate(self._pad_list):
+            for g in obj:
+                out[k] = min(out[k], mujoco.mj_geomDistance(m, self.data, pad, g, distmax, None))
+        return out
+
+    def penetrations(self, depth: float) -> list[tuple[str, str, float]]:
+        """Active contacts deeper than ``depth`` (m): ``(geom 1, geom 2, penetration)``."""
+        out = []
+        m, d = self.model, self.data
+        for i in range(d.ncon):
+            c = d.contact[i]
+            if c.exclude == 0 and -c.dist > depth:
+                out.append((m.geom(int(c.geom[0])).name, m.geom(int(c.geom[1])).name, -c.dist))
+        return out
+
     def object_contacts(self, body: int) -> PadContact:
         """Contacts between the object and another body (e.g. the fixed part)."""
         return self.contacts_between_bodies(self.object_body, body)

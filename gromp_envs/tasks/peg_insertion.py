@@ -11,12 +11,21 @@ from numpy.typing import NDArray
 
 from gromp_envs.core.base import GrompEnv
 from gromp_envs.core.controller import HandController
-from gromp_envs.core.mjcf import add_boxes, hex_prism_boxes, hex_tube_boxes
+from gromp_envs.core.mjcf import (
+    add_boxes,
+    add_convex_meshes,
+    hex_prism_boxes,
+    hex_tube_boxes,
+    hex_tube_chamfer_prisms,
+)
 from gromp_envs.core.physics import Physics
 from gromp_envs.core.primitives import TOP_DOWN
 from gromp_policies.lie import rot_xyz
 
-#: Tool orientation of the nominal top-down grasp: tool z = world -z, tool x = world x.
+#: Wall thickness of the collar around the hole (m).
+WALL = 0.004
+#: Default 45 deg chamfer of the hole's mouth (m): a C0.5 edge break.
+DEFAULT_CHAMFER = 0.0005
 
 
 class PegInsertionEnv(GrompEnv):
@@ -102,6 +111,12 @@ class PegInsertionEnv(GrompEnv):
     | ``peg_mass`` | 0.073 | peg mass (kg) |
     | ``hole_depth`` | 0.035 | hole depth (m) |
     | ``collar_height`` | 0.04 | collar height above the table (m) |
+    | ``chamfer`` | 0.0005 | 45 deg chamfer of the hole's mouth edge (m); 0: a sharp edge |
+
+    The default chamfer is the edge break a machined part carries unless its drawing says
+    otherwise: the general note "break all sharp edges 0.5 x 45 deg" (C0.5, ISO 13715 edge
+    notation) of metric machining drawings. It widens the mouth by 0.5 mm per side and leaves
+    the 0.25 mm radial clearance of the bore unchanged below it.
 
     Reset spread (see Starting State; scalars are half-widths of uniform noise, pairs
     intervals; narrow them for a "handoff" close to the part as in the paper's demonstrations):
@@ -154,6 +169,7 @@ class PegInsertionEnv(GrompEnv):
         peg_mass: float = 0.073,
         hole_depth: float = 0.035,
         collar_height: float = 0.04,
+        chamfer: float = DEFAULT_CHAMFER,
         **kwargs: Any,
     ) -> None:
         sizes = {
@@ -170,13 +186,19 @@ class PegInsertionEnv(GrompEnv):
             raise ValueError(f"clearance must be non-negative, got {clearance}")
         if hole_depth >= collar_height:
             raise ValueError("hole_depth must be smaller than collar_height")
+        if not (math.isfinite(chamfer) and 0 <= chamfer < min(WALL, hole_depth)):
+            raise ValueError(
+                f"chamfer must be in [0, {min(WALL, hole_depth)}) m (below the wall thickness "
+                f"and the hole depth), got {chamfer}"
+            )
         self.peg_across_flats = float(peg_across_flats)
         self.clearance = float(clearance)
         self.peg_length = float(peg_length)
         self.peg_mass = float(peg_mass)
         self.hole_depth = float(hole_depth)
         self.collar_height = float(collar_height)
-        self.wall = 0.004
+        self.chamfer = float(chamfer)
+        self.wall = WALL
         self._object_width = self.peg_across_flats
         super().__init__(**kwargs)
 
@@ -190,13 +212,23 @@ class PegInsertionEnv(GrompEnv):
         hole = self.peg_across_flats + 2.0 * self.clearance
         collar = spec.body("collar")
         hard = spec.find_default("hard")
+        straight = self.collar_height - self.chamfer  # the walls below the chamfer
         add_boxes(
             collar,
-            hex_tube_boxes(hole, self.wall, self.collar_height, center_z=self.collar_height / 2),
+            hex_tube_boxes(hole, self.wall, straight, center_z=straight / 2),
             "hole_wall",
             default=hard,
             material="fixture",
         )
+        if self.chamfer > 0:
+            add_convex_meshes(
+                spec,
+                collar,
+                hex_tube_chamfer_prisms(hole, self.wall, self.chamfer, self.collar_height),
+                "hole_chamfer",
+                default=hard,
+                material="fixture",
+            )
         bottom_h = self.collar_height - self.hole_depth
         add_boxes(
             collar,
