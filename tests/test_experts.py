@@ -103,12 +103,70 @@ def test_expert_is_reproducible_and_varies_with_seed(env_id):
 
 
 @pytest.mark.slow
+@pytest.mark.parametrize("style", ["clean", "kinesthetic"])
 @pytest.mark.parametrize("env_id", ALL_TASKS)
-def test_expert_success_rate_over_100_episodes(env_id):
+def test_expert_success_rate_over_100_episodes(env_id, style):
     env = _make(env_id)
-    expert = make_expert(env)
+    expert = make_expert(env, style=style)
     wins = sum(bool(_run(env, expert, *attempt_seeds(0, k))[1]["is_success"]) for k in range(100))
     assert wins >= 95
+
+
+def test_make_expert_styles():
+    env = _make("gromp_envs/PegInsertion-v0")
+    assert make_expert(env).style == "clean"
+    kin = make_expert(env, style="kinesthetic")
+    assert kin.style == "kinesthetic" and kin.label == "peg-insertion-expert/kinesthetic"
+    with pytest.raises(ValueError, match="style"):
+        make_expert(env, style="sloppy")
+    # the press is sized from the grasp: 1.1 x the slip load 2 mu F_grip over the stiffness
+    assert kin.slip_load() == pytest.approx(2.0 * 1.0 * env.unwrapped.grip_force)
+    expected = 1.1 * kin.slip_load() / env.unwrapped.gains.stiffness_trans
+    assert kin.press_depth() == pytest.approx(expected)
+
+
+def _pad_fixture_contact(u) -> bool:
+    pads = set(u.physics.pad_geoms.tolist())
+    body = u.model.geom_bodyid
+    for c in u.data.contact[: u.data.ncon]:
+        g0, g1 = int(c.geom[0]), int(c.geom[1])
+        if (g0 in pads and body[g1] != u.physics.object_body) or (
+            g1 in pads and body[g0] != u.physics.object_body
+        ):
+            return True
+    return False
+
+
+@pytest.mark.parametrize(
+    "env_id",
+    ["gromp_envs/PegInsertion-v0", "gromp_envs/USBInsertion-v0", "gromp_envs/BatteryCover-v0"],
+)
+def test_kinesthetic_demos_touch_slip_and_still_succeed(env_id):
+    """The kinesthetic expert presses the part on the fixed part until the grasp shifts (>= 1 mm
+    or 2 deg net change of T_to over the demo, vs. almost none for the clean expert), never
+    touches the fixed part with a pad, and still succeeds."""
+    env = _make(env_id, tactile="direct")
+    u = env.unwrapped
+    for style in ("clean", "kinesthetic"):
+        expert = make_expert(env, style=style)
+        for k in range(2):
+            obs, info = env.reset(seed=attempt_seeds(0, k)[0])
+            expert.reset(seed=attempt_seeds(0, k)[1])
+            T0, tags = info["T_to"], set()
+            for _ in range(256):
+                action, _ = expert.predict(obs)
+                tags.add(expert._plan[min(expert._i, len(expert._plan) - 1)].tag)
+                obs, _, term, trunc, info = env.step(action)
+                assert not _pad_fixture_contact(u)
+                if term or trunc:
+                    break
+            assert info["is_success"], f"{style} attempt {k} failed"
+            shift, turn = pose_error(T0, info["T_to"])
+            if style == "kinesthetic":
+                assert {"touch", "press", "push", "correct"} <= tags
+                assert shift >= 1e-3 or turn >= np.radians(2.0)
+            else:
+                assert shift < 2e-4 and turn < np.radians(0.5)
 
 
 def test_inhand_handler_moves_the_object_in_the_grasp():
@@ -146,7 +204,9 @@ def test_collect_real_peg_demos_round_trip(tmp_path):
 
 
 def _run_with_slip(env, expert, seed: int, freeze_grasp: bool, max_steps: int = 70) -> bool:
-    """Episode in which the peg is shifted and turned in the grasp at step 4 (a sudden slip).
+    """Episode in which the peg is shifted and turned in the grasp at step 4 (a sudden slip of
+    2 mm and 7 deg: more than the expert's bounded true-pose correction and the mouth's 0.5 mm
+    chamfer can absorb without using the new grasp).
 
     The expert normally succeeds within about 45 steps, so ``max_steps`` bounds a failing run.
     """
@@ -162,7 +222,7 @@ def _run_with_slip(env, expert, seed: int, freeze_grasp: bool, max_steps: int = 
         expert.inhand_pose = lambda: T0
     for t in range(max_steps):
         if t == 4:
-            se2 = info["inhand_se2"] + [0.002, -0.002, np.radians(4.0)]
+            se2 = info["inhand_se2"] + [0.002, -0.002, np.radians(7.0)]
             u.physics.set_object_pose(u.physics.tool_pose() @ inhand_se2_to_matrix(se2))
             mujoco.mj_forward(u.model, u.data)
         obs, _r, term, trunc, info = env.step(expert.predict(obs)[0])

@@ -11,8 +11,22 @@ Demonstrations differ like human ones do: each episode draws (from a generator s
 hand tremor, and the moments of small corrective pauses. All randomness of an episode comes
 from that seed, so ``reset(seed)`` + the env's seed reproduce a demonstration exactly.
 
-Subclasses implement :meth:`ObjectPathExpert.plan` (the task's waypoints) and may override
-:meth:`ObjectPathExpert.on_waypoint` for task-specific behaviour (e.g. opening the gripper).
+Two demonstration styles (:data:`STYLES`):
+
+* ``"clean"`` (default): the part is steered around the fixed part to a pre-contact pose, lined
+  up and inserted; it barely touches anything before the insertion, so the grasp does not shift.
+* ``"kinesthetic"``: as a person guiding a compliant arm by hand (the paper's demonstrations):
+  the part is brought onto the fixed part a little off, *touches* it and is pressed on until it
+  slips in the grasp by a drawn amount, *pushed along* the fixed part towards the opening, then
+  *corrected* (lined up again with the slipped grasp) and inserted. Each task's expert documents
+  how far its grasp shifts. A press is a :class:`Waypoint` with ``until_slip``: its target lies
+  beyond the contact, so the impedance controller presses (about ``press_factor`` times the
+  grasp's slip load, see :meth:`ObjectPathExpert.press_depth`), until the in-hand pose has
+  changed by the drawn amount.
+
+Subclasses implement :meth:`ObjectPathExpert.plan` (the task's waypoints, following
+:attr:`ObjectPathExpert.style`) and may override :meth:`ObjectPathExpert.on_waypoint` for
+task-specific behaviour (e.g. opening the gripper).
 """
 
 from __future__ import annotations
@@ -31,6 +45,8 @@ TREMOR_STD = 1e-4
 #: Bounds of the accumulated tracking correction (m, rad).
 MAX_CORR_LIN = 0.004
 MAX_CORR_ANG = 0.05
+#: Demonstration styles of :class:`ObjectPathExpert`.
+STYLES = ("clean", "kinesthetic")
 
 
 def pose_error(T_from: ArrayLike, T_to: ArrayLike) -> tuple[float, float]:
@@ -97,6 +113,9 @@ class Waypoint:
         track_gain: Fraction of the remaining true-pose error added to the command each step
             (integral-like correction against the impedance controller's lag).
         tremor: Scale of the hand tremor while heading for this waypoint (0 = steady).
+        until_slip: ``(lin, ang)``: a press. The waypoint is reached once the in-hand pose has
+            changed by at least ``lin`` metres or ``ang`` radians since it became the target
+            (the pose tolerances are then not used; ``max_steps`` still ends it).
     """
 
     T_so: NDArray[np.float64]
@@ -109,6 +128,7 @@ class Waypoint:
     tag: str = ""
     track_gain: float = 0.0
     tremor: float = 1.0
+    until_slip: tuple[float, float] | None = None
     meta: dict[str, Any] = field(default_factory=dict)
 
 
@@ -118,20 +138,26 @@ class ObjectPathExpert:
     Args:
         env: The environment (possibly wrapped) the expert acts in; privileged state is read
             from ``env.unwrapped`` through its named accessors.
+        style: Demonstration style, one of :data:`STYLES` (see the module docstring).
 
     Subclasses set :attr:`name`, :attr:`version` and implement :meth:`plan`.
     """
 
     name = "object-path-expert"
     version = 1
+    #: Press force of a kinesthetic touch, as a multiple of the grasp's slip load.
+    press_factor = 1.1
 
-    def __init__(self, env: Any) -> None:
+    def __init__(self, env: Any, style: str = "clean") -> None:
         mode = getattr(env.unwrapped, "action_mode", "absolute")
         if mode != "absolute":
             raise ValueError(
                 f"{type(self).__name__} commands absolute tool poses; build the env with "
                 f"action_mode='absolute' (got {mode!r})"
             )
+        if style not in STYLES:
+            raise ValueError(f"style must be one of {STYLES}, got {style!r}")
+        self.style = style
         self.env = env
         self.rng = np.random.default_rng()
         self._plan: list[Waypoint] | None = None
@@ -143,7 +169,13 @@ class ObjectPathExpert:
         self._corr_p = np.zeros(3)
         self._corr_r = np.zeros(3)
         self._tremor = 0.0
+        self._T_to_start: NDArray[np.float64] | None = None
         self.finished = False
+
+    @property
+    def label(self) -> str:
+        """``name/style``, e.g. ``"peg-insertion-expert/kinesthetic"``."""
+        return f"{self.name}/{self.style}"
 
     # ------------------------------------------------------------------ privileged state
     @property
@@ -158,6 +190,18 @@ class ObjectPathExpert:
     def inhand_pose(self) -> NDArray[np.float64]:
         """True in-hand pose ``T_to``."""
         return np.asarray(self.task.physics.inhand_pose())
+
+    def slip_load(self) -> float:
+        """Tangential load (N) at which the grasp slips: ``2 mu F_grip`` (both pads)."""
+        u = self.task
+        pad = int(u.physics.pad_geoms[0])
+        return 2.0 * float(u.model.geom_friction[pad, 0]) * float(u.grip_force)
+
+    def press_depth(self, factor: float | None = None) -> float:
+        """How far (m) beyond a contact to command the part so that the impedance controller
+        presses with ``factor`` (default :attr:`press_factor`) times the slip load."""
+        factor = self.press_factor if factor is None else factor
+        return factor * self.slip_load() / float(self.task.gains.stiffness_trans)
 
     # ------------------------------------------------------------------------ policy API
     def reset(self, seed: int | None = None) -> None:
@@ -216,17 +260,24 @@ class ObjectPathExpert:
         self._steps += 1
         T_so = self.object_pose()
         wp = self._plan[min(self._i, len(self._plan) - 1)]
+        if self._T_to_start is None:
+            self._T_to_start = self.inhand_pose()
         self._ref = step_towards(self._ref, wp.T_so, wp.lin_speed, wp.ang_speed)
         if self._i < len(self._plan) and np.allclose(self._ref, wp.T_so, atol=1e-12):
-            dp, dr = pose_error(T_so, wp.T_so)
             self._wait += 1
-            reached = dp <= wp.tol_lin and dr <= wp.tol_ang
+            if wp.until_slip is not None:
+                dp, dr = pose_error(self._T_to_start, self.inhand_pose())
+                reached = dp >= wp.until_slip[0] or dr >= wp.until_slip[1]
+            else:
+                dp, dr = pose_error(T_so, wp.T_so)
+                reached = dp <= wp.tol_lin and dr <= wp.tol_ang
             if reached or (wp.max_steps is not None and self._wait > wp.max_steps):
                 self._held += 1
                 if self._held > wp.hold:
                     self.on_waypoint(wp)
                     self._i += 1
                     self._wait = self._held = 0
+                    self._T_to_start = None
                     if self._i >= len(self._plan):
                         self.finished = True
         # Integral-like correction: the impedance controller lags (gravity, contact), a person
@@ -252,6 +303,7 @@ class ObjectPathExpert:
 
     def _start_episode(self) -> None:
         self._i = self._wait = self._held = self._steps = 0
+        self._T_to_start = None
         self._ref = self.object_pose()
         self._corr_p = np.zeros(3)
         self._corr_r = np.zeros(3)

@@ -117,7 +117,8 @@ class USBInsertionEnv(GrompEnv):
 
     ## Starting State
 
-    Handoff: in-hand pose ``y ~ -4 mm + U(-3, 3) mm`` (along the connector axis),
+    Handoff: in-hand pose ``y ~ -6 mm + U(-3, 3) mm`` (along the connector axis: the pads'
+    front edges 4-10 mm behind the receptacle's face, clear of the plug's overmould),
     ``z ~ U(-2, 2) mm``, ``theta ~ U(-4, 4) deg`` (pitch of the connector). The hand holds the
     receptacle top-down with its face ``8-20 mm`` in front of the plug mouth (nominal grasp),
     offset ``U(-3, 3) mm`` across and along the vertical, yawed ``U(-8, 8) deg`` and rolled /
@@ -175,7 +176,7 @@ class USBInsertionEnv(GrompEnv):
     workspace_low: ClassVar[tuple[float, float, float]] = (-0.05, -0.08, 0.02)
     workspace_high: ClassVar[tuple[float, float, float]] = (0.15, 0.08, 0.2)
     default_grip_force: ClassVar[float] = 8.0
-    inhand_nominal: ClassVar[tuple[float, float, float]] = (-0.004, 0.0, 0.0)
+    inhand_nominal: ClassVar[tuple[float, float, float]] = (-0.006, 0.0, 0.0)
     inhand_range: ClassVar[tuple[float, float, float]] = (0.003, 0.002, math.radians(4.0))
     #: Handoff ranges: face distance in front of the mouth (m), lateral offset (m), yaw and
     #: roll/pitch (rad).

@@ -8,7 +8,7 @@
      the plastic housing (36 x 16.5 x 9 mm), x out of the opening (the mating direction), y
      across the width, z across the height with the tongue on the +z side. Sites:
      "usb_receptacle_face" on the axis at the opening's front face, "usb_grasp" at the nominal
-     grasp point (4 mm behind the housing centre).
+     grasp point (6 mm behind the housing centre).
 
      Dimensions: metal shell inner 12.30 x 4.80 mm (0.30 mm sheet), 13.0 mm deep, so the
      12.00 x 4.50 mm plug shell has 0.15 mm clearance per side. The tongue (11.00 x 1.70 mm,
@@ -45,7 +45,7 @@
       <frame name="usb_connector" xyaxes="0 -1 0 -1 0 0">
         <site name="usb_receptacle_face" pos="0.018 0 0" type="sphere" size="0.0005"
               rgba="1 0 0 0.5" group="5"/>
-        <site name="usb_grasp" pos="-0.004 0 0" type="sphere" size="0.0005" rgba="0 0 1 0.5"
+        <site name="usb_grasp" pos="-0.006 0 0" type="sphere" size="0.0005" rgba="0 0 1 0.5"
               group="5"/>
         <!-- metal shell, x in [5, 17.5] mm (the last 0.5 mm is the rounded lead-in) -->
         <geom name="usb_rec_shell_top" class="usb_shell" pos="0.01125 0 0.00255"
