@@ -72,7 +72,16 @@ class BatteryCoverEnv(GrompEnv):
     top, 0.2 mm per side between skirts and block, behind 0.5 mm radius lead-ins) until the
     plate hits the end stop, where the latch tab has ridden over a spring-loaded catch (about
     2 N) that then springs up behind it. Contact with the body makes the cover slide and rotate
-    in the grasp, which the tactile shear field observes.
+    in the grasp, which the tactile shear field observes; the grasp sticks until the load
+    reaches its friction limit (``2 mu F_grip`` = 16 N with the default 8 N per pad). The pads
+    hold the skirts by their lower edge (the pads' bottom edges 1 mm above the skirts' bottom),
+    so they never touch the remote body, whose rail ledges lie just inside the pads.
+
+    In-hand degrees of freedom the task exercises (``info["T_to"]`` is the full SE(3) in-hand
+    pose, ``info["inhand_se2"]`` its finger-plane part ``(y, z, theta)``): the cover slides up
+    the fingers (``z``) when pressed onto the rails, along the closing direction (``y``) when
+    pushed against the block or the stop, and pitches about the pad normal (``theta``) under the
+    rails' friction. Rotations out of the finger plane and the pinch direction stay fixed.
 
     ## Action Space
 
@@ -101,8 +110,9 @@ class BatteryCoverEnv(GrompEnv):
 
     ## Starting State
 
-    Handoff: in-hand pose ``y ~ U(-3, 3) mm`` (along the closing direction), ``z ~ -2 mm +
-    U(-1, 1) mm``, ``theta ~ U(-4, 4) deg``. The hand holds the cover top-down (pads on the
+    Handoff: in-hand pose ``y ~ U(-3, 3) mm`` (along the closing direction), ``z ~ 9 mm +
+    U(-1, 1) mm`` (the cover's plate centre 9 mm beyond the pinch centre: the pads grip the
+    skirts' outer faces with their bottom 4-6 mm), ``theta ~ U(-4, 4) deg``. The hand holds the cover top-down (pads on the
     skirts) ``50-60 mm`` behind its closed position and ``3-8 mm`` above it, offset
     ``U(-3, 3) mm`` sideways, yawed ``U(-8, 8) deg`` and tilted ``U(-3, 3) deg``; the grasp
     settles for 0.2 s.

@@ -474,6 +474,14 @@ class NutThreadingEnv(GrompEnv):
     the tactile shear field observes. The hand is a floating 6-DoF wrist driven by a Cartesian
     impedance controller; to thread the nut the policy turns the tool about its axis.
 
+    In-hand degrees of freedom the task exercises (``info["T_to"]`` is the full SE(3) in-hand
+    pose; ``info["inhand_se2"]`` holds the finger-plane part ``(y, z, theta)``): the nut slides
+    along the pads (``y``, ``z``) and turns in the finger plane (``theta``) when it meets the
+    bolt, and - out of the finger plane, visible only in ``T_to`` - it *spins about its own
+    axis* (tool z, through the pads' flats) under the thread's torque while it is screwed (about
+    10 deg per clean demonstration). A tactile in-hand estimate therefore needs the spin as well
+    as ``(y, z, theta)``.
+
     ## Action Space
 
     ``action_mode="absolute"`` (default): ``Box(9,)`` float32, the commanded tool pose ``T_st``

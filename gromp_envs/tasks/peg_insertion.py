@@ -41,7 +41,15 @@ class PegInsertionEnv(GrompEnv):
     two GelSlim-like gel pads by friction only (a constant squeezing force per pad): contact with
     the collar makes it slide and rotate in the finger plane, which the tactile shear field
     observes. The hand is a floating 6-DoF wrist driven by a Cartesian impedance controller
-    towards the commanded pose.
+    towards the commanded pose. The grasp sticks until the load reaches its friction limit
+    (``2 mu F_grip`` = 10 N along the pads with the default 5 N per pad), then slides.
+
+    In-hand degrees of freedom the task exercises (``info["T_to"]`` is the full SE(3) in-hand
+    pose, ``info["inhand_se2"]`` its finger-plane part ``(y, z, theta)``): the peg slides up the
+    fingers (``z``) when pressed on the rim, sideways along the pads (``y``) and turns about the
+    pad normal (``theta``) when dragged across the rim or pushed sideways in the mouth. The
+    out-of-plane rotations (about the peg's axis, which would turn its held flats off the pads)
+    and the pinch direction stay fixed to within a fraction of a degree / millimetre.
 
     ## Action Space
 

@@ -88,7 +88,15 @@ class USBInsertionEnv(GrompEnv):
     (11.0 x 1.7 mm) fits the plug's 2.0 mm slot above the blade with 0.15-0.2 mm clearance per
     side, so an upside-down receptacle stops on the blade after 1.5 mm. The receptacle mouth has
     a 0.5 mm radius lead-in. Contact with the plug makes the receptacle slide and rotate in the
-    grasp, which the tactile shear field observes.
+    grasp, which the tactile shear field observes; the grasp sticks until the load reaches its
+    friction limit (``2 mu F_grip`` = 16 N with the default 8 N per pad).
+
+    In-hand degrees of freedom the task exercises (``info["T_to"]`` is the full SE(3) in-hand
+    pose, ``info["inhand_se2"]`` its finger-plane part ``(y, z, theta)``): the receptacle slides
+    back along the pads (``y``, the connector axis) when pushed onto the plug's end, up or down
+    along the fingers (``z``) and pitches about the pad normal (``theta``) when its face is
+    dragged across the shell. Rotations out of the finger plane and the pinch direction stay
+    fixed.
 
     ## Action Space
 

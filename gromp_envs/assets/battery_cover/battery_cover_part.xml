@@ -10,8 +10,12 @@
      plate (they wrap the remote body; the pads grasp their outer faces); along the bottom of
      each skirt an inward rail 41 mm long, 1.0 mm wide, 0.8 mm thick (z in [-5.0, -4.2] mm);
      under the back end of the plate the latch tab (3 x 4 x 1.2 mm). Sites: "battery_latch_tab"
-     on the tab's back face, "battery_cover_grip" at the nominal pinch point (2 mm below the
-     plate centre, between the skirts). -->
+     on the tab's back face, "battery_cover_grip" at the nominal pinch point (9 mm above the
+     plate centre: the pads, 26 mm tall, grip the outer faces of the skirts and the plate edge
+     with their bottom 5 mm and end 1 mm above the skirts' bottom, clear of the remote body).
+     The gel pads touch only "battery_grip", the hull of the skirts' outer faces (contype 0,
+     conaffinity 2, massless); the cover's real pieces (contype 4) touch the remote body but not
+     the pads, which keeps one contact patch per pad. -->
 <mujoco model="battery_cover_part">
   <compiler angle="radian" autolimits="true"/>
   <default>

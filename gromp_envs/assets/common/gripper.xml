@@ -26,6 +26,10 @@
       <geom material="dark" friction="0.5 0.005 0.0001" solref="0.004 1"/>
       <default class="gel">
         <!-- Soft silicone: compliant contact (about 1 mm penetration at 10 N), friction ~1.
+             The pad is a convex mesh box (mesh "gel_pad"), not a box primitive: MuJoCo's
+             dedicated box-box test returns a single corner point for a face pair tilted about
+             two axes by a fraction of a degree, so a held part would balance on one point; the
+             general convex (multi-CCD) path keeps the whole face patch.
              priority 1 makes the pad's parameters win over the other geom's in a contact.
              contype 2 / conaffinity 1: pads touch every default geom (contype 1) but not each
              other, and not geoms with contype 4 / conaffinity 1 (an object's inner convex pieces

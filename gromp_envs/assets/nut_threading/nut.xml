@@ -7,7 +7,9 @@
      The gripping shape is a solid hexagonal prism (three boxes whose union is the prism, for
      multi-point box-box contact with the gel pads). It has contype 8 / conaffinity 3: it touches
      the gel pads (contype 2), the fingers, the table and the bolt head (contype 1) but never the
-     bolt's shank (contype 4 / conaffinity 3). The nut meets the bolt only through its
+     bolt's shank (contype 4 / conaffinity 3); boxes 1 and 2 have conaffinity 1, so only box 0
+     (whose corners are the hexagon's, carrying the two flats facing the pads) touches the pads:
+     one contact patch per pad. The nut meets the bolt only through its
      internal thread: capsule teeth on a right-handed helix of 2.5 mm lead (class "nut_thread",
      added in Python by gromp_envs.tasks.nut_threading.add_thread_geoms; by default 8 teeth per
      turn over the whole thickness).

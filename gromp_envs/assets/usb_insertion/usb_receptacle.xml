@@ -16,7 +16,9 @@
      0.20 mm / 0.15 mm clearance per side; turned upside down it lands on the plug's contact
      blade after 1.5 mm. The mouth has a 0.5 mm radius lead-in (four capsules rounding the
      shell's front edges), as the flared lips of a real receptacle shell. The plug's overmould
-     stops the insertion when the plug is 12.0 mm deep (housing face against it). -->
+     stops the insertion when the plug is 12.0 mm deep (housing face against it). The gel pads
+     touch only "usb_rec_grip", the housing's outer hull (contype 0, conaffinity 2, massless);
+     the real pieces (contype 4) touch the plug but not the pads: one contact patch per pad. -->
 <mujoco model="usb_receptacle">
   <compiler angle="radian" autolimits="true"/>
   <default>

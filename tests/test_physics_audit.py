@@ -1,0 +1,80 @@
+"""The physics audit's measurements on the real tasks: sticking grasp, slip onset, elastic gel,
+pads off the fixture (``benchmarks.physics_audit``)."""
+
+from __future__ import annotations
+
+import math
+
+import gymnasium as gym
+import numpy as np
+import pytest
+from scipy.stats import binomtest
+
+import gromp_envs  # noqa: F401
+from benchmarks import physics_audit as pa
+
+TASK_IDS = {
+    "peg": "gromp_envs/PegInsertion-v0",
+    "nut": "gromp_envs/NutThreading-v0",
+    "usb": "gromp_envs/USBInsertion-v0",
+    "battery": "gromp_envs/BatteryCover-v0",
+}
+
+
+@pytest.fixture(scope="module", params=sorted(TASK_IDS))
+def env(request):
+    e = gym.make(TASK_IDS[request.param], tactile="direct")
+    yield e
+    e.close()
+
+
+def test_wilson_interval_matches_the_score_interval():
+    # the Wilson score interval as scipy computes it
+    for k, n in ((0, 10), (7, 10), (40, 40), (19, 20)):
+        ci = binomtest(k, n).proportion_ci(confidence_level=0.95, method="wilson")
+        np.testing.assert_allclose(pa.wilson(k, n), (ci.low, ci.high), atol=1e-6)
+    assert pa.wilson(0, 0) == (0.0, 1.0)
+
+
+def test_first_failing_and_inhand_change():
+    assert pa.first_failing([0.0, 1.0, 2.0], [1.0, 0.5, 0.2]) == 2.0
+    assert pa.first_failing([0.0, 1.0], [1.0, 0.9]) == math.inf
+    T0, T1 = np.eye(4), np.eye(4)
+    T1[:3, 3] = [0.003, 0.004, 0.0]
+    c, s = math.cos(0.1), math.sin(0.1)
+    T1[:3, :3] = [[1, 0, 0], [0, c, -s], [0, s, c]]
+    dp, dr = pa.inhand_change(T0, T1)
+    assert dp == pytest.approx(0.005) and dr == pytest.approx(0.1)
+
+
+def test_slip_onset_is_two_mu_f_grip(env):
+    """Both pads together hold up to 2 mu F_grip, along the fingers and along the pads."""
+    for axis in (1, 2):
+        onset, expected = pa.slip_onset(env, axis)
+        assert onset == pytest.approx(expected, rel=0.1)
+        assert expected == pytest.approx(pa.slip_load(env.unwrapped), rel=0.1)
+
+
+def test_grasp_sticks_below_the_slip_load(env):
+    """No creep: <= 0.02 mm over a 25.6 s episode under gravity, <= 0.05 mm in 10 s at 60 % of
+    the slip load."""
+    assert pa.creep(env, 25.6, 0.0, 2, seed=0) <= 2e-5
+    for axis in (1, 2):
+        assert pa.creep(env, 10.0, 0.6, axis, seed=1) <= 5e-5
+
+
+def test_handoffs_keep_the_pads_off_the_fixture(env):
+    r = pa.reset_audit(env, 10, seed=100)
+    assert r["resets_touching"] == 0
+    assert r["settle_mm"] < 0.5 and r["settle_deg"] < 1.0
+
+
+@pytest.mark.parametrize("task", ["peg", "battery"])
+def test_gel_carries_the_load_and_springs_back(task):
+    r = pa.gel_response(TASK_IDS[task], "direct")
+    # the gel's traction carries the load MuJoCo's contacts put on its active area
+    assert r["loaded_ratio"] == pytest.approx(1.0, rel=0.2)
+    assert r["rest_ratio"] == pytest.approx(1.0, rel=0.2)
+    # loaded, slid, unloaded: back to the rest shear
+    assert r["slid_mm"] > 0.05 and r["loaded_shear_mm"] > 5 * r["rest_shear_mm"]
+    assert abs(r["after_unload_mm"] - r["rest_shear_mm"]) < 0.05
