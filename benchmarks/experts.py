@@ -3,13 +3,15 @@
 Usage::
 
     python -m benchmarks.experts [--tasks peg nut usb battery] [--episodes 100] [--seed 0]
-                                 [--collect-dir DIR]
+                                 [--styles clean kinesthetic] [--collect-dir DIR]
 
 Episode ``k`` uses the same seeds as attempt ``k`` of ``python -m gromp_envs.data.collect``
 with the same ``--seed``, so the printed success rate is the fraction of collection attempts
 that become demonstrations. ``--collect-dir`` additionally collects ``--episodes`` successful
 demonstrations per task into ``DIR`` (a fresh datasets root) and reports the collection time
 and the dataset size on disk. Tasks whose environment is not available are reported and skipped.
+``--styles`` picks the expert styles (default both; see :func:`gromp_envs.experts.make_expert`);
+each line gives the success rate with its 95 % Wilson interval.
 """
 
 from __future__ import annotations
@@ -33,17 +35,25 @@ class ExpertStats:
     mean_success_length: float
     seconds: float
 
+    style: str = "clean"
+
     def format(self) -> str:
+        from benchmarks.physics_audit import wilson
+
+        lo, hi = wilson(round(self.success_rate * self.episodes), self.episodes)
         return (
-            f"{self.task:8s} success {self.success_rate * 100:5.1f}% over {self.episodes} "
+            f"{self.task:8s} {self.style:11s} success {self.success_rate * 100:5.1f}% "
+            f"({100 * lo:.0f}-{100 * hi:.0f}%) over {self.episodes} "
             f"episodes | length {self.mean_length:6.1f} +- {self.std_length:5.1f} steps "
             f"(successful: {self.mean_success_length:6.1f}) | {self.seconds / self.episodes:.2f}"
             " s/episode"
         )
 
 
-def evaluate_expert(task: str, episodes: int = 100, seed: int = 0, **env_kwargs) -> ExpertStats:
-    """Run the task's expert for ``episodes`` seeded episodes and summarise the outcome."""
+def evaluate_expert(
+    task: str, episodes: int = 100, seed: int = 0, style: str = "clean", **env_kwargs
+) -> ExpertStats:
+    """Run the task's expert (``style``) for ``episodes`` seeded episodes and summarise them."""
     import gymnasium as gym
 
     import gromp_envs  # noqa: F401
@@ -52,7 +62,7 @@ def evaluate_expert(task: str, episodes: int = 100, seed: int = 0, **env_kwargs)
 
     info = get_task(task)
     env = gym.make(info.env_id, **env_kwargs)
-    expert = make_expert(env)
+    expert = make_expert(env, style=style)
     lengths, success = [], []
     t0 = time.perf_counter()
     try:
@@ -80,6 +90,7 @@ def evaluate_expert(task: str, episodes: int = 100, seed: int = 0, **env_kwargs)
         std_length=float(lengths_a.std()),
         mean_success_length=float(lengths_a[success_a].mean()) if success_a.any() else float("nan"),
         seconds=seconds,
+        style=style,
     )
 
 
@@ -114,6 +125,9 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--episodes", type=int, default=100)
     p.add_argument("--seed", type=int, default=0)
     p.add_argument(
+        "--styles", nargs="+", choices=("clean", "kinesthetic"), default=["clean", "kinesthetic"]
+    )
+    p.add_argument(
         "--collect-dir",
         default=None,
         help="also collect --episodes demos per task into this (fresh) datasets root",
@@ -124,7 +138,8 @@ def main(argv: list[str] | None = None) -> int:
         if reason is not None:
             print(f"{task:8s} skipped: {reason}")
             continue
-        print(evaluate_expert(task, args.episodes, args.seed).format(), flush=True)
+        for style in args.styles:
+            print(evaluate_expert(task, args.episodes, args.seed, style).format(), flush=True)
         if args.collect_dir is not None:
             from gromp_envs.data import collect_demos
 

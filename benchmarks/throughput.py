@@ -10,6 +10,9 @@ separate tactile sensor's ``update`` on the raw copy. It reports
 * the tactile pipeline's cost per control step,
 * the rest of the env's own overhead per step (``core ms`` = env - raw - tactile: action
   validation, observation, info, success precondition),
+* the cost of MuJoCo's no-slip post-solver that makes the grasp stick (``noslip %``: raw
+  physics time with the scene's ``noslip_iterations`` over the same steps without it, on a
+  third copy of the state),
 
 and checks the goals: direct mode within 1.25x of raw physics, flow pipeline <= 1 ms per step.
 
@@ -65,6 +68,8 @@ class Result:
     ratio_env_to_raw: float
     tactile_ms_per_step: float
     core_overhead_ms_per_step: float
+    raw_ms_without_noslip: float = float("nan")
+    noslip_cost: float = float("nan")
 
 
 def registered_ids() -> list[str]:
@@ -98,11 +103,13 @@ def measure(
     model = env.model
     n_sub = env.n_substeps
     raw = mujoco.MjData(model)
+    raw_free = mujoco.MjData(model)  # the same steps without the no-slip post-solver
+    noslip = int(model.opt.noslip_iterations)
     sensor = make_tactile_sensor(model, mode=mode)
     rng = np.random.default_rng(seed)
     obs, _ = env.reset(seed=seed)
     hold = obs["proprio"].astype(np.float32)
-    t_env = t_raw = t_tac = 0.0
+    t_env = t_raw = t_tac = t_free = 0.0
     done = 0
     while done < steps:
         n = min(chunk, steps - done)
@@ -111,6 +118,7 @@ def measure(
             a[:3] += rng.normal(0.0, 0.001, 3).astype(np.float32)
         # raw physics from the same state, same target sequence
         mujoco.mj_copyData(raw, model, env.data)
+        mujoco.mj_copyData(raw_free, model, env.data)
         sensor.reset(raw)
         for a in actions:
             env.controller.set_target(raw, env._action_to_target(a))
@@ -121,6 +129,15 @@ def measure(
             t2 = clock()
             t_raw += t1 - t0
             t_tac += t2 - t1
+        model.opt.noslip_iterations = 0
+        try:
+            for a in actions:
+                env.controller.set_target(raw_free, env._action_to_target(a))
+                t0 = clock()
+                mujoco.mj_step(model, raw_free, n_sub)
+                t_free += clock() - t0
+        finally:
+            model.opt.noslip_iterations = noslip
         reset_needed = False
         for a in actions:
             t0 = clock()
@@ -147,6 +164,8 @@ def measure(
         ratio_env_to_raw=env_ms / raw_ms,
         tactile_ms_per_step=1e3 * t_tac / steps,
         core_overhead_ms_per_step=env_ms - raw_ms - 1e3 * t_tac / steps,
+        raw_ms_without_noslip=1e3 * t_free / steps,
+        noslip_cost=t_raw / t_free - 1.0 if t_free > 0 else float("nan"),
     )
 
 
@@ -178,7 +197,8 @@ def main(argv: list[str] | None = None) -> list[Result]:
     results = []
     header = (
         f"{'env id':34s} {'mode':6s} {'steps/s':>8s} {'env ms':>7s} {'raw ms':>7s} "
-        f"{'ratio':>6s} {'tactile ms':>10s} {'core ms':>7s}  {'goal':30s}  tactile ms, all repeats"
+        f"{'ratio':>6s} {'tactile ms':>10s} {'core ms':>7s} {'noslip %':>8s}  {'goal':30s}  "
+        "tactile ms, all repeats"
     )
     print(
         f"clock: {args.clock}, OpenCV threads: {cv2.getNumThreads()}, "
@@ -202,7 +222,8 @@ def main(argv: list[str] | None = None) -> list[Result]:
             print(
                 f"{r.env_id:34s} {r.mode:6s} {r.env_steps_per_s:8.1f} {r.env_ms_per_step:7.2f} "
                 f"{r.raw_ms_per_step:7.2f} {r.ratio_env_to_raw:6.2f} "
-                f"{r.tactile_ms_per_step:10.3f} {r.core_overhead_ms_per_step:7.3f}  {goal:30s}  "
+                f"{r.tactile_ms_per_step:10.3f} {r.core_overhead_ms_per_step:7.3f} "
+                f"{100 * r.noslip_cost:8.0f}  {goal:30s}  "
                 f"{spread}",
                 flush=True,
             )

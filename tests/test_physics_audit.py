@@ -78,3 +78,12 @@ def test_gel_carries_the_load_and_springs_back(task):
     # loaded, slid, unloaded: back to the rest shear
     assert r["slid_mm"] > 0.05 and r["loaded_shear_mm"] > 5 * r["rest_shear_mm"]
     assert abs(r["after_unload_mm"] - r["rest_shear_mm"]) < 0.05
+
+
+def test_throughput_measures_env_raw_tactile_and_noslip():
+    from benchmarks.throughput import measure
+
+    r = measure("gromp_envs/PegInsertion-v0", "direct", steps=6, chunk=3)
+    for value in (r.env_ms_per_step, r.raw_ms_per_step, r.raw_ms_without_noslip):
+        assert math.isfinite(value) and value > 0
+    assert r.tactile_ms_per_step >= 0 and math.isfinite(r.noslip_cost)

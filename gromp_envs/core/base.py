@@ -82,8 +82,8 @@ convex pieces of an object that can never reach the pads may use ``contype=4, co
 skip redundant pad contacts (the peg does this for two of its three boxes). An object made of
 many coplanar pieces under the pads instead gives the pads one hull geom of its held faces with
 ``contype=0, conaffinity=2`` (pads only, massless) and its pieces ``contype=4`` (the USB
-receptacle and the battery cover): one contact patch per pad, far fewer constraint rows. ``object_width`` may
-also be a property when it follows a constructor keyword.
+receptacle and the battery cover): one contact patch per pad, far fewer constraint rows.
+``object_width`` may also be a property when it follows a constructor keyword.
 
 Named read-outs go through ``self.physics`` (:class:`gromp_envs.core.physics.Physics`):
 ``tool_pose()``, ``object_pose()``, ``inhand_pose()``, ``finger_contacts()``, ...

@@ -113,9 +113,11 @@ class Waypoint:
         track_gain: Fraction of the remaining true-pose error added to the command each step
             (integral-like correction against the impedance controller's lag).
         tremor: Scale of the hand tremor while heading for this waypoint (0 = steady).
-        until_slip: ``(lin, ang)``: a press. The waypoint is reached once the in-hand pose has
-            changed by at least ``lin`` metres or ``ang`` radians since it became the target
-            (the pose tolerances are then not used; ``max_steps`` still ends it).
+        until_slip: ``(lin, ang)``: a press. The waypoint is reached as soon as the in-hand pose
+            has changed by at least ``lin`` metres or ``ang`` radians since it became the target,
+            whether or not the reference has arrived (the pose tolerances are then not used;
+            ``max_steps`` after the reference's arrival still ends it). The reference then
+            restarts from the part's actual pose: the press stops at once.
     """
 
     T_so: NDArray[np.float64]
@@ -263,11 +265,16 @@ class ObjectPathExpert:
         if self._T_to_start is None:
             self._T_to_start = self.inhand_pose()
         self._ref = step_towards(self._ref, wp.T_so, wp.lin_speed, wp.ang_speed)
-        if self._i < len(self._plan) and np.allclose(self._ref, wp.T_so, atol=1e-12):
-            self._wait += 1
+        active = self._i < len(self._plan)
+        arrived = active and np.allclose(self._ref, wp.T_so, atol=1e-12)
+        slipped = False
+        if active and wp.until_slip is not None:  # a press ends as soon as the grasp slipped
+            dp, dr = pose_error(self._T_to_start, self.inhand_pose())
+            slipped = dp >= wp.until_slip[0] or dr >= wp.until_slip[1]
+        if arrived or slipped:
+            self._wait += int(arrived)
             if wp.until_slip is not None:
-                dp, dr = pose_error(self._T_to_start, self.inhand_pose())
-                reached = dp >= wp.until_slip[0] or dr >= wp.until_slip[1]
+                reached = slipped
             else:
                 dp, dr = pose_error(T_so, wp.T_so)
                 reached = dp <= wp.tol_lin and dr <= wp.tol_ang
@@ -278,6 +285,10 @@ class ObjectPathExpert:
                     self._i += 1
                     self._wait = self._held = 0
                     self._T_to_start = None
+                    if wp.until_slip is not None:  # the press is over: stop pushing at once
+                        self._ref = T_so.copy()
+                        self._corr_p[:] = 0.0
+                        self._corr_r[:] = 0.0
                     if self._i >= len(self._plan):
                         self.finished = True
         # Integral-like correction: the impedance controller lags (gravity, contact), a person

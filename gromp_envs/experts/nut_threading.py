@@ -33,7 +33,7 @@ class NutThreadingExpert(ObjectPathExpert):
 
     ``style="kinesthetic"``: the nut is set down 1.0-1.8 mm off the bolt axis, in the finger
     plane, so it lands on the bolt's end (*touch*), pressed on with about 1.1 times the grasp's
-    slip load until it has slid 0.8-1.5 mm up into the grasp (*press*), dragged across the
+    slip load until it has slid 0.5-1 mm up into the grasp (*press*), dragged across the
     bolt's end towards the axis under a lighter press until it drops onto the thread (*push
     along*), made coaxial again with the shifted grasp (*correct*) and screwed down as in the
     clean style.
@@ -62,7 +62,7 @@ class NutThreadingExpert(ObjectPathExpert):
         side /= max(float(np.linalg.norm(side)), 1e-9)
         off = side * rng.uniform(0.001, 0.0018) * (1.0 if rng.random() < 0.5 else -1.0)
         press = self.press_depth()
-        slip = rng.uniform(0.0008, 0.0015)
+        slip = rng.uniform(0.0005, 0.001)
 
         def on_axis(bottom_above_top: float, lateral=None) -> NDArray[np.float64]:
             T = np.eye(4)
@@ -77,8 +77,8 @@ class NutThreadingExpert(ObjectPathExpert):
                      tol_ang=0.01, max_steps=20, tag="above_off", track_gain=0.3),
             Waypoint(on_axis(-0.0005, off), 0.001, 0.01, tol_lin=3e-4, tol_ang=0.02,
                      max_steps=6, tag="touch", tremor=0.3),
-            Waypoint(on_axis(-0.0005 - press, off), 0.002, 0.01, max_steps=15, tag="press",
-                     tremor=0.0, until_slip=(slip, math.inf)),
+            Waypoint(on_axis(-0.0005 - press, off), 0.001, 0.01, max_steps=15, tag="press",
+                     tremor=0.0, until_slip=(slip, math.radians(3.0))),
             Waypoint(on_axis(-0.0005 - 0.15 * press, 0.1 * off), 0.0005, 0.01, tol_lin=1.0,
                      tol_ang=1.0, max_steps=6, tag="push", tremor=0.0),
             Waypoint(on_axis(0.0), 0.001, 0.01, tol_lin=3e-4, tol_ang=0.008, max_steps=10,

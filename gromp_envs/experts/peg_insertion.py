@@ -33,7 +33,7 @@ class PegInsertionExpert(ObjectPathExpert):
 
     ``style="kinesthetic"``: the peg comes down upright but 1.5-3 mm off the axis, in the finger
     plane, so its tip lands on the collar's rim (*touch*); it is pressed onto the rim with about
-    1.25 times the grasp's slip load until it has slid 1.2-2.5 mm up into the grasp (*press*);
+    1.1 times the grasp's slip load until it has slid 1.2-2.5 mm up into the grasp (*press*);
     the tip is then dragged across the rim towards the axis under a lighter press until it drops
     into the chamfered mouth (*push along*: the rim's friction turns the peg in the grasp), the
     peg is set upright on the axis again with the shifted grasp (*correct*) and inserted as in

@@ -34,8 +34,8 @@ class USBInsertionExpert(ObjectPathExpert):
 
     ``style="kinesthetic"``: the face comes at the plug 1.1-1.6 mm too high or too low (in the
     finger plane), so it butts against the end of the plug's shell (*touch*); it is pressed on
-    along the axis with about 1.25 times the grasp's slip load until the receptacle has slid
-    1.2-2.5 mm back along the grasp (*press*); it is then slid across the shell's end towards the
+    along the axis with about 1.1 times the grasp's slip load until the receptacle has slid
+    1.2-2 mm back along the grasp (*press*); it is then slid across the shell's end towards the
     axis under a light press, pitching in the grasp, until the shell finds the opening (*push
     along*); finally it is lined up on the axis with the shifted grasp just inside the mouth
     (*correct*) and pushed on as in the clean style.
@@ -67,7 +67,7 @@ class USBInsertionExpert(ObjectPathExpert):
         detour_gap = max(-gap_now, 0.006) + rng.uniform(0.0, 0.006)
         off = np.array([0.0, rng.uniform(0.0011, 0.0016) * (1.0 if rng.random() < 0.5 else -1.0)])
         press = self.press_depth()
-        slip = rng.uniform(0.0005, 0.001)
+        slip = rng.uniform(0.0012, 0.002)
         return [
             Waypoint(at(-detour_gap, 0.5 * off), 0.003 * pace, 0.02 * pace, tol_lin=0.002,
                      tol_ang=0.04, max_steps=8, tag="detour", track_gain=0.2),

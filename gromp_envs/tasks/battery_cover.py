@@ -112,8 +112,9 @@ class BatteryCoverEnv(GrompEnv):
 
     Handoff: in-hand pose ``y ~ U(-3, 3) mm`` (along the closing direction), ``z ~ 9 mm +
     U(-1, 1) mm`` (the cover's plate centre 9 mm beyond the pinch centre: the pads grip the
-    skirts' outer faces with their bottom 4-6 mm), ``theta ~ U(-4, 4) deg``. The hand holds the cover top-down (pads on the
-    skirts) ``50-60 mm`` behind its closed position and ``3-8 mm`` above it, offset
+    skirts' outer faces with their bottom 4-6 mm), ``theta ~ U(-4, 4) deg``. The hand holds
+    the cover top-down (pads on the skirts) ``50-60 mm`` behind its closed position and
+    ``3-8 mm`` above it, offset
     ``U(-3, 3) mm`` sideways, yawed ``U(-8, 8) deg`` and tilted ``U(-3, 3) deg``; the grasp
     settles for 0.2 s.
 
