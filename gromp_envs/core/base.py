@@ -637,8 +637,7 @@ class GrompEnv(gym.Env[dict[str, np.ndarray], np.ndarray]):
             )
 
     def _warning_counts(self, data: mujoco.MjData) -> list[int]:
-        warning = data.warning
-        return [warning[w].number for w in self._warn_ids]
+        return data.warning.number[self._warn_ids].tolist()
 
     def _simulate(self, nstep: int, data: mujoco.MjData | None = None) -> str | None:
         """Run ``nstep`` substeps; return a description of a physics error, or ``None``.
@@ -657,11 +656,8 @@ class GrompEnv(gym.Env[dict[str, np.ndarray], np.ndarray]):
         if after != before or data.time < t_before + 0.5 * nstep * self.model.opt.timestep:
             names = [mujoco.mjtWarning(w).name for w, n in zip(self._warn_ids, after) if n > 0]
             return f"MuJoCo warning(s) {names or ['auto-reset']} at t={data.time:.3f}s"
-        if not (
-            np.isfinite(data.qpos).all()
-            and np.isfinite(data.qvel).all()
-            and np.isfinite(data.qacc).all()
-        ):
+        # (the sum is non-finite if any element is, or the state is astronomically large)
+        if not math.isfinite(float(data.qpos.sum() + data.qvel.sum() + data.qacc.sum())):
             return f"non-finite state at t={data.time:.3f}s"
         return None
 

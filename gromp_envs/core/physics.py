@@ -36,9 +36,10 @@ class PadContact:
 
 def pose_from_pos_mat(pos: NDArray, mat: NDArray) -> NDArray[np.float64]:
     """4x4 transform from a position ``(3,)`` and a row-major rotation ``(9,)`` or ``(3, 3)``."""
-    T = np.eye(4)
+    T = np.empty((4, 4))
     T[:3, :3] = np.reshape(mat, (3, 3))
     T[:3, 3] = pos
+    T[3] = (0.0, 0.0, 0.0, 1.0)
     return T
 
 
