@@ -156,6 +156,10 @@ class BatteryCoverEnv(GrompEnv):
     ## Version History
 
     * v0: initial release.
+    * v0, revised (issue 15, same id): the grasp sticks until ``2 mu F_grip`` (no-slip
+      post-solver, convex-mesh gel pads), the gel shear follows the pad load and springs
+      back, reset options are validated; the pads hold the skirts by their lower edge
+      (in-hand ``z`` 9 mm, was -2 mm), off the remote body.
     """
 
     model_file: ClassVar[str] = "battery_cover/battery_cover.xml"

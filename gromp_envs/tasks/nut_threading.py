@@ -572,6 +572,9 @@ class NutThreadingEnv(GrompEnv):
     ## Version History
 
     * v0: initial release.
+    * v0, revised (issue 15, same id): the grasp sticks until ``2 mu F_grip`` (no-slip
+      post-solver, convex-mesh gel pads), the gel shear follows the pad load and springs
+      back, reset options are validated.
     """
 
     model_file: ClassVar[str] = "nut_threading/nut_threading.xml"

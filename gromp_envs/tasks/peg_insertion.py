@@ -140,6 +140,9 @@ class PegInsertionEnv(GrompEnv):
     ## Version History
 
     * v0: initial release.
+    * v0, revised (issue 15, same id): the grasp sticks until ``2 mu F_grip`` (no-slip
+      post-solver, convex-mesh gel pads), the gel shear follows the pad load and springs
+      back, reset options are validated; the hole has a 0.5 mm ``chamfer``.
     """
 
     model_file: ClassVar[str] = "peg_insertion/peg_insertion.xml"

@@ -170,6 +170,9 @@ class USBInsertionEnv(GrompEnv):
     ## Version History
 
     * v0: initial release.
+    * v0, revised (issue 15, same id): the grasp sticks until ``2 mu F_grip`` (no-slip
+      post-solver, convex-mesh gel pads), the gel shear follows the pad load and springs
+      back, reset options are validated; grasped 6 mm (was 4 mm) behind the housing centre.
     """
 
     model_file: ClassVar[str] = "usb_insertion/usb_insertion.xml"
