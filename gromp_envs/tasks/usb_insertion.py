@@ -88,7 +88,15 @@ class USBInsertionEnv(GrompEnv):
     (11.0 x 1.7 mm) fits the plug's 2.0 mm slot above the blade with 0.15-0.2 mm clearance per
     side, so an upside-down receptacle stops on the blade after 1.5 mm. The receptacle mouth has
     a 0.5 mm radius lead-in. Contact with the plug makes the receptacle slide and rotate in the
-    grasp, which the tactile shear field observes.
+    grasp, which the tactile shear field observes; the grasp sticks until the load reaches its
+    friction limit (``2 mu F_grip`` = 16 N with the default 8 N per pad).
+
+    In-hand degrees of freedom the task exercises (``info["T_to"]`` is the full SE(3) in-hand
+    pose, ``info["inhand_se2"]`` its finger-plane part ``(y, z, theta)``): the receptacle slides
+    back along the pads (``y``, the connector axis) when pushed onto the plug's end, up or down
+    along the fingers (``z``) and pitches about the pad normal (``theta``) when its face is
+    dragged across the shell. Rotations out of the finger plane and the pinch direction stay
+    fixed.
 
     ## Action Space
 
@@ -117,7 +125,8 @@ class USBInsertionEnv(GrompEnv):
 
     ## Starting State
 
-    Handoff: in-hand pose ``y ~ -4 mm + U(-3, 3) mm`` (along the connector axis),
+    Handoff: in-hand pose ``y ~ -6 mm + U(-3, 3) mm`` (along the connector axis: the pads'
+    front edges 4-10 mm behind the receptacle's face, clear of the plug's overmould),
     ``z ~ U(-2, 2) mm``, ``theta ~ U(-4, 4) deg`` (pitch of the connector). The hand holds the
     receptacle top-down with its face ``8-20 mm`` in front of the plug mouth (nominal grasp),
     offset ``U(-3, 3) mm`` across and along the vertical, yawed ``U(-8, 8) deg`` and rolled /
@@ -161,6 +170,9 @@ class USBInsertionEnv(GrompEnv):
     ## Version History
 
     * v0: initial release.
+    * v0, revised (issue 15, same id): the grasp sticks until ``2 mu F_grip`` (no-slip
+      post-solver, convex-mesh gel pads), the gel shear follows the pad load and springs
+      back, reset options are validated; grasped 6 mm (was 4 mm) behind the housing centre.
     """
 
     model_file: ClassVar[str] = "usb_insertion/usb_insertion.xml"
@@ -175,7 +187,7 @@ class USBInsertionEnv(GrompEnv):
     workspace_low: ClassVar[tuple[float, float, float]] = (-0.05, -0.08, 0.02)
     workspace_high: ClassVar[tuple[float, float, float]] = (0.15, 0.08, 0.2)
     default_grip_force: ClassVar[float] = 8.0
-    inhand_nominal: ClassVar[tuple[float, float, float]] = (-0.004, 0.0, 0.0)
+    inhand_nominal: ClassVar[tuple[float, float, float]] = (-0.006, 0.0, 0.0)
     inhand_range: ClassVar[tuple[float, float, float]] = (0.003, 0.002, math.radians(4.0))
     #: Handoff ranges: face distance in front of the mouth (m), lateral offset (m), yaw and
     #: roll/pitch (rad).

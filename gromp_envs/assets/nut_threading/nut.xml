@@ -7,7 +7,9 @@
      The gripping shape is a solid hexagonal prism (three boxes whose union is the prism, for
      multi-point box-box contact with the gel pads). It has contype 8 / conaffinity 3: it touches
      the gel pads (contype 2), the fingers, the table and the bolt head (contype 1) but never the
-     bolt's shank (contype 4 / conaffinity 3). The nut meets the bolt only through its
+     bolt's shank (contype 4 / conaffinity 3); boxes 1 and 2 have conaffinity 1, so only box 0
+     (whose corners are the hexagon's, carrying the two flats facing the pads) touches the pads:
+     one contact patch per pad. The nut meets the bolt only through its
      internal thread: capsule teeth on a right-handed helix of 2.5 mm lead (class "nut_thread",
      added in Python by gromp_envs.tasks.nut_threading.add_thread_geoms; by default 8 teeth per
      turn over the whole thickness).
@@ -36,8 +38,10 @@
       <freejoint name="object_free"/>
       <inertial pos="0 0 0" mass="0.055" diaginertia="5.7e-6 5.7e-6 9.0e-6"/>
       <geom name="nut_hex0" class="nut_body" size="0.015 0.00866025 0.008"/>
-      <geom name="nut_hex1" class="nut_body" size="0.015 0.00866025 0.008" euler="0 0 1.04719755"/>
-      <geom name="nut_hex2" class="nut_body" size="0.015 0.00866025 0.008" euler="0 0 2.09439510"/>
+      <geom name="nut_hex1" class="nut_body" size="0.015 0.00866025 0.008" euler="0 0 1.04719755"
+            conaffinity="1"/>
+      <geom name="nut_hex2" class="nut_body" size="0.015 0.00866025 0.008" euler="0 0 2.09439510"
+            conaffinity="1"/>
       <site name="nut_bottom" pos="0 0 -0.008" type="sphere" size="0.0005" rgba="1 0 0 0.5"
             group="5"/>
     </body>
