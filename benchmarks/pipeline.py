@@ -88,42 +88,69 @@ def demos_need_tactile_rgb(config: SweepConfig) -> bool:
     return config.dp_inhand == "ihp"
 
 
+def _demo_env_kwargs(config: SweepConfig) -> dict[str, Any]:
+    kwargs: dict[str, Any] = {"tactile": config.tactile}
+    if demos_need_tactile_rgb(config):
+        kwargs["obs_tactile_rgb"] = True
+    return kwargs
+
+
+@functools.lru_cache(maxsize=16)
+def _fingerprint(env_id: str, kwargs_json: str) -> str:
+    import gymnasium as gym
+
+    import gromp_envs  # noqa: F401
+    from gromp_envs.data import env_fingerprint
+
+    env = gym.make(env_id, **json.loads(kwargs_json))
+    try:
+        return env_fingerprint(env)
+    finally:
+        env.close()
+
+
+def env_fingerprint_for(task: str, kwargs: dict[str, Any]) -> str:
+    """:func:`gromp_envs.data.env_fingerprint` of ``task``'s env with ``kwargs`` (cached)."""
+    return _fingerprint(TASK_ENV_IDS[task], json.dumps(kwargs, sort_keys=True))
+
+
 def demo_identity(task: str, config: SweepConfig):
     """The :class:`~gromp_envs.data.DatasetIdentity` the sweep requires of ``task``'s pool."""
     from gromp_envs.data import DatasetIdentity, judge_version
 
-    rgb = demos_need_tactile_rgb(config)
-    kwargs: dict[str, Any] = {"tactile": config.tactile}
-    if rgb:
-        kwargs["obs_tactile_rgb"] = True
+    kwargs = _demo_env_kwargs(config)
     return DatasetIdentity(
         task=task,
         env_id=TASK_ENV_IDS[task],
         seed=config.seed,
         n_episodes=config.demo_pool,
         tactile=config.tactile,
-        tactile_rgb=rgb,
+        tactile_rgb=demos_need_tactile_rgb(config),
         style=config.demo_style,
         judge_version=judge_version(),
         env_kwargs=kwargs,
+        env_fingerprint=env_fingerprint_for(task, kwargs),
     )
 
 
 def demo_dataset_id(task: str, config: SweepConfig) -> str:
     """Minari id of the sweep's demonstration pool of ``task``.
 
-    Every field that decides the contents is in the id (expert style, tactile mode, raw gel
-    images, seed, pool size and the judge version that decided which attempts became
-    demonstrations), so sweeps with other settings never share (let alone overwrite) a
-    dataset; the metadata records the same identity and is checked on every read. The same
-    seed makes a smaller pool the prefix of a larger one, but the sweep does not rely on it.
+    Everything that decides the contents is in the id: expert style, tactile mode, raw gel
+    images, seed, pool size, the judge version that decided which attempts became
+    demonstrations and the env's fingerprint (its physics, sensor and reset, which can change
+    under the same env id). Sweeps with other settings or another revision of the envs never
+    share (let alone overwrite) a dataset; the metadata records the same identity and is
+    checked on every read. The same seed makes a smaller pool the prefix of a larger one, but
+    the sweep does not rely on it.
     """
     from gromp_envs.data import get_task, judge_version
 
     rgb = "-rgb" if demos_need_tactile_rgb(config) else ""
+    fingerprint = env_fingerprint_for(task, _demo_env_kwargs(config))[:8]
     return (
         f"gromp/{get_task(task).slug}/sweep-{config.demo_style}-{config.tactile}{rgb}"
-        f"-s{config.seed}-n{config.demo_pool}-j{judge_version()}-v0"
+        f"-s{config.seed}-n{config.demo_pool}-j{judge_version()}-e{fingerprint}-v0"
     )
 
 
@@ -238,11 +265,15 @@ def load_demos(task: str, config: SweepConfig, data_dir: str | os.PathLike) -> l
 
 
 def inhand_path(task: str, config: SweepConfig, data_dir: str | os.PathLike) -> Path:
-    """File of the sweep's in-hand pose dataset of ``task`` (seed and size in the name)."""
+    """File of the sweep's in-hand pose dataset of ``task`` (tactile mode, seed, number of
+    sessions and the fingerprint of the env it is recorded in, see :func:`demo_dataset_id`,
+    in the name)."""
     from gromp_envs.data import get_task
 
+    fingerprint = env_fingerprint_for(task, {"tactile": config.tactile, "obs_tactile_rgb": True})
     name = (
-        f"sweep-{get_task(task).slug}-{config.tactile}-s{config.seed}-n{config.ihp_sessions}-v0.npz"
+        f"sweep-{get_task(task).slug}-{config.tactile}-s{config.seed}-n{config.ihp_sessions}"
+        f"-e{fingerprint[:8]}-v0.npz"
     )
     return _root(data_dir) / "gromp" / "inhand" / name
 

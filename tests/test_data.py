@@ -466,6 +466,10 @@ def test_identity_recorded_and_checked_on_read(tmp_path):
     assert ident.style == "clean" and ident.tactile_rgb is False
     assert ident.judge_version == judge_version() >= 2
     assert ident.expert == "fake-expert-v3" and ident.env_kwargs == {"jam_prob": 0.0}
+    from gromp_envs.data import env_fingerprint
+
+    assert ident.env_fingerprint == env_fingerprint(gym.make(FAKE_ID, jam_prob=0.0))
+    assert len(ident.env_fingerprint) == 16
     # a matching expectation (fields left None are "any") passes
     open_dataset(DS_ID, data_dir=tmp_path, expect=DatasetIdentity(seed=4, n_episodes=2))
     for want, field in (
@@ -474,6 +478,7 @@ def test_identity_recorded_and_checked_on_read(tmp_path):
         (DatasetIdentity(task="peg"), "task: expected 'peg'"),
         (DatasetIdentity(tactile_rgb=True), "tactile_rgb: expected True, found False"),
         (DatasetIdentity(style="kinesthetic"), "style: expected 'kinesthetic', found 'clean'"),
+        (DatasetIdentity(env_fingerprint="0" * 16), "env_fingerprint: expected '0000"),
     ):
         with pytest.raises(DatasetMismatchError, match=field) as err:
             load_episodes(DS_ID, data_dir=tmp_path, expect=want)
