@@ -291,3 +291,23 @@ def test_start_spread_keywords_are_validated(env_id):
     interval = next(k for k, v in defaults.items() if isinstance(v, tuple) and len(v) == 2)
     with pytest.raises(ValueError, match="low <= high"):
         gym.make(env_id, **{interval: (0.02, 0.01)})
+
+
+@pytest.mark.parametrize("env_id", ENV_IDS)
+def test_physics_digest_tracks_what_rollouts_depend_on(env_id):
+    def digest(**kwargs):
+        env = gym.make(env_id, **kwargs)
+        d = env.unwrapped.physics_digest
+        env.close()
+        return d
+
+    base = digest(tactile="direct")
+    assert len(base) == 16 and int(base, 16) >= 0
+    assert digest(tactile="direct") == base  # deterministic across instances
+    assert digest(tactile="direct", render_mode="rgb_array", render_width=64) == base
+    assert digest(tactile="flow") != base
+    assert digest(tactile="direct", grip_force=3.0) != base
+    assert digest(tactile="direct", inhand_range=(0.0, 0.0, 0.0)) != base
+    env = gym.make(env_id, tactile="direct")
+    assert pickle.loads(pickle.dumps(env.unwrapped)).physics_digest == base
+    env.close()

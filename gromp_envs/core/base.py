@@ -92,9 +92,12 @@ Named read-outs go through ``self.physics`` (:class:`gromp_envs.core.physics.Phy
 from __future__ import annotations
 
 import dataclasses
+import functools
+import hashlib
 import math
 import pickle
 from collections.abc import Callable
+from pathlib import Path
 from typing import Any, ClassVar
 
 import gymnasium as gym
@@ -164,6 +167,27 @@ def _positive(name: str, value: float) -> float:
     if not (math.isfinite(value) and value > 0):
         raise ValueError(f"{name} must be a positive finite number, got {value}")
     return value
+
+
+@functools.cache
+def _source_digest(task_module: str) -> str:
+    """SHA-256 of the source files of ``gromp_envs.core``, ``gromp_envs.tactile``, the
+    assets and the module ``task_module`` (what the simulated physics is made of)."""
+    import importlib
+
+    root = Path(__file__).resolve().parents[1]
+    files = sorted(
+        [*(root / "core").glob("*.py"), *(root / "tactile").glob("*.py")]
+        + sorted((root / "assets").rglob("*.xml"))
+    )
+    module = importlib.import_module(task_module)
+    if getattr(module, "__file__", None):
+        files.append(Path(module.__file__).resolve())
+    h = hashlib.sha256()
+    for f in files:
+        h.update(f.name.encode())
+        h.update(f.read_bytes())
+    return h.hexdigest()
 
 
 def _spread_value(name: str, value: Any, default: Any) -> float | tuple[float, ...]:
@@ -335,6 +359,7 @@ class GrompEnv(gym.Env[dict[str, np.ndarray], np.ndarray]):
             self.model, mode=tactile, render_images=self.obs_tactile_rgb
         )
         self._scratch = mujoco.MjData(self.model)
+        self._physics_digest: str | None = None
         self._renderer: mujoco.Renderer | None = None
         self._target = np.eye(4)
         self._last_success = False
@@ -458,6 +483,43 @@ class GrompEnv(gym.Env[dict[str, np.ndarray], np.ndarray]):
     def dt(self) -> float:
         """Control period in seconds."""
         return self.control_dt
+
+    @property
+    def physics_digest(self) -> str:
+        """Fingerprint (16 hex digits) of everything a rollout of this env depends on.
+
+        A SHA-256 over the compiled MuJoCo model (geometry, masses, contact and solver
+        parameters, as serialised by ``mj_saveModel``), the configuration in effect other than
+        rendering (tactile mode, control period, grip force, gains, reset spread, task sizes,
+        ...), the gel parameters, the judge version and the source code of the simulation packages
+        (``gromp_envs.core``, ``gromp_envs.tactile``, the assets, the task module). Datasets, cached
+        rollouts and benchmark results record it, so that data simulated by other physics (an
+        upgraded package, another chamfer) is refused instead of silently mixed: the env id
+        alone (``-v0``) does not change with every revision of the simulation.
+        """
+        if self._physics_digest is None:
+            h = hashlib.sha256()
+            buf = np.zeros(mujoco.mj_sizeModel(self.model), dtype=np.uint8)
+            mujoco.mj_saveModel(self.model, None, buf)
+            h.update(buf.tobytes())
+            h.update(repr((self._effective_config(), JUDGE_VERSION)).encode())
+            h.update(_source_digest(type(self).__module__).encode())
+            self._physics_digest = h.hexdigest()[:16]
+        return self._physics_digest
+
+    def _effective_config(self) -> dict[str, Any]:
+        """The env's configuration as it is in effect (defaults resolved), rendering aside."""
+        simple = (int, float, str, bool, tuple, type(None))
+        config = {
+            k: v
+            for k, v in sorted(vars(self).items())
+            if not k.startswith(("_", "render_"))
+            and k != "spec"
+            and (isinstance(v, simple) or dataclasses.is_dataclass(v))
+        }
+        config.update({k: getattr(self, k) for k in self.start_spread_keys})
+        config["tactile_params"] = getattr(self.tactile, "params", None)
+        return config
 
     @property
     def target_pose(self) -> NDArray[np.float64]:
