@@ -96,22 +96,25 @@ def _demo_env_kwargs(config: SweepConfig) -> dict[str, Any]:
 
 
 @functools.lru_cache(maxsize=16)
-def _fingerprint(env_id: str, kwargs_json: str) -> str:
+def _physics_digest(env_id: str, kwargs_json: str) -> str | None:
     import gymnasium as gym
 
     import gromp_envs  # noqa: F401
-    from gromp_envs.data import env_fingerprint
+    from gromp_envs.data import physics_digest
 
     env = gym.make(env_id, **json.loads(kwargs_json))
     try:
-        return env_fingerprint(env)
+        return physics_digest(env)
     finally:
         env.close()
 
 
-def env_fingerprint_for(task: str, kwargs: dict[str, Any]) -> str:
-    """:func:`gromp_envs.data.env_fingerprint` of ``task``'s env with ``kwargs`` (cached)."""
-    return _fingerprint(TASK_ENV_IDS[task], json.dumps(kwargs, sort_keys=True))
+def physics_digest_for(task: str, kwargs: dict[str, Any]) -> str:
+    """``env.unwrapped.physics_digest`` of ``task``'s env made with ``kwargs`` (cached)."""
+    digest = _physics_digest(TASK_ENV_IDS[task], json.dumps(kwargs, sort_keys=True))
+    if digest is None:
+        raise ValueError(f"{TASK_ENV_IDS[task]} has no physics_digest")
+    return digest
 
 
 def demo_identity(task: str, config: SweepConfig):
@@ -129,7 +132,7 @@ def demo_identity(task: str, config: SweepConfig):
         style=config.demo_style,
         judge_version=judge_version(),
         env_kwargs=kwargs,
-        env_fingerprint=env_fingerprint_for(task, kwargs),
+        physics_digest=physics_digest_for(task, kwargs),
     )
 
 
@@ -138,19 +141,19 @@ def demo_dataset_id(task: str, config: SweepConfig) -> str:
 
     Everything that decides the contents is in the id: expert style, tactile mode, raw gel
     images, seed, pool size, the judge version that decided which attempts became
-    demonstrations and the env's fingerprint (its physics, sensor and reset, which can change
-    under the same env id). Sweeps with other settings or another revision of the envs never
-    share (let alone overwrite) a dataset; the metadata records the same identity and is
-    checked on every read. The same seed makes a smaller pool the prefix of a larger one, but
-    the sweep does not rely on it.
+    demonstrations and the env's physics digest (model, configuration, gel and simulation
+    source, which can change under the same env id). Sweeps with other settings or another
+    revision of the envs never share (let alone overwrite) a dataset; the metadata records the
+    same identity and is checked on every read. The same seed makes a smaller pool the prefix
+    of a larger one, but the sweep does not rely on it.
     """
     from gromp_envs.data import get_task, judge_version
 
     rgb = "-rgb" if demos_need_tactile_rgb(config) else ""
-    fingerprint = env_fingerprint_for(task, _demo_env_kwargs(config))[:8]
+    digest = physics_digest_for(task, _demo_env_kwargs(config))[:8]
     return (
         f"gromp/{get_task(task).slug}/sweep-{config.demo_style}-{config.tactile}{rgb}"
-        f"-s{config.seed}-n{config.demo_pool}-j{judge_version()}-e{fingerprint}-v0"
+        f"-s{config.seed}-n{config.demo_pool}-j{judge_version()}-p{digest}-v0"
     )
 
 
@@ -264,36 +267,60 @@ def load_demos(task: str, config: SweepConfig, data_dir: str | os.PathLike) -> l
 # ------------------------------------------------------------------------ in-hand estimator
 
 
+def inhand_env_kwargs(config: SweepConfig) -> dict[str, Any]:
+    """``gym.make`` keywords of the in-hand collection env (``collect_inhand`` forces the gel
+    images on)."""
+    return {"tactile": config.tactile, "obs_tactile_rgb": True}
+
+
 def inhand_path(task: str, config: SweepConfig, data_dir: str | os.PathLike) -> Path:
     """File of the sweep's in-hand pose dataset of ``task`` (tactile mode, seed, number of
-    sessions and the fingerprint of the env it is recorded in, see :func:`demo_dataset_id`,
+    sessions and the physics digest of the env it is recorded in, see :func:`demo_dataset_id`,
     in the name)."""
     from gromp_envs.data import get_task
 
-    fingerprint = env_fingerprint_for(task, {"tactile": config.tactile, "obs_tactile_rgb": True})
+    digest = physics_digest_for(task, inhand_env_kwargs(config))
     name = (
         f"sweep-{get_task(task).slug}-{config.tactile}-s{config.seed}-n{config.ihp_sessions}"
-        f"-e{fingerprint[:8]}-v0.npz"
+        f"-p{digest[:8]}-v0.npz"
     )
     return _root(data_dir) / "gromp" / "inhand" / name
 
 
+def _inhand_record_path(path: Path) -> Path:
+    return path.with_name(path.name + ".identity.json")
+
+
+def _inhand_identity(task: str, config: SweepConfig) -> dict[str, Any]:
+    """What the sweep requires of ``task``'s in-hand dataset."""
+    return {
+        "env_ids": [TASK_ENV_IDS[task]],
+        "base_seed": config.seed,
+        "sessions": config.ihp_sessions,
+        "tactile": config.tactile,
+        "physics_digest": physics_digest_for(task, inhand_env_kwargs(config)),
+    }
+
+
 def _check_inhand_meta(path: Path, task: str, config: SweepConfig) -> None:
+    """Refuse an in-hand dataset that is not the one ``config`` asks for. The physics digest
+    comes from the file's metadata when ``collect_inhand`` records it, else from the identity
+    record the sweep writes next to the files it collected."""
     from gromp_envs.data import DatasetMismatchError, load_inhand
 
     _images, _se2, meta = load_inhand(path)
+    record = _inhand_record_path(path)
+    digest = meta.get("physics_digest")
+    if digest is None and record.exists():
+        digest = json.loads(record.read_text()).get("physics_digest")
     found = {
         "env_ids": meta.get("env_ids"),
         "base_seed": meta.get("base_seed"),
         "sessions": len(meta.get("session_seeds", [])),
         "tactile": (meta.get("env_kwargs") or {}).get("tactile"),
+        "physics_digest": digest,
     }
-    want = {
-        "env_ids": [TASK_ENV_IDS[task]],
-        "base_seed": config.seed,
-        "sessions": config.ihp_sessions,
-        "tactile": config.tactile,
-    }
+    want = _inhand_identity(task, config)
     if found != want:
         bad = "; ".join(
             f"{k}: expected {want[k]!r}, found {found[k]!r}" for k in want if found[k] != want[k]
@@ -308,8 +335,10 @@ def ensure_inhand(
     task: str, config: SweepConfig, data_dir: str | os.PathLike, *, reporter: Reporter = _quiet
 ) -> Path:
     """``task``'s in-hand pose dataset (``config.ihp_sessions`` handling sessions), collected
-    under its lock if absent and checked (env, seed, sessions, tactile mode) when present."""
+    under its lock if absent (with an identity record naming the env's physics digest) and
+    checked (env, seed, sessions, tactile mode, physics digest) when present."""
     from gromp_envs.data import collect_inhand, collection_lock
+    from gromp_envs.data.writer import atomic_write_json
 
     path = inhand_path(task, config, data_dir)
     with collection_lock(_root(data_dir), str(path.relative_to(_root(data_dir))), announce=False):
@@ -325,6 +354,7 @@ def ensure_inhand(
                 env_kwargs={"tactile": config.tactile},
                 progress=False,
             )
+            atomic_write_json(_inhand_record_path(path), _inhand_identity(task, config), 0o644)
     _check_inhand_meta(path, task, config)
     return path
 

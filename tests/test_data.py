@@ -436,6 +436,8 @@ def test_cli_collects_real_demos_and_inhand(tmp_path, capsys):
     ident = open_dataset("gromp/peg-insertion/expert-v0", data_dir=tmp_path).identity
     assert (ident.task, ident.tactile, ident.style, ident.seed) == ("peg", "direct", "clean", 0)
     assert ident.env_kwargs == {"tactile": "direct"} and ident.expert.endswith("-v1")
+    env = gym.make("gromp_envs/PegInsertion-v0", tactile="direct")
+    assert ident.physics_digest == env.unwrapped.physics_digest
     assert collect_main(args) == 2  # refuses to overwrite
     assert collect_main([*args, "--kind", "inhand"]) == 0
     images, se2, meta = load_inhand("peg", data_dir=tmp_path)
@@ -466,10 +468,7 @@ def test_identity_recorded_and_checked_on_read(tmp_path):
     assert ident.style == "clean" and ident.tactile_rgb is False
     assert ident.judge_version == judge_version() >= 2
     assert ident.expert == "fake-expert-v3" and ident.env_kwargs == {"jam_prob": 0.0}
-    from gromp_envs.data import env_fingerprint
-
-    assert ident.env_fingerprint == env_fingerprint(gym.make(FAKE_ID, jam_prob=0.0))
-    assert len(ident.env_fingerprint) == 16
+    assert ident.physics_digest is None  # the fake env has none; real envs: see test_sweep
     # a matching expectation (fields left None are "any") passes
     open_dataset(DS_ID, data_dir=tmp_path, expect=DatasetIdentity(seed=4, n_episodes=2))
     for want, field in (
@@ -478,7 +477,7 @@ def test_identity_recorded_and_checked_on_read(tmp_path):
         (DatasetIdentity(task="peg"), "task: expected 'peg'"),
         (DatasetIdentity(tactile_rgb=True), "tactile_rgb: expected True, found False"),
         (DatasetIdentity(style="kinesthetic"), "style: expected 'kinesthetic', found 'clean'"),
-        (DatasetIdentity(env_fingerprint="0" * 16), "env_fingerprint: expected '0000"),
+        (DatasetIdentity(physics_digest="0" * 16), "physics_digest: expected '0000"),
     ):
         with pytest.raises(DatasetMismatchError, match=field) as err:
             load_episodes(DS_ID, data_dir=tmp_path, expect=want)

@@ -60,8 +60,8 @@ def test_plan_and_seeds_pair_up():
 def test_pool_ids_name_everything_that_decides_the_data():
     cfg = _tiny()
     base = pipeline.demo_dataset_id("peg", cfg)
-    fp = pipeline.env_fingerprint_for("peg", {"tactile": "direct"})
-    assert base == f"gromp/peg-insertion/sweep-clean-direct-s0-n3-j{judge_version()}-e{fp[:8]}-v0"
+    fp = pipeline.physics_digest_for("peg", {"tactile": "direct"})
+    assert base == f"gromp/peg-insertion/sweep-clean-direct-s0-n3-j{judge_version()}-p{fp[:8]}-v0"
     others = [
         cfg.replace(demo_pool=20, demo_counts=(10, 20), prior_demos=2),  # a larger pool
         cfg.replace(seed=1),
@@ -75,9 +75,9 @@ def test_pool_ids_name_everything_that_decides_the_data():
     ident = pipeline.demo_identity("peg", cfg)
     assert (ident.task, ident.seed, ident.n_episodes, ident.tactile) == ("peg", 0, 3, "direct")
     assert (ident.tactile_rgb, ident.style) == (False, "clean")
-    assert ident.judge_version == judge_version() >= 2 and ident.env_fingerprint == fp
-    # the fingerprint follows the env, not its id: another gel pipeline, another fingerprint
-    assert pipeline.env_fingerprint_for("peg", {"tactile": "flow"}) != fp
+    assert ident.judge_version == judge_version() >= 2 and ident.physics_digest == fp
+    # the digest follows the env's configuration, not its id
+    assert pipeline.physics_digest_for("peg", {"tactile": "flow"}) != fp
 
 
 def test_arm_table_and_validation():
@@ -194,7 +194,7 @@ def test_dp_reading_the_estimator_shares_it_with_gromp(tmp_path, data_dir):
     graph = sweep.plan_jobs(cfg)
     assert "ihp/peg" in graph["train/peg_r0_n003"][1]
     assert "ihp/peg" in graph["eval/peg_r0_n003/dp"][1]
-    assert f"-rgb-s0-n3-j{judge_version()}-e" in pipeline.demo_dataset_id("peg", cfg)
+    assert f"-rgb-s0-n3-j{judge_version()}-p" in pipeline.demo_dataset_id("peg", cfg)
     if not hasattr(PolicyConfig(), "inhand_input"):
         with pytest.raises(ValueError, match="needs PolicyConfig.inhand_input"):
             sweep.run_sweep(cfg, tmp_path, data_dir=data_dir, workers=1, progress=False)

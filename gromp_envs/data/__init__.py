@@ -46,7 +46,6 @@ __all__ = [
     "collect_demos",
     "collect_inhand",
     "collection_lock",
-    "env_fingerprint",
     "get_task",
     "judge_version",
     "load_episodes",
@@ -54,6 +53,7 @@ __all__ = [
     "make_styled_expert",
     "object_pose_trajectories",
     "open_dataset",
+    "physics_digest",
     "pose_trajectories",
     "record_episode",
     "resolve_data_dir",
@@ -66,9 +66,9 @@ _FROM_COLLECT = (
     "CollectionSummary",
     "attempt_seeds",
     "collect_demos",
-    "env_fingerprint",
     "judge_version",
     "make_styled_expert",
+    "physics_digest",
     "record_episode",
 )
 

@@ -26,8 +26,8 @@ the same dataset id never run at once: the second waits on a file lock
 
 Identity: the metadata records what the dataset is (:class:`~gromp_envs.data.schema.
 DatasetIdentity`: task, env id, base seed, number of episodes, tactile mode, raw gel images or
-not, expert style and version, judge version, env keyword arguments, env fingerprint) and a
-SHA-256 digest of every episode; readers given an expected identity refuse a dataset that
+not, expert style and version, judge version, env keyword arguments, the env's physics digest)
+and a SHA-256 digest of every episode; readers given an expected identity refuse a dataset that
 differs.
 """
 
@@ -153,37 +153,11 @@ def _dir_size(path: Path) -> int:
     return sum(p.stat().st_size for p in path.rglob("*") if p.is_file())
 
 
-#: Reset seed of :func:`env_fingerprint`.
-FINGERPRINT_SEED = 12345
-
-
-def env_fingerprint(env) -> str:
-    """A digest of what an env *is*, beyond its id: 16 hex digits of SHA-256 over its compiled
-    MuJoCo model (when it has one) and the observation and ground-truth poses after
-    ``reset(seed=FINGERPRINT_SEED)``, rounded (1e-7 for observations, 1e-9 for poses) so that
-    round-off cannot change it.
-
-    Two envs with the same id but other physics, gel model, reset or keyword arguments give
-    different fingerprints (the envs keep their ids when their behaviour is revised). The env
-    is reset by this call.
-    """
-    import hashlib
-
-    h = hashlib.sha256()
-    model = getattr(env.unwrapped, "model", None)
-    if model is not None:
-        import mujoco
-
-        buf = np.zeros(mujoco.mj_sizeModel(model), np.uint8)
-        mujoco.mj_saveModel(model, None, buf)
-        h.update(hashlib.sha256(buf.tobytes()).digest())
-    obs, info = env.reset(seed=FINGERPRINT_SEED)
-    for key in sorted(obs):
-        h.update(key.encode() + np.round(np.asarray(obs[key], np.float64), 7).tobytes())
-    for key in ("T_st", "T_so", "T_to"):
-        if key in info:
-            h.update(key.encode() + np.round(np.asarray(info[key], np.float64), 9).tobytes())
-    return h.hexdigest()[:16]
+def physics_digest(env) -> str | None:
+    """``env.unwrapped.physics_digest`` (see :class:`gromp_envs.core.base.GrompEnv`), or
+    ``None`` for an env that has none."""
+    digest = getattr(env.unwrapped, "physics_digest", None)
+    return None if digest is None else str(digest)
 
 
 def make_styled_expert(env, style: str = "clean") -> Any:
@@ -325,7 +299,6 @@ def _collect_locked(
             policy = expert_factory(env)
         expert_name = str(getattr(policy, "name", type(policy).__name__))
         expert_version = int(getattr(policy, "version", 0))
-        fingerprint = env_fingerprint(env)
         identity = DatasetIdentity(
             task=task_name,
             env_id=env_id,
@@ -337,7 +310,7 @@ def _collect_locked(
             judge_version=judge_version(),
             expert=f"{expert_name}-v{expert_version}",
             env_kwargs=json.loads(json.dumps(kwargs, sort_keys=True)),
-            env_fingerprint=fingerprint,
+            physics_digest=physics_digest(env),
         )
         config = {
             "kind": "demos",
@@ -353,7 +326,7 @@ def _collect_locked(
             "expert_style": style,
             "tactile": identity.tactile,
             "judge_version": identity.judge_version,
-            "env_fingerprint": fingerprint,
+            "physics_digest": identity.physics_digest,
         }
         store = PartialStore(
             partial_dir(root, dataset_id), config, resume=resume, overwrite=overwrite

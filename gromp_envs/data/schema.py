@@ -111,9 +111,9 @@ class DatasetIdentity:
             which attempts became demonstrations (1 before the gated judge existed).
         expert: expert name and version, e.g. ``"peg-insertion-expert-v1"``.
         env_kwargs: the remaining ``gym.make`` keyword arguments.
-        env_fingerprint: digest of the env itself (its compiled model and a reset with a
-            fixed seed, :func:`gromp_envs.data.collect.env_fingerprint`): it changes when the
-            physics, the tactile sensor or the reset change under the same env id.
+        physics_digest: the env's ``unwrapped.physics_digest`` (compiled model, effective
+            configuration, gel parameters, judge version and simulation source): it changes
+            when the simulation is revised under the same env id. ``None`` for envs without it.
     """
 
     task: str | None = None
@@ -126,7 +126,7 @@ class DatasetIdentity:
     judge_version: int | None = None
     expert: str | None = None
     env_kwargs: dict[str, Any] | None = field(default=None, hash=False)
-    env_fingerprint: str | None = None
+    physics_digest: str | None = None
 
     #: Metadata keys (in the ``"gromp"`` block) of the fields, where they differ from the name.
     _META_KEYS: ClassVar[dict[str, str]] = {
