@@ -311,6 +311,23 @@ def test_wrong_dataset_in_data_dir_is_refused(local_run, data_dir, tmp_path, cha
         assert message in proc.stderr and "Expected [" in proc.stderr
 
 
+def test_inhand_dataset_of_other_physics_is_refused(local_run, data_dir, tmp_path):
+    cfg = _tiny()
+    src = pipeline.inhand_path("peg", cfg, data_dir)
+    assert pipeline.ensure_inhand("peg", cfg, data_dir) == src
+    root = tmp_path / "data"
+    dst = pipeline.inhand_path("peg", cfg, root)
+    dst.parent.mkdir(parents=True)
+    shutil.copy(src, dst)
+    with pytest.raises(DatasetMismatchError, match="physics_digest: expected"):
+        pipeline.ensure_inhand("peg", cfg, root)  # no identity record: not the sweep's
+    record = json.loads(Path(str(src) + ".identity.json").read_text())
+    record["physics_digest"] = "0" * 16
+    Path(str(dst) + ".identity.json").write_text(json.dumps(record))
+    with pytest.raises(DatasetMismatchError, match="found '0000000000000000'"):
+        pipeline.ensure_inhand("peg", cfg, root)
+
+
 def test_changed_data_is_refused_on_resume(local_run, data_dir, tmp_path):
     out, _ = local_run
     shutil.copytree(out, tmp_path / "o")
