@@ -72,7 +72,16 @@ class BatteryCoverEnv(GrompEnv):
     top, 0.2 mm per side between skirts and block, behind 0.5 mm radius lead-ins) until the
     plate hits the end stop, where the latch tab has ridden over a spring-loaded catch (about
     2 N) that then springs up behind it. Contact with the body makes the cover slide and rotate
-    in the grasp, which the tactile shear field observes.
+    in the grasp, which the tactile shear field observes; the grasp sticks until the load
+    reaches its friction limit (``2 mu F_grip`` = 16 N with the default 8 N per pad). The pads
+    hold the skirts by their lower edge (the pads' bottom edges 1 mm above the skirts' bottom),
+    so they never touch the remote body, whose rail ledges lie just inside the pads.
+
+    In-hand degrees of freedom the task exercises (``info["T_to"]`` is the full SE(3) in-hand
+    pose, ``info["inhand_se2"]`` its finger-plane part ``(y, z, theta)``): the cover slides up
+    the fingers (``z``) when pressed onto the rails, along the closing direction (``y``) when
+    pushed against the block or the stop, and pitches about the pad normal (``theta``) under the
+    rails' friction. Rotations out of the finger plane and the pinch direction stay fixed.
 
     ## Action Space
 
@@ -101,9 +110,11 @@ class BatteryCoverEnv(GrompEnv):
 
     ## Starting State
 
-    Handoff: in-hand pose ``y ~ U(-3, 3) mm`` (along the closing direction), ``z ~ -2 mm +
-    U(-1, 1) mm``, ``theta ~ U(-4, 4) deg``. The hand holds the cover top-down (pads on the
-    skirts) ``50-60 mm`` behind its closed position and ``3-8 mm`` above it, offset
+    Handoff: in-hand pose ``y ~ U(-3, 3) mm`` (along the closing direction), ``z ~ 9 mm +
+    U(-1, 1) mm`` (the cover's plate centre 9 mm beyond the pinch centre: the pads grip the
+    skirts' outer faces with their bottom 4-6 mm), ``theta ~ U(-4, 4) deg``. The hand holds
+    the cover top-down (pads on the skirts) ``50-60 mm`` behind its closed position and
+    ``3-8 mm`` above it, offset
     ``U(-3, 3) mm`` sideways, yawed ``U(-8, 8) deg`` and tilted ``U(-3, 3) deg``; the grasp
     settles for 0.2 s.
 
@@ -145,6 +156,10 @@ class BatteryCoverEnv(GrompEnv):
     ## Version History
 
     * v0: initial release.
+    * v0, revised (issue 15, same id): the grasp sticks until ``2 mu F_grip`` (no-slip
+      post-solver, convex-mesh gel pads), the gel shear follows the pad load and springs
+      back, reset options are validated; the pads hold the skirts by their lower edge
+      (in-hand ``z`` 9 mm, was -2 mm), off the remote body.
     """
 
     model_file: ClassVar[str] = "battery_cover/battery_cover.xml"
@@ -160,7 +175,7 @@ class BatteryCoverEnv(GrompEnv):
     workspace_low: ClassVar[tuple[float, float, float]] = (-0.12, -0.08, 0.01)
     workspace_high: ClassVar[tuple[float, float, float]] = (0.08, 0.08, 0.2)
     default_grip_force: ClassVar[float] = 8.0
-    inhand_nominal: ClassVar[tuple[float, float, float]] = (0.0, -0.002, 0.0)
+    inhand_nominal: ClassVar[tuple[float, float, float]] = (0.0, 0.009, 0.0)
     inhand_range: ClassVar[tuple[float, float, float]] = (0.003, 0.001, math.radians(4.0))
     #: Handoff ranges: distance behind / height above the closed pose (m), lateral offset (m),
     #: yaw and tilt (rad).
