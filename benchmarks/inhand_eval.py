@@ -58,14 +58,21 @@ GOAL_MAE_MM = 0.5
 GOAL_MAE_DEG = 1.0
 GOAL_LATENCY_MS = 2.0
 #: Rollout kinds scored by default and recorded for training by default.
-DEFAULT_TEST_KINDS = ("expert", "expert-noisy", "dp", "gromp-dp")
-DEFAULT_TRAIN_KINDS = ("session", "expert", "expert-noisy", "dp", "gromp-dp")
+DEFAULT_TEST_KINDS = ("expert", "kinesthetic", "expert-noisy", "dp", "gromp-dp")
+DEFAULT_TRAIN_KINDS = ("session", "expert", "kinesthetic", "expert-noisy", "dp", "gromp-dp")
 #: Rollouts (handling sessions) recorded per kind: training and test splits. Policy rollouts
 #: run 256 steps, the expert's end at success after 30-75 steps, a session has 41 frames.
-TRAIN_EPISODES = {"session": 80, "expert": 60, "expert-noisy": 60, "dp": 40, "gromp-dp": 10}
+TRAIN_EPISODES = {
+    "session": 80,
+    "expert": 40,
+    "kinesthetic": 40,
+    "expert-noisy": 60,
+    "dp": 40,
+    "gromp-dp": 10,
+}
 #: Training epochs of the command path (the validation error stops improving after 10-15).
 ROLLOUT_EPOCHS = 20
-TEST_EPISODES = {"session": 20, "expert": 20, "expert-noisy": 20, "dp": 20, "gromp-dp": 20}
+TEST_EPISODES = {k: 20 for k in TRAIN_EPISODES}
 
 
 @dataclass(frozen=True)

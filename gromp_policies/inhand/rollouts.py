@@ -12,7 +12,9 @@ kind                rollouts of
 ==================  ============================================================================
 ``session``         the scripted in-hand handler (regrasps, pushes against the fixed part,
                     twists; :class:`gromp_envs.experts.inhand.InhandHandler`), kept frames only
-``expert``          the task's scripted expert
+``expert``          the task's scripted expert (``style="clean"``)
+``kinesthetic``     the expert in the kinesthetic style (touches the fixed part off target,
+                    presses until the grasp slips, pushes along, corrects, inserts)
 ``expert-noisy``    the expert with a controller's command errors (a wrong in-hand pose, jitter,
                     shoves; :class:`gromp_envs.experts.inhand.CommandErrorExpert`)
 ``dp``              a Diffusion Policy (passed in)
@@ -34,7 +36,7 @@ from typing import Any
 import numpy as np
 
 #: Rollout kinds, in report order.
-ROLLOUT_KINDS = ("session", "expert", "expert-noisy", "dp", "gromp-dp")
+ROLLOUT_KINDS = ("session", "expert", "kinesthetic", "expert-noisy", "dp", "gromp-dp")
 #: Kinds that need a trained policy.
 POLICY_KINDS = ("dp", "gromp-dp")
 #: Data splits and the offset of their base seeds.
@@ -76,12 +78,12 @@ class PolicyHandler:
         return self.policy.predict(obs)
 
 
-def _expert_factory(noisy: bool) -> Callable[[Any], Any]:
+def _expert_factory(noisy: bool, style: str = "clean") -> Callable[[Any], Any]:
     def make(env: Any) -> Any:
         from gromp_envs.experts import make_expert
         from gromp_envs.experts.inhand import CommandErrorExpert
 
-        expert = make_expert(env)
+        expert = make_expert(env, style=style)
         return CommandErrorExpert(expert) if noisy else expert
 
     return make
@@ -136,6 +138,8 @@ def collect_kind(
         keep_all = False
     elif kind in ("expert", "expert-noisy"):
         factory = _expert_factory(kind == "expert-noisy")
+    elif kind == "kinesthetic":
+        factory = _expert_factory(False, style="kinesthetic")
     else:
         if policy is None:
             raise ValueError(f"rollout kind {kind!r} needs a policy")

@@ -3,8 +3,9 @@
 The network (the paper's VAE on its joint loss, reconstruction + KL + pose regression, or the
 ``"cnn"`` regressor on the Gaussian negative log-likelihood) is trained on a seeded split by
 groups (handling sessions, rollouts); the weights with the lowest validation mean absolute pose
-error (normalised units) are kept. That validation split *selects* the weights, so its error is not a test figure: test on
-frames of seeds never used in training (``python -m benchmarks.inhand_eval --on rollouts``).
+error (normalised units) are kept. That validation split *selects* the weights, so its error is
+not a test figure: test on frames of seeds never used in training
+(``python -m benchmarks.inhand_eval --on rollouts``).
 
 After training, the single-frame uncertainty is calibrated on the validation split (a constant
 per coordinate for the VAE, a scale on the predicted std for the CNN) and, when the data hold
