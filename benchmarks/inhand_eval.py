@@ -51,8 +51,12 @@ ROLLOUT_GOALS: dict[str, dict[str, float]] = {
     "peg": {"y": 0.3, "theta": 0.5},
     "usb": {"y": 0.3, "z": 0.3},
     "battery": {"y": 0.5, "z": 0.5},
-    "nut": {"theta": 3.0},
+    "nut": {"spin": 3.0},
 }
+#: Estimator options per task: the nut's spin about its thread axis (tool z) is estimated as a
+#: fourth coordinate (the thread's torque turns it in the grasp by 10-16 deg per demonstration).
+TASK_OPTIONS: dict[str, dict[str, Any]] = {"nut": {"spin": True}}
+_KEYS = {"y": "mae_y_mm", "z": "mae_z_mm", "theta": "mae_theta_deg", "spin": "mae_spin_deg"}
 #: Accuracy goals of the handling-session / synthetic evaluation and the latency goal.
 GOAL_MAE_MM = 0.5
 GOAL_MAE_DEG = 1.0
@@ -154,7 +158,10 @@ def _errors(pred: np.ndarray, target: np.ndarray) -> dict[str, float]:
     from gromp_policies.inhand.train import pose_errors
 
     if len(pred) == 0:
-        return {"mae_y_mm": math.nan, "mae_z_mm": math.nan, "mae_theta_deg": math.nan}
+        out = {"mae_y_mm": math.nan, "mae_z_mm": math.nan, "mae_theta_deg": math.nan}
+        if pred.shape[-1] == 4:
+            out["mae_spin_deg"] = math.nan
+        return out
     return pose_errors(pred, target)
 
 
@@ -213,8 +220,9 @@ def score_rollouts(estimator: Any, frames: Any, task: str | None = None) -> dict
     travel per rollout (``slip_mm``/``slip_deg``: range of the true pose), and ``mean_std``
     (the estimator's average reported std over the scored frames, mm / mm / deg).
     """
-    from gromp_policies.inhand.train import filtered_estimates, reset_prior
+    from gromp_policies.inhand.train import filtered_estimates, reset_prior, targets
 
+    truth_all = targets(estimator, frames)
     single, single_std = estimator.predict_frames(frames.images, frames.shear)
     if estimator.filter_params.enabled:
         mean, std = filtered_estimates(estimator, frames, frames=(single, single_std))
@@ -224,11 +232,12 @@ def score_rollouts(estimator: Any, frames: Any, task: str | None = None) -> dict
     scored = held.copy()
     if task is not None:
         scored &= in_range(task, frames.se2)
-    prior = reset_prior(frames)
-    base = frames.se2[held].mean(axis=0) if prior is None else prior[0]
+    prior = reset_prior(frames, truth_all)
+    base = truth_all[held].mean(axis=0) if prior is None else prior[0]
     seqs = frames.sequences()
-    travel = np.array([np.ptp(frames.se2[idx], axis=0) for idx in seqs])
-    truth = frames.se2[scored]
+    travel = np.array([np.ptp(truth_all[idx], axis=0) for idx in seqs])
+    truth = truth_all[scored]
+    units = np.array([1e3, 1e3, 180 / math.pi, 180 / math.pi])[: truth_all.shape[1]]
     return {
         "rollouts": len(seqs),
         "frames": int(scored.sum()),
@@ -236,10 +245,11 @@ def score_rollouts(estimator: Any, frames: Any, task: str | None = None) -> dict
         "filtered": _errors(mean[scored], truth),
         "single": _errors(single[scored], truth),
         "reset_mean": _errors(np.broadcast_to(base, truth.shape), truth),
-        "all_held": _errors(mean[held], frames.se2[held]),
+        "all_held": _errors(mean[held], truth_all[held]),
         "slip_mm": (travel[:, :2].mean(axis=0) * 1e3).tolist(),
         "slip_deg": float(np.rad2deg(travel[:, 2].mean())),
-        "mean_std": (std[scored].mean(axis=0) * np.array([1e3, 1e3, 180 / math.pi])).tolist(),
+        "spin_travel_deg": float(np.rad2deg(travel[:, 3].mean())) if len(units) == 4 else None,
+        "mean_std": (std[scored].mean(axis=0) * units).tolist(),
     }
 
 
@@ -247,8 +257,9 @@ def _pooled(parts: list[tuple[dict[str, Any], Any, Any]]) -> dict[str, float]:
     """Frame-weighted mean of the filtered errors over kinds."""
     total = sum(p[0]["frames"] for p in parts)
     out = {}
-    for key in ("mae_y_mm", "mae_z_mm", "mae_theta_deg"):
-        out[key] = sum(p[0]["filtered"][key] * p[0]["frames"] for p in parts) / max(total, 1)
+    for key in _KEYS.values():
+        if all(key in p[0]["filtered"] for p in parts):
+            out[key] = sum(p[0]["filtered"][key] * p[0]["frames"] for p in parts) / max(total, 1)
     out["frames"] = total
     return out
 
@@ -256,9 +267,8 @@ def _pooled(parts: list[tuple[dict[str, Any], Any, Any]]) -> dict[str, float]:
 def goal_status(task: str, errors: dict[str, float]) -> tuple[bool, str]:
     """Whether ``errors`` (a :func:`pose_errors` dict) meet the task's rollout goals."""
     goals = ROLLOUT_GOALS.get(task, {})
-    keys = {"y": "mae_y_mm", "z": "mae_z_mm", "theta": "mae_theta_deg"}
-    unit = {"y": "mm", "z": "mm", "theta": "deg"}
-    ok = all(errors[keys[c]] <= g for c, g in goals.items())
+    unit = {"y": "mm", "z": "mm", "theta": "deg", "spin": "deg"}
+    ok = all(errors.get(_KEYS[c], math.inf) <= g for c, g in goals.items())
     text = ", ".join(f"{c} <= {g} {unit[c]}" for c, g in goals.items())
     return ok, text
 
@@ -349,12 +359,8 @@ def train_estimator(task: str, train_paths: list[Path], args: argparse.Namespace
     from gromp_policies.inhand.rollouts import load_frames
 
     dataset = restrict_to_range(load_frames(train_paths), task)
-    config = IHPConfig(
-        model=args.model,
-        epochs=args.epochs,
-        seed=args.seed,
-        **RECOMMENDED[args.model],
-    )
+    make = IHPConfig.paper if args.model == "vae" else IHPConfig
+    config = make(epochs=args.epochs, seed=args.seed, **TASK_OPTIONS.get(task, {}))
     t0 = time.perf_counter()
     out = Path(args.out) if args.out else Path(args.data_dir) / task / f"ihp-{args.model}"
     result = train_ihp(dataset, config, out_dir=out, progress=not args.no_progress)
@@ -363,21 +369,6 @@ def train_estimator(task: str, train_paths: list[Path], args: argparse.Namespace
         f"{time.perf_counter() - t0:.0f} s -> {out}"
     )
     return result.estimator, str(out)
-
-
-#: Preprocessing and training settings used by the command path, per model.
-RECOMMENDED: dict[str, dict[str, Any]] = {
-    "vae": {},
-    "cnn": {
-        "downsample": 8,
-        "despeckle": 7,
-        "use_shear": True,
-        "pose_loss": "nll",
-        "augment_noise": 0.01,
-        "augment_gain": 0.03,
-        "augment_shear": 0.02,
-    },
-}
 
 
 def inventory(data_dir: str | os.PathLike) -> str:
@@ -473,26 +464,35 @@ def run_rollouts(args: argparse.Namespace) -> dict[str, Any]:
 def format_rollouts(r: dict[str, Any]) -> str:
     """Markdown table (one row per task and rollout kind) plus the goal lines."""
     lines = [
-        "| task | kind | rollouts | frames scored / held | travel y, z mm / theta deg "
-        "| y mm | z mm | theta deg | single-frame y / z / theta | reset-mean control "
-        "| all held frames y / z / theta |",
-        "|---|---|---|---|---|---|---|---|---|---|---|",
+        "| task | kind | rollouts | frames scored / held | travel y, z mm / theta, spin deg "
+        "| y mm | z mm | theta deg | spin deg | single-frame y / z / theta / spin "
+        "| reset-mean control | all held frames y / z / theta / spin |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
+
+    def spin(e: dict[str, float], fmt: str = ".2f") -> str:
+        return "-" if "mae_spin_deg" not in e else format(e["mae_spin_deg"], fmt)
+
     for task, t in r["tasks"].items():
         for kind, k in t["kinds"].items():
             f, s, b, a = k["filtered"], k["single"], k["reset_mean"], k["all_held"]
+            turn = "-" if k.get("spin_travel_deg") is None else f"{k['spin_travel_deg']:.1f}"
             lines.append(
                 f"| {task} | {kind} | {k['rollouts']} | {k['frames']} / {k['held_frames']} | "
-                f"{k['slip_mm'][0]:.2f}, {k['slip_mm'][1]:.2f} / {k['slip_deg']:.1f} | "
+                f"{k['slip_mm'][0]:.2f}, {k['slip_mm'][1]:.2f} / {k['slip_deg']:.1f}, {turn} | "
                 f"{f['mae_y_mm']:.3f} | {f['mae_z_mm']:.3f} | {f['mae_theta_deg']:.2f} | "
-                f"{s['mae_y_mm']:.3f} / {s['mae_z_mm']:.3f} / {s['mae_theta_deg']:.2f} | "
-                f"{b['mae_y_mm']:.2f} / {b['mae_z_mm']:.2f} / {b['mae_theta_deg']:.1f} | "
-                f"{a['mae_y_mm']:.2f} / {a['mae_z_mm']:.2f} / {a['mae_theta_deg']:.1f} |"
+                f"{spin(f)} | "
+                f"{s['mae_y_mm']:.3f} / {s['mae_z_mm']:.3f} / {s['mae_theta_deg']:.2f} / "
+                f"{spin(s)} | "
+                f"{b['mae_y_mm']:.2f} / {b['mae_z_mm']:.2f} / {b['mae_theta_deg']:.1f} / "
+                f"{spin(b, '.1f')} | "
+                f"{a['mae_y_mm']:.2f} / {a['mae_z_mm']:.2f} / {a['mae_theta_deg']:.1f} / "
+                f"{spin(a, '.1f')} |"
             )
         p = t["pooled"]
         lines.append(
             f"| {task} | **all kinds** | | {p['frames']} | | **{p['mae_y_mm']:.3f}** | "
-            f"**{p['mae_z_mm']:.3f}** | **{p['mae_theta_deg']:.2f}** | | | |"
+            f"**{p['mae_z_mm']:.3f}** | **{p['mae_theta_deg']:.2f}** | **{spin(p)}** | | | |"
         )
     lines.append("")
     for task, t in r["tasks"].items():

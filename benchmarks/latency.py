@@ -194,7 +194,6 @@ def inhand_section(cfg: LatencyConfig) -> list[Measurement]:
     # and the shear motion on, as a calibrated estimator does.
     import torch
 
-    from benchmarks.inhand_eval import RECOMMENDED
     from gromp_policies.inhand import IHPConfig, InHandPoseEstimator, TargetNormalizer
     from gromp_policies.inhand.filter import FilterParams
     from gromp_policies.inhand.model import IN_CHANNELS, build_net
@@ -204,10 +203,7 @@ def inhand_section(cfg: LatencyConfig) -> list[Measurement]:
     out: list[Measurement] = []
     try:
         rng = np.random.default_rng(cfg.seed)
-        for name, config in (
-            ("cnn", IHPConfig(model="cnn", **RECOMMENDED["cnn"])),
-            ("vae", IHPConfig()),
-        ):
+        for name, config in (("cnn", IHPConfig()), ("vae", IHPConfig.paper())):
             torch.manual_seed(cfg.seed)
             reference = np.zeros((IN_CHANNELS, *config.input_hw), np.float32)
             filt = FilterParams(

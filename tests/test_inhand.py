@@ -51,7 +51,7 @@ def synthetic() -> InHandDataset:
 
 @pytest.fixture(scope="module")
 def trained(synthetic):
-    cfg = IHPConfig(epochs=40, batch_size=16, lr=2e-3, seed=0, **SMALL)
+    cfg = IHPConfig.paper(epochs=40, batch_size=16, lr=2e-3, seed=0, **SMALL)
     return train_ihp(synthetic, cfg, progress=False)
 
 
@@ -61,7 +61,7 @@ def _held_out(ds: InHandDataset, cfg: IHPConfig) -> InHandDataset:
 
 # ----------------------------------------------------------------------------- architecture
 def test_paper_layer_shapes_default_input():
-    cfg = IHPConfig()
+    cfg = IHPConfig.paper()
     assert cfg.input_hw == (26, 36)
     net = IHPNet(cfg)
     convs = [m for m in net.encoder_conv if isinstance(m, torch.nn.Conv2d)]
@@ -99,20 +99,20 @@ def test_paper_layer_shapes_default_input():
     ],
 )
 def test_decoder_round_trips_input_size(image_shape, downsample):
-    cfg = IHPConfig(**{**SMALL, "image_shape": image_shape, "downsample": downsample})
+    cfg = IHPConfig.paper(**{**SMALL, "image_shape": image_shape, "downsample": downsample})
     net = IHPNet(cfg)
     x = torch.rand(3, 6, *cfg.input_hw)
     assert net(x)["recon"].shape == x.shape
 
 
 def test_net_rejects_wrong_input_shape():
-    net = IHPNet(IHPConfig(**SMALL))
+    net = IHPNet(IHPConfig.paper(**SMALL))
     with pytest.raises(ValueError, match="expects input"):
         net(torch.rand(1, 6, 26, 36))
 
 
 def test_config_validation_and_round_trip():
-    cfg = IHPConfig(w_kl=0.5, conv_channels=(4, 8))
+    cfg = IHPConfig.paper(w_kl=0.5, conv_channels=(4, 8))
     assert IHPConfig.from_dict(json.loads(json.dumps(cfg.to_dict()))) == cfg
     with pytest.raises(ValueError, match="downsample"):
         IHPConfig(downsample=32)
@@ -135,7 +135,7 @@ def test_kl_is_zero_at_prior_and_positive_elsewhere():
 
 def test_loss_falls_on_tiny_problem():
     ds = make_synthetic_dataset(32, seed=3)
-    cfg = IHPConfig(**SMALL)
+    cfg = IHPConfig.paper(**SMALL)
     ref = preprocess_tactile(ds.reference, cfg.downsample)
     x = torch.from_numpy(preprocess_tactile(ds.images, cfg.downsample, ref))
     y = torch.from_numpy(TargetNormalizer.fit(ds.se2).normalize(ds.se2).astype(np.float32))
@@ -171,7 +171,7 @@ def test_predictions_correlate_after_short_training(trained, synthetic):
 
 def test_training_is_seeded():
     ds = make_synthetic_dataset(40, seed=1)
-    cfg = IHPConfig(epochs=2, batch_size=8, seed=5, **SMALL)
+    cfg = IHPConfig.paper(epochs=2, batch_size=8, seed=5, **SMALL)
     a = train_ihp(ds, cfg, progress=False)
     b = train_ihp(ds, cfg, progress=False)
     assert a.history == b.history
@@ -404,7 +404,7 @@ def test_training_takes_nominal_from_ground_truth():
     gt = InHandDataset(
         ds.images, ds.se2, ds.tasks, ds.reference, T_to=inhand_se2_to_matrix(ds.se2) @ T_nom
     )
-    cfg = IHPConfig(epochs=1, batch_size=8, **SMALL)
+    cfg = IHPConfig.paper(epochs=1, batch_size=8, **SMALL)
     est = train_ihp(gt, cfg, progress=False).estimator
     np.testing.assert_allclose(est.T_nominal, T_nom, atol=1e-9)
     assert train_ihp(gt, cfg, T_nominal=None, progress=False).estimator.T_nominal.tolist() == (
@@ -463,7 +463,7 @@ def test_inhand_eval_benchmark_smoke():
 def sequences():
     from gromp_policies.inhand.synthetic import make_synthetic_sequences
 
-    return make_synthetic_sequences(12, 15, seed=3)
+    return make_synthetic_sequences(48, 5, seed=3)
 
 
 @pytest.fixture(scope="module")
@@ -498,7 +498,8 @@ def test_cnn_predicts_an_uncertainty_and_the_filter_is_calibrated(trained_cnn, s
     _, val = sequences.split(est.config.val_fraction, est.config.seed)
     single = pose_errors(est.predict(val.images, val.shear), val.se2)
     filt = trained_cnn.filter_metrics
-    assert filt["mae_y_mm"] + filt["mae_z_mm"] <= single["mae_y_mm"] + single["mae_z_mm"] + 1e-9
+    keys = ("mae_y_mm", "mae_z_mm", "mae_theta_deg")  # the calibration's objective (1 mm ~ 1 deg)
+    assert sum(filt[k] for k in keys) <= sum(single[k] for k in keys) + 1e-9
 
 
 def test_online_estimates_match_estimate_episode_and_repeats_are_cached(trained_cnn, sequences):
@@ -620,7 +621,7 @@ def test_despeckle_makes_the_input_insensitive_to_marker_motion():
 
 def test_dataset_sequences_kinds_and_held_frames(sequences):
     seqs = sequences.sequences()
-    assert len(seqs) == 12 and all(np.all(np.diff(sequences.steps[s]) == 1) for s in seqs)
+    assert len(seqs) == 48 and all(np.all(np.diff(sequences.steps[s]) == 1) for s in seqs)
     sub = sequences.subset(np.arange(30)[::-1])  # reversed storage order: steps sort it back
     assert all(np.all(np.diff(sub.steps[s]) == 1) for s in sub.sequences())
     valid = sequences.valid.copy()
@@ -644,7 +645,7 @@ def test_rollout_scoring_and_paired_statistics(trained_cnn, sequences):
     from benchmarks.inhand_vs_oracle import mcnemar_exact, wilson_interval
 
     row = score_rollouts(trained_cnn.estimator, sequences)
-    assert row["rollouts"] == 12 and row["frames"] == len(sequences)
+    assert row["rollouts"] == 48 and row["frames"] == len(sequences)
     # the images carry the pose: the estimator beats the image-blind reset-mean control
     for key in ("mae_y_mm", "mae_z_mm"):
         assert row["filtered"][key] < row["reset_mean"][key]
@@ -667,7 +668,7 @@ def test_rollout_scoring_and_paired_statistics(trained_cnn, sequences):
             }
         }
     )
-    assert table.startswith("| task | kind |") and "| peg | expert | 12 |" in table
+    assert table.startswith("| task | kind |") and "| peg | expert | 48 |" in table
     # 95 % Wilson intervals (reference values) and the exact McNemar test (two-sided binomial)
     lo, hi = wilson_interval(5, 10)
     assert lo == pytest.approx(0.2366, abs=1e-4) and hi == pytest.approx(0.7634, abs=1e-4)
@@ -677,3 +678,41 @@ def test_rollout_scoring_and_paired_statistics(trained_cnn, sequences):
     for b, c in ((3, 9), (0, 5), (4, 4)):
         assert mcnemar_exact(b, c) == pytest.approx(binomtest(b, b + c, 0.5).pvalue)
     assert mcnemar_exact(0, 0) == 1.0
+
+
+def test_spin_is_a_fourth_coordinate_of_the_estimate(sequences):
+    from gromp_policies.inhand.estimator import spin_from_T_to, spin_matrix
+
+    rng = np.random.default_rng(0)
+    T_nom = nominal_from_T_to(se3_exp(np.array([0.0, 0.1, 0.0, 0.002, 0.0, 0.0])))
+    spin = rng.uniform(-0.3, 0.3, len(sequences))
+    T_to = inhand_se2_to_matrix(sequences.se2) @ spin_matrix(spin, T_nom)
+    # the spin is read back exactly and leaves the in-plane part alone
+    np.testing.assert_allclose(spin_from_T_to(T_to, T_nom), spin, atol=1e-12)
+    np.testing.assert_allclose(matrix_to_inhand_se2(T_to), sequences.se2, atol=1e-12)
+    ds = InHandDataset(
+        sequences.images,
+        sequences.se2,
+        reference=sequences.reference,
+        groups=sequences.groups,
+        T_to=T_to,
+        shear=sequences.shear,
+        steps=sequences.steps,
+    )
+    cfg = IHPConfig(spin=True, epochs=2, cnn_channels=(4, 4, 8), cnn_hidden=16, batch_size=32)
+    result = train_ihp(ds, cfg, T_nominal=T_nom, progress=False)
+    est = result.estimator
+    assert est.dims == 4 and est.filter_params.dims == 4 and "mae_spin_deg" in result.metrics
+    frames = [_obs(ds, i) for i in range(6)]
+    full, full_std = est.estimate_episode(frames, spin=True)
+    se2, _ = est.estimate_episode(frames)
+    assert full.shape == full_std.shape == (6, 4)
+    np.testing.assert_array_equal(se2, full[:, :3])
+    est.reset()
+    for f in frames:
+        T = est(f, {})
+    assert est.last_spin == pytest.approx(full[-1, 3]) and est.last_spin_std > 0
+    np.testing.assert_allclose(matrix_to_inhand_se2(T), full[-1, :3], atol=1e-9)
+    np.testing.assert_allclose(spin_from_T_to(T, T_nom), full[-1, 3], atol=1e-9)
+    with pytest.raises(ValueError, match="spin"):
+        train_ihp(sequences, cfg.replace(epochs=1), T_nominal=None, progress=False)

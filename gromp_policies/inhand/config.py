@@ -40,19 +40,26 @@ MODEL_KINDS = ("vae", "cnn")
 class IHPConfig:
     """Architecture, preprocessing and training settings of the IHP.
 
-    Two networks are available: ``model="vae"`` is the paper's convolutional VAE + MLP (the
-    reference; its widths default to the paper's table, ``conv_channels=(12, 32)``,
-    ``enc_hidden=256``, ``latent_dim=256``, ``pred_hidden=84``, ``dec_hidden=256``), and
-    ``model="cnn"`` a plain convolutional regressor that also predicts the standard deviation of
-    each estimate (``cnn_channels``, ``cnn_hidden``; train it with ``pose_loss="nll"``).
+    Two networks are available. The defaults are the ``model="cnn"`` recipe: a convolutional
+    regressor that also predicts the standard deviation of each estimate (``cnn_channels``,
+    ``cnn_hidden``, ``pose_loss="nll"``) on the despeckled gel images area-averaged onto the
+    13 x 18 cell grid (``downsample=8``, ``despeckle=7``) plus the shear field
+    (``use_shear=True``). :meth:`paper` gives the paper's convolutional VAE + MLP as the
+    reference (``model="vae"``, the 26 x 36 input of ``downsample=4``, no despeckling or shear;
+    widths from the paper's table, ``conv_channels=(12, 32)``, ``enc_hidden=256``,
+    ``latent_dim=256``, ``pred_hidden=84``, ``dec_hidden=256``).
 
     Args:
-        model: ``"vae"`` (paper) or ``"cnn"``.
+        model: ``"cnn"`` (default) or ``"vae"`` (paper).
+        spin: also estimate the part's spin about tool z (a fourth output, see
+            :mod:`gromp_policies.inhand.filter`), e.g. for the nut, which the thread's torque
+            turns about its axis in the grasp.
         image_shape: raw per-finger gel image ``(H, W, 3)`` the estimator accepts.
         downsample: integer factor by which each gel image is area-averaged before the network.
             The paper downsamples its GelSlim camera images 16x; our simulated gel images are
-            already small (104 x 144), so the default 4x gives a 26 x 36 network input, which
-            keeps about one pixel per 0.9 mm of gel.
+            already small (104 x 144): 8x gives the 13 x 18 grid of the gel's cells (1.75 mm,
+            the resolution of the simulated pressure and shear), 4x (the paper preset) a
+            26 x 36 input.
         input_mode: ``"raw"`` feeds the images scaled to ``[0, 1]``; ``"diff"`` feeds the
             difference to an undeformed reference frame (range ``[-1, 1]``), which removes the
             static gel appearance and leaves only the contact imprint.
@@ -93,12 +100,13 @@ class IHPConfig:
             during training; 0 disables it.
     """
 
-    model: ModelKind = "vae"
+    model: ModelKind = "cnn"
+    spin: bool = False
     image_shape: tuple[int, int, int] = GEL_IMAGE_SHAPE
-    downsample: int = 4
+    downsample: int = 8
     input_mode: InputMode = "diff"
-    despeckle: int = 0
-    use_shear: bool = False
+    despeckle: int = 7
+    use_shear: bool = True
     shear_scale: float = 0.5
     conv_channels: tuple[int, int] = (12, 32)
     enc_hidden: int = 256
@@ -110,8 +118,8 @@ class IHPConfig:
     w_rec: float = 1.0
     w_kl: float = 1e-4
     w_pose: float = 1.0
-    pose_loss: PoseLoss = "mse"
-    epochs: int = 60
+    pose_loss: PoseLoss = "nll"
+    epochs: int = 20
     batch_size: int = 64
     lr: float = 1e-3
     weight_decay: float = 0.0
@@ -119,9 +127,30 @@ class IHPConfig:
     val_fraction: float = 0.2
     seed: int = 0
     num_threads: int = 1
-    augment_noise: float = 0.0
-    augment_gain: float = 0.0
-    augment_shear: float = 0.0
+    augment_noise: float = 0.01
+    augment_gain: float = 0.03
+    augment_shear: float = 0.02
+
+    @classmethod
+    def paper(cls, **changes: Any) -> IHPConfig:
+        """The paper's IHP (conv-VAE + MLP on the 26 x 36 "diff" input), the reference."""
+        base = {
+            "model": "vae",
+            "downsample": 4,
+            "despeckle": 0,
+            "use_shear": False,
+            "pose_loss": "mse",
+            "epochs": 60,
+            "augment_noise": 0.0,
+            "augment_gain": 0.0,
+            "augment_shear": 0.0,
+        }
+        return cls(**{**base, **changes})
+
+    @property
+    def out_dims(self) -> int:
+        """Estimated coordinates: 3 ``(y, z, theta)``, 4 with ``spin``."""
+        return 4 if self.spin else 3
 
     def __post_init__(self) -> None:
         self.image_shape = tuple(int(v) for v in self.image_shape)  # type: ignore[assignment]

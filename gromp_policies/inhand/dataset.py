@@ -222,7 +222,8 @@ def reference_from_images(
 
 @dataclass(frozen=True)
 class TargetNormalizer:
-    """Per-dimension affine normaliser of ``(y, z, theta)`` targets: ``(x - mean) / std``."""
+    """Per-dimension affine normaliser of ``(y, z, theta[, spin])`` targets:
+    ``(x - mean) / std``."""
 
     mean: NDArray[np.float64]
     std: NDArray[np.float64]
@@ -231,8 +232,8 @@ class TargetNormalizer:
     def fit(cls, se2: ArrayLike) -> TargetNormalizer:
         """Fit mean and standard deviation over ``(N, 3)`` targets."""
         se2 = np.asarray(se2, dtype=np.float64)
-        if se2.ndim != 2 or se2.shape[1] != 3 or se2.shape[0] < 1:
-            raise ValueError(f"targets must be (N, 3) with N >= 1, got shape {se2.shape}")
+        if se2.ndim != 2 or se2.shape[1] not in (3, 4) or se2.shape[0] < 1:
+            raise ValueError(f"targets must be (N, 3) or (N, 4) with N >= 1, got {se2.shape}")
         return cls(se2.mean(axis=0), np.maximum(se2.std(axis=0), MIN_TARGET_STD))
 
     def normalize(self, se2: ArrayLike) -> NDArray[np.float64]:
@@ -248,7 +249,7 @@ class TargetNormalizer:
     def from_dict(cls, d: dict[str, Any]) -> TargetNormalizer:
         mean = np.asarray(d["mean"], dtype=np.float64)
         std = np.asarray(d["std"], dtype=np.float64)
-        if mean.shape != (3,) or std.shape != (3,) or np.any(std <= 0):
+        if mean.shape not in ((3,), (4,)) or std.shape != mean.shape or np.any(std <= 0):
             raise ValueError(f"invalid target normaliser: mean {mean}, std {std}")
         return cls(mean, std)
 

@@ -46,6 +46,7 @@ Version-1 checkpoints (the paper's VAE without filter) load with the filter disa
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import os
 from collections.abc import Mapping, Sequence
@@ -125,6 +126,35 @@ def mean_nominal(T_to: ArrayLike) -> NDArray[np.float64]:
     return nominal_from_T_to(geodesic_mean(N))
 
 
+def spin_from_T_to(T_to: ArrayLike, T_nominal: ArrayLike | None = None) -> NDArray[np.float64]:
+    """Spin of the part about tool z, ``(...)`` radians, relative to ``T_nominal``.
+
+    The rotation left after the in-plane part (:func:`matrix_to_inhand_se2`) and the nominal
+    rotation are removed, ``M = R_N R_nominal^T`` with ``N = SE2(y, z, theta)^-1 T_to``, read
+    as the angle of ``M`` about tool z: ``atan2(M[1, 0], M[0, 0])``. For the nut (its thread
+    axis along tool z at the handoff) this is its turn about its own axis in the grasp.
+    """
+    T_to = check_rigid(T_to, "T_to")
+    S = inhand_se2_to_matrix(matrix_to_inhand_se2(T_to))
+    R_N = (se3_inv(S) @ T_to)[..., :3, :3]
+    R0 = np.eye(3) if T_nominal is None else np.asarray(T_nominal, dtype=np.float64)[:3, :3]
+    M = R_N @ R0.T
+    return np.arctan2(M[..., 1, 0], M[..., 0, 0])
+
+
+def spin_matrix(spin: ArrayLike, T_nominal: ArrayLike) -> NDArray[np.float64]:
+    """``T_nominal`` with its rotation turned by ``spin`` ``(...)`` about tool z (translation
+    kept), the inverse of :func:`spin_from_T_to` for a pose without in-plane part."""
+    spin = np.asarray(spin, dtype=np.float64)
+    c, s = np.cos(spin), np.sin(spin)
+    Rz = np.zeros(spin.shape + (3, 3))
+    Rz[..., 0, 0], Rz[..., 0, 1], Rz[..., 1, 0], Rz[..., 1, 1] = c, -s, s, c
+    Rz[..., 2, 2] = 1.0
+    N = np.broadcast_to(np.asarray(T_nominal, dtype=np.float64), spin.shape + (4, 4)).copy()
+    N[..., :3, :3] = Rz @ N[..., :3, :3]
+    return N
+
+
 def check_nominal(T_nominal: ArrayLike | None) -> NDArray[np.float64]:
     """Validate ``T_nominal`` (``None`` -> identity); see the module docstring."""
     if T_nominal is None:
@@ -167,7 +197,9 @@ class InHandPoseEstimator:
 
     Attributes:
         last_std: ``(3,)`` standard deviation of the last :meth:`estimate_se2` (``None`` before).
-        last_measurement: ``(3,)`` single-frame estimate of the last new frame.
+        last_spin: filtered spin (rad, about tool z) of the last estimate, for an estimator
+            with ``config.spin`` (else ``None``); ``last_spin_std`` its standard deviation.
+        last_measurement: ``(D,)`` single-frame estimate of the last new frame.
         last_measurement_std: its standard deviation.
 
     Example:
@@ -205,13 +237,18 @@ class InHandPoseEstimator:
         else:
             self.reference = None
         self.T_nominal = check_nominal(T_nominal)
+        self.dims = self.config.out_dims
         if filter_params is None:
-            filter_params = FilterParams(enabled=False)
-        if not isinstance(filter_params, FilterParams):
-            raise TypeError(f"filter_params must be a FilterParams, got {type(filter_params)}")
+            filter_params = FilterParams(enabled=False, dims=self.dims)
+        self._check_filter(filter_params)
         self.filter_params = filter_params
-        std = DEFAULT_MEASUREMENT_STD if measurement_std is None else measurement_std
-        self.measurement_std = np.asarray(std, dtype=np.float64).reshape(3)
+        if normalizer.mean.shape != (self.dims,):
+            raise ValueError(
+                f"normalizer has {normalizer.mean.shape[0]} coordinates, the network {self.dims}"
+            )
+        default = (*DEFAULT_MEASUREMENT_STD, DEFAULT_MEASUREMENT_STD[2])[: self.dims]
+        std = default if measurement_std is None else measurement_std
+        self.measurement_std = np.asarray(std, dtype=np.float64).reshape(self.dims)
         if not np.all(self.measurement_std > 0):
             raise ValueError(f"measurement_std must be positive, got {self.measurement_std}")
         self._filter = SlipFilter(self.filter_params)
@@ -232,10 +269,17 @@ class InHandPoseEstimator:
     def _filter_uses_motion(self) -> bool:
         return self.filter_params.uses_motion
 
+    def _check_filter(self, params: FilterParams) -> None:
+        if not isinstance(params, FilterParams):
+            raise TypeError(f"filter_params must be a FilterParams, got {type(params).__name__}")
+        if params.dims != self.dims:
+            raise ValueError(
+                f"filter has {params.dims} coordinates, the estimator estimates {self.dims}"
+            )
+
     def set_filter(self, params: FilterParams) -> None:
         """Replace the temporal filter's settings (resets the episode state)."""
-        if not isinstance(params, FilterParams):
-            raise TypeError(f"params must be a FilterParams, got {type(params).__name__}")
+        self._check_filter(params)
         self.filter_params = params
         self._filter = SlipFilter(params)
         self.reset()
@@ -247,6 +291,23 @@ class InHandPoseEstimator:
         """Raw images ``(..., 2, H, W, 3)`` uint8 (+ shear) -> network input ``(..., C, h, w)``."""
         images = check_tactile_images(tactile_rgb, self.config.image_shape)
         return preprocess_inputs(images, shear, self.config, self.reference)
+
+    def predict_full(
+        self, tactile_rgb: ArrayLike, shear: ArrayLike | None = None
+    ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """Single-frame estimate of every coordinate, ``(..., D)`` ``(y, z, theta[, spin])``,
+        and its standard deviation (see :meth:`predict_with_std`)."""
+        x = self.preprocess(tactile_rgb, shear)
+        single = x.ndim == 3
+        xt = torch.from_numpy(x[None] if single else x).to(self.device)
+        with torch.inference_mode():
+            z, s = self.net.infer_with_std(xt)
+        est = self.normalizer.denormalize(z.cpu().numpy())
+        if s is None:
+            std = np.broadcast_to(self.measurement_std, est.shape).copy()
+        else:
+            std = s.cpu().numpy().astype(np.float64) * self.normalizer.std
+        return (est[0], std[0]) if single else (est, std)
 
     def predict_with_std(
         self, tactile_rgb: ArrayLike, shear: ArrayLike | None = None
@@ -263,17 +324,8 @@ class InHandPoseEstimator:
             tool frame) and the standard deviation in the same units (the network's own for a
             ``"cnn"`` model, the calibrated constant ``measurement_std`` for the VAE).
         """
-        x = self.preprocess(tactile_rgb, shear)
-        single = x.ndim == 3
-        xt = torch.from_numpy(x[None] if single else x).to(self.device)
-        with torch.inference_mode():
-            z, s = self.net.infer_with_std(xt)
-        se2 = self.normalizer.denormalize(z.cpu().numpy())
-        if s is None:
-            std = np.broadcast_to(self.measurement_std, se2.shape).copy()
-        else:
-            std = s.cpu().numpy().astype(np.float64) * self.normalizer.std
-        return (se2[0], std[0]) if single else (se2, std)
+        est, std = self.predict_full(tactile_rgb, shear)
+        return est[..., :3], std[..., :3]
 
     def predict(self, tactile_rgb: ArrayLike, shear: ArrayLike | None = None) -> NDArray:
         """Deterministic single-frame in-hand pose estimate (no filter, no sampling).
@@ -289,15 +341,20 @@ class InHandPoseEstimator:
         return self.predict_with_std(tactile_rgb, shear)[0]
 
     def T_to(self, tactile_rgb: ArrayLike, shear: ArrayLike | None = None) -> NDArray[np.float64]:
-        """Single-frame ``T_to = inhand_se2_to_matrix(predict(img)) @ T_nominal``.
+        """Single-frame ``T_to = inhand_se2_to_matrix(predict(img)) @ T_nominal`` (with the
+        spin, if estimated, turning ``T_nominal`` about tool z).
 
         Returns ``(4, 4)`` for one image pair, ``(B, 4, 4)`` for a batch.
         """
-        return self.se2_to_T_to(self.predict(tactile_rgb, shear))
+        return self.se2_to_T_to(self.predict_full(tactile_rgb, shear)[0])
 
     def se2_to_T_to(self, se2: ArrayLike) -> NDArray[np.float64]:
-        """``(..., 3)`` in-hand poses -> ``(..., 4, 4)`` ``T_to`` (composed with ``T_nominal``)."""
-        return inhand_se2_to_matrix(se2) @ self.T_nominal
+        """``(..., 3)`` in-hand poses (or ``(..., 4)`` with the spin) -> ``(..., 4, 4)``
+        ``T_to = SE2(y, z, theta) @ N`` with ``N = T_nominal`` turned by the spin about tool z."""
+        q = np.asarray(se2, dtype=np.float64)
+        if q.shape[-1] == 4:
+            return inhand_se2_to_matrix(q[..., :3]) @ spin_matrix(q[..., 3], self.T_nominal)
+        return inhand_se2_to_matrix(q) @ self.T_nominal
 
     # ------------------------------------------------------------------ episodes (filtered)
     def reset(self) -> None:
@@ -306,7 +363,10 @@ class InHandPoseEstimator:
         self._last_frame: NDArray | None = None
         self._last_shear: NDArray | None = None
         self._last_se2: NDArray[np.float64] | None = None
+        self._last_full_std: NDArray[np.float64] | None = None
         self.last_std: NDArray[np.float64] | None = None
+        self.last_spin: float | None = None
+        self.last_spin_std: float | None = None
         self.last_measurement: NDArray[np.float64] | None = None
         self.last_measurement_std: NDArray[np.float64] | None = None
 
@@ -333,16 +393,9 @@ class InHandPoseEstimator:
             shear = check_shear(obs["shear"])
         return img, shear
 
-    def estimate_se2(self, obs: Mapping[str, Any]) -> NDArray[np.float64]:
-        """Filtered in-hand pose ``(3,)`` ``(y, z, theta)`` for the episode's next observation.
-
-        Updates ``last_std`` (and ``last_measurement``). The same observation twice in a row
-        (same images and shear) returns the cached estimate and leaves the filter as it is.
-
-        Raises:
-            TypeError: if ``obs`` is not a dict-like observation.
-            ValueError: if a required key (:attr:`required_obs_keys`) is missing.
-        """
+    def estimate_full(self, obs: Mapping[str, Any]) -> NDArray[np.float64]:
+        """Filtered estimate of every coordinate ``(D,)`` ``(y, z, theta[, spin])`` for the
+        episode's next observation (see :meth:`estimate_se2`)."""
         img, shear = self._obs_arrays(obs)
         if (
             self._last_se2 is not None
@@ -350,17 +403,33 @@ class InHandPoseEstimator:
             and (shear is None or np.array_equal(shear, self._last_shear))
         ):
             return self._last_se2.copy()
-        z, s = self.predict_with_std(img, shear if self.config.use_shear else None)
+        z, s = self.predict_full(img, shear if self.config.use_shear else None)
         motion = None
         if self._filter_uses_motion and self._last_shear is not None:
-            motion = shear_increment(self._last_shear, shear)
+            motion = shear_increment(self._last_shear, shear, spin=self.dims == 4)
         mean, std = self._filter.step(z, s, motion)
         self._last_frame = img.copy()
         self._last_shear = None if shear is None else shear.copy()
         self._last_se2 = mean
-        self.last_std = std
+        self._last_full_std = std
+        self.last_std = std[:3]
+        if self.dims == 4:
+            self.last_spin, self.last_spin_std = float(mean[3]), float(std[3])
         self.last_measurement, self.last_measurement_std = z, s
         return mean.copy()
+
+    def estimate_se2(self, obs: Mapping[str, Any]) -> NDArray[np.float64]:
+        """Filtered in-hand pose ``(3,)`` ``(y, z, theta)`` for the episode's next observation.
+
+        Updates ``last_std`` (and ``last_spin``, ``last_measurement``). The same observation
+        twice in a row (same images and shear) returns the cached estimate and leaves the
+        filter as it is.
+
+        Raises:
+            TypeError: if ``obs`` is not a dict-like observation.
+            ValueError: if a required key (:attr:`required_obs_keys`) is missing.
+        """
+        return self.estimate_full(obs)[:3]
 
     def __call__(self, obs: Mapping[str, Any], info: Mapping[str, Any] | None = None) -> NDArray:
         """``(obs, info) -> T_to`` (filtered, see :meth:`estimate_se2`) for
@@ -373,10 +442,12 @@ class InHandPoseEstimator:
             TypeError: if ``obs`` is not a dict-like observation.
             ValueError: if the observation lacks a required key.
         """
-        return self.se2_to_T_to(self.estimate_se2(obs))
+        return self.se2_to_T_to(self.estimate_full(obs))
 
     def estimate_episode(
-        self, frames: Mapping[str, ArrayLike] | Sequence[Mapping[str, Any]]
+        self,
+        frames: Mapping[str, ArrayLike] | Sequence[Mapping[str, Any]],
+        spin: bool = False,
     ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
         """Run the estimator causally over one episode's frames, as it runs online.
 
@@ -389,10 +460,14 @@ class InHandPoseEstimator:
                 ``"tactile_rgb"`` ``(T, 2, H, W, 3)`` and, when required, ``"shear"``
                 ``(T, 4, 13, 18)``, e.g. a Minari episode's ``observations``) or a sequence of
                 per-step observation dicts.
+            spin: also return the spin (an estimator with ``config.spin`` only).
 
         Returns:
-            ``(se2, std)``, each ``(T, 3)`` float64 ``(y, z, theta)`` (metres / radians).
+            ``(se2, std)``, each ``(T, 3)`` float64 ``(y, z, theta)`` (metres / radians), or
+            ``(T, 4)`` with ``spin``.
         """
+        if spin and self.dims != 4:
+            raise ValueError("this estimator does not estimate the spin (config.spin=False)")
         if isinstance(frames, Mapping):
             stacked = frames
         else:
@@ -427,7 +502,7 @@ class InHandPoseEstimator:
         if self._filter_uses_motion:
             motion = np.zeros_like(z)
             if len(z) > 1:
-                motion[1:] = shear_increment(shear[:-1], shear[1:])
+                motion[1:] = shear_increment(shear[:-1], shear[1:], spin=self.dims == 4)
         # Repeated frames do not advance the online filter: drop them here too.
         keep = np.ones(len(z), bool)
         if len(z) > 1:
@@ -440,22 +515,23 @@ class InHandPoseEstimator:
             self.filter_params, z[idx], s[idx], None if motion is None else motion[idx]
         )
         pos = np.cumsum(keep) - 1
-        return m[pos], sd[pos]
+        cols = slice(None) if spin else slice(0, 3)
+        return m[pos][:, cols], sd[pos][:, cols]
 
     def predict_frames(
         self, images: ArrayLike, shear: ArrayLike | None = None
     ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-        """:meth:`predict_with_std` over ``(T, 2, H, W, 3)`` frames in batches."""
+        """:meth:`predict_full` over ``(T, 2, H, W, 3)`` frames in batches: ``(T, D)`` each."""
         images = np.asarray(images)
         use = shear if self.config.use_shear else None
         out_z, out_s = [], []
         for i in range(0, len(images), EPISODE_BATCH):
             sl = slice(i, i + EPISODE_BATCH)
-            z, s = self.predict_with_std(images[sl], None if use is None else use[sl])
+            z, s = self.predict_full(images[sl], None if use is None else use[sl])
             out_z.append(z)
             out_s.append(s)
         if not out_z:
-            return np.zeros((0, 3)), np.zeros((0, 3))
+            return np.zeros((0, self.dims)), np.zeros((0, self.dims))
         return np.concatenate(out_z), np.concatenate(out_s)
 
     # ------------------------------------------------------------------ persistence
@@ -521,7 +597,14 @@ class InHandPoseEstimator:
                 f"gromp_policies reads format_version {list(READABLE_FORMAT_VERSIONS)}. "
                 "Retrain or convert it."
             )
-        config = IHPConfig.from_dict(meta["config"])
+        if version == 1:  # written before the defaults became the cnn recipe
+            names = {f.name for f in dataclasses.fields(IHPConfig)}
+            unknown = sorted(set(meta["config"]) - names)
+            if unknown:
+                raise ValueError(f"unknown IHPConfig fields: {unknown}")
+            config = IHPConfig.paper(**meta["config"])
+        else:
+            config = IHPConfig.from_dict(meta["config"])
         if list(config.input_hw) != list(meta.get("input_hw", config.input_hw)):
             raise ValueError(
                 f"IHP checkpoint {root}: stored input_hw {meta['input_hw']} does not match "

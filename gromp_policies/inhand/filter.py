@@ -27,7 +27,15 @@ filter over the in-hand pose with
   measurement ambiguous modulo a symmetry period (the innovation is wrapped into
   ``[-period / 2, period / 2)``, so a hex face read 60 deg off pulls the track by 0 deg).
 
-All functions here are pure numpy (no torch); the filter state is two ``(3,)`` arrays.
+The filtered coordinates are ``(y, z, theta)``, optionally followed by a fourth one, the
+*spin* ``phi`` of the part about tool z (the axis along the fingers; for the nut its thread
+axis, which the thread's torque turns it about in the grasp, out of the finger plane). Its
+shear motion is the common-mode slide of both gels along their ``u`` axes (the two pinched
+faces move in opposite tool-y directions, which both pads read as ``+u``), expressed as an angle
+with the lever arm :data:`SPIN_LEVER_M` (the gain absorbs the part's true half width).
+
+All functions here are pure numpy (no torch); the filter state is two ``(D,)`` arrays
+(``D = 3``, or 4 with the spin).
 """
 
 from __future__ import annotations
@@ -42,8 +50,14 @@ from numpy.typing import ArrayLike, NDArray
 
 from gromp_envs.tactile.gel import GRID_COLS, GRID_ROWS, cell_centers_mm
 
-#: Names of the three in-hand coordinates, in order.
+#: Names of the in-hand coordinates, in order (the fourth, the spin, is optional).
 SE2_NAMES = ("y", "z", "theta")
+COORD_NAMES = ("y", "z", "theta", "spin")
+#: Coordinates that are angles (wrapped).
+ANGLE_DIMS = (2, 3)
+#: Lever arm (m) that turns the gels' common-mode slide into a spin angle (half the width of a
+#: 30 mm part between the pads).
+SPIN_LEVER_M = 0.015
 #: Shear field shape ``(x_L, y_L, x_R, y_R) x rows x cols`` (the env's ``obs["shear"]``).
 SHEAR_SHAPE = (4, GRID_ROWS, GRID_COLS)
 #: A cell takes part in :func:`shear_increment` when its displacement exceeds this (mm) in
@@ -51,21 +65,34 @@ SHEAR_SHAPE = (4, GRID_ROWS, GRID_COLS)
 MOTION_CELL_THRESHOLD_MM = 0.02
 #: Fewest cells a pad needs to contribute a rigid-motion fit.
 MIN_MOTION_CELLS = 3
-#: Reference shear motion per step ``(m, m, rad)`` of the slip probability (``u_ref``).
-SLIP_MOTION_REF = (2e-5, 2e-5, 5e-4)
+#: Reference shear motion per step ``(m, m, rad, rad)`` of the slip probability (``u_ref``).
+SLIP_MOTION_REF = (2e-5, 2e-5, 5e-4, 5e-4)
 
 _CENTERS = cell_centers_mm()  # (rows, cols, 2) u, v in mm
 
 
-def _vec3(value: ArrayLike, name: str) -> tuple[float, float, float]:
+def _vecn(value: ArrayLike, n: int, name: str) -> tuple[float, ...]:
     arr = np.asarray(value, dtype=np.float64).reshape(-1)
     if arr.shape == (1,):
-        arr = np.repeat(arr, 3)
-    if arr.shape != (3,):
-        raise ValueError(f"{name} must have 3 entries (y, z, theta), got {np.shape(value)}")
+        arr = np.repeat(arr, n)
+    if arr.shape != (n,):
+        names = ", ".join(COORD_NAMES[:n])
+        raise ValueError(f"{name} must have {n} entries ({names}), got {np.shape(value)}")
     if np.any(np.isnan(arr)):
         raise ValueError(f"{name} contains NaN: {arr.tolist()}")
-    return (float(arr[0]), float(arr[1]), float(arr[2]))
+    return tuple(float(v) for v in arr)
+
+
+#: Per-coordinate defaults of :class:`FilterParams` (y, z, theta, spin).
+_DEFAULTS: dict[str, tuple[float, ...]] = {
+    "prior_std": (math.inf,) * 4,
+    "process_std": (5e-5, 5e-5, math.radians(0.1), math.radians(0.1)),
+    "motion_gain": (0.0,) * 4,
+    "motion_std": (0.0,) * 4,
+    "slip_std": (0.0,) * 4,
+    "meas_std_scale": (1.0,) * 4,
+    "meas_std_floor": (0.0,) * 4,
+}
 
 
 def wrap_angle(a: ArrayLike, period: float = 2 * math.pi) -> NDArray[np.float64]:
@@ -76,9 +103,11 @@ def wrap_angle(a: ArrayLike, period: float = 2 * math.pi) -> NDArray[np.float64]
 
 @dataclass(frozen=True)
 class FilterParams:
-    """Settings of :class:`SlipFilter` (all per coordinate ``(y, z, theta)``, metres/radians).
+    """Settings of :class:`SlipFilter` (all per coordinate ``(y, z, theta[, spin])``,
+    metres/radians; ``None`` takes the default of every coordinate).
 
     Attributes:
+        dims: 3 for ``(y, z, theta)``, 4 with the spin.
         enabled: ``False`` passes every measurement through unchanged (std = measurement std).
         prior_mean: in-hand pose expected at the episode's first frame; ``None``: no prior (the
             first measurement initialises the track).
@@ -96,36 +125,36 @@ class FilterParams:
         measure: coordinates that use the measurement; the others are tracked from the prior
             (which must then be given) through the shear.
         theta_period: symmetry period (rad) of the angle measurement, or ``None`` (``2 pi``).
+        spin_period: the same for the spin (a hex nut looks alike every 60 deg).
     """
 
     enabled: bool = True
-    prior_mean: tuple[float, float, float] | None = None
-    prior_std: tuple[float, float, float] = (math.inf, math.inf, math.inf)
-    process_std: tuple[float, float, float] = (5e-5, 5e-5, math.radians(0.1))
-    motion_gain: tuple[float, float, float] = (0.0, 0.0, 0.0)
-    motion_std: tuple[float, float, float] = (0.0, 0.0, 0.0)
-    slip_std: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    dims: int = 3
+    prior_mean: tuple[float, ...] | None = None
+    prior_std: tuple[float, ...] | None = None
+    process_std: tuple[float, ...] | None = None
+    motion_gain: tuple[float, ...] | None = None
+    motion_std: tuple[float, ...] | None = None
+    slip_std: tuple[float, ...] | None = None
     slip_prob: float = 0.0
     slip_shear_gain: float = 0.0
-    meas_std_scale: tuple[float, float, float] = (1.0, 1.0, 1.0)
-    meas_std_floor: tuple[float, float, float] = (0.0, 0.0, 0.0)
-    measure: tuple[bool, bool, bool] = (True, True, True)
+    meas_std_scale: tuple[float, ...] | None = None
+    meas_std_floor: tuple[float, ...] | None = None
+    measure: tuple[bool, ...] | None = None
     theta_period: float | None = None
+    spin_period: float | None = None
 
     def __post_init__(self) -> None:
         set_ = object.__setattr__
+        if self.dims not in (3, 4):
+            raise ValueError(f"dims must be 3 (y, z, theta) or 4 (with the spin), got {self.dims}")
+        n = int(self.dims)
+        set_(self, "dims", n)
         if self.prior_mean is not None:
-            set_(self, "prior_mean", _vec3(self.prior_mean, "prior_mean"))
-        for name in (
-            "prior_std",
-            "process_std",
-            "motion_gain",
-            "motion_std",
-            "slip_std",
-            "meas_std_scale",
-            "meas_std_floor",
-        ):
-            set_(self, name, _vec3(getattr(self, name), name))
+            set_(self, "prior_mean", _vecn(self.prior_mean, n, "prior_mean"))
+        for name, default in _DEFAULTS.items():
+            value = getattr(self, name)
+            set_(self, name, _vecn(default[:n] if value is None else value, n, name))
         for name in (
             "prior_std",
             "process_std",
@@ -142,20 +171,32 @@ class FilterParams:
             raise ValueError(f"slip_shear_gain must be >= 0, got {self.slip_shear_gain}")
         set_(self, "slip_prob", float(self.slip_prob))
         set_(self, "slip_shear_gain", float(self.slip_shear_gain))
-        measure = tuple(bool(v) for v in np.asarray(self.measure).reshape(-1))
-        if len(measure) != 3:
-            raise ValueError(f"measure must have 3 entries, got {self.measure}")
+        raw = (True,) * n if self.measure is None else self.measure
+        measure = tuple(bool(v) for v in np.asarray(raw).reshape(-1))
+        if len(measure) != n:
+            raise ValueError(f"measure must have {n} entries, got {self.measure}")
         set_(self, "measure", measure)
-        if self.theta_period is not None:
-            if not (math.isfinite(self.theta_period) and self.theta_period > 0):
-                raise ValueError(f"theta_period must be a positive angle, got {self.theta_period}")
-            set_(self, "theta_period", float(self.theta_period))
-        unmeasured = [n for n, m in zip(SE2_NAMES, measure, strict=True) if not m]
+        for name in ("theta_period", "spin_period"):
+            period = getattr(self, name)
+            if period is not None:
+                if not (math.isfinite(period) and period > 0):
+                    raise ValueError(f"{name} must be a positive angle, got {period}")
+                set_(self, name, float(period))
+        names = COORD_NAMES[:n]
+        unmeasured = [c for c, m in zip(names, measure, strict=True) if not m]
         if unmeasured and self.prior_mean is None:
             raise ValueError(f"coordinates {unmeasured} are not measured: they need a prior_mean")
-        for i, name in enumerate(SE2_NAMES):
+        for i, name in enumerate(names):
             if not measure[i] and not math.isfinite(self.prior_std[i]):
                 raise ValueError(f"unmeasured coordinate {name!r} needs a finite prior_std")
+
+    def period(self, dim: int) -> float | None:
+        """Wrapping period of coordinate ``dim`` (``None``: not an angle)."""
+        if dim == 2:
+            return 2 * math.pi if self.theta_period is None else self.theta_period
+        if dim == 3:
+            return 2 * math.pi if self.spin_period is None else self.spin_period
+        return None
 
     @property
     def uses_motion(self) -> bool:
@@ -240,17 +281,18 @@ class SlipFilter:
         """Advance by one frame.
 
         Args:
-            measurement: single-frame estimate ``(3,)`` ``(y, z, theta)``.
-            measurement_std: its standard deviation ``(3,)`` (before calibration).
-            motion: shear-derived motion since the previous frame ``(3,)``
+            measurement: single-frame estimate ``(D,)`` ``(y, z, theta[, spin])``.
+            measurement_std: its standard deviation ``(D,)`` (before calibration).
+            motion: shear-derived motion since the previous frame ``(D,)``
                 (:func:`shear_increment`); ignored at the first frame; ``None`` means zero.
 
         Returns:
-            ``(mean, std)`` of the filtered estimate, each ``(3,)``.
+            ``(mean, std)`` of the filtered estimate, each ``(D,)``.
         """
         p = self.params
-        z = np.asarray(measurement, dtype=np.float64).reshape(3)
-        s = np.asarray(measurement_std, dtype=np.float64).reshape(3)
+        n = p.dims
+        z = np.asarray(measurement, dtype=np.float64).reshape(n)
+        s = np.asarray(measurement_std, dtype=np.float64).reshape(n)
         r = (np.asarray(p.meas_std_scale) * s) ** 2 + np.asarray(p.meas_std_floor) ** 2
         if not p.enabled:
             self.mean, self.var = z.copy(), r
@@ -258,7 +300,7 @@ class SlipFilter:
             return self.mean.copy(), np.sqrt(r)
         measured = np.asarray(p.measure) & np.isfinite(r)
         r = np.where(measured, r, np.inf)
-        period = 2 * math.pi if p.theta_period is None else p.theta_period
+        periods = [p.period(i) for i in range(n)]
         self.slip_weight = 0.0
         if self.mean is None:
             if p.prior_mean is None:
@@ -266,23 +308,22 @@ class SlipFilter:
             else:
                 m = np.asarray(p.prior_mean, dtype=np.float64)
                 P = np.asarray(p.prior_std, dtype=np.float64) ** 2
-                mean, var = _update(m, P, z, r, measured, period)
+                mean, var = _update(m, P, z, r, measured, periods)
         else:
-            u = np.zeros(3) if motion is None else np.asarray(motion, np.float64).reshape(3)
+            u = np.zeros(n) if motion is None else np.asarray(motion, np.float64).reshape(n)
             m = self.mean + np.asarray(p.motion_gain) * u
             P_stick = (
                 self.var
                 + np.asarray(p.process_std) ** 2
                 + (np.asarray(p.motion_std) * np.abs(u)) ** 2
             )
-            mean, var = _update(m, P_stick, z, r, measured, period)
+            mean, var = _update(m, P_stick, z, r, measured, periods)
             q_slip = np.asarray(p.slip_std) ** 2
             if p.slip_prob > 0 or p.slip_shear_gain > 0:
                 pi = slip_probability(p, u)
                 P_slip = P_stick + q_slip
                 if measured.any() and 0.0 < pi:
-                    innov = z - m
-                    innov[2] = float(wrap_angle(innov[2], period))
+                    innov = _innovation(z, m, periods)
                     ll_stick = _log_normal(innov[measured], P_stick[measured] + r[measured])
                     ll_slip = _log_normal(innov[measured], P_slip[measured] + r[measured])
                     a = math.log(pi) + ll_slip if pi > 0 else -math.inf
@@ -291,7 +332,7 @@ class SlipFilter:
                 else:
                     w = pi
                 if w > 0:
-                    m_slip, v_slip = _update(m, P_slip, z, r, measured, period)
+                    m_slip, v_slip = _update(m, P_slip, z, r, measured, periods)
                     merged = (1 - w) * mean + w * m_slip
                     var = (1 - w) * (var + (mean - merged) ** 2) + w * (
                         v_slip + (m_slip - merged) ** 2
@@ -303,9 +344,20 @@ class SlipFilter:
         return mean.copy(), np.sqrt(var)
 
 
+def _innovation(
+    z: NDArray[np.float64], m: NDArray[np.float64], periods: list[float | None]
+) -> NDArray[np.float64]:
+    innov = z - m
+    for i, period in enumerate(periods):
+        if period is not None:
+            innov[i] = float(wrap_angle(innov[i], period))
+    return innov
+
+
 def slip_probability(params: FilterParams, motion: ArrayLike) -> float:
-    """Prior slip probability ``pi_t`` of a step with shear motion ``motion`` ``(3,)``."""
-    u = np.abs(np.asarray(motion, dtype=np.float64).reshape(3)) / np.asarray(SLIP_MOTION_REF)
+    """Prior slip probability ``pi_t`` of a step with shear motion ``motion`` ``(D,)``."""
+    n = params.dims
+    u = np.abs(np.asarray(motion, dtype=np.float64).reshape(n)) / np.asarray(SLIP_MOTION_REF[:n])
     return float(1.0 - (1.0 - params.slip_prob) * math.exp(-params.slip_shear_gain * u.max()))
 
 
@@ -319,13 +371,12 @@ def _update(
     z: NDArray[np.float64],
     r: NDArray[np.float64],
     measured: NDArray[np.bool_],
-    period: float,
+    periods: list[float | None],
 ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     """Kalman update per coordinate (``P`` may be ``inf``: the measurement is taken as is)."""
-    innov = z - m
-    innov[2] = float(wrap_angle(innov[2], period))
+    innov = _innovation(z, m, periods)
     mean, var = m.copy(), P.copy()
-    for i in range(3):
+    for i in range(len(m)):
         if not measured[i]:
             continue
         if not math.isfinite(P[i]):
@@ -343,15 +394,16 @@ def run_filter(
     measurement_std: ArrayLike,
     motion: ArrayLike | None = None,
 ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-    """Filter one episode causally: ``(T, 3)`` measurements -> ``(T, 3)`` means and stds.
+    """Filter one episode causally: ``(T, D)`` measurements -> ``(T, D)`` means and stds.
 
     ``motion[t]`` is the shear-derived motion between frames ``t - 1`` and ``t``
     (``motion[0]`` is ignored); ``None`` means no motion information.
     """
     z = np.asarray(measurements, dtype=np.float64)
     s = np.asarray(measurement_std, dtype=np.float64)
-    if z.ndim != 2 or z.shape[1] != 3 or s.shape != z.shape:
-        raise ValueError(f"measurements and stds must both be (T, 3), got {z.shape}, {s.shape}")
+    n = params.dims
+    if z.ndim != 2 or z.shape[1] != n or s.shape != z.shape:
+        raise ValueError(f"measurements and stds must both be (T, {n}), got {z.shape}, {s.shape}")
     u = None if motion is None else np.asarray(motion, dtype=np.float64)
     if u is not None and u.shape != z.shape:
         raise ValueError(f"motion must be {z.shape}, got {u.shape}")
@@ -397,7 +449,9 @@ def _pad_rigid_fit(
     return t, omega, ok
 
 
-def shear_increment(shear_prev: ArrayLike, shear: ArrayLike) -> NDArray[np.float64]:
+def shear_increment(
+    shear_prev: ArrayLike, shear: ArrayLike, spin: bool = False
+) -> NDArray[np.float64]:
     """In-plane motion of the object relative to the pads between two shear fields.
 
     While the gel sticks to the object, its surface follows the object's motion relative to the
@@ -410,12 +464,16 @@ def shear_increment(shear_prev: ArrayLike, shear: ArrayLike) -> NDArray[np.float
 
     ``dy = (t_uR - t_uL) / 2``, ``dz = (t_vL + t_vR) / 2``, ``dtheta = (omega_R - omega_L) / 2``.
 
+    With ``spin`` a fourth entry is the spin ``dphi = (t_uL + t_uR) / 2 / SPIN_LEVER_M``
+    (the common-mode slide, see the module docstring; when only one pad has cells it is 0).
+
     Args:
         shear_prev, shear: ``(..., 4, 13, 18)`` displacement fields (mm), channels
             ``x_L, y_L, x_R, y_R`` as in ``obs["shear"]``.
+        spin: also return the spin increment.
 
     Returns:
-        ``(..., 3)`` motion ``(dy, dz, dtheta)`` in metres / radians.
+        ``(..., 3)`` motion ``(dy, dz, dtheta)`` in metres / radians (``(..., 4)`` with spin).
     """
     a = _check_shear(shear_prev, "shear_prev")
     b = _check_shear(shear, "shear")
@@ -424,6 +482,8 @@ def shear_increment(shear_prev: ArrayLike, shear: ArrayLike) -> NDArray[np.float
     lead = delta.shape[:-3]
     out = np.zeros((*lead, 3))
     weight = np.zeros(lead)
+    common = np.zeros(lead)
+    both = np.ones(lead, bool)
     for pad, sign in ((0, -1.0), (1, 1.0)):
         ch = slice(2 * pad, 2 * pad + 2)
         mag = np.maximum(np.hypot(a[..., 2 * pad, :, :], a[..., 2 * pad + 1, :, :]), 0.0)
@@ -434,17 +494,22 @@ def shear_increment(shear_prev: ArrayLike, shear: ArrayLike) -> NDArray[np.float
         out[..., 1] += okf * t[..., 1]
         out[..., 2] += okf * sign * omega
         weight += okf
+        common += 0.5 * t[..., 0]
+        both &= ok
     out /= np.maximum(weight, 1.0)[..., None]
     out[..., :2] *= 1e-3  # mm -> m
+    if spin:
+        dphi = np.where(both, common * 1e-3 / SPIN_LEVER_M, 0.0)
+        out = np.concatenate([out, dphi[..., None]], axis=-1)
     return out
 
 
-def episode_increments(shear: ArrayLike) -> NDArray[np.float64]:
+def episode_increments(shear: ArrayLike, spin: bool = False) -> NDArray[np.float64]:
     """:func:`shear_increment` between consecutive frames of ``(T, 4, 13, 18)``; row 0 is 0."""
     s = _check_shear(shear, "shear")
     if s.ndim != 4:
         raise ValueError(f"shear must be (T, 4, 13, 18), got {s.shape}")
-    out = np.zeros((len(s), 3))
+    out = np.zeros((len(s), 4 if spin else 3))
     if len(s) > 1:
-        out[1:] = shear_increment(s[:-1], s[1:])
+        out[1:] = shear_increment(s[:-1], s[1:], spin=spin)
     return out

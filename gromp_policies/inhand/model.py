@@ -92,7 +92,7 @@ class IHPNet(nn.Module):
         self.predictor = nn.Sequential(
             nn.Linear(config.latent_dim, config.pred_hidden),
             nn.ReLU(),
-            nn.Linear(config.pred_hidden, 3),
+            nn.Linear(config.pred_hidden, config.out_dims),
         )
 
         self.decoder_fc = nn.Sequential(
@@ -221,14 +221,17 @@ class IHPConvNet(nn.Module):
         self.head = nn.Sequential(
             nn.Linear(self.flat_dim, config.cnn_hidden),
             nn.ReLU(),
-            nn.Linear(config.cnn_hidden, 6),
+            nn.Linear(config.cnn_hidden, 2 * config.out_dims),
         )
+        self.out_dims = config.out_dims
 
     def forward(self, x: torch.Tensor) -> dict[str, torch.Tensor]:
-        """``(B, C, h, w)`` -> ``{"pose": (B, 3), "log_std": (B, 3)}`` (normalised units)."""
+        """``(B, C, h, w)`` -> ``{"pose": (B, D), "log_std": (B, D)}`` (normalised units;
+        ``D = config.out_dims``)."""
         _check_input(x, self.in_channels, self.input_hw, type(self).__name__)
         out = self.head(self.features(x))
-        return {"pose": out[:, :3], "log_std": out[:, 3:].clamp(*LOG_STD_CLAMP)}
+        d = self.out_dims
+        return {"pose": out[:, :d], "log_std": out[:, d:].clamp(*LOG_STD_CLAMP)}
 
     @torch.no_grad()
     def infer(self, x: torch.Tensor) -> torch.Tensor:

@@ -47,8 +47,8 @@ from gromp_policies.inhand.dataset import (
     preprocess_inputs,
     reference_from_images,
 )
-from gromp_policies.inhand.estimator import InHandPoseEstimator, mean_nominal
-from gromp_policies.inhand.filter import FilterParams, run_filter, wrap_angle
+from gromp_policies.inhand.estimator import InHandPoseEstimator, mean_nominal, spin_from_T_to
+from gromp_policies.inhand.filter import COORD_NAMES, FilterParams, run_filter, wrap_angle
 from gromp_policies.inhand.model import IHPConvNet, IHPNet, build_net, cnn_loss, ihp_loss
 
 #: File with the per-epoch training history, written next to the checkpoint.
@@ -81,31 +81,52 @@ class TrainResult:
 
 
 def pose_errors(pred: ArrayLike, target: ArrayLike) -> dict[str, float]:
-    """Mean absolute errors of ``(N, 3)`` ``(y, z, theta)`` predictions.
+    """Mean absolute errors of ``(N, 3)`` ``(y, z, theta)`` (or ``(N, 4)`` with the spin)
+    predictions.
 
     Returns:
-        ``mae_y_mm``, ``mae_z_mm``, ``mae_theta_deg`` and ``mae_trans_mm`` (mean Euclidean
-        in-plane position error).
+        ``mae_y_mm``, ``mae_z_mm``, ``mae_theta_deg``, ``mae_trans_mm`` (mean Euclidean
+        in-plane position error) and, for 4 coordinates, ``mae_spin_deg``.
     """
     pred = np.asarray(pred, dtype=np.float64)
     target = np.asarray(target, dtype=np.float64)
-    if pred.shape != target.shape or pred.ndim != 2 or pred.shape[1] != 3:
-        raise ValueError(f"pred and target must both be (N, 3), got {pred.shape}, {target.shape}")
+    if pred.shape != target.shape or pred.ndim != 2 or pred.shape[1] not in (3, 4):
+        raise ValueError(
+            f"pred and target must both be (N, 3) or (N, 4), got {pred.shape}, {target.shape}"
+        )
     err = pred - target
-    err[:, 2] = (err[:, 2] + math.pi) % (2 * math.pi) - math.pi
-    return {
+    err[:, 2:] = (err[:, 2:] + math.pi) % (2 * math.pi) - math.pi
+    out = {
         "mae_y_mm": float(np.abs(err[:, 0]).mean() * 1e3),
         "mae_z_mm": float(np.abs(err[:, 1]).mean() * 1e3),
         "mae_theta_deg": float(np.rad2deg(np.abs(err[:, 2]).mean())),
         "mae_trans_mm": float(np.linalg.norm(err[:, :2], axis=1).mean() * 1e3),
     }
+    if pred.shape[1] == 4:
+        out["mae_spin_deg"] = float(np.rad2deg(np.abs(err[:, 3]).mean()))
+    return out
+
+
+def targets(estimator: InHandPoseEstimator, dataset: InHandDataset) -> NDArray[np.float64]:
+    """The ground truth of ``estimator``'s coordinates for every frame of ``dataset``:
+    ``se2`` ``(N, 3)``, plus the spin about tool z relative to the estimator's ``T_nominal``
+    (:func:`~gromp_policies.inhand.estimator.spin_from_T_to`) for an estimator with the spin."""
+    return _targets(dataset, estimator.dims, estimator.T_nominal)
+
+
+def _targets(dataset: InHandDataset, dims: int, T_nominal: ArrayLike | None) -> NDArray:
+    if dims == 3:
+        return dataset.se2
+    if dataset.T_to is None:
+        raise ValueError("estimating the spin needs the frames' full in-hand pose T_to")
+    return np.concatenate([dataset.se2, spin_from_T_to(dataset.T_to, T_nominal)[:, None]], 1)
 
 
 def evaluate(estimator: InHandPoseEstimator, dataset: InHandDataset) -> dict[str, float]:
     """Single-frame held-out errors of ``estimator`` on the held frames of ``dataset``."""
     ds = dataset.held_frames()
     pred, _ = estimator.predict_frames(ds.images, ds.shear)
-    return pose_errors(pred, ds.se2)
+    return pose_errors(pred, targets(estimator, ds))
 
 
 def filtered_estimates(
@@ -124,7 +145,7 @@ def filtered_estimates(
     if frames is None:
         frames = estimator.predict_frames(dataset.images, dataset.shear)
     z, s = frames
-    motion = sequence_motion(dataset) if params.uses_motion else None
+    motion = sequence_motion(dataset, estimator.dims == 4) if params.uses_motion else None
     mean = np.empty_like(z)
     std = np.empty_like(z)
     for idx in dataset.sequences():
@@ -133,16 +154,19 @@ def filtered_estimates(
     return mean, std
 
 
-def sequence_motion(dataset: InHandDataset) -> NDArray[np.float64]:
-    """Shear-derived motion of every frame since the previous frame of its sequence ``(N, 3)``."""
+def sequence_motion(dataset: InHandDataset, spin: bool = False) -> NDArray[np.float64]:
+    """Shear-derived motion of every frame since the previous frame of its sequence ``(N, 3)``
+    (``(N, 4)`` with the spin)."""
     from gromp_policies.inhand.filter import shear_increment
 
     if dataset.shear is None:
         raise ValueError("the dataset has no shear fields; the filter's motion model needs them")
-    out = np.zeros((len(dataset), 3))
+    out = np.zeros((len(dataset), 4 if spin else 3))
     for idx in dataset.sequences():
         if len(idx) > 1:
-            out[idx[1:]] = shear_increment(dataset.shear[idx[:-1]], dataset.shear[idx[1:]])
+            out[idx[1:]] = shear_increment(
+                dataset.shear[idx[:-1]], dataset.shear[idx[1:]], spin=spin
+            )
     return out
 
 
@@ -155,36 +179,42 @@ def sequence_errors(
     """:func:`pose_errors` of the filtered estimates over the held frames of ``dataset``."""
     mean, _ = filtered_estimates(estimator, dataset, params, frames)
     held = np.ones(len(dataset), bool) if dataset.valid is None else dataset.valid
-    return pose_errors(mean[held], dataset.se2[held])
+    return pose_errors(mean[held], targets(estimator, dataset)[held])
 
 
-def reset_prior(dataset: InHandDataset) -> tuple[NDArray[np.float64], NDArray[np.float64]] | None:
+def reset_prior(
+    dataset: InHandDataset, truth: NDArray[np.float64] | None = None
+) -> tuple[NDArray[np.float64], NDArray[np.float64]] | None:
     """Mean and std of the in-hand pose at the first frame of each sequence (the reset grasp).
 
-    ``None`` when the dataset holds fewer than 5 sequences with step indices.
+    ``truth`` gives the coordinates per frame (default ``dataset.se2``; with the spin see
+    :func:`targets`). ``None`` when the dataset holds fewer than 5 sequences with step indices.
     """
     if dataset.steps is None or dataset.groups is None:
         return None
     firsts = [idx[0] for idx in dataset.sequences() if dataset.steps[idx[0]] == 0]
     if len(firsts) < 5:
         return None
-    se2 = dataset.se2[firsts]
-    return se2.mean(axis=0), se2.std(axis=0) + np.array([1e-5, 1e-5, 1e-4])
+    q = (dataset.se2 if truth is None else truth)[firsts]
+    floor = np.array([1e-5, 1e-5, 1e-4, 1e-4])[: q.shape[1]]
+    return q.mean(axis=0), q.std(axis=0) + floor
 
 
 #: Candidate values of the grid search in :func:`calibrate_filter`.
+#: (The largest values make the filter follow each measurement: no worse than single frames.)
 PROCESS_STD_GRID = {
-    "y": (1e-6, 1e-5, 3e-5, 1e-4, 3e-4, 1e-3),
-    "z": (1e-6, 1e-5, 3e-5, 1e-4, 3e-4, 1e-3),
-    "theta": tuple(float(v) for v in np.deg2rad([0.001, 0.01, 0.03, 0.1, 0.3, 1.0])),
+    "y": (1e-6, 1e-5, 3e-5, 1e-4, 3e-4, 1e-3, 1e-2),
+    "z": (1e-6, 1e-5, 3e-5, 1e-4, 3e-4, 1e-3, 1e-2),
+    "theta": tuple(float(v) for v in np.deg2rad([0.001, 0.01, 0.03, 0.1, 0.3, 1.0, 10.0])),
+    "spin": tuple(float(v) for v in np.deg2rad([0.001, 0.01, 0.03, 0.1, 0.3, 1.0, 10.0])),
 }
 MOTION_GAIN_GRID = (0.0, 0.5, 1.0)
-SLIP_STD_UNIT = (1e-3, 1e-3, float(np.deg2rad(3.0)))
+SLIP_STD_UNIT = (1e-3, 1e-3, float(np.deg2rad(3.0)), float(np.deg2rad(3.0)))
 SLIP_STD_SCALE_GRID = (0.3, 1.0, 3.0)
 SLIP_PROB_GRID = (0.0, 0.003, 0.01, 0.03, 0.1)
 SLIP_SHEAR_GAIN_GRID = (0.0, 0.1, 0.3, 1.0)
 #: Units that make the three coordinates comparable in the calibration objective (1 mm ~ 1 deg).
-OBJECTIVE_UNITS = (1e-3, 1e-3, float(np.deg2rad(1.0)))
+OBJECTIVE_UNITS = (1e-3, 1e-3, float(np.deg2rad(1.0)), float(np.deg2rad(1.0)))
 
 
 def calibrate_filter(
@@ -210,22 +240,25 @@ def calibrate_filter(
     base = (base or estimator.filter_params).replace(enabled=True)
     if dataset.steps is None or dataset.groups is None:
         raise ValueError("calibrate_filter needs frame sequences (groups and steps)")
-    prior = reset_prior(dataset) if use_prior else None
+    truth = targets(estimator, dataset)
+    n = estimator.dims
+    prior = reset_prior(dataset, truth) if use_prior else None
     if prior is not None:
         base = base.replace(prior_mean=tuple(prior[0]), prior_std=tuple(prior[1]))
     frames = estimator.predict_frames(dataset.images, dataset.shear)
     z, s = frames
     held = np.ones(len(dataset), bool) if dataset.valid is None else dataset.valid
-    motion = sequence_motion(dataset) if (use_motion and dataset.shear is not None) else None
+    use = use_motion and dataset.shear is not None
+    motion = sequence_motion(dataset, n == 4) if use else None
     seqs = dataset.sequences()
-    units = np.asarray(OBJECTIVE_UNITS)
+    units = np.asarray(OBJECTIVE_UNITS[:n])
 
     def errors(params: FilterParams) -> NDArray[np.float64]:
         err = []
         for idx in seqs:
             m, _ = run_filter(params, z[idx], s[idx], None if motion is None else motion[idx])
-            e = m - dataset.se2[idx]
-            e[:, 2] = wrap_angle(e[:, 2])
+            e = m - truth[idx]
+            e[:, 2:] = wrap_angle(e[:, 2:])
             err.append(np.abs(e[held[idx]]))
         return np.concatenate(err).mean(axis=0) / units
 
@@ -235,7 +268,7 @@ def calibrate_filter(
         return params.replace(**{name: tuple(vals)})
 
     def tune_stick(params: FilterParams) -> FilterParams:
-        for dim, name in enumerate(("y", "z", "theta")):
+        for dim, name in enumerate(COORD_NAMES[:n]):
             best = (math.inf, params)
             for meas in [True, False] if prior is not None else [True]:
                 for q in PROCESS_STD_GRID[name]:
@@ -258,7 +291,7 @@ def calibrate_filter(
                 if prob == 0.0 and c == 0.0:
                     continue
                 trial = params.replace(
-                    slip_std=tuple(scale * np.asarray(SLIP_STD_UNIT)),
+                    slip_std=tuple(scale * np.asarray(SLIP_STD_UNIT[:n])),
                     slip_prob=prob,
                     slip_shear_gain=c,
                 )
@@ -385,11 +418,20 @@ def train_ihp(
 
 
 def auto_nominal(dataset: InHandDataset) -> NDArray[np.float64] | None:
-    """``mean_nominal(dataset.T_to)`` for a single-object dataset with ``T_to``, else ``None``."""
+    """``mean_nominal`` of the ground-truth ``T_to`` for a single-object dataset, else ``None``.
+
+    With sequences, only their first frames (the handoff grasps, step 0) are averaged: the
+    nominal is the grasp as it is handed over, so that a spin estimate starts from the reset
+    pose and the part's later turns in the grasp do not bias the reference.
+    """
     if dataset.T_to is None:
         return None
     if dataset.tasks is not None and len(np.unique(dataset.tasks)) > 1:
         return None  # one nominal per object; set it per task at load time
+    if dataset.steps is not None:
+        first = dataset.steps == 0
+        if first.sum() >= 5:
+            return mean_nominal(dataset.T_to[first])
     return mean_nominal(dataset.T_to)
 
 
@@ -437,19 +479,21 @@ def _train(
     if config.input_mode == "diff":
         ref_images = dataset.reference if dataset.reference is not None else train_set.images
         reference = reference_from_images(ref_images, config.downsample, config.despeckle)
-    normalizer = TargetNormalizer.fit(train_set.se2)
+    truth_tr = _targets(train_set, config.out_dims, T_nominal)
+    truth_va = _targets(val_set, config.out_dims, T_nominal)
+    normalizer = TargetNormalizer.fit(truth_tr)
 
-    def tensors(ds: InHandDataset) -> tuple[torch.Tensor, torch.Tensor]:
+    def tensors(ds: InHandDataset, truth: NDArray) -> tuple[torch.Tensor, torch.Tensor]:
         parts = []
         for i in range(0, len(ds), 1024):
             sh = None if ds.shear is None else ds.shear[i : i + 1024]
             parts.append(preprocess_inputs(ds.images[i : i + 1024], sh, config, reference))
         x = np.concatenate(parts)
-        y = normalizer.normalize(ds.se2).astype(np.float32)
+        y = normalizer.normalize(truth).astype(np.float32)
         return torch.from_numpy(x).to(device), torch.from_numpy(y).to(device)
 
-    x_tr, y_tr = tensors(train_set)
-    x_va, y_va = tensors(val_set)
+    x_tr, y_tr = tensors(train_set, truth_tr)
+    x_va, y_va = tensors(val_set, truth_va)
     ref_t = None if reference is None else torch.from_numpy(reference).to(device)
 
     with torch.random.fork_rng(devices=[]):  # seeded init without touching the global RNG
@@ -490,7 +534,7 @@ def _train(
             for k, v in terms.items():
                 sums[k] = sums.get(k, 0.0) + v.item() * len(idx)
         val_terms, val_pred = _batched_eval(net, x_va, y_va, config)
-        errs = pose_errors(normalizer.denormalize(val_pred), val_set.se2)
+        errs = pose_errors(normalizer.denormalize(val_pred), truth_va)
         row = {"epoch": epoch, "lr": opt.param_groups[0]["lr"]}
         row.update({f"train_{k}": v / len(x_tr) for k, v in sums.items()})
         row.update({f"val_{k}": v for k, v in val_terms.items()})
@@ -512,15 +556,16 @@ def _train(
     estimator = InHandPoseEstimator(net, normalizer, reference, T_nominal)
     # Calibrate the single-frame uncertainty on the validation split.
     pred, std = estimator.predict_frames(val_set.images, val_set.shear)
-    err = pred - val_set.se2
-    err[:, 2] = wrap_angle(err[:, 2])
+    err = pred - truth_va
+    err[:, 2:] = wrap_angle(err[:, 2:])
     if is_vae:
         estimator.measurement_std = np.sqrt(np.mean(err**2, axis=0)) + 1e-9
-        scale = (1.0, 1.0, 1.0)
+        scale = (1.0,) * config.out_dims
     else:
         scale = tuple(float(v) for v in np.sqrt(np.mean((err / std) ** 2, axis=0)))
-    estimator.set_filter(FilterParams(enabled=False, meas_std_scale=scale))
-    metrics = pose_errors(pred, val_set.se2)
+    params = FilterParams(enabled=False, dims=config.out_dims, meas_std_scale=scale)
+    estimator.set_filter(params)
+    metrics = pose_errors(pred, truth_va)
     return TrainResult(estimator, history, best_epoch, metrics)
 
 
