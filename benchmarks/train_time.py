@@ -5,10 +5,13 @@ Usage::
     python -m benchmarks.train_time                        # quick profile, 10 demos x 256 steps
     python -m benchmarks.train_time --demos 20 --threads 2
     python -m benchmarks.train_time --profile paper --steps 50 --device cuda
+    python -m benchmarks.train_time --clock cpu     # judge process CPU time (shared machine)
 
 Prints the wall time of :func:`gromp_policies.diffusion.train_policy` (normaliser, dataset
 construction with 64 pairs x 8 copies per episode, all gradient steps, validation passes) and
 judges it against the goal of the quick profile (10 minutes for 10 demonstrations on CPU).
+Both the wall time and the process CPU time are printed; ``--clock cpu`` judges the CPU time,
+the robust figure while other processes share the machine (the load average is printed too).
 Synthetic demonstrations (``gromp_policies.diffusion.synthetic``) have the env's shapes and
 episode length; the cost does not depend on their content.
 """
@@ -31,6 +34,9 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--threads", type=int, default=1, help="torch CPU threads")
     p.add_argument("--device", default="cpu")
     p.add_argument("--seed", type=int, default=0)
+    p.add_argument(
+        "--clock", choices=("wall", "cpu"), default="wall", help="which time the goal judges"
+    )
     args = p.parse_args(argv)
 
     from gromp_policies.diffusion.bench import train_time
@@ -49,11 +55,15 @@ def main(argv: list[str] | None = None) -> int:
     print(
         f"{r['profile']} profile: {r['num_demos']} demos, {r['steps']} steps x batch "
         f"{r['batch_size']} on {args.device} ({r['threads']} thread(s)): {r['seconds']:.1f} s "
-        f"({r['s_per_step'] * 1e3:.1f} ms/step), best validation loss {r['best_val_loss']:.4f}"
+        f"wall, {r['cpu_seconds']:.1f} s CPU ({r['s_per_step'] * 1e3:.1f} ms/step wall), best "
+        f"validation loss {r['best_val_loss']:.4f}"
     )
+    if hasattr(os, "getloadavg"):
+        print(f"load average after: {os.getloadavg()[0]:.2f}")
     if args.profile == "quick" and args.demos == 10 and args.steps is None:
-        ok = r["seconds"] <= QUICK_GOAL_S
-        print(f"goal <= {QUICK_GOAL_S:.0f} s: {'OK' if ok else 'MISSED'}")
+        t = r["seconds"] if args.clock == "wall" else r["cpu_seconds"]
+        ok = t <= QUICK_GOAL_S
+        print(f"goal <= {QUICK_GOAL_S:.0f} s ({args.clock}): {'OK' if ok else 'MISSED'}")
     return 0
 
 

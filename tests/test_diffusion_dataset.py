@@ -8,6 +8,7 @@ from gromp_policies.diffusion.config import DataConfig
 from gromp_policies.diffusion.dataset import (
     ChunkDataset,
     action_chunk,
+    observation_indices,
     sample_time_indices,
     split_episodes,
     validate_episode,
@@ -96,6 +97,16 @@ def test_policy_normalizer_fit_and_json_round_trip(episodes, tmp_path):
     n.save(path)
     back = PolicyNormalizer.load(path)
     assert back == n  # exact: floats are written with full precision
+    assert back.inhand is None
+    with_ih = PolicyNormalizer.fit(
+        [{**e, "inhand": e["inhand_se2"]} for e in episodes], inhand=True
+    )
+    se2 = np.concatenate([e["inhand_se2"] for e in episodes])
+    y = with_ih.inhand.normalize(se2)
+    np.testing.assert_allclose(y.min(axis=0), -1.0, atol=1e-6)  # all three channels scaled
+    np.testing.assert_allclose(y.max(axis=0), 1.0, atol=1e-6)
+    with_ih.save(path)
+    assert PolicyNormalizer.load(path) == with_ih and with_ih != n
     with pytest.raises(ValueError, match="misses keys"):
         PolicyNormalizer.fit([{"proprio": acts}])
 
@@ -127,8 +138,9 @@ def test_dataset_counts_64_pairs_times_8_copies(episodes):
     assert len(ds) == 3 * 64 * 8
     np.testing.assert_array_equal(np.bincount(ds.episode_ids), [64, 64, 64])
     item = ds[5]
-    assert item["shear"].shape == (4, 13, 18) and item["shear"].dtype == torch.float32
-    assert item["proprio"].shape == (9,) and item["action"].shape == (8, 9)
+    assert item["shear"].shape == (1, 4, 13, 18) and item["shear"].dtype == torch.float32
+    assert item["proprio"].shape == (1, 9) and item["action"].shape == (8, 9)
+    assert "inhand" not in item
     assert len(ChunkDataset(episodes, n, 8, DataConfig(), augment=False)) == 3 * 64
 
 
@@ -143,7 +155,41 @@ def test_dataset_pairs_match_episode_and_pad(episodes):
     raw = n.action.unnormalize(ds.action[last])
     np.testing.assert_allclose(raw, expected, atol=1e-6)
     np.testing.assert_array_equal(raw[-1], raw[-2])
-    np.testing.assert_allclose(n.proprio.unnormalize(ds.proprio[last]), ep["proprio"][t], atol=1e-6)
+    np.testing.assert_allclose(
+        n.proprio.unnormalize(ds.proprio[last, 0]), ep["proprio"][t], atol=1e-6
+    )
+
+
+def test_observation_indices_clamp_at_episode_start():
+    np.testing.assert_array_equal(observation_indices(5, 2), [4, 5])
+    np.testing.assert_array_equal(observation_indices(0, 2), [0, 0])
+    np.testing.assert_array_equal(observation_indices(1, 3), [0, 0, 1])
+    np.testing.assert_array_equal(observation_indices(7, 1), [7])
+
+
+def test_observation_window_and_inhand_input(episodes):
+    eps = [{**ep, "inhand": ep["inhand_se2"].astype(np.float32)} for ep in episodes]
+    n = PolicyNormalizer.fit(eps, inhand=True)
+    assert n.inhand is not None and n.inhand.num_channels == 3
+    ds = ChunkDataset(eps, n, 8, DataConfig(), seed=0, n_obs_steps=2, inhand=True)
+    assert ds.shear.shape[1:] == (2, 4, 13, 18) and ds.inhand.shape[1:] == (2, 3)
+    for pair in (0, 1, 64 + 10):
+        e, t = int(ds.episode_ids[pair]), int(ds.time_indices[pair])
+        steps = observation_indices(t, 2)
+        np.testing.assert_allclose(
+            n.proprio.unnormalize(ds.proprio[pair]), eps[e]["proprio"][steps], atol=1e-6
+        )
+        np.testing.assert_allclose(
+            n.inhand.unnormalize(ds.inhand[pair]), eps[e]["inhand"][steps], atol=1e-6
+        )
+    # noise goes on the shear field of both steps, never on the in-hand input
+    item = ds[ds.num_pairs + 3]
+    assert not np.allclose(item["shear"].numpy(), ds.shear[3])
+    np.testing.assert_array_equal(item["inhand"].numpy(), ds.inhand[3])
+    with pytest.raises(ValueError, match="inhand=True"):
+        ChunkDataset(eps, PolicyNormalizer.fit(eps), 8, DataConfig(), inhand=True)
+    with pytest.raises(ValueError, match="'inhand' input"):
+        ChunkDataset(episodes, n, 8, DataConfig(), inhand=True)
 
 
 def test_augmentation_noise(episodes):

@@ -16,7 +16,7 @@ from gromp_policies.diffusion.config import (
     UnetConfig,
     get_profile,
 )
-from gromp_policies.diffusion.encoder import ObservationEncoder, ShearEncoder
+from gromp_policies.diffusion.encoder import ObservationEncoder, ShearEncoder, SpatialSoftmax
 from gromp_policies.diffusion.model import (
     ConditionalResidualBlock1D,
     ConditionalUnet1D,
@@ -117,6 +117,59 @@ def test_shear_encoder_errors():
         enc(torch.randn(1, 4, 18, 13))
 
 
+@pytest.mark.parametrize("kind", ["coord", "keypoints"])
+def test_location_keeping_encoders_shapes(kind):
+    enc = ShearEncoder(EncoderConfig(kind=kind, channels=(8, 16), feature_dim=32))
+    out = enc(torch.randn(5, 4, 13, 18))
+    assert out.shape == (5, 32)
+    convs = [m for m in enc.conv if isinstance(m, torch.nn.Conv2d)]
+    assert convs[0].in_channels == (6 if kind == "coord" else 4)
+    if kind == "keypoints":
+        assert not any(isinstance(m, torch.nn.MaxPool2d) for m in enc.conv)
+        assert enc.flat_dim == 3 * 16 + 4
+
+
+def test_spatial_softmax_finds_the_peak():
+    ss = SpatialSoftmax(13, 18)
+    x = torch.full((2, 3, 13, 18), -1e4)
+    peaks = [(0, 0), (12, 17), (6, 9)]  # (row, column)
+    for k, (r, c) in enumerate(peaks):
+        x[:, k, r, c] = 0.0
+    uv = ss(x)
+    assert uv.shape == (2, 3, 2)
+    for k, (r, c) in enumerate(peaks):
+        expected = torch.tensor([-1 + 2 * c / 17, -1 + 2 * r / 12])  # (u = column, v = row)
+        torch.testing.assert_close(uv[0, k], expected)
+    flat = ss(torch.zeros(1, 1, 13, 18))  # uniform map -> centre
+    torch.testing.assert_close(flat, torch.zeros(1, 1, 2), atol=1e-6, rtol=0)
+
+
+def test_coord_channels_break_translation_equivariance():
+    """The paper's CNN answers a translated pattern with a translated response (so after
+    pooling it barely knows where the contact is); with coordinate channels it does not."""
+    torch.manual_seed(0)
+    coord = ShearEncoder(EncoderConfig(kind="coord", channels=(4, 8), feature_dim=8))
+    cnn = ShearEncoder(EncoderConfig(kind="cnn", channels=(4, 8), feature_dim=8))
+    with torch.no_grad():
+        cnn.conv[1].weight.copy_(coord.conv[1].weight[:, :4])
+        cnn.conv[1].bias.copy_(coord.conv[1].bias)
+    a, b = torch.zeros(1, 4, 13, 18), torch.zeros(1, 4, 13, 18)
+    a[0, :, 2, 2] = 1.0
+    b[0, :, 10, 15] = 1.0  # the same blip moved by (8, 13) cells
+
+    def first_layer(enc, x):
+        if enc.config.kind == "coord":
+            x = torch.cat([x, enc.coords[None]], dim=1)
+        return enc.conv[:3](x)  # pad, conv, relu
+
+    def patches(enc):
+        return first_layer(enc, a)[..., 0:4, 0:4], first_layer(enc, b)[..., 8:12, 13:17]
+
+    torch.testing.assert_close(*patches(cnn))
+    pa, pb = patches(coord)
+    assert (pa - pb).abs().max() > 1e-3
+
+
 def test_observation_encoder_concatenates_proprio():
     enc = ObservationEncoder(EncoderConfig(channels=(4, 8), feature_dim=16))
     proprio = torch.randn(3, 9)
@@ -125,6 +178,29 @@ def test_observation_encoder_concatenates_proprio():
     torch.testing.assert_close(out[:, 16:], proprio)
     with pytest.raises(ValueError, match="batch sizes"):
         enc(torch.randn(2, 4, 13, 18), proprio)
+
+
+def test_observation_encoder_time_steps_and_inhand():
+    cfg = EncoderConfig(channels=(4, 8), feature_dim=16)
+    enc = ObservationEncoder(cfg, 9, n_obs_steps=2, inhand_dim=3)
+    assert enc.step_dim == 28 and enc.output_dim == 56
+    shear, proprio, inhand = (
+        torch.randn(3, 2, 4, 13, 18),
+        torch.randn(3, 2, 9),
+        torch.randn(3, 2, 3),
+    )
+    out = enc(shear, proprio, inhand)
+    assert out.shape == (3, 56)
+    # step t's block is [VF(shear_t), proprio_t, inhand_t], in time order
+    for t in range(2):
+        block = out[:, 28 * t : 28 * (t + 1)]
+        torch.testing.assert_close(block[:, :16], enc.shear_encoder(shear[:, t]))
+        torch.testing.assert_close(block[:, 16:25], proprio[:, t])
+        torch.testing.assert_close(block[:, 25:], inhand[:, t])
+    with pytest.raises(ValueError, match="inhand"):
+        enc(shear, proprio)
+    with pytest.raises(ValueError, match="proprio must be"):
+        enc(shear, proprio[:, :1], inhand)
 
 
 def test_config_validation():
@@ -138,6 +214,14 @@ def test_config_validation():
         PolicyConfig(n_action_steps=9)
     with pytest.raises(ValueError, match="unknown profile"):
         get_profile("huge")
+    with pytest.raises(ValueError, match="inhand_input"):
+        PolicyConfig(inhand_input="truth")
+    with pytest.raises(ValueError, match="n_obs_steps"):
+        PolicyConfig(n_obs_steps=0)
+    with pytest.raises(ValueError, match="kind"):
+        EncoderConfig(kind="resnet")
+    with pytest.raises(ValueError, match="select"):
+        get_profile("quick").with_train(select="best")
     assert NoiseConfig(num_train_timesteps=100, inference_scale=10).num_inference_steps == 10
 
 
@@ -158,6 +242,13 @@ def test_presets_match_paper_shapes():
     assert get_profile("paper").policy.unet.down_dims == (256, 512, 1024)
     cfg = DiffusionConfig.preset("quick", seed=5, num_steps=7)
     assert (cfg.train.seed, cfg.train.num_steps) == (5, 7)
+    assert (cfg.n_obs_steps, cfg.inhand_input, cfg.encoder) == (1, "none", "cnn")
+    obs = DiffusionConfig.preset("quick", n_obs_steps=2, inhand_input="ihp", encoder="keypoints")
+    assert (obs.n_obs_steps, obs.inhand_input, obs.encoder) == (2, "ihp", "keypoints")
+    assert obs.policy.obs_feature_dim == 2 * (128 + 9 + 3)
+    assert obs.policy.unet == cfg.policy.unet  # only the observation side changed
+    back = DiffusionConfig.from_dict(json.loads(json.dumps(obs.to_dict())))
+    assert back == obs
     assert dataclasses.replace(cfg.data).pairs_per_episode == 64
 
 

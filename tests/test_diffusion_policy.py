@@ -246,3 +246,176 @@ def test_traced_sampling_matches_eager(policy, episodes):
     np.testing.assert_allclose(clone.predict_chunk(obs, deterministic=True), eager2, atol=1e-5)
     policy.load_state_dict(clone.state_dict())
     assert policy._traced == {}
+
+
+# ------------------------------------------------------------------ observation options
+def _policy_with(episodes, **policy_changes):
+    import dataclasses
+
+    cfg = dataclasses.replace(get_profile("tiny").policy, **policy_changes)
+    inhand = cfg.inhand_input != "none"
+    eps = [{**ep, "inhand": ep["inhand_se2"]} for ep in episodes] if inhand else episodes
+    torch.manual_seed(0)
+    return DiffusionPolicy(cfg, PolicyNormalizer.fit(eps, inhand=inhand)).eval()
+
+
+class WindowRecorder:
+    """Records the observation windows the sampler receives."""
+
+    def __init__(self, policy):
+        self.windows = []
+        original = policy._sample_np
+
+        def wrapped(obs, deterministic):
+            self.windows.append({k: v.copy() for k, v in obs.items()})
+            return original(obs, deterministic)
+
+        policy._sample_np = wrapped
+
+
+def test_n_obs_steps_window_holds_previous_step(episodes):
+    policy = _policy_with(episodes, n_obs_steps=2)
+    rec = WindowRecorder(policy)
+    ep = episodes[0]
+    for t in range(9):
+        policy.predict(_obs(ep, t))
+    assert len(rec.windows) == 3  # steps 0, 4, 8
+    for w, t in zip(rec.windows, (0, 4, 8)):
+        assert w["proprio"].shape == (1, 2, 9) and w["shear"].shape == (1, 2, 4, 13, 18)
+        prev = max(t - 1, 0)  # at the episode start the first frame stands in
+        np.testing.assert_array_equal(w["proprio"][0], ep["proprio"][[prev, t]])
+        np.testing.assert_array_equal(w["shear"][0, 0], ep["shear"][prev])
+    # a new episode forgets the history
+    policy.predict(_obs(ep, 20), episode_start=np.array([True]))
+    np.testing.assert_array_equal(rec.windows[-1]["proprio"][0], ep["proprio"][[20, 20]])
+    # the stateless chunk API repeats the current frame
+    chunk = policy.predict_chunk(_obs(ep, 5))
+    np.testing.assert_array_equal(rec.windows[-1]["proprio"][0], ep["proprio"][[5, 5]])
+    assert chunk.shape == (8, 9)
+
+
+def test_oracle_inhand_input_reads_info(episodes):
+    from gromp_policies.lie import inhand_se2_to_matrix
+
+    policy = _policy_with(episodes, inhand_input="oracle")
+    rec = WindowRecorder(policy)
+    obs = _obs(episodes[0])
+    with pytest.raises(ValueError, match="info"):
+        policy.predict(obs)
+    se2 = np.array([0.002, 0.011, 0.05])
+    a = policy.predict_chunk(obs, deterministic=True, info={"T_to": inhand_se2_to_matrix(se2)})
+    np.testing.assert_allclose(rec.windows[-1]["inhand"][0, 0], se2, atol=1e-6)
+    other = {"T_to": inhand_se2_to_matrix(np.array([-0.003, 0.014, -0.08]))}
+    b = policy.predict_chunk(obs, deterministic=True, info=other)
+    assert not np.allclose(a, b)  # the condition reaches the chunk
+    with pytest.raises(ValueError, match="only an inhand_input='ihp'"):
+        policy.set_inhand(lambda o, i: np.eye(4))
+
+
+class FakeEstimator:
+    """Stateful stand-in for the IHP: T_to from the mean of the gel image, counts resets."""
+
+    required_obs_keys = ("tactile_rgb",)
+
+    def __init__(self):
+        self.calls, self.resets = [], 0
+
+    def reset(self):
+        self.resets += 1
+
+    def __call__(self, obs, info):
+        from gromp_policies.lie import inhand_se2_to_matrix
+
+        v = float(np.asarray(obs["tactile_rgb"]).mean())
+        self.calls.append(v)
+        return inhand_se2_to_matrix(np.array([1e-4 * v, 0.012, 0.0]))
+
+
+def test_ihp_inhand_input_runs_estimator_every_step(episodes):
+    policy = _policy_with(episodes, inhand_input="ihp")
+    with pytest.raises(ValueError, match="estimator"):
+        policy.predict({**_obs(episodes[0]), "tactile_rgb": np.zeros((2, 4, 4, 3))})
+    est = FakeEstimator()
+    policy.set_inhand(est)
+    assert policy.required_obs_keys == ("proprio", "shear", "tactile_rgb")
+    rec = WindowRecorder(policy)
+    policy.reset()
+    assert est.resets == 1
+    for t in range(6):
+        img = np.full((2, 4, 4, 3), t, dtype=np.uint8)
+        policy.predict({**_obs(episodes[0], t), "tactile_rgb": img})
+    assert est.calls == [0, 1, 2, 3, 4, 5]  # every frame, in order (a filter sees them all)
+    np.testing.assert_allclose(rec.windows[1]["inhand"][0, 0], [4e-4, 0.012, 0.0], atol=1e-7)
+    policy.predict({**_obs(episodes[0]), "tactile_rgb": img}, episode_start=np.array([True]))
+    assert est.resets == 2
+    batch = {k: np.stack([v, v]) for k, v in {**_obs(episodes[0]), "tactile_rgb": img}.items()}
+    with pytest.raises(ValueError, match="stateful"):
+        policy.predict(batch)
+    with pytest.raises(TypeError):
+        policy.set_inhand("ihp")
+
+
+class _Spec:
+    def __init__(self, id):
+        self.id = id
+
+
+class _Env:
+    def __init__(self, env_id, tactile="direct", rgb=False):
+        import gymnasium as gym
+
+        self.spec = _Spec(env_id)
+        keys = {"proprio": gym.spaces.Box(-1, 1, (9,)), "shear": gym.spaces.Box(-1, 1, (4, 13, 18))}
+        if rgb:
+            keys["tactile_rgb"] = gym.spaces.Box(0, 255, (2, 104, 144, 3), np.uint8)
+        self.observation_space = gym.spaces.Dict(keys)
+        self.tactile_mode = tactile
+        self.unwrapped = self
+
+
+def test_identity_saved_and_env_checked(episodes, tmp_path):
+    from gromp_policies.diffusion.policy import PolicyIdentity
+
+    ident = PolicyIdentity(
+        task="peg",
+        env_id="gromp_envs/PegInsertion-v0",
+        dataset_id="gromp/peg-insertion/expert-direct-rgb-v0",
+        tactile="direct",
+        num_demos=2,
+    )
+    policy = _policy_with(episodes, inhand_input="ihp")
+    policy.identity = ident
+    policy.set_inhand(FakeEstimator())
+    policy.check_env(_Env("gromp_envs/PegInsertion-v0", rgb=True))
+    with pytest.raises(ValueError, match="refuses the env 'gromp_envs/USBInsertion-v0'"):
+        policy.check_env(_Env("gromp_envs/USBInsertion-v0", rgb=True))
+    with pytest.raises(ValueError, match="tactile='flow'"):
+        policy.check_env(_Env("gromp_envs/PegInsertion-v0", tactile="flow", rgb=True))
+    with pytest.raises(ValueError, match="obs_tactile_rgb=True"):
+        policy.check_env(_Env("gromp_envs/PegInsertion-v0"))
+    policy.save(tmp_path / "p")
+    meta = json.loads((tmp_path / "p" / "config.json").read_text())
+    assert meta["obs_keys"] == ["proprio", "shear", "tactile_rgb"]
+    loaded = DiffusionPolicy.load(tmp_path / "p")
+    assert loaded.identity == ident and loaded.config == policy.config
+    with pytest.raises(ValueError, match="set_inhand"):  # the estimator is not saved
+        loaded.check_env(_Env("gromp_envs/PegInsertion-v0", rgb=True))
+    est = FakeEstimator()
+    assert DiffusionPolicy.load(tmp_path / "p", inhand=est).inhand is est
+
+
+def test_loads_format_version_1(policy, episodes, tmp_path):
+    path = tmp_path / "v1"
+    policy.save(path)
+    meta = json.loads((path / "config.json").read_text())
+    for key in ("n_obs_steps", "inhand_input"):
+        meta["policy_config"].pop(key)
+    meta["policy_config"]["encoder"].pop("kind")
+    meta = {k: v for k, v in meta.items() if k not in ("identity", "obs_keys")}
+    (path / "config.json").write_text(json.dumps({**meta, "format_version": 1}))
+    loaded = DiffusionPolicy.load(path)
+    assert loaded.config == policy.config and loaded.identity.env_id is None
+    obs = _obs(episodes[0])
+    np.testing.assert_array_equal(
+        loaded.predict_chunk(obs, deterministic=True), policy.predict_chunk(obs, deterministic=True)
+    )

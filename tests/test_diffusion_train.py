@@ -61,16 +61,114 @@ def test_loss_falls_on_synthetic_problem(episodes):
     assert chunk.shape == (8, 9) and np.all(np.isfinite(chunk))
 
 
-def test_keeps_weights_with_lowest_validation_loss(episodes, tmp_path):
-    cfg = _tiny(num_steps=12, val_every=3)
+@pytest.mark.parametrize("select", ["val_loss", "action_error"])
+def test_deploys_weights_chosen_by_the_select_rule(episodes, tmp_path, select):
+    cfg = _tiny(num_steps=12, val_every=3, select=select)
     policy = train_policy(episodes, cfg, tmp_path)
     metrics = json.loads((tmp_path / "metrics.json").read_text())
-    vals = [r["val_loss"] for r in metrics["history"]]
-    assert metrics["best_val"] == min(vals)
-    assert metrics["best_step"] == metrics["history"][int(np.argmin(vals))]["step"]
+    assert metrics["select"] == select
+    key = {"val_loss": "val_loss", "action_error": "action_score"}[select]
+    scores = [r[key] for r in metrics["history"]]
+    assert metrics["best_val"] == min(scores)
+    assert metrics["best_step"] == metrics["history"][int(np.argmin(scores))]["step"]
+    assert policy.selected_step == metrics["best_step"]
+    if select == "action_error":
+        for r in metrics["history"]:
+            assert r["action_mm"] > 0 and r["action_deg"] >= 0
+            assert r["action_score"] == pytest.approx(r["action_mm"] + r["action_deg"])
     saved = DiffusionPolicy.load(tmp_path / "policy")
     for k, v in policy.state_dict().items():
         torch.testing.assert_close(saved.state_dict()[k], v, rtol=0, atol=0)
+
+
+def test_final_rule_and_no_validation_deploy_the_last_ema(episodes, tmp_path):
+    final = train_policy(episodes, _tiny(num_steps=9, val_every=3, select="final"), tmp_path)
+    assert final.selected_step == 9
+    ckpt = torch.load(tmp_path / "checkpoint.pt", weights_only=False)
+    ema = ckpt["ema"]["shadow_params"]
+    for (name, p), shadow in zip(final.named_parameters(), ema):
+        torch.testing.assert_close(p.detach(), shadow, rtol=0, atol=0, msg=name)
+    cfg = _tiny(num_steps=9, val_every=3, select="val_loss")
+    alone = train_policy(episodes, cfg.replace(data=dataclasses.replace(cfg.data, val_ratio=0.0)))
+    assert alone.selected_step == 9  # no held-out episodes: nothing to select on
+
+
+def test_normalizer_is_fitted_on_the_training_split_only(episodes):
+    from gromp_policies.diffusion.dataset import split_episodes
+    from gromp_policies.diffusion.normalizer import PolicyNormalizer
+
+    cfg = _tiny(num_steps=2, val_every=2, seed=4)
+    policy = train_policy(episodes, cfg)
+    train_ids, val_ids = split_episodes(len(episodes), cfg.data.val_ratio, cfg.train.seed)
+    assert val_ids
+    assert policy.normalizer == PolicyNormalizer.fit([episodes[i] for i in train_ids])
+    assert policy.normalizer != PolicyNormalizer.fit(episodes)
+
+
+class _CausalEstimator:
+    """Counts resets and sees frames in order; T_to from the gel image's mean value."""
+
+    def __init__(self):
+        self.frames, self.resets = [], 0
+
+    def reset(self):
+        self.resets += 1
+        self.frames.append("reset")
+
+    def __call__(self, obs, info):
+        from gromp_policies.lie import inhand_se2_to_matrix
+
+        assert info == {}  # no ground truth reaches the estimator
+        v = float(obs["tactile_rgb"].mean())
+        self.frames.append(v)
+        return inhand_se2_to_matrix(np.array([1e-4 * v, 0.01, 0.0]))
+
+
+def test_inhand_inputs_ihp_is_causal_and_oracle_reads_ground_truth(episodes):
+    from gromp_policies.diffusion.inhand_input import inhand_inputs
+
+    eps = [
+        {
+            **ep,
+            "tactile_rgb": np.arange(len(ep["proprio"]))[:, None, None, None, None]
+            * np.ones((1, 2, 3, 3, 3), np.uint8),
+        }
+        for ep in episodes[:2]
+    ]
+    est = _CausalEstimator()
+    feats = inhand_inputs(eps, "ihp", est)
+    T = len(eps[0]["proprio"])
+    assert est.frames == ["reset", *range(T), "reset", *range(T)]
+    np.testing.assert_allclose(feats[0][:, 0], 1e-4 * np.arange(T), atol=1e-7)
+    oracle = inhand_inputs(eps, "oracle")
+    np.testing.assert_allclose(oracle[1], eps[1]["inhand_se2"], atol=1e-6)
+    with pytest.raises(ValueError, match="tactile_rgb"):
+        inhand_inputs(episodes[:1], "ihp", est)
+    with pytest.raises(ValueError, match="estimator"):
+        inhand_inputs(eps, "ihp")
+    with pytest.raises(ValueError, match="mode"):
+        inhand_inputs(eps, "none")
+
+
+def test_train_with_inhand_input_and_identity(episodes, tmp_path):
+    eps = [
+        {**ep, "tactile_rgb": np.full((len(ep["proprio"]), 2, 3, 3, 3), 7 * i, np.uint8)}
+        for i, ep in enumerate(episodes)
+    ]
+    cfg = _tiny(num_steps=3, val_every=3).with_obs(inhand_input="ihp", n_obs_steps=2)
+    with pytest.raises(ValueError, match="estimator"):
+        train_policy(eps, cfg)
+    with pytest.raises(ValueError, match="only for inhand_input='ihp'"):
+        train_policy(eps, _tiny(num_steps=3), inhand=_CausalEstimator())
+    est = _CausalEstimator()
+    ident = {"task": "peg", "env_id": "gromp_envs/PegInsertion-v0", "tactile": "direct"}
+    policy = train_policy(eps, cfg, tmp_path, inhand=est, identity=ident)
+    assert est.resets == 3 and policy.inhand is est
+    assert policy.normalizer.inhand is not None
+    assert policy.identity.env_id == "gromp_envs/PegInsertion-v0"
+    assert policy.identity.num_demos == 3
+    loaded = DiffusionPolicy.load(tmp_path / "policy", inhand=est)
+    assert loaded.identity == policy.identity and loaded.config.n_obs_steps == 2
 
 
 def test_resume_continues_identically(episodes, tmp_path):

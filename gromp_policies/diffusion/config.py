@@ -45,14 +45,34 @@ def _check_positive(obj: Any, *names: str) -> None:
             raise ValueError(f"{type(obj).__name__}.{name} must be a positive int, got {value!r}")
 
 
+#: Shear encoders (:class:`EncoderConfig.kind`).
+ENCODER_KINDS = ("cnn", "coord", "keypoints")
+#: Sources of the in-hand pose input (:class:`PolicyConfig.inhand_input`).
+INHAND_INPUTS = ("none", "ihp", "oracle")
+#: Size of the in-hand pose input ``(y, z, theta)``.
+INHAND_DIM = 3
+#: Rules for the weights a training run deploys (:class:`TrainConfig.select`).
+SELECT_RULES = ("action_error", "final", "val_loss")
+
+
 @dataclass(frozen=True)
 class EncoderConfig:
-    """Shear-field CNN ``VF`` of the paper's encoder table.
+    """Shear-field encoder ``VF``.
 
-    Two ``Conv2D(k x k) -> ReLU -> MaxPool(pool)`` stages with ``channels`` output channels
-    (paper: 4 -> 16 -> 64, 4x4 kernels, max-pool 2), flatten, ``Linear -> feature_dim`` (128).
+    ``kind="cnn"`` is the paper's encoder table: two ``Conv2D(k x k) -> ReLU -> MaxPool(pool)``
+    stages with ``channels`` output channels (paper: 4 -> 16 -> 64, 4x4 kernels, max-pool 2),
+    flatten, ``Linear -> feature_dim`` (128). Two variants keep *where* the contact is
+    explicitly:
+
+    - ``"coord"``: the same CNN on the field with two coordinate channels appended (CoordConv:
+      column and row position in ``[-1, 1]``), so the filters can respond to absolute position.
+    - ``"keypoints"``: the convolutions without pooling, then a spatial softmax per channel
+      (Levine et al., 2016, as in Diffusion Policy's image encoder) giving each channel's
+      expected ``(u, v)`` position, concatenated with each channel's mean activation and the
+      field's per-channel mean, ``Linear -> feature_dim``.
 
     Args:
+        kind: ``"cnn"`` (paper), ``"coord"`` or ``"keypoints"``.
         channels: output channels of the two convolution stages.
         kernel_size: square convolution kernel size.
         pool: max-pool kernel and stride after each convolution.
@@ -62,8 +82,12 @@ class EncoderConfig:
             ``"valid"`` uses no padding (13x18 -> 10x15 -> 5x7 -> 2x4 -> 1x2, ``h = 128``).
         feature_dim: size of the shear feature (paper: 128).
         shear_shape: ``(C, H, W)`` of the shear input.
+
+    ``pool`` and ``padding`` apply to ``"cnn"`` and ``"coord"``; ``"keypoints"`` always pads
+    ``"same"`` and never pools (the softmax needs the full-resolution maps).
     """
 
+    kind: str = "cnn"
     channels: tuple[int, ...] = (16, 64)
     kernel_size: int = 4
     pool: int = 2
@@ -72,6 +96,10 @@ class EncoderConfig:
     shear_shape: tuple[int, int, int] = SHEAR_SHAPE
 
     def __post_init__(self) -> None:
+        if self.kind not in ENCODER_KINDS:
+            raise ValueError(
+                f"EncoderConfig.kind must be one of {ENCODER_KINDS}, got {self.kind!r}"
+            )
         object.__setattr__(self, "channels", tuple(int(c) for c in self.channels))
         object.__setattr__(self, "shear_shape", tuple(int(s) for s in self.shear_shape))
         if not self.channels or any(c < 1 for c in self.channels):
@@ -174,6 +202,16 @@ class PolicyConfig:
         proprio_dim: pose9 of the measured ``T_st``.
         orthonormalize_actions: Gram-Schmidt the rotation columns of returned actions so each
             is an exact pose9 (the raw sample is only approximately orthonormal).
+        n_obs_steps: ``T_o``, observation horizon: the features of the last ``T_o`` steps are
+            concatenated into the conditioning (Diffusion Policy uses 2; the paper 1). At an
+            episode start the first observation stands in for the missing earlier ones.
+        inhand_input: in-hand pose ``(y, z, theta)`` of the object in the grasp as a third
+            observation part next to shear and proprioception: ``"none"`` (the paper's
+            baseline), ``"ihp"`` (the project's tactile in-hand pose estimator, run causally on
+            the gel images; the policy needs the estimator, see
+            :meth:`~gromp_policies.diffusion.policy.DiffusionPolicy.set_inhand`) or
+            ``"oracle"`` (the simulator's ground truth ``info["T_to"]``; an upper bound, only
+            ever reported as an arm labelled oracle).
         encoder, unet, noise: sub-configs.
     """
 
@@ -182,12 +220,20 @@ class PolicyConfig:
     action_dim: int = POSE_DIM
     proprio_dim: int = POSE_DIM
     orthonormalize_actions: bool = True
+    n_obs_steps: int = 1
+    inhand_input: str = "none"
     encoder: EncoderConfig = field(default_factory=EncoderConfig)
     unet: UnetConfig = field(default_factory=UnetConfig)
     noise: NoiseConfig = field(default_factory=NoiseConfig)
 
     def __post_init__(self) -> None:
         _check_positive(self, "horizon", "n_action_steps", "action_dim", "proprio_dim")
+        _check_positive(self, "n_obs_steps")
+        if self.inhand_input not in INHAND_INPUTS:
+            raise ValueError(
+                f"PolicyConfig.inhand_input must be one of {INHAND_INPUTS}, got "
+                f"{self.inhand_input!r}"
+            )
         if self.n_action_steps > self.horizon:
             raise ValueError(
                 f"PolicyConfig.n_action_steps={self.n_action_steps} exceeds horizon={self.horizon}"
@@ -202,9 +248,19 @@ class PolicyConfig:
             raise ValueError("action_dim and proprio_dim must be 9 (pose9)")
 
     @property
+    def inhand_dim(self) -> int:
+        """Size of the in-hand pose input per step (0 without one)."""
+        return 0 if self.inhand_input == "none" else INHAND_DIM
+
+    @property
+    def step_feature_dim(self) -> int:
+        """Size of one step's ``VF(shear) (+) proprio (+) inhand``."""
+        return self.encoder.feature_dim + self.proprio_dim + self.inhand_dim
+
+    @property
     def obs_feature_dim(self) -> int:
-        """Size of ``O = VF(shear) (+) proprio``."""
-        return self.encoder.feature_dim + self.proprio_dim
+        """Size of the conditioning ``O``: ``n_obs_steps`` step features concatenated."""
+        return self.n_obs_steps * self.step_feature_dim
 
 
 @dataclass(frozen=True)
@@ -249,6 +305,14 @@ class TrainConfig:
             ``ema_max_decay`` (as in Diffusion Policy); the EMA weights are the ones evaluated
             and deployed.
         val_every: steps between validation passes (and the final step always validates).
+        select: which EMA weights are deployed. ``"action_error"`` (default): the validation
+            pass with the lowest held-out *action* error (chunks sampled with fixed noise on
+            the clean validation observations against the demonstrations' action chunks,
+            position in mm plus rotation in degrees); ``"final"``: the EMA after the last step;
+            ``"val_loss"``: the lowest validation diffusion loss (the paper's rule; on a few
+            demonstrations the denoiser overfits long before the sampled actions stop
+            improving, so this deploys an early, noisy model). Without validation episodes
+            (``val_ratio=0`` or one demonstration) every rule deploys the final EMA.
         checkpoint_every: steps between resumable checkpoints when an ``out_dir`` is given.
         seed: seeds the split, the noise augmentation, batches and the diffusion noise.
         num_threads: torch CPU threads during training (``None`` leaves torch's setting alone;
@@ -266,6 +330,7 @@ class TrainConfig:
     ema_power: float = 0.75
     ema_max_decay: float = 0.9999
     val_every: int = 250
+    select: str = "action_error"
     checkpoint_every: int = 500
     seed: int = 0
     num_threads: int | None = None
@@ -275,6 +340,10 @@ class TrainConfig:
     def __post_init__(self) -> None:
         object.__setattr__(self, "betas", tuple(float(b) for b in self.betas))
         _check_positive(self, "num_steps", "batch_size", "val_every", "checkpoint_every")
+        if self.select not in SELECT_RULES:
+            raise ValueError(
+                f"TrainConfig.select must be one of {SELECT_RULES}, got {self.select!r}"
+            )
         if self.warmup_steps < 0:
             raise ValueError(f"TrainConfig.warmup_steps must be >= 0, got {self.warmup_steps}")
         if self.lr <= 0:
@@ -302,14 +371,61 @@ class DiffusionConfig:
         changes = {k: v for k, v in changes.items() if v is not None}
         return dataclasses.replace(self, train=dataclasses.replace(self.train, **changes))
 
+    def with_policy(self, **changes: Any) -> DiffusionConfig:
+        """Copy with some :class:`PolicyConfig` fields changed (``None`` values ignored)."""
+        changes = {k: v for k, v in changes.items() if v is not None}
+        return dataclasses.replace(self, policy=dataclasses.replace(self.policy, **changes))
+
+    def with_obs(
+        self,
+        *,
+        n_obs_steps: int | None = None,
+        inhand_input: str | None = None,
+        encoder: str | None = None,
+    ) -> DiffusionConfig:
+        """Copy with the observation options changed (``None`` keeps the current value):
+        observation horizon, in-hand pose input and shear encoder kind."""
+        cfg = self.with_policy(n_obs_steps=n_obs_steps, inhand_input=inhand_input)
+        if encoder is not None:
+            enc = dataclasses.replace(cfg.policy.encoder, kind=encoder)
+            cfg = cfg.with_policy(encoder=enc)
+        return cfg
+
+    @property
+    def n_obs_steps(self) -> int:
+        """Observation horizon (:attr:`PolicyConfig.n_obs_steps`)."""
+        return self.policy.n_obs_steps
+
+    @property
+    def inhand_input(self) -> str:
+        """In-hand pose input (:attr:`PolicyConfig.inhand_input`)."""
+        return self.policy.inhand_input
+
+    @property
+    def encoder(self) -> str:
+        """Shear encoder kind (:attr:`EncoderConfig.kind`)."""
+        return self.policy.encoder.kind
+
     def to_dict(self) -> dict[str, Any]:
         return dataclasses.asdict(self)
 
     @classmethod
-    def preset(cls, name: str, **train_overrides: Any) -> DiffusionConfig:
-        """The preset ``name`` with some :class:`TrainConfig` fields changed, e.g.
-        ``DiffusionConfig.preset("quick", seed=3, num_steps=500)`` (``None`` values ignored)."""
-        return get_profile(name).with_train(**train_overrides)
+    def preset(
+        cls,
+        name: str,
+        *,
+        n_obs_steps: int | None = None,
+        inhand_input: str | None = None,
+        encoder: str | None = None,
+        **train_overrides: Any,
+    ) -> DiffusionConfig:
+        """The preset ``name`` with observation options and some :class:`TrainConfig` fields
+        changed, e.g. ``DiffusionConfig.preset("quick", inhand_input="ihp", seed=3)`` (``None``
+        values ignored)."""
+        cfg = get_profile(name).with_obs(
+            n_obs_steps=n_obs_steps, inhand_input=inhand_input, encoder=encoder
+        )
+        return cfg.with_train(**train_overrides)
 
     @classmethod
     def from_dict(cls, d: dict[str, Any]) -> DiffusionConfig:

@@ -7,9 +7,12 @@ Follows the paper's "Demonstration Processing":
   over the whole episode, deterministic, and for the env's 256-step episodes exactly the
   rollout's decision points ``0, 4, 8, ..., 252`` (one prediction every 4 executed actions).
   Episodes shorter than 64 steps repeat indices.
-- **Pairs.** Observation = ``(shear[t], proprio[t])`` (observation horizon 1); action chunk =
+- **Pairs.** Observation = ``(shear, proprio[, inhand])`` at the ``T_o`` steps
+  ``t - T_o + 1 .. t`` (observation horizon ``T_o``, the paper's 1 by default; indices before
+  the episode start repeat step 0, as a rollout does at its first step); action chunk =
   ``action[t : t + 8]``, padded past the episode end by repeating the last action (the robot
-  holds its final command).
+  holds its final command). ``inhand`` is the in-hand pose input ``(T, 3)`` the training code
+  adds to the episode when the policy has one.
 - **Normalisation** with a :class:`~gromp_policies.diffusion.normalizer.PolicyNormalizer`
   (shear channels and translations to ``(-1, 1)``, 6D rotation raw).
 - **8x augmentation.** Every pair appears ``augment_copies`` times; copy ``c`` of pair ``p`` is
@@ -86,6 +89,11 @@ def action_chunk(actions: np.ndarray, t: int, horizon: int) -> np.ndarray:
     return actions[idx]
 
 
+def observation_indices(t: int, n_obs_steps: int) -> NDArray[np.int64]:
+    """Steps ``t - n_obs_steps + 1 .. t`` of an observation window, clamped at 0."""
+    return np.maximum(np.arange(t - n_obs_steps + 1, t + 1, dtype=np.int64), 0)
+
+
 def split_episodes(num_episodes: int, val_ratio: float, seed: int) -> tuple[list[int], list[int]]:
     """Seeded split of episode indices into (train, validation).
 
@@ -110,15 +118,17 @@ class ChunkDataset(Dataset):
 
     Args:
         episodes: contract episode dicts (``proprio (T, 9)``, ``shear (T, 4, 13, 18)``,
-            ``action (T, 9)``; other keys ignored).
-        normalizer: fitted normaliser (usually on all episodes of the demonstration set).
+            ``action (T, 9)``, and ``inhand (T, 3)`` when ``inhand=True``; other keys ignored).
+        normalizer: fitted normaliser (on the training split).
         horizon: action chunk length (8).
         config: pairs per episode, augmentation copies and noise.
         seed: seeds the augmentation noise.
         augment: ``False`` gives one clean copy per pair (``len = n_pairs``).
+        n_obs_steps: observation horizon ``T_o``.
+        inhand: include the in-hand pose input (needs ``normalizer.inhand``).
 
-    Items are dicts of float32 tensors: ``"shear" (4, 13, 18)``, ``"proprio" (9,)``,
-    ``"action" (horizon, 9)``, all normalised.
+    Items are dicts of float32 tensors: ``"shear" (T_o, 4, 13, 18)``, ``"proprio" (T_o, 9)``,
+    ``"action" (horizon, 9)`` and, with ``inhand``, ``"inhand" (T_o, 3)``, all normalised.
     """
 
     def __init__(
@@ -129,33 +139,59 @@ class ChunkDataset(Dataset):
         config: DataConfig | None = None,
         seed: int = 0,
         augment: bool = True,
+        n_obs_steps: int = 1,
+        inhand: bool = False,
     ) -> None:
         if len(episodes) == 0:
             raise ValueError("ChunkDataset needs at least one episode")
         if horizon < 1:
             raise ValueError(f"horizon must be >= 1, got {horizon}")
+        if n_obs_steps < 1:
+            raise ValueError(f"n_obs_steps must be >= 1, got {n_obs_steps}")
+        if inhand and normalizer.inhand is None:
+            raise ValueError("inhand=True needs a normaliser fitted with inhand=True")
         self.config = config or DataConfig()
         self.horizon = int(horizon)
+        self.n_obs_steps = int(n_obs_steps)
+        self.has_inhand = bool(inhand)
         self.seed = int(seed)
         self.copies = self.config.augment_copies if augment else 1
         self.noise_std = self.config.shear_noise_std if augment else 0.0
-        shear, proprio, action, ep_ids, t_ids = [], [], [], [], []
+        cols: dict[str, list[np.ndarray]] = {"shear": [], "proprio": [], "action": []}
+        if inhand:
+            cols["inhand"] = []
+        ep_ids, t_ids = [], []
         P = self.config.pairs_per_episode
         for e, ep in enumerate(episodes):
             T = validate_episode(ep, e)
+            if inhand:
+                arr = np.asarray(ep.get("inhand", np.zeros((0, 0))))
+                if arr.shape != (T, 3) or not np.all(np.isfinite(arr)):
+                    raise ValueError(
+                        f"episode {e} needs a finite 'inhand' input of shape ({T}, 3), got "
+                        f"{arr.shape}"
+                    )
             ts = sample_time_indices(T, P)
+            window = np.stack([observation_indices(int(t), self.n_obs_steps) for t in ts])
             acts = np.asarray(ep["action"], dtype=np.float32)
-            shear.append(np.asarray(ep["shear"], dtype=np.float32)[ts])
-            proprio.append(np.asarray(ep["proprio"], dtype=np.float32)[ts])
-            action.append(np.stack([action_chunk(acts, int(t), self.horizon) for t in ts]))
+            for key in ("shear", "proprio") + (("inhand",) if inhand else ()):
+                cols[key].append(np.asarray(ep[key], dtype=np.float32)[window])
+            cols["action"].append(np.stack([action_chunk(acts, int(t), self.horizon) for t in ts]))
             ep_ids.append(np.full(P, e, dtype=np.int64))
             t_ids.append(ts)
-        self.shear = normalizer.shear.normalize(np.concatenate(shear)).astype(np.float32)
-        self.proprio = normalizer.proprio.normalize(np.concatenate(proprio)).astype(np.float32)
-        self.action = normalizer.action.normalize(np.concatenate(action)).astype(np.float32)
+        self.shear = normalizer.shear.normalize(np.concatenate(cols["shear"])).astype(np.float32)
+        self.proprio = normalizer.proprio.normalize(np.concatenate(cols["proprio"])).astype(
+            np.float32
+        )
+        self.action = normalizer.action.normalize(np.concatenate(cols["action"])).astype(np.float32)
+        self.inhand = (
+            normalizer.inhand.normalize(np.concatenate(cols["inhand"])).astype(np.float32)
+            if inhand
+            else None
+        )
         #: Episode index (into ``episodes``) of every pair.
         self.episode_ids = np.concatenate(ep_ids)
-        #: Time index of every pair's observation.
+        #: Time index of every pair's (latest) observation.
         self.time_indices = np.concatenate(t_ids)
         self.num_pairs = int(self.shear.shape[0])
 
@@ -185,7 +221,10 @@ class ChunkDataset(Dataset):
             noise = self._noise(i, c)
             if noise is not None:
                 shear[row] += noise
-        return {"shear": shear, "proprio": self.proprio[pairs], "action": self.action[pairs]}
+        out = {"shear": shear, "proprio": self.proprio[pairs], "action": self.action[pairs]}
+        if self.inhand is not None:
+            out["inhand"] = self.inhand[pairs]
+        return out
 
     def get_batch(self, indices: Sequence[int] | np.ndarray) -> dict[str, torch.Tensor]:
         """Items ``indices`` as a batch of float32 tensors."""

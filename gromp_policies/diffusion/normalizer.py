@@ -156,53 +156,78 @@ ROTATION_CHANNELS = tuple(range(3, 9))
 
 
 class PolicyNormalizer:
-    """The three normalisers of the policy: ``shear`` (4 channels), ``proprio`` and ``action``
-    (pose9, translations normalised, rotation columns raw).
+    """The normalisers of the policy: ``shear`` (4 channels), ``proprio`` and ``action``
+    (pose9, translations normalised, rotation columns raw) and, for a policy with an in-hand
+    pose input, ``inhand`` (``(y, z, theta)``, all three normalised).
 
     Args:
         shear: normaliser with ``channel_axis=-3``.
         proprio: normaliser with ``channel_axis=-1`` over 9 channels.
         action: normaliser with ``channel_axis=-1`` over 9 channels.
+        inhand: normaliser with ``channel_axis=-1`` over 3 channels, or ``None``.
     """
 
     KEYS = ("shear", "proprio", "action")
+    #: Episode key of the in-hand pose input (filled by the training code).
+    INHAND_KEY = "inhand"
 
     def __init__(
-        self, shear: ChannelNormalizer, proprio: ChannelNormalizer, action: ChannelNormalizer
+        self,
+        shear: ChannelNormalizer,
+        proprio: ChannelNormalizer,
+        action: ChannelNormalizer,
+        inhand: ChannelNormalizer | None = None,
     ) -> None:
         self.shear = shear
         self.proprio = proprio
         self.action = action
+        self.inhand = inhand
 
     @classmethod
-    def fit(cls, episodes: Sequence[dict[str, np.ndarray]]) -> PolicyNormalizer:
+    def fit(
+        cls, episodes: Sequence[dict[str, np.ndarray]], inhand: bool = False
+    ) -> PolicyNormalizer:
         """Fit on every time step of ``episodes`` (contract episode dicts).
+
+        Args:
+            episodes: the episodes to fit on (the training split only, so that nothing about
+                the validation episodes leaks into the model).
+            inhand: also fit the in-hand input normaliser on ``episode["inhand"] (T, 3)``.
 
         Raises:
             ValueError: on an empty list or missing keys.
         """
         if len(episodes) == 0:
             raise ValueError("cannot fit a normaliser on zero episodes")
+        keys = cls.KEYS + ((cls.INHAND_KEY,) if inhand else ())
         for i, ep in enumerate(episodes):
-            missing = [k for k in cls.KEYS if k not in ep]
+            missing = [k for k in keys if k not in ep]
             if missing:
                 raise ValueError(f"episode {i} misses keys {missing}")
-        cat = {k: np.concatenate([np.asarray(ep[k]) for ep in episodes]) for k in cls.KEYS}
+        cat = {k: np.concatenate([np.asarray(ep[k]) for ep in episodes]) for k in keys}
         return cls(
             shear=ChannelNormalizer.fit(cat["shear"], channel_axis=-3),
             proprio=ChannelNormalizer.fit(cat["proprio"], identity_channels=ROTATION_CHANNELS),
             action=ChannelNormalizer.fit(cat["action"], identity_channels=ROTATION_CHANNELS),
+            inhand=ChannelNormalizer.fit(cat[cls.INHAND_KEY]) if inhand else None,
         )
 
     def to_dict(self) -> dict[str, Any]:
-        return {k: getattr(self, k).to_dict() for k in self.KEYS}
+        d = {k: getattr(self, k).to_dict() for k in self.KEYS}
+        if self.inhand is not None:
+            d[self.INHAND_KEY] = self.inhand.to_dict()
+        return d
 
     @classmethod
     def from_dict(cls, d: dict[str, Any]) -> PolicyNormalizer:
         missing = [k for k in cls.KEYS if k not in d]
         if missing:
             raise ValueError(f"normaliser file misses sections {missing}")
-        return cls(**{k: ChannelNormalizer.from_dict(d[k]) for k in cls.KEYS})
+        inhand = d.get(cls.INHAND_KEY)
+        return cls(
+            **{k: ChannelNormalizer.from_dict(d[k]) for k in cls.KEYS},
+            inhand=None if inhand is None else ChannelNormalizer.from_dict(inhand),
+        )
 
     def save(self, path: str) -> None:
         """Write as JSON (floats written with full precision, so loading is exact)."""
@@ -215,6 +240,8 @@ class PolicyNormalizer:
             return cls.from_dict(json.load(f))
 
     def __eq__(self, other: object) -> bool:
-        return isinstance(other, PolicyNormalizer) and all(
-            getattr(self, k) == getattr(other, k) for k in self.KEYS
+        return (
+            isinstance(other, PolicyNormalizer)
+            and all(getattr(self, k) == getattr(other, k) for k in self.KEYS)
+            and self.inhand == other.inhand
         )

@@ -2,25 +2,34 @@
 
 Python API::
 
-    from gromp_policies.diffusion import get_profile, train_policy
+    from gromp_policies.diffusion import DiffusionConfig, train_policy
 
-    policy = train_policy(episodes, get_profile("quick"), out_dir="runs/peg-dp")
+    policy = train_policy(episodes, DiffusionConfig.preset("quick"), out_dir="runs/peg-dp")
+    cfg = DiffusionConfig.preset("quick", inhand_input="ihp")     # + the tactile in-hand pose
+    policy = train_policy(episodes_with_rgb, cfg, inhand=estimator, identity=identity)
 
 Command line::
 
-    python -m gromp_policies.diffusion.train --dataset gromp/peg-insertion/expert-v0 \\
-        --out runs/peg-dp --profile quick [--max-demos N] [--seed S] [--resume]
+    python -m gromp_policies.diffusion.train --dataset gromp/peg-insertion/expert-v0 \
+        --out runs/peg-dp --profile quick [--max-demos N] [--seed S] [--resume] \
+        [--n-obs-steps 1|2] [--inhand none|ihp|oracle --ihp-dir DIR] [--encoder cnn|coord|keypoints]
 
 What the loop does (paper, "Demonstration Processing"; Chi et al. 2023 for the rest):
 
-1. fit the normaliser on all episodes; split episodes 80:20 (seeded); build the augmented
+1. with an in-hand input, add it to every episode (:mod:`~gromp_policies.diffusion.inhand_input`:
+   the estimator run causally over the demonstration's gel images, or the oracle); split
+   episodes 80:20 (seeded); fit the normaliser on the *training* split; build the augmented
    :class:`~gromp_policies.diffusion.dataset.ChunkDataset` of each split;
 2. AdamW with linear warmup + cosine decay (diffusers' ``get_cosine_schedule_with_warmup``), an
    EMA of the weights (diffusers' ``EMAModel`` with power-0.75 warmup);
-3. every ``val_every`` steps, the validation diffusion loss of the EMA weights with fixed noise
-   (so successive values are comparable); the EMA weights with the lowest validation loss are
-   kept (the paper selects the weights with the lowest ``L_D``). Without validation episodes
-   (a single demonstration) the clean training pairs stand in for them;
+3. every ``val_every`` steps, the EMA weights are scored on the validation episodes: the
+   diffusion loss with fixed noise, and the *action error* of chunks sampled with fixed noise
+   from the clean validation observations against the demonstrations' action chunks
+   (position mm + rotation deg, mean over the horizon). ``TrainConfig.select`` picks what is
+   deployed: the lowest action error (default), the final EMA, or the lowest diffusion loss
+   (the paper's rule; with 10-20 demonstrations the loss rises from a few hundred steps on as
+   the denoiser overfits while the sampled actions keep improving, so it deploys an early,
+   noisy model). Without validation episodes the final EMA is deployed;
 4. with ``out_dir``: ``checkpoint.pt`` every ``checkpoint_every`` steps and at the end (model,
    EMA, optimiser, LR schedule, RNG state, best weights, history), ``metrics.json``,
    ``train_config.json`` and the selected policy in ``policy/`` (see
@@ -49,8 +58,10 @@ from tqdm.auto import tqdm
 
 from .config import DiffusionConfig, get_profile
 from .dataset import ChunkDataset, split_episodes, validate_episode
+from .inhand_input import with_inhand_inputs
+from .metrics import chunk_errors
 from .normalizer import PolicyNormalizer
-from .policy import DiffusionPolicy
+from .policy import DiffusionPolicy, PolicyIdentity
 
 CHECKPOINT_FILE = "checkpoint.pt"
 METRICS_FILE = "metrics.json"
@@ -58,17 +69,28 @@ TRAIN_CONFIG_FILE = "train_config.json"
 POLICY_DIR = "policy"
 #: Offset of the seed of the fixed validation noise.
 _VAL_SEED_OFFSET = 7919
+#: Offset of the seed of the fixed sampling noise of the validation action error.
+_ACTION_SEED_OFFSET = 104729
+#: Sampled chunks per batch in :func:`evaluate_action_error`.
+_SAMPLE_BATCH = 512
 
 #: ``callback(step, metrics) -> stop?`` called after every gradient step.
 Callback = Callable[[int, dict[str, float]], bool | None]
 
 
 # ---------------------------------------------------------------------------- data loading
-def load_episodes(dataset: str | os.PathLike, max_demos: int | None = None) -> list[dict]:
+def load_episodes(
+    dataset: str | os.PathLike,
+    max_demos: int | None = None,
+    *,
+    data_dir: str | os.PathLike | None = None,
+    include_tactile_rgb: bool = False,
+) -> list[dict]:
     """Load demonstration episodes for training: the single switch point of the CLI.
 
     ``dataset`` ending in ``.npz`` is read with :func:`load_episodes_npz`; anything else is a
-    Minari dataset id or path read by :func:`gromp_envs.data.load_episodes`.
+    Minari dataset id or path read by :func:`gromp_envs.data.load_episodes` (under
+    ``data_dir``; with the gel images when ``include_tactile_rgb``).
     """
     path = os.fspath(dataset)
     if path.endswith(".npz"):
@@ -76,7 +98,33 @@ def load_episodes(dataset: str | os.PathLike, max_demos: int | None = None) -> l
         return episodes[:max_demos] if max_demos is not None else episodes
     from gromp_envs.data import load_episodes as load_minari
 
-    return load_minari(path, max_episodes=max_demos)
+    return load_minari(
+        path, max_episodes=max_demos, data_dir=data_dir, include_tactile_rgb=include_tactile_rgb
+    )
+
+
+def identity_from_dataset(
+    dataset: str | os.PathLike, *, data_dir: str | os.PathLike | None = None, **extra: Any
+) -> PolicyIdentity:
+    """:class:`PolicyIdentity` of a Minari demonstration dataset: task, env id, dataset id and
+    tactile mode from its metadata (the env's default tactile mode when it was not set)."""
+    import inspect
+
+    from gromp_envs.core.base import GrompEnv
+    from gromp_envs.data import TASKS, open_dataset
+
+    handle = open_dataset(dataset, data_dir=data_dir)
+    g = handle.gromp
+    env_id = g.get("env_id")
+    task = next((t.name for t in TASKS.values() if t.env_id == env_id), None)
+    tactile = g.get("tactile") or (g.get("env_kwargs") or {}).get("tactile")
+    if tactile is None:
+        tactile = inspect.signature(GrompEnv.__init__).parameters["tactile"].default
+    facts = {k: g[k] for k in ("base_seed", "expert_name", "style", "judge_version") if k in g}
+    facts.update(extra)
+    return PolicyIdentity(
+        task=task, env_id=env_id, dataset_id=handle.dataset_id, tactile=tactile, extra=facts
+    )
 
 
 def save_episodes_npz(path: str | os.PathLike, episodes: Sequence[dict[str, np.ndarray]]) -> None:
@@ -107,7 +155,7 @@ def load_episodes_npz(path: str | os.PathLike) -> list[dict[str, np.ndarray]]:
 @dataclasses.dataclass
 class _State:
     step: int = 0
-    best_val: float = math.inf
+    best_val: float = math.inf  # best score under TrainConfig.select
     best_step: int = -1
     best_state: dict[str, torch.Tensor] | None = None
     history: list[dict[str, float]] = dataclasses.field(default_factory=list)
@@ -137,6 +185,35 @@ def evaluate_loss(
     return total / max(count, 1)
 
 
+@torch.no_grad()
+def evaluate_action_error(
+    policy: DiffusionPolicy, dataset: ChunkDataset, seed: int
+) -> dict[str, float]:
+    """Held-out action error of ``policy`` on the clean pairs of ``dataset``.
+
+    One chunk is sampled per distinct (episode, time) pair with noise fixed by ``seed`` and
+    compared with the demonstration's action chunk (:func:`~.metrics.chunk_errors`).
+
+    Returns:
+        ``{"action_mm", "action_deg", "action_score"}`` (means over pairs; the score is
+        ``mm + deg``, the selection criterion).
+    """
+    keys = dataset.episode_ids * (int(dataset.time_indices.max()) + 1) + dataset.time_indices
+    _, first = np.unique(keys, return_index=True)
+    gen = torch.Generator().manual_seed(seed)
+    pos, rot = [], []
+    for start in range(0, len(first), _SAMPLE_BATCH):
+        idx = first[start : start + _SAMPLE_BATCH]
+        batch = dataset.get_batch(idx)  # copy 0 of each pair: clean when clean_first_copy
+        target = policy.normalizer.action.unnormalize(batch.pop("action"))
+        pred = policy.sample_normalized(batch, gen).cpu()
+        p, r = chunk_errors(pred.numpy(), target.numpy())
+        pos.append(p)
+        rot.append(r)
+    mm, deg = float(np.concatenate(pos).mean()), float(np.concatenate(rot).mean())
+    return {"action_mm": mm, "action_deg": deg, "action_score": mm + deg}
+
+
 def _comparable(d: dict[str, Any]) -> dict[str, Any]:
     """Config dict without the fields a resumed run may change."""
     d = copy.deepcopy(d)
@@ -153,11 +230,15 @@ def train_policy(
     resume: bool = False,
     progress: bool | None = None,
     callback: Callback | None = None,
+    inhand: Any = None,
+    identity: PolicyIdentity | dict[str, Any] | None = None,
 ) -> DiffusionPolicy:
     """Train a :class:`DiffusionPolicy` on demonstration episodes.
 
     Args:
-        episodes: contract episode dicts (``proprio``, ``shear``, ``action`` at least).
+        episodes: contract episode dicts (``proprio``, ``shear``, ``action`` at least; with
+            ``inhand_input="ihp"`` also ``tactile_rgb``, with ``"oracle"`` ``inhand_se2`` or
+            ``T_to``).
         config: full configuration (default: the ``quick`` preset).
         out_dir: where checkpoints, metrics and the selected policy go (``None``: nothing is
             written and ``resume`` is unavailable).
@@ -167,13 +248,21 @@ def train_policy(
         progress: override ``config.train.progress`` (tqdm bar).
         callback: ``callback(step, metrics)`` after each step (``step`` counts completed steps);
             returning ``True`` stops training early (a checkpoint is written first).
+        inhand: the in-hand pose estimator for ``inhand_input="ihp"`` (run over the
+            demonstrations for the training inputs, and attached to the returned policy).
+        identity: what the demonstrations are (:func:`identity_from_dataset`); saved with the
+            policy so that :meth:`DiffusionPolicy.check_env` can refuse other envs.
+            ``num_demos`` is filled in.
 
     Returns:
-        The policy with the EMA weights of lowest validation loss, in eval mode, on
-        ``config.train.device``. ``policy.train_history`` holds the validation records.
+        The policy with the EMA weights chosen by ``config.train.select``, in eval mode, on
+        ``config.train.device``. ``policy.train_history`` holds the validation records
+        (``val_loss``, ``action_mm``, ``action_deg``, ...) and ``policy.selected_step`` the
+        step of the deployed weights.
 
     Raises:
-        ValueError: on bad episodes, or when resuming against another config or dataset.
+        ValueError: on bad episodes, a missing estimator, or when resuming against another
+            config or dataset.
     """
     config = config or get_profile("quick")
     if not isinstance(config, DiffusionConfig):
@@ -184,11 +273,20 @@ def train_policy(
         validate_episode(ep, i)
     if resume and out_dir is None:
         raise ValueError("resume=True needs out_dir")
+    mode = config.policy.inhand_input
+    if mode == "ihp" and inhand is None:
+        raise ValueError("inhand_input='ihp' needs the in-hand pose estimator: pass inhand=...")
+    if mode != "ihp" and inhand is not None:
+        raise ValueError(f"inhand= is only for inhand_input='ihp' (this config: {mode!r})")
+    ident = identity if isinstance(identity, PolicyIdentity) else PolicyIdentity.from_dict(identity)
+    if ident.num_demos is None:
+        ident = dataclasses.replace(ident, num_demos=len(episodes))
     old_threads = torch.get_num_threads()
     if config.train.num_threads is not None:
         torch.set_num_threads(config.train.num_threads)
     try:
-        return _train(episodes, config, out_dir, resume, progress, callback)
+        episodes = with_inhand_inputs(episodes, mode, inhand)
+        return _train(episodes, config, out_dir, resume, progress, callback, inhand, ident)
     finally:
         torch.set_num_threads(old_threads)
 
@@ -200,19 +298,28 @@ def _train(
     resume: bool,
     progress: bool | None,
     callback: Callback | None,
+    inhand: Any,
+    identity: PolicyIdentity,
 ) -> DiffusionPolicy:
     tc, dc, pc = config.train, config.data, config.policy
     show = tc.progress if progress is None else progress
     device = torch.device(tc.device)
+    has_inhand = pc.inhand_dim > 0
 
-    normalizer = PolicyNormalizer.fit(episodes)
     train_ids, val_ids = split_episodes(len(episodes), dc.val_ratio, tc.seed)
-    train_ds = ChunkDataset([episodes[i] for i in train_ids], normalizer, pc.horizon, dc, tc.seed)
+    train_eps = [episodes[i] for i in train_ids]
+    normalizer = PolicyNormalizer.fit(train_eps, inhand=has_inhand)
+    shape = {"n_obs_steps": pc.n_obs_steps, "inhand": has_inhand}
+    train_ds = ChunkDataset(train_eps, normalizer, pc.horizon, dc, tc.seed, **shape)
     if val_ids:
         val_eps, val_augment = [episodes[i] for i in val_ids], True
-    else:  # a single demonstration: its clean pairs stand in for validation
-        val_eps, val_augment = [episodes[i] for i in train_ids], False
-    val_ds = ChunkDataset(val_eps, normalizer, pc.horizon, dc, tc.seed + 1, augment=val_augment)
+    else:  # a single demonstration or val_ratio=0: clean training pairs stand in
+        val_eps, val_augment = train_eps, False
+    val_ds = ChunkDataset(
+        val_eps, normalizer, pc.horizon, dc, tc.seed + 1, augment=val_augment, **shape
+    )
+    # Selection needs held-out episodes; without them the final EMA is deployed.
+    select = tc.select if val_ids else "final"
 
     torch.manual_seed(tc.seed)
     policy = DiffusionPolicy(pc, normalizer).to(device)
@@ -279,6 +386,7 @@ def _train(
         with open(os.path.join(out_dir, METRICS_FILE), "w") as f:
             json.dump(
                 {
+                    "select": select,
                     "best_val": state.best_val,
                     "best_step": state.best_step,
                     "history": state.history,
@@ -306,19 +414,27 @@ def _train(
         metrics = {"train_loss": loss_value, "lr": lr_schedule.get_last_lr()[0]}
         if state.step % tc.val_every == 0 or state.step == tc.num_steps:
             ema.copy_to(ema_policy.parameters())
+            ema_policy.eval()
             val = evaluate_loss(ema_policy, val_ds, tc.batch_size, tc.seed + _VAL_SEED_OFFSET)
             record = {
                 "step": state.step,
                 "train_loss": running / n_running,
                 "val_loss": val,
                 "lr": metrics["lr"],
-                "elapsed_s": time.perf_counter() - t0,
             }
+            if select == "action_error":
+                record.update(
+                    evaluate_action_error(ema_policy, val_ds, tc.seed + _ACTION_SEED_OFFSET)
+                )
+            record["elapsed_s"] = time.perf_counter() - t0
             state.history.append(record)
             running, n_running = 0.0, 0
             metrics["val_loss"] = val
-            if val < state.best_val:
-                state.best_val, state.best_step = val, state.step
+            score = {"val_loss": val, "final": -float(state.step)}.get(
+                select, record.get("action_score", math.inf)
+            )
+            if score < state.best_val:
+                state.best_val, state.best_step = score, state.step
                 state.best_state = {
                     k: v.detach().cpu().clone() for k, v in ema_policy.state_dict().items()
                 }
@@ -334,12 +450,16 @@ def _train(
             save_checkpoint()
     bar.close()
 
-    final = DiffusionPolicy(pc, normalizer)
+    final = DiffusionPolicy(
+        pc, normalizer, inhand=inhand if pc.inhand_input == "ihp" else None, identity=identity
+    )
     if state.best_state is not None:
         final.load_state_dict(state.best_state)
+        final.selected_step = state.best_step
     else:  # stopped before the first validation: deploy the current EMA weights
         ema.copy_to(ema_policy.parameters())
         final.load_state_dict(ema_policy.state_dict())
+        final.selected_step = state.step
     final = final.to(device).eval()
     final.train_history = list(state.history)
     if out_dir is not None and not stopped:
@@ -358,6 +478,7 @@ def build_parser() -> argparse.ArgumentParser:
         required=True,
         help="Minari dataset id or path (gromp_envs.data), or an .npz of episodes",
     )
+    p.add_argument("--data-dir", default=None, help="datasets root for a dataset id")
     p.add_argument("--out", required=True, help="output directory (checkpoints, policy/)")
     p.add_argument("--profile", choices=("quick", "paper", "tiny"), default="quick")
     p.add_argument("--max-demos", type=int, default=None, help="use the first N demonstrations")
@@ -365,6 +486,21 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--steps", type=int, default=None, help="override the number of steps")
     p.add_argument("--device", default=None, help="torch device (default: preset's)")
     p.add_argument("--threads", type=int, default=None, help="torch CPU threads")
+    p.add_argument("--n-obs-steps", type=int, default=None, help="observation horizon T_o")
+    p.add_argument(
+        "--inhand",
+        choices=("none", "ihp", "oracle"),
+        default=None,
+        help="in-hand pose input (ihp needs --ihp-dir and a dataset with --tactile-rgb)",
+    )
+    p.add_argument("--ihp-dir", default=None, help="trained in-hand pose estimator (for ihp)")
+    p.add_argument("--encoder", choices=("cnn", "coord", "keypoints"), default=None)
+    p.add_argument(
+        "--select",
+        choices=("action_error", "final", "val_loss"),
+        default=None,
+        help="which EMA weights to deploy (default: preset's)",
+    )
     p.add_argument("--resume", action="store_true", help="continue from OUT/checkpoint.pt")
     p.add_argument("--no-progress", action="store_true", help="hide the progress bar")
     return p
@@ -374,17 +510,53 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     if args.max_demos is not None and args.max_demos < 1:
         raise SystemExit("--max-demos must be >= 1")
-    config = get_profile(args.profile).with_train(
-        seed=args.seed, num_steps=args.steps, device=args.device, num_threads=args.threads
+    config = DiffusionConfig.preset(
+        args.profile,
+        n_obs_steps=args.n_obs_steps,
+        inhand_input=args.inhand,
+        encoder=args.encoder,
+        seed=args.seed,
+        num_steps=args.steps,
+        device=args.device,
+        num_threads=args.threads,
+        select=args.select,
     )
-    episodes = load_episodes(args.dataset, args.max_demos)
+    estimator = None
+    if config.inhand_input == "ihp":
+        if args.ihp_dir is None:
+            raise SystemExit("--inhand ihp needs --ihp-dir (a trained in-hand pose estimator)")
+        from gromp_policies.inhand import InHandPoseEstimator
+
+        estimator = InHandPoseEstimator.load(args.ihp_dir)
+    episodes = load_episodes(
+        args.dataset,
+        args.max_demos,
+        data_dir=args.data_dir,
+        include_tactile_rgb=config.inhand_input == "ihp",
+    )
+    identity = None
+    if not os.fspath(args.dataset).endswith(".npz"):
+        identity = identity_from_dataset(args.dataset, data_dir=args.data_dir)
     print(f"training on {len(episodes)} episodes, profile {args.profile!r} -> {args.out}")
     policy = train_policy(
-        episodes, config, args.out, resume=args.resume, progress=not args.no_progress
+        episodes,
+        config,
+        args.out,
+        resume=args.resume,
+        progress=not args.no_progress,
+        inhand=estimator,
+        identity=identity,
     )
-    best = min(policy.train_history, key=lambda r: r["val_loss"], default=None)
-    if best is not None:
-        print(f"best validation loss {best['val_loss']:.5f} at step {best['step']}")
+    chosen = next((r for r in policy.train_history if r["step"] == policy.selected_step), None)
+    if chosen is not None:
+        extra = ""
+        if "action_mm" in chosen:
+            extra = f", held-out action error {chosen['action_mm']:.2f} mm"
+            extra += f" / {chosen['action_deg']:.2f} deg"
+        print(
+            f"deployed the EMA of step {chosen['step']} ({config.train.select}): validation "
+            f"loss {chosen['val_loss']:.5f}{extra}"
+        )
     print(f"policy saved to {os.path.join(args.out, POLICY_DIR)}")
     return 0
 
