@@ -183,15 +183,20 @@ def offline_figures(
 
 
 # ---------------------------------------------------------------------------- closed loop
-def rollout(policy, env, seed: int, max_steps: int) -> dict[str, Any]:
-    """One closed-loop trial, judged by ``env.unwrapped.check_success()`` at its end."""
+def rollout(
+    policy, env, seed: int, max_steps: int, deterministic: bool | None = None
+) -> dict[str, Any]:
+    """One closed-loop trial, judged by ``env.unwrapped.check_success()`` at its end.
+
+    ``deterministic`` is passed to ``policy.predict`` (``None``: the policy's
+    ``config.noise.sample_noise``; fresh noise is seeded by the trial seed)."""
     policy.reset()
     policy.seed(seed)
     obs, info = env.reset(seed=seed)
     commands, lost, steps = [], False, 0
     terminated = truncated = False
     while not (terminated or truncated) and steps < max_steps:
-        action, _ = policy.predict(obs, info=info)
+        action, _ = policy.predict(obs, info=info, deterministic=deterministic)
         commands.append(np.asarray(action, dtype=np.float64)[:3].copy())
         obs, _, terminated, truncated, info = env.step(action)
         steps += 1
@@ -223,7 +228,8 @@ def closed_loop(policy, args: argparse.Namespace) -> dict[str, Any]:
     trials = []
     try:
         for i in range(args.seeds):
-            r = rollout(policy, env, args.seed_base + i, args.max_steps)
+            det = None if args.sample_noise is None else args.sample_noise == "fixed"
+            r = rollout(policy, env, args.seed_base + i, args.max_steps, det)
             trials.append(r)
             if args.verbose:
                 print(f"  seed {r['seed']}: success {r['success']}, {r['steps']} steps")
@@ -250,6 +256,7 @@ def closed_loop(policy, args: argparse.Namespace) -> dict[str, Any]:
         "jitter_max_mm": float(jit.max()) if jit.size else 0.0,
         "step_mm": float(steps.mean()) if steps.size else 0.0,
         "judge_version": getattr(base, "JUDGE_VERSION", None),
+        "sample_noise": args.sample_noise or policy.config.noise.sample_noise,
     }
 
 
@@ -273,6 +280,13 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--n-obs-steps", type=int, default=None)
     p.add_argument("--encoder", choices=("cnn", "coord", "keypoints"), default=None)
     p.add_argument("--select", choices=("action_error", "final", "val_loss"), default=None)
+    p.add_argument(
+        "--set",
+        action="append",
+        default=[],
+        metavar="PATH=VALUE",
+        help="change any config field, e.g. --set data.normalize_rotations=true (JSON values)",
+    )
     p.add_argument("--train-seed", type=int, default=0)
     p.add_argument("--collect-seed", type=int, default=0, help="seed of the demonstration pool")
     p.add_argument(
@@ -280,8 +294,15 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--max-steps", type=int, default=256, help="env steps per trial")
     p.add_argument("--spread-samples", type=int, default=8)
+    p.add_argument(
+        "--sample-noise",
+        choices=("fixed", "fresh"),
+        default=None,
+        help="initial noise of the rollouts' chunks (default: the policy's config)",
+    )
     p.add_argument("--out", default="outputs/dp_quality", help="data, estimator and policies")
     p.add_argument("--json", default=None, help="write the figures to this JSON file")
+    p.add_argument("--name", default=None, help="run folder under OUT/runs (default from args)")
     p.add_argument("--verbose", action="store_true", help="print every trial")
     return p
 
@@ -300,11 +321,24 @@ def _config(args: argparse.Namespace):
         select=args.select,
         progress=False,
     )
+    if args.set:
+        cfg = cfg.updated(dict(parse_assignment(a) for a in args.set))
     import torch
 
     if cfg.train.device.startswith("cuda") and not torch.cuda.is_available():
         cfg = cfg.with_train(device="cpu")
     return cfg
+
+
+def parse_assignment(text: str) -> tuple[str, Any]:
+    """``"a.b=VALUE"`` -> ``("a.b", value)`` with ``VALUE`` read as JSON (else a string)."""
+    path, sep, raw = text.partition("=")
+    if not sep or not path:
+        raise SystemExit(f"--set expects PATH=VALUE, got {text!r}")
+    try:
+        return path, json.loads(raw)
+    except json.JSONDecodeError:
+        return path, raw
 
 
 def run(args: argparse.Namespace) -> dict[str, Any]:
@@ -342,7 +376,7 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
     else:
         cfg = _config(args)
         identity = identity_from_dataset(result["dataset_id"], data_dir=data_dir)
-        name = f"{args.task}-{args.inhand}-n{args.demos}-s{args.train_seed}"
+        name = args.name or f"{args.task}-{args.inhand}-n{args.demos}-s{args.train_seed}"
         t0, c0 = time.perf_counter(), time.process_time()
         policy = train_policy(
             train_eps, cfg, out / "runs" / name, inhand=estimator, identity=identity
@@ -353,6 +387,7 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         result["train_steps"] = cfg.train.num_steps
         result["selected_step"] = policy.selected_step
         result["select"] = cfg.train.select
+        result["config_changes"] = list(args.set)
         result["policy_dir"] = str(out / "runs" / name / "policy")
     result["load_average"] = [
         load_before,

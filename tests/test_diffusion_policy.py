@@ -93,11 +93,21 @@ def test_predict_chunk_batched_and_deterministic(policy, episodes):
     one = policy.predict_chunk(_obs(episodes[0]), deterministic=True)
     np.testing.assert_array_equal(one, policy.predict_chunk(_obs(episodes[0]), deterministic=True))
     policy.seed(3)
-    a = policy.predict_chunk(_obs(episodes[0]))
-    b = policy.predict_chunk(_obs(episodes[0]))
+    a = policy.predict_chunk(_obs(episodes[0]), deterministic=False)
+    b = policy.predict_chunk(_obs(episodes[0]), deterministic=False)
     assert not np.array_equal(a, b)  # fresh noise per call
     policy.seed(3)
-    np.testing.assert_array_equal(a, policy.predict_chunk(_obs(episodes[0])))
+    np.testing.assert_array_equal(a, policy.predict_chunk(_obs(episodes[0]), deterministic=False))
+    # the default follows config.noise.sample_noise ("fixed" in the presets)
+    assert policy.config.noise.sample_noise == "fixed"
+    np.testing.assert_array_equal(policy.predict_chunk(_obs(episodes[0])), one)
+    import dataclasses
+
+    policy.config = dataclasses.replace(
+        policy.config, noise=dataclasses.replace(policy.config.noise, sample_noise="fresh")
+    )
+    policy.seed(3)
+    np.testing.assert_array_equal(policy.predict_chunk(_obs(episodes[0])), a)
 
 
 def test_predict_queue_executes_4_of_8(policy, episodes):

@@ -23,9 +23,9 @@ from gromp_policies.lie import matrix_to_pose9, rot_xyz
 torch.set_num_threads(1)
 
 
-def _pose9(pos, R=np.eye(3)):
+def _pose9(pos, R=None):
     T = np.eye(4)
-    T[:3, :3], T[:3, 3] = R, pos
+    T[:3, :3], T[:3, 3] = np.eye(3) if R is None else R, pos
     return matrix_to_pose9(T)
 
 

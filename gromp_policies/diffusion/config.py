@@ -161,6 +161,14 @@ class NoiseConfig:
             because every action channel lies in ``[-1, 1]``: normalised translations by
             construction and raw rotation-matrix columns as unit vectors.
         prediction_type: what the network predicts; the paper's loss is on the noise.
+        sample_noise: initial noise of the chunks the step-level ``predict`` samples when its
+            caller does not say (``deterministic=None``): ``"fixed"`` draws every chunk from
+            the same seeded noise, so the policy is a deterministic function of its
+            observation (consecutive chunks agree, the executed commands do not jump between
+            modes); ``"fresh"`` draws new noise per chunk (Diffusion Policy's sampling). On
+            PegInsertion (20 demos, tactile in-hand input) "fixed" cut the step-to-step jitter
+            of executed commands from 2.0 to 0.8 mm RMS and raised closed-loop success from
+            8/20 to 14/20 on the same policy and seeds (``benchmarks/README.md``).
     """
 
     num_train_timesteps: int = 100
@@ -169,9 +177,14 @@ class NoiseConfig:
     beta_schedule: str = "squaredcos_cap_v2"
     clip_sample: bool = True
     prediction_type: str = "epsilon"
+    sample_noise: str = "fixed"
 
     def __post_init__(self) -> None:
         _check_positive(self, "num_train_timesteps", "inference_scale")
+        if self.sample_noise not in ("fixed", "fresh"):
+            raise ValueError(
+                f"NoiseConfig.sample_noise must be 'fixed' or 'fresh', got {self.sample_noise!r}"
+            )
         if self.num_train_timesteps % self.inference_scale:
             raise ValueError(
                 f"NoiseConfig.inference_scale={self.inference_scale} must divide "
@@ -274,6 +287,9 @@ class DataConfig:
         clean_first_copy: keep copy 0 of each pair noise-free (the other copies are noisy), so
             the clean observations seen at test time are in the training set too.
         val_ratio: fraction of *episodes* held out for validation (20 %).
+        normalize_rotations: also map the rotation-column channels of proprio and actions to
+            ``(-1, 1)`` by their range. Default off, as the paper (and Diffusion Policy's advice
+            for 6D rotations): they stay raw unit-vector components.
     """
 
     pairs_per_episode: int = 64
@@ -281,6 +297,7 @@ class DataConfig:
     shear_noise_std: float = 0.1
     clean_first_copy: bool = True
     val_ratio: float = 0.2
+    normalize_rotations: bool = False
 
     def __post_init__(self) -> None:
         _check_positive(self, "pairs_per_episode", "augment_copies")
@@ -391,6 +408,30 @@ class DiffusionConfig:
             cfg = cfg.with_policy(encoder=enc)
         return cfg
 
+    def updated(self, changes: dict[str, Any]) -> DiffusionConfig:
+        """Copy with fields changed by dotted path, e.g.
+        ``cfg.updated({"data.normalize_rotations": True, "policy.noise.eta": 0.5})``.
+
+        Raises:
+            ValueError: on an unknown section or field (the message lists the valid names).
+        """
+        d = self.to_dict()
+        for path, value in changes.items():
+            *parents, leaf = path.split(".")
+            node = d
+            for name in parents:
+                if (
+                    not isinstance(node, dict)
+                    or name not in node
+                    or not isinstance(node[name], dict)
+                ):
+                    raise ValueError(f"unknown config section {path!r}")
+                node = node[name]
+            if leaf not in node:
+                raise ValueError(f"unknown config field {path!r}; fields here: {sorted(node)}")
+            node[leaf] = value
+        return DiffusionConfig.from_dict(d)
+
     @property
     def n_obs_steps(self) -> int:
         """Observation horizon (:attr:`PolicyConfig.n_obs_steps`)."""
@@ -458,12 +499,14 @@ def policy_config_from_dict(d: dict[str, Any]) -> PolicyConfig:
 
 
 def quick() -> DiffusionConfig:
-    """CPU preset: small U-Net, 100 forward / 10 DDIM steps, a few thousand steps of training."""
+    """CPU preset: small U-Net, 100 forward / 10 DDIM steps, a few thousand steps of training;
+    rotation channels normalised by their range (``DataConfig.normalize_rotations``)."""
     return DiffusionConfig(
         policy=PolicyConfig(
             unet=UnetConfig(down_dims=(64, 128), kernel_size=3, diffusion_step_embed_dim=32),
             noise=NoiseConfig(num_train_timesteps=100, inference_scale=10),
         ),
+        data=DataConfig(normalize_rotations=True),
         train=TrainConfig(num_steps=2000, batch_size=128, lr=1e-3, warmup_steps=100, val_every=250),
     )
 

@@ -185,7 +185,10 @@ class PolicyNormalizer:
 
     @classmethod
     def fit(
-        cls, episodes: Sequence[dict[str, np.ndarray]], inhand: bool = False
+        cls,
+        episodes: Sequence[dict[str, np.ndarray]],
+        inhand: bool = False,
+        normalize_rotations: bool = False,
     ) -> PolicyNormalizer:
         """Fit on every time step of ``episodes`` (contract episode dicts).
 
@@ -193,6 +196,8 @@ class PolicyNormalizer:
             episodes: the episodes to fit on (the training split only, so that nothing about
                 the validation episodes leaks into the model).
             inhand: also fit the in-hand input normaliser on ``episode["inhand"] (T, 3)``.
+            normalize_rotations: map the six rotation-column channels of proprio and action
+                to ``(-1, 1)`` by their range too, instead of leaving them raw.
 
         Raises:
             ValueError: on an empty list or missing keys.
@@ -205,10 +210,11 @@ class PolicyNormalizer:
             if missing:
                 raise ValueError(f"episode {i} misses keys {missing}")
         cat = {k: np.concatenate([np.asarray(ep[k]) for ep in episodes]) for k in keys}
+        raw = () if normalize_rotations else ROTATION_CHANNELS
         return cls(
             shear=ChannelNormalizer.fit(cat["shear"], channel_axis=-3),
-            proprio=ChannelNormalizer.fit(cat["proprio"], identity_channels=ROTATION_CHANNELS),
-            action=ChannelNormalizer.fit(cat["action"], identity_channels=ROTATION_CHANNELS),
+            proprio=ChannelNormalizer.fit(cat["proprio"], identity_channels=raw),
+            action=ChannelNormalizer.fit(cat["action"], identity_channels=raw),
             inhand=ChannelNormalizer.fit(cat[cls.INHAND_KEY]) if inhand else None,
         )
 

@@ -533,8 +533,10 @@ class DiffusionPolicy(nn.Module):
             parsed["inhand"] = self._inhand_features(obs, info, B, batched)
         return parsed, batched
 
-    def _sample_np(self, obs: dict[str, np.ndarray], deterministic: bool) -> np.ndarray:
+    def _sample_np(self, obs: dict[str, np.ndarray], deterministic: bool | None) -> np.ndarray:
         """Sample chunks for raw observation windows ``(n, T_o, ...)`` (numpy in and out)."""
+        if deterministic is None:
+            deterministic = self.config.noise.sample_noise == "fixed"
         gen = (
             torch.Generator().manual_seed(DETERMINISTIC_SEED) if deterministic else self._generator
         )
@@ -544,7 +546,7 @@ class DiffusionPolicy(nn.Module):
     def predict_chunk(
         self,
         obs: Mapping[str, Any],
-        deterministic: bool = False,
+        deterministic: bool | None = None,
         info: Mapping[str, Any] | None = None,
     ) -> np.ndarray:
         """Predict a whole chunk of ``H`` pose9 targets from one observation (stateless).
@@ -556,7 +558,8 @@ class DiffusionPolicy(nn.Module):
             obs: env observation dict (``"shear" (4, 13, 18)``, ``"proprio" (9,)``; extra keys
                 ignored unless the in-hand estimator reads them), or the same with a leading
                 batch dim (vector envs).
-            deterministic: fix the sampling noise seed (same observation -> same chunk).
+            deterministic: ``True`` fixes the sampling noise (same observation -> same chunk),
+                ``False`` draws fresh noise; ``None``: ``config.noise.sample_noise``.
             info: the env's info (``inhand_input="oracle"`` reads ``info["T_to"]``).
 
         Returns:
@@ -597,7 +600,7 @@ class DiffusionPolicy(nn.Module):
         obs: Mapping[str, Any],
         state: Any = None,
         episode_start: np.ndarray | None = None,
-        deterministic: bool = False,
+        deterministic: bool | None = None,
         info: Mapping[str, Any] | None = None,
     ) -> tuple[np.ndarray, None]:
         """Next pose9 action (SB3-style policy API); call it at every env step.
@@ -612,7 +615,9 @@ class DiffusionPolicy(nn.Module):
             state: unused (the queue is internal); accepted for API compatibility.
             episode_start: ``(B,)`` bools; a true entry clears that env's queue and history
                 first (and resets the in-hand estimator).
-            deterministic: fix the sampling noise seed of new chunks.
+            deterministic: ``True`` fixes the sampling noise of new chunks, ``False`` draws
+                fresh noise; ``None`` (default): ``config.noise.sample_noise`` ("fixed" in the
+                presets).
             info: the env's info of this observation (needed by ``inhand_input="oracle"``).
 
         Returns:

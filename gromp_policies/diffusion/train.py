@@ -308,7 +308,9 @@ def _train(
 
     train_ids, val_ids = split_episodes(len(episodes), dc.val_ratio, tc.seed)
     train_eps = [episodes[i] for i in train_ids]
-    normalizer = PolicyNormalizer.fit(train_eps, inhand=has_inhand)
+    normalizer = PolicyNormalizer.fit(
+        train_eps, inhand=has_inhand, normalize_rotations=dc.normalize_rotations
+    )
     shape = {"n_obs_steps": pc.n_obs_steps, "inhand": has_inhand}
     train_ds = ChunkDataset(train_eps, normalizer, pc.horizon, dc, tc.seed, **shape)
     if val_ids:
