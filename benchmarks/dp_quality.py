@@ -7,8 +7,9 @@ Usage::
 
 One re-runnable command: it collects what it lacks (expert demonstrations with gel images, and
 for ``--inhand ihp`` an in-hand dataset and the tactile in-hand pose estimator trained on it,
-all under ``--out``), trains the quick preset on the first ``--demos`` demonstrations (or loads
-``--policy DIR``) and prints:
+all under ``--out``; reused by later runs, collected and trained anew with ``--recollect``, e.g.
+after a physics change), trains the quick preset on the first ``--demos`` demonstrations (or
+loads ``--policy DIR``) and prints:
 
 - **offline held-out chunk error**: on ``--heldout`` further demonstrations that training never
   saw, one chunk sampled (fixed noise) at every decision point ``t = 0, 4, 8, ...`` against the
@@ -71,8 +72,11 @@ def dataset_id(task: str, tactile: str) -> str:
     return f"gromp/{get_task(task).slug}/expert-{tactile}-rgb-v0"
 
 
-def load_pool(task: str, size: int, seed: int, tactile: str, data_dir: Path) -> list[dict]:
-    """``size`` expert demonstrations with gel images (collected on first use)."""
+def load_pool(
+    task: str, size: int, seed: int, tactile: str, data_dir: Path, recollect: bool = False
+) -> list[dict]:
+    """``size`` expert demonstrations with gel images (collected on first use, or anew with
+    ``recollect``)."""
     from gromp_envs import data
 
     ds = dataset_id(task, tactile)
@@ -80,7 +84,7 @@ def load_pool(task: str, size: int, seed: int, tactile: str, data_dir: Path) -> 
         episodes = data.load_episodes(ds, data_dir=data_dir, include_tactile_rgb=True)
     except FileNotFoundError:
         episodes = None
-    if episodes is None or len(episodes) < size:
+    if episodes is None or len(episodes) < size or recollect:
         summary = data.collect_demos(
             task,
             size,
@@ -98,18 +102,22 @@ def load_pool(task: str, size: int, seed: int, tactile: str, data_dir: Path) -> 
     return episodes[:size]
 
 
-def load_or_train_estimator(task: str, ihp_dir: Path, sessions: int, seed: int, data_dir: Path):
-    """The tactile in-hand pose estimator in ``ihp_dir``; trained there first if missing."""
+def load_or_train_estimator(
+    task: str, ihp_dir: Path, sessions: int, seed: int, data_dir: Path, retrain: bool = False
+):
+    """The tactile in-hand pose estimator in ``ihp_dir``; trained there first if missing (or
+    on a freshly collected in-hand dataset with ``retrain``)."""
     from gromp_policies.inhand import InHandPoseEstimator
 
-    if (ihp_dir / "config.json").is_file():
+    if (ihp_dir / "config.json").is_file() and not retrain:
         return InHandPoseEstimator.load(ihp_dir)
     from gromp_envs.data import collect_inhand
     from gromp_policies.inhand import IHPConfig, load_inhand_dataset, train_ihp
 
     path = data_dir / f"inhand-{task}-{sessions}.npz"
-    if not path.exists():
-        print(collect_inhand(task, sessions, seed, path=path, progress=False).format())
+    if not path.exists() or retrain:
+        summary = collect_inhand(task, sessions, seed, path=path, overwrite=True, progress=False)
+        print(summary.format())
     t0 = time.perf_counter()
     result = train_ihp(load_inhand_dataset(path), IHPConfig(seed=seed), ihp_dir, progress=False)
     m = result.metrics
@@ -301,6 +309,12 @@ def build_parser() -> argparse.ArgumentParser:
         help="initial noise of the rollouts' chunks (default: the policy's config)",
     )
     p.add_argument("--out", default="outputs/dp_quality", help="data, estimator and policies")
+    p.add_argument(
+        "--recollect",
+        action="store_true",
+        help="collect the demonstrations (and retrain the default estimator) anew, e.g. after "
+        "the physics changed; otherwise what OUT holds is reused",
+    )
     p.add_argument("--json", default=None, help="write the figures to this JSON file")
     p.add_argument("--name", default=None, help="run folder under OUT/runs (default from args)")
     p.add_argument("--verbose", action="store_true", help="print every trial")
@@ -322,23 +336,14 @@ def _config(args: argparse.Namespace):
         progress=False,
     )
     if args.set:
+        from gromp_policies.diffusion.train import parse_assignment
+
         cfg = cfg.updated(dict(parse_assignment(a) for a in args.set))
     import torch
 
     if cfg.train.device.startswith("cuda") and not torch.cuda.is_available():
         cfg = cfg.with_train(device="cpu")
     return cfg
-
-
-def parse_assignment(text: str) -> tuple[str, Any]:
-    """``"a.b=VALUE"`` -> ``("a.b", value)`` with ``VALUE`` read as JSON (else a string)."""
-    path, sep, raw = text.partition("=")
-    if not sep or not path:
-        raise SystemExit(f"--set expects PATH=VALUE, got {text!r}")
-    try:
-        return path, json.loads(raw)
-    except json.JSONDecodeError:
-        return path, raw
 
 
 def run(args: argparse.Namespace) -> dict[str, Any]:
@@ -351,14 +356,24 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
     data_dir = out / "data"
     data_dir.mkdir(parents=True, exist_ok=True)
     pool = load_pool(
-        args.task, args.demos + args.heldout, args.collect_seed, args.tactile, data_dir
+        args.task,
+        args.demos + args.heldout,
+        args.collect_seed,
+        args.tactile,
+        data_dir,
+        recollect=args.recollect,
     )
     train_eps, heldout = pool[: args.demos], pool[args.demos :]
     estimator = None
     if args.inhand == "ihp":
         ihp_dir = Path(args.ihp_dir) if args.ihp_dir else out / f"ihp-{args.task}"
         estimator = load_or_train_estimator(
-            args.task, ihp_dir, args.ihp_sessions, args.collect_seed, data_dir
+            args.task,
+            ihp_dir,
+            args.ihp_sessions,
+            args.collect_seed,
+            data_dir,
+            retrain=args.recollect and not args.ihp_dir,
         )
     result: dict[str, Any] = {
         "task": args.task,

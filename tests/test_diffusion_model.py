@@ -258,3 +258,23 @@ def test_importing_packages_does_not_import_torch():
         "assert 'torch' not in sys.modules, 'torch was imported'"
     )
     subprocess.run([sys.executable, "-c", code], check=True, timeout=120)
+
+
+def test_updated_changes_fields_by_dotted_path():
+    from gromp_policies.diffusion.train import parse_assignment
+
+    cfg = get_profile("quick")
+    new = cfg.updated({"data.val_ratio": 0.0, "policy.noise.eta": 0.5, "train.select": "final"})
+    assert (new.data.val_ratio, new.policy.noise.eta, new.train.select) == (0.0, 0.5, "final")
+    assert new.policy.unet == cfg.policy.unet and cfg.data.val_ratio == 0.2
+    with pytest.raises(ValueError, match="unknown config field"):
+        cfg.updated({"data.nope": 1})
+    with pytest.raises(ValueError, match="unknown config section"):
+        cfg.updated({"model.eta": 1})
+    with pytest.raises(ValueError, match="eta"):
+        cfg.updated({"policy.noise.eta": 2.0})  # validated like any config
+    assert parse_assignment("data.val_ratio=0") == ("data.val_ratio", 0)
+    assert parse_assignment("train.select=final") == ("train.select", "final")
+    assert parse_assignment("data.normalize_rotations=true") == ("data.normalize_rotations", True)
+    with pytest.raises(SystemExit):
+        parse_assignment("novalue")

@@ -503,9 +503,27 @@ def build_parser() -> argparse.ArgumentParser:
         default=None,
         help="which EMA weights to deploy (default: preset's)",
     )
+    p.add_argument(
+        "--set",
+        action="append",
+        default=[],
+        metavar="PATH=VALUE",
+        help="change any config field, e.g. --set data.val_ratio=0 (VALUE read as JSON)",
+    )
     p.add_argument("--resume", action="store_true", help="continue from OUT/checkpoint.pt")
     p.add_argument("--no-progress", action="store_true", help="hide the progress bar")
     return p
+
+
+def parse_assignment(text: str) -> tuple[str, Any]:
+    """``"a.b=VALUE"`` -> ``("a.b", value)`` with ``VALUE`` read as JSON (else kept a string)."""
+    path, sep, raw = text.partition("=")
+    if not sep or not path:
+        raise SystemExit(f"--set expects PATH=VALUE, got {text!r}")
+    try:
+        return path, json.loads(raw)
+    except json.JSONDecodeError:
+        return path, raw
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -523,6 +541,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         num_threads=args.threads,
         select=args.select,
     )
+    if args.set:
+        config = config.updated(dict(parse_assignment(a) for a in args.set))
     estimator = None
     if config.inhand_input == "ihp":
         if args.ihp_dir is None:
