@@ -33,7 +33,9 @@ loads ``--policy DIR``) and prints:
 and on the live gel images in the rollouts) or ``oracle`` (the simulator's ground truth
 ``T_to``; an upper bound, labelled as such). The three arms use the same demonstrations and
 the same seeds. ``--json PATH`` writes every figure (keys ``success``, ``wilson_low``,
-``wilson_high``, ``jitter_mm``, ``train_seconds``, ``offline_mm``, ...).
+``wilson_high``, ``jitter_mm``, ``train_seconds``, ``offline_mm``, ...);
+``python -m benchmarks.dp_quality --table A.json B.json ...`` prints them as the Markdown table
+of ``benchmarks/README.md``.
 """
 
 from __future__ import annotations
@@ -465,7 +467,44 @@ def format_result(r: dict[str, Any]) -> str:
     return "\n".join(lines)
 
 
+#: Columns of :func:`markdown_table`: header, formatter.
+TABLE_COLUMNS = (
+    ("task", lambda r: r["task"]),
+    (
+        "in-hand input",
+        lambda r: "oracle T_to (upper bound)" if r["inhand"] == "oracle" else r["inhand"],
+    ),
+    ("held-out chunk error mm / deg", lambda r: f"{r['offline_mm']:.2f} / {r['offline_deg']:.2f}"),
+    ("repeat-pose baseline mm / deg", lambda r: f"{r['repeat_mm']:.2f} / {r['repeat_deg']:.2f}"),
+    ("sample spread mm", lambda r: f"{r['spread_mm']:.2f}"),
+    ("jitter RMS / p95 mm", lambda r: f"{r['jitter_mm']:.2f} / {r['jitter_p95_mm']:.2f}"),
+    (
+        "success [95% Wilson]",
+        lambda r: f"{r['successes']}/{r['trials']} [{r['wilson_low']:.2f}, {r['wilson_high']:.2f}]",
+    ),
+    (
+        "train s (CPU)",
+        lambda r: "-" if r.get("train_cpu_seconds") is None else f"{r['train_cpu_seconds']:.0f}",
+    ),
+)
+
+
+def markdown_table(results: list[dict[str, Any]]) -> str:
+    """The README table of several ``--json`` results."""
+    head = [name for name, _ in TABLE_COLUMNS]
+    rows = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    for r in results:
+        rows.append("| " + " | ".join(str(f(r)) for _, f in TABLE_COLUMNS) + " |")
+    return "\n".join(rows)
+
+
 def main(argv: list[str] | None = None) -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
+    if argv[:1] == ["--table"]:
+        if len(argv) < 2:
+            raise SystemExit("--table needs JSON files written by --json")
+        print(markdown_table([json.loads(Path(p).read_text()) for p in argv[1:]]))
+        return 0
     args = build_parser().parse_args(argv)
     if args.demos < 1 or args.seeds < 1 or args.heldout < 0:
         raise SystemExit("--demos and --seeds must be >= 1, --heldout >= 0")

@@ -156,3 +156,10 @@ def test_format_result_labels_the_oracle():
     }
     text = dp_quality.format_result(r)
     assert "ORACLE" in text and "10/20" in text and "500-519" in text
+    r.update(offline_mm=3.0, offline_deg=0.5, repeat_mm=4.0, repeat_deg=0.6, spread_mm=1.0)
+    r["train_cpu_seconds"] = 250.0
+    table = dp_quality.markdown_table([r, {**r, "inhand": "ihp", "train_cpu_seconds": None}])
+    lines = table.splitlines()
+    assert len(lines) == 4 and lines[0].count("|") == lines[2].count("|")
+    assert "oracle T_to (upper bound)" in lines[2] and "10/20 [0.30, 0.70]" in lines[2]
+    assert "| 250 |" in lines[2] and lines[3].endswith("| - |")
