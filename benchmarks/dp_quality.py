@@ -105,7 +105,13 @@ def load_pool(
 
 
 def load_or_train_estimator(
-    task: str, ihp_dir: Path, sessions: int, seed: int, data_dir: Path, retrain: bool = False
+    task: str,
+    ihp_dir: Path,
+    sessions: int,
+    seed: int,
+    data_dir: Path,
+    retrain: bool = False,
+    epochs: int | None = None,
 ):
     """The tactile in-hand pose estimator in ``ihp_dir``; trained there first if missing (or
     on a freshly collected in-hand dataset with ``retrain``)."""
@@ -121,7 +127,8 @@ def load_or_train_estimator(
         summary = collect_inhand(task, sessions, seed, path=path, overwrite=True, progress=False)
         print(summary.format())
     t0 = time.perf_counter()
-    result = train_ihp(load_inhand_dataset(path), IHPConfig(seed=seed), ihp_dir, progress=False)
+    cfg = IHPConfig(seed=seed) if epochs is None else IHPConfig(seed=seed, epochs=epochs)
+    result = train_ihp(load_inhand_dataset(path), cfg, ihp_dir, progress=False)
     m = result.metrics
     print(
         f"in-hand estimator trained in {time.perf_counter() - t0:.0f} s on {path.name}: held-out "
@@ -284,6 +291,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--policy", default=None, help="evaluate this saved policy (no training)")
     p.add_argument("--ihp-dir", default=None, help="in-hand estimator (default OUT/ihp-TASK)")
     p.add_argument("--ihp-sessions", type=int, default=100, help="in-hand sessions to train on")
+    p.add_argument("--ihp-epochs", type=int, default=None, help="estimator epochs (its default)")
     p.add_argument("--tactile", choices=("direct", "flow"), default="direct")
     p.add_argument("--profile", default="quick", choices=("quick", "paper", "tiny"))
     p.add_argument("--steps", type=int, default=None, help="override the preset's steps")
@@ -376,6 +384,7 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
             args.collect_seed,
             data_dir,
             retrain=args.recollect and not args.ihp_dir,
+            epochs=args.ihp_epochs,
         )
     result: dict[str, Any] = {
         "task": args.task,
