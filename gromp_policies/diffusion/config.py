@@ -512,7 +512,17 @@ def quick() -> DiffusionConfig:
 
 
 def paper() -> DiffusionConfig:
-    """GPU preset: Diffusion Policy's U-Net size (256/512/1024, kernel 5, step embedding 128)."""
+    """GPU preset: Diffusion Policy's U-Net size (256/512/1024, kernel 5, step embedding 128)
+    and the paper's data processing (rotation columns raw).
+
+    65 M parameters; one training step (256 chunks, forward + backward) is 231 GFLOP, so the
+    20,000 steps are 4.6 PFLOP. It trains on ``device="cuda"`` (callers fall back to the CPU
+    when no GPU is present: about 6 s of CPU time per step on one core, some 30 hours). The GPU
+    time has not been measured in this project yet; from the FLOP count expect on the order of
+    10-30 minutes on one current data-centre GPU (``python -m benchmarks.train_time --profile
+    paper --device cuda --steps 200`` measures it). Nothing is downloaded: the network, the
+    schedulers and the data all come from this package and the local datasets.
+    """
     return DiffusionConfig(
         policy=PolicyConfig(
             unet=UnetConfig(

@@ -552,7 +552,8 @@ class DiffusionPolicy(nn.Module):
         """Predict a whole chunk of ``H`` pose9 targets from one observation (stateless).
 
         With ``n_obs_steps > 1`` the observation stands in for the earlier steps too (as at an
-        episode start); :meth:`predict` keeps the real history.
+        episode start); :meth:`predict` keeps the real history. With ``inhand_input="ihp"``
+        the estimator is called on ``obs`` (a temporal filter in it advances by one frame).
 
         Args:
             obs: env observation dict (``"shear" (4, 13, 18)``, ``"proprio" (9,)``; extra keys
