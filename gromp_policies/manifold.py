@@ -668,7 +668,9 @@ class TaskManifold:
         options = {"n_phases": n_phases} if variant == "phase" else {}
         m = _fit_episodes(episodes, variant, frame, max_iter, tol, options)
         if tolerance is not None and len(episodes) >= 2:
-            cov = m.coverage(tolerance=tolerance)
+            from gromp_policies.manifold_coverage import manifold_coverage
+
+            cov = manifold_coverage(m, tolerance, COVERAGE_FOLDS, heldout_loss=False)
             msg = cov.warning(m.best_dim)
             if msg:
                 import warnings

@@ -23,6 +23,8 @@ from typing import TYPE_CHECKING
 import numpy as np
 from numpy.typing import NDArray
 
+from gromp_policies.lie import _relative_log_soa
+
 if TYPE_CHECKING:
     from gromp_policies.manifold import TaskManifold
 
@@ -119,9 +121,13 @@ class ManifoldCoverage:
 
 
 def manifold_coverage(
-    manifold: TaskManifold, tolerance: float | None, folds: int
+    manifold: TaskManifold, tolerance: float | None, folds: int, heldout_loss: bool = True
 ) -> ManifoldCoverage:
-    """Episode-wise K-fold check of ``manifold`` (see :meth:`TaskManifold.coverage`)."""
+    """Episode-wise K-fold check of ``manifold`` (see :meth:`TaskManifold.coverage`).
+
+    ``heldout_loss=False`` skips the held-out ``L_proj`` (NaN then), the part that needs every
+    held-out pose; :meth:`TaskManifold.fit`'s check only needs the final poses.
+    """
     if isinstance(folds, bool) or not isinstance(folds, int | np.integer) or folds < 2:
         raise ValueError(f"folds must be an int >= 2, got {folds!r}")
     if tolerance is not None and not (np.isfinite(tolerance) and tolerance > 0):
@@ -162,17 +168,22 @@ def manifold_coverage(
             P = m.project(F, i)
             shifts.append((i, np.linalg.norm(P[:, :3, 3] - F[:, :3, 3], axis=1)))
             pushes.append((i, np.linalg.norm(P[:, :3, 3] - goal, axis=1) - before))
-        resid.append(np.stack([m.residual(T, i) for i in range(_N_DIMS)], axis=1))
+        if heldout_loss:
+            xi = _relative_log_soa(m.mean, T, m._feat_map)  # one log map for all dims
+            resid.append(np.stack([m._residual_of(xi, i) for i in range(_N_DIMS)], axis=1))
     by_dim = [np.concatenate([s for d, s in shifts if d == i]) for i in range(_N_DIMS)]
     push = [np.concatenate([p for d, p in pushes if d == i]) for i in range(_N_DIMS)]
-    R = np.concatenate(resid)  # (N, 7), column 0 = normalised twist norms at the fold anchors
-    total = R[:, 0].sum()
-    ratio = R.sum(axis=0) / total if total > 0 else np.zeros(_N_DIMS)
+    if heldout_loss:
+        R = np.concatenate(resid)  # (N, 7), column 0 = normalised twist norms at the anchors
+        total = R[:, 0].sum()
+        loss = (R.sum(axis=0) / total if total > 0 else np.zeros(_N_DIMS)) + np.arange(_N_DIMS) / 6
+    else:
+        loss = nan
     return ManifoldCoverage(
         folds=k,
         shift_mean=np.array([s.mean() for s in by_dim]),
         shift_max=np.array([s.max() for s in by_dim]),
         push_max=np.array([p.max() for p in push]),
-        heldout_loss=ratio + np.arange(_N_DIMS) / 6.0,
+        heldout_loss=loss,
         **common,
     )

@@ -239,15 +239,21 @@ class PhaseManifold(TaskManifold):
         xn = xi / self._scale6[:, None]
         return phase_weights(np.sqrt(np.add.reduce(xn * xn, axis=0)), self.phase_centres)
 
-    def _project_twists(self, xi: NDArray[np.float64], dim: int) -> NDArray[np.float64]:
-        W = self.weights(xi)
+    def _project_twists(
+        self, xi: NDArray[np.float64], dim: int, W: NDArray[np.float64] | None = None
+    ) -> NDArray[np.float64]:
+        if W is None:
+            W = self.weights(xi)
         if W.shape[0] == 1:
             return self._phase_mats[dim] @ xi
         Y = (self._phase_mats[dim] @ xi).reshape(W.shape[0], 6, -1)
-        return np.add.reduce(Y * W[:, None, :], axis=0)
+        Y *= W[:, None, :]
+        return np.add.reduce(Y, axis=0)
 
-    def _residual_of(self, xi: NDArray[np.float64], dim: int) -> NDArray[np.float64]:
-        d = (xi - self._project_twists(xi, dim)) / self._scale6[:, None]
+    def _residual_of(
+        self, xi: NDArray[np.float64], dim: int, W: NDArray[np.float64] | None = None
+    ) -> NDArray[np.float64]:
+        d = (xi - self._project_twists(xi, dim, W)) / self._scale6[:, None]
         return np.sqrt(np.add.reduce(d * d, axis=0))
 
     def projection_loss(self) -> NDArray[np.float64]:
@@ -257,7 +263,8 @@ class PhaseManifold(TaskManifold):
         """
         if self._losses is None:
             xi = np.ascontiguousarray(self.twists.T)
-            resid = np.stack([self._residual_of(xi, i) for i in range(N_DIMS)], axis=1)
+            W = self.weights(xi)
+            resid = np.stack([self._residual_of(xi, i, W) for i in range(N_DIMS)], axis=1)
             self._losses = _loss_from_residuals(resid)
         return self._losses.copy()
 
