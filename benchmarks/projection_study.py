@@ -105,6 +105,20 @@ def format_rate(successes: int, n: int) -> str:
     return f"{successes}/{n} [{lo:.2f}, {hi:.2f}]"
 
 
+def mcnemar_exact(a: Sequence[bool], b: Sequence[bool]) -> float:
+    """Two-sided exact McNemar p-value of paired outcomes (binomial test on discordant pairs)."""
+    if len(a) != len(b):
+        raise ValueError("paired outcomes must have the same length")
+    n01 = sum(1 for x, y in zip(a, b, strict=True) if x and not y)
+    n10 = sum(1 for x, y in zip(a, b, strict=True) if y and not x)
+    n = n01 + n10
+    if n == 0:
+        return 1.0
+    k = min(n01, n10)
+    tail = sum(math.comb(n, i) for i in range(k + 1)) / 2**n
+    return min(1.0, 2.0 * tail)
+
+
 # ================================================================================ configuration
 
 
@@ -181,6 +195,8 @@ class StudyConfig:
     bandit: BanditSpec | None = field(default_factory=BanditSpec)
     seed: int = 0
     tactile: str = "direct"
+    #: Demonstration counts of the goal-displacement and coverage tables (no rollouts: cheap).
+    displacement_demos: tuple[int, ...] = (10, 20, 100)
 
     def __post_init__(self) -> None:
         from gromp_policies.manifold import VARIANTS
@@ -209,6 +225,8 @@ class StudyConfig:
             need[b.spread] = max(need[b.spread], *b.demo_counts)
         if self.bandit is not None:
             need[self.bandit.spread] = max(need[self.bandit.spread], self.bandit.demos)
+        if self.displacement_demos:
+            need["default"] = max(need["default"], *self.displacement_demos)
         return dict(need)
 
     def to_dict(self) -> dict[str, Any]:
@@ -223,7 +241,7 @@ _ALL_DIMS = tuple(range(7))
 _VARIANTS = ("paper", "goal", "phase")
 
 PROFILES: dict[str, StudyConfig] = {
-    # About 1 CPU-hour (estimate in benchmarks/README.md).
+    # About 1 CPU-hour (0.5 CPU-s per rollout on average; see benchmarks/README.md).
     "quick": StudyConfig(
         tasks=("peg", "nut", "usb", "battery"),
         blocks=(
@@ -234,7 +252,7 @@ PROFILES: dict[str, StudyConfig] = {
                 ("object",),
                 (10, 20),
                 _ALL_DIMS,
-                _errors("none", "dp:1mm"),
+                _errors("none", "lateral:1mm", "dp:1mm"),
             ),
             Block(
                 "frame",
@@ -243,7 +261,7 @@ PROFILES: dict[str, StudyConfig] = {
                 ("tool",),
                 (20,),
                 (1, 2, 3),
-                _errors("dp:1mm"),
+                _errors("none", "dp:1mm"),
             ),
             Block(
                 "handoff",
@@ -252,13 +270,13 @@ PROFILES: dict[str, StudyConfig] = {
                 ("object",),
                 (20,),
                 (1, 2, 3),
-                _errors("dp:1mm"),
+                _errors("none", "dp:1mm"),
             ),
         ),
-        seeds=5,
+        seeds=10,
         bandit=BanditSpec(trials=60, demos=10, variants=("paper", "phase")),
     ),
-    # About 12 CPU-hours: use --workers (estimate in benchmarks/README.md).
+    # About 5 CPU-hours: use --workers (estimate in benchmarks/README.md).
     "full": StudyConfig(
         tasks=("peg", "nut", "usb", "battery"),
         blocks=(
@@ -324,6 +342,7 @@ PROFILES: dict[str, StudyConfig] = {
         seeds=1,
         horizon=60,
         bandit=BanditSpec(trials=2, demos=3, variants=("phase",)),
+        displacement_demos=(3,),
     ),
 }
 
@@ -598,7 +617,7 @@ def _config_from_json(text: str) -> StudyConfig:
     bandit = d.pop("bandit")
     if bandit is not None:
         bandit = BanditSpec(**{**bandit, "error": ErrorModel(**bandit["error"])})
-    for k in ("tasks",):
+    for k in ("tasks", "displacement_demos"):
         d[k] = tuple(d[k])
     blocks = tuple(
         dataclasses.replace(
@@ -863,6 +882,19 @@ def displacement_markdown(disp: dict, config: StudyConfig) -> list[str]:
             rows,
         )
         lines.append("")
+        for variant in sorted({k[2] for k in disp if k[1] == spread}):
+            worst = {
+                (k[0], k[3]): max(d["push_max"][1:])
+                for k, d in disp.items()
+                if k[1] == spread and k[2] == variant
+            }
+            (task, n), w = max(worst.items(), key=lambda kv: kv[1])
+            verdict = "meets" if w <= PUSH_BOUND else "misses"
+            lines.append(
+                f"- `{variant}` {verdict} the criterion on {len(worst)} task/demo-count cells: "
+                f"worst increase {w * 1e3:+.3f} mm ({task}, {n} demos)."
+            )
+        lines.append("")
     return lines
 
 
@@ -908,29 +940,84 @@ def success_markdown(table: dict, config: StudyConfig) -> list[str]:
             f"### Success, block `{b.name}` (spread `{b.spread}`, frame {'/'.join(b.frames)}, "
             f"{config.seeds} trials per cell, same seeds across arms)",
             "",
-            "Cells: successes/trials [95% Wilson interval].",
+            "Cells: successes/trials [95% Wilson interval]; `no proj.` is the same expert with the "
+            "same errors driving the env directly.",
             "",
         ]
         for task in config.tasks:
+            rows = []
             for err in b.errors:
                 base = table.get((task, b.spread, err.name, "none", "object", 0, -1))
-                lines.append(
-                    f"**{task}, error {err.name}**: no projection "
-                    f"{format_rate(*base) if base else 'n/a'}"
-                )
-                lines.append("")
-                rows = []
                 for v in b.variants:
                     for f in b.frames:
                         for n in b.demo_counts:
-                            arm = Arm(v, f, n, 0)
                             cells = []
                             for d in b.dims:
                                 got = table.get((task, b.spread, err.name, v, f, n, d))
                                 cells.append(format_rate(*got) if got else "n/a")
-                            rows.append([arm.label, *cells])
-                lines += _md_table(["arm", *[f"dim {d}" for d in b.dims]], rows)
-                lines.append("")
+                            rows.append(
+                                [
+                                    err.name,
+                                    Arm(v, f, n, 0).label,
+                                    format_rate(*base) if base else "n/a",
+                                    *cells,
+                                ]
+                            )
+            lines.append(f"**{task}**")
+            lines.append("")
+            lines += _md_table(["error", "arm", "no proj.", *[f"dim {d}" for d in b.dims]], rows)
+            lines.append("")
+    return lines
+
+
+def prior_dim_markdown(config: StudyConfig, store: RolloutStore, cov: dict) -> list[str]:
+    """Success at the dimension the loss prior picks (``best_dim``), per variant, against no
+    projection on the same seeds (difference and exact McNemar p)."""
+    lines = [
+        "### Success at the prior's dimension (`argmin L_proj`, what the bandit starts from)",
+        "",
+        "Per cell: successes/trials [95% Wilson] at the prior's dim (in brackets after the "
+        "variant), and the paired difference to no projection with its exact McNemar p.",
+        "",
+    ]
+    for b in config.blocks:
+        if "object" not in b.frames:
+            continue
+        rows = []
+        for task in config.tasks:
+            for err in b.errors:
+                base_jobs = [Job(task, b.spread, err, Arm(), t) for t in range(config.seeds)]
+                base = [store.outcome(j) for j in base_jobs]
+                if any(x is None for x in base):
+                    continue
+                cells = []
+                for v in b.variants:
+                    for n in b.demo_counts:
+                        c = cov.get((task, b.spread, v, n))
+                        if c is None or c["best_dim"] not in b.dims:
+                            cells.append("n/a")
+                            continue
+                        d = c["best_dim"]
+                        got = [
+                            store.outcome(Job(task, b.spread, err, Arm(v, "object", n, d), t))
+                            for t in range(config.seeds)
+                        ]
+                        if any(x is None for x in got):
+                            cells.append("n/a")
+                            continue
+                        diff = (sum(got) - sum(base)) / len(base)
+                        cells.append(
+                            f"(dim {d}) {format_rate(sum(got), len(got))}, "
+                            f"{diff:+.1f} p={mcnemar_exact(got, base):.2f}"
+                        )
+                rows.append([task, err.name, format_rate(sum(base), len(base)), *cells])
+        if not rows:
+            continue
+        header = [f"{v}, {n}" for v in b.variants for n in b.demo_counts]
+        lines.append(f"Block `{b.name}` (spread `{b.spread}`):")
+        lines.append("")
+        lines += _md_table(["task", "error", "no proj.", *header], rows)
+        lines.append("")
     return lines
 
 
@@ -1001,43 +1088,55 @@ def plot_success(table: dict, config: StudyConfig, path: Path) -> None:
     )
     colors = {"paper": "tab:blue", "goal": "tab:green", "phase": "tab:purple"}
     styles = ["o-", "s--", "^:"]
+    series = [(v, n) for v in b.variants for n in b.demo_counts]
     for r, err in enumerate(errs):
         for c, task in enumerate(config.tasks):
             ax = axes[r][c]
             base = table.get((task, b.spread, err.name, "none", "object", 0, -1))
             if base:
                 ax.axhline(base[0] / base[1], color="k", ls="--", lw=1, label="no projection")
-            for v in b.variants:
-                for k, n in enumerate(b.demo_counts):
-                    pts = [
-                        (d, table[(task, b.spread, err.name, v, "object", n, d)])
-                        for d in b.dims
-                        if (task, b.spread, err.name, v, "object", n, d) in table
-                    ]
-                    if not pts:
-                        continue
-                    x = np.array([p[0] for p in pts])
-                    rate = np.array([s / m for _, (s, m) in pts])
-                    ci = np.array([wilson_interval(s, m) for _, (s, m) in pts])
-                    ax.errorbar(
-                        x + 0.08 * (k - 1),
-                        rate,
-                        yerr=[rate - ci[:, 0], ci[:, 1] - rate],
-                        fmt=styles[k % 3],
-                        color=colors.get(v, "gray"),
-                        capsize=2,
-                        ms=4,
-                        label=f"{v}, {n} demos",
-                    )
+            for j, (v, n) in enumerate(series):
+                k = b.demo_counts.index(n)
+                pts = [
+                    (d, table[(task, b.spread, err.name, v, "object", n, d)])
+                    for d in b.dims
+                    if (task, b.spread, err.name, v, "object", n, d) in table
+                ]
+                if not pts:
+                    continue
+                # spread the series sideways so that equal rates stay visible
+                x = np.array([p[0] for p in pts]) + 0.5 * (j - (len(series) - 1) / 2) / len(series)
+                rate = np.array([s / m for _, (s, m) in pts])
+                ci = np.array([wilson_interval(s, m) for _, (s, m) in pts])
+                ax.errorbar(
+                    x,
+                    rate,
+                    yerr=[rate - ci[:, 0], ci[:, 1] - rate],
+                    fmt=styles[k % 3],
+                    color=colors.get(v, "gray"),
+                    capsize=1.5,
+                    ms=3.5,
+                    lw=1,
+                    elinewidth=0.6,
+                    alpha=0.9,
+                    label=f"{v}, {n} demos",
+                )
             ax.set(
-                title=f"{task}, {err.name}",
+                title=f"{task}, error {err.name}",
                 xlabel="manifold dimension i",
                 ylabel="success rate",
                 ylim=(-0.05, 1.05),
+                xticks=range(7),
             )
             ax.grid(alpha=0.3)
-    axes[0][-1].legend(fontsize=7)
-    fig.tight_layout()
+    handles, labels = axes[0][0].get_legend_handles_labels()
+    fig.legend(handles, labels, loc="lower center", ncol=len(labels), fontsize=8)
+    fig.suptitle(
+        f"success vs fixed manifold dimension, {config.seeds} trials per point "
+        "(95% Wilson intervals); dashed: no projection",
+        fontsize=10,
+    )
+    fig.tight_layout(rect=(0, 0.05, 1, 0.97))
     fig.savefig(path, dpi=120)
     plt.close(fig)
 
@@ -1048,8 +1147,8 @@ def plot_bandit(results: list[dict], path: Path) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    tasks = sorted({r["task"] for r in results})
-    variants = sorted({r["variant"] for r in results})
+    tasks = list(dict.fromkeys(r["task"] for r in results))
+    variants = list(dict.fromkeys(r["variant"] for r in results))
     fig, axes = plt.subplots(
         len(variants), len(tasks), figsize=(4 * len(tasks), 3.0 * len(variants)), squeeze=False
     )
@@ -1072,7 +1171,7 @@ def plot_displacement(disp: dict, path: Path) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    tasks = sorted({k[0] for k in disp})
+    tasks = [t for t in TASK_IDS if any(k[0] == t for k in disp)]
     fig, axes = plt.subplots(1, len(tasks), figsize=(4 * len(tasks), 3.2), squeeze=False)
     colors = {"paper": "tab:blue", "goal": "tab:green", "phase": "tab:purple"}
     for (task, spread, variant, n), d in sorted(disp.items()):
@@ -1089,6 +1188,7 @@ def plot_displacement(disp: dict, path: Path) -> None:
         )
     for ax, task in zip(axes[0], tasks, strict=True):
         ax.axhline(PUSH_BOUND * 1e3, color="k", ls="--", lw=1)
+        ax.set_yscale("symlog", linthresh=0.01)
         ax.set(
             title=task,
             xlabel="manifold dimension i",
@@ -1166,6 +1266,7 @@ def check_identity(config: StudyConfig, out: Path, log=print) -> dict[str, Any]:
 def run_study(config: StudyConfig, out: Path, workers: int = 1, log=print) -> dict[str, Any]:
     """Run (or resume) the study into ``out`` and write its tables and figures."""
     from gromp_envs.core.base import JUDGE_VERSION
+    from gromp_policies.manifold import VARIANTS
 
     out.mkdir(parents=True, exist_ok=True)
     check_identity(config, out, log)
@@ -1185,28 +1286,32 @@ def run_study(config: StudyConfig, out: Path, workers: int = 1, log=print) -> di
     # goal displacement and held-out coverage (cheap, no rollouts)
     disp: dict = {}
     cov: dict = {}
-    seen = set()
-    for b in config.blocks:
-        for task in config.tasks:
-            for v in b.variants:
-                for n in b.demo_counts:
-                    key = (task, b.spread, v, n)
-                    if key in seen:
-                        continue
-                    seen.add(key)
-                    m = _manifold(
-                        task, b.spread, v, "object", n, os.fspath(out), config.seed, config.tactile
-                    )
-                    demos = collect_demos(task, b.spread, n, config.seed, config.tactile, out, log)
-                    disp[key] = goal_displacement(m, demos)
-                    c = m.coverage(tolerance=CLEARANCE[task])
-                    cov[key] = {
-                        "best_dim": c.best_dim,
-                        "shift_max": c.shift_max.tolist(),
-                        "shift_mean": c.shift_mean.tolist(),
-                        "tolerance": c.tolerance,
-                        "thin_dims": list(c.thin_dims),
-                    }
+    cells = [
+        (task, b.spread, v, n)
+        for b in config.blocks
+        for task in config.tasks
+        for v in b.variants
+        for n in b.demo_counts
+    ]
+    cells += [
+        (task, "default", v, n)
+        for task in config.tasks
+        for v in VARIANTS
+        for n in config.displacement_demos
+    ]
+    for key in sorted(set(cells)):
+        task, spread, v, n = key
+        m = _manifold(task, spread, v, "object", n, os.fspath(out), config.seed, config.tactile)
+        demos = collect_demos(task, spread, n, config.seed, config.tactile, out, log)
+        disp[key] = goal_displacement(m, demos)
+        c = m.coverage(tolerance=CLEARANCE[task])
+        cov[key] = {
+            "best_dim": c.best_dim,
+            "shift_max": c.shift_max.tolist(),
+            "shift_mean": c.shift_mean.tolist(),
+            "tolerance": c.tolerance,
+            "thin_dims": list(c.thin_dims),
+        }
 
     store = RolloutStore(out / "rollouts.jsonl")
     jobs = block_jobs(config)
@@ -1236,6 +1341,7 @@ def run_study(config: StudyConfig, out: Path, workers: int = 1, log=print) -> di
     ]
     lines += displacement_markdown(disp, config)
     lines += coverage_markdown(cov)
+    lines += prior_dim_markdown(config, store, cov)
     lines += success_markdown(table, config)
     lines += bandit_markdown(bandit_results, table, config)
     text = "\n".join(lines)

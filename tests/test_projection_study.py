@@ -144,6 +144,7 @@ def test_study_runs_resumes_and_refuses_other_settings(tmp_path):
         seeds=1,
         horizon=50,
         bandit=ps.BanditSpec(trials=2, demos=2, variants=("phase",), error=ps.ErrorModel("none")),
+        displacement_demos=(2,),
     )
     summary = ps.run_study(config, tmp_path, log=lambda *_: None)
     rows = (tmp_path / "rollouts.jsonl").read_text().splitlines()
@@ -180,3 +181,15 @@ def test_profiles_are_valid():
             blocks=(ps.Block("b", "default", ("nope",), ("object",), (1,), (1,), ()),),
             seeds=1,
         )
+
+
+def test_mcnemar_exact_reference_values():
+    # 6 discordant pairs all one way: p = 2 / 2^6
+    a = [True] * 6 + [False] * 4
+    b = [False] * 6 + [False] * 4
+    assert ps.mcnemar_exact(a, b) == pytest.approx(2 / 64)
+    assert ps.mcnemar_exact(a, a) == 1.0
+    # 3 vs 1 discordant: p = 2 * (1 + 4) / 16
+    x = [True, True, True, False, True]
+    y = [False, False, False, True, True]
+    assert ps.mcnemar_exact(x, y) == pytest.approx(10 / 16)
