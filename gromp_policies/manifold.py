@@ -871,9 +871,15 @@ class TaskManifold:
                 out, res = got
                 return out.reshape(lead + (4, 4)), None if res is None else res.reshape(lead)
         xi = _relative_log_soa(self.mean, T.reshape(-1, 4, 4), self._feat_map)
-        out = _se3_exp_soa(self._project_twists(xi, dim), self._mean_map)
-        res = self._residual_of(xi, dim).reshape(lead) if residual else None
-        return out.reshape(lead + (4, 4)), res
+        proj, res = self._project_and_residual(xi, dim, residual)
+        out = _se3_exp_soa(proj, self._mean_map)
+        return out.reshape(lead + (4, 4)), None if res is None else res.reshape(lead)
+
+    def _project_and_residual(
+        self, xi: NDArray[np.float64], dim: int, residual: bool
+    ) -> tuple[NDArray[np.float64], NDArray[np.float64] | None]:
+        """Projected twists and (optionally) residuals of ``(6, n)`` twists at the anchor."""
+        return self._project_twists(xi, dim), self._residual_of(xi, dim) if residual else None
 
     # ------------------------------------------------------------------ persistence
 

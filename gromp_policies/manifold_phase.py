@@ -256,6 +256,15 @@ class PhaseManifold(TaskManifold):
         d = (xi - self._project_twists(xi, dim, W)) / self._scale6[:, None]
         return np.sqrt(np.add.reduce(d * d, axis=0))
 
+    def _project_and_residual(
+        self, xi: NDArray[np.float64], dim: int, residual: bool
+    ) -> tuple[NDArray[np.float64], NDArray[np.float64] | None]:
+        proj = self._project_twists(xi, dim)
+        if not residual:
+            return proj, None
+        d = (xi - proj) / self._scale6[:, None]
+        return proj, np.sqrt(np.add.reduce(d * d, axis=0))
+
     def projection_loss(self) -> NDArray[np.float64]:
         """The seven losses ``L_proj^i`` with this variant's projection (paper's definition).
 
