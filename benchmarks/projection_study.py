@@ -31,6 +31,10 @@ position) and the held-out coverage of each manifold (:meth:`TaskManifold.covera
 the bandit sanity check: from the paper's prior (``ManifoldBandit.from_manifold``, gamma 0.025,
 epsilon 0.1, K = 1) does the greedy arm move to a dimension that succeeds within 60 trials?
 
+Expert style: ``"clean"`` by default; a block may use ``"kinesthetic"`` demonstrations and
+rollouts (the expert presses until the grasp slips, as a person guiding the arm), where the
+in-hand pose changes during the task: the condition under which the object frame should matter.
+
 Two reset spreads: the task's default and a narrower "handoff" (every start-spread keyword but
 the in-hand range scaled by :data:`HANDOFF_SCALE`, as ``gym.make`` keywords), since the paper's
 demonstrations start from a handoff near the part. Demonstrations are collected per spread with
@@ -83,6 +87,25 @@ DP_CORRELATION = 0.7
 PUSH_BOUND = 5e-5
 ERROR_KINDS = ("none", "lateral", "tilt", "jitter", "dp")
 SPREADS = ("default", "handoff")
+#: Expert styles (``gromp_envs.experts.make_expert(env, style=...)``) of demos and rollouts.
+STYLES = ("clean", "kinesthetic")
+
+
+def condition_name(spread: str, style: str = "clean") -> str:
+    """Key of a (spread, expert style) condition: ``"default"``, ``"handoff+kinesthetic"``..."""
+    return spread if style == "clean" else f"{spread}+{style}"
+
+
+def split_condition(condition: str) -> tuple[str, str]:
+    """``(spread, style)`` of a condition key (see :func:`condition_name`)."""
+    spread, _, style = condition.partition("+")
+    return spread, style or "clean"
+
+
+def _make_expert(env: Any, style: str):
+    from gromp_envs.experts import make_expert
+
+    return make_expert(env) if style == "clean" else make_expert(env, style=style)
 
 
 # ================================================================================ statistics
@@ -168,6 +191,12 @@ class Block:
     demo_counts: tuple[int, ...]
     dims: tuple[int, ...]
     errors: tuple[ErrorModel, ...]
+    #: Expert style of the block's demonstrations and rollouts (see :data:`STYLES`).
+    style: str = "clean"
+
+    @property
+    def condition(self) -> str:
+        return condition_name(self.spread, self.style)
 
 
 @dataclass(frozen=True)
@@ -207,6 +236,8 @@ class StudyConfig:
         for b in self.blocks:
             if b.spread not in SPREADS:
                 raise ValueError(f"block {b.name}: spread must be one of {SPREADS}")
+            if b.style not in STYLES:
+                raise ValueError(f"block {b.name}: style must be one of {STYLES}")
             bad = [v for v in b.variants if v not in VARIANTS]
             if bad:
                 raise ValueError(f"block {b.name}: unknown variant(s) {bad}")
@@ -219,10 +250,10 @@ class StudyConfig:
 
     @property
     def max_demos(self) -> dict[str, int]:
-        """Demonstrations needed per spread."""
+        """Demonstrations needed per condition (spread and expert style)."""
         need: dict[str, int] = defaultdict(int)
         for b in self.blocks:
-            need[b.spread] = max(need[b.spread], *b.demo_counts)
+            need[b.condition] = max(need[b.condition], *b.demo_counts)
         if self.bandit is not None:
             need[self.bandit.spread] = max(need[self.bandit.spread], self.bandit.demos)
         if self.displacement_demos:
@@ -272,6 +303,16 @@ PROFILES: dict[str, StudyConfig] = {
                 (1, 2, 3),
                 _errors("none", "dp:1mm"),
             ),
+            Block(
+                "slip",
+                "default",
+                ("paper", "phase"),
+                ("object", "tool"),
+                (20,),
+                (1, 2, 3),
+                _errors("none", "dp:1mm"),
+                style="kinesthetic",
+            ),
         ),
         seeds=10,
         bandit=BanditSpec(trials=60, demos=10, variants=("paper", "phase")),
@@ -316,6 +357,16 @@ PROFILES: dict[str, StudyConfig] = {
                 _ALL_DIMS,
                 _errors("none", "lateral:1mm", "dp:1mm"),
             ),
+            Block(
+                "slip",
+                "default",
+                _VARIANTS,
+                ("object", "tool"),
+                (20, 100),
+                _ALL_DIMS,
+                _errors("none", "lateral:1mm", "dp:1mm"),
+                style="kinesthetic",
+            ),
         ),
         seeds=10,
         bandit=BanditSpec(trials=60, demos=10),
@@ -354,6 +405,7 @@ def spread_kwargs(task: str, spread: str) -> dict[str, Any]:
     """``gym.make`` keywords of a spread: ``{}`` for ``"default"``; for ``"handoff"`` every
     start-spread keyword of the task but ``inhand_range`` scaled by :data:`HANDOFF_SCALE`
     (``(lo, hi)`` ranges become ``(lo, lo + scale (hi - lo))``)."""
+    spread = split_condition(spread)[0]
     if spread == "default":
         return {}
     if spread != "handoff":
@@ -379,8 +431,13 @@ def spread_kwargs(task: str, spread: str) -> dict[str, Any]:
     return out
 
 
+def _env(task: str, condition: str, horizon: int, tactile: str):
+    """The study env of a task and condition (cached per reset spread)."""
+    return _env_cached(task, split_condition(condition)[0], horizon, tactile)
+
+
 @functools.lru_cache(maxsize=8)
-def _env(task: str, spread: str, horizon: int, tactile: str):
+def _env_cached(task: str, spread: str, horizon: int, tactile: str):
     import gymnasium as gym
 
     import gromp_envs  # noqa: F401
@@ -410,9 +467,9 @@ def collect_demos(
     task: str, spread: str, n: int, seed: int, tactile: str, out: Path, log=print
 ) -> list[dict[str, np.ndarray]]:
     """``n`` successful expert demonstrations (``T_so``, ``T_st`` per step), cached in
-    ``out/demos/<task>_<spread>.npz`` (grown on demand, attempts seeded as the collection CLI)."""
-    from gromp_envs.experts import make_expert
-
+    ``out/demos/<task>_<condition>.npz`` (grown on demand, attempts seeded as the collection
+    CLI). ``spread`` is a condition key (:func:`condition_name`): the expert style comes with it.
+    """
     path = out / "demos" / f"{task}_{spread}.npz"
     eps: list[dict[str, np.ndarray]] = []
     attempts = 0
@@ -427,7 +484,7 @@ def collect_demos(
     if len(eps) >= n:
         return eps[:n]
     env = _env(task, spread, 256, tactile)
-    expert = make_expert(env)
+    expert = _make_expert(env, split_condition(spread)[1])
     t0 = time.perf_counter()
     while len(eps) < n:
         if attempts > 2 * n + 20:
@@ -475,11 +532,9 @@ class NoisyExpert:
     sees the same error sequence.
     """
 
-    def __init__(self, env: Any, error: ErrorModel) -> None:
-        from gromp_envs.experts import make_expert
-
+    def __init__(self, env: Any, error: ErrorModel, style: str = "clean") -> None:
         self.env = env
-        self.expert = make_expert(env)
+        self.expert = _make_expert(env, style)
         self.error = error
         self._rng = np.random.default_rng(0)
         self._t = 0
@@ -560,7 +615,7 @@ class Arm:
 
 @dataclass(frozen=True)
 class Job:
-    """One rollout: task, spread, error, arm, trial index."""
+    """One rollout: task, condition (spread and expert style), error, arm, trial index."""
 
     task: str
     spread: str
@@ -591,7 +646,7 @@ def block_jobs(config: StudyConfig) -> list[Job]:
             for err in b.errors:
                 for arm in arms:
                     for trial in range(config.seeds):
-                        job = Job(task, b.spread, err, arm, trial)
+                        job = Job(task, b.condition, err, arm, trial)
                         jobs.setdefault(job.key(), job)
     return list(jobs.values())
 
@@ -654,7 +709,7 @@ def run_rollout(job: Job, config: StudyConfig, out: Path) -> dict[str, Any]:
             config.tactile,
         )
         env = GrOMPWrapper(base, m, dim=arm.dim, frame=arm.frame)
-    policy = NoisyExpert(base, job.error)
+    policy = NoisyExpert(base, job.error, split_condition(job.spread)[1])
     env_seed, expert_seed, error_seed = trial_seeds(config.seed, job.trial)
     obs, info = env.reset(seed=env_seed)
     policy.reset(expert_seed, error_seed)
@@ -937,7 +992,7 @@ def success_markdown(table: dict, config: StudyConfig) -> list[str]:
     lines: list[str] = []
     for b in config.blocks:
         lines += [
-            f"### Success, block `{b.name}` (spread `{b.spread}`, frame {'/'.join(b.frames)}, "
+            f"### Success, block `{b.name}` (`{b.condition}`, frame {'/'.join(b.frames)}, "
             f"{config.seeds} trials per cell, same seeds across arms)",
             "",
             "Cells: successes/trials [95% Wilson interval]; `no proj.` is the same expert with the "
@@ -947,13 +1002,13 @@ def success_markdown(table: dict, config: StudyConfig) -> list[str]:
         for task in config.tasks:
             rows = []
             for err in b.errors:
-                base = table.get((task, b.spread, err.name, "none", "object", 0, -1))
+                base = table.get((task, b.condition, err.name, "none", "object", 0, -1))
                 for v in b.variants:
                     for f in b.frames:
                         for n in b.demo_counts:
                             cells = []
                             for d in b.dims:
-                                got = table.get((task, b.spread, err.name, v, f, n, d))
+                                got = table.get((task, b.condition, err.name, v, f, n, d))
                                 cells.append(format_rate(*got) if got else "n/a")
                             rows.append(
                                 [
@@ -986,20 +1041,20 @@ def prior_dim_markdown(config: StudyConfig, store: RolloutStore, cov: dict) -> l
         rows = []
         for task in config.tasks:
             for err in b.errors:
-                base_jobs = [Job(task, b.spread, err, Arm(), t) for t in range(config.seeds)]
+                base_jobs = [Job(task, b.condition, err, Arm(), t) for t in range(config.seeds)]
                 base = [store.outcome(j) for j in base_jobs]
                 if any(x is None for x in base):
                     continue
                 cells = []
                 for v in b.variants:
                     for n in b.demo_counts:
-                        c = cov.get((task, b.spread, v, n))
+                        c = cov.get((task, b.condition, v, n))
                         if c is None or c["best_dim"] not in b.dims:
                             cells.append("n/a")
                             continue
                         d = c["best_dim"]
                         got = [
-                            store.outcome(Job(task, b.spread, err, Arm(v, "object", n, d), t))
+                            store.outcome(Job(task, b.condition, err, Arm(v, "object", n, d), t))
                             for t in range(config.seeds)
                         ]
                         if any(x is None for x in got):
@@ -1014,7 +1069,7 @@ def prior_dim_markdown(config: StudyConfig, store: RolloutStore, cov: dict) -> l
         if not rows:
             continue
         header = [f"{v}, {n}" for v in b.variants for n in b.demo_counts]
-        lines.append(f"Block `{b.name}` (spread `{b.spread}`):")
+        lines.append(f"Block `{b.name}` (`{b.condition}`):")
         lines.append("")
         lines += _md_table(["task", "error", "no proj.", *header], rows)
         lines.append("")
@@ -1092,15 +1147,15 @@ def plot_success(table: dict, config: StudyConfig, path: Path) -> None:
     for r, err in enumerate(errs):
         for c, task in enumerate(config.tasks):
             ax = axes[r][c]
-            base = table.get((task, b.spread, err.name, "none", "object", 0, -1))
+            base = table.get((task, b.condition, err.name, "none", "object", 0, -1))
             if base:
                 ax.axhline(base[0] / base[1], color="k", ls="--", lw=1, label="no projection")
             for j, (v, n) in enumerate(series):
                 k = b.demo_counts.index(n)
                 pts = [
-                    (d, table[(task, b.spread, err.name, v, "object", n, d)])
+                    (d, table[(task, b.condition, err.name, v, "object", n, d)])
                     for d in b.dims
-                    if (task, b.spread, err.name, v, "object", n, d) in table
+                    if (task, b.condition, err.name, v, "object", n, d) in table
                 ]
                 if not pts:
                     continue
@@ -1287,7 +1342,7 @@ def run_study(config: StudyConfig, out: Path, workers: int = 1, log=print) -> di
     disp: dict = {}
     cov: dict = {}
     cells = [
-        (task, b.spread, v, n)
+        (task, b.condition, v, n)
         for b in config.blocks
         for task in config.tasks
         for v in b.variants

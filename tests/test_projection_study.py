@@ -193,3 +193,30 @@ def test_mcnemar_exact_reference_values():
     x = [True, True, True, False, True]
     y = [False, False, False, True, True]
     assert ps.mcnemar_exact(x, y) == pytest.approx(10 / 16)
+
+
+def test_conditions_name_spread_and_style():
+    assert ps.condition_name("default") == "default"
+    assert ps.condition_name("handoff", "kinesthetic") == "handoff+kinesthetic"
+    assert ps.split_condition("handoff+kinesthetic") == ("handoff", "kinesthetic")
+    assert ps.split_condition("default") == ("default", "clean")
+    assert ps.spread_kwargs("peg", "handoff+kinesthetic") == ps.spread_kwargs("peg", "handoff")
+    with pytest.raises(ValueError, match="style"):
+        ps.StudyConfig(
+            tasks=("peg",),
+            blocks=(ps.Block("b", "default", ("paper",), ("object",), (1,), (1,), (), "lazy"),),
+            seeds=1,
+        )
+
+
+def test_kinesthetic_demos_are_their_own_condition(tmp_path):
+    import inspect
+
+    from gromp_envs.experts import make_expert
+
+    if "style" not in inspect.signature(make_expert).parameters:
+        pytest.skip("make_expert has no expert styles on this branch yet")
+    demos = ps.collect_demos("peg", "default+kinesthetic", 2, 0, "direct", tmp_path)
+    clean = ps.collect_demos("peg", "default", 2, 0, "direct", tmp_path)
+    assert (tmp_path / "demos" / "peg_default+kinesthetic.npz").exists()
+    assert not np.array_equal(demos[0]["T_so"][-1], clean[0]["T_so"][-1])
