@@ -377,7 +377,7 @@ def _collect_episodes(trajectories: Any, key: str) -> list[NDArray[np.float64]]:
     eps = [e for e in eps if e.shape[0] > 0]
     if not eps:
         raise ValueError("TaskManifold.fit: no poses given")
-    return [check_rigid(e, name="object_poses") for e in eps]
+    return [check_rigid(e, name="poses") for e in eps]
 
 
 def _pga(

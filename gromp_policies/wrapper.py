@@ -223,9 +223,7 @@ class GrOMPWrapper(gym.Wrapper):
         """
         a = self._validate_actions(actions, single=False)
         if self.frame == "tool":
-            if self._last_info is None and dim is None:
-                raise RuntimeError("GrOMPWrapper: no dimension selected yet; call reset() first")
-            T_to = None
+            T_to = None  # the tool pose is projected as it is
         elif T_to is None:
             T_to = self.current_T_to()
         else:
