@@ -23,7 +23,8 @@ Variants (``TaskManifold.fit(trajectories, variant=NAME)``, names in :data:`VARI
   from ``G`` in that metric.
 * ``"phase"``: a progress-indexed (local) manifold, see
   :class:`gromp_policies.manifold_phase.PhaseManifold`: the goal-anchored PGA computed per
-  phase of progress (normalised distance to the goal), blended between neighbouring phases.
+  phase of progress (normalised distance to the goal), blended between neighbouring phases,
+  and the identity inside the demonstrations' own scatter of assembled poses.
 
 Every variant keeps the paper's normalisation, its projection loss ``L_proj^i`` (the ratio of
 summed residuals of the variant's own projection over the summed twist norms, plus ``i/6``)
@@ -755,7 +756,7 @@ class TaskManifold:
             # ||xi_n - xi_n P_i P_i^T|| = norm of the coordinates i..5 (P is orthonormal).
             tail = np.cumsum(sq[:, ::-1], axis=1)[:, ::-1]  # tail[:, i] = sum_{j >= i}
             resid = np.sqrt(np.concatenate([tail, np.zeros((len(Y), 1))], axis=1))
-            self._losses = _loss_from_residuals(resid)
+            self._losses = _loss_from_residuals(resid, resid[:, 0])  # dim 0 removes all
         return self._losses.copy()
 
     @property
@@ -907,8 +908,8 @@ class TaskManifold:
         ``components`` (6, 6), ``singular_values`` (6,), ``scale`` (2,), ``twists`` (N, 6),
         ``episode_ends`` (E,) int64, plus the variant's own arrays (``"phase"``:
         ``phase_components`` (K, 6, 6), ``phase_singular_values`` (K, 6), ``phase_centres``
-        (K,), ``phase_edges`` (K - 1,)). Version-1 files (paper variant, object frame, one
-        trajectory) are still read.
+        (K,), ``phase_edges`` (K - 1,), ``goal_radius`` ()). Version-1 files (paper variant,
+        object frame, one trajectory) are still read.
         """
         with open(path, "wb") as f:
             np.savez(
@@ -971,9 +972,11 @@ class TaskManifold:
         )
 
 
-def _loss_from_residuals(resid: NDArray[np.float64]) -> NDArray[np.float64]:
-    """``L_proj^i`` from per-pose residual norms ``(N, 7)`` (column 0 = the twist norms)."""
-    total = resid[:, 0].sum()
+def _loss_from_residuals(
+    resid: NDArray[np.float64], norms: NDArray[np.float64]
+) -> NDArray[np.float64]:
+    """``L_proj^i`` from per-pose residual norms ``(N, 7)`` and normalised twist norms ``(N,)``."""
+    total = norms.sum()
     ratio = resid.sum(axis=0) / total if total > 0 else np.zeros(N_DIMS)
     return ratio + np.arange(N_DIMS) / 6.0
 

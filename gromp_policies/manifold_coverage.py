@@ -155,7 +155,7 @@ def manifold_coverage(
     k = min(int(folds), E)
     episodes = manifold.episodes()
     fold_of = np.arange(E) % k
-    shifts, pushes, resid = [], [], []
+    shifts, pushes, resid, norms = [], [], [], []
     for f in range(k):
         train = [e for e, g in zip(episodes, fold_of, strict=True) if g != f]
         test = [e for e, g in zip(episodes, fold_of, strict=True) if g == f]
@@ -170,12 +170,14 @@ def manifold_coverage(
             pushes.append((i, np.linalg.norm(P[:, :3, 3] - goal, axis=1) - before))
         if heldout_loss:
             xi = _relative_log_soa(m.mean, T, m._feat_map)  # one log map for all dims
+            xn = xi / m._scale6[:, None]
+            norms.append(np.sqrt(np.add.reduce(xn * xn, axis=0)))
             resid.append(np.stack([m._residual_of(xi, i) for i in range(_N_DIMS)], axis=1))
     by_dim = [np.concatenate([s for d, s in shifts if d == i]) for i in range(_N_DIMS)]
     push = [np.concatenate([p for d, p in pushes if d == i]) for i in range(_N_DIMS)]
     if heldout_loss:
-        R = np.concatenate(resid)  # (N, 7), column 0 = normalised twist norms at the anchors
-        total = R[:, 0].sum()
+        R = np.concatenate(resid)  # (N, 7)
+        total = np.concatenate(norms).sum()  # normalised twist norms at the fold anchors
         loss = (R.sum(axis=0) / total if total > 0 else np.zeros(_N_DIMS)) + np.arange(_N_DIMS) / 6
     else:
         loss = nan

@@ -16,20 +16,30 @@ loss) but indexes it by progress:
    ``rho`` (equal numbers of poses; empty or tied bins are merged), phase ``0`` nearest to the
    goal. Per phase ``k`` the paper's uncentred SVD ``Xi_k = U_k Sigma_k P_k^T`` of the phase's
    normalised twists, and a centre ``c_k``, the median ``rho`` of the phase.
-4. Projection: with piecewise-linear weights ``beta_k(rho)`` (``sum_k beta_k = 1``, nonzero
+4. Goal zone: ``r_G = max_e rho(F_e)``, the largest normalised distance of a demonstration's
+   final pose ``F_e`` from ``G``: inside it the demonstrations agree that the part is assembled
+   and carry no structure the projection could use, so the projection leaves poses there alone,
+   with weight ``gamma(rho) = clip(2 - rho / r_G, 0, 1)`` (1 inside ``r_G``, 0 beyond ``2 r_G``).
+   Without it, the goal phase's axes (which couple rotation and translation: a tilt about the
+   contact point) can move an assembled part's origin by a fraction of a millimetre (0.2 mm on
+   kinesthetic peg demonstrations at dim 2).
+5. Projection: with piecewise-linear weights ``beta_k(rho)`` (``sum_k beta_k = 1``, nonzero
    only for the two phases whose centres bracket ``rho``, constant beyond the first and last
    centre),
 
-       proj_i(T) = G exp(unnorm(sum_k beta_k(rho(T)) P_k,i P_k,i^T xi_n(T))),
+       proj_i(T) = G exp(unnorm(gamma xi_n + (1 - gamma) sum_k beta_k P_k,i P_k,i^T xi_n)),
 
-   ``P_k,i`` the first ``i`` columns of ``P_k``.
+   ``xi_n = xi_n(T)``, ``gamma = gamma(rho(T))``, ``beta_k = beta_k(rho(T))`` and ``P_k,i`` the
+   first ``i`` columns of ``P_k``.
 
-Properties (tested): every sub-manifold contains the goal (``xi = 0`` is fixed); the map is
-continuous in ``T`` (no jump between phases); it is a contraction towards the goal in
-normalised twist space (``||proj_i(xi_n)|| <= ||xi_n||``: a convex combination of orthogonal
-projections), so projection never moves a pose further from the goal in that metric; ``i = 6``
-is the identity and ``i = 0`` maps every pose to ``G``; with ``K = 1`` it is exactly the
-``"goal"`` variant. Within a phase (``rho`` beyond the outer centres, or at a centre) it is the
+Properties (tested): every sub-manifold contains the goal (``xi = 0`` is fixed) and poses within
+the goal zone are not moved at all, so the demonstrations' own assembled poses stay exactly
+where they are; the map is continuous in ``T`` (no jump between phases); it is a contraction
+towards the goal in normalised twist space (``||proj_i(xi_n)|| <= ||xi_n||``: a convex
+combination of the identity and orthogonal projections), so projection never moves a pose
+further from the goal in that metric; ``i = 6`` is the identity and ``i = 0`` maps every pose
+beyond ``2 r_G`` to ``G``; with ``K = 1`` and ``r_G = 0`` it is exactly the ``"goal"`` variant.
+Within a phase (``rho`` beyond the outer centres and ``2 r_G``, or at a centre) it is the
 orthogonal projection onto that phase's sub-manifold, so it is idempotent there; between centres
 a blend of two projections is not idempotent.
 
@@ -127,6 +137,7 @@ class PhaseManifold(TaskManifold):
         phase_singular_values: ``(K, 6)`` singular values of each phase's twist matrix.
         phase_centres: ``(K,)`` strictly increasing median progress ``rho`` of each phase.
         phase_edges: ``(K - 1,)`` progress values separating the phases of the fit.
+        goal_radius: ``r_G``, the goal zone's radius in normalised twist units (0: no zone).
     """
 
     _own_variants = ("phase",)
@@ -142,6 +153,7 @@ class PhaseManifold(TaskManifold):
         scale: ArrayLike,
         twists: ArrayLike,
         *,
+        goal_radius: float = 0.0,
         variant: str = "phase",
         frame: str = "object",
         episode_ends: ArrayLike | None = None,
@@ -170,6 +182,9 @@ class PhaseManifold(TaskManifold):
         edges = np.array(phase_edges, dtype=np.float64).reshape(-1)
         if edges.shape != (K - 1,) or not np.isfinite(edges).all() or np.any(np.diff(edges) < 0):
             raise ValueError(f"phase_edges must be {K - 1} finite non-decreasing values")
+        goal_radius = float(goal_radius)
+        if not (np.isfinite(goal_radius) and goal_radius >= 0):
+            raise ValueError(f"goal_radius must be a finite non-negative number, got {goal_radius}")
         super().__init__(
             mean,
             pc[0],
@@ -184,6 +199,7 @@ class PhaseManifold(TaskManifold):
         self.phase_singular_values = psv
         self.phase_centres = centres
         self.phase_edges = edges
+        self.goal_radius = goal_radius
         for a in (pc, psv, centres, edges):
             a.flags.writeable = False
         # (7, K * 6, 6): every phase's projection of a twist in one matrix product per dim.
@@ -214,7 +230,9 @@ class PhaseManifold(TaskManifold):
         logs = _relative_log_soa(goal, T)  # (6, N)
         scale, _, _ = _pga(logs)
         Xn = _normalize(np.ascontiguousarray(logs.T), scale)
-        edges, labels, centres = progress_phases(np.sqrt((Xn * Xn).sum(axis=1)), n_phases)
+        rho = np.sqrt((Xn * Xn).sum(axis=1))
+        edges, labels, centres = progress_phases(rho, n_phases)
+        ends = np.cumsum([len(e) for e in episodes])
         comps, svs = zip(*(_pga_axes(Xn[labels == k]) for k in range(len(centres))), strict=True)
         return cls(
             goal,
@@ -224,9 +242,10 @@ class PhaseManifold(TaskManifold):
             edges,
             scale,
             np.ascontiguousarray(logs.T),
+            goal_radius=float(rho[ends - 1].max()),
             variant=variant,
             frame=frame,
-            episode_ends=np.cumsum([len(e) for e in episodes]),
+            episode_ends=ends,
         )
 
     def _options(self) -> dict[str, Any]:
@@ -235,20 +254,26 @@ class PhaseManifold(TaskManifold):
     # ------------------------------------------------------------------ projection
 
     def weights(self, xi: NDArray[np.float64]) -> NDArray[np.float64]:
-        """Phase weights ``(K, n)`` of ``(6, n)`` un-normalised twists at the goal."""
+        """Weights ``(K + 1, n)`` of ``(6, n)`` un-normalised twists at the goal: the goal
+        zone's ``gamma`` (row 0), then the phases' ``(1 - gamma) beta_k``; columns sum to 1."""
         xn = xi / self._scale6[:, None]
-        return phase_weights(np.sqrt(np.add.reduce(xn * xn, axis=0)), self.phase_centres)
+        rho = np.sqrt(np.add.reduce(xn * xn, axis=0))
+        W = np.empty((self.n_phases + 1, rho.shape[0]))
+        if self.goal_radius > 0:
+            W[0] = np.clip(2.0 - rho / self.goal_radius, 0.0, 1.0)
+        else:
+            W[0] = 0.0
+        W[1:] = phase_weights(rho, self.phase_centres) * (1.0 - W[0])
+        return W
 
     def _project_twists(
         self, xi: NDArray[np.float64], dim: int, W: NDArray[np.float64] | None = None
     ) -> NDArray[np.float64]:
         if W is None:
             W = self.weights(xi)
-        if W.shape[0] == 1:
-            return self._phase_mats[dim] @ xi
-        Y = (self._phase_mats[dim] @ xi).reshape(W.shape[0], 6, -1)
-        Y *= W[:, None, :]
-        return np.add.reduce(Y, axis=0)
+        Y = (self._phase_mats[dim] @ xi).reshape(self.n_phases, 6, -1)
+        Y *= W[1:, None, :]
+        return np.add.reduce(Y, axis=0) + W[0] * xi
 
     def _residual_of(
         self, xi: NDArray[np.float64], dim: int, W: NDArray[np.float64] | None = None
@@ -268,13 +293,15 @@ class PhaseManifold(TaskManifold):
     def projection_loss(self) -> NDArray[np.float64]:
         """The seven losses ``L_proj^i`` with this variant's projection (paper's definition).
 
-        ``L^i = sum_t ||xi_n,t - proj_i(xi_n,t)|| / sum_t ||xi_n,t|| + i / 6``.
+        ``L^i = sum_t ||xi_n,t - proj_i(xi_n,t)|| / sum_t ||xi_n,t|| + i / 6``. Poses in the goal
+        zone are left alone even at ``i = 0``, so ``L^0`` is slightly below 1.
         """
         if self._losses is None:
             xi = np.ascontiguousarray(self.twists.T)
             W = self.weights(xi)
             resid = np.stack([self._residual_of(xi, i, W) for i in range(N_DIMS)], axis=1)
-            self._losses = _loss_from_residuals(resid)
+            xn = xi / self._scale6[:, None]
+            self._losses = _loss_from_residuals(resid, np.sqrt(np.add.reduce(xn * xn, axis=0)))
         return self._losses.copy()
 
     # ------------------------------------------------------------------ persistence
@@ -283,7 +310,11 @@ class PhaseManifold(TaskManifold):
         out = super()._arrays()
         out.pop("components")
         out.pop("singular_values")
-        return out | {k: getattr(self, k) for k in _PHASE_KEYS}
+        return (
+            out
+            | {k: getattr(self, k) for k in _PHASE_KEYS}
+            | {"goal_radius": np.array(self.goal_radius)}
+        )
 
     @classmethod
     def _from_arrays(cls, data: dict[str, NDArray[Any]], variant: str, frame: str):
@@ -291,12 +322,18 @@ class PhaseManifold(TaskManifold):
         missing = [k for k in keys if k not in data]
         if missing:
             raise KeyError(missing)
+        # files written before the goal zone existed (commit 67f2f98) had none: radius 0
+        radius = data.get("goal_radius", np.array(0.0))
         return cls(
             **{k: data[k] for k in keys},
+            goal_radius=float(radius),
             variant=variant,
             frame=frame,
             episode_ends=data.get("episode_ends"),
         )
 
     def __repr__(self) -> str:
-        return super().__repr__()[:-1] + f", n_phases={self.n_phases})"
+        return (
+            super().__repr__()[:-1]
+            + f", n_phases={self.n_phases}, goal_radius={self.goal_radius:.3g})"
+        )

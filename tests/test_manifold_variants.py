@@ -256,13 +256,14 @@ def test_paper_variant_pushes_final_poses_away_and_goal_variants_do_not(episodes
 # ----------------------------------------------------------------------------- phase variant
 
 
-def ref_phase_projection(G, s6, centres, P_list, T, dim):
+def ref_phase_projection(G, s6, centres, P_list, T, dim, r_goal=0.0):
     xn = ref_log(np.linalg.inv(G) @ T) / s6
     rho = np.linalg.norm(xn)
-    out = np.zeros(6)
+    gamma = float(np.clip(2 - rho / r_goal, 0, 1)) if r_goal > 0 else 0.0
+    out = gamma * xn
     for k, P in enumerate(P_list):
         beta = np.interp(rho, centres, np.eye(len(centres))[k])
-        out += beta * (projector(P, dim) @ xn)
+        out = out + (1 - gamma) * beta * (projector(P, dim) @ xn)
     return G @ ref_exp(out * s6)
 
 
@@ -278,6 +279,9 @@ def test_phase_variant_matches_independent_reference(episodes, fitted):
     rho = np.linalg.norm(Xn, axis=1)
     edges = np.quantile(rho, [0.25, 0.5, 0.75])
     np.testing.assert_allclose(m.phase_edges, edges, atol=1e-9)
+    r_goal = max(np.linalg.norm(ref_log(np.linalg.inv(G) @ e[-1]) / s6) for e in episodes)
+    np.testing.assert_allclose(m.goal_radius, r_goal, rtol=1e-9)
+    assert r_goal > 0
     labels = np.digitize(rho, edges)
     P_list = []
     for k in range(4):
@@ -293,8 +297,14 @@ def test_phase_variant_matches_independent_reference(episodes, fitted):
     rng = np.random.default_rng(3)
     Q = np.concatenate(episodes)[rng.choice(len(T), 10, replace=False)]
     Q = Q @ se3_exp(rng.normal(size=(10, 6)) * np.r_[np.full(3, 0.01), np.full(3, 0.001)])
+    # and poses inside, across and beyond the goal zone
+    Q = np.concatenate(
+        [Q, G @ se3_exp(np.outer([0.5, 1.2, 1.7, 2.5], [0.0, 0, 0, 0, 0, 1.0]) * r_goal * s6[5])]
+    )
     for dim in range(7):
-        ref = np.stack([ref_phase_projection(G, s6, m.phase_centres, P_list, q, dim) for q in Q])
+        ref = np.stack(
+            [ref_phase_projection(G, s6, m.phase_centres, P_list, q, dim, r_goal) for q in Q]
+        )
         np.testing.assert_allclose(m.project(Q, dim), ref, atol=1e-10)
         np.testing.assert_allclose(m.project(Q[:5], dim), ref[:5], atol=1e-10)
     # loss: the paper's definition with this variant's projection of each demonstrated pose
@@ -303,7 +313,8 @@ def test_phase_variant_matches_independent_reference(episodes, fitted):
         proj = np.stack(
             [
                 ref_log(
-                    np.linalg.inv(G) @ ref_phase_projection(G, s6, m.phase_centres, P_list, t, i)
+                    np.linalg.inv(G)
+                    @ ref_phase_projection(G, s6, m.phase_centres, P_list, t, i, r_goal)
                 )
                 for t in T
             ]
@@ -353,8 +364,18 @@ def test_phase_variant_recovers_a_known_piecewise_manifold():
     assert np.linalg.norm(np.diff(P, axis=0), axis=1).max() < 3 * 0.03 / 300 + 1e-6
 
 
-def test_phase_with_one_phase_is_the_goal_variant(episodes, fitted):
-    one = TaskManifold.fit(episodes, "phase", n_phases=1, tolerance=None)
+def test_phase_with_one_phase_and_no_goal_zone_is_the_goal_variant(episodes, fitted):
+    fit1 = TaskManifold.fit(episodes, "phase", n_phases=1, tolerance=None)
+    one = PhaseManifold(
+        fit1.mean,
+        fit1.phase_components,
+        fit1.phase_singular_values,
+        fit1.phase_centres,
+        fit1.phase_edges,
+        fit1.scale,
+        fit1.twists,
+        goal_radius=0.0,
+    )
     goal = fitted["goal"]
     rng = np.random.default_rng(4)
     Q = GOAL @ se3_exp(rng.normal(size=(12, 6)) * 0.02)
@@ -362,6 +383,31 @@ def test_phase_with_one_phase_is_the_goal_variant(episodes, fitted):
         np.testing.assert_allclose(one.project(Q, dim), goal.project(Q, dim), atol=1e-12)
         np.testing.assert_allclose(one.residual(Q, dim), goal.residual(Q, dim), atol=1e-12)
     np.testing.assert_allclose(one.projection_loss(), goal.projection_loss(), atol=1e-12)
+
+
+def test_goal_zone_leaves_assembled_poses_alone(episodes, fitted):
+    """Poses within the demonstrated scatter of final poses are not moved; beyond twice that
+    radius the zone changes nothing."""
+    m = fitted["phase"]
+    F = np.stack([e[-1] for e in episodes])
+    bare = PhaseManifold(
+        m.mean,
+        m.phase_components,
+        m.phase_singular_values,
+        m.phase_centres,
+        m.phase_edges,
+        m.scale,
+        m.twists,
+        goal_radius=0.0,
+    )
+    s6 = np.repeat(m.scale, 3)
+    far = GOAL @ se3_exp(np.array([[0, 0, 0, 0, 0, 3.0 * m.goal_radius * s6[5]]]))
+    far = np.concatenate([far, np.concatenate(episodes)[:5]])
+    for dim in range(7):
+        np.testing.assert_allclose(m.project(F, dim), F, atol=1e-12)
+        assert m.residual(F, dim).max() < 1e-12
+        np.testing.assert_allclose(m.project(far, dim), bare.project(far, dim), atol=1e-12)
+    assert max(final_push(bare, episodes, d) for d in range(1, 7)) > 0  # the zone matters
 
 
 def test_phase_helpers():
