@@ -272,7 +272,7 @@ _ALL_DIMS = tuple(range(7))
 _VARIANTS = ("paper", "goal", "phase")
 
 PROFILES: dict[str, StudyConfig] = {
-    # About 1 CPU-hour (0.5 CPU-s per rollout on average; see benchmarks/README.md).
+    # About 1.5 CPU-hours (0.5 CPU-s per rollout on average; see benchmarks/README.md).
     "quick": StudyConfig(
         tasks=("peg", "nut", "usb", "battery"),
         blocks=(
@@ -283,7 +283,7 @@ PROFILES: dict[str, StudyConfig] = {
                 ("object",),
                 (10, 20),
                 _ALL_DIMS,
-                _errors("none", "lateral:1mm", "dp:1mm"),
+                _errors("none", "lateral:1mm", "dp:1mm", "dp:2mm"),
             ),
             Block(
                 "frame",
