@@ -1284,9 +1284,10 @@ def check_identity(config: StudyConfig, out: Path, log=print) -> dict[str, Any]:
     """Refuse an ``out`` whose cached demonstrations and rollouts came from other settings.
 
     The identity is what a rollout's outcome depends on besides its key: base seed, horizon,
-    tactile mode, judge version, the error models' constants, the handoff scale and a physics
-    fingerprint per task. The grid (tasks, blocks, seeds) may change between runs: rollouts
-    already done are reused, missing ones are run.
+    tactile mode, judge version, the error models' constants, the handoff scale, the envs'
+    ``physics_digest`` per task and spread, and a behavioural fingerprint per task (one seeded
+    expert episode, which also covers the expert's code). The grid (tasks, blocks, seeds) may
+    change between runs: rollouts already done are reused, missing ones are run.
     """
     from gromp_envs.core.base import JUDGE_VERSION
 
@@ -1302,14 +1303,26 @@ def check_identity(config: StudyConfig, out: Path, log=print) -> dict[str, Any]:
         "dp_correlation": DP_CORRELATION,
         "physics": dict(old.get("physics", {})),
     }
+    spreads = sorted({split_condition(b.condition)[0] for b in config.blocks} | {"default"})
     for task in config.tasks:
-        fp = physics_fingerprint(task, config.seed, config.tactile)
-        if ident["physics"].get(task, fp) != fp:
-            raise ValueError(
-                f"{out}: the simulator changed since its rollouts were recorded ({task} physics "
-                f"fingerprint {ident['physics'][task]} -> {fp}); use a fresh --out"
+        # the env's own digest (model, configuration incl. reset spread, gel, judge, simulation
+        # source) per spread, and a behavioural one (a seeded expert episode: covers the expert)
+        fps = {
+            f"{task}/{spread}": getattr(
+                _env(task, spread, config.horizon, config.tactile).unwrapped,
+                "physics_digest",
+                "n/a",
             )
-        ident["physics"][task] = fp
+            for spread in spreads
+        }
+        fps[f"{task}/expert"] = physics_fingerprint(task, config.seed, config.tactile)
+        for key, fp in fps.items():
+            if ident["physics"].get(key, fp) != fp:
+                raise ValueError(
+                    f"{out}: the simulator changed since its rollouts were recorded ({key} "
+                    f"fingerprint {ident['physics'][key]} -> {fp}); use a fresh --out"
+                )
+            ident["physics"][key] = fp
     diff = [k for k in ident if k != "physics" and k in old and old[k] != ident[k]]
     if diff:
         changes = ", ".join(f"{k}: {old[k]!r} -> {ident[k]!r}" for k in diff)

@@ -164,7 +164,7 @@ def test_study_runs_resumes_and_refuses_other_settings(tmp_path):
     with pytest.raises(ValueError, match="horizon: 50 -> 60"):
         ps.run_study(dataclasses.replace(config, horizon=60), tmp_path, log=lambda *_: None)
     ident = json.loads((tmp_path / "identity.json").read_text())
-    ident["physics"]["peg"] = "0" * 16
+    ident["physics"]["peg/expert"] = "0" * 16
     (tmp_path / "identity.json").write_text(json.dumps(ident))
     with pytest.raises(ValueError, match="simulator changed"):
         ps.run_study(config, tmp_path, log=lambda *_: None)
