@@ -27,8 +27,9 @@ expert reads privileged state, the study is about the projection, not about tact
 
 Besides success it prints the goal-displacement table (the demonstrations' own final, assembled
 poses projected at every dim: distance moved and the increase of their distance to their mean
-position) and the held-out coverage of each manifold (:meth:`TaskManifold.coverage`), and it runs
-the bandit sanity check: from the paper's prior (``ManifoldBandit.from_manifold``, gamma 0.025,
+position), the held-out coverage of each manifold (:meth:`TaskManifold.coverage`) and success
+at the dim the loss prior picks, paired with no projection (exact McNemar p), and it runs the
+bandit sanity check: from the paper's prior (``ManifoldBandit.from_manifold``, gamma 0.025,
 epsilon 0.1, K = 1) does the greedy arm move to a dimension that succeeds within 60 trials?
 
 Expert style: ``"clean"`` by default; a block may use ``"kinesthetic"`` demonstrations and
