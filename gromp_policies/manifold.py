@@ -23,7 +23,8 @@ Variants (``TaskManifold.fit(trajectories, variant=NAME)``, names in :data:`VARI
   from ``G`` in that metric.
 * ``"phase"``: a progress-indexed (local) manifold, see
   :class:`gromp_policies.manifold_phase.PhaseManifold`: the goal-anchored PGA computed per
-  phase of progress (normalised distance to the goal), blended between neighbouring phases.
+  phase of progress (normalised distance to the goal), blended between neighbouring phases,
+  and the identity inside the demonstrations' own scatter of assembled poses.
 
 Every variant keeps the paper's normalisation, its projection loss ``L_proj^i`` (the ratio of
 summed residuals of the variant's own projection over the summed twist norms, plus ``i/6``)
@@ -377,7 +378,7 @@ def _collect_episodes(trajectories: Any, key: str) -> list[NDArray[np.float64]]:
     eps = [e for e in eps if e.shape[0] > 0]
     if not eps:
         raise ValueError("TaskManifold.fit: no poses given")
-    return [check_rigid(e, name="object_poses") for e in eps]
+    return [check_rigid(e, name="poses") for e in eps]
 
 
 def _pga(
@@ -668,7 +669,9 @@ class TaskManifold:
         options = {"n_phases": n_phases} if variant == "phase" else {}
         m = _fit_episodes(episodes, variant, frame, max_iter, tol, options)
         if tolerance is not None and len(episodes) >= 2:
-            cov = m.coverage(tolerance=tolerance)
+            from gromp_policies.manifold_coverage import manifold_coverage
+
+            cov = manifold_coverage(m, tolerance, COVERAGE_FOLDS, heldout_loss=False)
             msg = cov.warning(m.best_dim)
             if msg:
                 import warnings
@@ -753,7 +756,7 @@ class TaskManifold:
             # ||xi_n - xi_n P_i P_i^T|| = norm of the coordinates i..5 (P is orthonormal).
             tail = np.cumsum(sq[:, ::-1], axis=1)[:, ::-1]  # tail[:, i] = sum_{j >= i}
             resid = np.sqrt(np.concatenate([tail, np.zeros((len(Y), 1))], axis=1))
-            self._losses = _loss_from_residuals(resid)
+            self._losses = _loss_from_residuals(resid, resid[:, 0])  # dim 0 removes all
         return self._losses.copy()
 
     @property
@@ -869,9 +872,15 @@ class TaskManifold:
                 out, res = got
                 return out.reshape(lead + (4, 4)), None if res is None else res.reshape(lead)
         xi = _relative_log_soa(self.mean, T.reshape(-1, 4, 4), self._feat_map)
-        out = _se3_exp_soa(self._project_twists(xi, dim), self._mean_map)
-        res = self._residual_of(xi, dim).reshape(lead) if residual else None
-        return out.reshape(lead + (4, 4)), res
+        proj, res = self._project_and_residual(xi, dim, residual)
+        out = _se3_exp_soa(proj, self._mean_map)
+        return out.reshape(lead + (4, 4)), None if res is None else res.reshape(lead)
+
+    def _project_and_residual(
+        self, xi: NDArray[np.float64], dim: int, residual: bool
+    ) -> tuple[NDArray[np.float64], NDArray[np.float64] | None]:
+        """Projected twists and (optionally) residuals of ``(6, n)`` twists at the anchor."""
+        return self._project_twists(xi, dim), self._residual_of(xi, dim) if residual else None
 
     # ------------------------------------------------------------------ persistence
 
@@ -899,8 +908,8 @@ class TaskManifold:
         ``components`` (6, 6), ``singular_values`` (6,), ``scale`` (2,), ``twists`` (N, 6),
         ``episode_ends`` (E,) int64, plus the variant's own arrays (``"phase"``:
         ``phase_components`` (K, 6, 6), ``phase_singular_values`` (K, 6), ``phase_centres``
-        (K,), ``phase_edges`` (K - 1,)). Version-1 files (paper variant, object frame, one
-        trajectory) are still read.
+        (K,), ``phase_edges`` (K - 1,), ``goal_radius`` ()). Version-1 files (paper variant,
+        object frame, one trajectory) are still read.
         """
         with open(path, "wb") as f:
             np.savez(
@@ -963,9 +972,11 @@ class TaskManifold:
         )
 
 
-def _loss_from_residuals(resid: NDArray[np.float64]) -> NDArray[np.float64]:
-    """``L_proj^i`` from per-pose residual norms ``(N, 7)`` (column 0 = the twist norms)."""
-    total = resid[:, 0].sum()
+def _loss_from_residuals(
+    resid: NDArray[np.float64], norms: NDArray[np.float64]
+) -> NDArray[np.float64]:
+    """``L_proj^i`` from per-pose residual norms ``(N, 7)`` and normalised twist norms ``(N,)``."""
+    total = norms.sum()
     ratio = resid.sum(axis=0) / total if total > 0 else np.zeros(N_DIMS)
     return ratio + np.arange(N_DIMS) / 6.0
 
