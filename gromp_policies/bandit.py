@@ -20,6 +20,8 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from gromp_envs.safeio import atomic_write_json
+
 #: Number of arms: manifold dimensions 0..6.
 N_ARMS = 7
 #: Version of the dict / JSON layout written by :meth:`ManifoldBandit.state_dict`.
@@ -32,6 +34,46 @@ _BIT_GENERATORS = {
     "Philox": np.random.Philox,
     "SFC64": np.random.SFC64,
 }
+
+
+_STATE_KEYS = (
+    "q0 q step_size epsilon trials_per_update history updates arm pending successes failures rng"
+).split()
+
+
+def _real(x: Any, name: str) -> float:
+    """A JSON number as float (booleans, strings and non-finite values refused)."""
+    if isinstance(x, bool) or not isinstance(x, int | float | np.integer | np.floating):
+        raise ValueError(f"ManifoldBandit state: {name} must be a number, got {x!r}")
+    x = float(x)
+    if not np.isfinite(x):
+        raise ValueError(f"ManifoldBandit state: {name} must be finite, got {x!r}")
+    return x
+
+
+def _real_list(x: Any, name: str) -> list[float]:
+    if not isinstance(x, list | tuple):
+        raise ValueError(f"ManifoldBandit state: {name} must be a list of numbers, got {x!r}")
+    return [_real(v, f"{name}[{i}]") for i, v in enumerate(x)]
+
+
+def _count(x: Any, name: str, minimum: int = 1) -> int:
+    """A JSON integer (``3`` or ``3.0``; not ``2.5``, ``True`` or ``"3"``) >= ``minimum``."""
+    if isinstance(x, float | np.floating) and np.isfinite(x) and float(x).is_integer():
+        x = int(x)
+    if isinstance(x, bool) or not isinstance(x, int | np.integer) or x < minimum:
+        raise ValueError(f"ManifoldBandit state: {name} must be an integer >= {minimum}, got {x!r}")
+    return int(x)
+
+
+def _arm(x: Any, name: str) -> int:
+    if isinstance(x, bool) or not isinstance(x, int | np.integer) or not 0 <= x < N_ARMS:
+        raise ValueError(f"ManifoldBandit state: {name} must be an integer 0..6, got {x!r}")
+    return int(x)
+
+
+def _refuse_constant(name: str) -> Any:
+    raise ValueError(f"JSON constant {name} is not allowed in a ManifoldBandit file")
 
 
 def _check_q(q: ArrayLike, name: str) -> NDArray[np.float64]:
@@ -217,23 +259,30 @@ class ManifoldBandit:
     def from_state_dict(cls, state: dict[str, Any]) -> ManifoldBandit:
         """Rebuild a bandit from :meth:`state_dict`; it continues exactly where it stopped.
 
+        The state is checked strictly, as if it came from an untrusted file: numbers must be
+        JSON numbers of the right kind (no booleans for counts or arms, no fractional counts,
+        no strings), every value in range, no unknown entries, and the values and history must
+        be the ones the recorded updates produce from ``q0`` (an edited value is refused).
+
         Raises:
-            ValueError: on another ``format_version``, a missing entry or inconsistent values.
+            ValueError: on another ``format_version``, a missing or unknown entry, a value of
+                the wrong type or out of range, or an inconsistent history (the entry is named).
         """
         if not isinstance(state, dict) or state.get("kind") != _KIND:
             raise ValueError("not a ManifoldBandit state (missing or wrong 'kind')")
-        if state.get("format_version") != STATE_VERSION:
+        if state.get("format_version") != STATE_VERSION or isinstance(
+            state.get("format_version"), bool
+        ):
             raise ValueError(
                 f"unsupported ManifoldBandit format_version {state.get('format_version')!r} "
                 f"(this code reads version {STATE_VERSION})"
             )
-        required = (
-            "q0 q step_size epsilon trials_per_update history updates arm pending successes "
-            "failures rng"
-        ).split()
-        missing = [k for k in required if k not in state]
+        missing = [k for k in _STATE_KEYS if k not in state]
         if missing:
             raise ValueError(f"ManifoldBandit state misses entries {missing}")
+        unknown = sorted(set(state) - set(_STATE_KEYS) - {"kind", "format_version"})
+        if unknown:
+            raise ValueError(f"ManifoldBandit state has unknown entries {unknown}")
         rng_state = state["rng"]
         name = rng_state.get("bit_generator") if isinstance(rng_state, dict) else None
         if name not in _BIT_GENERATORS:
@@ -244,46 +293,104 @@ class ManifoldBandit:
         except (TypeError, ValueError, KeyError) as e:
             raise ValueError(f"invalid RNG state in ManifoldBandit state: {e}") from e
         b = cls(
-            state["q0"],
-            step_size=state["step_size"],
-            epsilon=state["epsilon"],
-            trials_per_update=state["trials_per_update"],
+            _real_list(state["q0"], "q0"),
+            step_size=_real(state["step_size"], "step_size"),
+            epsilon=_real(state["epsilon"], "epsilon"),
+            trials_per_update=_count(state["trials_per_update"], "trials_per_update"),
             seed=np.random.Generator(bitgen),
         )
-        b._q = _check_q(state["q"], "q")
-        history = [_check_q(h, "history entry") for h in state["history"]]
-        if not history:
-            raise ValueError("ManifoldBandit state has an empty history")
-        b._history = history
-        b._updates = [(int(a), float(r)) for a, r in state["updates"]]
+        K = b.trials_per_update
+        b._q = _check_q(_real_list(state["q"], "q"), "q")
+        if not isinstance(state["history"], list) or not state["history"]:
+            raise ValueError("ManifoldBandit state has an empty or invalid history")
+        b._history = [
+            _check_q(_real_list(h, f"history[{k}]"), f"history[{k}]")
+            for k, h in enumerate(state["history"])
+        ]
+        if not isinstance(state["updates"], list):
+            raise ValueError("ManifoldBandit state: updates must be a list of [arm, reward]")
+        updates = []
+        for k, u in enumerate(state["updates"]):
+            if not isinstance(u, list | tuple) or len(u) != 2:
+                raise ValueError(f"ManifoldBandit state: updates[{k}] must be [arm, reward]")
+            arm_k = _arm(u[0], f"updates[{k}] arm")
+            reward = _real(u[1], f"updates[{k}] reward")
+            if not 0.0 <= reward <= 1.0 or abs(reward * K - round(reward * K)) > 1e-9:
+                raise ValueError(
+                    f"ManifoldBandit state: updates[{k}] reward {reward!r} is not a success "
+                    f"rate of {K} trial(s)"
+                )
+            updates.append((arm_k, reward))
+        b._updates = updates
+        b._check_history()
         arm = state["arm"]
-        if arm is not None and not (isinstance(arm, int) and 0 <= arm < N_ARMS):
-            raise ValueError(f"invalid arm {arm!r} in ManifoldBandit state")
+        if arm is not None:
+            arm = _arm(arm, "arm")
         b._arm = arm
-        b._pending = bool(state["pending"]) and arm is not None
-        b._successes = int(state["successes"])
-        b._failures = int(state["failures"])
-        if b._successes < 0 or b._failures < 0:
-            raise ValueError("negative trial counts in ManifoldBandit state")
+        pending = state["pending"]
+        if not isinstance(pending, bool):
+            raise ValueError(
+                f"ManifoldBandit state: pending must be true or false, got {pending!r}"
+            )
+        b._successes = _count(state["successes"], "successes", minimum=0)
+        b._failures = _count(state["failures"], "failures", minimum=0)
+        trials = b._successes + b._failures
+        if trials >= K:
+            raise ValueError(
+                f"ManifoldBandit state: {trials} outcomes recorded in the running iteration, "
+                f"but an iteration ends after trials_per_update={K}"
+            )
+        if arm is None and (trials or pending):
+            raise ValueError(
+                "ManifoldBandit state: outcomes or a pending selection without a running arm"
+            )
+        b._pending = pending
         return b
 
+    def _check_history(self) -> None:
+        """Refuse a history that the recorded updates do not produce from ``q0``."""
+        if len(self._history) != len(self._updates) + 1:
+            raise ValueError(
+                f"ManifoldBandit state: {len(self._history)} history entries for "
+                f"{len(self._updates)} updates (expected one more)"
+            )
+        if not np.array_equal(self._history[0], self.q0):
+            raise ValueError("ManifoldBandit state: history[0] differs from q0")
+        q = self.q0.copy()
+        for k, (arm, reward) in enumerate(self._updates):
+            q[arm] += self.step_size * (reward - q[arm])
+            if not np.allclose(self._history[k + 1], q, rtol=0.0, atol=1e-12):
+                raise ValueError(
+                    f"ManifoldBandit state: history[{k + 1}] is not what update {k} "
+                    f"(arm {arm}, reward {reward}) gives"
+                )
+        if not np.allclose(self._q, q, rtol=0.0, atol=1e-12):
+            raise ValueError("ManifoldBandit state: q differs from the result of the updates")
+
     def save(self, path: str | os.PathLike[str]) -> None:
-        """Write :meth:`state_dict` as JSON to ``path``."""
-        with open(path, "w", encoding="utf-8") as f:
-            json.dump(self.state_dict(), f)
+        """Write :meth:`state_dict` as JSON to ``path``, atomically.
+
+        The state goes to a temporary file in the same folder that then replaces ``path``, so
+        an interrupted save leaves the previous file intact.
+        """
+        atomic_write_json(path, self.state_dict(), allow_nan=False)
 
     @classmethod
     def load(cls, path: str | os.PathLike[str]) -> ManifoldBandit:
-        """Read a bandit written by :meth:`save`.
+        """Read a bandit written by :meth:`save` (checked as in :meth:`from_state_dict`).
 
         Raises:
-            ValueError: if the file is not valid JSON (corrupt/truncated) or not a valid state.
+            FileNotFoundError: if ``path`` does not exist.
+            ValueError: naming ``path``, if the file is not valid JSON (corrupt/truncated) or
+                not a valid state.
         """
         try:
             with open(path, encoding="utf-8") as f:
-                state = json.load(f)
+                state = json.load(f, parse_constant=_refuse_constant)
         except (json.JSONDecodeError, UnicodeDecodeError) as e:
             raise ValueError(f"{path}: not a readable ManifoldBandit JSON file ({e})") from e
+        except ValueError as e:  # NaN / Infinity in the file
+            raise ValueError(f"{path}: {e}") from e
         try:
             return cls.from_state_dict(state)
         except ValueError as e:

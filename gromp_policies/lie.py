@@ -23,6 +23,9 @@ from numpy.typing import ArrayLike, NDArray
 
 #: Norm below which a 6D-rotation column is treated as degenerate.
 GRAM_SCHMIDT_EPS = 1e-9
+#: Largest rotation-vector entry (rad) :func:`so3_exp` / :func:`se3_exp` accept: beyond it the
+#: squared norm overflows float64 and the rotation would come out as NaN.
+MAX_ROTATION_VECTOR = 1e150
 
 
 def _as_float(x: ArrayLike) -> NDArray[np.float64]:
@@ -44,31 +47,54 @@ def se3_inv(T: ArrayLike) -> NDArray[np.float64]:
     return out
 
 
+def _unit_columns(
+    a1: NDArray[np.float64], a2: NDArray[np.float64]
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """Gram-Schmidt of ``(..., 3)`` column pairs, overflow-safe: ``(b1, b2)`` unit and orthogonal.
+
+    Columns with an entry above 1 in magnitude are first divided by their largest entry (their
+    direction is all Gram-Schmidt keeps), so no square, dot product or norm overflows however
+    large the finite input. Degenerate columns are refused: ``|r1| < GRAM_SCHMIDT_EPS``, or
+    the part of ``r2`` orthogonal to ``r1`` below ``GRAM_SCHMIDT_EPS * max(1, |r2|)`` (the
+    relative bound matters for large columns, whose round-off exceeds the absolute one).
+    """
+    s1 = np.maximum(np.max(np.abs(a1), axis=-1, keepdims=True), 1.0)
+    s2 = np.maximum(np.max(np.abs(a2), axis=-1, keepdims=True), 1.0)
+    a1 = a1 / s1
+    a2 = a2 / s2
+    n1 = np.sqrt(np.sum(a1 * a1, axis=-1, keepdims=True))
+    if np.any(n1 < GRAM_SCHMIDT_EPS / s1):
+        raise ValueError("pose9 rotation column r1 has (near) zero norm")
+    b1 = a1 / n1
+    u2 = a2 - np.sum(b1 * a2, axis=-1, keepdims=True) * b1
+    n2 = np.sqrt(np.sum(u2 * u2, axis=-1, keepdims=True))
+    # |u2| (unscaled) = n2 * s2 < eps * max(1, |a2| s2)  <=>  n2 < eps * max(1 / s2, |a2|)
+    limit = GRAM_SCHMIDT_EPS * np.maximum(
+        1.0 / s2, np.sqrt(np.sum(a2 * a2, axis=-1, keepdims=True))
+    )
+    if np.any(n2 < limit):
+        raise ValueError("pose9 rotation columns r1 and r2 are (near) parallel")
+    return b1, u2 / n2
+
+
 def pose9_to_matrix(pose9: ArrayLike) -> NDArray[np.float64]:
     """Convert ``(..., 9)`` pose9 vectors to ``(..., 4, 4)`` transforms.
 
     The two rotation columns are orthonormalised by Gram-Schmidt (Zhou et al. 2019), so any
-    pair of non-parallel vectors gives a valid rotation.
+    pair of non-parallel vectors gives a valid rotation, whatever their (finite) magnitude:
+    the norms are computed without overflow (columns of norm ``1e154`` or ``1e300`` give the
+    same rotation as their unit vectors).
 
     Raises:
-        ValueError: on a wrong last dimension, non-finite entries or degenerate columns.
+        ValueError: on a wrong last dimension, non-finite entries (also after the conversion to
+            float64) or degenerate columns (zero or parallel, see :data:`GRAM_SCHMIDT_EPS`).
     """
     pose9 = _as_float(pose9)
     if pose9.shape[-1:] != (9,):
         raise ValueError(f"pose9 must have last dimension 9, got shape {pose9.shape}")
     if not np.all(np.isfinite(pose9)):
         raise ValueError("pose9 contains NaN or inf")
-    a1 = pose9[..., 3:6]
-    a2 = pose9[..., 6:9]
-    n1 = np.linalg.norm(a1, axis=-1, keepdims=True)
-    if np.any(n1 < GRAM_SCHMIDT_EPS):
-        raise ValueError("pose9 rotation column r1 has (near) zero norm")
-    b1 = a1 / n1
-    u2 = a2 - np.sum(b1 * a2, axis=-1, keepdims=True) * b1
-    n2 = np.linalg.norm(u2, axis=-1, keepdims=True)
-    if np.any(n2 < GRAM_SCHMIDT_EPS):
-        raise ValueError("pose9 rotation columns r1 and r2 are (near) parallel")
-    b2 = u2 / n2
+    b1, b2 = _unit_columns(pose9[..., 3:6], pose9[..., 6:9])
     b3 = np.cross(b1, b2)
     T = np.zeros(pose9.shape[:-1] + (4, 4))
     T[..., :3, 0] = b1
@@ -370,16 +396,27 @@ def _check_finite(x: NDArray[np.float64], what: str) -> None:
         raise ValueError(f"{what} contains NaN or inf")
 
 
+def _check_rotation_vector(w: NDArray[np.float64], what: str) -> None:
+    """Refuse rotation vectors whose squared norm would overflow (the exp would be NaN)."""
+    if w.size and _MAX(np.abs(w), axis=None) > MAX_ROTATION_VECTOR:
+        raise ValueError(
+            f"{what} has an entry above {MAX_ROTATION_VECTOR:g} rad in magnitude (its norm "
+            "overflows float64)"
+        )
+
+
 def so3_exp(omega: ArrayLike) -> NDArray[np.float64]:
     """Rodrigues' formula: rotation vectors ``(..., 3)`` to rotation matrices ``(..., 3, 3)``.
 
     Raises:
-        ValueError: on a wrong last dimension or non-finite entries.
+        ValueError: on a wrong last dimension, non-finite entries or a rotation entry above
+            :data:`MAX_ROTATION_VECTOR` (whose norm overflows).
     """
     omega = _as_float(omega)
     if omega.shape[-1:] != (3,):
         raise ValueError(f"so3_exp expects (..., 3) rotation vectors, got shape {omega.shape}")
     _check_finite(omega, "so3_exp: rotation vector")
+    _check_rotation_vector(omega, "so3_exp: rotation vector")
     R9 = _so3_exp_soa(omega.reshape(-1, 3).T)
     return R9.T.reshape(omega.shape[:-1] + (3, 3))
 
@@ -417,12 +454,14 @@ def se3_exp(xi: ArrayLike) -> NDArray[np.float64]:
     ``B = (1 - cos t) / t^2``, ``C = (t - sin t) / t^3`` (Taylor series near ``t = 0``).
 
     Raises:
-        ValueError: on a wrong last dimension or non-finite entries.
+        ValueError: on a wrong last dimension, non-finite entries or a rotation entry above
+            :data:`MAX_ROTATION_VECTOR` (whose norm overflows).
     """
     xi = _as_float(xi)
     if xi.shape[-1:] != (6,):
         raise ValueError(f"se3_exp expects (..., 6) twists [omega, v], got shape {xi.shape}")
     _check_finite(xi, "se3_exp: twist")
+    _check_rotation_vector(xi[..., :3], "se3_exp: twist rotation part")
     return _se3_exp(xi)
 
 

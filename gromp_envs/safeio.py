@@ -1,0 +1,310 @@
+"""Writing results that last, and refusing input that would silently corrupt them.
+
+One home for the small pieces every writer, reader and command of the project shares:
+
+* **Atomic writes.** :func:`atomic_write_bytes`, :func:`atomic_write_json`,
+  :func:`atomic_savez` and the general :func:`atomic_open` write to a temporary file in the
+  destination folder, ``fsync`` it and move it into place with :func:`os.replace`. A crash or a
+  ``kill -9`` at any moment leaves either the old file or the new one, never half a file, and
+  an interrupted save never destroys the file it was replacing.
+* **Finished outputs.** :func:`refuse_finished_output` stops a command from writing into an
+  output folder that already holds a finished result unless the user asked for
+  ``--overwrite``.
+* **Checked numbers.** :func:`finite_float64` converts user input to float64 and refuses
+  NaN/inf *and* values that only become infinite in the conversion (e.g. ``1e400`` as an int,
+  a float128), naming the argument.
+* **One-line command errors.** :class:`UsageError` and :func:`run_cli`: a command's user errors
+  (bad argument, missing or corrupt file, finished output, refused resume) are printed as one
+  line ``<prog>: error: <message>`` and exit with status 2, as :mod:`argparse` does for a bad
+  flag; set ``GROMP_TRACEBACK=1`` to get the traceback instead.
+
+Nothing here imports torch, MuJoCo or Minari.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import os
+import sys
+import tempfile
+from collections.abc import Callable, Iterable, Iterator, Mapping
+from pathlib import Path
+from typing import IO, Any
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+__all__ = [
+    "TRACEBACK_ENV",
+    "UsageError",
+    "atomic_open",
+    "atomic_savez",
+    "atomic_write_bytes",
+    "atomic_write_json",
+    "finite_float64",
+    "one_line",
+    "refuse_finished_output",
+    "run_cli",
+]
+
+#: Environment variable that makes :func:`run_cli` re-raise user errors (full traceback).
+TRACEBACK_ENV = "GROMP_TRACEBACK"
+
+
+class UsageError(ValueError):
+    """A user error: a bad argument, an output that must not be overwritten, a refused resume.
+
+    :func:`run_cli` prints it as one line and exits with status 2. It is a :class:`ValueError`,
+    so library callers that catch ``ValueError`` keep working.
+    """
+
+
+# ---------------------------------------------------------------------- atomic writes
+
+
+def _current_umask() -> int:
+    """The process umask, read without changing it where Linux allows (``/proc``)."""
+    with contextlib.suppress(OSError, ValueError):
+        for line in Path("/proc/self/status").read_text().splitlines():
+            if line.startswith("Umask:"):
+                return int(line.split()[1], 8)
+    umask = os.umask(0o022)  # import time: before any thread of ours creates files
+    os.umask(umask)
+    return umask
+
+
+#: Permission bits of atomically written files: what :func:`open` would create.
+_DEFAULT_PERMISSIONS = 0o666 & ~_current_umask()
+
+
+def _fsync_dir(folder: Path) -> None:
+    """Make a rename in ``folder`` durable (best effort; not all file systems allow it)."""
+    with contextlib.suppress(OSError):
+        fd = os.open(folder, os.O_RDONLY)
+        try:
+            os.fsync(fd)
+        finally:
+            os.close(fd)
+
+
+@contextlib.contextmanager
+def atomic_open(
+    path: str | os.PathLike[str],
+    mode: str = "wb",
+    *,
+    encoding: str | None = None,
+    permissions: int | None = None,
+) -> Iterator[IO[Any]]:
+    """Open a temporary file next to ``path``; on a clean exit move it to ``path`` atomically.
+
+    If the block raises (or the process dies), ``path`` is left as it was and the temporary
+    file is removed (a killed process can leave a hidden ``.<name>.*.tmp`` behind, never a
+    truncated ``path``)::
+
+        with atomic_open(out / "model.pt") as f:
+            torch.save(state, f)
+
+    Args:
+        path: destination file; its folder is created if needed.
+        mode: ``"wb"`` (default) or ``"w"`` (text, UTF-8 unless ``encoding`` says otherwise).
+        encoding: text encoding for ``mode="w"``.
+        permissions: permission bits of the new file (default: what :func:`open` would
+            create under the process umask).
+
+    Yields:
+        The open temporary file.
+    """
+    if mode not in ("wb", "w"):
+        raise ValueError(f"atomic_open supports mode 'wb' or 'w', got {mode!r}")
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    try:
+        if mode == "w":
+            f: IO[Any] = os.fdopen(fd, "w", encoding=encoding or "utf-8")
+        else:
+            f = os.fdopen(fd, "wb")
+        with f:
+            yield f
+            f.flush()
+            os.fsync(f.fileno())
+        os.chmod(tmp, _DEFAULT_PERMISSIONS if permissions is None else permissions)
+        os.replace(tmp, path)
+    except BaseException:
+        with contextlib.suppress(FileNotFoundError):
+            os.unlink(tmp)
+        raise
+    _fsync_dir(path.parent)
+
+
+def atomic_write_bytes(path: str | os.PathLike[str], data: bytes, mode: int | None = None) -> None:
+    """Write ``data`` to ``path`` via a temporary file in the same folder and ``os.replace``.
+
+    ``mode`` sets the file's permission bits (default: what :func:`open` would create).
+    """
+    with atomic_open(path, "wb", permissions=mode) as f:
+        f.write(data)
+
+
+def atomic_write_json(
+    path: str | os.PathLike[str],
+    obj: Any,
+    mode: int | None = None,
+    *,
+    indent: int | None = 1,
+    allow_nan: bool = True,
+) -> None:
+    """Atomically write ``obj`` as JSON (keys sorted; ``mode`` as in :func:`atomic_write_bytes`).
+
+    ``allow_nan=False`` refuses NaN/inf (strict JSON) with a ``ValueError`` before anything is
+    written.
+    """
+    data = json.dumps(obj, indent=indent, sort_keys=True, allow_nan=allow_nan)
+    atomic_write_bytes(path, data.encode(), mode)
+
+
+def atomic_savez(path: str | os.PathLike[str], arrays: Mapping[str, np.ndarray]) -> None:
+    """Atomically write ``arrays`` as a compressed ``.npz``."""
+    with atomic_open(path, "wb") as f:
+        np.savez_compressed(f, **arrays)
+
+
+# ---------------------------------------------------------------------- finished outputs
+
+
+def refuse_finished_output(
+    out: str | os.PathLike[str],
+    markers: Iterable[str],
+    *,
+    overwrite: bool,
+    option: str = "--overwrite",
+    what: str = "output folder",
+) -> bool:
+    """Refuse to write into ``out`` if it already holds a finished result.
+
+    A folder is *finished* when any of ``markers`` (paths relative to ``out``: the files a
+    finished run writes last) exists in it.
+
+    Args:
+        out: the output folder (need not exist).
+        markers: relative paths whose presence marks a finished result.
+        overwrite: the user asked to replace a finished result.
+        option: the flag to name in the message.
+        what: how to call the folder in the message.
+
+    Returns:
+        Whether ``out`` holds a finished result (only ever ``True`` with ``overwrite``).
+
+    Raises:
+        UsageError: ``out`` is finished and ``overwrite`` is false (the message names the
+            folder, the marker found and ``option``), or ``out`` exists and is not a folder.
+    """
+    out = Path(out)
+    if out.exists() and not out.is_dir():
+        raise UsageError(f"{what} {str(out)!r} exists and is not a folder")
+    found = [m for m in markers if (out / m).exists()]
+    if found and not overwrite:
+        raise UsageError(
+            f"{what} {str(out)!r} already holds a finished result ({found[0]}); pass {option} "
+            "to replace it or choose another folder"
+        )
+    return bool(found)
+
+
+# ---------------------------------------------------------------------- checked numbers
+
+
+def finite_float64(x: ArrayLike, name: str) -> NDArray[np.float64]:
+    """``x`` as a float64 array, refusing non-numbers and anything not finite in float64.
+
+    Values that overflow in the conversion itself (Python ints beyond ``1.8e308``, float128
+    values, strings such as ``"1e400"``) are refused too, so no later norm or product sees an
+    ``inf`` that was not in the input's intent.
+
+    Raises:
+        ValueError: naming ``name``, if ``x`` is not numeric (booleans, strings and complex
+            numbers are refused) or holds NaN/inf after conversion.
+    """
+    try:
+        raw = np.asarray(x)
+    except (TypeError, ValueError) as err:
+        raise ValueError(f"{name} must be an array of real numbers ({err})") from None
+    if raw.dtype == object:
+        try:
+            a = np.array(x, dtype=np.float64)
+        except (TypeError, ValueError, OverflowError) as err:
+            raise ValueError(f"{name} must be an array of real numbers ({err})") from None
+    elif raw.dtype.kind in "iuf":
+        with np.errstate(over="ignore", invalid="ignore"):
+            a = raw.astype(np.float64)
+    else:
+        raise ValueError(f"{name} must be real numbers, got dtype {raw.dtype}")
+    if not np.isfinite(a).all():
+        bad = np.flatnonzero(~np.isfinite(a.reshape(-1)))
+        raise ValueError(
+            f"{name} contains NaN or inf in float64 (flat index {int(bad[0])}"
+            f"{f' and {bad.size - 1} more' if bad.size > 1 else ''})"
+        )
+    return a
+
+
+# ---------------------------------------------------------------------- command errors
+
+#: Exceptions :func:`run_cli` reports as user errors (one line, exit status 2).
+USER_ERRORS: tuple[type[BaseException], ...] = (
+    ValueError,  # UsageError, DatasetError and every validation error of the project
+    FileNotFoundError,
+    FileExistsError,
+    IsADirectoryError,
+    NotADirectoryError,
+    PermissionError,
+)
+
+
+def one_line(message: object) -> str:
+    """``message`` as one line (inner line breaks and runs of spaces collapsed)."""
+    return " ".join(str(message).split())
+
+
+def run_cli(
+    main: Callable[[list[str] | None], Any],
+    argv: list[str] | None = None,
+    *,
+    prog: str | None = None,
+) -> int:
+    """Run a command's ``main(argv)`` and turn user errors into one line and exit status 2.
+
+    Use as ``sys.exit(run_cli(main))`` in ``if __name__ == "__main__":`` and in console entry
+    points. ``main`` returns an exit status (an ``int``) or anything else (status 0).
+
+    * a user error (:data:`USER_ERRORS`: ``ValueError`` and its subclasses such as
+      :class:`UsageError`, missing/existing files, permissions) prints
+      ``<prog>: error: <message>`` (one line) to stderr and returns 2;
+    * ``KeyboardInterrupt`` prints ``<prog>: interrupted`` and returns 130;
+    * ``SystemExit`` (e.g. from :mod:`argparse`) passes through;
+    * any other exception is a bug and propagates with its traceback.
+
+    With the environment variable ``GROMP_TRACEBACK=1`` user errors propagate too.
+
+    Args:
+        main: the command's ``main``.
+        argv: arguments (default: ``sys.argv[1:]``, as ``main(None)`` reads them).
+        prog: name used in messages (default: the script name).
+    """
+    prog = prog or os.path.basename(sys.argv[0] or "gromp")
+    debug = os.environ.get(TRACEBACK_ENV, "") not in ("", "0")
+    try:
+        status = main(argv)
+    except KeyboardInterrupt:
+        print(f"{prog}: interrupted", file=sys.stderr, flush=True)
+        return 130
+    except USER_ERRORS as err:
+        if debug:
+            raise
+        msg = one_line(err)
+        if isinstance(err, OSError) and err.filename is not None and str(err.filename) not in msg:
+            msg = f"{err.filename}: {msg}"
+        print(f"{prog}: error: {msg}", file=sys.stderr, flush=True)
+        return 2
+    return status if isinstance(status, int) and not isinstance(status, bool) else 0
