@@ -1,0 +1,356 @@
+"""Misuse table: nothing lost, nothing silently wrong (issue 16).
+
+    python -m benchmarks.misuse [--only NAME ...] [--list] [--json PATH]
+
+Every case does one misuse in a scratch folder (rerunning a trainer over finished work,
+interrupting a save, flipping bytes in a dataset, editing a saved model, sending an overflowing
+or out-of-workspace command, passing a bad argument) and checks what happened: the misuse must
+be refused with a clear one-line message that names the file or argument, and every file that
+existed before must be bit-identical after; or, where the input is legitimate but extreme, the
+result must be the right one. The table printed is ``| case | outcome |`` (Markdown); the exit
+status is 1 if any case was not handled.
+
+Each case is also a test in ``tests/test_misuse.py`` (with finer assertions); this script is
+the quotable summary. It runs in a minute or two on one core (tiny datasets and models).
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import hashlib
+import io
+import json
+import os
+import sys
+import tempfile
+import time
+from collections.abc import Callable, Iterable, Sequence
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+#: Longest message quoted in the table (the full message is in ``--json``).
+QUOTE_CHARS = 150
+
+
+class NotHandled(Exception):
+    """The misuse went through: data lost, garbage accepted or an unclear error."""
+
+
+@dataclass(frozen=True)
+class Case:
+    """One misuse: ``run(scratch_dir)`` returns the outcome text or raises :class:`NotHandled`."""
+
+    name: str
+    misuse: str
+    run: Callable[[Path], str]
+
+
+@dataclass
+class Result:
+    name: str
+    misuse: str
+    handled: bool
+    outcome: str
+    seconds: float
+
+
+CASES: list[Case] = []
+
+
+def case(name: str, misuse: str) -> Callable[[Callable[[Path], str]], Callable[[Path], str]]:
+    """Register a case (decorator)."""
+
+    def deco(fn: Callable[[Path], str]) -> Callable[[Path], str]:
+        CASES.append(Case(name, misuse, fn))
+        return fn
+
+    return deco
+
+
+# ---------------------------------------------------------------------- checking helpers
+
+
+def snapshot(paths: Iterable[Path]) -> dict[str, str]:
+    """SHA-256 of every file under ``paths`` (files or folders), by path."""
+    out: dict[str, str] = {}
+    for p in paths:
+        p = Path(p)
+        files = [p] if p.is_file() else sorted(q for q in p.rglob("*") if q.is_file())
+        for f in files:
+            out[str(f)] = hashlib.sha256(f.read_bytes()).hexdigest()
+    return out
+
+
+def _changes(before: dict[str, str], after: dict[str, str]) -> list[str]:
+    changed = [k for k in before if after.get(k) != before[k]]
+    added = [k for k in after if k not in before]
+    return [f"{k} changed" if k in after else f"{k} removed" for k in changed] + [
+        f"{k} added" for k in added
+    ]
+
+
+def _quote(msg: str) -> str:
+    msg = " ".join(msg.split())
+    return msg if len(msg) <= QUOTE_CHARS else msg[: QUOTE_CHARS - 3] + "..."
+
+
+def _check_message(msg: str, names: Sequence[str]) -> None:
+    if "\n" in msg.strip():
+        raise NotHandled(f"multi-line message: {_quote(msg)}")
+    missing = [n for n in names if n not in msg]
+    if missing:
+        raise NotHandled(f"message does not name {missing}: {_quote(msg)}")
+
+
+def expect_refusal(
+    fn: Callable[[], Any],
+    *,
+    names: Sequence[str] = (),
+    unchanged: Iterable[Path] = (),
+    errors: tuple[type[BaseException], ...] = (ValueError, OSError),
+) -> str:
+    """Call ``fn``; it must raise one of ``errors`` with a one-line message naming ``names``,
+    and leave the files under ``unchanged`` as they were. Returns ``"refused: <message>"``."""
+    unchanged = list(unchanged)
+    before = snapshot(unchanged)
+    try:
+        fn()
+    except errors as err:
+        msg = str(err)
+    else:
+        raise NotHandled("accepted without an error")
+    changes = _changes(before, snapshot(unchanged))
+    if changes:
+        raise NotHandled(f"refused ({_quote(msg)}) but {', '.join(changes)}")
+    _check_message(msg, names)
+    return f"refused: {_quote(msg)}"
+
+
+def expect_cli_refusal(
+    main: Callable[[list[str] | None], Any],
+    argv: list[str],
+    *,
+    prog: str,
+    names: Sequence[str] = (),
+    unchanged: Iterable[Path] = (),
+) -> str:
+    """Run a command in-process as its console entry point would (:func:`run_cli`): it must
+    exit with status 2 and one line on stderr naming ``names``, nothing under ``unchanged``
+    touched, no traceback. Returns ``"exit 2: <line>"``."""
+    from gromp_envs.safeio import run_cli
+
+    unchanged = list(unchanged)
+    before = snapshot(unchanged)
+    err, out = io.StringIO(), io.StringIO()
+    try:
+        with contextlib.redirect_stderr(err), contextlib.redirect_stdout(out):
+            status = run_cli(main, argv, prog=prog)
+    except SystemExit as e:  # argparse: usage line + error line
+        status = e.code
+    except BaseException as e:  # a traceback: not handled
+        raise NotHandled(f"traceback: {type(e).__name__}: {_quote(str(e))}") from None
+    text = err.getvalue().strip()
+    lines = [ln for ln in text.splitlines() if not ln.startswith("usage:") and ln.strip()]
+    if status != 2:
+        raise NotHandled(f"exit status {status!r}: {_quote(text)}")
+    changes = _changes(before, snapshot(unchanged))
+    if changes:
+        raise NotHandled(f"exit 2 ({_quote(text)}) but {', '.join(changes)}")
+    if len(lines) != 1:
+        raise NotHandled(f"{len(lines)} error lines: {_quote(text)}")
+    _check_message(lines[0], names)
+    return f"exit 2: {_quote(lines[0])}"
+
+
+# ---------------------------------------------------------------------- bandit
+
+
+def _bandit(seed: int = 3):
+    from gromp_policies.bandit import ManifoldBandit
+
+    b = ManifoldBandit([0.0, 0.8, 0.6, 0.5, 0.3, 0.2, 0.0], trials_per_update=2, seed=seed)
+    rng = np.random.default_rng(0)
+    for _ in range(7):
+        b.select()
+        b.record(bool(rng.random() < 0.5))
+    b.select()
+    return b
+
+
+@case("bandit-save-interrupted", "bandit save interrupted (serialisation fails) over an old file")
+def _bandit_save_interrupted(tmp: Path) -> str:
+    from gromp_policies.bandit import ManifoldBandit
+
+    path = tmp / "bandit.json"
+    b = _bandit()
+    b.save(path)
+    before = snapshot([path])
+    original = ManifoldBandit.state_dict
+    try:
+        ManifoldBandit.state_dict = lambda self: {**original(self), "zz": object()}  # type: ignore[method-assign]
+        with contextlib.suppress(TypeError):
+            b.save(path)
+    finally:
+        ManifoldBandit.state_dict = original  # type: ignore[method-assign]
+    if _changes(before, snapshot([path])):
+        raise NotHandled("the old bandit file was destroyed")
+    ManifoldBandit.load(path)
+    left = sorted(p.name for p in tmp.iterdir())
+    if left != ["bandit.json"]:
+        raise NotHandled(f"left behind {left}")
+    return "old file intact and loadable, no temporary file left"
+
+
+def _edited_bandit(tmp: Path, edit: dict[str, Any]) -> Path:
+    state = json.loads(json.dumps(_bandit().state_dict()))
+    state.update(edit)
+    path = tmp / "bandit.json"
+    path.write_text(json.dumps(state))
+    return path
+
+
+@case("bandit-arm-true", "bandit file edited: `arm: true`")
+def _bandit_arm_true(tmp: Path) -> str:
+    from gromp_policies.bandit import ManifoldBandit
+
+    path = _edited_bandit(tmp, {"arm": True})
+    return expect_refusal(lambda: ManifoldBandit.load(path), names=[str(path), "arm"])
+
+
+@case("bandit-fractional-count", "bandit file edited: `successes: 0.5`")
+def _bandit_fractional(tmp: Path) -> str:
+    from gromp_policies.bandit import ManifoldBandit
+
+    path = _edited_bandit(tmp, {"successes": 0.5})
+    return expect_refusal(lambda: ManifoldBandit.load(path), names=[str(path), "successes"])
+
+
+@case("bandit-edited-values", "bandit file edited: values `q` replaced")
+def _bandit_values(tmp: Path) -> str:
+    from gromp_policies.bandit import ManifoldBandit
+
+    path = _edited_bandit(tmp, {"q": [0.9] * 7})
+    return expect_refusal(lambda: ManifoldBandit.load(path), names=[str(path), "q"])
+
+
+# ---------------------------------------------------------------------- overflow
+
+
+def _angle_deg(R1: np.ndarray, R2: np.ndarray) -> float:
+    """Angle between two rotations (deg), accurate near zero (from ``so3_log``)."""
+    from gromp_policies.lie import so3_log
+
+    return float(np.degrees(np.linalg.norm(so3_log(R1.T @ R2))))
+
+
+@case("pose9-overflow-lie", "`pose9_to_matrix` with rotation columns of norm 1e160")
+def _pose9_overflow_lie(tmp: Path) -> str:
+    from gromp_policies.lie import pose9_to_matrix
+
+    pose = np.array([0.01, 0.0, 0.1, 0.6, 0.8, 0.0, -0.8, 0.6, 0.0])
+    big = pose.copy()
+    big[3:] *= 1e160
+    T, ref = pose9_to_matrix(big), pose9_to_matrix(pose)
+    err = float(np.abs(T - ref).max())
+    if not err < 1e-12:
+        raise NotHandled(f"rotation off by {err:.3g} (det {np.linalg.det(T[:3, :3]):.3g})")
+    return f"same rotation as the unit columns (max error {err:.1e})"
+
+
+@case("env-step-overflow", "env step with pose9 rotation columns of norm 1e160")
+def _env_overflow(tmp: Path) -> str:
+    import gymnasium as gym
+
+    import gromp_envs  # noqa: F401
+
+    env = gym.make("gromp_envs/PegInsertion-v0")
+    try:
+        rotations = []
+        for scale in (1.0, 1e160):
+            obs, _ = env.reset(seed=0)
+            a = np.asarray(obs["proprio"], dtype=np.float64)
+            a[3:] *= scale
+            env.step(a)
+            rotations.append(np.asarray(env.unwrapped.target_pose)[:3, :3].copy())
+    finally:
+        env.close()
+    ref, R = rotations
+    deg = _angle_deg(R, ref)
+    det = float(np.linalg.det(R))
+    if not (abs(det - 1.0) < 1e-9 and deg < 1e-9):
+        raise NotHandled(f"commanded rotation det {det:.3g}, {deg:.3g} deg from the intended one")
+    return f"same commanded rotation as with unit columns ({deg:.1e} deg)"
+
+
+@case("so3-exp-overflow", "`so3_exp` of a rotation vector of norm 1.7e154")
+def _so3_overflow(tmp: Path) -> str:
+    from gromp_policies.lie import so3_exp
+
+    return expect_refusal(lambda: so3_exp([1e154, 1e154, 1e154]), names=["rotation vector"])
+
+
+# ---------------------------------------------------------------------- driver
+
+
+def run_cases(names: Sequence[str] | None = None) -> list[Result]:
+    """Run the cases (all, or those named) each in a fresh scratch folder."""
+    selected = [c for c in CASES if names is None or c.name in names]
+    if names is not None:
+        unknown = sorted(set(names) - {c.name for c in CASES})
+        if unknown:
+            raise ValueError(f"unknown case(s) {unknown}; --list shows them")
+    results = []
+    for c in selected:
+        t0 = time.perf_counter()
+        with tempfile.TemporaryDirectory(prefix=f"misuse-{c.name}-") as d:
+            try:
+                outcome, ok = c.run(Path(d)), True
+            except NotHandled as e:
+                outcome, ok = f"NOT HANDLED: {e}", False
+            outcome = outcome.replace(os.path.realpath(d), "<tmp>").replace(d, "<tmp>")
+        results.append(Result(c.name, c.misuse, ok, outcome, time.perf_counter() - t0))
+    return results
+
+
+def format_table(results: Sequence[Result]) -> str:
+    """The Markdown ``| case | outcome |`` table."""
+    rows = ["| case | outcome |", "|---|---|"]
+    for r in results:
+        cell = r.outcome.replace("|", "\\|")
+        rows.append(f"| {r.misuse.replace('|', chr(92) + '|')} | {cell} |")
+    n_ok = sum(r.handled for r in results)
+    rows.append("")
+    rows.append(f"{n_ok}/{len(results)} cases handled")
+    return "\n".join(rows)
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(
+        prog="python -m benchmarks.misuse", description=__doc__.split("\n")[0]
+    )
+    p.add_argument("--only", nargs="+", metavar="NAME", help="run only these cases")
+    p.add_argument("--list", action="store_true", help="list the cases and exit")
+    p.add_argument("--json", metavar="PATH", help="also write the results as JSON")
+    args = p.parse_args(argv)
+    if args.list:
+        for c in CASES:
+            print(f"{c.name:32s} {c.misuse}")
+        return 0
+    os.environ.setdefault("OMP_NUM_THREADS", "1")
+    results = run_cases(args.only)
+    print(format_table(results))
+    if args.json:
+        from gromp_envs.safeio import atomic_write_json
+
+        atomic_write_json(Path(args.json), [asdict(r) for r in results])
+    return 0 if all(r.handled for r in results) else 1
+
+
+if __name__ == "__main__":
+    from gromp_envs.safeio import run_cli
+
+    sys.exit(run_cli(main, prog="python -m benchmarks.misuse"))

@@ -1,0 +1,262 @@
+"""Misuse that must neither lose results nor pass garbage on (issue 16).
+
+Every test here failed on the code before the fix it covers: an interrupted save destroyed the
+file it replaced, a hand-edited state loaded, an overflowing rotation became all zeros, a bad
+argument gave a traceback. ``python -m benchmarks.misuse`` runs the same cases and prints them
+as a table.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+import gromp_envs  # noqa: F401
+from gromp_envs.core.base import _pose9_to_matrix_fast
+from gromp_envs.safeio import (
+    UsageError,
+    atomic_open,
+    atomic_write_json,
+    finite_float64,
+    refuse_finished_output,
+    run_cli,
+)
+from gromp_policies.bandit import ManifoldBandit
+from gromp_policies.lie import pose9_to_matrix, se3_exp, so3_exp
+
+Q0 = [0.0, 0.8, 0.6, 0.5, 0.3, 0.2, 0.0]
+
+
+# ---------------------------------------------------------------------- safeio
+
+
+def test_atomic_open_keeps_the_old_file_when_the_write_fails(tmp_path):
+    path = tmp_path / "result.json"
+    path.write_text('{"old": 1}')
+    with pytest.raises(RuntimeError, match="boom"):
+        with atomic_open(path, "w") as f:
+            f.write('{"new": ')
+            raise RuntimeError("boom")
+    assert path.read_text() == '{"old": 1}'
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["result.json"]  # no temp file left
+    with atomic_open(path, "w") as f:
+        f.write('{"new": 2}')
+    assert json.loads(path.read_text()) == {"new": 2}
+    assert oct(path.stat().st_mode & 0o777) == oct(0o666 & ~_umask())
+
+
+def _umask() -> int:
+    m = os.umask(0)
+    os.umask(m)
+    return m
+
+
+def test_atomic_write_json_refuses_nan_on_request_before_writing(tmp_path):
+    path = tmp_path / "cell.json"
+    atomic_write_json(path, {"a": 1})
+    with pytest.raises(ValueError):
+        atomic_write_json(path, {"a": float("nan")}, allow_nan=False)
+    assert json.loads(path.read_text()) == {"a": 1}
+
+
+def test_refuse_finished_output(tmp_path):
+    out = tmp_path / "run"
+    assert refuse_finished_output(out, ["policy/model.pt"], overwrite=False) is False
+    (out / "policy").mkdir(parents=True)
+    (out / "policy" / "model.pt").write_bytes(b"x")
+    with pytest.raises(UsageError, match=r"already holds a finished result \(policy/model.pt\)"):
+        refuse_finished_output(out, ["policy/model.pt"], overwrite=False)
+    assert refuse_finished_output(out, ["policy/model.pt"], overwrite=True) is True
+    (tmp_path / "file").write_text("")
+    with pytest.raises(UsageError, match="not a folder"):
+        refuse_finished_output(tmp_path / "file", ["x"], overwrite=True)
+
+
+@pytest.mark.parametrize(
+    "value",
+    [[1.0, np.inf], [np.nan], [10**400], np.array([1e4000], dtype=np.longdouble), ["1e400"]],
+)
+def test_finite_float64_refuses_what_overflows(value):
+    with pytest.raises(ValueError, match="action"):
+        finite_float64(value, "action")
+
+
+def test_finite_float64_refuses_non_numbers():
+    for bad in ([True, False], ["a"], [1j], None):
+        with pytest.raises(ValueError, match="x"):
+            finite_float64(bad, "x")
+    np.testing.assert_array_equal(finite_float64([1, 2.5], "x"), [1.0, 2.5])
+
+
+def test_run_cli_one_line_errors_and_status(capsys):
+    def bad(argv):
+        raise ValueError("--dataset-id 'x': must end in -v<N>\n(see the docs)")
+
+    assert run_cli(bad, [], prog="gromp-x") == 2
+    err = capsys.readouterr().err
+    assert err == "gromp-x: error: --dataset-id 'x': must end in -v<N> (see the docs)\n"
+
+    def missing(argv):
+        open("/nonexistent/misuse/file.json")
+
+    assert run_cli(missing, [], prog="p") == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "/nonexistent/misuse/file.json" in err
+
+    def bug(argv):
+        raise KeyError("a bug keeps its traceback")
+
+    with pytest.raises(KeyError):
+        run_cli(bug, [], prog="p")
+    assert run_cli(lambda argv: 3, []) == 3
+    assert run_cli(lambda argv: {"summary": 1}, []) == 0
+
+
+def test_run_cli_traceback_on_request(monkeypatch):
+    monkeypatch.setenv("GROMP_TRACEBACK", "1")
+    with pytest.raises(UsageError):
+        run_cli(lambda argv: (_ for _ in ()).throw(UsageError("x")), [])
+
+
+# ---------------------------------------------------------------------- bandit
+
+
+def _bandit_mid_run() -> ManifoldBandit:
+    b = ManifoldBandit(Q0, epsilon=0.3, trials_per_update=2, seed=3)
+    rng = np.random.default_rng(0)
+    for _ in range(7):
+        b.select()
+        b.record(bool(rng.random() < 0.5))
+    b.select()
+    return b
+
+
+def test_bandit_save_interrupted_keeps_the_old_file(tmp_path, monkeypatch):
+    path = tmp_path / "bandit.json"
+    b = _bandit_mid_run()
+    b.save(path)
+    before = path.read_bytes()
+
+    original = ManifoldBandit.state_dict
+
+    def broken_state(self):
+        state = original(self)
+        state["rng"] = object()  # the serialisation fails part-way through
+        return state
+
+    monkeypatch.setattr(ManifoldBandit, "state_dict", broken_state)
+    with pytest.raises(TypeError):
+        b.save(path)
+    monkeypatch.undo()
+    assert path.read_bytes() == before
+    assert ManifoldBandit.load(path).values.tolist() == b.values.tolist()
+    assert [p.name for p in tmp_path.iterdir()] == ["bandit.json"]
+
+
+@pytest.mark.parametrize(
+    ("edit", "match"),
+    [
+        ({"arm": True}, "arm must be an integer"),
+        ({"arm": 7}, "arm must be an integer"),
+        ({"successes": 0.5}, "successes must be an integer"),
+        ({"failures": True}, "failures must be an integer"),
+        ({"successes": 5}, "outcomes recorded"),
+        ({"pending": "yes"}, "pending must be true or false"),
+        ({"step_size": "0.025"}, "step_size must be a number"),
+        ({"trials_per_update": True}, "trials_per_update must be an integer"),
+        ({"q": [0.9] * 7}, "q differs from the result of the updates"),
+        ({"updates": [[True, 1.0]]}, r"updates\[0\] arm"),
+        ({"unexpected": 1}, "unknown entries"),
+    ],
+)
+def test_bandit_loader_refuses_edited_states(tmp_path, edit, match):
+    b = _bandit_mid_run()
+    state = json.loads(json.dumps(b.state_dict()))
+    path = tmp_path / "b.json"
+    path.write_text(json.dumps({**state, **edit}))
+    with pytest.raises(ValueError, match=match) as err:
+        ManifoldBandit.load(path)
+    assert str(path) in str(err.value)
+
+
+def test_bandit_loader_refuses_fractional_rewards_and_nan(tmp_path):
+    b = _bandit_mid_run()
+    state = json.loads(json.dumps(b.state_dict()))
+    state["updates"][0][1] = 0.3  # K = 2: a success rate is 0, 0.5 or 1
+    with pytest.raises(ValueError, match=r"updates\[0\] reward"):
+        ManifoldBandit.from_state_dict(state)
+    path = tmp_path / "nan.json"
+    b.save(path)
+    path.write_text(path.read_text().replace('"epsilon": 0.3', '"epsilon": NaN'))
+    with pytest.raises(ValueError, match="NaN"):
+        ManifoldBandit.load(path)
+
+
+def test_bandit_strict_loader_still_round_trips_exactly(tmp_path):
+    b = _bandit_mid_run()
+    b.save(tmp_path / "b.json")
+    c = ManifoldBandit.load(tmp_path / "b.json")
+    b.record(True)
+    c.record(True)
+    picks_b = [b.select() for _ in range(1)]
+    picks_c = [c.select() for _ in range(1)]
+    assert picks_b == picks_c
+    np.testing.assert_array_equal(b.history, c.history)
+
+
+# ---------------------------------------------------------------------- overflow
+
+
+@pytest.mark.parametrize("scale", [1.5e154, 1e200, 1e300, 1.7e308])
+def test_pose9_columns_of_huge_norm_give_their_rotation(scale):
+    rng = np.random.default_rng(1)
+    pose = rng.normal(size=9)
+    pose[3:] /= np.abs(pose[3:]).max()
+    big = pose.copy()
+    big[3:] *= scale
+    ref = pose9_to_matrix(pose)
+    np.testing.assert_allclose(pose9_to_matrix(big), ref, atol=1e-15)
+    np.testing.assert_allclose(_pose9_to_matrix_fast(big), ref, atol=1e-15)
+    np.testing.assert_allclose(pose9_to_matrix(big[None].repeat(3, 0)), ref[None].repeat(3, 0))
+
+
+def test_pose9_degenerate_columns_are_still_refused():
+    for bad in (
+        [0, 0, 0, 1e-12, 0, 0, 0, 1, 0],  # zero r1
+        [0, 0, 0, 1, 0, 0, 1, 1e-10, 0],  # parallel
+        [0, 0, 0, 1e154, 0, 0, 1e154, 1e140, 0],  # parallel, large
+    ):
+        for f in (pose9_to_matrix, _pose9_to_matrix_fast):
+            with pytest.raises(ValueError, match="norm|parallel"):
+                f(np.array(bad, dtype=np.float64))
+
+
+def test_rotation_vectors_that_overflow_are_refused():
+    with pytest.raises(ValueError, match="overflows"):
+        so3_exp([1e154, 1e154, 1e154])
+    with pytest.raises(ValueError, match="overflows"):
+        se3_exp([1e200, 0, 0, 0, 0, 0])
+    assert np.isfinite(se3_exp([0.1, 0, 0, 1e300, 0, 0])).all()
+
+
+@pytest.fixture(scope="module")
+def peg_env():
+    env = gym.make("gromp_envs/PegInsertion-v0")
+    yield env
+    env.close()
+
+
+def test_env_step_with_huge_rotation_columns_commands_their_rotation(peg_env):
+    obs, _ = peg_env.reset(seed=0)
+    env = peg_env.unwrapped
+    a = np.asarray(obs["proprio"], dtype=np.float64)
+    big = a.copy()
+    big[3:] *= 1e160  # squares overflow float64
+    peg_env.step(big)
+    R = np.asarray(env.target_pose)[:3, :3]
+    np.testing.assert_allclose(R, pose9_to_matrix(a)[:3, :3], atol=1e-12)
+    np.testing.assert_allclose(np.linalg.det(R), 1.0, atol=1e-12)
