@@ -260,3 +260,79 @@ def test_env_step_with_huge_rotation_columns_commands_their_rotation(peg_env):
     R = np.asarray(env.target_pose)[:3, :3]
     np.testing.assert_allclose(R, pose9_to_matrix(a)[:3, :3], atol=1e-12)
     np.testing.assert_allclose(np.linalg.det(R), 1.0, atol=1e-12)
+
+
+# ---------------------------------------------------------------------- dataset plausibility
+
+
+def _episode(T: int = 6) -> dict[str, np.ndarray]:
+    """A plausible episode in the stored layout (T actions, T + 1 observations)."""
+    from gromp_policies.lie import inhand_se2_to_matrix, matrix_to_pose9
+
+    s = np.linspace(0.0, 1.0, T + 1)[:, None]
+    T_st = se3_exp(s * np.array([0.0, 0.1, 0.0, 0.01, 0.0, -0.02])) @ np.array(
+        [[1, 0, 0, 0.0], [0, -1, 0, 0.0], [0, 0, -1, 0.1], [0, 0, 0, 1]]
+    )
+    se2 = np.tile([0.001, 0.02, 0.01], (T + 1, 1))
+    T_to = inhand_se2_to_matrix(se2)
+    proprio = matrix_to_pose9(T_st).astype(np.float32)
+    return {
+        "action": proprio[1:].copy(),
+        "reward": np.zeros(T),
+        "terminated": np.zeros(T, bool),
+        "truncated": np.zeros(T, bool),
+        "obs/proprio": proprio,
+        "obs/shear": np.zeros((T + 1, 4, 13, 18), np.float32),
+        "info/T_st": T_st,
+        "info/T_so": T_st @ T_to,
+        "info/T_to": T_to,
+        "info/inhand_se2": se2,
+        "info/is_success": np.zeros(T + 1, bool),
+    }
+
+
+WS = (np.array([-0.12, -0.12, 0.0]), np.array([0.12, 0.12, 0.25]))
+
+
+def test_plausible_episode_passes_and_workspace_is_read_from_the_env_class():
+    from gromp_envs.data.plausibility import check_plausible, workspace_of
+
+    check_plausible(_episode(), source="ep", workspace=WS)
+    low, high = workspace_of("gromp_envs/USBInsertion-v0")
+    np.testing.assert_allclose(low, [-0.05, -0.08, 0.02])
+    np.testing.assert_allclose(high, [0.15, 0.08, 0.2])
+    assert workspace_of("NoSuchEnv-v0") is None
+
+
+def _flip(a: np.ndarray, step: int, byte: int, mask: int) -> np.ndarray:
+    a = a.copy()
+    a[step].reshape(-1).view(np.uint8)[byte] ^= mask
+    return a
+
+
+@pytest.mark.parametrize(
+    ("key", "edit", "match"),
+    [
+        # a flipped exponent bit: proprio x of about 2.5e35 m
+        ("obs/proprio", lambda a: _flip(a, 3, 3, 0x7A), r"'obs/proprio' step 3: position"),
+        # a flipped mantissa bit: still plausible alone, but no longer the stored T_st
+        ("obs/proprio", lambda a: _flip(a, 2, 10, 0x01), r"'obs/proprio' step 2: differs"),
+        ("action", lambda a: _flip(a, 1, 3, 0x40), r"'action' step 1: position"),
+        ("action", lambda a: a * np.float32(2.0), r"'action' step 0:"),
+        ("obs/shear", lambda a: _flip(a, 4, 3, 0x7F), r"'obs/shear' step 4"),
+        ("info/T_st", lambda a: a + np.eye(4) * 1e-3, r"'info/T_st' step 0: not a rigid"),
+        ("info/T_so", lambda a: a @ np.diag([1, 1, -1, 1.0]), r"'info/T_so' step 0: rotation"),
+        ("info/T_to", lambda a: a + np.pad(np.full((3, 1), 0.2), ((0, 1), (3, 0))), "in-hand"),
+        ("info/inhand_se2", lambda a: a * 1e3, r"'info/inhand_se2' step 0: in-hand offset"),
+        ("info/T_so", lambda a: np.where(np.isclose(a, 1.0), np.nan, a), "non-finite"),
+    ],
+)
+def test_implausible_values_are_refused_naming_episode_field_and_step(key, edit, match):
+    from gromp_envs.data.plausibility import check_plausible
+    from gromp_envs.data.schema import DatasetError
+
+    ep = _episode()
+    ep[key] = edit(ep[key])
+    with pytest.raises(DatasetError, match=match) as err:
+        check_plausible(ep, source="gromp/peg-insertion/expert-v0 episode_7", workspace=WS)
+    assert "episode_7" in str(err.value) and "\n" not in str(err.value)
