@@ -6,7 +6,8 @@ One home for the small pieces every writer, reader and command of the project sh
   :func:`atomic_savez` and the general :func:`atomic_open` write to a temporary file in the
   destination folder, ``fsync`` it and move it into place with :func:`os.replace`. A crash or a
   ``kill -9`` at any moment leaves either the old file or the new one, never half a file, and
-  an interrupted save never destroys the file it was replacing.
+  an interrupted save never destroys the file it was replacing. :func:`atomic_dir` does the
+  same for a folder of files (a saved model).
 * **Finished outputs.** :func:`refuse_finished_output` stops a command from writing into an
   output folder that already holds a finished result unless the user asked for
   ``--overwrite``.
@@ -38,6 +39,7 @@ from numpy.typing import ArrayLike, NDArray
 __all__ = [
     "TRACEBACK_ENV",
     "UsageError",
+    "atomic_dir",
     "atomic_open",
     "atomic_savez",
     "atomic_write_bytes",
@@ -74,8 +76,9 @@ def _current_umask() -> int:
     return umask
 
 
+_UMASK = _current_umask()
 #: Permission bits of atomically written files: what :func:`open` would create.
-_DEFAULT_PERMISSIONS = 0o666 & ~_current_umask()
+_DEFAULT_PERMISSIONS = 0o666 & ~_UMASK
 
 
 def _fsync_dir(folder: Path) -> None:
@@ -168,6 +171,48 @@ def atomic_savez(path: str | os.PathLike[str], arrays: Mapping[str, np.ndarray])
     """Atomically write ``arrays`` as a compressed ``.npz``."""
     with atomic_open(path, "wb") as f:
         np.savez_compressed(f, **arrays)
+
+
+@contextlib.contextmanager
+def atomic_dir(path: str | os.PathLike[str]) -> Iterator[Path]:
+    """Build a folder under a temporary name next to ``path``; on a clean exit put it in place.
+
+    Yields the temporary folder to write into. On success an existing ``path`` is moved
+    aside, the new folder renamed to ``path`` and the old one deleted; if the block raises,
+    the temporary folder is deleted and ``path`` is left as it was. Readers therefore see the
+    old complete folder or the new complete folder, never a mix (between the two renames, a
+    matter of microseconds, ``path`` is briefly absent; a crash exactly then leaves the old
+    folder as ``.<name>.old-*`` next to it)::
+
+        with atomic_dir(out / "policy") as d:
+            torch.save(weights, d / "model.pt")
+            (d / "config.json").write_text(...)
+
+    Args:
+        path: the destination folder; its parent is created if needed.
+
+    Yields:
+        The temporary folder (empty).
+    """
+    import shutil
+
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp"))
+    try:
+        yield tmp
+        os.chmod(tmp, 0o777 & ~_UMASK)
+        if path.exists():
+            old = Path(tempfile.mkdtemp(dir=path.parent, prefix=f".{path.name}.old-"))
+            os.replace(path, old / path.name)
+            os.replace(tmp, path)
+            shutil.rmtree(old, ignore_errors=True)
+        else:
+            os.replace(tmp, path)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+    _fsync_dir(path.parent)
 
 
 # ---------------------------------------------------------------------- finished outputs

@@ -19,6 +19,7 @@ import gromp_envs  # noqa: F401
 from gromp_envs.core.base import _pose9_to_matrix_fast
 from gromp_envs.safeio import (
     UsageError,
+    atomic_dir,
     atomic_open,
     atomic_write_json,
     finite_float64,
@@ -53,6 +54,23 @@ def _umask() -> int:
     m = os.umask(0)
     os.umask(m)
     return m
+
+
+def test_atomic_dir_replaces_a_folder_whole_or_not_at_all(tmp_path):
+    out = tmp_path / "policy"
+    with atomic_dir(out) as d:
+        (d / "a.txt").write_text("1")
+    assert sorted(p.name for p in out.iterdir()) == ["a.txt"]
+    with pytest.raises(RuntimeError):
+        with atomic_dir(out) as d:
+            (d / "b.txt").write_text("2")
+            raise RuntimeError("killed half-way")
+    assert sorted(p.name for p in out.iterdir()) == ["a.txt"]
+    with atomic_dir(out) as d:
+        (d / "b.txt").write_text("2")
+    assert sorted(p.name for p in out.iterdir()) == ["b.txt"]  # no stale file of the old one
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["policy"]
+    assert oct(out.stat().st_mode & 0o777) == oct(0o777 & ~_umask())
 
 
 def test_atomic_write_json_refuses_nan_on_request_before_writing(tmp_path):
