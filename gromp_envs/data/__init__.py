@@ -16,32 +16,45 @@ from gromp_envs.data.reader import (
     load_episodes,
     object_pose_trajectories,
     open_dataset,
+    pose_trajectories,
 )
 from gromp_envs.data.schema import (
+    EXPERT_STYLES,
     SCHEMA_VERSION,
     TASKS,
     DatasetError,
+    DatasetIdentity,
+    DatasetMismatchError,
     TaskInfo,
     get_task,
     resolve_data_dir,
 )
+from gromp_envs.data.writer import collection_lock
 
 __all__ = [
+    "EXPERT_STYLES",
     "SCHEMA_VERSION",
     "TASKS",
     "CollectionSummary",
     "DatasetError",
     "DatasetHandle",
+    "DatasetIdentity",
+    "DatasetMismatchError",
     "InhandSummary",
     "TaskInfo",
     "attempt_seeds",
     "collect_demos",
     "collect_inhand",
+    "collection_lock",
     "get_task",
+    "judge_version",
     "load_episodes",
     "load_inhand",
+    "make_styled_expert",
     "object_pose_trajectories",
     "open_dataset",
+    "physics_digest",
+    "pose_trajectories",
     "record_episode",
     "resolve_data_dir",
     "save_inhand",
@@ -49,7 +62,15 @@ __all__ = [
 
 #: Names served lazily from :mod:`gromp_envs.data.collect`, so that
 #: ``python -m gromp_envs.data.collect`` does not find its module pre-imported by the package.
-_FROM_COLLECT = ("CollectionSummary", "attempt_seeds", "collect_demos", "record_episode")
+_FROM_COLLECT = (
+    "CollectionSummary",
+    "attempt_seeds",
+    "collect_demos",
+    "judge_version",
+    "make_styled_expert",
+    "physics_digest",
+    "record_episode",
+)
 
 
 def __getattr__(name: str) -> Any:
