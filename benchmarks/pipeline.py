@@ -338,7 +338,7 @@ def ensure_inhand(
     under its lock if absent (with an identity record naming the env's physics digest) and
     checked (env, seed, sessions, tactile mode, physics digest) when present."""
     from gromp_envs.data import collect_inhand, collection_lock
-    from gromp_envs.data.writer import atomic_write_json
+    from gromp_envs.safeio import atomic_write_json
 
     path = inhand_path(task, config, data_dir)
     with collection_lock(_root(data_dir), str(path.relative_to(_root(data_dir))), announce=False):

@@ -63,7 +63,7 @@ from benchmarks.config import (
     resolve_arm,
 )
 from benchmarks.pipeline import N_DIMS, derive_seed
-from gromp_envs.data.writer import atomic_write_bytes, atomic_write_json
+from gromp_envs.safeio import atomic_write_bytes, atomic_write_json
 
 __all__ = [
     "RESULT_COLUMNS",

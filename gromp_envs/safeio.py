@@ -317,6 +317,7 @@ def run_cli(
     argv: list[str] | None = None,
     *,
     prog: str | None = None,
+    interrupted: str | None = None,
 ) -> int:
     """Run a command's ``main(argv)`` and turn user errors into one line and exit status 2.
 
@@ -336,13 +337,15 @@ def run_cli(
         main: the command's ``main``.
         argv: arguments (default: ``sys.argv[1:]``, as ``main(None)`` reads them).
         prog: name used in messages (default: the script name).
+        interrupted: what to add to the ``interrupted`` line (e.g. how to resume).
     """
     prog = prog or os.path.basename(sys.argv[0] or "gromp")
     debug = os.environ.get(TRACEBACK_ENV, "") not in ("", "0")
     try:
         status = main(argv)
     except KeyboardInterrupt:
-        print(f"{prog}: interrupted", file=sys.stderr, flush=True)
+        hint = f": {interrupted}" if interrupted else ""
+        print(f"\n{prog}: interrupted{hint}", file=sys.stderr, flush=True)
         return 130
     except USER_ERRORS as err:
         if debug:

@@ -503,7 +503,7 @@ def test_episode_digests_identify_the_data(tmp_path):
     h5 = tmp_path / "b" / DS_ID / "data" / "main_data.hdf5"
     with h5py.File(h5, "a") as f:
         f["episode_1/actions"][0, 0] += 1e-3
-    with pytest.raises(DatasetError, match="episode_1: contents differ"):
+    with pytest.raises(DatasetError, match="episode_1: .action. differs from the digest"):
         read_raw_episodes(b, range(3), verify=True)
 
 

@@ -51,12 +51,14 @@ from gromp_envs.data.schema import (
     SCHEMA_VERSION,
     TASKS,
     DatasetIdentity,
+    check_dataset_id,
     check_episode_arrays,
     get_task,
     resolve_data_dir,
     split_env_id,
 )
 from gromp_envs.data.writer import PartialStore, collection_lock, partial_dir, publish_dataset
+from gromp_envs.safeio import UsageError, run_cli
 
 ExpertFactory = Callable[[Any], Any]
 
@@ -232,6 +234,8 @@ def collect_demos(
         raise ValueError("resume and overwrite are mutually exclusive")
     if style not in EXPERT_STYLES:
         raise ValueError(f"unknown expert style {style!r}; choose from {list(EXPERT_STYLES)}")
+    if dataset_id is not None:
+        check_dataset_id(dataset_id)
     try:
         info = get_task(task)
         env_id, task_name = info.env_id, info.name
@@ -491,8 +495,28 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
-def main(argv: list[str] | None = None) -> int:
+def _check_args(args: argparse.Namespace) -> None:
+    """Validate every argument before anything is built or collected (one-line errors)."""
+    if args.episodes < 1:
+        raise UsageError(f"--episodes must be >= 1, got {args.episodes}")
+    if args.seed < 0:
+        raise UsageError(f"--seed must be >= 0, got {args.seed}")
+    if args.data_dir is not None and Path(args.data_dir).expanduser().is_file():
+        raise UsageError(f"--data-dir {args.data_dir!r} is a file, not a folder")
+    if args.dataset_id is not None:
+        if args.kind == "demos":
+            check_dataset_id(args.dataset_id, "--dataset-id")
+        elif not str(args.dataset_id).endswith(".npz") or Path(args.dataset_id).is_dir():
+            raise UsageError(
+                f"--dataset-id {args.dataset_id!r}: an in-hand dataset is an .npz file path"
+            )
+    if args.kind == "inhand" and args.style != "clean":
+        raise UsageError("--style applies to demonstrations (--kind demos) only")
+
+
+def _main(argv: list[str] | None) -> int:
     args = build_parser().parse_args(argv)
+    _check_args(args)
     start = time.perf_counter()
     try:
         if args.kind == "demos":
@@ -525,17 +549,21 @@ def main(argv: list[str] | None = None) -> int:
                 progress=not args.no_progress,
             )
             print(isum.format())
-    except (FileExistsError, ValueError, RuntimeError) as err:
-        print(f"error: {err}", file=sys.stderr)
-        return 2
-    except KeyboardInterrupt:
-        print(
-            "\ninterrupted: finished episodes are kept; rerun with --resume to continue",
-            file=sys.stderr,
-        )
-        return 130
+    except RuntimeError as err:  # the expert failed too often: reported like a user error
+        raise UsageError(str(err)) from None
     print(f"done in {time.perf_counter() - start:.1f} s")
     return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Command line; returns the exit status (2 with one line on stderr for a user error,
+    130 when interrupted; finished episodes are kept for ``--resume``)."""
+    return run_cli(
+        _main,
+        argv,
+        prog="python -m gromp_envs.data.collect",
+        interrupted="finished episodes are kept; rerun with --resume to continue",
+    )
 
 
 def summary_dict(summary: CollectionSummary) -> dict[str, Any]:

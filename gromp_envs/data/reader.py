@@ -77,6 +77,17 @@ class DatasetHandle:
         digests = self.gromp.get("episode_digests")
         return None if digests is None else [str(d) for d in digests]
 
+    @property
+    def array_digests(self) -> list[dict[str, str]] | None:
+        """Per episode, the SHA-256 of every stored array by key (``obs/proprio``,
+        ``action``, ...) as written, or ``None`` for datasets from before per-array digests."""
+        digests = self.gromp.get("array_digests")
+        if digests is None:
+            return None
+        if not isinstance(digests, list) or not all(isinstance(d, dict) for d in digests):
+            raise DatasetError(f"{self.dataset_id}: metadata 'array_digests' is malformed")
+        return [{str(k): str(v) for k, v in d.items()} for d in digests]
+
     def pool_digest(self, n: int | None = None) -> str | None:
         """One digest of the first ``n`` episodes (all by default), or ``None`` without
         per-episode digests. Equal digests mean bit-identical episodes in the same order."""
@@ -207,6 +218,13 @@ def open_dataset(
         raise DatasetError(
             f"{h5} holds {n_groups} episodes but metadata says {total} (truncated dataset)"
         )
+    for key in ("episode_digests", "array_digests"):
+        recorded = gromp.get(key)
+        if recorded is not None and (not isinstance(recorded, list) or len(recorded) != total):
+            raise DatasetError(
+                f"{data_path / 'metadata.json'}: {key!r} does not list one entry per episode "
+                f"({total}); the metadata is corrupt"
+            )
     return DatasetHandle(data_path=data_path, metadata=metadata, gromp=gromp)
 
 
@@ -234,22 +252,78 @@ def _order_indices(n: int, order: Order, max_episodes: int | None) -> list[int]:
     return [int(i) for i in idx]
 
 
+def _digests_for(handle: DatasetHandle, verify: bool | None) -> tuple[list | None, list | None]:
+    """``(array_digests, episode_digests)`` to verify against (``None`` where not checked)."""
+    if verify is False:
+        return None, None
+    per_array = handle.array_digests
+    per_episode = handle.episode_digests
+    if verify and per_array is None and per_episode is None:
+        raise DatasetError(
+            f"{handle.dataset_id} records no episode digests to verify against "
+            "(collected before digests; recollect it or pass verify=False / --no-verify)"
+        )
+    return per_array, per_episode
+
+
+def _verify_arrays(
+    handle: DatasetHandle,
+    i: int,
+    arrays: dict[str, Any],
+    per_array: list | None,
+    per_episode: list | None,
+    complete: bool,
+) -> None:
+    """Compare the arrays read of episode ``i`` with the digests recorded when it was written."""
+    from gromp_envs.data.writer import array_digest, episode_digest
+
+    name = f"{handle.dataset_id} episode_{i}"
+    if per_array is not None:
+        recorded = per_array[i]
+        for key in sorted(arrays):
+            if key in recorded and array_digest(arrays[key]) != recorded[key]:
+                raise DatasetError(
+                    f"{name}: {key!r} differs from the digest recorded when it was written "
+                    "(modified or corrupt file; verify=False / --no-verify skips this check)"
+                )
+        missing = sorted(set(recorded) - set(arrays)) if complete else []
+        if missing:
+            raise DatasetError(f"{name}: arrays {missing} recorded at collection are missing")
+    elif per_episode is not None and complete and episode_digest(arrays) != per_episode[i]:
+        raise DatasetError(
+            f"{name}: contents differ from the digest recorded when it was written "
+            "(modified or corrupt file; verify=False / --no-verify skips this check)"
+        )
+
+
 def read_raw_episodes(
-    handle: DatasetHandle, indices: Sequence[int], *, verify: bool = False
+    handle: DatasetHandle, indices: Sequence[int], *, verify: bool | None = None
 ) -> list[dict[str, Any]]:
     """Episodes in the stored layout (``obs/*``, ``info/*``, ``action``, ...), validated.
 
-    With ``verify`` every episode's arrays are hashed and compared with the digest recorded
-    when it was written (:attr:`DatasetHandle.episode_digests`).
+    Every episode's arrays are hashed and compared with the digests recorded when it was
+    written (:attr:`DatasetHandle.array_digests`, else the whole-episode
+    :attr:`DatasetHandle.episode_digests`), then checked for physical plausibility
+    (:func:`~gromp_envs.data.plausibility.check_plausible`: finite, inside the task's
+    workspace, rigid, ...).
+
+    Args:
+        handle: the dataset (:func:`open_dataset`).
+        indices: episodes to read.
+        verify: ``None`` (default): verify the digests the dataset records (none for datasets
+            from before digests); ``True``: also refuse a dataset without digests;
+            ``False``: skip the digests (faster; the plausibility checks still run).
+
+    Raises:
+        DatasetError: naming the episode and the array: a digest mismatch, an implausible
+            value, a missing or mis-shaped array, a corrupt file.
     """
     import h5py
 
-    from gromp_envs.data.writer import episode_digest
+    from gromp_envs.data.plausibility import check_plausible, workspace_of
 
-    digests = handle.episode_digests if verify else None
-    if verify and digests is None:
-        raise DatasetError(f"{handle.dataset_id} records no episode digests to verify against")
-
+    per_array, per_episode = _digests_for(handle, verify)
+    workspace = workspace_of(str(handle.gromp.get("env_id")))
     out = []
     tactile = handle.has_tactile_rgb
     try:
@@ -269,14 +343,10 @@ def read_raw_episodes(
                     arrays[f"obs/{k}"] = g["observations"][k][()]
                 for k in g["infos"]:
                     arrays[f"info/{k}"] = g["infos"][k][()]
-                check_episode_arrays(
-                    arrays, source=f"{handle.dataset_id} {name}", tactile_rgb=tactile
-                )
-                if digests is not None and episode_digest(arrays) != digests[i]:
-                    raise DatasetError(
-                        f"{handle.dataset_id} {name}: contents differ from the digest recorded "
-                        "when it was written (modified or corrupt file)"
-                    )
+                source = f"{handle.dataset_id} {name}"
+                check_episode_arrays(arrays, source=source, tactile_rgb=tactile)
+                _verify_arrays(handle, i, arrays, per_array, per_episode, complete=True)
+                check_plausible(arrays, source=source, workspace=workspace)
                 arrays["seed"] = g.attrs.get("seed")
                 out.append(arrays)
     except (OSError, KeyError) as err:
@@ -295,6 +365,7 @@ def load_episodes(
     env_id: str | None = None,
     include_tactile_rgb: bool = False,
     expect: DatasetIdentity | None = None,
+    verify: bool | None = None,
 ) -> list[dict[str, np.ndarray]]:
     """Load demonstration episodes as plain dicts of numpy arrays.
 
@@ -310,6 +381,8 @@ def load_episodes(
         include_tactile_rgb: also return ``"tactile_rgb"`` ``(T, 2, 104, 144, 3)`` uint8
             (only for datasets collected with ``--tactile-rgb``).
         expect: required identity (see :func:`open_dataset`).
+        verify: digest verification (see :func:`read_raw_episodes`; physical plausibility is
+            always checked).
 
     Returns:
         One dict per episode: ``proprio (T, 9) float32``, ``shear (T, 4, 13, 18) float32``,
@@ -325,7 +398,7 @@ def load_episodes(
         raise ValueError(f"{handle.dataset_id} has no tactile_rgb; collect it with --tactile-rgb")
     idx = _order_indices(handle.total_episodes, order, max_episodes)
     episodes = []
-    for raw in read_raw_episodes(handle, idx):
+    for raw in read_raw_episodes(handle, idx, verify=verify):
         ep = {
             "proprio": raw["obs/proprio"][:-1],
             "shear": raw["obs/shear"][:-1],
@@ -351,6 +424,7 @@ def pose_trajectories(
     data_dir: PathOrId | None = None,
     env_id: str | None = None,
     expect: DatasetIdentity | None = None,
+    verify: bool | None = None,
 ) -> list[dict[str, np.ndarray]]:
     """Ground-truth pose trajectories of every episode, the final (assembled) pose included.
 
@@ -360,7 +434,9 @@ def pose_trajectories(
     Args:
         dataset: dataset id or path.
         keys: ``info`` keys to read (``"T_so"``, ``"T_st"``, ``"T_to"``).
-        max_episodes, order, data_dir, env_id, expect: as in :func:`load_episodes`.
+        max_episodes, order, data_dir, env_id, expect, verify: as in :func:`load_episodes`
+            (the arrays read are verified against their per-array digests and checked for
+            plausibility).
 
     Returns:
         One dict per episode mapping each key to a ``(T + 1, 4, 4)`` float64 array (the pose
@@ -372,24 +448,36 @@ def pose_trajectories(
     bad = [k for k in keys if k not in ("T_so", "T_st", "T_to")]
     if bad:
         raise ValueError(f"unknown pose key(s) {bad}; choose from T_so, T_st, T_to")
+    from gromp_envs.data.plausibility import check_plausible, workspace_of
+
     handle = open_dataset(dataset, data_dir=data_dir, env_id=env_id, expect=expect)
     idx = _order_indices(handle.total_episodes, order, max_episodes)
+    per_array, _ = _digests_for(handle, verify)
+    if verify and per_array is None:
+        raise DatasetError(
+            f"{handle.dataset_id} records no per-array digests to verify the poses against "
+            "(pass verify=None to accept that)"
+        )
+    workspace = workspace_of(str(handle.gromp.get("env_id")))
     out = []
     try:
         with h5py.File(handle.data_path / _H5_NAME, "r") as f:
             for i in idx:
                 g = f[f"episode_{i}"]
                 T = g["actions"].shape[0]
-                ep = {}
-                for k in keys:
-                    arr = np.ascontiguousarray(g["infos"][k][()], dtype=np.float64)
+                raw = {f"info/{k}": g["infos"][k][()] for k in keys}
+                for key, arr in raw.items():
                     if arr.shape != (T + 1, 4, 4):
                         raise DatasetError(
-                            f"{handle.dataset_id} episode_{i}: 'info/{k}' has shape "
+                            f"{handle.dataset_id} episode_{i}: {key!r} has shape "
                             f"{arr.shape}, expected {(T + 1, 4, 4)}"
                         )
-                    ep[k] = arr
-                out.append(ep)
+                _verify_arrays(handle, i, raw, per_array, None, complete=False)
+                source = f"{handle.dataset_id} episode_{i}"
+                check_plausible(raw, source=source, workspace=workspace)
+                out.append(
+                    {k: np.ascontiguousarray(raw[f"info/{k}"], dtype=np.float64) for k in keys}
+                )
     except (OSError, KeyError) as err:
         raise DatasetError(
             f"{handle.data_path / _H5_NAME} is corrupt or truncated ({type(err).__name__}: {err})"
@@ -406,12 +494,13 @@ def object_pose_trajectories(
     env_id: str | None = None,
     include_final: bool = True,
     expect: DatasetIdentity | None = None,
+    verify: bool | None = None,
 ) -> list[np.ndarray]:
     """Object pose trajectories ``T_so`` for ``TaskManifold.fit``.
 
     Args:
         dataset: dataset id/path, or a list of episode dicts from :func:`load_episodes`.
-        max_episodes, order, data_dir, env_id, expect: as in :func:`load_episodes`.
+        max_episodes, order, data_dir, env_id, expect, verify: as in :func:`load_episodes`.
         include_final: append the pose reached after the last action (the assembled pose),
             giving ``T + 1`` poses per episode. Ignored for episode dicts (they hold ``T``).
 
@@ -427,6 +516,6 @@ def object_pose_trajectories(
         return [np.asarray(eps[i]["T_so"], dtype=np.float64) for i in idx]
     handle = open_dataset(dataset, data_dir=data_dir, env_id=env_id, expect=expect)
     idx = _order_indices(handle.total_episodes, order, max_episodes)
-    raws = read_raw_episodes(handle, idx)
+    raws = read_raw_episodes(handle, idx, verify=verify)
     sl = slice(None) if include_final else slice(None, -1)
     return [np.ascontiguousarray(r["info/T_so"][sl], dtype=np.float64) for r in raws]

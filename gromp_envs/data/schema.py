@@ -213,6 +213,54 @@ def get_task(name: str) -> TaskInfo:
     raise ValueError(f"unknown task {name!r}; expected one of {sorted(TASKS)}")
 
 
+#: A Minari dataset id as this package writes it: ``[namespace/]name-v<N>``, ASCII letters,
+#: digits, ``-`` and ``_``; the namespace (``/``-separated, no empty part) has >= 2 characters,
+#: as Minari's own parser requires.
+_DATASET_ID_RE = re.compile(
+    r"^(?:(?P<namespace>[-\w][-\w/]*[-\w])/)?(?P<name>[-\w]+?)-v(?P<version>\d+)$", re.ASCII
+)
+
+
+def check_dataset_id(dataset_id: object, what: str = "dataset id") -> str:
+    """Validate a Minari dataset id before any work is done; return it.
+
+    The id names a folder *relative to the datasets root*: ``gromp/peg-insertion/expert-v0``.
+    Absolute paths, ``.``/``..`` components, empty components, characters outside
+    ``[A-Za-z0-9_-]`` and a missing ``-v<N>`` version suffix are refused (Minari itself would
+    only fail after the whole collection, and an absolute id would write outside the root).
+
+    Args:
+        dataset_id: the id to check.
+        what: how to name it in the message (e.g. ``"--dataset-id"``).
+
+    Raises:
+        ValueError: naming ``what``, the id and the rule it breaks.
+    """
+    if not isinstance(dataset_id, str):
+        raise ValueError(f"{what} must be a string, got {type(dataset_id).__name__}")
+    if dataset_id.startswith(("/", "~")) or Path(dataset_id).is_absolute():
+        raise ValueError(
+            f"{what} {dataset_id!r} is a path; a dataset id is relative to the datasets root "
+            "(e.g. gromp/peg-insertion/expert-v0; choose the root with --data-dir)"
+        )
+    parts = dataset_id.split("/")
+    if any(p in ("", ".", "..") for p in parts):
+        raise ValueError(
+            f"{what} {dataset_id!r} has an empty, '.' or '..' component (ids stay inside the "
+            "datasets root)"
+        )
+    if _DATASET_ID_RE.fullmatch(dataset_id) is None:
+        if re.search(r"-v\d+$", dataset_id) is None:
+            reason = "has no '-v<N>' version suffix (e.g. gromp/peg-insertion/expert-v0)"
+        else:
+            reason = (
+                "must look like [namespace/]name-v<N> with letters, digits, '-' and '_' "
+                "(a namespace of at least two characters)"
+            )
+        raise ValueError(f"{what} {dataset_id!r} {reason}")
+    return dataset_id
+
+
 def split_env_id(env_id: str) -> tuple[str, int]:
     """``"gromp_envs/PegInsertion-v0"`` -> ``("gromp_envs/PegInsertion", 0)``."""
     m = _ENV_ID_RE.match(env_id)

@@ -17,7 +17,6 @@ import json
 import os
 import shutil
 import sys
-import tempfile
 import threading
 import time
 import warnings
@@ -28,6 +27,7 @@ from typing import Any
 import numpy as np
 
 from gromp_envs.data.schema import LOCK_DIRNAME, MINARI_PATH_ENV, PARTIAL_DIRNAME, SCHEMA_VERSION
+from gromp_envs.safeio import atomic_savez, atomic_write_bytes, atomic_write_json
 
 _PROGRESS = "progress.json"
 _MANIFEST = "manifest.json"
@@ -35,48 +35,6 @@ _BUILD = "build"
 
 #: Config keys that may differ between an interrupted run and its ``--resume``.
 _RESUMABLE_KEYS = frozenset({"n_episodes"})
-
-
-def atomic_write_bytes(path: Path, data: bytes, mode: int | None = None) -> None:
-    """Write ``data`` to ``path`` via a temporary file in the same folder and ``os.replace``.
-
-    ``mode`` sets the file's permission bits (default: ``mkstemp``'s private ``0o600``).
-    """
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "wb") as f:
-            f.write(data)
-            f.flush()
-            os.fsync(f.fileno())
-        if mode is not None:
-            os.chmod(tmp, mode)
-        os.replace(tmp, path)
-    except BaseException:
-        with contextlib.suppress(FileNotFoundError):
-            os.unlink(tmp)
-        raise
-
-
-def atomic_write_json(path: Path, obj: Any, mode: int | None = None) -> None:
-    """Atomically write ``obj`` as JSON (``mode`` as for :func:`atomic_write_bytes`)."""
-    atomic_write_bytes(path, json.dumps(obj, indent=1, sort_keys=True).encode(), mode)
-
-
-def atomic_savez(path: Path, arrays: Mapping[str, np.ndarray]) -> None:
-    """Atomically write ``arrays`` as a compressed ``.npz``."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "wb") as f:
-            np.savez_compressed(f, **arrays)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        with contextlib.suppress(FileNotFoundError):
-            os.unlink(tmp)
-        raise
 
 
 def episode_digest(arrays: Mapping[str, np.ndarray]) -> str:
@@ -91,6 +49,20 @@ def episode_digest(arrays: Mapping[str, np.ndarray]) -> str:
         h.update(f"{key}|{a.dtype.str}|{a.shape}|".encode())
         h.update(a.tobytes())
     return h.hexdigest()
+
+
+def array_digest(a: np.ndarray) -> str:
+    """SHA-256 of one array (dtype, shape and bytes), as recorded per episode and key in
+    ``array_digests`` so that a reader can verify exactly the arrays it reads."""
+    a = np.ascontiguousarray(a)
+    h = hashlib.sha256(f"{a.dtype.str}|{a.shape}|".encode())
+    h.update(a.tobytes())
+    return h.hexdigest()
+
+
+def array_digests(arrays: Mapping[str, np.ndarray]) -> dict[str, str]:
+    """:func:`array_digest` of every array of an episode (stored layout), by key."""
+    return {key: array_digest(arrays[key]) for key in sorted(arrays)}
 
 
 def pool_digest(episode_digests: list[str]) -> str:
@@ -396,7 +368,8 @@ def publish_dataset(
         env: the (unwrapped or wrapped) environment the data came from; its spec and spaces
             go into the dataset metadata.
         gromp_meta: GrOMP-specific metadata (stored under the ``"gromp"`` key, with
-            ``schema_version`` and ``episode_digests``, one :func:`episode_digest` per episode).
+            ``schema_version``, ``episode_digests`` (one :func:`episode_digest` per episode)
+            and ``array_digests`` (per episode, :func:`array_digests`, verified on read)).
         description: human-readable dataset description.
         overwrite: replace an existing dataset at the destination.
 
@@ -430,10 +403,12 @@ def publish_dataset(
         )
         storage = ds.storage
         digests: list[str] = []
+        per_array: list[dict[str, str]] = []
 
         def buffers() -> Iterator[Any]:
             for i, (arrays, entry) in enumerate(store.iter_episodes()):
                 digests.append(episode_digest(arrays))
+                per_array.append(array_digests(arrays))
                 yield _episode_buffer(i, arrays, int(entry["env_seed"]))
 
         storage.update_episodes(buffers())
@@ -454,6 +429,7 @@ def publish_dataset(
                     **gromp_meta,
                     "schema_version": SCHEMA_VERSION,
                     "episode_digests": digests,
+                    "array_digests": per_array,
                 }
             }
         )
