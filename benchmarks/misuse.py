@@ -293,6 +293,132 @@ def _so3_overflow(tmp: Path) -> str:
     return expect_refusal(lambda: so3_exp([1e154, 1e154, 1e154]), names=["rotation vector"])
 
 
+# ---------------------------------------------------------------------- datasets
+
+PEG_ID = "gromp/peg-insertion/expert-v0"
+_SHARED: dict[str, Any] = {}
+
+
+def _shared_dir() -> Path:
+    """A scratch folder that lives as long as the process (shared inputs of several cases)."""
+    if "dir" not in _SHARED:
+        _SHARED["tmp"] = tempfile.TemporaryDirectory(prefix="misuse-shared-")
+        _SHARED["dir"] = Path(_SHARED["tmp"].name)
+    return _SHARED["dir"]
+
+
+def _peg_dataset() -> Path:
+    """Datasets root holding two real peg demonstrations (collected once)."""
+    if "peg" not in _SHARED:
+        from gromp_envs.data import collect_demos
+
+        root = _shared_dir() / "data"
+        collect_demos("peg", 2, seed=5, data_dir=root, progress=False)
+        _SHARED["peg"] = root
+    return _SHARED["peg"]
+
+
+def _peg_copy(tmp: Path) -> Path:
+    import shutil
+
+    shutil.copytree(_peg_dataset(), tmp / "data")
+    return tmp / "data"
+
+
+def _flip_stored(root: Path, key: str, step: int, byte: int, mask: int) -> None:
+    import h5py
+
+    with h5py.File(root / PEG_ID / "data" / "main_data.hdf5", "a") as f:
+        a = f[key][()]
+        a[step].reshape(-1).view(np.uint8)[byte] ^= mask
+        f[key][...] = a
+
+
+@case("dataset-flipped-bytes", "dataset: the exponent byte of a stored `proprio` value flipped")
+def _dataset_flipped(tmp: Path) -> str:
+    from gromp_envs.data import load_episodes
+
+    root = _peg_copy(tmp)
+    _flip_stored(root, "episode_1/observations/proprio", 4, 3, 0x7A)
+    return expect_refusal(
+        lambda: load_episodes(PEG_ID, data_dir=root), names=["episode_1", "obs/proprio"]
+    )
+
+
+@case(
+    "dataset-flipped-bytes-no-verify",
+    "dataset: the same flipped byte, read with `verify=False` (`--no-verify`)",
+)
+def _dataset_flipped_no_verify(tmp: Path) -> str:
+    from gromp_envs.data import load_episodes
+
+    root = _peg_copy(tmp)
+    _flip_stored(root, "episode_1/observations/proprio", 4, 3, 0x7A)
+    return expect_refusal(
+        lambda: load_episodes(PEG_ID, data_dir=root, verify=False),
+        names=["episode_1", "obs/proprio", "step 4", "workspace"],
+    )
+
+
+@case("dataset-altered-action", "dataset: a stored action moved 2 mm (plausible value)")
+def _dataset_altered_action(tmp: Path) -> str:
+    import h5py
+
+    from gromp_envs.data import load_episodes
+
+    root = _peg_copy(tmp)
+    with h5py.File(root / PEG_ID / "data" / "main_data.hdf5", "a") as f:
+        f["episode_0/actions"][5, 2] += 0.002
+    return expect_refusal(
+        lambda: load_episodes(PEG_ID, data_dir=root), names=["episode_0", "'action'"]
+    )
+
+
+@case("dataset-pose-bit", "dataset: last mantissa bit of a stored `T_so` (read by the manifold)")
+def _dataset_pose_bit(tmp: Path) -> str:
+    from gromp_envs.data import pose_trajectories
+
+    root = _peg_copy(tmp)
+    _flip_stored(root, "episode_0/infos/T_so", 2, 0, 0x01)
+    return expect_refusal(
+        lambda: pose_trajectories(PEG_ID, data_dir=root), names=["episode_0", "info/T_so"]
+    )
+
+
+def _collect_cli(tmp: Path, dataset_id: str) -> str:
+    from gromp_envs.data.collect import main as collect_main
+
+    root = tmp / "root"
+    root.mkdir()
+    t0 = time.perf_counter()
+    argv = ["--task", "peg", "--episodes", "2", "--data-dir", str(root)]
+    out = expect_cli_refusal(
+        lambda a: collect_main(a),
+        [*argv, "--dataset-id", dataset_id],
+        prog="collect",
+        names=["--dataset-id"],
+        unchanged=[tmp],
+    )
+    dt = time.perf_counter() - t0
+    if any(root.iterdir()) or dt > 2.0:
+        raise NotHandled(f"work started before the refusal ({dt:.1f} s, {list(root.iterdir())})")
+    return f"{out} (after {dt * 1e3:.0f} ms, nothing written)"
+
+
+@case("collect-id-noversion", "`python -m gromp_envs.data.collect --dataset-id noversion`")
+def _collect_noversion(tmp: Path) -> str:
+    return _collect_cli(tmp, "noversion")
+
+
+@case("collect-id-absolute", "`python -m gromp_envs.data.collect --dataset-id /abs/path-v0`")
+def _collect_absolute(tmp: Path) -> str:
+    target = tmp / "outside" / "x-v0"
+    out = _collect_cli(tmp, str(target))
+    if target.exists():
+        raise NotHandled(f"wrote outside the data root: {target}")
+    return out
+
+
 # ---------------------------------------------------------------------- driver
 
 

@@ -354,3 +354,126 @@ def test_implausible_values_are_refused_naming_episode_field_and_step(key, edit,
     with pytest.raises(DatasetError, match=match) as err:
         check_plausible(ep, source="gromp/peg-insertion/expert-v0 episode_7", workspace=WS)
     assert "episode_7" in str(err.value) and "\n" not in str(err.value)
+
+
+# ---------------------------------------------------------------------- datasets on disk
+
+PEG_ID = "gromp/peg-insertion/expert-v0"
+
+
+@pytest.fixture(scope="module")
+def peg_dataset(tmp_path_factory):
+    """Two real peg demonstrations (collected once per module)."""
+    from gromp_envs.data import collect_demos
+
+    root = tmp_path_factory.mktemp("data")
+    collect_demos("peg", 2, seed=5, data_dir=root, progress=False)
+    return root
+
+
+@pytest.fixture
+def peg_copy(peg_dataset, tmp_path):
+    import shutil
+
+    shutil.copytree(peg_dataset, tmp_path / "data")
+    return tmp_path / "data"
+
+
+def _h5(root):
+    return root / PEG_ID / "data" / "main_data.hdf5"
+
+
+def _flip_stored(root, key: str, step: int, byte: int, mask: int) -> None:
+    import h5py
+
+    with h5py.File(_h5(root), "a") as f:
+        a = f[key][()]
+        a[step].reshape(-1).view(np.uint8)[byte] ^= mask
+        f[key][...] = a
+
+
+def test_flipped_bytes_in_a_dataset_are_refused_naming_episode_and_array(peg_copy):
+    from gromp_envs.data import DatasetError, load_episodes, pose_trajectories
+
+    _flip_stored(peg_copy, "episode_1/observations/proprio", 4, 3, 0x7A)  # x ~ 1e35 m
+    with pytest.raises(DatasetError, match=r"episode_1: 'obs/proprio' differs from the digest"):
+        load_episodes(PEG_ID, data_dir=peg_copy)
+    # without the digests (--no-verify), the plausibility check still refuses it
+    with pytest.raises(DatasetError, match=r"episode_1: 'obs/proprio' step 4: position") as e:
+        load_episodes(PEG_ID, data_dir=peg_copy, verify=False)
+    assert "outside the workspace" in str(e.value)
+    # the manifold's reader verifies the arrays it reads
+    _flip_stored(peg_copy, "episode_0/infos/T_so", 2, 0, 0x01)  # last mantissa bit
+    with pytest.raises(DatasetError, match=r"episode_0: 'info/T_so' differs from the digest"):
+        pose_trajectories(PEG_ID, data_dir=peg_copy)
+
+
+def test_a_plausible_but_altered_action_is_caught_by_its_digest(peg_copy):
+    import h5py
+
+    from gromp_envs.data import DatasetError, load_episodes
+
+    with h5py.File(_h5(peg_copy), "a") as f:
+        f["episode_0/actions"][5, 2] += 0.002  # 2 mm higher: physically plausible
+    with pytest.raises(DatasetError, match=r"episode_0: 'action' differs from the digest"):
+        load_episodes(PEG_ID, data_dir=peg_copy)
+    eps = load_episodes(PEG_ID, data_dir=peg_copy, verify=False)  # the documented opt-out
+    assert len(eps) == 2
+
+
+def test_dataset_metadata_digest_lists_must_match_the_episodes(peg_copy):
+    from gromp_envs.data import DatasetError, open_dataset
+
+    meta = peg_copy / PEG_ID / "data" / "metadata.json"
+    m = json.loads(meta.read_text())
+    m["gromp"]["array_digests"] = m["gromp"]["array_digests"][:1]
+    meta.write_text(json.dumps(m))
+    with pytest.raises(DatasetError, match="array_digests.*one entry per episode"):
+        open_dataset(PEG_ID, data_dir=peg_copy)
+
+
+@pytest.mark.parametrize(
+    ("dataset_id", "match"),
+    [
+        ("noversion", "has no '-v<N>' version suffix"),
+        ("/tmp/gromp-misuse-abs/x-v0", "is a path"),
+        ("../outside-v0", "'..' component"),
+        ("gromp/bad id-v0", "must look like"),
+    ],
+)
+def test_collect_refuses_a_bad_dataset_id_before_any_work(
+    tmp_path, capsys, monkeypatch, dataset_id, match
+):
+    import gymnasium
+
+    from gromp_envs.data.collect import main as collect_main
+
+    def no_env(*a, **k):
+        raise AssertionError("an env was built before the arguments were checked")
+
+    monkeypatch.setattr(gymnasium, "make", no_env)
+    rc = collect_main(
+        [
+            "--task",
+            "peg",
+            "--episodes",
+            "2",
+            "--data-dir",
+            str(tmp_path),
+            "--dataset-id",
+            dataset_id,
+        ]
+    )
+    err = capsys.readouterr().err
+    assert rc == 2
+    assert err.count("\n") == 1 and "--dataset-id" in err and match in err
+    assert list(tmp_path.iterdir()) == []
+    assert not os.path.exists("/tmp/gromp-misuse-abs")
+
+
+def test_collect_library_call_checks_the_id_too(tmp_path):
+    from gromp_envs.data import collect_demos
+
+    with pytest.raises(ValueError, match="version suffix"):
+        collect_demos("peg", 1, dataset_id="noversion", data_dir=tmp_path, progress=False)
+    assert list(tmp_path.iterdir()) == []
