@@ -419,6 +419,54 @@ def _collect_absolute(tmp: Path) -> str:
     return out
 
 
+# ---------------------------------------------------------------------- sweep
+
+_SWEEP_ARGS = ["--profile", "tiny", "--tasks", "peg", "--no-progress", "--no-report"]
+
+
+def _sweep_out(out: Path):
+    from benchmarks.config import profile
+    from benchmarks.sweep import _check_or_write_config
+
+    cfg = profile("tiny", tasks=("peg",))
+    _check_or_write_config(out, cfg)
+    return cfg
+
+
+@case(
+    "sweep-changed-config", "`python -m benchmarks.sweep` rerun into `--out` with another `--seed`"
+)
+def _sweep_changed(tmp: Path) -> str:
+    from benchmarks.sweep import main as sweep_main
+
+    _sweep_out(tmp)
+    return expect_cli_refusal(
+        sweep_main,
+        [*_SWEEP_ARGS, "--out", str(tmp), "--seed", "7"],
+        prog="sweep",
+        names=["another configuration", "seed"],
+        unchanged=[tmp],
+    )
+
+
+@case("sweep-corrupt-cell", "`python -m benchmarks.sweep` resumed over a corrupt cell JSON")
+def _sweep_corrupt_cell(tmp: Path) -> str:
+    from benchmarks.sweep import main as sweep_main
+    from benchmarks.sweep import plan_cells
+
+    cfg = _sweep_out(tmp)
+    cell = tmp / "cells" / f"{plan_cells(cfg)[0].key}.json"
+    cell.parent.mkdir()
+    cell.write_text('{"rows": [1, 2')
+    return expect_cli_refusal(
+        sweep_main,
+        [*_SWEEP_ARGS, "--out", str(tmp), "--workers", "1"],
+        prog="sweep",
+        names=[str(cell)],
+        unchanged=[cell, tmp / "config.json"],
+    )
+
+
 # ---------------------------------------------------------------------- driver
 
 

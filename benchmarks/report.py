@@ -23,7 +23,6 @@ from __future__ import annotations
 
 import argparse
 import csv
-import json
 import sys
 from collections import defaultdict
 from pathlib import Path
@@ -36,6 +35,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 from benchmarks import stats  # noqa: E402
+from gromp_envs.safeio import read_json  # noqa: E402
 
 #: Colours and labels of the known arms (others get the default cycle).
 ARM_STYLE: dict[str, tuple[str, str]] = {
@@ -81,11 +81,11 @@ def load_rows(out_dir: Path) -> list[dict]:
 
 
 def load_cells(out_dir: Path) -> list[dict]:
-    return [json.loads(p.read_text()) for p in sorted((Path(out_dir) / "cells").glob("*.json"))]
+    return [read_json(p, "sweep cell") for p in sorted((Path(out_dir) / "cells").glob("*.json"))]
 
 
 def _load_json(path: Path) -> dict:
-    return json.loads(path.read_text()) if path.exists() else {}
+    return read_json(path) if path.exists() else {}
 
 
 def _task_order(rows: list[dict], config: dict | None = None) -> list[str]:
@@ -580,4 +580,6 @@ def main(argv: list[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    from gromp_envs.safeio import run_cli
+
+    sys.exit(run_cli(main, prog="python -m benchmarks.report"))

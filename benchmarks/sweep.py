@@ -63,7 +63,7 @@ from benchmarks.config import (
     resolve_arm,
 )
 from benchmarks.pipeline import N_DIMS, derive_seed
-from gromp_envs.safeio import atomic_write_bytes, atomic_write_json
+from gromp_envs.safeio import atomic_write_bytes, atomic_write_json, read_json
 
 __all__ = [
     "RESULT_COLUMNS",
@@ -113,6 +113,9 @@ RESULT_FILE_MODE = 0o644
 
 class SweepError(ValueError):
     """A sweep cannot run as asked (another configuration or changed data in ``--out``)."""
+
+
+_CELL_HINT = "remove it and rerun the same command to recompute it"
 
 
 @dataclass(frozen=True)
@@ -682,9 +685,9 @@ def _check_or_write_config(out_dir: Path, config: SweepConfig) -> None:
     record = _run_record(config)
     if path.exists():
         try:
-            old = json.loads(path.read_text())
-        except json.JSONDecodeError as err:
-            raise SweepError(f"{path} is corrupt ({err}); remove it or use another --out") from err
+            old = read_json(path, "sweep configuration", "remove it or use another --out")
+        except ValueError as err:
+            raise SweepError(str(err)) from None
         if old != record:
             diff = _dict_diff(old, record)
             raise SweepError(
@@ -711,7 +714,7 @@ def _dict_diff(old: dict, new: dict, prefix: str = "") -> str:
 def _check_data_record(out_dir: Path, task: str, name: str, record: dict) -> None:
     """Record the data a task's results rest on; refuse a resume on other data."""
     path = out_dir / "data.json"
-    data = json.loads(path.read_text()) if path.exists() else {}
+    data = read_json(path, "data record", "remove it or use another --out") if path.exists() else {}
     comparable = {k: v for k, v in record.items() if k not in ("path", "dataset")}
     old = data.get(task, {}).get(name)
     if old is not None:
@@ -790,7 +793,7 @@ def write_results_csv(out_dir: Path) -> Path:
     """Merge every finished cell's rows into ``results.csv`` (rewritten atomically)."""
     rows: list[dict] = []
     for cell_file in sorted((out_dir / "cells").glob("*.json")):
-        rows.extend(json.loads(cell_file.read_text())["rows"])
+        rows.extend(read_json(cell_file, "sweep cell", _CELL_HINT)["rows"])
     text = io.StringIO(newline="")
     writer = csv.DictWriter(text, fieldnames=RESULT_COLUMNS)
     writer.writeheader()
@@ -854,10 +857,12 @@ def run_sweep(
             continue
         assert job.cell is not None
         if job.cell.key in finished_cells:
-            cell_file = json.loads((cells_dir / f"{job.cell.key}.json").read_text())
+            cell_file = read_json(cells_dir / f"{job.cell.key}.json", "sweep cell", _CELL_HINT)
             results[key] = cell_file["arms"][job.arm] | {"from_cell": True}
         elif (jobs_dir / job.cell.key / f"{job.arm}.json").exists():
-            results[key] = json.loads((jobs_dir / job.cell.key / f"{job.arm}.json").read_text())
+            results[key] = read_json(
+                jobs_dir / job.cell.key / f"{job.arm}.json", "sweep job result", _CELL_HINT
+            )
 
     # what is still needed: unfinished evals and (recursively) their unfinished inputs
     needed: set[str] = set()
@@ -966,7 +971,9 @@ def run_sweep(
         cell_result = assemble_cell(cell, config, arms)
         train = results.get(Job("train", cell.task, cell).key)
         if train is None and (policies_dir / cell.key / "sweep-policy.json").exists():
-            train = json.loads((policies_dir / cell.key / "sweep-policy.json").read_text())
+            train = read_json(
+                policies_dir / cell.key / "sweep-policy.json", "policy record", _CELL_HINT
+            )
         cell_result["train_seconds"] = None if train is None else train["seconds"]
         _write_json(cells_dir / f"{cell.key}.json", cell_result)
         finished_cells.add(cell.key)
@@ -1127,4 +1134,6 @@ def main(argv: list[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    from gromp_envs.safeio import run_cli
+
+    sys.exit(run_cli(main, prog="python -m benchmarks.sweep"))

@@ -46,6 +46,7 @@ __all__ = [
     "atomic_write_json",
     "finite_float64",
     "one_line",
+    "read_json",
     "refuse_finished_output",
     "run_cli",
 ]
@@ -213,6 +214,27 @@ def atomic_dir(path: str | os.PathLike[str]) -> Iterator[Path]:
         shutil.rmtree(tmp, ignore_errors=True)
         raise
     _fsync_dir(path.parent)
+
+
+def read_json(path: str | os.PathLike[str], what: str = "JSON file", hint: str = "") -> Any:
+    """Read a JSON file, naming it in the error if it is unreadable or corrupt.
+
+    Args:
+        path: the file.
+        what: what the file is, for the message (``"sweep cell"``).
+        hint: what to do about it, appended to the message (``"remove it to recompute"``).
+
+    Raises:
+        FileNotFoundError: if ``path`` does not exist.
+        ValueError: ``<path>: corrupt <what> (<parser message>)[; <hint>]`` for a file that is
+            not valid UTF-8 JSON (truncated, edited, overwritten with other bytes).
+    """
+    try:
+        with open(path, encoding="utf-8") as f:
+            return json.load(f)
+    except (json.JSONDecodeError, UnicodeDecodeError) as err:
+        tail = f"; {hint}" if hint else ""
+        raise ValueError(f"{path}: corrupt {what} ({err}){tail}") from None
 
 
 # ---------------------------------------------------------------------- finished outputs

@@ -477,3 +477,48 @@ def test_collect_library_call_checks_the_id_too(tmp_path):
     with pytest.raises(ValueError, match="version suffix"):
         collect_demos("peg", 1, dataset_id="noversion", data_dir=tmp_path, progress=False)
     assert list(tmp_path.iterdir()) == []
+
+
+# ---------------------------------------------------------------------- sweep
+
+
+def _sweep_out(tmp_path):
+    from benchmarks.config import profile
+    from benchmarks.sweep import _check_or_write_config
+
+    cfg = profile("tiny", tasks=("peg",))
+    _check_or_write_config(tmp_path, cfg)
+    return cfg
+
+
+SWEEP_ARGS = ["--profile", "tiny", "--tasks", "peg", "--no-progress", "--no-report"]
+
+
+def test_sweep_refuses_a_changed_configuration_in_one_line(tmp_path, capsys):
+    from benchmarks.sweep import main as sweep_main
+
+    _sweep_out(tmp_path)
+    before = (tmp_path / "config.json").read_bytes()
+    assert sweep_main([*SWEEP_ARGS, "--out", str(tmp_path), "--seed", "7"]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "another configuration" in err and "seed" in err
+    assert (tmp_path / "config.json").read_bytes() == before
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["config.json"]
+
+
+def test_sweep_names_a_corrupt_cell_file(tmp_path, capsys):
+    from benchmarks.report import load_cells
+    from benchmarks.sweep import main as sweep_main
+    from benchmarks.sweep import plan_cells, write_results_csv
+
+    cfg = _sweep_out(tmp_path)
+    cell = tmp_path / "cells" / f"{plan_cells(cfg)[0].key}.json"
+    cell.parent.mkdir()
+    cell.write_text('{"rows": [1, 2')
+    assert sweep_main([*SWEEP_ARGS, "--out", str(tmp_path), "--workers", "1"]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and str(cell) in err and "corrupt sweep cell" in err
+    for reader in (load_cells, write_results_csv):
+        with pytest.raises(ValueError, match=f"{cell}: corrupt sweep cell"):
+            reader(tmp_path)
+    assert cell.read_text() == '{"rows": [1, 2'
