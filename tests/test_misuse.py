@@ -280,6 +280,27 @@ def test_env_step_with_huge_rotation_columns_commands_their_rotation(peg_env):
     np.testing.assert_allclose(np.linalg.det(R), 1.0, atol=1e-12)
 
 
+@pytest.mark.parametrize(
+    ("convert", "match"),
+    [
+        (lambda a: [*a[:3], 10**400, *a[4:]], "overflows float64"),  # a Python int
+        (lambda a: np.asarray(a, np.longdouble) * np.longdouble(1e4000), "NaN or inf"),
+        (lambda a: np.asarray(a) + 1e-3j, "real numbers, got dtype complex"),
+        (lambda a: np.ones(9, bool), "real numbers, got dtype bool"),
+        (lambda a: [str(v) for v in a], "real numbers, got dtype <U"),
+        (lambda a: np.array([str(v) for v in a], dtype=object), "real numbers, got str"),
+    ],
+)
+def test_env_step_refuses_actions_that_are_not_finite_real_float64(peg_env, convert, match):
+    obs, _ = peg_env.reset(seed=1)
+    env = peg_env.unwrapped
+    target, t = env.target_pose.copy(), env.data.time
+    a = [float(v) for v in obs["proprio"]]
+    with pytest.raises(ValueError, match=match):
+        peg_env.step(convert(a))
+    assert np.array_equal(env.target_pose, target) and env.data.time == t
+
+
 # ---------------------------------------------------------------------- dataset plausibility
 
 

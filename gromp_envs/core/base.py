@@ -117,6 +117,7 @@ from gromp_envs.core.controller import (
 from gromp_envs.core.mjcf import load_spec
 from gromp_envs.core.physics import Physics
 from gromp_envs.core.sensing import IMAGE_SHAPE, SHEAR_SHAPE, make_tactile_sensor
+from gromp_envs.safeio import finite_float64
 from gromp_policies.lie import GRAM_SCHMIDT_EPS, inhand_se2_to_matrix, matrix_to_inhand_se2
 
 #: MuJoCo warnings that mean the physics state is no longer trustworthy.
@@ -759,18 +760,13 @@ class GrompEnv(gym.Env[dict[str, np.ndarray], np.ndarray]):
         return None
 
     def _action_to_target(self, action: np.ndarray) -> NDArray[np.float64]:
-        try:
-            a = np.asarray(action, dtype=np.float64)
-        except (TypeError, ValueError) as exc:
-            kind = type(action).__name__
-            raise ValueError(f"action must be a numeric array, got {kind}") from exc
+        # float64 without overflow, NaN/inf, booleans, strings or complex numbers (safeio)
+        a = finite_float64(action, "action")
         expected = self.action_space.shape
         if a.shape != expected:
             raise ValueError(
                 f"action must have shape {expected} ({self.action_mode} mode), got {a.shape}"
             )
-        if not np.isfinite(a).all():
-            raise ValueError(f"action contains NaN or inf: {a.tolist()}")
         if self.action_mode == "absolute":
             T = _pose9_to_matrix_fast(a)
         else:
