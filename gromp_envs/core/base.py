@@ -90,7 +90,10 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import numbers
+import os
 import pickle
+import sys
 from collections.abc import Callable
 from typing import Any, ClassVar
 
@@ -110,6 +113,7 @@ from gromp_envs.core.controller import (
 )
 from gromp_envs.core.mjcf import load_spec
 from gromp_envs.core.physics import Physics
+from gromp_envs.core.rendering import OffscreenRenderer
 from gromp_envs.core.sensing import IMAGE_SHAPE, SHEAR_SHAPE, make_tactile_sensor
 from gromp_policies.lie import GRAM_SCHMIDT_EPS, inhand_se2_to_matrix, matrix_to_inhand_se2
 
@@ -151,11 +155,42 @@ def _pose9_to_matrix_fast(a: NDArray[np.float64]) -> NDArray[np.float64]:
     )
 
 
-def _positive(name: str, value: float) -> float:
-    value = float(value)
+def _real(name: str, value: Any) -> float:
+    """``value`` as a float, checked to be a real number (not a bool or a string)."""
+    if isinstance(value, bool | np.bool_) or not isinstance(value, numbers.Real):
+        raise TypeError(f"{name} must be a real number, got {type(value).__name__} {value!r}")
+    return float(value)
+
+
+def _positive(name: str, value: Any) -> float:
+    """``value`` as a float, checked to be a real number (not a bool), finite and > 0."""
+    value = _real(name, value)
     if not (math.isfinite(value) and value > 0):
         raise ValueError(f"{name} must be a positive finite number, got {value}")
     return value
+
+
+def _flag(name: str, value: Any) -> bool:
+    """``value`` checked to be a bool (Python or NumPy): ``"no"`` or ``0`` are refused."""
+    if not isinstance(value, bool | np.bool_):
+        raise TypeError(f"{name} must be a bool, got {type(value).__name__} {value!r}")
+    return bool(value)
+
+
+def _size(name: str, value: Any) -> int:
+    """``value`` checked to be a positive integer (not a bool)."""
+    if isinstance(value, bool | np.bool_) or not isinstance(value, numbers.Integral):
+        raise TypeError(f"{name} must be an int, got {type(value).__name__} {value!r}")
+    if value <= 0:
+        raise ValueError(f"{name} must be a positive number of pixels, got {value}")
+    return int(value)
+
+
+def _display_available() -> bool:
+    """Whether a window can plausibly be opened (a display on Linux; always elsewhere)."""
+    if sys.platform.startswith("linux"):
+        return bool(os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY"))
+    return True
 
 
 def _spread_value(name: str, value: Any, default: Any) -> float | tuple[float, ...]:
@@ -184,7 +219,10 @@ class GrompEnv(gym.Env[dict[str, np.ndarray], np.ndarray]):
     """Shared machinery of the GrOMP tasks; see the module docstring for the hook API.
 
     Args:
-        render_mode: ``None`` or ``"rgb_array"`` (headless with ``MUJOCO_GL=egl``).
+        render_mode: ``None``, ``"rgb_array"`` (:meth:`render` returns frames; headless: the
+            GL backend is ``MUJOCO_GL`` if set, else egl, then osmesa, see
+            :mod:`gromp_envs.core.rendering`) or ``"human"`` (MuJoCo's passive viewer window,
+            updated at every reset and step; needs a display, else ``RuntimeError``).
         action_mode: ``"absolute"``: action = commanded tool pose ``T_st`` as pose9 ``(9,)``;
             ``"delta"``: action = twist increment ``[omega, v]`` in ``[-1, 1]^6`` scaled by
             ``delta_rot_scale`` (rad) and ``delta_pos_scale`` (m) and applied, in world axes, to
@@ -203,8 +241,12 @@ class GrompEnv(gym.Env[dict[str, np.ndarray], np.ndarray]):
         dense_reward: Use the task's shaped reward (``reward_*`` components in ``info``).
         delta_rot_scale: Rotation (rad) of a unit ``omega`` delta action.
         delta_pos_scale: Translation (m) of a unit ``v`` delta action.
-        render_width: Width of rendered frames (px).
-        render_height: Height of rendered frames (px).
+        render_width: Width of rendered frames (px, positive int).
+        render_height: Height of rendered frames (px, positive int).
+        render_camera: Camera of :meth:`render`: a camera name of the model (each task's
+            docstring lists its cameras; every task also has the gripper's ``"wrist_cam"``),
+            a camera id, or ``-1`` for MuJoCo's free camera; ``None`` uses the task default
+            (the class attribute ``render_camera``).
         **start_spread: Reset spread of the task, one keyword per name in
             ``start_spread_keys`` (e.g. ``start_xy_range=0.004``, ``start_yaw_range=0.05``,
             ``inhand_range=(0.001, 0.001, 0.02)``); each overrides the class attribute of the
@@ -213,7 +255,7 @@ class GrompEnv(gym.Env[dict[str, np.ndarray], np.ndarray]):
             lists its keys and defaults.
     """
 
-    metadata: ClassVar[dict[str, Any]] = {"render_modes": ["rgb_array"], "render_fps": 10}
+    metadata: ClassVar[dict[str, Any]] = {"render_modes": ["rgb_array", "human"], "render_fps": 10}
 
     # ---- task class attributes -------------------------------------------------------------
     model_file: ClassVar[str] = ""
@@ -221,7 +263,8 @@ class GrompEnv(gym.Env[dict[str, np.ndarray], np.ndarray]):
     workspace_low: ClassVar[tuple[float, float, float]] = (-0.15, -0.15, 0.0)
     workspace_high: ClassVar[tuple[float, float, float]] = (0.15, 0.15, 0.3)
     default_grip_force: ClassVar[float] = 10.0
-    render_camera: ClassVar[str] = "task_cam"
+    #: Default camera of :meth:`render`; the ``render_camera`` keyword sets it per instance.
+    render_camera: str | int = "task_cam"
     lost_distance: ClassVar[float] = 0.04
     settle_time: ClassVar[float] = 0.2
     #: Nominal in-hand pose (y, z, theta) and the half-width of its uniform reset noise.
@@ -258,6 +301,7 @@ class GrompEnv(gym.Env[dict[str, np.ndarray], np.ndarray]):
         delta_pos_scale: float = 0.01,
         render_width: int = 320,
         render_height: int = 240,
+        render_camera: str | int | None = None,
         **start_spread: Any,
     ) -> None:
         if not self.model_file:
@@ -267,13 +311,19 @@ class GrompEnv(gym.Env[dict[str, np.ndarray], np.ndarray]):
                 f"render_mode must be None or one of {self.metadata['render_modes']}, "
                 f"got {render_mode!r}"
             )
+        if render_mode == "human" and not _display_available():
+            raise RuntimeError(
+                "render_mode='human' opens MuJoCo's viewer window and needs a display (DISPLAY "
+                "or WAYLAND_DISPLAY is unset); use render_mode='rgb_array' to get frames "
+                "headless, or run under a display (e.g. xvfb-run)"
+            )
         if action_mode not in ACTION_MODES:
             raise ValueError(f"action_mode must be one of {ACTION_MODES}, got {action_mode!r}")
         self.render_mode = render_mode
         self.action_mode = action_mode
         self.tactile_mode = tactile
-        self.obs_tactile_rgb = bool(obs_tactile_rgb)
-        self.dense_reward = bool(dense_reward)
+        self.obs_tactile_rgb = _flag("obs_tactile_rgb", obs_tactile_rgb)
+        self.dense_reward = _flag("dense_reward", dense_reward)
         timestep = _positive("timestep", timestep)
         if timestep > MAX_TIMESTEP:
             raise ValueError(f"timestep must be <= {MAX_TIMESTEP} s, got {timestep}")
@@ -293,7 +343,7 @@ class GrompEnv(gym.Env[dict[str, np.ndarray], np.ndarray]):
         if not isinstance(base_gains, ImpedanceGains):
             raise TypeError(f"gains must be an ImpedanceGains, got {type(gains).__name__}")
         overrides = {
-            k: float(v)
+            k: _real(k, v)
             for k, v in (
                 ("stiffness_trans", stiffness_trans),
                 ("stiffness_rot", stiffness_rot),
@@ -305,8 +355,8 @@ class GrompEnv(gym.Env[dict[str, np.ndarray], np.ndarray]):
         self.gains = dataclasses.replace(base_gains, **overrides) if overrides else base_gains
         self.delta_rot_scale = _positive("delta_rot_scale", delta_rot_scale)
         self.delta_pos_scale = _positive("delta_pos_scale", delta_pos_scale)
-        self.render_width = int(render_width)
-        self.render_height = int(render_height)
+        self.render_width = _size("render_width", render_width)
+        self.render_height = _size("render_height", render_height)
         self._ws_low = np.asarray(self.workspace_low, dtype=np.float64)
         self._ws_high = np.asarray(self.workspace_high, dtype=np.float64)
         self._set_start_spread(start_spread)
@@ -327,7 +377,11 @@ class GrompEnv(gym.Env[dict[str, np.ndarray], np.ndarray]):
             self.model, mode=tactile, render_images=self.obs_tactile_rgb
         )
         self._scratch = mujoco.MjData(self.model)
-        self._renderer: mujoco.Renderer | None = None
+        self.render_camera = self._check_camera(
+            type(self).render_camera if render_camera is None else render_camera
+        )
+        self._renderer: OffscreenRenderer | None = None
+        self._viewer: Any = None
         self._target = np.eye(4)
         self._last_success = False
         self._warn_ids = [int(w) for w in PHYSICS_ERROR_WARNINGS]
@@ -505,6 +559,8 @@ class GrompEnv(gym.Env[dict[str, np.ndarray], np.ndarray]):
         self.tactile.reset(self.data)
         self._last_success = False
         self._after_reset()
+        if self.render_mode == "human":
+            self._render_human()
         return self._get_obs(), self._get_info(False)
 
     def step(
@@ -531,23 +587,93 @@ class GrompEnv(gym.Env[dict[str, np.ndarray], np.ndarray]):
         info = self._get_info(success)
         info["object_lost"] = bool(lost)
         info.update(terms)
+        if self.render_mode == "human":
+            self._render_human()
         return self._get_obs(), reward, bool(success or lost), False, info
 
+    @property
+    def camera_names(self) -> tuple[str, ...]:
+        """Names of the model's cameras (valid ``render_camera`` values besides ids and -1)."""
+        names = (self.model.camera(i).name for i in range(self.model.ncam))
+        return tuple(n for n in names if n)
+
+    def _check_camera(self, camera: Any) -> str | int:
+        """Validate a ``render_camera`` value (name, id or -1) and return it unchanged."""
+        if isinstance(camera, str):
+            if camera not in self.camera_names:
+                raise ValueError(
+                    f"render_camera {camera!r} is not a camera of {type(self).__name__}; "
+                    f"its cameras are {list(self.camera_names)} (or an id, or -1 for free)"
+                )
+            return camera
+        if isinstance(camera, bool | np.bool_) or not isinstance(camera, numbers.Integral):
+            raise TypeError(
+                f"render_camera must be a camera name or id, got {type(camera).__name__} {camera!r}"
+            )
+        if not -1 <= camera < self.model.ncam:
+            raise ValueError(
+                f"render_camera id must be in [-1, {self.model.ncam - 1}], got {camera}"
+            )
+        return int(camera)
+
+    def _camera_id(self) -> int:
+        camera = self._check_camera(self.render_camera)
+        if isinstance(camera, str):
+            return int(mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_CAMERA, camera))
+        return camera
+
     def render(self) -> NDArray[np.uint8] | None:
-        """RGB frame ``(render_height, render_width, 3)`` from ``render_camera``."""
+        """Render the current state from ``render_camera``.
+
+        Returns:
+            ``render_mode="rgb_array"``: a new uint8 frame ``(render_height, render_width, 3)``.
+            ``render_mode="human"``: ``None``, after updating the viewer window.
+            ``render_mode=None``: ``None`` (with a warning).
+
+        Raises:
+            RuntimeError: if no OpenGL backend can be loaded (the message names the backends
+                tried), or the viewer window cannot be opened.
+        """
         if self.render_mode is None:
             gym.logger.warn("render() called with render_mode=None; pass render_mode='rgb_array'")
             return None
+        if self.render_mode == "human":
+            self._render_human()
+            return None
         if self._renderer is None:
-            self._renderer = mujoco.Renderer(self.model, self.render_height, self.render_width)
-        self._renderer.update_scene(self.data, camera=self.render_camera)
-        return self._renderer.render().copy()
+            self._renderer = OffscreenRenderer(self.model, self.render_width, self.render_height)
+        return self._renderer.render(self.data, self._camera_id())
+
+    def _render_human(self) -> None:
+        """Open (first call) and refresh MuJoCo's passive viewer on the env's state."""
+        if self._viewer is not None and not self._viewer.is_running():
+            self._viewer = None  # the user closed the window: open a new one
+        if self._viewer is None:
+            try:
+                import mujoco.viewer
+
+                self._viewer = mujoco.viewer.launch_passive(
+                    self.model, self.data, show_left_ui=False, show_right_ui=False
+                )
+            except Exception as exc:
+                raise RuntimeError(
+                    f"render_mode='human' could not open MuJoCo's viewer: {type(exc).__name__}: "
+                    f"{exc}; use render_mode='rgb_array' for headless frames"
+                ) from exc
+            cam = self._camera_id()
+            if cam >= 0:
+                self._viewer.cam.type = int(mujoco.mjtCamera.mjCAMERA_FIXED)
+                self._viewer.cam.fixedcamid = cam
+        self._viewer.sync()
 
     def close(self) -> None:
-        """Release the renderer and the sensor's resources."""
+        """Release the renderer, the viewer window and the sensor's resources."""
         if self._renderer is not None:
             self._renderer.close()
             self._renderer = None
+        if self._viewer is not None:
+            self._viewer.close()
+            self._viewer = None
         close = getattr(self.tactile, "close", None)
         if callable(close):
             close()

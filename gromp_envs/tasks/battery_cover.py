@@ -86,9 +86,9 @@ class BatteryCoverEnv(GrompEnv):
 
     | key | shape | dtype | content |
     |-----|-------|-------|---------|
-    | ``proprio`` | (9,) | float32 | measured tool pose ``T_st`` as pose9 |
-    | ``shear`` | (4, 13, 18) | float32 | gel displacement (mm): ``x_L, y_L, x_R, y_R`` |
-    | ``tactile_rgb`` | (2, 104, 144, 3) | uint8 | raw gel images, if ``obs_tactile_rgb`` |
+    * ``proprio``: (9,) | float32 | measured tool pose ``T_st`` as pose9.
+    * ``shear``: (4, 13, 18) | float32 | gel displacement (mm): ``x_L, y_L, x_R, y_R``.
+    * ``tactile_rgb``: (2, 104, 144, 3) | uint8 | raw gel images, if ``obs_tactile_rgb``.
 
     Shear channels: left pad ``u`` = tool -y, ``v`` = tool +z; right pad ``u`` = tool +y,
     ``v`` = tool +z; 13 rows (v) x 18 columns (u), 1.75 mm pitch.
@@ -128,19 +128,30 @@ class BatteryCoverEnv(GrompEnv):
 
     | keyword | default | meaning |
     |---------|---------|---------|
-    | ``primitive_speed`` | 0.06 | speed of the sliding primitive (m/s) |
+    * ``primitive_speed``: 0.06 | speed of the sliding primitive (m/s).
 
     Reset spread (see Starting State; scalars are half-widths of uniform noise, pairs
     intervals; narrow them for a "handoff" close to the part as in the paper's demonstrations):
 
     | keyword | default | meaning |
     |---------|---------|---------|
-    | ``start_back_range`` | (0.05, 0.06) | distance behind the closed position (m) |
-    | ``start_height_range`` | (0.003, 0.008) | height above the closed position (m) |
-    | ``start_lateral_range`` | 0.003 | half-width of the sideways offset (m) |
-    | ``start_yaw_range`` | 8 deg | half-width of the yaw (rad) |
-    | ``start_tilt_range`` | 3 deg | half-width of the tilt (rad) |
-    | ``inhand_range`` | (3 mm, 1 mm, 4 deg) | half-widths of the in-hand ``(y, z, theta)`` noise |
+    * ``start_back_range``: (0.05, 0.06) | distance behind the closed position (m).
+    * ``start_height_range``: (0.003, 0.008) | height above the closed position (m).
+    * ``start_lateral_range``: 0.003 | half-width of the sideways offset (m).
+    * ``start_yaw_range``: 8 deg | half-width of the yaw (rad).
+    * ``start_tilt_range``: 3 deg | half-width of the tilt (rad).
+    * ``inhand_range``: (3 mm, 1 mm, 4 deg) | half-widths of the in-hand ``(y, z, theta)``
+      noise.
+
+    ## Cameras
+
+    ``render_camera=`` (``gym.make`` keyword) takes a camera name, a camera id or ``-1``
+    (free camera); ``render_mode="rgb_array"`` frames and ``render_mode="human"`` use it.
+
+    * ``task_cam``: default: along the closing direction from beyond the remote (+x), above: the
+      remote body and the cover between the pads.
+    * ``side_cam``: from the front right, above.
+    * ``wrist_cam``: fixed to the hand, across the finger plane (every task has it).
 
     ## Version History
 

@@ -490,9 +490,9 @@ class NutThreadingEnv(GrompEnv):
 
     | key | shape | dtype | content |
     |-----|-------|-------|---------|
-    | ``proprio`` | (9,) | float32 | measured tool pose ``T_st`` as pose9 (m, unitless) |
-    | ``shear`` | (4, 13, 18) | float32 | gel displacement (mm), channels below |
-    | ``tactile_rgb`` | (2, 104, 144, 3) | uint8 | raw gel images (L, R) if ``obs_tactile_rgb`` |
+    * ``proprio``: (9,) | float32 | measured tool pose ``T_st`` as pose9 (m, unitless).
+    * ``shear``: (4, 13, 18) | float32 | gel displacement (mm), channels below.
+    * ``tactile_rgb``: (2, 104, 144, 3) | uint8 | raw gel images (L, R) if ``obs_tactile_rgb``.
 
     Shear channels: ``0 = x_L`` (left pad, along its image columns ``u`` = tool -y),
     ``1 = y_L`` (left, along rows ``v`` = tool +z), ``2 = x_R`` (right pad, ``u`` = tool +y),
@@ -545,21 +545,33 @@ class NutThreadingEnv(GrompEnv):
 
     | keyword | default | meaning |
     |---------|---------|---------|
-    | ``thread`` | ``M20`` | :class:`ThreadGeometry` of the pair (pitch, radii, segments) |
-    | ``thread_friction`` | 0.3 | sliding friction of the thread flanks |
-    | ``lift_force`` | 30.0 | pull of the success lift test (N) |
-    | ``success_engagement`` | ``2 * pitch`` | overlap that triggers the lift test (m) |
+    * ``thread``: ``M20`` | :class:`ThreadGeometry` of the pair (pitch, radii, segments).
+    * ``thread_friction``: 0.3 | sliding friction of the thread flanks.
+    * ``lift_force``: 30.0 | pull of the success lift test (N).
+    * ``success_engagement``: ``2 * pitch`` | overlap that triggers the lift test (m).
 
     Reset spread (see Starting State; scalars are half-widths of uniform noise, pairs
     intervals; narrow them for a "handoff" close to the part as in the paper's demonstrations):
 
     | keyword | default | meaning |
     |---------|---------|---------|
-    | ``start_height_range`` | (0.003, 0.010) | nut bottom above the thread end (m) |
-    | ``start_xy_range`` | 0.003 | half-width of the hand's x and y offset (m) |
-    | ``start_yaw_range`` | 30 deg | half-width of the yaw about world z (rad) |
-    | ``start_tilt_range`` | 2 deg | half-width of the tilt about world x and y (rad) |
-    | ``inhand_range`` | (2 mm, 2 mm, 3 deg) | half-widths of the in-hand ``(y, z, theta)`` noise |
+    * ``start_height_range``: (0.003, 0.010) | nut bottom above the thread end (m).
+    * ``start_xy_range``: 0.003 | half-width of the hand's x and y offset (m).
+    * ``start_yaw_range``: 30 deg | half-width of the yaw about world z (rad).
+    * ``start_tilt_range``: 2 deg | half-width of the tilt about world x and y (rad).
+    * ``inhand_range``: (2 mm, 2 mm, 3 deg) | half-widths of the in-hand ``(y, z, theta)``
+      noise.
+
+    ## Cameras
+
+    ``render_camera=`` (``gym.make`` keyword) takes a camera name, a camera id or ``-1``
+    (free camera); ``render_mode="rgb_array"`` frames and ``render_mode="human"`` use it.
+
+    * ``wrist_cam``: default: fixed to the hand, across the finger plane; turns with the hand,
+      so the nut between the pads and the bolt below stay in view while it threads.
+    * ``task_cam``: fixed, from the front right, above (for some start yaws the turning fingers
+      hide the nut for part of the episode).
+    * ``side_cam``: fixed, from the front left, at right angles to ``task_cam``.
 
     ## Version History
 
@@ -567,6 +579,9 @@ class NutThreadingEnv(GrompEnv):
     """
 
     model_file: ClassVar[str] = "nut_threading/nut_threading.xml"
+    #: The hand-fixed view: the nut turns with the fingers, which hide it from any fixed camera
+    #: for some start yaws.
+    render_camera = "wrist_cam"
     start_spread_keys: ClassVar[tuple[str, ...]] = (
         "start_height_range",
         "start_xy_range",

@@ -49,9 +49,9 @@ class PegInsertionEnv(GrompEnv):
 
     | key | shape | dtype | content |
     |-----|-------|-------|---------|
-    | ``proprio`` | (9,) | float32 | measured tool pose ``T_st`` as pose9 (m, unitless) |
-    | ``shear`` | (4, 13, 18) | float32 | gel displacement (mm), channels below |
-    | ``tactile_rgb`` | (2, 104, 144, 3) | uint8 | raw gel images (left, right) [1] |
+    * ``proprio``: (9,) | float32 | measured tool pose ``T_st`` as pose9 (m, unitless).
+    * ``shear``: (4, 13, 18) | float32 | gel displacement (mm), channels below.
+    * ``tactile_rgb``: (2, 104, 144, 3) | uint8 | raw gel images (left, right) [1].
 
     [1] only with ``obs_tactile_rgb=True``.
 
@@ -96,23 +96,35 @@ class PegInsertionEnv(GrompEnv):
 
     | keyword | default | meaning |
     |---------|---------|---------|
-    | ``peg_across_flats`` | 0.025 | peg width across flats (m) |
-    | ``clearance`` | 0.00025 | radial clearance of the hole (m) |
-    | ``peg_length`` | 0.05 | peg length (m) |
-    | ``peg_mass`` | 0.073 | peg mass (kg) |
-    | ``hole_depth`` | 0.035 | hole depth (m) |
-    | ``collar_height`` | 0.04 | collar height above the table (m) |
+    * ``peg_across_flats``: 0.025 | peg width across flats (m).
+    * ``clearance``: 0.00025 | radial clearance of the hole (m).
+    * ``peg_length``: 0.05 | peg length (m).
+    * ``peg_mass``: 0.073 | peg mass (kg).
+    * ``hole_depth``: 0.035 | hole depth (m).
+    * ``collar_height``: 0.04 | collar height above the table (m).
 
     Reset spread (see Starting State; scalars are half-widths of uniform noise, pairs
     intervals; narrow them for a "handoff" close to the part as in the paper's demonstrations):
 
     | keyword | default | meaning |
     |---------|---------|---------|
-    | ``start_height_range`` | (0.01, 0.03) | interval of the peg tip's height above the mouth (m) |
-    | ``start_xy_range`` | 0.012 | half-width of the hand's x and y offset (m) |
-    | ``start_yaw_range`` | 10 deg | half-width of the yaw about world z (rad) |
-    | ``start_tilt_range`` | 3 deg | half-width of the tilt about world x and y (rad) |
-    | ``inhand_range`` | (3 mm, 3 mm, 5 deg) | half-widths of the in-hand ``(y, z, theta)`` noise |
+    * ``start_height_range``: (0.01, 0.03) | interval of the peg tip's height above the mouth
+      (m).
+    * ``start_xy_range``: 0.012 | half-width of the hand's x and y offset (m).
+    * ``start_yaw_range``: 10 deg | half-width of the yaw about world z (rad).
+    * ``start_tilt_range``: 3 deg | half-width of the tilt about world x and y (rad).
+    * ``inhand_range``: (3 mm, 3 mm, 5 deg) | half-widths of the in-hand ``(y, z, theta)``
+      noise.
+
+    ## Cameras
+
+    ``render_camera=`` (``gym.make`` keyword) takes a camera name, a camera id or ``-1``
+    (free camera); ``render_mode="rgb_array"`` frames and ``render_mode="human"`` use it.
+
+    * ``task_cam``: default: in front of the collar (-y), above; the fingers close along x, so
+      the peg between the pads and the collar are both in view.
+    * ``side_cam``: low, from the front right: the peg tip and the mouth of the hole.
+    * ``wrist_cam``: fixed to the hand, across the finger plane (every task has it).
 
     ## Version History
 

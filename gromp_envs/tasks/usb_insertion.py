@@ -102,9 +102,9 @@ class USBInsertionEnv(GrompEnv):
 
     | key | shape | dtype | content |
     |-----|-------|-------|---------|
-    | ``proprio`` | (9,) | float32 | measured tool pose ``T_st`` as pose9 |
-    | ``shear`` | (4, 13, 18) | float32 | gel displacement (mm): ``x_L, y_L, x_R, y_R`` |
-    | ``tactile_rgb`` | (2, 104, 144, 3) | uint8 | raw gel images, if ``obs_tactile_rgb`` |
+    * ``proprio``: (9,) | float32 | measured tool pose ``T_st`` as pose9.
+    * ``shear``: (4, 13, 18) | float32 | gel displacement (mm): ``x_L, y_L, x_R, y_R``.
+    * ``tactile_rgb``: (2, 104, 144, 3) | uint8 | raw gel images, if ``obs_tactile_rgb``.
 
     Shear channels: left pad ``u`` = tool -y, ``v`` = tool +z; right pad ``u`` = tool +y,
     ``v`` = tool +z; 13 rows (v) x 18 columns (u), 1.75 mm pitch.
@@ -143,20 +143,32 @@ class USBInsertionEnv(GrompEnv):
 
     | keyword | default | meaning |
     |---------|---------|---------|
-    | ``plug_roll`` | 0.0 | roll of the plug's shell and blade about its axis (rad); ``pi`` |
+    * ``plug_roll``: 0.0 | roll of the plug's shell and blade about its axis (rad); ``pi``.
     |  |  | turns the plug upside down (equivalent to a flipped receptacle) |
-    | ``primitive_speed`` | 0.03 | speed of the insertion primitive (m/s) |
+    * ``primitive_speed``: 0.03 | speed of the insertion primitive (m/s).
 
     Reset spread (see Starting State; scalars are half-widths of uniform noise, pairs
     intervals; narrow them for a "handoff" close to the part as in the paper's demonstrations):
 
     | keyword | default | meaning |
     |---------|---------|---------|
-    | ``start_gap_range`` | (0.008, 0.02) | face distance in front of the mouth (m) |
-    | ``start_lateral_range`` | 0.003 | half-width of the offset across and along the vertical (m) |
-    | ``start_yaw_range`` | 8 deg | half-width of the yaw (rad) |
-    | ``start_tilt_range`` | 3 deg | half-width of the roll and pitch (rad) |
-    | ``inhand_range`` | (3 mm, 2 mm, 4 deg) | half-widths of the in-hand ``(y, z, theta)`` noise |
+    * ``start_gap_range``: (0.008, 0.02) | face distance in front of the mouth (m).
+    * ``start_lateral_range``: 0.003 | half-width of the offset across and along the vertical
+      (m).
+    * ``start_yaw_range``: 8 deg | half-width of the yaw (rad).
+    * ``start_tilt_range``: 3 deg | half-width of the roll and pitch (rad).
+    * ``inhand_range``: (3 mm, 2 mm, 4 deg) | half-widths of the in-hand ``(y, z, theta)``
+      noise.
+
+    ## Cameras
+
+    ``render_camera=`` (``gym.make`` keyword) takes a camera name, a camera id or ``-1``
+    (free camera); ``render_mode="rgb_array"`` frames and ``render_mode="human"`` use it.
+
+    * ``task_cam``: default: from behind the plug (-x), above: the plug and the receptacle
+      between the pads.
+    * ``side_cam``: from the plug's side, lower: the approach and the mating.
+    * ``wrist_cam``: fixed to the hand, across the finger plane (every task has it).
 
     ## Version History
 

@@ -7,7 +7,9 @@
   <include file="remote_body.xml"/>
   <include file="battery_cover_part.xml"/>
   <worldbody>
-    <camera name="task_cam" pos="-0.09 -0.13 0.11" xyaxes="0.880 -0.474 0 0.247 0.458 0.854" fovy="45"/>
-    <camera name="side_cam" pos="-0.02 0 0.25" xyaxes="1 0 0 0 1 0" fovy="35"/>
+    <!-- Views along the closing direction from beyond the remote (+x), above: the remote body
+         and the cover between the pads both stay in view (the fingers close along world y). -->
+    <camera name="task_cam" pos="0.12 -0.05 0.11" xyaxes="0.336 0.942 0 -0.507 0.181 0.843" fovy="40"/>
+    <camera name="side_cam" pos="0.10 -0.10 0.12" xyaxes="0.640 0.768 0 -0.429 0.357 0.830" fovy="40"/>
   </worldbody>
 </mujoco>

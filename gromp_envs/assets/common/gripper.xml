@@ -45,6 +45,10 @@
       <site name="tool" type="sphere" size="0.003" rgba="0.9 0.1 0.1 0.5" group="5"/>
       <geom name="palm" type="box" pos="0 0 -0.065" size="0.066 0.022 0.012"/>
       <geom name="wrist" type="cylinder" pos="0 0 -0.097" size="0.035 0.02" material="metal"/>
+      <!-- Follows the hand: looks at the pinch from the side, across the finger plane (tool -y),
+           so the held part between the pads and the part below it stay in view as the hand
+           turns (the nut's default view). -->
+      <camera name="wrist_cam" pos="0 -0.14 -0.045" xyaxes="-1 0 0 0 0.42 -0.908" fovy="45"/>
       <body name="left_finger" gravcomp="1">
         <joint name="left_finger_joint" class="finger_joint" axis="1 0 0"/>
         <inertial pos="0.008 0 -0.02" mass="0.06" diaginertia="2e-5 2e-5 1e-5"/>

@@ -8,7 +8,10 @@
   <include file="bolt.xml"/>
   <include file="nut.xml"/>
   <worldbody>
-    <camera name="task_cam" pos="0.0 -0.20 0.14" xyaxes="1 0 0 0 0.35 0.94" fovy="45"/>
-    <camera name="side_cam" pos="0.16 0 0.06" xyaxes="0 1 0 0 0 1" fovy="40"/>
+    <!-- Two fixed views at right angles, each across the middle of the fingers' turning range
+         (for some start yaws the fingers hide the nut in one of them); the default view is the
+         gripper's wrist_cam, which turns with the hand. -->
+    <camera name="task_cam" pos="0.103 -0.135 0.12" xyaxes="0.795 0.607 0 -0.272 0.356 0.894" fovy="40"/>
+    <camera name="side_cam" pos="-0.135 -0.103 0.13" xyaxes="0.607 -0.795 0 0.388 0.296 0.873" fovy="40"/>
   </worldbody>
 </mujoco>

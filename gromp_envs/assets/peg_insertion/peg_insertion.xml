@@ -26,6 +26,6 @@
       <site name="peg_tip" type="sphere" size="0.002" rgba="1 1 0 0.5" group="5"/>
     </body>
     <camera name="task_cam" pos="0.0 -0.26 0.17" xyaxes="1 0 0 0 0.12 0.26" fovy="45"/>
-    <camera name="side_cam" pos="0.26 0 0.09" xyaxes="0 1 0 -0.04 0 0.26" fovy="40"/>
+    <camera name="side_cam" pos="0.09 -0.17 0.05" xyaxes="0.884 0.468 0 0 0 1" fovy="40"/>
   </worldbody>
 </mujoco>

@@ -8,7 +8,9 @@
   <include file="usb_plug.xml"/>
   <include file="usb_receptacle.xml"/>
   <worldbody>
-    <camera name="task_cam" pos="0.08 -0.11 0.10" xyaxes="0.809 0.588 0 -0.254 0.349 0.902" fovy="40"/>
-    <camera name="side_cam" pos="0.0 0.0 0.20" xyaxes="1 0 0 0 1 0" fovy="30"/>
+    <!-- Views from behind the plug (-x), above: the plug and the receptacle between the pads
+         both stay in view (the fingers close along world y). -->
+    <camera name="task_cam" pos="-0.10 -0.05 0.10" xyaxes="0.399 -0.917 0 0.447 0.194 0.873" fovy="40"/>
+    <camera name="side_cam" pos="-0.06 -0.10 0.09" xyaxes="0.800 -0.600 0 0.260 0.346 0.902" fovy="40"/>
   </worldbody>
 </mujoco>
