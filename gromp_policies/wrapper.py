@@ -8,10 +8,14 @@ env contract (absolute pose9 actions of ``T_st``, ``info["T_to"]`` / ``info["is_
 with the manifold dimension fixed or chosen per episode by a :class:`ManifoldBandit`. With
 ``frame="tool"`` the tool pose itself is projected instead, ``T_st = proj_T(T_st^pi)``, on a
 manifold fitted to the demonstrations' ``T_st`` (the ablation the paper argues against).
+
+Both action modes of the envs are supported: absolute pose9 commands, and ``action_mode="delta"``
+twist increments, which are composed into the absolute command before the projection.
 """
 
 from __future__ import annotations
 
+import copy
 from collections.abc import Callable
 from typing import Any, SupportsFloat
 
@@ -21,14 +25,29 @@ from gymnasium import spaces
 from numpy.typing import ArrayLike, NDArray
 
 from gromp_policies.bandit import ManifoldBandit
-from gromp_policies.lie import check_rigid, matrix_to_pose9, pose9_to_matrix, se3_inv
+from gromp_policies.lie import (
+    check_rigid,
+    matrix_to_pose9,
+    pose9_to_matrix,
+    se3_inv,
+    so3_exp,
+    so3_log,
+)
 from gromp_policies.manifold import FRAMES, TaskManifold
 
 #: Signature of an in-hand pose estimator: ``(obs, info) -> T_to`` (4, 4).
 InHandEstimator = Callable[[Any, dict[str, Any]], ArrayLike]
 
 
-class GrOMPWrapper(gym.Wrapper):
+def _copy_or_share(obj: Any) -> Any:
+    """A deep copy of ``obj`` for a re-created wrapper, or ``obj`` itself if it cannot be copied."""
+    try:
+        return copy.deepcopy(obj)
+    except Exception:  # e.g. an estimator holding a lock or an open file
+        return obj
+
+
+class GrOMPWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
     """Grasped Object Manifold Projection around a pose-commanded assembly env.
 
     On every :meth:`step` the pose9 action ``T_st^pi`` is turned into the object pose it implies,
@@ -37,6 +56,19 @@ class GrOMPWrapper(gym.Wrapper):
     inner env as pose9 (cast to the action dtype, clipped to the action bounds). The action's two
     rotation columns are Gram-Schmidt orthonormalised first, so with ``dim=6`` a valid pose9 action
     passes through unchanged up to round-off.
+
+    Delta actions (inner env made with ``action_mode="delta"``, action ``Box(-1, 1, (6,))``):
+    the policy's twist increment ``a = [omega, v]`` is composed into the absolute command the
+    env would execute, ``T_st^pi = (exp(s_r omega) R_c, p_c + s_p v)`` from the env's previous
+    command ``T_c = env.unwrapped.target_pose`` (world axes, the env's ``delta_rot_scale`` s_r
+    and ``delta_pos_scale`` s_p), that pose is projected as above, and the inner env gets the
+    delta that realises the projected pose ``T_st^*`` from ``T_c``:
+    ``omega* = log(R* R_c^T) / s_r``, ``v* = (p* - p_c) / s_p``. A delta action only reaches
+    ``[-1, 1]`` per component, so when ``T_st^*`` is farther than one step, the rotation part
+    and the translation part are each scaled down (their direction kept) to fit;
+    ``info["gromp"]["clipped"]`` tells, and the command then moves towards ``T_st^*`` by the
+    largest step allowed (GrOMP's correction is spread over the following steps). The env's
+    workspace clip still applies after.
 
     ``T_to`` comes from ``info["T_to"]`` of the last reset/step (``inhand="oracle"``), or from a
     callable estimator ``inhand(obs, info) -> T_to`` evaluated on the last observation and info.
@@ -60,10 +92,21 @@ class GrOMPWrapper(gym.Wrapper):
     ``info["gromp"]`` of every step is ``dict(dim, raw_action, projected_action, residual)``:
     the dimension used, the policy's action (float64 copy), the action sent, and the residual
     (off-manifold norm in normalised twist space) of the policy's object pose (tool pose with
-    ``frame="tool"``). At reset it holds ``dim`` only.
+    ``frame="tool"``). In delta mode it also holds ``raw_pose`` and ``projected_pose`` (pose9 of
+    the composed and the projected absolute commands) and ``clipped``. At reset it holds ``dim``
+    only.
+
+    Gymnasium: the wrapper records its constructor arguments
+    (:class:`gymnasium.utils.RecordConstructorArgs`), so ``env.spec`` can re-create it (as
+    ``gymnasium.utils.env_checker.check_env`` does). A re-created wrapper shares the (read-only)
+    ``manifold`` and gets its own copies of ``bandit`` and ``inhand`` as they were when this
+    one was built (an estimator that cannot be deep-copied is shared).
 
     Args:
-        env: env with a ``Box(9,)`` pose9 action space following the GrOMP contract.
+        env: env following the GrOMP contract, with a ``Box(9,)`` pose9 action space, or a
+            ``Box(6,)`` delta action space (``action_mode="delta"``; ``env.unwrapped`` then
+            needs ``target_pose``, ``delta_rot_scale`` and ``delta_pos_scale``, as the GrOMP
+            envs have).
         manifold: the fitted :class:`TaskManifold` of the task.
         bandit: optional :class:`ManifoldBandit` choosing ``dim`` per episode.
         dim: optional fixed dimension 0..6 (exclusive with ``bandit``).
@@ -71,8 +114,9 @@ class GrOMPWrapper(gym.Wrapper):
         frame: ``"object"`` (project ``T_so``) or ``"tool"`` (project ``T_st``).
 
     Raises:
-        TypeError: if the action space is not ``Box`` of shape ``(9,)``, ``manifold`` / ``bandit``
-            have the wrong type, or ``inhand`` is neither ``"oracle"`` nor callable.
+        TypeError: if the action space is not ``Box`` of shape ``(9,)`` or ``(6,)`` (delta, with
+            the attributes above), ``manifold`` / ``bandit`` have the wrong type, or ``inhand``
+            is neither ``"oracle"`` nor callable.
         ValueError: if both ``bandit`` and ``dim`` are given, ``dim`` is out of range, ``frame``
             is unknown or differs from the manifold's.
 
@@ -80,7 +124,7 @@ class GrOMPWrapper(gym.Wrapper):
         >>> import numpy as np
         >>> from gymnasium.wrappers import TimeLimit
         >>> from gromp_policies.lie import se3_exp
-        >>> from tests.fake_env import FakeAssemblyEnv
+        >>> from gromp_policies.testing import FakeAssemblyEnv
         >>> s = np.linspace(-0.05, 0.05, 40)[:, None]
         >>> line = FakeAssemblyEnv.GOAL @ se3_exp(s * np.array([0, 0, 0, 0, 0, 1.0]))
         >>> env = GrOMPWrapper(TimeLimit(FakeAssemblyEnv(), 8), TaskManifold.fit(line), dim=1)
@@ -100,11 +144,22 @@ class GrOMPWrapper(gym.Wrapper):
         frame: str = "object",
     ) -> None:
         space = env.action_space
-        if not isinstance(space, spaces.Box) or space.shape != (9,):
+        if not isinstance(space, spaces.Box) or space.shape not in ((9,), (6,)):
             raise TypeError(
-                f"GrOMPWrapper needs a Box(9,) pose9 action space, got {space!r} "
-                "(use the env's absolute pose action mode)"
+                f"GrOMPWrapper needs a Box(9,) pose9 or a Box(6,) delta action space, got {space!r}"
             )
+        delta = space.shape == (6,)
+        if delta:
+            missing = [
+                a
+                for a in ("target_pose", "delta_rot_scale", "delta_pos_scale")
+                if not hasattr(env.unwrapped, a)
+            ]
+            if missing:
+                raise TypeError(
+                    "GrOMPWrapper around a Box(6,) delta action space needs env.unwrapped."
+                    f"{', '.join(missing)} (the GrOMP envs' action_mode='delta')"
+                )
         if not isinstance(manifold, TaskManifold):
             raise TypeError(f"manifold must be a TaskManifold, got {type(manifold).__name__}")
         if bandit is not None and not isinstance(bandit, ManifoldBandit):
@@ -125,7 +180,17 @@ class GrOMPWrapper(gym.Wrapper):
                 f"got one fitted in the {manifold.frame} frame (TaskManifold.fit(..., "
                 f"frame={frame!r}) reads the episodes' {FRAMES[frame]!r})"
             )
+        gym.utils.RecordConstructorArgs.__init__(
+            self,
+            _disable_deepcopy=True,
+            manifold=manifold,
+            bandit=_copy_or_share(bandit),
+            dim=dim,
+            inhand=_copy_or_share(inhand),
+            frame=frame,
+        )
         super().__init__(env)
+        self.action_mode = "delta" if delta else "absolute"
         self.manifold = manifold
         self.bandit = bandit
         self.fixed_dim = dim
@@ -171,14 +236,14 @@ class GrOMPWrapper(gym.Wrapper):
     # ------------------------------------------------------------------ projection
 
     @staticmethod
-    def _validate_actions(actions: ArrayLike, single: bool) -> NDArray[np.float64]:
-        """Float64 copy of pose9 action(s): ``(9,)`` if ``single`` else ``(..., 9)``."""
+    def _validate_actions(actions: ArrayLike, single: bool, width: int = 9) -> NDArray[np.float64]:
+        """Float64 copy of action(s): ``(width,)`` if ``single`` else ``(..., width)``."""
         a = np.asarray(actions)
         if not np.issubdtype(a.dtype, np.number) or np.issubdtype(a.dtype, np.complexfloating):
             raise ValueError(f"GrOMPWrapper: actions must be real numbers, got dtype {a.dtype}")
         a = a.astype(np.float64)
-        if (a.shape != (9,)) if single else (a.ndim == 0 or a.shape[-1] != 9):
-            want = "(9,)" if single else "(..., 9)"
+        if (a.shape != (width,)) if single else (a.ndim == 0 or a.shape[-1] != width):
+            want = f"({width},)" if single else f"(..., {width})"
             raise ValueError(f"GrOMPWrapper: action must have shape {want}, got {a.shape}")
         if not np.isfinite(a).all():
             raise ValueError("GrOMPWrapper: action contains NaN or inf")
@@ -202,13 +267,63 @@ class GrOMPWrapper(gym.Wrapper):
         sent = np.clip(sent, self._low, self._high).astype(self.action_space.dtype)
         return sent, res
 
+    # -- delta action mode
+
+    def _compose(self, T_c: NDArray[np.float64], a: NDArray[np.float64]) -> NDArray[np.float64]:
+        """The absolute command the env makes of delta ``a`` from its command ``T_c``."""
+        env = self.env.unwrapped
+        T = T_c.copy()
+        T[:3, :3] = so3_exp(env.delta_rot_scale * a[:3]) @ T_c[:3, :3]
+        T[:3, 3] = T_c[:3, 3] + env.delta_pos_scale * a[3:]
+        return T
+
+    def _delta_to(
+        self, T_c: NDArray[np.float64], T_goal: NDArray[np.float64]
+    ) -> tuple[NDArray[np.float64], bool]:
+        """The delta action moving the command ``T_c`` to ``T_goal`` (scaled to fit [-1, 1])."""
+        env = self.env.unwrapped
+        w = so3_log(T_goal[:3, :3] @ T_c[:3, :3].T) / env.delta_rot_scale
+        v = (T_goal[:3, 3] - T_c[:3, 3]) / env.delta_pos_scale
+        clipped = False
+        for part in (w, v):
+            m = float(np.abs(part).max())
+            if m > 1.0:
+                part /= m
+                clipped = True
+        return np.concatenate([w, v]), clipped
+
+    def _project_delta(
+        self,
+        a: NDArray[np.float64],
+        T_c: NDArray[np.float64],
+        T_to: NDArray[np.float64] | None,
+        dim: int,
+        residual: bool,
+    ) -> tuple[NDArray[Any], Any, NDArray[np.float64], NDArray[np.float64], bool]:
+        """One delta action: (sent, residual, composed command, projected command, clipped)."""
+        T_cmd = self._compose(T_c, np.clip(a, -1.0, 1.0))
+        if T_to is None:
+            proj, res = self.manifold._project_unchecked(T_cmd, dim, residual)
+            T_star = proj
+        else:
+            proj, res = self.manifold._project_unchecked(T_cmd @ T_to, dim, residual)
+            T_star = proj @ se3_inv(T_to)
+        delta, clipped = self._delta_to(T_c, T_star)
+        return delta.astype(self.action_space.dtype), res, T_cmd, T_star, clipped
+
     def project_chunk(
         self, actions: ArrayLike, T_to: ArrayLike | None = None, dim: int | None = None
     ) -> NDArray[Any]:
-        """Project a predicted ``(H, 9)`` pose9 action sequence at once (batched).
+        """Project a predicted action sequence at once.
+
+        Absolute mode: ``(H, 9)`` (or any ``(..., 9)``) pose9 tool poses, projected batched.
+        Delta mode: ``(H, 6)`` (or ``(6,)``) twist increments, composed one after the other from
+        the env's current command, each projected, and each next one composed from the command
+        the previous sent delta realises (what :meth:`step` would do if ``T_to`` stayed put and
+        no workspace clip applied).
 
         Args:
-            actions: ``(H, 9)`` (or any ``(..., 9)``) pose9 tool poses.
+            actions: the action sequence, as above.
             T_to: in-hand pose ``(4, 4)`` (or one per action, ``(..., 4, 4)``); default: the
                 current one from the oracle / estimator. Ignored with ``frame="tool"``.
             dim: manifold dimension; default: the current episode's.
@@ -221,7 +336,8 @@ class GrOMPWrapper(gym.Wrapper):
             RuntimeError: without ``T_to`` before the first reset, or without ``dim`` before the
                 bandit selected one.
         """
-        a = self._validate_actions(actions, single=False)
+        delta = self.action_mode == "delta"
+        a = self._validate_actions(actions, single=False, width=6 if delta else 9)
         if self.frame == "tool":
             if self._last_info is None and dim is None:
                 raise RuntimeError("GrOMPWrapper: no dimension selected yet; call reset() first")
@@ -236,7 +352,19 @@ class GrOMPWrapper(gym.Wrapper):
             dim = self._dim
         else:
             dim = TaskManifold._check_dim(dim)
-        return self._project(a, T_to, dim, residual=False)[0]
+        if not delta:
+            return self._project(a, T_to, dim, residual=False)[0]
+        if a.ndim > 2:
+            raise ValueError(f"GrOMPWrapper: delta actions must be (H, 6) or (6,), got {a.shape}")
+        seq = a.reshape(-1, 6)
+        T_tos = None if T_to is None else np.broadcast_to(T_to, (len(seq), 4, 4))
+        T_c = np.asarray(self.env.unwrapped.target_pose, dtype=np.float64)
+        out = np.empty(seq.shape, dtype=self.action_space.dtype)
+        for k, a_k in enumerate(seq):
+            T_to_k = None if T_tos is None else T_tos[k]
+            out[k] = self._project_delta(a_k, T_c, T_to_k, dim, residual=False)[0]
+            T_c = self._compose(T_c, out[k].astype(np.float64))
+        return out.reshape(a.shape)
 
     # ------------------------------------------------------------------ gymnasium API
 
@@ -262,12 +390,25 @@ class GrOMPWrapper(gym.Wrapper):
             ValueError: on a wrongly shaped / non-finite action, before anything is sent.
             RuntimeError: before the first :meth:`reset`.
         """
-        a = self._validate_actions(action, single=True)
+        delta = self.action_mode == "delta"
+        a = self._validate_actions(action, single=True, width=6 if delta else 9)
         if self._last_info is None:
             raise RuntimeError("GrOMPWrapper: call reset() before step() / project_chunk()")
         T_to = None if self.frame == "tool" else self.current_T_to()
         dim = self._dim
-        sent, residual = self._project(a, T_to, dim, residual=True)
+        extra: dict[str, Any] = {}
+        if delta:
+            T_c = np.asarray(self.env.unwrapped.target_pose, dtype=np.float64)
+            sent, residual, T_cmd, T_star, clipped = self._project_delta(
+                a, T_c, T_to, dim, residual=True
+            )
+            extra = {
+                "raw_pose": matrix_to_pose9(T_cmd),
+                "projected_pose": matrix_to_pose9(T_star),
+                "clipped": clipped,
+            }
+        else:
+            sent, residual = self._project(a, T_to, dim, residual=True)
         obs, reward, terminated, truncated, info = self.env.step(sent)
         self._last_obs, self._last_info = obs, info
         info = dict(info)
@@ -276,6 +417,7 @@ class GrOMPWrapper(gym.Wrapper):
             "raw_action": a,
             "projected_action": sent.copy(),
             "residual": float(residual),
+            **extra,
         }
         if (terminated or truncated) and self._episode_open:
             self._episode_open = False

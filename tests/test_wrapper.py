@@ -14,7 +14,7 @@ from gromp_policies.bandit import ManifoldBandit
 from gromp_policies.lie import inhand_se2_to_matrix, matrix_to_pose9, pose9_to_matrix, se3_inv
 from gromp_policies.manifold import TaskManifold
 from gromp_policies.wrapper import GrOMPWrapper
-from tests.fake_env import FakeAssemblyEnv
+from gromp_policies.testing import FakeAssemblyEnv
 
 MAX_STEPS = 16
 
@@ -61,7 +61,7 @@ def test_doctests():
 
 def test_rejects_non_pose_action_spaces(manifold):
     env = FakeAssemblyEnv()
-    env.action_space = spaces.Box(-1, 1, (6,))
+    env.action_space = spaces.Box(-1, 1, (7,))
     with pytest.raises(TypeError, match=r"Box\(9,\)"):
         GrOMPWrapper(env, manifold)
     env.action_space = spaces.Discrete(3)

@@ -328,7 +328,14 @@ class GrompEnv(gym.Env[dict[str, np.ndarray], np.ndarray]):
         if timestep > MAX_TIMESTEP:
             raise ValueError(f"timestep must be <= {MAX_TIMESTEP} s, got {timestep}")
         control_dt = _positive("control_dt", control_dt)
-        self.metadata = {**self.metadata, "render_fps": max(1, round(1.0 / control_dt))}
+        # An instance lists the render modes it can do here: "human" only with a display (so
+        # tools that try every listed mode, like Gymnasium's check_env, work headless).
+        modes = [m for m in self.metadata["render_modes"] if m != "human" or _display_available()]
+        self.metadata = {
+            **self.metadata,
+            "render_modes": modes,
+            "render_fps": max(1, round(1.0 / control_dt)),
+        }
         n_sub = control_dt / timestep
         if abs(n_sub - round(n_sub)) > 1e-6 or round(n_sub) < 1:
             raise ValueError(
