@@ -13,8 +13,8 @@ import gromp_policies.wrapper
 from gromp_policies.bandit import ManifoldBandit
 from gromp_policies.lie import inhand_se2_to_matrix, matrix_to_pose9, pose9_to_matrix, se3_inv
 from gromp_policies.manifold import TaskManifold
-from gromp_policies.wrapper import GrOMPWrapper
 from gromp_policies.testing import FakeAssemblyEnv
+from gromp_policies.wrapper import GrOMPWrapper
 
 MAX_STEPS = 16
 
