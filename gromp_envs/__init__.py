@@ -10,6 +10,9 @@ Importing this package registers the environments with Gymnasium::
 
 from gymnasium.envs.registration import register
 
+#: Version of the ``gromp-gym`` distribution (``gromp_policies.__version__`` is the same).
+__version__ = "0.1.0"
+
 register(
     id="gromp_envs/PegInsertion-v0",
     entry_point="gromp_envs.tasks.peg_insertion:PegInsertionEnv",

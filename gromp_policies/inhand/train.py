@@ -320,5 +320,11 @@ def main(argv: Sequence[str] | None = None) -> dict[str, Any]:
     return m
 
 
+def cli(argv: Sequence[str] | None = None) -> int:
+    """Console entry point (``gromp-train-ihp``): :func:`main`, exit status 0."""
+    main(argv)
+    return 0
+
+
 if __name__ == "__main__":
     main()
