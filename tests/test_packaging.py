@@ -23,6 +23,7 @@ needs_repo = pytest.mark.skipif(not IN_REPO, reason="needs the source tree (setu
 #: What the core install may depend on (the envs, experts, data collection, GrOMPWrapper).
 CORE = {"gymnasium", "mujoco", "numpy", "scipy", "opencv-python-headless", "numba", "minari"}
 CORE_EXTRA = {"tqdm"}  # progress bars of the collection CLI
+COMMANDS = {"gromp-collect", "gromp-train-dp", "gromp-train-ihp", "gromp-sweep", "gromp-report"}
 HEAVY = {"torch", "diffusers", "safetensors", "stable-baselines3", "matplotlib", "ray", "lerobot"}
 
 
