@@ -198,3 +198,41 @@ class OffscreenRenderer:
             self.close()
         except Exception:  # interpreter shutdown: the GL library may already be gone
             pass
+
+
+def write_video(frames: Any, path: str | os.PathLike[str], fps: float = 10.0) -> str:
+    """Write RGB frames ``(T, H, W, 3)`` uint8 (a sequence or an array) as an MP4 video.
+
+    Uses moviepy (the ``[bench]`` extra), like Gymnasium's ``RecordVideo``. Frames come from
+    an env made with ``render_mode="rgb_array"`` (``env.render()`` after each reset and step);
+    ``fps`` is usually ``env.metadata["render_fps"]`` (``1 / control_dt``).
+
+    Returns:
+        The path written (parent folders are created).
+
+    Raises:
+        ValueError: on no frames, or frames that are not ``(H, W, 3)`` uint8 of one size.
+        ImportError: without moviepy.
+    """
+    frames = [np.asarray(f) for f in frames]
+    if not frames:
+        raise ValueError("write_video needs at least one frame")
+    shape = frames[0].shape
+    if (
+        len(shape) != 3
+        or shape[2] != 3
+        or any(f.shape != shape or f.dtype != np.uint8 for f in frames)
+    ):
+        raise ValueError(f"frames must all be (H, W, 3) uint8 of one size, got {shape} first")
+    try:
+        from moviepy.video.io.ImageSequenceClip import ImageSequenceClip
+    except ImportError as exc:
+        raise ImportError(
+            "write_video needs moviepy: pip install 'gromp-gym[bench]' (or moviepy)"
+        ) from exc
+    path = os.fspath(path)
+    os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
+    clip = ImageSequenceClip(frames, fps=fps)
+    clip.write_videofile(path, logger=None)
+    clip.close()
+    return path
