@@ -125,7 +125,7 @@ def test_act_trains_on_the_export_and_drives_a_wrapped_env(demos, tmp_path):
         opt.zero_grad()
         loss.backward()
         opt.step()
-        losses.append(float(loss))
+        losses.append(float(loss.detach()))
     policy.policy.eval()
     assert all(np.isfinite(losses)), losses
     # save / load round trip of the trained policy and its processors
