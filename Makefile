@@ -15,7 +15,7 @@ STAMP := $(VENV)/.installed
 
 # `make test-min`: the lowest versions setup.cfg declares for the core dependencies.
 MIN_VENV ?= .venv-min
-MIN_SPEC ?= mujoco==3.5.0 gymnasium==1.0.0 numpy==1.26.0
+MIN_SPEC ?= mujoco==3.5.0 gymnasium==1.0.0 numpy==2.0.0
 MIN_PY := $(MIN_VENV)/bin/python
 MIN_STAMP := $(MIN_VENV)/.installed
 
@@ -36,7 +36,7 @@ LEROBOT_STAMP := $(LEROBOT_VENV)/.installed
 # Rendering picks egl, then osmesa, by itself when MUJOCO_GL is unset; the tests use egl.
 export MUJOCO_GL ?= egl
 
-.PHONY: install test test-slow test-min test-lerobot lint demo wheel clean
+.PHONY: install test test-slow test-min test-lerobot lint demo wheel wheel-check clean
 
 $(STAMP): setup.cfg pyproject.toml
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
@@ -91,6 +91,10 @@ demo: $(STAMP)
 # A wheel in dist/ (what `pip install gromp-gym` installs).
 wheel: $(STAMP)
 	$(PY) -m pip wheel --no-deps --no-build-isolation -w dist .
+
+# Build the wheel and check it installed in fresh venvs outside the repo (core, then [all]).
+wheel-check:
+	PYTHON=$(PYTHON) TORCH_SPEC="$(TORCH_SPEC)" .ci/wheel-check
 
 clean:
 	rm -rf $(VENV) $(MIN_VENV) $(LEROBOT_VENV) outputs dist build .pytest_cache .ruff_cache

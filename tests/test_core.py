@@ -213,7 +213,7 @@ def test_constructor_validation():
     with pytest.raises(ValueError, match="action_mode"):
         PegInsertionEnv(action_mode="velocity")
     with pytest.raises(ValueError, match="render_mode"):
-        PegInsertionEnv(render_mode="human")
+        PegInsertionEnv(render_mode="depth_array")
     with pytest.raises(ValueError, match="tactile"):
         PegInsertionEnv(tactile="magic")
     with pytest.raises(ValueError, match="grip_force"):

@@ -96,12 +96,17 @@ def test_no_backend_error_names_both():
 
 
 def test_explicit_mujoco_gl_is_respected():
-    out = _run_child(RENDER_ONE.format(blocked=[]), {"MUJOCO_GL": "egl"})
+    out = _run_child(RENDER_ONE.format(blocked=[]), {"MUJOCO_GL": "egl", "PYOPENGL_PLATFORM": None})
     assert out.returncode == 0, out.stderr[-3000:]
     assert "BACKEND egl" in out.stdout
     if not HAS_OSMESA:  # the user's choice is not silently replaced by another backend
-        out = _run_child(RENDER_ONE.format(blocked=[]), {"MUJOCO_GL": "osmesa"})
-        assert out.returncode != 0 and "MUJOCO_GL='osmesa'" in out.stderr
+        out = _run_child(
+            RENDER_ONE.format(blocked=[]), {"MUJOCO_GL": "osmesa", "PYOPENGL_PLATFORM": None}
+        )
+        # MuJoCo >= 4 lets the import pass and our renderer names the choice; 3.x already
+        # refuses at `import mujoco`
+        assert out.returncode != 0 and "osmesa" in out.stderr.lower()
+        assert "BACKEND" not in out.stdout
 
 
 @pytest.fixture(scope="module")
