@@ -12,8 +12,8 @@ Each block is a test, named by its first line number in README.md:
 * Other ``bash`` blocks are long-running commands, so they are checked, not run: a console
   command must exist and accept ``--help``, and every ``--flag`` the README uses must appear in
   its help; a ``pip install`` names only extras declared in ``setup.cfg``; a ``make`` target
-  exists in the Makefile; a ``python -m`` module can be found. Blocks marked
-  ``<!-- readme-test: clone -->`` are checked only in a source tree.
+  exists in the Makefile (these two only in a source tree); a ``python -m`` module can be
+  found. Blocks marked ``<!-- readme-test: clone -->`` are checked only in a source tree.
 * Blocks marked ``<!-- readme-test: needs lerobot -->`` run where ``lerobot`` is importable
   (``make test-lerobot``) and skip elsewhere.
 
@@ -192,6 +192,8 @@ def test_python_block_runs(block: Block, workdir: Path):
 
 def _check_command(cmd: str, workdir: Path) -> None:
     argv = shlex.split(cmd)
+    if argv[0] in ("pip", "make") and not IN_SOURCE_TREE:
+        return  # checked against setup.cfg / the Makefile in a source tree
     if argv[0] == "pip":
         assert argv[1] == "install", cmd
         cfg = configparser.ConfigParser()
@@ -225,8 +227,6 @@ def _check_command(cmd: str, workdir: Path) -> None:
     ids=lambda b: b.id,
 )
 def test_bash_block_commands_exist(block: Block, workdir: Path):
-    if not SETUP_CFG.is_file():
-        pytest.skip("checking pip extras and make targets needs the source tree")
     if "clone" in block.marks and not (ROOT / "benchmarks").is_dir():
         pytest.skip("a clone-only block (benchmarks/ is not installed)")
     for cmd in _commands(block.code):
