@@ -474,6 +474,14 @@ class NutThreadingEnv(GrompEnv):
     the tactile shear field observes. The hand is a floating 6-DoF wrist driven by a Cartesian
     impedance controller; to thread the nut the policy turns the tool about its axis.
 
+    In-hand degrees of freedom the task exercises (``info["T_to"]`` is the full SE(3) in-hand
+    pose; ``info["inhand_se2"]`` holds the finger-plane part ``(y, z, theta)``): the nut slides
+    along the pads (``y``, ``z``) and turns in the finger plane (``theta``) when it meets the
+    bolt, and - out of the finger plane, visible only in ``T_to`` - it *spins about its own
+    axis* (tool z, through the pads' flats) under the thread's torque while it is screwed (about
+    10 deg per clean demonstration). A tactile in-hand estimate therefore needs the spin as well
+    as ``(y, z, theta)``.
+
     ## Action Space
 
     ``action_mode="absolute"`` (default): ``Box(9,)`` float32, the commanded tool pose ``T_st``
@@ -490,9 +498,9 @@ class NutThreadingEnv(GrompEnv):
 
     | key | shape | dtype | content |
     |-----|-------|-------|---------|
-    * ``proprio``: (9,) | float32 | measured tool pose ``T_st`` as pose9 (m, unitless).
-    * ``shear``: (4, 13, 18) | float32 | gel displacement (mm), channels below.
-    * ``tactile_rgb``: (2, 104, 144, 3) | uint8 | raw gel images (L, R) if ``obs_tactile_rgb``.
+    | ``proprio`` | (9,) | float32 | measured tool pose ``T_st`` as pose9 (m, unitless) |
+    | ``shear`` | (4, 13, 18) | float32 | gel displacement (mm), channels below |
+    | ``tactile_rgb`` | (2, 104, 144, 3) | uint8 | raw gel images (L, R) if ``obs_tactile_rgb`` |
 
     Shear channels: ``0 = x_L`` (left pad, along its image columns ``u`` = tool -y),
     ``1 = y_L`` (left, along rows ``v`` = tool +z), ``2 = x_R`` (right pad, ``u`` = tool +y),
@@ -545,22 +553,21 @@ class NutThreadingEnv(GrompEnv):
 
     | keyword | default | meaning |
     |---------|---------|---------|
-    * ``thread``: ``M20`` | :class:`ThreadGeometry` of the pair (pitch, radii, segments).
-    * ``thread_friction``: 0.3 | sliding friction of the thread flanks.
-    * ``lift_force``: 30.0 | pull of the success lift test (N).
-    * ``success_engagement``: ``2 * pitch`` | overlap that triggers the lift test (m).
+    | ``thread`` | ``M20`` | :class:`ThreadGeometry` of the pair (pitch, radii, segments) |
+    | ``thread_friction`` | 0.3 | sliding friction of the thread flanks |
+    | ``lift_force`` | 30.0 | pull of the success lift test (N) |
+    | ``success_engagement`` | ``2 * pitch`` | overlap that triggers the lift test (m) |
 
     Reset spread (see Starting State; scalars are half-widths of uniform noise, pairs
     intervals; narrow them for a "handoff" close to the part as in the paper's demonstrations):
 
     | keyword | default | meaning |
     |---------|---------|---------|
-    * ``start_height_range``: (0.003, 0.010) | nut bottom above the thread end (m).
-    * ``start_xy_range``: 0.003 | half-width of the hand's x and y offset (m).
-    * ``start_yaw_range``: 30 deg | half-width of the yaw about world z (rad).
-    * ``start_tilt_range``: 2 deg | half-width of the tilt about world x and y (rad).
-    * ``inhand_range``: (2 mm, 2 mm, 3 deg) | half-widths of the in-hand ``(y, z, theta)``
-      noise.
+    | ``start_height_range`` | (0.003, 0.010) | nut bottom above the thread end (m) |
+    | ``start_xy_range`` | 0.003 | half-width of the hand's x and y offset (m) |
+    | ``start_yaw_range`` | 30 deg | half-width of the yaw about world z (rad) |
+    | ``start_tilt_range`` | 2 deg | half-width of the tilt about world x and y (rad) |
+    | ``inhand_range`` | (2 mm, 2 mm, 3 deg) | half-widths of the in-hand ``(y, z, theta)`` noise |
 
     ## Cameras
 
@@ -576,6 +583,9 @@ class NutThreadingEnv(GrompEnv):
     ## Version History
 
     * v0: initial release.
+    * v0, revised (issue 15, same id): the grasp sticks until ``2 mu F_grip`` (no-slip
+      post-solver, convex-mesh gel pads), the gel shear follows the pad load and springs
+      back, reset options are validated.
     """
 
     model_file: ClassVar[str] = "nut_threading/nut_threading.xml"

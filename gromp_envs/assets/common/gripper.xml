@@ -17,16 +17,24 @@
      gel image column direction u, local y = row direction v, local z = the pad's inward normal. -->
 <mujoco model="gromp_gripper">
   <compiler angle="radian" autolimits="true"/>
+  <asset>
+    <mesh name="gel_pad" vertex="-0.002 -0.017 -0.013  0.002 -0.017 -0.013  -0.002 0.017 -0.013  0.002 0.017 -0.013
+                                 -0.002 -0.017  0.013  0.002 -0.017  0.013  -0.002 0.017  0.013  0.002 0.017  0.013"/>
+  </asset>
   <default>
     <default class="gripper">
       <geom material="dark" friction="0.5 0.005 0.0001" solref="0.004 1"/>
       <default class="gel">
         <!-- Soft silicone: compliant contact (about 1 mm penetration at 10 N), friction ~1.
+             The pad is a convex mesh box (mesh "gel_pad"), not a box primitive: MuJoCo's
+             dedicated box-box test returns a single corner point for a face pair tilted about
+             two axes by a fraction of a degree, so a held part would balance on one point; the
+             general convex (multi-CCD) path keeps the whole face patch.
              priority 1 makes the pad's parameters win over the other geom's in a contact.
              contype 2 / conaffinity 1: pads touch every default geom (contype 1) but not each
              other, and not geoms with contype 4 / conaffinity 1 (an object's inner convex pieces
              that cannot reach the pads; fewer redundant contacts). -->
-        <geom type="box" size="0.002 0.017 0.013" material="gel" priority="1" condim="4"
+        <geom type="mesh" mesh="gel_pad" material="gel" priority="1" condim="4"
               contype="2" conaffinity="1"
               friction="1.0 0.004 0.0001" solref="0.01 1" solimp="0.9 0.99 0.002 0.5 2"/>
       </default>

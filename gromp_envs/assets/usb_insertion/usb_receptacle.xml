@@ -8,7 +8,7 @@
      the plastic housing (36 x 16.5 x 9 mm), x out of the opening (the mating direction), y
      across the width, z across the height with the tongue on the +z side. Sites:
      "usb_receptacle_face" on the axis at the opening's front face, "usb_grasp" at the nominal
-     grasp point (4 mm behind the housing centre).
+     grasp point (6 mm behind the housing centre).
 
      Dimensions: metal shell inner 12.30 x 4.80 mm (0.30 mm sheet), 13.0 mm deep, so the
      12.00 x 4.50 mm plug shell has 0.15 mm clearance per side. The tongue (11.00 x 1.70 mm,
@@ -16,13 +16,15 @@
      0.20 mm / 0.15 mm clearance per side; turned upside down it lands on the plug's contact
      blade after 1.5 mm. The mouth has a 0.5 mm radius lead-in (four capsules rounding the
      shell's front edges), as the flared lips of a real receptacle shell. The plug's overmould
-     stops the insertion when the plug is 12.0 mm deep (housing face against it). -->
+     stops the insertion when the plug is 12.0 mm deep (housing face against it). The gel pads
+     touch only "usb_rec_grip", the housing's outer hull (contype 0, conaffinity 2, massless);
+     the real pieces (contype 4) touch the plug but not the pads: one contact patch per pad. -->
 <mujoco model="usb_receptacle">
   <compiler angle="radian" autolimits="true"/>
   <default>
     <default class="usb_part">
-      <geom type="box" condim="3" friction="0.3 0.005 0.0001" solref="0.002 1"
-            solimp="0.95 0.99 0.0002 0.5 2" density="1300" material="usb_housing"/>
+      <geom type="box" contype="4" conaffinity="1" condim="3" friction="0.3 0.005 0.0001"
+            solref="0.002 1" solimp="0.95 0.99 0.0002 0.5 2" density="1300" material="usb_housing"/>
       <default class="usb_shell">
         <geom density="7900" material="usb_receptacle_metal"/>
       </default>
@@ -45,7 +47,7 @@
       <frame name="usb_connector" xyaxes="0 -1 0 -1 0 0">
         <site name="usb_receptacle_face" pos="0.018 0 0" type="sphere" size="0.0005"
               rgba="1 0 0 0.5" group="5"/>
-        <site name="usb_grasp" pos="-0.004 0 0" type="sphere" size="0.0005" rgba="0 0 1 0.5"
+        <site name="usb_grasp" pos="-0.006 0 0" type="sphere" size="0.0005" rgba="0 0 1 0.5"
               group="5"/>
         <!-- metal shell, x in [5, 17.5] mm (the last 0.5 mm is the rounded lead-in) -->
         <geom name="usb_rec_shell_top" class="usb_shell" pos="0.01125 0 0.00255"
@@ -76,6 +78,9 @@
         <!-- tongue, x in [5, 17] mm, z in [0.10, 1.80] mm -->
         <geom name="usb_rec_tongue" pos="0.011 0 0.00095" size="0.006 0.0055 0.00085"
               material="usb_tongue"/>
+        <!-- what the gel pads touch: the housing's outer hull (pads only, no mass) -->
+        <geom name="usb_rec_grip" pos="0 0 0" size="0.018 0.00825 0.0045" contype="0" conaffinity="2"
+              density="0" group="3"/>
         <geom name="usb_rec_cable" class="usb_part_visual" type="cylinder"
               fromto="-0.018 0 0 -0.045 0 0" size="0.0025" material="usb_housing"/>
       </frame>
