@@ -79,7 +79,7 @@ def make_rig(
         name2=nt.NUT_BODY,
     )
     # anchor 0, relpose from qpos0; torquescale 5 makes it a nearly rigid hand in rotation
-    # (the weld's data has 11 entries up to MuJoCo 3.5, 12 after)
+    # (a weld's data has 11 or 12 entries, depending on the MuJoCo version)
     weld.data = np.r_[np.zeros(10), 5.0, np.zeros(len(weld.data) - 11)]
     weld.solref = [0.004, 1.0]
     for name in ("drive_x", "drive_y"):
