@@ -15,7 +15,7 @@ STAMP := $(VENV)/.installed
 
 # `make test-min`: the lowest versions setup.cfg declares for the core dependencies.
 MIN_VENV ?= .venv-min
-MIN_SPEC ?= mujoco==3.15.0 gymnasium==1.0.0 numpy==2.0.0
+MIN_SPEC ?= mujoco==3.16.0 gymnasium==1.0.0 numpy==2.0.0
 MIN_PY := $(MIN_VENV)/bin/python
 MIN_STAMP := $(MIN_VENV)/.installed
 
