@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import sys
 
-from benchmarks import sweep
+from . import sweep
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -38,7 +38,7 @@ class ExpertStats:
     style: str = "clean"
 
     def format(self) -> str:
-        from benchmarks.physics_audit import wilson
+        from .physics_audit import wilson
 
         lo, hi = wilson(round(self.success_rate * self.episodes), self.episodes)
         return (

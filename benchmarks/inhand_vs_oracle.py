@@ -22,9 +22,9 @@ from pathlib import Path
 
 import numpy as np
 
-from benchmarks import pipeline
-from benchmarks.config import profile
-from benchmarks.sweep import derive_seed
+from . import pipeline
+from .config import profile
+from .sweep import derive_seed
 
 
 class RecordingEstimator:

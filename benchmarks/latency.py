@@ -45,7 +45,7 @@ import numpy as np
 
 #: Optional modules that register more sections on import (in this order).
 PLUGIN_MODULES: tuple[str, ...] = (
-    "benchmarks.latency_diffusion",  # DiffusionPolicy inference (gromp_policies.diffusion)
+    ".latency_diffusion",  # DiffusionPolicy inference (gromp_policies.diffusion)
 )
 
 
@@ -142,11 +142,11 @@ def load_plugins() -> None:
     """Import the existing :data:`PLUGIN_MODULES` so that they register their sections."""
     for mod in PLUGIN_MODULES:
         try:
-            spec = importlib.util.find_spec(mod)
+            spec = importlib.util.find_spec(mod, __package__)
         except ModuleNotFoundError:
             spec = None
         if spec is not None:
-            importlib.import_module(mod)
+            importlib.import_module(mod, __package__)
 
 
 # =============================================================================================
@@ -156,7 +156,7 @@ def load_plugins() -> None:
 
 @section("manifold", "TaskManifold: project one 8-pose chunk; fit 100 episodes x 256 poses")
 def manifold_section(cfg: LatencyConfig) -> list[Measurement]:
-    from benchmarks.manifold_demo import synthetic_screw_episodes
+    from .manifold_demo import synthetic_screw_episodes
     from gromp_policies.lie import matrix_to_pose9, pose9_to_matrix, se3_inv
     from gromp_policies.manifold import TaskManifold
 
@@ -266,4 +266,4 @@ def main(argv: list[str] | None = None) -> int:
 
 if __name__ == "__main__":
     # Run through the canonical module so that plugins register into the same SECTIONS.
-    sys.exit(importlib.import_module("benchmarks.latency").main())
+    sys.exit(importlib.import_module(__spec__.name).main())

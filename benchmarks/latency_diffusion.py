@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from benchmarks.latency import LatencyConfig, Measurement, Timing, section, time_call
+from .latency import LatencyConfig, Measurement, Timing, section, time_call
 
 #: Per-chunk goal of the quick preset on CPU (seconds).
 QUICK_CHUNK_GOAL_S = 20e-3

@@ -32,7 +32,7 @@ from typing import Any
 
 import numpy as np
 
-from benchmarks.config import TASK_ENV_IDS, ArmSpec, SweepConfig, resolve_arm
+from .config import TASK_ENV_IDS, ArmSpec, SweepConfig, resolve_arm
 
 #: Steps of a rollout trace kept for the report (every step up to this many).
 TRACE_MAX_STEPS = 512

@@ -54,7 +54,7 @@ from typing import Any
 import numpy as np
 from tqdm import tqdm
 
-from benchmarks.config import (
+from .config import (
     BASE_ARMS,
     PROFILES,
     TASK_ENV_IDS,
@@ -62,7 +62,7 @@ from benchmarks.config import (
     profile,
     resolve_arm,
 )
-from benchmarks.pipeline import N_DIMS, derive_seed
+from .pipeline import N_DIMS, derive_seed
 from gromp_envs.data.writer import atomic_write_bytes, atomic_write_json
 
 __all__ = [
@@ -269,7 +269,7 @@ def _eval_arm(
     policy: Any,
     reporter: Callable[..., None],
 ) -> dict[str, Any]:
-    from benchmarks import pipeline
+    from . import pipeline
     from gromp_policies.bandit import ManifoldBandit
 
     cell, arm = job.cell, job.arm
@@ -387,7 +387,7 @@ def run_job(
     Returns:
         A picklable dict (``train``: ``{"policy": DiffusionPolicy, "seconds"}``).
     """
-    from benchmarks import pipeline
+    from . import pipeline
 
     report = reporter or pipeline._quiet
     start = time.perf_counter()
@@ -839,7 +839,7 @@ def run_sweep(
     data = str(Path(data_dir).resolve() if data_dir is not None else (out / "data").resolve())
     cells_dir, jobs_dir, policies_dir = out / "cells", out / "jobs", out / "policies"
 
-    from benchmarks import pipeline
+    from . import pipeline
 
     if config.needs_policy:
         pipeline.diffusion_config(config, seed=0)  # refuse an unsupported dp_inhand up front
@@ -1120,7 +1120,7 @@ def main(argv: list[str] | None = None) -> int:
         return 130
     print(f"results: {results}  ({time.perf_counter() - t0:.0f} s)")
     if not args.no_report:
-        from benchmarks import report
+        from . import report
 
         return report.main([str(out)])
     return 0
