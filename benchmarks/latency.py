@@ -156,9 +156,10 @@ def load_plugins() -> None:
 
 @section("manifold", "TaskManifold: project one 8-pose chunk; fit 100 episodes x 256 poses")
 def manifold_section(cfg: LatencyConfig) -> list[Measurement]:
-    from .manifold_demo import synthetic_screw_episodes
     from gromp_policies.lie import matrix_to_pose9, pose9_to_matrix, se3_inv
     from gromp_policies.manifold import TaskManifold
+
+    from .manifold_demo import synthetic_screw_episodes
 
     eps = synthetic_screw_episodes(100, 256, seed=cfg.seed)
     fit_s = time_call(lambda: TaskManifold.fit(eps), cfg.repeats(11))

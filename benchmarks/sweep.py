@@ -54,6 +54,8 @@ from typing import Any
 import numpy as np
 from tqdm import tqdm
 
+from gromp_envs.data.writer import atomic_write_bytes, atomic_write_json
+
 from .config import (
     BASE_ARMS,
     PROFILES,
@@ -63,7 +65,6 @@ from .config import (
     resolve_arm,
 )
 from .pipeline import N_DIMS, derive_seed
-from gromp_envs.data.writer import atomic_write_bytes, atomic_write_json
 
 __all__ = [
     "RESULT_COLUMNS",
@@ -269,8 +270,9 @@ def _eval_arm(
     policy: Any,
     reporter: Callable[..., None],
 ) -> dict[str, Any]:
-    from . import pipeline
     from gromp_policies.bandit import ManifoldBandit
+
+    from . import pipeline
 
     cell, arm = job.cell, job.arm
     assert cell is not None and arm is not None
