@@ -624,10 +624,13 @@ class TrialOutcome:
         }
 
 
-def make_env(task: str, config: SweepConfig, tactile_rgb: bool | None = None):
+def make_env(
+    task: str, config: SweepConfig, tactile_rgb: bool | None = None, render_mode: str | None = None
+):
     """The task's env as the sweep evaluates it (policy horizon as the time limit).
 
-    ``tactile_rgb`` (default: whether some arm needs the estimator) adds the raw gel images.
+    ``tactile_rgb`` (default: whether some arm needs the estimator) adds the raw gel images;
+    ``render_mode="rgb_array"`` renders frames (videos; the physics is the same).
     """
     import gymnasium as gym
 
@@ -640,6 +643,7 @@ def make_env(task: str, config: SweepConfig, tactile_rgb: bool | None = None):
         tactile=config.tactile,
         obs_tactile_rgb=bool(tactile_rgb),
         max_episode_steps=config.max_episode_steps,
+        render_mode=render_mode,
     )
 
 
@@ -678,6 +682,7 @@ def run_trial(
     dim: int | None = None,
     estimator: Any = None,
     score_manifold: Any = None,
+    video: str | os.PathLike | None = None,
 ) -> TrialOutcome:
     """Run one trial of ``arm`` from the env reset with ``seed`` and judge it as the paper does.
 
@@ -694,6 +699,8 @@ def run_trial(
         dim: manifold dimension of a GrOMP arm.
         estimator: the in-hand pose estimator of an ``ihp`` arm (``reset()`` is called at the
             start of the trial when it has one).
+        video: write the rollout (the task's default camera, after the reset and every step)
+            to this MP4 file (needs moviepy, the ``[bench]`` extra).
 
     Returns:
         The outcome; ``success`` is the in-episode success or, after the policy horizon,
@@ -704,7 +711,8 @@ def run_trial(
     if isinstance(arm, str):
         arm = resolve_arm(arm, config)
     torch.set_num_threads(WORKER_THREADS)
-    env = make_env(task, config, tactile_rgb=None)
+    env = make_env(task, config, tactile_rgb=None, render_mode="rgb_array" if video else None)
+    frames: list[np.ndarray] | None = [] if video else None
     try:
         if arm.gromp:
             from gromp_policies.wrapper import GrOMPWrapper
@@ -727,6 +735,8 @@ def run_trial(
             actor = make_styled_expert(env, config.demo_style)
         torch.manual_seed(seed)
         obs, info = env.reset(seed=seed)
+        if frames is not None:
+            frames.append(env.render())
         if arm.controller == "expert":
             actor.reset(seed=expert_seed(seed))
         else:
@@ -744,6 +754,8 @@ def run_trial(
             start = False
             obs, _, terminated, truncated, info = env.step(action)
             out.steps += 1
+            if frames is not None:
+                frames.append(env.render())
             if scoring is not None:
                 T_so = np.asarray(info["T_so"])
                 by_dim.append(np.array([float(scoring.residual(T_so, d)) for d in range(N_DIMS)]))
@@ -761,6 +773,10 @@ def run_trial(
         # The paper's success test runs after the policy horizon (release-and-fall, lift,
         # straight insertion primitive); an episode that already succeeded keeps its success.
         out.success = bool(info.get("is_success", False)) or bool(env.unwrapped.check_success())
+        if frames is not None:
+            from gromp_envs.core.rendering import write_video
+
+            write_video(frames, video, fps=env.metadata["render_fps"])
         return out
     finally:
         env.close()

@@ -333,6 +333,7 @@ def _eval_arm(
             dim=dim,
             estimator=estimator if spec.needs_estimator or spec.needs_policy else None,
             score_manifold=scoring,  # every arm's object pose on the object-frame manifold
+            video=inputs.get("video") if trial == 0 else None,
         )
         if bandit is not None:
             bandit.record(bool(out.success))
@@ -814,6 +815,7 @@ def run_sweep(
     on_cell: Callable[[dict], None] | None = None,
     progress: bool = True,
     keep_policies: bool = False,
+    video: bool = False,
 ) -> Path:
     """Run (or resume) a sweep and return the path of ``results.csv``.
 
@@ -831,6 +833,8 @@ def run_sweep(
         progress: show progress bars.
         keep_policies: keep each cell's trained policy under ``out_dir/policies`` after the
             cell finished (they are always kept until then, for resuming).
+        video: write each arm's first trial of each cell it runs as
+            ``out_dir/videos/<cell>-<arm>.mp4`` (the task's default camera; needs moviepy).
 
     Raises:
         SweepError: ``out_dir`` holds another configuration, or the data changed.
@@ -917,6 +921,9 @@ def run_sweep(
                 inputs["estimator"] = results[dep]["estimator"]
             elif dj.kind == "eval":
                 inputs["bandit_state"] = results[dep]["bandit_state"]
+        if video and job.kind == "eval":
+            assert job.cell is not None
+            inputs["video"] = str((out / "videos" / f"{job.cell.key}-{job.arm}.mp4").resolve())
         policy = None
         if job.kind == "eval" and resolve_arm(job.arm or "", config).needs_policy:
             assert job.cell is not None
@@ -1070,6 +1077,11 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--keep-policies", action="store_true", help="keep trained policies")
     parser.add_argument("--no-progress", action="store_true", help="no progress bars")
     parser.add_argument("--no-report", action="store_true", help="skip the report at the end")
+    parser.add_argument(
+        "--video",
+        action="store_true",
+        help="write one rollout per arm and cell to <out>/videos (needs moviepy)",
+    )
     args = parser.parse_args(argv)
 
     try:
@@ -1099,6 +1111,12 @@ def main(argv: list[str] | None = None) -> int:
     except ValueError as err:
         print(f"error: {err}", file=sys.stderr)
         return 2
+    if args.video:
+        import importlib.util
+
+        if importlib.util.find_spec("moviepy") is None:
+            print("error: --video needs moviepy (pip install 'gromp-gym[bench]')", file=sys.stderr)
+            return 2
     out = Path(args.out or f"outputs/sweep-{args.profile}")
     t0 = time.perf_counter()
     try:
@@ -1110,6 +1128,7 @@ def main(argv: list[str] | None = None) -> int:
             args.ray_address,
             progress=not args.no_progress,
             keep_policies=args.keep_policies,
+            video=args.video,
         )
     except (ValueError, FileNotFoundError, FileExistsError) as err:
         print(f"error: {err}", file=sys.stderr)
