@@ -178,7 +178,7 @@ def operating_range(task: str) -> tuple[np.ndarray, np.ndarray]:
     import gymnasium as gym
 
     import gromp_envs  # noqa: F401
-    from benchmarks.config import TASK_ENV_IDS
+    from .config import TASK_ENV_IDS
     from gromp_envs.experts.inhand import REGRASP_WIDEN
 
     module, cls = gym.spec(TASK_ENV_IDS[task]).entry_point.split(":")
@@ -283,9 +283,9 @@ def ensure_policy(task: str, args: argparse.Namespace) -> tuple[Any, Any, int]:
     a single peg under the gated judge, so its rollouts would show hovering only); the
     dimension is ``--dim`` or the prior's best.
     """
-    from benchmarks import pipeline
-    from benchmarks.config import profile
-    from benchmarks.sweep import derive_seed
+    from . import pipeline
+    from .config import profile
+    from .sweep import derive_seed
     from gromp_policies.diffusion import DiffusionPolicy
     from gromp_policies.manifold import TaskManifold
 

@@ -34,31 +34,12 @@ from typing import Any
 
 import numpy as np
 
+from .stats import mcnemar_exact, wilson_interval
+
 #: The goal: GrOMP with the estimate within this of GrOMP with the true pose.
 GOAL_GAP = 0.1
 #: Base of the trial seeds (disjoint from the estimator's training and test seeds).
 TRIAL_SEED_BASE = 31_000_000
-
-
-def wilson_interval(successes: int, n: int, z: float = 1.959964) -> tuple[float, float]:
-    """95 % Wilson score interval of a binomial proportion."""
-    if n <= 0:
-        return (0.0, 1.0)
-    p = successes / n
-    den = 1 + z * z / n
-    centre = (p + z * z / (2 * n)) / den
-    half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / den
-    return (max(0.0, centre - half), min(1.0, centre + half))
-
-
-def mcnemar_exact(b: int, c: int) -> float:
-    """Two-sided exact McNemar p-value for ``b`` and ``c`` discordant pairs."""
-    n = b + c
-    if n == 0:
-        return 1.0
-    k = min(b, c)
-    tail = sum(math.comb(n, i) for i in range(k + 1)) / 2**n
-    return min(1.0, 2 * tail)
 
 
 def trial_seed(task: str, trial: int) -> int:
@@ -100,7 +81,7 @@ def run_trial(task: str, policy: Any, manifold: Any, dim: int, inhand: Any, seed
     import torch
 
     import gromp_envs  # noqa: F401
-    from benchmarks.config import TASK_ENV_IDS
+    from .config import TASK_ENV_IDS
     from gromp_policies.wrapper import GrOMPWrapper
 
     env = gym.make(
@@ -145,7 +126,7 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
 
     import torch
 
-    from benchmarks import inhand_eval
+    from . import inhand_eval
     from gromp_policies.inhand import InHandPoseEstimator
 
     torch.set_num_threads(1)

@@ -425,8 +425,8 @@ _SWEEP_ARGS = ["--profile", "tiny", "--tasks", "peg", "--no-progress", "--no-rep
 
 
 def _sweep_out(out: Path):
-    from benchmarks.config import profile
-    from benchmarks.sweep import _check_or_write_config
+    from .config import profile
+    from .sweep import _check_or_write_config
 
     cfg = profile("tiny", tasks=("peg",))
     _check_or_write_config(out, cfg)
@@ -437,7 +437,7 @@ def _sweep_out(out: Path):
     "sweep-changed-config", "`python -m benchmarks.sweep` rerun into `--out` with another `--seed`"
 )
 def _sweep_changed(tmp: Path) -> str:
-    from benchmarks.sweep import main as sweep_main
+    from .sweep import main as sweep_main
 
     _sweep_out(tmp)
     return expect_cli_refusal(
@@ -451,8 +451,8 @@ def _sweep_changed(tmp: Path) -> str:
 
 @case("sweep-corrupt-cell", "`python -m benchmarks.sweep` resumed over a corrupt cell JSON")
 def _sweep_corrupt_cell(tmp: Path) -> str:
-    from benchmarks.sweep import main as sweep_main
-    from benchmarks.sweep import plan_cells
+    from .sweep import main as sweep_main
+    from .sweep import plan_cells
 
     cfg = _sweep_out(tmp)
     cell = tmp / "cells" / f"{plan_cells(cfg)[0].key}.json"

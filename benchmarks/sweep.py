@@ -54,7 +54,9 @@ from typing import Any
 import numpy as np
 from tqdm import tqdm
 
-from benchmarks.config import (
+from gromp_envs.data.writer import atomic_write_bytes, atomic_write_json
+
+from .config import (
     BASE_ARMS,
     PROFILES,
     TASK_ENV_IDS,
@@ -62,7 +64,7 @@ from benchmarks.config import (
     profile,
     resolve_arm,
 )
-from benchmarks.pipeline import N_DIMS, derive_seed
+from .pipeline import N_DIMS, derive_seed
 from gromp_envs.safeio import atomic_write_bytes, atomic_write_json, read_json
 
 __all__ = [
@@ -272,8 +274,9 @@ def _eval_arm(
     policy: Any,
     reporter: Callable[..., None],
 ) -> dict[str, Any]:
-    from benchmarks import pipeline
     from gromp_policies.bandit import ManifoldBandit
+
+    from . import pipeline
 
     cell, arm = job.cell, job.arm
     assert cell is not None and arm is not None
@@ -334,6 +337,7 @@ def _eval_arm(
             dim=dim,
             estimator=estimator if spec.needs_estimator or spec.needs_policy else None,
             score_manifold=scoring,  # every arm's object pose on the object-frame manifold
+            video=inputs.get("video") if trial == 0 else None,
         )
         if bandit is not None:
             bandit.record(bool(out.success))
@@ -390,7 +394,7 @@ def run_job(
     Returns:
         A picklable dict (``train``: ``{"policy": DiffusionPolicy, "seconds"}``).
     """
-    from benchmarks import pipeline
+    from . import pipeline
 
     report = reporter or pipeline._quiet
     start = time.perf_counter()
@@ -815,6 +819,7 @@ def run_sweep(
     on_cell: Callable[[dict], None] | None = None,
     progress: bool = True,
     keep_policies: bool = False,
+    video: bool = False,
 ) -> Path:
     """Run (or resume) a sweep and return the path of ``results.csv``.
 
@@ -832,6 +837,8 @@ def run_sweep(
         progress: show progress bars.
         keep_policies: keep each cell's trained policy under ``out_dir/policies`` after the
             cell finished (they are always kept until then, for resuming).
+        video: write each arm's first trial of each cell it runs as
+            ``out_dir/videos/<cell>-<arm>.mp4`` (the task's default camera; needs moviepy).
 
     Raises:
         SweepError: ``out_dir`` holds another configuration, or the data changed.
@@ -842,7 +849,7 @@ def run_sweep(
     data = str(Path(data_dir).resolve() if data_dir is not None else (out / "data").resolve())
     cells_dir, jobs_dir, policies_dir = out / "cells", out / "jobs", out / "policies"
 
-    from benchmarks import pipeline
+    from . import pipeline
 
     if config.needs_policy:
         pipeline.diffusion_config(config, seed=0)  # refuse an unsupported dp_inhand up front
@@ -920,6 +927,9 @@ def run_sweep(
                 inputs["estimator"] = results[dep]["estimator"]
             elif dj.kind == "eval":
                 inputs["bandit_state"] = results[dep]["bandit_state"]
+        if video and job.kind == "eval":
+            assert job.cell is not None
+            inputs["video"] = str((out / "videos" / f"{job.cell.key}-{job.arm}.mp4").resolve())
         policy = None
         if job.kind == "eval" and resolve_arm(job.arm or "", config).needs_policy:
             assert job.cell is not None
@@ -1075,6 +1085,11 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--keep-policies", action="store_true", help="keep trained policies")
     parser.add_argument("--no-progress", action="store_true", help="no progress bars")
     parser.add_argument("--no-report", action="store_true", help="skip the report at the end")
+    parser.add_argument(
+        "--video",
+        action="store_true",
+        help="write one rollout per arm and cell to <out>/videos (needs moviepy)",
+    )
     args = parser.parse_args(argv)
 
     try:
@@ -1104,6 +1119,12 @@ def main(argv: list[str] | None = None) -> int:
     except ValueError as err:
         print(f"error: {err}", file=sys.stderr)
         return 2
+    if args.video:
+        import importlib.util
+
+        if importlib.util.find_spec("moviepy") is None:
+            print("error: --video needs moviepy (pip install 'gromp-gym[bench]')", file=sys.stderr)
+            return 2
     out = Path(args.out or f"outputs/sweep-{args.profile}")
     t0 = time.perf_counter()
     try:
@@ -1115,6 +1136,7 @@ def main(argv: list[str] | None = None) -> int:
             args.ray_address,
             progress=not args.no_progress,
             keep_policies=args.keep_policies,
+            video=args.video,
         )
     except (ValueError, FileNotFoundError, FileExistsError) as err:
         print(f"error: {err}", file=sys.stderr)
@@ -1127,7 +1149,7 @@ def main(argv: list[str] | None = None) -> int:
         return 130
     print(f"results: {results}  ({time.perf_counter() - t0:.0f} s)")
     if not args.no_report:
-        from benchmarks import report
+        from . import report
 
         return report.main([str(out)])
     return 0

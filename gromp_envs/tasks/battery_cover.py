@@ -153,6 +153,16 @@ class BatteryCoverEnv(GrompEnv):
     | ``start_tilt_range`` | 3 deg | half-width of the tilt (rad) |
     | ``inhand_range`` | (3 mm, 1 mm, 4 deg) | half-widths of the in-hand ``(y, z, theta)`` noise |
 
+    ## Cameras
+
+    ``render_camera=`` (``gym.make`` keyword) takes a camera name, a camera id or ``-1``
+    (free camera); ``render_mode="rgb_array"`` frames and ``render_mode="human"`` use it.
+
+    * ``task_cam``: default: along the closing direction from beyond the remote (+x), above: the
+      remote body and the cover between the pads.
+    * ``side_cam``: from the front right, above.
+    * ``wrist_cam``: fixed to the hand, across the finger plane (every task has it).
+
     ## Version History
 
     * v0: initial release.

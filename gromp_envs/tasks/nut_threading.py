@@ -569,6 +569,17 @@ class NutThreadingEnv(GrompEnv):
     | ``start_tilt_range`` | 2 deg | half-width of the tilt about world x and y (rad) |
     | ``inhand_range`` | (2 mm, 2 mm, 3 deg) | half-widths of the in-hand ``(y, z, theta)`` noise |
 
+    ## Cameras
+
+    ``render_camera=`` (``gym.make`` keyword) takes a camera name, a camera id or ``-1``
+    (free camera); ``render_mode="rgb_array"`` frames and ``render_mode="human"`` use it.
+
+    * ``wrist_cam``: default: fixed to the hand, across the finger plane; turns with the hand,
+      so the nut between the pads and the bolt below stay in view while it threads.
+    * ``task_cam``: fixed, from the front right, above (for some start yaws the turning fingers
+      hide the nut for part of the episode).
+    * ``side_cam``: fixed, from the front left, at right angles to ``task_cam``.
+
     ## Version History
 
     * v0: initial release.
@@ -578,6 +589,9 @@ class NutThreadingEnv(GrompEnv):
     """
 
     model_file: ClassVar[str] = "nut_threading/nut_threading.xml"
+    #: The hand-fixed view: the nut turns with the fingers, which hide it from any fixed camera
+    #: for some start yaws.
+    render_camera = "wrist_cam"
     start_spread_keys: ClassVar[tuple[str, ...]] = (
         "start_height_range",
         "start_xy_range",

@@ -137,6 +137,16 @@ class PegInsertionEnv(GrompEnv):
     | ``start_tilt_range`` | 3 deg | half-width of the tilt about world x and y (rad) |
     | ``inhand_range`` | (3 mm, 3 mm, 5 deg) | half-widths of the in-hand ``(y, z, theta)`` noise |
 
+    ## Cameras
+
+    ``render_camera=`` (``gym.make`` keyword) takes a camera name, a camera id or ``-1``
+    (free camera); ``render_mode="rgb_array"`` frames and ``render_mode="human"`` use it.
+
+    * ``task_cam``: default: in front of the collar (-y), above; the fingers close along x, so
+      the peg between the pads and the collar are both in view.
+    * ``side_cam``: low, from the front right: the peg tip and the mouth of the hole.
+    * ``wrist_cam``: fixed to the hand, across the finger plane (every task has it).
+
     ## Version History
 
     * v0: initial release.

@@ -167,6 +167,16 @@ class USBInsertionEnv(GrompEnv):
     | ``start_tilt_range`` | 3 deg | half-width of the roll and pitch (rad) |
     | ``inhand_range`` | (3 mm, 2 mm, 4 deg) | half-widths of the in-hand ``(y, z, theta)`` noise |
 
+    ## Cameras
+
+    ``render_camera=`` (``gym.make`` keyword) takes a camera name, a camera id or ``-1``
+    (free camera); ``render_mode="rgb_array"`` frames and ``render_mode="human"`` use it.
+
+    * ``task_cam``: default: from behind the plug (-x), above: the plug and the receptacle
+      between the pads.
+    * ``side_cam``: from the plug's side, lower: the approach and the mating.
+    * ``wrist_cam``: fixed to the hand, across the finger plane (every task has it).
+
     ## Version History
 
     * v0: initial release.
