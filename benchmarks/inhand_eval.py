@@ -178,8 +178,9 @@ def operating_range(task: str) -> tuple[np.ndarray, np.ndarray]:
     import gymnasium as gym
 
     import gromp_envs  # noqa: F401
-    from .config import TASK_ENV_IDS
     from gromp_envs.experts.inhand import REGRASP_WIDEN
+
+    from .config import TASK_ENV_IDS
 
     module, cls = gym.spec(TASK_ENV_IDS[task]).entry_point.split(":")
     env_cls = getattr(importlib.import_module(module), cls)
@@ -283,11 +284,12 @@ def ensure_policy(task: str, args: argparse.Namespace) -> tuple[Any, Any, int]:
     a single peg under the gated judge, so its rollouts would show hovering only); the
     dimension is ``--dim`` or the prior's best.
     """
+    from gromp_policies.diffusion import DiffusionPolicy
+    from gromp_policies.manifold import TaskManifold
+
     from . import pipeline
     from .config import profile
     from .sweep import derive_seed
-    from gromp_policies.diffusion import DiffusionPolicy
-    from gromp_policies.manifold import TaskManifold
 
     config = profile(
         "quick",

@@ -25,7 +25,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 import os
 import sys
 import time
@@ -81,8 +80,9 @@ def run_trial(task: str, policy: Any, manifold: Any, dim: int, inhand: Any, seed
     import torch
 
     import gromp_envs  # noqa: F401
-    from .config import TASK_ENV_IDS
     from gromp_policies.wrapper import GrOMPWrapper
+
+    from .config import TASK_ENV_IDS
 
     env = gym.make(
         TASK_ENV_IDS[task],
@@ -126,8 +126,9 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
 
     import torch
 
-    from . import inhand_eval
     from gromp_policies.inhand import InHandPoseEstimator
+
+    from . import inhand_eval
 
     torch.set_num_threads(1)
     t0 = time.perf_counter()

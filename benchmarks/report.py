@@ -34,8 +34,9 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from . import stats  # noqa: E402
 from gromp_envs.safeio import read_json  # noqa: E402
+
+from . import stats  # noqa: E402
 
 #: Colours and labels of the known arms (others get the default cycle).
 ARM_STYLE: dict[str, tuple[str, str]] = {

@@ -54,7 +54,7 @@ from typing import Any
 import numpy as np
 from tqdm import tqdm
 
-from gromp_envs.data.writer import atomic_write_bytes, atomic_write_json
+from gromp_envs.safeio import atomic_write_bytes, atomic_write_json, read_json
 
 from .config import (
     BASE_ARMS,
@@ -65,7 +65,6 @@ from .config import (
     resolve_arm,
 )
 from .pipeline import N_DIMS, derive_seed
-from gromp_envs.safeio import atomic_write_bytes, atomic_write_json, read_json
 
 __all__ = [
     "RESULT_COLUMNS",
