@@ -551,3 +551,16 @@ def test_collection_lock_serialises_processes_and_dies_with_its_holder(tmp_path)
 def test_unknown_expert_style_is_refused(tmp_path):
     with pytest.raises(ValueError, match="unknown expert style"):
         _collect(tmp_path, 1, style="sloppy")
+
+
+def test_policy_identity_carries_the_datasets_collection_facts(rgb_dataset):
+    pytest.importorskip("torch")
+    from gromp_policies.diffusion.train import identity_from_dataset
+
+    root, _ = rgb_dataset
+    g = open_dataset(root / DS_ID).gromp
+    ident = identity_from_dataset(root / DS_ID)
+    assert ident.env_id == FAKE_ID
+    assert ident.extra["base_seed"] == 5
+    assert ident.extra["expert_style"] == g["expert_style"]
+    assert ident.extra.get("physics_digest") == g.get("physics_digest")

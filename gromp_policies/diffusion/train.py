@@ -120,7 +120,8 @@ def identity_from_dataset(
     tactile = g.get("tactile") or (g.get("env_kwargs") or {}).get("tactile")
     if tactile is None:
         tactile = inspect.signature(GrompEnv.__init__).parameters["tactile"].default
-    facts = {k: g[k] for k in ("base_seed", "expert_name", "style", "judge_version") if k in g}
+    keys = ("base_seed", "expert_name", "expert_style", "judge_version", "physics_digest")
+    facts = {k: g[k] for k in keys if g.get(k) is not None}
     facts.update(extra)
     return PolicyIdentity(
         task=task, env_id=env_id, dataset_id=handle.dataset_id, tactile=tactile, extra=facts
