@@ -1154,6 +1154,13 @@ def main(argv: list[str] | None = None) -> int:
     return 0
 
 
+def cli() -> int:
+    """Console entry point (``gromp-sweep``): :func:`main` with one-line errors for bad input."""
+    from gromp_envs.safeio import run_cli
+
+    return run_cli(main, prog="gromp-sweep")
+
+
 if __name__ == "__main__":
     from gromp_envs.safeio import run_cli
 

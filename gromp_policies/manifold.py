@@ -45,6 +45,7 @@ tangent space). Keep the demonstrated rotation spread below ``pi`` about the mea
 
 from __future__ import annotations
 
+import json
 import os
 import zipfile
 from collections.abc import Mapping, Sequence
@@ -76,6 +77,10 @@ _ADD = np.add.reduce
 FORMAT_VERSION = 2
 #: Layout versions :meth:`TaskManifold.load` reads.
 READABLE_VERSIONS = (1, 2)
+#: A loaded manifold whose mean lies farther than this from the world origin (metres) is refused.
+MAX_REACH = 10.0
+#: A loaded manifold with a twist scale above this (metres or radians) is refused.
+MAX_SCALE = 10.0
 #: Value of the ``kind`` entry identifying a task-manifold file.
 FILE_KIND = "gromp.TaskManifold"
 #: Number of candidate projection dimensions (arms): ``dim = 0 .. 6``.
@@ -564,6 +569,8 @@ class TaskManifold:
         self.variant = variant
         self.frame = frame
         self.episode_ends = ends
+        #: Facts about the fitted data (task, env id, dataset id, pose count; see :meth:`fit`).
+        self.metadata: dict[str, Any] = {}
         for a in (mean, components, singular_values, scale, twists, ends):
             a.flags.writeable = False
 
@@ -617,6 +624,7 @@ class TaskManifold:
         tolerance: float | None = DEFAULT_TOLERANCE,
         max_iter: int = KARCHER_MAX_ITER,
         tol: float = KARCHER_TOL,
+        metadata: Mapping[str, Any] | None = None,
     ) -> TaskManifold:
         """Fit the manifold to demonstrated poses (object poses ``T_so`` by default).
 
@@ -640,6 +648,10 @@ class TaskManifold:
                 metres. ``None`` skips the check (and its cost: one refit per fold).
             max_iter: iteration cap of the geodesic mean.
             tol: convergence tolerance of the geodesic mean (norm of the tangent update).
+            metadata: facts about the data to keep with the manifold (JSON-serialisable), e.g.
+                ``{"task": "peg", "env_id": ..., "dataset_id": ...}``; the fit adds
+                ``n_episodes``, ``n_poses``, ``variant`` and ``frame``. Saved by :meth:`save`
+                and read back by :meth:`load` as :attr:`metadata`.
 
         Returns:
             A new :class:`TaskManifold`.
@@ -668,6 +680,18 @@ class TaskManifold:
         episodes = _collect_episodes(trajectories, FRAMES[frame])
         options = {"n_phases": n_phases} if variant == "phase" else {}
         m = _fit_episodes(episodes, variant, frame, max_iter, tol, options)
+        meta = dict(metadata or {})
+        try:
+            json.dumps(meta)
+        except TypeError as e:
+            raise ValueError(f"metadata must be JSON-serialisable: {e}") from e
+        meta.update(
+            n_episodes=len(episodes),
+            n_poses=int(sum(len(e) for e in episodes)),
+            variant=variant,
+            frame=frame,
+        )
+        m.metadata = meta
         if tolerance is not None and len(episodes) >= 2:
             from gromp_policies.manifold_coverage import manifold_coverage
 
@@ -910,14 +934,21 @@ class TaskManifold:
         ``phase_components`` (K, 6, 6), ``phase_singular_values`` (K, 6), ``phase_centres``
         (K,), ``phase_edges`` (K - 1,), ``goal_radius`` ()). Version-1 files (paper variant,
         object frame, one trajectory) are still read.
+
+        The file is written under a temporary name and renamed into place
+        (:func:`gromp_envs.safeio.atomic_open`): an interrupted save leaves the previous file
+        (or none), never a truncated one.
         """
-        with open(path, "wb") as f:
+        from gromp_envs.safeio import atomic_open
+
+        with atomic_open(path, "wb") as f:
             np.savez(
                 f,
                 kind=np.array(FILE_KIND),
                 format_version=np.array(FORMAT_VERSION),
                 variant=np.array(self.variant),
                 frame=np.array(self.frame),
+                metadata=np.array(json.dumps(self.metadata, sort_keys=True)),
                 **self._arrays(),
             )
 
@@ -957,11 +988,33 @@ class TaskManifold:
                 raise ValueError(f"{path}: unknown manifold variant {variant!r}")
         klass = _variant_class(variant)
         try:
-            return klass._from_arrays(data, variant, frame)
+            m = klass._from_arrays(data, variant, frame)
         except KeyError as e:
             raise ValueError(f"{path}: task-manifold file misses entries {e.args[0]}") from e
         except ValueError as e:
             raise ValueError(f"{path}: invalid task-manifold data: {e}") from e
+        # Magnitudes: a manifold of a table-top task lies within metres of the origin and its
+        # twists (scaled log coordinates) are bounded; anything else is a corrupt or foreign file.
+        reach = float(np.linalg.norm(m.mean[:3, 3]))
+        if reach > MAX_REACH:
+            raise ValueError(
+                f"{path}: implausible task manifold: its mean lies {reach:.3g} m from the world "
+                f"origin (more than {MAX_REACH} m)"
+            )
+        if float(np.max(m.scale)) > MAX_SCALE:
+            raise ValueError(
+                f"{path}: implausible task manifold: scale {m.scale.tolist()} (more than "
+                f"{MAX_SCALE} m or rad)"
+            )
+        if "metadata" in data:
+            try:
+                meta = json.loads(str(data["metadata"]))
+            except json.JSONDecodeError as e:
+                raise ValueError(f"{path}: task-manifold metadata is not JSON ({e})") from e
+            if not isinstance(meta, dict):
+                raise ValueError(f"{path}: task-manifold metadata must be a JSON object")
+            m.metadata = meta
+        return m
 
     def __repr__(self) -> str:
         sv = np.array2string(self.singular_values, precision=3)

@@ -53,7 +53,11 @@ class GrOMPWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
     On every :meth:`step` the pose9 action ``T_st^pi`` is turned into the object pose it implies,
     ``T_so = T_st^pi T_to``, projected onto the first ``dim`` PGA axes of ``manifold``, and the
     tool pose that realises the projected object pose, ``proj(T_so) T_to^-1``, is sent to the
-    inner env as pose9 (cast to the action dtype, clipped to the action bounds). The action's two
+    inner env as pose9 (cast to the action dtype, clipped to the action bounds). The order is
+    fixed: the commanded tool position is first clipped to the env's workspace (the action
+    space's position bounds), then projected, then clipped again (a no-op unless the manifold
+    leads out of the workspace), so an out-of-workspace command is projected as the env would
+    execute it, never rotated by a projection of a pose the env cannot reach. The action's two
     rotation columns are Gram-Schmidt orthonormalised first, so with ``dim=6`` a valid pose9 action
     passes through unchanged up to round-off.
 
@@ -258,6 +262,13 @@ class GrOMPWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
 
         ``T_to`` is None for ``frame="tool"`` (the tool pose is projected as it is).
         """
+        # Order (documented in the class docstring): the commanded tool position is clipped to
+        # the workspace first, then the pose is projected, then the result is clipped again.
+        # Projecting an out-of-workspace command first would move it along the manifold's
+        # screw motions far from the demonstrations and the env's later position clip would
+        # keep the rotation that came with it.
+        a = a.copy()
+        a[..., :3] = np.clip(a[..., :3], self._low[:3], self._high[:3])
         # Poses are rigid by construction (Gram-Schmidt pose9, validated T_to): skip re-checking.
         T_st = pose9_to_matrix(a)
         if T_to is None:

@@ -98,10 +98,12 @@ def test_policy_normalizer_fit_and_json_round_trip(episodes, tmp_path):
     back = PolicyNormalizer.load(path)
     assert back == n  # exact: floats are written with full precision
     assert back.inhand is None
+    # the synthetic episodes hold y at 0: give each a different in-hand offset
+    shifted = [e["inhand_se2"] + [0.001 * i, 0.0, 0.0] for i, e in enumerate(episodes)]
     with_ih = PolicyNormalizer.fit(
-        [{**e, "inhand": e["inhand_se2"]} for e in episodes], inhand=True
+        [{**e, "inhand": s} for e, s in zip(episodes, shifted)], inhand=True
     )
-    se2 = np.concatenate([e["inhand_se2"] for e in episodes])
+    se2 = np.concatenate(shifted)
     y = with_ih.inhand.normalize(se2)
     np.testing.assert_allclose(y.min(axis=0), -1.0, atol=1e-6)  # all three channels scaled
     np.testing.assert_allclose(y.max(axis=0), 1.0, atol=1e-6)

@@ -445,6 +445,25 @@ def test_save_load_round_trips_every_variant(episodes, variant, frame, tmp_path)
     assert int(np.load(path)["format_version"]) == FORMAT_VERSION == 2
 
 
+def test_fit_metadata_is_saved_and_implausible_files_are_refused(episodes, tmp_path):
+    meta = {"task": "peg", "env_id": "gromp_envs/PegInsertion-v0", "dataset_id": "x/y-v0"}
+    m = TaskManifold.fit(episodes, "goal", tolerance=None, metadata=meta)
+    assert m.metadata["task"] == "peg" and m.metadata["n_episodes"] == len(episodes)
+    assert m.metadata["n_poses"] == sum(len(e) for e in episodes)
+    path = tmp_path / "m.npz"
+    m.save(path)
+    assert TaskManifold.load(path).metadata == m.metadata
+    with pytest.raises(ValueError, match="JSON"):
+        TaskManifold.fit(episodes, tolerance=None, metadata={"bad": object()})
+    data = dict(np.load(path))
+    far = data["mean"].copy()
+    far[:3, 3] = [1e4, 0.0, 0.0]
+    with open(tmp_path / "far.npz", "wb") as f:
+        np.savez(f, **{**data, "mean": far})
+    with pytest.raises(ValueError, match="far.npz.*implausible.*from the world origin"):
+        TaskManifold.load(tmp_path / "far.npz")
+
+
 def test_load_reads_version_1_and_rejects_bad_variant(fitted, tmp_path):
     m = fitted["paper"]
     old = tmp_path / "v1.npz"

@@ -127,6 +127,26 @@ def test_projection_math_matches_paper(manifold):
     assert info["gromp"]["residual"] == pytest.approx(float(manifold.residual(T_so, 2)))
 
 
+@pytest.mark.parametrize("dim", [1, 3])
+def test_out_of_workspace_command_is_clipped_then_projected(manifold, dim):
+    env = GrOMPWrapper(make_env(action_dtype=np.float64, slip_std=0.0), manifold, dim=dim)
+    _, info = env.reset(seed=4)
+    T_to = info["T_to"]
+    low, high = env.action_space.low[:3], env.action_space.high[:3]
+    a = matrix_to_pose9(info["T_st"])
+    a[:3] = high + np.array([0.4, 0.0, 0.3])  # far outside the workspace
+    _, _, _, _, info = env.step(a)
+    clipped = pose9_to_matrix(a)
+    clipped[:3, 3] = high
+    expected = manifold.project(clipped @ T_to, dim) @ se3_inv(T_to)
+    expected[:3, 3] = np.clip(expected[:3, 3], low, high)
+    sent = pose9_to_matrix(info["gromp"]["projected_action"])
+    np.testing.assert_allclose(sent, expected, atol=1e-9)
+    # projecting the raw command instead gives a different rotation
+    raw_first = manifold.project(pose9_to_matrix(a) @ T_to, dim) @ se3_inv(T_to)
+    assert not np.allclose(raw_first[:3, :3], sent[:3, :3], atol=1e-6)
+
+
 def test_oracle_vs_estimator(manifold):
     oracle = GrOMPWrapper(make_env(), manifold, dim=2)
     same = GrOMPWrapper(make_env(), manifold, dim=2, inhand=lambda obs, info: info["T_to"])

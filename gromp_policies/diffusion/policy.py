@@ -669,9 +669,17 @@ class DiffusionPolicy(nn.Module):
     def save(self, path: str | os.PathLike) -> None:
         """Write the policy to directory ``path``: ``config.json`` (format name + version +
         policy config + identity), ``model.safetensors`` (weights), ``normalizer.json``.
-        The in-hand estimator is not part of the policy; save it separately."""
-        path = os.fspath(path)
-        os.makedirs(path, exist_ok=True)
+        The in-hand estimator is not part of the policy; save it separately.
+
+        The folder is written under a temporary name and swapped in whole
+        (:func:`gromp_envs.safeio.atomic_dir`): an interrupted save leaves the previous policy
+        (or nothing), never a mix of old and new files."""
+        from gromp_envs.safeio import atomic_dir
+
+        with atomic_dir(path) as tmp:
+            self._write(os.fspath(tmp))
+
+    def _write(self, path: str) -> None:
         meta = {
             "format": FORMAT_NAME,
             "format_version": FORMAT_VERSION,

@@ -512,6 +512,9 @@ def build_parser() -> argparse.ArgumentParser:
         help="change any config field, e.g. --set data.val_ratio=0 (VALUE read as JSON)",
     )
     p.add_argument("--resume", action="store_true", help="continue from OUT/checkpoint.pt")
+    p.add_argument(
+        "--overwrite", action="store_true", help="replace a policy already trained in OUT"
+    )
     p.add_argument("--no-progress", action="store_true", help="hide the progress bar")
     return p
 
@@ -528,9 +531,20 @@ def parse_assignment(text: str) -> tuple[str, Any]:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
+    from gromp_envs.safeio import UsageError, refuse_finished_output
+
     args = build_parser().parse_args(argv)
     if args.max_demos is not None and args.max_demos < 1:
-        raise SystemExit("--max-demos must be >= 1")
+        raise UsageError("--max-demos must be >= 1")
+    if args.resume and args.overwrite:
+        raise UsageError("--resume and --overwrite exclude each other")
+    if not args.resume:
+        refuse_finished_output(
+            args.out,
+            [os.path.join(POLICY_DIR, "config.json")],
+            overwrite=args.overwrite,
+            what="training output folder",
+        )
     config = DiffusionConfig.preset(
         args.profile,
         n_obs_steps=args.n_obs_steps,
@@ -584,5 +598,12 @@ def main(argv: Sequence[str] | None = None) -> int:
     return 0
 
 
+def cli() -> int:
+    """Console entry point: :func:`main` with one-line errors for bad input (exit status 2)."""
+    from gromp_envs.safeio import run_cli
+
+    return run_cli(main, prog="gromp-train-dp")
+
+
 if __name__ == "__main__":
-    raise SystemExit(main())
+    raise SystemExit(cli())

@@ -536,9 +536,18 @@ class InHandPoseEstimator:
 
     # ------------------------------------------------------------------ persistence
     def save(self, path: str | os.PathLike) -> Path:
-        """Write the estimator to directory ``path`` (created if needed); returns it."""
-        out = Path(path)
-        out.mkdir(parents=True, exist_ok=True)
+        """Write the estimator to directory ``path`` (created if needed); returns it.
+
+        The folder is built under a temporary name and swapped in whole
+        (:func:`gromp_envs.safeio.atomic_dir`): an interrupted save leaves the previous
+        checkpoint (or nothing), never a mix; anything else in ``path`` is replaced."""
+        from gromp_envs.safeio import atomic_dir
+
+        with atomic_dir(path) as tmp:
+            self._write(Path(tmp))
+        return Path(path)
+
+    def _write(self, out: Path) -> None:
         meta = {
             "format": CHECKPOINT_FORMAT,
             "format_version": IHP_FORMAT_VERSION,
@@ -557,7 +566,6 @@ class InHandPoseEstimator:
             np.save(ref_path, self.reference)
         elif ref_path.exists():
             ref_path.unlink()
-        return out
 
     @classmethod
     def load(

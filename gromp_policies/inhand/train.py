@@ -47,7 +47,12 @@ from gromp_policies.inhand.dataset import (
     preprocess_inputs,
     reference_from_images,
 )
-from gromp_policies.inhand.estimator import InHandPoseEstimator, mean_nominal, spin_from_T_to
+from gromp_policies.inhand.estimator import (
+    CONFIG_FILE,
+    InHandPoseEstimator,
+    mean_nominal,
+    spin_from_T_to,
+)
 from gromp_policies.inhand.filter import COORD_NAMES, FilterParams, run_filter, wrap_angle
 from gromp_policies.inhand.model import IHPConvNet, IHPNet, build_net, cnn_loss, ihp_loss
 
@@ -583,6 +588,9 @@ def _parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
     )
     src.add_argument("--synthetic", type=int, metavar="N", help="train on N synthetic samples")
     p.add_argument("--out", type=Path, required=True, help="checkpoint directory to write")
+    p.add_argument(
+        "--overwrite", action="store_true", help="replace an estimator already trained in OUT"
+    )
     p.add_argument("--data-dir", default=None, help="datasets root for a task name")
     p.add_argument("--test-dataset", action="append", help="frames of other seeds to score")
     p.add_argument("--model", choices=("vae", "cnn"), default=IHPConfig.model)
@@ -618,7 +626,12 @@ def _load_many(paths: Sequence[str], data_dir: str | None) -> InHandDataset:
 
 def main(argv: Sequence[str] | None = None) -> dict[str, Any]:
     """CLI entry point; returns the validation metrics (also printed)."""
+    from gromp_envs.safeio import refuse_finished_output
+
     args = _parse_args(argv)
+    refuse_finished_output(
+        args.out, [CONFIG_FILE], overwrite=args.overwrite, what="estimator output folder"
+    )
     if args.dataset is not None:
         dataset = _load_many(args.dataset, args.data_dir)
     else:
@@ -679,10 +692,12 @@ def main(argv: Sequence[str] | None = None) -> dict[str, Any]:
 
 
 def cli(argv: Sequence[str] | None = None) -> int:
-    """Console entry point (``gromp-train-ihp``): :func:`main`, exit status 0."""
-    main(argv)
-    return 0
+    """Console entry point (``gromp-train-ihp``): :func:`main`; a user error prints one line
+    and exits with status 2."""
+    from gromp_envs.safeio import run_cli
+
+    return run_cli(lambda a: (main(a), 0)[1], argv, prog="gromp-train-ihp")
 
 
 if __name__ == "__main__":
-    main()
+    raise SystemExit(cli())
