@@ -67,6 +67,8 @@ from typing import Any
 
 import numpy as np
 
+from . import stats
+
 #: Tasks of the study: short name -> registered env id.
 TASK_IDS: dict[str, str] = {
     "peg": "gromp_envs/PegInsertion-v0",
@@ -112,15 +114,9 @@ def _make_expert(env: Any, style: str):
 # ================================================================================ statistics
 
 
-def wilson_interval(successes: int, n: int, z: float = 1.96) -> tuple[float, float]:
+def wilson_interval(successes: int, n: int) -> tuple[float, float]:
     """95% Wilson score interval of a binomial rate (``(0, 1)`` for ``n == 0``)."""
-    if n == 0:
-        return 0.0, 1.0
-    p = successes / n
-    den = 1.0 + z * z / n
-    centre = (p + z * z / (2 * n)) / den
-    half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / den
-    return max(0.0, centre - half), min(1.0, centre + half)
+    return stats.wilson_interval(successes, n) if n else (0.0, 1.0)
 
 
 def format_rate(successes: int, n: int) -> str:
@@ -133,14 +129,9 @@ def mcnemar_exact(a: Sequence[bool], b: Sequence[bool]) -> float:
     """Two-sided exact McNemar p-value of paired outcomes (binomial test on discordant pairs)."""
     if len(a) != len(b):
         raise ValueError("paired outcomes must have the same length")
-    n01 = sum(1 for x, y in zip(a, b, strict=True) if x and not y)
-    n10 = sum(1 for x, y in zip(a, b, strict=True) if y and not x)
-    n = n01 + n10
-    if n == 0:
-        return 1.0
-    k = min(n01, n10)
-    tail = sum(math.comb(n, i) for i in range(k + 1)) / 2**n
-    return min(1.0, 2.0 * tail)
+    only_a = sum(1 for x, y in zip(a, b, strict=True) if x and not y)
+    only_b = sum(1 for x, y in zip(a, b, strict=True) if y and not x)
+    return stats.mcnemar_exact(only_a, only_b)
 
 
 # ================================================================================ configuration
@@ -1332,8 +1323,14 @@ def check_identity(config: StudyConfig, out: Path, log=print) -> dict[str, Any]:
     return ident
 
 
-def run_study(config: StudyConfig, out: Path, workers: int = 1, log=print) -> dict[str, Any]:
-    """Run (or resume) the study into ``out`` and write its tables and figures."""
+def run_study(
+    config: StudyConfig, out: Path, workers: int = 1, log=print, rollouts: bool = True
+) -> dict[str, Any]:
+    """Run (or resume) the study into ``out`` and write its tables and figures.
+
+    With ``rollouts=False`` only the demonstrations are collected and the goal-displacement and
+    held-out coverage tables written (minutes instead of CPU-hours); the success, prior-dim and
+    bandit tables need the rollouts."""
     from gromp_envs.core.base import JUDGE_VERSION
     from gromp_policies.manifold import VARIANTS
 
@@ -1383,11 +1380,11 @@ def run_study(config: StudyConfig, out: Path, workers: int = 1, log=print) -> di
         }
 
     store = RolloutStore(out / "rollouts.jsonl")
-    jobs = block_jobs(config)
+    jobs = block_jobs(config) if rollouts else []
     log(f"rollouts: {len(jobs)} in the grid, {sum(j.key() in store.rows for j in jobs)} done")
     run_jobs(jobs, config, out, store, workers, log)
     bandit_results = []
-    if config.bandit is not None:
+    if config.bandit is not None and rollouts:
         log("bandit sanity:")
         for task in config.tasks:
             for v in config.bandit.variants:
@@ -1397,7 +1394,7 @@ def run_study(config: StudyConfig, out: Path, workers: int = 1, log=print) -> di
                     f"{sum(r['successes'])}/{len(r['successes'])} successes"
                 )
                 bandit_results.append(r)
-    table = success_table(config, store)
+    table = success_table(config, store) if rollouts else {}
 
     lines = [
         "## Projection study",
@@ -1410,9 +1407,10 @@ def run_study(config: StudyConfig, out: Path, workers: int = 1, log=print) -> di
     ]
     lines += displacement_markdown(disp, config)
     lines += coverage_markdown(cov)
-    lines += prior_dim_markdown(config, store, cov)
-    lines += success_markdown(table, config)
-    lines += bandit_markdown(bandit_results, table, config)
+    if rollouts:
+        lines += prior_dim_markdown(config, store, cov)
+        lines += success_markdown(table, config)
+        lines += bandit_markdown(bandit_results, table, config)
     text = "\n".join(lines)
     (out / "tables.md").write_text(text + "\n")
     summary = {
@@ -1424,7 +1422,8 @@ def run_study(config: StudyConfig, out: Path, workers: int = 1, log=print) -> di
         "seconds": time.perf_counter() - t0,
     }
     (out / "summary.json").write_text(json.dumps(summary, indent=1))
-    plot_success(table, config, out / "success_vs_dim.png")
+    if rollouts:
+        plot_success(table, config, out / "success_vs_dim.png")
     plot_displacement(disp, out / "goal_displacement.png")
     if bandit_results:
         plot_bandit(bandit_results, out / "bandit_q.png")
@@ -1447,6 +1446,11 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--seeds", type=int, default=None, help="trials per cell")
     parser.add_argument("--workers", type=int, default=1, help="parallel rollout processes")
     parser.add_argument("--seed", type=int, default=None, help="base seed (demos and trials)")
+    parser.add_argument(
+        "--tables-only",
+        action="store_true",
+        help="only the goal-displacement and coverage tables (no rollouts, no bandit)",
+    )
     args = parser.parse_args(argv)
     config = PROFILES[args.profile]
     changes = {
@@ -1462,7 +1466,13 @@ def main(argv: list[str] | None = None) -> int:
         config = dataclasses.replace(config, **changes)
     out = args.out or Path("outputs") / f"projection-{args.profile}"
     _set_single_thread()
-    run_study(config, out, workers=args.workers, log=lambda *a: print(*a, file=sys.stderr))
+    run_study(
+        config,
+        out,
+        workers=args.workers,
+        log=lambda *a: print(*a, file=sys.stderr),
+        rollouts=not args.tables_only,
+    )
     return 0
 
 
