@@ -25,10 +25,12 @@ from __future__ import annotations
 import dataclasses
 from dataclasses import dataclass
 
-from gromp_envs.data.schema import EXPERT_STYLES, TASKS
+from gromp_envs.data.schema import EXPERT_STYLES
+from gromp_envs.tasks.registry import TaskTable, task_names
 
-#: Short task names used on the command line, mapped to registered env ids.
-TASK_ENV_IDS: dict[str, str] = {name: task.env_id for name, task in TASKS.items()}
+#: Short task names used on the command line, mapped to registered env ids (a live view of
+#: :data:`gromp_envs.tasks.registry.TASKS`).
+TASK_ENV_IDS: TaskTable[str] = TaskTable(lambda t: t.env_id)
 
 #: Arms every cell runs unless ``arms`` says otherwise, in table order.
 BASE_ARMS: tuple[str, ...] = ("dp", "gromp", "gromp-oracle", "hold", "expert")
@@ -178,7 +180,7 @@ class SweepConfig:
     """
 
     name: str = "custom"
-    tasks: tuple[str, ...] = ("peg", "nut", "usb", "battery")
+    tasks: tuple[str, ...] = task_names()
     demo_counts: tuple[int, ...] = (10, 20, 40, 60, 80, 100)
     trials_per_count: int = 10
     replications: int = 4

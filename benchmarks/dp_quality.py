@@ -51,7 +51,10 @@ from typing import Any
 
 import numpy as np
 
-TASKS = ("peg", "nut", "usb", "battery")
+from gromp_envs.tasks.registry import task_names
+
+#: Task short names (from the task registry).
+TASKS = task_names()
 #: z of the two-sided 95% interval.
 Z95 = 1.959963984540054
 

@@ -45,6 +45,8 @@ from typing import Any
 
 import numpy as np
 
+from gromp_envs.tasks.registry import task_names
+
 #: Accuracy goals on rollout frames of held-out seeds (issue "in-hand pose estimates that hold
 #: where they are used"), per task: coordinate -> MAE goal (mm for y/z, degrees for theta).
 ROLLOUT_GOALS: dict[str, dict[str, float]] = {
@@ -657,7 +659,7 @@ def _parser() -> argparse.ArgumentParser:
         help="frames to score: policy rollouts of held-out seeds (default), a handling-session "
         "dataset (--dataset) or synthetic renders",
     )
-    p.add_argument("--task", action="append", choices=("peg", "nut", "usb", "battery"))
+    p.add_argument("--task", action="append", choices=task_names())
     p.add_argument("--kinds", nargs="+", choices=ROLLOUT_KINDS, default=list(DEFAULT_TEST_KINDS))
     p.add_argument(
         "--train-kinds", nargs="+", choices=ROLLOUT_KINDS, default=list(DEFAULT_TRAIN_KINDS)

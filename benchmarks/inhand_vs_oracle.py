@@ -33,6 +33,8 @@ from typing import Any
 
 import numpy as np
 
+from gromp_envs.tasks.registry import task_index, task_names
+
 from .stats import mcnemar_exact, wilson_interval
 
 #: The goal: GrOMP with the estimate within this of GrOMP with the true pose.
@@ -43,7 +45,7 @@ TRIAL_SEED_BASE = 31_000_000
 
 def trial_seed(task: str, trial: int) -> int:
     """Env seed of paired trial ``trial`` of ``task``."""
-    key = ("peg", "nut", "usb", "battery").index(task)
+    key = task_index(task)
     state = np.random.SeedSequence(TRIAL_SEED_BASE + key, spawn_key=(trial,)).generate_state(1)
     return int(state[0])
 
@@ -110,7 +112,7 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     parser = argparse.ArgumentParser(
         prog="python -m benchmarks.inhand_vs_oracle", description=__doc__.split("\n\n")[0]
     )
-    parser.add_argument("--task", default="peg", choices=("peg", "nut", "usb", "battery"))
+    parser.add_argument("--task", default="peg", choices=task_names())
     parser.add_argument("--trials", type=int, default=40)
     parser.add_argument("--demos", type=int, default=20)
     parser.add_argument("--ihp-dir", default=None, help="a trained estimator")

@@ -67,19 +67,16 @@ from typing import Any
 
 import numpy as np
 
+from gromp_envs.tasks.registry import TaskTable, task_names
+
 from . import stats
 
-#: Tasks of the study: short name -> registered env id.
-TASK_IDS: dict[str, str] = {
-    "peg": "gromp_envs/PegInsertion-v0",
-    "nut": "gromp_envs/NutThreading-v0",
-    "usb": "gromp_envs/USBInsertion-v0",
-    "battery": "gromp_envs/BatteryCover-v0",
-}
-#: Radial clearance of each task (m), the tolerance of the held-out coverage check: peg 0.25 mm,
-#: USB-A shell 0.15 mm per side, battery cover 0.2 mm to its grooves, nut 0.15 mm (difference of
-#: the bolt and nut ridge helix radii).
-CLEARANCE: dict[str, float] = {"peg": 2.5e-4, "usb": 1.5e-4, "battery": 2.0e-4, "nut": 1.5e-4}
+#: Tasks of the study: short name -> registered env id (live view of the task registry).
+TASK_IDS: TaskTable[str] = TaskTable(lambda t: t.env_id)
+#: Radial clearance of each task (m), the tolerance of the held-out coverage check
+#: (``TaskSpec.clearance``): peg 0.25 mm, USB-A shell 0.15 mm per side, battery cover 0.2 mm to
+#: its grooves, nut 0.15 mm (difference of the bolt and nut ridge helix radii).
+CLEARANCE: TaskTable[float] = TaskTable(lambda t: t.clearance)
 #: Scale of the start-spread keywords in the "handoff" spread (``(lo, hi)`` ranges keep ``lo``).
 HANDOFF_SCALE = 0.25
 #: Steps per chunk of the chunked error models (the sweep executes 4 of 8 predicted poses).
@@ -266,7 +263,7 @@ _VARIANTS = ("paper", "goal", "phase")
 PROFILES: dict[str, StudyConfig] = {
     # About 1.5 CPU-hours (0.5 CPU-s per rollout on average; see benchmarks/README.md).
     "quick": StudyConfig(
-        tasks=("peg", "nut", "usb", "battery"),
+        tasks=task_names(),
         blocks=(
             Block(
                 "main",
@@ -311,7 +308,7 @@ PROFILES: dict[str, StudyConfig] = {
     ),
     # About 5 CPU-hours: use --workers (estimate in benchmarks/README.md).
     "full": StudyConfig(
-        tasks=("peg", "nut", "usb", "battery"),
+        tasks=task_names(),
         blocks=(
             Block(
                 "main",

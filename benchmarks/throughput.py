@@ -73,8 +73,16 @@ class Result:
 
 
 def registered_ids() -> list[str]:
-    """All registered ``gromp_envs/*`` ids, sorted."""
-    return sorted(k for k in gym.registry if k.startswith("gromp_envs/"))
+    """Env ids of the task registry, sorted."""
+    from gromp_envs.tasks.registry import TASKS
+
+    return sorted(t.env_id for t in TASKS.values())
+
+
+def _short(env_id: str) -> str:
+    from gromp_envs.tasks.registry import get_task
+
+    return get_task(env_id).name
 
 
 def _resolve(tasks: list[str] | None) -> list[str]:
@@ -83,7 +91,7 @@ def _resolve(tasks: list[str] | None) -> list[str]:
         return ids
     out = []
     for t in tasks:
-        match = [i for i in ids if i == t or i.split("/")[-1].split("-")[0] == t]
+        match = [i for i in ids if t in (i, i.split("/")[-1].split("-")[0], _short(i))]
         if not match:
             raise SystemExit(f"unknown task {t!r}; registered: {ids}")
         out.extend(match)

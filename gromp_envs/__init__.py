@@ -6,33 +6,15 @@ Importing this package registers the environments with Gymnasium::
     import gromp_envs  # noqa: F401
 
     env = gym.make("gromp_envs/PegInsertion-v0")
-"""
 
-from gymnasium.envs.registration import register
+The tasks are the :class:`~gromp_envs.tasks.registry.TaskSpec` entries of
+:mod:`gromp_envs.tasks.registry` (``gromp_envs.TASKS``).
+"""
 
 #: Version of the ``gromp-gym`` distribution (``gromp_policies.__version__`` is the same).
 __version__ = "0.1.0"
 
-register(
-    id="gromp_envs/PegInsertion-v0",
-    entry_point="gromp_envs.tasks.peg_insertion:PegInsertionEnv",
-    max_episode_steps=256,
-)
+# Registers every task of the registry (gromp_envs/tasks/registry.py) with Gymnasium.
+from gromp_envs.tasks.registry import TASKS, TaskSpec, register_task  # noqa: E402
 
-register(
-    id="gromp_envs/NutThreading-v0",
-    entry_point="gromp_envs.tasks.nut_threading:NutThreadingEnv",
-    max_episode_steps=256,
-)
-
-register(
-    id="gromp_envs/USBInsertion-v0",
-    entry_point="gromp_envs.tasks.usb_insertion:USBInsertionEnv",
-    max_episode_steps=256,
-)
-
-register(
-    id="gromp_envs/BatteryCover-v0",
-    entry_point="gromp_envs.tasks.battery_cover:BatteryCoverEnv",
-    max_episode_steps=256,
-)
+__all__ = ["TASKS", "TaskSpec", "__version__", "register_task"]

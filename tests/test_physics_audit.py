@@ -12,13 +12,9 @@ from scipy.stats import binomtest
 
 import gromp_envs  # noqa: F401
 from benchmarks import physics_audit as pa
+from gromp_envs.tasks.registry import TASKS as BUILTIN_TASKS
 
-TASK_IDS = {
-    "peg": "gromp_envs/PegInsertion-v0",
-    "nut": "gromp_envs/NutThreading-v0",
-    "usb": "gromp_envs/USBInsertion-v0",
-    "battery": "gromp_envs/BatteryCover-v0",
-}
+TASK_IDS = {name: task.env_id for name, task in BUILTIN_TASKS.items()}
 
 
 @pytest.fixture(scope="module", params=sorted(TASK_IDS))

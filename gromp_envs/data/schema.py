@@ -16,6 +16,8 @@ from typing import Any, ClassVar
 
 import numpy as np
 
+from gromp_envs.tasks.registry import TASKS, TaskSpec, get_task  # noqa: F401 (re-exported)
+
 #: Version of the on-disk layout written by :mod:`gromp_envs.data`. Bump it whenever the set
 #: of stored keys, their meaning or their alignment changes; readers refuse other versions.
 SCHEMA_VERSION = 1
@@ -179,38 +181,8 @@ class DatasetIdentity:
             )
 
 
-@dataclass(frozen=True)
-class TaskInfo:
-    """One assembly task: its short CLI name, Gymnasium id and dataset slug."""
-
-    name: str
-    env_id: str
-    slug: str
-
-    def dataset_id(self, tactile_rgb: bool = False, version: int = 0) -> str:
-        """Default Minari dataset id, e.g. ``gromp/peg-insertion/expert-v0``."""
-        kind = "expert-rgb" if tactile_rgb else "expert"
-        return f"gromp/{self.slug}/{kind}-v{version}"
-
-    def inhand_relpath(self, version: int = 0) -> str:
-        """Default in-hand dataset file, relative to the datasets root."""
-        return f"gromp/inhand/{self.slug}-v{version}.npz"
-
-
-TASKS: dict[str, TaskInfo] = {
-    "peg": TaskInfo("peg", "gromp_envs/PegInsertion-v0", "peg-insertion"),
-    "nut": TaskInfo("nut", "gromp_envs/NutThreading-v0", "nut-threading"),
-    "usb": TaskInfo("usb", "gromp_envs/USBInsertion-v0", "usb-insertion"),
-    "battery": TaskInfo("battery", "gromp_envs/BatteryCover-v0", "battery-cover"),
-}
-
-
-def get_task(name: str) -> TaskInfo:
-    """Look a task up by short name (``peg``), slug (``peg-insertion``) or env id."""
-    for task in TASKS.values():
-        if name in (task.name, task.slug, task.env_id):
-            return task
-    raise ValueError(f"unknown task {name!r}; expected one of {sorted(TASKS)}")
+#: One assembly task (kept name; the spec itself lives in :mod:`gromp_envs.tasks.registry`).
+TaskInfo = TaskSpec
 
 
 #: A Minari dataset id as this package writes it: ``[namespace/]name-v<N>``, ASCII letters,

@@ -8,18 +8,34 @@ the env it is bound to, and plans the grasped object's path (see
 
 from __future__ import annotations
 
-import importlib
+from collections.abc import Iterator, Mapping
 from typing import Any
 
 from gromp_envs.experts.base import STYLES, ObjectPathExpert, Waypoint
+from gromp_envs.tasks.registry import TASKS
 
-#: Env id -> "module:Class" of its expert.
-EXPERTS: dict[str, str] = {
-    "gromp_envs/PegInsertion-v0": "gromp_envs.experts.peg_insertion:PegInsertionExpert",
-    "gromp_envs/NutThreading-v0": "gromp_envs.experts.nut_threading:NutThreadingExpert",
-    "gromp_envs/USBInsertion-v0": "gromp_envs.experts.usb_insertion:USBInsertionExpert",
-    "gromp_envs/BatteryCover-v0": "gromp_envs.experts.battery_cover:BatteryCoverExpert",
-}
+
+class _ExpertTable(Mapping[str, str]):
+    """Live ``env id -> "module:Class"`` view of the registry's experts."""
+
+    def _by_id(self) -> dict[str, str]:
+        return {t.env_id: t.expert for t in TASKS.values()}
+
+    def __getitem__(self, env_id: str) -> str:
+        return self._by_id()[env_id]
+
+    def __iter__(self) -> Iterator[str]:
+        return iter(self._by_id())
+
+    def __len__(self) -> int:
+        return len(TASKS)
+
+    def __repr__(self) -> str:
+        return repr(self._by_id())
+
+
+#: Env id -> "module:Class" of its expert (derived from :mod:`gromp_envs.tasks.registry`).
+EXPERTS: Mapping[str, str] = _ExpertTable()
 
 
 def make_expert(env: Any, style: str = "clean", **kwargs: Any) -> ObjectPathExpert:
@@ -44,8 +60,8 @@ def make_expert(env: Any, style: str = "clean", **kwargs: Any) -> ObjectPathExpe
         raise ValueError("make_expert needs an env created with gym.make (it has no spec)")
     if spec.id not in EXPERTS:
         raise ValueError(f"no scripted expert for {spec.id!r}; known: {sorted(EXPERTS)}")
-    module, cls = EXPERTS[spec.id].split(":")
-    return getattr(importlib.import_module(module), cls)(env, style=style, **kwargs)
+    task = next(t for t in TASKS.values() if t.env_id == spec.id)
+    return task.expert_class()(env, style=style, **kwargs)
 
 
 __all__ = ["EXPERTS", "STYLES", "ObjectPathExpert", "Waypoint", "make_expert"]
