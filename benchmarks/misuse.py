@@ -567,10 +567,10 @@ _SWEEP_ARGS = ["--profile", "tiny", "--tasks", "peg", "--no-progress", "--no-rep
 
 def _sweep_out(out: Path):
     from .config import profile
-    from .sweep import _check_or_write_config
+    from .sweep import check_or_write_config
 
     cfg = profile("tiny", tasks=("peg",))
-    _check_or_write_config(out, cfg)
+    check_or_write_config(out, cfg)
     return cfg
 
 

@@ -683,7 +683,8 @@ def _run_record(config: SweepConfig) -> dict[str, Any]:
     return json.loads(json.dumps(record))  # JSON turns tuples into lists: compare serialised
 
 
-def _check_or_write_config(out_dir: Path, config: SweepConfig) -> None:
+def check_or_write_config(out_dir: Path, config: SweepConfig) -> None:
+    """Write ``out_dir/config.json`` or, when it exists, refuse a different configuration."""
     path = out_dir / "config.json"
     record = _run_record(config)
     if path.exists():
@@ -844,7 +845,7 @@ def run_sweep(
     """
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    _check_or_write_config(out, config)
+    check_or_write_config(out, config)
     data = str(Path(data_dir).resolve() if data_dir is not None else (out / "data").resolve())
     cells_dir, jobs_dir, policies_dir = out / "cells", out / "jobs", out / "policies"
 

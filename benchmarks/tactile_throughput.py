@@ -20,7 +20,7 @@ import numpy as np
 
 from gromp_envs.tactile import TactileSensor
 from gromp_envs.tactile.scene import PressScene
-from gromp_envs.tactile.sensor import FLOW_BINNING, _cv_threads
+from gromp_envs.tactile.sensor import FLOW_BINNING, opencv_threads
 
 
 def _trajectory(steps: int) -> list[tuple[float, float, float]]:
@@ -114,7 +114,7 @@ def time_stages(steps: int, repeats: int) -> dict[str, tuple[float, float]]:
     }
     out = {}
     for name, fn in stages.items():
-        with _cv_threads(sensor.cv_threads):  # as inside TactileSensor.update
+        with opencv_threads(sensor.cv_threads):  # as inside TactileSensor.update
             wall, cpu = _min_time(fn, repeats)
         out[name] = (wall / steps, cpu / steps)
     return out

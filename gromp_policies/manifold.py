@@ -60,13 +60,13 @@ from gromp_policies.lie import (
     NEAR_PI_TOL,
     RIGID_TOL,
     TAYLOR_ANGLE_TOL,
-    _karcher_mean,
-    _left_mult_map,
-    _matmul_cols,
-    _relative_features_map,
-    _relative_log_soa,
-    _se3_exp_soa,
     check_rigid,
+    karcher_mean,
+    left_mult_map,
+    matmul_cols,
+    relative_features_map,
+    relative_log_soa,
+    se3_exp_soa,
 )
 
 _MIN = np.minimum.reduce
@@ -235,7 +235,7 @@ for _k in range(3):
 
 def _fused_maps(mean: NDArray[np.float64], proj_mats, res_mats):
     """Per-manifold matrices of the fused kernel (see :func:`_fused_project`)."""
-    G7 = _relative_features_map(mean)  # [vee(R' - R'^T), tr R', p'] of R' = M^-1 T
+    G7 = relative_features_map(mean)  # [vee(R' - R'^T), tr R', p'] of R' = M^-1 T
     Gx = np.zeros((_N_LIN, 16))  # the last feature, 1, comes from the offset g0
     g0 = np.zeros(_N_LIN)
     Gx[_LU : _LU + 3] = 0.5 * G7[0:3]
@@ -256,7 +256,7 @@ def _fused_maps(mean: NDArray[np.float64], proj_mats, res_mats):
     proj = [np.vstack([P @ _SELECT_TWIST, e0])[idx] for P in proj_mats]
     proj_res = [np.vstack([p, Rm @ _SELECT_TWIST]) for p, Rm in zip(proj, res_mats)]
     # Output blocks [1, A-block (R 9, t 3), B-block (R 9, t 3), C-block (t 3)] -> (M X).flat.
-    H = _left_mult_map(mean)  # [R9, t, 1] -> flat
+    H = left_mult_map(mean)  # [R9, t, 1] -> flat
     Hb = np.zeros((16, 28))
     Hb[:, 0] = H[:, [0, 4, 8]].sum(axis=1) + H[:, 12]
     Hb[:, 1:10] = H[:, 0:9]
@@ -273,7 +273,7 @@ def _fused_maps(mean: NDArray[np.float64], proj_mats, res_mats):
 def _fused_project(maps, T: NDArray[np.float64], dim: int, residual: bool, check: bool):
     """``M exp(P log(M^-1 T))`` (and residuals) for ``(n, 4, 4)`` ``T``, ``1 <= n`` small.
 
-    Same formulas as ``_se3_exp_soa(proj @ _relative_log_soa(...))``. With ``check`` the input
+    Same formulas as ``se3_exp_soa(proj @ relative_log_soa(...))``. With ``check`` the input
     is validated like :func:`check_rigid` (conservatively). Returns None, computing nothing
     further, when the input fails that check or a relative rotation is within
     :data:`NEAR_PI_TOL` of ``pi``: the caller then takes the generic path (which raises on
@@ -386,7 +386,7 @@ def _collect_episodes(trajectories: Any, key: str) -> list[NDArray[np.float64]]:
     return [check_rigid(e, name="poses") for e in eps]
 
 
-def _pga(
+def pga(
     logs: NDArray[np.float64],
 ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
     """Normalisation scale and PGA axes of ``(6, N)`` twists (paper eqs. normalize_twist, SVD).
@@ -404,11 +404,11 @@ def _pga(
         XnT[:3] = 0.0
     if max_v < SCALE_EPS:
         XnT[3:] = 0.0
-    components, sv = _pga_axes(XnT.T)  # (N, 6), Fortran-ordered as LAPACK wants it
+    components, sv = pga_axes(XnT.T)  # (N, 6), Fortran-ordered as LAPACK wants it
     return scale, components, sv
 
 
-def _pga_axes(Xn: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+def pga_axes(Xn: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     """Right singular vectors (sign-fixed) and singular values of an ``(N, 6)`` twist matrix."""
     if not Xn.any():
         return np.eye(6), np.zeros(6)
@@ -419,7 +419,9 @@ def _pga_axes(Xn: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.
     return _fix_signs(Vt.T), sv
 
 
-def _normalize(twists: NDArray[np.float64], scale: NDArray[np.float64]) -> NDArray[np.float64]:
+def normalize_twists(
+    twists: NDArray[np.float64], scale: NDArray[np.float64]
+) -> NDArray[np.float64]:
     """Normalised twists of fitted data; a degenerate part (max norm < SCALE_EPS) is set to 0."""
     Xn = twists / np.repeat(scale, 3)
     if np.sqrt((twists[:, :3] ** 2).sum(axis=1)).max() < SCALE_EPS:
@@ -574,8 +576,8 @@ class TaskManifold:
         for a in (mean, components, singular_values, scale, twists, ends):
             a.flags.writeable = False
 
-        self._feat_map = _relative_features_map(mean)  # flat T -> log features of M^-1 T
-        self._mean_map = _left_mult_map(mean)  # [R9, t, 1] of X -> (M X).flat
+        self._feat_map = relative_features_map(mean)  # flat T -> log features of M^-1 T
+        self._mean_map = left_mult_map(mean)  # [R9, t, 1] of X -> (M X).flat
         self._scale6 = np.repeat(scale, 3)
         self._proj_mats = self._projection_matrices(components)
         self._fused = None
@@ -717,11 +719,11 @@ class TaskManifold:
         T = np.concatenate(episodes, axis=0)
         n = T.shape[0]
         if variant == "paper":
-            mean, logs = _karcher_mean(T, np.full(n, 1.0 / n), max_iter, tol)  # (6, N)
+            mean, logs = karcher_mean(T, np.full(n, 1.0 / n), max_iter, tol)  # (6, N)
         else:
             mean = final_pose_mean(episodes, max_iter, tol)
-            logs = _relative_log_soa(mean, T)
-        scale, components, sv = _pga(logs)
+            logs = relative_log_soa(mean, T)
+        scale, components, sv = pga(logs)
         return cls(
             mean,
             components,
@@ -757,13 +759,13 @@ class TaskManifold:
 
     def episodes(self) -> list[NDArray[np.float64]]:
         """The fitted trajectories, ``(T_e, 4, 4)`` each, rebuilt as ``mean exp(twist)``."""
-        T = _se3_exp_soa(self.twists.T, self._mean_map)
+        T = se3_exp_soa(self.twists.T, self._mean_map)
         return np.split(T, self.episode_ends[:-1])
 
     @property
     def normalized_twists(self) -> NDArray[np.float64]:
         """``(N, 6)`` normalised twists ``xi*_n`` of the fitted poses."""
-        return _normalize(self.twists, self.scale)
+        return normalize_twists(self.twists, self.scale)
 
     def projection_loss(self) -> NDArray[np.float64]:
         """The seven projection losses ``L_proj^i``, ``i = 0..6`` (paper eq. ``proj_loss``).
@@ -780,7 +782,7 @@ class TaskManifold:
             # ||xi_n - xi_n P_i P_i^T|| = norm of the coordinates i..5 (P is orthonormal).
             tail = np.cumsum(sq[:, ::-1], axis=1)[:, ::-1]  # tail[:, i] = sum_{j >= i}
             resid = np.sqrt(np.concatenate([tail, np.zeros((len(Y), 1))], axis=1))
-            self._losses = _loss_from_residuals(resid, resid[:, 0])  # dim 0 removes all
+            self._losses = loss_from_residuals(resid, resid[:, 0])  # dim 0 removes all
         return self._losses.copy()
 
     @property
@@ -817,7 +819,8 @@ class TaskManifold:
     # ------------------------------------------------------------------ projection
 
     @staticmethod
-    def _check_dim(dim: Any) -> int:
+    def check_dim(dim: Any) -> int:
+        """``dim`` as an int in ``0..6``; ``TypeError`` / ``ValueError`` otherwise."""
         if isinstance(dim, bool) or not isinstance(dim, int | np.integer):
             raise TypeError(f"dim must be an int in 0..6, got {type(dim).__name__}")
         if not 0 <= dim <= 6:
@@ -845,7 +848,7 @@ class TaskManifold:
             ValueError: on a bad shape, NaN/inf, a non-rigid matrix or ``dim`` out of range.
             TypeError: if ``dim`` is not an int.
         """
-        dim = self._check_dim(dim)
+        dim = self.check_dim(dim)
         T = np.asarray(T, dtype=np.float64)
         if (
             self._fused is not None
@@ -858,7 +861,7 @@ class TaskManifold:
             got = _fused_project(self._fused, T.reshape(-1, 4, 4), dim, False, True)
             if got is not None:
                 return got[0].reshape(T.shape)
-        return self._project_unchecked(check_rigid(T, name="T"), dim, residual=False)[0]
+        return self.project_unchecked(check_rigid(T, name="T"), dim, residual=False)[0]
 
     def residual(self, T: ArrayLike, dim: int) -> NDArray[np.float64]:
         """Norm of the off-manifold part of ``T`` in normalised twist space.
@@ -870,9 +873,9 @@ class TaskManifold:
         Returns:
             ``T.shape[:-2]`` float64 array.
         """
-        dim = self._check_dim(dim)
+        dim = self.check_dim(dim)
         T = check_rigid(T, name="T")
-        xi = _relative_log_soa(self.mean, T.reshape(-1, 4, 4), self._feat_map)
+        xi = relative_log_soa(self.mean, T.reshape(-1, 4, 4), self._feat_map)
         return self._residual_of(xi, dim).reshape(T.shape[:-2])
 
     def _residual_of(self, xi: NDArray[np.float64], dim: int) -> NDArray[np.float64]:
@@ -882,9 +885,9 @@ class TaskManifold:
 
     def _project_twists(self, xi: NDArray[np.float64], dim: int) -> NDArray[np.float64]:
         """Projected ``(6, n)`` twists (un-normalised) of ``(6, n)`` twists at the anchor."""
-        return _matmul_cols(self._proj_mats[dim], xi)
+        return matmul_cols(self._proj_mats[dim], xi)
 
-    def _project_unchecked(
+    def project_unchecked(
         self, T: NDArray[np.float64], dim: int, residual: bool
     ) -> tuple[NDArray[np.float64], NDArray[np.float64] | None]:
         """:meth:`project` (and optionally :meth:`residual` from the same log map) without
@@ -895,9 +898,9 @@ class TaskManifold:
             if got is not None:
                 out, res = got
                 return out.reshape(lead + (4, 4)), None if res is None else res.reshape(lead)
-        xi = _relative_log_soa(self.mean, T.reshape(-1, 4, 4), self._feat_map)
+        xi = relative_log_soa(self.mean, T.reshape(-1, 4, 4), self._feat_map)
         proj, res = self._project_and_residual(xi, dim, residual)
-        out = _se3_exp_soa(proj, self._mean_map)
+        out = se3_exp_soa(proj, self._mean_map)
         return out.reshape(lead + (4, 4)), None if res is None else res.reshape(lead)
 
     def _project_and_residual(
@@ -1025,7 +1028,7 @@ class TaskManifold:
         )
 
 
-def _loss_from_residuals(
+def loss_from_residuals(
     resid: NDArray[np.float64], norms: NDArray[np.float64]
 ) -> NDArray[np.float64]:
     """``L_proj^i`` from per-pose residual norms ``(N, 7)`` and normalised twist norms ``(N,)``."""
@@ -1041,7 +1044,7 @@ def final_pose_mean(
 ) -> NDArray[np.float64]:
     """Geodesic mean ``G`` of the final (assembled) pose of each trajectory: the goal anchor."""
     F = np.stack([np.asarray(e)[-1] for e in episodes])
-    return _karcher_mean(F, np.full(len(F), 1.0 / len(F)), max_iter, tol)[0]
+    return karcher_mean(F, np.full(len(F), 1.0 / len(F)), max_iter, tol)[0]
 
 
 def _variant_class(variant: str) -> type[TaskManifold]:

@@ -23,7 +23,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 from numpy.typing import NDArray
 
-from gromp_policies.lie import _relative_log_soa
+from gromp_policies.lie import relative_log_soa
 
 if TYPE_CHECKING:
     from gromp_policies.manifold import TaskManifold
@@ -169,7 +169,7 @@ def manifold_coverage(
             shifts.append((i, np.linalg.norm(P[:, :3, 3] - F[:, :3, 3], axis=1)))
             pushes.append((i, np.linalg.norm(P[:, :3, 3] - goal, axis=1) - before))
         if heldout_loss:
-            xi = _relative_log_soa(m.mean, T, m._feat_map)  # one log map for all dims
+            xi = relative_log_soa(m.mean, T, m._feat_map)  # one log map for all dims
             xn = xi / m._scale6[:, None]
             norms.append(np.sqrt(np.add.reduce(xn * xn, axis=0)))
             resid.append(np.stack([m._residual_of(xi, i) for i in range(_N_DIMS)], axis=1))

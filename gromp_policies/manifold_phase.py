@@ -54,15 +54,15 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from gromp_policies.lie import _relative_log_soa
+from gromp_policies.lie import relative_log_soa
 from gromp_policies.manifold import (
     N_DIMS,
     TaskManifold,
-    _loss_from_residuals,
-    _normalize,
-    _pga,
-    _pga_axes,
     final_pose_mean,
+    loss_from_residuals,
+    normalize_twists,
+    pga,
+    pga_axes,
 )
 
 #: Default number of progress phases of :class:`PhaseManifold`.
@@ -227,13 +227,13 @@ class PhaseManifold(TaskManifold):
         n_phases = DEFAULT_PHASES if n_phases is None else n_phases
         T = np.concatenate(episodes, axis=0)
         goal = final_pose_mean(episodes, max_iter, tol)
-        logs = _relative_log_soa(goal, T)  # (6, N)
-        scale, _, _ = _pga(logs)
-        Xn = _normalize(np.ascontiguousarray(logs.T), scale)
+        logs = relative_log_soa(goal, T)  # (6, N)
+        scale, _, _ = pga(logs)
+        Xn = normalize_twists(np.ascontiguousarray(logs.T), scale)
         rho = np.sqrt((Xn * Xn).sum(axis=1))
         edges, labels, centres = progress_phases(rho, n_phases)
         ends = np.cumsum([len(e) for e in episodes])
-        comps, svs = zip(*(_pga_axes(Xn[labels == k]) for k in range(len(centres))), strict=True)
+        comps, svs = zip(*(pga_axes(Xn[labels == k]) for k in range(len(centres))), strict=True)
         return cls(
             goal,
             np.stack(comps),
@@ -301,7 +301,7 @@ class PhaseManifold(TaskManifold):
             W = self.weights(xi)
             resid = np.stack([self._residual_of(xi, i, W) for i in range(N_DIMS)], axis=1)
             xn = xi / self._scale6[:, None]
-            self._losses = _loss_from_residuals(resid, np.sqrt(np.add.reduce(xn * xn, axis=0)))
+            self._losses = loss_from_residuals(resid, np.sqrt(np.add.reduce(xn * xn, axis=0)))
         return self._losses.copy()
 
     # ------------------------------------------------------------------ persistence

@@ -173,7 +173,7 @@ class GrOMPWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         if bandit is not None and dim is not None:
             raise ValueError("give either bandit or dim, not both")
         if dim is not None:
-            dim = TaskManifold._check_dim(dim)
+            dim = TaskManifold.check_dim(dim)
         if not (inhand == "oracle" or callable(inhand)):
             raise TypeError(
                 f"inhand must be 'oracle' or a callable (obs, info) -> T_to, got {inhand!r}"
@@ -272,10 +272,10 @@ class GrOMPWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         # Poses are rigid by construction (Gram-Schmidt pose9, validated T_to): skip re-checking.
         T_st = pose9_to_matrix(a)
         if T_to is None:
-            proj, res = self.manifold._project_unchecked(T_st, dim, residual)
+            proj, res = self.manifold.project_unchecked(T_st, dim, residual)
             sent = matrix_to_pose9(proj)
         else:
-            proj, res = self.manifold._project_unchecked(T_st @ T_to, dim, residual)
+            proj, res = self.manifold.project_unchecked(T_st @ T_to, dim, residual)
             sent = matrix_to_pose9(proj @ se3_inv(T_to))
         sent = np.clip(sent, self._low, self._high).astype(self.action_space.dtype)
         return sent, res
@@ -316,10 +316,10 @@ class GrOMPWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         """One delta action: (sent, residual, composed command, projected command, clipped)."""
         T_cmd = self._compose(T_c, np.clip(a, -1.0, 1.0))
         if T_to is None:
-            proj, res = self.manifold._project_unchecked(T_cmd, dim, residual)
+            proj, res = self.manifold.project_unchecked(T_cmd, dim, residual)
             T_star = proj
         else:
-            proj, res = self.manifold._project_unchecked(T_cmd @ T_to, dim, residual)
+            proj, res = self.manifold.project_unchecked(T_cmd @ T_to, dim, residual)
             T_star = proj @ se3_inv(T_to)
         delta, clipped = self._delta_to(T_c, T_star)
         return delta.astype(self.action_space.dtype), res, T_cmd, T_star, clipped
@@ -362,7 +362,7 @@ class GrOMPWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
                 raise RuntimeError("GrOMPWrapper: no dimension selected yet; call reset() first")
             dim = self._dim
         else:
-            dim = TaskManifold._check_dim(dim)
+            dim = TaskManifold.check_dim(dim)
         if not delta:
             return self._project(a, T_to, dim, residual=False)[0]
         if a.ndim > 2:

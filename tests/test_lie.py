@@ -266,14 +266,14 @@ def test_rot_xyz_is_fixed_axis_x_then_y_then_z():
 
 def test_blocked_large_batches_match_small_ones():
     """Batches above the cache block size are processed in blocks with identical results."""
-    from gromp_policies.lie import _CACHE_BLOCK, _relative_log_soa
+    from gromp_envs.geometry import _CACHE_BLOCK, relative_log_soa
 
     rng = np.random.default_rng(11)
     n = 2 * _CACHE_BLOCK + 37
     T = se3_exp(rng.normal(size=(n, 6)) * 0.7)
     M = se3_exp(np.array([0.2, -0.1, 0.3, 0.5, 0.0, -0.2]))
-    logs = _relative_log_soa(M, T)
-    np.testing.assert_array_equal(logs[:, -5:], _relative_log_soa(M, T[-5:]))
+    logs = relative_log_soa(M, T)
+    np.testing.assert_array_equal(logs[:, -5:], relative_log_soa(M, T[-5:]))
     np.testing.assert_allclose(logs.T, se3_log(se3_inv(M) @ T), atol=1e-12)
     check_rigid(T)
     bad = T.copy()

@@ -302,7 +302,7 @@ def test_short_chunk_projection_matches_reference(screw, spread):
         expected = paper_projection(screw, T, dim)
         np.testing.assert_allclose(screw.project(T, dim), expected, rtol=0, atol=1e-12)
         res = screw.residual(T, dim)
-        out, res2 = screw._project_unchecked(T, dim, residual=True)
+        out, res2 = screw.project_unchecked(T, dim, residual=True)
         np.testing.assert_allclose(out, expected, rtol=0, atol=1e-12)
         np.testing.assert_allclose(res2, res, rtol=1e-12, atol=1e-15)
     # float32-stored poses are accepted (within RIGID_TOL) like check_rigid does

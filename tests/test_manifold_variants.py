@@ -544,14 +544,14 @@ def test_doctests():
 
 @pytest.mark.parametrize("variant", VARIANTS)
 def test_wrapper_path_matches_project_and_residual(fitted, variant):
-    """``_project_unchecked`` (the wrapper's path, fused for 'paper' / 'goal') agrees with the
+    """``project_unchecked`` (the wrapper's path, fused for 'paper' / 'goal') agrees with the
     public ``project`` and ``residual`` for short chunks and long batches."""
     m = fitted[variant]
     rng = np.random.default_rng(11)
     for n in (1, 8, 100):
         Q = GOAL @ se3_exp(rng.normal(size=(n, 6)) * np.r_[np.full(3, 0.05), np.full(3, 0.01)])
         for dim in range(7):
-            out, res = m._project_unchecked(Q, dim, residual=True)
+            out, res = m.project_unchecked(Q, dim, residual=True)
             np.testing.assert_allclose(out, m.project(Q, dim), atol=1e-12)
             np.testing.assert_allclose(res, m.residual(Q, dim), rtol=1e-10, atol=1e-14)
-            assert m._project_unchecked(Q, dim, residual=False)[1] is None
+            assert m.project_unchecked(Q, dim, residual=False)[1] is None

@@ -505,10 +505,10 @@ def test_collect_library_call_checks_the_id_too(tmp_path):
 
 def _sweep_out(tmp_path):
     from benchmarks.config import profile
-    from benchmarks.sweep import _check_or_write_config
+    from benchmarks.sweep import check_or_write_config
 
     cfg = profile("tiny", tasks=("peg",))
-    _check_or_write_config(tmp_path, cfg)
+    check_or_write_config(tmp_path, cfg)
     return cfg
 
 

@@ -121,8 +121,8 @@ from gromp_envs.core.mjcf import load_spec
 from gromp_envs.core.physics import Physics
 from gromp_envs.core.rendering import OffscreenRenderer
 from gromp_envs.core.sensing import IMAGE_SHAPE, SHEAR_SHAPE, make_tactile_sensor
+from gromp_envs.geometry import GRAM_SCHMIDT_EPS, inhand_se2_to_matrix, matrix_to_inhand_se2
 from gromp_envs.safeio import finite_float64
-from gromp_policies.lie import GRAM_SCHMIDT_EPS, inhand_se2_to_matrix, matrix_to_inhand_se2
 
 #: MuJoCo warnings that mean the physics state is no longer trustworthy.
 PHYSICS_ERROR_WARNINGS = (
@@ -148,7 +148,7 @@ JUDGE_VERSION = 2
 
 
 def _pose9_to_matrix_fast(a: NDArray[np.float64]) -> NDArray[np.float64]:
-    """Scalar fast path of :func:`gromp_policies.lie.pose9_to_matrix` for one (finite) pose9.
+    """Scalar fast path of :func:`gromp_envs.geometry.pose9_to_matrix` for one (finite) pose9.
 
     Same result and the same degeneracy rules; overflow-safe like it: the norms are
     :func:`math.hypot` (no squares), and a column whose norm approaches the float64 limit is
@@ -223,18 +223,23 @@ def _display_available() -> bool:
 
 @functools.cache
 def _source_digest(task_module: str) -> str:
-    """SHA-256 of the source files of ``gromp_envs.core``, ``gromp_envs.tactile``, the
-    assets and the module ``task_module`` (what the simulated physics is made of)."""
+    """SHA-256 of the source files of ``gromp_envs.core``, ``gromp_envs.tactile``,
+    ``gromp_envs.geometry``, the assets and the module ``task_module`` (what the simulated
+    physics is made of; a task that is a package contributes all its modules)."""
     import importlib
 
     root = Path(__file__).resolve().parents[1]
     files = sorted(
-        [*(root / "core").glob("*.py"), *(root / "tactile").glob("*.py")]
+        [*(root / "core").glob("*.py"), *(root / "tactile").glob("*.py"), root / "geometry.py"]
         + sorted((root / "assets").rglob("*.xml"))
     )
     module = importlib.import_module(task_module)
     if getattr(module, "__file__", None):
-        files.append(Path(module.__file__).resolve())
+        path = Path(module.__file__).resolve()
+        if path.name == "__init__.py":  # a task package: all its modules
+            files.extend(sorted(path.parent.glob("*.py")))
+        else:
+            files.append(path)
     h = hashlib.sha256()
     for f in files:
         h.update(f.name.encode())

@@ -25,7 +25,7 @@ import mujoco
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from gromp_policies.lie import so3_exp
+from gromp_envs.geometry import so3_exp
 
 #: Names of the six impedance actuators (translation x, y, z then rotation x, y, z).
 IMPEDANCE_ACTUATORS = ("imp_x", "imp_y", "imp_z", "imp_rx", "imp_ry", "imp_rz")

@@ -15,7 +15,7 @@ import mujoco
 import numpy as np
 from numpy.typing import NDArray
 
-from gromp_policies.lie import se3_inv
+from gromp_envs.geometry import se3_inv
 
 PAD_GEOMS = ("left_pad", "right_pad")
 FINGER_JOINTS = ("left_finger_joint", "right_finger_joint")

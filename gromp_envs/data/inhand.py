@@ -158,7 +158,7 @@ def load_inhand(
         FileNotFoundError: no such file.
         DatasetError: corrupt/truncated file, wrong schema or env version, wrong shapes.
     """
-    from gromp_envs.data.reader import _check_env_version
+    from gromp_envs.data.reader import check_env_version
 
     p = _resolve_inhand_path(path, data_dir)
     try:
@@ -181,7 +181,7 @@ def load_inhand(
             f"this gromp_envs reads schema_version={SCHEMA_VERSION}"
         )
     for env_id in meta.get("env_ids", []):
-        _check_env_version(env_id, None)
+        check_env_version(env_id, None)
     images, se2, task = data["tactile_rgb"], data["inhand_se2"], data["task"]
     _check_inhand_arrays(images, se2, task, str(p))
     meta["task"] = task

@@ -127,7 +127,9 @@ def _locate(dataset: PathOrId, data_dir: PathOrId | None) -> Path:
     raise FileNotFoundError(f"dataset {str(dataset)!r} not found under {root}{hint}")
 
 
-def _check_env_version(env_id: str, expected: str | None) -> None:
+def check_env_version(env_id: str, expected: str | None) -> None:
+    """Raise :class:`DatasetError` unless ``env_id`` is ``expected`` (when given) and its
+    ``-v<N>`` version is the one registered with Gymnasium now."""
     if expected is not None and env_id != expected:
         raise DatasetError(f"dataset was recorded on {env_id!r}, expected {expected!r}")
     name, version = split_env_id(env_id)
@@ -195,7 +197,7 @@ def open_dataset(
         # before the env version check, so that another task's dataset is named as such
         name = metadata.get("dataset_id", data_path.parent.name)
         expect.check(DatasetIdentity.from_meta(gromp), f"dataset {name!r} at {data_path.parent}")
-    _check_env_version(rec_env, env_id)
+    check_env_version(rec_env, env_id)
     shapes = gromp.get("obs_shapes", {})
     for key, shape in shapes.items():
         if key in OBS_SHAPES and tuple(shape) != OBS_SHAPES[key]:

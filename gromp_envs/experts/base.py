@@ -38,7 +38,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from gromp_policies.lie import matrix_to_pose9, se3_inv, so3_exp, so3_log
+from gromp_envs.geometry import matrix_to_pose9, se3_inv, so3_exp, so3_log
 
 #: Standard deviation (m) of the hand tremor added to commands at full tremor.
 TREMOR_STD = 1e-4

@@ -8,7 +8,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from gromp_envs.experts.base import ObjectPathExpert, Waypoint
-from gromp_policies.lie import se3_inv
+from gromp_envs.geometry import se3_inv
 
 #: Site of the cover's closed pose on the remote body (see ``assets/battery_cover``).
 SEAT_SITE = "battery_seat"

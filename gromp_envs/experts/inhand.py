@@ -36,7 +36,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from gromp_envs.experts.base import so3_exp, translate
-from gromp_policies.lie import inhand_se2_to_matrix, matrix_to_inhand_se2, matrix_to_pose9
+from gromp_envs.geometry import inhand_se2_to_matrix, matrix_to_inhand_se2, matrix_to_pose9
 
 #: Widening of the reset in-hand range for regrasps, per (y, z, theta). Policy rollouts turn
 #: and shift parts in the grasp far beyond the reset spread (a Diffusion Policy turns the peg by

@@ -8,7 +8,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from gromp_envs.experts.base import ObjectPathExpert, Waypoint
-from gromp_policies.lie import se3_inv
+from gromp_envs.geometry import se3_inv
 
 #: Sites of the plug mouth and of the receptacle face (see ``assets/usb_insertion``).
 MOUTH_SITE = "usb_plug_mouth"

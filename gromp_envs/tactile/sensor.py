@@ -177,7 +177,7 @@ class TactileSensor:
         self._rest_shear = np.zeros((4, GRID_ROWS, GRID_COLS), dtype=np.float32)
         if self._flows is not None:  # flow of the undeformed frame onto itself (~0)
             for k in range(2):
-                with _cv_threads(cv_threads):
+                with opencv_threads(cv_threads):
                     rest = self._flows[k].shear(self._flows[k].reference)
                 self._rest_shear[2 * k : 2 * k + 2] = rest.transpose(2, 0, 1)
         shape = (2, GRID_ROWS, GRID_COLS)
@@ -207,7 +207,7 @@ class TactileSensor:
         """
         self._check_data(data)
         self._started = True
-        with _cv_threads(self.cv_threads):
+        with opencv_threads(self.cv_threads):
             self._measure(data)
 
     def update(self, data: mujoco.MjData) -> None:
@@ -219,7 +219,7 @@ class TactileSensor:
         if not self._started:
             raise RuntimeError("TactileSensor.update() called before reset()")
         self._check_data(data)
-        with _cv_threads(self.cv_threads):
+        with opencv_threads(self.cv_threads):
             self._measure(data)
 
     # ------------------------------------------------------------------ outputs
@@ -256,7 +256,7 @@ class TactileSensor:
         if not self._started:
             raise RuntimeError("TactileSensor.images() called before reset()")
         if not self._images_current:
-            with _cv_threads(self.cv_threads):
+            with opencv_threads(self.cv_threads):
                 self._render()
         return self._images.copy()
 
@@ -326,7 +326,7 @@ class TactileSensor:
         self._images_current = True
 
 
-def _cv_threads(n: int | None) -> AbstractContextManager[None]:
+def opencv_threads(n: int | None) -> AbstractContextManager[None]:
     """Context running its block with ``n`` OpenCV threads (``None``: unchanged, no cost)."""
     if n is None or cv2.getNumThreads() == n:
         return nullcontext()

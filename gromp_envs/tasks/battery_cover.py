@@ -20,7 +20,7 @@ from gromp_envs.core.base import GrompEnv
 from gromp_envs.core.controller import HandController
 from gromp_envs.core.physics import Physics
 from gromp_envs.core.primitives import GRASP_ROT, guarded_linear_move
-from gromp_policies.lie import inhand_se2_to_matrix, rot_xyz, se3_inv
+from gromp_envs.geometry import inhand_se2_to_matrix, rot_xyz, se3_inv
 
 #: Top plate of the cover: length (closing direction), width, thickness (m).
 COVER_PLATE = (0.045, 0.035, 0.002)

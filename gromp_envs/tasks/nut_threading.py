@@ -41,7 +41,7 @@ from gromp_envs.core.controller import HandController
 from gromp_envs.core.mjcf import load_spec
 from gromp_envs.core.physics import Physics
 from gromp_envs.core.primitives import TOP_DOWN
-from gromp_policies.lie import rot_xyz
+from gromp_envs.geometry import rot_xyz
 
 #: Asset files of the task, relative to ``gromp_envs/assets``.
 BOLT_XML = "nut_threading/bolt.xml"

@@ -20,7 +20,7 @@ from gromp_envs.core.mjcf import (
 )
 from gromp_envs.core.physics import Physics
 from gromp_envs.core.primitives import TOP_DOWN
-from gromp_policies.lie import rot_xyz
+from gromp_envs.geometry import rot_xyz
 
 #: Wall thickness of the collar around the hole (m).
 WALL = 0.004

@@ -21,7 +21,7 @@ from gromp_envs.core.base import GrompEnv
 from gromp_envs.core.controller import HandController
 from gromp_envs.core.physics import Physics
 from gromp_envs.core.primitives import guarded_linear_move
-from gromp_policies.lie import inhand_se2_to_matrix, rot_xyz, se3_inv
+from gromp_envs.geometry import inhand_se2_to_matrix, rot_xyz, se3_inv
 
 #: Plug shell outer width and height (m), as in ``usb_plug.xml``.
 PLUG_SHELL_OUTER = (0.012, 0.0045)
