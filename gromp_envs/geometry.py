@@ -393,12 +393,6 @@ def relative_log_soa(
     return _log_from_features(F, lambda m: RmT @ T3[m, :3, :3])
 
 
-def _relative_log(M: NDArray[np.float64], T: NDArray[np.float64], G=None) -> NDArray[np.float64]:
-    """Unchecked ``se3_log(se3_inv(M) @ T)`` for one ``(4, 4)`` ``M`` and ``(..., 4, 4)`` ``T``."""
-    lead = T.shape[:-2]
-    return relative_log_soa(M, T.reshape(-1, 4, 4), G).T.reshape(lead + (6,))
-
-
 def _check_finite(x: NDArray[np.float64], what: str) -> None:
     if not _ALL(np.isfinite(x), axis=None):
         raise ValueError(f"{what} contains NaN or inf")

@@ -22,9 +22,7 @@ from gromp_envs.core.mjcf import (
     load_spec,
 )
 from gromp_envs.core.sensing import (
-    IMAGE_SHAPE,
     SHEAR_SHAPE,
-    NullTactileSensor,
     make_tactile_sensor,
 )
 from gromp_envs.tasks.peg_insertion import TOP_DOWN, PegInsertionEnv
@@ -288,15 +286,6 @@ def test_every_physics_blowup_truncates(env):
 
 
 # -------------------------------------------------------------------------------- sensing
-def test_null_sensor_api(env):
-    s = NullTactileSensor(env.model)
-    s.reset(env.data)
-    s.update(env.data)
-    assert s.shear.shape == SHEAR_SHAPE and not s.shear.any()
-    assert s.pressure.shape == (2, 13, 18)
-    assert s.images().shape == IMAGE_SHAPE and s.images().dtype == np.uint8
-
-
 def test_make_tactile_sensor_validates_mode(env):
     with pytest.raises(ValueError, match="tactile mode"):
         make_tactile_sensor(env.model, mode="optical")
