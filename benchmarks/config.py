@@ -26,6 +26,7 @@ import dataclasses
 from dataclasses import dataclass
 
 from gromp_envs.data.schema import EXPERT_STYLES
+from gromp_envs.layout import TACTILE_MODES
 from gromp_envs.tasks.registry import TaskTable, task_names
 
 #: Short task names used on the command line, mapped to registered env ids (a live view of
@@ -240,7 +241,7 @@ class SweepConfig:
                 f"dp_inhand must be 'none' or 'ihp', got {self.dp_inhand!r} (a DP on the oracle "
                 "in-hand pose would make every policy arm privileged)"
             )
-        if self.tactile not in ("flow", "direct"):
+        if self.tactile not in TACTILE_MODES:
             raise ValueError(f"tactile must be 'flow' or 'direct', got {self.tactile!r}")
         if self.demo_style not in EXPERT_STYLES:
             raise ValueError(

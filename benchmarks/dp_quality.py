@@ -51,6 +51,7 @@ from typing import Any
 
 import numpy as np
 
+from gromp_envs.layout import TACTILE_MODES
 from gromp_envs.tasks.registry import task_names
 
 #: Task short names (from the task registry).
@@ -295,7 +296,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--ihp-dir", default=None, help="in-hand estimator (default OUT/ihp-TASK)")
     p.add_argument("--ihp-sessions", type=int, default=100, help="in-hand sessions to train on")
     p.add_argument("--ihp-epochs", type=int, default=None, help="estimator epochs (its default)")
-    p.add_argument("--tactile", choices=("direct", "flow"), default="direct")
+    p.add_argument("--tactile", choices=TACTILE_MODES, default="direct")
     p.add_argument("--profile", default="quick", choices=("quick", "paper", "tiny"))
     p.add_argument("--steps", type=int, default=None, help="override the preset's steps")
     p.add_argument("--n-obs-steps", type=int, default=None)

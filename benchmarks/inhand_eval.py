@@ -45,6 +45,7 @@ from typing import Any
 
 import numpy as np
 
+from gromp_envs.layout import SHEAR_SHAPE
 from gromp_envs.tasks.registry import task_names
 
 #: Accuracy goals on rollout frames of held-out seeds (issue "in-hand pose estimates that hold
@@ -120,7 +121,7 @@ def measure_latency(
     torch.set_num_threads(threads)
     try:
         if shear is None:
-            shear = np.zeros((4, 13, 18), np.float32)
+            shear = np.zeros(SHEAR_SHAPE, np.float32)
         other = tactile_rgb.copy()
         other[0, 0, 0, 0] ^= 1
         obs_pair = (

@@ -54,6 +54,7 @@ from typing import Any
 import numpy as np
 from tqdm import tqdm
 
+from gromp_envs.layout import TACTILE_MODES
 from gromp_envs.safeio import atomic_write_bytes, atomic_write_json, read_json
 
 from .config import (
@@ -1073,7 +1074,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--ihp-dir", default=None, help="a trained estimator (else trained)")
     parser.add_argument("--ihp-sessions", type=int, default=None)
     parser.add_argument("--ihp-epochs", type=int, default=None)
-    parser.add_argument("--tactile", choices=("flow", "direct"), default=None)
+    parser.add_argument("--tactile", choices=TACTILE_MODES, default=None)
     parser.add_argument("--style", default=None, help="demonstration style (clean|kinesthetic)")
     parser.add_argument("--dp-steps", type=int, default=None, help="DP training steps")
     parser.add_argument(

@@ -24,6 +24,7 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
+from gromp_envs import layout
 from gromp_policies.lie import (
     inhand_se2_to_matrix,
     matrix_to_inhand_se2,
@@ -35,8 +36,8 @@ from gromp_policies.lie import (
 
 __all__ = ["FakeAssemblyEnv"]
 
-SHEAR_SHAPE = (4, 13, 18)
-CELL_PITCH_MM = 1.75
+SHEAR_SHAPE = layout.SHEAR_SHAPE
+CELL_PITCH_MM = layout.CELL_PITCH_MM
 
 
 def _rot_x(a: float) -> np.ndarray:

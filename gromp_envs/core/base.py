@@ -224,13 +224,14 @@ def _display_available() -> bool:
 @functools.cache
 def _source_digest(task_module: str) -> str:
     """SHA-256 of the source files of ``gromp_envs.core``, ``gromp_envs.tactile``,
-    ``gromp_envs.geometry``, the assets and the module ``task_module`` (what the simulated
-    physics is made of; a task that is a package contributes all its modules)."""
+    ``gromp_envs.geometry``, ``gromp_envs.layout``, the assets and the module ``task_module``
+    (what the simulated physics is made of; a task package contributes all its modules)."""
     import importlib
 
     root = Path(__file__).resolve().parents[1]
     files = sorted(
-        [*(root / "core").glob("*.py"), *(root / "tactile").glob("*.py"), root / "geometry.py"]
+        [*(root / "core").glob("*.py"), *(root / "tactile").glob("*.py")]
+        + [root / "geometry.py", root / "layout.py"]
         + sorted((root / "assets").rglob("*.xml"))
     )
     module = importlib.import_module(task_module)

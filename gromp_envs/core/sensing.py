@@ -13,14 +13,13 @@ import mujoco
 import numpy as np
 from numpy.typing import NDArray
 
-#: Shear field shape: (x_L, y_L, x_R, y_R) x rows (v) x columns (u).
-SHEAR_SHAPE = (4, 13, 18)
-#: Pressure field shape: (left, right) x rows x columns.
-PRESSURE_SHAPE = (2, 13, 18)
-#: Raw gel image shape: (left, right) x H x W x RGB.
-IMAGE_SHAPE = (2, 104, 144, 3)
-#: Accepted tactile modes.
-TACTILE_MODES = ("flow", "direct")
+# Shapes and modes are defined once, in gromp_envs.layout.
+from gromp_envs.layout import (  # noqa: F401 (re-exported)
+    IMAGE_SHAPE,
+    PRESSURE_SHAPE,
+    SHEAR_SHAPE,
+    TACTILE_MODES,
+)
 
 
 class TactileSensorLike(Protocol):

@@ -58,6 +58,7 @@ from gromp_envs.data.schema import (
     split_env_id,
 )
 from gromp_envs.data.writer import PartialStore, collection_lock, partial_dir, publish_dataset
+from gromp_envs.layout import TACTILE_MODES
 from gromp_envs.safeio import UsageError, run_cli
 
 ExpertFactory = Callable[[Any], Any]
@@ -473,7 +474,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument(
         "--tactile",
-        choices=("flow", "direct"),
+        choices=TACTILE_MODES,
         default=None,
         help="tactile pipeline of the env (default: the env's, flow)",
     )

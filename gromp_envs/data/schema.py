@@ -16,6 +16,7 @@ from typing import Any, ClassVar
 
 import numpy as np
 
+from gromp_envs.layout import IMAGE_SHAPE, PROPRIO_SHAPE, SHEAR_SHAPE
 from gromp_envs.tasks.registry import TASKS, TaskSpec, get_task  # noqa: F401 (re-exported)
 
 #: Version of the on-disk layout written by :mod:`gromp_envs.data`. Bump it whenever the set
@@ -24,9 +25,9 @@ SCHEMA_VERSION = 1
 
 #: Per-step shapes (without the leading time axis) of the observation keys.
 OBS_SHAPES: dict[str, tuple[int, ...]] = {
-    "proprio": (9,),
-    "shear": (4, 13, 18),
-    "tactile_rgb": (2, 104, 144, 3),
+    "proprio": PROPRIO_SHAPE,
+    "shear": SHEAR_SHAPE,
+    "tactile_rgb": IMAGE_SHAPE,
 }
 #: Per-step shape of an action (absolute tool pose as pose9).
 ACTION_SHAPE: tuple[int, ...] = (9,)

@@ -32,18 +32,16 @@ import cv2
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-#: Number of gel cells along the pad's v axis (image rows).
-GRID_ROWS = 13
-#: Number of gel cells along the pad's u axis (image columns).
-GRID_COLS = 18
-#: Cell pitch in millimetres.
-CELL_PITCH_MM = 1.75
-#: Raw image pixels per cell along each axis.
-PX_PER_CELL = 8
-#: Raw gel image height (pixels, along v).
-IMAGE_HEIGHT = GRID_ROWS * PX_PER_CELL
-#: Raw gel image width (pixels, along u).
-IMAGE_WIDTH = GRID_COLS * PX_PER_CELL
+# The grid and image sizes are defined once, in gromp_envs.layout.
+from gromp_envs.layout import (  # noqa: F401 (re-exported)
+    CELL_PITCH_MM,
+    GRID_COLS,
+    GRID_ROWS,
+    IMAGE_HEIGHT,
+    IMAGE_WIDTH,
+    PX_PER_CELL,
+)
+
 #: Millimetres per image pixel.
 MM_PER_PX = CELL_PITCH_MM / PX_PER_CELL
 #: Active gel area (u extent, v extent) in millimetres.

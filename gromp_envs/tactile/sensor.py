@@ -38,6 +38,7 @@ import mujoco
 import numpy as np
 from numpy.typing import NDArray
 
+from gromp_envs.layout import TACTILE_MODES
 from gromp_envs.tactile.contacts import PadContactReader, PressureRaster
 from gromp_envs.tactile.flow import ShearFlow
 from gromp_envs.tactile.gel import (
@@ -136,7 +137,7 @@ class TactileSensor:
     ) -> None:
         if not isinstance(model, mujoco.MjModel):
             raise TypeError(f"model must be a mujoco.MjModel, got {type(model).__name__}")
-        if mode not in ("flow", "direct"):
+        if mode not in TACTILE_MODES:
             raise ValueError(f"mode must be 'flow' or 'direct', got {mode!r}")
         if params is None:
             params = GelParams()

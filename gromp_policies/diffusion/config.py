@@ -32,10 +32,12 @@ import dataclasses
 from dataclasses import dataclass, field
 from typing import Any
 
+from gromp_envs import layout
+
 #: Number of pose9 components (translation + two rotation columns).
 POSE_DIM = 9
 #: Shear field layout of the env contract: ``[x_L, y_L, x_R, y_R]`` x 13 rows x 18 columns.
-SHEAR_SHAPE = (4, 13, 18)
+SHEAR_SHAPE = layout.SHEAR_SHAPE
 
 
 def _check_positive(obj: Any, *names: str) -> None:

@@ -11,6 +11,8 @@ import dataclasses
 from dataclasses import dataclass
 from typing import Any, Literal
 
+from gromp_envs import layout
+
 #: Version of the on-disk checkpoint layout (``config.json`` + ``weights.pt`` + ...).
 #: Bump it whenever the layout or the meaning of a saved field changes. Version 2 added the
 #: temporal filter, the measurement uncertainty and the ``"cnn"`` model; version-1 checkpoints
@@ -21,7 +23,7 @@ READABLE_FORMAT_VERSIONS = (1, 2)
 
 #: Raw gel image shape of one finger, ``(H, W, 3)`` (see the env contract: 13 x 18 cells at
 #: 8 px per cell).
-GEL_IMAGE_SHAPE = (104, 144, 3)
+GEL_IMAGE_SHAPE = layout.GEL_IMAGE_SHAPE
 
 #: Number of fingers (left, right) stacked into the 6-channel network input.
 NUM_FINGERS = 2

@@ -24,6 +24,7 @@ import cv2
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from gromp_envs import layout
 from gromp_policies.inhand.config import NUM_FINGERS
 
 #: Keys of the ``.npz`` in-hand dataset format (see :func:`load_inhand_dataset`).
@@ -38,7 +39,7 @@ NPZ_STEP_KEY = "step"
 NPZ_KIND_KEY = "kind"
 NPZ_VALID_KEY = "held"
 #: Shear field shape of one frame (the env's ``obs["shear"]``).
-SHEAR_SHAPE = (4, 13, 18)
+SHEAR_SHAPE = layout.SHEAR_SHAPE
 
 #: Smallest per-dimension target spread used by :class:`TargetNormalizer` (avoids dividing by
 #: zero on a dataset where one coordinate never changes).

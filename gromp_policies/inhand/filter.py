@@ -48,7 +48,8 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from gromp_envs.tactile.gel import GRID_COLS, GRID_ROWS, cell_centers_mm
+from gromp_envs import layout
+from gromp_envs.tactile.gel import cell_centers_mm
 
 #: Names of the in-hand coordinates, in order (the fourth, the spin, is optional).
 SE2_NAMES = ("y", "z", "theta")
@@ -59,7 +60,7 @@ ANGLE_DIMS = (2, 3)
 #: 30 mm part between the pads).
 SPIN_LEVER_M = 0.015
 #: Shear field shape ``(x_L, y_L, x_R, y_R) x rows x cols`` (the env's ``obs["shear"]``).
-SHEAR_SHAPE = (4, GRID_ROWS, GRID_COLS)
+SHEAR_SHAPE = layout.SHEAR_SHAPE
 #: A cell takes part in :func:`shear_increment` when its displacement exceeds this (mm) in
 #: either frame (unloaded cells read zero).
 MOTION_CELL_THRESHOLD_MM = 0.02

@@ -43,6 +43,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from gromp_envs import layout
 from gromp_envs.data.reader import load_episodes, open_dataset
 
 try:  # the optional dependency; a clear message instead of a bare ImportError
@@ -70,8 +71,9 @@ ENV_STATE = "observation.environment_state"
 ACTION = "action"
 #: LeRobot image keys of the left and right gel (``tactile_rgb[0]``, ``tactile_rgb[1]``).
 IMAGE_KEYS = ("observation.images.gel_left", "observation.images.gel_right")
-SHEAR_SHAPE = (4, 13, 18)
-IMAGE_SHAPE = (104, 144, 3)
+SHEAR_SHAPE = layout.SHEAR_SHAPE
+#: One gel image, ``(H, W, 3)``.
+IMAGE_SHAPE = layout.GEL_IMAGE_SHAPE
 
 
 def lerobot_features(images: bool = False) -> dict[str, dict[str, Any]]:
