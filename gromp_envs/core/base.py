@@ -237,8 +237,8 @@ def _source_digest(task_module: str) -> str:
     module = importlib.import_module(task_module)
     if getattr(module, "__file__", None):
         path = Path(module.__file__).resolve()
-        if path.name == "__init__.py":  # a task package: all its modules
-            files.extend(sorted(path.parent.glob("*.py")))
+        if path.name == "__init__.py" or path.parent.parent == root / "tasks":
+            files.extend(sorted(path.parent.glob("*.py")))  # a task package: all its modules
         else:
             files.append(path)
     h = hashlib.sha256()
