@@ -517,7 +517,8 @@ def load_estimator(record: EstimatorRecord | SweepConfig | str):
 
 def diffusion_config(config: SweepConfig, seed: int, progress: bool = False):
     """The :class:`DiffusionConfig` of the sweep's preset (CPU fallback for CUDA presets),
-    with the sweep's in-hand input (``config.dp_inhand``) when it is not ``"none"``.
+    with the sweep's in-hand input (``config.dp_inhand``) when it is not ``"none"`` and the
+    sweep's executed actions per prediction (``config.actions_per_prediction``).
 
     Raises:
         ValueError: ``dp_inhand`` set but this ``gromp_policies.diffusion`` has no
@@ -546,6 +547,8 @@ def diffusion_config(config: SweepConfig, seed: int, progress: bool = False):
                 "installation's gromp_policies.diffusion does not have"
             )
         cfg = cfg.replace(policy=dataclasses.replace(cfg.policy, inhand_input=config.dp_inhand))
+    if cfg.policy.n_action_steps != config.actions_per_prediction:  # the sweep's H_e rules
+        cfg = cfg.with_policy(n_action_steps=config.actions_per_prediction)
     return cfg
 
 

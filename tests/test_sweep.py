@@ -120,6 +120,13 @@ def test_arm_table_and_validation():
         assert profile(name).tactile == "flow" and profile(name).inhand == "ihp"
 
 
+def test_dp_executes_the_sweeps_actions_per_prediction():
+    cfg = profile("tiny", tasks=("peg",))
+    assert pipeline.diffusion_config(cfg, 0).policy.n_action_steps == cfg.actions_per_prediction
+    two = cfg.replace(actions_per_prediction=2)
+    assert pipeline.diffusion_config(two, 0).policy.n_action_steps == 2
+
+
 def test_job_graph_chains_only_the_bandit_arms():
     cfg = _tiny()
     graph = sweep.plan_jobs(cfg)
