@@ -403,7 +403,7 @@ def inventory(data_dir: str | os.PathLike) -> str:
     return "\n".join(rows)
 
 
-def _episodes(kinds: Sequence[str], override: int | None, default: dict[str, int]):
+def episode_counts(kinds: Sequence[str], override: int | None, default: dict[str, int]):
     return {k: default[k] if override is None else int(override) for k in kinds}
 
 
@@ -417,10 +417,10 @@ def run_rollouts(args: argparse.Namespace) -> dict[str, Any]:
     torch.set_num_threads(args.threads)
     results: dict[str, Any] = {"tasks": {}, "command": args.command}
     for task in args.task:
-        test_eps = _episodes(args.kinds, args.test_episodes, TEST_EPISODES)
+        test_eps = episode_counts(args.kinds, args.test_episodes, TEST_EPISODES)
         test_paths = ensure_frames(task, args.kinds, "test", test_eps, args)
         train_paths: list[Path] = []
-        train_eps = _episodes(args.train_kinds, args.train_episodes, TRAIN_EPISODES)
+        train_eps = episode_counts(args.train_kinds, args.train_episodes, TRAIN_EPISODES)
         if args.collect_only:
             ensure_frames(task, args.train_kinds, "train", train_eps, args)
             continue
@@ -646,7 +646,7 @@ def format_report(r: dict[str, Any]) -> str:
     return "\n".join(lines)
 
 
-def _parser() -> argparse.ArgumentParser:
+def build_parser() -> argparse.ArgumentParser:
     from gromp_policies.inhand.rollouts import ROLLOUT_KINDS
 
     p = argparse.ArgumentParser(
@@ -708,7 +708,7 @@ def _parser() -> argparse.ArgumentParser:
 def main(argv: Sequence[str] | None = None) -> dict[str, Any]:
     import sys
 
-    args = _parser().parse_args(argv)
+    args = build_parser().parse_args(argv)
     args.command = "python -m benchmarks.inhand_eval " + " ".join(
         sys.argv[1:] if argv is None else list(argv)
     )

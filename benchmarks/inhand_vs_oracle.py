@@ -134,7 +134,7 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
 
     torch.set_num_threads(1)
     t0 = time.perf_counter()
-    ev = inhand_eval._parser().parse_args(
+    ev = inhand_eval.build_parser().parse_args(
         ["--task", args.task, "--data-dir", args.data_dir, "--model", args.model]
         + ["--demos", str(args.demos), "--seed", str(args.seed), "--no-progress"]
         + ([] if args.dp_dir is None else ["--dp-dir", args.dp_dir])
@@ -146,7 +146,7 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     ihp_dir = Path(args.ihp_dir or Path(args.data_dir) / args.task / f"ihp-{args.model}")
     if not (ihp_dir / "config.json").is_file():
         ev.out = str(ihp_dir)
-        eps = inhand_eval._episodes(ev.train_kinds, None, inhand_eval.TRAIN_EPISODES)
+        eps = inhand_eval.episode_counts(ev.train_kinds, None, inhand_eval.TRAIN_EPISODES)
         paths = inhand_eval.ensure_frames(args.task, ev.train_kinds, "train", eps, ev)
         inhand_eval.train_estimator(args.task, paths, ev)
     estimator = InHandPoseEstimator.load(ihp_dir)

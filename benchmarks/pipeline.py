@@ -45,7 +45,9 @@ N_DIMS = 7
 Reporter = Callable[..., None]
 
 
-def _quiet(stage: str, n: int | None = None, total: int | None = None, **postfix: Any) -> None:
+def quiet_reporter(
+    stage: str, n: int | None = None, total: int | None = None, **postfix: Any
+) -> None:
     """A reporter that reports nothing."""
 
 
@@ -207,7 +209,7 @@ def ensure_demos(
     data_dir: str | os.PathLike,
     *,
     expect_digest: str | None = None,
-    reporter: Reporter = _quiet,
+    reporter: Reporter = quiet_reporter,
 ) -> DemoPool:
     """``task``'s pool of ``config.demo_pool`` expert demonstrations, collected if absent.
 
@@ -332,7 +334,11 @@ def _check_inhand_meta(path: Path, task: str, config: SweepConfig) -> None:
 
 
 def ensure_inhand(
-    task: str, config: SweepConfig, data_dir: str | os.PathLike, *, reporter: Reporter = _quiet
+    task: str,
+    config: SweepConfig,
+    data_dir: str | os.PathLike,
+    *,
+    reporter: Reporter = quiet_reporter,
 ) -> Path:
     """``task``'s in-hand pose dataset (``config.ihp_sessions`` handling sessions), collected
     under its lock if absent (with an identity record naming the env's physics digest) and
@@ -394,7 +400,7 @@ def ensure_estimator(
     config: SweepConfig,
     data_dir: str | os.PathLike,
     *,
-    reporter: Reporter = _quiet,
+    reporter: Reporter = quiet_reporter,
 ) -> EstimatorRecord:
     """The tactile in-hand pose estimator the ``ihp`` arms of ``task`` use.
 
@@ -557,7 +563,7 @@ def train_policy(
     config: SweepConfig,
     seed: int,
     *,
-    reporter: Reporter = _quiet,
+    reporter: Reporter = quiet_reporter,
     estimator: Any = None,
 ):
     """Train the Diffusion Policy baseline of the configured preset on ``episodes``.

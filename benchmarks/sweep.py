@@ -396,7 +396,7 @@ def run_job(
     """
     from . import pipeline
 
-    report = reporter or pipeline._quiet
+    report = reporter or pipeline.quiet_reporter
     start = time.perf_counter()
     if job.kind == "demos":
         pool = pipeline.ensure_demos(job.task, config, data_dir, reporter=report)

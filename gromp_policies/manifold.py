@@ -501,8 +501,11 @@ class TaskManifold:
             episode_ends=np.cumsum([len(e) for e in episodes]),
         )
 
-    def _refit(self, episodes: list[NDArray[np.float64]]) -> TaskManifold:
-        """The same variant and options fitted on other episodes (no held-out check)."""
+    def refit(self, episodes: list[NDArray[np.float64]]) -> TaskManifold:
+        """The same variant, frame and options fitted on other episodes (no held-out check).
+
+        ``episodes`` are ``(T_i, 4, 4)`` pose arrays (the coverage check's training folds).
+        """
         return _fit_episodes(
             episodes, self.variant, self.frame, KARCHER_MAX_ITER, KARCHER_TOL, self._options()
         )
@@ -643,6 +646,20 @@ class TaskManifold:
         T = check_rigid(T, name="T")
         xi = relative_log_soa(self.mean, T.reshape(-1, 4, 4), self._feat_map)
         return self._residual_of(xi, dim).reshape(T.shape[:-2])
+
+    @property
+    def twist_scale(self) -> NDArray[np.float64]:
+        """``(6,)`` per-component normalisation of twists, ``[s_omega] * 3 + [s_v] * 3``."""
+        return self._scale6.copy()
+
+    def anchor_twists(self, T: NDArray[np.float64]) -> NDArray[np.float64]:
+        """Unchecked ``log(M^-1 T)`` of ``(n, 4, 4)`` rigid ``T`` at the anchor ``M = mean``, as
+        ``(6, n)`` twists (structure of arrays; the input of :meth:`twist_residuals`)."""
+        return relative_log_soa(self.mean, T.reshape(-1, 4, 4), self._feat_map)
+
+    def twist_residuals(self, xi: NDArray[np.float64], dim: int) -> NDArray[np.float64]:
+        """Residuals ``(n,)`` (as :meth:`residual`) of ``(6, n)`` twists at the anchor."""
+        return self._residual_of(xi, dim)
 
     def _residual_of(self, xi: NDArray[np.float64], dim: int) -> NDArray[np.float64]:
         """Residuals ``(n,)`` of ``(6, n)`` twists at the anchor."""

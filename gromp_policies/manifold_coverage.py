@@ -23,8 +23,6 @@ from typing import TYPE_CHECKING
 import numpy as np
 from numpy.typing import NDArray
 
-from gromp_policies.lie import relative_log_soa
-
 if TYPE_CHECKING:
     from gromp_policies.manifold import TaskManifold
 
@@ -159,7 +157,7 @@ def manifold_coverage(
     for f in range(k):
         train = [e for e, g in zip(episodes, fold_of, strict=True) if g != f]
         test = [e for e, g in zip(episodes, fold_of, strict=True) if g == f]
-        m = manifold._refit(train)
+        m = manifold.refit(train)
         goal = np.mean([e[-1, :3, 3] for e in train], axis=0)
         F = np.stack([e[-1] for e in test])
         before = np.linalg.norm(F[:, :3, 3] - goal, axis=1)
@@ -169,10 +167,10 @@ def manifold_coverage(
             shifts.append((i, np.linalg.norm(P[:, :3, 3] - F[:, :3, 3], axis=1)))
             pushes.append((i, np.linalg.norm(P[:, :3, 3] - goal, axis=1) - before))
         if heldout_loss:
-            xi = relative_log_soa(m.mean, T, m._feat_map)  # one log map for all dims
-            xn = xi / m._scale6[:, None]
+            xi = m.anchor_twists(T)  # one log map for all dims
+            xn = xi / m.twist_scale[:, None]
             norms.append(np.sqrt(np.add.reduce(xn * xn, axis=0)))
-            resid.append(np.stack([m._residual_of(xi, i) for i in range(_N_DIMS)], axis=1))
+            resid.append(np.stack([m.twist_residuals(xi, i) for i in range(_N_DIMS)], axis=1))
     by_dim = [np.concatenate([s for d, s in shifts if d == i]) for i in range(_N_DIMS)]
     push = [np.concatenate([p for d, p in pushes if d == i]) for i in range(_N_DIMS)]
     if heldout_loss:

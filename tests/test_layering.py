@@ -28,21 +28,25 @@ def _modules() -> list[tuple[str, Path]]:
 MODULES = _modules()
 
 
+def _from_module(name: str, path: Path, node: ast.ImportFrom) -> str:
+    """Absolute module of a ``from ... import`` in module ``name``."""
+    module = node.module or ""
+    if node.level:
+        base = name.split(".")
+        base = base if path.name == "__init__.py" else base[:-1]
+        base = base[: len(base) - (node.level - 1)]
+        module = ".".join(base + ([module] if module else []))
+    return module
+
+
 def _imports(name: str, path: Path) -> list[tuple[int, str, list[str]]]:
     """``(line, absolute module, imported names)`` of every import in the module."""
-    is_pkg = path.name == "__init__.py"
     out = []
     for node in ast.walk(ast.parse(path.read_text(), str(path))):
         if isinstance(node, ast.Import):
             out.extend((node.lineno, a.name, []) for a in node.names)
         elif isinstance(node, ast.ImportFrom):
-            module = node.module or ""
-            if node.level:
-                base = name.split(".")
-                base = base if is_pkg else base[:-1]
-                base = base[: len(base) - (node.level - 1)]
-                module = ".".join(base + ([module] if module else []))
-            out.append((node.lineno, module, [a.name for a in node.names]))
+            out.append((node.lineno, _from_module(name, path, node), [a.name for a in node.names]))
     return out
 
 
@@ -72,6 +76,37 @@ def test_no_private_imports_across_modules(name, path):
         if n.startswith("_") and not n.startswith("__")
     ]
     assert not bad, "private names imported from another module:\n" + "\n".join(bad)
+
+
+def _module_aliases(name: str, path: Path) -> dict[str, str]:
+    """Local names bound to one of the project's modules (``from pkg import mod``, ``import a.b
+    as m``)."""
+    known = {n for n, _ in MODULES}
+    out = {}
+    for node in ast.walk(ast.parse(path.read_text(), str(path))):
+        if isinstance(node, ast.Import):
+            out.update({a.asname: a.name for a in node.names if a.asname and a.name in known})
+        elif isinstance(node, ast.ImportFrom):
+            module = _from_module(name, path, node)
+            for a in node.names:
+                if f"{module}.{a.name}" in known:
+                    out[a.asname or a.name] = f"{module}.{a.name}"
+    return out
+
+
+@pytest.mark.parametrize("name,path", MODULES, ids=[n for n, _ in MODULES])
+def test_no_private_module_attributes_across_modules(name, path):
+    aliases = _module_aliases(name, path)
+    bad = [
+        f"{path.relative_to(ROOT)}:{node.lineno} uses {node.value.id}.{node.attr}"
+        for node in ast.walk(ast.parse(path.read_text(), str(path)))
+        if isinstance(node, ast.Attribute)
+        and isinstance(node.value, ast.Name)
+        and node.value.id in aliases
+        and node.attr.startswith("_")
+        and not node.attr.startswith("__")
+    ]
+    assert not bad, "private names of another module used:\n" + "\n".join(bad)
 
 
 def test_policies_lie_reexports_geometry():
