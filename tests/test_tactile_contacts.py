@@ -10,12 +10,12 @@ from gromp_envs.tactile.contacts import (
     PadContactReader,
     PadContacts,
     PressureRaster,
-    convex_hull_2d,
     read_pad_contacts,
 )
 from gromp_envs.tactile.gel import CELL_AREA_MM2, GRID_COLS, GRID_ROWS
 from gromp_envs.tactile.kernels import plane_fit
 from gromp_envs.tactile.scene import TEST_SCENE_PATH, PressScene
+from tests.reference.tactile import convex_hull_2d
 
 SQUARE = np.array([[-5.0, -4.0], [5.0, -4.0], [5.0, 4.0], [-5.0, 4.0]])
 

@@ -13,10 +13,10 @@ from gromp_envs.tactile.gel import (
     GelParams,
     cell_centers_mm,
     gel_displacement,
-    slip_limit,
     spread_field,
 )
 from gromp_envs.tactile.kernels import gel_solve
+from tests.reference.tactile import slip_limit
 
 
 def test_cell_centers_layout():

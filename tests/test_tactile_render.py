@@ -13,8 +13,8 @@ from gromp_envs.tactile.render import (
     TEXTURE_MARGIN_PX,
     GelRenderer,
     speckle_texture,
-    upsample_cells,
 )
+from tests.reference.tactile import upsample_cells
 
 ZERO_D = np.zeros((GRID_ROWS, GRID_COLS, 2))
 ZERO_P = np.zeros((GRID_ROWS, GRID_COLS))

@@ -30,7 +30,6 @@ from numpy.typing import ArrayLike, NDArray
 from gromp_envs.tactile.gel import CELL_PITCH_MM, GRID_COLS, GRID_ROWS
 from gromp_envs.tactile.kernels import (
     gather_pad_contacts,
-    hull_indices,
     raster_patches,
     raster_to_cells,
 )
@@ -188,24 +187,6 @@ class PadContactReader:
                 )
             )
         return out
-
-
-def convex_hull_2d(points: ArrayLike) -> NDArray[np.float64]:
-    """Convex hull of 2D points, counter-clockwise (in a right-handed ``u, v`` frame).
-
-    Args:
-        points: ``(n, 2)`` points, ``n >= 1``.
-
-    Returns:
-        ``(h, 2)`` hull vertices (collinear points on an edge dropped); a single point for
-        coincident points and the two extreme points for collinear ones.
-    """
-    p = np.asarray(points, dtype=np.float64)
-    if p.ndim != 2 or p.shape[1] != 2 or p.shape[0] == 0:
-        raise ValueError(f"points must be a non-empty (n, 2) array, got shape {p.shape}")
-    if not np.all(np.isfinite(p)):
-        raise ValueError("points must be finite")
-    return p[hull_indices(np.ascontiguousarray(p[:, 0]), np.ascontiguousarray(p[:, 1]))]
 
 
 class PressureRaster:

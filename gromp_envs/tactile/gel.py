@@ -11,8 +11,8 @@ way a real gel's does:
 1. The cells in contact (normal pressure ``p > 0``) are stuck to the rigid part, so together
    they move rigidly: a small in-plane translation and rotation about the pad normal.
 2. Each cell pulls back with the elastic traction ``k d``, up to its friction traction
-   ``mu p``; a cell that would need more slides and carries exactly ``mu p``
-   (:func:`slip_limit`). The rigid motion is the one whose tractions add up to the load and
+   ``mu p``; a cell that would need more slides and carries exactly ``mu p`` (its limit is
+   ``min(mu p / k, d_max)``). The rigid motion is the one whose tractions add up to the load and
    torque the part exerts on the pad, which MuJoCo's contact solution gives
    (:func:`gel_displacement`): the displacement is ``F / (k A)`` while the part sticks, it
    saturates at ``mu p / k`` while the part slides, and it springs back to zero when the load
@@ -119,36 +119,6 @@ def cell_centers_mm(
     return np.stack([uu, vv], axis=-1)
 
 
-def slip_limit(
-    pressure_kpa: ArrayLike,
-    friction: ArrayLike,
-    shear_stiffness_kpa_per_mm: float,
-    max_displacement_mm: float,
-    min_pressure_kpa: float = 0.0,
-) -> NDArray[np.float64]:
-    """Largest tangential displacement per cell, ``min(mu p / k, d_max)`` (mm).
-
-    A cell displaced this far carries its full friction traction ``mu p``: beyond it the contact
-    slides. Cells with ``p <= min_pressure_kpa`` are not in contact and get a limit of exactly
-    zero.
-
-    Args:
-        pressure_kpa: Normal pressure per cell (kPa), any shape.
-        friction: Friction coefficient, broadcastable to ``pressure_kpa``.
-        shear_stiffness_kpa_per_mm: Gel shear stiffness per area ``k`` (kPa/mm), > 0.
-        max_displacement_mm: Cap ``d_max`` (mm), >= 0.
-        min_pressure_kpa: Contact threshold (kPa).
-    """
-    if not shear_stiffness_kpa_per_mm > 0:
-        raise ValueError(f"shear stiffness must be > 0, got {shear_stiffness_kpa_per_mm}")
-    if not max_displacement_mm >= 0:
-        raise ValueError(f"max displacement must be >= 0, got {max_displacement_mm}")
-    p = np.asarray(pressure_kpa, dtype=np.float64)
-    mu = np.asarray(friction, dtype=np.float64)
-    lim = np.minimum(mu * p / shear_stiffness_kpa_per_mm, max_displacement_mm)
-    return np.where(p > min_pressure_kpa, np.maximum(lim, 0.0), 0.0)
-
-
 #: Newton iterations and relative tolerance of :func:`gel_displacement`.
 GEL_SOLVE_ITERATIONS = 40
 GEL_SOLVE_TOL = 1e-9
@@ -179,8 +149,8 @@ def gel_displacement(
     sticks, saturates at the friction limit while it slides, and is zero without load.
 
     Args:
-        limit_mm: ``(rows, cols)`` displacement limit per cell (:func:`slip_limit`); cells with
-            limit 0 are not in contact and stay undeformed.
+        limit_mm: ``(rows, cols)`` displacement limit per cell, ``min(mu p / k, d_max)``;
+            cells with limit 0 are not in contact and stay undeformed.
         load_n: ``(2,)`` tangential force ``(f_u, f_v)`` (N) the part exerts on these cells.
         torque_nmm: Torque (N mm) the part exerts about the pad normal through the gel origin
             ``(u, v) = (0, 0)``.

@@ -26,8 +26,6 @@ from numpy.typing import ArrayLike, NDArray
 from gromp_envs.tactile.gel import (
     GRID_COLS,
     GRID_ROWS,
-    IMAGE_HEIGHT,
-    IMAGE_WIDTH,
     MM_PER_PX,
 )
 from gromp_envs.tactile.kernels import compose_gel, gel_maps
@@ -91,18 +89,6 @@ def illumination(height: int, width: int) -> NDArray[np.float32]:
     base = np.asarray(BACKGROUND_RGB, dtype=np.float32)
     tint = np.stack([np.zeros_like(xn), 18.0 * xn, -18.0 * xn], axis=-1)
     return (base * vignette[..., None] + tint).astype(np.float32)
-
-
-def upsample_cells(field: ArrayLike, height: int = IMAGE_HEIGHT, width: int = IMAGE_WIDTH):
-    """Bilinear upsampling of a ``(rows, cols[, C])`` cell field to ``(height, width[, C])``.
-
-    Cell ``(i, j)`` is centred on pixel ``((i + 0.5) * s - 0.5, (j + 0.5) * s - 0.5)`` with
-    ``s`` the pixels per cell, consistent with block pooling (:func:`~.kernels.pool_flow`).
-    """
-    f = np.asarray(field, dtype=np.float32)
-    if f.ndim not in (2, 3):
-        raise ValueError(f"field must be (rows, cols[, C]), got shape {f.shape}")
-    return cv2.resize(f, (width, height), interpolation=cv2.INTER_LINEAR)
 
 
 class GelRenderer:
