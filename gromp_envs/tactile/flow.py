@@ -14,8 +14,8 @@ import cv2
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from gromp_envs.tactile.compile import njit as _jit
 from gromp_envs.tactile.gel import GRID_COLS, GRID_ROWS, MM_PER_PX
-from gromp_envs.tactile.kernels import pool_flow
 
 #: DIS settings by preset name: (OpenCV base preset, finest scale of the full 104 x 144 frame,
 #: patch size, patch stride, gradient-descent iterations, variational refinement iterations).
@@ -137,3 +137,23 @@ class ShearFlow:
         """:meth:`shear` of a C-contiguous grey frame of the reference's shape, written into
         the ``(rows, cols)`` arrays ``out_u, out_v`` (no input checks: the sensor's hot path)."""
         pool_flow(self._dis.calc(self._ref, gray, None), self.mm_per_px, out_u, out_v)
+
+
+# ------------------------------------------------------------------ compiled kernels
+@_jit
+def pool_flow(flow, scale, out_u, out_v):
+    """Block means of a ``(H, W, 2)`` pixel flow over the cells of ``out_u, out_v`` ``(rows,
+    cols)``, times ``scale`` (pixels to mm), written into them."""
+    H, W = flow.shape[0], flow.shape[1]
+    rows, cols = out_u.shape
+    by, bx = H // rows, W // cols
+    k = scale / (by * bx)
+    for i in range(rows):
+        for j in range(cols):
+            su = sv = 0.0
+            for y in range(i * by, (i + 1) * by):
+                for x in range(j * bx, (j + 1) * bx):
+                    su += flow[y, x, 0]
+                    sv += flow[y, x, 1]
+            out_u[i, j] = su * k
+            out_v[i, j] = sv * k

@@ -26,6 +26,7 @@ reference of the compiled update in :mod:`gromp_envs.tactile.kernels`.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import cv2
@@ -41,6 +42,7 @@ from gromp_envs.layout import (  # noqa: F401 (re-exported)
     IMAGE_WIDTH,
     PX_PER_CELL,
 )
+from gromp_envs.tactile.compile import njit as _jit
 
 #: Millimetres per image pixel.
 MM_PER_PX = CELL_PITCH_MM / PX_PER_CELL
@@ -256,3 +258,185 @@ def spread_field(field: ArrayLike, sigma_cells: float) -> NDArray[np.float32]:
     k = 2 * int(np.ceil(2.5 * sigma_cells)) + 1
     out = cv2.GaussianBlur(f, (k, k), sigma_cells, borderType=cv2.BORDER_REPLICATE)
     return out.reshape(f.shape)
+
+
+# ------------------------------------------------------------------ compiled kernels
+@_jit
+def _region_energy(t0, t1, phi, idx, r, cap, k, a, F0, F1, M, tau):
+    """Elastic-plastic energy of the rigid cell motion ``(t, phi)`` (see :func:`gel_solve`);
+    the cell tractions are written into ``tau``."""
+    e = 0.0
+    for q in range(idx.shape[0]):
+        d0 = t0 - phi * r[q, 1]
+        d1 = t1 + phi * r[q, 0]
+        mag = math.sqrt(d0 * d0 + d1 * d1)
+        c = cap[q]
+        if k * mag > c:
+            s = c / max(mag, 1e-300)
+            tau[q, 0], tau[q, 1] = s * d0, s * d1
+            e += c * mag - c * c / (2.0 * k)
+        else:
+            tau[q, 0], tau[q, 1] = k * d0, k * d1
+            e += 0.5 * k * mag * mag
+    return a * e - F0 * t0 - F1 * t1 - M * phi
+
+
+@_jit
+def gel_solve(limit, centers, region_of_cell, region, load, k, cell_area, iters, tol, out):
+    """Displacement of the contact cells of one region under its load (:func:`~gromp_envs.
+    tactile.gel.gel_displacement`, compiled).
+
+    ``limit`` ``(rows, cols)`` is the slip limit of the pad's cells, ``region_of_cell`` says
+    which region each cell belongs to; the cells of ``region`` with a positive limit move as one
+    rigid patch under ``load = (f_u, f_v, torque about the gel origin)`` (N, N mm) and their
+    displacement is written into ``out`` ``(rows, cols, 2)`` (other cells are left alone).
+    """
+    rows, cols = limit.shape
+    n = 0
+    for i in range(rows):
+        for j in range(cols):
+            if region_of_cell[i, j] == region and limit[i, j] > 0:
+                n += 1
+    if n == 0:
+        return
+    idx = np.empty((n, 2), np.int64)
+    r = np.empty((n, 2))
+    cap = np.empty(n)
+    cu = cv = 0.0
+    q = 0
+    lim_max = 0.0
+    for i in range(rows):
+        for j in range(cols):
+            if region_of_cell[i, j] == region and limit[i, j] > 0:
+                idx[q, 0], idx[q, 1] = i, j
+                cu += centers[i, j, 0]
+                cv += centers[i, j, 1]
+                cap[q] = k * limit[i, j]
+                lim_max = max(lim_max, limit[i, j])
+                q += 1
+    cu /= n
+    cv /= n
+    inertia = 0.0
+    for q in range(n):
+        r[q, 0] = centers[idx[q, 0], idx[q, 1], 0] - cu
+        r[q, 1] = centers[idx[q, 0], idx[q, 1], 1] - cv
+        inertia += r[q, 0] * r[q, 0] + r[q, 1] * r[q, 1]
+    a = cell_area * 1e-3
+    F0, F1 = load[0], load[1]
+    M = load[2] - (cu * F1 - cv * F0)
+    scale_r = math.sqrt(inertia / n) if inertia > 0 else 1.0
+    t0, t1 = F0 / (k * a * n), F1 / (k * a * n)
+    phi = M / (k * a * inertia) if inertia > 0 else 0.0
+    bound = 1e3 * (lim_max + 1.0)
+    tau = np.empty((n, 2))
+    trial = np.empty((n, 2))
+    energy = _region_energy(t0, t1, phi, idx, r, cap, k, a, F0, F1, M, tau)
+    H = np.empty((3, 3))
+    for _ in range(iters):
+        g0, g1, g2 = -F0, -F1, -M
+        for q in range(n):
+            g0 += a * tau[q, 0]
+            g1 += a * tau[q, 1]
+            g2 += a * (r[q, 0] * tau[q, 1] - r[q, 1] * tau[q, 0])
+        if abs(g0) + abs(g1) + abs(g2) / scale_r <= tol * (
+            1.0 + abs(F0) + abs(F1) + abs(M) / scale_r
+        ):
+            break
+        H[:] = 0.0
+        for q in range(n):
+            d0 = t0 - phi * r[q, 1]
+            d1 = t1 + phi * r[q, 0]
+            mag = math.sqrt(d0 * d0 + d1 * d1)
+            if k * mag > cap[q]:
+                s = cap[q] / max(mag, 1e-300)
+                h0, h1 = d0 / max(mag, 1e-300), d1 / max(mag, 1e-300)
+                k00, k01, k11 = s * (1.0 - h0 * h0), -s * h0 * h1, s * (1.0 - h1 * h1)
+            else:
+                k00, k01, k11 = k, 0.0, k
+            # B = [[1, 0, -r_v], [0, 1, r_u]]; H += a B^T K B
+            ru, rv = r[q, 0], r[q, 1]
+            b2_0 = -rv * k00 + ru * k01  # (K B)[0, 2]
+            b2_1 = -rv * k01 + ru * k11  # (K B)[1, 2]
+            H[0, 0] += a * k00
+            H[0, 1] += a * k01
+            H[1, 1] += a * k11
+            H[0, 2] += a * b2_0
+            H[1, 2] += a * b2_1
+            H[2, 2] += a * (-rv * b2_0 + ru * b2_1)
+        reg = 1e-9 * k * a * n
+        H[0, 0] += reg
+        H[1, 1] += reg
+        H[2, 2] += reg * scale_r * scale_r
+        H[1, 0], H[2, 0], H[2, 1] = H[0, 1], H[0, 2], H[1, 2]
+        # solve H step = -g (3 x 3, Cramer)
+        det = (
+            H[0, 0] * (H[1, 1] * H[2, 2] - H[1, 2] * H[2, 1])
+            - H[0, 1] * (H[1, 0] * H[2, 2] - H[1, 2] * H[2, 0])
+            + H[0, 2] * (H[1, 0] * H[2, 1] - H[1, 1] * H[2, 0])
+        )
+        if not abs(det) > 0:
+            break
+        b0, b1, b2 = -g0, -g1, -g2
+        s0 = (
+            b0 * (H[1, 1] * H[2, 2] - H[1, 2] * H[2, 1])
+            - H[0, 1] * (b1 * H[2, 2] - H[1, 2] * b2)
+            + H[0, 2] * (b1 * H[2, 1] - H[1, 1] * b2)
+        ) / det
+        s1 = (
+            H[0, 0] * (b1 * H[2, 2] - H[1, 2] * b2)
+            - b0 * (H[1, 0] * H[2, 2] - H[1, 2] * H[2, 0])
+            + H[0, 2] * (H[1, 0] * b2 - b1 * H[2, 0])
+        ) / det
+        s2 = (
+            H[0, 0] * (H[1, 1] * b2 - b1 * H[2, 1])
+            - H[0, 1] * (H[1, 0] * b2 - b1 * H[2, 0])
+            + b0 * (H[1, 0] * H[2, 1] - H[1, 1] * H[2, 0])
+        ) / det
+        slope = g0 * s0 + g1 * s1 + g2 * s2
+        alpha = 1.0
+        while True:  # backtracking (Armijo) on the energy
+            n0 = min(max(t0 + alpha * s0, -bound), bound)
+            n1 = min(max(t1 + alpha * s1, -bound), bound)
+            n2 = min(max(phi + alpha * s2, -bound / scale_r), bound / scale_r)
+            e_new = _region_energy(n0, n1, n2, idx, r, cap, k, a, F0, F1, M, trial)
+            if e_new <= energy + 1e-4 * alpha * slope or alpha < 1e-6:
+                break
+            alpha *= 0.5
+        if e_new >= energy and alpha < 1e-6:
+            break
+        t0, t1, phi, energy = n0, n1, n2, e_new
+        tau[:] = trial
+    for q in range(n):
+        out[idx[q, 0], idx[q, 1], 0] = tau[q, 0] / k
+        out[idx[q, 0], idx[q, 1], 1] = tau[q, 1] / k
+
+
+@_jit
+def spread_cells(state, spread, field, shear):
+    """``field`` ``(2, rows, cols, 2)`` = ``state`` blurred by the separable odd ``spread``
+    kernel (borders replicated), and ``shear`` ``(4, rows, cols)`` the same as
+    ``[u_L, v_L, u_R, v_R]``."""
+    nf, rows, cols = state.shape[0], state.shape[1], state.shape[2]
+    rad = spread.shape[0] // 2
+    tmp = np.empty((rows, cols, 2))
+    for k in range(nf):
+        for i in range(rows):
+            for j in range(cols):
+                ax = ay = 0.0
+                for t in range(spread.shape[0]):
+                    jj = min(max(j + t - rad, 0), cols - 1)
+                    ax += spread[t] * state[k, i, jj, 0]
+                    ay += spread[t] * state[k, i, jj, 1]
+                tmp[i, j, 0] = ax
+                tmp[i, j, 1] = ay
+        for i in range(rows):
+            for j in range(cols):
+                ax = ay = 0.0
+                for t in range(spread.shape[0]):
+                    ii = min(max(i + t - rad, 0), rows - 1)
+                    ax += spread[t] * tmp[ii, j, 0]
+                    ay += spread[t] * tmp[ii, j, 1]
+                field[k, i, j, 0] = ax
+                field[k, i, j, 1] = ay
+                shear[2 * k, i, j] = ax
+                shear[2 * k + 1, i, j] = ay

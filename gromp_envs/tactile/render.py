@@ -19,16 +19,18 @@ a ``104 x 144`` frame takes well under 0.1 ms.
 
 from __future__ import annotations
 
+import math
+
 import cv2
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from gromp_envs.tactile.compile import njit as _jit
 from gromp_envs.tactile.gel import (
     GRID_COLS,
     GRID_ROWS,
     MM_PER_PX,
 )
-from gromp_envs.tactile.kernels import compose_gel, gel_maps
 
 #: Texture margin (px) around the visible image, so advected dots never run out of texture.
 TEXTURE_MARGIN_PX = 16
@@ -241,3 +243,110 @@ class _Frame:
         self.map_y = np.empty(self.shape, dtype=np.float32)
         self.light1 = np.empty((1, *self.shape), dtype=np.float32)
         self.light4 = np.empty((4, *self.shape), dtype=np.float32)
+
+
+# ------------------------------------------------------------------ compiled kernels
+@_jit
+def _bilinear_index(dst, n_src, ratio):
+    """Source index and weight of output sample ``dst`` when upsampling ``n_src`` samples by
+    ``ratio`` (pixel-centre aligned, borders replicated; as ``cv2.resize`` INTER_LINEAR)."""
+    s = (dst + 0.5) / ratio - 0.5
+    i0 = math.floor(s)
+    w = s - i0
+    if i0 < 0:
+        i0, w = 0, 0.0
+    if i0 >= n_src - 1:
+        i0, w = n_src - 1, 0.0
+    i1 = min(i0 + 1, n_src - 1)
+    return i0, i1, w
+
+
+@_jit
+def gel_maps(
+    margin, mm_per_px, max_shift_mm, displacement, pressure, illum, half_pressure, colors,
+    map_x, map_y, light,
+):  # fmt: skip
+    """Per-pixel texture coordinates and light of one gel image (the dots are then sampled with
+    ``cv2.remap(texture, map_x, map_y)`` and multiplied by the light, see :func:`compose_gel`).
+
+    Per cell: the contact "height" ``h = p / (p + half_pressure)``, its central-difference
+    slopes ``(dh/du, dh/dv) / 2`` (borders replicated) and the light ``illum + colors[0] h +
+    colors[1] dh/du + colors[2] dh/dv`` (RGB). Per pixel, upsampled bilinearly: the light into
+    ``light`` ``(C, H, W)`` (grey with the ``colors[3]`` luma weights, then the RGB channels when
+    ``C == 4``), and the texture coordinates ``map_x, map_y`` ``(H, W)``: the pixel minus the
+    displacement (clipped to ``max_shift_mm`` per cell), in texture pixels with the texture's
+    ``margin`` (the dot at rest position ``x`` shows at ``x + d(x)``).
+    """
+    rows, cols = pressure.shape
+    H, W = map_x.shape
+    nlight = light.shape[0]
+    nch = 2 + nlight
+    hgt = np.empty((rows, cols))
+    for i in range(rows):
+        for j in range(cols):
+            p = pressure[i, j]
+            hgt[i, j] = p / (p + half_pressure)
+    inv = 1.0 / mm_per_px
+    cells = np.empty((nch, rows, cols), np.float32)  # (-du, -dv) in px, grey light[, r, g, b]
+    rgb = np.empty(3)
+    for i in range(rows):
+        for j in range(cols):
+            gu = 0.5 * (hgt[i, min(j + 1, cols - 1)] - hgt[i, max(j - 1, 0)])
+            gv = 0.5 * (hgt[min(i + 1, rows - 1), j] - hgt[max(i - 1, 0), j])
+            for ch in range(3):
+                rgb[ch] = (
+                    illum[i, j, ch]
+                    + colors[0, ch] * hgt[i, j]
+                    + colors[1, ch] * gu
+                    + colors[2, ch] * gv
+                )
+            du = min(max(displacement[i, j, 0], -max_shift_mm), max_shift_mm)
+            dv = min(max(displacement[i, j, 1], -max_shift_mm), max_shift_mm)
+            cells[0, i, j] = -du * inv
+            cells[1, i, j] = -dv * inv
+            cells[2, i, j] = colors[3, 0] * rgb[0] + colors[3, 1] * rgb[1] + colors[3, 2] * rgb[2]
+            if nlight == 4:
+                for ch in range(3):
+                    cells[3 + ch, i, j] = rgb[ch]
+    # Separable bilinear upsampling (pixel-centre aligned, borders replicated, as cv2.resize's
+    # INTER_LINEAR), columns first.
+    wide = np.empty((nch, rows, W), np.float32)
+    for c in range(W):
+        j0, j1, wc = _bilinear_index(c, cols, W / cols)
+        a, b = np.float32(1.0 - wc), np.float32(wc)
+        for ch in range(nch):
+            for i in range(rows):
+                wide[ch, i, c] = a * cells[ch, i, j0] + b * cells[ch, i, j1]
+    col = np.arange(W).astype(np.float32) + np.float32(margin)
+    for r in range(H):
+        i0, i1, wr = _bilinear_index(r, rows, H / rows)
+        a, b = np.float32(1.0 - wr), np.float32(wr)
+        x0, x1 = wide[0, i0], wide[0, i1]
+        y0, y1 = wide[1, i0], wide[1, i1]
+        mx, my = map_x[r], map_y[r]
+        base = np.float32(r + margin)
+        for c in range(W):
+            mx[c] = col[c] + a * x0[c] + b * x1[c]
+            my[c] = base + a * y0[c] + b * y1[c]
+        for ch in range(nlight):
+            l0, l1, out = wide[2 + ch, i0], wide[2 + ch, i1], light[ch, r]
+            for c in range(W):
+                out[c] = a * l0[c] + b * l1[c]
+
+
+@_jit
+def compose_gel(dots, light, gray, rgb):
+    """``gray = dots * light[0]`` and, unless ``rgb`` is empty, ``rgb[..., k] = dots *
+    light[1 + k]``, rounded and saturated to uint8."""
+    H, W = gray.shape
+    for r in range(H):
+        d, lg, g = dots[r], light[0, r], gray[r]
+        for c in range(W):
+            g[c] = min(max(round(d[c] * lg[c]), 0), 255)
+    if rgb.shape[0] == H:
+        for r in range(H):
+            d = dots[r]
+            for ch in range(3):
+                lc = light[1 + ch, r]
+                for c in range(W):
+                    rgb[r, c, ch] = min(max(round(d[c] * lc[c]), 0), 255)

@@ -39,7 +39,14 @@ import numpy as np
 from numpy.typing import NDArray
 
 from gromp_envs.layout import TACTILE_MODES
-from gromp_envs.tactile.contacts import PadContactReader, PressureRaster
+from gromp_envs.tactile.compile import njit as _jit
+from gromp_envs.tactile.contacts import (
+    PadContactReader,
+    PressureRaster,
+    gather_pad_contacts,
+    raster_patches,
+    raster_to_cells,
+)
 from gromp_envs.tactile.flow import ShearFlow
 from gromp_envs.tactile.gel import (
     CELL_AREA_MM2,
@@ -52,8 +59,9 @@ from gromp_envs.tactile.gel import (
     IMAGE_WIDTH,
     GelParams,
     cell_centers_mm,
+    gel_solve,
+    spread_cells,
 )
-from gromp_envs.tactile.kernels import sensor_update
 from gromp_envs.tactile.render import GelRenderer
 
 #: Site and pad geom names of the two fingers, in output order (left, right).
@@ -342,3 +350,169 @@ def _switched_cv_threads(n: int) -> Iterator[None]:
         yield
     finally:
         cv2.setNumThreads(prev)
+
+
+# ------------------------------------------------------------------ compiled kernels
+@_jit
+def _distinct(values):
+    """The distinct values of a short int array, ascending (``np.unique`` for a handful)."""
+    out = np.empty(values.shape[0], np.int64)
+    n = 0
+    for v in values:
+        t = 0
+        while t < n and out[t] < v:
+            t += 1
+        if t < n and out[t] == v:
+            continue
+        for q in range(n, t, -1):  # insert at t
+            out[q] = out[q - 1]
+        out[t] = v
+        n += 1
+    return out[:n].copy()
+
+
+@_jit
+def sensor_update(
+    contacts, efc_force, elliptic, pad_of_geom, site_ids, geom_bodyid, min_force,
+    site_xpos, site_xmat, friction_override, fallback_friction,
+    raster, canvas, state, centers, gel, spread,
+    pressure, field, shear, normal_force, pad_load,
+):  # fmt: skip
+    """One tactile update of all pads, from the contact list to the shear (direct mode).
+
+    ``contacts`` is ``(geom, exclude, efc_address, dim, pos, frame, friction)`` of
+    ``data.contact``; ``raster`` is ``(u0, v0, px_mm, min_fraction, upsample, margin, kernel)``
+    of the pressure raster (``canvas`` its scratch layers, one per pad) and ``gel`` is
+    ``(stiffness, max_disp, min_p, cell_area, iterations, tolerance)``. The contacts of each pad
+    are gathered with their normal and tangential forces (:func:`gather_pad_contacts`) and
+    rasterised per geom pair (:func:`raster_patches`, :func:`raster_to_cells`). A pad touched by
+    several bodies gets one pressure layer per body, and each cell belongs to the body pressing
+    hardest on it. The cells of each (pad, body) region then deform under that body's
+    tangential load and torque on the pad (:func:`gel_solve`), scaled by the fraction of its
+    normal force that falls on the active area (the part of the contact outside it carries its
+    share of the load unseen), with slip limits ``min(mu p / k, max_disp)`` (zero where ``p <=
+    min_p``); ``state`` receives the cell displacement, ``field`` and ``shear`` its spread
+    (:func:`spread_cells`). The friction of a pad is ``friction_override`` unless NaN, else the
+    force-weighted mean of its contacts (``fallback_friction`` without contacts).
+    ``pad_load`` ``(npad, 3)`` receives each pad's whole tangential load ``(f_u, f_v)`` (N) and
+    torque about its gel origin (N mm). Returns the number of pad contacts; with none, the
+    state, pressure, field, shear, forces and loads are zeroed.
+    """
+    u0, v0, px_mm, min_fraction, upsample, margin, kernel = raster
+    stiffness, max_disp, min_p, cell_area, iters, tol = gel
+    npad = site_ids.shape[0]
+    start, local, force, frict, other, body, load = gather_pad_contacts(
+        contacts, efc_force, elliptic, pad_of_geom, site_ids, geom_bodyid, min_force,
+        site_xpos, site_xmat,
+    )  # fmt: skip
+    total = start[npad]
+    state.fill(0.0)
+    pad_load.fill(0.0)
+    if total == 0:
+        pressure.fill(0.0)
+        field.fill(0.0)
+        shear.fill(0.0)
+        normal_force.fill(0.0)
+        return 0
+    uv = np.empty((total, 2))
+    for i in range(total):
+        uv[i, 0] = local[i, 0]
+        uv[i, 1] = local[i, 1]
+    canvas.fill(0.0)
+    mu = np.full(npad, fallback_friction)
+    rows, cols = pressure.shape[1], pressure.shape[2]
+    region_of_cell = np.empty(pressure.shape, np.int64)
+    # Region k is pad k's single body; extra regions for pads touched by several bodies.
+    nmax = npad + total
+    region_pad = np.empty(nmax, np.int64)
+    region_load = np.zeros((nmax, 3))
+    region_fn = np.zeros(nmax)
+    region_seen = np.full(nmax, -1.0)  # visible normal force (N), -1: from the pad's pressure
+    nregion = npad
+    a_cell = cell_area * 1e-3
+    for k in range(npad):
+        region_pad[k] = k
+        region_of_cell[k].fill(k)
+        a, b = start[k], start[k + 1]
+        fsum = 0.0
+        fmu = 0.0
+        for i in range(a, b):
+            fsum += force[i]
+            fmu += force[i] * frict[i]
+            pad_load[k, 0] += load[i, 0]
+            pad_load[k, 1] += load[i, 1]
+            pad_load[k, 2] += local[i, 0] * load[i, 1] - local[i, 1] * load[i, 0] + load[i, 2]
+        normal_force[k] = fsum
+        if b == a:
+            continue
+        mu[k] = fmu / fsum if np.isnan(friction_override) else friction_override
+        bodies = _distinct(body[a:b])
+        if bodies.shape[0] == 1:
+            for t in range(3):
+                region_load[k, t] = pad_load[k, t]
+            region_fn[k] = fsum
+            raster_patches(canvas[k], uv[a:b], force[a:b], other[a:b], u0, v0, px_mm,
+                           min_fraction)  # fmt: skip
+            continue
+        # Several bodies on this pad: one layer and one region each.
+        nb = bodies.shape[0]
+        layers = np.zeros((nb, canvas.shape[1], canvas.shape[2]), np.float32)
+        for j in range(nb):
+            m = 0
+            for i in range(a, b):
+                m += body[i] == bodies[j]
+            uv_j, f_j, g_j = np.empty((m, 2)), np.empty(m), np.empty(m, np.int64)
+            m = 0
+            g = nregion + j
+            region_pad[g] = k
+            for i in range(a, b):
+                if body[i] == bodies[j]:
+                    uv_j[m, 0], uv_j[m, 1], f_j[m], g_j[m] = uv[i, 0], uv[i, 1], force[i], other[i]
+                    m += 1
+                    region_fn[g] += force[i]
+                    region_load[g, 0] += load[i, 0]
+                    region_load[g, 1] += load[i, 1]
+                    region_load[g, 2] += local[i, 0] * load[i, 1] - local[i, 1] * load[i, 0]
+                    region_load[g, 2] += load[i, 2]
+            raster_patches(layers[j], uv_j, f_j, g_j, u0, v0, px_mm, min_fraction)
+        per_body = np.empty((nb, rows, cols), np.float32)
+        raster_to_cells(layers, upsample, margin, kernel, per_body)
+        for j in range(nb):
+            region_seen[nregion + j] = 0.0
+        for r in range(rows):
+            for c in range(cols):
+                best = 0
+                for j in range(nb):
+                    if per_body[j, r, c] > per_body[best, r, c]:
+                        best = j
+                region_of_cell[k, r, c] = nregion + best
+                region_seen[nregion + best] += per_body[best, r, c] * a_cell
+        nregion += nb
+        for j in range(nb):  # (the cell average and blur are linear: sum the layers)
+            for r in range(canvas.shape[1]):
+                for c in range(canvas.shape[2]):
+                    canvas[k, r, c] += layers[j, r, c]
+    raster_to_cells(canvas, upsample, margin, kernel, pressure)
+    limit = np.zeros((npad, rows, cols))
+    for k in range(npad):
+        seen = 0.0
+        for r in range(rows):
+            for c in range(cols):
+                p = pressure[k, r, c]
+                seen += p * a_cell
+                if p > min_p:
+                    limit[k, r, c] = max(min(mu[k] * p / stiffness, max_disp), 0.0)
+        if region_seen[k] < 0:
+            region_seen[k] = seen
+    scaled = np.empty(3)
+    for g in range(nregion):
+        if not region_fn[g] > 0:
+            continue
+        frac = min(region_seen[g] / region_fn[g], 1.0)
+        for t in range(3):
+            scaled[t] = frac * region_load[g, t]
+        k = region_pad[g]
+        gel_solve(limit[k], centers, region_of_cell[k], g, scaled, stiffness, cell_area, iters,
+                  tol, state[k])  # fmt: skip
+    spread_cells(state, spread, field, shear)
+    return total
