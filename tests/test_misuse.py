@@ -16,7 +16,7 @@ import numpy as np
 import pytest
 
 import gromp_envs  # noqa: F401
-from gromp_envs.core.base import _pose9_to_matrix_fast
+from gromp_envs.geometry import pose9_to_matrix_single
 from gromp_envs.safeio import (
     UsageError,
     atomic_dir,
@@ -238,7 +238,7 @@ def test_pose9_columns_of_huge_norm_give_their_rotation(scale):
     big[3:] *= scale
     ref = pose9_to_matrix(pose)
     np.testing.assert_allclose(pose9_to_matrix(big), ref, atol=1e-15)
-    np.testing.assert_allclose(_pose9_to_matrix_fast(big), ref, atol=1e-15)
+    np.testing.assert_allclose(pose9_to_matrix_single(big), ref, atol=1e-15)
     np.testing.assert_allclose(pose9_to_matrix(big[None].repeat(3, 0)), ref[None].repeat(3, 0))
 
 
@@ -248,7 +248,7 @@ def test_pose9_degenerate_columns_are_still_refused():
         [0, 0, 0, 1, 0, 0, 1, 1e-10, 0],  # parallel
         [0, 0, 0, 1e154, 0, 0, 1e154, 1e140, 0],  # parallel, large
     ):
-        for f in (pose9_to_matrix, _pose9_to_matrix_fast):
+        for f in (pose9_to_matrix, pose9_to_matrix_single):
             with pytest.raises(ValueError, match="norm|parallel"):
                 f(np.array(bad, dtype=np.float64))
 

@@ -121,7 +121,7 @@ from gromp_envs.core.mjcf import load_spec
 from gromp_envs.core.physics import Physics
 from gromp_envs.core.rendering import OffscreenRenderer
 from gromp_envs.core.sensing import IMAGE_SHAPE, SHEAR_SHAPE, make_tactile_sensor
-from gromp_envs.geometry import GRAM_SCHMIDT_EPS, inhand_se2_to_matrix, matrix_to_inhand_se2
+from gromp_envs.geometry import inhand_se2_to_matrix, matrix_to_inhand_se2, pose9_to_matrix_single
 from gromp_envs.safeio import finite_float64
 
 #: MuJoCo warnings that mean the physics state is no longer trustworthy.
@@ -145,42 +145,6 @@ MAX_PAD_GAP = 0.0005
 #: 1: the success primitive alone (it passed parts hovering aligned above the fixed part);
 #: 2: the task's contact-phase precondition, then the primitive with a stroke of a few mm.
 JUDGE_VERSION = 2
-
-
-def _pose9_to_matrix_fast(a: NDArray[np.float64]) -> NDArray[np.float64]:
-    """Scalar fast path of :func:`gromp_envs.geometry.pose9_to_matrix` for one (finite) pose9.
-
-    Same result and the same degeneracy rules; overflow-safe like it: the norms are
-    :func:`math.hypot` (no squares), and a column whose norm approaches the float64 limit is
-    divided by its largest entry first, so columns of norm ``1e154`` or ``1e308`` give the
-    rotation of their directions instead of zeros.
-    """
-    x, y, z, a1, a2, a3, b1, b2, b3 = a.tolist()
-    n1 = math.hypot(a1, a2, a3)
-    if n1 > 1e300:  # rare: the norm itself may overflow; scale first (direction unchanged)
-        sa = max(abs(a1), abs(a2), abs(a3))
-        a1, a2, a3 = a1 / sa, a2 / sa, a3 / sa
-        n1 = math.hypot(a1, a2, a3)
-    if n1 < GRAM_SCHMIDT_EPS:
-        raise ValueError("pose9 rotation column r1 has (near) zero norm")
-    a1, a2, a3 = a1 / n1, a2 / n1, a3 / n1
-    nb = math.hypot(b1, b2, b3)
-    if nb > 1e300:  # rare: scale so that no product below overflows (direction unchanged)
-        sb = max(abs(b1), abs(b2), abs(b3))
-        b1, b2, b3 = b1 / sb, b2 / sb, b3 / sb
-        nb = math.hypot(b1, b2, b3)
-    limit = GRAM_SCHMIDT_EPS * max(1.0, nb)
-    dot = a1 * b1 + a2 * b2 + a3 * b3
-    b1, b2, b3 = b1 - dot * a1, b2 - dot * a2, b3 - dot * a3
-    n2 = math.hypot(b1, b2, b3)
-    if n2 < limit:
-        raise ValueError("pose9 rotation columns r1 and r2 are (near) parallel")
-    b1, b2, b3 = b1 / n2, b2 / n2, b3 / n2
-    c1, c2, c3 = a2 * b3 - a3 * b2, a3 * b1 - a1 * b3, a1 * b2 - a2 * b1
-    return np.array(
-        [[a1, b1, c1, x], [a2, b2, c2, y], [a3, b3, c3, z], [0.0, 0.0, 0.0, 1.0]],
-        dtype=np.float64,
-    )
 
 
 def _real(name: str, value: Any) -> float:
@@ -907,7 +871,7 @@ class GrompEnv(gym.Env[dict[str, np.ndarray], np.ndarray]):
                 f"action must have shape {expected} ({self.action_mode} mode), got {a.shape}"
             )
         if self.action_mode == "absolute":
-            T = _pose9_to_matrix_fast(a)
+            T = pose9_to_matrix_single(a)
         else:
             T = apply_twist_increment(
                 self._target,
