@@ -36,6 +36,9 @@ the same seeds. ``--json PATH`` writes every figure (keys ``success``, ``wilson_
 ``wilson_high``, ``jitter_mm``, ``train_seconds``, ``offline_mm``, ...);
 ``python -m benchmarks.dp_quality --table A.json B.json ...`` prints them as the Markdown table
 of ``benchmarks/README.md``.
+
+Size: one benchmark script: its measurement, CLI and report stay together so the figures it
+prints come from one file.
 """
 
 from __future__ import annotations

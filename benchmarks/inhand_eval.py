@@ -28,6 +28,9 @@ kept under ``--data-dir``. ``--fresh`` records and trains everything again (afte
 the physics or the gel model).
 
 The latency of single estimates on one CPU thread (goal <= 2 ms) is printed as well.
+
+Size: one benchmark script: profiles, data preparation, scoring and the CLI of the estimator
+evaluation.
 """
 
 from __future__ import annotations

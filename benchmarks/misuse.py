@@ -12,6 +12,8 @@ status is 1 if any case was not handled.
 
 Each case is also a test in ``tests/test_misuse.py`` (with finer assertions); this script is
 the quotable summary. It runs in a minute or two on one core (tiny datasets and models).
+
+Size: a table of ~40 small misuse cases, each a short function.
 """
 
 from __future__ import annotations

@@ -31,6 +31,9 @@ Usage::
                                        [--replays 8] [--quick] [--json FILE]
 
 ``--quick`` is a smoke run (few episodes and seeds). Prints Markdown tables.
+
+Size: one benchmark script: each audit is a short function, kept beside the CLI that prints
+them.
 """
 
 from __future__ import annotations

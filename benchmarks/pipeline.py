@@ -15,6 +15,9 @@ Learning and acting:
 - :func:`run_trial`: one trial of one arm (policy, policy through ``GrOMPWrapper``, the hold
   control or the scripted expert), judged by ``env.unwrapped.check_success()`` after the
   policy horizon.
+
+Size: the sweep's job graph: every job (demos, in-hand data, IHP, DP, manifold, trials) and the
+identities that key its cache.
 """
 
 from __future__ import annotations

@@ -46,6 +46,9 @@ rerun with the same ``--out`` skips the ones already there, also after the grid 
 rerun with other settings, or after the simulator changed, is refused: see
 :func:`check_identity`). ``OUT/summary.json`` holds the tables' numbers, ``OUT/tables.md``
 the Markdown and ``OUT/*.png`` the figures.
+
+Size: one study: error models, blocks, rollouts, tables and CLI, kept together so the tables it
+prints come from one file.
 """
 
 from __future__ import annotations

@@ -17,6 +17,8 @@ Reads what :mod:`benchmarks.sweep` wrote (``results.csv``, ``cells/*.json``, ``c
 - ``actions.png``: diffused vs projected actions of one GrOMP rollout (paper Fig. 3c);
 - ``off_manifold.png``: the object's off-manifold error over the episode per arm (beyond the
   paper).
+
+Size: one report: tables, checks and figures read the same result rows.
 """
 
 from __future__ import annotations

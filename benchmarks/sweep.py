@@ -29,6 +29,8 @@ arm, each GrOMP arm's bandit state and history, projection-loss priors, rollout 
 datasets and estimators used, with digests) and ``config.json``. A rerun with the same ``--out``
 skips finished work (cells, single arms of a cell, trained policies), so a killed sweep resumes
 where it stopped; another configuration, judge version or changed data is refused.
+
+Size: the paper's protocol end to end (plan, seeds, arms, resumable execution, results format).
 """
 
 from __future__ import annotations

@@ -20,6 +20,9 @@ The ``*_soa`` functions, :func:`matmul_cols`, :func:`left_mult_map`,
 :func:`relative_features_map` and :func:`karcher_mean` are the unchecked
 structure-of-arrays building blocks of the public maps (no validation; ``(6, n)`` / ``(3, n)``
 component-row layout); the task manifold's fast paths use them directly.
+
+Size: the SE(3)/SO(3) maps and the unchecked structure-of-arrays kernels they are built from;
+the fast paths share private constants and must stay numerically identical.
 """
 
 from __future__ import annotations

@@ -44,6 +44,9 @@ tangent space). Keep the demonstrated rotation spread below ``pi`` about the mea
 
 :meth:`TaskManifold.project` on short chunks runs the same formulas through the fused kernel of
 :mod:`gromp_policies.manifold_fused` (a speed path only; this module is the definition).
+
+Size: the paper's PGA (fit, projection, loss, save/load) in one class; the fused fast path is in
+:mod:`gromp_policies.manifold_fused`.
 """
 
 from __future__ import annotations

@@ -87,6 +87,9 @@ receptacle and the battery cover): one contact patch per pad, far fewer constrai
 
 Named read-outs go through ``self.physics`` (:class:`gromp_envs.core.physics.Physics`):
 ``tool_pose()``, ``object_pose()``, ``inhand_pose()``, ``finger_contacts()``, ...
+
+Size: one class, the base env: the Gymnasium API, the hook contract, the judge and the reset
+spread that every task relies on.
 """
 
 from __future__ import annotations

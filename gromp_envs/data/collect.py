@@ -29,6 +29,9 @@ DatasetIdentity`: task, env id, base seed, number of episodes, tactile mode, raw
 not, expert style and version, judge version, env keyword arguments, the env's physics digest)
 and a SHA-256 digest of every episode; readers given an expected identity refuse a dataset that
 differs.
+
+Size: collection: seeding, recording, identity, resumable collection and its CLI share the per-
+attempt contract.
 """
 
 from __future__ import annotations

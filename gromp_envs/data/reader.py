@@ -9,6 +9,9 @@ GrOMP schema version, environment version, array shapes and file integrity, and 
 Alignment: Minari stores ``T + 1`` observations/infos (the reset one first) and ``T`` actions.
 The episode dicts drop the last observation/info so that row ``t`` holds the observation, the
 ground truth *at that observation* and the action commanded in response to it.
+
+Size: one reader: opening, identity checks, plausibility and the episode/pose views share the
+dataset handle and its validation.
 """
 
 from __future__ import annotations

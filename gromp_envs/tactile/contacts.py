@@ -16,6 +16,9 @@ over each cell and blurred by a Gaussian of width ``sigma`` (the gel spreading t
 raster is 4x finer than the gel grid, with a margin around the active area so contacts just
 outside it still load its border cells. The per-contact loops run compiled
 (:mod:`gromp_envs.tactile.kernels`).
+
+Size: the contact stage: reading the pad contacts and rasterising their pressure, with the
+compiled kernels of both (about half the module).
 """
 
 from __future__ import annotations

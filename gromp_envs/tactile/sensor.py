@@ -25,6 +25,9 @@ the pad (MuJoCo's contact forces): ``F / (k A)`` while it sticks, saturating at 
 describes a flat face contact by the corners of the overlap polygon and a line contact by its
 end points (for mesh and other convex pairs through multi-point CCD, on by default in MuJoCo 4;
 keep ``multiccd`` enabled). A single contact point is read as a small round patch.
+
+Size: the sensor class and :func:`sensor_update`, the compiled kernel that chains the stages for
+one update (its ~150 lines mirror the class's direct-mode path and must change with it).
 """
 
 from __future__ import annotations

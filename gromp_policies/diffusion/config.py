@@ -24,6 +24,10 @@ Presets:
 
 Everything here is plain Python (no torch import), so configs can be built and serialised
 without touching the network code.
+
+Size: the typed configuration of the whole baseline (encoder, U-Net, noise, policy, data,
+training) and its presets; splitting it would scatter the validation that ties the parts
+together.
 """
 
 from __future__ import annotations

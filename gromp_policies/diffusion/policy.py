@@ -50,6 +50,9 @@ GrOMP projects commanded tool poses onto the task manifold. Two ways fit this po
    loop yourself with ``predict_chunk`` and an external executor, or replace what is queued
    with :meth:`set_queue`. Step the *unwrapped* env then (or accept that the wrapper's per-step
    projection re-projects already projected poses, which only matters if ``T_to`` changed).
+
+Size: one class, the policy (an ``nn.Module`` with its SB3-style ``predict``), and its identity
+record.
 """
 
 from __future__ import annotations

@@ -36,6 +36,9 @@ What the loop does (paper, "Demonstration Processing"; Chi et al. 2023 for the r
    :meth:`DiffusionPolicy.save`). ``resume=True`` continues from ``checkpoint.pt`` exactly:
    batches are a function of ``(seed, epoch)``, the augmentation noise of ``(seed, item)``, and
    the diffusion noise generator's state is checkpointed.
+
+Size: the training loop with its data loading, evaluation and CLI (as Diffusion Policy's own
+train script).
 """
 
 from __future__ import annotations

@@ -11,6 +11,8 @@ plus optional per-sample task names, shear fields (``obs["shear"]``), and, for f
 as sequences (handling sessions, policy rollouts), the group (episode) and step index of each
 frame, its kind (``"session"``, ``"expert"``, ...) and whether the object was held. Everything
 here is numpy only; torch is used by the model and the training loop.
+
+Size: the in-hand data container with its preprocessing; every model input is defined here once.
 """
 
 from __future__ import annotations

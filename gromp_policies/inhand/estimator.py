@@ -42,6 +42,8 @@ Checkpoint layout (one directory, see :meth:`InHandPoseEstimator.save`)::
     reference.npy     float32 (6, h, w) undeformed reference (input_mode="diff" only)
 
 Version-1 checkpoints (the paper's VAE without filter) load with the filter disabled.
+
+Size: one class, the estimator, with the nominal-grasp helpers it saves and loads.
 """
 
 from __future__ import annotations

@@ -36,6 +36,9 @@ with the lever arm :data:`SPIN_LEVER_M` (the gain absorbs the part's true half w
 
 All functions here are pure numpy (no torch); the filter state is two ``(D,)`` arrays
 (``D = 3``, or 4 with the spin).
+
+Size: one filter: the slip model, its parameters, the per-step filter and the shear increments
+it reads are tested and tuned together.
 """
 
 from __future__ import annotations

@@ -19,6 +19,8 @@ CLI::
 ``PATH`` is an in-hand dataset (see :func:`gromp_policies.inhand.dataset.load_inhand_dataset`),
 or several (``--dataset`` repeated, concatenated); ``--synthetic N`` trains on ``N`` synthetic
 samples instead (for a smoke test).
+
+Size: the training loop, the filter calibration that needs its predictions and the CLI.
 """
 
 from __future__ import annotations
