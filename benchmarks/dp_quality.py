@@ -45,7 +45,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 import os
 import sys
 import time
@@ -59,19 +58,14 @@ from gromp_envs.tasks.registry import task_names
 
 #: Task short names (from the task registry).
 TASKS = task_names()
-#: z of the two-sided 95% interval.
-Z95 = 1.959963984540054
 
 
-def wilson_interval(successes: int, trials: int, z: float = Z95) -> tuple[float, float]:
-    """Wilson score interval of a binomial proportion (95% by default)."""
-    if trials <= 0:
-        return 0.0, 1.0
-    p = successes / trials
-    denom = 1.0 + z * z / trials
-    centre = (p + z * z / (2 * trials)) / denom
-    half = z * math.sqrt(p * (1 - p) / trials + z * z / (4 * trials * trials)) / denom
-    return max(0.0, centre - half), min(1.0, centre + half)
+def wilson_interval(successes: int, trials: int) -> tuple[float, float]:
+    """95 % Wilson score interval (:func:`benchmarks.stats.wilson_interval`); ``(0, 1)`` for
+    no trials."""
+    from .stats import wilson_interval as _wilson
+
+    return (0.0, 1.0) if trials <= 0 else _wilson(successes, trials)
 
 
 def dataset_id(task: str, tactile: str) -> str:

@@ -56,15 +56,12 @@ ONSET_TRAVEL = 5e-4
 RAMP_TIME = 10.0
 
 
-def wilson(successes: int, n: int, z: float = 1.959963984540054) -> tuple[float, float]:
-    """95 % Wilson score interval of a binomial proportion."""
-    if n == 0:
-        return (0.0, 1.0)
-    p = successes / n
-    den = 1.0 + z * z / n
-    centre = (p + z * z / (2 * n)) / den
-    half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / den
-    return (max(0.0, centre - half), min(1.0, centre + half))
+def wilson(successes: int, n: int) -> tuple[float, float]:
+    """95 % Wilson score interval (:func:`benchmarks.stats.wilson_interval`); ``(0, 1)`` for
+    ``n == 0``."""
+    from .stats import wilson_interval
+
+    return (0.0, 1.0) if n == 0 else wilson_interval(successes, n)
 
 
 def inhand_change(T0: np.ndarray, T1: np.ndarray) -> tuple[float, float]:
