@@ -347,7 +347,7 @@ def _config(args: argparse.Namespace):
         progress=False,
     )
     if args.set:
-        from gromp_policies.diffusion.train import parse_assignment
+        from gromp_envs.configuration import parse_assignment
 
         cfg = cfg.updated(dict(parse_assignment(a) for a in args.set))
     import torch

@@ -70,6 +70,7 @@ from typing import Any
 
 import numpy as np
 
+from gromp_envs.configuration import add_set_argument, apply_assignments
 from gromp_envs.tasks.registry import TaskTable, task_names
 
 from . import stats
@@ -1451,6 +1452,7 @@ def main(argv: list[str] | None = None) -> int:
         action="store_true",
         help="only the goal-displacement and coverage tables (no rollouts, no bandit)",
     )
+    add_set_argument(parser, "seeds=5")
     args = parser.parse_args(argv)
     config = PROFILES[args.profile]
     changes = {
@@ -1464,6 +1466,11 @@ def main(argv: list[str] | None = None) -> int:
     }
     if changes:
         config = dataclasses.replace(config, **changes)
+    try:
+        config = apply_assignments(config, args.set)
+    except ValueError as err:
+        print(f"error: {err}", file=sys.stderr)
+        return 2
     out = args.out or Path("outputs") / f"projection-{args.profile}"
     _set_single_thread()
     run_study(

@@ -56,6 +56,7 @@ from typing import Any
 import numpy as np
 from tqdm import tqdm
 
+from gromp_envs.configuration import add_set_argument, apply_assignments
 from gromp_envs.layout import TACTILE_MODES
 from gromp_envs.safeio import atomic_write_bytes, atomic_write_json, read_json
 
@@ -1093,6 +1094,7 @@ def main(argv: list[str] | None = None) -> int:
         action="store_true",
         help="write one rollout per arm and cell to <out>/videos (needs moviepy)",
     )
+    add_set_argument(parser, "bandit_epsilon=0.2")
     args = parser.parse_args(argv)
 
     try:
@@ -1119,6 +1121,7 @@ def main(argv: list[str] | None = None) -> int:
             dp_train_steps=args.dp_steps,
             dp_inhand=args.dp_inhand,
         )
+        config = apply_assignments(config, args.set)
     except ValueError as err:
         print(f"error: {err}", file=sys.stderr)
         return 2

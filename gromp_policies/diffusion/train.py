@@ -59,6 +59,8 @@ from diffusers.optimization import get_cosine_schedule_with_warmup
 from diffusers.training_utils import EMAModel
 from tqdm.auto import tqdm
 
+from gromp_envs.configuration import add_set_argument, parse_assignment
+
 from .config import DiffusionConfig, get_profile
 from .dataset import ChunkDataset, split_episodes, validate_episode
 from .inhand_input import with_inhand_inputs
@@ -507,30 +509,13 @@ def build_parser() -> argparse.ArgumentParser:
         default=None,
         help="which EMA weights to deploy (default: preset's)",
     )
-    p.add_argument(
-        "--set",
-        action="append",
-        default=[],
-        metavar="PATH=VALUE",
-        help="change any config field, e.g. --set data.val_ratio=0 (VALUE read as JSON)",
-    )
+    add_set_argument(p, "data.val_ratio=0")
     p.add_argument("--resume", action="store_true", help="continue from OUT/checkpoint.pt")
     p.add_argument(
         "--overwrite", action="store_true", help="replace a policy already trained in OUT"
     )
     p.add_argument("--no-progress", action="store_true", help="hide the progress bar")
     return p
-
-
-def parse_assignment(text: str) -> tuple[str, Any]:
-    """``"a.b=VALUE"`` -> ``("a.b", value)`` with ``VALUE`` read as JSON (else kept a string)."""
-    path, sep, raw = text.partition("=")
-    if not sep or not path:
-        raise SystemExit(f"--set expects PATH=VALUE, got {text!r}")
-    try:
-        return path, json.loads(raw)
-    except json.JSONDecodeError:
-        return path, raw
 
 
 def main(argv: Sequence[str] | None = None) -> int:
