@@ -280,6 +280,9 @@ def closed_loop(policy, args: argparse.Namespace) -> dict[str, Any]:
 
 # ---------------------------------------------------------------------------- main
 def build_parser() -> argparse.ArgumentParser:
+    from gromp_policies.diffusion.config import ENCODER_KINDS, INHAND_INPUTS, SELECT_RULES
+    from gromp_policies.diffusion.config import PROFILES as DP_PROFILES
+
     p = argparse.ArgumentParser(
         prog="python -m benchmarks.dp_quality", description=__doc__.split("\n\n")[0]
     )
@@ -288,17 +291,17 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--heldout", type=int, default=10, help="held-out demonstrations (offline)")
     p.add_argument("--seeds", type=int, default=20, help="closed-loop trials (env seeds)")
     p.add_argument("--seed-base", type=int, default=500, help="first env seed of the trials")
-    p.add_argument("--inhand", choices=("none", "ihp", "oracle"), default="ihp")
+    p.add_argument("--inhand", choices=INHAND_INPUTS, default="ihp")
     p.add_argument("--policy", default=None, help="evaluate this saved policy (no training)")
     p.add_argument("--ihp-dir", default=None, help="in-hand estimator (default OUT/ihp-TASK)")
     p.add_argument("--ihp-sessions", type=int, default=100, help="in-hand sessions to train on")
     p.add_argument("--ihp-epochs", type=int, default=None, help="estimator epochs (its default)")
     p.add_argument("--tactile", choices=TACTILE_MODES, default="direct")
-    p.add_argument("--profile", default="quick", choices=("quick", "paper", "tiny"))
+    p.add_argument("--profile", default="quick", choices=tuple(DP_PROFILES))
     p.add_argument("--steps", type=int, default=None, help="override the preset's steps")
     p.add_argument("--n-obs-steps", type=int, default=None)
-    p.add_argument("--encoder", choices=("cnn", "coord", "keypoints"), default=None)
-    p.add_argument("--select", choices=("action_error", "final", "val_loss"), default=None)
+    p.add_argument("--encoder", choices=ENCODER_KINDS, default=None)
+    p.add_argument("--select", choices=SELECT_RULES, default=None)
     p.add_argument(
         "--set",
         action="append",

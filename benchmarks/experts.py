@@ -117,6 +117,7 @@ def _available(task: str) -> str | None:
 
 def main(argv: list[str] | None = None) -> int:
     from gromp_envs.data import TASKS
+    from gromp_envs.data.schema import EXPERT_STYLES
 
     p = argparse.ArgumentParser(
         prog="python -m benchmarks.experts", description=__doc__.split("\n")[0]
@@ -124,9 +125,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--tasks", nargs="+", choices=sorted(TASKS), default=list(TASKS))
     p.add_argument("--episodes", type=int, default=100)
     p.add_argument("--seed", type=int, default=0)
-    p.add_argument(
-        "--styles", nargs="+", choices=("clean", "kinesthetic"), default=["clean", "kinesthetic"]
-    )
+    p.add_argument("--styles", nargs="+", choices=EXPERT_STYLES, default=list(EXPERT_STYLES))
     p.add_argument(
         "--collect-dir",
         default=None,

@@ -650,6 +650,7 @@ def format_report(r: dict[str, Any]) -> str:
 
 
 def build_parser() -> argparse.ArgumentParser:
+    from gromp_policies.inhand.config import INPUT_MODES, MODEL_KINDS
     from gromp_policies.inhand.rollouts import ROLLOUT_KINDS
 
     p = argparse.ArgumentParser(
@@ -679,7 +680,7 @@ def build_parser() -> argparse.ArgumentParser:
         help="training rollouts per kind (default: sessions 80, expert kinds 60, dp 20, "
         "gromp-dp 10)",
     )
-    p.add_argument("--model", choices=("vae", "cnn"), default="cnn")
+    p.add_argument("--model", choices=MODEL_KINDS, default="cnn")
     p.add_argument("--dp-dir", default=None, help="a trained Diffusion Policy for dp kinds")
     p.add_argument("--demos", type=int, default=20, help="demonstrations of the trained DP")
     p.add_argument("--dim", type=int, default=None, help="GrOMP dimension (default: prior's)")
@@ -698,7 +699,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--samples", type=int, default=None, help="synthetic sample count")
     p.add_argument("--epochs", type=int, default=None)
     p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--input-mode", choices=("raw", "diff"), default=None)
+    p.add_argument("--input-mode", choices=INPUT_MODES, default=None)
     p.add_argument("--ckpt", default=None, help="evaluate this trained estimator (no training)")
     p.add_argument("--out", default=None, help="save the trained estimator here")
     p.add_argument("--threads", type=int, default=1, help="torch.set_num_threads")

@@ -109,6 +109,8 @@ def run_trial(task: str, policy: Any, manifold: Any, dim: int, inhand: Any, seed
 
 
 def main(argv: list[str] | None = None) -> dict[str, Any]:
+    from gromp_policies.inhand.config import MODEL_KINDS
+
     parser = argparse.ArgumentParser(
         prog="python -m benchmarks.inhand_vs_oracle", description=__doc__.split("\n\n")[0]
     )
@@ -118,7 +120,7 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     parser.add_argument("--ihp-dir", default=None, help="a trained estimator")
     parser.add_argument("--dp-dir", default=None, help="a trained Diffusion Policy")
     parser.add_argument("--data-dir", default="outputs/inhand")
-    parser.add_argument("--model", choices=("vae", "cnn"), default="cnn")
+    parser.add_argument("--model", choices=MODEL_KINDS, default="cnn")
     parser.add_argument("--dim", type=int, default=None, help="manifold dimension")
     parser.add_argument("--variant", default="goal", help="task manifold variant")
     parser.add_argument("--max-steps", type=int, default=256)

@@ -48,6 +48,8 @@ from typing import Any
 import mujoco
 import numpy as np
 
+from gromp_envs.data.schema import EXPERT_STYLES
+
 #: Offsets of the open-loop replay: sideways (m) and tilt (rad).
 LATERAL_GRID = (0.0, 0.00025, 0.0005, 0.00075, 0.001, 0.0015, 0.002)
 TILT_GRID = tuple(math.radians(a) for a in (0.0, 0.5, 1.0, 1.5, 2.0, 3.0))
@@ -417,9 +419,7 @@ def audit_task(task: str, demos: int, resets: int, replays: int, seeds: int) -> 
     )
     out["gel"] = {mode: gel_response(info.env_id, mode) for mode in ("direct", "flow")}
     out["resets"] = reset_audit(env, resets)
-    out["demos"] = {
-        style: asdict(demo_audit(env, style, demos)) for style in ("clean", "kinesthetic")
-    }
+    out["demos"] = {style: asdict(demo_audit(env, style, demos)) for style in EXPERT_STYLES}
     out["replay"] = replay_audit(env, replays) if replays > 0 else None
     env.close()
     return out

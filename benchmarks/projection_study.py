@@ -71,7 +71,9 @@ from typing import Any
 import numpy as np
 
 from gromp_envs.configuration import add_set_argument, apply_assignments
+from gromp_envs.data.schema import EXPERT_STYLES
 from gromp_envs.tasks.registry import TaskTable, task_names
+from gromp_policies.manifold import FRAMES, VARIANTS
 
 from . import stats
 
@@ -92,7 +94,7 @@ PUSH_BOUND = 5e-5
 ERROR_KINDS = ("none", "lateral", "tilt", "jitter", "dp")
 SPREADS = ("default", "handoff")
 #: Expert styles (``gromp_envs.experts.make_expert(env, style=...)``) of demos and rollouts.
-STYLES = ("clean", "kinesthetic")
+STYLES = EXPERT_STYLES
 
 
 def condition_name(spread: str, style: str = "clean") -> str:
@@ -202,7 +204,7 @@ class BanditSpec:
     error: ErrorModel = ErrorModel("dp", 1e-3)
     step_size: float = 0.025
     epsilon: float = 0.1
-    variants: tuple[str, ...] = ("paper", "goal", "phase")
+    variants: tuple[str, ...] = VARIANTS
     spread: str = "default"
 
 
@@ -236,7 +238,7 @@ class StudyConfig:
                 raise ValueError(f"block {b.name}: unknown variant(s) {bad}")
             if any(d not in range(7) for d in b.dims):
                 raise ValueError(f"block {b.name}: dims must lie in 0..6")
-            if any(f not in ("object", "tool") for f in b.frames):
+            if any(f not in FRAMES for f in b.frames):
                 raise ValueError(f"block {b.name}: frames must be 'object' or 'tool'")
         if self.seeds < 1 or self.horizon < 1:
             raise ValueError("seeds and horizon must be >= 1")
@@ -262,7 +264,7 @@ def _errors(*texts: str) -> tuple[ErrorModel, ...]:
 
 
 _ALL_DIMS = tuple(range(7))
-_VARIANTS = ("paper", "goal", "phase")
+_VARIANTS = VARIANTS
 
 PROFILES: dict[str, StudyConfig] = {
     # About 1.5 CPU-hours (0.5 CPU-s per rollout on average; see benchmarks/README.md).
@@ -300,7 +302,7 @@ PROFILES: dict[str, StudyConfig] = {
                 "slip",
                 "default",
                 ("paper", "phase"),
-                ("object", "tool"),
+                tuple(FRAMES),
                 (20,),
                 (1, 2, 3),
                 _errors("none", "dp:1mm"),
@@ -354,7 +356,7 @@ PROFILES: dict[str, StudyConfig] = {
                 "slip",
                 "default",
                 _VARIANTS,
-                ("object", "tool"),
+                tuple(FRAMES),
                 (20, 100),
                 _ALL_DIMS,
                 _errors("none", "lateral:1mm", "dp:1mm"),

@@ -26,8 +26,10 @@ QUICK_GOAL_S = 600.0
 
 
 def main(argv: list[str] | None = None) -> int:
+    from gromp_policies.diffusion.config import PROFILES as DP_PROFILES
+
     p = argparse.ArgumentParser(prog="python -m benchmarks.train_time", description=__doc__)
-    p.add_argument("--profile", default="quick", choices=("quick", "paper", "tiny"))
+    p.add_argument("--profile", default="quick", choices=tuple(DP_PROFILES))
     p.add_argument("--demos", type=int, default=10, help="synthetic demonstrations")
     p.add_argument("--length", type=int, default=256, help="steps per demonstration")
     p.add_argument("--steps", type=int, default=None, help="override the preset's steps")

@@ -38,6 +38,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from gromp_envs.data.schema import EXPERT_STYLES
 from gromp_envs.geometry import matrix_to_pose9, se3_inv, so3_exp, so3_log
 
 #: Standard deviation (m) of the hand tremor added to commands at full tremor.
@@ -45,8 +46,9 @@ TREMOR_STD = 1e-4
 #: Bounds of the accumulated tracking correction (m, rad).
 MAX_CORR_LIN = 0.004
 MAX_CORR_ANG = 0.05
-#: Demonstration styles of :class:`ObjectPathExpert`.
-STYLES = ("clean", "kinesthetic")
+#: Demonstration styles of :class:`ObjectPathExpert` (defined once, as the dataset schema's
+#: :data:`~gromp_envs.data.schema.EXPERT_STYLES`).
+STYLES = EXPERT_STYLES
 
 
 def pose_error(T_from: ArrayLike, T_to: ArrayLike) -> tuple[float, float]:

@@ -61,7 +61,14 @@ from tqdm.auto import tqdm
 
 from gromp_envs.configuration import add_set_argument, parse_assignment
 
-from .config import DiffusionConfig, get_profile
+from .config import (
+    ENCODER_KINDS,
+    INHAND_INPUTS,
+    PROFILES,
+    SELECT_RULES,
+    DiffusionConfig,
+    get_profile,
+)
 from .dataset import ChunkDataset, split_episodes, validate_episode
 from .inhand_input import with_inhand_inputs
 from .metrics import chunk_errors
@@ -488,7 +495,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--data-dir", default=None, help="datasets root for a dataset id")
     p.add_argument("--out", required=True, help="output directory (checkpoints, policy/)")
-    p.add_argument("--profile", choices=("quick", "paper", "tiny"), default="quick")
+    p.add_argument("--profile", choices=tuple(PROFILES), default="quick")
     p.add_argument("--max-demos", type=int, default=None, help="use the first N demonstrations")
     p.add_argument("--seed", type=int, default=None, help="training seed (default: preset's)")
     p.add_argument("--steps", type=int, default=None, help="override the number of steps")
@@ -497,15 +504,15 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--n-obs-steps", type=int, default=None, help="observation horizon T_o")
     p.add_argument(
         "--inhand",
-        choices=("none", "ihp", "oracle"),
+        choices=INHAND_INPUTS,
         default=None,
         help="in-hand pose input (ihp needs --ihp-dir and a dataset with --tactile-rgb)",
     )
     p.add_argument("--ihp-dir", default=None, help="trained in-hand pose estimator (for ihp)")
-    p.add_argument("--encoder", choices=("cnn", "coord", "keypoints"), default=None)
+    p.add_argument("--encoder", choices=ENCODER_KINDS, default=None)
     p.add_argument(
         "--select",
-        choices=("action_error", "final", "val_loss"),
+        choices=SELECT_RULES,
         default=None,
         help="which EMA weights to deploy (default: preset's)",
     )

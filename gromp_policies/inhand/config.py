@@ -36,6 +36,9 @@ PoseLoss = Literal["mse", "l1", "smooth_l1", "nll"]
 LRSchedule = Literal["constant", "cosine"]
 ModelKind = Literal["vae", "cnn"]
 MODEL_KINDS = ("vae", "cnn")
+#: Network input modes (:attr:`IHPConfig.input_mode`): raw frames or their difference from the
+#: reference frame.
+INPUT_MODES = ("raw", "diff")
 
 
 @dataclass
@@ -186,8 +189,8 @@ class IHPConfig:
             )
         if self.model not in MODEL_KINDS:
             raise ValueError(f"model must be one of {MODEL_KINDS}, got {self.model!r}")
-        if self.input_mode not in ("raw", "diff"):
-            raise ValueError(f"input_mode must be 'raw' or 'diff', got {self.input_mode!r}")
+        if self.input_mode not in INPUT_MODES:
+            raise ValueError(f"input_mode must be one of {INPUT_MODES}, got {self.input_mode!r}")
         if self.pose_loss not in ("mse", "l1", "smooth_l1", "nll"):
             raise ValueError(
                 f"pose_loss must be 'mse', 'l1', 'smooth_l1' or 'nll', got {self.pose_loss!r}"

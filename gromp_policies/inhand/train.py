@@ -40,7 +40,7 @@ import torch
 from numpy.typing import ArrayLike, NDArray
 from tqdm.auto import tqdm
 
-from gromp_policies.inhand.config import IHPConfig
+from gromp_policies.inhand.config import INPUT_MODES, MODEL_KINDS, IHPConfig
 from gromp_policies.inhand.dataset import (
     InHandDataset,
     TargetNormalizer,
@@ -595,12 +595,12 @@ def _parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
     )
     p.add_argument("--data-dir", default=None, help="datasets root for a task name")
     p.add_argument("--test-dataset", action="append", help="frames of other seeds to score")
-    p.add_argument("--model", choices=("vae", "cnn"), default=IHPConfig.model)
+    p.add_argument("--model", choices=MODEL_KINDS, default=IHPConfig.model)
     p.add_argument("--epochs", type=int, default=IHPConfig.epochs)
     p.add_argument("--seed", type=int, default=IHPConfig.seed)
     p.add_argument("--task", action="append", help="train only on these task names")
     p.add_argument("--downsample", type=int, default=IHPConfig.downsample)
-    p.add_argument("--input-mode", choices=("raw", "diff"), default=IHPConfig.input_mode)
+    p.add_argument("--input-mode", choices=INPUT_MODES, default=IHPConfig.input_mode)
     p.add_argument("--despeckle", type=int, default=IHPConfig.despeckle)
     p.add_argument("--use-shear", action="store_true", help="feed the shear field too")
     p.add_argument(
