@@ -24,8 +24,7 @@ from gromp_envs.tactile.gel import (
     spread_field,
 )
 from gromp_envs.tactile.scene import TEST_SCENE_PATH, PressScene, load_test_model
-from tests.reference.tactile import slip_limit
-from tests.test_tactile_contacts import ReferenceRaster, reference_read_pad_contacts
+from tests.reference.tactile import ReferenceRaster, reference_read_pad_contacts, slip_limit
 
 #: Interior cells of the 16 x 12 mm contact patch of the test box (rows 4..8, cols 5..12).
 PATCH = (slice(4, 9), slice(5, 13))
