@@ -25,7 +25,7 @@ def _policy(profile: str, seed: int):
     import torch
 
     from gromp_policies.diffusion import DiffusionPolicy, PolicyNormalizer, get_profile
-    from gromp_policies.diffusion.synthetic import make_synthetic_episodes
+    from gromp_policies.testing import make_synthetic_episodes
 
     episodes = make_synthetic_episodes(2, length=16, seed=seed)
     torch.manual_seed(seed)

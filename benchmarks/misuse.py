@@ -427,8 +427,8 @@ def _collect_absolute(tmp: Path) -> str:
 def _finished_policy(tmp: Path) -> Path:
     """A folder holding a trained DP policy (tiny, untrained weights suffice)."""
     from gromp_policies.diffusion.config import DiffusionConfig
-    from gromp_policies.diffusion.synthetic import make_synthetic_episodes
     from gromp_policies.diffusion.train import POLICY_DIR, train_policy
+    from gromp_policies.testing import make_synthetic_episodes
 
     out = tmp / "run"
     config = DiffusionConfig.preset("tiny", num_steps=2)

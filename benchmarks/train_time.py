@@ -12,8 +12,8 @@ construction with 64 pairs x 8 copies per episode, all gradient steps, validatio
 judges it against the goal of the quick profile (10 minutes for 10 demonstrations on CPU).
 Both the wall time and the process CPU time are printed; ``--clock cpu`` judges the CPU time,
 the robust figure while other processes share the machine (the load average is printed too).
-Synthetic demonstrations (``gromp_policies.diffusion.synthetic``) have the env's shapes and
-episode length; the cost does not depend on their content.
+Synthetic demonstrations (``gromp_policies.testing.make_synthetic_episodes``) have the env's
+shapes and episode length; the cost does not depend on their content.
 """
 
 from __future__ import annotations

@@ -14,7 +14,7 @@ from gromp_policies.diffusion.dataset import (
     validate_episode,
 )
 from gromp_policies.diffusion.normalizer import ChannelNormalizer, PolicyNormalizer
-from gromp_policies.diffusion.synthetic import make_synthetic_episodes
+from gromp_policies.testing import make_synthetic_episodes
 
 
 @pytest.fixture(scope="module")

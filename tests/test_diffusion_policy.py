@@ -10,8 +10,8 @@ from gromp_policies.diffusion.config import get_profile
 from gromp_policies.diffusion.dataset import ChunkDataset
 from gromp_policies.diffusion.normalizer import ChannelNormalizer, PolicyNormalizer
 from gromp_policies.diffusion.policy import FORMAT_VERSION, DiffusionPolicy
-from gromp_policies.diffusion.synthetic import make_synthetic_episodes
 from gromp_policies.lie import pose9_to_matrix
+from gromp_policies.testing import make_synthetic_episodes
 
 torch.set_num_threads(1)
 

@@ -16,7 +16,6 @@ from gromp_policies.diffusion.config import (
     get_profile,
 )
 from gromp_policies.diffusion.policy import DiffusionPolicy
-from gromp_policies.diffusion.synthetic import make_synthetic_episodes
 from gromp_policies.diffusion.train import (
     load_episodes,
     load_episodes_npz,
@@ -24,6 +23,7 @@ from gromp_policies.diffusion.train import (
     save_episodes_npz,
     train_policy,
 )
+from gromp_policies.testing import make_synthetic_episodes
 
 torch.set_num_threads(1)
 

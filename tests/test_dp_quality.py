@@ -17,8 +17,8 @@ from gromp_policies.diffusion import (
     sample_spread,
     step_lengths,
 )
-from gromp_policies.diffusion.synthetic import make_synthetic_episodes
 from gromp_policies.lie import matrix_to_pose9, rot_xyz
+from gromp_policies.testing import make_synthetic_episodes
 
 torch.set_num_threads(1)
 

@@ -12,8 +12,8 @@ from typing import Any
 
 import torch
 
+from ..testing import make_synthetic_episodes
 from .config import get_profile
-from .synthetic import make_synthetic_episodes
 from .train import train_policy
 
 
