@@ -36,13 +36,15 @@ the same seeds. ``--json PATH`` writes every figure (keys ``success``, ``wilson_
 ``wilson_high``, ``jitter_mm``, ``train_seconds``, ``offline_mm``, ...);
 ``python -m benchmarks.dp_quality --table A.json B.json ...`` prints them as the Markdown table
 of ``benchmarks/README.md``.
+
+Size: one benchmark script: its measurement, CLI and report stay together so the figures it
+prints come from one file.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
-import math
 import os
 import sys
 import time
@@ -51,20 +53,19 @@ from typing import Any
 
 import numpy as np
 
-TASKS = ("peg", "nut", "usb", "battery")
-#: z of the two-sided 95% interval.
-Z95 = 1.959963984540054
+from gromp_envs.layout import TACTILE_MODES
+from gromp_envs.tasks.registry import task_names
+
+#: Task short names (from the task registry).
+TASKS = task_names()
 
 
-def wilson_interval(successes: int, trials: int, z: float = Z95) -> tuple[float, float]:
-    """Wilson score interval of a binomial proportion (95% by default)."""
-    if trials <= 0:
-        return 0.0, 1.0
-    p = successes / trials
-    denom = 1.0 + z * z / trials
-    centre = (p + z * z / (2 * trials)) / denom
-    half = z * math.sqrt(p * (1 - p) / trials + z * z / (4 * trials * trials)) / denom
-    return max(0.0, centre - half), min(1.0, centre + half)
+def wilson_interval(successes: int, trials: int) -> tuple[float, float]:
+    """95 % Wilson score interval (:func:`benchmarks.stats.wilson_interval`); ``(0, 1)`` for
+    no trials."""
+    from .stats import wilson_interval as _wilson
+
+    return (0.0, 1.0) if trials <= 0 else _wilson(successes, trials)
 
 
 def dataset_id(task: str, tactile: str) -> str:
@@ -279,6 +280,9 @@ def closed_loop(policy, args: argparse.Namespace) -> dict[str, Any]:
 
 # ---------------------------------------------------------------------------- main
 def build_parser() -> argparse.ArgumentParser:
+    from gromp_policies.diffusion.config import ENCODER_KINDS, INHAND_INPUTS, SELECT_RULES
+    from gromp_policies.diffusion.config import PROFILES as DP_PROFILES
+
     p = argparse.ArgumentParser(
         prog="python -m benchmarks.dp_quality", description=__doc__.split("\n\n")[0]
     )
@@ -287,17 +291,17 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--heldout", type=int, default=10, help="held-out demonstrations (offline)")
     p.add_argument("--seeds", type=int, default=20, help="closed-loop trials (env seeds)")
     p.add_argument("--seed-base", type=int, default=500, help="first env seed of the trials")
-    p.add_argument("--inhand", choices=("none", "ihp", "oracle"), default="ihp")
+    p.add_argument("--inhand", choices=INHAND_INPUTS, default="ihp")
     p.add_argument("--policy", default=None, help="evaluate this saved policy (no training)")
     p.add_argument("--ihp-dir", default=None, help="in-hand estimator (default OUT/ihp-TASK)")
     p.add_argument("--ihp-sessions", type=int, default=100, help="in-hand sessions to train on")
     p.add_argument("--ihp-epochs", type=int, default=None, help="estimator epochs (its default)")
-    p.add_argument("--tactile", choices=("direct", "flow"), default="direct")
-    p.add_argument("--profile", default="quick", choices=("quick", "paper", "tiny"))
+    p.add_argument("--tactile", choices=TACTILE_MODES, default="direct")
+    p.add_argument("--profile", default="quick", choices=tuple(DP_PROFILES))
     p.add_argument("--steps", type=int, default=None, help="override the preset's steps")
     p.add_argument("--n-obs-steps", type=int, default=None)
-    p.add_argument("--encoder", choices=("cnn", "coord", "keypoints"), default=None)
-    p.add_argument("--select", choices=("action_error", "final", "val_loss"), default=None)
+    p.add_argument("--encoder", choices=ENCODER_KINDS, default=None)
+    p.add_argument("--select", choices=SELECT_RULES, default=None)
     p.add_argument(
         "--set",
         action="append",
@@ -346,7 +350,7 @@ def _config(args: argparse.Namespace):
         progress=False,
     )
     if args.set:
-        from gromp_policies.diffusion.train import parse_assignment
+        from gromp_envs.configuration import parse_assignment
 
         cfg = cfg.updated(dict(parse_assignment(a) for a in args.set))
     import torch

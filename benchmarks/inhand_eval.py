@@ -28,6 +28,9 @@ kept under ``--data-dir``. ``--fresh`` records and trains everything again (afte
 the physics or the gel model).
 
 The latency of single estimates on one CPU thread (goal <= 2 ms) is printed as well.
+
+Size: one benchmark script: profiles, data preparation, scoring and the CLI of the estimator
+evaluation.
 """
 
 from __future__ import annotations
@@ -44,6 +47,9 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+
+from gromp_envs.layout import SHEAR_SHAPE
+from gromp_envs.tasks.registry import task_names
 
 #: Accuracy goals on rollout frames of held-out seeds (issue "in-hand pose estimates that hold
 #: where they are used"), per task: coordinate -> MAE goal (mm for y/z, degrees for theta).
@@ -118,7 +124,7 @@ def measure_latency(
     torch.set_num_threads(threads)
     try:
         if shear is None:
-            shear = np.zeros((4, 13, 18), np.float32)
+            shear = np.zeros(SHEAR_SHAPE, np.float32)
         other = tactile_rgb.copy()
         other[0, 0, 0, 0] ^= 1
         obs_pair = (
@@ -400,7 +406,7 @@ def inventory(data_dir: str | os.PathLike) -> str:
     return "\n".join(rows)
 
 
-def _episodes(kinds: Sequence[str], override: int | None, default: dict[str, int]):
+def episode_counts(kinds: Sequence[str], override: int | None, default: dict[str, int]):
     return {k: default[k] if override is None else int(override) for k in kinds}
 
 
@@ -414,10 +420,10 @@ def run_rollouts(args: argparse.Namespace) -> dict[str, Any]:
     torch.set_num_threads(args.threads)
     results: dict[str, Any] = {"tasks": {}, "command": args.command}
     for task in args.task:
-        test_eps = _episodes(args.kinds, args.test_episodes, TEST_EPISODES)
+        test_eps = episode_counts(args.kinds, args.test_episodes, TEST_EPISODES)
         test_paths = ensure_frames(task, args.kinds, "test", test_eps, args)
         train_paths: list[Path] = []
-        train_eps = _episodes(args.train_kinds, args.train_episodes, TRAIN_EPISODES)
+        train_eps = episode_counts(args.train_kinds, args.train_episodes, TRAIN_EPISODES)
         if args.collect_only:
             ensure_frames(task, args.train_kinds, "train", train_eps, args)
             continue
@@ -643,7 +649,8 @@ def format_report(r: dict[str, Any]) -> str:
     return "\n".join(lines)
 
 
-def _parser() -> argparse.ArgumentParser:
+def build_parser() -> argparse.ArgumentParser:
+    from gromp_policies.inhand.config import INPUT_MODES, MODEL_KINDS
     from gromp_policies.inhand.rollouts import ROLLOUT_KINDS
 
     p = argparse.ArgumentParser(
@@ -657,7 +664,7 @@ def _parser() -> argparse.ArgumentParser:
         help="frames to score: policy rollouts of held-out seeds (default), a handling-session "
         "dataset (--dataset) or synthetic renders",
     )
-    p.add_argument("--task", action="append", choices=("peg", "nut", "usb", "battery"))
+    p.add_argument("--task", action="append", choices=task_names())
     p.add_argument("--kinds", nargs="+", choices=ROLLOUT_KINDS, default=list(DEFAULT_TEST_KINDS))
     p.add_argument(
         "--train-kinds", nargs="+", choices=ROLLOUT_KINDS, default=list(DEFAULT_TRAIN_KINDS)
@@ -673,7 +680,7 @@ def _parser() -> argparse.ArgumentParser:
         help="training rollouts per kind (default: sessions 80, expert kinds 60, dp 20, "
         "gromp-dp 10)",
     )
-    p.add_argument("--model", choices=("vae", "cnn"), default="cnn")
+    p.add_argument("--model", choices=MODEL_KINDS, default="cnn")
     p.add_argument("--dp-dir", default=None, help="a trained Diffusion Policy for dp kinds")
     p.add_argument("--demos", type=int, default=20, help="demonstrations of the trained DP")
     p.add_argument("--dim", type=int, default=None, help="GrOMP dimension (default: prior's)")
@@ -692,7 +699,7 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--samples", type=int, default=None, help="synthetic sample count")
     p.add_argument("--epochs", type=int, default=None)
     p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--input-mode", choices=("raw", "diff"), default=None)
+    p.add_argument("--input-mode", choices=INPUT_MODES, default=None)
     p.add_argument("--ckpt", default=None, help="evaluate this trained estimator (no training)")
     p.add_argument("--out", default=None, help="save the trained estimator here")
     p.add_argument("--threads", type=int, default=1, help="torch.set_num_threads")
@@ -705,7 +712,7 @@ def _parser() -> argparse.ArgumentParser:
 def main(argv: Sequence[str] | None = None) -> dict[str, Any]:
     import sys
 
-    args = _parser().parse_args(argv)
+    args = build_parser().parse_args(argv)
     args.command = "python -m benchmarks.inhand_eval " + " ".join(
         sys.argv[1:] if argv is None else list(argv)
     )

@@ -33,6 +33,8 @@ from typing import Any
 
 import numpy as np
 
+from gromp_envs.tasks.registry import task_index, task_names
+
 from .stats import mcnemar_exact, wilson_interval
 
 #: The goal: GrOMP with the estimate within this of GrOMP with the true pose.
@@ -43,7 +45,7 @@ TRIAL_SEED_BASE = 31_000_000
 
 def trial_seed(task: str, trial: int) -> int:
     """Env seed of paired trial ``trial`` of ``task``."""
-    key = ("peg", "nut", "usb", "battery").index(task)
+    key = task_index(task)
     state = np.random.SeedSequence(TRIAL_SEED_BASE + key, spawn_key=(trial,)).generate_state(1)
     return int(state[0])
 
@@ -107,16 +109,18 @@ def run_trial(task: str, policy: Any, manifold: Any, dim: int, inhand: Any, seed
 
 
 def main(argv: list[str] | None = None) -> dict[str, Any]:
+    from gromp_policies.inhand.config import MODEL_KINDS
+
     parser = argparse.ArgumentParser(
         prog="python -m benchmarks.inhand_vs_oracle", description=__doc__.split("\n\n")[0]
     )
-    parser.add_argument("--task", default="peg", choices=("peg", "nut", "usb", "battery"))
+    parser.add_argument("--task", default="peg", choices=task_names())
     parser.add_argument("--trials", type=int, default=40)
     parser.add_argument("--demos", type=int, default=20)
     parser.add_argument("--ihp-dir", default=None, help="a trained estimator")
     parser.add_argument("--dp-dir", default=None, help="a trained Diffusion Policy")
     parser.add_argument("--data-dir", default="outputs/inhand")
-    parser.add_argument("--model", choices=("vae", "cnn"), default="cnn")
+    parser.add_argument("--model", choices=MODEL_KINDS, default="cnn")
     parser.add_argument("--dim", type=int, default=None, help="manifold dimension")
     parser.add_argument("--variant", default="goal", help="task manifold variant")
     parser.add_argument("--max-steps", type=int, default=256)
@@ -132,7 +136,7 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
 
     torch.set_num_threads(1)
     t0 = time.perf_counter()
-    ev = inhand_eval._parser().parse_args(
+    ev = inhand_eval.build_parser().parse_args(
         ["--task", args.task, "--data-dir", args.data_dir, "--model", args.model]
         + ["--demos", str(args.demos), "--seed", str(args.seed), "--no-progress"]
         + ([] if args.dp_dir is None else ["--dp-dir", args.dp_dir])
@@ -144,7 +148,7 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     ihp_dir = Path(args.ihp_dir or Path(args.data_dir) / args.task / f"ihp-{args.model}")
     if not (ihp_dir / "config.json").is_file():
         ev.out = str(ihp_dir)
-        eps = inhand_eval._episodes(ev.train_kinds, None, inhand_eval.TRAIN_EPISODES)
+        eps = inhand_eval.episode_counts(ev.train_kinds, None, inhand_eval.TRAIN_EPISODES)
         paths = inhand_eval.ensure_frames(args.task, ev.train_kinds, "train", eps, ev)
         inhand_eval.train_estimator(args.task, paths, ev)
     estimator = InHandPoseEstimator.load(ihp_dir)

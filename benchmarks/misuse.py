@@ -12,6 +12,8 @@ status is 1 if any case was not handled.
 
 Each case is also a test in ``tests/test_misuse.py`` (with finer assertions); this script is
 the quotable summary. It runs in a minute or two on one core (tiny datasets and models).
+
+Size: a table of ~40 small misuse cases, each a short function.
 """
 
 from __future__ import annotations
@@ -425,8 +427,8 @@ def _collect_absolute(tmp: Path) -> str:
 def _finished_policy(tmp: Path) -> Path:
     """A folder holding a trained DP policy (tiny, untrained weights suffice)."""
     from gromp_policies.diffusion.config import DiffusionConfig
-    from gromp_policies.diffusion.synthetic import make_synthetic_episodes
     from gromp_policies.diffusion.train import POLICY_DIR, train_policy
+    from gromp_policies.testing import make_synthetic_episodes
 
     out = tmp / "run"
     config = DiffusionConfig.preset("tiny", num_steps=2)
@@ -567,10 +569,10 @@ _SWEEP_ARGS = ["--profile", "tiny", "--tasks", "peg", "--no-progress", "--no-rep
 
 def _sweep_out(out: Path):
     from .config import profile
-    from .sweep import _check_or_write_config
+    from .sweep import check_or_write_config
 
     cfg = profile("tiny", tasks=("peg",))
-    _check_or_write_config(out, cfg)
+    check_or_write_config(out, cfg)
     return cfg
 
 

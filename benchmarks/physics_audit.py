@@ -31,6 +31,9 @@ Usage::
                                        [--replays 8] [--quick] [--json FILE]
 
 ``--quick`` is a smoke run (few episodes and seeds). Prints Markdown tables.
+
+Size: one benchmark script: each audit is a short function, kept beside the CLI that prints
+them.
 """
 
 from __future__ import annotations
@@ -45,6 +48,8 @@ from typing import Any
 import mujoco
 import numpy as np
 
+from gromp_envs.data.schema import EXPERT_STYLES
+
 #: Offsets of the open-loop replay: sideways (m) and tilt (rad).
 LATERAL_GRID = (0.0, 0.00025, 0.0005, 0.00075, 0.001, 0.0015, 0.002)
 TILT_GRID = tuple(math.radians(a) for a in (0.0, 0.5, 1.0, 1.5, 2.0, 3.0))
@@ -53,15 +58,12 @@ ONSET_TRAVEL = 5e-4
 RAMP_TIME = 10.0
 
 
-def wilson(successes: int, n: int, z: float = 1.959963984540054) -> tuple[float, float]:
-    """95 % Wilson score interval of a binomial proportion."""
-    if n == 0:
-        return (0.0, 1.0)
-    p = successes / n
-    den = 1.0 + z * z / n
-    centre = (p + z * z / (2 * n)) / den
-    half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / den
-    return (max(0.0, centre - half), min(1.0, centre + half))
+def wilson(successes: int, n: int) -> tuple[float, float]:
+    """95 % Wilson score interval (:func:`benchmarks.stats.wilson_interval`); ``(0, 1)`` for
+    ``n == 0``."""
+    from .stats import wilson_interval
+
+    return (0.0, 1.0) if n == 0 else wilson_interval(successes, n)
 
 
 def inhand_change(T0: np.ndarray, T1: np.ndarray) -> tuple[float, float]:
@@ -417,9 +419,7 @@ def audit_task(task: str, demos: int, resets: int, replays: int, seeds: int) -> 
     )
     out["gel"] = {mode: gel_response(info.env_id, mode) for mode in ("direct", "flow")}
     out["resets"] = reset_audit(env, resets)
-    out["demos"] = {
-        style: asdict(demo_audit(env, style, demos)) for style in ("clean", "kinesthetic")
-    }
+    out["demos"] = {style: asdict(demo_audit(env, style, demos)) for style in EXPERT_STYLES}
     out["replay"] = replay_audit(env, replays) if replays > 0 else None
     env.close()
     return out

@@ -15,6 +15,9 @@ Learning and acting:
 - :func:`run_trial`: one trial of one arm (policy, policy through ``GrOMPWrapper``, the hold
   control or the scripted expert), judged by ``env.unwrapped.check_success()`` after the
   policy horizon.
+
+Size: the sweep's job graph: every job (demos, in-hand data, IHP, DP, manifold, trials) and the
+identities that key its cache.
 """
 
 from __future__ import annotations
@@ -45,7 +48,9 @@ N_DIMS = 7
 Reporter = Callable[..., None]
 
 
-def _quiet(stage: str, n: int | None = None, total: int | None = None, **postfix: Any) -> None:
+def quiet_reporter(
+    stage: str, n: int | None = None, total: int | None = None, **postfix: Any
+) -> None:
     """A reporter that reports nothing."""
 
 
@@ -207,7 +212,7 @@ def ensure_demos(
     data_dir: str | os.PathLike,
     *,
     expect_digest: str | None = None,
-    reporter: Reporter = _quiet,
+    reporter: Reporter = quiet_reporter,
 ) -> DemoPool:
     """``task``'s pool of ``config.demo_pool`` expert demonstrations, collected if absent.
 
@@ -332,7 +337,11 @@ def _check_inhand_meta(path: Path, task: str, config: SweepConfig) -> None:
 
 
 def ensure_inhand(
-    task: str, config: SweepConfig, data_dir: str | os.PathLike, *, reporter: Reporter = _quiet
+    task: str,
+    config: SweepConfig,
+    data_dir: str | os.PathLike,
+    *,
+    reporter: Reporter = quiet_reporter,
 ) -> Path:
     """``task``'s in-hand pose dataset (``config.ihp_sessions`` handling sessions), collected
     under its lock if absent (with an identity record naming the env's physics digest) and
@@ -394,7 +403,7 @@ def ensure_estimator(
     config: SweepConfig,
     data_dir: str | os.PathLike,
     *,
-    reporter: Reporter = _quiet,
+    reporter: Reporter = quiet_reporter,
 ) -> EstimatorRecord:
     """The tactile in-hand pose estimator the ``ihp`` arms of ``task`` use.
 
@@ -517,7 +526,8 @@ def load_estimator(record: EstimatorRecord | SweepConfig | str):
 
 def diffusion_config(config: SweepConfig, seed: int, progress: bool = False):
     """The :class:`DiffusionConfig` of the sweep's preset (CPU fallback for CUDA presets),
-    with the sweep's in-hand input (``config.dp_inhand``) when it is not ``"none"``.
+    with the sweep's in-hand input (``config.dp_inhand``) when it is not ``"none"`` and the
+    sweep's executed actions per prediction (``config.actions_per_prediction``).
 
     Raises:
         ValueError: ``dp_inhand`` set but this ``gromp_policies.diffusion`` has no
@@ -546,6 +556,8 @@ def diffusion_config(config: SweepConfig, seed: int, progress: bool = False):
                 "installation's gromp_policies.diffusion does not have"
             )
         cfg = cfg.replace(policy=dataclasses.replace(cfg.policy, inhand_input=config.dp_inhand))
+    if cfg.policy.n_action_steps != config.actions_per_prediction:  # the sweep's H_e rules
+        cfg = cfg.with_policy(n_action_steps=config.actions_per_prediction)
     return cfg
 
 
@@ -554,7 +566,7 @@ def train_policy(
     config: SweepConfig,
     seed: int,
     *,
-    reporter: Reporter = _quiet,
+    reporter: Reporter = quiet_reporter,
     estimator: Any = None,
 ):
     """Train the Diffusion Policy baseline of the configured preset on ``episodes``.

@@ -46,6 +46,9 @@ rerun with the same ``--out`` skips the ones already there, also after the grid 
 rerun with other settings, or after the simulator changed, is refused: see
 :func:`check_identity`). ``OUT/summary.json`` holds the tables' numbers, ``OUT/tables.md``
 the Markdown and ``OUT/*.png`` the figures.
+
+Size: one study: error models, blocks, rollouts, tables and CLI, kept together so the tables it
+prints come from one file.
 """
 
 from __future__ import annotations
@@ -67,19 +70,19 @@ from typing import Any
 
 import numpy as np
 
+from gromp_envs.configuration import add_set_argument, apply_assignments
+from gromp_envs.data.schema import EXPERT_STYLES
+from gromp_envs.tasks.registry import TaskTable, task_names
+from gromp_policies.manifold import FRAMES, VARIANTS
+
 from . import stats
 
-#: Tasks of the study: short name -> registered env id.
-TASK_IDS: dict[str, str] = {
-    "peg": "gromp_envs/PegInsertion-v0",
-    "nut": "gromp_envs/NutThreading-v0",
-    "usb": "gromp_envs/USBInsertion-v0",
-    "battery": "gromp_envs/BatteryCover-v0",
-}
-#: Radial clearance of each task (m), the tolerance of the held-out coverage check: peg 0.25 mm,
-#: USB-A shell 0.15 mm per side, battery cover 0.2 mm to its grooves, nut 0.15 mm (difference of
-#: the bolt and nut ridge helix radii).
-CLEARANCE: dict[str, float] = {"peg": 2.5e-4, "usb": 1.5e-4, "battery": 2.0e-4, "nut": 1.5e-4}
+#: Tasks of the study: short name -> registered env id (live view of the task registry).
+TASK_IDS: TaskTable[str] = TaskTable(lambda t: t.env_id)
+#: Radial clearance of each task (m), the tolerance of the held-out coverage check
+#: (``TaskSpec.clearance``): peg 0.25 mm, USB-A shell 0.15 mm per side, battery cover 0.2 mm to
+#: its grooves, nut 0.15 mm (difference of the bolt and nut ridge helix radii).
+CLEARANCE: TaskTable[float] = TaskTable(lambda t: t.clearance)
 #: Scale of the start-spread keywords in the "handoff" spread (``(lo, hi)`` ranges keep ``lo``).
 HANDOFF_SCALE = 0.25
 #: Steps per chunk of the chunked error models (the sweep executes 4 of 8 predicted poses).
@@ -91,7 +94,7 @@ PUSH_BOUND = 5e-5
 ERROR_KINDS = ("none", "lateral", "tilt", "jitter", "dp")
 SPREADS = ("default", "handoff")
 #: Expert styles (``gromp_envs.experts.make_expert(env, style=...)``) of demos and rollouts.
-STYLES = ("clean", "kinesthetic")
+STYLES = EXPERT_STYLES
 
 
 def condition_name(spread: str, style: str = "clean") -> str:
@@ -201,7 +204,7 @@ class BanditSpec:
     error: ErrorModel = ErrorModel("dp", 1e-3)
     step_size: float = 0.025
     epsilon: float = 0.1
-    variants: tuple[str, ...] = ("paper", "goal", "phase")
+    variants: tuple[str, ...] = VARIANTS
     spread: str = "default"
 
 
@@ -235,7 +238,7 @@ class StudyConfig:
                 raise ValueError(f"block {b.name}: unknown variant(s) {bad}")
             if any(d not in range(7) for d in b.dims):
                 raise ValueError(f"block {b.name}: dims must lie in 0..6")
-            if any(f not in ("object", "tool") for f in b.frames):
+            if any(f not in FRAMES for f in b.frames):
                 raise ValueError(f"block {b.name}: frames must be 'object' or 'tool'")
         if self.seeds < 1 or self.horizon < 1:
             raise ValueError("seeds and horizon must be >= 1")
@@ -261,12 +264,12 @@ def _errors(*texts: str) -> tuple[ErrorModel, ...]:
 
 
 _ALL_DIMS = tuple(range(7))
-_VARIANTS = ("paper", "goal", "phase")
+_VARIANTS = VARIANTS
 
 PROFILES: dict[str, StudyConfig] = {
     # About 1.5 CPU-hours (0.5 CPU-s per rollout on average; see benchmarks/README.md).
     "quick": StudyConfig(
-        tasks=("peg", "nut", "usb", "battery"),
+        tasks=task_names(),
         blocks=(
             Block(
                 "main",
@@ -299,7 +302,7 @@ PROFILES: dict[str, StudyConfig] = {
                 "slip",
                 "default",
                 ("paper", "phase"),
-                ("object", "tool"),
+                tuple(FRAMES),
                 (20,),
                 (1, 2, 3),
                 _errors("none", "dp:1mm"),
@@ -311,7 +314,7 @@ PROFILES: dict[str, StudyConfig] = {
     ),
     # About 5 CPU-hours: use --workers (estimate in benchmarks/README.md).
     "full": StudyConfig(
-        tasks=("peg", "nut", "usb", "battery"),
+        tasks=task_names(),
         blocks=(
             Block(
                 "main",
@@ -353,7 +356,7 @@ PROFILES: dict[str, StudyConfig] = {
                 "slip",
                 "default",
                 _VARIANTS,
-                ("object", "tool"),
+                tuple(FRAMES),
                 (20, 100),
                 _ALL_DIMS,
                 _errors("none", "lateral:1mm", "dp:1mm"),
@@ -1451,6 +1454,7 @@ def main(argv: list[str] | None = None) -> int:
         action="store_true",
         help="only the goal-displacement and coverage tables (no rollouts, no bandit)",
     )
+    add_set_argument(parser, "seeds=5")
     args = parser.parse_args(argv)
     config = PROFILES[args.profile]
     changes = {
@@ -1464,6 +1468,11 @@ def main(argv: list[str] | None = None) -> int:
     }
     if changes:
         config = dataclasses.replace(config, **changes)
+    try:
+        config = apply_assignments(config, args.set)
+    except ValueError as err:
+        print(f"error: {err}", file=sys.stderr)
+        return 2
     out = args.out or Path("outputs") / f"projection-{args.profile}"
     _set_single_thread()
     run_study(

@@ -29,6 +29,8 @@ arm, each GrOMP arm's bandit state and history, projection-loss priors, rollout 
 datasets and estimators used, with digests) and ``config.json``. A rerun with the same ``--out``
 skips finished work (cells, single arms of a cell, trained policies), so a killed sweep resumes
 where it stopped; another configuration, judge version or changed data is refused.
+
+Size: the paper's protocol end to end (plan, seeds, arms, resumable execution, results format).
 """
 
 from __future__ import annotations
@@ -54,6 +56,8 @@ from typing import Any
 import numpy as np
 from tqdm import tqdm
 
+from gromp_envs.configuration import add_set_argument, apply_assignments
+from gromp_envs.layout import TACTILE_MODES
 from gromp_envs.safeio import atomic_write_bytes, atomic_write_json, read_json
 
 from .config import (
@@ -395,7 +399,7 @@ def run_job(
     """
     from . import pipeline
 
-    report = reporter or pipeline._quiet
+    report = reporter or pipeline.quiet_reporter
     start = time.perf_counter()
     if job.kind == "demos":
         pool = pipeline.ensure_demos(job.task, config, data_dir, reporter=report)
@@ -683,7 +687,8 @@ def _run_record(config: SweepConfig) -> dict[str, Any]:
     return json.loads(json.dumps(record))  # JSON turns tuples into lists: compare serialised
 
 
-def _check_or_write_config(out_dir: Path, config: SweepConfig) -> None:
+def check_or_write_config(out_dir: Path, config: SweepConfig) -> None:
+    """Write ``out_dir/config.json`` or, when it exists, refuse a different configuration."""
     path = out_dir / "config.json"
     record = _run_record(config)
     if path.exists():
@@ -844,7 +849,7 @@ def run_sweep(
     """
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    _check_or_write_config(out, config)
+    check_or_write_config(out, config)
     data = str(Path(data_dir).resolve() if data_dir is not None else (out / "data").resolve())
     cells_dir, jobs_dir, policies_dir = out / "cells", out / "jobs", out / "policies"
 
@@ -1072,7 +1077,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--ihp-dir", default=None, help="a trained estimator (else trained)")
     parser.add_argument("--ihp-sessions", type=int, default=None)
     parser.add_argument("--ihp-epochs", type=int, default=None)
-    parser.add_argument("--tactile", choices=("flow", "direct"), default=None)
+    parser.add_argument("--tactile", choices=TACTILE_MODES, default=None)
     parser.add_argument("--style", default=None, help="demonstration style (clean|kinesthetic)")
     parser.add_argument("--dp-steps", type=int, default=None, help="DP training steps")
     parser.add_argument(
@@ -1089,6 +1094,7 @@ def main(argv: list[str] | None = None) -> int:
         action="store_true",
         help="write one rollout per arm and cell to <out>/videos (needs moviepy)",
     )
+    add_set_argument(parser, "bandit_epsilon=0.2")
     args = parser.parse_args(argv)
 
     try:
@@ -1115,6 +1121,7 @@ def main(argv: list[str] | None = None) -> int:
             dp_train_steps=args.dp_steps,
             dp_inhand=args.dp_inhand,
         )
+        config = apply_assignments(config, args.set)
     except ValueError as err:
         print(f"error: {err}", file=sys.stderr)
         return 2

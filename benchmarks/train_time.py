@@ -12,8 +12,8 @@ construction with 64 pairs x 8 copies per episode, all gradient steps, validatio
 judges it against the goal of the quick profile (10 minutes for 10 demonstrations on CPU).
 Both the wall time and the process CPU time are printed; ``--clock cpu`` judges the CPU time,
 the robust figure while other processes share the machine (the load average is printed too).
-Synthetic demonstrations (``gromp_policies.diffusion.synthetic``) have the env's shapes and
-episode length; the cost does not depend on their content.
+Synthetic demonstrations (``gromp_policies.testing.make_synthetic_episodes``) have the env's
+shapes and episode length; the cost does not depend on their content.
 """
 
 from __future__ import annotations
@@ -26,8 +26,10 @@ QUICK_GOAL_S = 600.0
 
 
 def main(argv: list[str] | None = None) -> int:
+    from gromp_policies.diffusion.config import PROFILES as DP_PROFILES
+
     p = argparse.ArgumentParser(prog="python -m benchmarks.train_time", description=__doc__)
-    p.add_argument("--profile", default="quick", choices=("quick", "paper", "tiny"))
+    p.add_argument("--profile", default="quick", choices=tuple(DP_PROFILES))
     p.add_argument("--demos", type=int, default=10, help="synthetic demonstrations")
     p.add_argument("--length", type=int, default=256, help="steps per demonstration")
     p.add_argument("--steps", type=int, default=None, help="override the preset's steps")

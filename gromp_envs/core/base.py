@@ -87,6 +87,9 @@ receptacle and the battery cover): one contact patch per pad, far fewer constrai
 
 Named read-outs go through ``self.physics`` (:class:`gromp_envs.core.physics.Physics`):
 ``tool_pose()``, ``object_pose()``, ``inhand_pose()``, ``finger_contacts()``, ...
+
+Size: one class, the base env: the Gymnasium API, the hook contract, the judge and the reset
+spread that every task relies on.
 """
 
 from __future__ import annotations
@@ -121,8 +124,8 @@ from gromp_envs.core.mjcf import load_spec
 from gromp_envs.core.physics import Physics
 from gromp_envs.core.rendering import OffscreenRenderer
 from gromp_envs.core.sensing import IMAGE_SHAPE, SHEAR_SHAPE, make_tactile_sensor
+from gromp_envs.geometry import inhand_se2_to_matrix, matrix_to_inhand_se2, pose9_to_matrix_single
 from gromp_envs.safeio import finite_float64
-from gromp_policies.lie import GRAM_SCHMIDT_EPS, inhand_se2_to_matrix, matrix_to_inhand_se2
 
 #: MuJoCo warnings that mean the physics state is no longer trustworthy.
 PHYSICS_ERROR_WARNINGS = (
@@ -145,42 +148,6 @@ MAX_PAD_GAP = 0.0005
 #: 1: the success primitive alone (it passed parts hovering aligned above the fixed part);
 #: 2: the task's contact-phase precondition, then the primitive with a stroke of a few mm.
 JUDGE_VERSION = 2
-
-
-def _pose9_to_matrix_fast(a: NDArray[np.float64]) -> NDArray[np.float64]:
-    """Scalar fast path of :func:`gromp_policies.lie.pose9_to_matrix` for one (finite) pose9.
-
-    Same result and the same degeneracy rules; overflow-safe like it: the norms are
-    :func:`math.hypot` (no squares), and a column whose norm approaches the float64 limit is
-    divided by its largest entry first, so columns of norm ``1e154`` or ``1e308`` give the
-    rotation of their directions instead of zeros.
-    """
-    x, y, z, a1, a2, a3, b1, b2, b3 = a.tolist()
-    n1 = math.hypot(a1, a2, a3)
-    if n1 > 1e300:  # rare: the norm itself may overflow; scale first (direction unchanged)
-        sa = max(abs(a1), abs(a2), abs(a3))
-        a1, a2, a3 = a1 / sa, a2 / sa, a3 / sa
-        n1 = math.hypot(a1, a2, a3)
-    if n1 < GRAM_SCHMIDT_EPS:
-        raise ValueError("pose9 rotation column r1 has (near) zero norm")
-    a1, a2, a3 = a1 / n1, a2 / n1, a3 / n1
-    nb = math.hypot(b1, b2, b3)
-    if nb > 1e300:  # rare: scale so that no product below overflows (direction unchanged)
-        sb = max(abs(b1), abs(b2), abs(b3))
-        b1, b2, b3 = b1 / sb, b2 / sb, b3 / sb
-        nb = math.hypot(b1, b2, b3)
-    limit = GRAM_SCHMIDT_EPS * max(1.0, nb)
-    dot = a1 * b1 + a2 * b2 + a3 * b3
-    b1, b2, b3 = b1 - dot * a1, b2 - dot * a2, b3 - dot * a3
-    n2 = math.hypot(b1, b2, b3)
-    if n2 < limit:
-        raise ValueError("pose9 rotation columns r1 and r2 are (near) parallel")
-    b1, b2, b3 = b1 / n2, b2 / n2, b3 / n2
-    c1, c2, c3 = a2 * b3 - a3 * b2, a3 * b1 - a1 * b3, a1 * b2 - a2 * b1
-    return np.array(
-        [[a1, b1, c1, x], [a2, b2, c2, y], [a3, b3, c3, z], [0.0, 0.0, 0.0, 1.0]],
-        dtype=np.float64,
-    )
 
 
 def _real(name: str, value: Any) -> float:
@@ -223,18 +190,24 @@ def _display_available() -> bool:
 
 @functools.cache
 def _source_digest(task_module: str) -> str:
-    """SHA-256 of the source files of ``gromp_envs.core``, ``gromp_envs.tactile``, the
-    assets and the module ``task_module`` (what the simulated physics is made of)."""
+    """SHA-256 of the source files of ``gromp_envs.core``, ``gromp_envs.tactile``,
+    ``gromp_envs.geometry``, ``gromp_envs.layout``, the assets and the module ``task_module``
+    (what the simulated physics is made of; a task package contributes all its modules)."""
     import importlib
 
     root = Path(__file__).resolve().parents[1]
     files = sorted(
         [*(root / "core").glob("*.py"), *(root / "tactile").glob("*.py")]
+        + [root / "geometry.py", root / "layout.py"]
         + sorted((root / "assets").rglob("*.xml"))
     )
     module = importlib.import_module(task_module)
     if getattr(module, "__file__", None):
-        files.append(Path(module.__file__).resolve())
+        path = Path(module.__file__).resolve()
+        if path.name == "__init__.py" or path.parent.parent == root / "tasks":
+            files.extend(sorted(path.parent.glob("*.py")))  # a task package: all its modules
+        else:
+            files.append(path)
     h = hashlib.sha256()
     for f in files:
         h.update(f.name.encode())
@@ -901,7 +874,7 @@ class GrompEnv(gym.Env[dict[str, np.ndarray], np.ndarray]):
                 f"action must have shape {expected} ({self.action_mode} mode), got {a.shape}"
             )
         if self.action_mode == "absolute":
-            T = _pose9_to_matrix_fast(a)
+            T = pose9_to_matrix_single(a)
         else:
             T = apply_twist_increment(
                 self._target,

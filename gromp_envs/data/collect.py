@@ -29,6 +29,9 @@ DatasetIdentity`: task, env id, base seed, number of episodes, tactile mode, raw
 not, expert style and version, judge version, env keyword arguments, the env's physics digest)
 and a SHA-256 digest of every episode; readers given an expected identity refuse a dataset that
 differs.
+
+Size: collection: seeding, recording, identity, resumable collection and its CLI share the per-
+attempt contract.
 """
 
 from __future__ import annotations
@@ -58,6 +61,7 @@ from gromp_envs.data.schema import (
     split_env_id,
 )
 from gromp_envs.data.writer import PartialStore, collection_lock, partial_dir, publish_dataset
+from gromp_envs.layout import TACTILE_MODES
 from gromp_envs.safeio import UsageError, run_cli
 
 ExpertFactory = Callable[[Any], Any]
@@ -473,7 +477,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument(
         "--tactile",
-        choices=("flow", "direct"),
+        choices=TACTILE_MODES,
         default=None,
         help="tactile pipeline of the env (default: the env's, flow)",
     )

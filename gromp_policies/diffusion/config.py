@@ -24,6 +24,10 @@ Presets:
 
 Everything here is plain Python (no torch import), so configs can be built and serialised
 without touching the network code.
+
+Size: the typed configuration of the whole baseline (encoder, U-Net, noise, policy, data,
+training) and its presets; splitting it would scatter the validation that ties the parts
+together.
 """
 
 from __future__ import annotations
@@ -32,10 +36,12 @@ import dataclasses
 from dataclasses import dataclass, field
 from typing import Any
 
+from gromp_envs import layout
+
 #: Number of pose9 components (translation + two rotation columns).
 POSE_DIM = 9
 #: Shear field layout of the env contract: ``[x_L, y_L, x_R, y_R]`` x 13 rows x 18 columns.
-SHEAR_SHAPE = (4, 13, 18)
+SHEAR_SHAPE = layout.SHEAR_SHAPE
 
 
 def _check_positive(obj: Any, *names: str) -> None:

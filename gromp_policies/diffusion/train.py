@@ -36,6 +36,9 @@ What the loop does (paper, "Demonstration Processing"; Chi et al. 2023 for the r
    :meth:`DiffusionPolicy.save`). ``resume=True`` continues from ``checkpoint.pt`` exactly:
    batches are a function of ``(seed, epoch)``, the augmentation noise of ``(seed, item)``, and
    the diffusion noise generator's state is checkpointed.
+
+Size: the training loop with its data loading, evaluation and CLI (as Diffusion Policy's own
+train script).
 """
 
 from __future__ import annotations
@@ -56,7 +59,16 @@ from diffusers.optimization import get_cosine_schedule_with_warmup
 from diffusers.training_utils import EMAModel
 from tqdm.auto import tqdm
 
-from .config import DiffusionConfig, get_profile
+from gromp_envs.configuration import add_set_argument, parse_assignment
+
+from .config import (
+    ENCODER_KINDS,
+    INHAND_INPUTS,
+    PROFILES,
+    SELECT_RULES,
+    DiffusionConfig,
+    get_profile,
+)
 from .dataset import ChunkDataset, split_episodes, validate_episode
 from .inhand_input import with_inhand_inputs
 from .metrics import chunk_errors
@@ -483,7 +495,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--data-dir", default=None, help="datasets root for a dataset id")
     p.add_argument("--out", required=True, help="output directory (checkpoints, policy/)")
-    p.add_argument("--profile", choices=("quick", "paper", "tiny"), default="quick")
+    p.add_argument("--profile", choices=tuple(PROFILES), default="quick")
     p.add_argument("--max-demos", type=int, default=None, help="use the first N demonstrations")
     p.add_argument("--seed", type=int, default=None, help="training seed (default: preset's)")
     p.add_argument("--steps", type=int, default=None, help="override the number of steps")
@@ -492,42 +504,25 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--n-obs-steps", type=int, default=None, help="observation horizon T_o")
     p.add_argument(
         "--inhand",
-        choices=("none", "ihp", "oracle"),
+        choices=INHAND_INPUTS,
         default=None,
         help="in-hand pose input (ihp needs --ihp-dir and a dataset with --tactile-rgb)",
     )
     p.add_argument("--ihp-dir", default=None, help="trained in-hand pose estimator (for ihp)")
-    p.add_argument("--encoder", choices=("cnn", "coord", "keypoints"), default=None)
+    p.add_argument("--encoder", choices=ENCODER_KINDS, default=None)
     p.add_argument(
         "--select",
-        choices=("action_error", "final", "val_loss"),
+        choices=SELECT_RULES,
         default=None,
         help="which EMA weights to deploy (default: preset's)",
     )
-    p.add_argument(
-        "--set",
-        action="append",
-        default=[],
-        metavar="PATH=VALUE",
-        help="change any config field, e.g. --set data.val_ratio=0 (VALUE read as JSON)",
-    )
+    add_set_argument(p, "data.val_ratio=0")
     p.add_argument("--resume", action="store_true", help="continue from OUT/checkpoint.pt")
     p.add_argument(
         "--overwrite", action="store_true", help="replace a policy already trained in OUT"
     )
     p.add_argument("--no-progress", action="store_true", help="hide the progress bar")
     return p
-
-
-def parse_assignment(text: str) -> tuple[str, Any]:
-    """``"a.b=VALUE"`` -> ``("a.b", value)`` with ``VALUE`` read as JSON (else kept a string)."""
-    path, sep, raw = text.partition("=")
-    if not sep or not path:
-        raise SystemExit(f"--set expects PATH=VALUE, got {text!r}")
-    try:
-        return path, json.loads(raw)
-    except json.JSONDecodeError:
-        return path, raw
 
 
 def main(argv: Sequence[str] | None = None) -> int:

@@ -11,6 +11,8 @@ import dataclasses
 from dataclasses import dataclass
 from typing import Any, Literal
 
+from gromp_envs import layout
+
 #: Version of the on-disk checkpoint layout (``config.json`` + ``weights.pt`` + ...).
 #: Bump it whenever the layout or the meaning of a saved field changes. Version 2 added the
 #: temporal filter, the measurement uncertainty and the ``"cnn"`` model; version-1 checkpoints
@@ -21,7 +23,7 @@ READABLE_FORMAT_VERSIONS = (1, 2)
 
 #: Raw gel image shape of one finger, ``(H, W, 3)`` (see the env contract: 13 x 18 cells at
 #: 8 px per cell).
-GEL_IMAGE_SHAPE = (104, 144, 3)
+GEL_IMAGE_SHAPE = layout.GEL_IMAGE_SHAPE
 
 #: Number of fingers (left, right) stacked into the 6-channel network input.
 NUM_FINGERS = 2
@@ -34,6 +36,9 @@ PoseLoss = Literal["mse", "l1", "smooth_l1", "nll"]
 LRSchedule = Literal["constant", "cosine"]
 ModelKind = Literal["vae", "cnn"]
 MODEL_KINDS = ("vae", "cnn")
+#: Network input modes (:attr:`IHPConfig.input_mode`): raw frames or their difference from the
+#: reference frame.
+INPUT_MODES = ("raw", "diff")
 
 
 @dataclass
@@ -184,8 +189,8 @@ class IHPConfig:
             )
         if self.model not in MODEL_KINDS:
             raise ValueError(f"model must be one of {MODEL_KINDS}, got {self.model!r}")
-        if self.input_mode not in ("raw", "diff"):
-            raise ValueError(f"input_mode must be 'raw' or 'diff', got {self.input_mode!r}")
+        if self.input_mode not in INPUT_MODES:
+            raise ValueError(f"input_mode must be one of {INPUT_MODES}, got {self.input_mode!r}")
         if self.pose_loss not in ("mse", "l1", "smooth_l1", "nll"):
             raise ValueError(
                 f"pose_loss must be 'mse', 'l1', 'smooth_l1' or 'nll', got {self.pose_loss!r}"

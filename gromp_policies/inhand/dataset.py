@@ -11,6 +11,8 @@ plus optional per-sample task names, shear fields (``obs["shear"]``), and, for f
 as sequences (handling sessions, policy rollouts), the group (episode) and step index of each
 frame, its kind (``"session"``, ``"expert"``, ...) and whether the object was held. Everything
 here is numpy only; torch is used by the model and the training loop.
+
+Size: the in-hand data container with its preprocessing; every model input is defined here once.
 """
 
 from __future__ import annotations
@@ -24,6 +26,7 @@ import cv2
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from gromp_envs import layout
 from gromp_policies.inhand.config import NUM_FINGERS
 
 #: Keys of the ``.npz`` in-hand dataset format (see :func:`load_inhand_dataset`).
@@ -38,7 +41,7 @@ NPZ_STEP_KEY = "step"
 NPZ_KIND_KEY = "kind"
 NPZ_VALID_KEY = "held"
 #: Shear field shape of one frame (the env's ``obs["shear"]``).
-SHEAR_SHAPE = (4, 13, 18)
+SHEAR_SHAPE = layout.SHEAR_SHAPE
 
 #: Smallest per-dimension target spread used by :class:`TargetNormalizer` (avoids dividing by
 #: zero on a dataset where one coordinate never changes).

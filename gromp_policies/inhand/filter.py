@@ -36,6 +36,9 @@ with the lever arm :data:`SPIN_LEVER_M` (the gain absorbs the part's true half w
 
 All functions here are pure numpy (no torch); the filter state is two ``(D,)`` arrays
 (``D = 3``, or 4 with the spin).
+
+Size: one filter: the slip model, its parameters, the per-step filter and the shear increments
+it reads are tested and tuned together.
 """
 
 from __future__ import annotations
@@ -48,7 +51,8 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from gromp_envs.tactile.gel import GRID_COLS, GRID_ROWS, cell_centers_mm
+from gromp_envs import layout
+from gromp_envs.tactile.gel import cell_centers_mm
 
 #: Names of the in-hand coordinates, in order (the fourth, the spin, is optional).
 SE2_NAMES = ("y", "z", "theta")
@@ -59,7 +63,7 @@ ANGLE_DIMS = (2, 3)
 #: 30 mm part between the pads).
 SPIN_LEVER_M = 0.015
 #: Shear field shape ``(x_L, y_L, x_R, y_R) x rows x cols`` (the env's ``obs["shear"]``).
-SHEAR_SHAPE = (4, GRID_ROWS, GRID_COLS)
+SHEAR_SHAPE = layout.SHEAR_SHAPE
 #: A cell takes part in :func:`shear_increment` when its displacement exceeds this (mm) in
 #: either frame (unloaded cells read zero).
 MOTION_CELL_THRESHOLD_MM = 0.02
