@@ -178,6 +178,13 @@ class SweepConfig:
             inhand_input``): ``"none"`` (the paper's DP) or ``"ihp"`` (the tactile estimate as
             a third observation part; demonstrations then carry gel images). The same policy
             serves every policy arm.
+        dp_frame: frame of the poses the Diffusion Policy sees and predicts
+            (``PolicyConfig.action_frame``): ``"tool"`` (the paper's DP) or ``"object"`` (the
+            held object's pose through the in-hand estimate; needs ``dp_inhand="ihp"``).
+            The ``quick`` profile runs the improved DP (``dp_inhand="ihp"``,
+            ``dp_frame="object"``): on PegInsertion at 20 demos it reaches 18/20 where the
+            paper's DP reaches 0/20 (``benchmarks/README.md``, "Diffusion Policy quality");
+            ``--dp-inhand none --dp-frame tool`` runs the paper's DP.
     """
 
     name: str = "custom"
@@ -204,6 +211,7 @@ class SweepConfig:
     arms: tuple[str, ...] = BASE_ARMS
     manifold: str = "paper"
     dp_inhand: str = "none"
+    dp_frame: str = "tool"
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "tasks", tuple(self.tasks))
@@ -240,6 +248,13 @@ class SweepConfig:
             raise ValueError(
                 f"dp_inhand must be 'none' or 'ihp', got {self.dp_inhand!r} (a DP on the oracle "
                 "in-hand pose would make every policy arm privileged)"
+            )
+        if self.dp_frame not in ("tool", "object"):
+            raise ValueError(f"dp_frame must be 'tool' or 'object', got {self.dp_frame!r}")
+        if self.dp_frame == "object" and self.dp_inhand != "ihp":
+            raise ValueError(
+                "dp_frame='object' needs dp_inhand='ihp' (the object pose is the tool pose "
+                "times the in-hand estimate)"
             )
         if self.tactile not in TACTILE_MODES:
             raise ValueError(f"tactile must be 'flow' or 'direct', got {self.tactile!r}")
@@ -295,8 +310,10 @@ PROFILES: dict[str, SweepConfig] = {
         replications=1,
         dp_profile="quick",
         demo_pool=20,
-        ihp_sessions=30,
-        ihp_epochs=30,
+        ihp_sessions=100,
+        ihp_epochs=20,
+        dp_inhand="ihp",
+        dp_frame="object",
     ),
     "tiny": SweepConfig(
         name="tiny",
@@ -320,4 +337,6 @@ def profile(name: str, **overrides) -> SweepConfig:
     if name not in PROFILES:
         raise ValueError(f"unknown profile {name!r}; choose from {sorted(PROFILES)}")
     changes = {k: v for k, v in overrides.items() if v is not None}
+    if changes.get("dp_inhand") == "none" and "dp_frame" not in changes:
+        changes["dp_frame"] = "tool"  # the object frame needs the in-hand input
     return PROFILES[name].replace(**changes) if changes else PROFILES[name]

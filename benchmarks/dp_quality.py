@@ -246,8 +246,7 @@ def closed_loop(policy, args: argparse.Namespace) -> dict[str, Any]:
     trials = []
     try:
         for i in range(args.seeds):
-            det = None if args.sample_noise is None else args.sample_noise == "fixed"
-            r = rollout(policy, env, args.seed_base + i, args.max_steps, det)
+            r = rollout(policy, env, args.seed_base + i, args.max_steps)
             trials.append(r)
             if args.verbose:
                 print(f"  seed {r['seed']}: success {r['success']}, {r['steps']} steps")
@@ -274,13 +273,21 @@ def closed_loop(policy, args: argparse.Namespace) -> dict[str, Any]:
         "jitter_max_mm": float(jit.max()) if jit.size else 0.0,
         "step_mm": float(steps.mean()) if steps.size else 0.0,
         "judge_version": getattr(base, "JUDGE_VERSION", None),
-        "sample_noise": args.sample_noise or policy.config.noise.sample_noise,
+        "sample_noise": policy.config.noise.sample_noise,
+        "noise_correlation": policy.config.noise.noise_correlation,
+        "blend_steps": policy.config.blend_steps,
     }
 
 
 # ---------------------------------------------------------------------------- main
 def build_parser() -> argparse.ArgumentParser:
-    from gromp_policies.diffusion.config import ENCODER_KINDS, INHAND_INPUTS, SELECT_RULES
+    from gromp_policies.diffusion.config import (
+        ACTION_FRAMES,
+        ENCODER_KINDS,
+        INHAND_INPUTS,
+        SAMPLE_NOISE_MODES,
+        SELECT_RULES,
+    )
     from gromp_policies.diffusion.config import PROFILES as DP_PROFILES
 
     p = argparse.ArgumentParser(
@@ -301,6 +308,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--steps", type=int, default=None, help="override the preset's steps")
     p.add_argument("--n-obs-steps", type=int, default=None)
     p.add_argument("--encoder", choices=ENCODER_KINDS, default=None)
+    p.add_argument(
+        "--action-frame",
+        choices=ACTION_FRAMES,
+        default=None,
+        help="poses the policy sees and predicts: tool (paper) or object (needs --inhand)",
+    )
     p.add_argument("--select", choices=SELECT_RULES, default=None)
     p.add_argument(
         "--set",
@@ -318,9 +331,21 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--spread-samples", type=int, default=8)
     p.add_argument(
         "--sample-noise",
-        choices=("fixed", "fresh"),
+        choices=SAMPLE_NOISE_MODES,
         default=None,
         help="initial noise of the rollouts' chunks (default: the policy's config)",
+    )
+    p.add_argument(
+        "--noise-correlation",
+        type=float,
+        default=None,
+        help="rho of --sample-noise correlated (default: the policy's config)",
+    )
+    p.add_argument(
+        "--blend-steps",
+        type=int,
+        default=None,
+        help="blend this many executed poses of a new chunk with the last one's (default: config)",
     )
     p.add_argument("--out", default="outputs/dp_quality", help="data, estimator and policies")
     p.add_argument(
@@ -343,6 +368,7 @@ def _config(args: argparse.Namespace):
         n_obs_steps=args.n_obs_steps,
         inhand_input=args.inhand,
         encoder=args.encoder,
+        action_frame=args.action_frame,
         seed=args.train_seed,
         num_steps=args.steps,
         num_threads=args.threads,
@@ -358,6 +384,24 @@ def _config(args: argparse.Namespace):
     if cfg.train.device.startswith("cuda") and not torch.cuda.is_available():
         cfg = cfg.with_train(device="cpu")
     return cfg
+
+
+def execution_config(
+    config, sample_noise: str | None, blend_steps: int | None, rho: float | None = None
+):
+    """``config`` (a ``PolicyConfig``) with the rollout's sampling noise, its correlation
+    ``rho`` and chunk blending changed where given (none of them changes the network)."""
+    import dataclasses
+
+    if sample_noise is not None:
+        noise = dataclasses.replace(config.noise, sample_noise=sample_noise)
+        config = dataclasses.replace(config, noise=noise)
+    if rho is not None:
+        noise = dataclasses.replace(config.noise, noise_correlation=rho)
+        config = dataclasses.replace(config, noise=noise)
+    if blend_steps is not None:
+        config = dataclasses.replace(config, blend_steps=blend_steps)
+    return config
 
 
 def run(args: argparse.Namespace) -> dict[str, Any]:
@@ -406,7 +450,8 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
     else:
         cfg = _config(args)
         identity = identity_from_dataset(result["dataset_id"], data_dir=data_dir)
-        name = args.name or f"{args.task}-{args.inhand}-n{args.demos}-s{args.train_seed}"
+        frame = "" if cfg.policy.action_frame == "tool" else f"-{cfg.policy.action_frame}"
+        name = args.name or f"{args.task}-{args.inhand}{frame}-n{args.demos}-s{args.train_seed}"
         t0, c0 = time.perf_counter(), time.process_time()
         policy = train_policy(
             train_eps, cfg, out / "runs" / name, inhand=estimator, identity=identity
@@ -423,10 +468,14 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         load_before,
         os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan"),
     ]
+    policy.config = execution_config(
+        policy.config, args.sample_noise, args.blend_steps, args.noise_correlation
+    )
     pc = policy.config
     result.update(
         n_obs_steps=pc.n_obs_steps,
         encoder=pc.encoder.kind,
+        action_frame=pc.action_frame,
         profile=args.profile,
         cpus=os.cpu_count(),
     )
@@ -443,7 +492,9 @@ def format_result(r: dict[str, Any]) -> str:
     label = {"none": "none", "ihp": "tactile IHP", "oracle": "ORACLE T_to (upper bound)"}
     lines = [
         f"{r['task']}: quick DP, {r['demos']} demos, in-hand input {label[r['inhand']]}, "
-        f"T_o={r['n_obs_steps']}, encoder {r['encoder']}, tactile {r['tactile']}",
+        f"T_o={r['n_obs_steps']}, encoder {r['encoder']}, tactile {r['tactile']}, "
+        f"{r.get('action_frame', 'tool')}-frame poses, {r.get('sample_noise', 'fixed')} noise"
+        f", blend {r.get('blend_steps', 0)}",
     ]
     if "offline_mm" in r:
         lines += [
@@ -486,6 +537,11 @@ TABLE_COLUMNS = (
     (
         "in-hand input",
         lambda r: "oracle T_to (upper bound)" if r["inhand"] == "oracle" else r["inhand"],
+    ),
+    ("frame", lambda r: r.get("action_frame", "tool")),
+    (
+        "noise / blend",
+        lambda r: f"{r.get('sample_noise', 'fixed')} / {r.get('blend_steps', 0)}",
     ),
     ("held-out chunk error mm / deg", lambda r: f"{r['offline_mm']:.2f} / {r['offline_deg']:.2f}"),
     ("repeat-pose baseline mm / deg", lambda r: f"{r['repeat_mm']:.2f} / {r['repeat_deg']:.2f}"),

@@ -526,7 +526,8 @@ def load_estimator(record: EstimatorRecord | SweepConfig | str):
 
 def diffusion_config(config: SweepConfig, seed: int, progress: bool = False):
     """The :class:`DiffusionConfig` of the sweep's preset (CPU fallback for CUDA presets),
-    with the sweep's in-hand input (``config.dp_inhand``) when it is not ``"none"`` and the
+    with the sweep's in-hand input (``config.dp_inhand``) when it is not ``"none"``, its pose
+    frame (``config.dp_frame``) and the
     sweep's executed actions per prediction (``config.actions_per_prediction``).
 
     Raises:
@@ -556,6 +557,14 @@ def diffusion_config(config: SweepConfig, seed: int, progress: bool = False):
                 "installation's gromp_policies.diffusion does not have"
             )
         cfg = cfg.replace(policy=dataclasses.replace(cfg.policy, inhand_input=config.dp_inhand))
+    dp_frame = getattr(config, "dp_frame", "tool")
+    if dp_frame != getattr(cfg.policy, "action_frame", "tool"):
+        if not hasattr(cfg.policy, "action_frame"):
+            raise ValueError(
+                f"dp_frame={dp_frame!r} needs PolicyConfig.action_frame, which this "
+                "installation's gromp_policies.diffusion does not have"
+            )
+        cfg = cfg.with_policy(action_frame=dp_frame)
     if cfg.policy.n_action_steps != config.actions_per_prediction:  # the sweep's H_e rules
         cfg = cfg.with_policy(n_action_steps=config.actions_per_prediction)
     return cfg

@@ -108,6 +108,7 @@ RESULT_COLUMNS = (
     "demo_style",
     "dp_profile",
     "dp_inhand",
+    "dp_frame",
 )
 
 #: Written into ``config.json``; a results directory of another format is refused.
@@ -785,6 +786,7 @@ def assemble_cell(cell: Cell, config: SweepConfig, arms: dict[str, dict]) -> dic
                     "demo_style": config.demo_style,
                     "dp_profile": config.dp_profile if spec.needs_policy else "",
                     "dp_inhand": config.dp_inhand if spec.needs_policy else "",
+                    "dp_frame": config.dp_frame if spec.needs_policy else "",
                 }
             )
     return {
@@ -1084,7 +1086,13 @@ def main(argv: list[str] | None = None) -> int:
         "--dp-inhand",
         choices=("none", "ihp"),
         default=None,
-        help="in-hand input of the Diffusion Policy itself (default none)",
+        help="in-hand input of the Diffusion Policy itself (profile's default)",
+    )
+    parser.add_argument(
+        "--dp-frame",
+        choices=("tool", "object"),
+        default=None,
+        help="poses the Diffusion Policy sees and predicts (object needs --dp-inhand ihp)",
     )
     parser.add_argument("--keep-policies", action="store_true", help="keep trained policies")
     parser.add_argument("--no-progress", action="store_true", help="no progress bars")
@@ -1120,6 +1128,7 @@ def main(argv: list[str] | None = None) -> int:
             demo_style=args.style,
             dp_train_steps=args.dp_steps,
             dp_inhand=args.dp_inhand,
+            dp_frame=args.dp_frame,
         )
         config = apply_assignments(config, args.set)
     except ValueError as err:

@@ -46,9 +46,9 @@ class CountingPolicy:
         self.calls = []
         original = policy._sample_np
 
-        def wrapped(obs, deterministic):
+        def wrapped(obs, deterministic, *rest):
             self.calls.append(obs["proprio"].shape[0])
-            return original(obs, deterministic)
+            return original(obs, deterministic, *rest)
 
         policy._sample_np = wrapped
 
@@ -276,9 +276,9 @@ class WindowRecorder:
         self.windows = []
         original = policy._sample_np
 
-        def wrapped(obs, deterministic):
+        def wrapped(obs, deterministic, *rest):
             self.windows.append({k: v.copy() for k, v in obs.items()})
-            return original(obs, deterministic)
+            return original(obs, deterministic, *rest)
 
         policy._sample_np = wrapped
 
@@ -429,3 +429,151 @@ def test_loads_format_version_1(policy, episodes, tmp_path):
     np.testing.assert_array_equal(
         loaded.predict_chunk(obs, deterministic=True), policy.predict_chunk(obs, deterministic=True)
     )
+
+
+# ------------------------------------------------------------------ object-frame poses
+def test_frame_change_matches_scipy_and_round_trips():
+    from scipy.spatial.transform import Rotation
+
+    from gromp_policies.diffusion.inhand_input import object_to_tool, tool_to_object
+    from gromp_policies.lie import matrix_to_pose9
+
+    rng = np.random.default_rng(3)
+    R = Rotation.random(5, random_state=4)
+    p = rng.normal(0, 0.2, (5, 3))
+    T = np.tile(np.eye(4), (5, 1, 1))
+    T[:, :3, :3], T[:, :3, 3] = R.as_matrix(), p
+    tool = matrix_to_pose9(T)
+    se2 = np.column_stack(
+        [rng.normal(0, 0.004, 5), rng.normal(0.012, 0.004, 5), rng.normal(0, 0.3, 5)]
+    )
+    obj = tool_to_object(tool, se2)
+    # independent reference: compose with scipy; T_to = (rotation theta about x, (0, y, z))
+    R_to = Rotation.from_rotvec(np.column_stack([se2[:, 2], np.zeros(5), np.zeros(5)]))
+    t_to = np.column_stack([np.zeros(5), se2[:, 0], se2[:, 1]])
+    ref_R = (R * R_to).as_matrix()
+    ref_p = p + R.apply(t_to)
+    np.testing.assert_allclose(obj[:, :3], ref_p, atol=1e-12)
+    np.testing.assert_allclose(obj[:, 3:6], ref_R[:, :, 0], atol=1e-12)
+    np.testing.assert_allclose(obj[:, 6:9], ref_R[:, :, 1], atol=1e-12)
+    np.testing.assert_allclose(object_to_tool(obj, se2), tool, atol=1e-12)
+
+
+def test_object_frame_needs_an_inhand_input():
+    import dataclasses
+
+    base = get_profile("tiny").policy
+    with pytest.raises(ValueError, match="action_frame='object' needs an in-hand pose input"):
+        dataclasses.replace(base, action_frame="object")
+    with pytest.raises(ValueError, match="action_frame must be one of"):
+        dataclasses.replace(base, inhand_input="oracle", action_frame="world")
+
+
+def test_object_frame_policy_observes_object_and_returns_tool_commands(episodes):
+    """The network gets the object pose as proprio and its chunk (object poses) comes back as
+    tool commands through the in-hand pose of the decision step."""
+    from gromp_policies.diffusion.inhand_input import (
+        object_to_tool,
+        to_object_frame,
+        tool_to_object,
+    )
+    from gromp_policies.lie import inhand_se2_to_matrix
+
+    eps = to_object_frame([{**ep, "inhand": ep["inhand_se2"]} for ep in episodes])
+    import dataclasses
+
+    cfg = dataclasses.replace(
+        get_profile("tiny").policy, inhand_input="oracle", action_frame="object"
+    )
+    torch.manual_seed(0)
+    policy = DiffusionPolicy(cfg, PolicyNormalizer.fit(eps, inhand=True)).eval()
+    seen = {}
+    fixed = torch.tensor(np.asarray(eps[0]["action"][:8]), dtype=torch.float32)[None]
+
+    def sample(batch, generator=None, noise=None):
+        seen["proprio"] = policy.normalizer.proprio.unnormalize(batch["proprio"]).numpy()
+        return fixed.clone()
+
+    policy.sample_normalized = sample
+    obs = _obs(episodes[0], 3)
+    for se2 in (np.array([0.003, 0.012, 0.1]), np.array([-0.004, 0.015, -0.2])):
+        chunk = policy.predict_chunk(obs, info={"T_to": inhand_se2_to_matrix(se2)})
+        expect_obj = tool_to_object(obs["proprio"], se2)
+        np.testing.assert_allclose(seen["proprio"].reshape(-1, 9)[0], expect_obj, atol=1e-5)
+        np.testing.assert_allclose(chunk, object_to_tool(fixed[0].numpy(), se2), atol=1e-5)
+        # the commanded tool pose puts the object where the network asked, for either grasp
+        np.testing.assert_allclose(tool_to_object(chunk, se2), fixed[0].numpy(), atol=1e-5)
+    # training episodes: each step mapped with its own in-hand pose, tool arrays kept
+    ep0 = eps[0]
+    np.testing.assert_allclose(
+        ep0["action"], tool_to_object(ep0["action_tool"], ep0["inhand"]), atol=1e-6
+    )
+    with pytest.raises(ValueError, match="in-hand input 'inhand'"):
+        to_object_frame(episodes)
+
+
+# ------------------------------------------------------------------ step-level sampling
+def _with_noise(policy, mode, **changes):
+    import dataclasses
+
+    noise = dataclasses.replace(policy.config.noise, sample_noise=mode)
+    policy.config = dataclasses.replace(policy.config, noise=noise, **changes)
+    return policy
+
+
+@pytest.mark.parametrize("mode, rho", [("fixed", 1.0), ("fresh", 0.0), ("correlated", 0.9)])
+def test_chunk_noise_modes_have_their_correlation(policy, episodes, mode, rho):
+    """Initial noise of consecutive chunks of one env: identical (fixed), independent (fresh),
+    first-order autoregressive with unit variance (correlated); a new episode starts afresh."""
+    _with_noise(policy, mode)
+    drawn = []
+    original = policy.sample_normalized
+
+    def record(batch, generator=None, noise=None):
+        if noise is None:  # fixed / fresh: draw as the policy would
+            noise = torch.randn((1, 8, 9), generator=generator)
+        drawn.append(noise.reshape(-1).clone())
+        return original(batch, generator, noise)
+
+    policy.sample_normalized = record
+    policy.seed(5)
+    policy.reset()
+    obs = _obs(episodes[0], 2)
+    for _ in range(4 * 150):
+        policy.predict(obs)
+    x = torch.stack(drawn).numpy()
+    assert len(x) == 150
+    corr = np.corrcoef(x[:-1].ravel(), x[1:].ravel())[0, 1]
+    assert abs(corr - rho) < 0.05, corr
+    assert abs(x.std() - 1.0) < 0.05
+    if mode == "correlated":  # an episode start forgets the previous noise
+        before = x[-1]
+        policy.predict(obs, episode_start=np.array([True]))
+        after = drawn[-1].numpy()
+        assert abs(np.corrcoef(before, after)[0, 1]) < 0.3
+
+
+def test_blend_steps_cross_fade_from_the_last_chunk(policy, episodes):
+    """The first executed poses of a new chunk move linearly from the last chunk's tail to the
+    new chunk; without blending the new chunk is executed as sampled."""
+    base = np.asarray(episodes[0]["action"][:8], dtype=np.float32)
+    first, second = base.copy(), base.copy()
+    second[:, :3] += 0.01  # the second chunk is 10 mm away
+    chunks = [first, second, second]
+
+    def sampler(obs, deterministic, *rest):
+        return chunks.pop(0)[None].copy()
+
+    for blend, expect in ((0, [0.0] * 4), (4, [0.8, 0.6, 0.4, 0.2])):
+        chunks[:] = [first, second, second]
+        _with_noise(policy, "fresh", blend_steps=blend)
+        policy._sample_np = sampler
+        policy.reset()
+        out = [policy.predict(_obs(episodes[0], t))[0] for t in range(8)]
+        np.testing.assert_allclose(np.stack(out[:4]), first[:4], atol=1e-6)
+        # executed step k of the second chunk: (1 - w) * first[4 + k] + w * second[k]
+        for k, old_weight in enumerate(expect):
+            want = old_weight * first[4 + k, :3] + (1 - old_weight) * second[k, :3]
+            np.testing.assert_allclose(out[4 + k][:3], want, atol=1e-6)
+    with pytest.raises(ValueError, match="blend_steps must be an int in 0..horizon"):
+        _with_noise(policy, "fresh", blend_steps=5)

@@ -171,6 +171,31 @@ def test_train_with_inhand_input_and_identity(episodes, tmp_path):
     assert loaded.identity == policy.identity and loaded.config.n_obs_steps == 2
 
 
+def test_object_frame_trains_on_object_poses_and_round_trips(episodes, tmp_path):
+    from gromp_policies.diffusion.inhand_input import tool_to_object
+
+    cfg = _tiny(num_steps=3, val_every=3).with_obs(inhand_input="oracle", action_frame="object")
+    assert cfg.action_frame == "object"
+    policy = train_policy(episodes, cfg, tmp_path)
+    # the normaliser saw the training split's object poses, not tool poses
+    from gromp_policies.diffusion.dataset import split_episodes
+
+    train_ids, _ = split_episodes(len(episodes), cfg.data.val_ratio, cfg.train.seed)
+    obj = np.concatenate(
+        [tool_to_object(episodes[i]["proprio"], episodes[i]["inhand_se2"]) for i in train_ids]
+    )
+    lo, hi = obj[:, :3].min(0), obj[:, :3].max(0)
+    norm = policy.normalizer.proprio
+    for ep_lo_hi in (lo, hi):
+        full = np.zeros(9)
+        full[:3] = ep_lo_hi
+        assert np.all(np.abs(np.abs(norm.normalize(full)[:3]) - 1.0) < 1e-4)
+    loaded = DiffusionPolicy.load(tmp_path / "policy")
+    assert loaded.config.action_frame == "object"
+    with pytest.raises(ValueError, match="needs an in-hand pose input"):
+        _tiny().with_obs(action_frame="object")
+
+
 def test_resume_continues_identically(episodes, tmp_path):
     cfg = _tiny(num_steps=6, val_every=3, checkpoint_every=100)
     straight = train_policy(episodes, cfg, tmp_path / "a")

@@ -57,6 +57,10 @@ ENCODER_KINDS = ("cnn", "coord", "keypoints")
 INHAND_INPUTS = ("none", "ihp", "oracle")
 #: Size of the in-hand pose input ``(y, z, theta)``.
 INHAND_DIM = 3
+#: Initial-noise modes of step-level sampling (:class:`NoiseConfig.sample_noise`).
+SAMPLE_NOISE_MODES = ("fixed", "fresh", "correlated")
+#: Frames the policy observes and predicts poses in (:class:`PolicyConfig.action_frame`).
+ACTION_FRAMES = ("tool", "object")
 #: Rules for the weights a training run deploys (:class:`TrainConfig.select`).
 SELECT_RULES = ("action_error", "final", "val_loss")
 
@@ -170,11 +174,19 @@ class NoiseConfig:
         sample_noise: initial noise of the chunks the step-level ``predict`` samples when its
             caller does not say (``deterministic=None``): ``"fixed"`` draws every chunk from
             the same seeded noise, so the policy is a deterministic function of its
-            observation (consecutive chunks agree, the executed commands do not jump between
-            modes); ``"fresh"`` draws new noise per chunk (Diffusion Policy's sampling). On
-            PegInsertion (20 demos, tactile in-hand input) "fixed" cut the step-to-step jitter
-            of executed commands from 2.0 to 0.8 mm RMS and raised closed-loop success from
-            8/20 to 14/20 on the same policy and seeds (``benchmarks/README.md``).
+            observation; ``"fresh"`` draws new noise per chunk (Diffusion Policy's sampling);
+            ``"correlated"`` draws each env's chunk noise as a first-order autoregressive
+            process, ``x_k = rho x_{k-1} + sqrt(1 - rho^2) e_k`` with ``rho =
+            noise_correlation`` and fresh ``e_k`` (still standard normal at every chunk, so
+            each chunk is a proper sample), which keeps consecutive chunks close without
+            freezing the policy. Measured on PegInsertion (quick preset, 20 demos, tactile
+            in-hand input, object frame; ``benchmarks/README.md``): "fixed" stalls at the
+            mouth of the hole on every seed -- the demonstrations dwell there while they line
+            up, and a deterministic policy has that dwell as a fixed point -- while "fresh"
+            and "correlated" insert; "fresh" jumps between modes at every chunk (jitter of
+            executed commands about 2 mm RMS), which :attr:`PolicyConfig.blend_steps` and
+            "correlated" noise reduce.
+        noise_correlation: ``rho`` of ``"correlated"`` sampling, in ``[0, 1)``.
     """
 
     num_train_timesteps: int = 100
@@ -184,12 +196,18 @@ class NoiseConfig:
     clip_sample: bool = True
     prediction_type: str = "epsilon"
     sample_noise: str = "fixed"
+    noise_correlation: float = 0.9
 
     def __post_init__(self) -> None:
         _check_positive(self, "num_train_timesteps", "inference_scale")
-        if self.sample_noise not in ("fixed", "fresh"):
+        if self.sample_noise not in SAMPLE_NOISE_MODES:
             raise ValueError(
-                f"NoiseConfig.sample_noise must be 'fixed' or 'fresh', got {self.sample_noise!r}"
+                f"NoiseConfig.sample_noise must be one of {SAMPLE_NOISE_MODES}, got "
+                f"{self.sample_noise!r}"
+            )
+        if not 0.0 <= float(self.noise_correlation) < 1.0:
+            raise ValueError(
+                f"NoiseConfig.noise_correlation must be in [0, 1), got {self.noise_correlation!r}"
             )
         if self.num_train_timesteps % self.inference_scale:
             raise ValueError(
@@ -231,6 +249,26 @@ class PolicyConfig:
             :meth:`~gromp_policies.diffusion.policy.DiffusionPolicy.set_inhand`) or
             ``"oracle"`` (the simulator's ground truth ``info["T_to"]``; an upper bound, only
             ever reported as an arm labelled oracle).
+        action_frame: the frame of the poses the network sees and predicts. ``"tool"`` (the
+            paper): proprio and actions are the tool pose ``T_st``. ``"object"``: both are the
+            pose of the held object, ``T_so = T_st · T_to(y, z, theta)`` with ``T_to`` built
+            from the in-hand input of the same step
+            (:func:`~gromp_envs.geometry.inhand_se2_to_matrix`); a predicted object chunk is
+            mapped back to tool commands with the in-hand input of the decision step,
+            ``a_tool = a_obj · T_to^-1``. The assembled pose is fixed in the world while the
+            grasp varies from demonstration to demonstration (on PegInsertion the final tool
+            y spreads 1.9 mm across 30 demos, the final object y 0.004 mm), so in the object
+            frame the lateral target is one point, and the grasp-dependent part is the
+            analytic change of frame rather than something to learn from 20 demos. Needs an
+            in-hand input (``inhand_input`` ``"ihp"`` or ``"oracle"``); the returned actions
+            are tool poses either way.
+        blend_steps: how many of the first executed poses of a new chunk are blended with the
+            previous chunk's prediction for the same steps (its unexecuted tail), linearly from
+            mostly old to mostly new, ``a_k = (1 - w_k) old_k + w_k new_k`` with
+            ``w_k = (k + 1) / (blend_steps + 1)`` (rotation columns re-orthonormalised): a
+            two-chunk form of ACT's temporal ensembling (Zhao et al., 2023) that hides the jump
+            between chunks sampled from fresh noise at no extra sampling cost. 0 (the paper)
+            executes each chunk as sampled; at most ``horizon - n_action_steps``.
         encoder, unet, noise: sub-configs.
     """
 
@@ -241,6 +279,8 @@ class PolicyConfig:
     orthonormalize_actions: bool = True
     n_obs_steps: int = 1
     inhand_input: str = "none"
+    action_frame: str = "tool"
+    blend_steps: int = 0
     encoder: EncoderConfig = field(default_factory=EncoderConfig)
     unet: UnetConfig = field(default_factory=UnetConfig)
     noise: NoiseConfig = field(default_factory=NoiseConfig)
@@ -252,6 +292,25 @@ class PolicyConfig:
             raise ValueError(
                 f"PolicyConfig.inhand_input must be one of {INHAND_INPUTS}, got "
                 f"{self.inhand_input!r}"
+            )
+        if self.action_frame not in ACTION_FRAMES:
+            raise ValueError(
+                f"PolicyConfig.action_frame must be one of {ACTION_FRAMES}, got "
+                f"{self.action_frame!r}"
+            )
+        if self.action_frame == "object" and self.inhand_input == "none":
+            raise ValueError(
+                "PolicyConfig.action_frame='object' needs an in-hand pose input (inhand_input "
+                "'ihp' or 'oracle'): the object pose is the tool pose times the in-hand pose"
+            )
+        if (
+            not isinstance(self.blend_steps, int)
+            or isinstance(self.blend_steps, bool)
+            or not 0 <= self.blend_steps <= max(self.horizon - self.n_action_steps, 0)
+        ):
+            raise ValueError(
+                f"PolicyConfig.blend_steps must be an int in 0..horizon - n_action_steps "
+                f"({self.horizon - self.n_action_steps}), got {self.blend_steps!r}"
             )
         if self.n_action_steps > self.horizon:
             raise ValueError(
@@ -405,10 +464,14 @@ class DiffusionConfig:
         n_obs_steps: int | None = None,
         inhand_input: str | None = None,
         encoder: str | None = None,
+        action_frame: str | None = None,
     ) -> DiffusionConfig:
         """Copy with the observation options changed (``None`` keeps the current value):
-        observation horizon, in-hand pose input and shear encoder kind."""
-        cfg = self.with_policy(n_obs_steps=n_obs_steps, inhand_input=inhand_input)
+        observation horizon, in-hand pose input, shear encoder kind and the frame of the
+        poses (:attr:`PolicyConfig.action_frame`)."""
+        cfg = self.with_policy(
+            n_obs_steps=n_obs_steps, inhand_input=inhand_input, action_frame=action_frame
+        )
         if encoder is not None:
             enc = dataclasses.replace(cfg.policy.encoder, kind=encoder)
             cfg = cfg.with_policy(encoder=enc)
@@ -453,6 +516,11 @@ class DiffusionConfig:
         """Shear encoder kind (:attr:`EncoderConfig.kind`)."""
         return self.policy.encoder.kind
 
+    @property
+    def action_frame(self) -> str:
+        """Frame of the observed and predicted poses (:attr:`PolicyConfig.action_frame`)."""
+        return self.policy.action_frame
+
     def to_dict(self) -> dict[str, Any]:
         return dataclasses.asdict(self)
 
@@ -464,13 +532,17 @@ class DiffusionConfig:
         n_obs_steps: int | None = None,
         inhand_input: str | None = None,
         encoder: str | None = None,
+        action_frame: str | None = None,
         **train_overrides: Any,
     ) -> DiffusionConfig:
         """The preset ``name`` with observation options and some :class:`TrainConfig` fields
         changed, e.g. ``DiffusionConfig.preset("quick", inhand_input="ihp", seed=3)`` (``None``
         values ignored)."""
         cfg = get_profile(name).with_obs(
-            n_obs_steps=n_obs_steps, inhand_input=inhand_input, encoder=encoder
+            n_obs_steps=n_obs_steps,
+            inhand_input=inhand_input,
+            encoder=encoder,
+            action_frame=action_frame,
         )
         return cfg.with_train(**train_overrides)
 
@@ -505,15 +577,24 @@ def policy_config_from_dict(d: dict[str, Any]) -> PolicyConfig:
 
 
 def quick() -> DiffusionConfig:
-    """CPU preset: small U-Net, 100 forward / 10 DDIM steps, a few thousand steps of training;
-    rotation channels normalised by their range (``DataConfig.normalize_rotations``)."""
+    """CPU preset: small U-Net, 100 forward / 10 DDIM steps, 4,000 steps of training (about
+    400 s of CPU time on one thread for 20 demonstrations); rotation channels normalised by
+    their range (``DataConfig.normalize_rotations``); chunks sampled from fresh noise and
+    blended over the four executed steps (``blend_steps=4``).
+
+    Chosen by ``python -m benchmarks.dp_quality`` on PegInsertion (20 demos, tactile in-hand
+    input, object frame; seeds 500-539): 2,000 steps with fixed noise 0/20 (it stalls at the
+    mouth of the hole), with fresh noise 18/20 but 2.1 mm RMS jitter; 4,000 steps with fresh
+    noise 16/20 and 1.2 mm, with fresh noise and ``blend_steps=4`` 28/40 and 0.80 mm.
+    """
     return DiffusionConfig(
         policy=PolicyConfig(
+            blend_steps=4,
             unet=UnetConfig(down_dims=(64, 128), kernel_size=3, diffusion_step_embed_dim=32),
-            noise=NoiseConfig(num_train_timesteps=100, inference_scale=10),
+            noise=NoiseConfig(num_train_timesteps=100, inference_scale=10, sample_noise="fresh"),
         ),
         data=DataConfig(normalize_rotations=True),
-        train=TrainConfig(num_steps=2000, batch_size=128, lr=1e-3, warmup_steps=100, val_every=250),
+        train=TrainConfig(num_steps=4000, batch_size=128, lr=1e-3, warmup_steps=100, val_every=250),
     )
 
 
@@ -534,7 +615,8 @@ def paper() -> DiffusionConfig:
             unet=UnetConfig(
                 down_dims=(256, 512, 1024), kernel_size=5, diffusion_step_embed_dim=128
             ),
-            noise=NoiseConfig(num_train_timesteps=100, inference_scale=10),
+            # Diffusion Policy's sampling: fresh noise per chunk (fixed noise stalls, see quick)
+            noise=NoiseConfig(num_train_timesteps=100, inference_scale=10, sample_noise="fresh"),
         ),
         train=TrainConfig(
             num_steps=20000,

@@ -12,6 +12,11 @@ Training features are computed the way the deployed policy sees them:
 - ``"oracle"``: the recorded ground truth ``inhand_se2`` (or ``T_to``).
 
 Both give ``(T, 3)`` ``(y, z, theta)`` per episode in metres / radians.
+
+With ``PolicyConfig.action_frame="object"`` the policy sees and predicts the held object's
+pose instead of the tool's: :func:`tool_to_object` / :func:`object_to_tool` change the frame of
+pose9 arrays with the in-hand input, and :func:`to_object_frame` rewrites the ``proprio`` and
+``action`` of training episodes (each step with its own in-hand input).
 """
 
 from __future__ import annotations
@@ -21,7 +26,13 @@ from typing import Any
 
 import numpy as np
 
-from ..lie import matrix_to_inhand_se2
+from ..lie import (
+    inhand_se2_to_matrix,
+    matrix_to_inhand_se2,
+    matrix_to_pose9,
+    pose9_to_matrix,
+    se3_inv,
+)
 from .config import INHAND_INPUTS
 from .normalizer import PolicyNormalizer
 
@@ -82,3 +93,50 @@ def with_inhand_inputs(
         return [dict(ep) for ep in episodes]
     feats = inhand_inputs(episodes, mode, estimator)
     return [{**ep, PolicyNormalizer.INHAND_KEY: f} for ep, f in zip(episodes, feats)]
+
+
+def tool_to_object(pose9: np.ndarray, inhand: np.ndarray) -> np.ndarray:
+    """Object poses ``T_st · T_to`` as pose9 ``(..., 9)`` from tool poses ``(..., 9)`` and
+    in-hand inputs ``(..., 3)`` ``(y, z, theta)`` (broadcast against each other)."""
+    T = pose9_to_matrix(np.asarray(pose9, dtype=np.float64))
+    T_to = inhand_se2_to_matrix(np.asarray(inhand, dtype=np.float64))
+    return matrix_to_pose9(T @ T_to)
+
+
+def object_to_tool(pose9: np.ndarray, inhand: np.ndarray) -> np.ndarray:
+    """Tool poses ``T_so · T_to^-1`` as pose9 ``(..., 9)``: the inverse of
+    :func:`tool_to_object` for the same in-hand inputs."""
+    T = pose9_to_matrix(np.asarray(pose9, dtype=np.float64))
+    T_to = inhand_se2_to_matrix(np.asarray(inhand, dtype=np.float64))
+    return matrix_to_pose9(T @ se3_inv(T_to))
+
+
+def to_object_frame(episodes: Sequence[Mapping[str, np.ndarray]]) -> list[dict[str, np.ndarray]]:
+    """Shallow copies of ``episodes`` whose ``proprio`` and ``action`` are object poses:
+    step ``t`` of each is mapped with the episode's in-hand input ``inhand[t]``
+    (:func:`tool_to_object`); the tool-frame arrays stay under ``proprio_tool`` and
+    ``action_tool``.
+
+    Raises:
+        ValueError: when an episode has no ``inhand`` input of its length.
+    """
+    key = PolicyNormalizer.INHAND_KEY
+    out = []
+    for e, ep in enumerate(episodes):
+        T = len(ep["proprio"])
+        se2 = np.asarray(ep.get(key, np.zeros((0, 3))), dtype=np.float64)
+        if se2.shape != (T, 3):
+            raise ValueError(
+                f"episode {e}: the object frame needs the in-hand input '{key}' of shape "
+                f"({T}, 3), got {se2.shape}"
+            )
+        out.append(
+            {
+                **ep,
+                "proprio_tool": ep["proprio"],
+                "action_tool": ep["action"],
+                "proprio": tool_to_object(ep["proprio"], se2).astype(np.float32),
+                "action": tool_to_object(ep["action"], se2).astype(np.float32),
+            }
+        )
+    return out

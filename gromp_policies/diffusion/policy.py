@@ -28,6 +28,11 @@ Observation options (:class:`~gromp_policies.diffusion.config.PolicyConfig`)
 - ``inhand_input="oracle"``: the simulator's ground truth ``info["T_to"]``; pass the env's
   ``info`` to :meth:`predict` (``policy.predict(obs, info=info)``). An upper bound for
   reports, never a deployable policy.
+- ``action_frame="object"`` (with an in-hand input): the network sees and predicts the held
+  object's pose ``T_st · T_to(y, z, theta)``; :meth:`predict_action` maps the measured tool
+  pose into that frame with the in-hand input of each observed step and the sampled object
+  chunk back to tool commands with the in-hand input of the decision step, so everything
+  this class returns is a tool pose, whatever the frame inside.
 
 Identity
 --------
@@ -75,6 +80,7 @@ from torch import nn
 from ..lie import matrix_to_inhand_se2
 from .config import PolicyConfig, policy_config_from_dict
 from .encoder import ObservationEncoder
+from .inhand_input import object_to_tool, tool_to_object
 from .model import ConditionalUnet1D
 from .normalizer import PolicyNormalizer
 
@@ -214,6 +220,10 @@ class DiffusionPolicy(nn.Module):
             self.set_inhand(inhand)
         self._queues: list[deque[np.ndarray]] = []
         self._history: list[deque[dict[str, np.ndarray]]] = []
+        #: Per env: the previous chunk's poses for the steps after its executed part.
+        self._tails: list[np.ndarray | None] = []
+        #: Per env: the initial noise of the previous chunk ("correlated" sampling).
+        self._noise: list[torch.Tensor | None] = []
         self._generator: torch.Generator | None = None
         #: Sample with a ``torch.jit.trace`` of the U-Net (about 2x faster for the small CPU
         #: networks, whose cost is per-op overhead). Traces share the module's parameters, are
@@ -413,7 +423,10 @@ class DiffusionPolicy(nn.Module):
     # ------------------------------------------------------------------ sampling
     @torch.inference_mode()
     def predict_action(
-        self, obs: Mapping[str, torch.Tensor], generator: torch.Generator | None = None
+        self,
+        obs: Mapping[str, torch.Tensor],
+        generator: torch.Generator | None = None,
+        noise: torch.Tensor | None = None,
     ) -> dict[str, torch.Tensor]:
         """Sample action chunks for a batch of *raw* (unnormalised) observation windows.
 
@@ -422,6 +435,7 @@ class DiffusionPolicy(nn.Module):
                 input, ``"inhand" (B, T_o, 3)`` tensors (``T_o = 1``: the time axis may be
                 omitted).
             generator: CPU generator for the initial noise (and DDIM noise when ``eta > 0``).
+            noise: the initial noise ``(B, H, 9)`` instead of a draw from ``generator``.
 
         Returns:
             ``"action_pred"`` ``(B, H, 9)``: the whole predicted chunk, and ``"action"``
@@ -430,31 +444,55 @@ class DiffusionPolicy(nn.Module):
         """
         dev = self.device
         norm = self.normalizer
-        batch = {
-            "shear": norm.shear.normalize(obs["shear"].to(dev, torch.float32)),
-            "proprio": norm.proprio.normalize(obs["proprio"].to(dev, torch.float32)),
-        }
+        proprio = obs["proprio"]
         if self.config.inhand_dim:
             if "inhand" not in obs:
                 raise ValueError(
                     f"inhand_input={self.config.inhand_input!r}: obs needs an 'inhand' entry"
                 )
-            batch["inhand"] = norm.inhand.normalize(obs["inhand"].to(dev, torch.float32))
-        action = self.sample_normalized(batch, generator)
+            inhand = obs["inhand"].to(torch.float32)
+            if self.config.action_frame == "object":
+                proprio = self._tensor_frame(tool_to_object, proprio, inhand)
+        batch = {
+            "shear": norm.shear.normalize(obs["shear"].to(dev, torch.float32)),
+            "proprio": norm.proprio.normalize(proprio.to(dev, torch.float32)),
+        }
+        if self.config.inhand_dim:
+            batch["inhand"] = norm.inhand.normalize(inhand.to(dev))
+        action = self.sample_normalized(batch, generator, noise)
+        if self.config.action_frame == "object":  # back to tool commands, decision-step grasp
+            latest = inhand if inhand.ndim == 2 else inhand[:, -1]
+            action = self._tensor_frame(object_to_tool, action, latest[:, None]).to(dev)
         return {"action_pred": action, "action": action[:, : self.config.n_action_steps]}
+
+    @staticmethod
+    def _tensor_frame(fn: Callable, pose9: torch.Tensor, inhand: torch.Tensor) -> torch.Tensor:
+        """``fn(pose9, inhand)`` (:func:`~.inhand_input.tool_to_object` or its inverse) on
+        tensors, in float64 numpy, returned as float32 on the CPU."""
+        out = fn(pose9.detach().cpu().double().numpy(), inhand.detach().cpu().double().numpy())
+        return torch.from_numpy(out.astype(np.float32))
 
     @torch.inference_mode()
     def sample_normalized(
-        self, batch: Mapping[str, torch.Tensor], generator: torch.Generator | None = None
+        self,
+        batch: Mapping[str, torch.Tensor],
+        generator: torch.Generator | None = None,
+        noise: torch.Tensor | None = None,
     ) -> torch.Tensor:
         """DDIM-sample chunks for *normalised* observations (a training batch without
         ``"action"``), returned as raw pose9 ``(B, H, 9)`` (rotations orthonormalised when
-        ``config.orthonormalize_actions``)."""
+        ``config.orthonormalize_actions``). ``noise`` ``(B, H, 9)``: the initial noise (drawn
+        from ``generator`` when ``None``)."""
         dev = self.device
         cond = self._encode(batch)
         B = cond.shape[0]
         shape = (B, self.config.horizon, self.config.action_dim)
-        x = torch.randn(shape, generator=generator).to(dev)
+        if noise is None:
+            x = torch.randn(shape, generator=generator).to(dev)
+        else:
+            if tuple(noise.shape) != shape:
+                raise ValueError(f"noise must have shape {shape}, got {tuple(noise.shape)}")
+            x = noise.to(dev, torch.float32)
         sched = self.inference_scheduler
         eta = self.config.noise.eta
         unet = self._inference_unet(x, cond)
@@ -536,14 +574,41 @@ class DiffusionPolicy(nn.Module):
             parsed["inhand"] = self._inhand_features(obs, info, B, batched)
         return parsed, batched
 
-    def _sample_np(self, obs: dict[str, np.ndarray], deterministic: bool | None) -> np.ndarray:
-        """Sample chunks for raw observation windows ``(n, T_o, ...)`` (numpy in and out)."""
-        if deterministic is None:
-            deterministic = self.config.noise.sample_noise == "fixed"
+    def _sample_np(
+        self,
+        obs: dict[str, np.ndarray],
+        deterministic: bool | None,
+        env_ids: Sequence[int] | None = None,
+    ) -> np.ndarray:
+        """Sample chunks for raw observation windows ``(n, T_o, ...)`` (numpy in and out).
+
+        ``deterministic=None`` follows ``config.noise.sample_noise``; with ``"correlated"``
+        the initial noise of env ``env_ids[j]`` continues that env's autoregressive noise
+        (without ``env_ids``, e.g. :meth:`predict_chunk`, it is fresh)."""
+        mode = self.config.noise.sample_noise
+        if deterministic is not None:
+            mode = "fixed" if deterministic else "fresh"
         gen = (
-            torch.Generator().manual_seed(DETERMINISTIC_SEED) if deterministic else self._generator
+            torch.Generator().manual_seed(DETERMINISTIC_SEED)
+            if mode == "fixed"
+            else self._generator
         )
-        out = self.predict_action({k: torch.from_numpy(v) for k, v in obs.items()}, gen)
+        noise = None
+        if mode == "correlated" and env_ids is not None:
+            n = len(env_ids)
+            shape = (n, self.config.horizon, self.config.action_dim)
+            fresh = torch.randn(shape, generator=gen)
+            rho = float(self.config.noise.noise_correlation)
+            while len(self._noise) < max(env_ids) + 1:
+                self._noise.append(None)
+            rows = []
+            for j, i in enumerate(env_ids):
+                prev = self._noise[i]
+                x = fresh[j] if prev is None else rho * prev + (1.0 - rho**2) ** 0.5 * fresh[j]
+                self._noise[i] = x
+                rows.append(x)
+            noise = torch.stack(rows)
+        out = self.predict_action({k: torch.from_numpy(v) for k, v in obs.items()}, gen, noise)
         return out["action_pred"].cpu().numpy().astype(np.float32)
 
     def predict_chunk(
@@ -581,6 +646,8 @@ class DiffusionPolicy(nn.Module):
         (call at every episode start)."""
         self._queues = []
         self._history = []
+        self._tails = []
+        self._noise = []
         self._reset_inhand()
 
     def set_queue(self, actions: np.ndarray, env_index: int = 0) -> None:
@@ -591,7 +658,10 @@ class DiffusionPolicy(nn.Module):
             raise ValueError(f"actions must be (n, {self.config.action_dim}), got {actions.shape}")
         while len(self._queues) <= env_index:
             self._queues.append(deque())
+        while len(self._tails) <= env_index:
+            self._tails.append(None)
         self._queues[env_index] = deque(actions)
+        self._tails[env_index] = None  # nothing to blend the next chunk with
 
     def queued_actions(self, env_index: int = 0) -> np.ndarray:
         """The actions still queued for env ``env_index``, ``(n, 9)``."""
@@ -632,6 +702,10 @@ class DiffusionPolicy(nn.Module):
         if len(self._queues) != B or len(self._history) != B:
             self._queues = [deque() for _ in range(B)]
             self._history = [deque(maxlen=self.config.n_obs_steps) for _ in range(B)]
+        if len(self._tails) != B:
+            self._tails = [None] * B
+        if len(self._noise) != B:
+            self._noise = [None] * B
         if episode_start is not None:
             starts = np.asarray(episode_start, dtype=bool).reshape(-1)
             if starts.shape[0] != B:
@@ -641,6 +715,8 @@ class DiffusionPolicy(nn.Module):
             for i in np.flatnonzero(starts):
                 self._queues[i].clear()
                 self._history[i].clear()
+                self._tails[i] = None
+                self._noise[i] = None
         if self.config.inhand_dim:
             parsed["inhand"] = self._inhand_features(obs, info, B, batched)
         for i in range(B):
@@ -655,7 +731,7 @@ class DiffusionPolicy(nn.Module):
                 k: np.stack([np.stack([h[k] for h in self._history[i]]) for i in need])
                 for k in parsed
             }
-            chunk = self._sample_np(window, deterministic)
+            chunk = self._sample_np(window, deterministic, need)
             if self.chunk_hook is not None:
                 sub = {k: parsed[k][need] for k in BASE_OBS_KEYS}
                 chunk = np.asarray(self.chunk_hook(chunk, sub), dtype=np.float32)
@@ -663,10 +739,25 @@ class DiffusionPolicy(nn.Module):
                     raise ValueError(
                         f"chunk_hook must return ({len(need)}, n, 9), got {chunk.shape}"
                     )
+            He = self.config.n_action_steps
             for row, i in enumerate(need):
-                self._queues[i].extend(chunk[row, : self.config.n_action_steps])
+                executed = self._blend(chunk[row, :He], self._tails[i])
+                self._tails[i] = chunk[row, He:].copy() if self.config.blend_steps else None
+                self._queues[i].extend(executed)
         action = np.stack([q.popleft() for q in self._queues]).astype(np.float32)
         return (action if batched else action[0]), None
+
+    def _blend(self, new: np.ndarray, tail: np.ndarray | None) -> np.ndarray:
+        """The first ``blend_steps`` poses of ``new`` blended with the previous chunk's
+        ``tail`` (:attr:`PolicyConfig.blend_steps`)."""
+        m = min(self.config.blend_steps, len(new), 0 if tail is None else len(tail))
+        if m == 0:
+            return new
+        out = np.array(new, dtype=np.float32, copy=True)
+        w = (np.arange(1, m + 1, dtype=np.float32) / (m + 1))[:, None]
+        mixed = (1.0 - w) * np.asarray(tail[:m], dtype=np.float32) + w * out[:m]
+        out[:m] = orthonormalize_pose9(torch.from_numpy(mixed)).numpy()
+        return out
 
     # ------------------------------------------------------------------ persistence
     def save(self, path: str | os.PathLike) -> None:

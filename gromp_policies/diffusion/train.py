@@ -13,11 +13,13 @@ Command line::
     python -m gromp_policies.diffusion.train --dataset gromp/peg-insertion/expert-v0 \
         --out runs/peg-dp --profile quick [--max-demos N] [--seed S] [--resume] \
         [--n-obs-steps 1|2] [--inhand none|ihp|oracle --ihp-dir DIR] [--encoder cnn|coord|keypoints]
+        [--action-frame tool|object]
 
 What the loop does (paper, "Demonstration Processing"; Chi et al. 2023 for the rest):
 
 1. with an in-hand input, add it to every episode (:mod:`~gromp_policies.diffusion.inhand_input`:
-   the estimator run causally over the demonstration's gel images, or the oracle); split
+   the estimator run causally over the demonstration's gel images, or the oracle); with
+   ``action_frame="object"`` rewrite proprio and actions as object poses with it; split
    episodes 80:20 (seeded); fit the normaliser on the *training* split; build the augmented
    :class:`~gromp_policies.diffusion.dataset.ChunkDataset` of each split;
 2. AdamW with linear warmup + cosine decay (diffusers' ``get_cosine_schedule_with_warmup``), an
@@ -62,6 +64,7 @@ from tqdm.auto import tqdm
 from gromp_envs.configuration import add_set_argument, parse_assignment
 
 from .config import (
+    ACTION_FRAMES,
     ENCODER_KINDS,
     INHAND_INPUTS,
     PROFILES,
@@ -70,7 +73,7 @@ from .config import (
     get_profile,
 )
 from .dataset import ChunkDataset, split_episodes, validate_episode
-from .inhand_input import with_inhand_inputs
+from .inhand_input import to_object_frame, with_inhand_inputs
 from .metrics import chunk_errors
 from .normalizer import PolicyNormalizer
 from .policy import DiffusionPolicy, PolicyIdentity
@@ -299,6 +302,8 @@ def train_policy(
         torch.set_num_threads(config.train.num_threads)
     try:
         episodes = with_inhand_inputs(episodes, mode, inhand)
+        if config.policy.action_frame == "object":
+            episodes = to_object_frame(episodes)
         return _train(episodes, config, out_dir, resume, progress, callback, inhand, ident)
     finally:
         torch.set_num_threads(old_threads)
@@ -511,6 +516,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--ihp-dir", default=None, help="trained in-hand pose estimator (for ihp)")
     p.add_argument("--encoder", choices=ENCODER_KINDS, default=None)
     p.add_argument(
+        "--action-frame",
+        choices=ACTION_FRAMES,
+        default=None,
+        help="poses the network sees and predicts: tool (paper) or object (needs --inhand)",
+    )
+    p.add_argument(
         "--select",
         choices=SELECT_RULES,
         default=None,
@@ -545,6 +556,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         n_obs_steps=args.n_obs_steps,
         inhand_input=args.inhand,
         encoder=args.encoder,
+        action_frame=args.action_frame,
         seed=args.seed,
         num_steps=args.steps,
         device=args.device,
