@@ -305,6 +305,9 @@ def ensure_policy(task: str, args: argparse.Namespace) -> tuple[Any, Any, int]:
         prior_demos=min(10, args.demos),
         seed=args.seed,
         tactile="flow",
+        # this DP drives the "dp" / "gromp-dp" rollout kinds, whose in-hand poses the
+        # estimator is measured on; it reads no estimate itself (tool-frame poses)
+        dp_inhand="none",
     )
     data_dir = Path(args.data_dir) / "demos"
     demos = pipeline.load_demos(task, config, str(data_dir))

@@ -96,6 +96,7 @@ def run_trial(task: str, policy: Any, manifold: Any, dim: int, inhand: Any, seed
     try:
         torch.manual_seed(seed)
         policy.reset()
+        policy.seed(seed)  # the same sampling noise in both arms
         obs, info = env.reset(seed=seed)
         terminated = truncated = False
         steps = 0

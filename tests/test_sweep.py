@@ -197,7 +197,9 @@ def test_ablation_arms_run_on_their_manifolds(tmp_path, local_run, data_dir):
 def test_dp_reading_the_estimator_shares_it_with_gromp(tmp_path, data_dir):
     from gromp_policies.diffusion import PolicyConfig
 
-    cfg = _tiny(dp_inhand="ihp", arms=("dp", "gromp"), demo_counts=(3,), prior_demos=2)
+    cfg = _tiny(
+        dp_inhand="ihp", dp_frame="object", arms=("dp", "gromp"), demo_counts=(3,), prior_demos=2
+    )
     graph = sweep.plan_jobs(cfg)
     assert "ihp/peg" in graph["train/peg_r0_n003"][1]
     assert "ihp/peg" in graph["eval/peg_r0_n003/dp"][1]
@@ -207,10 +209,24 @@ def test_dp_reading_the_estimator_shares_it_with_gromp(tmp_path, data_dir):
             sweep.run_sweep(cfg, tmp_path, data_dir=data_dir, workers=1, progress=False)
         return
     rows = _rows(sweep.run_sweep(cfg, tmp_path, data_dir=data_dir, workers=1, progress=False))
-    assert [(r["arm"], r["inhand"], r["dp_inhand"]) for r in rows] == [
-        ("dp", "ihp", "ihp"),
-        ("gromp", "ihp", "ihp"),
+    assert [(r["arm"], r["inhand"], r["dp_inhand"], r["dp_frame"]) for r in rows] == [
+        ("dp", "ihp", "ihp", "object"),
+        ("gromp", "ihp", "ihp", "object"),
     ]
+
+
+def test_quick_profile_runs_the_improved_dp_and_paper_dp_on_request():
+    quick = profile("quick")
+    assert (quick.dp_inhand, quick.dp_frame) == ("ihp", "object")
+    cfg = pipeline.diffusion_config(quick, seed=0)
+    assert (cfg.policy.inhand_input, cfg.policy.action_frame) == ("ihp", "object")
+    paper_dp = profile("quick", dp_inhand="none")  # the object frame needs the in-hand input
+    assert (paper_dp.dp_inhand, paper_dp.dp_frame) == ("none", "tool")
+    assert pipeline.diffusion_config(paper_dp, seed=0).policy.action_frame == "tool"
+    with pytest.raises(ValueError, match="dp_frame='object' needs dp_inhand='ihp'"):
+        quick.replace(dp_inhand="none")
+    with pytest.raises(ValueError, match="dp_frame must be"):
+        quick.replace(dp_frame="world")
 
 
 def test_rerun_resumes_without_recomputing(local_run, data_dir):
