@@ -5,7 +5,8 @@ Usage::
     python -m benchmarks.inhand_vs_oracle --task peg --trials 40 [--ihp-dir DIR] [--dp-dir DIR]
 
 Both arms run the same Diffusion Policy (quick preset, ``--demos`` expert demonstrations with
-flow shear; the one ``python -m benchmarks.inhand_eval`` trains and keeps under ``--data-dir``)
+flow shear; the one ``python -m benchmarks.inhand_eval`` trains and keeps under ``--data-dir``;
+or ``--dp-dir``, with ``--tactile`` the shear mode it was trained on)
 through ``GrOMPWrapper`` at one manifold dimension (``--dim``, default the prior's best) of a
 manifold fitted on the same demonstrations (``--variant``, default ``"goal"``: with the paper's
 variant GrOMP + this DP inserts no peg under the gated judge, which would make the comparison
@@ -88,7 +89,7 @@ def run_trial(task: str, policy: Any, manifold: Any, dim: int, inhand: Any, seed
 
     env = gym.make(
         TASK_ENV_IDS[task],
-        tactile="flow",
+        tactile=args.tactile,
         obs_tactile_rgb=True,
         max_episode_steps=args.max_steps,
     )
@@ -125,6 +126,12 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     parser.add_argument("--dim", type=int, default=None, help="manifold dimension")
     parser.add_argument("--variant", default="goal", help="task manifold variant")
     parser.add_argument("--max-steps", type=int, default=256)
+    parser.add_argument(
+        "--tactile",
+        choices=("flow", "direct"),
+        default="flow",
+        help="shear mode of the trial envs (match the one --dp-dir was trained on)",
+    )
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--json", default=None, help="also write the results here")
     args = parser.parse_args(argv)
