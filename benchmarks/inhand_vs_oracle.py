@@ -161,6 +161,9 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
         inhand_eval.train_estimator(args.task, paths, ev)
     estimator = InHandPoseEstimator.load(ihp_dir)
     recorder = RecordingEstimator(estimator)
+    if getattr(policy.config, "inhand_input", "none") == "ihp":
+        # a DP that reads the estimate itself reads it in both arms: only GrOMP's source differs
+        policy.set_inhand(estimator)
     print(
         f"{args.task}: GrOMP dim {dim} (manifold variant {args.variant}), estimator {ihp_dir} "
         f"({estimator.config.model})"
