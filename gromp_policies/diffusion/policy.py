@@ -690,8 +690,9 @@ class DiffusionPolicy(nn.Module):
             episode_start: ``(B,)`` bools; a true entry clears that env's queue and history
                 first (and resets the in-hand estimator).
             deterministic: ``True`` fixes the sampling noise of new chunks, ``False`` draws
-                fresh noise; ``None`` (default): ``config.noise.sample_noise`` ("fixed" in the
-                presets).
+                fresh noise; ``None`` (default): ``config.noise.sample_noise`` ("fresh" in the
+                quick and paper presets; a fixed noise makes the policy deterministic, and it
+                then stalls wherever the demonstrations dwell).
             info: the env's info of this observation (needed by ``inhand_input="oracle"``).
 
         Returns:
