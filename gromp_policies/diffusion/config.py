@@ -268,7 +268,10 @@ class PolicyConfig:
             ``w_k = (k + 1) / (blend_steps + 1)`` (rotation columns re-orthonormalised): a
             two-chunk form of ACT's temporal ensembling (Zhao et al., 2023) that hides the jump
             between chunks sampled from fresh noise at no extra sampling cost. 0 (the paper)
-            executes each chunk as sampled; at most ``horizon - n_action_steps``.
+            executes each chunk as sampled; at most ``horizon - n_action_steps``. Blending
+            acts on the chunks after ``DiffusionPolicy.chunk_hook`` (e.g. GrOMP's projection),
+            and :meth:`~gromp_policies.diffusion.policy.DiffusionPolicy.set_queue` or an
+            episode start leaves nothing to blend with.
         encoder, unet, noise: sub-configs.
     """
 
