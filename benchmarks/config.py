@@ -182,9 +182,10 @@ class SweepConfig:
             (``PolicyConfig.action_frame``): ``"tool"`` (the paper's DP) or ``"object"`` (the
             held object's pose through the in-hand estimate; needs ``dp_inhand="ihp"``).
             The ``quick`` profile runs the improved DP (``dp_inhand="ihp"``,
-            ``dp_frame="object"``): on PegInsertion at 20 demos it reaches 18/20 where the
-            paper's DP reaches 0/20 (``benchmarks/README.md``, "Diffusion Policy quality");
-            ``--dp-inhand none --dp-frame tool`` runs the paper's DP.
+            ``dp_frame="object"``): on PegInsertion at 20 demos (``benchmarks.dp_quality``,
+            seeds 500-539) it reaches 28/40 against 22/40 without the in-hand input in the
+            tool frame, same preset and seeds (``benchmarks/README.md``, "Diffusion Policy
+            quality"); ``--dp-inhand none --dp-frame tool`` runs the paper's DP.
     """
 
     name: str = "custom"

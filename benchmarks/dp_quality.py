@@ -393,12 +393,10 @@ def execution_config(
     ``rho`` and chunk blending changed where given (none of them changes the network)."""
     import dataclasses
 
-    if sample_noise is not None:
-        noise = dataclasses.replace(config.noise, sample_noise=sample_noise)
-        config = dataclasses.replace(config, noise=noise)
-    if rho is not None:
-        noise = dataclasses.replace(config.noise, noise_correlation=rho)
-        config = dataclasses.replace(config, noise=noise)
+    noise = {"sample_noise": sample_noise, "noise_correlation": rho}
+    noise = {k: v for k, v in noise.items() if v is not None}
+    if noise:
+        config = dataclasses.replace(config, noise=dataclasses.replace(config.noise, **noise))
     if blend_steps is not None:
         config = dataclasses.replace(config, blend_steps=blend_steps)
     return config
