@@ -39,6 +39,7 @@ import argparse
 import json
 import math
 import os
+import sys
 import time
 import warnings
 from collections.abc import Sequence
@@ -280,10 +281,30 @@ def goal_status(task: str, errors: dict[str, float]) -> tuple[bool, str]:
     return ok, text
 
 
+def resolve_policy_dir(path: str | os.PathLike) -> Path:
+    """The saved Diffusion Policy at ``path``: the policy directory itself, or a training run
+    directory (``python -m gromp_policies.diffusion.train --out RUN``) that holds it under
+    ``policy/``.
+
+    Raises:
+        FileNotFoundError: naming ``path`` when neither holds a saved policy.
+    """
+    root = Path(path)
+    for candidate in (root, root / "policy"):
+        if (candidate / "config.json").is_file():
+            return candidate
+    raise FileNotFoundError(
+        f"--dp-dir {root}: no saved Diffusion Policy there (no config.json in it or in its "
+        "policy/ folder); pass the folder DiffusionPolicy.save wrote, or leave --dp-dir out "
+        "to train one under --data-dir"
+    )
+
+
 def ensure_policy(task: str, args: argparse.Namespace) -> tuple[Any, Any, int]:
     """The Diffusion Policy, task manifold and GrOMP dimension of the policy kinds.
 
-    The policy is loaded from ``--dp-dir`` when given; else trained once (quick preset,
+    The policy is loaded from ``--dp-dir`` when given (:func:`resolve_policy_dir`; a folder
+    without a saved policy is an error, never trained into); else trained once (quick preset,
     ``--demos`` expert demonstrations collected with flow shear) and stored under
     ``--data-dir/<task>/dp``. The manifold is fitted on the same demonstrations
     (``--variant``, default ``"goal"``: with the paper's variant GrOMP + this DP does not insert
@@ -297,6 +318,8 @@ def ensure_policy(task: str, args: argparse.Namespace) -> tuple[Any, Any, int]:
     from .config import profile
     from .sweep import derive_seed
 
+    # checked before any demonstration is collected
+    user_dp = resolve_policy_dir(args.dp_dir) if args.dp_dir else None
     config = profile(
         "quick",
         tasks=(task,),
@@ -315,7 +338,10 @@ def ensure_policy(task: str, args: argparse.Namespace) -> tuple[Any, Any, int]:
         warnings.simplefilter("ignore")
         manifold = TaskManifold.fit([ep["T_so"] for ep in demos], variant=args.variant)
     dim = int(manifold.best_dim) if args.dim is None else int(args.dim)
-    dp_dir = Path(args.dp_dir) if args.dp_dir else Path(args.data_dir) / task / "dp"
+    if args.dp_dir:
+        # a user's policy is loaded, never trained over
+        return DiffusionPolicy.load(user_dp), manifold, dim
+    dp_dir = Path(args.data_dir) / task / "dp"
     if (dp_dir / "config.json").is_file() and not args.fresh:
         policy = DiffusionPolicy.load(dp_dir)
     else:
@@ -713,8 +739,6 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: Sequence[str] | None = None) -> dict[str, Any]:
-    import sys
-
     args = build_parser().parse_args(argv)
     args.command = "python -m benchmarks.inhand_eval " + " ".join(
         sys.argv[1:] if argv is None else list(argv)
@@ -761,4 +785,6 @@ def main(argv: Sequence[str] | None = None) -> dict[str, Any]:
 
 
 if __name__ == "__main__":
-    main()
+    from gromp_envs.safeio import run_cli
+
+    sys.exit(run_cli(main, prog="python -m benchmarks.inhand_eval"))

@@ -232,5 +232,6 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
 
 
 if __name__ == "__main__":
-    main()
-    sys.exit(0)
+    from gromp_envs.safeio import run_cli
+
+    sys.exit(run_cli(main, prog="python -m benchmarks.inhand_vs_oracle"))

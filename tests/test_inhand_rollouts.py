@@ -122,3 +122,39 @@ def test_rollout_benchmark_command_path(tmp_path, capsys):
     assert row["rollouts"] == 2 and row["frames"] > 0
     assert (tmp_path / "peg" / "ihp-cnn" / "config.json").is_file()
     assert "| peg | expert | 2 |" in capsys.readouterr().out
+
+
+def test_policy_kinds_load_a_given_dp_and_never_train_into_it(tmp_path):
+    """``--dp-dir`` names a saved policy (or a training run holding it under ``policy/``); a
+    folder without one is refused before any demonstration is collected, and left untouched."""
+    import argparse
+
+    from benchmarks.inhand_eval import build_parser, ensure_policy, resolve_policy_dir
+
+    run = tmp_path / "run"
+    (run / "policy").mkdir(parents=True)
+    (run / "policy" / "config.json").write_text("{}", encoding="utf-8")
+    assert resolve_policy_dir(run) == run / "policy"
+    assert resolve_policy_dir(run / "policy") == run / "policy"
+
+    empty = tmp_path / "empty"
+    empty.mkdir()
+    args = build_parser().parse_args(
+        ["--task", "peg", "--data-dir", str(tmp_path / "data"), "--dp-dir", str(empty)]
+    )
+    assert isinstance(args, argparse.Namespace)
+    with pytest.raises(FileNotFoundError, match=r"--dp-dir .*empty.*no saved Diffusion Policy"):
+        ensure_policy("peg", args)
+    assert list(empty.iterdir()) == []
+    assert not (tmp_path / "data").exists()  # nothing collected
+
+
+def test_inhand_commands_report_a_missing_policy_in_one_line(tmp_path, capsys):
+    from benchmarks import inhand_vs_oracle
+    from gromp_envs.safeio import run_cli
+
+    argv = ["--task", "peg", "--trials", "1", "--data-dir", str(tmp_path)]
+    status = run_cli(inhand_vs_oracle.main, argv + ["--dp-dir", str(tmp_path / "nope")], prog="x")
+    err = capsys.readouterr().err.strip()
+    assert status == 2
+    assert err.startswith("x: error: --dp-dir ") and "\n" not in err
