@@ -198,3 +198,29 @@ def test_cover_seat_state_pure():
 def test_bad_arguments():
     with pytest.raises(ValueError, match="primitive_speed"):
         BatteryCoverEnv(primitive_speed=-1.0)
+
+
+def test_pads_do_not_resolve_the_covers_slide_along_the_skirts():
+    """The skirts run past both ends of the pads, so the cover's in-hand ``y`` (along them)
+    leaves the gel unchanged while ``z`` (across them) moves the imprint: why the tactile
+    estimator cannot read battery ``y`` (benchmarks/README.md, in-hand section)."""
+    env = BatteryCoverEnv(tactile="direct", obs_tactile_rgb=True)
+    try:
+        nominal = np.asarray(env.inhand_nominal, dtype=np.float64)
+        T_st = env.reset(seed=3)[1]["T_st"]
+
+        def gel(dy=0.0, dz=0.0):
+            se2 = nominal + np.array([dy, dz, 0.0])
+            obs, info = env.reset(seed=3, options={"T_st": T_st, "inhand_se2": se2})
+            np.testing.assert_allclose(info["inhand_se2"][:2], se2[:2], atol=2e-4)
+            return obs["tactile_rgb"].astype(np.float32), obs["shear"]
+
+        ref_rgb, ref_shear = gel()
+        for dy in (-3 * MM, 3 * MM):  # the whole reset range of y
+            rgb, shear = gel(dy=dy)
+            assert np.abs(rgb - ref_rgb).mean() < 0.05  # grey levels: rounding only
+            assert np.abs(shear - ref_shear).max() < 0.01  # mm
+        rgb, _ = gel(dz=1 * MM)
+        assert np.abs(rgb - ref_rgb).mean() > 0.5
+    finally:
+        env.close()
