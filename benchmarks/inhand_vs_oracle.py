@@ -16,10 +16,15 @@ the env observes raw gel images and the wrapper resets the estimator's temporal 
 episode). Success is judged only by ``env.unwrapped.check_success()`` after the episode ends
 (the task's contact-phase precondition, then the paper's primitive on a scratch copy).
 
+``--truth-offset Y_MM Z_MM THETA_DEG`` adds a third arm on the same seeds: GrOMP on the true
+in-plane in-hand pose shifted by that constant, which measures what a known in-hand error costs
+(``0 0 0`` isolates dropping ``T_to``'s out-of-plane parts, which the estimate drops too).
+
 Prints both success rates with 95 % Wilson intervals, the paired difference with the
 discordant-pair counts and an exact McNemar test, and the estimator's error on the poses it met
-in the closed loop. Without ``--ihp-dir`` the estimator of ``benchmarks.inhand_eval`` under
-``--data-dir`` is used (built by that command path if missing).
+in the closed loop (mean absolute and mean signed). Without ``--ihp-dir`` the estimator of
+``benchmarks.inhand_eval`` under ``--data-dir`` is used (built by that command path if
+missing).
 """
 
 from __future__ import annotations
@@ -77,6 +82,25 @@ class RecordingEstimator:
         return T_to
 
 
+class ShiftedTruth:
+    """The simulator's in-hand pose, in-plane part only, shifted by a fixed ``(y, z, theta)``.
+
+    The arm of ``--truth-offset``: what a known, constant in-hand error costs GrOMP (a zero
+    offset isolates dropping ``T_to``'s out-of-plane parts, which the estimate also drops).
+    """
+
+    def __init__(self, offset: np.ndarray) -> None:
+        self.offset = np.asarray(offset, dtype=np.float64)
+
+    def reset(self) -> None:
+        pass
+
+    def __call__(self, obs: Any, info: Any) -> np.ndarray:
+        from gromp_policies.lie import inhand_se2_to_matrix
+
+        return inhand_se2_to_matrix(np.asarray(info["inhand_se2"], np.float64) + self.offset)
+
+
 def run_trial(task: str, policy: Any, manifold: Any, dim: int, inhand: Any, seed: int, args):
     """One GrOMP + DP trial; success from ``env.unwrapped.check_success()`` only."""
     import gymnasium as gym
@@ -132,9 +156,19 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
         default="flow",
         help="shear mode of the trial envs (match the one --dp-dir was trained on)",
     )
+    parser.add_argument(
+        "--truth-offset",
+        type=float,
+        nargs=3,
+        metavar=("Y_MM", "Z_MM", "THETA_DEG"),
+        default=None,
+        help="also run GrOMP on the true in-plane in-hand pose shifted by this (a third arm)",
+    )
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--json", default=None, help="also write the results here")
     args = parser.parse_args(argv)
+    if args.truth_offset is not None and not np.all(np.isfinite(args.truth_offset)):
+        parser.error(f"--truth-offset must be finite, got {args.truth_offset}")
 
     import torch
 
@@ -169,15 +203,20 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
         f"({estimator.config.model})"
     )
 
-    wins: dict[str, list[bool]] = {"oracle": [], "ihp": []}
+    arms: dict[str, Any] = {"oracle": "oracle", "ihp": recorder}
+    if args.truth_offset is not None:
+        y_mm, z_mm, th_deg = args.truth_offset
+        arms["shifted"] = ShiftedTruth(np.array([y_mm * 1e-3, z_mm * 1e-3, np.deg2rad(th_deg)]))
+    wins: dict[str, list[bool]] = {name: [] for name in arms}
     seeds = []
     for trial in range(args.trials):
         seed = trial_seed(args.task, trial)
         seeds.append(seed)
-        for name, inhand in (("oracle", "oracle"), ("ihp", recorder)):
+        for name, inhand in arms.items():
             ok, _ = run_trial(args.task, policy, manifold, dim, inhand, seed, args)
             wins[name].append(ok)
-        print(f"trial {trial:2d} seed {seed}: oracle {wins['oracle'][-1]}, ihp {wins['ihp'][-1]}")
+        line = ", ".join(f"{name} {wins[name][-1]}" for name in arms)
+        print(f"trial {trial:2d} seed {seed}: {line}")
 
     n = args.trials
     k_or, k_ihp = sum(wins["oracle"]), sum(wins["ihp"])
@@ -186,9 +225,10 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     gap = (k_ihp - k_or) / n
     est = np.array([p[0] for p in recorder.pairs])
     gt = np.array([p[1] for p in recorder.pairs])
-    err = np.abs(est - gt)
-    err[:, 2] = np.abs((est[:, 2] - gt[:, 2] + np.pi) % (2 * np.pi) - np.pi)
-    mae = err.mean(axis=0)
+    signed = est - gt
+    signed[:, 2] = (signed[:, 2] + np.pi) % (2 * np.pi) - np.pi
+    mae = np.abs(signed).mean(axis=0)
+    bias = signed.mean(axis=0)
     lo_o, hi_o = wilson_interval(k_or, n)
     lo_i, hi_i = wilson_interval(k_ihp, n)
     result = {
@@ -209,10 +249,36 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
             "theta_deg": float(np.rad2deg(mae[2])),
             "estimates": len(est),
         },
+        "closed_loop_bias": {
+            "y_mm": float(bias[0] * 1e3),
+            "z_mm": float(bias[1] * 1e3),
+            "theta_deg": float(np.rad2deg(bias[2])),
+        },
         "seconds": time.perf_counter() - t0,
         "load_average": os.getloadavg()[0] if hasattr(os, "getloadavg") else None,
     }
+    shifted_line = ""
+    if "shifted" in wins:
+        k_sh = sum(wins["shifted"])
+        lo_s, hi_s = wilson_interval(k_sh, n)
+        b_s = sum(o and not s for o, s in zip(wins["oracle"], wins["shifted"], strict=True))
+        c_s = sum(s and not o for o, s in zip(wins["oracle"], wins["shifted"], strict=True))
+        result["shifted"] = {
+            "offset_mm_mm_deg": list(args.truth_offset),
+            "successes": k_sh,
+            "rate": k_sh / n,
+            "wilson95": [lo_s, hi_s],
+            "discordant_vs_oracle": {"oracle_only": b_s, "shifted_only": c_s},
+            "mcnemar_p_vs_oracle": mcnemar_exact(b_s, c_s),
+        }
+        y_mm, z_mm, th_deg = args.truth_offset
+        shifted_line = (
+            f"  GrOMP with T_to's in-plane part + ({y_mm:g} mm, {z_mm:g} mm, {th_deg:g} deg): "
+            f"{k_sh}/{n} = {k_sh / n:.2f} [{lo_s:.2f}, {hi_s:.2f}]; vs the simulator T_to "
+            f"{b_s} : {c_s}, exact McNemar p = {result['shifted']['mcnemar_p_vs_oracle']:.3f}\n"
+        )
     met = abs(gap) <= GOAL_GAP
+    y_b, z_b, th_b = bias[0] * 1e3, bias[1] * 1e3, np.rad2deg(bias[2])
     print(
         f"\n{args.task}, {n} paired trials at dim {dim} (success = check_success() only):\n"
         f"  GrOMP with the simulator T_to:    {k_or}/{n} = {k_or / n:.2f} "
@@ -222,8 +288,10 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
         f"  difference {gap:+.3f} (goal |diff| <= {GOAL_GAP}: {'met' if met else 'MISSED'}); "
         f"discordant pairs oracle-only {b}, estimate-only {c}, exact McNemar p = "
         f"{result['mcnemar_p']:.3f}\n"
-        f"  estimator error in the closed loop: y {mae[0] * 1e3:.3f} mm, z {mae[1] * 1e3:.3f} mm, "
-        f"theta {np.rad2deg(mae[2]):.3f} deg ({len(est)} estimates)\n"
+        f"{shifted_line}"
+        f"  estimator error in the closed loop: y {mae[0] * 1e3:.3f} mm, "
+        f"z {mae[1] * 1e3:.3f} mm, theta {np.rad2deg(mae[2]):.3f} deg ({len(est)} estimates); "
+        f"mean signed error y {y_b:+.3f} mm, z {z_b:+.3f} mm, theta {th_b:+.3f} deg\n"
         f"  ({result['seconds']:.0f} s; 95 % Wilson intervals)"
     )
     if args.json:

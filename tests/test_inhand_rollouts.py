@@ -158,3 +158,17 @@ def test_inhand_commands_report_a_missing_policy_in_one_line(tmp_path, capsys):
     err = capsys.readouterr().err.strip()
     assert status == 2
     assert err.startswith("x: error: --dp-dir ") and "\n" not in err
+
+
+def test_shifted_truth_arm_reads_the_in_plane_pose_plus_its_offset():
+    from benchmarks.inhand_vs_oracle import ShiftedTruth, main
+
+    se2 = np.array([1.0e-3, 12.0e-3, 0.05])
+    offset = np.array([0.0, -1.1e-3, np.deg2rad(0.5)])
+    arm = ShiftedTruth(offset)
+    arm.reset()
+    np.testing.assert_allclose(
+        arm(None, {"inhand_se2": se2}), inhand_se2_to_matrix(se2 + offset), atol=1e-12
+    )
+    with pytest.raises(SystemExit):
+        main(["--truth-offset", "0", "nan", "0"])
