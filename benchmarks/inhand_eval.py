@@ -307,8 +307,8 @@ def ensure_policy(task: str, args: argparse.Namespace) -> tuple[Any, Any, int]:
     without a saved policy is an error, never trained into); else trained once (quick preset,
     ``--demos`` expert demonstrations collected with flow shear) and stored under
     ``--data-dir/<task>/dp``. The manifold is fitted on the same demonstrations
-    (``--variant``, default ``"goal"``: with the paper's variant GrOMP + this DP does not insert
-    a single peg under the gated judge, so its rollouts would show hovering only); the
+    (``--variant``, default ``"goal"``, which holds the assembled pose; the paper's variant holds
+    the peg short of seated, so its rollouts would show that contact state mostly); the
     dimension is ``--dim`` or the prior's best.
     """
     from gromp_policies.diffusion import DiffusionPolicy

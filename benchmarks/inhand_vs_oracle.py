@@ -8,10 +8,11 @@ Both arms run the same Diffusion Policy (quick preset, ``--demos`` expert demons
 flow shear; the one ``python -m benchmarks.inhand_eval`` trains and keeps under ``--data-dir``;
 or ``--dp-dir``, with ``--tactile`` the shear mode it was trained on)
 through ``GrOMPWrapper`` at one manifold dimension (``--dim``, default the prior's best) of a
-manifold fitted on the same demonstrations (``--variant``, default ``"goal"``: with the paper's
-variant GrOMP + this DP inserts no peg under the gated judge, which would make the comparison
-empty), on the same seeds and with the same sampling noise: once with the env's ground-truth
-in-hand pose (``inhand="oracle"``) and once with the tactile estimator (``inhand=estimator``;
+manifold fitted on the same demonstrations (``--variant``, default ``"goal"``, which holds the
+assembled pose: the paper's variant holds the peg short of seated, and then the comparison
+measures that miss more than the estimator, see benchmarks/README.md), on the same seeds and
+with the same sampling noise: once with the env's ground-truth in-hand pose
+(``inhand="oracle"``) and once with the tactile estimator (``inhand=estimator``;
 the env observes raw gel images and the wrapper resets the estimator's temporal filter at every
 episode). Success is judged only by ``env.unwrapped.check_success()`` after the episode ends
 (the task's contact-phase precondition, then the paper's primitive on a scratch copy).
