@@ -42,7 +42,7 @@ import numpy as np
 
 from gromp_envs.tasks.registry import task_index, task_names
 
-from .stats import mcnemar_exact, wilson_interval
+from .stats import paired_comparison, wilson_interval
 
 #: The goal: GrOMP with the estimate within this of GrOMP with the true pose.
 GOAL_GAP = 0.1
@@ -221,8 +221,8 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
 
     n = args.trials
     k_or, k_ihp = sum(wins["oracle"]), sum(wins["ihp"])
-    b = sum(o and not i for o, i in zip(wins["oracle"], wins["ihp"], strict=True))
-    c = sum(i and not o for o, i in zip(wins["oracle"], wins["ihp"], strict=True))
+    vs_ihp = paired_comparison(wins["oracle"], wins["ihp"])
+    b, c = vs_ihp.only_a, vs_ihp.only_b
     gap = (k_ihp - k_or) / n
     est = np.array([p[0] for p in recorder.pairs])
     gt = np.array([p[1] for p in recorder.pairs])
@@ -243,7 +243,7 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
         "ihp": {"successes": k_ihp, "rate": k_ihp / n, "wilson95": [lo_i, hi_i]},
         "gap": gap,
         "discordant": {"oracle_only": b, "ihp_only": c},
-        "mcnemar_p": mcnemar_exact(b, c),
+        "mcnemar_p": vs_ihp.p_value,
         "closed_loop_mae": {
             "y_mm": float(mae[0] * 1e3),
             "z_mm": float(mae[1] * 1e3),
@@ -262,15 +262,15 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     if "shifted" in wins:
         k_sh = sum(wins["shifted"])
         lo_s, hi_s = wilson_interval(k_sh, n)
-        b_s = sum(o and not s for o, s in zip(wins["oracle"], wins["shifted"], strict=True))
-        c_s = sum(s and not o for o, s in zip(wins["oracle"], wins["shifted"], strict=True))
+        vs_shift = paired_comparison(wins["oracle"], wins["shifted"])
+        b_s, c_s = vs_shift.only_a, vs_shift.only_b
         result["shifted"] = {
             "offset_mm_mm_deg": list(args.truth_offset),
             "successes": k_sh,
             "rate": k_sh / n,
             "wilson95": [lo_s, hi_s],
             "discordant_vs_oracle": {"oracle_only": b_s, "shifted_only": c_s},
-            "mcnemar_p_vs_oracle": mcnemar_exact(b_s, c_s),
+            "mcnemar_p_vs_oracle": vs_shift.p_value,
         }
         y_mm, z_mm, th_deg = args.truth_offset
         shifted_line = (
