@@ -642,7 +642,7 @@ def test_rollout_scoring_and_paired_statistics(trained_cnn, sequences):
     from scipy.stats import binomtest
 
     from benchmarks.inhand_eval import format_rollouts, goal_status, score_rollouts
-    from benchmarks.inhand_vs_oracle import mcnemar_exact, wilson_interval
+    from benchmarks.stats import mcnemar_exact, wilson_interval
 
     row = score_rollouts(trained_cnn.estimator, sequences)
     assert row["rollouts"] == 48 and row["frames"] == len(sequences)
