@@ -557,7 +557,7 @@ def diffusion_config(config: SweepConfig, seed: int, progress: bool = False):
                 "installation's gromp_policies.diffusion does not have"
             )
         cfg = cfg.replace(policy=dataclasses.replace(cfg.policy, inhand_input=config.dp_inhand))
-    dp_frame = getattr(config, "dp_frame", "tool")
+    dp_frame = config.dp_frame
     if dp_frame != getattr(cfg.policy, "action_frame", "tool"):
         if not hasattr(cfg.policy, "action_frame"):
             raise ValueError(

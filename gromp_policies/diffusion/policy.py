@@ -599,8 +599,6 @@ class DiffusionPolicy(nn.Module):
             shape = (n, self.config.horizon, self.config.action_dim)
             fresh = torch.randn(shape, generator=gen)
             rho = float(self.config.noise.noise_correlation)
-            while len(self._noise) < max(env_ids) + 1:
-                self._noise.append(None)
             rows = []
             for j, i in enumerate(env_ids):
                 prev = self._noise[i]
