@@ -54,12 +54,27 @@ def quiet_reporter(
     """A reporter that reports nothing."""
 
 
+def _key_words(key: int | str) -> list[int]:
+    """Entropy words of one ``derive_seed`` key: an int as itself, a string as the four 32-bit
+    words of its SHA-256 digest (the whole string counts, so ``"gromp"`` and ``"gromp-oracle"``
+    differ), behind a marker word that keeps strings and ints apart."""
+    if isinstance(key, str):
+        digest = hashlib.sha256(key.encode("utf-8")).digest()
+        return [0x5354] + [int.from_bytes(digest[i : i + 4], "little") for i in range(0, 16, 4)]
+    if isinstance(key, bool) or int(key) < 0:
+        raise ValueError(f"derive_seed keys must be non-negative ints or strings, got {key!r}")
+    return [0x494E, int(key)]
+
+
 def derive_seed(config: SweepConfig, *keys: int | str) -> int:
-    """A 32-bit seed derived from the master seed and ``keys`` (stable across runs)."""
-    words = [config.seed] + [
-        int.from_bytes(k.encode(), "little") % (2**32) if isinstance(k, str) else int(k)
-        for k in keys
-    ]
+    """A 32-bit seed derived from the master seed and ``keys`` (stable across runs and machines).
+
+    Every key counts in full: distinct key tuples give independent streams (``derive_seed(c,
+    "bandit", "peg", 0, "gromp")`` and ``(..., "gromp-oracle")`` differ).
+    """
+    words = [int(config.seed)]
+    for k in keys:
+        words.extend(_key_words(k))
     return int(np.random.SeedSequence(words).generate_state(1)[0])
 
 

@@ -72,13 +72,23 @@ from gromp_policies.lie import (
     se3_exp_soa,
 )
 from gromp_policies.manifold_fused import FUSED_MAX_BATCH, fused_maps, fused_project
+from gromp_policies.manifold_spin import check_axis, despin, respin, spin_spread
+from gromp_policies.manifold_tube import (
+    DEFAULT_TUBE_BINS,
+    DEFAULT_TUBE_MARGIN,
+    PROJECTIONS,
+    Tube,
+    check_projection,
+    fit_tube,
+)
 
 _MAX = np.maximum.reduce
 
-#: Version of the ``.npz`` layout written by :meth:`TaskManifold.save` (1: paper variant only).
-FORMAT_VERSION = 2
+#: Version of the ``.npz`` layout written by :meth:`TaskManifold.save` (1: paper variant only;
+#: 2: variants and frames; 3: projection mode, tube and spin axis).
+FORMAT_VERSION = 3
 #: Layout versions :meth:`TaskManifold.load` reads.
-READABLE_VERSIONS = (1, 2)
+READABLE_VERSIONS = (1, 2, 3)
 #: A loaded manifold whose mean lies farther than this from the world origin (metres) is refused.
 MAX_REACH = 10.0
 #: A loaded manifold with a twist scale above this (metres or radians) is refused.
@@ -90,8 +100,19 @@ N_DIMS = 7
 #: A rotation (rad) or translation (m) spread whose maximum norm is below this is degenerate.
 SCALE_EPS = 1e-12
 
-#: Names of the manifold variants, the default first (see the module docstring).
+#: Names of the manifold variants, the paper's first (see the module docstring).
 VARIANTS: tuple[str, ...] = ("paper", "goal", "phase")
+#: Variant :meth:`TaskManifold.fit` uses unless told otherwise.
+DEFAULT_VARIANT = "goal"
+#: Projection mode :meth:`TaskManifold.fit` uses unless told otherwise (see
+#: :mod:`gromp_policies.manifold_tube`).
+DEFAULT_PROJECTION = "tube"
+#: The paper's method exactly: ``TaskManifold.fit(demos, **PAPER)``.
+PAPER: dict[str, Any] = {"variant": "paper", "projection": "hard", "spin_axis": None}
+#: Fewest poses :meth:`TaskManifold.fit` accepts: one per PGA axis.
+MIN_POSES = 6
+#: Variants with one set of PGA axes, which ``projection="tube"`` applies to.
+TUBE_VARIANTS: tuple[str, ...] = ("paper", "goal")
 #: Pose frames a manifold can be fitted in, and the episode-dict key each one reads.
 FRAMES: dict[str, str] = {"object": "T_so", "tool": "T_st"}
 #: Default tolerance (m) of the held-out check in :meth:`TaskManifold.fit`: the smallest radial
@@ -101,6 +122,7 @@ DEFAULT_TOLERANCE = 1.5e-4
 COVERAGE_FOLDS = 5
 
 _ARRAY_KEYS = ("mean", "components", "singular_values", "scale", "twists")
+_TUBE_KEYS = ("centres", "lower", "upper", "goal")
 #: Rows per block of the tall QR factorisation in :meth:`TaskManifold.fit`.
 _QR_BLOCK = 1024
 
@@ -297,6 +319,10 @@ class TaskManifold:
     _own_variants: tuple[str, ...] = ("paper", "goal")
     #: Whether the fused small-batch projection kernel applies (one projection per dim).
     _fusable = True
+    #: Whether ``projection="tube"`` applies (single-chart PGA variants).
+    _tube_capable = True
+    #: ``(tube_bins, tube_margin)`` a refit uses (set by :meth:`fit`).
+    _tube_options: tuple[int, float] = (DEFAULT_TUBE_BINS, DEFAULT_TUBE_MARGIN)
 
     def __init__(
         self,
@@ -309,6 +335,9 @@ class TaskManifold:
         variant: str = "paper",
         frame: str = "object",
         episode_ends: ArrayLike | None = None,
+        projection: str = "hard",
+        tube: Tube | None = None,
+        spin_axis: ArrayLike | None = None,
     ) -> None:
         variant = _check_variant(variant)
         if variant not in self._own_variants:
@@ -350,11 +379,46 @@ class TaskManifold:
         self._scale6 = np.repeat(scale, 3)
         self._proj_mats = self._projection_matrices(components)
         self._fused = None
-        if self._fusable:
+        self._set_projection(projection, tube, spin_axis)
+        if self._fusable and self.tube is None and self.spin_axis is None:
             # Off-manifold coordinates (rows dim..5 of P^T diag(1/s)) for the residual.
             res_mats = [(components.T / self._scale6[None, :])[i:] for i in range(N_DIMS)]
             self._fused = fused_maps(mean, self._proj_mats, res_mats)
         self._losses: NDArray[np.float64] | None = None
+
+    def _set_projection(
+        self, projection: str, tube: Tube | None, spin_axis: ArrayLike | None
+    ) -> None:
+        """Validate and set the projection mode, its tube and the spin axis."""
+        projection = check_projection(projection)
+        if projection == "tube":
+            if not isinstance(tube, Tube):
+                raise ValueError("projection='tube' needs its Tube (TaskManifold.fit builds it)")
+            if not self._tube_capable:
+                raise ValueError(
+                    f"projection='tube' applies to the variants {list(TUBE_VARIANTS)}, "
+                    f"not {self.variant!r}"
+                )
+        elif tube is not None:
+            raise ValueError("a tube is given but projection is 'hard'")
+        #: ``"hard"`` (the paper: the off-manifold coordinates are zeroed) or ``"tube"``.
+        self.projection = projection
+        #: The :class:`~gromp_policies.manifold_tube.Tube` of ``projection="tube"`` (else None).
+        self.tube = tube
+        #: ``(3,)`` body-frame axis whose spin the manifold ignores, or None (see
+        #: :mod:`gromp_policies.manifold_spin`).
+        self.spin_axis = None if spin_axis is None else check_axis(spin_axis)
+        if self.spin_axis is not None:
+            self.spin_axis.flags.writeable = False
+
+    def _prepare(
+        self, T: NDArray[np.float64]
+    ) -> tuple[NDArray[np.float64], NDArray[np.float64] | None]:
+        """``(n, 4, 4)`` poses the manifold works on (spin factored out) and the spin removed."""
+        T = T.reshape(-1, 4, 4)
+        if self.spin_axis is None:
+            return T, None
+        return despin(T, self.spin_axis)
 
     @staticmethod
     def _check_components(components: ArrayLike, name: str) -> NDArray[np.float64]:
@@ -388,16 +452,24 @@ class TaskManifold:
     def fit(
         cls,
         trajectories: Any,
-        variant: str = "paper",
+        variant: str = DEFAULT_VARIANT,
         *,
         frame: str = "object",
+        projection: str | None = None,
+        spin_axis: str | ArrayLike | None = "auto",
         n_phases: int | None = None,
+        tube_bins: int = DEFAULT_TUBE_BINS,
+        tube_margin: float = DEFAULT_TUBE_MARGIN,
         tolerance: float | None = DEFAULT_TOLERANCE,
         max_iter: int = KARCHER_MAX_ITER,
         tol: float = KARCHER_TOL,
         metadata: Mapping[str, Any] | None = None,
     ) -> TaskManifold:
         """Fit the manifold to demonstrated poses (object poses ``T_so`` by default).
+
+        The defaults are this package's GrOMP: the goal-anchored PGA with the tube projection
+        and multi-turn spins factored out. ``TaskManifold.fit(demos, **PAPER)``
+        (``variant="paper", projection="hard", spin_axis=None``) is the paper's method exactly.
 
         Args:
             trajectories: the demonstrations: an ``(N, 4, 4)`` array (one trajectory), an
@@ -407,12 +479,26 @@ class TaskManifold:
                 (``frame="tool"``). The last pose of each trajectory is its assembled pose
                 (used by the ``"goal"`` and ``"phase"`` variants).
             variant: one of :data:`VARIANTS`: ``"paper"`` (PGA at the Karcher mean of all
-                poses), ``"goal"`` (PGA at the geodesic mean of the final poses) or ``"phase"``
-                (progress-indexed PGA at the final poses, see
+                poses), ``"goal"`` (PGA at the geodesic mean of the final poses, the default) or
+                ``"phase"`` (progress-indexed PGA at the final poses, see
                 :class:`~gromp_policies.manifold_phase.PhaseManifold`).
             frame: ``"object"`` or ``"tool"``: which pose the trajectories hold (recorded).
+            projection: ``"hard"`` (the paper: zero every coordinate off the first ``dim`` axes)
+                or ``"tube"`` (clamp them to the demonstrations' own range at the pose's
+                progress, see :mod:`gromp_policies.manifold_tube`). Default: ``"tube"`` for the
+                ``"paper"`` and ``"goal"`` variants, ``"hard"`` for ``"phase"``.
+            spin_axis: multi-turn motions (see :mod:`gromp_policies.manifold_spin`).
+                ``"auto"`` (default): when the demonstrations turn the part through more than
+                180 deg about one body axis, the spin about that axis is factored out (the
+                manifold holds tilt and position; the commanded spin passes untouched), else
+                nothing changes. ``None``: never factored (the paper); a multi-turn motion then
+                gives a :class:`ManifoldPreconditionWarning` with the numbers. A 3-vector: that
+                body-frame axis is factored out.
             n_phases: number of progress phases of the ``"phase"`` variant (default
                 :data:`~gromp_policies.manifold_phase.DEFAULT_PHASES`); only for that variant.
+            tube_bins: progress bins of the tube (``projection="tube"``).
+            tube_margin: widening of the tube beyond the demonstrations' range, as a fraction
+                of its width (``projection="tube"``).
             tolerance: held-out check (see :meth:`coverage`): with two or more trajectories, a
                 :class:`ManifoldCoverageWarning` is issued when the prior's dimension
                 (:attr:`best_dim`) moves held-out final poses by more than ``tolerance``
@@ -421,8 +507,10 @@ class TaskManifold:
             tol: convergence tolerance of the geodesic mean (norm of the tangent update).
             metadata: facts about the data to keep with the manifold (JSON-serialisable), e.g.
                 ``{"task": "peg", "env_id": ..., "dataset_id": ...}``; the fit adds
-                ``n_episodes``, ``n_poses``, ``variant`` and ``frame``. Saved by :meth:`save`
-                and read back by :meth:`load` as :attr:`metadata`.
+                ``n_episodes``, ``n_poses``, ``variant``, ``frame``, ``projection`` and
+                ``spin_axis``. Saved by :meth:`save` and read back by :meth:`load` as
+                :attr:`metadata`; :class:`~gromp_policies.wrapper.GrOMPWrapper` refuses an env
+                of another task or env id.
 
         Returns:
             A new :class:`TaskManifold`.
@@ -431,17 +519,27 @@ class TaskManifold:
         (``max ||omega|| < SCALE_EPS``) the rotation scale is 1, the rotational twist part is
         exactly zero and its three directions get zero singular values, so any projection with
         ``dim < 6`` that keeps only the non-zero axes removes rotation changes. The same holds for
-        a zero translation spread. With a single pose (or identical poses) every twist is zero,
-        all singular values are 0, ``components`` is the identity and the loss ratio is defined
-        as 0, so ``L^i = i / 6``.
+        a zero translation spread. With identical poses every twist is zero, all singular values
+        are 0, ``components`` is the identity and the loss ratio is defined as 0, so
+        ``L^i = i / 6``.
 
         Raises:
-            ValueError: on no poses, NaN/inf entries, non-rigid matrices, an unknown variant or
-                frame, or ``n_phases`` given for another variant than ``"phase"``.
+            ValueError: on fewer than :data:`MIN_POSES` poses, NaN/inf entries, non-rigid
+                matrices, an unknown variant, frame or projection, ``projection="tube"`` with
+                ``"phase"``, ``n_phases`` given for another variant than ``"phase"``, or a
+                multi-turn motion whose remaining (swing) rotation still spans more than 90 deg.
             TypeError: on an unsupported container.
         """
         variant = _check_variant(variant)
         frame = _check_frame(frame)
+        if projection is None:
+            projection = DEFAULT_PROJECTION if variant in TUBE_VARIANTS else "hard"
+        projection = check_projection(projection)
+        if projection == "tube" and variant not in TUBE_VARIANTS:
+            raise ValueError(
+                f"projection='tube' applies to the variants {list(TUBE_VARIANTS)}, not "
+                f"{variant!r} (use projection='hard')"
+            )
         if n_phases is not None and variant != "phase":
             raise ValueError(f"n_phases applies to variant 'phase' only, not {variant!r}")
         if max_iter < 1:
@@ -449,7 +547,17 @@ class TaskManifold:
         if tolerance is not None and not (np.isfinite(tolerance) and tolerance > 0):
             raise ValueError(f"tolerance must be a positive number or None, got {tolerance!r}")
         episodes = _collect_episodes(trajectories, FRAMES[frame])
-        options = {"n_phases": n_phases} if variant == "phase" else {}
+        n = int(sum(len(e) for e in episodes))
+        if n < MIN_POSES:
+            raise ValueError(
+                f"TaskManifold.fit needs at least {MIN_POSES} poses to define its "
+                f"{MIN_POSES} PGA axes, got {n} pose(s) in {len(episodes)} trajectory(ies)"
+            )
+        axis = _resolve_spin(episodes, spin_axis)
+        options: dict[str, Any] = {"n_phases": n_phases} if variant == "phase" else {}
+        options.update(
+            projection=projection, spin_axis=axis, tube_bins=tube_bins, tube_margin=tube_margin
+        )
         m = _fit_episodes(episodes, variant, frame, max_iter, tol, options)
         meta = dict(metadata or {})
         try:
@@ -458,9 +566,11 @@ class TaskManifold:
             raise ValueError(f"metadata must be JSON-serialisable: {e}") from e
         meta.update(
             n_episodes=len(episodes),
-            n_poses=int(sum(len(e) for e in episodes)),
+            n_poses=n,
             variant=variant,
             frame=frame,
+            projection=projection,
+            spin_axis=None if axis is None else [float(x) for x in axis],
         )
         m.metadata = meta
         if tolerance is not None and len(episodes) >= 2:
@@ -509,8 +619,15 @@ class TaskManifold:
 
         ``episodes`` are ``(T_i, 4, 4)`` pose arrays (the coverage check's training folds).
         """
+        bins, margin = self._tube_options
+        options = self._options() | {
+            "projection": self.projection,
+            "spin_axis": self.spin_axis,
+            "tube_bins": bins,
+            "tube_margin": margin,
+        }
         return _fit_episodes(
-            episodes, self.variant, self.frame, KARCHER_MAX_ITER, KARCHER_TOL, self._options()
+            episodes, self.variant, self.frame, KARCHER_MAX_ITER, KARCHER_TOL, options
         )
 
     def _options(self) -> dict[str, Any]:
@@ -530,7 +647,8 @@ class TaskManifold:
         return int(self.episode_ends.shape[0])
 
     def episodes(self) -> list[NDArray[np.float64]]:
-        """The fitted trajectories, ``(T_e, 4, 4)`` each, rebuilt as ``mean exp(twist)``."""
+        """The fitted trajectories, ``(T_e, 4, 4)`` each, rebuilt as ``mean exp(twist)`` (with a
+        :attr:`spin_axis`, the poses without their spin about it, as fitted)."""
         T = se3_exp_soa(self.twists.T, self._mean_map)
         return np.split(T, self.episode_ends[:-1])
 
@@ -647,7 +765,7 @@ class TaskManifold:
         """
         dim = self.check_dim(dim)
         T = check_rigid(T, name="T")
-        xi = relative_log_soa(self.mean, T.reshape(-1, 4, 4), self._feat_map)
+        xi = relative_log_soa(self.mean, self._prepare(T)[0], self._feat_map)
         return self._residual_of(xi, dim).reshape(T.shape[:-2])
 
     @property
@@ -657,8 +775,9 @@ class TaskManifold:
 
     def anchor_twists(self, T: NDArray[np.float64]) -> NDArray[np.float64]:
         """Unchecked ``log(M^-1 T)`` of ``(n, 4, 4)`` rigid ``T`` at the anchor ``M = mean``, as
-        ``(6, n)`` twists (structure of arrays; the input of :meth:`twist_residuals`)."""
-        return relative_log_soa(self.mean, T.reshape(-1, 4, 4), self._feat_map)
+        ``(6, n)`` twists (structure of arrays; the input of :meth:`twist_residuals`); with a
+        :attr:`spin_axis` the spin about it is factored out first."""
+        return relative_log_soa(self.mean, self._prepare(T)[0], self._feat_map)
 
     def twist_residuals(self, xi: NDArray[np.float64], dim: int) -> NDArray[np.float64]:
         """Residuals ``(n,)`` (as :meth:`residual`) of ``(6, n)`` twists at the anchor."""
@@ -671,7 +790,10 @@ class TaskManifold:
 
     def _project_twists(self, xi: NDArray[np.float64], dim: int) -> NDArray[np.float64]:
         """Projected ``(6, n)`` twists (un-normalised) of ``(6, n)`` twists at the anchor."""
-        return matmul_cols(self._proj_mats[dim], xi)
+        if self.tube is None:
+            return matmul_cols(self._proj_mats[dim], xi)
+        Y = self.components.T @ (xi / self._scale6[:, None])
+        return (self.components @ self.tube.clamp(Y, dim)) * self._scale6[:, None]
 
     def project_unchecked(
         self, T: NDArray[np.float64], dim: int, residual: bool
@@ -684,9 +806,12 @@ class TaskManifold:
             if got is not None:
                 out, res = got
                 return out.reshape(lead + (4, 4)), None if res is None else res.reshape(lead)
-        xi = relative_log_soa(self.mean, T.reshape(-1, 4, 4), self._feat_map)
+        T_work, R_spin = self._prepare(T)
+        xi = relative_log_soa(self.mean, T_work, self._feat_map)
         proj, res = self._project_and_residual(xi, dim, residual)
         out = se3_exp_soa(proj, self._mean_map)
+        if R_spin is not None:
+            out = respin(out, R_spin)
         return out.reshape(lead + (4, 4)), None if res is None else res.reshape(lead)
 
     def _project_and_residual(
@@ -699,7 +824,31 @@ class TaskManifold:
 
     def _arrays(self) -> dict[str, NDArray[Any]]:
         """Array entries of the ``.npz`` file (besides kind, version, variant and frame)."""
-        return {k: getattr(self, k) for k in _ARRAY_KEYS} | {"episode_ends": self.episode_ends}
+        out = {k: getattr(self, k) for k in _ARRAY_KEYS} | {"episode_ends": self.episode_ends}
+        out["projection"] = np.array(self.projection)
+        out["spin_axis"] = np.zeros(0) if self.spin_axis is None else self.spin_axis
+        if self.tube is not None:
+            for k in _TUBE_KEYS:
+                out[f"tube_{k}"] = getattr(self.tube, k)
+        return out
+
+    @staticmethod
+    def _projection_kwargs(data: dict[str, NDArray[Any]]) -> dict[str, Any]:
+        """``projection``, ``tube`` and ``spin_axis`` from file arrays (a version-1/2 file:
+        hard projection, no spin axis)."""
+        projection = str(data["projection"]) if "projection" in data else "hard"
+        tube = None
+        if projection == "tube":
+            missing = [f"tube_{k}" for k in _TUBE_KEYS if f"tube_{k}" not in data]
+            if missing:
+                raise KeyError(missing)
+            tube = Tube(**{k: data[f"tube_{k}"] for k in _TUBE_KEYS})
+        axis = data.get("spin_axis")
+        return {
+            "projection": projection,
+            "tube": tube,
+            "spin_axis": None if axis is None or axis.size == 0 else axis,
+        }
 
     @classmethod
     def _from_arrays(cls, data: dict[str, NDArray[Any]], variant: str, frame: str):
@@ -711,6 +860,7 @@ class TaskManifold:
             variant=variant,
             frame=frame,
             episode_ends=data.get("episode_ends"),
+            **cls._projection_kwargs(data),
         )
 
     def save(self, path: str | os.PathLike[str]) -> None:
@@ -849,4 +999,62 @@ def _fit_episodes(
     tol: float,
     options: dict[str, Any],
 ) -> TaskManifold:
-    return _variant_class(variant)._fit_core(episodes, variant, frame, max_iter, tol, options)
+    """Fit ``variant`` on checked episodes; ``options`` holds the variant's own options and
+    ``projection``, ``spin_axis`` (resolved: None or an axis), ``tube_bins``, ``tube_margin``."""
+    opts = dict(options)
+    projection = opts.pop("projection", "hard")
+    axis = opts.pop("spin_axis", None)
+    bins = opts.pop("tube_bins", DEFAULT_TUBE_BINS)
+    margin = opts.pop("tube_margin", DEFAULT_TUBE_MARGIN)
+    if axis is not None:
+        episodes = [despin(e, axis)[0] for e in episodes]
+    m = _variant_class(variant)._fit_core(episodes, variant, frame, max_iter, tol, opts)
+    tube = None
+    if projection == "tube":
+        Y = m.normalized_twists @ m.components
+        tube = fit_tube(Y, Y[m.episode_ends - 1].mean(axis=0), bins, margin)
+    m._set_projection(projection, tube, axis)
+    if tube is not None or axis is not None:
+        m._fused = None
+    m._tube_options = (bins, margin)
+    return m
+
+
+class ManifoldPreconditionWarning(UserWarning):
+    """Issued by :meth:`TaskManifold.fit` when the demonstrations break an assumption of the
+    paper's PGA (a rotation spread beyond the log map's range) and nothing handles it."""
+
+
+def _resolve_spin(
+    episodes: list[NDArray[np.float64]], spin_axis: str | ArrayLike | None
+) -> NDArray[np.float64] | None:
+    """The body axis whose spin :meth:`TaskManifold.fit` factors out (None: none)."""
+    from gromp_policies.manifold_spin import MAX_SWING
+
+    if isinstance(spin_axis, str):
+        if spin_axis != "auto":
+            raise ValueError(f"spin_axis must be 'auto', None or a 3-vector, got {spin_axis!r}")
+        spread = spin_spread(episodes)
+        if spread is None or not spread.wraps:
+            return None
+        if spread.swing > MAX_SWING:
+            raise ValueError(
+                f"TaskManifold.fit: {spread.describe()}, and with that spin factored out the "
+                f"remaining rotation still spans {np.degrees(spread.swing):.0f} deg (more than "
+                f"{np.degrees(MAX_SWING):.0f}): no single screw axis explains the motion; fit "
+                "the phases of the motion separately"
+            )
+        return spread.axis
+    if spin_axis is None:
+        spread = spin_spread(episodes)
+        if spread is not None and spread.wraps:
+            import warnings
+
+            warnings.warn(
+                f"TaskManifold.fit: {spread.describe()}: twists wrap and the projection is not "
+                "meaningful there (spin_axis='auto' factors the spin out)",
+                ManifoldPreconditionWarning,
+                stacklevel=3,
+            )
+        return None
+    return check_axis(spin_axis)

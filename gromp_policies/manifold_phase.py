@@ -142,6 +142,7 @@ class PhaseManifold(TaskManifold):
 
     _own_variants = ("phase",)
     _fusable = False
+    _tube_capable = False
 
     def __init__(
         self,
@@ -157,6 +158,9 @@ class PhaseManifold(TaskManifold):
         variant: str = "phase",
         frame: str = "object",
         episode_ends: ArrayLike | None = None,
+        projection: str = "hard",
+        tube: Any = None,
+        spin_axis: ArrayLike | None = None,
     ) -> None:
         pc = np.array(phase_components, dtype=np.float64)
         if pc.ndim != 3 or pc.shape[0] < 1 or pc.shape[1:] != (6, 6):
@@ -194,6 +198,9 @@ class PhaseManifold(TaskManifold):
             variant=variant,
             frame=frame,
             episode_ends=episode_ends,
+            projection=projection,
+            tube=tube,
+            spin_axis=spin_axis,
         )
         self.phase_components = pc
         self.phase_singular_values = psv
@@ -330,6 +337,7 @@ class PhaseManifold(TaskManifold):
             variant=variant,
             frame=frame,
             episode_ends=data.get("episode_ends"),
+            **cls._projection_kwargs(data),
         )
 
     def __repr__(self) -> str:

@@ -38,6 +38,51 @@ from gromp_policies.manifold import FRAMES, TaskManifold
 #: Signature of an in-hand pose estimator: ``(obs, info) -> T_to`` (4, 4).
 InHandEstimator = Callable[[Any, dict[str, Any]], ArrayLike]
 
+#: Default ``std_gate`` of :class:`GrOMPWrapper`: in-hand standard deviations (m, m, rad of the
+#: in-hand ``(y, z, theta)``) above which the projection does not correct along that direction.
+DEFAULT_STD_GATE: tuple[float, float, float] = (1e-3, 1e-3, float(np.deg2rad(2.0)))
+#: A first residual this many times the demonstrations' extent (their largest residual, at
+#: least 1: the normalised twists' own range) warns when there is no metadata to check.
+RESIDUAL_WARN_FACTOR = 3.0
+
+
+class ManifoldMismatchWarning(UserWarning):
+    """Issued by :class:`GrOMPWrapper` when a manifold without task metadata sees a first pose far
+    outside its demonstrations (it may have been fitted for another task or env)."""
+
+
+def _env_identity(env: gym.Env) -> tuple[str | None, str | None]:
+    """``(task name, env id)`` of a (wrapped) env, each None when unknown."""
+    spec = getattr(env.unwrapped, "spec", None) or getattr(env, "spec", None)
+    env_id = getattr(spec, "id", None)
+    task = None
+    if env_id is not None:
+        from gromp_envs.tasks.registry import TASKS
+
+        task = next((t.name for t in TASKS.values() if t.env_id == env_id), None)
+    return task, env_id
+
+
+def check_made_for(env: gym.Env, metadata: Any, what: str) -> None:
+    """Refuse ``what`` (a manifold or estimator) whose ``metadata`` names another task or env id.
+
+    Raises:
+        ValueError: naming both tasks (or env ids).
+    """
+    if not isinstance(metadata, dict):
+        return
+    task, env_id = _env_identity(env)
+    want_task, want_id = metadata.get("task"), metadata.get("env_id")
+    if want_task is not None and task is not None and want_task != task:
+        raise ValueError(
+            f"GrOMPWrapper: the {what} was made for task {want_task!r} "
+            f"({want_id or 'env id not recorded'}), but the env is task {task!r} ({env_id})"
+        )
+    if want_id is not None and env_id is not None and want_id != env_id:
+        raise ValueError(
+            f"GrOMPWrapper: the {what} was made for env {want_id!r}, but the env is {env_id!r}"
+        )
+
 
 def _copy_or_share(obj: Any) -> Any:
     """A deep copy of ``obj`` for a re-created wrapper, or ``obj`` itself if it cannot be copied."""
@@ -95,6 +140,24 @@ class GrOMPWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
           :meth:`ManifoldBandit.select`).
         * neither: the prior's best arm ``argmin_i L_proj^i`` of ``manifold``, fixed.
 
+    In-hand estimate (beyond the paper; ``inhand_every=1, std_gate=None`` is the paper):
+        * ``inhand_every=k`` reads the estimate at the reset and every ``k`` steps after it and
+          holds it in between, as a Diffusion Policy holds its observation over an executed
+          chunk (``k`` = the executed actions per prediction), so per-step estimate noise does
+          not reach the commands.
+        * ``std_gate=(y, z, theta)``: an estimator that reports its standard deviation
+          (``last_std``, as :class:`gromp_policies.inhand.InHandPoseEstimator` does) and is
+          more uncertain than the gate along a direction of the in-hand pose gets no correction
+          along it: the correction ``T_st^-1 T_st^*`` loses its tool-frame y (z) translation, or
+          its rotation about tool x, so a projection never acts on a direction the sensor cannot
+          see (the battery cover's slide along its skirts).
+
+    Refusals: a manifold whose metadata names another task or env id than ``env`` is refused
+    (both named); a manifold without such metadata whose residual at the first reset is more
+    than :data:`RESIDUAL_WARN_FACTOR` times its demonstrations' largest warns
+    (:class:`ManifoldMismatchWarning`). An ``inhand`` estimator with a ``metadata`` dict is
+    checked the same way.
+
     ``info["gromp"]`` of every step is ``dict(dim, raw_action, projected_action, residual)``:
     the dimension used, the policy's action (float64 copy), the action sent, and the residual
     (off-manifold norm in normalised twist space) of the policy's object pose (tool pose with
@@ -118,6 +181,10 @@ class GrOMPWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         dim: optional fixed dimension 0..6 (exclusive with ``bandit``).
         inhand: ``"oracle"`` or an estimator callable ``(obs, info) -> T_to``.
         frame: ``"object"`` (project ``T_so``) or ``"tool"`` (project ``T_st``).
+        inhand_every: steps between readings of the in-hand pose (>= 1; 1: every step).
+        std_gate: ``(y, z, theta)`` standard deviations (m, m, rad) above which the estimator's
+            direction is not corrected, or None (no gating). Read only from an estimator with
+            ``last_std``; the oracle is exact.
 
     Raises:
         TypeError: if the action space is not ``Box`` of shape ``(9,)`` or ``(6,)`` (delta, with
@@ -148,6 +215,8 @@ class GrOMPWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         dim: int | None = None,
         inhand: str | InHandEstimator = "oracle",
         frame: str = "object",
+        inhand_every: int = 1,
+        std_gate: ArrayLike | None = DEFAULT_STD_GATE,
     ) -> None:
         space = env.action_space
         if not isinstance(space, spaces.Box) or space.shape not in ((9,), (6,)):
@@ -186,6 +255,22 @@ class GrOMPWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
                 f"got one fitted in the {manifold.frame} frame (TaskManifold.fit(..., "
                 f"frame={frame!r}) reads the episodes' {FRAMES[frame]!r})"
             )
+        if (
+            isinstance(inhand_every, bool)
+            or not isinstance(inhand_every, int | np.integer)
+            or inhand_every < 1
+        ):
+            raise ValueError(f"inhand_every must be an int >= 1, got {inhand_every!r}")
+        if std_gate is not None:
+            gate = np.asarray(std_gate, dtype=np.float64)
+            if gate.shape != (3,) or not np.isfinite(gate).all() or np.any(gate <= 0):
+                raise ValueError(
+                    f"std_gate must be 3 positive numbers (m, m, rad) or None, got {std_gate!r}"
+                )
+            std_gate = tuple(float(g) for g in gate)
+        check_made_for(env, manifold.metadata, "manifold")
+        if inhand != "oracle":
+            check_made_for(env, getattr(inhand, "metadata", None), "in-hand estimator")
         gym.utils.RecordConstructorArgs.__init__(
             self,
             _disable_deepcopy=True,
@@ -194,6 +279,8 @@ class GrOMPWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
             dim=dim,
             inhand=_copy_or_share(inhand),
             frame=frame,
+            inhand_every=int(inhand_every),
+            std_gate=std_gate,
         )
         super().__init__(env)
         self.action_mode = "delta" if delta else "absolute"
@@ -202,6 +289,16 @@ class GrOMPWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         self.fixed_dim = dim
         self.inhand = inhand
         self.frame = frame
+        self.inhand_every = int(inhand_every)
+        self.std_gate = std_gate
+        self._held_T_to: NDArray[np.float64] | None = None
+        self._held_gate: NDArray[np.bool_] | None = None
+        self._steps = 0
+        self._checked_residual = not (
+            frame == "object"
+            and not {"task", "env_id"} & set(manifold.metadata)
+            and manifold.n_poses > 0
+        )
         self._dim = dim if dim is not None else (manifold.best_dim if bandit is None else None)
         self._last_obs: Any = None
         self._last_info: dict[str, Any] | None = None
@@ -239,6 +336,49 @@ class GrOMPWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
             raise ValueError(f"{name} must be a (4, 4) transform, got {T_to.shape}")
         return T_to
 
+    def _read_inhand(self) -> tuple[NDArray[np.float64] | None, NDArray[np.bool_] | None]:
+        """The in-hand pose the next action is projected with, and the gated directions.
+
+        The estimator is evaluated at every step (a temporal filter sees every frame); its value
+        is used at the reset and every ``inhand_every`` steps and held in between.
+        """
+        if self.frame == "tool":
+            return None, None
+        T_to = self.current_T_to()
+        if self._held_T_to is None or self._steps % self.inhand_every == 0:
+            self._held_T_to = T_to
+            self._held_gate = None
+            std = None if self.inhand == "oracle" else getattr(self.inhand, "last_std", None)
+            if self.std_gate is not None and std is not None:
+                std = np.asarray(std, dtype=np.float64).reshape(-1)[:3]
+                if std.shape == (3,) and np.isfinite(std).all():
+                    gate = std > np.asarray(self.std_gate)
+                    self._held_gate = gate if gate.any() else None
+        return self._held_T_to, self._held_gate
+
+    @staticmethod
+    def _gated(
+        T_st: NDArray[np.float64], T_star: NDArray[np.float64], gate: NDArray[np.bool_] | None
+    ) -> NDArray[np.float64]:
+        """``T_star`` (..., 4, 4) without the correction along the gated in-hand directions.
+
+        The correction ``C = T_st^-1 T_star`` (tool frame) loses its y / z translation and its
+        rotation about tool x where ``gate`` (y, z, theta) is set.
+        """
+        if gate is None:
+            return T_star
+        C = se3_inv(T_st) @ T_star
+        if gate[0]:
+            C[..., 1, 3] = 0.0
+        if gate[1]:
+            C[..., 2, 3] = 0.0
+        if gate[2]:
+            R = C[..., :3, :3].reshape(-1, 3, 3)
+            w = np.stack([so3_log(r) for r in R])
+            w[:, 0] = 0.0
+            C[..., :3, :3] = np.stack([so3_exp(v) for v in w]).reshape(C[..., :3, :3].shape)
+        return T_st @ C
+
     # ------------------------------------------------------------------ projection
 
     @staticmethod
@@ -256,7 +396,12 @@ class GrOMPWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         return a
 
     def _project(
-        self, a: NDArray[np.float64], T_to: NDArray[np.float64], dim: int, residual: bool
+        self,
+        a: NDArray[np.float64],
+        T_to: NDArray[np.float64],
+        dim: int,
+        residual: bool,
+        gate: NDArray[np.bool_] | None = None,
     ) -> tuple[NDArray[Any], NDArray[np.float64] | None]:
         """Project pose9 actions ``(..., 9)``; returns (sent actions, residuals or None).
 
@@ -276,7 +421,7 @@ class GrOMPWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
             sent = matrix_to_pose9(proj)
         else:
             proj, res = self.manifold.project_unchecked(T_st @ T_to, dim, residual)
-            sent = matrix_to_pose9(proj @ se3_inv(T_to))
+            sent = matrix_to_pose9(self._gated(T_st, proj @ se3_inv(T_to), gate))
         sent = np.clip(sent, self._low, self._high).astype(self.action_space.dtype)
         return sent, res
 
@@ -312,6 +457,7 @@ class GrOMPWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         T_to: NDArray[np.float64] | None,
         dim: int,
         residual: bool,
+        gate: NDArray[np.bool_] | None = None,
     ) -> tuple[NDArray[Any], Any, NDArray[np.float64], NDArray[np.float64], bool]:
         """One delta action: (sent, residual, composed command, projected command, clipped)."""
         T_cmd = self._compose(T_c, np.clip(a, -1.0, 1.0))
@@ -320,7 +466,7 @@ class GrOMPWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
             T_star = proj
         else:
             proj, res = self.manifold.project_unchecked(T_cmd @ T_to, dim, residual)
-            T_star = proj @ se3_inv(T_to)
+            T_star = self._gated(T_cmd, proj @ se3_inv(T_to), gate)
         delta, clipped = self._delta_to(T_c, T_star)
         return delta.astype(self.action_space.dtype), res, T_cmd, T_star, clipped
 
@@ -394,9 +540,38 @@ class GrOMPWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
             self._dim = self.bandit.select()
         self._episode_open = True
         self._last_obs, self._last_info = obs, info
+        self._held_T_to = self._held_gate = None
+        self._steps = 0
+        if not self._checked_residual:
+            self._checked_residual = True
+            self._warn_if_foreign(info)
         info = dict(info)
         info["gromp"] = {"dim": self._dim}
         return obs, info
+
+    def _warn_if_foreign(self, info: dict[str, Any]) -> None:
+        """Warn when the first object pose lies far outside the manifold's demonstrations."""
+        T_so = info.get("T_so")
+        if T_so is None:
+            return
+        m = self.manifold
+        dim = m.best_dim if self._dim is None else self._dim
+        if dim >= 6:
+            return
+        # Normalised twists of the demonstrations reach 1 in rotation and in translation.
+        demo = max(float(m.twist_residuals(np.ascontiguousarray(m.twists.T), dim).max()), 1.0)
+        first = float(m.residual(np.asarray(T_so, dtype=np.float64), dim))
+        if first > RESIDUAL_WARN_FACTOR * demo:
+            import warnings
+
+            warnings.warn(
+                f"GrOMPWrapper: the first object pose has residual {first:.3g} at dim {dim}, "
+                f"{first / demo:.1f} times the demonstrations' extent ({demo:.3g}, normalised "
+                "twist units); the manifold has no task metadata and may have been fitted for "
+                "another task or env",
+                ManifoldMismatchWarning,
+                stacklevel=3,
+            )
 
     def step(self, action: ArrayLike) -> tuple[Any, SupportsFloat, bool, bool, dict[str, Any]]:
         """Project ``action`` onto the manifold and step the inner env with the result.
@@ -409,13 +584,14 @@ class GrOMPWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         a = self._validate_actions(action, single=True, width=6 if delta else 9)
         if self._last_info is None:
             raise RuntimeError("GrOMPWrapper: call reset() before step() / project_chunk()")
-        T_to = None if self.frame == "tool" else self.current_T_to()
+        T_to, gate = self._read_inhand()
+        self._steps += 1
         dim = self._dim
         extra: dict[str, Any] = {}
         if delta:
             T_c = np.asarray(self.env.unwrapped.target_pose, dtype=np.float64)
             sent, residual, T_cmd, T_star, clipped = self._project_delta(
-                a, T_c, T_to, dim, residual=True
+                a, T_c, T_to, dim, residual=True, gate=gate
             )
             extra = {
                 "raw_pose": matrix_to_pose9(T_cmd),
@@ -423,7 +599,7 @@ class GrOMPWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
                 "clipped": clipped,
             }
         else:
-            sent, residual = self._project(a, T_to, dim, residual=True)
+            sent, residual = self._project(a, T_to, dim, residual=True, gate=gate)
         obs, reward, terminated, truncated, info = self.env.step(sent)
         self._last_obs, self._last_info = obs, info
         info = dict(info)

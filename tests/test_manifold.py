@@ -7,11 +7,16 @@ import pytest
 
 import gromp_policies.manifold
 from gromp_policies.lie import se3_exp, se3_inv, se3_log
-from gromp_policies.manifold import _QR_BLOCK, FORMAT_VERSION, TaskManifold, _tall_qr_r
+from gromp_policies.manifold import PAPER, _QR_BLOCK, FORMAT_VERSION, TaskManifold, _tall_qr_r
 
 PITCH = 2.5e-3  # M20 coarse thread, m per turn
 SCREW = np.array([0.0, 0.0, 1.0, 0.0, 0.0, PITCH / (2 * np.pi)])  # per rad about z
 BASE = se3_exp(np.array([0.1, -0.2, 0.3, 0.4, 0.05, 0.2]))
+
+
+def paper_fit(*args, **kwargs):
+    """``TaskManifold.fit`` with the paper's method (variant, hard projection, no spin axis)."""
+    return TaskManifold.fit(*args, **{**PAPER, **kwargs})
 
 
 def screw_poses(rng, n_eps=6, T=40, noise=(1e-4, 2e-6), span=2.5):
@@ -48,7 +53,7 @@ def paper_losses(m):
 
 @pytest.fixture(scope="module")
 def screw():
-    return TaskManifold.fit(screw_poses(np.random.default_rng(0)))
+    return paper_fit(screw_poses(np.random.default_rng(0)))
 
 
 def test_screw_dominant_component_is_screw_axis(screw):
@@ -71,7 +76,7 @@ def test_screw_loss_curve(screw):
 
 
 def test_screw_on_and_off_manifold():
-    m = TaskManifold.fit(screw_poses(np.random.default_rng(1), noise=(0.0, 0.0)))
+    m = paper_fit(screw_poses(np.random.default_rng(1), noise=(0.0, 0.0)))
     s = np.linspace(-2.0, 2.0, 9)
     on = BASE @ se3_exp(s[:, None] * SCREW)
     assert m.residual(on, 1).max() < 1e-9
@@ -95,7 +100,7 @@ def test_screw_on_and_off_manifold():
 
 
 def test_planar_sliding_has_three_components():
-    m = TaskManifold.fit(planar_poses(np.random.default_rng(3)))
+    m = paper_fit(planar_poses(np.random.default_rng(3)))
     sv = m.singular_values
     assert sv[2] > 0.1 * sv[0]
     assert sv[3] < 1e-9 * sv[0]
@@ -142,9 +147,9 @@ def test_batch_shapes(screw):
 
 def test_input_containers_agree():
     eps = screw_poses(np.random.default_rng(7), n_eps=3, T=10)
-    a = TaskManifold.fit(eps)
-    b = TaskManifold.fit(np.concatenate(eps))
-    c = TaskManifold.fit([{"T_so": e, "action": np.zeros((10, 9))} for e in eps])
+    a = paper_fit(eps)
+    b = paper_fit(np.concatenate(eps))
+    c = paper_fit([{"T_so": e, "action": np.zeros((10, 9))} for e in eps])
     for m in (b, c):
         np.testing.assert_allclose(m.mean, a.mean, atol=1e-12)
         np.testing.assert_allclose(m.components, a.components, atol=1e-9)
@@ -204,8 +209,16 @@ def test_load_errors(screw, tmp_path):
         TaskManifold.load(tmp_path / "nope.npz")
 
 
-def test_degenerate_single_pose():
-    m = TaskManifold.fit(BASE[None])
+def test_too_few_poses_are_refused_with_the_count_needed():
+    for poses in (BASE[None], np.stack([BASE] * 5)):
+        with pytest.raises(ValueError, match=r"at least 6 poses .* got \d pose\(s\) in 1 traj"):
+            TaskManifold.fit(poses)
+    with pytest.raises(ValueError, match="got 4 pose"):
+        TaskManifold.fit([np.stack([BASE] * 2), np.stack([BASE] * 2)])
+
+
+def test_degenerate_identical_poses():
+    m = paper_fit(np.stack([BASE] * 6))
     np.testing.assert_allclose(m.mean, BASE, atol=1e-12)
     np.testing.assert_array_equal(m.scale, [1.0, 1.0])
     np.testing.assert_array_equal(m.singular_values, np.zeros(6))
@@ -220,7 +233,7 @@ def test_degenerate_zero_rotation_spread():
     rng = np.random.default_rng(9)
     xi = np.zeros((50, 6))
     xi[:, 3] = rng.uniform(-0.05, 0.05, 50)  # slide along x only
-    m = TaskManifold.fit(BASE @ se3_exp(xi))
+    m = paper_fit(BASE @ se3_exp(xi))
     assert m.scale[0] == 1.0
     assert np.all(np.isfinite(m.projection_loss()))
     assert m.best_dim == 1
@@ -234,7 +247,7 @@ def test_degenerate_zero_translation_spread():
     rng = np.random.default_rng(10)
     xi = np.zeros((40, 6))
     xi[:, 2] = rng.uniform(-1, 1, 40)
-    m = TaskManifold.fit(BASE @ se3_exp(xi))
+    m = paper_fit(BASE @ se3_exp(xi))
     assert m.scale[1] == 1.0
     assert m.best_dim == 1
     assert np.all(np.isfinite(m.singular_values))
@@ -244,19 +257,19 @@ def test_fit_and_project_errors(screw):
     T = np.tile(np.eye(4), (5, 1, 1))
     T[2, 0, 3] = np.nan
     with pytest.raises(ValueError, match="NaN"):
-        TaskManifold.fit(T)
+        paper_fit(T)
     S = np.tile(np.eye(4), (5, 1, 1))
     S[1, :3, :3] *= 2.0  # scaled, not rigid
     with pytest.raises(ValueError, match="not a rigid"):
-        TaskManifold.fit(S)
+        paper_fit(S)
     with pytest.raises(ValueError, match="no poses"):
-        TaskManifold.fit(np.zeros((0, 4, 4)))
+        paper_fit(np.zeros((0, 4, 4)))
     with pytest.raises(ValueError, match="no episodes"):
-        TaskManifold.fit([])
+        paper_fit([])
     with pytest.raises(ValueError, match="episode 1"):
-        TaskManifold.fit([np.eye(4)[None], np.eye(3)])
+        paper_fit([np.eye(4)[None], np.eye(3)])
     with pytest.raises(TypeError):
-        TaskManifold.fit("poses")
+        paper_fit("poses")
     with pytest.raises(ValueError, match="dim"):
         screw.project(np.eye(4), 7)
     with pytest.raises(TypeError, match="dim"):

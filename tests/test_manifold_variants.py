@@ -17,6 +17,8 @@ from scipy.spatial.transform import Rotation
 import gromp_policies.manifold_phase
 from gromp_policies.lie import se3_exp, se3_inv, se3_log
 from gromp_policies.manifold import (
+    DEFAULT_PROJECTION,
+    DEFAULT_VARIANT,
     FORMAT_VERSION,
     VARIANTS,
     ManifoldCoverageWarning,
@@ -28,6 +30,11 @@ GOAL = se3_exp(np.array([0.2, -0.1, 2.0, 0.4, -0.05, 0.08]))
 
 
 # ----------------------------------------------------------------------------- references
+
+
+def hard_fit(*args, **kwargs):
+    """``TaskManifold.fit`` with the hard projection and no spin axis (the variants' math)."""
+    return TaskManifold.fit(*args, **{"projection": "hard", "spin_axis": None, **kwargs})
 
 
 def hat(xi):
@@ -135,7 +142,7 @@ def episodes():
 
 @pytest.fixture(scope="module")
 def fitted(episodes):
-    return {v: TaskManifold.fit(episodes, v, tolerance=None) for v in VARIANTS}
+    return {v: hard_fit(episodes, v, tolerance=None) for v in VARIANTS}
 
 
 # ----------------------------------------------------------------------------- API
@@ -144,18 +151,19 @@ def fitted(episodes):
 def test_variant_names_and_default(episodes, fitted):
     assert TaskManifold.VARIANTS == VARIANTS == ("paper", "goal", "phase")
     default = TaskManifold.fit(episodes, tolerance=None)
-    assert default.variant == "paper" and default.frame == "object"
-    np.testing.assert_array_equal(default.mean, fitted["paper"].mean)
+    assert (default.variant, default.projection) == (DEFAULT_VARIANT, DEFAULT_PROJECTION)
+    assert default.frame == "object" and default.spin_axis is None
+    np.testing.assert_array_equal(default.mean, fitted[DEFAULT_VARIANT].mean)
     assert isinstance(fitted["phase"], PhaseManifold)
     assert all(isinstance(m, TaskManifold) for m in fitted.values())
     with pytest.raises(ValueError, match="unknown manifold variant 'karcher'"):
-        TaskManifold.fit(episodes, "karcher")
+        hard_fit(episodes, "karcher")
     with pytest.raises(ValueError, match="n_phases applies to variant 'phase' only"):
-        TaskManifold.fit(episodes, "goal", n_phases=3)
+        hard_fit(episodes, "goal", n_phases=3)
     with pytest.raises(ValueError, match="frame must be one of"):
-        TaskManifold.fit(episodes, frame="world")
+        hard_fit(episodes, frame="world")
     with pytest.raises(ValueError, match="n_phases must be an int >= 1"):
-        TaskManifold.fit(episodes, "phase", n_phases=0)
+        hard_fit(episodes, "phase", n_phases=0)
     with pytest.raises(ValueError, match="holds the variants"):
         TaskManifold(np.eye(4), np.eye(6), np.ones(6), [1.0, 1.0], np.ones((2, 6)), variant="phase")
     assert "variant='phase'" in repr(fitted["phase"]) and "n_phases=" in repr(fitted["phase"])
@@ -165,21 +173,21 @@ def test_episode_containers_agree(episodes):
     arr = np.stack(episodes)  # (E, T, 4, 4)
     dicts = [{"T_so": e, "T_st": e @ se3_inv(GOAL)} for e in episodes]
     for v in VARIANTS:
-        a = TaskManifold.fit(episodes, v, tolerance=None)
+        a = hard_fit(episodes, v, tolerance=None)
         for b in (
-            TaskManifold.fit(arr, v, tolerance=None),
-            TaskManifold.fit(dicts, v, tolerance=None),
+            hard_fit(arr, v, tolerance=None),
+            hard_fit(dicts, v, tolerance=None),
         ):
             np.testing.assert_allclose(b.mean, a.mean, atol=1e-12)
             np.testing.assert_allclose(b.projection_loss(), a.projection_loss(), atol=1e-12)
             np.testing.assert_array_equal(b.episode_ends, a.episode_ends)
         assert a.n_episodes == len(episodes)
-    tool = TaskManifold.fit(dicts, "goal", frame="tool", tolerance=None)
+    tool = hard_fit(dicts, "goal", frame="tool", tolerance=None)
     assert tool.frame == "tool"
-    ref = TaskManifold.fit([d["T_st"] for d in dicts], "goal", tolerance=None)
+    ref = hard_fit([d["T_st"] for d in dicts], "goal", tolerance=None)
     np.testing.assert_allclose(tool.mean, ref.mean, atol=1e-12)
     with pytest.raises(ValueError, match="episode 0 has no 'T_st' entry"):
-        TaskManifold.fit([{"T_so": episodes[0]}], frame="tool")
+        hard_fit([{"T_so": episodes[0]}], frame="tool")
     # the stored trajectories can be rebuilt (coverage refits on them)
     for got, want in zip(a.episodes(), episodes, strict=True):
         np.testing.assert_allclose(got, want, atol=1e-12)
@@ -335,7 +343,7 @@ def l_shaped_episodes(n_eps=6):
 
 
 def test_phase_variant_recovers_a_known_piecewise_manifold():
-    m = TaskManifold.fit(l_shaped_episodes(), "phase", n_phases=2, tolerance=None)
+    m = hard_fit(l_shaped_episodes(), "phase", n_phases=2, tolerance=None)
     assert m.n_phases == 2
     # phase 0 (vertical leg): one axis, pure z; phase 1 (horizontal leg at 10 mm): the x-z plane
     assert m.phase_singular_values[0][1] < 1e-9 * m.phase_singular_values[0][0]
@@ -365,7 +373,7 @@ def test_phase_variant_recovers_a_known_piecewise_manifold():
 
 
 def test_phase_with_one_phase_and_no_goal_zone_is_the_goal_variant(episodes, fitted):
-    fit1 = TaskManifold.fit(episodes, "phase", n_phases=1, tolerance=None)
+    fit1 = hard_fit(episodes, "phase", n_phases=1, tolerance=None)
     one = PhaseManifold(
         fit1.mean,
         fit1.phase_components,
@@ -431,7 +439,7 @@ def test_phase_helpers():
 @pytest.mark.parametrize("frame", ["object", "tool"])
 def test_save_load_round_trips_every_variant(episodes, variant, frame, tmp_path):
     dicts = [{"T_so": e, "T_st": e @ se3_exp(np.r_[0, 0, 0.1, 0, 0, 0.05])} for e in episodes]
-    m = TaskManifold.fit(dicts, variant, frame=frame, tolerance=None)
+    m = hard_fit(dicts, variant, frame=frame, tolerance=None)
     path = tmp_path / "m.npz"
     m.save(path)
     got = TaskManifold.load(path)
@@ -442,19 +450,19 @@ def test_save_load_round_trips_every_variant(episodes, variant, frame, tmp_path)
     T = np.concatenate(episodes)[::5]
     for dim in range(7):
         np.testing.assert_array_equal(got.project(T, dim), m.project(T, dim))
-    assert int(np.load(path)["format_version"]) == FORMAT_VERSION == 2
+    assert int(np.load(path)["format_version"]) == FORMAT_VERSION == 3
 
 
 def test_fit_metadata_is_saved_and_implausible_files_are_refused(episodes, tmp_path):
     meta = {"task": "peg", "env_id": "gromp_envs/PegInsertion-v0", "dataset_id": "x/y-v0"}
-    m = TaskManifold.fit(episodes, "goal", tolerance=None, metadata=meta)
+    m = hard_fit(episodes, "goal", tolerance=None, metadata=meta)
     assert m.metadata["task"] == "peg" and m.metadata["n_episodes"] == len(episodes)
     assert m.metadata["n_poses"] == sum(len(e) for e in episodes)
     path = tmp_path / "m.npz"
     m.save(path)
     assert TaskManifold.load(path).metadata == m.metadata
     with pytest.raises(ValueError, match="JSON"):
-        TaskManifold.fit(episodes, tolerance=None, metadata={"bad": object()})
+        hard_fit(episodes, tolerance=None, metadata={"bad": object()})
     data = dict(np.load(path))
     far = data["mean"].copy()
     far[:3, 3] = [1e4, 0.0, 0.0]
@@ -507,7 +515,7 @@ def test_coverage_matches_a_manual_k_fold(episodes, fitted):
         for f in range(3):
             train = [e for k, e in enumerate(episodes) if k % 3 != f]
             test = [e for k, e in enumerate(episodes) if k % 3 == f]
-            mf = TaskManifold.fit(train, v, tolerance=None)
+            mf = hard_fit(train, v, tolerance=None)
             F = np.stack([e[-1] for e in test])
             for i in range(7):
                 shifts[i] += list(np.linalg.norm(mf.project(F, i)[:, :3, 3] - F[:, :3, 3], axis=1))
@@ -522,20 +530,20 @@ def test_fit_warns_with_numbers_when_too_thin(episodes):
     with pytest.warns(
         ManifoldCoverageWarning, match=r"dim \d: .* moves them by up to \d+\.\d\d mm"
     ):
-        m = TaskManifold.fit(episodes, "paper", tolerance=2.5e-4)
+        m = hard_fit(episodes, "paper", tolerance=2.5e-4)
     assert m.coverage(2.5e-4).ok(m.best_dim) is False
     with warnings.catch_warnings():
         warnings.simplefilter("error", ManifoldCoverageWarning)
-        TaskManifold.fit(episodes, "phase", tolerance=2.5e-4)
-        TaskManifold.fit(episodes, "paper", tolerance=None)  # check disabled
-        TaskManifold.fit(np.concatenate(episodes), "paper")  # one trajectory: nothing to hold out
-    single = TaskManifold.fit(episodes[:1], "goal")
+        hard_fit(episodes, "phase", tolerance=2.5e-4)
+        hard_fit(episodes, "paper", tolerance=None)  # check disabled
+        hard_fit(np.concatenate(episodes), "paper")  # one trajectory: nothing to hold out
+    single = hard_fit(episodes[:1], "goal")
     cov = single.coverage()
     assert not cov.checked and cov.ok(1) is None and "not checked" in cov.format()
     with pytest.raises(ValueError, match="folds"):
         single.coverage(folds=1)
     with pytest.raises(ValueError, match="tolerance"):
-        TaskManifold.fit(episodes, tolerance=-1.0)
+        hard_fit(episodes, tolerance=-1.0)
 
 
 def test_doctests():

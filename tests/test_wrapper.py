@@ -12,11 +12,17 @@ from gymnasium.wrappers import TimeLimit
 import gromp_policies.wrapper
 from gromp_policies.bandit import ManifoldBandit
 from gromp_policies.lie import inhand_se2_to_matrix, matrix_to_pose9, pose9_to_matrix, se3_inv
-from gromp_policies.manifold import TaskManifold
+from gromp_policies.manifold import PAPER, TaskManifold
 from gromp_policies.testing import FakeAssemblyEnv
 from gromp_policies.wrapper import GrOMPWrapper
 
 MAX_STEPS = 16
+
+
+def paper_fit(*args, **kwargs):
+    """``TaskManifold.fit`` with the paper's method (these tests check the wrapper's mechanics
+    against the paper's projection)."""
+    return TaskManifold.fit(*args, **{**PAPER, **kwargs})
 
 
 def make_env(**kw):
@@ -36,7 +42,7 @@ def manifold():
             if term or trunc:
                 break
         eps.append(np.stack(poses))
-    return TaskManifold.fit(eps, tolerance=None)
+    return paper_fit(eps, tolerance=None)
 
 
 def rollout(env, policy, seed, n=MAX_STEPS):
@@ -299,10 +305,10 @@ def _fit_tool_frame(slip_std=2e-4):
 
 def test_tool_frame_projects_the_tool_pose_and_ignores_T_to():
     eps = _fit_tool_frame()
-    tool = TaskManifold.fit(eps, frame="tool", tolerance=None)
+    tool = paper_fit(eps, frame="tool", tolerance=None)
     assert tool.frame == "tool"
     np.testing.assert_allclose(
-        tool.mean, TaskManifold.fit([e["T_st"] for e in eps], tolerance=None).mean, atol=1e-12
+        tool.mean, paper_fit([e["T_st"] for e in eps], tolerance=None).mean, atol=1e-12
     )
 
     def no_estimate(obs, info):
@@ -327,7 +333,7 @@ def test_tool_frame_projects_the_tool_pose_and_ignores_T_to():
 def test_frame_must_match_the_manifold(manifold):
     with pytest.raises(ValueError, match="tool frame.*object frame"):
         GrOMPWrapper(FakeAssemblyEnv(), manifold, dim=1, frame="tool")
-    tool = TaskManifold.fit(_fit_tool_frame(), frame="tool", tolerance=None)
+    tool = paper_fit(_fit_tool_frame(), frame="tool", tolerance=None)
     with pytest.raises(ValueError, match="object frame.*tool frame"):
         GrOMPWrapper(FakeAssemblyEnv(), tool, dim=1)
     with pytest.raises(ValueError, match="frame must be one of"):
@@ -338,8 +344,8 @@ def test_object_frame_holds_the_part_under_slip_and_tool_frame_does_not():
     """The paper's argument: with dim 0 the object frame keeps the part still while it slips in
     the grasp; projecting the tool pose keeps the tool still and lets the part drift."""
     eps = _fit_tool_frame(slip_std=0.0)
-    obj = TaskManifold.fit(eps, tolerance=None)
-    tool = TaskManifold.fit(eps, frame="tool", tolerance=None)
+    obj = paper_fit(eps, tolerance=None)
+    tool = paper_fit(eps, frame="tool", tolerance=None)
     errors = {}
     for name, m in (("object", obj), ("tool", tool)):
         env = GrOMPWrapper(make_env(slip_std=2e-3, action_dtype=np.float64), m, dim=0, frame=name)

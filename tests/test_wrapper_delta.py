@@ -13,7 +13,7 @@ from gymnasium.wrappers import TimeLimit
 
 import gromp_envs  # noqa: F401
 from gromp_policies.lie import matrix_to_pose9, pose9_to_matrix, se3_exp, se3_inv, so3_log
-from gromp_policies.manifold import TaskManifold
+from gromp_policies.manifold import PAPER, TaskManifold
 from gromp_policies.testing import FakeAssemblyEnv
 from gromp_policies.wrapper import GrOMPWrapper
 
@@ -22,7 +22,13 @@ from gromp_policies.wrapper import GrOMPWrapper
 def line_manifold() -> TaskManifold:
     """A 1-D manifold: object poses on a vertical line through the fake env's goal."""
     s = np.linspace(-0.06, 0.06, 49)[:, None]
-    return TaskManifold.fit(FakeAssemblyEnv.GOAL @ se3_exp(s * np.array([0, 0, 0, 0, 0, 1.0])))
+    return paper_fit(FakeAssemblyEnv.GOAL @ se3_exp(s * np.array([0, 0, 0, 0, 0, 1.0])))
+
+
+def paper_fit(*args, **kwargs):
+    """``TaskManifold.fit`` with the paper's method (these tests check the wrapper's mechanics
+    against the paper's projection)."""
+    return TaskManifold.fit(*args, **{**PAPER, **kwargs})
 
 
 def fake(**kw) -> FakeAssemblyEnv:
@@ -129,7 +135,7 @@ def test_delta_needs_the_command_and_scales():
         observation_space = gym.spaces.Box(-1, 1, (3,))
 
     s = np.linspace(-0.05, 0.05, 20)[:, None]
-    m = TaskManifold.fit(se3_exp(s * np.array([0, 0, 0, 0, 0, 1.0])))
+    m = paper_fit(se3_exp(s * np.array([0, 0, 0, 0, 0, 1.0])))
     with pytest.raises(TypeError, match="target_pose"):
         GrOMPWrapper(NoTarget(), m)
 
@@ -148,7 +154,7 @@ def test_check_env_on_wrapped_registered_env():
     base = gym.make("gromp_envs/PegInsertion-v0", tactile="direct", render_mode="rgb_array")
     _, info = base.reset(seed=0)
     s = np.linspace(-0.03, 0.03, 25)[:, None]
-    m = TaskManifold.fit(info["T_so"] @ se3_exp(s * np.array([0, 0, 0, 0, 0, 1.0])))
+    m = paper_fit(info["T_so"] @ se3_exp(s * np.array([0, 0, 0, 0, 0, 1.0])))
     env = GrOMPWrapper(base, m, dim=1)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
@@ -203,7 +209,7 @@ def test_trained_sb3_delta_agent_wrapped_end_to_end():
     agent.learn(total_timesteps=32)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")  # three demos are a thin manifold: fine for this check
-        manifold = TaskManifold.fit(_expert_object_poses(env_id, 3))
+        manifold = paper_fit(_expert_object_poses(env_id, 3))
     env = GrOMPWrapper(gym.make(env_id, **kw), manifold, dim=2)
     obs, info = env.reset(seed=5)
     steps = 0

@@ -1,0 +1,145 @@
+"""The tube projection: remove only the part of the residual beyond the demonstrations' spread.
+
+The paper's projection is *hard*: it sets every coordinate off the first ``i`` PGA axes to zero,
+``xi^i_n = xi_n P_i P_i^T``. The demonstrations themselves are not on that sub-manifold (their
+own residual is what the loss ``L_proj^i`` sums), so a hard projection moves a policy that
+reproduces a demonstration exactly, and it moves it most along the low-variance directions, which
+in an assembly are the precision-critical ones (the battery cover's lowering onto its rails is
+its fourth axis). The tube keeps what the demonstrations agree on and lets alone what they
+scatter over:
+
+1. coordinates ``y = P^T xi_n`` of every demonstrated pose on the PGA axes, and its progress
+   ``rho = ||y - y_G||``, the normalised distance to the goal ``y_G`` (the mean coordinates of the
+   demonstrations' final poses; ``0`` for a goal-anchored manifold);
+2. ``K`` progress bins of equal size (:func:`~gromp_policies.manifold_phase.progress_phases`),
+   and per bin and axis the demonstrations' range ``[lo, hi]`` (widened to contain 0, so the
+   sub-manifold itself is inside), taken over the bin and its two neighbours, then widened on
+   each side by ``margin`` times its width;
+3. the bounds at a pose's progress, piecewise-linear between bin centres (constant beyond);
+4. projection at dim ``i``: coordinates ``0..i-1`` are kept, coordinates ``i..5`` are clamped into
+   their bounds, ``y'_j = clip(y_j, lo_j(rho), hi_j(rho))``.
+
+Properties (tested): every demonstrated pose is left exactly where it is at every dim (each lies
+inside the bounds of its own and its neighbours' bins, and the bounds interpolate between bins
+that both contain it); with zero-width bounds it is the hard projection; a pose is never moved
+further from the sub-manifold (each clamped coordinate moves towards 0 or stays); it is
+continuous in the pose; ``i = 6`` is the identity.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+#: Progress bins of the tube.
+DEFAULT_TUBE_BINS = 8
+#: Widening of each bin's range on each side, as a fraction of its width.
+DEFAULT_TUBE_MARGIN = 0.25
+#: Projection modes of a task manifold: the paper's hard projection and the tube.
+PROJECTIONS: tuple[str, ...] = ("hard", "tube")
+
+
+@dataclass(frozen=True)
+class Tube:
+    """Bounds of the tube in PGA coordinates (normalised twist units).
+
+    Attributes:
+        centres: ``(K,)`` strictly increasing progress of the bin centres.
+        lower: ``(K, 6)`` lower bound of each coordinate at each centre (<= 0).
+        upper: ``(K, 6)`` upper bound (>= 0).
+        goal: ``(6,)`` coordinates ``y_G`` of the goal (progress is ``||y - y_G||``).
+    """
+
+    centres: NDArray[np.float64]
+    lower: NDArray[np.float64]
+    upper: NDArray[np.float64]
+    goal: NDArray[np.float64]
+
+    def __post_init__(self) -> None:
+        c = np.array(self.centres, dtype=np.float64).reshape(-1)
+        lo = np.array(self.lower, dtype=np.float64)
+        hi = np.array(self.upper, dtype=np.float64)
+        g = np.array(self.goal, dtype=np.float64).reshape(-1)
+        K = c.shape[0]
+        if K < 1 or not np.isfinite(c).all() or np.any(np.diff(c) <= 0):
+            raise ValueError("tube centres must be finite and strictly increasing")
+        if lo.shape != (K, 6) or hi.shape != (K, 6):
+            raise ValueError(f"tube bounds must be ({K}, 6), got {lo.shape} and {hi.shape}")
+        if (
+            not (np.isfinite(lo).all() and np.isfinite(hi).all())
+            or np.any(lo > 0)
+            or np.any(hi < 0)
+        ):
+            raise ValueError("tube bounds must be finite with lower <= 0 <= upper")
+        if g.shape != (6,) or not np.isfinite(g).all():
+            raise ValueError(f"tube goal must be 6 finite values, got {g.shape}")
+        for name, a in (("centres", c), ("lower", lo), ("upper", hi), ("goal", g)):
+            a.flags.writeable = False
+            object.__setattr__(self, name, a)
+
+    def bounds(self, Y: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """``(lo, hi)`` ``(6, n)`` at the progress of coordinates ``Y`` ``(6, n)``."""
+        rho = np.sqrt(np.add.reduce((Y - self.goal[:, None]) ** 2, axis=0))
+        c = self.centres
+        if len(c) == 1:
+            return (np.repeat(self.lower[0][:, None], Y.shape[1], 1),) + (
+                np.repeat(self.upper[0][:, None], Y.shape[1], 1),
+            )
+        k = np.clip(np.searchsorted(c, rho, side="right"), 1, len(c) - 1)
+        t = np.clip((rho - c[k - 1]) / (c[k] - c[k - 1]), 0.0, 1.0)
+        lo = self.lower[k - 1].T * (1 - t) + self.lower[k].T * t
+        hi = self.upper[k - 1].T * (1 - t) + self.upper[k].T * t
+        return lo, hi
+
+    def clamp(self, Y: NDArray[np.float64], dim: int) -> NDArray[np.float64]:
+        """Coordinates ``Y`` ``(6, n)`` with rows ``dim..5`` clamped into the tube."""
+        if dim >= 6:
+            return Y
+        lo, hi = self.bounds(Y)
+        out = Y.copy()
+        out[dim:] = np.minimum(np.maximum(Y[dim:], lo[dim:]), hi[dim:])
+        return out
+
+
+def fit_tube(
+    Y: ArrayLike,
+    goal: ArrayLike,
+    n_bins: int = DEFAULT_TUBE_BINS,
+    margin: float = DEFAULT_TUBE_MARGIN,
+) -> Tube:
+    """The tube of demonstrated coordinates ``Y`` ``(N, 6)`` around the goal ``goal`` ``(6,)``.
+
+    Raises:
+        ValueError: on a bad ``n_bins`` or ``margin``.
+    """
+    from gromp_policies.manifold_phase import progress_phases
+
+    if not (np.isfinite(margin) and margin >= 0):
+        raise ValueError(f"tube margin must be a non-negative number, got {margin!r}")
+    Y = np.asarray(Y, dtype=np.float64)
+    goal = np.asarray(goal, dtype=np.float64)
+    rho = np.linalg.norm(Y - goal, axis=1)
+    _, labels, centres = progress_phases(rho, n_bins)
+    K = len(centres)
+    lo = np.zeros((K, 6))
+    hi = np.zeros((K, 6))
+    for k in range(K):
+        sel = Y[labels == k]
+        lo[k] = np.minimum(sel.min(axis=0), 0.0)
+        hi[k] = np.maximum(sel.max(axis=0), 0.0)
+    lo_n, hi_n = lo.copy(), hi.copy()
+    for k in range(K):
+        nb = slice(max(k - 1, 0), min(k + 2, K))
+        lo_n[k] = lo[nb].min(axis=0)
+        hi_n[k] = hi[nb].max(axis=0)
+    width = hi_n - lo_n
+    return Tube(centres, lo_n - margin * width, hi_n + margin * width, goal)
+
+
+def check_projection(projection: object) -> str:
+    """``projection`` if it is one of :data:`PROJECTIONS` (``ValueError`` naming them otherwise)."""
+    if not isinstance(projection, str) or projection not in PROJECTIONS:
+        raise ValueError(f"unknown projection {projection!r}; choose from {list(PROJECTIONS)}")
+    return projection
