@@ -313,8 +313,11 @@ class TaskManifold:
         ('paper', 'goal', 'phase')
     """
 
-    #: Names of the variants :meth:`fit` accepts (the default, ``"paper"``, first).
+    #: Names of the variants :meth:`fit` accepts (the paper's first; the default is
+    #: :data:`DEFAULT_VARIANT`).
     VARIANTS: tuple[str, ...] = VARIANTS
+    #: Projection modes :meth:`fit` accepts (the default is :data:`DEFAULT_PROJECTION`).
+    PROJECTIONS: tuple[str, ...] = PROJECTIONS
     #: Variants whose fields this class holds (a subclass holds the others).
     _own_variants: tuple[str, ...] = ("paper", "goal")
     #: Whether the fused small-batch projection kernel applies (one projection per dim).

@@ -78,7 +78,8 @@ def despin(
 
 
 def respin(T_swing: NDArray[np.float64], R_spin: NDArray[np.float64]) -> NDArray[np.float64]:
-    """Inverse of :func:`despin`: ``T_swing diag(R_spin, 1)`` (shapes ``(n, 4, 4)``, ``(n, 3, 3)``)."""
+    """Inverse of :func:`despin`: ``T_swing diag(R_spin, 1)``, ``(n, 4, 4)`` from ``(n, 4, 4)``
+    and ``(n, 3, 3)``."""
     out = T_swing.reshape(-1, 4, 4).copy()
     out[:, :3, :3] = out[:, :3, :3] @ R_spin
     return out
@@ -104,7 +105,8 @@ class SpinSpread:
 
     @property
     def wraps(self) -> bool:
-        """Whether the spin breaks the log map's precondition (range above :data:`MAX_SPIN_RANGE`)."""
+        """Whether the spin breaks the log map's precondition (range above
+        :data:`MAX_SPIN_RANGE`)."""
         return self.spin_range > MAX_SPIN_RANGE
 
     def describe(self) -> str:

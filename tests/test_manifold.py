@@ -7,7 +7,7 @@ import pytest
 
 import gromp_policies.manifold
 from gromp_policies.lie import se3_exp, se3_inv, se3_log
-from gromp_policies.manifold import PAPER, _QR_BLOCK, FORMAT_VERSION, TaskManifold, _tall_qr_r
+from gromp_policies.manifold import _QR_BLOCK, FORMAT_VERSION, PAPER, TaskManifold, _tall_qr_r
 
 PITCH = 2.5e-3  # M20 coarse thread, m per turn
 SCREW = np.array([0.0, 0.0, 1.0, 0.0, 0.0, PITCH / (2 * np.pi)])  # per rad about z
