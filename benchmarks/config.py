@@ -34,7 +34,7 @@ from gromp_envs.tasks.registry import TaskTable, task_names
 TASK_ENV_IDS: TaskTable[str] = TaskTable(lambda t: t.env_id)
 
 #: Arms every cell runs unless ``arms`` says otherwise, in table order.
-BASE_ARMS: tuple[str, ...] = ("dp", "gromp", "gromp-oracle", "hold", "expert")
+BASE_ARMS: tuple[str, ...] = ("dp", "gromp", "gromp-paper", "gromp-oracle", "hold", "expert")
 
 
 @dataclass(frozen=True)
@@ -52,6 +52,11 @@ class ArmSpec:
         frame: ``"object"`` (the paper) or ``"tool"`` (project ``T_st``; ablation).
         variant: manifold variant (a name in ``TaskManifold.VARIANTS``) of a GrOMP arm.
         upper_bound: uses privileged simulator state; reported as a bound, not a result.
+        paper: the paper's GrOMP exactly (``TaskManifold.fit(..., **PAPER)``: its PGA, hard
+            projection, no spin handling; the paper's bandit rule; the estimate read at every
+            step, no uncertainty gate); otherwise the package's default GrOMP (tube projection,
+            spin factored out, ``SweepConfig.bandit_rule``, the estimate held over each
+            executed chunk, the uncertainty gate).
     """
 
     name: str
@@ -62,6 +67,7 @@ class ArmSpec:
     frame: str = "object"
     variant: str | None = None
     upper_bound: bool = False
+    paper: bool = False
 
     @property
     def needs_policy(self) -> bool:
@@ -86,12 +92,28 @@ def manifold_variants() -> tuple[str, ...]:
     return tuple(TaskManifold.VARIANTS)
 
 
+def bandit_rules() -> tuple[str, ...]:
+    """``ManifoldBandit.RULES``: the bandit rules a GrOMP arm can use."""
+    from gromp_policies.bandit import ManifoldBandit
+
+    return tuple(ManifoldBandit.RULES)
+
+
+def default_bandit_rule() -> str:
+    """``ManifoldBandit.DEFAULT_RULE``."""
+    from gromp_policies.bandit import ManifoldBandit
+
+    return str(ManifoldBandit.DEFAULT_RULE)
+
+
 def resolve_arm(name: str, config: SweepConfig) -> ArmSpec:
     """The :class:`ArmSpec` of arm ``name`` under ``config``.
 
-    Known arms: ``dp``, ``gromp`` (in-hand source ``config.inhand``, manifold variant
-    ``config.manifold``), ``gromp-oracle``, ``hold``, ``expert``, ``gromp-tool`` (tool-frame
-    ablation) and ``gromp-<variant>`` for every name in ``TaskManifold.VARIANTS``.
+    Known arms: ``dp``, ``gromp`` (the package's default GrOMP: in-hand source
+    ``config.inhand``, manifold variant ``config.manifold``), ``gromp-paper`` (the paper's GrOMP
+    exactly, see :class:`ArmSpec`), ``gromp-oracle`` (the default GrOMP on the true in-hand
+    pose), ``hold``, ``expert``, ``gromp-tool`` (tool-frame ablation) and ``gromp-<variant>``
+    (the default GrOMP on another variant) for every other name in ``TaskManifold.VARIANTS``.
 
     Raises:
         ValueError: an unknown arm.
@@ -112,6 +134,16 @@ def resolve_arm(name: str, config: SweepConfig) -> ArmSpec:
             "oracle",
             variant=config.manifold,
             upper_bound=True,
+        )
+    if name == "gromp-paper":
+        return ArmSpec(
+            "gromp-paper",
+            f"GrOMP + DP, the paper's method ({inhand})",
+            "policy",
+            True,
+            inhand,
+            variant="paper",
+            paper=True,
         )
     if name == "hold":
         return ArmSpec("hold", "hold reset pose (control)", "hold")
@@ -173,7 +205,12 @@ class SweepConfig:
         ihp_sessions: handling sessions of the in-hand dataset the sweep collects per task.
         ihp_epochs: training epochs of the sweep's estimator.
         arms: the arms every cell runs (see :func:`resolve_arm`).
-        manifold: manifold variant of the GrOMP arms (``"paper"``: the paper's PGA).
+        manifold: manifold variant of the default GrOMP arms (``gromp``, ``gromp-oracle``,
+            ``gromp-tool``; default ``"goal"``, the goal-anchored PGA; ``gromp-paper`` always
+            runs the paper's).
+        bandit_rule: rule of the default GrOMP arms' bandit (a name in
+            ``ManifoldBandit.RULES``; default ``ManifoldBandit.DEFAULT_RULE``); ``gromp-paper``
+            always runs ``"paper"``.
         dp_inhand: in-hand pose input of the Diffusion Policy itself (``PolicyConfig.
             inhand_input``): ``"none"`` (the paper's DP) or ``"ihp"`` (the tactile estimate as
             a third observation part; demonstrations then carry gel images). The same policy
@@ -210,7 +247,8 @@ class SweepConfig:
     ihp_sessions: int = 60
     ihp_epochs: int = 40
     arms: tuple[str, ...] = BASE_ARMS
-    manifold: str = "paper"
+    manifold: str = "goal"
+    bandit_rule: str = ""
     dp_inhand: str = "none"
     dp_frame: str = "tool"
 
@@ -265,6 +303,12 @@ class SweepConfig:
             )
         if not self.arms or len(set(self.arms)) != len(self.arms):
             raise ValueError(f"arms must be distinct and non-empty, got {self.arms}")
+        if not self.bandit_rule:
+            object.__setattr__(self, "bandit_rule", default_bandit_rule())
+        if self.bandit_rule not in bandit_rules():
+            raise ValueError(
+                f"unknown bandit rule {self.bandit_rule!r}; choose from {list(bandit_rules())}"
+            )
         if self.manifold not in manifold_variants():
             raise ValueError(
                 f"unknown manifold variant {self.manifold!r}; choose from "

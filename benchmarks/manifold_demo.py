@@ -93,7 +93,9 @@ def main(argv: list[str] | None = None) -> int:
         f"{dist:.3f} mm / {tilt:.3f} deg from the unperturbed pose"
     )
 
-    bandit = ManifoldBandit.from_manifold(m, step_size=0.025, epsilon=0.1, seed=args.seed)
+    bandit = ManifoldBandit.from_manifold(
+        m, rule="paper", step_size=0.025, epsilon=0.1, seed=args.seed
+    )
     print(f"Bandit prior Q0 = 1 - L_proj: {bandit.values}  -> greedy arm {bandit.greedy_arm}")
     print(f"Simulated success rates (made up, not measured): {SIMULATED_SUCCESS}")
     arms = simulate_bandit(bandit, args.trials, seed=args.seed + 1)

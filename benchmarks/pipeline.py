@@ -702,6 +702,18 @@ class HoldPolicy:
         return self._action.copy(), state
 
 
+def wrapper_options(arm: ArmSpec, config: SweepConfig) -> dict[str, Any]:
+    """``GrOMPWrapper`` keywords of a GrOMP arm: the paper reads the in-hand pose at every step
+    and never gates; the default GrOMP holds it over each executed chunk
+    (``actions_per_prediction`` steps, as the Diffusion Policy holds its observation) and gates
+    the directions the estimator reports as unresolved."""
+    from gromp_policies.wrapper import DEFAULT_STD_GATE
+
+    if arm.paper:
+        return {"inhand_every": 1, "std_gate": None}
+    return {"inhand_every": config.actions_per_prediction, "std_gate": DEFAULT_STD_GATE}
+
+
 def expert_seed(seed: int) -> int:
     """Seed of the scripted expert in the trial with env seed ``seed``."""
     return int(np.random.SeedSequence([int(seed), 0x6578]).generate_state(1)[0])
@@ -756,7 +768,14 @@ def run_trial(
             inhand = "oracle" if arm.inhand == "oracle" else estimator
             if inhand is None:
                 raise ValueError(f"arm {arm.name!r} runs on the in-hand estimator: pass estimator")
-            env = GrOMPWrapper(env, manifold, dim=dim, inhand=inhand, frame=arm.frame)
+            env = GrOMPWrapper(
+                env,
+                manifold,
+                dim=dim,
+                inhand=inhand,
+                frame=arm.frame,
+                **wrapper_options(arm, config),
+            )
         if estimator is not None and hasattr(estimator, "reset"):
             estimator.reset()
         if arm.controller == "policy":

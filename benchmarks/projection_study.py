@@ -223,8 +223,6 @@ class StudyConfig:
     displacement_demos: tuple[int, ...] = (10, 20, 100)
 
     def __post_init__(self) -> None:
-        from gromp_policies.manifold import VARIANTS
-
         unknown = [t for t in self.tasks if t not in TASK_IDS]
         if unknown:
             raise ValueError(f"unknown task(s) {unknown}; choose from {sorted(TASK_IDS)}")
@@ -233,9 +231,11 @@ class StudyConfig:
                 raise ValueError(f"block {b.name}: spread must be one of {SPREADS}")
             if b.style not in STYLES:
                 raise ValueError(f"block {b.name}: style must be one of {STYLES}")
-            bad = [v for v in b.variants if v not in VARIANTS]
-            if bad:
-                raise ValueError(f"block {b.name}: unknown variant(s) {bad}")
+            for v in b.variants:
+                try:
+                    manifold_options(v)
+                except ValueError as err:
+                    raise ValueError(f"block {b.name}: {err}") from None
             if any(d not in range(7) for d in b.dims):
                 raise ValueError(f"block {b.name}: dims must lie in 0..6")
             if any(f not in FRAMES for f in b.frames):
@@ -257,6 +257,28 @@ class StudyConfig:
 
     def to_dict(self) -> dict[str, Any]:
         return json.loads(json.dumps(dataclasses.asdict(self)))
+
+
+def manifold_options(name: str) -> dict[str, Any]:
+    """``TaskManifold.fit`` keywords of an arm's manifold name.
+
+    ``"paper"`` is the paper's method exactly (``PAPER``); another variant name (``"goal"``,
+    ``"phase"``) is the package's default GrOMP on it (its default projection, spin handling);
+    ``"<variant>-hard"`` / ``"<variant>-tube"`` name the projection explicitly.
+
+    Raises:
+        ValueError: an unknown variant or projection.
+    """
+    from gromp_policies.manifold import PAPER, PROJECTIONS
+
+    if name == "paper":
+        return dict(PAPER)
+    variant, _, projection = name.partition("-")
+    if variant not in VARIANTS:
+        raise ValueError(f"unknown variant in manifold {name!r}; choose from {list(VARIANTS)}")
+    if projection and projection not in PROJECTIONS:
+        raise ValueError(f"unknown projection in manifold {name!r}; choose from {PROJECTIONS}")
+    return {"variant": variant} | ({"projection": projection} if projection else {})
 
 
 def _errors(*texts: str) -> tuple[ErrorModel, ...]:
@@ -365,6 +387,25 @@ PROFILES: dict[str, StudyConfig] = {
         ),
         seeds=10,
         bandit=BanditSpec(trials=60, demos=10),
+    ),
+    # The scripted expert through the default GrOMP and the paper's at every dim (clean expert,
+    # 20 clean demos, true in-hand pose), alone and with a Diffusion-Policy-like drift.
+    "default-check": StudyConfig(
+        tasks=task_names(),
+        blocks=(
+            Block(
+                "check",
+                "default",
+                ("paper", "goal", "paper-tube", "goal-hard", "phase"),
+                ("object",),
+                (20,),
+                (1, 2, 3, 4, 5, 6),
+                _errors("none", "dp:1mm", "dp:2mm"),
+            ),
+        ),
+        seeds=4,
+        bandit=None,
+        displacement_demos=(20,),
     ),
     # Seconds; for tests only (no statistical meaning).
     "tiny": StudyConfig(
@@ -655,7 +696,7 @@ def _manifold(
     eps = collect_demos(task, spread, demos, seed, tactile, Path(out), log=lambda *_: None)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        return TaskManifold.fit(eps, variant, frame=frame, tolerance=None)
+        return TaskManifold.fit(eps, frame=frame, tolerance=None, **manifold_options(variant))
 
 
 def _config_from_json(text: str) -> StudyConfig:
@@ -853,7 +894,12 @@ def run_bandit(
         np.random.SeedSequence([config.seed, 29, list(TASK_IDS).index(task)]).generate_state(1)[0]
     )
     bandit = ManifoldBandit.from_manifold(
-        m, step_size=spec.step_size, epsilon=spec.epsilon, trials_per_update=1, seed=seed
+        m,
+        rule="paper",
+        step_size=spec.step_size,
+        epsilon=spec.epsilon,
+        trials_per_update=1,
+        seed=seed,
     )
     arms, outcomes = [], []
     for trial in range(spec.trials):

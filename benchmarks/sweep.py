@@ -9,8 +9,10 @@ A *cell* is ``(task, replication, demo count)``: a Diffusion Policy is trained o
 ``count`` demonstrations of the replication's random order, the task manifold is fitted on the
 same demonstrations, and every *arm* runs ``trials_per_count`` trials **on the same seeds**
 (trial ``i`` of every arm starts from the same env reset): ``dp`` (the policy alone), ``gromp``
-(the policy through ``GrOMPWrapper``, on the tactile in-hand pose estimator by default),
-``gromp-oracle`` (on the simulator's true in-hand pose: an upper bound), and the controls
+(the policy through ``GrOMPWrapper`` with the package's default GrOMP, on the tactile in-hand
+pose estimator by default), ``gromp-paper`` (the paper's GrOMP exactly: its PGA, hard
+projection and bandit), ``gromp-oracle`` (the default GrOMP on the simulator's true in-hand
+pose: an upper bound), and the controls
 ``hold`` (the hand keeps its reset pose; it must score 0) and ``expert`` (the scripted expert:
 the ceiling). ``--arms`` selects a subset. Each GrOMP arm has its own bandit choosing the
 manifold dimension, created from the first ``prior_demos`` demonstrations (``Q0 = 1 -
@@ -64,6 +66,7 @@ from .config import (
     BASE_ARMS,
     PROFILES,
     TASK_ENV_IDS,
+    ArmSpec,
     SweepConfig,
     profile,
     resolve_arm,
@@ -101,6 +104,8 @@ RESULT_COLUMNS = (
     "residual_mean",
     "residual_final",
     "manifold",
+    "projection",
+    "bandit_rule",
     "frame",
     "profile",
     "tactile",
@@ -256,12 +261,34 @@ def _priority(job: Job, config: SweepConfig) -> tuple:
 SCORING_VARIANT = "paper"
 
 
-def _fit_manifold(trajectories: list[dict[str, np.ndarray]], variant: str, frame: str = "object"):
-    """``TaskManifold.fit`` on pose trajectories (final poses included); the held-out coverage
-    check is run separately where it is reported (:func:`_coverage_warning`)."""
-    from gromp_policies.manifold import TaskManifold
+def _fit_manifold(
+    trajectories: list[dict[str, np.ndarray]],
+    variant: str,
+    frame: str = "object",
+    paper: bool = True,
+    metadata: dict[str, Any] | None = None,
+):
+    """``TaskManifold.fit`` on pose trajectories (final poses included): the paper's method
+    (``paper``) or the package's default projection and spin handling on ``variant``; the
+    held-out coverage check is run separately where it is reported (:func:`_coverage_warning`)."""
+    from gromp_policies.manifold import PAPER, TaskManifold
 
-    return TaskManifold.fit(list(trajectories), variant, frame=frame, tolerance=None)
+    options = dict(PAPER, variant=variant) if paper else {"variant": variant}
+    return TaskManifold.fit(
+        list(trajectories), frame=frame, tolerance=None, metadata=metadata, **options
+    )
+
+
+def _bandit(prior, config: SweepConfig, spec: ArmSpec, seed: int):
+    """The arm's bandit from its prior manifold: the paper's rule for ``gromp-paper``,
+    ``config.bandit_rule`` otherwise."""
+    from gromp_policies.bandit import ManifoldBandit
+
+    rule = "paper" if spec.paper else config.bandit_rule
+    kwargs: dict[str, Any] = {"trials_per_update": config.bandit_trials_per_update}
+    if rule == "paper":
+        kwargs.update(step_size=config.bandit_step_size, epsilon=config.bandit_epsilon)
+    return ManifoldBandit.from_manifold(prior, rule=rule, seed=seed, **kwargs)
 
 
 def _coverage_warning(manifold) -> str | None:
@@ -308,18 +335,19 @@ def _eval_arm(
     manifold = scoring
     if spec.gromp:
         variant = spec.variant or config.manifold
-        if (variant, spec.frame) != (SCORING_VARIANT, "object"):
-            manifold = _fit_manifold(trajectories, variant, spec.frame)
+        meta = {"task": cell.task, "env_id": TASK_ENV_IDS[cell.task]}
+        manifold = _fit_manifold(trajectories, variant, spec.frame, spec.paper, meta)
         coverage = _coverage_warning(manifold)
         if inputs.get("bandit_state") is None:
-            prior = _fit_manifold(trajectories[: config.prior_demos], variant, spec.frame)
+            prior = _fit_manifold(
+                trajectories[: config.prior_demos], variant, spec.frame, spec.paper
+            )
             prior_losses = [float(x) for x in prior.projection_loss()]
-            bandit = ManifoldBandit.from_manifold(
+            bandit = _bandit(
                 prior,
-                step_size=config.bandit_step_size,
-                epsilon=config.bandit_epsilon,
-                trials_per_update=config.bandit_trials_per_update,
-                seed=derive_seed(config, "bandit", cell.task, cell.replication, arm),
+                config,
+                spec,
+                derive_seed(config, "bandit", cell.task, cell.replication, arm),
             )
         else:
             bandit = ManifoldBandit.from_state_dict(inputs["bandit_state"])
@@ -365,6 +393,7 @@ def _eval_arm(
         "arm": arm,
         "trials": trials,
         "best_dim": int(scoring.best_dim),
+        "projection": manifold.projection if spec.gromp else "",
         "losses": [float(x) for x in scoring.projection_loss()],
         "prior_losses": prior_losses,
         "coverage_warning": coverage,
@@ -779,6 +808,10 @@ def assemble_cell(cell: Cell, config: SweepConfig, arms: dict[str, dict]) -> dic
                     "residual_mean": float(t["residual_mean"][d]),
                     "residual_final": float(t["residual_final"][d]),
                     "manifold": spec.variant if spec.gromp else "",
+                    "projection": result.get("projection", "") if spec.gromp else "",
+                    "bandit_rule": ("paper" if spec.paper else config.bandit_rule)
+                    if spec.gromp
+                    else "",
                     "frame": spec.frame if spec.gromp else "",
                     "profile": config.name,
                     "tactile": config.tactile,
@@ -1074,7 +1107,16 @@ def main(argv: list[str] | None = None) -> int:
         default=None,
         help=f"arms to run (default {' '.join(BASE_ARMS)}; also gromp-tool, gromp-<variant>)",
     )
-    parser.add_argument("--manifold", default=None, help="manifold variant (default paper)")
+    parser.add_argument(
+        "--manifold",
+        default=None,
+        help="manifold variant of the default GrOMP arms (default goal; gromp-paper: paper)",
+    )
+    parser.add_argument(
+        "--bandit-rule",
+        default=None,
+        help="bandit rule of the default GrOMP arms (default ManifoldBandit.DEFAULT_RULE)",
+    )
     parser.add_argument("--inhand", choices=("oracle", "ihp"), default=None)
     parser.add_argument("--ihp-dir", default=None, help="a trained estimator (else trained)")
     parser.add_argument("--ihp-sessions", type=int, default=None)
@@ -1120,6 +1162,7 @@ def main(argv: list[str] | None = None) -> int:
             else None,
             arms=tuple(args.arms) if args.arms else None,
             manifold=args.manifold,
+            bandit_rule=args.bandit_rule,
             inhand=args.inhand,
             ihp_dir=args.ihp_dir,
             ihp_sessions=args.ihp_sessions,

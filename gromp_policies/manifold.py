@@ -410,9 +410,21 @@ class TaskManifold:
         self.tube = tube
         #: ``(3,)`` body-frame axis whose spin the manifold ignores, or None (see
         #: :mod:`gromp_policies.manifold_spin`).
-        self.spin_axis = None if spin_axis is None else check_axis(spin_axis)
-        if self.spin_axis is not None:
-            self.spin_axis.flags.writeable = False
+        self.spin_axis = None
+        #: ``(3, 3)`` reference rotation of the spin decomposition (None without a spin axis).
+        self.spin_reference = None
+        if spin_axis is not None:
+            axis, reference = _split_spin(spin_axis)
+            self.spin_axis, self.spin_reference = axis, reference
+            axis.flags.writeable = False
+            reference.flags.writeable = False
+
+    @property
+    def spin_frame(self) -> NDArray[np.float64] | None:
+        """``(4, 3)``: the spin axis (row 0) and the reference rotation (rows 1-3), or None."""
+        if self.spin_axis is None:
+            return None
+        return np.vstack([self.spin_axis, self.spin_reference])
 
     def _prepare(
         self, T: NDArray[np.float64]
@@ -421,7 +433,7 @@ class TaskManifold:
         T = T.reshape(-1, 4, 4)
         if self.spin_axis is None:
             return T, None
-        return despin(T, self.spin_axis)
+        return despin(T, self.spin_axis, self.spin_reference)
 
     @staticmethod
     def _check_components(components: ArrayLike, name: str) -> NDArray[np.float64]:
@@ -573,7 +585,7 @@ class TaskManifold:
             variant=variant,
             frame=frame,
             projection=projection,
-            spin_axis=None if axis is None else [float(x) for x in axis],
+            spin_axis=None if axis is None else [float(x) for x in axis[0]],
         )
         m.metadata = meta
         if tolerance is not None and len(episodes) >= 2:
@@ -625,7 +637,7 @@ class TaskManifold:
         bins, margin = self._tube_options
         options = self._options() | {
             "projection": self.projection,
-            "spin_axis": self.spin_axis,
+            "spin_axis": self.spin_frame,
             "tube_bins": bins,
             "tube_margin": margin,
         }
@@ -829,7 +841,7 @@ class TaskManifold:
         """Array entries of the ``.npz`` file (besides kind, version, variant and frame)."""
         out = {k: getattr(self, k) for k in _ARRAY_KEYS} | {"episode_ends": self.episode_ends}
         out["projection"] = np.array(self.projection)
-        out["spin_axis"] = np.zeros(0) if self.spin_axis is None else self.spin_axis
+        out["spin_axis"] = np.zeros(0) if self.spin_axis is None else self.spin_frame
         if self.tube is not None:
             for k in _TUBE_KEYS:
                 out[f"tube_{k}"] = getattr(self.tube, k)
@@ -1010,7 +1022,8 @@ def _fit_episodes(
     bins = opts.pop("tube_bins", DEFAULT_TUBE_BINS)
     margin = opts.pop("tube_margin", DEFAULT_TUBE_MARGIN)
     if axis is not None:
-        episodes = [despin(e, axis)[0] for e in episodes]
+        a, reference = _split_spin(axis)
+        episodes = [despin(e, a, reference)[0] for e in episodes]
     m = _variant_class(variant)._fit_core(episodes, variant, frame, max_iter, tol, opts)
     tube = None
     if projection == "tube":
@@ -1047,7 +1060,7 @@ def _resolve_spin(
                 f"{np.degrees(MAX_SWING):.0f}): no single screw axis explains the motion; fit "
                 "the phases of the motion separately"
             )
-        return spread.axis
+        return np.vstack([spread.axis, spread.reference])
     if spin_axis is None:
         spread = spin_spread(episodes)
         if spread is not None and spread.wraps:
@@ -1060,4 +1073,18 @@ def _resolve_spin(
                 stacklevel=3,
             )
         return None
-    return check_axis(spin_axis)
+    return np.vstack([check_axis(spin_axis), episodes[0][-1, :3, :3]])
+
+
+def _split_spin(spin: ArrayLike) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """``(axis (3,), reference (3, 3))`` of a ``(4, 3)`` spin frame (a bare ``(3,)`` axis: the
+    identity reference)."""
+    s = np.array(spin, dtype=np.float64)
+    if s.shape == (3,):
+        return check_axis(s), np.eye(3)
+    if s.shape != (4, 3) or not np.isfinite(s).all():
+        raise ValueError(
+            f"spin frame must be a (3,) axis or a (4, 3) axis + reference, got {s.shape}"
+        )
+    reference = check_rigid(np.pad(s[1:], ((0, 1), (0, 1))) + np.diag([0, 0, 0, 1.0]))[:3, :3]
+    return check_axis(s[0]), reference

@@ -8,8 +8,10 @@ space is no longer the motion. :func:`spin_spread` measures this on the demonstr
 factors the spin out.
 
 Factoring uses the swing-twist decomposition about a unit axis ``a`` of the part's body frame,
+taken relative to a reference rotation ``R_ref`` of the demonstrations (the first one's final
+pose; relative to the identity the decomposition is singular for a part held upside down),
 
-    R = R_swing Rot(a, phi),
+    R = R_ref S Rot(a, phi),   R_swing = R_ref S,
 
 so the manifold is fitted on, and projects, the *swing* pose ``(R_swing, p)`` (tilt and position)
 and hands the commanded spin ``phi`` back untouched: the projection keeps a nut coaxial and on its
@@ -64,16 +66,17 @@ def spin_rotations(axis: NDArray[np.float64], phi: ArrayLike) -> NDArray[np.floa
 
 
 def despin(
-    T: NDArray[np.float64], axis: NDArray[np.float64]
+    T: NDArray[np.float64], axis: NDArray[np.float64], reference: NDArray[np.float64]
 ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-    """Poses ``(n, 4, 4)`` without their spin about ``axis``, and the spin rotations removed.
+    """Poses ``(n, 4, 4)`` without their spin about ``axis`` (relative to the rotation
+    ``reference``), and the spin rotations removed.
 
     Returns ``(T_swing (n, 4, 4), R_spin (n, 3, 3))`` with ``T = T_swing diag(R_spin, 1)``.
     """
     T = T.reshape(-1, 4, 4)
-    R_swing, phi = swing_twist(T[:, :3, :3], axis)
+    S, phi = swing_twist(reference.T @ T[:, :3, :3], axis)
     out = T.copy()
-    out[:, :3, :3] = R_swing
+    out[:, :3, :3] = reference @ S
     return out, spin_rotations(axis, phi)
 
 
@@ -91,6 +94,7 @@ class SpinSpread:
 
     Attributes:
         axis: ``(3,)`` unit axis (body frame) of the demonstrations' rotation increments.
+        reference: ``(3, 3)`` the reference rotation (the first trajectory's final one).
         spin_range: range (rad) of the unwrapped spin about ``axis`` over all poses (the
             trajectories aligned at their final poses, modulo full turns).
         max_turn: the largest spin range (rad) within one trajectory.
@@ -99,6 +103,7 @@ class SpinSpread:
     """
 
     axis: NDArray[np.float64]
+    reference: NDArray[np.float64]
     spin_range: float
     max_turn: float
     swing: float
@@ -148,18 +153,14 @@ def spin_spread(
     a = dominant_axis(episodes) if axis is None else check_axis(axis)
     if a is None:
         return None
+    reference = np.asarray(episodes[0][-1, :3, :3], dtype=np.float64)
     phis, swings, turns = [], [], []
-    ref_final = None
-    ref_swing = None
     for e in episodes:
-        R_sw, phi = swing_twist(e[:, :3, :3], a)
+        S, phi = swing_twist(reference.T @ e[:, :3, :3], a)
         phi = np.unwrap(phi)
-        if ref_final is None:
-            ref_final, ref_swing = phi[-1], R_sw[-1]
-        phi = phi - 2 * np.pi * np.round((phi[-1] - ref_final) / (2 * np.pi))
+        phi = phi - 2 * np.pi * np.round(phi[-1] / (2 * np.pi))  # final poses near the reference
         phis.append(phi)
         turns.append(float(phi.max() - phi.min()))
-        rel = np.swapaxes(R_sw, -1, -2) @ ref_swing
-        swings.append(float(np.linalg.norm(Rotation.from_matrix(rel).as_rotvec(), axis=1).max()))
+        swings.append(float(np.linalg.norm(Rotation.from_matrix(S).as_rotvec(), axis=1).max()))
     allp = np.concatenate(phis)
-    return SpinSpread(a, float(allp.max() - allp.min()), max(turns), max(swings))
+    return SpinSpread(a, reference, float(allp.max() - allp.min()), max(turns), max(swings))
