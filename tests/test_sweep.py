@@ -18,6 +18,7 @@ import pytest
 from benchmarks import pipeline, report, sweep
 from benchmarks.config import BASE_ARMS, SweepConfig, manifold_variants, profile, resolve_arm
 from gromp_envs.data import DatasetMismatchError, judge_version
+from gromp_policies.bandit import ManifoldBandit
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -55,6 +56,22 @@ def test_plan_and_seeds_pair_up():
     assert list(sweep.demo_order(big, "peg", 0)) == list(orders[0])
     assert sweep.trial_seed(cfg, cells[0], 0) == sweep.trial_seed(cfg, cells[0], 0)
     assert sweep.trial_seed(cfg, cells[0], 0) != sweep.trial_seed(cfg, cells[1], 0)
+
+
+def test_derived_seeds_hash_every_key_in_full():
+    cfg = _tiny()
+    keys = [
+        ("bandit", "peg", 0, arm)
+        for arm in ("gromp", "gromp-oracle", "gromp-phase", "gromp-tool", "gromp-paper")
+    ]
+    keys += [("trial", "battery", 0, 20, 3), ("trial", "batt", 0, 20, 3), ("train", "peg", 0, 20)]
+    keys += [("x", 1), ("x", "1"), ("x1",), (1, "x")]
+    seeds = [sweep.derive_seed(cfg, *k) for k in keys]
+    assert len(set(seeds)) == len(seeds)
+    assert sweep.derive_seed(cfg, "bandit", "peg", 0, "gromp") == seeds[0]  # stable
+    assert sweep.derive_seed(cfg.replace(seed=1), *keys[0]) != seeds[0]
+    with pytest.raises(ValueError, match="non-negative ints or strings"):
+        sweep.derive_seed(cfg, -1)
 
 
 def test_pool_ids_name_everything_that_decides_the_data():
@@ -96,10 +113,21 @@ def test_arm_table_and_validation():
     with pytest.raises(ValueError, match="distinct"):
         cfg.replace(arms=("dp", "dp"))
     tool = resolve_arm("gromp-tool", cfg)
-    assert tool.frame == "tool" and tool.variant == "paper" and tool.inhand == "ihp"
+    assert tool.frame == "tool" and tool.variant == cfg.manifold == "goal" and tool.inhand == "ihp"
     for variant in manifold_variants():
         spec = resolve_arm(f"gromp-{variant}", cfg)
         assert spec.gromp and spec.variant == variant and spec.frame == "object"
+    # gromp is the package's default GrOMP, gromp-paper the paper's method exactly
+    assert not specs["gromp"].paper and specs["gromp-paper"].paper
+    assert specs["gromp-paper"].variant == "paper" and specs["gromp-paper"].source == "ihp"
+    assert pipeline.wrapper_options(specs["gromp-paper"], cfg) == {
+        "inhand_every": 1,
+        "std_gate": None,
+    }
+    assert pipeline.wrapper_options(specs["gromp"], cfg)["inhand_every"] == 4
+    assert cfg.bandit_rule == ManifoldBandit.DEFAULT_RULE != "paper"
+    with pytest.raises(ValueError, match="unknown bandit rule 'greedy'"):
+        cfg.replace(bandit_rule="greedy")
     assert resolve_arm("gromp", cfg.replace(manifold="goal")).variant == "goal"
     with pytest.raises(ValueError, match="not a manifold variant"):
         cfg.replace(arms=("gromp-bogus",))

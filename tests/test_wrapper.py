@@ -356,3 +356,127 @@ def test_object_frame_holds_the_part_under_slip_and_tool_frame_does_not():
         errors[name] = float(np.mean(err))
     # one step of slip (~2 mm) vs the accumulated random walk
     assert errors["object"] < 0.4 * errors["tool"]
+
+
+# ------------------------------------------------------------------ beyond the paper
+
+
+class CountingEstimator:
+    """An estimator whose in-hand pose drifts by 1 mm in tool y per call; it reports ``std``."""
+
+    def __init__(self, std=(1e-4, 1e-4, 1e-3)):
+        self.calls = 0
+        self.last_std = np.array(std, dtype=float)
+
+    def reset(self):
+        self.calls = 0
+
+    def __call__(self, obs, info):
+        self.calls += 1
+        T = np.array(info["T_to"], dtype=float)
+        T[1, 3] += 1e-3 * self.calls
+        return T
+
+
+def test_inhand_every_holds_the_estimate_over_a_chunk_and_still_feeds_the_filter(manifold):
+    est = CountingEstimator()
+    env = GrOMPWrapper(make_env(slip_std=0.0), manifold, dim=2, inhand=est, inhand_every=4)
+    obs, info = env.reset(seed=0)
+    used = []
+    for k in range(9):
+        obs, _, term, trunc, info = env.step(env.unwrapped.expert_action())
+        used.append(env._held_T_to[1, 3] - info["T_to"][1, 3])
+        if term or trunc:
+            break
+    assert est.calls == len(used)  # evaluated at every step
+    # held for 4 steps, then re-read (the drift jumps by 4 mm at steps 4 and 8)
+    d = np.round(np.array(used) * 1e3).astype(int)
+    assert list(d[:4]) == [d[0]] * 4 and list(d[4:8]) == [d[0] + 4] * 4
+    with pytest.raises(ValueError, match="inhand_every must be an int >= 1"):
+        GrOMPWrapper(make_env(), manifold, dim=2, inhand_every=0)
+
+
+def test_std_gate_leaves_unresolved_directions_alone(manifold):
+    action = None
+    sent = {}
+    for name, std in (("sure", (1e-4, 1e-4, 1e-3)), ("blind_y", (5e-3, 1e-4, 1e-3))):
+        env = GrOMPWrapper(make_env(slip_std=0.0), manifold, dim=1, inhand=CountingEstimator(std))
+        env.reset(seed=1)
+        if action is None:
+            action = env.unwrapped.expert_action().astype(np.float64)
+            action[:3] += [0.004, 0.006, -0.003]  # off the manifold
+        _, _, _, _, info = env.step(action)
+        sent[name] = pose9_to_matrix(info["gromp"]["projected_action"].astype(np.float64))
+    T_raw = pose9_to_matrix(action)
+    C_sure = se3_inv(T_raw) @ sent["sure"]
+    C_blind = se3_inv(T_raw) @ sent["blind_y"]
+    assert abs(C_sure[1, 3]) > 1e-4  # the projection corrects along tool y ...
+    assert abs(C_blind[1, 3]) < 1e-6  # ... unless the estimator cannot see it
+    np.testing.assert_allclose(C_blind[2, 3], C_sure[2, 3], atol=1e-6)  # z is still corrected
+    with pytest.raises(ValueError, match="std_gate must be 3 positive numbers"):
+        GrOMPWrapper(make_env(), manifold, dim=1, std_gate=(1e-3, 0.0, 1.0))
+
+
+def test_a_manifold_of_another_task_or_env_is_refused_naming_both():
+    import gromp_envs  # noqa: F401
+
+    eps = [np.stack([FakeAssemblyEnv.GOAL] * 8)]
+    m = TaskManifold.fit(eps, tolerance=None, metadata={"task": "peg"})
+    usb = gym.make("gromp_envs/USBInsertion-v0", tactile="direct")
+    try:
+        with pytest.raises(ValueError, match=r"made for task 'peg'.*env is task 'usb'"):
+            GrOMPWrapper(usb, m, dim=1)
+        m2 = TaskManifold.fit(eps, tolerance=None, metadata={"env_id": "gromp_envs/Peg-v9"})
+        with pytest.raises(ValueError, match=r"made for env 'gromp_envs/Peg-v9'.*USBInsertion"):
+            GrOMPWrapper(usb, m2, dim=1)
+    finally:
+        usb.close()
+
+
+def test_a_manifold_without_metadata_far_from_the_env_warns(manifold):
+    far = manifold.episodes()
+    far = [e.copy() for e in far]
+    for e in far:
+        e[:, :3, 3] += [0.5, -0.4, 0.3]  # another workspace
+    m = TaskManifold.fit(far, tolerance=None)
+    env = GrOMPWrapper(make_env(), m, dim=1)
+    with pytest.warns(gromp_policies.wrapper.ManifoldMismatchWarning, match="times the demo"):
+        env.reset(seed=0)
+    import warnings
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        GrOMPWrapper(make_env(), manifold, dim=1).reset(seed=0)  # its own demos: no warning
+
+
+def test_default_gromp_does_not_move_the_expert_it_was_fitted_on():
+    env0 = make_env(slip_std=0.0)
+    eps = []
+    for seed in range(6):
+        _, info = env0.reset(seed=seed)
+        poses = [info["T_so"]]
+        for _ in range(MAX_STEPS):
+            _, _, term, trunc, info = env0.step(env0.unwrapped.expert_action())
+            poses.append(info["T_so"])
+            if term or trunc:
+                break
+        eps.append(np.stack(poses))
+    m = TaskManifold.fit(eps, tolerance=None)  # the default: goal-anchored tube
+    hard = paper_fit(eps, tolerance=None)
+    for dim in range(7):
+        for seed in (3, 11, 12):  # a demonstration's seed and two unseen ones
+            env = GrOMPWrapper(make_env(slip_std=0.0), m, dim=dim)
+            infos = rollout(env, expert(env), seed=seed)
+            raw = np.array([i["gromp"]["raw_action"] for i in infos[1:]])
+            sent = np.array([i["gromp"]["projected_action"] for i in infos[1:]], dtype=float)
+            assert infos[-1]["is_success"], (dim, seed)
+            if seed == 3:
+                np.testing.assert_allclose(sent, raw, atol=1e-6)
+            else:
+                assert np.abs(sent - raw)[:, :3].max() < 2e-3
+    # the paper's hard projection does move it at low dims
+    env = GrOMPWrapper(make_env(slip_std=0.0), hard, dim=1)
+    infos = rollout(env, expert(env), seed=3)
+    raw = np.array([i["gromp"]["raw_action"] for i in infos[1:]])
+    sent = np.array([i["gromp"]["projected_action"] for i in infos[1:]], dtype=float)
+    assert np.abs(sent - raw)[:, :3].max() > 1e-4
