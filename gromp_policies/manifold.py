@@ -79,7 +79,7 @@ from gromp_policies.manifold_tube import (
     PROJECTIONS,
     Tube,
     check_projection,
-    fit_tube,
+    fit_tubes,
 )
 
 _MAX = np.maximum.reduce
@@ -339,7 +339,7 @@ class TaskManifold:
         frame: str = "object",
         episode_ends: ArrayLike | None = None,
         projection: str = "hard",
-        tube: Tube | None = None,
+        tube: Sequence[Tube] | None = None,
         spin_axis: ArrayLike | None = None,
     ) -> None:
         variant = _check_variant(variant)
@@ -390,13 +390,18 @@ class TaskManifold:
         self._losses: NDArray[np.float64] | None = None
 
     def _set_projection(
-        self, projection: str, tube: Tube | None, spin_axis: ArrayLike | None
+        self, projection: str, tube: Sequence[Tube] | None, spin_axis: ArrayLike | None
     ) -> None:
-        """Validate and set the projection mode, its tube and the spin axis."""
+        """Validate and set the projection mode, its tubes (one per dim 0..5) and the spin
+        axis."""
         projection = check_projection(projection)
         if projection == "tube":
-            if not isinstance(tube, Tube):
-                raise ValueError("projection='tube' needs its Tube (TaskManifold.fit builds it)")
+            if tube is None or len(tube) != 6 or not all(isinstance(t, Tube) for t in tube):
+                raise ValueError(
+                    "projection='tube' needs its six Tubes, one per dim 0..5 (TaskManifold.fit "
+                    "builds them)"
+                )
+            tube = tuple(tube)
             if not self._tube_capable:
                 raise ValueError(
                     f"projection='tube' applies to the variants {list(TUBE_VARIANTS)}, "
@@ -406,7 +411,8 @@ class TaskManifold:
             raise ValueError("a tube is given but projection is 'hard'")
         #: ``"hard"`` (the paper: the off-manifold coordinates are zeroed) or ``"tube"``.
         self.projection = projection
-        #: The :class:`~gromp_policies.manifold_tube.Tube` of ``projection="tube"`` (else None).
+        #: The :class:`~gromp_policies.manifold_tube.Tube` of each dim 0..5 of
+        #: ``projection="tube"`` (else None).
         self.tube = tube
         #: ``(3,)`` body-frame axis whose spin the manifold ignores, or None (see
         #: :mod:`gromp_policies.manifold_spin`).
@@ -807,8 +813,10 @@ class TaskManifold:
         """Projected ``(6, n)`` twists (un-normalised) of ``(6, n)`` twists at the anchor."""
         if self.tube is None:
             return matmul_cols(self._proj_mats[dim], xi)
+        if dim >= 6:
+            return xi.copy()
         Y = self.components.T @ (xi / self._scale6[:, None])
-        return (self.components @ self.tube.clamp(Y, dim)) * self._scale6[:, None]
+        return (self.components @ self.tube[dim].clamp(Y, dim)) * self._scale6[:, None]
 
     def project_unchecked(
         self, T: NDArray[np.float64], dim: int, residual: bool
@@ -843,8 +851,9 @@ class TaskManifold:
         out["projection"] = np.array(self.projection)
         out["spin_axis"] = np.zeros(0) if self.spin_axis is None else self.spin_frame
         if self.tube is not None:
-            for k in _TUBE_KEYS:
-                out[f"tube_{k}"] = getattr(self.tube, k)
+            for i, t in enumerate(self.tube):
+                for k in _TUBE_KEYS:
+                    out[f"tube{i}_{k}"] = getattr(t, k)
         return out
 
     @staticmethod
@@ -854,10 +863,13 @@ class TaskManifold:
         projection = str(data["projection"]) if "projection" in data else "hard"
         tube = None
         if projection == "tube":
-            missing = [f"tube_{k}" for k in _TUBE_KEYS if f"tube_{k}" not in data]
+            names = [f"tube{i}_{k}" for i in range(6) for k in _TUBE_KEYS]
+            missing = [n for n in names if n not in data]
             if missing:
                 raise KeyError(missing)
-            tube = Tube(**{k: data[f"tube_{k}"] for k in _TUBE_KEYS})
+            tube = [
+                Tube(**{k: data[f"tube{i}_{k}"] for k in _TUBE_KEYS}, n_lead=i) for i in range(6)
+            ]
         axis = data.get("spin_axis")
         return {
             "projection": projection,
@@ -1028,7 +1040,7 @@ def _fit_episodes(
     tube = None
     if projection == "tube":
         Y = m.normalized_twists @ m.components
-        tube = fit_tube(Y, Y[m.episode_ends - 1].mean(axis=0), bins, margin)
+        tube = fit_tubes(Y, Y[m.episode_ends - 1].mean(axis=0), bins, margin)
     m._set_projection(projection, tube, axis)
     if tube is not None or axis is not None:
         m._fused = None

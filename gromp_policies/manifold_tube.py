@@ -8,16 +8,18 @@ in an assembly are the precision-critical ones (the battery cover's lowering ont
 its fourth axis). The tube keeps what the demonstrations agree on and lets alone what they
 scatter over:
 
-1. coordinates ``y = P^T xi_n`` of every demonstrated pose on the PGA axes, and its progress
-   ``rho = ||y - y_G||``, the normalised distance to the goal ``y_G`` (the mean coordinates of the
-   demonstrations' final poses; ``0`` for a goal-anchored manifold);
+1. coordinates ``y = P^T xi_n`` of every demonstrated pose on the PGA axes, and, per dim ``i``,
+   its progress *along the sub-manifold* ``rho_i = ||y_{<i} - y_G,<i||``: the normalised distance
+   to the goal ``y_G`` (the mean coordinates of the demonstrations' final poses; ``0`` for a
+   goal-anchored manifold) in the kept coordinates only, so a pose pushed off the manifold keeps
+   its progress (and its tube) instead of sliding into the wider tube of an earlier phase;
 2. ``K`` progress bins of equal size (:func:`~gromp_policies.manifold_phase.progress_phases`),
    and per bin and axis the demonstrations' range ``[lo, hi]`` (widened to contain 0, so the
    sub-manifold itself is inside), taken over the bin and its two neighbours, then widened on
-   each side by ``margin`` times its width;
+   each side by ``margin`` times its width (one tube per dim; ``i = 0`` has one bin);
 3. the bounds at a pose's progress, piecewise-linear between bin centres (constant beyond);
 4. projection at dim ``i``: coordinates ``0..i-1`` are kept, coordinates ``i..5`` are clamped into
-   their bounds, ``y'_j = clip(y_j, lo_j(rho), hi_j(rho))``.
+   their bounds, ``y'_j = clip(y_j, lo_j(rho_i), hi_j(rho_i))``.
 
 Properties (tested): every demonstrated pose is left exactly where it is at every dim (each lies
 inside the bounds of its own and its neighbours' bins, and the bounds interpolate between bins
@@ -49,13 +51,15 @@ class Tube:
         centres: ``(K,)`` strictly increasing progress of the bin centres.
         lower: ``(K, 6)`` lower bound of each coordinate at each centre (<= 0).
         upper: ``(K, 6)`` upper bound (>= 0).
-        goal: ``(6,)`` coordinates ``y_G`` of the goal (progress is ``||y - y_G||``).
+        goal: ``(6,)`` coordinates ``y_G`` of the goal.
+        n_lead: progress is ``||y[:n_lead] - y_G[:n_lead]||`` (the dim the tube belongs to).
     """
 
     centres: NDArray[np.float64]
     lower: NDArray[np.float64]
     upper: NDArray[np.float64]
     goal: NDArray[np.float64]
+    n_lead: int = 6
 
     def __post_init__(self) -> None:
         c = np.array(self.centres, dtype=np.float64).reshape(-1)
@@ -75,13 +79,18 @@ class Tube:
             raise ValueError("tube bounds must be finite with lower <= 0 <= upper")
         if g.shape != (6,) or not np.isfinite(g).all():
             raise ValueError(f"tube goal must be 6 finite values, got {g.shape}")
+        n_lead = int(self.n_lead)
+        if not 0 <= n_lead <= 6:
+            raise ValueError(f"tube n_lead must be in 0..6, got {self.n_lead!r}")
+        object.__setattr__(self, "n_lead", n_lead)
         for name, a in (("centres", c), ("lower", lo), ("upper", hi), ("goal", g)):
             a.flags.writeable = False
             object.__setattr__(self, name, a)
 
     def bounds(self, Y: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
         """``(lo, hi)`` ``(6, n)`` at the progress of coordinates ``Y`` ``(6, n)``."""
-        rho = np.sqrt(np.add.reduce((Y - self.goal[:, None]) ** 2, axis=0))
+        k = self.n_lead
+        rho = np.sqrt(np.add.reduce((Y[:k] - self.goal[:k, None]) ** 2, axis=0))
         c = self.centres
         if len(c) == 1:
             return (np.repeat(self.lower[0][:, None], Y.shape[1], 1),) + (
@@ -103,13 +112,25 @@ class Tube:
         return out
 
 
+def fit_tubes(
+    Y: ArrayLike,
+    goal: ArrayLike,
+    n_bins: int = DEFAULT_TUBE_BINS,
+    margin: float = DEFAULT_TUBE_MARGIN,
+) -> tuple[Tube, ...]:
+    """The tubes of dims ``0..5`` (progress in their kept coordinates), see :func:`fit_tube`."""
+    return tuple(fit_tube(Y, goal, n_bins, margin, n_lead=i) for i in range(6))
+
+
 def fit_tube(
     Y: ArrayLike,
     goal: ArrayLike,
     n_bins: int = DEFAULT_TUBE_BINS,
     margin: float = DEFAULT_TUBE_MARGIN,
+    n_lead: int = 6,
 ) -> Tube:
-    """The tube of demonstrated coordinates ``Y`` ``(N, 6)`` around the goal ``goal`` ``(6,)``.
+    """The tube of demonstrated coordinates ``Y`` ``(N, 6)`` around the goal ``goal`` ``(6,)``,
+    progress measured in the first ``n_lead`` coordinates.
 
     Raises:
         ValueError: on a bad ``n_bins`` or ``margin``.
@@ -120,8 +141,8 @@ def fit_tube(
         raise ValueError(f"tube margin must be a non-negative number, got {margin!r}")
     Y = np.asarray(Y, dtype=np.float64)
     goal = np.asarray(goal, dtype=np.float64)
-    rho = np.linalg.norm(Y - goal, axis=1)
-    _, labels, centres = progress_phases(rho, n_bins)
+    rho = np.linalg.norm(Y[:, :n_lead] - goal[:n_lead], axis=1)
+    _, labels, centres = progress_phases(rho, n_bins if n_lead > 0 else 1)
     K = len(centres)
     lo = np.zeros((K, 6))
     hi = np.zeros((K, 6))
@@ -135,7 +156,7 @@ def fit_tube(
         lo_n[k] = lo[nb].min(axis=0)
         hi_n[k] = hi[nb].max(axis=0)
     width = hi_n - lo_n
-    return Tube(centres, lo_n - margin * width, hi_n + margin * width, goal)
+    return Tube(centres, lo_n - margin * width, hi_n + margin * width, goal, n_lead)
 
 
 def check_projection(projection: object) -> str:

@@ -84,7 +84,7 @@ def test_tube_clamps_what_lies_beyond_the_demonstrations_and_never_moves_further
         # the kept coordinates stay, the clamped ones move towards 0 (never away)
         np.testing.assert_allclose(yp[:dim], y[:dim], atol=1e-8)
         assert np.all(np.abs(yp[dim:]) <= np.abs(y[dim:]) + 1e-9)
-        lo, hi = m.tube.bounds(y)
+        lo, hi = m.tube[dim].bounds(y)
         assert np.all(yp[dim:] >= lo[dim:] - 1e-8) and np.all(yp[dim:] <= hi[dim:] + 1e-8)
         moved = np.abs(yp[dim:] - y[dim:]) > 1e-9
         assert moved.any()  # some of the perturbed poses were outside the tube
@@ -98,7 +98,10 @@ def test_tube_clamps_what_lies_beyond_the_demonstrations_and_never_moves_further
 def test_zero_width_tube_is_the_hard_projection():
     eps = approach_demos()
     hard = TaskManifold.fit(eps, "goal", projection="hard", tolerance=None)
-    zero = Tube(np.array([0.0, 1.0]), np.zeros((2, 6)), np.zeros((2, 6)), np.zeros(6))
+    zero = [
+        Tube(np.array([0.0, 1.0]), np.zeros((2, 6)), np.zeros((2, 6)), np.zeros(6), i)
+        for i in range(6)
+    ]
     tube = TaskManifold(
         hard.mean,
         hard.components,
@@ -117,12 +120,17 @@ def test_zero_width_tube_is_the_hard_projection():
 
 def test_tube_is_continuous_and_bounds_interpolate():
     Y = np.random.default_rng(0).normal(0, 1, (400, 6))
-    tube = fit_tube(Y, np.zeros(6), n_bins=6, margin=0.0)
+    tube = fit_tube(Y, np.zeros(6), n_bins=6, margin=0.0, n_lead=6)
     y = np.zeros((6, 2001))
     y[0] = np.linspace(0, 4, 2001)
     lo, hi = tube.bounds(y)
     assert np.abs(np.diff(hi, axis=1)).max() < 0.05 and np.abs(np.diff(lo, axis=1)).max() < 0.05
     assert np.all(lo <= 0) and np.all(hi >= 0)
+    # a tube's progress is measured in its dim's kept coordinates only
+    one = fit_tube(Y, np.zeros(6), n_bins=6, margin=0.0, n_lead=1)
+    y_off = y.copy()
+    y_off[3] += 5.0  # far off the manifold: same bounds as on it
+    np.testing.assert_array_equal(one.bounds(y_off)[0], one.bounds(y)[0])
     with pytest.raises(ValueError, match="lower <= 0 <= upper"):
         Tube(np.array([0.0]), np.ones((1, 6)), np.ones((1, 6)), np.zeros(6))
 

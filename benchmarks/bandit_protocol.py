@@ -1,0 +1,394 @@
+"""The paper's bandit protocol: one trained Diffusion Policy inside GrOMP for many consecutive
+trials, the bandit learning the manifold dimension across them.
+
+``python -m benchmarks.bandit_protocol --task peg --trials 60 --runs 4 [--dp DIR] [--setting
+ours|paper] [--method default|paper] [--workers 2] [--out DIR]``
+
+The paper's right-hand plots: ``Q(i)`` over the trials, and success over the horizon, next to
+the Diffusion Policy alone and every fixed dimension on the same seeds.
+
+How it runs: one Diffusion Policy is trained on ``--demos`` demonstrations of the setting
+(``ours``: the quick profile's object-frame DP on the tactile estimate, clean demonstrations;
+``paper``: the paper's DP on shear and proprioception in the tool frame, kinesthetic
+demonstrations), or loaded with ``--dp``. The task manifold is fitted on the same
+demonstrations (``--method default``: the package's GrOMP; ``paper``: the paper's method and
+bandit exactly), and the bandit's prior on the first ``prior_demos``. Every fixed dimension
+``0..6`` and the policy alone then run on the ``--trials`` seeds with
+:func:`benchmarks.pipeline.run_trial` (the sweep's one trial function). A trial is a
+deterministic function of its seed and dimension (the env, the estimator and the diffusion
+noise are seeded by the trial seed), so a bandit run is *replayed* exactly from that table: at
+trial ``t`` the bandit's arm ``d`` gets the outcome of dimension ``d`` on seed ``t``. ``--runs``
+replays use their own bandit seeds and their own order of the seeds. (A live bandit would run
+the same trials one at a time; the replay is the same experiment without running every trial
+once per run.)
+
+Outputs under ``--out``: ``outcomes.jsonl`` (every trial, resumable), ``summary.json``,
+``tables.md`` and ``bandit_protocol.png``. Every rate comes with its trial count and a 95 %
+Wilson interval; the bandit's end is compared with the best fixed dimension (its greedy arm's
+rate, and its success over the last third of the horizon).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import multiprocessing
+import os
+import sys
+import time
+import warnings
+from concurrent.futures import ProcessPoolExecutor
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from . import stats
+
+#: Arms of the outcome table: the policy alone (``None``) and every fixed dimension.
+DIMS: tuple[int, ...] = (0, 1, 2, 3, 4, 5, 6)
+SETTINGS = {
+    "ours": {},
+    "paper": {"dp_inhand": "none", "demo_style": "kinesthetic"},
+}
+_STATE: dict[str, Any] = {}
+
+
+def protocol_config(task: str, setting: str, demos: int, trials: int, seed: int):
+    """The sweep configuration of the protocol (quick profile, one cell of ``demos``)."""
+    from .config import profile
+
+    if setting not in SETTINGS:
+        raise ValueError(f"unknown setting {setting!r}; choose from {sorted(SETTINGS)}")
+    return profile(
+        "quick",
+        tasks=(task,),
+        demo_counts=(demos,),
+        demo_pool=demos,
+        prior_demos=min(10, demos),
+        trials_per_count=trials,
+        seed=seed,
+        arms=("dp", "gromp"),
+        **SETTINGS[setting],
+    )
+
+
+def _trial(job: tuple[int | None, int, int]) -> dict[str, Any]:
+    """One trial in a worker: ``(dim or None, trial index, seed)`` -> its outcome row."""
+    from . import pipeline
+
+    dim, index, seed = job
+    s = _STATE
+    arm = s["dp_arm"] if dim is None else s["gromp_arm"]
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        out = pipeline.run_trial(
+            s["task"],
+            arm,
+            s["config"],
+            seed,
+            policy=s["policy"],
+            manifold=s["manifold"],
+            dim=dim,
+            estimator=s["estimator"],
+        )
+    return {"dim": dim, "trial": index, "seed": seed, "success": bool(out.success)}
+
+
+def replay_bandit(outcomes: np.ndarray, make_bandit, runs: int, seed: int) -> list[dict[str, Any]]:
+    """Replay ``runs`` bandit runs on an outcome table ``(7, trials)`` of fixed dims.
+
+    Run ``r`` visits the trials in its own random order and draws its own bandit seed; at each
+    step the arm the bandit selects gets that dimension's outcome on the trial's seed.
+
+    Returns:
+        Per run: ``arms``, ``successes``, ``order`` (trial indices), ``values`` (``(trials + 1,
+        7)``: ``Q`` before the first trial and after each) and ``greedy`` (the final greedy arm).
+    """
+    n = outcomes.shape[1]
+    rng = np.random.default_rng(np.random.SeedSequence([seed, 0xBA]))
+    out = []
+    for _ in range(runs):
+        order = rng.permutation(n)
+        bandit = make_bandit(int(rng.integers(2**31)))
+        arms, wins, values = [], [], [bandit.values]
+        for t in order:
+            d = int(bandit.select())
+            ok = bool(outcomes[d, t])
+            bandit.record(ok)
+            arms.append(d)
+            wins.append(ok)
+            values.append(bandit.values)
+        out.append(
+            {
+                "arms": arms,
+                "successes": wins,
+                "order": order.tolist(),
+                "values": np.array(values).tolist(),
+                "greedy": int(bandit.greedy_arm),
+            }
+        )
+    return out
+
+
+def summarise(
+    table: dict[Any, list[bool]], runs: list[dict[str, Any]], tail: float = 1 / 3
+) -> dict[str, Any]:
+    """Rates of every fixed arm and of the bandit runs, and the bandit's gap to the best dim."""
+    rates = {str(k): stats.proportion(sum(v), len(v)) for k, v in table.items()}
+    fixed = {d: sum(table[d]) / len(table[d]) for d in DIMS}
+    best = max(fixed.values())
+    n = len(runs[0]["successes"])
+    k = max(1, int(round(n * tail)))
+    bandit_total = [sum(r["successes"]) for r in runs]
+    bandit_tail = [sum(r["successes"][-k:]) / k for r in runs]
+    greedy_rate = [fixed[r["greedy"]] for r in runs]
+    return {
+        "rates": {
+            a: {
+                "successes": p.successes,
+                "trials": p.trials,
+                "low": p.low,
+                "high": p.high,
+                "rate": p.rate,
+            }
+            for a, p in rates.items()
+        },
+        "best_fixed_dim": int(max(fixed, key=lambda d: (fixed[d], -d))),
+        "best_fixed_rate": best,
+        "bandit_success": [t / n for t in bandit_total],
+        "bandit_tail_success": bandit_tail,
+        "bandit_greedy": [r["greedy"] for r in runs],
+        "bandit_greedy_rate": greedy_rate,
+        "greedy_gap": [best - g for g in greedy_rate],
+        "tail_gap": [best - t for t in bandit_tail],
+        "tail_trials": k,
+    }
+
+
+def markdown(summary: dict[str, Any], meta: dict[str, Any]) -> str:
+    """The protocol's tables (Markdown)."""
+
+    def rate(p: dict[str, Any]) -> str:
+        return f"{p['successes']}/{p['trials']} [{p['low']:.2f}, {p['high']:.2f}]"
+
+    lines = [
+        f"Bandit protocol: task {meta['task']}, setting {meta['setting']}, method "
+        f"{meta['method']}, bandit rule {meta['rule']}, {meta['trials']} trials x "
+        f"{meta['runs']} runs, {meta['demos']} demos, realism ideal.",
+        "",
+        "| arm | successes [95 % Wilson] |",
+        "|---|---|",
+    ]
+    for arm, p in summary["rates"].items():
+        name = "DP alone" if arm == "None" else f"fixed dim {arm}"
+        lines.append(f"| {name} | {rate(p)} |")
+    b = summary
+    lines += [
+        "",
+        f"Best fixed dim: {b['best_fixed_dim']} ({b['best_fixed_rate']:.2f}).",
+        "",
+        "| run | bandit success over the horizon | over the last "
+        f"{b['tail_trials']} | final greedy dim (its fixed rate) | gap to the best fixed dim |",
+        "|---|---|---|---|---|",
+    ]
+    for r in range(len(b["bandit_success"])):
+        lines.append(
+            f"| {r} | {b['bandit_success'][r]:.2f} | {b['bandit_tail_success'][r]:.2f} | "
+            f"{b['bandit_greedy'][r]} ({b['bandit_greedy_rate'][r]:.2f}) | "
+            f"{b['greedy_gap'][r]:+.2f} |"
+        )
+    worst = max(b["greedy_gap"])
+    lines += ["", f"Worst gap of the final greedy dim: {worst:+.2f} (goal <= 0.10)."]
+    return "\n".join(lines) + "\n"
+
+
+def plot(runs: list[dict[str, Any]], summary: dict[str, Any], path: Path) -> None:
+    """``Q(i)`` over the trials (mean and range over runs) and cumulative success."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    V = np.array([r["values"] for r in runs])  # (runs, n + 1, 7)
+    fig, (ax_q, ax_s) = plt.subplots(1, 2, figsize=(10, 3.6))
+    x = np.arange(V.shape[1])
+    for i in range(V.shape[2]):
+        line = ax_q.plot(x, V[:, :, i].mean(0), label=f"Q({i})")[0]
+        ax_q.fill_between(
+            x, V[:, :, i].min(0), V[:, :, i].max(0), alpha=0.15, color=line.get_color()
+        )
+    ax_q.set(xlabel="trial", ylabel="Q(i)", title="bandit values (mean, range over runs)")
+    ax_q.legend(fontsize=7, ncol=2)
+    S = np.array([np.cumsum(r["successes"]) / np.arange(1, len(r["successes"]) + 1) for r in runs])
+    ax_s.plot(np.arange(1, S.shape[1] + 1), S.mean(0), color="k", label="bandit (mean)")
+    for arm, p in summary["rates"].items():
+        ax_s.axhline(p["rate"], lw=0.8, ls="--" if arm == "None" else ":", label=f"{arm}")
+    ax_s.set(xlabel="trial", ylabel="success so far", ylim=(0, 1), title="success over horizon")
+    ax_s.legend(fontsize=6, ncol=2)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(
+        prog="python -m benchmarks.bandit_protocol", description=__doc__.split("\n\n")[0]
+    )
+    parser.add_argument("--task", required=True)
+    parser.add_argument("--trials", type=int, default=60)
+    parser.add_argument("--runs", type=int, default=4)
+    parser.add_argument("--demos", type=int, default=20)
+    parser.add_argument("--setting", choices=sorted(SETTINGS), default="ours")
+    parser.add_argument("--method", choices=("default", "paper"), default="default")
+    parser.add_argument("--dp", default=None, help="a saved Diffusion Policy (else trained)")
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--workers", type=int, default=1)
+    parser.add_argument("--out", type=Path, default=None)
+    parser.add_argument("--data-dir", default="outputs/data")
+    args = parser.parse_args(argv)
+    from gromp_policies.diffusion import DiffusionPolicy
+
+    from . import pipeline
+    from .config import TASK_ENV_IDS, resolve_arm
+    from .sweep import _bandit, _fit_manifold, derive_seed
+
+    if args.task not in TASK_ENV_IDS:
+        raise ValueError(f"unknown task {args.task!r}; choose from {sorted(TASK_ENV_IDS)}")
+    if args.trials < 2 or args.runs < 1:
+        raise ValueError("--trials must be >= 2 and --runs >= 1")
+    config = protocol_config(args.task, args.setting, args.demos, args.trials, args.seed)
+    out = args.out or Path("outputs") / f"bandit-{args.task}-{args.setting}-{args.method}"
+    out.mkdir(parents=True, exist_ok=True)
+    log = lambda *a: print(*a, file=sys.stderr, flush=True)  # noqa: E731
+    pool = pipeline.ensure_demos(args.task, config, args.data_dir)
+    estimator = None
+    if config.needs_estimator:
+        rec = pipeline.ensure_estimator(args.task, config, args.data_dir)
+        estimator = pipeline.estimator_for(rec.record(), args.task, config, args.data_dir)
+    if args.dp:
+        from .inhand_eval import resolve_policy_dir
+
+        policy = DiffusionPolicy.load(resolve_policy_dir(args.dp))
+    elif (out / "policy" / "config.json").is_file():
+        policy = DiffusionPolicy.load(out / "policy")
+    else:
+        t0 = time.perf_counter()
+        policy = pipeline.train_policy(
+            list(pool.episodes),
+            config,
+            seed=derive_seed(config, "train", args.task, 0, args.demos),
+            estimator=estimator,
+        )
+        policy.save(out / "policy")
+        log(f"trained the DP in {time.perf_counter() - t0:.0f} s")
+    if config.dp_inhand == "ihp":
+        pipeline.attach_estimator(policy, estimator)
+    paper = args.method == "paper"
+    spec = resolve_arm("gromp-paper" if paper else "gromp", config)
+    meta_task = {"task": args.task, "env_id": TASK_ENV_IDS[args.task]}
+    trajectories = list(pool.trajectories)
+    manifold = _fit_manifold(trajectories, spec.variant, "object", paper, meta_task)
+    prior = _fit_manifold(trajectories[: config.prior_demos], spec.variant, "object", paper)
+    seeds = [derive_seed(config, "protocol", args.task, t) for t in range(args.trials)]
+    _STATE.update(
+        task=args.task,
+        config=config,
+        policy=policy,
+        manifold=manifold,
+        estimator=estimator,
+        dp_arm=resolve_arm("dp", config),
+        gromp_arm=spec,
+    )
+    store = out / "outcomes.jsonl"
+    done: dict[tuple, bool] = {}
+    if store.exists():
+        for line in store.read_text().splitlines():
+            r = json.loads(line)
+            if seeds[r["trial"]] == r["seed"] if r["trial"] < len(seeds) else False:
+                done[(r["dim"], r["trial"])] = r["success"]
+    jobs = [
+        (d, t, seeds[t]) for d in (None, *DIMS) for t in range(args.trials) if (d, t) not in done
+    ]
+    log(f"{len(jobs)} trials to run ({len(done)} done) with {args.workers} worker(s)")
+    t0 = time.perf_counter()
+    with store.open("a") as f:
+        if args.workers > 1:
+            ctx = multiprocessing.get_context("fork")
+            with ProcessPoolExecutor(args.workers, mp_context=ctx) as ex:
+                results = ex.map(_trial, jobs, chunksize=1)
+                for k, r in enumerate(results):
+                    done[(r["dim"], r["trial"])] = r["success"]
+                    f.write(json.dumps(r) + "\n")
+                    f.flush()
+                    if k % 20 == 0:
+                        log(f"  {k + 1}/{len(jobs)} ({time.perf_counter() - t0:.0f} s)")
+        else:
+            for job in jobs:
+                r = _trial(job)
+                done[(r["dim"], r["trial"])] = r["success"]
+                f.write(json.dumps(r) + "\n")
+                f.flush()
+    table = {d: [done[(d, t)] for t in range(args.trials)] for d in (None, *DIMS)}
+    outcomes = np.array([table[d] for d in DIMS])
+    runs = replay_bandit(
+        outcomes,
+        lambda s: _bandit(prior, config, spec, s),
+        args.runs,
+        derive_seed(config, "protocol-bandit", args.task, args.method),
+    )
+    summary = summarise(table, runs)
+    meta = {
+        "task": args.task,
+        "setting": args.setting,
+        "method": args.method,
+        "rule": "paper" if paper else config.bandit_rule,
+        "trials": args.trials,
+        "runs": args.runs,
+        "demos": args.demos,
+        "provenance": pipeline_provenance(),
+    }
+    (out / "summary.json").write_text(json.dumps({**meta, **summary, "runs_detail": runs}))
+    text = markdown(summary, meta)
+    (out / "tables.md").write_text(text)
+    plot(runs, summary, out / "bandit_protocol.png")
+    print(text)
+    return 0
+
+
+def pipeline_provenance() -> dict[str, Any]:
+    """Package versions, machine and revision of this run."""
+    import platform
+    import subprocess
+
+    import gymnasium
+    import mujoco
+    import torch
+
+    rev = "unknown"
+    clean = None
+    try:
+        rev = subprocess.run(
+            ["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True, check=True
+        ).stdout.strip()
+        clean = not subprocess.run(
+            ["git", "status", "--porcelain"], capture_output=True, text=True, check=True
+        ).stdout.strip()
+    except (OSError, subprocess.CalledProcessError):
+        pass
+    return {
+        "mujoco": mujoco.__version__,
+        "torch": torch.__version__,
+        "numpy": np.__version__,
+        "gymnasium": gymnasium.__version__,
+        "cpu": platform.processor() or platform.machine(),
+        "cores": os.cpu_count(),
+        "revision": rev,
+        "clean_tree": clean,
+    }
+
+
+if __name__ == "__main__":
+    from gromp_envs.safeio import run_cli
+
+    sys.exit(run_cli(main))
