@@ -54,14 +54,16 @@ SETTINGS = {
 _STATE: dict[str, Any] = {}
 
 
-def protocol_config(task: str, setting: str, demos: int, trials: int, seed: int):
-    """The sweep configuration of the protocol (quick profile, one cell of ``demos``)."""
+def protocol_config(
+    task: str, setting: str, demos: int, trials: int, seed: int, profile_name: str = "quick"
+):
+    """The sweep configuration of the protocol (a sweep profile, one cell of ``demos``)."""
     from .config import profile
 
     if setting not in SETTINGS:
         raise ValueError(f"unknown setting {setting!r}; choose from {sorted(SETTINGS)}")
     return profile(
-        "quick",
+        profile_name,
         tasks=(task,),
         demo_counts=(demos,),
         demo_pool=demos,
@@ -243,6 +245,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--method", choices=("default", "paper"), default="default")
     parser.add_argument("--dp", default=None, help="a saved Diffusion Policy (else trained)")
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--profile", default="quick", help="sweep profile (tiny: for tests)")
     parser.add_argument("--workers", type=int, default=1)
     parser.add_argument("--out", type=Path, default=None)
     parser.add_argument("--data-dir", default="outputs/data")
@@ -257,7 +260,9 @@ def main(argv: list[str] | None = None) -> int:
         raise ValueError(f"unknown task {args.task!r}; choose from {sorted(TASK_ENV_IDS)}")
     if args.trials < 2 or args.runs < 1:
         raise ValueError("--trials must be >= 2 and --runs >= 1")
-    config = protocol_config(args.task, args.setting, args.demos, args.trials, args.seed)
+    config = protocol_config(
+        args.task, args.setting, args.demos, args.trials, args.seed, args.profile
+    )
     out = args.out or Path("outputs") / f"bandit-{args.task}-{args.setting}-{args.method}"
     out.mkdir(parents=True, exist_ok=True)
     log = lambda *a: print(*a, file=sys.stderr, flush=True)  # noqa: E731

@@ -1,0 +1,78 @@
+"""benchmarks.bandit_protocol: the bandit replay and a tiny end-to-end run."""
+
+import json
+
+import numpy as np
+
+from benchmarks import bandit_protocol
+from gromp_policies.bandit import ManifoldBandit
+
+
+def test_replay_gives_each_arm_its_own_outcome_on_the_trials_seed():
+    rng = np.random.default_rng(0)
+    outcomes = rng.random((7, 30)) < np.array([0, 0.2, 0.3, 0.5, 0.6, 0.7, 0.9])[:, None]
+    q0 = [0.0, 0.6, 0.5, 0.4, 0.3, 0.2, 0.0]
+    runs = bandit_protocol.replay_bandit(
+        outcomes, lambda s: ManifoldBandit.from_prior(q0, seed=s), runs=3, seed=1
+    )
+    assert len(runs) == 3
+    for r in runs:
+        assert sorted(r["order"]) == list(range(30))  # every seed once, in its own order
+        for arm, ok, t in zip(r["arms"], r["successes"], r["order"], strict=True):
+            assert ok == bool(outcomes[arm, t])
+        assert len(r["values"]) == 31
+    assert runs[0]["order"] != runs[1]["order"]
+    again = bandit_protocol.replay_bandit(
+        outcomes, lambda s: ManifoldBandit.from_prior(q0, seed=s), runs=3, seed=1
+    )
+    assert again == runs  # deterministic under the seed
+    table = {None: list(outcomes[6])} | {d: list(outcomes[d]) for d in range(7)}
+    summary = bandit_protocol.summarise(table, runs)
+    assert summary["best_fixed_dim"] == int(np.argmax(outcomes.mean(1)))
+    assert all(g >= 0 for g in summary["greedy_gap"])
+    md = bandit_protocol.markdown(
+        summary,
+        {
+            "task": "peg",
+            "setting": "ours",
+            "method": "default",
+            "rule": "ucb",
+            "trials": 30,
+            "runs": 3,
+            "demos": 20,
+        },
+    )
+    assert "fixed dim 6" in md and "DP alone" in md and "[" in md
+
+
+def test_tiny_protocol_end_to_end(tmp_path, monkeypatch):
+    monkeypatch.setenv("MUJOCO_GL", "egl")
+    out = tmp_path / "bp"
+    args = [
+        "--task",
+        "peg",
+        "--trials",
+        "2",
+        "--runs",
+        "2",
+        "--demos",
+        "3",
+        "--profile",
+        "tiny",
+        "--out",
+        str(out),
+        "--data-dir",
+        str(tmp_path / "data"),
+    ]
+    assert bandit_protocol.main(args) == 0
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["trials"] == 2 and len(summary["bandit_success"]) == 2
+    assert set(summary["rates"]) == {"None", *map(str, range(7))}
+    assert (out / "bandit_protocol.png").is_file() and (out / "tables.md").is_file()
+    rows = (out / "outcomes.jsonl").read_text().splitlines()
+    assert len(rows) == 16
+    # a rerun resumes: nothing left to run, the same tables
+    before = (out / "tables.md").read_text()
+    assert bandit_protocol.main(args) == 0
+    assert (out / "outcomes.jsonl").read_text().splitlines() == rows
+    assert (out / "tables.md").read_text() == before
