@@ -929,7 +929,9 @@ class TaskManifold:
             FileNotFoundError: if ``path`` does not exist.
         """
         try:
-            with np.load(path, allow_pickle=False) as z:
+            # the file is opened here so that it is closed when numpy refuses it (np.load on a
+            # path leaves the file open on a corrupt zip)
+            with open(path, "rb") as fh, np.load(fh, allow_pickle=False) as z:
                 data = {k: z[k] for k in z.files}
         except FileNotFoundError:
             raise

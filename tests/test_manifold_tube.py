@@ -226,3 +226,22 @@ def test_spin_round_trips(tmp_path):
     np.testing.assert_array_equal(back.spin_reference, m.spin_reference)
     T = screw_demos(seed=5)[0] @ se3_exp(np.array([0.01, 0, 0, 0.002, 0, 0]))
     np.testing.assert_array_equal(back.project(T, 2), m.project(T, 2))
+
+
+@pytest.mark.filterwarnings("error::pytest.PytestUnraisableExceptionWarning")
+@pytest.mark.filterwarnings("error::ResourceWarning")
+def test_load_closes_the_file_it_refuses(tmp_path):
+    import gc
+
+    m = TaskManifold.fit(approach_demos(), tolerance=None)
+    m.save(tmp_path / "m.npz")
+    data = (tmp_path / "m.npz").read_bytes()
+    (tmp_path / "cut.npz").write_bytes(data[: len(data) // 2])
+    (tmp_path / "junk.npz").write_bytes(b"not a zip")
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", ResourceWarning)
+        for name in ("cut.npz", "junk.npz"):
+            with pytest.raises(ValueError, match="not a readable task-manifold"):
+                TaskManifold.load(tmp_path / name)
+        TaskManifold.load(tmp_path / "m.npz")
+        gc.collect()
