@@ -512,7 +512,10 @@ def estimator_for(
                 f"from the driver's ({rec.digest[:12]})"
             )
         rec = rebuilt
-    return load_estimator(rec)
+    estimator = load_estimator(rec)
+    if isinstance(getattr(estimator, "metadata", None), dict):
+        estimator.metadata.setdefault("task", task)  # GrOMPWrapper refuses another task's
+    return estimator
 
 
 def load_estimator(record: EstimatorRecord | SweepConfig | str):

@@ -250,9 +250,12 @@ def test_predict_rejects_bad_images(trained):
 def test_save_load_identical_predictions(trained, synthetic, tmp_path):
     est = trained.estimator
     T_nom = nominal_from_T_to(se3_exp(np.array([0.0, 0.5, 0.0, 0.003, 0.0, 0.0])))
-    est = InHandPoseEstimator(est.net, est.normalizer, est.reference, T_nom)
+    est = InHandPoseEstimator(
+        est.net, est.normalizer, est.reference, T_nom, metadata={"task": "peg"}
+    )
     est.save(tmp_path / "ihp")
     loaded = InHandPoseEstimator.load(tmp_path / "ihp")
+    assert loaded.metadata == {"task": "peg"}
     imgs = synthetic.images[:8]
     np.testing.assert_array_equal(loaded.predict(imgs), est.predict(imgs))
     np.testing.assert_array_equal(loaded.T_to(imgs), est.T_to(imgs))

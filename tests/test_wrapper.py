@@ -426,6 +426,11 @@ def test_a_manifold_of_another_task_or_env_is_refused_naming_both():
     try:
         with pytest.raises(ValueError, match=r"made for task 'peg'.*env is task 'usb'"):
             GrOMPWrapper(usb, m, dim=1)
+        est = CountingEstimator()
+        est.metadata = {"task": "battery"}
+        ok = TaskManifold.fit(eps, tolerance=None, metadata={"task": "usb"})
+        with pytest.raises(ValueError, match=r"in-hand estimator was made for task 'battery'"):
+            GrOMPWrapper(usb, ok, dim=1, inhand=est)
         m2 = TaskManifold.fit(eps, tolerance=None, metadata={"env_id": "gromp_envs/Peg-v9"})
         with pytest.raises(ValueError, match=r"made for env 'gromp_envs/Peg-v9'.*USBInsertion"):
             GrOMPWrapper(usb, m2, dim=1)

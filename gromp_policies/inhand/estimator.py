@@ -219,6 +219,7 @@ class InHandPoseEstimator:
         device: str | torch.device = "cpu",
         filter_params: FilterParams | None = None,
         measurement_std: ArrayLike | None = None,
+        metadata: Mapping[str, Any] | None = None,
     ) -> None:
         if not isinstance(net, IHPNet | IHPConvNet):
             raise TypeError(f"net must be an IHPNet or IHPConvNet, got {type(net).__name__}")
@@ -254,6 +255,10 @@ class InHandPoseEstimator:
         if not np.all(self.measurement_std > 0):
             raise ValueError(f"measurement_std must be positive, got {self.measurement_std}")
         self._filter = SlipFilter(self.filter_params)
+        #: Facts about the training data (``{"task": "peg"}`` for a single-task dataset), saved
+        #: with the checkpoint; :class:`~gromp_policies.wrapper.GrOMPWrapper` refuses an env of
+        #: another task.
+        self.metadata: dict[str, Any] = dict(metadata or {})
         self.reset()
 
     # ------------------------------------------------------------------ properties
@@ -558,6 +563,7 @@ class InHandPoseEstimator:
             "T_nominal": self.T_nominal.tolist(),
             "filter": self.filter_params.to_dict(),
             "measurement_std": self.measurement_std.tolist(),
+            "metadata": self.metadata,
         }
         _write_json(out / CONFIG_FILE, meta)
         _write_json(out / NORMALIZER_FILE, self.normalizer.to_dict())
@@ -660,6 +666,7 @@ class InHandPoseEstimator:
             device,
             filter_params=filter_params,
             measurement_std=meta.get("measurement_std"),
+            metadata=meta.get("metadata") if isinstance(meta.get("metadata"), dict) else None,
         )
 
 

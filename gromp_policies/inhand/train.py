@@ -560,7 +560,9 @@ def _train(
         )
     net.load_state_dict(best_state)
     net = net.cpu().eval()
-    estimator = InHandPoseEstimator(net, normalizer, reference, T_nominal)
+    one_task = None if dataset.tasks is None else np.unique(dataset.tasks)
+    meta = {"task": str(one_task[0])} if one_task is not None and len(one_task) == 1 else None
+    estimator = InHandPoseEstimator(net, normalizer, reference, T_nominal, metadata=meta)
     # Calibrate the single-frame uncertainty on the validation split.
     pred, std = estimator.predict_frames(val_set.images, val_set.shear)
     err = pred - truth_va
