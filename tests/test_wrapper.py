@@ -383,7 +383,7 @@ def test_inhand_every_holds_the_estimate_over_a_chunk_and_still_feeds_the_filter
     env = GrOMPWrapper(make_env(slip_std=0.0), manifold, dim=2, inhand=est, inhand_every=4)
     obs, info = env.reset(seed=0)
     used = []
-    for k in range(9):
+    for _ in range(9):
         obs, _, term, trunc, info = env.step(env.unwrapped.expert_action())
         used.append(env._held_T_to[1, 3] - info["T_to"][1, 3])
         if term or trunc:
