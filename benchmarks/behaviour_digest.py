@@ -80,7 +80,7 @@ def task_digest(task: str, seed: int = 0) -> tuple[str, list[bool], list[int]]:
     import gromp_envs  # noqa: F401
     from gromp_envs.data import attempt_seeds, get_task
     from gromp_envs.experts import make_expert
-    from gromp_policies.manifold import TaskManifold
+    from gromp_policies.manifold import PAPER, TaskManifold
     from gromp_policies.wrapper import GrOMPWrapper
 
     env_id = get_task(task).env_id
@@ -95,7 +95,8 @@ def task_digest(task: str, seed: int = 0) -> tuple[str, list[bool], list[int]]:
         trajs.append(np.stack(poses))
         successes.append(ok)
         lengths.append(len(poses) - 1)
-    manifold = TaskManifold.fit(trajs, tolerance=None)
+    # the paper's method, fixed: the guard must not move when GrOMP's defaults do
+    manifold = TaskManifold.fit(trajs, tolerance=None, **PAPER)
     h.update(np.round(manifold.components, 9).tobytes())
     env = gym.make(env_id, tactile="direct")
     try:
