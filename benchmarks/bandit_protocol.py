@@ -254,7 +254,7 @@ def main(argv: list[str] | None = None) -> int:
 
     from . import pipeline
     from .config import TASK_ENV_IDS, resolve_arm
-    from .sweep import _bandit, _fit_manifold, derive_seed
+    from .sweep import arm_bandit, derive_seed, fit_arm_manifold
 
     if args.task not in TASK_ENV_IDS:
         raise ValueError(f"unknown task {args.task!r}; choose from {sorted(TASK_ENV_IDS)}")
@@ -293,8 +293,8 @@ def main(argv: list[str] | None = None) -> int:
     spec = resolve_arm("gromp-paper" if paper else "gromp", config)
     meta_task = {"task": args.task, "env_id": TASK_ENV_IDS[args.task]}
     trajectories = list(pool.trajectories)
-    manifold = _fit_manifold(trajectories, spec.variant, "object", paper, meta_task)
-    prior = _fit_manifold(trajectories[: config.prior_demos], spec.variant, "object", paper)
+    manifold = fit_arm_manifold(trajectories, spec.variant, "object", paper, meta_task)
+    prior = fit_arm_manifold(trajectories[: config.prior_demos], spec.variant, "object", paper)
     seeds = [derive_seed(config, "protocol", args.task, t) for t in range(args.trials)]
     _STATE.update(
         task=args.task,
@@ -338,7 +338,7 @@ def main(argv: list[str] | None = None) -> int:
     outcomes = np.array([table[d] for d in DIMS])
     runs = replay_bandit(
         outcomes,
-        lambda s: _bandit(prior, config, spec, s),
+        lambda s: arm_bandit(prior, config, spec, s),
         args.runs,
         derive_seed(config, "protocol-bandit", args.task, args.method),
     )

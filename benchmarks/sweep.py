@@ -261,7 +261,7 @@ def _priority(job: Job, config: SweepConfig) -> tuple:
 SCORING_VARIANT = "paper"
 
 
-def _fit_manifold(
+def fit_arm_manifold(
     trajectories: list[dict[str, np.ndarray]],
     variant: str,
     frame: str = "object",
@@ -279,7 +279,7 @@ def _fit_manifold(
     )
 
 
-def _bandit(prior, config: SweepConfig, spec: ArmSpec, seed: int):
+def arm_bandit(prior, config: SweepConfig, spec: ArmSpec, seed: int):
     """The arm's bandit from its prior manifold: the paper's rule for ``gromp-paper``,
     ``config.bandit_rule`` otherwise."""
     from gromp_policies.bandit import ManifoldBandit
@@ -319,7 +319,7 @@ def _eval_arm(
     order = demo_order(config, cell.task, cell.replication)
     trajectories = [pool.trajectories[i] for i in order[: cell.count]]
     # every arm's object pose is scored against the cell's paper manifold (object frame)
-    scoring = _fit_manifold(trajectories, SCORING_VARIANT)
+    scoring = fit_arm_manifold(trajectories, SCORING_VARIANT)
 
     estimator = None
     if inputs.get("estimator") is not None:
@@ -336,14 +336,14 @@ def _eval_arm(
     if spec.gromp:
         variant = spec.variant or config.manifold
         meta = {"task": cell.task, "env_id": TASK_ENV_IDS[cell.task]}
-        manifold = _fit_manifold(trajectories, variant, spec.frame, spec.paper, meta)
+        manifold = fit_arm_manifold(trajectories, variant, spec.frame, spec.paper, meta)
         coverage = _coverage_warning(manifold)
         if inputs.get("bandit_state") is None:
-            prior = _fit_manifold(
+            prior = fit_arm_manifold(
                 trajectories[: config.prior_demos], variant, spec.frame, spec.paper
             )
             prior_losses = [float(x) for x in prior.projection_loss()]
-            bandit = _bandit(
+            bandit = arm_bandit(
                 prior,
                 config,
                 spec,

@@ -11,6 +11,9 @@ manifold fitted to the demonstrations' ``T_st`` (the ablation the paper argues a
 
 Both action modes of the envs are supported: absolute pose9 commands, and ``action_mode="delta"``
 twist increments, which are composed into the absolute command before the projection.
+
+Size: one Gymnasium wrapper: the projection in both action modes, the in-hand pose it reads
+(held, gated) and the checks of what it is given; the helpers are short and share its state.
 """
 
 from __future__ import annotations

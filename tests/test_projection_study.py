@@ -127,11 +127,13 @@ def test_phase_variant_never_pushes_assembled_pegs_away(peg_demos):
     >= 1, the phase variant by at most 0.05 mm at every dim >= 1."""
     demos, _ = peg_demos
     push = {}
-    for v in ("paper", "phase"):
-        m = TaskManifold.fit(demos, v, tolerance=None)
+    for v in ("paper", "phase", "goal"):
+        m = TaskManifold.fit(demos, tolerance=None, **ps.manifold_options(v))
         push[v] = ps.goal_displacement(m, demos)["push_max"]
-    assert max(push["paper"][1:]) > 0.2e-3
+    assert max(push["paper"][1:]) > 0.2e-3  # the paper's method exactly
     assert max(push["phase"][1:]) <= ps.PUSH_BOUND
+    # the default (goal-anchored tube) leaves the demonstrations' assembled poses where they are
+    assert max(abs(p) for p in push["goal"]) < 1e-9
 
 
 def test_study_runs_resumes_and_refuses_other_settings(tmp_path):
