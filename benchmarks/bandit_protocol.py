@@ -33,7 +33,6 @@ from __future__ import annotations
 import argparse
 import json
 import multiprocessing
-import os
 import sys
 import time
 import warnings
@@ -44,6 +43,7 @@ from typing import Any
 import numpy as np
 
 from . import stats
+from .provenance import describe, run_provenance
 
 #: Arms of the outcome table: the policy alone (``None``) and every fixed dimension.
 DIMS: tuple[int, ...] = (0, 1, 2, 3, 4, 5, 6)
@@ -178,6 +178,7 @@ def markdown(summary: dict[str, Any], meta: dict[str, Any]) -> str:
         f"Bandit protocol: task {meta['task']}, setting {meta['setting']}, method "
         f"{meta['method']}, bandit rule {meta['rule']}, {meta['trials']} trials x "
         f"{meta['runs']} runs, {meta['demos']} demos, realism ideal.",
+        describe(meta["provenance"]) if "provenance" in meta else "",
         "",
         "| arm | successes [95 % Wilson] |",
         "|---|---|",
@@ -351,7 +352,7 @@ def main(argv: list[str] | None = None) -> int:
         "trials": args.trials,
         "runs": args.runs,
         "demos": args.demos,
-        "provenance": pipeline_provenance(),
+        "provenance": run_provenance(threads=1),
     }
     (out / "summary.json").write_text(json.dumps({**meta, **summary, "runs_detail": runs}))
     text = markdown(summary, meta)
@@ -359,38 +360,6 @@ def main(argv: list[str] | None = None) -> int:
     plot(runs, summary, out / "bandit_protocol.png")
     print(text)
     return 0
-
-
-def pipeline_provenance() -> dict[str, Any]:
-    """Package versions, machine and revision of this run."""
-    import platform
-    import subprocess
-
-    import gymnasium
-    import mujoco
-    import torch
-
-    rev = "unknown"
-    clean = None
-    try:
-        rev = subprocess.run(
-            ["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True, check=True
-        ).stdout.strip()
-        clean = not subprocess.run(
-            ["git", "status", "--porcelain"], capture_output=True, text=True, check=True
-        ).stdout.strip()
-    except (OSError, subprocess.CalledProcessError):
-        pass
-    return {
-        "mujoco": mujoco.__version__,
-        "torch": torch.__version__,
-        "numpy": np.__version__,
-        "gymnasium": gymnasium.__version__,
-        "cpu": platform.processor() or platform.machine(),
-        "cores": os.cpu_count(),
-        "revision": rev,
-        "clean_tree": clean,
-    }
 
 
 if __name__ == "__main__":

@@ -39,11 +39,13 @@ import numpy as np  # noqa: E402
 from gromp_envs.safeio import read_json  # noqa: E402
 
 from . import stats  # noqa: E402
+from .provenance import describe  # noqa: E402
 
 #: Colours and labels of the known arms (others get the default cycle).
 ARM_STYLE: dict[str, tuple[str, str]] = {
     "dp": ("Diffusion Policy", "tab:orange"),
     "gromp": ("GrOMP + DP", "tab:blue"),
+    "gromp-paper": ("GrOMP + DP, the paper's method", "tab:red"),
     "gromp-oracle": ("GrOMP + DP, oracle T_to (bound)", "tab:cyan"),
     "gromp-tool": ("GrOMP + DP, tool frame", "tab:purple"),
     "hold": ("hold (control)", "tab:gray"),
@@ -198,6 +200,16 @@ def provenance(out_dir: Path, rows: list[dict]) -> list[str]:
             else " (its training steps)"
         ),
     ]
+    lines.append(
+        f"- GrOMP arms: `gromp` the package's default (manifold `{config.get('manifold')}`, its "
+        f"default projection, bandit rule `{config.get('bandit_rule') or 'default'}`, the "
+        "in-hand estimate held per chunk and gated); `gromp-paper` the paper's method exactly; "
+        f"Diffusion Policy in-hand input `{config.get('dp_inhand')}`, frame "
+        f"`{config.get('dp_frame')}`; realism ideal"
+    )
+    prov = _load_json(out_dir / "timing.json").get("provenance")
+    if prov:
+        lines.append(describe(prov))
     for task in _task_order(rows, config):
         if task not in data:
             continue
@@ -237,15 +249,25 @@ def _arm_header(arm: str) -> str:
 
 
 def task_table(
-    task: str, table: dict, paired: dict, arms: list[str], counts: list[Any]
+    task: str,
+    table: dict,
+    paired: dict,
+    arms: list[str],
+    counts: list[Any],
+    paper_paired: dict | None = None,
 ) -> list[str]:
-    has_pair = task in paired
-    head = [_arm_header(a) for a in arms] + (["GrOMP - DP (paired, p)"] if has_pair else [])
+    """The Markdown rows of one task: every arm's rate per count, GrOMP - DP and (when the
+    ``gromp-paper`` arm ran) the paper's GrOMP - DP, paired."""
+    pairs = [("GrOMP - DP (paired, p)", paired)]
+    if paper_paired:
+        pairs.append(("GrOMP (paper) - DP (paired, p)", paper_paired))
+    pairs = [(h, p) for h, p in pairs if task in p]
+    head = [_arm_header(a) for a in arms] + [h for h, _ in pairs]
     lines = ["| demos | " + " | ".join(head) + " |", "|---" * (len(head) + 1) + "|"]
     for n in counts:
         cols = [table[task][a][n].format() if n in table[task].get(a, {}) else "–" for a in arms]
-        if has_pair:
-            cols.append(paired[task][n].format() if n in paired[task] else "–")
+        for _, p in pairs:
+            cols.append(p[task][n].format() if n in p[task] else "–")
         label = "all" if n == "all" else str(n)
         lines.append(f"| {label} | " + " | ".join(cols) + " |")
     return lines
@@ -327,6 +349,11 @@ def summary_markdown(out_dir: Path, rows: list[dict], cells: list[dict]) -> str:
     config = _load_json(out_dir / "config.json").get("config", {})
     table = success_table(rows)
     paired = paired_table(rows)
+    paper_paired = (
+        paired_table(rows, "gromp-paper", "dp")
+        if any(r["arm"] == "gromp-paper" for r in rows)
+        else None
+    )
     arms = arm_order(rows, config)
     settled = settled_arms(cells)
     seconds: dict = defaultdict(list)
@@ -335,11 +362,12 @@ def summary_markdown(out_dir: Path, rows: list[dict], cells: list[dict]) -> str:
     tasks = _task_order(rows, config)
     lines = ["# Sweep summary", "", *provenance(out_dir, rows), ""]
     lines += [
-        "Cells: `k/n = rate [95% Wilson interval]`. The last column is the paired difference "
-        "of success rates, GrOMP minus DP on the same seeds, with Newcombe's 95% interval, "
-        "the exact McNemar p-value and the discordant pairs (GrOMP-only : DP-only "
-        "successes). `gromp-oracle` reads the simulator's true in-hand pose and `expert` "
-        "the true state: upper bounds, not results.",
+        "Cells: `k/n = rate [95% Wilson interval]`. The `GrOMP - DP` column is the paired "
+        "difference of success rates, the default GrOMP minus DP on the same seeds, with "
+        "Newcombe's 95% interval, the exact McNemar p-value and the discordant pairs "
+        "(GrOMP-only : DP-only successes); `GrOMP (paper) - DP` the same for the paper's "
+        "method (`gromp-paper`). `gromp-oracle` reads the simulator's true in-hand pose and "
+        "`expert` the true state: upper bounds, not results.",
         "",
     ]
     checks = control_checks(table, tasks)
@@ -348,7 +376,12 @@ def summary_markdown(out_dir: Path, rows: list[dict], cells: list[dict]) -> str:
     for task in [*tasks, "all"] if len(tasks) > 1 else tasks:
         counts = sorted(n for n in table[task][arms[0]] if n != "all") + ["all"]
         title = "All tasks (pooled)" if task == "all" else task
-        lines += [f"## {title}", "", *task_table(task, table, paired, arms, counts), ""]
+        lines += [
+            f"## {title}",
+            "",
+            *task_table(task, table, paired, arms, counts, paper_paired),
+            "",
+        ]
         if task != "all":
             task_rows = [r for r in rows if r["task"] == task]
             res = {

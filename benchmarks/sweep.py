@@ -71,7 +71,8 @@ from .config import (
     profile,
     resolve_arm,
 )
-from .pipeline import N_DIMS, derive_seed
+from .pipeline import N_DIMS, WORKER_THREADS, derive_seed
+from .provenance import run_provenance
 
 __all__ = [
     "RESULT_COLUMNS",
@@ -1077,6 +1078,7 @@ def run_sweep(
                 "backend": "ray" if ray_address is not None else f"local:{n_workers}",
                 "completed": not aborted,
                 "jobs": timing,
+                "provenance": run_provenance(threads=WORKER_THREADS),
             },
         )
     for d in (jobs_dir, policies_dir):

@@ -214,9 +214,18 @@ def test_ablation_arms_run_on_their_manifolds(tmp_path, local_run, data_dir):
     assert [r["arm"] for r in rows] == list(arms)
     assert len({r["seed"] for r in rows}) == 1
     assert {(r["arm"], r["manifold"], r["frame"]) for r in rows} >= {
-        ("gromp-tool", "paper", "tool"),
+        ("gromp-tool", "goal", "tool"),
         ("gromp-goal", "goal", "object"),
+        ("gromp-paper", "paper", "object"),
     }
+    by_arm = {r["arm"]: r for r in rows}
+    assert (by_arm["gromp-paper"]["projection"], by_arm["gromp-paper"]["bandit_rule"]) == (
+        "hard",
+        "paper",
+    )
+    assert by_arm["gromp-goal"]["projection"] == "tube"
+    assert by_arm["gromp-phase"]["projection"] == "hard"  # the tube applies to one-chart PGAs
+    assert by_arm["gromp-goal"]["bandit_rule"] == ManifoldBandit.DEFAULT_RULE
     cell = json.loads((tmp_path / "cells" / "peg_r0_n003.json").read_text())["arms"]
     # each arm's bandit prior comes from its own manifold
     assert cell["gromp-tool"]["prior_losses"] != cell["gromp-paper"]["prior_losses"]

@@ -1,0 +1,83 @@
+"""What a benchmark's numbers were computed with: package versions, machine and revision.
+
+:func:`run_provenance` is written with every summary (the sweep's ``timing.json``, the bandit
+protocol's ``summary.json``) and printed by the report, so a table names the code, the
+libraries and the machine that produced it.
+"""
+
+from __future__ import annotations
+
+import os
+import platform
+import subprocess
+from importlib import metadata
+from pathlib import Path
+from typing import Any
+
+#: Packages whose versions decide the numbers.
+PACKAGES = ("mujoco", "torch", "numpy", "gymnasium", "scipy", "opencv-python-headless")
+
+
+def _version(name: str) -> str | None:
+    try:
+        return metadata.version(name)
+    except metadata.PackageNotFoundError:
+        return None
+
+
+def cpu_model() -> str:
+    """The CPU's model name (``/proc/cpuinfo`` on Linux, else the platform's processor)."""
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.lower().startswith("model name"):
+                return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return platform.processor() or platform.machine()
+
+
+def git_revision(root: str | os.PathLike | None = None) -> tuple[str | None, bool | None]:
+    """``(short revision, whether the tree was clean)`` of the checkout, ``(None, None)`` outside
+    one."""
+    cwd = Path(root) if root is not None else Path(__file__).resolve().parents[1]
+    try:
+        rev = subprocess.run(
+            ["git", "rev-parse", "--short", "HEAD"], cwd=cwd, capture_output=True, text=True
+        )
+        if rev.returncode != 0:
+            return None, None
+        status = subprocess.run(
+            ["git", "status", "--porcelain", "--untracked-files=no"],
+            cwd=cwd,
+            capture_output=True,
+            text=True,
+        )
+        return rev.stdout.strip(), status.returncode == 0 and not status.stdout.strip()
+    except OSError:
+        return None, None
+
+
+def run_provenance(threads: int | None = None) -> dict[str, Any]:
+    """Versions, machine, threads and revision of this run (JSON-serialisable)."""
+    rev, clean = git_revision()
+    return {
+        "packages": {p: _version(p) for p in PACKAGES},
+        "python": platform.python_version(),
+        "cpu": cpu_model(),
+        "cores": os.cpu_count(),
+        "threads": threads,
+        "revision": rev,
+        "clean_tree": clean,
+    }
+
+
+def describe(prov: dict[str, Any]) -> str:
+    """One Markdown line of :func:`run_provenance`."""
+    pk = ", ".join(f"{k} {v}" for k, v in prov.get("packages", {}).items() if v)
+    tree = {True: "clean tree", False: "uncommitted changes", None: "tree state unknown"}
+    return (
+        f"- code {prov.get('revision') or 'unknown revision'} "
+        f"({tree[prov.get('clean_tree')]}); {pk}; Python {prov.get('python')}; "
+        f"{prov.get('cpu')}, {prov.get('cores')} cores"
+        + (f", {prov['threads']} thread(s) per worker" if prov.get("threads") else "")
+    )
