@@ -2,9 +2,10 @@
 
 Collects the expert demonstrations and the tactile in-hand dataset, trains the in-hand pose
 estimator and, at 10 and 20 demonstrations, the Diffusion Policy baseline; runs every arm on the
-same 10 seeds per count (``dp``, ``gromp`` on the estimator, ``gromp-oracle`` as an upper bound,
-the ``hold`` and ``expert`` controls); prints the table (success with 95 % Wilson intervals,
-GrOMP minus DP with the exact McNemar p-value), the time of each stage and the figure paths.
+same 10 seeds per count (``dp``, ``gromp`` - the package's default GrOMP - and ``gromp-paper`` -
+the paper's method exactly - on the estimator, ``gromp-oracle`` as an upper bound, the ``hold``
+and ``expert`` controls); prints the table (success with 95 % Wilson intervals, each GrOMP minus
+DP with the exact McNemar p-value, side by side), the time of each stage and the figure paths.
 Extra arguments are passed to :mod:`benchmarks.sweep` (e.g. ``--tasks usb`` or ``--trials 5``).
 """
 

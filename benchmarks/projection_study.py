@@ -621,12 +621,12 @@ class NoisyExpert:
         return out
 
     def predict(self, obs: Any) -> np.ndarray:
-        from gromp_policies.lie import matrix_to_pose9, pose9_to_matrix, se3_inv
+        from gromp_policies.lie import matrix_to_pose9, object_pose, pose9_to_matrix, tool_pose
 
         action, _ = self.expert.predict(obs)
         T_to = self.expert.inhand_pose()
-        T_so = self.perturb(pose9_to_matrix(action) @ T_to)
-        return matrix_to_pose9(T_so @ se3_inv(T_to)).astype(np.float32)
+        T_so = self.perturb(object_pose(pose9_to_matrix(action), T_to))
+        return matrix_to_pose9(tool_pose(T_so, T_to)).astype(np.float32)
 
 
 # ================================================================================ arms and rollouts

@@ -59,6 +59,18 @@ def se3_inv(T: ArrayLike) -> NDArray[np.float64]:
     return out
 
 
+def object_pose(T_st: ArrayLike, T_to: ArrayLike) -> NDArray[np.float64]:
+    """The held object's world pose ``T_so = T_st T_to`` from tool poses ``(..., 4, 4)`` and
+    in-hand poses ``(..., 4, 4)`` (broadcast): the one tool -> object frame change."""
+    return _as_float(T_st) @ _as_float(T_to)
+
+
+def tool_pose(T_so: ArrayLike, T_to: ArrayLike) -> NDArray[np.float64]:
+    """The tool pose ``T_st = T_so T_to^-1`` that puts the object at ``T_so`` with the grasp
+    ``T_to``: the inverse of :func:`object_pose` for the same ``T_to``."""
+    return _as_float(T_so) @ se3_inv(T_to)
+
+
 def _unit_columns(
     a1: NDArray[np.float64], a2: NDArray[np.float64]
 ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
@@ -696,6 +708,7 @@ __all__ = [
     "matmul_cols",
     "matrix_to_inhand_se2",
     "matrix_to_pose9",
+    "object_pose",
     "pose9_to_matrix",
     "pose9_to_matrix_single",
     "relative_features_map",
@@ -708,4 +721,5 @@ __all__ = [
     "skew",
     "so3_exp",
     "so3_log",
+    "tool_pose",
 ]

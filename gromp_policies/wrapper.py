@@ -31,10 +31,12 @@ from gromp_policies.bandit import ManifoldBandit
 from gromp_policies.lie import (
     check_rigid,
     matrix_to_pose9,
+    object_pose,
     pose9_to_matrix,
     se3_inv,
     so3_exp,
     so3_log,
+    tool_pose,
 )
 from gromp_policies.manifold import FRAMES, TaskManifold
 
@@ -423,8 +425,8 @@ class GrOMPWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
             proj, res = self.manifold.project_unchecked(T_st, dim, residual)
             sent = matrix_to_pose9(proj)
         else:
-            proj, res = self.manifold.project_unchecked(T_st @ T_to, dim, residual)
-            sent = matrix_to_pose9(self._gated(T_st, proj @ se3_inv(T_to), gate))
+            proj, res = self.manifold.project_unchecked(object_pose(T_st, T_to), dim, residual)
+            sent = matrix_to_pose9(self._gated(T_st, tool_pose(proj, T_to), gate))
         sent = np.clip(sent, self._low, self._high).astype(self.action_space.dtype)
         return sent, res
 
@@ -468,8 +470,8 @@ class GrOMPWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
             proj, res = self.manifold.project_unchecked(T_cmd, dim, residual)
             T_star = proj
         else:
-            proj, res = self.manifold.project_unchecked(T_cmd @ T_to, dim, residual)
-            T_star = self._gated(T_cmd, proj @ se3_inv(T_to), gate)
+            proj, res = self.manifold.project_unchecked(object_pose(T_cmd, T_to), dim, residual)
+            T_star = self._gated(T_cmd, tool_pose(proj, T_to), gate)
         delta, clipped = self._delta_to(T_c, T_star)
         return delta.astype(self.action_space.dtype), res, T_cmd, T_star, clipped
 

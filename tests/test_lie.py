@@ -284,3 +284,23 @@ def test_blocked_large_batches_match_small_ones():
     bad[_CACHE_BLOCK + 1, 0, 0] += 1e-3
     with pytest.raises(ValueError, match="not a rigid"):
         check_rigid(bad)
+
+
+def test_object_and_tool_pose_are_the_one_frame_change():
+    from scipy.spatial.transform import Rotation
+
+    from gromp_policies.lie import object_pose, tool_pose
+
+    rng = np.random.default_rng(7)
+    T_st = np.tile(np.eye(4), (5, 1, 1))
+    T_st[:, :3, :3] = Rotation.random(5, random_state=1).as_matrix()
+    T_st[:, :3, 3] = rng.normal(size=(5, 3))
+    T_to = np.eye(4)
+    T_to[:3, :3] = Rotation.from_euler("x", 0.3).as_matrix()
+    T_to[:3, 3] = [0.0, 0.002, 0.04]
+    T_so = object_pose(T_st, T_to)
+    # against scipy's composition of the rotations and the translation by hand
+    R = Rotation.from_matrix(T_st[:, :3, :3]) * Rotation.from_matrix(T_to[:3, :3])
+    np.testing.assert_allclose(T_so[:, :3, :3], R.as_matrix(), atol=1e-12)
+    np.testing.assert_allclose(T_so[:, :3, 3], T_st[:, :3, 3] + T_st[:, :3, :3] @ T_to[:3, 3])
+    np.testing.assert_allclose(tool_pose(T_so, T_to), T_st, atol=1e-12)

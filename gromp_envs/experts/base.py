@@ -39,7 +39,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from gromp_envs.data.schema import EXPERT_STYLES
-from gromp_envs.geometry import matrix_to_pose9, se3_inv, so3_exp, so3_log
+from gromp_envs.geometry import matrix_to_pose9, so3_exp, so3_log, tool_pose
 
 #: Standard deviation (m) of the hand tremor added to commands at full tremor.
 TREMOR_STD = 1e-4
@@ -241,7 +241,7 @@ class ObjectPathExpert:
 
     def command(self, T_so_cmd: NDArray[np.float64]) -> NDArray[np.float32]:
         """Tool command (pose9) that puts the object at ``T_so_cmd`` with the current grasp."""
-        return matrix_to_pose9(T_so_cmd @ se3_inv(self.inhand_pose())).astype(np.float32)
+        return matrix_to_pose9(tool_pose(T_so_cmd, self.inhand_pose())).astype(np.float32)
 
     def predict(
         self,

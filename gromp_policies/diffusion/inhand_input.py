@@ -30,8 +30,9 @@ from ..lie import (
     inhand_se2_to_matrix,
     matrix_to_inhand_se2,
     matrix_to_pose9,
+    object_pose,
     pose9_to_matrix,
-    se3_inv,
+    tool_pose,
 )
 from .config import INHAND_INPUTS
 from .normalizer import PolicyNormalizer
@@ -100,7 +101,7 @@ def tool_to_object(pose9: np.ndarray, inhand: np.ndarray) -> np.ndarray:
     in-hand inputs ``(..., 3)`` ``(y, z, theta)`` (broadcast against each other)."""
     T = pose9_to_matrix(np.asarray(pose9, dtype=np.float64))
     T_to = inhand_se2_to_matrix(np.asarray(inhand, dtype=np.float64))
-    return matrix_to_pose9(T @ T_to)
+    return matrix_to_pose9(object_pose(T, T_to))
 
 
 def object_to_tool(pose9: np.ndarray, inhand: np.ndarray) -> np.ndarray:
@@ -108,7 +109,7 @@ def object_to_tool(pose9: np.ndarray, inhand: np.ndarray) -> np.ndarray:
     :func:`tool_to_object` for the same in-hand inputs."""
     T = pose9_to_matrix(np.asarray(pose9, dtype=np.float64))
     T_to = inhand_se2_to_matrix(np.asarray(inhand, dtype=np.float64))
-    return matrix_to_pose9(T @ se3_inv(T_to))
+    return matrix_to_pose9(tool_pose(T, T_to))
 
 
 def to_object_frame(episodes: Sequence[Mapping[str, np.ndarray]]) -> list[dict[str, np.ndarray]]:
