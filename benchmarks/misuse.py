@@ -524,6 +524,29 @@ def _manifold_metadata(tmp: Path) -> str:
     )
 
 
+@case("manifold-one-pose", "`TaskManifold.fit` on a single one-pose trajectory")
+def _manifold_one_pose(tmp: Path) -> str:
+    from gromp_policies.manifold import TaskManifold
+
+    return expect_refusal(lambda: TaskManifold.fit(np.eye(4)[None]), names=["6 poses", "got 1"])
+
+
+@case("wrapper-foreign-manifold", "a peg manifold (metadata task peg) wrapping USBInsertion")
+def _wrapper_foreign(tmp: Path) -> str:
+    import gymnasium as gym
+
+    import gromp_envs  # noqa: F401
+    from gromp_policies.wrapper import GrOMPWrapper
+
+    meta = {"task": "peg", "env_id": "gromp_envs/PegInsertion-v0"}
+    m = _line_manifold(metadata=meta)
+    env = gym.make("gromp_envs/USBInsertion-v0", tactile="direct")
+    try:
+        return expect_refusal(lambda: GrOMPWrapper(env, m, dim=1), names=["'peg'", "'usb'"])
+    finally:
+        env.close()
+
+
 @case("wrapper-out-of-workspace", "GrOMPWrapper given a command 0.5 m outside the workspace")
 def _wrapper_outside(tmp: Path) -> str:
     import gymnasium as gym
