@@ -161,7 +161,8 @@ class GrOMPWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
     (both named); a manifold without such metadata whose residual at the first reset is more
     than :data:`RESIDUAL_WARN_FACTOR` times its demonstrations' largest warns
     (:class:`ManifoldMismatchWarning`). An ``inhand`` estimator with a ``metadata`` dict is
-    checked the same way.
+    checked the same way (clear it, ``estimator.metadata = {}``, to reuse an estimator on
+    another task deliberately).
 
     ``info["gromp"]`` of every step is ``dict(dim, raw_action, projected_action, residual)``:
     the dimension used, the policy's action (float64 copy), the action sent, and the residual

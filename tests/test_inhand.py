@@ -428,6 +428,11 @@ def test_grompwrapper_runs_on_estimates(trained):
         rng = np.random.default_rng(0)
         twists = np.concatenate([rng.normal(0, 0.05, (50, 3)), rng.normal(0, 0.005, (50, 3))], 1)
         manifold = TaskManifold.fit(info["T_so"] @ se3_exp(twists))
+        # trained on the synthetic task: refused on the peg unless its metadata is cleared
+        assert est.metadata == {"task": "synthetic"}
+        with pytest.raises(ValueError, match="made for task 'synthetic'.*task 'peg'"):
+            GrOMPWrapper(env, manifold, dim=6, inhand=est)
+        est.metadata = {}  # the user's deliberate reuse on another task
         wrapped = GrOMPWrapper(env, manifold, dim=6, inhand=est)
         obs, info = wrapped.reset(seed=0)
         for _ in range(3):
