@@ -524,17 +524,20 @@ def test_online_estimates_match_estimate_episode_and_repeats_are_cached(trained_
             np.testing.assert_array_equal(again, online[-1])
             np.testing.assert_array_equal(est(obs, {}), est.se2_to_T_to(online[-1]))
     online = np.array(online)
+    # The float32 network runs batched here and frame by frame above; the two may round
+    # differently (seen: 2e-8 rad on a loaded 2-core machine), far below any filter error.
+    tol = 1e-6
     batch, batch_std = est.estimate_episode(frames)
-    np.testing.assert_allclose(batch, online, atol=1e-9)
-    np.testing.assert_allclose(batch_std, np.array(stds), atol=1e-9)
+    np.testing.assert_allclose(batch, online, atol=tol)
+    np.testing.assert_allclose(batch_std, np.array(stds), atol=tol)
     stacked, _ = est.estimate_episode(
         {"tactile_rgb": sequences.images[idx], "shear": sequences.shear[idx]}
     )
-    np.testing.assert_allclose(stacked, online, atol=1e-9)
+    np.testing.assert_allclose(stacked, online, atol=tol)
     # a repeated frame inside an episode does not advance the filter either
     dup = frames[:3] + [frames[2]] + frames[3:]
     d, _ = est.estimate_episode(dup)
-    np.testing.assert_allclose(np.delete(d, 3, axis=0), online, atol=1e-9)
+    np.testing.assert_allclose(np.delete(d, 3, axis=0), online, atol=tol)
     # reset() starts a new track: the first estimate is the same as the first one before
     est.reset()
     np.testing.assert_allclose(est.estimate_se2(frames[0]), online[0], atol=1e-12)
