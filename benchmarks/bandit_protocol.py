@@ -226,7 +226,8 @@ def plot(runs: list[dict[str, Any]], summary: dict[str, Any], path: Path) -> Non
     S = np.array([np.cumsum(r["successes"]) / np.arange(1, len(r["successes"]) + 1) for r in runs])
     ax_s.plot(np.arange(1, S.shape[1] + 1), S.mean(0), color="k", label="bandit (mean)")
     for arm, p in summary["rates"].items():
-        ax_s.axhline(p["rate"], lw=0.8, ls="--" if arm == "None" else ":", label=f"{arm}")
+        name = "DP alone" if arm == "None" else f"dim {arm}"
+        ax_s.axhline(p["rate"], lw=0.8, ls="--" if arm == "None" else ":", label=name)
     ax_s.set(xlabel="trial", ylabel="success so far", ylim=(0, 1), title="success over horizon")
     ax_s.legend(fontsize=6, ncol=2)
     fig.tight_layout()
