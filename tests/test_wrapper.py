@@ -31,9 +31,13 @@ def make_env(**kw):
 
 @pytest.fixture(scope="module")
 def manifold():
-    env = make_env()
+    return paper_fit(expert_object_poses(make_env()), tolerance=None)
+
+
+def expert_object_poses(env, seeds=range(6)):
+    """The fake env's expert demonstrations: one ``(T, 4, 4)`` object-pose array per seed."""
     eps = []
-    for seed in range(6):
+    for seed in seeds:
         _, info = env.reset(seed=seed)
         poses = [info["T_so"]]
         for _ in range(MAX_STEPS):
@@ -42,7 +46,7 @@ def manifold():
             if term or trunc:
                 break
         eps.append(np.stack(poses))
-    return paper_fit(eps, tolerance=None)
+    return eps
 
 
 def rollout(env, policy, seed, n=MAX_STEPS):
@@ -455,17 +459,7 @@ def test_a_manifold_without_metadata_far_from_the_env_warns(manifold):
 
 
 def test_default_gromp_does_not_move_the_expert_it_was_fitted_on():
-    env0 = make_env(slip_std=0.0)
-    eps = []
-    for seed in range(6):
-        _, info = env0.reset(seed=seed)
-        poses = [info["T_so"]]
-        for _ in range(MAX_STEPS):
-            _, _, term, trunc, info = env0.step(env0.unwrapped.expert_action())
-            poses.append(info["T_so"])
-            if term or trunc:
-                break
-        eps.append(np.stack(poses))
+    eps = expert_object_poses(make_env(slip_std=0.0))
     m = TaskManifold.fit(eps, tolerance=None)  # the default: goal-anchored tube
     hard = paper_fit(eps, tolerance=None)
     for dim in range(7):
