@@ -159,7 +159,8 @@ class GrOMPWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
 
     Refusals: a manifold whose metadata names another task or env id than ``env`` is refused
     (both named); a manifold without such metadata whose residual at the first reset is more
-    than :data:`RESIDUAL_WARN_FACTOR` times its demonstrations' largest warns
+    than :data:`RESIDUAL_WARN_FACTOR` times its demonstrations' extent (their largest residual,
+    at least 1) warns
     (:class:`ManifoldMismatchWarning`). An ``inhand`` estimator with a ``metadata`` dict is
     checked the same way (clear it, ``estimator.metadata = {}``, to reuse an estimator on
     another task deliberately).
@@ -353,14 +354,21 @@ class GrOMPWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         T_to = self.current_T_to()
         if self._held_T_to is None or self._steps % self.inhand_every == 0:
             self._held_T_to = T_to
-            self._held_gate = None
-            std = None if self.inhand == "oracle" else getattr(self.inhand, "last_std", None)
-            if self.std_gate is not None and std is not None:
-                std = np.asarray(std, dtype=np.float64).reshape(-1)[:3]
-                if std.shape == (3,) and np.isfinite(std).all():
-                    gate = std > np.asarray(self.std_gate)
-                    self._held_gate = gate if gate.any() else None
+            self._held_gate = self._estimator_gate()
         return self._held_T_to, self._held_gate
+
+    def _estimator_gate(self) -> NDArray[np.bool_] | None:
+        """The in-hand directions (y, z, theta) whose last reported standard deviation exceeds
+        ``std_gate``, or None (none does, no gate, or the oracle / an estimator without
+        ``last_std``). Call after the estimator was evaluated on the current observation."""
+        std = None if self.inhand == "oracle" else getattr(self.inhand, "last_std", None)
+        if self.std_gate is None or std is None:
+            return None
+        std = np.asarray(std, dtype=np.float64).reshape(-1)[:3]
+        if std.shape != (3,) or not np.isfinite(std).all():
+            return None
+        gate = std > np.asarray(self.std_gate)
+        return gate if gate.any() else None
 
     @staticmethod
     def _gated(
@@ -379,10 +387,9 @@ class GrOMPWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         if gate[1]:
             C[..., 2, 3] = 0.0
         if gate[2]:
-            R = C[..., :3, :3].reshape(-1, 3, 3)
-            w = np.stack([so3_log(r) for r in R])
-            w[:, 0] = 0.0
-            C[..., :3, :3] = np.stack([so3_exp(v) for v in w]).reshape(C[..., :3, :3].shape)
+            w = so3_log(C[..., :3, :3])
+            w[..., 0] = 0.0
+            C[..., :3, :3] = so3_exp(w)
         return T_st @ C
 
     # ------------------------------------------------------------------ projection
@@ -490,7 +497,9 @@ class GrOMPWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         Args:
             actions: the action sequence, as above.
             T_to: in-hand pose ``(4, 4)`` (or one per action, ``(..., 4, 4)``); default: the
-                current one from the oracle / estimator. Ignored with ``frame="tool"``.
+                current one from the oracle / estimator, with the estimator's ``std_gate`` as
+                :meth:`step` applies it (a ``T_to`` given here is used as it is, ungated).
+                Ignored with ``frame="tool"``.
             dim: manifold dimension; default: the current episode's.
 
         Returns:
@@ -503,10 +512,12 @@ class GrOMPWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         """
         delta = self.action_mode == "delta"
         a = self._validate_actions(actions, single=False, width=6 if delta else 9)
+        gate = None
         if self.frame == "tool":
             T_to = None  # the tool pose is projected as it is
         elif T_to is None:
             T_to = self.current_T_to()
+            gate = self._estimator_gate()
         else:
             T_to = check_rigid(T_to, name="T_to")
         if dim is None:
@@ -516,7 +527,7 @@ class GrOMPWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         else:
             dim = TaskManifold.check_dim(dim)
         if not delta:
-            return self._project(a, T_to, dim, residual=False)[0]
+            return self._project(a, T_to, dim, residual=False, gate=gate)[0]
         if a.ndim > 2:
             raise ValueError(f"GrOMPWrapper: delta actions must be (H, 6) or (6,), got {a.shape}")
         seq = a.reshape(-1, 6)
@@ -525,7 +536,7 @@ class GrOMPWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         out = np.empty(seq.shape, dtype=self.action_space.dtype)
         for k, a_k in enumerate(seq):
             T_to_k = None if T_tos is None else T_tos[k]
-            out[k] = self._project_delta(a_k, T_c, T_to_k, dim, residual=False)[0]
+            out[k] = self._project_delta(a_k, T_c, T_to_k, dim, residual=False, gate=gate)[0]
             T_c = self._compose(T_c, out[k].astype(np.float64))
         return out.reshape(a.shape)
 

@@ -479,3 +479,18 @@ def test_default_gromp_does_not_move_the_expert_it_was_fitted_on():
     raw = np.array([i["gromp"]["raw_action"] for i in infos[1:]])
     sent = np.array([i["gromp"]["projected_action"] for i in infos[1:]], dtype=float)
     assert np.abs(sent - raw)[:, :3].max() > 1e-4
+
+
+def test_project_chunk_applies_the_gate_step_applies(manifold):
+    env = GrOMPWrapper(
+        make_env(slip_std=0.0), manifold, dim=1, inhand=CountingEstimator((5e-3, 1e-4, 1e-3))
+    )
+    env.reset(seed=1)
+    action = env.unwrapped.expert_action().astype(np.float64)
+    action[:3] += [0.004, 0.006, -0.003]
+    chunk = env.project_chunk(np.stack([action, action]))
+    _, _, _, _, info = env.step(action)
+    # the estimator advanced once more in step(); the y correction is gated in both
+    for sent in (chunk[0], info["gromp"]["projected_action"]):
+        C = se3_inv(pose9_to_matrix(action)) @ pose9_to_matrix(np.asarray(sent, float))
+        assert abs(C[1, 3]) < 1e-6
