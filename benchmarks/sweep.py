@@ -320,7 +320,8 @@ def _eval_arm(
     order = demo_order(config, cell.task, cell.replication)
     trajectories = [pool.trajectories[i] for i in order[: cell.count]]
     # every arm's object pose is scored against the cell's paper manifold (object frame)
-    scoring = fit_arm_manifold(trajectories, SCORING_VARIANT)
+    meta = {"task": cell.task, "env_id": TASK_ENV_IDS[cell.task]}
+    scoring = fit_arm_manifold(trajectories, SCORING_VARIANT, metadata=meta)
 
     estimator = None
     if inputs.get("estimator") is not None:
@@ -336,8 +337,8 @@ def _eval_arm(
     manifold = scoring
     if spec.gromp:
         variant = spec.variant or config.manifold
-        meta = {"task": cell.task, "env_id": TASK_ENV_IDS[cell.task]}
-        manifold = fit_arm_manifold(trajectories, variant, spec.frame, spec.paper, meta)
+        if not (spec.paper and (variant, spec.frame) == (SCORING_VARIANT, "object")):
+            manifold = fit_arm_manifold(trajectories, variant, spec.frame, spec.paper, meta)
         coverage = _coverage_warning(manifold)
         if inputs.get("bandit_state") is None:
             prior = fit_arm_manifold(
