@@ -382,11 +382,11 @@ class TaskManifold:
         self._scale6 = np.repeat(scale, 3)
         self._proj_mats = self._projection_matrices(components)
         self._fused = None
-        self._set_projection(projection, tube, spin_axis)
-        if self._fusable and self.tube is None and self.spin_axis is None:
+        if self._fusable and tube is None and spin_axis is None:
             # Off-manifold coordinates (rows dim..5 of P^T diag(1/s)) for the residual.
             res_mats = [(components.T / self._scale6[None, :])[i:] for i in range(N_DIMS)]
             self._fused = fused_maps(mean, self._proj_mats, res_mats)
+        self._set_projection(projection, tube, spin_axis)
         self._losses: NDArray[np.float64] | None = None
 
     def _set_projection(
@@ -414,6 +414,8 @@ class TaskManifold:
         #: The :class:`~gromp_policies.manifold_tube.Tube` of each dim 0..5 of
         #: ``projection="tube"`` (else None).
         self.tube = tube
+        if tube is not None or spin_axis is not None:
+            self._fused = None  # the fused kernel is the hard, spin-free projection only
         #: ``(3,)`` body-frame axis whose spin the manifold ignores, or None (see
         #: :mod:`gromp_policies.manifold_spin`).
         self.spin_axis = None
@@ -1044,8 +1046,6 @@ def _fit_episodes(
         Y = m.normalized_twists @ m.components
         tube = fit_tubes(Y, Y[m.episode_ends - 1].mean(axis=0), bins, margin)
     m._set_projection(projection, tube, axis)
-    if tube is not None or axis is not None:
-        m._fused = None
     m._tube_options = (bins, margin)
     return m
 
