@@ -43,6 +43,7 @@ from typing import Any
 import numpy as np
 
 from . import stats
+from .projection_study import RolloutStore
 from .provenance import describe, run_provenance
 
 #: Arms of the outcome table: the policy alone (``None``) and every fixed dimension.
@@ -94,7 +95,18 @@ def _trial(job: tuple[int | None, int, int]) -> dict[str, Any]:
             dim=dim,
             estimator=s["estimator"],
         )
-    return {"dim": dim, "trial": index, "seed": seed, "success": bool(out.success)}
+    return {
+        "key": trial_key(dim, index, seed),
+        "dim": dim,
+        "trial": index,
+        "seed": seed,
+        "success": bool(out.success),
+    }
+
+
+def trial_key(dim: int | None, index: int, seed: int) -> str:
+    """Key of one trial in ``outcomes.jsonl`` (a rerun with other seeds finds none of them)."""
+    return f"{dim}|{index}|{seed}"
 
 
 def replay_bandit(outcomes: np.ndarray, make_bandit, runs: int, seed: int) -> list[dict[str, Any]]:
@@ -307,36 +319,29 @@ def main(argv: list[str] | None = None) -> int:
         dp_arm=resolve_arm("dp", config),
         gromp_arm=spec,
     )
-    store = out / "outcomes.jsonl"
-    done: dict[tuple, bool] = {}
-    if store.exists():
-        for line in store.read_text().splitlines():
-            r = json.loads(line)
-            if seeds[r["trial"]] == r["seed"] if r["trial"] < len(seeds) else False:
-                done[(r["dim"], r["trial"])] = r["success"]
+    store = RolloutStore(out / "outcomes.jsonl")
     jobs = [
-        (d, t, seeds[t]) for d in (None, *DIMS) for t in range(args.trials) if (d, t) not in done
+        (d, t, seeds[t])
+        for d in (None, *DIMS)
+        for t in range(args.trials)
+        if trial_key(d, t, seeds[t]) not in store.rows
     ]
-    log(f"{len(jobs)} trials to run ({len(done)} done) with {args.workers} worker(s)")
+    log(f"{len(jobs)} trials to run ({len(store.rows)} stored) with {args.workers} worker(s)")
     t0 = time.perf_counter()
-    with store.open("a") as f:
-        if args.workers > 1:
-            ctx = multiprocessing.get_context("fork")
-            with ProcessPoolExecutor(args.workers, mp_context=ctx) as ex:
-                results = ex.map(_trial, jobs, chunksize=1)
-                for k, r in enumerate(results):
-                    done[(r["dim"], r["trial"])] = r["success"]
-                    f.write(json.dumps(r) + "\n")
-                    f.flush()
-                    if k % 20 == 0:
-                        log(f"  {k + 1}/{len(jobs)} ({time.perf_counter() - t0:.0f} s)")
-        else:
-            for job in jobs:
-                r = _trial(job)
-                done[(r["dim"], r["trial"])] = r["success"]
-                f.write(json.dumps(r) + "\n")
-                f.flush()
-    table = {d: [done[(d, t)] for t in range(args.trials)] for d in (None, *DIMS)}
+    if args.workers > 1:
+        ctx = multiprocessing.get_context("fork")
+        with ProcessPoolExecutor(args.workers, mp_context=ctx) as ex:
+            for k, r in enumerate(ex.map(_trial, jobs, chunksize=1)):
+                store.add([r])
+                if k % 20 == 0:
+                    log(f"  {k + 1}/{len(jobs)} ({time.perf_counter() - t0:.0f} s)")
+    else:
+        for job in jobs:
+            store.add([_trial(job)])
+    table = {
+        d: [bool(store.rows[trial_key(d, t, seeds[t])]["success"]) for t in range(args.trials)]
+        for d in (None, *DIMS)
+    }
     outcomes = np.array([table[d] for d in DIMS])
     runs = replay_bandit(
         outcomes,
