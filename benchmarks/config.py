@@ -223,6 +223,9 @@ class SweepConfig:
             seeds 500-539) it reaches 28/40 against 22/40 without the in-hand input in the
             tool frame, same preset and seeds (``benchmarks/README.md``, "Diffusion Policy
             quality"); ``--dp-inhand none --dp-frame tool`` runs the paper's DP.
+        realism: the realism rung of every env of the sweep (demonstrations, in-hand data,
+            evaluation): a name in :data:`gromp_envs.core.realism.RUNGS` (default
+            ``"ideal"``: every imperfection off).
     """
 
     name: str = "custom"
@@ -251,6 +254,7 @@ class SweepConfig:
     bandit_rule: str = ""
     dp_inhand: str = "none"
     dp_frame: str = "tool"
+    realism: str = "ideal"
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "tasks", tuple(self.tasks))
@@ -295,6 +299,10 @@ class SweepConfig:
                 "dp_frame='object' needs dp_inhand='ihp' (the object pose is the tool pose "
                 "times the in-hand estimate)"
             )
+        from gromp_envs.core.realism import RUNGS
+
+        if self.realism not in RUNGS:
+            raise ValueError(f"unknown realism rung {self.realism!r}; choose from {list(RUNGS)}")
         if self.tactile not in TACTILE_MODES:
             raise ValueError(f"tactile must be 'flow' or 'direct', got {self.tactile!r}")
         if self.demo_style not in EXPERT_STYLES:

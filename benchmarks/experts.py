@@ -4,6 +4,7 @@ Usage::
 
     python -m benchmarks.experts [--tasks peg nut usb battery] [--episodes 100] [--seed 0]
                                  [--styles clean kinesthetic] [--collect-dir DIR]
+                                 [--realism ideal|lab|field] [--tactile flow|direct]
 
 Episode ``k`` uses the same seeds as attempt ``k`` of ``python -m gromp_envs.data.collect``
 with the same ``--seed``, so the printed success rate is the fraction of collection attempts
@@ -11,7 +12,9 @@ that become demonstrations. ``--collect-dir`` additionally collects ``--episodes
 demonstrations per task into ``DIR`` (a fresh datasets root) and reports the collection time
 and the dataset size on disk. Tasks whose environment is not available are reported and skipped.
 ``--styles`` picks the expert styles (default both; see :func:`gromp_envs.experts.make_expert`);
-each line gives the success rate with its 95 % Wilson interval.
+each line gives the success rate with its 95 % Wilson interval. ``--realism`` runs the experts
+at a rung of the realism ladder (:mod:`gromp_envs.core.realism`): they act on the privileged
+state, so they stay the ceiling there.
 """
 
 from __future__ import annotations
@@ -36,13 +39,14 @@ class ExpertStats:
     seconds: float
 
     style: str = "clean"
+    realism: str = "ideal"
 
     def format(self) -> str:
         from .physics_audit import wilson
 
         lo, hi = wilson(round(self.success_rate * self.episodes), self.episodes)
         return (
-            f"{self.task:8s} {self.style:11s} success {self.success_rate * 100:5.1f}% "
+            f"{self.task:8s} {self.style:11s} {self.realism:6s} success {self.success_rate * 100:5.1f}% "
             f"({100 * lo:.0f}-{100 * hi:.0f}%) over {self.episodes} "
             f"episodes | length {self.mean_length:6.1f} +- {self.std_length:5.1f} steps "
             f"(successful: {self.mean_success_length:6.1f}) | {self.seconds / self.episodes:.2f}"
@@ -91,6 +95,7 @@ def evaluate_expert(
         mean_success_length=float(lengths_a[success_a].mean()) if success_a.any() else float("nan"),
         seconds=seconds,
         style=style,
+        realism=str(getattr(env.unwrapped, "realism_name", "ideal")),
     )
 
 
@@ -117,7 +122,9 @@ def _available(task: str) -> str | None:
 
 def main(argv: list[str] | None = None) -> int:
     from gromp_envs.data import TASKS
+    from gromp_envs.core.realism import RUNGS
     from gromp_envs.data.schema import EXPERT_STYLES
+    from gromp_envs.layout import TACTILE_MODES
 
     p = argparse.ArgumentParser(
         prog="python -m benchmarks.experts", description=__doc__.split("\n")[0]
@@ -131,19 +138,30 @@ def main(argv: list[str] | None = None) -> int:
         default=None,
         help="also collect --episodes demos per task into this (fresh) datasets root",
     )
+    p.add_argument("--realism", choices=sorted(RUNGS), default="ideal", help="realism rung")
+    p.add_argument("--tactile", choices=TACTILE_MODES, default=None, help="tactile pipeline")
     args = p.parse_args(argv)
+    env_kwargs = {"realism": args.realism}
+    if args.tactile:
+        env_kwargs["tactile"] = args.tactile
     for task in args.tasks:
         reason = _available(task)
         if reason is not None:
             print(f"{task:8s} skipped: {reason}")
             continue
         for style in args.styles:
-            print(evaluate_expert(task, args.episodes, args.seed, style).format(), flush=True)
+            stats = evaluate_expert(task, args.episodes, args.seed, style, **env_kwargs)
+            print(stats.format(), flush=True)
         if args.collect_dir is not None:
             from gromp_envs.data import collect_demos
 
             s = collect_demos(
-                task, args.episodes, args.seed, data_dir=args.collect_dir, progress=False
+                task,
+                args.episodes,
+                args.seed,
+                data_dir=args.collect_dir,
+                progress=False,
+                env_kwargs=env_kwargs,
             )
             print(f"{'':8s} collected: {s.format()}", flush=True)
     return 0

@@ -108,8 +108,14 @@ def demos_need_tactile_rgb(config: SweepConfig) -> bool:
     return config.dp_inhand == "ihp"
 
 
+def realism_kwargs(config: SweepConfig) -> dict[str, Any]:
+    """The ``gym.make`` keyword of the sweep's realism rung (none at ``"ideal"``, the default,
+    so that ideal envs are made exactly as before the ladder existed)."""
+    return {} if config.realism == "ideal" else {"realism": config.realism}
+
+
 def _demo_env_kwargs(config: SweepConfig) -> dict[str, Any]:
-    kwargs: dict[str, Any] = {"tactile": config.tactile}
+    kwargs: dict[str, Any] = {"tactile": config.tactile, **realism_kwargs(config)}
     if demos_need_tactile_rgb(config):
         kwargs["obs_tactile_rgb"] = True
     return kwargs
@@ -153,6 +159,7 @@ def demo_identity(task: str, config: SweepConfig):
         judge_version=judge_version(),
         env_kwargs=kwargs,
         physics_digest=physics_digest_for(task, kwargs),
+        realism=config.realism,
     )
 
 
@@ -263,7 +270,7 @@ def ensure_demos(
                 tactile_rgb=bool(identity.tactile_rgb),
                 style=config.demo_style,
                 resume=True,  # an interrupted collection continues where it stopped
-                env_kwargs={"tactile": config.tactile},
+                env_kwargs={"tactile": config.tactile, **realism_kwargs(config)},
                 progress=False,
             )
         handle = _open_pool(task, config, root)
@@ -290,7 +297,7 @@ def load_demos(task: str, config: SweepConfig, data_dir: str | os.PathLike) -> l
 def inhand_env_kwargs(config: SweepConfig) -> dict[str, Any]:
     """``gym.make`` keywords of the in-hand collection env (``collect_inhand`` forces the gel
     images on)."""
-    return {"tactile": config.tactile, "obs_tactile_rgb": True}
+    return {"tactile": config.tactile, "obs_tactile_rgb": True, **realism_kwargs(config)}
 
 
 def inhand_path(task: str, config: SweepConfig, data_dir: str | os.PathLike) -> Path:
@@ -375,7 +382,7 @@ def ensure_inhand(
                 data_dir=_root(data_dir),
                 path=path,
                 resume=True,
-                env_kwargs={"tactile": config.tactile},
+                env_kwargs={"tactile": config.tactile, **realism_kwargs(config)},
                 progress=False,
             )
             atomic_write_json(_inhand_record_path(path), _inhand_identity(task, config), 0o644)
@@ -683,6 +690,7 @@ def make_env(
         obs_tactile_rgb=bool(tactile_rgb),
         max_episode_steps=config.max_episode_steps,
         render_mode=render_mode,
+        **realism_kwargs(config),
     )
 
 

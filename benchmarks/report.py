@@ -205,7 +205,7 @@ def provenance(out_dir: Path, rows: list[dict]) -> list[str]:
         f"default projection, bandit rule `{config.get('bandit_rule') or 'default'}`, the "
         "in-hand estimate held per chunk and gated); `gromp-paper` the paper's method exactly; "
         f"Diffusion Policy in-hand input `{config.get('dp_inhand')}`, frame "
-        f"`{config.get('dp_frame')}`; realism ideal"
+        f"`{config.get('dp_frame')}`; realism `{config.get('realism', 'ideal')}`"
     )
     prov = _load_json(out_dir / "timing.json").get("provenance")
     if prov:

@@ -115,6 +115,7 @@ RESULT_COLUMNS = (
     "dp_profile",
     "dp_inhand",
     "dp_frame",
+    "realism",
 )
 
 #: Written into ``config.json``; a results directory of another format is refused.
@@ -822,6 +823,7 @@ def assemble_cell(cell: Cell, config: SweepConfig, arms: dict[str, dict]) -> dic
                     "dp_profile": config.dp_profile if spec.needs_policy else "",
                     "dp_inhand": config.dp_inhand if spec.needs_policy else "",
                     "dp_frame": config.dp_frame if spec.needs_policy else "",
+                    "realism": config.realism,
                 }
             )
     return {
@@ -1139,6 +1141,11 @@ def main(argv: list[str] | None = None) -> int:
         default=None,
         help="poses the Diffusion Policy sees and predicts (object needs --dp-inhand ihp)",
     )
+    parser.add_argument(
+        "--realism",
+        default=None,
+        help="realism rung of every env: ideal (default), lab or field (gromp_envs.core.realism)",
+    )
     parser.add_argument("--keep-policies", action="store_true", help="keep trained policies")
     parser.add_argument("--no-progress", action="store_true", help="no progress bars")
     parser.add_argument("--no-report", action="store_true", help="skip the report at the end")
@@ -1175,6 +1182,7 @@ def main(argv: list[str] | None = None) -> int:
             dp_train_steps=args.dp_steps,
             dp_inhand=args.dp_inhand,
             dp_frame=args.dp_frame,
+            realism=args.realism,
         )
         config = apply_assignments(config, args.set)
     except ValueError as err:

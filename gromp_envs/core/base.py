@@ -121,7 +121,15 @@ from gromp_envs.core.controller import (
     set_grip_range,
 )
 from gromp_envs.core.mjcf import load_spec
-from gromp_envs.core.physics import Physics
+from gromp_envs.core.physics import Physics, quat_from_matrix
+from gromp_envs.core.realism import (
+    REALISM_KEYS,
+    Realism,
+    RealismEpisode,
+    episode_generator,
+    realism_generator,
+    resolve_realism,
+)
 from gromp_envs.core.rendering import OffscreenRenderer
 from gromp_envs.core.sensing import IMAGE_SHAPE, SHEAR_SHAPE, make_tactile_sensor
 from gromp_envs.geometry import inhand_se2_to_matrix, matrix_to_inhand_se2, pose9_to_matrix_single
@@ -269,6 +277,12 @@ class GrompEnv(gym.Env[dict[str, np.ndarray], np.ndarray]):
             docstring lists its cameras; every task also has the gripper's ``"wrist_cam"``),
             a camera id, or ``-1`` for MuJoCo's free camera; ``None`` uses the task default
             (the class attribute ``render_camera``).
+        realism: The realism rung: ``"ideal"`` (default: every imperfection off, the
+            simulation as it is), ``"lab"`` or ``"field"`` (:data:`gromp_envs.core.realism.RUNGS`),
+            or a :class:`~gromp_envs.core.realism.Realism`. The imperfection keywords
+            (``proprio_bias_pos``, ``latency``, ``fixture_pos``, ``tactile_dropout``, ... all of
+            :data:`~gromp_envs.core.realism.REALISM_KEYS`, units and typical values in
+            :mod:`gromp_envs.core.realism`) override the rung's values one by one.
         **start_spread: Reset spread of the task, one keyword per name in
             ``start_spread_keys`` (e.g. ``start_xy_range=0.004``, ``start_yaw_range=0.05``,
             ``inhand_range=(0.001, 0.001, 0.02)``); each overrides the class attribute of the
@@ -296,6 +310,10 @@ class GrompEnv(gym.Env[dict[str, np.ndarray], np.ndarray]):
     start_spread_keys: ClassVar[tuple[str, ...]] = ("inhand_range",)
     #: Duration of the success primitive's simulation (s).
     primitive_time: ClassVar[float] = 0.5
+    #: Body of the fixed part (static, a child of the world): the realism ladder offsets it
+    #: (``fixture_pos``, ``fixture_rot``) and times the disturbance pulse from the first contact
+    #: with it. ``None``: the task has none (those keywords are refused).
+    fixture_body: ClassVar[str | None] = None
 
     def __new__(cls, *args: Any, **kwargs: Any) -> GrompEnv:
         obj = super().__new__(cls)
@@ -324,6 +342,7 @@ class GrompEnv(gym.Env[dict[str, np.ndarray], np.ndarray]):
         render_width: int = 320,
         render_height: int = 240,
         render_camera: str | int | None = None,
+        realism: str | Realism = "ideal",
         **start_spread: Any,
     ) -> None:
         if not self.model_file:
@@ -388,6 +407,13 @@ class GrompEnv(gym.Env[dict[str, np.ndarray], np.ndarray]):
         self.render_height = _size("render_height", render_height)
         self._ws_low = np.asarray(self.workspace_low, dtype=np.float64)
         self._ws_high = np.asarray(self.workspace_high, dtype=np.float64)
+        overrides = {k: start_spread.pop(k) for k in list(start_spread) if k in REALISM_KEYS}
+        self.realism_name, self.realism = resolve_realism(realism, overrides)
+        if self.realism.compliance > 0:
+            self.gains = dataclasses.replace(
+                self.gains,
+                stiffness_trans=self.realism.effective_stiffness(self.gains.stiffness_trans),
+            )
         self._set_start_spread(start_spread)
 
         # ---- model ----
@@ -416,7 +442,21 @@ class GrompEnv(gym.Env[dict[str, np.ndarray], np.ndarray]):
         self._last_success = False
         self._warn_ids = [int(w) for w in PHYSICS_ERROR_WARNINGS]
         self._physics_error: str | None = None
+        self._episode: RealismEpisode | None = None
+        self._realism_rng: np.random.Generator | None = None
         self._init_task()
+        self._fixture_id = -1
+        if self.fixture_body is not None:
+            self._fixture_id = int(self.model.body(self.fixture_body).id)
+            self._fixture_nominal = (
+                self.model.body_pos[self._fixture_id].copy(),
+                self.model.body_quat[self._fixture_id].copy(),
+            )
+        if (self.realism.moves_fixture or self.realism.pushes) and self._fixture_id < 0:
+            raise ValueError(
+                f"{type(self).__name__} names no fixture_body, so fixture_pos / fixture_rot / "
+                "push_* cannot be used with it"
+            )
 
         # ---- spaces ----
         if self.action_mode == "absolute":
@@ -500,12 +540,24 @@ class GrompEnv(gym.Env[dict[str, np.ndarray], np.ndarray]):
     def _after_reset(self) -> None:
         """Hook: end of :meth:`reset`, after settling and the sensor reset (default: nothing)."""
 
+    def _fixture_moved(self) -> None:
+        """Hook: the fixed part's pose in the model changed (the realism ladder's per-episode
+        offset, or its undoing): refresh what the task cached from it. Default: run
+        :meth:`_init_task` again (every built-in task caches fixture poses there)."""
+        self._init_task()
+
     def _get_obs(self) -> dict[str, np.ndarray]:
         """Hook: observation dict (proprio = measured tool pose9, shear, optional images)."""
         T_st = self.physics.tool_pose()
+        shear = self.tactile.shear
+        ep = self._episode
+        if ep is not None:  # the robot's own report and the sensor's imperfections
+            T_st = ep.report(T_st)
+            if ep.realism.corrupts_shear:
+                shear = ep.corrupt_shear(shear)
         obs = {
             "proprio": np.concatenate([T_st[:3, 3], T_st[:3, 0], T_st[:3, 1]]).astype(np.float32),
-            "shear": np.array(self.tactile.shear, dtype=np.float32, copy=True),
+            "shear": np.array(shear, dtype=np.float32, copy=True),
         }
         if self.obs_tactile_rgb:
             obs["tactile_rgb"] = np.asarray(self.tactile.images(), dtype=np.uint8)
@@ -551,7 +603,12 @@ class GrompEnv(gym.Env[dict[str, np.ndarray], np.ndarray]):
         if self._physics_digest is None:
             h = hashlib.sha256()
             buf = np.zeros(mujoco.mj_sizeModel(self.model), dtype=np.uint8)
+            moved = self._fixture_id >= 0 and self._fixture_offset_active()
+            if moved:  # the nominal model, not this episode's fixture offset
+                saved = self._set_fixture(*self._fixture_nominal)
             mujoco.mj_saveModel(self.model, None, buf)
+            if moved:
+                self._set_fixture(*saved)
             h.update(buf.tobytes())
             h.update(repr((self._effective_config(), JUDGE_VERSION)).encode())
             h.update(_source_digest(type(self).__module__).encode())
@@ -574,8 +631,20 @@ class GrompEnv(gym.Env[dict[str, np.ndarray], np.ndarray]):
 
     @property
     def target_pose(self) -> NDArray[np.float64]:
-        """The commanded tool pose ``T_st`` (4x4) of the last step or reset."""
+        """The commanded tool pose ``T_st`` (4x4) of the last step or reset (in the robot's
+        frame: the world's at ``realism="ideal"``)."""
         return self._target.copy()
+
+    def robot_pose(self, T_world: NDArray[np.float64]) -> NDArray[np.float64]:
+        """A world pose in the robot's frame, the frame of ``obs["proprio"]`` and of absolute
+        actions: ``T_world`` itself unless a calibration bias (``proprio_bias_*``) is set.
+        Privileged (the privileged experts command through it)."""
+        return T_world if self._episode is None else self._episode.to_robot(T_world)
+
+    @property
+    def realism_episode(self) -> RealismEpisode | None:
+        """This episode's realism draws (bias, fixture offset, pulse), ``None`` at ideal."""
+        return self._episode
 
     def check_success(self) -> bool:
         """The task's success judge (:data:`JUDGE_VERSION`) on the current state.
@@ -590,6 +659,7 @@ class GrompEnv(gym.Env[dict[str, np.ndarray], np.ndarray]):
         if not self._success_precondition():
             return False
         mujoco.mj_copyData(self._scratch, self.model, self.data)
+        self._scratch.xfrc_applied[:] = 0.0  # the judge runs without a disturbance pulse
         physics = Physics(self.model, self._scratch)
         return bool(self._success_primitive(physics, self.controller))
 
@@ -618,6 +688,15 @@ class GrompEnv(gym.Env[dict[str, np.ndarray], np.ndarray]):
             raise ValueError(f"unknown reset options {sorted(unknown)}; use 'T_st', 'inhand_se2'")
         mujoco.mj_resetData(self.model, self.data)
         self._physics_error = None
+        ep = None
+        if not self.realism.ideal:
+            if seed is not None or self._realism_rng is None:
+                self._realism_rng = realism_generator(seed)
+            ep = RealismEpisode(self.realism, episode_generator(self._realism_rng), self.dt)
+            if self._fixture_id >= 0 and self._fixture_offset_active():  # sample around nominal
+                self._set_fixture(*self._fixture_nominal)
+                self._fixture_moved()
+        self._episode = None
         self.reset_task()
         T_st = self._sample_tool_pose() if "T_st" not in options else options["T_st"]
         T_st = self._checked_tool_pose(T_st)
@@ -625,11 +704,20 @@ class GrompEnv(gym.Env[dict[str, np.ndarray], np.ndarray]):
         se2 = np.asarray(se2, dtype=np.float64)
         if se2.shape != (3,) or not np.isfinite(se2).all():
             raise ValueError(f"inhand_se2 must be a finite (3,) array, got shape {se2.shape}")
+        if ep is not None and self.realism.moves_fixture:  # the part the policy is not told of
+            self._offset_fixture(*ep.fixture_offset)
         self._place_grasp(T_st, inhand_se2_to_matrix(se2))
         self._check_handoff(se2)
         error = self._simulate(int(round(self.settle_time / self.model.opt.timestep)))
         if error is not None:
             raise RuntimeError(f"physics error while settling the handoff grasp: {error}")
+        if ep is not None:
+            self._episode = ep
+            self._target = ep.to_robot(self._target)
+            ep.start(self._target)
+            ep.draw_observation_noise(SHEAR_SHAPE)
+            if self.realism.corrupts_frames:
+                self.tactile.frame_hook = ep.corrupt_frame
         self.tactile.reset(self.data)
         self._last_success = False
         self._after_reset()
@@ -651,8 +739,22 @@ class GrompEnv(gym.Env[dict[str, np.ndarray], np.ndarray]):
             info = self._get_info(False)
             info["physics_error"] = f"{self._physics_error} (earlier; call reset())"
             return self._get_obs(), 0.0, False, True, info
-        self.controller.set_target(self.data, target)
-        error = self._simulate(self.n_substeps)
+        ep = self._episode
+        if ep is None:
+            self.controller.set_target(self.data, target)
+            error = self._simulate(self.n_substeps)
+        else:  # latency, calibration and execution error, the disturbance pulse
+            self.controller.set_target(self.data, ep.execute(target))
+            push = ep.push_now()
+            if push:
+                self.data.xfrc_applied[self.physics.object_body] = ep.push_wrench
+            error = self._simulate(self.n_substeps)
+            if push:
+                self.data.xfrc_applied[self.physics.object_body] = 0.0
+            ep.step_index += 1
+            if self.realism.pushes:
+                ep.note_contact(self.physics.object_contacts(self._fixture_id).count > 0)
+            ep.draw_observation_noise(SHEAR_SHAPE)
         if error is not None:
             self._physics_error = error
             info = self._get_info(False)
@@ -768,6 +870,37 @@ class GrompEnv(gym.Env[dict[str, np.ndarray], np.ndarray]):
             )
         for name, value in spread.items():
             setattr(self, name, _spread_value(name, value, getattr(type(self), name)))
+
+    def _fixture_offset_active(self) -> bool:
+        """Whether the fixed part is away from its nominal pose in the model."""
+        pos, quat = self._fixture_nominal
+        fid = self._fixture_id
+        return not (
+            np.array_equal(self.model.body_pos[fid], pos)
+            and np.array_equal(self.model.body_quat[fid], quat)
+        )
+
+    def _set_fixture(
+        self, pos: NDArray[np.float64], quat: NDArray[np.float64]
+    ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """Put the fixed part's body at ``pos, quat`` in the model; returns the old values."""
+        fid = self._fixture_id
+        old = (self.model.body_pos[fid].copy(), self.model.body_quat[fid].copy())
+        self.model.body_pos[fid] = pos
+        self.model.body_quat[fid] = quat
+        return old
+
+    def _offset_fixture(self, dp: NDArray[np.float64], yaw: float) -> None:
+        """Move the fixed part by ``dp`` (m, world) and turn it by ``yaw`` (rad) about the
+        vertical through its origin, from its nominal pose; the task refreshes its caches."""
+        pos, quat = self._fixture_nominal
+        R = np.zeros(9)
+        mujoco.mju_quat2Mat(R, quat)
+        c, s = math.cos(yaw), math.sin(yaw)
+        Rz = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+        self._set_fixture(pos + dp, quat_from_matrix(Rz @ R.reshape(3, 3)))
+        mujoco.mj_kinematics(self.model, self.data)
+        self._fixture_moved()
 
     def _place_grasp(self, T_st: NDArray[np.float64], T_to: NDArray[np.float64]) -> None:
         self._target = T_st.copy()
@@ -889,10 +1022,22 @@ class GrompEnv(gym.Env[dict[str, np.ndarray], np.ndarray]):
         size = mujoco.mj_stateSize(self.model, mujoco.mjtState.mjSTATE_INTEGRATION)
         state = np.zeros(size)
         mujoco.mj_getState(self.model, self.data, state, mujoco.mjtState.mjSTATE_INTEGRATION)
+        hook = getattr(self.tactile, "frame_hook", None)
+        if hook is not None:  # re-attached to the restored episode on load
+            self.tactile.frame_hook = None
         try:
             sensor = pickle.dumps(self.tactile)
         except Exception:  # sensors holding unpicklable resources are re-referenced on load
             sensor = None
+        finally:
+            if hook is not None:
+                self.tactile.frame_hook = hook
+        fixture = None
+        if self._fixture_id >= 0:
+            fixture = (
+                self.model.body_pos[self._fixture_id].copy(),
+                self.model.body_quat[self._fixture_id].copy(),
+            )
         return {
             "init_args": self._init_args,
             "physics_state": state,
@@ -902,12 +1047,19 @@ class GrompEnv(gym.Env[dict[str, np.ndarray], np.ndarray]):
             "last_success": self._last_success,
             "physics_error": self._physics_error,
             "sensor": sensor,
+            "realism_episode": self._episode,
+            "realism_rng": self._realism_rng,
+            "fixture": fixture,
         }
 
     def __setstate__(self, state: dict[str, Any]) -> None:
         args, kwargs = state["init_args"]
         self._init_args = (args, kwargs)
         self.__init__(*args, **kwargs)
+        if state.get("fixture") is not None:
+            self._set_fixture(*state["fixture"])
+            if self._fixture_offset_active():
+                self._fixture_moved()
         mujoco.mj_setState(
             self.model, self.data, state["physics_state"], mujoco.mjtState.mjSTATE_INTEGRATION
         )
@@ -918,7 +1070,11 @@ class GrompEnv(gym.Env[dict[str, np.ndarray], np.ndarray]):
         if state["np_random_seed"] is not None:
             self._np_random_seed = state["np_random_seed"]
         self._last_success = state["last_success"]
+        self._episode = state.get("realism_episode")
+        self._realism_rng = state.get("realism_rng")
         if state["sensor"] is not None:
             self.tactile = pickle.loads(state["sensor"])
-        else:
+        if self._episode is not None and self.realism.corrupts_frames:
+            self.tactile.frame_hook = self._episode.corrupt_frame
+        if state["sensor"] is None:
             self.tactile.reset(self.data)

@@ -319,6 +319,7 @@ def _collect_locked(
             expert=f"{expert_name}-v{expert_version}",
             env_kwargs=json.loads(json.dumps(kwargs, sort_keys=True)),
             physics_digest=physics_digest(env),
+            realism=str(getattr(env.unwrapped, "realism_name", "ideal")),
         )
         config = {
             "kind": "demos",
@@ -335,6 +336,7 @@ def _collect_locked(
             "tactile": identity.tactile,
             "judge_version": identity.judge_version,
             "physics_digest": identity.physics_digest,
+            "realism": identity.realism,
         }
         store = PartialStore(
             partial_dir(root, dataset_id), config, resume=resume, overwrite=overwrite

@@ -20,6 +20,7 @@ from __future__ import annotations
 import functools
 import importlib
 from collections.abc import Mapping
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -163,11 +164,33 @@ def _check_transforms(T: NDArray, source: str, key: str) -> NDArray[np.float64]:
     return T
 
 
+def proprio_tolerance(gromp_meta: Mapping[str, Any]) -> float:
+    """How far (pose9 units: m, and unitless rotation columns) ``obs/proprio`` may lie from
+    ``info/T_st`` in a dataset with the ``"gromp"`` metadata ``gromp_meta``.
+
+    :data:`PROPRIO_TOL` at the ideal rung; at a rung with a calibration bias or report noise
+    (:mod:`gromp_envs.core.realism`) the robot reports its own frame, so six standard
+    deviations of bias plus noise, the rotation's lever arm over a 0.3 m workspace included.
+    """
+    from gromp_envs.core.realism import REALISM_KEYS, resolve_realism
+
+    kwargs = dict(gromp_meta.get("env_kwargs") or {})
+    overrides = {k: kwargs[k] for k in REALISM_KEYS if k in kwargs}
+    try:
+        _, r = resolve_realism(kwargs.get("realism", "ideal"), overrides)
+    except (TypeError, ValueError) as err:
+        raise DatasetError(f"the dataset records an invalid realism setting: {err}") from None
+    pos = r.proprio_bias_pos + r.proprio_noise_pos
+    rot = r.proprio_bias_rot + r.proprio_noise_rot
+    return PROPRIO_TOL + 6.0 * (pos + rot * 1.3)
+
+
 def check_plausible(
     arrays: Mapping[str, np.ndarray],
     *,
     source: str = "episode",
     workspace: Workspace | None = None,
+    proprio_tol: float = PROPRIO_TOL,
 ) -> None:
     """Refuse an episode (stored layout, or any subset of its keys) that no run of the task
     could have produced.
@@ -185,6 +208,8 @@ def check_plausible(
         source: how to name the episode in messages (dataset id and episode).
         workspace: ``(low, high)`` of the task's workspace (:func:`workspace_of`); ``None``
             skips the position checks.
+        proprio_tol: the tolerance of ``obs/proprio`` against ``info/T_st``
+            (:func:`proprio_tolerance` of the dataset's realism rung).
 
     Raises:
         DatasetError: naming ``source``, the field, the step and the value of the first
@@ -225,14 +250,15 @@ def check_plausible(
         ref = np.concatenate([T_st[:, :3, 3], T_st[:, :3, 0], T_st[:, :3, 1]], axis=1)
         if proprio.shape == ref.shape:
             diff = np.abs(proprio - ref).max(axis=1)
-            if (diff > PROPRIO_TOL).any():
-                t = _first(diff > PROPRIO_TOL)
+            if (diff > proprio_tol).any():
+                t = _first(diff > proprio_tol)
                 raise _fail(
                     source,
                     "obs/proprio",
                     t,
-                    f"differs from the pose9 of info/T_st by {diff[t]:.3g} (the same measured "
-                    "tool pose, stored twice)",
+                    f"differs from the pose9 of info/T_st by {diff[t]:.3g} > {proprio_tol:.3g} "
+                    "(the same measured tool pose, stored twice, up to the realism rung's "
+                    "calibration)",
                 )
     if "obs/shear" in arrays:
         s = np.abs(np.asarray(arrays["obs/shear"]))

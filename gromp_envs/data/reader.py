@@ -325,10 +325,11 @@ def read_raw_episodes(
     """
     import h5py
 
-    from gromp_envs.data.plausibility import check_plausible, workspace_of
+    from gromp_envs.data.plausibility import check_plausible, proprio_tolerance, workspace_of
 
     per_array, per_episode = _digests_for(handle, verify)
     workspace = workspace_of(str(handle.gromp.get("env_id")))
+    proprio_tol = proprio_tolerance(handle.gromp)
     out = []
     tactile = handle.has_tactile_rgb
     try:
@@ -351,7 +352,9 @@ def read_raw_episodes(
                 source = f"{handle.dataset_id} {name}"
                 check_episode_arrays(arrays, source=source, tactile_rgb=tactile)
                 _verify_arrays(handle, i, arrays, per_array, per_episode, complete=True)
-                check_plausible(arrays, source=source, workspace=workspace)
+                check_plausible(
+                    arrays, source=source, workspace=workspace, proprio_tol=proprio_tol
+                )
                 arrays["seed"] = g.attrs.get("seed")
                 out.append(arrays)
     except (OSError, KeyError) as err:
@@ -453,7 +456,7 @@ def pose_trajectories(
     bad = [k for k in keys if k not in ("T_so", "T_st", "T_to")]
     if bad:
         raise ValueError(f"unknown pose key(s) {bad}; choose from T_so, T_st, T_to")
-    from gromp_envs.data.plausibility import check_plausible, workspace_of
+    from gromp_envs.data.plausibility import check_plausible, proprio_tolerance, workspace_of
 
     handle = open_dataset(dataset, data_dir=data_dir, env_id=env_id, expect=expect)
     idx = _order_indices(handle.total_episodes, order, max_episodes)
@@ -464,6 +467,7 @@ def pose_trajectories(
             "(pass verify=None to accept that)"
         )
     workspace = workspace_of(str(handle.gromp.get("env_id")))
+    proprio_tol = proprio_tolerance(handle.gromp)
     out = []
     try:
         with h5py.File(handle.data_path / _H5_NAME, "r") as f:
@@ -479,7 +483,7 @@ def pose_trajectories(
                         )
                 _verify_arrays(handle, i, raw, per_array, None, complete=False)
                 source = f"{handle.dataset_id} episode_{i}"
-                check_plausible(raw, source=source, workspace=workspace)
+                check_plausible(raw, source=source, workspace=workspace, proprio_tol=proprio_tol)
                 out.append(
                     {k: np.ascontiguousarray(raw[f"info/{k}"], dtype=np.float64) for k in keys}
                 )

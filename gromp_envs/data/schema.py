@@ -117,6 +117,10 @@ class DatasetIdentity:
         physics_digest: the env's ``unwrapped.physics_digest`` (compiled model, effective
             configuration, gel parameters, judge version and simulation source): it changes
             when the simulation is revised under the same env id. ``None`` for envs without it.
+        realism: the realism rung the episodes were recorded at (``"ideal"``, ``"lab"``,
+            ``"field"``, ``"lab+"`` when keywords changed a rung; see
+            :mod:`gromp_envs.core.realism`); its settings are in the physics digest too.
+            ``None`` in datasets written before the ladder existed.
     """
 
     task: str | None = None
@@ -130,6 +134,7 @@ class DatasetIdentity:
     expert: str | None = None
     env_kwargs: dict[str, Any] | None = field(default=None, hash=False)
     physics_digest: str | None = None
+    realism: str | None = None
 
     #: Metadata keys (in the ``"gromp"`` block) of the fields, where they differ from the name.
     _META_KEYS: ClassVar[dict[str, str]] = {

@@ -240,8 +240,10 @@ class ObjectPathExpert:
         return T_cmd
 
     def command(self, T_so_cmd: NDArray[np.float64]) -> NDArray[np.float32]:
-        """Tool command (pose9) that puts the object at ``T_so_cmd`` with the current grasp."""
-        return matrix_to_pose9(tool_pose(T_so_cmd, self.inhand_pose())).astype(np.float32)
+        """Tool command (pose9) that puts the object at ``T_so_cmd`` with the current grasp, in
+        the robot's frame (the env's calibration bias, if any, is known to the expert)."""
+        T_st = tool_pose(T_so_cmd, self.inhand_pose())
+        return matrix_to_pose9(self.task.robot_pose(T_st)).astype(np.float32)
 
     def predict(
         self,

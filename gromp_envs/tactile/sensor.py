@@ -210,6 +210,10 @@ class TactileSensor:
         self._images = np.empty((2, IMAGE_HEIGHT, IMAGE_WIDTH, 3), dtype=np.uint8)
         self._images_current = False
         self._started = False
+        #: Optional ``hook(frame)`` applied in place to every gel frame (uint8) before the
+        #: optical flow and to the RGB images: camera noise and illumination drift of the
+        #: realism ladder (:mod:`gromp_envs.core.realism`). ``None``: clean frames.
+        self.frame_hook = None
 
     # ------------------------------------------------------------------ lifecycle
     def reset(self, data: mujoco.MjData) -> None:
@@ -310,6 +314,14 @@ class TactileSensor:
     def _no_contact(self) -> None:
         """Nothing touches either pad: the gel is unloaded and relaxed (zeroed by the update)."""
         self._images_current = False
+        if self.mode == "flow" and self.frame_hook is not None:  # noisy frames: real flow
+            assert self._flows is not None
+            for k in range(2):
+                gray = self._flow_frames[k]
+                gray[...] = self._flows[k].reference
+                self.frame_hook(gray)
+                self._flows[k].shear_into(gray, self._shear[2 * k], self._shear[2 * k + 1])
+            return
         # In flow mode the frames equal the reference frames: reuse their (cached) flow.
         self._shear[:] = self._rest_shear if self.mode == "flow" else 0.0
 
@@ -325,6 +337,8 @@ class TactileSensor:
                 self._renderers[k].render_gray_into(
                     self._field[k], self._pressure[k], FLOW_BINNING, gray
                 )
+                if self.frame_hook is not None:
+                    self.frame_hook(gray)
                 self._flows[k].shear_into(gray, self._shear[2 * k], self._shear[2 * k + 1])
             if self.render_images:
                 self._render()
@@ -335,6 +349,8 @@ class TactileSensor:
     def _render(self) -> None:
         for k in range(2):
             self._images[k] = self._renderers[k].render(self._field[k], self._pressure[k])
+            if self.frame_hook is not None:
+                self.frame_hook(self._images[k])
         self._images_current = True
 
 

@@ -173,6 +173,7 @@ class BatteryCoverEnv(GrompEnv):
     """
 
     model_file: ClassVar[str] = "battery_cover/battery_cover.xml"
+    fixture_body = "battery_body"
     start_spread_keys: ClassVar[tuple[str, ...]] = (
         "start_back_range",
         "start_height_range",

@@ -156,6 +156,7 @@ class PegInsertionEnv(GrompEnv):
     """
 
     model_file: ClassVar[str] = "peg_insertion/peg_insertion.xml"
+    fixture_body = "collar"
     start_spread_keys: ClassVar[tuple[str, ...]] = (
         "start_height_range",
         "start_xy_range",

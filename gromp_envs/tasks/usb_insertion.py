@@ -186,6 +186,7 @@ class USBInsertionEnv(GrompEnv):
     """
 
     model_file: ClassVar[str] = "usb_insertion/usb_insertion.xml"
+    fixture_body = "usb_plug"
     start_spread_keys: ClassVar[tuple[str, ...]] = (
         "start_gap_range",
         "start_lateral_range",

@@ -161,6 +161,7 @@ class NutThreadingEnv(GrompEnv):
     """
 
     model_file: ClassVar[str] = "nut_threading/nut_threading.xml"
+    fixture_body = BOLT_BODY
     #: The hand-fixed view: the nut turns with the fingers, which hide it from any fixed camera
     #: for some start yaws.
     render_camera = "wrist_cam"
