@@ -46,7 +46,8 @@ class ExpertStats:
 
         lo, hi = wilson(round(self.success_rate * self.episodes), self.episodes)
         return (
-            f"{self.task:8s} {self.style:11s} {self.realism:6s} success {self.success_rate * 100:5.1f}% "
+            f"{self.task:8s} {self.style:11s} {self.realism:6s} "
+            f"success {self.success_rate * 100:5.1f}% "
             f"({100 * lo:.0f}-{100 * hi:.0f}%) over {self.episodes} "
             f"episodes | length {self.mean_length:6.1f} +- {self.std_length:5.1f} steps "
             f"(successful: {self.mean_success_length:6.1f}) | {self.seconds / self.episodes:.2f}"
@@ -121,8 +122,8 @@ def _available(task: str) -> str | None:
 
 
 def main(argv: list[str] | None = None) -> int:
-    from gromp_envs.data import TASKS
     from gromp_envs.core.realism import RUNGS
+    from gromp_envs.data import TASKS
     from gromp_envs.data.schema import EXPERT_STYLES
     from gromp_envs.layout import TACTILE_MODES
 

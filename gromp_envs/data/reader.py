@@ -352,9 +352,7 @@ def read_raw_episodes(
                 source = f"{handle.dataset_id} {name}"
                 check_episode_arrays(arrays, source=source, tactile_rgb=tactile)
                 _verify_arrays(handle, i, arrays, per_array, per_episode, complete=True)
-                check_plausible(
-                    arrays, source=source, workspace=workspace, proprio_tol=proprio_tol
-                )
+                check_plausible(arrays, source=source, workspace=workspace, proprio_tol=proprio_tol)
                 arrays["seed"] = g.attrs.get("seed")
                 out.append(arrays)
     except (OSError, KeyError) as err:
