@@ -56,7 +56,13 @@ _STATE: dict[str, Any] = {}
 
 
 def protocol_config(
-    task: str, setting: str, demos: int, trials: int, seed: int, profile_name: str = "quick"
+    task: str,
+    setting: str,
+    demos: int,
+    trials: int,
+    seed: int,
+    profile_name: str = "quick",
+    realism: str = "ideal",
 ):
     """The sweep configuration of the protocol (a sweep profile, one cell of ``demos``)."""
     from .config import profile
@@ -72,6 +78,7 @@ def protocol_config(
         trials_per_count=trials,
         seed=seed,
         arms=("dp", "gromp"),
+        realism=realism,
         **SETTINGS[setting],
     )
 
@@ -189,7 +196,7 @@ def markdown(summary: dict[str, Any], meta: dict[str, Any]) -> str:
     lines = [
         f"Bandit protocol: task {meta['task']}, setting {meta['setting']}, method "
         f"{meta['method']}, bandit rule {meta['rule']}, {meta['trials']} trials x "
-        f"{meta['runs']} runs, {meta['demos']} demos, realism ideal.",
+        f"{meta['runs']} runs, {meta['demos']} demos, realism {meta.get('realism', 'ideal')}.",
         describe(meta["provenance"]) if "provenance" in meta else "",
         "",
         "| arm | successes [95 % Wilson] |",
@@ -261,6 +268,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--profile", default="quick", help="sweep profile (tiny: for tests)")
     parser.add_argument("--workers", type=int, default=1)
+    parser.add_argument("--realism", default="ideal", help="realism rung (ideal, lab, field)")
     parser.add_argument("--out", type=Path, default=None)
     parser.add_argument("--data-dir", default="outputs/data")
     args = parser.parse_args(argv)
@@ -275,9 +283,10 @@ def main(argv: list[str] | None = None) -> int:
     if args.trials < 2 or args.runs < 1:
         raise ValueError("--trials must be >= 2 and --runs >= 1")
     config = protocol_config(
-        args.task, args.setting, args.demos, args.trials, args.seed, args.profile
+        args.task, args.setting, args.demos, args.trials, args.seed, args.profile, args.realism
     )
-    out = args.out or Path("outputs") / f"bandit-{args.task}-{args.setting}-{args.method}"
+    rung = "" if config.realism == "ideal" else f"-{config.realism}"
+    out = args.out or Path("outputs") / f"bandit-{args.task}-{args.setting}-{args.method}{rung}"
     out.mkdir(parents=True, exist_ok=True)
     log = lambda *a: print(*a, file=sys.stderr, flush=True)  # noqa: E731
     pool = pipeline.ensure_demos(args.task, config, args.data_dir)
@@ -354,6 +363,7 @@ def main(argv: list[str] | None = None) -> int:
         "task": args.task,
         "setting": args.setting,
         "method": args.method,
+        "realism": config.realism,
         "rule": "paper" if paper else config.bandit_rule,
         "trials": args.trials,
         "runs": args.runs,

@@ -68,23 +68,38 @@ def wilson_interval(successes: int, trials: int) -> tuple[float, float]:
     return (0.0, 1.0) if trials <= 0 else _wilson(successes, trials)
 
 
-def dataset_id(task: str, tactile: str) -> str:
-    """Id of the benchmark's demonstration pool (with gel images, one per tactile mode)."""
+def _rung(realism: str) -> str:
+    """The name suffix of a realism rung's data (none at ``"ideal"``, as before the ladder)."""
+    return "" if realism == "ideal" else f"-{realism}"
+
+
+def dataset_id(task: str, tactile: str, realism: str = "ideal") -> str:
+    """Id of the benchmark's demonstration pool (with gel images, one per tactile mode and
+    realism rung)."""
     from gromp_envs.data import get_task
 
-    return f"gromp/{get_task(task).slug}/expert-{tactile}-rgb-v0"
+    return f"gromp/{get_task(task).slug}/expert-{tactile}{_rung(realism)}-rgb-v0"
 
 
 def load_pool(
-    task: str, size: int, seed: int, tactile: str, data_dir: Path, recollect: bool = False
+    task: str,
+    size: int,
+    seed: int,
+    tactile: str,
+    data_dir: Path,
+    recollect: bool = False,
+    realism: str = "ideal",
 ) -> list[dict]:
     """``size`` expert demonstrations with gel images (collected on first use, or anew with
     ``recollect``)."""
     from gromp_envs import data
 
-    ds = dataset_id(task, tactile)
+    ds = dataset_id(task, tactile, realism)
+    expect = data.DatasetIdentity(realism=realism)
     try:
-        episodes = data.load_episodes(ds, data_dir=data_dir, include_tactile_rgb=True)
+        episodes = data.load_episodes(
+            ds, data_dir=data_dir, include_tactile_rgb=True, expect=expect
+        )
     except FileNotFoundError:
         episodes = None
     if episodes is None or len(episodes) < size or recollect:
@@ -97,11 +112,13 @@ def load_pool(
             tactile_rgb=True,
             resume=episodes is None,
             overwrite=episodes is not None,
-            env_kwargs={"tactile": tactile},
+            env_kwargs={"tactile": tactile, "realism": realism},
             progress=False,
         )
         print(summary.format())
-        episodes = data.load_episodes(ds, data_dir=data_dir, include_tactile_rgb=True)
+        episodes = data.load_episodes(
+            ds, data_dir=data_dir, include_tactile_rgb=True, expect=expect
+        )
     return episodes[:size]
 
 
@@ -113,6 +130,7 @@ def load_or_train_estimator(
     data_dir: Path,
     retrain: bool = False,
     epochs: int | None = None,
+    realism: str = "ideal",
 ):
     """The tactile in-hand pose estimator in ``ihp_dir``; trained there first if missing (or
     on a freshly collected in-hand dataset with ``retrain``)."""
@@ -123,9 +141,17 @@ def load_or_train_estimator(
     from gromp_envs.data import collect_inhand
     from gromp_policies.inhand import IHPConfig, load_inhand_dataset, train_ihp
 
-    path = data_dir / f"inhand-{task}-{sessions}.npz"
+    path = data_dir / f"inhand-{task}-{sessions}{_rung(realism)}.npz"
     if not path.exists() or retrain:
-        summary = collect_inhand(task, sessions, seed, path=path, overwrite=True, progress=False)
+        summary = collect_inhand(
+            task,
+            sessions,
+            seed,
+            path=path,
+            overwrite=True,
+            progress=False,
+            env_kwargs={"realism": realism},
+        )
         print(summary.format())
     t0 = time.perf_counter()
     cfg = IHPConfig(seed=seed) if epochs is None else IHPConfig(seed=seed, epochs=epochs)
@@ -241,6 +267,7 @@ def closed_loop(policy, args: argparse.Namespace) -> dict[str, Any]:
         tactile=args.tactile,
         obs_tactile_rgb=args.inhand == "ihp",
         max_episode_steps=args.max_steps,
+        realism=args.realism,
     )
     policy.check_env(env)
     trials = []
@@ -281,6 +308,7 @@ def closed_loop(policy, args: argparse.Namespace) -> dict[str, Any]:
 
 # ---------------------------------------------------------------------------- main
 def build_parser() -> argparse.ArgumentParser:
+    from gromp_envs.core.realism import RUNGS
     from gromp_policies.diffusion.config import (
         ACTION_FRAMES,
         ENCODER_KINDS,
@@ -304,6 +332,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--ihp-sessions", type=int, default=100, help="in-hand sessions to train on")
     p.add_argument("--ihp-epochs", type=int, default=None, help="estimator epochs (its default)")
     p.add_argument("--tactile", choices=TACTILE_MODES, default="direct")
+    p.add_argument("--realism", choices=tuple(RUNGS), default="ideal", help="realism rung")
     p.add_argument("--profile", default="quick", choices=tuple(DP_PROFILES))
     p.add_argument("--steps", type=int, default=None, help="override the preset's steps")
     p.add_argument("--n-obs-steps", type=int, default=None)
@@ -418,11 +447,14 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         args.tactile,
         data_dir,
         recollect=args.recollect,
+        realism=args.realism,
     )
     train_eps, heldout = pool[: args.demos], pool[args.demos :]
     estimator = None
     if args.inhand == "ihp":
-        ihp_dir = Path(args.ihp_dir) if args.ihp_dir else out / f"ihp-{args.task}"
+        ihp_dir = (
+            Path(args.ihp_dir) if args.ihp_dir else out / f"ihp-{args.task}{_rung(args.realism)}"
+        )
         estimator = load_or_train_estimator(
             args.task,
             ihp_dir,
@@ -431,6 +463,7 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
             data_dir,
             retrain=args.recollect and not args.ihp_dir,
             epochs=args.ihp_epochs,
+            realism=args.realism,
         )
     result: dict[str, Any] = {
         "task": args.task,
@@ -439,7 +472,8 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         "demos": args.demos,
         "heldout": len(heldout),
         "tactile": args.tactile,
-        "dataset_id": dataset_id(args.task, args.tactile),
+        "realism": args.realism,
+        "dataset_id": dataset_id(args.task, args.tactile, args.realism),
     }
     load_before = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
     if args.policy:

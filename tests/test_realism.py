@@ -59,6 +59,22 @@ def rollout_fingerprint(task: str, tactile: str, steps: int = 40, seed: int = 3,
     return h.hexdigest()[:16]
 
 
+#: The same rollouts at ``realism="lab"``, recorded at ebf8dbe (the revision the regime map in
+#: benchmarks/README.md ran): a change of the lab rung's behaviour must be deliberate.
+GOLDEN_LAB = {
+    ("peg", "direct"): "52873cf730820720",
+    ("nut", "direct"): "8bfc74a9c3d103e4",
+    ("usb", "direct"): "877be346cbc298f2",
+    ("battery", "direct"): "22955b152e3e9e5e",
+    ("peg", "flow"): "153a6ab814dd8f70",
+}
+
+
+@pytest.mark.parametrize(("task", "tactile"), sorted(GOLDEN_LAB))
+def test_the_lab_rung_is_the_one_the_tables_measured(task, tactile):
+    assert rollout_fingerprint(task, tactile, realism="lab") == GOLDEN_LAB[(task, tactile)]
+
+
 @pytest.mark.parametrize(("task", "tactile"), sorted(GOLDEN))
 def test_ideal_reproduces_the_simulation_before_the_ladder(task, tactile):
     assert rollout_fingerprint(task, tactile) == GOLDEN[(task, tactile)]
@@ -301,3 +317,18 @@ def test_the_digest_and_the_datasets_name_the_rung(tmp_path):
         open_dataset(
             TASKS["peg"].dataset_id(), data_dir=tmp_path, expect=DatasetIdentity(realism="ideal")
         )
+
+
+def test_the_documented_table_is_the_rungs():
+    import gromp_envs.core.realism as realism
+
+    scale = {"mm": 1e3, "deg": 180 / math.pi, "mm/N": 1e3}
+    rows = [
+        line.split("|")[1:-1] for line in realism.__doc__.splitlines() if line.startswith("| ``")
+    ]
+    assert [r[0].strip().strip("`") for r in rows] == list(REALISM_KEYS)
+    for key, unit, lab, field in rows:
+        f = scale.get(unit.strip(), 1.0)
+        name = key.strip().strip("`")
+        assert math.isclose(float(lab) / f, getattr(LAB, name), rel_tol=1e-9), name
+        assert math.isclose(float(field) / f, getattr(FIELD, name), rel_tol=1e-9), name

@@ -44,6 +44,33 @@ LED brightness drifts linearly by ``U(-1, 1)`` times this from the reference fra
 shear field of both modes, ``tactile_dropout`` (probability per cell and step that its marker is
 lost and it reads 0) and ``tactile_shear_noise`` (mm, residual flow noise per cell).
 
+The keywords take SI units (m, rad, s, N, m/N; the shear noise is in the shear field's mm); the
+table shows lengths in mm and angles in degrees:
+
+| keyword | unit | ``"lab"`` | ``"field"`` |
+|---|---|---|---|
+| ``proprio_bias_pos`` | mm | 0.3 | 1 |
+| ``proprio_bias_rot`` | deg | 0.1 | 0.3 |
+| ``proprio_noise_pos`` | mm | 0.02 | 0.05 |
+| ``proprio_noise_rot`` | deg | 0.005 | 0.01 |
+| ``latency`` | steps | 1 | 2 |
+| ``exec_noise_pos`` | mm | 0.05 | 0.1 |
+| ``exec_noise_rot`` | deg | 0.01 | 0.02 |
+| ``compliance`` | mm/N | 0.1 | 0.2 |
+| ``push_force`` | N | 1 | 3 |
+| ``push_torque`` | N m | 0.005 | 0.015 |
+| ``push_duration`` | s | 0.2 | 0.2 |
+| ``push_delay`` | s | 2 | 2 |
+| ``fixture_pos`` | mm | 0.3 | 0.8 |
+| ``fixture_rot`` | deg | 0.2 | 0.5 |
+| ``tactile_image_noise`` | grey levels | 2 | 5 |
+| ``tactile_illumination`` | fraction / 10 s | 0.02 | 0.05 |
+| ``tactile_dropout`` | probability | 0.01 | 0.05 |
+| ``tactile_shear_noise`` | mm of shear | 0.01 | 0.03 |
+
+At ``"ideal"`` every value is 0 (``push_duration`` 0.2 s and ``push_delay`` 2 s, unused). Why
+these values: :data:`LAB` and :data:`FIELD`.
+
 All draws of an episode come from a generator seeded by the reset seed (separate from the task's
 ``np_random``), so an episode at a rung starts from the same handoff as at ``"ideal"`` and is a
 deterministic function of its seed.

@@ -133,6 +133,17 @@ class BatteryCoverEnv(GrompEnv):
     behind its seat is a failure. Truncated at 256 steps by ``TimeLimit`` and on a physics
     error.
 
+    ## Realism
+
+    ``realism="ideal"`` (default) is the simulation as documented above; ``"lab"`` and
+    ``"field"`` add the real-cell imperfections of :mod:`gromp_envs.core.realism` (calibration
+    bias and noise of ``proprio``, command latency, set-point error, series compliance, one
+    disturbance pulse on the cover after it first touches the remote body, a per-episode
+    offset of the remote body (body ``battery_body``) in the table plane, gel-camera noise,
+    illumination drift, marker dropout and flow noise), each also a keyword with its unit and
+    lab value documented there (e.g. ``realism="lab", latency=2``). Its yaw turns the rails,
+    so the closing direction turns with it.
+
     ## Arguments
 
     All :class:`~gromp_envs.core.base.GrompEnv` keywords plus:

@@ -105,6 +105,17 @@ class PegInsertionEnv(GrompEnv):
     above the mouth is a failure, however close. Truncated at 256 steps by ``TimeLimit`` and on a
     physics error (``info["physics_error"]``).
 
+    ## Realism
+
+    ``realism="ideal"`` (default) is the simulation as documented above; ``"lab"`` and
+    ``"field"`` add the real-cell imperfections of :mod:`gromp_envs.core.realism` (calibration
+    bias and noise of ``proprio``, command latency, set-point error, series compliance, one
+    disturbance pulse on the peg after it first touches the collar, a per-episode offset
+    of the collar (body ``collar``) in the table plane, gel-camera noise, illumination drift,
+    marker dropout and flow noise), each also a keyword with its unit and lab value
+    documented there (e.g. ``realism="lab", latency=2``). At ``"lab"`` the collar
+    moves by 0.3 mm per axis (standard deviation), more than the 0.25 mm clearance.
+
     ## Arguments
 
     All :class:`~gromp_envs.core.base.GrompEnv` keywords (``render_mode``, ``action_mode``,

@@ -146,6 +146,17 @@ class USBInsertionEnv(GrompEnv):
     receptacle held aligned in front of the plug is a failure, however close. Truncated at 256
     steps by ``TimeLimit`` and on a physics error.
 
+    ## Realism
+
+    ``realism="ideal"`` (default) is the simulation as documented above; ``"lab"`` and
+    ``"field"`` add the real-cell imperfections of :mod:`gromp_envs.core.realism` (calibration
+    bias and noise of ``proprio``, command latency, set-point error, series compliance, one
+    disturbance pulse on the receptacle after it first touches the plug, a per-episode offset
+    of the plug (body ``usb_plug``) in the table plane, gel-camera noise, illumination drift,
+    marker dropout and flow noise), each also a keyword with its unit and lab value
+    documented there (e.g. ``realism="lab", latency=2``). At ``"lab"`` the plug moves
+    by 0.3 mm per axis (standard deviation), twice the 0.15 mm clearance.
+
     ## Arguments
 
     All :class:`~gromp_envs.core.base.GrompEnv` keywords plus:

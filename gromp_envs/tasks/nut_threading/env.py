@@ -117,6 +117,17 @@ class NutThreadingEnv(GrompEnv):
     engagement, is a failure. Truncated at 256 steps by ``TimeLimit`` and on a physics error
     (``info["physics_error"]``).
 
+    ## Realism
+
+    ``realism="ideal"`` (default) is the simulation as documented above; ``"lab"`` and
+    ``"field"`` add the real-cell imperfections of :mod:`gromp_envs.core.realism` (calibration
+    bias and noise of ``proprio``, command latency, set-point error, series compliance, one
+    disturbance pulse on the nut after it first touches the bolt, a per-episode offset
+    of the bolt (body ``bolt``) in the table plane, gel-camera noise, illumination drift,
+    marker dropout and flow noise), each also a keyword with its unit and lab value
+    documented there (e.g. ``realism="lab", latency=2``). The bolt's turn about its
+    own vertical axis does not change the thread; its position does.
+
     ## Arguments
 
     All :class:`~gromp_envs.core.base.GrompEnv` keywords (``render_mode``, ``action_mode``,

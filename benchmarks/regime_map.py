@@ -1,0 +1,313 @@
+"""The regime map: where GrOMP helps, task by task and rung by rung of the realism ladder.
+
+Usage::
+
+    python -m benchmarks.regime_map [--rungs ideal lab field] [--settings paper ours]
+        [--tasks peg nut usb battery] [--counts 20] [--trials 20] [--workers 2]
+        [--out outputs/regime-map] [--dir RUNG:SETTING=PATH ...] [--report-only]
+
+For every rung (:data:`gromp_envs.core.realism.RUNGS`) and Diffusion Policy setting it runs one
+:mod:`benchmarks.sweep` (the one experiment loop; resumable, so an interrupted map continues)
+into ``<out>/<rung>-<setting>``, all arms on the same seeds:
+
+- ``paper``: the paper's DP (shear and proprioception, tool frame) on kinesthetic
+  demonstrations (``--dp-inhand none --style kinesthetic``);
+- ``ours``: the object-frame DP on the tactile in-hand estimate, clean demonstrations (the
+  quick profile's default).
+
+Arms: ``dp``, ``gromp`` (the package's default), ``gromp-paper`` (the paper's method exactly),
+``gromp-oracle`` (a bound), ``hold`` and ``expert``. ``--dir RUNG:SETTING=PATH`` reads a sweep
+that already ran with those settings instead of running it (the check that it did is the
+``realism`` and ``dp_frame`` columns of its results).
+
+Printed (and written to ``<out>/regime_map.md``): per task and rung, ``k/n [95 % Wilson]`` of
+every arm in both settings, the paired difference ``gromp - dp`` (Newcombe interval, exact
+McNemar p) and the DP's mean off-manifold residual (the object pose's distance from the scoring
+manifold at the GrOMP arm's dimension, normalised twist units). Figures: ``regime_success.png``
+(success against rung, one panel per task) and ``regime_effect.png`` (the GrOMP effect against
+the DP's residual).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from collections import defaultdict
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from benchmarks import stats
+from benchmarks.report import load_rows
+
+#: DP settings: the sweep flags of each (see the module docstring) and the DP's frame.
+SETTINGS: dict[str, tuple[tuple[str, ...], str]] = {
+    "paper": (("--dp-inhand", "none", "--style", "kinesthetic"), "tool"),
+    "ours": ((), "object"),
+}
+#: The arms every sweep of the map runs.
+ARMS = ("dp", "gromp", "gromp-paper", "gromp-oracle", "hold", "expert")
+
+
+def sweep_argv(
+    rung: str, setting: str, out: Path, tasks: list[str], counts: list[int], trials: int, workers
+) -> list[str]:
+    """The ``benchmarks.sweep`` command line of one (rung, setting) sweep of the map."""
+    argv = ["--profile", "quick", "--tasks", *tasks, "--counts", *map(str, counts)]
+    argv += ["--trials", str(trials), "--arms", *ARMS, "--realism", rung, "--out", str(out)]
+    argv += list(SETTINGS[setting][0])
+    if workers:
+        argv += ["--workers", str(workers)]
+    return argv
+
+
+def check_sweep(rows: list[dict], rung: str, setting: str, path: Path) -> None:
+    """ValueError unless the sweep at ``path`` ran at ``rung`` with ``setting``'s DP."""
+    frame = SETTINGS[setting][1]
+    for r in rows:
+        found = r.get("realism") or "ideal"  # sweeps from before the ladder ran at ideal
+        if found != rung:
+            raise ValueError(f"{path} ran at realism {found!r}, not {rung!r}")
+        if r["arm"] == "dp" and r["dp_frame"] != frame:
+            raise ValueError(f"{path}: its DP is {r['dp_frame']}-frame, {setting!r} is {frame}")
+
+
+def summarise(runs: dict[tuple[str, str], list[dict]]) -> dict[str, Any]:
+    """``{task: {rung: {setting: {...}}}}``: per arm ``Proportion``, the paired ``gromp - dp``
+    and ``gromp-paper - dp`` comparisons, the DP's mean residual and the trial count."""
+    out: dict = defaultdict(lambda: defaultdict(dict))
+    for (rung, setting), rows in runs.items():
+        from gromp_envs.tasks.registry import task_names
+
+        present = {r["task"] for r in rows}
+        tasks = [t for t in task_names() if t in present] + ["all"]
+        for task in tasks:
+            sel = [r for r in rows if task == "all" or r["task"] == task]
+            by_arm: dict = defaultdict(dict)
+            for r in sel:
+                by_arm[r["arm"]][(r["task"], r["replication"], r["count"], r["trial"])] = r
+            entry: dict[str, Any] = {"arms": {}, "paired": {}}
+            for arm, trials in by_arm.items():
+                k = sum(int(t["success"]) for t in trials.values())
+                entry["arms"][arm] = stats.proportion(k, len(trials))
+            for other in ("gromp", "gromp-paper"):
+                if other in by_arm and "dp" in by_arm:
+                    keys = sorted(set(by_arm[other]) & set(by_arm["dp"]), key=str)
+                    for key in keys:
+                        if by_arm[other][key]["seed"] != by_arm["dp"][key]["seed"]:
+                            raise ValueError(f"{task} {rung} {setting}: unpaired seeds at {key}")
+                    if keys:
+                        entry["paired"][other] = stats.paired_comparison(
+                            [by_arm[other][k]["success"] for k in keys],
+                            [by_arm["dp"][k]["success"] for k in keys],
+                        )
+            dp = list(by_arm.get("dp", {}).values())
+            entry["dp_residual"] = (
+                float(np.mean([t["residual_mean"] for t in dp])) if dp else float("nan")
+            )
+            out[task][rung][setting] = entry
+    return out
+
+
+def _cell(p: stats.Proportion | None) -> str:
+    return "" if p is None else f"{p.successes}/{p.trials} [{p.low:.2f}, {p.high:.2f}]"
+
+
+def _diff(c: stats.PairedComparison | None) -> str:
+    if c is None:
+        return ""
+    interval = f"[{c.low:+.2f}, {c.high:+.2f}]"
+    return f"{c.difference:+.2f} {interval}, p = {c.p_value:.2g} ({c.only_a}:{c.only_b})"
+
+
+def markdown(summary: dict, rungs: list[str], settings: list[str]) -> str:
+    """The map as Markdown tables, one per setting."""
+    lines = []
+    for setting in settings:
+        frame = SETTINGS[setting][1]
+        lines += [
+            f"**{setting}** ({frame}-frame DP)",
+            "",
+            "| task | rung | dp | gromp | gromp-paper | gromp-oracle (bound) | hold | expert "
+            "| gromp - dp | gromp-paper - dp | DP residual |",
+            "|---|---|---|---|---|---|---|---|---|---|---|",
+        ]
+        for task in summary:
+            for rung in rungs:
+                e = summary[task].get(rung, {}).get(setting)
+                if e is None:
+                    continue
+                a = e["arms"]
+                name = f"**{task}**" if task == "all" else task
+                lines.append(
+                    f"| {name} | {rung} | {_cell(a.get('dp'))} | {_cell(a.get('gromp'))} | "
+                    f"{_cell(a.get('gromp-paper'))} | {_cell(a.get('gromp-oracle'))} | "
+                    f"{_cell(a.get('hold'))} | {_cell(a.get('expert'))} | "
+                    f"{_diff(e['paired'].get('gromp'))} | "
+                    f"{_diff(e['paired'].get('gromp-paper'))} | {e['dp_residual']:.3f} |"
+                )
+        lines.append("")
+    return "\n".join(lines)
+
+
+def plot(summary: dict, rungs: list[str], settings: list[str], out: Path) -> list[Path]:
+    """``regime_success.png`` and ``regime_effect.png`` (see the module docstring)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    tasks = [t for t in summary if t != "all"]
+    fig, axes = plt.subplots(1, len(tasks), figsize=(4 * len(tasks), 3.4), squeeze=False)
+    x = np.arange(len(rungs))
+    styles = {"paper": "-", "ours": "--"}
+    for ax, task in zip(axes[0], tasks, strict=True):
+        for setting in settings:
+            for arm, color in (("dp", "C0"), ("gromp", "C1"), ("gromp-paper", "C2")):
+                ps = [
+                    summary[task].get(r, {}).get(setting, {}).get("arms", {}).get(arm)
+                    for r in rungs
+                ]
+                if all(p is None for p in ps):
+                    continue
+                y = np.array([np.nan if p is None else p.rate for p in ps])
+                lo = np.array([np.nan if p is None else p.rate - p.low for p in ps])
+                hi = np.array([np.nan if p is None else p.high - p.rate for p in ps])
+                ax.errorbar(
+                    x + (0.04 if setting == "ours" else -0.04),
+                    y,
+                    yerr=[lo, hi],
+                    fmt="o" + styles[setting],
+                    color=color,
+                    capsize=2,
+                    label=f"{arm} ({setting})",
+                )
+        ax.set_xticks(x, rungs)
+        ax.set_ylim(-0.05, 1.05)
+        ax.set_title(task)
+        ax.set_xlabel("realism rung")
+    axes[0][0].set_ylabel("success rate (95 % Wilson)")
+    axes[0][-1].legend(fontsize=7, loc="lower left")
+    fig.tight_layout()
+    success_png = out / "regime_success.png"
+    fig.savefig(success_png, dpi=120)
+    plt.close(fig)
+
+    fig, ax = plt.subplots(figsize=(5.5, 4))
+    markers = {"paper": "o", "ours": "s"}
+    for i, task in enumerate(tasks):
+        for rung in rungs:
+            for setting in settings:
+                e = summary[task].get(rung, {}).get(setting)
+                if e is None or "gromp" not in e["paired"]:
+                    continue
+                c = e["paired"]["gromp"]
+                ax.errorbar(
+                    e["dp_residual"],
+                    c.difference,
+                    yerr=[[c.difference - c.low], [c.high - c.difference]],
+                    fmt=markers[setting],
+                    color=f"C{i}",
+                    capsize=2,
+                )
+                ax.annotate(
+                    rung,
+                    (e["dp_residual"], c.difference),
+                    fontsize=6,
+                    xytext=(3, 3),
+                    textcoords="offset points",
+                )
+    for i, task in enumerate(tasks):
+        ax.plot([], [], "o", color=f"C{i}", label=task)
+    for setting in settings:
+        ax.plot([], [], markers[setting], color="grey", label=f"{setting} DP")
+    ax.axhline(0.0, color="k", lw=0.5)
+    ax.set_xlabel("DP's mean off-manifold residual")
+    ax.set_ylabel("gromp - dp (paired, 95 % Newcombe)")
+    ax.legend(fontsize=7)
+    fig.tight_layout()
+    effect_png = out / "regime_effect.png"
+    fig.savefig(effect_png, dpi=120)
+    plt.close(fig)
+    return [success_png, effect_png]
+
+
+def _parse_dirs(items: list[str]) -> dict[tuple[str, str], Path]:
+    out = {}
+    for item in items:
+        key, sep, path = item.partition("=")
+        rung, sep2, setting = key.partition(":")
+        if not sep or not sep2 or setting not in SETTINGS:
+            raise ValueError(f"--dir expects RUNG:SETTING=PATH with SETTING in {list(SETTINGS)}")
+        out[(rung, setting)] = Path(path)
+    return out
+
+
+def main(argv: list[str] | None = None) -> int:
+    from gromp_envs.core.realism import RUNGS
+    from gromp_envs.tasks.registry import task_names
+
+    p = argparse.ArgumentParser(
+        prog="python -m benchmarks.regime_map", description=__doc__.split("\n")[0]
+    )
+    p.add_argument("--rungs", nargs="+", choices=list(RUNGS), default=list(RUNGS))
+    p.add_argument("--settings", nargs="+", choices=list(SETTINGS), default=list(SETTINGS))
+    p.add_argument("--tasks", nargs="+", choices=list(task_names()), default=list(task_names()))
+    p.add_argument("--counts", nargs="+", type=int, default=[20])
+    p.add_argument("--trials", type=int, default=20)
+    p.add_argument("--workers", type=int, default=None)
+    p.add_argument("--out", default="outputs/regime-map")
+    p.add_argument("--dir", action="append", default=[], metavar="RUNG:SETTING=PATH")
+    p.add_argument("--report-only", action="store_true", help="read the sweeps, run none")
+    args = p.parse_args(argv)
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    try:
+        given = _parse_dirs(args.dir)
+    except ValueError as err:
+        print(f"error: {err}", file=sys.stderr)
+        return 2
+    runs: dict[tuple[str, str], list[dict]] = {}
+    for rung in args.rungs:
+        for setting in args.settings:
+            path = given.get((rung, setting), out / f"{rung}-{setting}")
+            if (rung, setting) not in given and not args.report_only:
+                from benchmarks import sweep
+
+                argv_s = sweep_argv(
+                    rung, setting, path, args.tasks, args.counts, args.trials, args.workers
+                )
+                print(f"== {rung} / {setting}: python -m benchmarks.sweep {' '.join(argv_s)}")
+                code = sweep.main([*argv_s, "--no-progress"])
+                if code:
+                    return code
+            if not (path / "results.csv").exists():
+                print(f"-- {rung} / {setting}: no results at {path}, skipped")
+                continue
+            rows = [r for r in load_rows(path) if r["task"] in args.tasks]
+            try:
+                check_sweep(rows, rung, setting, path)
+            except ValueError as err:
+                print(f"error: {err}", file=sys.stderr)
+                return 2
+            runs[(rung, setting)] = rows
+    if not runs:
+        print("error: no sweep results to map", file=sys.stderr)
+        return 2
+    summary = summarise(runs)
+    rungs = [r for r in args.rungs if any(k[0] == r for k in runs)]
+    settings = [s for s in args.settings if any(k[1] == s for k in runs)]
+    text = markdown(summary, rungs, settings)
+    print(text)
+    (out / "regime_map.md").write_text(text + "\n")
+    sources = {f"{r}:{s}": str(given.get((r, s), out / f"{r}-{s}")) for r, s in runs}
+    (out / "regime_map.json").write_text(json.dumps({"sources": sources}, indent=1) + "\n")
+    for path in plot(summary, rungs, settings, out):
+        print(f"figure: {path}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
