@@ -577,3 +577,21 @@ def test_ray_backend_matches_local_pool(tmp_path, local_run, data_dir):
                 assert float(a[key]) == pytest.approx(float(b[key]), rel=1e-6, abs=1e-9)
             else:
                 assert a[key] == b[key], key
+
+
+def test_a_sweep_at_a_realism_rung(tmp_path, data_dir):
+    """``realism`` reaches every env of a sweep: its pool is another dataset (the rung is in its
+    identity), its rows name the rung, and the privileged expert still does the task."""
+    from benchmarks import pipeline
+
+    lab = _tiny(realism="lab", arms=("dp", "hold", "expert"), max_predictions=16)
+    assert pipeline.demo_dataset_id("peg", lab) != pipeline.demo_dataset_id("peg", _tiny())
+    assert pipeline.demo_identity("peg", lab).realism == "lab"
+    results = sweep.run_sweep(lab, tmp_path, data_dir=data_dir, workers=1, progress=False)
+    rows = _rows(results)
+    assert rows and {r["realism"] for r in rows} == {"lab"}
+    expert = [int(r["success"]) for r in rows if r["arm"] == "expert"]
+    assert sum(expert) == len(expert)
+    assert not any(int(r["success"]) for r in rows if r["arm"] == "hold")
+    with pytest.raises(ValueError, match="unknown realism rung 'lab2'"):
+        _tiny(realism="lab2")
