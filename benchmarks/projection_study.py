@@ -219,6 +219,7 @@ class StudyConfig:
     bandit: BanditSpec | None = field(default_factory=BanditSpec)
     seed: int = 0
     tactile: str = "direct"
+    realism: str = "ideal"
     #: Demonstration counts of the goal-displacement and coverage tables (no rollouts: cheap).
     displacement_demos: tuple[int, ...] = (10, 20, 100)
 
@@ -226,6 +227,10 @@ class StudyConfig:
         unknown = [t for t in self.tasks if t not in TASK_IDS]
         if unknown:
             raise ValueError(f"unknown task(s) {unknown}; choose from {sorted(TASK_IDS)}")
+        from gromp_envs.core.realism import RUNGS
+
+        if self.realism not in RUNGS:
+            raise ValueError(f"unknown realism rung {self.realism!r}; choose from {list(RUNGS)}")
         for b in self.blocks:
             if b.spread not in SPREADS:
                 raise ValueError(f"block {b.name}: spread must be one of {SPREADS}")
@@ -467,19 +472,23 @@ def spread_kwargs(task: str, spread: str) -> dict[str, Any]:
     return out
 
 
-def _env(task: str, condition: str, horizon: int, tactile: str):
+def _env(task: str, condition: str, horizon: int, tactile: str, realism: str = "ideal"):
     """The study env of a task and condition (cached per reset spread)."""
-    return _env_cached(task, split_condition(condition)[0], horizon, tactile)
+    return _env_cached(task, split_condition(condition)[0], horizon, tactile, realism)
 
 
 @functools.lru_cache(maxsize=8)
-def _env_cached(task: str, spread: str, horizon: int, tactile: str):
+def _env_cached(task: str, spread: str, horizon: int, tactile: str, realism: str):
     import gymnasium as gym
 
     import gromp_envs  # noqa: F401
 
     return gym.make(
-        TASK_IDS[task], tactile=tactile, max_episode_steps=horizon, **spread_kwargs(task, spread)
+        TASK_IDS[task],
+        tactile=tactile,
+        max_episode_steps=horizon,
+        realism=realism,
+        **spread_kwargs(task, spread),
     )
 
 
@@ -500,7 +509,14 @@ def trial_seeds(base_seed: int, trial: int) -> tuple[int, int, int]:
 
 
 def collect_demos(
-    task: str, spread: str, n: int, seed: int, tactile: str, out: Path, log=print
+    task: str,
+    spread: str,
+    n: int,
+    seed: int,
+    tactile: str,
+    out: Path,
+    log=print,
+    realism: str = "ideal",
 ) -> list[dict[str, np.ndarray]]:
     """``n`` successful expert demonstrations (``T_so``, ``T_st`` per step), cached in
     ``out/demos/<task>_<condition>.npz`` (grown on demand, attempts seeded as the collection
@@ -519,7 +535,7 @@ def collect_demos(
             attempts = int(z["attempts"])
     if len(eps) >= n:
         return eps[:n]
-    env = _env(task, spread, 256, tactile)
+    env = _env(task, spread, 256, tactile, realism)
     expert = _make_expert(env, split_condition(spread)[1])
     t0 = time.perf_counter()
     while len(eps) < n:
@@ -689,11 +705,21 @@ def block_jobs(config: StudyConfig) -> list[Job]:
 
 @functools.lru_cache(maxsize=64)
 def _manifold(
-    task: str, spread: str, variant: str, frame: str, demos: int, out: str, seed: int, tactile: str
+    task: str,
+    spread: str,
+    variant: str,
+    frame: str,
+    demos: int,
+    out: str,
+    seed: int,
+    tactile: str,
+    realism: str = "ideal",
 ):
     from gromp_policies.manifold import TaskManifold
 
-    eps = collect_demos(task, spread, demos, seed, tactile, Path(out), log=lambda *_: None)
+    eps = collect_demos(
+        task, spread, demos, seed, tactile, Path(out), log=lambda *_: None, realism=realism
+    )
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         return TaskManifold.fit(eps, frame=frame, tolerance=None, **manifold_options(variant))
@@ -730,7 +756,7 @@ def run_rollout(job: Job, config: StudyConfig, out: Path) -> dict[str, Any]:
     from gromp_policies.wrapper import GrOMPWrapper
 
     t0, c0 = time.perf_counter(), time.process_time()
-    base = _env(job.task, job.spread, config.horizon, config.tactile)
+    base = _env(job.task, job.spread, config.horizon, config.tactile, config.realism)
     env = base
     arm = job.arm
     if arm.variant is not None:
@@ -743,6 +769,7 @@ def run_rollout(job: Job, config: StudyConfig, out: Path) -> dict[str, Any]:
             os.fspath(out),
             config.seed,
             config.tactile,
+            config.realism,
         )
         env = GrOMPWrapper(base, m, dim=arm.dim, frame=arm.frame)
     policy = NoisyExpert(base, job.error, split_condition(job.spread)[1])
@@ -889,6 +916,7 @@ def run_bandit(
         os.fspath(out),
         config.seed,
         config.tactile,
+        config.realism,
     )
     seed = int(
         np.random.SeedSequence([config.seed, 29, list(TASK_IDS).index(task)]).generate_state(1)[0]
@@ -1300,14 +1328,14 @@ def plot_displacement(disp: dict, path: Path) -> None:
 # ================================================================================ driver
 
 
-def physics_fingerprint(task: str, seed: int, tactile: str) -> str:
+def physics_fingerprint(task: str, seed: int, tactile: str, realism: str = "ideal") -> str:
     """Digest of one seeded, noiseless expert episode (steps and final object pose to 0.1 um):
     cached rollouts are only valid for the simulator that produced them."""
     import hashlib
 
     from gromp_envs.experts import make_expert
 
-    env = _env(task, "default", 256, tactile)
+    env = _env(task, "default", 256, tactile, realism)
     expert = make_expert(env)
     env_seed, expert_seed = attempt_seeds(seed, 0)
     obs, info = env.reset(seed=env_seed)
@@ -1338,6 +1366,7 @@ def check_identity(config: StudyConfig, out: Path, log=print) -> dict[str, Any]:
         "seed": config.seed,
         "horizon": config.horizon,
         "tactile": config.tactile,
+        "realism": config.realism,
         "judge_version": JUDGE_VERSION,
         "handoff_scale": HANDOFF_SCALE,
         "chunk": CHUNK,
@@ -1350,13 +1379,15 @@ def check_identity(config: StudyConfig, out: Path, log=print) -> dict[str, Any]:
         # source) per spread, and a behavioural one (a seeded expert episode: covers the expert)
         fps = {
             f"{task}/{spread}": getattr(
-                _env(task, spread, config.horizon, config.tactile).unwrapped,
+                _env(task, spread, config.horizon, config.tactile, config.realism).unwrapped,
                 "physics_digest",
                 "n/a",
             )
             for spread in spreads
         }
-        fps[f"{task}/expert"] = physics_fingerprint(task, config.seed, config.tactile)
+        fps[f"{task}/expert"] = physics_fingerprint(
+            task, config.seed, config.tactile, config.realism
+        )
         for key, fp in fps.items():
             if ident["physics"].get(key, fp) != fp:
                 raise ValueError(
@@ -1389,14 +1420,15 @@ def run_study(
 
     log(
         f"projection study: tasks {list(config.tasks)}, {config.seeds} trials per cell, horizon "
-        f"{config.horizon} steps, tactile={config.tactile!r} (the expert reads privileged state: "
+        f"{config.horizon} steps, tactile={config.tactile!r}, realism={config.realism!r} (the "
+        "expert reads privileged state: "
         f"this study is about projection, not sensing), oracle T_to, judge v{JUDGE_VERSION}"
     )
     t0 = time.perf_counter()
     log("demonstrations:")
     for spread, n in sorted(config.max_demos.items()):
         for task in config.tasks:
-            collect_demos(task, spread, n, config.seed, config.tactile, out, log)
+            collect_demos(task, spread, n, config.seed, config.tactile, out, log, config.realism)
 
     # goal displacement and held-out coverage (cheap, no rollouts)
     disp: dict = {}
@@ -1416,8 +1448,20 @@ def run_study(
     ]
     for key in sorted(set(cells)):
         task, spread, v, n = key
-        m = _manifold(task, spread, v, "object", n, os.fspath(out), config.seed, config.tactile)
-        demos = collect_demos(task, spread, n, config.seed, config.tactile, out, log)
+        m = _manifold(
+            task,
+            spread,
+            v,
+            "object",
+            n,
+            os.fspath(out),
+            config.seed,
+            config.tactile,
+            config.realism,
+        )
+        demos = collect_demos(
+            task, spread, n, config.seed, config.tactile, out, log, config.realism
+        )
         disp[key] = goal_displacement(m, demos)
         c = m.coverage(tolerance=CLEARANCE[task])
         cov[key] = {
@@ -1450,7 +1494,8 @@ def run_study(
         "",
         f"Profile: {config.seeds} trials per cell on the same seeds across arms; horizon "
         f"{config.horizon} steps; scripted expert with controlled command errors; oracle T_to; "
-        f"tactile={config.tactile!r} (the expert reads privileged state; the study is about "
+        f"tactile={config.tactile!r}; realism={config.realism!r} (the expert reads privileged "
+        "state; the study is about "
         f"projection); judge v{JUDGE_VERSION} (`check_success()`).",
         "",
     ]
@@ -1495,6 +1540,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--seeds", type=int, default=None, help="trials per cell")
     parser.add_argument("--workers", type=int, default=1, help="parallel rollout processes")
     parser.add_argument("--seed", type=int, default=None, help="base seed (demos and trials)")
+    parser.add_argument("--realism", default=None, help="realism rung: ideal, lab or field")
     parser.add_argument(
         "--tables-only",
         action="store_true",
@@ -1509,6 +1555,7 @@ def main(argv: list[str] | None = None) -> int:
             ("tasks", tuple(args.tasks) if args.tasks else None),
             ("seeds", args.seeds),
             ("seed", args.seed),
+            ("realism", args.realism),
         )
         if v is not None
     }
