@@ -20,6 +20,10 @@ Arms: ``dp``, ``gromp`` (the package's default), ``gromp-paper`` (the paper's me
 that already ran with those settings instead of running it (the check that it did is the
 ``realism`` and ``dp_frame`` columns of its results).
 
+``--trials-file`` reports from the compact per-trial file a run writes
+(``<out>/regime_trials.csv``; the one behind the tables in benchmarks/README.md is
+``benchmarks/results/regime_trials.csv``, and a test re-derives the quoted tables from it).
+
 Printed (and written to ``<out>/regime_map.md``): per task and rung, ``k/n [95 % Wilson]`` of
 every arm in both settings, the paired difference ``gromp - dp`` (Newcombe interval, exact
 McNemar p) and the DP's mean off-manifold residual (the object pose's distance from the scoring
@@ -31,6 +35,7 @@ the DP's residual).
 from __future__ import annotations
 
 import argparse
+import csv
 import json
 import sys
 from collections import defaultdict
@@ -72,6 +77,65 @@ def check_sweep(rows: list[dict], rung: str, setting: str, path: Path) -> None:
             raise ValueError(f"{path} ran at realism {found!r}, not {rung!r}")
         if r["arm"] == "dp" and r["dp_frame"] != frame:
             raise ValueError(f"{path}: its DP is {r['dp_frame']}-frame, {setting!r} is {frame}")
+
+
+#: Columns of the map's compact per-trial file (``regime_trials.csv``): what the tables are
+#: computed from, so that a quoted table can be re-derived and checked without the sweeps.
+TRIAL_COLUMNS = (
+    "rung",
+    "setting",
+    "task",
+    "replication",
+    "count",
+    "trial",
+    "seed",
+    "arm",
+    "success",
+    "residual_mean",
+)
+
+
+def write_trials(runs: dict[tuple[str, str], list[dict]], path: Path) -> None:
+    """The per-trial outcomes of every sweep of the map, in :data:`TRIAL_COLUMNS`."""
+    with path.open("w", newline="") as f:
+        w = csv.writer(f)
+        w.writerow(TRIAL_COLUMNS)
+        for (rung, setting), rows in runs.items():
+            for r in rows:
+                w.writerow(
+                    [rung, setting]
+                    + [r[k] for k in TRIAL_COLUMNS[2:-1]]
+                    + [f"{float(r['residual_mean']):.6f}"]
+                )
+
+
+def read_trials(path: Path) -> dict[tuple[str, str], list[dict]]:
+    """:func:`write_trials`' file back as ``{(rung, setting): rows}``.
+
+    Raises:
+        ValueError: a file without the map's columns.
+    """
+    with Path(path).open() as f:
+        reader = csv.DictReader(f)
+        if tuple(reader.fieldnames or ()) != TRIAL_COLUMNS:
+            raise ValueError(f"{path}: not a regime-map trials file (columns {TRIAL_COLUMNS})")
+        runs: dict[tuple[str, str], list[dict]] = defaultdict(list)
+        for r in reader:
+            for k in ("replication", "count", "trial", "seed", "success"):
+                r[k] = int(r[k])
+            r["residual_mean"] = float(r["residual_mean"])
+            runs[(r["rung"], r["setting"])].append(r)
+    return dict(runs)
+
+
+def report(
+    runs: dict[tuple[str, str], list[dict]], rungs: list[str], settings: list[str]
+) -> tuple[dict, list[str], list[str], str]:
+    """The summary, the rungs and settings present (in the order asked) and the Markdown."""
+    summary = summarise(runs)
+    rungs = [r for r in rungs if any(k[0] == r for k in runs)]
+    settings = [s for s in settings if any(k[1] == s for k in runs)]
+    return summary, rungs, settings, markdown(summary, rungs, settings)
 
 
 def summarise(runs: dict[tuple[str, str], list[dict]]) -> dict[str, Any]:
@@ -261,6 +325,12 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--out", default="outputs/regime-map")
     p.add_argument("--dir", action="append", default=[], metavar="RUNG:SETTING=PATH")
     p.add_argument("--report-only", action="store_true", help="read the sweeps, run none")
+    p.add_argument(
+        "--trials-file",
+        type=Path,
+        default=None,
+        help="report from a regime_trials.csv (e.g. benchmarks/results/regime_trials.csv)",
+    )
     args = p.parse_args(argv)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
@@ -270,7 +340,18 @@ def main(argv: list[str] | None = None) -> int:
         print(f"error: {err}", file=sys.stderr)
         return 2
     runs: dict[tuple[str, str], list[dict]] = {}
-    for rung in args.rungs:
+    if args.trials_file is not None:
+        try:
+            runs = read_trials(args.trials_file)
+        except (OSError, ValueError) as err:
+            print(f"error: {err}", file=sys.stderr)
+            return 2
+        runs = {
+            k: [r for r in v if r["task"] in args.tasks]
+            for k, v in runs.items()
+            if k[0] in args.rungs and k[1] in args.settings
+        }
+    for rung in args.rungs if args.trials_file is None else ():
         for setting in args.settings:
             path = given.get((rung, setting), out / f"{rung}-{setting}")
             if (rung, setting) not in given and not args.report_only:
@@ -296,14 +377,13 @@ def main(argv: list[str] | None = None) -> int:
     if not runs:
         print("error: no sweep results to map", file=sys.stderr)
         return 2
-    summary = summarise(runs)
-    rungs = [r for r in args.rungs if any(k[0] == r for k in runs)]
-    settings = [s for s in args.settings if any(k[1] == s for k in runs)]
-    text = markdown(summary, rungs, settings)
+    summary, rungs, settings, text = report(runs, args.rungs, args.settings)
     print(text)
     (out / "regime_map.md").write_text(text + "\n")
-    sources = {f"{r}:{s}": str(given.get((r, s), out / f"{r}-{s}")) for r, s in runs}
-    (out / "regime_map.json").write_text(json.dumps({"sources": sources}, indent=1) + "\n")
+    if args.trials_file is None:
+        write_trials(runs, out / "regime_trials.csv")
+        sources = {f"{r}:{s}": str(given.get((r, s), out / f"{r}-{s}")) for r, s in runs}
+        (out / "regime_map.json").write_text(json.dumps({"sources": sources}, indent=1) + "\n")
     for path in plot(summary, rungs, settings, out):
         print(f"figure: {path}")
     return 0

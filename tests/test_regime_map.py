@@ -1,0 +1,103 @@
+"""``benchmarks.regime_map``: its statistics, its files and the tables the README quotes."""
+
+from __future__ import annotations
+
+import re
+from pathlib import Path
+
+import pytest
+
+from benchmarks import regime_map
+
+REPO = Path(__file__).resolve().parents[1]
+TRIALS = REPO / "benchmarks" / "results" / "regime_trials.csv"
+
+
+def _rows(rung, setting, outcomes, task="peg", frame=None):
+    """Rows of one sweep: ``outcomes`` maps arm -> list of success flags (trial i, seed 100+i)."""
+    frame = frame or regime_map.SETTINGS[setting][1]
+    rows = []
+    for arm, flags in outcomes.items():
+        for i, s in enumerate(flags):
+            rows.append(
+                {
+                    "task": task,
+                    "replication": 0,
+                    "count": 20,
+                    "trial": i,
+                    "seed": 100 + i,
+                    "arm": arm,
+                    "success": int(s),
+                    "residual_mean": 0.1 * (arm == "dp") + 0.01 * i,
+                    "realism": rung,
+                    "dp_frame": frame if arm == "dp" else "",
+                }
+            )
+    return rows
+
+
+def test_summary_pairs_arms_on_their_seeds():
+    rows = _rows("lab", "paper", {"dp": [1, 0, 0, 1], "gromp": [1, 1, 0, 0], "hold": [0] * 4})
+    s = regime_map.summarise({("lab", "paper"): rows})
+    e = s["peg"]["lab"]["paper"]
+    assert (e["arms"]["dp"].successes, e["arms"]["dp"].trials) == (2, 4)
+    c = e["paired"]["gromp"]
+    assert (c.only_a, c.only_b, c.both, c.neither) == (1, 1, 1, 1)
+    assert e["dp_residual"] == pytest.approx(0.1 + 0.015)
+    assert s["all"]["lab"]["paper"]["arms"]["gromp"].successes == 2
+    rows[4]["seed"] = 999  # gromp's first trial on another seed than dp's
+    with pytest.raises(ValueError, match="unpaired seeds"):
+        regime_map.summarise({("lab", "paper"): rows})
+
+
+def test_a_sweep_of_another_rung_or_dp_is_refused(tmp_path):
+    rows = _rows("lab", "paper", {"dp": [1], "hold": [0]})
+    regime_map.check_sweep(rows, "lab", "paper", tmp_path)
+    with pytest.raises(ValueError, match="ran at realism 'lab', not 'field'"):
+        regime_map.check_sweep(rows, "field", "paper", tmp_path)
+    with pytest.raises(ValueError, match="its DP is tool-frame, 'ours' is object"):
+        regime_map.check_sweep(rows, "lab", "ours", tmp_path)
+    old = [{**r, "realism": ""} for r in _rows("ideal", "paper", {"dp": [1]})]
+    regime_map.check_sweep(old, "ideal", "paper", tmp_path)  # before the ladder: ideal
+
+
+def test_trials_file_round_trip_and_refusal(tmp_path):
+    runs = {
+        ("lab", "paper"): _rows("lab", "paper", {"dp": [1, 0], "gromp": [1, 1]}),
+        ("ideal", "ours"): _rows("ideal", "ours", {"dp": [0, 1], "gromp": [0, 1]}),
+    }
+    path = tmp_path / "trials.csv"
+    regime_map.write_trials(runs, path)
+    back = regime_map.read_trials(path)
+    rungs, settings = ["ideal", "lab", "field"], ["paper", "ours"]
+    assert (
+        regime_map.report(back, rungs, settings)[3] == regime_map.report(runs, rungs, settings)[3]
+    )
+    bad = tmp_path / "bad.csv"
+    bad.write_text("task,arm\npeg,dp\n")
+    with pytest.raises(ValueError, match="not a regime-map trials file"):
+        regime_map.read_trials(bad)
+
+
+def test_sweep_command_lines_name_the_rung_and_the_dp():
+    argv = regime_map.sweep_argv("field", "paper", Path("o"), ["peg"], [20], 20, 2)
+    assert argv[argv.index("--realism") + 1] == "field"
+    assert "--dp-inhand" in argv and "kinesthetic" in argv and "--workers" in argv
+    assert "--dp-inhand" not in regime_map.sweep_argv(
+        "lab", "ours", Path("o"), ["peg"], [20], 20, 0
+    )
+
+
+def test_the_readme_quotes_the_map_its_trials_give():
+    """The regime-map tables in benchmarks/README.md are the ones the committed per-trial file
+    gives: a table edited by hand, or left stale by a new run, fails here."""
+    if not TRIALS.exists():
+        pytest.skip("no committed regime-map trials")
+    text = (REPO / "benchmarks" / "README.md").read_text()
+    m = re.search(r"<!-- regime-map:begin -->\n(.*?)<!-- regime-map:end -->", text, re.S)
+    assert m, "benchmarks/README.md has no regime-map block"
+    runs = regime_map.read_trials(TRIALS)
+    from gromp_envs.core.realism import RUNGS
+
+    quoted = regime_map.report(runs, list(RUNGS), list(regime_map.SETTINGS))[3]
+    assert m.group(1).strip() == quoted.strip()
