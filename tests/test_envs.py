@@ -311,3 +311,28 @@ def test_physics_digest_tracks_what_rollouts_depend_on(env_id):
     env = gym.make(env_id, tactile="direct")
     assert pickle.loads(pickle.dumps(env.unwrapped)).physics_digest == base
     env.close()
+
+
+@pytest.mark.parametrize("mode", ["sync", "async"])
+def test_make_vec_honours_the_declared_autoreset_mode(mode):
+    """The envs declare Gymnasium 1.x's ``NEXT_STEP`` autoreset; ``gym.make_vec`` keeps it in
+    both vectorisation modes and resets a finished sub-env on its next step."""
+    from gymnasium.vector import AutoresetMode
+
+    PEG = "gromp_envs/PegInsertion-v0"
+    assert gym.make(PEG).metadata["autoreset_mode"] == AutoresetMode.NEXT_STEP
+    envs = gym.make_vec(
+        PEG, num_envs=2, vectorization_mode=mode, max_episode_steps=2, tactile="direct"
+    )
+    try:
+        assert envs.metadata["autoreset_mode"] == AutoresetMode.NEXT_STEP
+        obs, _ = envs.reset(seed=0)
+        hold = obs["proprio"]
+        trunc = np.zeros(2, dtype=bool)
+        for _ in range(2):
+            obs, _r, _term, trunc, _info = envs.step(hold)
+        assert trunc.all()  # the time limit ended both episodes
+        obs, reward, term, trunc, _ = envs.step(hold)  # NEXT_STEP: this step is the reset
+        assert not trunc.any() and not term.any() and (reward == 0).all()
+    finally:
+        envs.close()

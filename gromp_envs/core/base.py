@@ -110,6 +110,7 @@ import gymnasium as gym
 import mujoco
 import numpy as np
 from gymnasium import spaces
+from gymnasium.vector import AutoresetMode
 from numpy.typing import NDArray
 
 from gromp_envs.core.controller import (
@@ -291,7 +292,13 @@ class GrompEnv(gym.Env[dict[str, np.ndarray], np.ndarray]):
             lists its keys and defaults.
     """
 
-    metadata: ClassVar[dict[str, Any]] = {"render_modes": ["rgb_array", "human"], "render_fps": 10}
+    #: ``autoreset_mode``: Gymnasium 1.x's default, which ``gym.make_vec`` (sync and async) uses
+    #: unless ``vector_kwargs={"autoreset_mode": ...}`` asks for another.
+    metadata: ClassVar[dict[str, Any]] = {
+        "render_modes": ["rgb_array", "human"],
+        "render_fps": 10,
+        "autoreset_mode": AutoresetMode.NEXT_STEP,
+    }
 
     # ---- task class attributes -------------------------------------------------------------
     model_file: ClassVar[str] = ""
