@@ -45,7 +45,7 @@ from typing import Any
 import numpy as np
 
 from benchmarks import stats
-from benchmarks.report import load_rows
+from benchmarks.report import load_rows, paired_table, success_table
 
 #: DP settings: the sweep flags of each (see the module docstring) and the DP's frame.
 SETTINGS: dict[str, tuple[tuple[str, ...], str]] = {
@@ -140,38 +140,34 @@ def report(
 
 def summarise(runs: dict[tuple[str, str], list[dict]]) -> dict[str, Any]:
     """``{task: {rung: {setting: {...}}}}``: per arm ``Proportion``, the paired ``gromp - dp``
-    and ``gromp-paper - dp`` comparisons, the DP's mean residual and the trial count."""
+    and ``gromp-paper - dp`` comparisons and the DP's mean residual, with an ``"all"`` task
+    (pooled); the sweep report's own :func:`~benchmarks.report.success_table` and
+    :func:`~benchmarks.report.paired_table` (pooled over counts) do the counting and pairing.
+
+    Raises:
+        ValueError: two paired trials that do not share their seed.
+    """
+    from gromp_envs.tasks.registry import task_names
+
     out: dict = defaultdict(lambda: defaultdict(dict))
     for (rung, setting), rows in runs.items():
-        from gromp_envs.tasks.registry import task_names
-
+        table = success_table(rows)
+        paired = {}
+        for other in ("gromp", "gromp-paper"):
+            try:
+                paired[other] = paired_table(rows, other, "dp")
+            except ValueError as err:
+                raise ValueError(f"{rung} {setting}: unpaired seeds: {err}") from None
         present = {r["task"] for r in rows}
-        tasks = [t for t in task_names() if t in present] + ["all"]
-        for task in tasks:
-            sel = [r for r in rows if task == "all" or r["task"] == task]
-            by_arm: dict = defaultdict(dict)
-            for r in sel:
-                by_arm[r["arm"]][(r["task"], r["replication"], r["count"], r["trial"])] = r
-            entry: dict[str, Any] = {"arms": {}, "paired": {}}
-            for arm, trials in by_arm.items():
-                k = sum(int(t["success"]) for t in trials.values())
-                entry["arms"][arm] = stats.proportion(k, len(trials))
-            for other in ("gromp", "gromp-paper"):
-                if other in by_arm and "dp" in by_arm:
-                    keys = sorted(set(by_arm[other]) & set(by_arm["dp"]), key=str)
-                    for key in keys:
-                        if by_arm[other][key]["seed"] != by_arm["dp"][key]["seed"]:
-                            raise ValueError(f"{task} {rung} {setting}: unpaired seeds at {key}")
-                    if keys:
-                        entry["paired"][other] = stats.paired_comparison(
-                            [by_arm[other][k]["success"] for k in keys],
-                            [by_arm["dp"][k]["success"] for k in keys],
-                        )
-            dp = list(by_arm.get("dp", {}).values())
-            entry["dp_residual"] = (
-                float(np.mean([t["residual_mean"] for t in dp])) if dp else float("nan")
-            )
-            out[task][rung][setting] = entry
+        for task in [t for t in task_names() if t in present] + ["all"]:
+            dp = [
+                r["residual_mean"] for r in rows if r["arm"] == "dp" and task in ("all", r["task"])
+            ]
+            out[task][rung][setting] = {
+                "arms": {arm: by_count["all"] for arm, by_count in table[task].items()},
+                "paired": {other: p[task]["all"] for other, p in paired.items() if task in p},
+                "dp_residual": float(np.mean(dp)) if dp else float("nan"),
+            }
     return out
 
 
