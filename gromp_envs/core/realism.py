@@ -87,7 +87,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from gromp_envs.geometry import so3_exp
+from gromp_envs.geometry import se3_inv, so3_exp
 
 #: Seed-sequence tag of the realism generator (kept apart from the task's ``np_random``).
 _RNG_TAG = 0x5EA1_15A
@@ -347,7 +347,7 @@ class RealismEpisode:
         bias_rot = so3_exp(rng.normal(0.0, 1.0, 3) * r.proprio_bias_rot)
         bias_pos = rng.normal(0.0, 1.0, 3) * r.proprio_bias_pos
         self.bias = _rigid(bias_rot, bias_pos)  # T_robot = bias @ T_world
-        self.bias_inv = _rigid(bias_rot.T, -bias_rot.T @ bias_pos)
+        self.bias_inv = se3_inv(self.bias)
         fx = rng.normal(0.0, 1.0, 3) * np.array([r.fixture_pos, r.fixture_pos, r.fixture_rot])
         self.fixture_offset = (np.array([fx[0], fx[1], 0.0]), float(fx[2]))
         angle = rng.uniform(0.0, 2.0 * math.pi)
