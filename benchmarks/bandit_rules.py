@@ -41,6 +41,8 @@ from gromp_policies.bandit import (
     ucb_arms,
 )
 
+from .provenance import reports_provenance
+
 #: Horizons (trials per run): the quick sweep's chain and the paper's protocol.
 HORIZONS = (20, 60)
 #: The paper's settings of its rule (gamma, epsilon).
@@ -263,6 +265,7 @@ def markdown(names: list[str], results: dict[Candidate, dict[tuple[str, int], Re
     return "\n".join(lines)
 
 
+@reports_provenance
 def main(argv: list[str] | None = None) -> int:
     """Print the tables and the chosen rule; exit status 0."""
     parser = argparse.ArgumentParser(prog="python -m benchmarks.bandit_rules", description=__doc__)

@@ -28,6 +28,8 @@ import time
 
 import numpy as np
 
+from .provenance import reports_provenance
+
 #: Manifold dimension of the wrapper rollout.
 WRAPPER_DIM = 2
 
@@ -110,6 +112,7 @@ def task_digest(task: str, seed: int = 0) -> tuple[str, list[bool], list[int]]:
     return h.hexdigest(), successes, lengths
 
 
+@reports_provenance
 def main(argv: list[str] | None = None) -> int:
     from gromp_envs.data import TASKS
 

@@ -204,6 +204,11 @@ class SweepConfig:
         ihp_dir: a trained in-hand pose estimator to use instead of training one per task.
         ihp_sessions: handling sessions of the in-hand dataset the sweep collects per task.
         ihp_epochs: training epochs of the sweep's estimator.
+        ihp_rollouts: rollouts per expert kind (``expert``, ``kinesthetic``, ``expert-noisy``
+            of :mod:`gromp_policies.inhand.rollouts`) recorded on seeds of their own and added
+            to the estimator's training frames, as ``benchmarks.inhand_eval`` trains it: the
+            handling sessions alone never show the part pressed into a chamfer or thread,
+            where the policies take it. ``0`` trains on the sessions only.
         arms: the arms every cell runs (see :func:`resolve_arm`).
         manifold: manifold variant of the default GrOMP arms (``gromp``, ``gromp-oracle``,
             ``gromp-tool``; default ``"goal"``, the goal-anchored PGA; ``gromp-paper`` always
@@ -249,6 +254,7 @@ class SweepConfig:
     ihp_dir: str | None = None
     ihp_sessions: int = 60
     ihp_epochs: int = 40
+    ihp_rollouts: int = 40
     arms: tuple[str, ...] = BASE_ARMS
     manifold: str = "goal"
     bandit_rule: str = ""
@@ -285,6 +291,8 @@ class SweepConfig:
         ):
             if getattr(self, name) < 1:
                 raise ValueError(f"{name} must be >= 1, got {getattr(self, name)}")
+        if self.ihp_rollouts < 0:
+            raise ValueError(f"ihp_rollouts must be >= 0, got {self.ihp_rollouts}")
         if self.inhand not in ("oracle", "ihp"):
             raise ValueError(f"inhand must be 'oracle' or 'ihp', got {self.inhand!r}")
         if self.dp_inhand not in ("none", "ihp"):
@@ -365,6 +373,7 @@ PROFILES: dict[str, SweepConfig] = {
         demo_pool=20,
         ihp_sessions=100,
         ihp_epochs=20,
+        ihp_rollouts=30,
         dp_inhand="ihp",
         dp_frame="object",
     ),
@@ -381,6 +390,7 @@ PROFILES: dict[str, SweepConfig] = {
         tactile="direct",
         ihp_sessions=2,
         ihp_epochs=1,
+        ihp_rollouts=1,
     ),
 }
 

@@ -56,6 +56,8 @@ import numpy as np
 from gromp_envs.layout import TACTILE_MODES
 from gromp_envs.tasks.registry import task_names
 
+from .provenance import reports_provenance
+
 #: Task short names (from the task registry).
 TASKS = task_names()
 
@@ -599,6 +601,7 @@ def markdown_table(results: list[dict[str, Any]]) -> str:
     return "\n".join(rows)
 
 
+@reports_provenance
 def main(argv: list[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     if argv[:1] == ["--table"]:

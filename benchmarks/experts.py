@@ -25,6 +25,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .provenance import reports_provenance
+
 
 @dataclass(frozen=True)
 class ExpertStats:
@@ -121,6 +123,7 @@ def _available(task: str) -> str | None:
     return None
 
 
+@reports_provenance
 def main(argv: list[str] | None = None) -> int:
     from gromp_envs.core.realism import RUNGS
     from gromp_envs.data import TASKS

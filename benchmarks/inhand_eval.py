@@ -52,6 +52,8 @@ import numpy as np
 from gromp_envs.layout import SHEAR_SHAPE
 from gromp_envs.tasks.registry import task_names
 
+from .provenance import reports_provenance
+
 #: Accuracy goals on rollout frames of held-out seeds (issue "in-hand pose estimates that hold
 #: where they are used"), per task: coordinate -> MAE goal (mm for y/z, degrees for theta).
 ROLLOUT_GOALS: dict[str, dict[str, float]] = {
@@ -60,9 +62,6 @@ ROLLOUT_GOALS: dict[str, dict[str, float]] = {
     "battery": {"y": 0.5, "z": 0.5},
     "nut": {"spin": 3.0},
 }
-#: Estimator options per task: the nut's spin about its thread axis (tool z) is estimated as a
-#: fourth coordinate (the thread's torque turns it in the grasp by 10-16 deg per demonstration).
-TASK_OPTIONS: dict[str, dict[str, Any]] = {"nut": {"spin": True}}
 _KEYS = {"y": "mae_y_mm", "z": "mae_z_mm", "theta": "mae_theta_deg", "spin": "mae_spin_deg"}
 #: Accuracy goals of the handling-session / synthetic evaluation and the latency goal.
 GOAL_MAE_MM = 0.5
@@ -397,7 +396,9 @@ def train_estimator(task: str, train_paths: list[Path], args: argparse.Namespace
 
     dataset = restrict_to_range(load_frames(train_paths), task)
     make = IHPConfig.paper if args.model == "vae" else IHPConfig
-    config = make(epochs=args.epochs, seed=args.seed, **TASK_OPTIONS.get(task, {}))
+    from gromp_envs.data import get_task
+
+    config = make(epochs=args.epochs, seed=args.seed, **get_task(task).inhand_options())
     t0 = time.perf_counter()
     out = Path(args.out) if args.out else Path(args.data_dir) / task / f"ihp-{args.model}"
     result = train_ihp(dataset, config, out_dir=out, progress=not args.no_progress)
@@ -738,6 +739,7 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
+@reports_provenance
 def main(argv: Sequence[str] | None = None) -> dict[str, Any]:
     args = build_parser().parse_args(argv)
     args.command = "python -m benchmarks.inhand_eval " + " ".join(

@@ -42,6 +42,7 @@ import numpy as np
 
 from gromp_envs.tasks.registry import task_index, task_names
 
+from .provenance import reports_provenance
 from .stats import paired_comparison, wilson_interval
 
 #: The goal: GrOMP with the estimate within this of GrOMP with the true pose.
@@ -135,6 +136,7 @@ def run_trial(task: str, policy: Any, manifold: Any, dim: int, inhand: Any, seed
         env.close()
 
 
+@reports_provenance
 def main(argv: list[str] | None = None) -> dict[str, Any]:
     from gromp_policies.inhand.config import MODEL_KINDS
 

@@ -43,6 +43,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .provenance import reports_provenance
+
 #: Optional modules that register more sections on import (in this order).
 PLUGIN_MODULES: tuple[str, ...] = (
     ".latency_diffusion",  # DiffusionPolicy inference (gromp_policies.diffusion)
@@ -253,6 +255,7 @@ def inhand_section(cfg: LatencyConfig) -> list[Measurement]:
 # =============================================================================================
 
 
+@reports_provenance
 def main(argv: list[str] | None = None) -> int:
     load_plugins()
     parser = argparse.ArgumentParser(

@@ -18,6 +18,8 @@ from gromp_policies.bandit import ManifoldBandit
 from gromp_policies.lie import se3_exp, se3_inv, se3_log
 from gromp_policies.manifold import TaskManifold
 
+from .provenance import reports_provenance
+
 #: M20 coarse thread pitch (m per turn).
 M20_PITCH = 2.5e-3
 
@@ -61,6 +63,7 @@ def simulate_bandit(bandit: ManifoldBandit, trials: int, seed: int) -> list[int]
     return arms
 
 
+@reports_provenance
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m benchmarks.manifold_demo", description=__doc__)
     parser.add_argument("--episodes", type=int, default=20)

@@ -34,6 +34,8 @@ from typing import Any
 
 import numpy as np
 
+from .provenance import reports_provenance
+
 #: Longest message quoted in the table (the full message is in ``--json``).
 QUOTE_CHARS = 150
 
@@ -668,6 +670,7 @@ def format_table(results: Sequence[Result]) -> str:
     return "\n".join(rows)
 
 
+@reports_provenance
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(
         prog="python -m benchmarks.misuse", description=__doc__.split("\n")[0]

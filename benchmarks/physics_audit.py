@@ -50,6 +50,8 @@ import numpy as np
 
 from gromp_envs.data.schema import EXPERT_STYLES
 
+from .provenance import reports_provenance
+
 #: Offsets of the open-loop replay: sideways (m) and tilt (rad).
 LATERAL_GRID = (0.0, 0.00025, 0.0005, 0.00075, 0.001, 0.0015, 0.002)
 TILT_GRID = tuple(math.radians(a) for a in (0.0, 0.5, 1.0, 1.5, 2.0, 3.0))
@@ -510,6 +512,7 @@ def replay_table(results: list[dict[str, Any]]) -> str:
     return "\n".join(rows)
 
 
+@reports_provenance
 def main(argv: list[str] | None = None) -> list[dict[str, Any]]:
     from gromp_envs.data import TASKS
 

@@ -318,21 +318,27 @@ def _inhand_record_path(path: Path) -> Path:
     return path.with_name(path.name + ".identity.json")
 
 
-def _inhand_identity(task: str, config: SweepConfig) -> dict[str, Any]:
-    """What the sweep requires of ``task``'s in-hand dataset."""
+def _inhand_identity(
+    task: str, config: SweepConfig, n: int | None = None, base_seed: int | None = None
+) -> dict[str, Any]:
+    """What the sweep requires of one of ``task``'s in-hand frame files: the handling sessions
+    by default, or ``n`` rollouts from ``base_seed``."""
     return {
         "env_ids": [TASK_ENV_IDS[task]],
-        "base_seed": config.seed,
-        "sessions": config.ihp_sessions,
+        "base_seed": config.seed if base_seed is None else int(base_seed),
+        "sessions": config.ihp_sessions if n is None else int(n),
         "tactile": config.tactile,
         "physics_digest": physics_digest_for(task, inhand_env_kwargs(config)),
     }
 
 
-def _check_inhand_meta(path: Path, task: str, config: SweepConfig) -> None:
-    """Refuse an in-hand dataset that is not the one ``config`` asks for. The physics digest
-    comes from the file's metadata when ``collect_inhand`` records it, else from the identity
-    record the sweep writes next to the files it collected."""
+def _check_inhand_meta(
+    path: Path, task: str, config: SweepConfig, want: dict[str, Any] | None = None
+) -> None:
+    """Refuse an in-hand frame file that is not the one ``config`` asks for (``want``: its
+    :func:`_inhand_identity`, the handling sessions' by default). The physics digest comes from
+    the file's metadata when ``collect_inhand`` records it, else from the identity record the
+    sweep writes next to the files it collected."""
     from gromp_envs.data import DatasetMismatchError, load_inhand
 
     _images, _se2, meta = load_inhand(path)
@@ -347,7 +353,7 @@ def _check_inhand_meta(path: Path, task: str, config: SweepConfig) -> None:
         "tactile": (meta.get("env_kwargs") or {}).get("tactile"),
         "physics_digest": digest,
     }
-    want = _inhand_identity(task, config)
+    want = _inhand_identity(task, config) if want is None else want
     if found != want:
         bad = "; ".join(
             f"{k}: expected {want[k]!r}, found {found[k]!r}" for k in want if found[k] != want[k]
@@ -390,15 +396,81 @@ def ensure_inhand(
     return path
 
 
+#: Rollout kinds (of :mod:`gromp_policies.inhand.rollouts`) the sweep adds to the estimator's
+#: training frames, ``config.ihp_rollouts`` of each: the scripted expert, its kinesthetic
+#: style (presses until the grasp slips) and the expert with a controller's command errors
+#: (wrong in-hand pose, jitter, shoves). The policy kinds of ``benchmarks.inhand_eval`` are
+#: left out: they would need a Diffusion Policy before the estimator it reads.
+IHP_ROLLOUT_KINDS = ("expert", "kinesthetic", "expert-noisy")
+
+
+def inhand_rollouts_seed(config: SweepConfig, task: str, kind: str) -> int:
+    """Base seed of the sweep's in-hand rollouts of ``kind``: a stream of its own, apart from
+    the demonstrations (``config.seed``) and the trials (:func:`derive_seed` of ``"trial"``)."""
+    return derive_seed(config, "ihp-rollouts", task, kind) % (2**31)
+
+
+def ensure_inhand_rollouts(
+    task: str,
+    config: SweepConfig,
+    data_dir: str | os.PathLike,
+    *,
+    reporter: Reporter = quiet_reporter,
+) -> list[Path]:
+    """The frame files of ``config.ihp_rollouts`` rollouts of each :data:`IHP_ROLLOUT_KINDS`
+    on ``task`` (every frame, labelled with the simulator's in-hand pose), recorded at the
+    sweep's tactile mode and realism rung if absent and identity-checked when present."""
+    if config.ihp_rollouts == 0:
+        return []
+    from gromp_envs.data import collect_inhand, collection_lock, get_task
+    from gromp_envs.safeio import atomic_write_json
+    from gromp_policies.inhand.rollouts import expert_factory
+
+    digest = physics_digest_for(task, inhand_env_kwargs(config))
+    root = _root(data_dir)
+    paths = []
+    for kind in IHP_ROLLOUT_KINDS:
+        seed = inhand_rollouts_seed(config, task, kind)
+        name = (
+            f"sweep-{get_task(task).slug}-{config.tactile}-{kind}-s{seed}-n{config.ihp_rollouts}"
+            f"-p{digest[:8]}-v0.npz"
+        )
+        path = root / "gromp" / "inhand" / name
+        want = _inhand_identity(task, config, config.ihp_rollouts, seed)
+        with collection_lock(root, str(path.relative_to(root)), announce=False):
+            if not path.exists():
+                reporter(f"record {config.ihp_rollouts} {kind} rollouts for the estimator")
+                collect_inhand(
+                    task,
+                    config.ihp_rollouts,
+                    seed,
+                    data_dir=root,
+                    path=path,
+                    resume=True,
+                    env_kwargs={"tactile": config.tactile, **realism_kwargs(config)},
+                    handler_factory=expert_factory(kind),
+                    progress=False,
+                    keep_all=True,
+                    kind=kind,
+                )
+                atomic_write_json(_inhand_record_path(path), want, 0o644)
+        _check_inhand_meta(path, task, config, want)
+        paths.append(path)
+    return paths
+
+
 def ihp_config(task: str, config: SweepConfig):
-    """The estimator's training configuration: the package's defaults, the sweep's epochs and
-    a seed derived from the sweep's, one thread."""
+    """The estimator's training configuration: the package's defaults with the task's options
+    (:meth:`gromp_envs.tasks.registry.TaskSpec.inhand_options`, e.g. the nut's spin), the
+    sweep's epochs and a seed derived from the sweep's, one thread."""
+    from gromp_envs.data import get_task
     from gromp_policies.inhand import IHPConfig
 
     return IHPConfig(
         epochs=config.ihp_epochs,
         seed=derive_seed(config, "ihp", task) % (2**31),
         num_threads=WORKER_THREADS,
+        **get_task(task).inhand_options(),
     )
 
 
@@ -441,7 +513,12 @@ def ensure_estimator(
     from gromp_envs.data import collection_lock
 
     dataset = ensure_inhand(task, config, data_dir, reporter=reporter)
+    rollouts = ensure_inhand_rollouts(task, config, data_dir, reporter=reporter)
     dataset_digest = file_digest(dataset)
+    if rollouts:
+        dataset_digest = hashlib.sha256(
+            "".join([dataset_digest, *(file_digest(p) for p in rollouts)]).encode()
+        ).hexdigest()
     ihp = ihp_config(task, config)
     key = hashlib.sha256(
         json.dumps(
@@ -453,14 +530,19 @@ def ensure_estimator(
     target = root / "gromp" / "ihp" / f"{dataset.stem}-{key}"
     with collection_lock(root, str(target.relative_to(root)), announce=False):
         if not (target / _ESTIMATOR_MANIFEST).exists():
-            from gromp_policies.inhand import load_inhand_dataset, train_ihp
+            from gromp_policies.inhand import train_ihp
+            from gromp_policies.inhand.rollouts import load_frames
+
+            from .inhand_eval import restrict_to_range
 
             reporter(f"train in-hand estimator ({config.ihp_epochs} epochs)")
             tmp = Path(tempfile.mkdtemp(prefix=f".{target.name}.", dir=target.parent.parent))
             try:
-                result = train_ihp(load_inhand_dataset(dataset), ihp, tmp / "ihp", progress=False)
+                frames = restrict_to_range(load_frames([dataset, *rollouts]), task)
+                result = train_ihp(frames, ihp, tmp / "ihp", progress=False)
                 manifest = {
                     "dataset": str(dataset),
+                    "rollouts": [str(p) for p in rollouts],
                     "dataset_digest": dataset_digest,
                     "config": _jsonable(ihp),
                     "metrics": {k: float(v) for k, v in result.metrics.items()},

@@ -76,6 +76,7 @@ from gromp_envs.tasks.registry import TaskTable, task_names
 from gromp_policies.manifold import FRAMES, VARIANTS
 
 from . import stats
+from .provenance import reports_provenance
 
 #: Tasks of the study: short name -> registered env id (live view of the task registry).
 TASK_IDS: TaskTable[str] = TaskTable(lambda t: t.env_id)
@@ -1526,6 +1527,7 @@ def run_study(
     return summary
 
 
+@reports_provenance
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(
         prog="python -m benchmarks.projection_study",

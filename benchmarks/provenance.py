@@ -2,17 +2,22 @@
 
 :func:`run_provenance` is written with every summary (the sweep's ``timing.json``, the bandit
 protocol's ``summary.json``) and printed by the report, so a table names the code, the
-libraries and the machine that produced it.
+libraries and the machine that produced it; every other benchmark's ``main`` is decorated
+with :func:`reports_provenance`, which prints the same line after its output.
 """
 
 from __future__ import annotations
 
+import functools
 import os
 import platform
 import subprocess
+from collections.abc import Callable
 from importlib import metadata
 from pathlib import Path
-from typing import Any
+from typing import Any, TypeVar
+
+R = TypeVar("R")
 
 #: Packages whose versions decide the numbers.
 PACKAGES = ("mujoco", "torch", "numpy", "gymnasium", "scipy", "opencv-python-headless")
@@ -81,3 +86,26 @@ def describe(prov: dict[str, Any]) -> str:
         f"{prov.get('cpu')}, {prov.get('cores')} cores"
         + (f", {prov['threads']} thread(s) per worker" if prov.get("threads") else "")
     )
+
+
+def current_threads() -> int | None:
+    """Torch's intra-op thread count when torch is loaded (the figure that decides CPU
+    timings and the bits of a trained network), else ``None``."""
+    import sys
+
+    torch = sys.modules.get("torch")
+    return int(torch.get_num_threads()) if torch is not None else None
+
+
+def reports_provenance(main: Callable[..., R]) -> Callable[..., R]:
+    """Decorate a benchmark's ``main`` so that its output ends with the provenance line
+    (:func:`describe`) of the run: a table printed by any ``python -m benchmarks.X`` names the
+    code, libraries and machine that produced it."""
+
+    @functools.wraps(main)
+    def wrapped(*args: Any, **kwargs: Any) -> R:
+        result = main(*args, **kwargs)
+        print("\nProvenance:\n" + describe(run_provenance(threads=current_threads())), flush=True)
+        return result
+
+    return wrapped

@@ -47,6 +47,8 @@ import numpy as np
 from benchmarks import stats
 from benchmarks.report import load_rows, paired_table, success_table
 
+from .provenance import reports_provenance
+
 #: DP settings: the sweep flags of each (see the module docstring) and the DP's frame.
 SETTINGS: dict[str, tuple[tuple[str, ...], str]] = {
     "paper": (("--dp-inhand", "none", "--style", "kinesthetic"), "tool"),
@@ -305,6 +307,7 @@ def _parse_dirs(items: list[str]) -> dict[tuple[str, str], Path]:
     return out
 
 
+@reports_provenance
 def main(argv: list[str] | None = None) -> int:
     from gromp_envs.core.realism import RUNGS
     from gromp_envs.tasks.registry import task_names

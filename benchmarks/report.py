@@ -232,8 +232,9 @@ def provenance(out_dir: Path, rows: list[dict]) -> list[str]:
                 f"- {task}: in-hand estimator digest {est['digest'][:12]}"
                 + (
                     f", trained on `{Path(est['dataset']).name}` "
-                    f"({config.get('ihp_sessions')} sessions, {config.get('ihp_epochs')} "
-                    "epochs)"
+                    f"({config.get('ihp_sessions')} sessions, "
+                    f"{config.get('ihp_rollouts', 0)} rollouts per expert kind, "
+                    f"{config.get('ihp_epochs')} epochs)"
                     if est.get("dataset")
                     else ""
                 )

@@ -1126,6 +1126,13 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--ihp-dir", default=None, help="a trained estimator (else trained)")
     parser.add_argument("--ihp-sessions", type=int, default=None)
     parser.add_argument("--ihp-epochs", type=int, default=None)
+    parser.add_argument(
+        "--ihp-rollouts",
+        type=int,
+        default=None,
+        help="expert, kinesthetic and command-error rollouts (each) added to the estimator's "
+        "training frames (0: handling sessions only)",
+    )
     parser.add_argument("--tactile", choices=TACTILE_MODES, default=None)
     parser.add_argument("--style", default=None, help="demonstration style (clean|kinesthetic)")
     parser.add_argument("--dp-steps", type=int, default=None, help="DP training steps")
@@ -1176,6 +1183,7 @@ def main(argv: list[str] | None = None) -> int:
             inhand=args.inhand,
             ihp_dir=args.ihp_dir,
             ihp_sessions=args.ihp_sessions,
+            ihp_rollouts=args.ihp_rollouts,
             ihp_epochs=args.ihp_epochs,
             tactile=args.tactile,
             demo_style=args.style,

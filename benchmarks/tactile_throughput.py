@@ -22,6 +22,8 @@ from gromp_envs.tactile import TactileSensor
 from gromp_envs.tactile.scene import PressScene
 from gromp_envs.tactile.sensor import FLOW_BINNING, opencv_threads
 
+from .provenance import reports_provenance
+
 
 def _trajectory(steps: int) -> list[tuple[float, float, float]]:
     """Loads ``(fy, fz, tx)`` (N, N, N m) on the held box: a slow push-and-twist cycle."""
@@ -120,6 +122,7 @@ def time_stages(steps: int, repeats: int) -> dict[str, tuple[float, float]]:
     return out
 
 
+@reports_provenance
 def main(argv: list[str] | None = None) -> None:
     """Print the per-step timings."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])

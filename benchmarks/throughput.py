@@ -48,6 +48,8 @@ import numpy as np
 import gromp_envs  # noqa: F401  (registers the envs)
 from gromp_envs.core.sensing import make_tactile_sensor
 
+from .provenance import reports_provenance
+
 #: Goal: env.step in direct mode costs at most this multiple of raw physics.
 DIRECT_RATIO_GOAL = 1.25
 #: Goal: tactile flow pipeline cost per control step (ms).
@@ -177,6 +179,7 @@ def measure(
     )
 
 
+@reports_provenance
 def main(argv: list[str] | None = None) -> list[Result]:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--tasks", nargs="*", help="env ids or short names (default: all)")

@@ -21,10 +21,13 @@ from __future__ import annotations
 import argparse
 import os
 
+from .provenance import reports_provenance
+
 #: Goal for the quick profile on 10 demonstrations (seconds).
 QUICK_GOAL_S = 600.0
 
 
+@reports_provenance
 def main(argv: list[str] | None = None) -> int:
     from gromp_policies.diffusion.config import PROFILES as DP_PROFILES
 

@@ -595,3 +595,48 @@ def test_a_sweep_at_a_realism_rung(tmp_path, data_dir):
     assert not any(int(r["success"]) for r in rows if r["arm"] == "hold")
     with pytest.raises(ValueError, match="unknown realism rung 'lab2'"):
         _tiny(realism="lab2")
+
+
+def test_estimator_trains_on_expert_rollouts_of_its_own_seeds(local_run, data_dir, tmp_path):
+    """The sweep's estimator sees the expert, kinesthetic and command-error rollouts (one of
+    each in the tiny profile) on seeds apart from the trials', identity-checked like the
+    handling sessions; ``ihp_rollouts=0`` trains on the sessions alone."""
+    from gromp_envs.data import load_inhand
+
+    cfg = _tiny()
+    paths = pipeline.ensure_inhand_rollouts("peg", cfg, data_dir)
+    assert [f"-{k}-s" in p.name for p, k in zip(paths, pipeline.IHP_ROLLOUT_KINDS)] == [True] * 3
+    trial_seeds = {sweep.trial_seed(cfg, c, t) for c in sweep.plan_cells(cfg) for t in range(3)}
+    for path, kind in zip(paths, pipeline.IHP_ROLLOUT_KINDS, strict=True):
+        _img, _se2, meta = load_inhand(path)
+        assert meta["base_seed"] == pipeline.inhand_rollouts_seed(cfg, "peg", kind)
+        assert len(meta["session_seeds"]) == cfg.ihp_rollouts
+        assert not set(meta["session_seeds"]) & trial_seeds
+    estimator = pipeline.ensure_estimator("peg", cfg, data_dir)  # the tiny sweep's, cached
+    manifest = json.loads((Path(estimator.path) / "sweep-estimator.json").read_text())
+    assert manifest["rollouts"] == [str(p) for p in paths]
+    assert pipeline.ensure_inhand_rollouts("peg", cfg.replace(ihp_rollouts=0), data_dir) == []
+    assert pipeline.ihp_config("nut", cfg).spin and not pipeline.ihp_config("peg", cfg).spin
+    record = Path(str(paths[0]) + ".identity.json")
+    saved = record.read_text()
+    try:
+        record.write_text(json.dumps({**json.loads(saved), "physics_digest": "0" * 16}))
+        with pytest.raises(DatasetMismatchError, match="found '0000000000000000'"):
+            pipeline.ensure_inhand_rollouts("peg", cfg, data_dir)
+    finally:
+        record.write_text(saved)
+
+
+def test_two_runs_from_nothing_give_the_same_trials(tmp_path, local_run):
+    """Determinism end to end: a second tiny sweep in an empty data directory collects the
+    demonstrations and the in-hand frames again, trains the estimator and the policies again,
+    with another worker count, and gives every trial of every arm as the first run did, with
+    the same estimator and demonstration digests."""
+    _, first = local_run
+    second = sweep.run_sweep(_tiny(), tmp_path / "o", data_dir=tmp_path / "d", workers=1,
+                             progress=False)  # fmt: skip
+    assert _rows(second) == _rows(first)
+    a = json.loads((Path(first).parent / "data.json").read_text())["peg"]
+    b = json.loads((tmp_path / "o" / "data.json").read_text())["peg"]
+    assert a["estimator"]["digest"] == b["estimator"]["digest"]
+    assert a["demos"]["digest"] == b["demos"]["digest"]

@@ -39,6 +39,9 @@ class TaskSpec:
             tables in :mod:`benchmarks.projection_study`.
         judge: one-line description of the success test (precondition, then primitive).
         max_episode_steps: episode limit of ``gym.make``.
+        inhand_spin: whether the tactile in-hand estimator of this task also estimates the
+            part's spin about the tool z axis (a fourth coordinate): the nut, which the
+            thread's torque turns in the grasp by 10-16 deg per demonstration.
     """
 
     name: str
@@ -49,6 +52,11 @@ class TaskSpec:
     clearance: float
     judge: str = ""
     max_episode_steps: int = DEFAULT_MAX_EPISODE_STEPS
+    inhand_spin: bool = False
+
+    def inhand_options(self) -> dict[str, Any]:
+        """Keywords of ``gromp_policies.inhand.IHPConfig`` this task's estimator needs."""
+        return {"spin": True} if self.inhand_spin else {}
 
     def dataset_id(self, tactile_rgb: bool = False, version: int = 0) -> str:
         """Default Minari dataset id, e.g. ``gromp/peg-insertion/expert-v0``."""
@@ -96,6 +104,7 @@ BUILTIN: tuple[TaskSpec, ...] = (
         clearance=1.5e-4,
         judge="nut on the thread >= 2 pitches, radial < 0.5 mm, tilt < 3 deg; then, released "
         "and backed off, the thread holds it against a lift force",
+        inhand_spin=True,
     ),
     TaskSpec(
         "usb",

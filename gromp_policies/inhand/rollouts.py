@@ -78,6 +78,19 @@ class PolicyHandler:
         return self.policy.predict(obs)
 
 
+def expert_factory(kind: str) -> Callable[[Any], Any]:
+    """``env -> handler`` of a scripted rollout kind (``expert``, ``kinesthetic`` or
+    ``expert-noisy``), the ``handler_factory`` of :func:`gromp_envs.data.collect_inhand`."""
+    if kind == "expert":
+        return _expert_factory(False)
+    if kind == "expert-noisy":
+        return _expert_factory(True)
+    if kind == "kinesthetic":
+        return _expert_factory(False, style="kinesthetic")
+    raise ValueError(f"{kind!r} is not a scripted rollout kind; choose expert, kinesthetic or "
+                     "expert-noisy")
+
+
 def _expert_factory(noisy: bool, style: str = "clean") -> Callable[[Any], Any]:
     def make(env: Any) -> Any:
         from gromp_envs.experts import make_expert
@@ -136,10 +149,8 @@ def collect_kind(
     if kind == "session":
         factory = None
         keep_all = False
-    elif kind in ("expert", "expert-noisy"):
-        factory = _expert_factory(kind == "expert-noisy")
-    elif kind == "kinesthetic":
-        factory = _expert_factory(False, style="kinesthetic")
+    elif kind in ("expert", "expert-noisy", "kinesthetic"):
+        factory = expert_factory(kind)
     else:
         if policy is None:
             raise ValueError(f"rollout kind {kind!r} needs a policy")

@@ -1,0 +1,45 @@
+"""Every benchmark's output ends with the provenance of its numbers."""
+
+from __future__ import annotations
+
+import ast
+from pathlib import Path
+
+from benchmarks import provenance
+
+ROOT = Path(__file__).resolve().parents[1]
+#: Mains that print another module's provenance: the demo runs the sweep, whose summary
+#: names it; the report prints the provenance the sweep stored in ``timing.json``.
+DELEGATES = {"demo.py", "report.py"}
+
+
+def test_decorated_main_prints_versions_machine_and_revision(capsys):
+    @provenance.reports_provenance
+    def main(argv=None):
+        print("| table |")
+        return 3
+
+    assert main([]) == 3
+    out = capsys.readouterr().out
+    table, _, tail = out.partition("Provenance:")
+    assert table.strip() == "| table |"
+    prov = provenance.run_provenance()
+    for text in (prov["cpu"], f"{prov['cores']} cores", f"numpy {prov['packages']['numpy']}"):
+        assert text in tail
+    assert prov["revision"] is None or prov["revision"] in tail
+
+
+def test_every_benchmark_main_reports_provenance():
+    """A ``main`` of a ``benchmarks`` module either carries the decorator or writes the
+    provenance into its own summary (the sweep's ``timing.json``, the bandit protocol's
+    ``summary.json``)."""
+    missing = []
+    for path in sorted((ROOT / "benchmarks").glob("*.py")):
+        text = path.read_text()
+        for node in ast.parse(text).body:
+            if isinstance(node, ast.FunctionDef) and node.name == "main":
+                names = {ast.unparse(d) for d in node.decorator_list}
+                recorded = "run_provenance(" in text or path.name in DELEGATES
+                if "reports_provenance" not in names and not recorded:
+                    missing.append(path.name)
+    assert not missing, f"benchmark mains without provenance: {missing}"
