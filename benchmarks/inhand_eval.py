@@ -54,8 +54,8 @@ from gromp_envs.tasks.registry import task_names
 
 from .provenance import reports_provenance
 
-#: Accuracy goals on rollout frames of held-out seeds (issue "in-hand pose estimates that hold
-#: where they are used"), per task: coordinate -> MAE goal (mm for y/z, degrees for theta).
+#: Accuracy goals on rollout frames of held-out seeds, per task: coordinate -> MAE goal (mm for
+#: y/z, degrees for theta).
 ROLLOUT_GOALS: dict[str, dict[str, float]] = {
     "peg": {"y": 0.3, "theta": 0.5},
     "usb": {"y": 0.3, "z": 0.3},

@@ -1,4 +1,4 @@
-"""Misuse table: nothing lost, nothing silently wrong (issue 16).
+"""Misuse table: nothing lost, nothing silently wrong.
 
     python -m benchmarks.misuse [--only NAME ...] [--list] [--json PATH]
 
@@ -271,7 +271,7 @@ def _env_overflow(tmp: Path) -> str:
 
     import gromp_envs  # noqa: F401
 
-    env = gym.make("gromp_envs/PegInsertion-v0")
+    env = gym.make("gromp_envs/PegInsertion-v1")
     try:
         rotations = []
         for scale in (1.0, 1e160):
@@ -516,7 +516,7 @@ def _manifold_metadata(tmp: Path) -> str:
     from gromp_policies.manifold import TaskManifold
 
     path = tmp / "m.npz"
-    meta = {"task": "peg", "env_id": "gromp_envs/PegInsertion-v0", "dataset_id": "d/e-v0"}
+    meta = {"task": "peg", "env_id": "gromp_envs/PegInsertion-v1", "dataset_id": "d/e-v0"}
     _line_manifold(metadata=meta).save(path)
     got = TaskManifold.load(path).metadata
     if any(got.get(k) != v for k, v in meta.items()) or "n_poses" not in got:
@@ -540,9 +540,9 @@ def _wrapper_foreign(tmp: Path) -> str:
     import gromp_envs  # noqa: F401
     from gromp_policies.wrapper import GrOMPWrapper
 
-    meta = {"task": "peg", "env_id": "gromp_envs/PegInsertion-v0"}
+    meta = {"task": "peg", "env_id": "gromp_envs/PegInsertion-v1"}
     m = _line_manifold(metadata=meta)
-    env = gym.make("gromp_envs/USBInsertion-v0", tactile="direct")
+    env = gym.make("gromp_envs/USBInsertion-v1", tactile="direct")
     try:
         return expect_refusal(lambda: GrOMPWrapper(env, m, dim=1), names=["'peg'", "'usb'"])
     finally:
@@ -558,7 +558,7 @@ def _wrapper_outside(tmp: Path) -> str:
     from gromp_policies.manifold import TaskManifold
     from gromp_policies.wrapper import GrOMPWrapper
 
-    env = gym.make("gromp_envs/PegInsertion-v0", tactile="direct")
+    env = gym.make("gromp_envs/PegInsertion-v1", tactile="direct")
     _, info = env.reset(seed=0)
     # demonstrations that tilt about y while they move along x: the manifold couples the two
     s = np.linspace(-1.0, 1.0, 21)

@@ -5,7 +5,7 @@ Importing this package registers the environments with Gymnasium::
     import gymnasium as gym
     import gromp_envs  # noqa: F401
 
-    env = gym.make("gromp_envs/PegInsertion-v0")
+    env = gym.make("gromp_envs/PegInsertion-v1")
 
 The tasks are the :class:`~gromp_envs.tasks.registry.TaskSpec` entries of
 :mod:`gromp_envs.tasks.registry` (``gromp_envs.TASKS``).

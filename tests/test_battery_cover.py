@@ -1,4 +1,4 @@
-"""Physics tests of ``gromp_envs/BatteryCover-v0``: dimensions, sliding primitive, latch, slip."""
+"""Physics tests of ``gromp_envs/BatteryCover-v1``: dimensions, sliding primitive, latch, slip."""
 
 from __future__ import annotations
 

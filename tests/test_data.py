@@ -332,7 +332,7 @@ def test_order_and_max_episodes(tmp_path):
     with pytest.raises(ValueError, match="repeated"):
         load_episodes(DS_ID, order=[1, 1], data_dir=tmp_path)
     with pytest.raises(DatasetError, match="expected"):
-        load_episodes(DS_ID, data_dir=tmp_path, env_id="gromp_envs/PegInsertion-v0")
+        load_episodes(DS_ID, data_dir=tmp_path, env_id="gromp_envs/PegInsertion-v1")
 
 
 def _edit_meta(root: Path, fn) -> None:
@@ -436,13 +436,13 @@ def test_cli_collects_real_demos_and_inhand(tmp_path, capsys):
     ident = open_dataset("gromp/peg-insertion/expert-v0", data_dir=tmp_path).identity
     assert (ident.task, ident.tactile, ident.style, ident.seed) == ("peg", "direct", "clean", 0)
     assert ident.env_kwargs == {"tactile": "direct"} and ident.expert.endswith("-v1")
-    env = gym.make("gromp_envs/PegInsertion-v0", tactile="direct")
+    env = gym.make("gromp_envs/PegInsertion-v1", tactile="direct")
     assert ident.physics_digest == env.unwrapped.physics_digest
     assert collect_main(args) == 2  # refuses to overwrite
     assert collect_main([*args, "--kind", "inhand"]) == 0
     images, se2, meta = load_inhand("peg", data_dir=tmp_path)
     assert images.shape[0] == se2.shape[0] == meta["task"].shape[0] > 0
-    assert set(meta["task"]) == {"peg"} and meta["env_ids"] == ["gromp_envs/PegInsertion-v0"]
+    assert set(meta["task"]) == {"peg"} and meta["env_ids"] == ["gromp_envs/PegInsertion-v1"]
 
 
 def test_real_env_collection_is_deterministic_with_tactile_images(tmp_path):

@@ -388,7 +388,7 @@ def test_identity_saved_and_env_checked(episodes, tmp_path):
 
     ident = PolicyIdentity(
         task="peg",
-        env_id="gromp_envs/PegInsertion-v0",
+        env_id="gromp_envs/PegInsertion-v1",
         dataset_id="gromp/peg-insertion/expert-direct-rgb-v0",
         tactile="direct",
         num_demos=2,
@@ -396,20 +396,20 @@ def test_identity_saved_and_env_checked(episodes, tmp_path):
     policy = _policy_with(episodes, inhand_input="ihp")
     policy.identity = ident
     policy.set_inhand(FakeEstimator())
-    policy.check_env(_Env("gromp_envs/PegInsertion-v0", rgb=True))
-    with pytest.raises(ValueError, match="refuses the env 'gromp_envs/USBInsertion-v0'"):
-        policy.check_env(_Env("gromp_envs/USBInsertion-v0", rgb=True))
+    policy.check_env(_Env("gromp_envs/PegInsertion-v1", rgb=True))
+    with pytest.raises(ValueError, match="refuses the env 'gromp_envs/USBInsertion-v1'"):
+        policy.check_env(_Env("gromp_envs/USBInsertion-v1", rgb=True))
     with pytest.raises(ValueError, match="tactile='flow'"):
-        policy.check_env(_Env("gromp_envs/PegInsertion-v0", tactile="flow", rgb=True))
+        policy.check_env(_Env("gromp_envs/PegInsertion-v1", tactile="flow", rgb=True))
     with pytest.raises(ValueError, match="obs_tactile_rgb=True"):
-        policy.check_env(_Env("gromp_envs/PegInsertion-v0"))
+        policy.check_env(_Env("gromp_envs/PegInsertion-v1"))
     policy.save(tmp_path / "p")
     meta = json.loads((tmp_path / "p" / "config.json").read_text())
     assert meta["obs_keys"] == ["proprio", "shear", "tactile_rgb"]
     loaded = DiffusionPolicy.load(tmp_path / "p")
     assert loaded.identity == ident and loaded.config == policy.config
     with pytest.raises(ValueError, match="set_inhand"):  # the estimator is not saved
-        loaded.check_env(_Env("gromp_envs/PegInsertion-v0", rgb=True))
+        loaded.check_env(_Env("gromp_envs/PegInsertion-v1", rgb=True))
     est = FakeEstimator()
     assert DiffusionPolicy.load(tmp_path / "p", inhand=est).inhand is est
 

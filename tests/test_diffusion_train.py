@@ -161,11 +161,11 @@ def test_train_with_inhand_input_and_identity(episodes, tmp_path):
     with pytest.raises(ValueError, match="only for inhand_input='ihp'"):
         train_policy(eps, _tiny(num_steps=3), inhand=_CausalEstimator())
     est = _CausalEstimator()
-    ident = {"task": "peg", "env_id": "gromp_envs/PegInsertion-v0", "tactile": "direct"}
+    ident = {"task": "peg", "env_id": "gromp_envs/PegInsertion-v1", "tactile": "direct"}
     policy = train_policy(eps, cfg, tmp_path, inhand=est, identity=ident)
     assert est.resets == 3 and policy.inhand is est
     assert policy.normalizer.inhand is not None
-    assert policy.identity.env_id == "gromp_envs/PegInsertion-v0"
+    assert policy.identity.env_id == "gromp_envs/PegInsertion-v1"
     assert policy.identity.num_demos == 3
     loaded = DiffusionPolicy.load(tmp_path / "policy", inhand=est)
     assert loaded.identity == policy.identity and loaded.config.n_obs_steps == 2

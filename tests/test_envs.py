@@ -32,7 +32,7 @@ def _check_info(info: dict) -> None:
 
 
 def test_env_ids_registered():
-    assert "gromp_envs/PegInsertion-v0" in ENV_IDS
+    assert "gromp_envs/PegInsertion-v1" in ENV_IDS
 
 
 @pytest.mark.parametrize("env_id", ENV_IDS)
@@ -319,7 +319,7 @@ def test_make_vec_honours_the_declared_autoreset_mode(mode):
     both vectorisation modes and resets a finished sub-env on its next step."""
     from gymnasium.vector import AutoresetMode
 
-    PEG = "gromp_envs/PegInsertion-v0"
+    PEG = "gromp_envs/PegInsertion-v1"
     assert gym.make(PEG).metadata["autoreset_mode"] == AutoresetMode.NEXT_STEP
     envs = gym.make_vec(
         PEG, num_envs=2, vectorization_mode=mode, max_episode_steps=2, tactile="direct"

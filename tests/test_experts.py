@@ -63,7 +63,7 @@ def test_make_expert_rejects_unknown_env_and_delta_mode():
     with pytest.raises(ValueError, match="no scripted expert"):
         make_expert(gym.make("CartPole-v1"))
     with pytest.raises(ValueError, match="action_mode='absolute'"):
-        make_expert(_make("gromp_envs/PegInsertion-v0", action_mode="delta"))
+        make_expert(_make("gromp_envs/PegInsertion-v1", action_mode="delta"))
 
 
 @pytest.mark.parametrize("env_id", ALL_TASKS)
@@ -113,7 +113,7 @@ def test_expert_success_rate_over_100_episodes(env_id, style):
 
 
 def test_make_expert_styles():
-    env = _make("gromp_envs/PegInsertion-v0")
+    env = _make("gromp_envs/PegInsertion-v1")
     assert make_expert(env).style == "clean"
     kin = make_expert(env, style="kinesthetic")
     assert kin.style == "kinesthetic" and kin.label == "peg-insertion-expert/kinesthetic"
@@ -139,7 +139,7 @@ def _pad_fixture_contact(u) -> bool:
 
 @pytest.mark.parametrize(
     "env_id",
-    ["gromp_envs/PegInsertion-v0", "gromp_envs/USBInsertion-v0", "gromp_envs/BatteryCover-v0"],
+    ["gromp_envs/PegInsertion-v1", "gromp_envs/USBInsertion-v1", "gromp_envs/BatteryCover-v1"],
 )
 def test_kinesthetic_demos_touch_slip_and_still_succeed(env_id):
     """The kinesthetic expert presses the part on the fixed part until the grasp shifts (>= 1 mm
@@ -173,7 +173,7 @@ def test_inhand_handler_moves_the_object_in_the_grasp():
     from gromp_envs.data.inhand import record_session
     from gromp_envs.experts.inhand import InhandHandler
 
-    env = _make("gromp_envs/PegInsertion-v0", obs_tactile_rgb=True)
+    env = _make("gromp_envs/PegInsertion-v1", obs_tactile_rgb=True)
     handler = InhandHandler(env, steps=12)
     frames = record_session(env, handler, *attempt_seeds(0, 0))
     n = len(frames["inhand_se2"])
@@ -232,7 +232,7 @@ def _run_with_slip(env, expert, seed: int, freeze_grasp: bool, max_steps: int = 
 
 
 def test_expert_compensates_slip_in_the_grasp():
-    env = _make("gromp_envs/PegInsertion-v0", tactile="direct")
+    env = _make("gromp_envs/PegInsertion-v1", tactile="direct")
     for seed in (0, 1):
         assert _run_with_slip(env, make_expert(env), seed, freeze_grasp=False)
     assert not _run_with_slip(env, make_expert(env), 0, freeze_grasp=True)

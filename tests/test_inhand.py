@@ -362,7 +362,7 @@ def test_loads_collector_format_with_session_groups(tmp_path):
         ds.images,
         ds.se2,
         "peg",
-        {"env_ids": ["gromp_envs/PegInsertion-v0"]},
+        {"env_ids": ["gromp_envs/PegInsertion-v1"]},
         T_to=T_to,
         session=session,
     )
@@ -422,7 +422,7 @@ def test_grompwrapper_runs_on_estimates(trained):
     from gromp_policies.wrapper import GrOMPWrapper
 
     est = trained.estimator
-    env = gym.make("gromp_envs/PegInsertion-v0", obs_tactile_rgb=True)
+    env = gym.make("gromp_envs/PegInsertion-v1", obs_tactile_rgb=True)
     try:
         obs, info = env.reset(seed=0)
         rng = np.random.default_rng(0)
@@ -445,7 +445,7 @@ def test_grompwrapper_runs_on_estimates(trained):
         np.testing.assert_allclose(wrapped.project_chunk(a[None])[0], a, atol=1e-5)
     finally:
         env.close()
-    plain = gym.make("gromp_envs/PegInsertion-v0")
+    plain = gym.make("gromp_envs/PegInsertion-v1")
     try:
         wrapped = GrOMPWrapper(plain, manifold, dim=6, inhand=est)
         obs, _ = wrapped.reset(seed=0)
@@ -592,7 +592,7 @@ def test_grompwrapper_resets_a_stateful_estimator():
         def __call__(self, obs, info):
             return info["T_to"]
 
-    env = gym.make("gromp_envs/PegInsertion-v0", tactile="direct")
+    env = gym.make("gromp_envs/PegInsertion-v1", tactile="direct")
     try:
         obs, info = env.reset(seed=0)
         manifold = TaskManifold.fit(info["T_so"] @ se3_exp(np.eye(6)[None].repeat(3, 0)[0] * 1e-3))

@@ -23,7 +23,7 @@ from gromp_policies.lie import inhand_se2_to_matrix, pose9_to_matrix
 
 
 def test_command_error_expert_applies_the_belief_error_exactly():
-    env = gym.make("gromp_envs/PegInsertion-v0", tactile="direct")
+    env = gym.make("gromp_envs/PegInsertion-v1", tactile="direct")
     try:
         obs, _ = env.reset(seed=0)
         clean = make_expert(env)

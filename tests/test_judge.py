@@ -27,10 +27,10 @@ from gromp_policies.lie import inhand_se2_to_matrix, matrix_to_pose9, rot_xyz, s
 
 MM = 1e-3
 ENV_IDS = (
-    "gromp_envs/PegInsertion-v0",
-    "gromp_envs/NutThreading-v0",
-    "gromp_envs/USBInsertion-v0",
-    "gromp_envs/BatteryCover-v0",
+    "gromp_envs/PegInsertion-v1",
+    "gromp_envs/NutThreading-v1",
+    "gromp_envs/USBInsertion-v1",
+    "gromp_envs/BatteryCover-v1",
 )
 
 

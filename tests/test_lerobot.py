@@ -33,7 +33,7 @@ from gromp_policies.integrations.lerobot import (  # noqa: E402
 from gromp_policies.manifold import TaskManifold  # noqa: E402
 from gromp_policies.wrapper import GrOMPWrapper  # noqa: E402
 
-ENV_ID = "gromp_envs/PegInsertion-v0"
+ENV_ID = "gromp_envs/PegInsertion-v1"
 
 
 def tiny_act(**kw):

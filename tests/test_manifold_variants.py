@@ -248,7 +248,7 @@ def test_goal_lies_on_every_submanifold_and_projection_contracts(fitted, variant
 
 
 def test_paper_variant_pushes_final_poses_away_and_goal_variants_do_not(episodes, fitted):
-    """The issue's acceptance measure on a synthetic task: at dims >= 1 the final poses' distance
+    """The variants' acceptance measure on a synthetic task: at dims >= 1 the final poses' distance
     to their mean grows by at most 0.05 mm under the phase variant; the paper's PGA at the
     Karcher mean moves them by more than a millimetre at dim 1. The goal variant contracts in
     the normalised metric, but its orthogonal projection mixes rotation into translation, so a
@@ -454,7 +454,7 @@ def test_save_load_round_trips_every_variant(episodes, variant, frame, tmp_path)
 
 
 def test_fit_metadata_is_saved_and_implausible_files_are_refused(episodes, tmp_path):
-    meta = {"task": "peg", "env_id": "gromp_envs/PegInsertion-v0", "dataset_id": "x/y-v0"}
+    meta = {"task": "peg", "env_id": "gromp_envs/PegInsertion-v1", "dataset_id": "x/y-v0"}
     m = hard_fit(episodes, "goal", tolerance=None, metadata=meta)
     assert m.metadata["task"] == "peg" and m.metadata["n_episodes"] == len(episodes)
     assert m.metadata["n_poses"] == sum(len(e) for e in episodes)

@@ -1,4 +1,4 @@
-"""Misuse that must neither lose results nor pass garbage on (issue 16).
+"""Misuse that must neither lose results nor pass garbage on.
 
 Every test here failed on the code before the fix it covers: an interrupted save destroyed the
 file it replaced, a hand-edited state loaded, an overflowing rotation became all zeros, a bad
@@ -263,7 +263,7 @@ def test_rotation_vectors_that_overflow_are_refused():
 
 @pytest.fixture(scope="module")
 def peg_env():
-    env = gym.make("gromp_envs/PegInsertion-v0")
+    env = gym.make("gromp_envs/PegInsertion-v1")
     yield env
     env.close()
 
@@ -337,7 +337,7 @@ def test_plausible_episode_passes_and_workspace_is_read_from_the_env_class():
     from gromp_envs.data.plausibility import check_plausible, workspace_of
 
     check_plausible(_episode(), source="ep", workspace=WS)
-    low, high = workspace_of("gromp_envs/USBInsertion-v0")
+    low, high = workspace_of("gromp_envs/USBInsertion-v1")
     np.testing.assert_allclose(low, [-0.05, -0.08, 0.02])
     np.testing.assert_allclose(high, [0.15, 0.08, 0.2])
     assert workspace_of("NoSuchEnv-v0") is None

@@ -347,7 +347,7 @@ def test_env_is_registered_and_passes_check_env():
 
     import gromp_envs  # noqa: F401
 
-    e = gym.make("gromp_envs/NutThreading-v0", tactile="direct")
+    e = gym.make("gromp_envs/NutThreading-v1", tactile="direct")
     assert e.spec.max_episode_steps == 256
     check_env(e.unwrapped, skip_render_check=True)
     e.close()

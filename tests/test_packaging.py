@@ -137,11 +137,11 @@ def test_core_imports_and_runs_without_torch(tmp_path):
         from gromp_policies.wrapper import GrOMPWrapper
 
         for name in ("PegInsertion", "NutThreading", "USBInsertion", "BatteryCover"):
-            env = gym.make(f"gromp_envs/{name}-v0", tactile="direct")
+            env = gym.make(f"gromp_envs/{name}-v1", tactile="direct")
             obs, info = env.reset(seed=0)
             obs, *_ = env.step(make_expert(env).predict(obs)[0])
             env.close()
-        env = gym.make("gromp_envs/PegInsertion-v0", tactile="flow")
+        env = gym.make("gromp_envs/PegInsertion-v1", tactile="flow")
         obs, info = env.reset(seed=0)
         s = np.linspace(-0.03, 0.03, 25)[:, None]
         m = TaskManifold.fit(info["T_so"] @ se3_exp(s * np.array([0, 0, 0, 0, 0, 1.0])))

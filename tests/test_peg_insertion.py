@@ -1,4 +1,4 @@
-"""Physics tests of ``gromp_envs/PegInsertion-v0``: clearance, insertion, jamming, slip, success."""
+"""Physics tests of ``gromp_envs/PegInsertion-v1``: clearance, insertion, jamming, slip, success."""
 
 from __future__ import annotations
 
@@ -202,7 +202,7 @@ def test_reset_distribution_within_documented_ranges(env):
 
 
 def test_registered_env_uses_time_limit():
-    e = gym.make("gromp_envs/PegInsertion-v0", tactile="direct")
+    e = gym.make("gromp_envs/PegInsertion-v1", tactile="direct")
     assert e.spec.max_episode_steps == 256
     assert isinstance(e.unwrapped, PegInsertionEnv)
     e.close()

@@ -79,7 +79,7 @@ def test_gel_carries_the_load_and_springs_back(task):
 def test_throughput_measures_env_raw_tactile_and_noslip():
     from benchmarks.throughput import measure
 
-    r = measure("gromp_envs/PegInsertion-v0", "direct", steps=6, chunk=3)
+    r = measure("gromp_envs/PegInsertion-v1", "direct", steps=6, chunk=3)
     for value in (r.env_ms_per_step, r.raw_ms_per_step, r.raw_ms_without_noslip):
         assert math.isfinite(value) and value > 0
     assert r.tactile_ms_per_step >= 0 and math.isfinite(r.noslip_cost)

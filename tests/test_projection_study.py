@@ -39,7 +39,7 @@ def test_error_model_parsing():
 
 
 def _perturbations(error, steps=40, seed=3):
-    env = gym.make("gromp_envs/PegInsertion-v0", tactile="direct")
+    env = gym.make("gromp_envs/PegInsertion-v1", tactile="direct")
     noisy = ps.NoisyExpert(env, error)
     noisy.reset(0, seed)
     T = np.eye(4)
@@ -76,7 +76,7 @@ def test_error_models_have_the_stated_statistics():
 
 
 def test_noisy_expert_applies_the_error_to_the_object_pose():
-    env = gym.make("gromp_envs/PegInsertion-v0", tactile="direct")
+    env = gym.make("gromp_envs/PegInsertion-v1", tactile="direct")
     clean = ps.NoisyExpert(env, ps.ErrorModel("none"))
     lateral = ps.NoisyExpert(env, ps.ErrorModel("lateral", 2e-3))
     obs, _ = env.reset(seed=0)
@@ -99,7 +99,7 @@ def test_handoff_spread_is_narrower():
     assert ps.spread_kwargs("peg", "default") == {}
     spreads = {}
     for name, kwargs in (("default", {}), ("handoff", kw)):
-        env = gym.make("gromp_envs/PegInsertion-v0", tactile="direct", **kwargs)
+        env = gym.make("gromp_envs/PegInsertion-v1", tactile="direct", **kwargs)
         xy = [env.reset(seed=s)[1]["T_so"][:2, 3] for s in range(12)]
         spreads[name] = float(np.std(xy, axis=0).max())
     assert spreads["handoff"] < 0.5 * spreads["default"]
@@ -122,7 +122,7 @@ def test_demos_are_cached_and_match_the_collection_seeds(peg_demos):
 
 
 def test_phase_variant_never_pushes_assembled_pegs_away(peg_demos):
-    """The issue's acceptance measure on the real peg task (10 demonstrations): the paper's
+    """The projection study's acceptance measure on the real peg task (10 demonstrations): the paper's
     variant pushes the assembled poses away from their mean by well over 0.05 mm at some dim
     >= 1, the phase variant by at most 0.05 mm at every dim >= 1."""
     demos, _ = peg_demos

@@ -24,7 +24,7 @@ from gromp_envs.experts import make_expert
 from gromp_envs.geometry import pose9_to_matrix_single
 from gromp_envs.tasks.registry import TASKS
 
-PEG = "gromp_envs/PegInsertion-v0"
+PEG = "gromp_envs/PegInsertion-v1"
 
 #: Fingerprints of a 40-step kinesthetic expert rollout (seed 3) recorded on main *before* the
 #: ladder existed (82c6de7): ``realism="ideal"`` must reproduce the simulation bit for bit.

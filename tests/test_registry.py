@@ -42,7 +42,7 @@ def test_register_refuses_clashes():
     clash = TaskSpec("peg", "x/Y-v0", "y", "a:B", "a:C", clearance=1e-3)
     with pytest.raises(ValueError, match="name"):
         register_task(clash)
-    assert TASKS["peg"].env_id == "gromp_envs/PegInsertion-v0"
+    assert TASKS["peg"].env_id == "gromp_envs/PegInsertion-v1"
 
 
 @pytest.fixture
@@ -85,3 +85,14 @@ def test_toy_task_follows_the_guide(toy, capsys):
 def test_unregister_removes_the_toy():
     assert "loose-peg" not in TASKS
     assert toy_task.SPEC.env_id not in gym.registry
+
+
+@pytest.mark.parametrize("spec", registry.BUILTIN, ids=lambda s: s.name)
+def test_revised_physics_is_v1_and_v0_is_refused_naming_it(spec):
+    """The env ids carry the physics' version; the old id is not silently today's physics."""
+    assert spec.env_id.endswith("-v1")
+    old = spec.env_id[: -len("v1")] + "v0"
+    with pytest.raises(gym.error.DeprecatedEnv, match=spec.env_id.split("/")[1]):
+        gym.make(old)
+    doc = spec.env_class().__doc__
+    assert "## Version History" in doc and "* v1:" in doc and "* v0:" in doc

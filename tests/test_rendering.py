@@ -19,10 +19,10 @@ from gromp_envs.core.rendering import write_video
 from gromp_envs.experts import make_expert
 
 TASKS = {
-    "gromp_envs/PegInsertion-v0": "collar",
-    "gromp_envs/NutThreading-v0": "bolt",
-    "gromp_envs/USBInsertion-v0": "usb_plug",
-    "gromp_envs/BatteryCover-v0": "battery_body",
+    "gromp_envs/PegInsertion-v1": "collar",
+    "gromp_envs/NutThreading-v1": "bolt",
+    "gromp_envs/USBInsertion-v1": "usb_plug",
+    "gromp_envs/BatteryCover-v1": "battery_body",
 }
 HAS_OSMESA = ctypes.util.find_library("OSMesa") is not None
 
@@ -57,7 +57,7 @@ class Block(importlib.abc.MetaPathFinder):
 sys.meta_path.insert(0, Block())
 import gymnasium as gym, gromp_envs
 from gromp_envs.core.rendering import gl_backend
-env = gym.make("gromp_envs/PegInsertion-v0", tactile="direct", render_mode="rgb_array")
+env = gym.make("gromp_envs/PegInsertion-v1", tactile="direct", render_mode="rgb_array")
 env.reset(seed=0)
 frame = env.render()
 assert frame.shape == (240, 320, 3) and frame.dtype.name == "uint8" and frame.std() > 5
@@ -116,7 +116,7 @@ def gl_ok():
 
 
 def test_frames_equal_mujoco_renderer(gl_ok):
-    env = gym.make("gromp_envs/USBInsertion-v0", tactile="direct", render_mode="rgb_array")
+    env = gym.make("gromp_envs/USBInsertion-v1", tactile="direct", render_mode="rgb_array")
     env.reset(seed=0)
     u = env.unwrapped
     ours = env.render()
@@ -205,12 +205,12 @@ def test_every_camera_renders_and_cameras_differ(env_id, gl_ok):
 )
 def test_keywords_are_type_checked(kwargs, error, match):
     with pytest.raises(error, match=match):
-        gym.make("gromp_envs/PegInsertion-v0", tactile="direct", **kwargs)
+        gym.make("gromp_envs/PegInsertion-v1", tactile="direct", **kwargs)
 
 
 def test_flags_accept_numpy_bools_and_ints():
     env = gym.make(
-        "gromp_envs/PegInsertion-v0",
+        "gromp_envs/PegInsertion-v1",
         tactile="direct",
         obs_tactile_rgb=np.bool_(True),
         render_width=np.int64(64),
@@ -224,8 +224,8 @@ def test_flags_accept_numpy_bools_and_ints():
 )
 def test_human_mode_without_display_is_a_clear_error():
     with pytest.raises(RuntimeError, match="needs a display"):
-        gym.make("gromp_envs/PegInsertion-v0", tactile="direct", render_mode="human")
-    env = gym.make("gromp_envs/PegInsertion-v0", tactile="direct", render_mode="rgb_array")
+        gym.make("gromp_envs/PegInsertion-v1", tactile="direct", render_mode="human")
+    env = gym.make("gromp_envs/PegInsertion-v1", tactile="direct", render_mode="rgb_array")
     assert "human" in type(env.unwrapped).metadata["render_modes"]
     assert env.unwrapped.metadata["render_modes"] == ["rgb_array"]  # what this machine can do
     env.close()
@@ -235,7 +235,7 @@ def test_human_mode_without_display_is_a_clear_error():
     not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")), reason="needs a display"
 )
 def test_human_mode_opens_the_viewer():
-    env = gym.make("gromp_envs/PegInsertion-v0", tactile="direct", render_mode="human")
+    env = gym.make("gromp_envs/PegInsertion-v1", tactile="direct", render_mode="human")
     obs, _ = env.reset(seed=0)
     assert env.unwrapped._viewer is not None and env.unwrapped._viewer.is_running()
     env.step(obs["proprio"])

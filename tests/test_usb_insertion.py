@@ -1,4 +1,4 @@
-"""Physics tests of ``gromp_envs/USBInsertion-v0``: dimensions, insertion primitive, slip."""
+"""Physics tests of ``gromp_envs/USBInsertion-v1``: dimensions, insertion primitive, slip."""
 
 from __future__ import annotations
 

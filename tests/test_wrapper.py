@@ -426,7 +426,7 @@ def test_a_manifold_of_another_task_or_env_is_refused_naming_both():
 
     eps = [np.stack([FakeAssemblyEnv.GOAL] * 8)]
     m = TaskManifold.fit(eps, tolerance=None, metadata={"task": "peg"})
-    usb = gym.make("gromp_envs/USBInsertion-v0", tactile="direct")
+    usb = gym.make("gromp_envs/USBInsertion-v1", tactile="direct")
     try:
         with pytest.raises(ValueError, match=r"made for task 'peg'.*env is task 'usb'"):
             GrOMPWrapper(usb, m, dim=1)

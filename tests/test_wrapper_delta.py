@@ -151,7 +151,7 @@ def test_check_env_on_wrapped_fake_env_and_spec_recreation(line_manifold):
 
 def test_check_env_on_wrapped_registered_env():
     """``check_env`` re-creates the wrapped env from its spec (render modes included)."""
-    base = gym.make("gromp_envs/PegInsertion-v0", tactile="direct", render_mode="rgb_array")
+    base = gym.make("gromp_envs/PegInsertion-v1", tactile="direct", render_mode="rgb_array")
     _, info = base.reset(seed=0)
     s = np.linspace(-0.03, 0.03, 25)[:, None]
     m = paper_fit(info["T_so"] @ se3_exp(s * np.array([0, 0, 0, 0, 0, 1.0])))
@@ -201,7 +201,7 @@ def test_trained_sb3_delta_agent_wrapped_end_to_end():
     torch = pytest.importorskip("torch")
     sb3 = pytest.importorskip("stable_baselines3")
     torch.set_num_threads(1)
-    env_id = "gromp_envs/PegInsertion-v0"
+    env_id = "gromp_envs/PegInsertion-v1"
     kw = dict(tactile="direct", action_mode="delta", max_episode_steps=16)
     agent = sb3.PPO(
         "MultiInputPolicy", gym.make(env_id, **kw), n_steps=32, batch_size=32, n_epochs=1, seed=0

@@ -38,6 +38,6 @@ SPEC = TaskSpec(
     "tests.toy_task:LoosePegEnv",
     "tests.toy_task:LoosePegExpert",
     clearance=LOOSE_CLEARANCE,
-    judge="as PegInsertion-v0",
+    judge="as PegInsertion-v1",
     max_episode_steps=128,
 )

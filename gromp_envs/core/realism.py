@@ -7,8 +7,8 @@ images carry no noise. :class:`Realism` lists the imperfections a real cell adds
 the simulation bit for bit. Named rungs set them together and individual keywords override a
 rung::
 
-    gym.make("gromp_envs/PegInsertion-v0", realism="lab")               # a calibrated lab cell
-    gym.make("gromp_envs/PegInsertion-v0", realism="lab", latency=2)     # ... with 2 steps lag
+    gym.make("gromp_envs/PegInsertion-v1", realism="lab")               # a calibrated lab cell
+    gym.make("gromp_envs/PegInsertion-v1", realism="lab", latency=2)     # ... with 2 steps lag
 
 The imperfections (units, and what each models):
 

@@ -240,7 +240,7 @@ def check_dataset_id(dataset_id: object, what: str = "dataset id") -> str:
 
 
 def split_env_id(env_id: str) -> tuple[str, int]:
-    """``"gromp_envs/PegInsertion-v0"`` -> ``("gromp_envs/PegInsertion", 0)``."""
+    """``"gromp_envs/PegInsertion-v1"`` -> ``("gromp_envs/PegInsertion", 0)``."""
     m = _ENV_ID_RE.match(env_id)
     if m is None:
         raise ValueError(f"environment id {env_id!r} has no '-vN' version suffix")

@@ -1,4 +1,4 @@
-"""Scripted expert for ``gromp_envs/BatteryCover-v0``."""
+"""Scripted expert for ``gromp_envs/BatteryCover-v1``."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""Scripted expert for ``gromp_envs/NutThreading-v0``."""
+"""Scripted expert for ``gromp_envs/NutThreading-v1``."""
 
 from __future__ import annotations
 

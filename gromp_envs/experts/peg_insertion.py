@@ -1,4 +1,4 @@
-"""Scripted expert for ``gromp_envs/PegInsertion-v0``."""
+"""Scripted expert for ``gromp_envs/PegInsertion-v1``."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""Scripted expert for ``gromp_envs/USBInsertion-v0``."""
+"""Scripted expert for ``gromp_envs/USBInsertion-v1``."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""Battery cover placement in a slip-prone grasp (``gromp_envs/BatteryCover-v0``).
+"""Battery cover placement in a slip-prone grasp (``gromp_envs/BatteryCover-v1``).
 
 The geometry lives in ``assets/battery_cover/`` (``remote_body.xml``: the remote body lying on
 the table with its rail grooves, end stop and spring-loaded latch catch; ``battery_cover_part.xml``:
@@ -176,11 +176,13 @@ class BatteryCoverEnv(GrompEnv):
 
     ## Version History
 
+    * v1: the revised physics: the grasp sticks until ``2 mu F_grip`` (no-slip post-solver,
+      convex-mesh gel pads), the gel shear follows the pad load and springs back, reset
+      options are validated; the pads hold the skirts by their lower edge (in-hand ``z`` 9 mm,
+      was -2 mm), off the remote body. Adds the realism keywords (``realism=``, all off by
+      default, see :mod:`gromp_envs.core.realism`). ``gym.make`` of the ``-v0`` id raises
+      Gymnasium's ``DeprecatedEnv`` naming ``-v1``: the v0 behaviour is not kept.
     * v0: initial release.
-    * v0, revised (issue 15, same id): the grasp sticks until ``2 mu F_grip`` (no-slip
-      post-solver, convex-mesh gel pads), the gel shear follows the pad load and springs
-      back, reset options are validated; the pads hold the skirts by their lower edge
-      (in-hand ``z`` 9 mm, was -2 mm), off the remote body.
     """
 
     model_file: ClassVar[str] = "battery_cover/battery_cover.xml"

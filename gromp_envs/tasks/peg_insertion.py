@@ -1,4 +1,4 @@
-"""Hexagonal peg insertion with 0.25 mm radial clearance (``gromp_envs/PegInsertion-v0``)."""
+"""Hexagonal peg insertion with 0.25 mm radial clearance (``gromp_envs/PegInsertion-v1``)."""
 
 from __future__ import annotations
 
@@ -160,10 +160,13 @@ class PegInsertionEnv(GrompEnv):
 
     ## Version History
 
+    * v1: the revised physics: the grasp sticks until ``2 mu F_grip`` (no-slip post-solver,
+      convex-mesh gel pads), the gel shear follows the pad load and springs back, reset
+      options are validated; the hole has a 0.5 mm ``chamfer``. Adds the realism keywords
+      (``realism=``, all off by default, see :mod:`gromp_envs.core.realism`). ``gym.make`` of
+      the ``-v0`` id raises Gymnasium's ``DeprecatedEnv`` naming ``-v1``: the v0 behaviour is
+      not kept.
     * v0: initial release.
-    * v0, revised (issue 15, same id): the grasp sticks until ``2 mu F_grip`` (no-slip
-      post-solver, convex-mesh gel pads), the gel shear follows the pad load and springs
-      back, reset options are validated; the hole has a 0.5 mm ``chamfer``.
     """
 
     model_file: ClassVar[str] = "peg_insertion/peg_insertion.xml"

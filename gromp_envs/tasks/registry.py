@@ -30,7 +30,7 @@ class TaskSpec:
 
     Attributes:
         name: short name used on the command line and in results (``"peg"``).
-        env_id: Gymnasium id (``"gromp_envs/PegInsertion-v0"``).
+        env_id: Gymnasium id (``"gromp_envs/PegInsertion-v1"``).
         slug: dataset slug (``"peg-insertion"``: ``gromp/peg-insertion/expert-v0``).
         entry_point: ``"module:Class"`` of the env (a :class:`gromp_envs.core.base.GrompEnv`).
         expert: ``"module:Class"`` of its scripted expert (an
@@ -87,7 +87,7 @@ def _load(target: str) -> Any:
 BUILTIN: tuple[TaskSpec, ...] = (
     TaskSpec(
         "peg",
-        "gromp_envs/PegInsertion-v0",
+        "gromp_envs/PegInsertion-v1",
         "peg-insertion",
         "gromp_envs.tasks.peg_insertion:PegInsertionEnv",
         "gromp_envs.experts.peg_insertion:PegInsertionExpert",
@@ -97,7 +97,7 @@ BUILTIN: tuple[TaskSpec, ...] = (
     ),
     TaskSpec(
         "nut",
-        "gromp_envs/NutThreading-v0",
+        "gromp_envs/NutThreading-v1",
         "nut-threading",
         "gromp_envs.tasks.nut_threading:NutThreadingEnv",
         "gromp_envs.experts.nut_threading:NutThreadingExpert",
@@ -108,7 +108,7 @@ BUILTIN: tuple[TaskSpec, ...] = (
     ),
     TaskSpec(
         "usb",
-        "gromp_envs/USBInsertion-v0",
+        "gromp_envs/USBInsertion-v1",
         "usb-insertion",
         "gromp_envs.tasks.usb_insertion:USBInsertionEnv",
         "gromp_envs.experts.usb_insertion:USBInsertionExpert",
@@ -118,7 +118,7 @@ BUILTIN: tuple[TaskSpec, ...] = (
     ),
     TaskSpec(
         "battery",
-        "gromp_envs/BatteryCover-v0",
+        "gromp_envs/BatteryCover-v1",
         "battery-cover",
         "gromp_envs.tasks.battery_cover:BatteryCoverEnv",
         "gromp_envs.experts.battery_cover:BatteryCoverExpert",

@@ -1,4 +1,4 @@
-"""USB-A insertion in a slip-prone grasp (``gromp_envs/USBInsertion-v0``).
+"""USB-A insertion in a slip-prone grasp (``gromp_envs/USBInsertion-v1``).
 
 The geometry lives in ``assets/usb_insertion/`` (``usb_plug.xml``: the male plug clamped on the
 table, ``usb_receptacle.xml``: the female end of an extension cable, the free body ``object``).
@@ -190,10 +190,13 @@ class USBInsertionEnv(GrompEnv):
 
     ## Version History
 
+    * v1: the revised physics: the grasp sticks until ``2 mu F_grip`` (no-slip post-solver,
+      convex-mesh gel pads), the gel shear follows the pad load and springs back, reset
+      options are validated; grasped 6 mm (was 4 mm) behind the housing centre. Adds the
+      realism keywords (``realism=``, all off by default, see :mod:`gromp_envs.core.realism`).
+      ``gym.make`` of the ``-v0`` id raises Gymnasium's ``DeprecatedEnv`` naming ``-v1``: the
+      v0 behaviour is not kept.
     * v0: initial release.
-    * v0, revised (issue 15, same id): the grasp sticks until ``2 mu F_grip`` (no-slip
-      post-solver, convex-mesh gel pads), the gel shear follows the pad load and springs
-      back, reset options are validated; grasped 6 mm (was 4 mm) behind the housing centre.
     """
 
     model_file: ClassVar[str] = "usb_insertion/usb_insertion.xml"

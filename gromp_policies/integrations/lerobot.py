@@ -28,7 +28,7 @@ Example (in an environment with lerobot; ``make test-lerobot`` runs it)::
 
     ds = export_lerobot_dataset("gromp/peg-insertion/expert-v0", "local/peg", "out/peg")
     policy = LeRobotPolicy.from_config(ACTPolicy, ACTConfig(), ds.meta)
-    env = GrOMPWrapper(gym.make("gromp_envs/PegInsertion-v0"), manifold)
+    env = GrOMPWrapper(gym.make("gromp_envs/PegInsertion-v1"), manifold)
     obs, info = env.reset(seed=0)
     obs, *_ = env.step(policy(obs))
 """

@@ -1,4 +1,4 @@
-"""The nut-threading env, :class:`NutThreadingEnv` (``gromp_envs/NutThreading-v0``)."""
+"""The nut-threading env, :class:`NutThreadingEnv` (``gromp_envs/NutThreading-v1``)."""
 
 from __future__ import annotations
 
@@ -165,10 +165,12 @@ class NutThreadingEnv(GrompEnv):
 
     ## Version History
 
+    * v1: the revised physics: the grasp sticks until ``2 mu F_grip`` (no-slip post-solver,
+      convex-mesh gel pads), the gel shear follows the pad load and springs back, reset
+      options are validated. Adds the realism keywords (``realism=``, all off by default, see
+      :mod:`gromp_envs.core.realism`). ``gym.make`` of the ``-v0`` id raises Gymnasium's
+      ``DeprecatedEnv`` naming ``-v1``: the v0 behaviour is not kept.
     * v0: initial release.
-    * v0, revised (issue 15, same id): the grasp sticks until ``2 mu F_grip`` (no-slip
-      post-solver, convex-mesh gel pads), the gel shear follows the pad load and springs
-      back, reset options are validated.
     """
 
     model_file: ClassVar[str] = "nut_threading/nut_threading.xml"
