@@ -57,17 +57,10 @@ from gromp_envs.layout import TACTILE_MODES
 from gromp_envs.tasks.registry import task_names
 
 from .provenance import reports_provenance
+from .stats import rate_interval
 
 #: Task short names (from the task registry).
 TASKS = task_names()
-
-
-def wilson_interval(successes: int, trials: int) -> tuple[float, float]:
-    """95 % Wilson score interval (:func:`benchmarks.stats.wilson_interval`); ``(0, 1)`` for
-    no trials."""
-    from .stats import wilson_interval as _wilson
-
-    return (0.0, 1.0) if trials <= 0 else _wilson(successes, trials)
 
 
 def _rung(realism: str) -> str:
@@ -284,7 +277,7 @@ def closed_loop(policy, args: argparse.Namespace) -> dict[str, Any]:
     jit = np.concatenate([command_jitter(t["commands"]) for t in trials])
     steps = np.concatenate([step_lengths(t["commands"]) for t in trials])
     wins = sum(t["success"] for t in trials)
-    lo, hi = wilson_interval(wins, len(trials))
+    lo, hi = rate_interval(wins, len(trials))
     from gromp_envs.core import base
 
     return {

@@ -51,6 +51,7 @@ import numpy as np
 from gromp_envs.data.schema import EXPERT_STYLES
 
 from .provenance import reports_provenance
+from .stats import rate_interval
 
 #: Offsets of the open-loop replay: sideways (m) and tilt (rad).
 LATERAL_GRID = (0.0, 0.00025, 0.0005, 0.00075, 0.001, 0.0015, 0.002)
@@ -58,14 +59,6 @@ TILT_GRID = tuple(math.radians(a) for a in (0.0, 0.5, 1.0, 1.5, 2.0, 3.0))
 #: Slip onset: in-hand travel (m) that counts as slipping, and the ramp time to 2 mu F (s).
 ONSET_TRAVEL = 5e-4
 RAMP_TIME = 10.0
-
-
-def wilson(successes: int, n: int) -> tuple[float, float]:
-    """95 % Wilson score interval (:func:`benchmarks.stats.wilson_interval`); ``(0, 1)`` for
-    ``n == 0``."""
-    from .stats import wilson_interval
-
-    return (0.0, 1.0) if n == 0 else wilson_interval(successes, n)
 
 
 def inhand_change(T0: np.ndarray, T1: np.ndarray) -> tuple[float, float]:
@@ -468,7 +461,7 @@ def demo_table(results: list[dict[str, Any]]) -> str:
     rows = [head, "|" + "---|" * 6]
     for r in results:
         for style, s in r["demos"].items():
-            lo, hi = wilson(s["successes"], s["episodes"])
+            lo, hi = rate_interval(s["successes"], s["episodes"])
             rows.append(
                 f"| {r['task']} | {style} | {s['successes']}/{s['episodes']} "
                 f"({100 * lo:.0f}-{100 * hi:.0f} %) | {_fmt_range(s['shift_mm'])} | "

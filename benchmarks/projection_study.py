@@ -118,14 +118,9 @@ def _make_expert(env: Any, style: str):
 # ================================================================================ statistics
 
 
-def wilson_interval(successes: int, n: int) -> tuple[float, float]:
-    """95% Wilson score interval of a binomial rate (``(0, 1)`` for ``n == 0``)."""
-    return stats.wilson_interval(successes, n) if n else (0.0, 1.0)
-
-
 def format_rate(successes: int, n: int) -> str:
     """``k/n [lo, hi]`` with the Wilson interval."""
-    lo, hi = wilson_interval(successes, n)
+    lo, hi = stats.rate_interval(successes, n)
     return f"{successes}/{n} [{lo:.2f}, {hi:.2f}]"
 
 
@@ -1232,7 +1227,7 @@ def plot_success(table: dict, config: StudyConfig, path: Path) -> None:
                 # spread the series sideways so that equal rates stay visible
                 x = np.array([p[0] for p in pts]) + 0.5 * (j - (len(series) - 1) / 2) / len(series)
                 rate = np.array([s / m for _, (s, m) in pts])
-                ci = np.array([wilson_interval(s, m) for _, (s, m) in pts])
+                ci = np.array([stats.rate_interval(s, m) for _, (s, m) in pts])
                 ax.errorbar(
                     x,
                     rate,

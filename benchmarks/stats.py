@@ -75,6 +75,12 @@ def wilson_interval(
     return low, high
 
 
+def rate_interval(successes: int, trials: int) -> tuple[float, float]:
+    """:func:`wilson_interval` at 95 %, and ``(0, 1)`` - no information - for no trials (a table
+    cell whose arm has not run yet); every study's rate column goes through it."""
+    return (0.0, 1.0) if trials <= 0 else wilson_interval(successes, trials)
+
+
 @dataclass(frozen=True)
 class Proportion:
     """A success rate with its Wilson interval."""

@@ -29,14 +29,16 @@ def _pose9(pos, R=None):
     return matrix_to_pose9(T)
 
 
-def test_wilson_interval_matches_the_formula():
-    lo, hi = dp_quality.wilson_interval(10, 20)
+def test_rate_interval_matches_the_formula():
+    from benchmarks.stats import rate_interval
+
+    lo, hi = rate_interval(10, 20)
     assert (round(lo, 4), round(hi, 4)) == (0.2993, 0.7007)
-    lo, hi = dp_quality.wilson_interval(0, 20)
+    lo, hi = rate_interval(0, 20)
     assert lo == 0.0 and round(hi, 4) == 0.1611
-    lo, hi = dp_quality.wilson_interval(20, 20)
+    lo, hi = rate_interval(20, 20)
     assert round(lo, 4) == 0.8389 and hi == 1.0
-    assert dp_quality.wilson_interval(0, 0) == (0.0, 1.0)
+    assert rate_interval(0, 0) == (0.0, 1.0)
 
 
 def test_chunk_errors_against_known_offsets():

@@ -8,7 +8,6 @@ import math
 import gymnasium as gym
 import numpy as np
 import pytest
-from scipy.stats import binomtest
 
 import gromp_envs  # noqa: F401
 from benchmarks import physics_audit as pa
@@ -22,14 +21,6 @@ def env(request):
     e = gym.make(TASK_IDS[request.param], tactile="direct")
     yield e
     e.close()
-
-
-def test_wilson_interval_matches_the_score_interval():
-    # the Wilson score interval as scipy computes it
-    for k, n in ((0, 10), (7, 10), (40, 40), (19, 20)):
-        ci = binomtest(k, n).proportion_ci(confidence_level=0.95, method="wilson")
-        np.testing.assert_allclose(pa.wilson(k, n), (ci.low, ci.high), atol=1e-6)
-    assert pa.wilson(0, 0) == (0.0, 1.0)
 
 
 def test_first_failing_and_inhand_change():

@@ -15,16 +15,9 @@ from gromp_policies.lie import se3_inv, so3_log
 from gromp_policies.manifold import TaskManifold
 
 
-def test_wilson_interval_reference_values():
-    # closed-form values of the Wilson score interval (z = 1.96)
-    lo, hi = ps.wilson_interval(0, 10)
-    assert lo == 0.0 and hi == pytest.approx(0.2775, abs=1e-4)
-    lo, hi = ps.wilson_interval(5, 10)
-    assert (lo, hi) == pytest.approx((0.2366, 0.7634), abs=1e-4)
-    lo, hi = ps.wilson_interval(10, 10)
-    assert lo == pytest.approx(0.7225, abs=1e-4) and hi == 1.0
-    assert ps.wilson_interval(0, 0) == (0.0, 1.0)
+def test_format_rate_shows_the_wilson_interval():
     assert ps.format_rate(5, 10) == "5/10 [0.24, 0.76]"
+    assert ps.format_rate(0, 0) == "0/0 [0.00, 1.00]"
 
 
 def test_error_model_parsing():
@@ -122,7 +115,7 @@ def test_demos_are_cached_and_match_the_collection_seeds(peg_demos):
 
 
 def test_phase_variant_never_pushes_assembled_pegs_away(peg_demos):
-    """The projection study's acceptance measure on the real peg task (10 demonstrations): the paper's
+    """The study's acceptance measure on the real peg task (10 demonstrations): the paper's
     variant pushes the assembled poses away from their mean by well over 0.05 mm at some dim
     >= 1, the phase variant by at most 0.05 mm at every dim >= 1."""
     demos, _ = peg_demos

@@ -94,3 +94,14 @@ def test_paired_interval_properties():
     assert win.p_value == pytest.approx(2 / 2**8) and win.low > 0
     with pytest.raises(ValueError, match="equal lengths"):
         stats.paired_comparison([1, 0], [1])
+
+
+def test_rate_interval_is_scipys_wilson_and_vacuous_without_trials():
+    from scipy.stats import binomtest
+
+    from benchmarks.stats import rate_interval
+
+    for k, n in ((0, 10), (7, 10), (40, 40), (19, 20)):
+        ci = binomtest(k, n).proportion_ci(confidence_level=0.95, method="wilson")
+        np.testing.assert_allclose(rate_interval(k, n), (ci.low, ci.high), atol=1e-6)
+    assert rate_interval(0, 0) == (0.0, 1.0)
