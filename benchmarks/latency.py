@@ -158,7 +158,7 @@ def load_plugins() -> None:
 
 @section("manifold", "TaskManifold: project one 8-pose chunk; fit 100 episodes x 256 poses")
 def manifold_section(cfg: LatencyConfig) -> list[Measurement]:
-    from gromp_policies.lie import matrix_to_pose9, pose9_to_matrix, se3_inv
+    from gromp_policies.lie import matrix_to_pose9, object_pose, pose9_to_matrix, tool_pose
     from gromp_policies.manifold import TaskManifold
 
     from .manifold_demo import synthetic_screw_episodes
@@ -173,11 +173,11 @@ def manifold_section(cfg: LatencyConfig) -> list[Measurement]:
     # project -> T_st -> pose9.
     T_to = np.eye(4)
     T_to[:3, 3] = [0.0, 0.003, 0.02]
-    actions = matrix_to_pose9(chunk @ se3_inv(T_to))
+    actions = matrix_to_pose9(tool_pose(chunk, T_to))
 
     def pose9_path():
-        T_so = pose9_to_matrix(actions) @ T_to
-        return matrix_to_pose9(m.project(T_so, 2) @ se3_inv(T_to))
+        T_so = object_pose(pose9_to_matrix(actions), T_to)
+        return matrix_to_pose9(tool_pose(m.project(T_so, 2), T_to))
 
     path_s = time_call(pose9_path, cfg.repeats(201), number=50)
     return [

@@ -554,7 +554,7 @@ def _wrapper_outside(tmp: Path) -> str:
     import gymnasium as gym
 
     import gromp_envs  # noqa: F401
-    from gromp_policies.lie import matrix_to_pose9, pose9_to_matrix, se3_exp, se3_inv
+    from gromp_policies.lie import matrix_to_pose9, object_pose, pose9_to_matrix, se3_exp, tool_pose
     from gromp_policies.manifold import TaskManifold
     from gromp_policies.wrapper import GrOMPWrapper
 
@@ -574,8 +574,8 @@ def _wrapper_outside(tmp: Path) -> str:
     low, high = wrapped.action_space.low[:3], wrapped.action_space.high[:3]
     clipped = pose9_to_matrix(a)
     clipped[:3, 3] = np.clip(clipped[:3, 3], low, high)
-    want = m.project(clipped @ T_to, 1) @ se3_inv(T_to)
-    raw_first = m.project(pose9_to_matrix(a) @ T_to, 1) @ se3_inv(T_to)
+    want = tool_pose(m.project(object_pose(clipped, T_to), 1), T_to)
+    raw_first = tool_pose(m.project(object_pose(pose9_to_matrix(a), T_to), 1), T_to)
     env.close()
     off = _angle_deg(sent[:3, :3], want[:3, :3])
     if off > 0.01:
