@@ -42,9 +42,16 @@ Override hooks (all optional unless marked)
 ``_success_primitive(physics: Physics, controller: HandController) -> bool``  **required**
     The paper's success test (release-and-fall, lift test, straight insertion ...), run on a
     scratch copy of the state by :meth:`check_success`; it may step the physics freely.
+``_before_step(target: (4, 4)) -> None``
+    Called once per :meth:`step` with the validated commanded tool pose, before the controller
+    receives it (after a physics error, not at all); default: nothing.
+``_after_step() -> None``
+    Called once per :meth:`step` after the substeps and the sensor update, before the judge,
+    the reward and the observation: advance task state that follows the physics (the nut's
+    thread tracker); default: nothing.
 ``_check_success() -> bool``
-    Per-step success; default :meth:`check_success` (override only to update task state, e.g.
-    the nut's thread tracker, before calling it).
+    Per-step success; default :meth:`check_success`, the one judge (task state belongs in
+    :meth:`_after_step`, not here).
 ``_object_lost() -> bool``
     Whether the object left the grasp (terminates); default: no pad touches the object or it is
     farther than ``lost_distance`` from the pinch centre.
@@ -519,6 +526,13 @@ class GrompEnv(gym.Env[dict[str, np.ndarray], np.ndarray]):
         """Hook (required): the task's success test, run on a scratch copy of the state."""
         raise NotImplementedError
 
+    def _before_step(self, target: NDArray[np.float64]) -> None:
+        """Hook: the step's validated commanded tool pose, before the controller gets it."""
+
+    def _after_step(self) -> None:
+        """Hook: after the step's substeps and sensor update, before judge, reward and
+        observation (advance task state that follows the physics)."""
+
     def _check_success(self) -> bool:
         """Hook: per-step success (default: :meth:`check_success`, the one judge)."""
         return self.check_success()
@@ -746,6 +760,7 @@ class GrompEnv(gym.Env[dict[str, np.ndarray], np.ndarray]):
             info = self._get_info(False)
             info["physics_error"] = f"{self._physics_error} (earlier; call reset())"
             return self._get_obs(), 0.0, False, True, info
+        self._before_step(target)
         ep = self._episode
         if ep is None:
             self.controller.set_target(self.data, target)
@@ -768,6 +783,7 @@ class GrompEnv(gym.Env[dict[str, np.ndarray], np.ndarray]):
             info["physics_error"] = error
             return self._get_obs(), 0.0, False, True, info
         self.tactile.update(self.data)
+        self._after_step()
         success = self._check_success()
         self._last_success = success
         lost = (not success) and self._object_lost()

@@ -275,10 +275,9 @@ class NutThreadingEnv(GrompEnv):
         """Turns, engagement, advance and tilt of the nut after the last step or reset."""
         return self._state
 
-    def _check_success(self) -> bool:
-        # first hook after the substeps: advance the tracker, then the base's gated primitive
+    def _after_step(self) -> None:
+        # the tracker follows the nut's turns from pose to pose, once per step
         self._state = self._tracker.update(self.physics.object_pose())
-        return super()._check_success()
 
     def _success_precondition(self) -> bool:
         # The contact phase was reached: the nut is on the thread, which it can only be by
