@@ -36,7 +36,7 @@ LEROBOT_STAMP := $(LEROBOT_VENV)/.installed
 # Rendering picks egl, then osmesa, by itself when MUJOCO_GL is unset; the tests use egl.
 export MUJOCO_GL ?= egl
 
-.PHONY: install test test-slow test-min test-lerobot lint demo wheel wheel-check clean
+.PHONY: install test test-slow check-docs test-min test-lerobot lint demo wheel wheel-check clean
 
 $(STAMP): setup.cfg pyproject.toml
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
@@ -52,6 +52,11 @@ test: $(STAMP)
 
 test-slow: $(STAMP)
 	$(PY) -m pytest -m slow
+
+# The tables the READMEs quote against the committed per-trial files they are generated from
+# (also part of `make test`).
+check-docs: $(STAMP)
+	$(PY) -m pytest -m docs
 
 # The whole default suite against mujoco, gymnasium and numpy at their lowest declared versions
 # (the other packages resolve to versions that work with those).

@@ -9,6 +9,9 @@ Reads what :mod:`benchmarks.sweep` wrote (``results.csv``, ``cells/*.json``, ``c
   arm's success rate ``k/n`` with its 95 % Wilson interval, and the paired GrOMP-minus-DP
   difference (same seeds) with Newcombe's 95 % interval and the exact McNemar p-value
   (:mod:`benchmarks.stats`). Controls are checked: ``hold`` must be 0, ``expert`` near 1;
+- ``tables.md`` and ``trials.csv``: the same tables alone (what a README quotes) and the
+  compact per-trial file they are computed from (:func:`tables_markdown`, :func:`read_trials`;
+  ``benchmarks/results/`` holds the committed ones and ``make check-docs`` compares);
 - ``success_vs_demos.png``: success rate against demonstration count per arm and task, with
   the Wilson interval as a band (the paper's left panels);
 - ``bandit_q.png``: the ``gromp`` arm's bandit values Q(i) over the trial horizon, averaged
@@ -83,6 +86,59 @@ def load_rows(out_dir: Path) -> list[dict]:
         for k in ("residual_mean", "residual_final"):
             r[k] = float(r[k])
     return rows
+
+
+#: Columns of the compact per-trial file (``trials.csv``) a document's tables are checked
+#: against: everything the tables are computed from.
+TRIAL_COLUMNS = ("task", "replication", "count", "trial", "seed", "arm", "success", "steps")
+
+
+def write_trials(rows: list[dict], path: Path) -> None:
+    """The trials of ``rows`` in :data:`TRIAL_COLUMNS` (a few kB: small enough to commit)."""
+    with Path(path).open("w", newline="") as f:
+        w = csv.writer(f)
+        w.writerow(TRIAL_COLUMNS)
+        for r in rows:
+            w.writerow([r[k] for k in TRIAL_COLUMNS])
+
+
+def read_trials(path: Path) -> list[dict]:
+    """:func:`write_trials`' file back as rows.
+
+    Raises:
+        ValueError: a file without :data:`TRIAL_COLUMNS`.
+    """
+    with Path(path).open() as f:
+        reader = csv.DictReader(f)
+        if tuple(reader.fieldnames or ()) != TRIAL_COLUMNS:
+            raise ValueError(f"{path}: not a trials file (columns {TRIAL_COLUMNS})")
+        rows = list(reader)
+    for r in rows:
+        for k in ("replication", "count", "trial", "seed", "success", "steps"):
+            r[k] = int(r[k])
+    return rows
+
+
+def tables_markdown(rows: list[dict], arms: list[str] | None = None) -> str:
+    """The success tables of ``rows``: per task and (for several tasks) pooled, every arm's
+    rate per count with its Wilson interval and the paired GrOMP - DP columns; the tables
+    ``summary.md`` prints, without its provenance and notes (what a README quotes)."""
+    table = success_table(rows)
+    paired = paired_table(rows)
+    paper_paired = (
+        paired_table(rows, "gromp-paper", "dp")
+        if any(r["arm"] == "gromp-paper" for r in rows)
+        else None
+    )
+    arms = arms or arm_order(rows)
+    tasks = _task_order(rows)
+    lines: list[str] = []
+    for task in [*tasks, "all"] if len(tasks) > 1 else tasks:
+        counts = sorted(n for n in table[task][arms[0]] if n != "all") + ["all"]
+        title = "All tasks (pooled)" if task == "all" else task
+        lines += [f"**{title}**", "", *task_table(task, table, paired, arms, counts, paper_paired)]
+        lines.append("")
+    return "\n".join(lines).strip() + "\n"
 
 
 def load_cells(out_dir: Path) -> list[dict]:
@@ -590,6 +646,8 @@ def make_report(out_dir: str | Path) -> dict[str, Path]:
         "actions": out / "actions.png",
         "off_manifold": out / "off_manifold.png",
         "summary": out / "summary.md",
+        "tables": out / "tables.md",
+        "trials": out / "trials.csv",
     }
     config = _load_json(out / "config.json").get("config", {})
     plot_success(rows, paths["success"], _subtitle(out, rows), config)
@@ -598,6 +656,8 @@ def make_report(out_dir: str | Path) -> dict[str, Path]:
     plot_actions(cells, paths["actions"])
     plot_off_manifold(cells, paths["off_manifold"])
     paths["summary"].write_text(summary_markdown(out, rows, cells))
+    paths["tables"].write_text(tables_markdown(rows, arm_order(rows, config)))
+    write_trials(rows, paths["trials"])
     return paths
 
 

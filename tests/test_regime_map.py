@@ -88,6 +88,7 @@ def test_sweep_command_lines_name_the_rung_and_the_dp():
     )
 
 
+@pytest.mark.docs
 def test_the_readme_quotes_the_map_its_trials_give():
     """The regime-map tables in benchmarks/README.md are the ones the committed per-trial file
     gives: a table edited by hand, or left stale by a new run, fails here."""

@@ -556,6 +556,18 @@ def test_report_writes_figures_and_table(local_run):
     # every cell of the table carries k/n and a Wilson interval
     row = next(line for line in text.splitlines() if line.startswith("| all |"))
     assert row.count("/2 = ") == len(BASE_ARMS)
+    # the quotable tables are the summary's, and its compact trials file gives them back
+    tables = paths["tables"].read_text()
+    assert (
+        tables.strip().splitlines()[2:]
+        == text[text.index("| demos |") :].splitlines()[: len(tables.strip().splitlines()) - 2]
+    )
+    rows = report.read_trials(paths["trials"])
+    assert len(rows) == len(report.load_rows(out))
+    assert report.tables_markdown(rows, list(BASE_ARMS)) == tables
+    (out / "bad.csv").write_text("task,arm\npeg,dp\n")
+    with pytest.raises(ValueError, match="not a trials file"):
+        report.read_trials(out / "bad.csv")
 
 
 def test_ray_backend_matches_local_pool(tmp_path, local_run, data_dir):
