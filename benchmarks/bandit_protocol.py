@@ -379,6 +379,6 @@ def main(argv: list[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    from gromp_envs.safeio import run_cli
+    from gromp_envs.cli_errors import run_cli
 
     sys.exit(run_cli(main))

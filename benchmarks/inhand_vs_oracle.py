@@ -303,6 +303,6 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
 
 
 if __name__ == "__main__":
-    from gromp_envs.safeio import run_cli
+    from gromp_envs.cli_errors import run_cli
 
     sys.exit(run_cli(main, prog="python -m benchmarks.inhand_vs_oracle"))

@@ -145,7 +145,7 @@ def expect_cli_refusal(
     """Run a command in-process as its console entry point would (:func:`run_cli`): it must
     exit with status 2 and one line on stderr naming ``names``, nothing under ``unchanged``
     touched, no traceback. Returns ``"exit 2: <line>"``."""
-    from gromp_envs.safeio import run_cli
+    from gromp_envs.cli_errors import run_cli
 
     unchanged = list(unchanged)
     before = snapshot(unchanged)
@@ -687,13 +687,13 @@ def main(argv: list[str] | None = None) -> int:
     results = run_cases(args.only)
     print(format_table(results))
     if args.json:
-        from gromp_envs.safeio import atomic_write_json
+        from gromp_envs.atomic_files import atomic_write_json
 
         atomic_write_json(Path(args.json), [asdict(r) for r in results])
     return 0 if all(r.handled for r in results) else 1
 
 
 if __name__ == "__main__":
-    from gromp_envs.safeio import run_cli
+    from gromp_envs.cli_errors import run_cli
 
     sys.exit(run_cli(main, prog="python -m benchmarks.misuse"))

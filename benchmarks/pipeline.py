@@ -374,8 +374,8 @@ def ensure_inhand(
     """``task``'s in-hand pose dataset (``config.ihp_sessions`` handling sessions), collected
     under its lock if absent (with an identity record naming the env's physics digest) and
     checked (env, seed, sessions, tactile mode, physics digest) when present."""
+    from gromp_envs.atomic_files import atomic_write_json
     from gromp_envs.data import collect_inhand, collection_lock
-    from gromp_envs.safeio import atomic_write_json
 
     path = inhand_path(task, config, data_dir)
     with collection_lock(_root(data_dir), str(path.relative_to(_root(data_dir))), announce=False):
@@ -422,8 +422,8 @@ def ensure_inhand_rollouts(
     sweep's tactile mode and realism rung if absent and identity-checked when present."""
     if config.ihp_rollouts == 0:
         return []
+    from gromp_envs.atomic_files import atomic_write_json
     from gromp_envs.data import collect_inhand, collection_lock, get_task
-    from gromp_envs.safeio import atomic_write_json
     from gromp_policies.inhand.rollouts import expert_factory
 
     digest = physics_digest_for(task, inhand_env_kwargs(config))

@@ -39,7 +39,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from gromp_envs.safeio import read_json  # noqa: E402
+from gromp_envs.atomic_files import read_json  # noqa: E402
 
 from . import stats  # noqa: E402
 from .provenance import describe  # noqa: E402
@@ -678,12 +678,12 @@ def main(argv: list[str] | None = None) -> int:
 
 def cli() -> int:
     """Console entry point (``gromp-report``): :func:`main` with one-line errors for bad input."""
-    from gromp_envs.safeio import run_cli
+    from gromp_envs.cli_errors import run_cli
 
     return run_cli(main, prog="gromp-report")
 
 
 if __name__ == "__main__":
-    from gromp_envs.safeio import run_cli
+    from gromp_envs.cli_errors import run_cli
 
     sys.exit(run_cli(main, prog="python -m benchmarks.report"))

@@ -58,9 +58,9 @@ from typing import Any
 import numpy as np
 from tqdm import tqdm
 
+from gromp_envs.atomic_files import atomic_write_bytes, atomic_write_json, read_json
 from gromp_envs.configuration import add_set_argument, apply_assignments
 from gromp_envs.layout import TACTILE_MODES
-from gromp_envs.safeio import atomic_write_bytes, atomic_write_json, read_json
 
 from .config import (
     BASE_ARMS,
@@ -1234,12 +1234,12 @@ def main(argv: list[str] | None = None) -> int:
 
 def cli() -> int:
     """Console entry point (``gromp-sweep``): :func:`main` with one-line errors for bad input."""
-    from gromp_envs.safeio import run_cli
+    from gromp_envs.cli_errors import run_cli
 
     return run_cli(main, prog="gromp-sweep")
 
 
 if __name__ == "__main__":
-    from gromp_envs.safeio import run_cli
+    from gromp_envs.cli_errors import run_cli
 
     sys.exit(run_cli(main, prog="python -m benchmarks.sweep"))

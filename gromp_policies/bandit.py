@@ -50,7 +50,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from gromp_envs.safeio import atomic_write_json
+from gromp_envs.atomic_files import atomic_write_json
 
 #: Number of arms: manifold dimensions 0..6.
 N_ARMS = 7

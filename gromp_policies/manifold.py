@@ -904,10 +904,10 @@ class TaskManifold:
         object frame, one trajectory) are still read.
 
         The file is written under a temporary name and renamed into place
-        (:func:`gromp_envs.safeio.atomic_open`): an interrupted save leaves the previous file
+        (:func:`gromp_envs.atomic_files.atomic_open`): an interrupted save leaves the previous file
         (or none), never a truncated one.
         """
-        from gromp_envs.safeio import atomic_open
+        from gromp_envs.atomic_files import atomic_open
 
         with atomic_open(path, "wb") as f:
             np.savez(

@@ -151,7 +151,7 @@ def test_policy_kinds_load_a_given_dp_and_never_train_into_it(tmp_path):
 
 def test_inhand_commands_report_a_missing_policy_in_one_line(tmp_path, capsys):
     from benchmarks import inhand_vs_oracle
-    from gromp_envs.safeio import run_cli
+    from gromp_envs.cli_errors import run_cli
 
     argv = ["--task", "peg", "--trials", "1", "--data-dir", str(tmp_path)]
     status = run_cli(inhand_vs_oracle.main, argv + ["--dp-dir", str(tmp_path / "nope")], prog="x")

@@ -16,23 +16,33 @@ import numpy as np
 import pytest
 
 import gromp_envs  # noqa: F401
-from gromp_envs.geometry import pose9_to_matrix_single
-from gromp_envs.safeio import (
-    UsageError,
+from gromp_envs.atomic_files import (
     atomic_dir,
     atomic_open,
     atomic_write_json,
-    finite_float64,
     refuse_finished_output,
-    run_cli,
 )
+from gromp_envs.checked import finite_float64
+from gromp_envs.cli_errors import UsageError, run_cli
+from gromp_envs.geometry import pose9_to_matrix_single
 from gromp_policies.bandit import ManifoldBandit
 from gromp_policies.lie import pose9_to_matrix, se3_exp, so3_exp
 
 Q0 = [0.0, 0.8, 0.6, 0.5, 0.3, 0.2, 0.0]
 
 
-# ---------------------------------------------------------------------- safeio
+# ------------------------------------------------- atomic files, checked numbers, CLI errors
+
+
+def test_safeio_still_exports_every_piece_from_its_new_home():
+    from gromp_envs import atomic_files, checked, cli_errors, safeio
+
+    for mod in (atomic_files, checked, cli_errors):
+        for name in mod.__all__:
+            assert getattr(safeio, name) is getattr(mod, name), name
+    assert set(safeio.__all__) == {
+        n for m in (atomic_files, checked, cli_errors) for n in m.__all__
+    }
 
 
 def test_atomic_open_keeps_the_old_file_when_the_write_fails(tmp_path):

@@ -120,6 +120,7 @@ from gymnasium import spaces
 from gymnasium.vector import AutoresetMode
 from numpy.typing import NDArray
 
+from gromp_envs.checked import finite_float64
 from gromp_envs.core.controller import (
     HandController,
     ImpedanceGains,
@@ -141,7 +142,6 @@ from gromp_envs.core.realism import (
 from gromp_envs.core.rendering import OffscreenRenderer
 from gromp_envs.core.sensing import IMAGE_SHAPE, SHEAR_SHAPE, make_tactile_sensor
 from gromp_envs.geometry import inhand_se2_to_matrix, matrix_to_inhand_se2, pose9_to_matrix_single
-from gromp_envs.safeio import finite_float64
 
 #: MuJoCo warnings that mean the physics state is no longer trustworthy.
 PHYSICS_ERROR_WARNINGS = (
@@ -1022,7 +1022,7 @@ class GrompEnv(gym.Env[dict[str, np.ndarray], np.ndarray]):
         return None
 
     def _action_to_target(self, action: np.ndarray) -> NDArray[np.float64]:
-        # float64 without overflow, NaN/inf, booleans, strings or complex numbers (safeio)
+        # float64 without overflow, NaN/inf, booleans, strings or complex numbers (gromp_envs.checked)
         a = finite_float64(action, "action")
         expected = self.action_space.shape
         if a.shape != expected:

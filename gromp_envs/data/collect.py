@@ -47,6 +47,7 @@ from typing import Any
 
 import numpy as np
 
+from gromp_envs.cli_errors import UsageError, run_cli
 from gromp_envs.data.schema import (
     EXPERT_STYLES,
     INFO_SHAPES,
@@ -62,7 +63,6 @@ from gromp_envs.data.schema import (
 )
 from gromp_envs.data.writer import PartialStore, collection_lock, partial_dir, publish_dataset
 from gromp_envs.layout import TACTILE_MODES
-from gromp_envs.safeio import UsageError, run_cli
 
 ExpertFactory = Callable[[Any], Any]
 

@@ -26,8 +26,8 @@ from typing import Any
 
 import numpy as np
 
+from gromp_envs.atomic_files import atomic_savez, atomic_write_bytes, atomic_write_json
 from gromp_envs.data.schema import LOCK_DIRNAME, MINARI_PATH_ENV, PARTIAL_DIRNAME, SCHEMA_VERSION
-from gromp_envs.safeio import atomic_savez, atomic_write_bytes, atomic_write_json
 
 _PROGRESS = "progress.json"
 _MANIFEST = "manifest.json"

@@ -765,9 +765,9 @@ class DiffusionPolicy(nn.Module):
         The in-hand estimator is not part of the policy; save it separately.
 
         The folder is written under a temporary name and swapped in whole
-        (:func:`gromp_envs.safeio.atomic_dir`): an interrupted save leaves the previous policy
+        (:func:`gromp_envs.atomic_files.atomic_dir`): an interrupted save leaves the previous policy
         (or nothing), never a mix of old and new files."""
-        from gromp_envs.safeio import atomic_dir
+        from gromp_envs.atomic_files import atomic_dir
 
         with atomic_dir(path) as tmp:
             self._write(os.fspath(tmp))

@@ -537,7 +537,8 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    from gromp_envs.safeio import UsageError, refuse_finished_output
+    from gromp_envs.atomic_files import refuse_finished_output
+    from gromp_envs.cli_errors import UsageError
 
     args = build_parser().parse_args(argv)
     if args.max_demos is not None and args.max_demos < 1:
@@ -607,7 +608,7 @@ def main(argv: Sequence[str] | None = None) -> int:
 
 def cli() -> int:
     """Console entry point: :func:`main` with one-line errors for bad input (exit status 2)."""
-    from gromp_envs.safeio import run_cli
+    from gromp_envs.cli_errors import run_cli
 
     return run_cli(main, prog="gromp-train-dp")
 

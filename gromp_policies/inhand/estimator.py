@@ -546,9 +546,9 @@ class InHandPoseEstimator:
         """Write the estimator to directory ``path`` (created if needed); returns it.
 
         The folder is built under a temporary name and swapped in whole
-        (:func:`gromp_envs.safeio.atomic_dir`): an interrupted save leaves the previous
+        (:func:`gromp_envs.atomic_files.atomic_dir`): an interrupted save leaves the previous
         checkpoint (or nothing), never a mix; anything else in ``path`` is replaced."""
-        from gromp_envs.safeio import atomic_dir
+        from gromp_envs.atomic_files import atomic_dir
 
         with atomic_dir(path) as tmp:
             self._write(Path(tmp))

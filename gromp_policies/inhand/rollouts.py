@@ -87,8 +87,9 @@ def expert_factory(kind: str) -> Callable[[Any], Any]:
         return _expert_factory(True)
     if kind == "kinesthetic":
         return _expert_factory(False, style="kinesthetic")
-    raise ValueError(f"{kind!r} is not a scripted rollout kind; choose expert, kinesthetic or "
-                     "expert-noisy")
+    raise ValueError(
+        f"{kind!r} is not a scripted rollout kind; choose expert, kinesthetic or expert-noisy"
+    )
 
 
 def _expert_factory(noisy: bool, style: str = "clean") -> Callable[[Any], Any]:

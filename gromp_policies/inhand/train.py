@@ -630,7 +630,7 @@ def _load_many(paths: Sequence[str], data_dir: str | None) -> InHandDataset:
 
 def main(argv: Sequence[str] | None = None) -> dict[str, Any]:
     """CLI entry point; returns the validation metrics (also printed)."""
-    from gromp_envs.safeio import refuse_finished_output
+    from gromp_envs.atomic_files import refuse_finished_output
 
     args = _parse_args(argv)
     refuse_finished_output(
@@ -698,7 +698,7 @@ def main(argv: Sequence[str] | None = None) -> dict[str, Any]:
 def cli(argv: Sequence[str] | None = None) -> int:
     """Console entry point (``gromp-train-ihp``): :func:`main`; a user error prints one line
     and exits with status 2."""
-    from gromp_envs.safeio import run_cli
+    from gromp_envs.cli_errors import run_cli
 
     return run_cli(lambda a: (main(a), 0)[1], argv, prog="gromp-train-ihp")
 

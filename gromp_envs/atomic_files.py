@@ -1,0 +1,253 @@
+"""Writing results that last: atomic file and folder writes, checked reads, finished outputs.
+
+* :func:`atomic_write_bytes`, :func:`atomic_write_json`, :func:`atomic_savez` and the general
+  :func:`atomic_open` write to a temporary file in the destination folder, ``fsync`` it and
+  move it into place with :func:`os.replace`. A crash or a ``kill -9`` at any moment leaves
+  either the old file or the new one, never half a file, and an interrupted save never destroys
+  the file it was replacing. :func:`atomic_dir` does the same for a folder of files (a saved
+  model).
+* :func:`read_json` names the file (and what it is) when it is corrupt.
+* :func:`refuse_finished_output` stops a command from writing into an output folder that
+  already holds a finished result unless the user asked for ``--overwrite``.
+
+Nothing here imports torch, MuJoCo or Minari.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import os
+import tempfile
+from collections.abc import Iterable, Iterator, Mapping
+from pathlib import Path
+from typing import IO, Any
+
+import numpy as np
+
+from gromp_envs.cli_errors import UsageError
+
+__all__ = [
+    "atomic_dir",
+    "atomic_open",
+    "atomic_savez",
+    "atomic_write_bytes",
+    "atomic_write_json",
+    "read_json",
+    "refuse_finished_output",
+]
+
+# ---------------------------------------------------------------------- atomic writes
+
+
+def _current_umask() -> int:
+    """The process umask, read without changing it where Linux allows (``/proc``)."""
+    with contextlib.suppress(OSError, ValueError):
+        for line in Path("/proc/self/status").read_text().splitlines():
+            if line.startswith("Umask:"):
+                return int(line.split()[1], 8)
+    umask = os.umask(0o022)  # import time: before any thread of ours creates files
+    os.umask(umask)
+    return umask
+
+
+_UMASK = _current_umask()
+#: Permission bits of atomically written files: what :func:`open` would create.
+_DEFAULT_PERMISSIONS = 0o666 & ~_UMASK
+
+
+def _fsync_dir(folder: Path) -> None:
+    """Make a rename in ``folder`` durable (best effort; not all file systems allow it)."""
+    with contextlib.suppress(OSError):
+        fd = os.open(folder, os.O_RDONLY)
+        try:
+            os.fsync(fd)
+        finally:
+            os.close(fd)
+
+
+@contextlib.contextmanager
+def atomic_open(
+    path: str | os.PathLike[str],
+    mode: str = "wb",
+    *,
+    encoding: str | None = None,
+    permissions: int | None = None,
+) -> Iterator[IO[Any]]:
+    """Open a temporary file next to ``path``; on a clean exit move it to ``path`` atomically.
+
+    If the block raises (or the process dies), ``path`` is left as it was and the temporary
+    file is removed (a killed process can leave a hidden ``.<name>.*.tmp`` behind, never a
+    truncated ``path``)::
+
+        with atomic_open(out / "model.pt") as f:
+            torch.save(state, f)
+
+    Args:
+        path: destination file; its folder is created if needed.
+        mode: ``"wb"`` (default) or ``"w"`` (text, UTF-8 unless ``encoding`` says otherwise).
+        encoding: text encoding for ``mode="w"``.
+        permissions: permission bits of the new file (default: what :func:`open` would
+            create under the process umask).
+
+    Yields:
+        The open temporary file.
+    """
+    if mode not in ("wb", "w"):
+        raise ValueError(f"atomic_open supports mode 'wb' or 'w', got {mode!r}")
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    try:
+        if mode == "w":
+            f: IO[Any] = os.fdopen(fd, "w", encoding=encoding or "utf-8")
+        else:
+            f = os.fdopen(fd, "wb")
+        with f:
+            yield f
+            f.flush()
+            os.fsync(f.fileno())
+        os.chmod(tmp, _DEFAULT_PERMISSIONS if permissions is None else permissions)
+        os.replace(tmp, path)
+    except BaseException:
+        with contextlib.suppress(FileNotFoundError):
+            os.unlink(tmp)
+        raise
+    _fsync_dir(path.parent)
+
+
+def atomic_write_bytes(path: str | os.PathLike[str], data: bytes, mode: int | None = None) -> None:
+    """Write ``data`` to ``path`` via a temporary file in the same folder and ``os.replace``.
+
+    ``mode`` sets the file's permission bits (default: what :func:`open` would create).
+    """
+    with atomic_open(path, "wb", permissions=mode) as f:
+        f.write(data)
+
+
+def atomic_write_json(
+    path: str | os.PathLike[str],
+    obj: Any,
+    mode: int | None = None,
+    *,
+    indent: int | None = 1,
+    allow_nan: bool = True,
+) -> None:
+    """Atomically write ``obj`` as JSON (keys sorted; ``mode`` as in :func:`atomic_write_bytes`).
+
+    ``allow_nan=False`` refuses NaN/inf (strict JSON) with a ``ValueError`` before anything is
+    written.
+    """
+    data = json.dumps(obj, indent=indent, sort_keys=True, allow_nan=allow_nan)
+    atomic_write_bytes(path, data.encode(), mode)
+
+
+def atomic_savez(path: str | os.PathLike[str], arrays: Mapping[str, np.ndarray]) -> None:
+    """Atomically write ``arrays`` as a compressed ``.npz``."""
+    with atomic_open(path, "wb") as f:
+        np.savez_compressed(f, **arrays)
+
+
+@contextlib.contextmanager
+def atomic_dir(path: str | os.PathLike[str]) -> Iterator[Path]:
+    """Build a folder under a temporary name next to ``path``; on a clean exit put it in place.
+
+    Yields the temporary folder to write into. On success an existing ``path`` is moved
+    aside, the new folder renamed to ``path`` and the old one deleted; if the block raises,
+    the temporary folder is deleted and ``path`` is left as it was. Readers therefore see the
+    old complete folder or the new complete folder, never a mix (between the two renames, a
+    matter of microseconds, ``path`` is briefly absent; a crash exactly then leaves the old
+    folder as ``.<name>.old-*`` next to it)::
+
+        with atomic_dir(out / "policy") as d:
+            torch.save(weights, d / "model.pt")
+            (d / "config.json").write_text(...)
+
+    Args:
+        path: the destination folder; its parent is created if needed.
+
+    Yields:
+        The temporary folder (empty).
+    """
+    import shutil
+
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp"))
+    try:
+        yield tmp
+        os.chmod(tmp, 0o777 & ~_UMASK)
+        if path.exists():
+            old = Path(tempfile.mkdtemp(dir=path.parent, prefix=f".{path.name}.old-"))
+            os.replace(path, old / path.name)
+            os.replace(tmp, path)
+            shutil.rmtree(old, ignore_errors=True)
+        else:
+            os.replace(tmp, path)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+    _fsync_dir(path.parent)
+
+
+def read_json(path: str | os.PathLike[str], what: str = "JSON file", hint: str = "") -> Any:
+    """Read a JSON file, naming it in the error if it is unreadable or corrupt.
+
+    Args:
+        path: the file.
+        what: what the file is, for the message (``"sweep cell"``).
+        hint: what to do about it, appended to the message (``"remove it to recompute"``).
+
+    Raises:
+        FileNotFoundError: if ``path`` does not exist.
+        ValueError: ``<path>: corrupt <what> (<parser message>)[; <hint>]`` for a file that is
+            not valid UTF-8 JSON (truncated, edited, overwritten with other bytes).
+    """
+    try:
+        with open(path, encoding="utf-8") as f:
+            return json.load(f)
+    except (json.JSONDecodeError, UnicodeDecodeError) as err:
+        tail = f"; {hint}" if hint else ""
+        raise ValueError(f"{path}: corrupt {what} ({err}){tail}") from None
+
+
+# ---------------------------------------------------------------------- finished outputs
+
+
+def refuse_finished_output(
+    out: str | os.PathLike[str],
+    markers: Iterable[str],
+    *,
+    overwrite: bool,
+    option: str = "--overwrite",
+    what: str = "output folder",
+) -> bool:
+    """Refuse to write into ``out`` if it already holds a finished result.
+
+    A folder is *finished* when any of ``markers`` (paths relative to ``out``: the files a
+    finished run writes last) exists in it.
+
+    Args:
+        out: the output folder (need not exist).
+        markers: relative paths whose presence marks a finished result.
+        overwrite: the user asked to replace a finished result.
+        option: the flag to name in the message.
+        what: how to call the folder in the message.
+
+    Returns:
+        Whether ``out`` holds a finished result (only ever ``True`` with ``overwrite``).
+
+    Raises:
+        UsageError: ``out`` is finished and ``overwrite`` is false (the message names the
+            folder, the marker found and ``option``), or ``out`` exists and is not a folder.
+    """
+    out = Path(out)
+    if out.exists() and not out.is_dir():
+        raise UsageError(f"{what} {str(out)!r} exists and is not a folder")
+    found = [m for m in markers if (out / m).exists()]
+    if found and not overwrite:
+        raise UsageError(
+            f"{what} {str(out)!r} already holds a finished result ({found[0]}); pass {option} "
+            "to replace it or choose another folder"
+        )
+    return bool(found)
