@@ -12,7 +12,9 @@ sections (see ``paper/gromp-paper.tex``):
    ``i = 0..6``, with ``xi^i_n = xi*_n P_i P_i^T`` (``P_i`` = first ``i`` columns);
 6. the rollout projection ``proj(T) = M exp(unnorm(norm(log(M^-1 T)) P_i P_i^T))``.
 
-Variants (``TaskManifold.fit(trajectories, variant=NAME)``, names in :data:`VARIANTS`):
+Variants (``TaskManifold.fit(trajectories, variant=NAME)``, names in :data:`VARIANTS`; the
+registry, where a new variant is one ``register_variant`` call, is
+:mod:`gromp_policies.manifold_variants`):
 
 * ``"paper"`` (default): exactly the steps above.
 * ``"goal"``: the same PGA with the tangent space *anchored at the assembled pose*: ``M`` is
@@ -81,6 +83,8 @@ from gromp_policies.manifold_tube import (
     check_projection,
     fit_tubes,
 )
+from gromp_policies.manifold_variants import BUILTIN_VARIANTS, get_variant, variant_names
+from gromp_policies.manifold_variants import VARIANTS as _BUILTIN_VARIANT_NAMES
 
 _MAX = np.maximum.reduce
 
@@ -100,8 +104,10 @@ N_DIMS = 7
 #: A rotation (rad) or translation (m) spread whose maximum norm is below this is degenerate.
 SCALE_EPS = 1e-12
 
-#: Names of the manifold variants, the paper's first (see the module docstring).
-VARIANTS: tuple[str, ...] = ("paper", "goal", "phase")
+#: Names of the built-in manifold variants, the paper's first (see the module docstring; the
+#: registry, with :func:`~gromp_policies.manifold_variants.register_variant` for new ones, is
+#: :mod:`gromp_policies.manifold_variants`).
+VARIANTS: tuple[str, ...] = _BUILTIN_VARIANT_NAMES
 #: Variant :meth:`TaskManifold.fit` uses unless told otherwise.
 DEFAULT_VARIANT = "goal"
 #: Projection mode :meth:`TaskManifold.fit` uses unless told otherwise (see
@@ -111,8 +117,9 @@ DEFAULT_PROJECTION = "tube"
 PAPER: dict[str, Any] = {"variant": "paper", "projection": "hard", "spin_axis": None}
 #: Fewest poses :meth:`TaskManifold.fit` accepts: one per PGA axis.
 MIN_POSES = 6
-#: Variants with one set of PGA axes, which ``projection="tube"`` applies to.
-TUBE_VARIANTS: tuple[str, ...] = ("paper", "goal")
+#: Built-in variants with one set of PGA axes, which ``projection="tube"`` applies to
+#: (``ManifoldVariant.tube``).
+TUBE_VARIANTS: tuple[str, ...] = tuple(v.name for v in BUILTIN_VARIANTS if v.tube)
 #: Pose frames a manifold can be fitted in, and the episode-dict key each one reads.
 FRAMES: dict[str, str] = {"object": "T_so", "tool": "T_st"}
 #: Default tolerance (m) of the held-out check in :meth:`TaskManifold.fit`: the smallest radial
@@ -250,9 +257,7 @@ class ManifoldCoverageWarning(UserWarning):
 
 
 def _check_variant(variant: Any) -> str:
-    if not isinstance(variant, str) or variant not in VARIANTS:
-        raise ValueError(f"unknown manifold variant {variant!r}; choose from {list(VARIANTS)}")
-    return variant
+    return get_variant(variant).name
 
 
 def _check_frame(frame: Any) -> str:
@@ -318,8 +323,6 @@ class TaskManifold:
     VARIANTS: tuple[str, ...] = VARIANTS
     #: Projection modes :meth:`fit` accepts (the default is :data:`DEFAULT_PROJECTION`).
     PROJECTIONS: tuple[str, ...] = PROJECTIONS
-    #: Variants whose fields this class holds (a subclass holds the others).
-    _own_variants: tuple[str, ...] = ("paper", "goal")
     #: Whether the fused small-batch projection kernel applies (one projection per dim).
     _fusable = True
     #: Whether ``projection="tube"`` applies (single-chart PGA variants).
@@ -343,9 +346,10 @@ class TaskManifold:
         spin_axis: ArrayLike | None = None,
     ) -> None:
         variant = _check_variant(variant)
-        if variant not in self._own_variants:
+        if get_variant(variant).load_class() is not type(self):
+            own = [v for v in variant_names() if get_variant(v).load_class() is type(self)]
             raise ValueError(
-                f"{type(self).__name__} holds the variants {list(self._own_variants)}, "
+                f"{type(self).__name__} holds the variants {own}, "
                 f"not {variant!r} (use TaskManifold.fit or TaskManifold.load)"
             )
         frame = _check_frame(frame)
@@ -481,6 +485,7 @@ class TaskManifold:
         projection: str | None = None,
         spin_axis: str | ArrayLike | None = "auto",
         n_phases: int | None = None,
+        variant_options: Mapping[str, Any] | None = None,
         tube_bins: int = DEFAULT_TUBE_BINS,
         tube_margin: float = DEFAULT_TUBE_MARGIN,
         tolerance: float | None = DEFAULT_TOLERANCE,
@@ -519,6 +524,10 @@ class TaskManifold:
                 body-frame axis is factored out.
             n_phases: number of progress phases of the ``"phase"`` variant (default
                 :data:`~gromp_policies.manifold_phase.DEFAULT_PHASES`); only for that variant.
+            variant_options: fit options of the variant's own (its
+                :attr:`~gromp_policies.manifold_variants.ManifoldVariant.options`; a variant
+                added with :func:`~gromp_policies.manifold_variants.register_variant` takes its
+                options here); a key it does not take is refused.
             tube_bins: progress bins of the tube (``projection="tube"``).
             tube_margin: widening of the tube beyond the demonstrations' range, as a fraction
                 of its width (``projection="tube"``).
@@ -553,18 +562,22 @@ class TaskManifold:
                 multi-turn motion whose remaining (swing) rotation still spans more than 90 deg.
             TypeError: on an unsupported container.
         """
-        variant = _check_variant(variant)
+        spec = get_variant(variant)
+        variant = spec.name
         frame = _check_frame(frame)
         if projection is None:
-            projection = DEFAULT_PROJECTION if variant in TUBE_VARIANTS else "hard"
+            projection = DEFAULT_PROJECTION if spec.tube else "hard"
         projection = check_projection(projection)
-        if projection == "tube" and variant not in TUBE_VARIANTS:
+        if projection == "tube" and not spec.tube:
+            tubes = [v for v in variant_names() if get_variant(v).tube]
             raise ValueError(
-                f"projection='tube' applies to the variants {list(TUBE_VARIANTS)}, not "
+                f"projection='tube' applies to the variants {tubes}, not "
                 f"{variant!r} (use projection='hard')"
             )
-        if n_phases is not None and variant != "phase":
-            raise ValueError(f"n_phases applies to variant 'phase' only, not {variant!r}")
+        own = dict(variant_options or {})
+        if n_phases is not None:
+            own["n_phases"] = n_phases
+        options: dict[str, Any] = spec.check_options(own)
         if max_iter < 1:
             raise ValueError(f"TaskManifold.fit: max_iter must be >= 1, got {max_iter}")
         if tolerance is not None and not (np.isfinite(tolerance) and tolerance > 0):
@@ -577,7 +590,6 @@ class TaskManifold:
                 f"{MIN_POSES} PGA axes, got {n} pose(s) in {len(episodes)} trajectory(ies)"
             )
         axis = _resolve_spin(episodes, spin_axis)
-        options: dict[str, Any] = {"n_phases": n_phases} if variant == "phase" else {}
         options.update(
             projection=projection, spin_axis=axis, tube_bins=tube_bins, tube_margin=tube_margin
         )
@@ -620,7 +632,7 @@ class TaskManifold:
         """Fit the ``"paper"`` or ``"goal"`` variant on checked per-episode poses."""
         T = np.concatenate(episodes, axis=0)
         n = T.shape[0]
-        if variant == "paper":
+        if get_variant(variant).anchor == "mean":
             mean, logs = karcher_mean(T, np.full(n, 1.0 / n), max_iter, tol)  # (6, N)
         else:
             mean = final_pose_mean(episodes, max_iter, tol)
@@ -954,7 +966,7 @@ class TaskManifold:
                 if name not in data or data[name].shape != ():
                     raise ValueError(f"{path}: task-manifold file misses entries [{name!r}]")
             variant, frame = str(data["variant"]), str(data["frame"])
-            if variant not in VARIANTS:
+            if variant not in variant_names():
                 raise ValueError(f"{path}: unknown manifold variant {variant!r}")
         klass = _variant_class(variant)
         try:
@@ -1015,11 +1027,7 @@ def final_pose_mean(
 
 
 def _variant_class(variant: str) -> type[TaskManifold]:
-    if variant == "phase":
-        from gromp_policies.manifold_phase import PhaseManifold
-
-        return PhaseManifold
-    return TaskManifold
+    return get_variant(variant).load_class()
 
 
 def _fit_episodes(

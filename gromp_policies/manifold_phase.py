@@ -140,7 +140,6 @@ class PhaseManifold(TaskManifold):
         goal_radius: ``r_G``, the goal zone's radius in normalised twist units (0: no zone).
     """
 
-    _own_variants = ("phase",)
     _fusable = False
     _tube_capable = False
 

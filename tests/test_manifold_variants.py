@@ -158,7 +158,7 @@ def test_variant_names_and_default(episodes, fitted):
     assert all(isinstance(m, TaskManifold) for m in fitted.values())
     with pytest.raises(ValueError, match="unknown manifold variant 'karcher'"):
         hard_fit(episodes, "karcher")
-    with pytest.raises(ValueError, match="n_phases applies to variant 'phase' only"):
+    with pytest.raises(ValueError, match="n_phases applies to another variant, not 'goal'"):
         hard_fit(episodes, "goal", n_phases=3)
     with pytest.raises(ValueError, match="frame must be one of"):
         hard_fit(episodes, frame="world")
@@ -563,3 +563,51 @@ def test_wrapper_path_matches_project_and_residual(fitted, variant):
             np.testing.assert_allclose(out, m.project(Q, dim), atol=1e-12)
             np.testing.assert_allclose(res, m.residual(Q, dim), rtol=1e-10, atol=1e-14)
             assert m.project_unchecked(Q, dim, residual=False)[1] is None
+
+
+class ShrunkManifold(TaskManifold):
+    """A variant as a user adds one: the goal PGA with its singular values scaled by an option
+    of its own (a stand-in for any new fit rule)."""
+
+    @classmethod
+    def _fit_core(cls, episodes, variant, frame, max_iter, tol, options):
+        m = super()._fit_core(episodes, variant, frame, max_iter, tol, {})
+        m.singular_values = m.singular_values * float(options.get("shrink", 1.0))
+        return m
+
+
+def test_a_new_variant_is_one_registration(episodes, fitted, tmp_path):
+    from gromp_policies.manifold_variants import (
+        ManifoldVariant,
+        register_variant,
+        unregister_variant,
+        variant_names,
+    )
+
+    spec = ManifoldVariant("shrunk", f"{__name__}:ShrunkManifold", options=("shrink",))
+    register_variant(spec)
+    try:
+        assert register_variant(spec) is spec and "shrunk" in variant_names()
+        with pytest.raises(ValueError, match="already registered"):
+            register_variant(ManifoldVariant("shrunk", "x:Y"))
+        m = hard_fit(episodes, "shrunk", variant_options={"shrink": 0.5}, tolerance=None)
+        assert type(m) is ShrunkManifold and m.variant == "shrunk"
+        np.testing.assert_allclose(m.singular_values, 0.5 * fitted["goal"].singular_values)
+        pose = np.asarray(episodes[0][3])
+        np.testing.assert_allclose(m.project(pose, 2), fitted["goal"].project(pose, 2))
+        with pytest.raises(ValueError, match="n_phases applies to another variant.*'shrink'"):
+            hard_fit(episodes, "shrunk", n_phases=2)
+        path = tmp_path / "shrunk.npz"
+        m.save(path)
+        back = TaskManifold.load(path)
+        assert type(back) is ShrunkManifold and back.variant == "shrunk"
+        # the tube projection applies to it (one set of axes), as to the built-in goal variant
+        tube = TaskManifold.fit(episodes, "shrunk", spin_axis=None, tolerance=None)
+        assert tube.projection == "tube"
+    finally:
+        unregister_variant("shrunk")
+    assert "shrunk" not in variant_names()
+    with pytest.raises(ValueError, match="unknown manifold variant 'shrunk'"):
+        hard_fit(episodes, "shrunk")
+    with pytest.raises(ValueError, match="built-in"):
+        unregister_variant("goal")

@@ -1022,7 +1022,7 @@ class GrompEnv(gym.Env[dict[str, np.ndarray], np.ndarray]):
         return None
 
     def _action_to_target(self, action: np.ndarray) -> NDArray[np.float64]:
-        # float64 without overflow, NaN/inf, booleans, strings or complex numbers (gromp_envs.checked)
+        # float64 without overflow, NaN/inf, booleans, strings or complex numbers (checked)
         a = finite_float64(action, "action")
         expected = self.action_space.shape
         if a.shape != expected:
