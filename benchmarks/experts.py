@@ -44,9 +44,9 @@ class ExpertStats:
     realism: str = "ideal"
 
     def format(self) -> str:
-        from .physics_audit import wilson
+        from .stats import rate_interval
 
-        lo, hi = wilson(round(self.success_rate * self.episodes), self.episodes)
+        lo, hi = rate_interval(round(self.success_rate * self.episodes), self.episodes)
         return (
             f"{self.task:8s} {self.style:11s} {self.realism:6s} "
             f"success {self.success_rate * 100:5.1f}% "

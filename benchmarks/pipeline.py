@@ -16,616 +16,94 @@ Learning and acting:
   control or the scripted expert), judged by ``env.unwrapped.check_success()`` after the
   policy horizon.
 
-Size: the sweep's job graph: every job (demos, in-hand data, IHP, DP, manifold, trials) and the
-identities that key its cache.
+The stages live in :mod:`benchmarks.stage_base` (seeds, digests, reporting),
+:mod:`benchmarks.stage_demos` and :mod:`benchmarks.stage_inhand`; this module holds the policy
+and the trials and re-exports every stage's public names, so ``pipeline.X`` is the one place a
+study looks a step up.
 """
 
 from __future__ import annotations
 
-import functools
-import hashlib
-import json
 import os
-import shutil
-import tempfile
-from collections.abc import Callable
 from dataclasses import dataclass, field
-from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from .config import TASK_ENV_IDS, ArmSpec, SweepConfig, resolve_arm
-
-#: Steps of a rollout trace kept for the report (every step up to this many).
-TRACE_MAX_STEPS = 512
-#: Torch CPU threads per sweep worker (workers run in parallel, one per core).
-WORKER_THREADS = 1
-#: Manifold dimensions (bandit arms) ``0..6``.
-N_DIMS = 7
-
-#: ``reporter(stage, n=None, total=None, **postfix)``: progress of a long step.
-Reporter = Callable[..., None]
-
-
-def quiet_reporter(
-    stage: str, n: int | None = None, total: int | None = None, **postfix: Any
-) -> None:
-    """A reporter that reports nothing."""
-
-
-def _key_words(key: int | str) -> list[int]:
-    """Entropy words of one ``derive_seed`` key: an int as itself, a string as the four 32-bit
-    words of its SHA-256 digest (the whole string counts, so ``"gromp"`` and ``"gromp-oracle"``
-    differ), behind a marker word that keeps strings and ints apart."""
-    if isinstance(key, str):
-        digest = hashlib.sha256(key.encode("utf-8")).digest()
-        return [0x5354] + [int.from_bytes(digest[i : i + 4], "little") for i in range(0, 16, 4)]
-    if isinstance(key, bool) or int(key) < 0:
-        raise ValueError(f"derive_seed keys must be non-negative ints or strings, got {key!r}")
-    return [0x494E, int(key)]
-
-
-def derive_seed(config: SweepConfig, *keys: int | str) -> int:
-    """A 32-bit seed derived from the master seed and ``keys`` (stable across runs and machines).
-
-    Every key counts in full: distinct key tuples give independent streams (``derive_seed(c,
-    "bandit", "peg", 0, "gromp")`` and ``(..., "gromp-oracle")`` differ).
-    """
-    words = [int(config.seed)]
-    for k in keys:
-        words.extend(_key_words(k))
-    return int(np.random.SeedSequence(words).generate_state(1)[0])
-
-
-def _root(data_dir: str | os.PathLike) -> Path:
-    from gromp_envs.data import resolve_data_dir
-
-    return resolve_data_dir(data_dir)
-
-
-def file_digest(path: str | os.PathLike, exclude: tuple[str, ...] = ()) -> str:
-    """SHA-256 of a file, or of every file of a directory (relative names and bytes) except
-    those named in ``exclude``."""
-    p = Path(path)
-    h = hashlib.sha256()
-    files = sorted(q for q in p.rglob("*") if q.is_file()) if p.is_dir() else [p]
-    files = [q for q in files if q.name not in exclude]
-    for q in files:
-        h.update(str(q.relative_to(p) if p.is_dir() else q.name).encode() + b"\0")
-        with q.open("rb") as f:
-            for block in iter(lambda: f.read(1 << 20), b""):
-                h.update(block)
-    return h.hexdigest()
-
-
-# --------------------------------------------------------------------------------- demos
-
-
-def demos_need_tactile_rgb(config: SweepConfig) -> bool:
-    """Whether the demonstrations must carry raw gel images (a DP that reads the in-hand
-    pose estimate is trained on the estimator run over the demonstrations' own frames)."""
-    return config.dp_inhand == "ihp"
-
-
-def realism_kwargs(config: SweepConfig) -> dict[str, Any]:
-    """The ``gym.make`` keyword of the sweep's realism rung (none at ``"ideal"``, the default,
-    so that ideal envs are made exactly as before the ladder existed)."""
-    return {} if config.realism == "ideal" else {"realism": config.realism}
-
-
-def _demo_env_kwargs(config: SweepConfig) -> dict[str, Any]:
-    kwargs: dict[str, Any] = {"tactile": config.tactile, **realism_kwargs(config)}
-    if demos_need_tactile_rgb(config):
-        kwargs["obs_tactile_rgb"] = True
-    return kwargs
-
-
-@functools.lru_cache(maxsize=16)
-def _physics_digest(env_id: str, kwargs_json: str) -> str | None:
-    import gymnasium as gym
-
-    import gromp_envs  # noqa: F401
-    from gromp_envs.data import physics_digest
-
-    env = gym.make(env_id, **json.loads(kwargs_json))
-    try:
-        return physics_digest(env)
-    finally:
-        env.close()
-
-
-def physics_digest_for(task: str, kwargs: dict[str, Any]) -> str:
-    """``env.unwrapped.physics_digest`` of ``task``'s env made with ``kwargs`` (cached)."""
-    digest = _physics_digest(TASK_ENV_IDS[task], json.dumps(kwargs, sort_keys=True))
-    if digest is None:
-        raise ValueError(f"{TASK_ENV_IDS[task]} has no physics_digest")
-    return digest
-
-
-def demo_identity(task: str, config: SweepConfig):
-    """The :class:`~gromp_envs.data.DatasetIdentity` the sweep requires of ``task``'s pool."""
-    from gromp_envs.data import DatasetIdentity, judge_version
-
-    kwargs = _demo_env_kwargs(config)
-    return DatasetIdentity(
-        task=task,
-        env_id=TASK_ENV_IDS[task],
-        seed=config.seed,
-        n_episodes=config.demo_pool,
-        tactile=config.tactile,
-        tactile_rgb=demos_need_tactile_rgb(config),
-        style=config.demo_style,
-        judge_version=judge_version(),
-        env_kwargs=kwargs,
-        physics_digest=physics_digest_for(task, kwargs),
-        realism=config.realism,
-    )
-
-
-def demo_dataset_id(task: str, config: SweepConfig) -> str:
-    """Minari id of the sweep's demonstration pool of ``task``.
-
-    Everything that decides the contents is in the id: expert style, tactile mode, raw gel
-    images, seed, pool size, the judge version that decided which attempts became
-    demonstrations and the env's physics digest (model, configuration, gel and simulation
-    source, which can change under the same env id). Sweeps with other settings or another
-    revision of the envs never share (let alone overwrite) a dataset; the metadata records the
-    same identity and is checked on every read. The same seed makes a smaller pool the prefix
-    of a larger one, but the sweep does not rely on it.
-    """
-    from gromp_envs.data import get_task, judge_version
-
-    rgb = "-rgb" if demos_need_tactile_rgb(config) else ""
-    digest = physics_digest_for(task, _demo_env_kwargs(config))[:8]
-    return (
-        f"gromp/{get_task(task).slug}/sweep-{config.demo_style}-{config.tactile}{rgb}"
-        f"-s{config.seed}-n{config.demo_pool}-j{judge_version()}-p{digest}-v0"
-    )
-
-
-@dataclass(frozen=True)
-class DemoPool:
-    """A task's demonstration pool as the sweep uses it.
-
-    Attributes:
-        dataset_id, path, digest: the Minari dataset and the digest of its episodes.
-        episodes: the episode dicts of :func:`gromp_envs.data.load_episodes` (Diffusion
-            Policy training).
-        trajectories: per episode ``{"T_so", "T_st"}`` pose arrays *with* the final
-            (assembled) pose (``TaskManifold.fit``).
-    """
-
-    dataset_id: str
-    path: str
-    digest: str
-    episodes: tuple[dict[str, np.ndarray], ...] = field(repr=False)
-    trajectories: tuple[dict[str, np.ndarray], ...] = field(repr=False, default=())
-
-    def record(self) -> dict[str, Any]:
-        """What results record about the pool (id, path, digest, size)."""
-        return {
-            "dataset_id": self.dataset_id,
-            "path": self.path,
-            "digest": self.digest,
-            "episodes": len(self.episodes),
-        }
-
-
-def _open_pool(task: str, config: SweepConfig, root: Path):
-    from gromp_envs.data import open_dataset
-
-    return open_dataset(
-        demo_dataset_id(task, config), data_dir=root, expect=demo_identity(task, config)
-    )
-
-
-@functools.lru_cache(maxsize=4)
-def _read_pool(path: str, digest: str, tactile_rgb: bool) -> tuple[tuple, tuple]:
-    from gromp_envs.data import load_episodes, pose_trajectories
-
-    episodes = tuple(load_episodes(path, include_tactile_rgb=tactile_rgb))
-    return episodes, tuple(pose_trajectories(path, ("T_so", "T_st")))
-
-
-def ensure_demos(
-    task: str,
-    config: SweepConfig,
-    data_dir: str | os.PathLike,
-    *,
-    expect_digest: str | None = None,
-    reporter: Reporter = quiet_reporter,
-) -> DemoPool:
-    """``task``'s pool of ``config.demo_pool`` expert demonstrations, collected if absent.
-
-    The check and the collection run under the dataset's collection lock, so concurrent
-    sweeps (processes, Ray workers, machines sharing ``data_dir``) collect it once.
-
-    Args:
-        task: short task name.
-        config: the sweep (pool size, seed, tactile mode, expert style).
-        data_dir: datasets root.
-        expect_digest: refuse the pool unless its episodes have this digest (the one this
-            sweep's results were computed on).
-        reporter: progress reporter.
-
-    Raises:
-        DatasetMismatchError: a dataset under the pool's id that is another one (names both).
-        ValueError: the pool's digest is not ``expect_digest``.
-    """
-    from gromp_envs.data import collect_demos, collection_lock
-
-    root = _root(data_dir)
-    dataset_id = demo_dataset_id(task, config)
-    identity = demo_identity(task, config)
-    with collection_lock(root, dataset_id, announce=False):
-        if not (root / dataset_id).exists():
-            reporter(f"collect {config.demo_pool} demos")
-            collect_demos(
-                task,
-                config.demo_pool,
-                config.seed,
-                data_dir=root,
-                dataset_id=dataset_id,
-                tactile_rgb=bool(identity.tactile_rgb),
-                style=config.demo_style,
-                resume=True,  # an interrupted collection continues where it stopped
-                env_kwargs={"tactile": config.tactile, **realism_kwargs(config)},
-                progress=False,
-            )
-        handle = _open_pool(task, config, root)
-    digest = handle.pool_digest()
-    if digest is None:
-        raise ValueError(f"{dataset_id} at {handle.data_path.parent} records no episode digests")
-    if expect_digest is not None and digest != expect_digest:
-        raise ValueError(
-            f"the demonstrations {dataset_id} at {handle.data_path.parent} changed since this "
-            f"sweep used them (digest {digest[:12]} != {expect_digest[:12]}); use another --out"
-        )
-    episodes, trajectories = _read_pool(str(handle.data_path), digest, bool(identity.tactile_rgb))
-    return DemoPool(dataset_id, str(handle.data_path.parent), digest, episodes, trajectories)
-
-
-def load_demos(task: str, config: SweepConfig, data_dir: str | os.PathLike) -> list[dict]:
-    """The task's pool of ``config.demo_pool`` expert demonstrations (collected on first use)."""
-    return list(ensure_demos(task, config, data_dir).episodes)
-
-
-# ------------------------------------------------------------------------ in-hand estimator
-
-
-def inhand_env_kwargs(config: SweepConfig) -> dict[str, Any]:
-    """``gym.make`` keywords of the in-hand collection env (``collect_inhand`` forces the gel
-    images on)."""
-    return {"tactile": config.tactile, "obs_tactile_rgb": True, **realism_kwargs(config)}
-
-
-def inhand_path(task: str, config: SweepConfig, data_dir: str | os.PathLike) -> Path:
-    """File of the sweep's in-hand pose dataset of ``task`` (tactile mode, seed, number of
-    sessions and the physics digest of the env it is recorded in, see :func:`demo_dataset_id`,
-    in the name)."""
-    from gromp_envs.data import get_task
-
-    digest = physics_digest_for(task, inhand_env_kwargs(config))
-    name = (
-        f"sweep-{get_task(task).slug}-{config.tactile}-s{config.seed}-n{config.ihp_sessions}"
-        f"-p{digest[:8]}-v0.npz"
-    )
-    return _root(data_dir) / "gromp" / "inhand" / name
-
-
-def _inhand_record_path(path: Path) -> Path:
-    return path.with_name(path.name + ".identity.json")
-
-
-def _inhand_identity(
-    task: str, config: SweepConfig, n: int | None = None, base_seed: int | None = None
-) -> dict[str, Any]:
-    """What the sweep requires of one of ``task``'s in-hand frame files: the handling sessions
-    by default, or ``n`` rollouts from ``base_seed``."""
-    return {
-        "env_ids": [TASK_ENV_IDS[task]],
-        "base_seed": config.seed if base_seed is None else int(base_seed),
-        "sessions": config.ihp_sessions if n is None else int(n),
-        "tactile": config.tactile,
-        "physics_digest": physics_digest_for(task, inhand_env_kwargs(config)),
-    }
-
-
-def _check_inhand_meta(
-    path: Path, task: str, config: SweepConfig, want: dict[str, Any] | None = None
-) -> None:
-    """Refuse an in-hand frame file that is not the one ``config`` asks for (``want``: its
-    :func:`_inhand_identity`, the handling sessions' by default). The physics digest comes from
-    the file's metadata when ``collect_inhand`` records it, else from the identity record the
-    sweep writes next to the files it collected."""
-    from gromp_envs.data import DatasetMismatchError, load_inhand
-
-    _images, _se2, meta = load_inhand(path)
-    record = _inhand_record_path(path)
-    digest = meta.get("physics_digest")
-    if digest is None and record.exists():
-        digest = json.loads(record.read_text()).get("physics_digest")
-    found = {
-        "env_ids": meta.get("env_ids"),
-        "base_seed": meta.get("base_seed"),
-        "sessions": len(meta.get("session_seeds", [])),
-        "tactile": (meta.get("env_kwargs") or {}).get("tactile"),
-        "physics_digest": digest,
-    }
-    want = _inhand_identity(task, config) if want is None else want
-    if found != want:
-        bad = "; ".join(
-            f"{k}: expected {want[k]!r}, found {found[k]!r}" for k in want if found[k] != want[k]
-        )
-        raise DatasetMismatchError(
-            f"in-hand dataset {path} is not the one asked for ({bad}); remove it or use "
-            "another data directory"
-        )
-
-
-def ensure_inhand(
-    task: str,
-    config: SweepConfig,
-    data_dir: str | os.PathLike,
-    *,
-    reporter: Reporter = quiet_reporter,
-) -> Path:
-    """``task``'s in-hand pose dataset (``config.ihp_sessions`` handling sessions), collected
-    under its lock if absent (with an identity record naming the env's physics digest) and
-    checked (env, seed, sessions, tactile mode, physics digest) when present."""
-    from gromp_envs.atomic_files import atomic_write_json
-    from gromp_envs.data import collect_inhand, collection_lock
-
-    path = inhand_path(task, config, data_dir)
-    with collection_lock(_root(data_dir), str(path.relative_to(_root(data_dir))), announce=False):
-        if not path.exists():
-            reporter(f"collect {config.ihp_sessions} in-hand sessions")
-            collect_inhand(
-                task,
-                config.ihp_sessions,
-                config.seed,
-                data_dir=_root(data_dir),
-                path=path,
-                resume=True,
-                env_kwargs={"tactile": config.tactile, **realism_kwargs(config)},
-                progress=False,
-            )
-            atomic_write_json(_inhand_record_path(path), _inhand_identity(task, config), 0o644)
-    _check_inhand_meta(path, task, config)
-    return path
-
-
-#: Rollout kinds (of :mod:`gromp_policies.inhand.rollouts`) the sweep adds to the estimator's
-#: training frames, ``config.ihp_rollouts`` of each: the scripted expert, its kinesthetic
-#: style (presses until the grasp slips) and the expert with a controller's command errors
-#: (wrong in-hand pose, jitter, shoves). The policy kinds of ``benchmarks.inhand_eval`` are
-#: left out: they would need a Diffusion Policy before the estimator it reads.
-IHP_ROLLOUT_KINDS = ("expert", "kinesthetic", "expert-noisy")
-
-
-def inhand_rollouts_seed(config: SweepConfig, task: str, kind: str) -> int:
-    """Base seed of the sweep's in-hand rollouts of ``kind``: a stream of its own, apart from
-    the demonstrations (``config.seed``) and the trials (:func:`derive_seed` of ``"trial"``)."""
-    return derive_seed(config, "ihp-rollouts", task, kind) % (2**31)
-
-
-def ensure_inhand_rollouts(
-    task: str,
-    config: SweepConfig,
-    data_dir: str | os.PathLike,
-    *,
-    reporter: Reporter = quiet_reporter,
-) -> list[Path]:
-    """The frame files of ``config.ihp_rollouts`` rollouts of each :data:`IHP_ROLLOUT_KINDS`
-    on ``task`` (every frame, labelled with the simulator's in-hand pose), recorded at the
-    sweep's tactile mode and realism rung if absent and identity-checked when present."""
-    if config.ihp_rollouts == 0:
-        return []
-    from gromp_envs.atomic_files import atomic_write_json
-    from gromp_envs.data import collect_inhand, collection_lock, get_task
-    from gromp_policies.inhand.rollouts import expert_factory
-
-    digest = physics_digest_for(task, inhand_env_kwargs(config))
-    root = _root(data_dir)
-    paths = []
-    for kind in IHP_ROLLOUT_KINDS:
-        seed = inhand_rollouts_seed(config, task, kind)
-        name = (
-            f"sweep-{get_task(task).slug}-{config.tactile}-{kind}-s{seed}-n{config.ihp_rollouts}"
-            f"-p{digest[:8]}-v0.npz"
-        )
-        path = root / "gromp" / "inhand" / name
-        want = _inhand_identity(task, config, config.ihp_rollouts, seed)
-        with collection_lock(root, str(path.relative_to(root)), announce=False):
-            if not path.exists():
-                reporter(f"record {config.ihp_rollouts} {kind} rollouts for the estimator")
-                collect_inhand(
-                    task,
-                    config.ihp_rollouts,
-                    seed,
-                    data_dir=root,
-                    path=path,
-                    resume=True,
-                    env_kwargs={"tactile": config.tactile, **realism_kwargs(config)},
-                    handler_factory=expert_factory(kind),
-                    progress=False,
-                    keep_all=True,
-                    kind=kind,
-                )
-                atomic_write_json(_inhand_record_path(path), want, 0o644)
-        _check_inhand_meta(path, task, config, want)
-        paths.append(path)
-    return paths
-
-
-def ihp_config(task: str, config: SweepConfig):
-    """The estimator's training configuration: the package's defaults with the task's options
-    (:meth:`gromp_envs.tasks.registry.TaskSpec.inhand_options`, e.g. the nut's spin), the
-    sweep's epochs and a seed derived from the sweep's, one thread."""
-    from gromp_envs.data import get_task
-    from gromp_policies.inhand import IHPConfig
-
-    return IHPConfig(
-        epochs=config.ihp_epochs,
-        seed=derive_seed(config, "ihp", task) % (2**31),
-        num_threads=WORKER_THREADS,
-        **get_task(task).inhand_options(),
-    )
-
-
-#: File of a cached estimator's folder recording what it was trained on.
-_ESTIMATOR_MANIFEST = "sweep-estimator.json"
-
-
-@dataclass(frozen=True)
-class EstimatorRecord:
-    """Where an estimator came from: its directory, digest and held-out errors."""
-
-    path: str
-    digest: str
-    dataset: str | None
-    dataset_digest: str | None
-    metrics: dict[str, float]
-
-    def record(self) -> dict[str, Any]:
-        return dict(self.__dict__)
-
-
-def ensure_estimator(
-    task: str,
-    config: SweepConfig,
-    data_dir: str | os.PathLike,
-    *,
-    reporter: Reporter = quiet_reporter,
-) -> EstimatorRecord:
-    """The tactile in-hand pose estimator the ``ihp`` arms of ``task`` use.
-
-    ``config.ihp_dir`` if set; otherwise one trained with :func:`train_ihp` on the task's
-    in-hand dataset (:func:`ensure_inhand`), cached under ``<data_dir>/gromp/ihp/`` in a folder
-    named by the digest of the dataset and of the training configuration (so a changed
-    dataset or configuration never reuses a stale estimator).
-    """
-    if config.ihp_dir:
-        path = Path(config.ihp_dir)
-        digest = file_digest(path, exclude=(_ESTIMATOR_MANIFEST,))
-        return EstimatorRecord(str(path), digest, None, None, {})
-    from gromp_envs.data import collection_lock
-
-    dataset = ensure_inhand(task, config, data_dir, reporter=reporter)
-    rollouts = ensure_inhand_rollouts(task, config, data_dir, reporter=reporter)
-    dataset_digest = file_digest(dataset)
-    if rollouts:
-        dataset_digest = hashlib.sha256(
-            "".join([dataset_digest, *(file_digest(p) for p in rollouts)]).encode()
-        ).hexdigest()
-    ihp = ihp_config(task, config)
-    key = hashlib.sha256(
-        json.dumps(
-            {"dataset": dataset_digest, "config": _jsonable(ihp), "T_nominal": "auto"},
-            sort_keys=True,
-        ).encode()
-    ).hexdigest()[:16]
-    root = _root(data_dir)
-    target = root / "gromp" / "ihp" / f"{dataset.stem}-{key}"
-    with collection_lock(root, str(target.relative_to(root)), announce=False):
-        if not (target / _ESTIMATOR_MANIFEST).exists():
-            from gromp_policies.inhand import train_ihp
-            from gromp_policies.inhand.rollouts import load_frames
-
-            from .inhand_eval import restrict_to_range
-
-            reporter(f"train in-hand estimator ({config.ihp_epochs} epochs)")
-            tmp = Path(tempfile.mkdtemp(prefix=f".{target.name}.", dir=target.parent.parent))
-            try:
-                frames = restrict_to_range(load_frames([dataset, *rollouts]), task)
-                result = train_ihp(frames, ihp, tmp / "ihp", progress=False)
-                manifest = {
-                    "dataset": str(dataset),
-                    "rollouts": [str(p) for p in rollouts],
-                    "dataset_digest": dataset_digest,
-                    "config": _jsonable(ihp),
-                    "metrics": {k: float(v) for k, v in result.metrics.items()},
-                }
-                (tmp / "ihp" / _ESTIMATOR_MANIFEST).write_text(json.dumps(manifest, indent=1))
-                target.parent.mkdir(parents=True, exist_ok=True)
-                os.replace(tmp / "ihp", target)
-            finally:
-                shutil.rmtree(tmp, ignore_errors=True)
-    manifest = json.loads((target / _ESTIMATOR_MANIFEST).read_text())
-    if manifest.get("dataset_digest") != dataset_digest:
-        raise ValueError(f"estimator cache {target} was trained on other data; remove it")
-    return EstimatorRecord(
-        str(target),
-        file_digest(target, exclude=(_ESTIMATOR_MANIFEST,)),
-        str(dataset),
-        dataset_digest,
-        manifest["metrics"],
-    )
-
-
-def _jsonable(obj: Any) -> Any:
-    import dataclasses
-
-    d = dataclasses.asdict(obj) if dataclasses.is_dataclass(obj) else obj
-    return json.loads(json.dumps(d, default=str))
-
-
-@functools.lru_cache(maxsize=2)
-def _estimator(path: str, digest: str):
-    from gromp_policies.inhand import InHandPoseEstimator
-
-    found = file_digest(path, exclude=(_ESTIMATOR_MANIFEST,))
-    if found != digest:
-        raise ValueError(
-            f"the in-hand estimator at {path} changed since this sweep used it (digest "
-            f"{found[:12]} != {digest[:12]}); use another --out"
-        )
-    return InHandPoseEstimator.load(path)
-
-
-def estimator_for(
-    record: dict[str, Any], task: str, config: SweepConfig, data_dir: str | os.PathLike
-):
-    """The estimator of a job's input ``record`` (an :class:`EstimatorRecord` as a dict).
-
-    A worker without the driver's disk (a remote Ray node) builds it with
-    :func:`ensure_estimator` and must arrive at the same digest.
-    """
-    rec = EstimatorRecord(**record)
-    if not Path(rec.path).exists():
-        rebuilt = ensure_estimator(task, config, data_dir)
-        if rebuilt.digest != rec.digest:
-            raise ValueError(
-                f"the in-hand estimator rebuilt on this worker ({rebuilt.digest[:12]}) differs "
-                f"from the driver's ({rec.digest[:12]})"
-            )
-        rec = rebuilt
-    estimator = load_estimator(rec)
-    if isinstance(getattr(estimator, "metadata", None), dict):
-        estimator.metadata.setdefault("task", task)  # GrOMPWrapper refuses another task's
-    return estimator
-
-
-def load_estimator(record: EstimatorRecord | SweepConfig | str):
-    """The estimator of an :class:`EstimatorRecord` (loaded once per process), or
-    ``"oracle"`` for a configuration whose ``gromp`` arm runs on the oracle (legacy use)."""
-    if isinstance(record, SweepConfig):
-        if record.inhand == "oracle":
-            return "oracle"
-        if not record.ihp_dir:
-            raise ValueError("load_estimator(config) needs config.ihp_dir; use ensure_estimator")
-        record = EstimatorRecord(
-            record.ihp_dir,
-            file_digest(record.ihp_dir, exclude=(_ESTIMATOR_MANIFEST,)),
-            None,
-            None,
-            {},
-        )
-    if isinstance(record, str):
-        digest = file_digest(record, exclude=(_ESTIMATOR_MANIFEST,))
-        record = EstimatorRecord(record, digest, None, None, {})
-    return _estimator(record.path, record.digest)
+from .stage_base import (
+    N_DIMS,
+    TRACE_MAX_STEPS,
+    WORKER_THREADS,
+    Reporter,
+    data_root,
+    derive_seed,
+    file_digest,
+    physics_digest_for,
+    quiet_reporter,
+    realism_kwargs,
+)
+from .stage_demos import (
+    DemoPool,
+    demo_dataset_id,
+    demo_identity,
+    demos_need_tactile_rgb,
+    ensure_demos,
+    load_demos,
+)
+from .stage_inhand import (
+    IHP_ROLLOUT_KINDS,
+    EstimatorRecord,
+    ensure_estimator,
+    ensure_inhand,
+    ensure_inhand_rollouts,
+    estimator_for,
+    ihp_config,
+    inhand_env_kwargs,
+    inhand_path,
+    inhand_rollouts_seed,
+    load_estimator,
+)
+
+__all__ = [
+    "IHP_ROLLOUT_KINDS",
+    "N_DIMS",
+    "TRACE_MAX_STEPS",
+    "WORKER_THREADS",
+    "DemoPool",
+    "EstimatorRecord",
+    "HoldPolicy",
+    "Reporter",
+    "TrialOutcome",
+    "attach_estimator",
+    "data_root",
+    "demo_dataset_id",
+    "demo_identity",
+    "demos_need_tactile_rgb",
+    "derive_seed",
+    "diffusion_config",
+    "ensure_demos",
+    "ensure_estimator",
+    "ensure_inhand",
+    "ensure_inhand_rollouts",
+    "estimator_for",
+    "expert_seed",
+    "file_digest",
+    "ihp_config",
+    "inhand_env_kwargs",
+    "inhand_path",
+    "inhand_rollouts_seed",
+    "load_demos",
+    "load_estimator",
+    "make_env",
+    "physics_digest_for",
+    "quiet_reporter",
+    "realism_kwargs",
+    "rollout",
+    "run_trial",
+    "train_policy",
+    "wrapper_options",
+]
 
 
 # ------------------------------------------------------------------------ diffusion policy
