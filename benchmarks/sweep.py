@@ -584,8 +584,17 @@ class _LocalPool:
         self.pool.shutdown(wait=not abort, cancel_futures=True)
 
 
+def gpu_preset(config: SweepConfig) -> bool:
+    """Whether the sweep's Diffusion Policy preset trains on CUDA (the ``paper`` preset)."""
+    from gromp_policies.diffusion import DiffusionConfig
+
+    return str(DiffusionConfig.preset(config.dp_profile).train.device).startswith("cuda")
+
+
 class _RayBackend:
-    """Jobs as Ray tasks (one CPU each); a dead driver's tasks are killed by Ray."""
+    """Jobs as Ray tasks (one CPU each; a Diffusion Policy training asks for one GPU as well
+    when the cluster has GPUs and the preset trains on CUDA); a dead driver's tasks are killed
+    by Ray."""
 
     def __init__(self, address: str, num_cpus: int | None) -> None:
         import ray
@@ -597,9 +606,21 @@ class _RayBackend:
             else:
                 ray.init(address=address, log_to_driver=False)
         self.remote = ray.remote(num_cpus=1, max_retries=0)(run_job)
+        self.gpus = int(self.ray.cluster_resources().get("GPU", 0))
+
+    def resources(self, job, config) -> dict[str, float]:
+        """What ``job`` asks Ray for: one CPU, and one GPU for a training on a CUDA preset
+        when the cluster has one (Ray then places it on a GPU node and sets
+        ``CUDA_VISIBLE_DEVICES``; the trainer falls back to the CPU where CUDA is absent)."""
+        out = {"num_cpus": 1.0}
+        if job.kind == "train" and self.gpus > 0 and gpu_preset(config):
+            out["num_gpus"] = 1.0
+        return out
 
     def submit(self, job, config, data_dir, inputs, policy):
-        return self.remote.remote(job, config, data_dir, inputs, policy)
+        return self.remote.options(**self.resources(job, config)).remote(
+            job, config, data_dir, inputs, policy
+        )
 
     def wait(self, handles, timeout):
         done, _ = self.ray.wait(list(handles), num_returns=1, timeout=timeout)

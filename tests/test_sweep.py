@@ -652,3 +652,52 @@ def test_two_runs_from_nothing_give_the_same_trials(tmp_path, local_run):
     b = json.loads((tmp_path / "o" / "data.json").read_text())["peg"]
     assert a["estimator"]["digest"] == b["estimator"]["digest"]
     assert a["demos"]["digest"] == b["demos"]["digest"]
+
+
+@pytest.mark.slow
+def test_tiny_sweep_on_a_separately_started_ray_head(tmp_path, local_run, data_dir):
+    """``ray start --head`` in its own process, then the sweep with ``--ray-address auto``:
+    the same trials as the local pool, and on a CPU-only cluster no job asks for a GPU."""
+    pytest.importorskip("ray")
+    ray_cli = Path(sys.executable).with_name("ray")
+    if not ray_cli.exists():
+        pytest.skip("no `ray` command next to this interpreter")
+    import tempfile
+
+    # a session folder of its own, with a short path (Unix socket paths stop at 107 bytes)
+    tmp_ray = Path(tempfile.mkdtemp(prefix="gr-ray-", dir="/tmp"))
+    env = {**os.environ, "RAY_TMPDIR": str(tmp_ray), "RAY_USAGE_STATS_ENABLED": "0"}
+    start = [str(ray_cli), "start", "--head", "--num-cpus=2", "--include-dashboard=false"]
+    started = subprocess.run(
+        [*start, f"--temp-dir={tmp_ray}"], env=env, capture_output=True, text=True, timeout=180
+    )
+    assert started.returncode == 0, started.stderr[-2000:]
+    try:
+        os.environ["RAY_TMPDIR"] = str(tmp_ray)  # what `--ray-address auto` reads
+        proc = _cli(
+            "--profile", "tiny", "--tasks", "peg", "--out", str(tmp_path / "o"),
+            "--data-dir", str(data_dir), "--ray-address", "auto", "--no-progress",
+        )  # fmt: skip
+        assert proc.returncode == 0, proc.stderr[-2000:]
+        ray_rows, pool_rows = _rows(tmp_path / "o" / "results.csv"), _rows(local_run[1])
+        assert [(r["arm"], r["seed"], r["success"], r["steps"]) for r in ray_rows] == [
+            (r["arm"], r["seed"], r["success"], r["steps"]) for r in pool_rows
+        ]
+    finally:
+        os.environ.pop("RAY_TMPDIR", None)
+        subprocess.run([str(ray_cli), "stop", "--force"], env=env, capture_output=True, timeout=120)
+        shutil.rmtree(tmp_ray, ignore_errors=True)
+
+
+def test_training_jobs_ask_ray_for_a_gpu_only_on_a_gpu_cluster_and_preset():
+    backend = object.__new__(sweep._RayBackend)
+    cell = sweep.plan_cells(_tiny())[0]
+    train = sweep.Job("train", "peg", cell)
+    evaluate = sweep.Job("eval", "peg", cell, "dp")
+    paper, quick = profile("paper"), profile("quick")
+    backend.gpus = 1
+    assert backend.resources(train, paper) == {"num_cpus": 1.0, "num_gpus": 1.0}
+    assert backend.resources(evaluate, paper) == {"num_cpus": 1.0}
+    assert backend.resources(train, quick) == {"num_cpus": 1.0}  # a CPU preset
+    backend.gpus = 0
+    assert backend.resources(train, paper) == {"num_cpus": 1.0}
