@@ -59,20 +59,22 @@ def _hash_step(h, obs, info, reward=None, term=None, trunc=None) -> None:
 
 
 def _episode(env, expert, env_seed: int, expert_seed: int, h) -> tuple[list, bool]:
-    obs, info = env.reset(seed=env_seed)
-    expert.reset(seed=expert_seed)
-    _hash_step(h, obs, info)
-    poses = [np.asarray(info["T_so"])]
-    done = False
-    while not done:
-        action, _ = expert.predict(obs)
-        obs, reward, term, trunc, info = env.step(action)
+    from .runner import predict_actor, run_episode
+
+    poses: list = []
+
+    def on_reset(obs, info) -> None:
+        expert.reset(seed=expert_seed)
+        _hash_step(h, obs, info)
+        poses.append(np.asarray(info["T_so"]))
+
+    def on_step(action, obs, reward, term, trunc, info) -> None:
         _hash_step(h, obs, info, reward, term, trunc)
         poses.append(np.asarray(info["T_so"]))
-        done = term or trunc
-    success = bool(env.unwrapped.check_success())
-    h.update(repr(success).encode())
-    return poses, success
+
+    ep = run_episode(env, predict_actor(expert), env_seed, on_reset=on_reset, on_step=on_step)
+    h.update(repr(ep.success).encode())
+    return poses, ep.success
 
 
 def task_digest(task: str, seed: int = 0) -> tuple[str, list[bool], list[int]]:

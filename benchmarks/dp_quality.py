@@ -229,18 +229,21 @@ def rollout(
 
     ``deterministic`` is passed to ``policy.predict`` (``None``: the policy's
     ``config.noise.sample_noise``; fresh noise is seeded by the trial seed)."""
-    policy.reset()
-    policy.seed(seed)
-    obs, info = env.reset(seed=seed)
-    commands, lost, steps = [], False, 0
-    terminated = truncated = False
-    while not (terminated or truncated) and steps < max_steps:
+    from .runner import run_episode
+
+    commands: list[np.ndarray] = []
+
+    def prepare() -> None:
+        policy.reset()
+        policy.seed(seed)
+
+    def act(obs: Any, info: dict, first: bool) -> Any:
         action, _ = policy.predict(obs, info=info, deterministic=deterministic)
         commands.append(np.asarray(action, dtype=np.float64)[:3].copy())
-        obs, _, terminated, truncated, info = env.step(action)
-        steps += 1
-        lost = lost or bool(info.get("object_lost", False))
-    success = bool(env.unwrapped.check_success())
+        return action
+
+    ep = run_episode(env, act, seed, prepare=prepare, max_steps=max_steps)
+    success, steps, lost = ep.success, ep.steps, ep.object_lost
     return {
         "seed": seed,
         "success": success,

@@ -26,6 +26,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .provenance import reports_provenance
+from .runner import predict_actor, run_episode
 
 
 @dataclass(frozen=True)
@@ -75,16 +76,15 @@ def evaluate_expert(
     try:
         for k in range(episodes):
             env_seed, expert_seed = attempt_seeds(seed, k)
-            obs, inf = env.reset(seed=env_seed)
-            expert.reset(seed=expert_seed)
-            steps, done = 0, False
-            while not done:
-                action, _ = expert.predict(obs)
-                obs, _r, term, trunc, inf = env.step(action)
-                steps += 1
-                done = term or trunc
-            lengths.append(steps)
-            success.append(bool(inf["is_success"]))
+            ep = run_episode(
+                env,
+                predict_actor(expert),
+                env_seed,
+                on_reset=lambda obs, info, s=expert_seed: expert.reset(seed=s),
+                judge=False,  # success at termination, as a demonstration counts
+            )
+            lengths.append(ep.steps)
+            success.append(ep.success)
     finally:
         env.close()
     seconds = time.perf_counter() - t0

@@ -43,6 +43,7 @@ import numpy as np
 from gromp_envs.tasks.registry import task_index, task_names
 
 from .provenance import reports_provenance
+from .runner import predict_actor, run_episode
 from .stats import paired_comparison, wilson_interval
 
 #: The goal: GrOMP with the estimate within this of GrOMP with the true pose.
@@ -121,17 +122,14 @@ def run_trial(task: str, policy: Any, manifold: Any, dim: int, inhand: Any, seed
     )
     env = GrOMPWrapper(env, manifold, dim=dim, inhand=inhand)
     try:
-        torch.manual_seed(seed)
-        policy.reset()
-        policy.seed(seed)  # the same sampling noise in both arms
-        obs, info = env.reset(seed=seed)
-        terminated = truncated = False
-        steps = 0
-        while not (terminated or truncated):
-            action, _ = policy.predict(obs)
-            obs, _, terminated, truncated, info = env.step(action)
-            steps += 1
-        return bool(env.unwrapped.check_success()), steps
+
+        def prepare() -> None:
+            torch.manual_seed(seed)
+            policy.reset()
+            policy.seed(seed)  # the same sampling noise in both arms
+
+        ep = run_episode(env, predict_actor(policy), seed, prepare=prepare)
+        return ep.success, ep.steps
     finally:
         env.close()
 

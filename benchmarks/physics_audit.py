@@ -51,6 +51,7 @@ import numpy as np
 from gromp_envs.data.schema import EXPERT_STYLES
 
 from .provenance import reports_provenance
+from .runner import predict_actor, run_episode
 from .stats import rate_interval
 
 #: Offsets of the open-loop replay: sideways (m) and tilt (rad).
@@ -310,18 +311,21 @@ def demo_audit(env: Any, style: str, n: int, seed: int = 0) -> DemoStats:
     t0 = time.perf_counter()
     for k in range(n):
         env_seed, expert_seed = attempt_seeds(seed, k)
-        obs, info = env.reset(seed=env_seed)
-        expert.reset(seed=expert_seed)
-        T0 = info["T_to"]
-        while True:
-            action, _ = expert.predict(obs)
-            obs, _, term, trunc, info = env.step(action)
-            out.steps += 1
+        start: list = []
+
+        def on_reset(obs: Any, info: dict, s: int = expert_seed, start: list = start) -> None:
+            expert.reset(seed=s)
+            start.append(info["T_to"])
+
+        def on_step(*step: Any) -> None:
             out.pad_fixture_steps += pad_fixture_force(u) > 0
-            if term or trunc:
-                break
-        out.successes += bool(info["is_success"])
-        dp, dr = inhand_change(T0, info["T_to"])
+
+        ep = run_episode(
+            env, predict_actor(expert), env_seed, on_reset=on_reset, on_step=on_step, judge=False
+        )
+        out.steps += ep.steps
+        out.successes += ep.success
+        dp, dr = inhand_change(start[0], ep.info["T_to"])
         out.shift_mm.append(1e3 * dp)
         out.turn_deg.append(math.degrees(dr))
     out.seconds = time.perf_counter() - t0
@@ -350,16 +354,16 @@ def replay_audit(
     while len(demos) < n and k < 3 * n:
         env_seed, expert_seed = attempt_seeds(seed, k)
         k += 1
-        obs, info = env.reset(seed=env_seed)
-        expert.reset(seed=expert_seed)
-        actions = []
-        while True:
-            action, _ = expert.predict(obs)
-            actions.append(action)
-            obs, _, term, trunc, info = env.step(action)
-            if term or trunc:
-                break
-        if info["is_success"]:
+        actions: list = []
+        ep = run_episode(
+            env,
+            predict_actor(expert),
+            env_seed,
+            on_reset=lambda obs, info, s=expert_seed: expert.reset(seed=s),
+            on_step=lambda action, *rest, kept=actions: kept.append(action),
+            judge=False,
+        )
+        if ep.success:
             demos.append((env_seed, actions))
 
     def rate(dy: float, tilt: float) -> float:

@@ -31,6 +31,7 @@ from typing import Any
 import numpy as np
 
 from .config import TASK_ENV_IDS, ArmSpec, SweepConfig, resolve_arm
+from .runner import run_episode
 from .stage_base import (
     N_DIMS,
     TRACE_MAX_STEPS,
@@ -359,27 +360,24 @@ def run_trial(
             from gromp_envs.data import make_styled_expert
 
             actor = make_styled_expert(env, config.demo_style)
-        torch.manual_seed(seed)
-        obs, info = env.reset(seed=seed)
-        if frames is not None:
-            frames.append(env.render())
-        if arm.controller == "expert":
-            actor.reset(seed=expert_seed(seed))
-        else:
-            actor.reset()
         out = TrialOutcome(success=False, steps=0, dim=dim, residual=np.zeros(0))
         scoring = manifold if score_manifold is None else score_manifold
         by_dim: list[np.ndarray] = []
-        terminated = truncated = False
-        start = True
-        while not (terminated or truncated):
+
+        def on_reset(obs: Any, info: dict) -> None:
+            if frames is not None:
+                frames.append(env.render())
             if arm.controller == "expert":
-                action, _ = actor.predict(obs, episode_start=start)
+                actor.reset(seed=expert_seed(seed))
             else:
-                action, _ = actor.predict(obs)
-            start = False
-            obs, _, terminated, truncated, info = env.step(action)
-            out.steps += 1
+                actor.reset()
+
+        def act(obs: Any, info: dict, first: bool) -> Any:
+            if arm.controller == "expert":
+                return actor.predict(obs, episode_start=first)[0]
+            return actor.predict(obs)[0]
+
+        def on_step(action: Any, obs: Any, reward: Any, term: bool, trunc: bool, info: dict):
             if frames is not None:
                 frames.append(env.render())
             if scoring is not None:
@@ -394,11 +392,21 @@ def run_trial(
                 out.raw_action.append(np.asarray(action, dtype=float))
                 out.projected_action.append(np.asarray(action, dtype=float))
             out.object_position.append(np.asarray(info["T_so"])[:3, 3].copy())
-        out.residual_by_dim = np.asarray(by_dim).reshape(-1, N_DIMS)
-        out.residual = out.residual_at(dim) if dim is not None else np.zeros(0)
+
         # The paper's success test runs after the policy horizon (release-and-fall, lift,
         # straight insertion primitive); an episode that already succeeded keeps its success.
-        out.success = bool(info.get("is_success", False)) or bool(env.unwrapped.check_success())
+        episode = run_episode(
+            env,
+            act,
+            seed,
+            prepare=lambda: torch.manual_seed(seed),
+            on_reset=on_reset,
+            on_step=on_step,
+        )
+        out.steps = episode.steps
+        out.residual_by_dim = np.asarray(by_dim).reshape(-1, N_DIMS)
+        out.residual = out.residual_at(dim) if dim is not None else np.zeros(0)
+        out.success = episode.success
         if frames is not None:
             from gromp_envs.core.rendering import write_video
 

@@ -77,6 +77,7 @@ from gromp_policies.manifold import FRAMES, VARIANTS
 
 from . import stats
 from .provenance import reports_provenance
+from .runner import predict_actor, run_episode
 
 #: Tasks of the study: short name -> registered env id (live view of the task registry).
 TASK_IDS: TaskTable[str] = TaskTable(lambda t: t.env_id)
@@ -539,17 +540,22 @@ def collect_demos(
             raise RuntimeError(f"{task}/{spread}: the expert failed too often ({attempts} tries)")
         env_seed, expert_seed = attempt_seeds(seed, attempts)
         attempts += 1
-        obs, info = env.reset(seed=env_seed)
-        expert.reset(seed=expert_seed)
-        so, st = [info["T_so"]], [info["T_st"]]
-        done = False
-        while not done:
-            action, _ = expert.predict(obs)
-            obs, _, terminated, truncated, info = env.step(action)
+        so: list = []
+        st: list = []
+
+        def record(info: dict, so: list = so, st: list = st) -> None:
             so.append(info["T_so"])
             st.append(info["T_st"])
-            done = terminated or truncated
-        if info["is_success"]:
+
+        ep = run_episode(
+            env,
+            predict_actor(expert),
+            env_seed,
+            on_reset=lambda obs, info: (expert.reset(seed=expert_seed), record(info)),  # noqa: B023
+            on_step=lambda *step: record(step[-1]),  # noqa: B023
+            judge=False,  # a demonstration counts if it ends on success
+        )
+        if ep.success:
             eps.append({"T_so": np.array(so), "T_st": np.array(st)})
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_suffix(".tmp.npz")
@@ -770,15 +776,13 @@ def run_rollout(job: Job, config: StudyConfig, out: Path) -> dict[str, Any]:
         env = GrOMPWrapper(base, m, dim=arm.dim, frame=arm.frame)
     policy = NoisyExpert(base, job.error, split_condition(job.spread)[1])
     env_seed, expert_seed, error_seed = trial_seeds(config.seed, job.trial)
-    obs, info = env.reset(seed=env_seed)
-    policy.reset(expert_seed, error_seed)
-    steps = 0
-    terminated = truncated = False
-    while not (terminated or truncated):
-        obs, _, terminated, truncated, info = env.step(policy.predict(obs))
-        steps += 1
-    # the one judge: the last step's is_success is check_success() on the final state
-    success = bool(base.unwrapped.check_success())
+    ep = run_episode(
+        env,
+        lambda obs, info, first: policy.predict(obs),
+        env_seed,
+        on_reset=lambda obs, info: policy.reset(expert_seed, error_seed),
+    )
+    success, steps = ep.success, ep.steps
     return {
         "key": job.key(),
         "success": success,
@@ -1334,15 +1338,15 @@ def physics_fingerprint(task: str, seed: int, tactile: str, realism: str = "idea
     env = _env(task, "default", 256, tactile, realism)
     expert = make_expert(env)
     env_seed, expert_seed = attempt_seeds(seed, 0)
-    obs, info = env.reset(seed=env_seed)
-    expert.reset(seed=expert_seed)
-    steps, done = 0, False
-    while not done:
-        obs, _, terminated, truncated, info = env.step(expert.predict(obs)[0])
-        steps += 1
-        done = terminated or truncated
-    final = np.round(np.asarray(info["T_so"]) * 1e7).astype(np.int64)
-    return hashlib.sha256(final.tobytes() + str(steps).encode()).hexdigest()[:16]
+    ep = run_episode(
+        env,
+        predict_actor(expert),
+        env_seed,
+        on_reset=lambda obs, info: expert.reset(seed=expert_seed),
+        judge=False,
+    )
+    final = np.round(np.asarray(ep.info["T_so"]) * 1e7).astype(np.int64)
+    return hashlib.sha256(final.tobytes() + str(ep.steps).encode()).hexdigest()[:16]
 
 
 def check_identity(config: StudyConfig, out: Path, log=print) -> dict[str, Any]:
