@@ -276,7 +276,7 @@ def main(argv: list[str] | None = None) -> int:
 
     from . import pipeline
     from .config import TASK_ENV_IDS, resolve_arm
-    from .sweep import arm_bandit, derive_seed, fit_arm_manifold
+    from .sweep_jobs import arm_bandit, derive_seed, fit_arm_manifold
 
     if args.task not in TASK_ENV_IDS:
         raise ValueError(f"unknown task {args.task!r}; choose from {sorted(TASK_ENV_IDS)}")

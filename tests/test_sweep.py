@@ -690,7 +690,7 @@ def test_tiny_sweep_on_a_separately_started_ray_head(tmp_path, local_run, data_d
 
 
 def test_training_jobs_ask_ray_for_a_gpu_only_on_a_gpu_cluster_and_preset():
-    backend = object.__new__(sweep._RayBackend)
+    backend = object.__new__(sweep.RayBackend)
     cell = sweep.plan_cells(_tiny())[0]
     train = sweep.Job("train", "peg", cell)
     evaluate = sweep.Job("eval", "peg", cell, "dp")
