@@ -102,3 +102,14 @@ def test_the_readme_quotes_the_map_its_trials_give():
 
     quoted = regime_map.report(runs, list(RUNGS), list(regime_map.SETTINGS))[3]
     assert m.group(1).strip() == quoted.strip()
+
+
+@pytest.mark.docs
+def test_the_readme_results_are_the_maps_ideal_rows():
+    """The tables of record ("Results") are the ideal rung of the same committed trials."""
+    text = (REPO / "benchmarks" / "README.md").read_text()
+    m = re.search(r"<!-- results:begin -->\n(.*?)<!-- results:end -->", text, re.S)
+    assert m, "benchmarks/README.md has no results block"
+    runs = {k: v for k, v in regime_map.read_trials(TRIALS).items() if k[0] == "ideal"}
+    quoted = regime_map.report(runs, ["ideal"], list(regime_map.SETTINGS))[3]
+    assert m.group(1).strip() == quoted.strip()
