@@ -268,7 +268,7 @@ def ensure_estimator(
             from gromp_policies.inhand import train_ihp
             from gromp_policies.inhand.rollouts import load_frames
 
-            from .inhand_eval import restrict_to_range
+            from .inhand_eval_rollouts import restrict_to_range
 
             reporter(f"train in-hand estimator ({config.ihp_epochs} epochs)")
             tmp = Path(tempfile.mkdtemp(prefix=f".{target.name}.", dir=target.parent.parent))
