@@ -118,25 +118,32 @@ def read_trials(path: Path) -> list[dict]:
     return rows
 
 
+def _comparisons(rows: list[dict]) -> tuple[dict, dict, dict | None]:
+    """The success table, GrOMP - DP and (when that arm ran) the paper's GrOMP - DP."""
+    paper = any(r["arm"] == "gromp-paper" for r in rows)
+    return (
+        success_table(rows),
+        paired_table(rows),
+        paired_table(rows, "gromp-paper", "dp") if paper else None,
+    )
+
+
+def _task_blocks(rows: list[dict], arms: list[str], tasks: list[str], compared=None):
+    """``(task, title, table lines)`` per task and, for several tasks, pooled."""
+    table, paired, paper_paired = compared or _comparisons(rows)
+    for task in [*tasks, "all"] if len(tasks) > 1 else tasks:
+        counts = sorted(n for n in table[task][arms[0]] if n != "all") + ["all"]
+        title = "All tasks (pooled)" if task == "all" else task
+        yield task, title, task_table(task, table, paired, arms, counts, paper_paired)
+
+
 def tables_markdown(rows: list[dict], arms: list[str] | None = None) -> str:
     """The success tables of ``rows``: per task and (for several tasks) pooled, every arm's
     rate per count with its Wilson interval and the paired GrOMP - DP columns; the tables
     ``summary.md`` prints, without its provenance and notes (what a README quotes)."""
-    table = success_table(rows)
-    paired = paired_table(rows)
-    paper_paired = (
-        paired_table(rows, "gromp-paper", "dp")
-        if any(r["arm"] == "gromp-paper" for r in rows)
-        else None
-    )
-    arms = arms or arm_order(rows)
-    tasks = task_order(rows)
     lines: list[str] = []
-    for task in [*tasks, "all"] if len(tasks) > 1 else tasks:
-        counts = sorted(n for n in table[task][arms[0]] if n != "all") + ["all"]
-        title = "All tasks (pooled)" if task == "all" else task
-        lines += [f"**{title}**", "", *task_table(task, table, paired, arms, counts, paper_paired)]
-        lines.append("")
+    for _task, title, table in _task_blocks(rows, arms or arm_order(rows), task_order(rows)):
+        lines += [f"**{title}**", "", *table, ""]
     return "\n".join(lines).strip() + "\n"
 
 
@@ -403,13 +410,8 @@ def coverage_lines(cells: list[dict], tasks: list[str]) -> list[str]:
 
 def summary_markdown(out_dir: Path, rows: list[dict], cells: list[dict]) -> str:
     config = load_json(out_dir / "config.json").get("config", {})
-    table = success_table(rows)
-    paired = paired_table(rows)
-    paper_paired = (
-        paired_table(rows, "gromp-paper", "dp")
-        if any(r["arm"] == "gromp-paper" for r in rows)
-        else None
-    )
+    compared = _comparisons(rows)
+    table = compared[0]
     arms = arm_order(rows, config)
     settled = settled_arms(cells)
     seconds: dict = defaultdict(list)
@@ -429,15 +431,8 @@ def summary_markdown(out_dir: Path, rows: list[dict], cells: list[dict]) -> str:
     checks = control_checks(table, tasks)
     if checks:
         lines += ["## Control checks", "", *checks, ""]
-    for task in [*tasks, "all"] if len(tasks) > 1 else tasks:
-        counts = sorted(n for n in table[task][arms[0]] if n != "all") + ["all"]
-        title = "All tasks (pooled)" if task == "all" else task
-        lines += [
-            f"## {title}",
-            "",
-            *task_table(task, table, paired, arms, counts, paper_paired),
-            "",
-        ]
+    for task, title, task_lines in _task_blocks(rows, arms, tasks, compared):
+        lines += [f"## {title}", "", *task_lines, ""]
         if task != "all":
             task_rows = [r for r in rows if r["task"] == task]
             res = {
