@@ -200,27 +200,42 @@ def test_bad_arguments():
         BatteryCoverEnv(primitive_speed=-1.0)
 
 
-def test_pads_do_not_resolve_the_covers_slide_along_the_skirts():
-    """The skirts run past both ends of the pads, so the cover's in-hand ``y`` (along them)
-    leaves the gel unchanged while ``z`` (across them) moves the imprint: why the tactile
-    estimator cannot read battery ``y`` (benchmarks/README.md, in-hand section)."""
+def _imprint_edge_mm(pressure_row_mean, pitch_mm):
+    """Position (mm, from the first column's centre) where a pad's column-mean pressure crosses
+    half its plateau (the imprint's one edge; the two pads are mirrored), interpolated between
+    cells."""
+    p = np.asarray(pressure_row_mean, dtype=np.float64)
+    half = 0.5 * np.median(p[p > 0.5 * p.max()])
+    idx = np.flatnonzero((p[:-1] - half) * (p[1:] - half) < 0)
+    assert idx.size == 1, f"expected one edge, got {idx} in {np.round(p, 1)}"
+    i = int(idx[0])
+    return pitch_mm * (i + (p[i] - half) / (p[i] - p[i + 1]))
+
+
+def test_pads_see_the_covers_back_end_so_its_slide_is_observable():
+    """The hand grasps the cover towards its back end (in-hand ``y`` 14 mm), so the end of the
+    skirts lies on the pads: sliding the cover along the skirts (``y``) moves the edge of the
+    imprint by the same distance, over the whole reset range, and the gel images change."""
+    from gromp_envs.tactile.gel import CELL_PITCH_MM
+
     env = BatteryCoverEnv(tactile="direct", obs_tactile_rgb=True)
     try:
         nominal = np.asarray(env.inhand_nominal, dtype=np.float64)
         T_st = env.reset(seed=3)[1]["T_st"]
 
-        def gel(dy=0.0, dz=0.0):
-            se2 = nominal + np.array([dy, dz, 0.0])
+        def gel(dy=0.0):
+            se2 = nominal + np.array([dy, 0.0, 0.0])
             obs, info = env.reset(seed=3, options={"T_st": T_st, "inhand_se2": se2})
             np.testing.assert_allclose(info["inhand_se2"][:2], se2[:2], atol=2e-4)
-            return obs["tactile_rgb"].astype(np.float32), obs["shear"]
+            pressure = env.tactile.pressure.mean(axis=1)  # (2 pads, columns)
+            edges = [_imprint_edge_mm(pressure[k], CELL_PITCH_MM) for k in range(2)]
+            return obs["tactile_rgb"].astype(np.float32), np.array(edges)
 
-        ref_rgb, ref_shear = gel()
-        for dy in (-3 * MM, 3 * MM):  # the whole reset range of y
-            rgb, shear = gel(dy=dy)
-            assert np.abs(rgb - ref_rgb).mean() < 0.05  # grey levels: rounding only
-            assert np.abs(shear - ref_shear).max() < 0.01  # mm
-        rgb, _ = gel(dz=1 * MM)
-        assert np.abs(rgb - ref_rgb).mean() > 0.5
+        ref_rgb, ref_edges = gel()
+        for dy in (-3 * MM, 3 * MM):  # the ends of the reset range of y
+            rgb, edges = gel(dy=dy)
+            assert np.abs(rgb - ref_rgb).mean() > 0.5  # grey levels
+            # the edge moves by the slide on both pads (within a quarter of a cell)
+            np.testing.assert_allclose(np.abs(edges - ref_edges), 3.0, atol=0.45)
     finally:
         env.close()

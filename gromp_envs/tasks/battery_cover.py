@@ -77,6 +77,15 @@ class BatteryCoverEnv(GrompEnv):
     hold the skirts by their lower edge (the pads' bottom edges 1 mm above the skirts' bottom),
     so they never touch the remote body, whose rail ledges lie just inside the pads.
 
+    Grasp: the hand holds the cover towards its back end, as a person slides such a cover
+    closed: the pinch centre sits 14 mm behind the plate centre, so the 34 mm pads run about
+    6 mm past the cover's back end (over the rail ledges, clear of them sideways) and stop
+    about 23 mm short of its front, away from the end stop. The end of the skirts therefore
+    lies on the pads (about 5-11 mm in from their back ends over the reset range), and the
+    edge of the imprint moves with the cover's slide along the skirts: in-hand ``y`` is
+    observable from the gel images. With a centred grasp the skirts ran past both ends of the
+    pads and a 3 mm slide left the images unchanged.
+
     In-hand degrees of freedom the task exercises (``info["T_to"]`` is the full SE(3) in-hand
     pose, ``info["inhand_se2"]`` its finger-plane part ``(y, z, theta)``): the cover slides up
     the fingers (``z``) when pressed onto the rails, along the closing direction (``y``) when
@@ -110,9 +119,10 @@ class BatteryCoverEnv(GrompEnv):
 
     ## Starting State
 
-    Handoff: in-hand pose ``y ~ U(-3, 3) mm`` (along the closing direction), ``z ~ 9 mm +
-    U(-1, 1) mm`` (the cover's plate centre 9 mm beyond the pinch centre: the pads grip the
-    skirts' outer faces with their bottom 4-6 mm), ``theta ~ U(-4, 4) deg``. The hand holds
+    Handoff: in-hand pose ``y ~ 14 mm + U(-3, 3) mm`` (along the closing direction: the hand
+    grasps the cover towards its back end, see "Grasp"), ``z ~ 9 mm + U(-1, 1) mm`` (the
+    cover's plate centre 9 mm beyond the pinch centre: the pads grip the skirts' outer faces
+    with their bottom 4-6 mm), ``theta ~ U(-4, 4) deg``. The hand holds
     the cover top-down (pads on the skirts) ``50-60 mm`` behind its closed position and
     ``3-8 mm`` above it, offset
     ``U(-3, 3) mm`` sideways, yawed ``U(-8, 8) deg`` and tilted ``U(-3, 3) deg``; the grasp
@@ -179,7 +189,8 @@ class BatteryCoverEnv(GrompEnv):
     * v1: the revised physics: the grasp sticks until ``2 mu F_grip`` (no-slip post-solver,
       convex-mesh gel pads), the gel shear follows the pad load and springs back, reset
       options are validated; the pads hold the skirts by their lower edge (in-hand ``z`` 9 mm,
-      was -2 mm), off the remote body. Adds the realism keywords (``realism=``, all off by
+      was -2 mm), off the remote body, and towards the cover's back end (in-hand ``y``
+      14 mm, was 0), so the gel sees where the skirts end. Adds the realism keywords (``realism=``, all off by
       default, see :mod:`gromp_envs.core.realism`). ``gym.make`` of the ``-v0`` id raises
       Gymnasium's ``DeprecatedEnv`` naming ``-v1``: the v0 behaviour is not kept.
     * v0: initial release.
@@ -199,7 +210,7 @@ class BatteryCoverEnv(GrompEnv):
     workspace_low: ClassVar[tuple[float, float, float]] = (-0.12, -0.08, 0.01)
     workspace_high: ClassVar[tuple[float, float, float]] = (0.08, 0.08, 0.2)
     default_grip_force: ClassVar[float] = 8.0
-    inhand_nominal: ClassVar[tuple[float, float, float]] = (0.0, 0.009, 0.0)
+    inhand_nominal: ClassVar[tuple[float, float, float]] = (0.014, 0.009, 0.0)
     inhand_range: ClassVar[tuple[float, float, float]] = (0.003, 0.001, math.radians(4.0))
     #: Handoff ranges: distance behind / height above the closed pose (m), lateral offset (m),
     #: yaw and tilt (rad).

@@ -10,9 +10,11 @@
      plate (they wrap the remote body; the pads grasp their outer faces); along the bottom of
      each skirt an inward rail 41 mm long, 1.0 mm wide, 0.8 mm thick (z in [-5.0, -4.2] mm);
      under the back end of the plate the latch tab (3 x 4 x 1.2 mm). Sites: "battery_latch_tab"
-     on the tab's back face, "battery_cover_grip" at the nominal pinch point (9 mm above the
-     plate centre: the pads, 26 mm tall, grip the outer faces of the skirts and the plate edge
-     with their bottom 5 mm and end 1 mm above the skirts' bottom, clear of the remote body).
+     on the tab's back face, "battery_cover_grip" at the nominal pinch point (9 mm above and
+     14 mm behind the plate centre: the pads, 26 mm tall and 34 mm long, grip the outer faces
+     of the skirts and the plate edge with their bottom 5 mm and end 1 mm above the skirts'
+     bottom, clear of the remote body; they run past the cover's back end, so the skirts' end
+     lies on the gel).
      The gel pads touch only "battery_grip", the hull of the skirts' outer faces (contype 0,
      conaffinity 2, massless); the cover's real pieces (contype 4) touch the remote body but not
      the pads, which keeps one contact patch per pad. -->
@@ -37,7 +39,7 @@
       <frame name="battery_cover" xyaxes="0 1 0 1 0 0">
         <site name="battery_latch_tab" pos="-0.022 0 -0.0016" type="sphere" size="0.0003"
               rgba="1 1 0 0.5" group="5"/>
-        <site name="battery_cover_grip" pos="0 0 0.009" type="sphere" size="0.0005"
+        <site name="battery_cover_grip" pos="-0.014 0 0.009" type="sphere" size="0.0005"
               rgba="0 0 1 0.5" group="5"/>
         <geom name="battery_plate" pos="0 0 0" size="0.0225 0.0175 0.001"/>
         <geom name="battery_skirt_left" pos="0 0.01675 -0.003" size="0.0225 0.00075 0.002"/>
