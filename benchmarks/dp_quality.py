@@ -57,7 +57,7 @@ from typing import Any
 from gromp_envs.layout import TACTILE_MODES
 from gromp_envs.tasks.registry import task_names
 
-from .dp_quality_data import _rung, dataset_id, load_or_train_estimator, load_pool
+from .dp_quality_data import dataset_id, load_or_train_estimator, load_pool, rung_suffix
 from .dp_quality_figures import closed_loop, offline_figures, rollout
 from .dp_quality_report import TABLE_COLUMNS, format_result, markdown_table
 from .provenance import reports_provenance
@@ -229,7 +229,9 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
     estimator = None
     if args.inhand == "ihp":
         ihp_dir = (
-            Path(args.ihp_dir) if args.ihp_dir else out / f"ihp-{args.task}{_rung(args.realism)}"
+            Path(args.ihp_dir)
+            if args.ihp_dir
+            else out / f"ihp-{args.task}{rung_suffix(args.realism)}"
         )
         estimator = load_or_train_estimator(
             args.task,

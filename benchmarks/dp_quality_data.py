@@ -14,7 +14,7 @@ import time
 from pathlib import Path
 
 
-def _rung(realism: str) -> str:
+def rung_suffix(realism: str) -> str:
     """The name suffix of a realism rung's data (none at ``"ideal"``, as before the ladder)."""
     return "" if realism == "ideal" else f"-{realism}"
 
@@ -24,7 +24,7 @@ def dataset_id(task: str, tactile: str, realism: str = "ideal") -> str:
     realism rung)."""
     from gromp_envs.data import get_task
 
-    return f"gromp/{get_task(task).slug}/expert-{tactile}{_rung(realism)}-rgb-v0"
+    return f"gromp/{get_task(task).slug}/expert-{tactile}{rung_suffix(realism)}-rgb-v0"
 
 
 def load_pool(
@@ -87,7 +87,7 @@ def load_or_train_estimator(
     from gromp_envs.data import collect_inhand
     from gromp_policies.inhand import IHPConfig, load_inhand_dataset, train_ihp
 
-    path = data_dir / f"inhand-{task}-{sessions}{_rung(realism)}.npz"
+    path = data_dir / f"inhand-{task}-{sessions}{rung_suffix(realism)}.npz"
     if not path.exists() or retrain:
         summary = collect_inhand(
             task,

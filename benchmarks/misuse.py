@@ -31,44 +31,8 @@ from collections.abc import Sequence
 from dataclasses import asdict
 from pathlib import Path
 
-from .misuse_cases_data import _SHARED as _SHARED
-from .misuse_cases_data import (
-    PEG_ID,
-)
-from .misuse_cases_data import _angle_deg as _angle_deg
-from .misuse_cases_data import _bandit as _bandit
-from .misuse_cases_data import _bandit_arm_true as _bandit_arm_true
-from .misuse_cases_data import _bandit_fractional as _bandit_fractional
-from .misuse_cases_data import _bandit_save_interrupted as _bandit_save_interrupted
-from .misuse_cases_data import _bandit_values as _bandit_values
-from .misuse_cases_data import _collect_absolute as _collect_absolute
-from .misuse_cases_data import _collect_cli as _collect_cli
-from .misuse_cases_data import _collect_noversion as _collect_noversion
-from .misuse_cases_data import _dataset_altered_action as _dataset_altered_action
-from .misuse_cases_data import _dataset_flipped as _dataset_flipped
-from .misuse_cases_data import _dataset_flipped_no_verify as _dataset_flipped_no_verify
-from .misuse_cases_data import _dataset_pose_bit as _dataset_pose_bit
-from .misuse_cases_data import _edited_bandit as _edited_bandit
-from .misuse_cases_data import _env_overflow as _env_overflow
-from .misuse_cases_data import _flip_stored as _flip_stored
-from .misuse_cases_data import _peg_copy as _peg_copy
-from .misuse_cases_data import _peg_dataset as _peg_dataset
-from .misuse_cases_data import _pose9_overflow_lie as _pose9_overflow_lie
-from .misuse_cases_data import _shared_dir as _shared_dir
-from .misuse_cases_data import _so3_overflow as _so3_overflow
-from .misuse_cases_pipeline import _SWEEP_ARGS as _SWEEP_ARGS
-from .misuse_cases_pipeline import _dp_over_finished as _dp_over_finished
-from .misuse_cases_pipeline import _dp_save_interrupted as _dp_save_interrupted
-from .misuse_cases_pipeline import _finished_policy as _finished_policy
-from .misuse_cases_pipeline import _line_manifold as _line_manifold
-from .misuse_cases_pipeline import _manifold_far as _manifold_far
-from .misuse_cases_pipeline import _manifold_metadata as _manifold_metadata
-from .misuse_cases_pipeline import _manifold_one_pose as _manifold_one_pose
-from .misuse_cases_pipeline import _sweep_changed as _sweep_changed
-from .misuse_cases_pipeline import _sweep_corrupt_cell as _sweep_corrupt_cell
-from .misuse_cases_pipeline import _sweep_out as _sweep_out
-from .misuse_cases_pipeline import _wrapper_foreign as _wrapper_foreign
-from .misuse_cases_pipeline import _wrapper_outside as _wrapper_outside
+from . import misuse_cases_pipeline  # noqa: F401 (registers the trainer, manifold and sweep cases)
+from .misuse_cases_data import PEG_ID  # (importing it registers the bandit and data cases)
 from .misuse_checks import (
     CASES,
     QUOTE_CHARS,
@@ -80,13 +44,10 @@ from .misuse_checks import (
     expect_refusal,
     snapshot,
 )
-from .misuse_checks import _changes as _changes
-from .misuse_checks import _check_message as _check_message
-from .misuse_checks import _quote as _quote
 from .provenance import reports_provenance
 
-#: The public names; the cases and their private helpers are imported above as ``name as name``
-#: so that everything the single module used to define is still importable from it.
+#: The public names (the cases register themselves in :data:`CASES` when their modules are
+#: imported above: the data cases first, then the pipeline cases).
 __all__ = [
     "CASES",
     "Case",

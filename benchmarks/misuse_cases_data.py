@@ -21,11 +21,11 @@ import numpy as np
 
 from .misuse_checks import (
     NotHandled,
-    _changes,
     case,
     expect_cli_refusal,
     expect_refusal,
     snapshot,
+    state_changes,
 )
 
 # ---------------------------------------------------------------------- bandit
@@ -58,7 +58,7 @@ def _bandit_save_interrupted(tmp: Path) -> str:
             b.save(path)
     finally:
         ManifoldBandit.state_dict = original  # type: ignore[method-assign]
-    if _changes(before, snapshot([path])):
+    if state_changes(before, snapshot([path])):
         raise NotHandled("the old bandit file was destroyed")
     ManifoldBandit.load(path)
     left = sorted(p.name for p in tmp.iterdir())
@@ -102,7 +102,7 @@ def _bandit_values(tmp: Path) -> str:
 # ---------------------------------------------------------------------- overflow
 
 
-def _angle_deg(R1: np.ndarray, R2: np.ndarray) -> float:
+def angle_deg(R1: np.ndarray, R2: np.ndarray) -> float:
     """Angle between two rotations (deg), accurate near zero (from ``so3_log``)."""
     from gromp_policies.lie import so3_log
 
@@ -141,7 +141,7 @@ def _env_overflow(tmp: Path) -> str:
     finally:
         env.close()
     ref, R = rotations
-    deg = _angle_deg(R, ref)
+    deg = angle_deg(R, ref)
     det = float(np.linalg.det(R))
     if not (abs(det - 1.0) < 1e-9 and deg < 1e-9):
         raise NotHandled(f"commanded rotation det {det:.3g}, {deg:.3g} deg from the intended one")

@@ -16,14 +16,14 @@ from typing import Any
 
 import numpy as np
 
-from .misuse_cases_data import _angle_deg
+from .misuse_cases_data import angle_deg
 from .misuse_checks import (
     NotHandled,
-    _changes,
     case,
     expect_cli_refusal,
     expect_refusal,
     snapshot,
+    state_changes,
 )
 
 # ---------------------------------------------------------------------- trainers
@@ -76,7 +76,7 @@ def _dp_save_interrupted(tmp: Path) -> str:
             policy.save(folder)
     finally:
         policy_mod.save_file = original
-    if _changes(before, snapshot([folder])):
+    if state_changes(before, snapshot([folder])):
         raise NotHandled("the old policy was changed")
     DiffusionPolicy.load(folder)
     left = sorted(p.name for p in folder.parent.iterdir() if p.name.startswith("."))
@@ -180,10 +180,10 @@ def _wrapper_outside(tmp: Path) -> str:
     want = tool_pose(m.project(object_pose(clipped, T_to), 1), T_to)
     raw_first = tool_pose(m.project(object_pose(pose9_to_matrix(a), T_to), 1), T_to)
     env.close()
-    off = _angle_deg(sent[:3, :3], want[:3, :3])
+    off = angle_deg(sent[:3, :3], want[:3, :3])
     if off > 0.01:
         raise NotHandled(f"sent pose is not the projection of the clipped command ({off:.2f} deg)")
-    avoided = _angle_deg(raw_first[:3, :3], want[:3, :3])
+    avoided = angle_deg(raw_first[:3, :3], want[:3, :3])
     return (
         "clipped to the workspace, then projected (the env executes the projection of what it "
         f"can reach; projecting first would have turned the hand {avoided:.0f} deg more)"

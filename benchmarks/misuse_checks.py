@@ -71,7 +71,7 @@ def snapshot(paths: Iterable[Path]) -> dict[str, str]:
     return out
 
 
-def _changes(before: dict[str, str], after: dict[str, str]) -> list[str]:
+def state_changes(before: dict[str, str], after: dict[str, str]) -> list[str]:
     changed = [k for k in before if after.get(k) != before[k]]
     added = [k for k in after if k not in before]
     return [f"{k} changed" if k in after else f"{k} removed" for k in changed] + [
@@ -109,7 +109,7 @@ def expect_refusal(
         msg = str(err)
     else:
         raise NotHandled("accepted without an error")
-    changes = _changes(before, snapshot(unchanged))
+    changes = state_changes(before, snapshot(unchanged))
     if changes:
         raise NotHandled(f"refused ({_quote(msg)}) but {', '.join(changes)}")
     _check_message(msg, names)
@@ -143,7 +143,7 @@ def expect_cli_refusal(
     lines = [ln for ln in text.splitlines() if not ln.startswith("usage:") and ln.strip()]
     if status != 2:
         raise NotHandled(f"exit status {status!r}: {_quote(text)}")
-    changes = _changes(before, snapshot(unchanged))
+    changes = state_changes(before, snapshot(unchanged))
     if changes:
         raise NotHandled(f"exit 2 ({_quote(text)}) but {', '.join(changes)}")
     if len(lines) != 1:
