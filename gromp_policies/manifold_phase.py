@@ -55,9 +55,9 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from gromp_policies.lie import relative_log_soa
-from gromp_policies.manifold import (
+from gromp_policies.manifold import TaskManifold
+from gromp_policies.manifold_pga import (
     N_DIMS,
-    TaskManifold,
     final_pose_mean,
     loss_from_residuals,
     normalize_twists,
