@@ -1,11 +1,11 @@
 """Simulated GelSlim-4.0-like tactile sensing: gel model, image rendering, optical flow.
 
 The public entry point is :class:`~gromp_envs.tactile.sensor.TactileSensor`; each stage is one
-module holding its model and its compiled kernels (``contacts``: pad contacts, their forces and
-pressure rasterisation; ``gel``: grid and the elastic stick-slip displacement under load;
-``render``: raw gel images; ``flow``: optical-flow shear), ``sensor`` chains them
-(``sensor_update``), ``compile`` holds the numba options, ``kernels`` re-exports every kernel,
-and ``scene`` is a two-pad MuJoCo scene to test the sensor on its own.
+module holding its model and its compiled kernels (``contacts``: pad contacts and their forces;
+``pressure``: their rasterisation into per-cell pressure; ``gel``: grid and the elastic
+stick-slip displacement under load; ``render``: raw gel images; ``flow``: optical-flow shear),
+``sensor`` chains them (``sensor_update``), ``compile`` holds the numba options, ``kernels``
+re-exports every kernel, and ``scene`` is a two-pad MuJoCo scene to test the sensor on its own.
 
 Example:
     >>> from gromp_envs.tactile import TactileSensor
