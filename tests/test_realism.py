@@ -28,11 +28,13 @@ PEG = "gromp_envs/PegInsertion-v1"
 
 #: Fingerprints of a 40-step kinesthetic expert rollout (seed 3) recorded on main *before* the
 #: ladder existed (82c6de7): ``realism="ideal"`` must reproduce the simulation bit for bit.
+#: The battery cover's entries are of 97a5861, where its grasp moved towards the cover's back
+#: end (in-hand y 14 mm) on purpose; its other physics is that of 82c6de7.
 GOLDEN = {
     ("peg", "direct"): "f65df91f89e0948d",
     ("nut", "direct"): "2eb94d0d68c5365d",
     ("usb", "direct"): "0b51af244147358b",
-    ("battery", "direct"): "0e9922fbda4c28f0",
+    ("battery", "direct"): "fe661149716c8583",
     ("peg", "flow"): "76fa9ba9dfb13c01",
 }
 
@@ -60,12 +62,13 @@ def rollout_fingerprint(task: str, tactile: str, steps: int = 40, seed: int = 3,
 
 
 #: The same rollouts at ``realism="lab"``, recorded at ebf8dbe (the revision the regime map in
-#: benchmarks/README.md ran): a change of the lab rung's behaviour must be deliberate.
+#: benchmarks/README.md ran): a change of the lab rung's behaviour must be deliberate (the
+#: battery cover's entry: 97a5861, its grasp towards the back end).
 GOLDEN_LAB = {
     ("peg", "direct"): "52873cf730820720",
     ("nut", "direct"): "8bfc74a9c3d103e4",
     ("usb", "direct"): "877be346cbc298f2",
-    ("battery", "direct"): "22955b152e3e9e5e",
+    ("battery", "direct"): "2495afc412cfee3d",
     ("peg", "flow"): "153a6ab814dd8f70",
 }
 

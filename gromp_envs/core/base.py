@@ -4,7 +4,8 @@ HOOK API STABLE
 
 :class:`GrompEnv` owns everything the four tasks share: MJCF loading and compilation, the
 Cartesian impedance controller and force-closing gripper, the handoff reset, action validation,
-observations, ``info``, the tactile sensor, physics-error handling, rendering and pickling.
+observations, ``info``, the tactile sensor, physics-error handling, rendering and pickling
+(several of them in the sibling modules listed under "Layout").
 A task is a small subclass that sets a few class attributes and overrides a few hooks, in the
 style of Gymnasium's ``MujocoEnv`` and robosuite.
 
@@ -20,60 +21,10 @@ Class attributes a task sets
 ``default_grip_force`` (float, N), ``render_camera`` (str), ``lost_distance`` (float, m),
 ``settle_time`` (float, s).
 
-Override hooks (all optional unless marked)
--------------------------------------------
-``_build_task(spec: mujoco.MjSpec) -> None``
-    Edit the loaded spec before compilation (add parameterised geoms, set sizes).
-``_init_task() -> None``
-    Called once after compilation; cache ids (``self.model``, ``self.data``, ``self.physics``
-    exist).
-``reset_task() -> None``
-    Task randomisation at every reset, after ``mj_resetData`` and before the grasp is placed
-    (use ``self.np_random``).
-``_sample_tool_pose() -> (4, 4)``  **required**
-    Initial commanded/actual tool pose ``T_st`` of the handoff (use ``self.np_random``).
-``_sample_inhand_se2() -> (3,)``
-    Initial in-hand pose ``(y, z, theta)``; default ``self.inhand_nominal +`` uniform noise in
-    ``+-self.inhand_range``.
-``_success_precondition() -> bool``
-    The task's contact-phase precondition on the current state (peg tip inside the mouth, USB
-    shell engaged, cover on its rails near its seat, nut on the thread): cheap, geometric,
-    part of the judge; only when it holds is the success primitive run.
-``_success_primitive(physics: Physics, controller: HandController) -> bool``  **required**
-    The paper's success test (release-and-fall, lift test, straight insertion ...), run on a
-    scratch copy of the state by :meth:`check_success`; it may step the physics freely.
-``_before_step(target: (4, 4)) -> None``
-    Called once per :meth:`step` with the validated commanded tool pose, before the controller
-    receives it (after a physics error, not at all); default: nothing.
-``_after_step() -> None``
-    Called once per :meth:`step` after the substeps and the sensor update, before the judge,
-    the reward and the observation: advance task state that follows the physics (the nut's
-    thread tracker); default: nothing.
-``_check_success() -> bool``
-    Per-step success; default :meth:`check_success`, the one judge (task state belongs in
-    :meth:`_after_step`, not here).
-``_object_lost() -> bool``
-    Whether the object left the grasp (terminates); default: no pad touches the object or it is
-    farther than ``lost_distance`` from the pinch centre.
-``_dense_reward_terms(success: bool) -> dict[str, float]``
-    Components ``reward_*`` summed into the reward when ``dense_reward=True``.
-``_get_rew(success: bool) -> tuple[float, dict[str, float]]``
-    Reward and its logged components; default sparse ``1.0`` on success (or the dense sum).
-``_get_obs() -> dict`` / ``_get_info(success: bool) -> dict`` / ``_task_info() -> dict``
-    Observation and info builders; ``_task_info`` adds task-specific info keys.
-``_after_reset() -> None``
-    Called at the end of :meth:`reset`, after the grasp settled and the sensor was reset.
-
-Helpers for hooks
------------------
-``self._simulate(nstep, data=None) -> str | None``
-    Step ``data`` (default the env's) ``nstep`` substeps; returns a physics-error message or
-    ``None``.
-``self._simulate_until(data, done, max_steps, chunk=50) -> str | None``
-    Step in chunks until ``done(data)`` is true or ``max_steps`` ran (for success primitives).
-``self.check_success()``
-    Public: *the* judge: the precondition on the current state, then the success primitive on a
-    scratch copy of the state (the env state is untouched).
+The task hooks (what a task overrides, with their defaults) are documented and defined in
+:mod:`gromp_envs.core.task_hooks`; the helpers ``self._simulate(nstep, data=None)``,
+``self._simulate_until(data, done, max_steps)`` (:mod:`gromp_envs.core.stepping`) and
+``self.check_success()`` (*the* judge) serve them.
 
 Pickling: an env pickles by its constructor arguments plus the full MuJoCo integration state,
 the commanded pose and the RNG, so a copy continues bit-identically; a tactile sensor that cannot
@@ -95,22 +46,17 @@ receptacle and the battery cover): one contact patch per pad, far fewer constrai
 Named read-outs go through ``self.physics`` (:class:`gromp_envs.core.physics.Physics`):
 ``tool_pose()``, ``object_pose()``, ``inhand_pose()``, ``finger_contacts()``, ...
 
-Size: one class, the base env: the Gymnasium API, the hook contract, the judge and the reset
-spread that every task relies on.
+Layout: the env is the Gymnasium loop here (``__init__``, ``reset``, ``step``, the judge),
+composed with the task hooks (:mod:`~gromp_envs.core.task_hooks`), the handoff
+(:mod:`~gromp_envs.core.handoff`), physics stepping (:mod:`~gromp_envs.core.stepping`),
+cameras and rendering (:mod:`~gromp_envs.core.env_views`), fingerprint and pickling
+(:mod:`~gromp_envs.core.env_state`) and the keyword checks (:mod:`~gromp_envs.core.keywords`);
+the read-outs are :class:`~gromp_envs.core.physics.Physics`.
 """
 
 from __future__ import annotations
 
 import dataclasses
-import functools
-import hashlib
-import math
-import numbers
-import os
-import pickle
-import sys
-from collections.abc import Callable
-from pathlib import Path
 from typing import Any, ClassVar
 
 import gymnasium as gym
@@ -120,17 +66,22 @@ from gymnasium import spaces
 from gymnasium.vector import AutoresetMode
 from numpy.typing import NDArray
 
-from gromp_envs.checked import finite_float64
 from gromp_envs.core.controller import (
     HandController,
     ImpedanceGains,
     apply_gains,
-    apply_twist_increment,
-    clip_position,
     set_grip_range,
 )
-from gromp_envs.core.mjcf import load_spec
-from gromp_envs.core.physics import Physics, quat_from_matrix
+from gromp_envs.core.env_state import JUDGE_VERSION, EnvState  # noqa: F401 (re-exported)
+from gromp_envs.core.env_views import EnvViews, display_available
+from gromp_envs.core.handoff import (  # noqa: F401 (re-exported: the reset-option limits)
+    MAX_INITIAL_PENETRATION,
+    MAX_PAD_GAP,
+    RIGID_TOL,
+    HandoffMixin,
+)
+from gromp_envs.core.keywords import flag, pixel_count, positive_number, real_number
+from gromp_envs.core.physics import Physics
 from gromp_envs.core.realism import (
     REALISM_KEYS,
     Realism,
@@ -141,119 +92,24 @@ from gromp_envs.core.realism import (
 )
 from gromp_envs.core.rendering import OffscreenRenderer
 from gromp_envs.core.sensing import IMAGE_SHAPE, SHEAR_SHAPE, make_tactile_sensor
-from gromp_envs.geometry import inhand_se2_to_matrix, matrix_to_inhand_se2, pose9_to_matrix_single
+from gromp_envs.core.stepping import PHYSICS_ERROR_WARNINGS, SimulationMixin
+from gromp_envs.core.task_hooks import TaskHooks
+from gromp_envs.geometry import inhand_se2_to_matrix
 
-#: MuJoCo warnings that mean the physics state is no longer trustworthy.
-PHYSICS_ERROR_WARNINGS = (
-    mujoco.mjtWarning.mjWARN_BADQACC,
-    mujoco.mjtWarning.mjWARN_BADQPOS,
-    mujoco.mjtWarning.mjWARN_BADQVEL,
-    mujoco.mjtWarning.mjWARN_CONTACTFULL,
-    mujoco.mjtWarning.mjWARN_CNSTRFULL,
-)
 #: Accepted ``action_mode`` values.
 ACTION_MODES = ("absolute", "delta")
 #: Largest physics timestep accepted (s).
 MAX_TIMESTEP = 0.002
-#: Reset-option checks: tolerance of a rigid ``T_st`` (orthonormality, bottom row), the deepest
-#: initial interpenetration accepted (m) and the widest gap between a pad and the object (m).
-RIGID_TOL = 1e-6
-MAX_INITIAL_PENETRATION = 0.001
-MAX_PAD_GAP = 0.0005
-#: Version of the success judge (:meth:`GrompEnv.check_success`), recorded with every result.
-#: 1: the success primitive alone (it passed parts hovering aligned above the fixed part);
-#: 2: the task's contact-phase precondition, then the primitive with a stroke of a few mm.
-JUDGE_VERSION = 2
 
 
-def _real(name: str, value: Any) -> float:
-    """``value`` as a float, checked to be a real number (not a bool or a string)."""
-    if isinstance(value, bool | np.bool_) or not isinstance(value, numbers.Real):
-        raise TypeError(f"{name} must be a real number, got {type(value).__name__} {value!r}")
-    return float(value)
-
-
-def _positive(name: str, value: Any) -> float:
-    """``value`` as a float, checked to be a real number (not a bool), finite and > 0."""
-    value = _real(name, value)
-    if not (math.isfinite(value) and value > 0):
-        raise ValueError(f"{name} must be a positive finite number, got {value}")
-    return value
-
-
-def _flag(name: str, value: Any) -> bool:
-    """``value`` checked to be a bool (Python or NumPy): ``"no"`` or ``0`` are refused."""
-    if not isinstance(value, bool | np.bool_):
-        raise TypeError(f"{name} must be a bool, got {type(value).__name__} {value!r}")
-    return bool(value)
-
-
-def _size(name: str, value: Any) -> int:
-    """``value`` checked to be a positive integer (not a bool)."""
-    if isinstance(value, bool | np.bool_) or not isinstance(value, numbers.Integral):
-        raise TypeError(f"{name} must be an int, got {type(value).__name__} {value!r}")
-    if value <= 0:
-        raise ValueError(f"{name} must be a positive number of pixels, got {value}")
-    return int(value)
-
-
-def _display_available() -> bool:
-    """Whether a window can plausibly be opened (a display on Linux; always elsewhere)."""
-    if sys.platform.startswith("linux"):
-        return bool(os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY"))
-    return True
-
-
-@functools.cache
-def _source_digest(task_module: str) -> str:
-    """SHA-256 of the source files of ``gromp_envs.core``, ``gromp_envs.tactile``,
-    ``gromp_envs.geometry``, ``gromp_envs.layout``, the assets and the module ``task_module``
-    (what the simulated physics is made of; a task package contributes all its modules)."""
-    import importlib
-
-    root = Path(__file__).resolve().parents[1]
-    files = sorted(
-        [*(root / "core").glob("*.py"), *(root / "tactile").glob("*.py")]
-        + [root / "geometry.py", root / "layout.py"]
-        + sorted((root / "assets").rglob("*.xml"))
-    )
-    module = importlib.import_module(task_module)
-    if getattr(module, "__file__", None):
-        path = Path(module.__file__).resolve()
-        if path.name == "__init__.py" or path.parent.parent == root / "tasks":
-            files.extend(sorted(path.parent.glob("*.py")))  # a task package: all its modules
-        else:
-            files.append(path)
-    h = hashlib.sha256()
-    for f in files:
-        h.update(f.name.encode())
-        h.update(f.read_bytes())
-    return h.hexdigest()
-
-
-def _spread_value(name: str, value: Any, default: Any) -> float | tuple[float, ...]:
-    """``value`` checked against the form of the class default ``default`` of spread ``name``."""
-    if isinstance(default, tuple):
-        try:
-            vals = tuple(float(v) for v in value)
-        except TypeError:
-            raise ValueError(f"{name} must be a sequence of {len(default)} numbers") from None
-        if len(vals) != len(default) or not all(math.isfinite(v) for v in vals):
-            raise ValueError(f"{name} must be {len(default)} finite numbers, got {value!r}")
-        if len(default) == 2:
-            if vals[0] > vals[1]:
-                raise ValueError(f"{name} must be an interval (low <= high), got {value!r}")
-        elif min(vals) < 0:
-            raise ValueError(f"{name} must be non-negative half-widths, got {value!r}")
-        return vals
-    if isinstance(value, bool) or not isinstance(value, int | float):
-        raise ValueError(f"{name} must be a number, got {value!r}")
-    if not (math.isfinite(value) and value >= 0):
-        raise ValueError(f"{name} must be a finite half-width >= 0, got {value!r}")
-    return float(value)
-
-
-class GrompEnv(gym.Env[dict[str, np.ndarray], np.ndarray]):
+class GrompEnv(
+    TaskHooks,
+    EnvState,
+    EnvViews,
+    HandoffMixin,
+    SimulationMixin,
+    gym.Env[dict[str, np.ndarray], np.ndarray],
+):
     """Shared machinery of the GrOMP tasks; see the module docstring for the hook API.
 
     Args:
@@ -366,7 +222,7 @@ class GrompEnv(gym.Env[dict[str, np.ndarray], np.ndarray]):
                 f"render_mode must be None or one of {self.metadata['render_modes']}, "
                 f"got {render_mode!r}"
             )
-        if render_mode == "human" and not _display_available():
+        if render_mode == "human" and not display_available():
             raise RuntimeError(
                 "render_mode='human' opens MuJoCo's viewer window and needs a display (DISPLAY "
                 "or WAYLAND_DISPLAY is unset); use render_mode='rgb_array' to get frames "
@@ -377,15 +233,15 @@ class GrompEnv(gym.Env[dict[str, np.ndarray], np.ndarray]):
         self.render_mode = render_mode
         self.action_mode = action_mode
         self.tactile_mode = tactile
-        self.obs_tactile_rgb = _flag("obs_tactile_rgb", obs_tactile_rgb)
-        self.dense_reward = _flag("dense_reward", dense_reward)
-        timestep = _positive("timestep", timestep)
+        self.obs_tactile_rgb = flag("obs_tactile_rgb", obs_tactile_rgb)
+        self.dense_reward = flag("dense_reward", dense_reward)
+        timestep = positive_number("timestep", timestep)
         if timestep > MAX_TIMESTEP:
             raise ValueError(f"timestep must be <= {MAX_TIMESTEP} s, got {timestep}")
-        control_dt = _positive("control_dt", control_dt)
+        control_dt = positive_number("control_dt", control_dt)
         # An instance lists the render modes it can do here: "human" only with a display (so
         # tools that try every listed mode, like Gymnasium's check_env, work headless).
-        modes = [m for m in self.metadata["render_modes"] if m != "human" or _display_available()]
+        modes = [m for m in self.metadata["render_modes"] if m != "human" or display_available()]
         self.metadata = {
             **self.metadata,
             "render_modes": modes,
@@ -398,14 +254,14 @@ class GrompEnv(gym.Env[dict[str, np.ndarray], np.ndarray]):
             )
         self.n_substeps = int(round(n_sub))
         self.control_dt = control_dt
-        self.grip_force = _positive(
+        self.grip_force = positive_number(
             "grip_force", self.default_grip_force if grip_force is None else grip_force
         )
         base_gains = ImpedanceGains() if gains is None else gains
         if not isinstance(base_gains, ImpedanceGains):
             raise TypeError(f"gains must be an ImpedanceGains, got {type(gains).__name__}")
         overrides = {
-            k: _real(k, v)
+            k: real_number(k, v)
             for k, v in (
                 ("stiffness_trans", stiffness_trans),
                 ("stiffness_rot", stiffness_rot),
@@ -415,10 +271,10 @@ class GrompEnv(gym.Env[dict[str, np.ndarray], np.ndarray]):
             if v is not None
         }
         self.gains = dataclasses.replace(base_gains, **overrides) if overrides else base_gains
-        self.delta_rot_scale = _positive("delta_rot_scale", delta_rot_scale)
-        self.delta_pos_scale = _positive("delta_pos_scale", delta_pos_scale)
-        self.render_width = _size("render_width", render_width)
-        self.render_height = _size("render_height", render_height)
+        self.delta_rot_scale = positive_number("delta_rot_scale", delta_rot_scale)
+        self.delta_pos_scale = positive_number("delta_pos_scale", delta_pos_scale)
+        self.render_width = pixel_count("render_width", render_width)
+        self.render_height = pixel_count("render_height", render_height)
         self._ws_low = np.asarray(self.workspace_low, dtype=np.float64)
         self._ws_high = np.asarray(self.workspace_high, dtype=np.float64)
         overrides = {k: start_spread.pop(k) for k in list(start_spread) if k in REALISM_KEYS}
@@ -487,168 +343,11 @@ class GrompEnv(gym.Env[dict[str, np.ndarray], np.ndarray]):
             obs_spaces["tactile_rgb"] = spaces.Box(0, 255, shape=IMAGE_SHAPE, dtype=np.uint8)
         self.observation_space = spaces.Dict(obs_spaces)
 
-    # ======================================================================== hooks
-    def _load_model(self) -> mujoco.MjSpec:
-        """Load ``model_file`` into a spec and let the task edit it (``_build_task``)."""
-        spec = load_spec(self.model_file)
-        self._build_task(spec)
-        return spec
-
-    def _build_task(self, spec: mujoco.MjSpec) -> None:
-        """Hook: edit the task spec before compilation (default: nothing)."""
-
-    def _init_task(self) -> None:
-        """Hook: called once after compilation to cache task ids (default: nothing)."""
-
-    def reset_task(self) -> None:
-        """Hook: task randomisation at reset, before the grasp is placed (default: nothing)."""
-
-    def _sample_tool_pose(self) -> NDArray[np.float64]:
-        """Hook (required): initial tool pose ``T_st`` (4x4) of the handoff."""
-        raise NotImplementedError
-
-    def _sample_inhand_se2(self) -> NDArray[np.float64]:
-        """Hook: initial in-hand pose ``(y, z, theta)``; default nominal + uniform noise."""
-        rng = np.asarray(self.inhand_range, dtype=np.float64)
-        return np.asarray(self.inhand_nominal, dtype=np.float64) + self.np_random.uniform(-rng, rng)
-
-    def _success_precondition(self) -> bool:
-        """Hook: the contact-phase precondition of the judge on the current state.
-
-        Every task overrides it: a part that never reached the contact phase (hovering aligned
-        above the fixed part, stopped short of it) must be judged a failure whatever the
-        primitive would do from there. The default (no precondition) exists only for toy
-        subclasses in tests.
-        """
-        return True
-
-    def _success_primitive(self, physics: Physics, controller: HandController) -> bool:
-        """Hook (required): the task's success test, run on a scratch copy of the state."""
-        raise NotImplementedError
-
-    def _before_step(self, target: NDArray[np.float64]) -> None:
-        """Hook: the step's validated commanded tool pose, before the controller gets it."""
-
-    def _after_step(self) -> None:
-        """Hook: after the step's substeps and sensor update, before judge, reward and
-        observation (advance task state that follows the physics)."""
-
-    def _check_success(self) -> bool:
-        """Hook: per-step success (default: :meth:`check_success`, the one judge)."""
-        return self.check_success()
-
-    def _object_lost(self) -> bool:
-        """Hook: whether the object left the grasp (terminates the episode)."""
-        if self.physics.pads_touching_object() == 0:
-            return True
-        return self.physics.object_distance() > self.lost_distance
-
-    def _dense_reward_terms(self, success: bool) -> dict[str, float]:
-        """Hook: shaped reward components (keys ``reward_*``); default success only."""
-        return {"reward_success": float(success)}
-
-    def _get_rew(self, success: bool) -> tuple[float, dict[str, float]]:
-        """Hook: reward and its components (sparse 1 on success unless ``dense_reward``)."""
-        if not self.dense_reward:
-            return float(success), {}
-        terms = self._dense_reward_terms(success)
-        return float(sum(terms.values())), terms
-
-    def _task_info(self) -> dict[str, Any]:
-        """Hook: task-specific ``info`` entries (default: none)."""
-        return {}
-
-    def _after_reset(self) -> None:
-        """Hook: end of :meth:`reset`, after settling and the sensor reset (default: nothing)."""
-
-    def _fixture_moved(self) -> None:
-        """Hook: the fixed part's pose in the model changed (the realism ladder's per-episode
-        offset, or its undoing): refresh what the task cached from it. Default: run
-        :meth:`_init_task` again (every built-in task caches fixture poses there)."""
-        self._init_task()
-
-    def _get_obs(self) -> dict[str, np.ndarray]:
-        """Hook: observation dict (proprio = measured tool pose9, shear, optional images)."""
-        T_st = self.physics.tool_pose()
-        shear = self.tactile.shear
-        ep = self._episode
-        if ep is not None:  # the robot's own report and the sensor's imperfections
-            T_st = ep.report(T_st)
-            if ep.realism.corrupts_shear:
-                shear = ep.corrupt_shear(shear)
-        obs = {
-            "proprio": np.concatenate([T_st[:3, 3], T_st[:3, 0], T_st[:3, 1]]).astype(np.float32),
-            "shear": np.array(shear, dtype=np.float32, copy=True),
-        }
-        if self.obs_tactile_rgb:
-            obs["tactile_rgb"] = np.asarray(self.tactile.images(), dtype=np.uint8)
-        return obs
-
-    def _get_info(self, success: bool) -> dict[str, Any]:
-        """Hook: ``info`` with the ground-truth frames, in-hand pose and success flag."""
-        T_st = self.physics.tool_pose()
-        T_so = self.physics.object_pose()
-        R = T_st[:3, :3]
-        T_to = np.eye(4)
-        T_to[:3, :3] = R.T @ T_so[:3, :3]
-        T_to[:3, 3] = R.T @ (T_so[:3, 3] - T_st[:3, 3])
-        info: dict[str, Any] = {
-            "T_st": T_st,
-            "T_so": T_so,
-            "T_to": T_to,
-            "inhand_se2": matrix_to_inhand_se2(T_to),
-            "is_success": bool(success),
-        }
-        info.update(self._task_info())
-        return info
-
     # ==================================================================== public API
     @property
     def dt(self) -> float:
         """Control period in seconds."""
         return self.control_dt
-
-    @property
-    def physics_digest(self) -> str:
-        """Fingerprint (16 hex digits) of everything a rollout of this env depends on.
-
-        A SHA-256 over the compiled MuJoCo model (geometry, masses, contact and solver
-        parameters, as serialised by ``mj_saveModel``), the configuration in effect other than
-        rendering (tactile mode, control period, grip force, gains, reset spread, task sizes,
-        ...), the gel parameters, the judge version and the source code of the simulation packages
-        (``gromp_envs.core``, ``gromp_envs.tactile``, the assets, the task module). Datasets, cached
-        rollouts and benchmark results record it, so that data simulated by other physics (an
-        upgraded package, another chamfer) is refused instead of silently mixed: the env id
-        alone (``-v0``) does not change with every revision of the simulation.
-        """
-        if self._physics_digest is None:
-            h = hashlib.sha256()
-            buf = np.zeros(mujoco.mj_sizeModel(self.model), dtype=np.uint8)
-            moved = self._fixture_id >= 0 and self._fixture_offset_active()
-            if moved:  # the nominal model, not this episode's fixture offset
-                saved = self._set_fixture(*self._fixture_nominal)
-            mujoco.mj_saveModel(self.model, None, buf)
-            if moved:
-                self._set_fixture(*saved)
-            h.update(buf.tobytes())
-            h.update(repr((self._effective_config(), JUDGE_VERSION)).encode())
-            h.update(_source_digest(type(self).__module__).encode())
-            self._physics_digest = h.hexdigest()[:16]
-        return self._physics_digest
-
-    def _effective_config(self) -> dict[str, Any]:
-        """The env's configuration as it is in effect (defaults resolved), rendering aside."""
-        simple = (int, float, str, bool, tuple, type(None))
-        config = {
-            k: v
-            for k, v in sorted(vars(self).items())
-            if not k.startswith(("_", "render_"))
-            and k != "spec"
-            and (isinstance(v, simple) or dataclasses.is_dataclass(v))
-        }
-        config.update({k: getattr(self, k) for k in self.start_spread_keys})
-        config["tactile_params"] = getattr(self.tactile, "params", None)
-        return config
 
     @property
     def target_pose(self) -> NDArray[np.float64]:
@@ -794,310 +493,3 @@ class GrompEnv(gym.Env[dict[str, np.ndarray], np.ndarray]):
         if self.render_mode == "human":
             self._render_human()
         return self._get_obs(), reward, bool(success or lost), False, info
-
-    @property
-    def camera_names(self) -> tuple[str, ...]:
-        """Names of the model's cameras (valid ``render_camera`` values besides ids and -1)."""
-        names = (self.model.camera(i).name for i in range(self.model.ncam))
-        return tuple(n for n in names if n)
-
-    def _check_camera(self, camera: Any) -> str | int:
-        """Validate a ``render_camera`` value (name, id or -1) and return it unchanged."""
-        if isinstance(camera, str):
-            if camera not in self.camera_names:
-                raise ValueError(
-                    f"render_camera {camera!r} is not a camera of {type(self).__name__}; "
-                    f"its cameras are {list(self.camera_names)} (or an id, or -1 for free)"
-                )
-            return camera
-        if isinstance(camera, bool | np.bool_) or not isinstance(camera, numbers.Integral):
-            raise TypeError(
-                f"render_camera must be a camera name or id, got {type(camera).__name__} {camera!r}"
-            )
-        if not -1 <= camera < self.model.ncam:
-            raise ValueError(
-                f"render_camera id must be in [-1, {self.model.ncam - 1}], got {camera}"
-            )
-        return int(camera)
-
-    def _camera_id(self) -> int:
-        camera = self._check_camera(self.render_camera)
-        if isinstance(camera, str):
-            return int(mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_CAMERA, camera))
-        return camera
-
-    def render(self) -> NDArray[np.uint8] | None:
-        """Render the current state from ``render_camera``.
-
-        Returns:
-            ``render_mode="rgb_array"``: a new uint8 frame ``(render_height, render_width, 3)``.
-            ``render_mode="human"``: ``None``, after updating the viewer window.
-            ``render_mode=None``: ``None`` (with a warning).
-
-        Raises:
-            RuntimeError: if no OpenGL backend can be loaded (the message names the backends
-                tried), or the viewer window cannot be opened.
-        """
-        if self.render_mode is None:
-            gym.logger.warn("render() called with render_mode=None; pass render_mode='rgb_array'")
-            return None
-        if self.render_mode == "human":
-            self._render_human()
-            return None
-        if self._renderer is None:
-            self._renderer = OffscreenRenderer(self.model, self.render_width, self.render_height)
-        return self._renderer.render(self.data, self._camera_id())
-
-    def _render_human(self) -> None:
-        """Open (first call) and refresh MuJoCo's passive viewer on the env's state."""
-        if self._viewer is not None and not self._viewer.is_running():
-            self._viewer = None  # the user closed the window: open a new one
-        if self._viewer is None:
-            try:
-                import mujoco.viewer
-
-                self._viewer = mujoco.viewer.launch_passive(
-                    self.model, self.data, show_left_ui=False, show_right_ui=False
-                )
-            except Exception as exc:
-                raise RuntimeError(
-                    f"render_mode='human' could not open MuJoCo's viewer: {type(exc).__name__}: "
-                    f"{exc}; use render_mode='rgb_array' for headless frames"
-                ) from exc
-            cam = self._camera_id()
-            if cam >= 0:
-                self._viewer.cam.type = int(mujoco.mjtCamera.mjCAMERA_FIXED)
-                self._viewer.cam.fixedcamid = cam
-        self._viewer.sync()
-
-    def close(self) -> None:
-        """Release the renderer, the viewer window and the sensor's resources."""
-        if self._renderer is not None:
-            self._renderer.close()
-            self._renderer = None
-        if self._viewer is not None:
-            self._viewer.close()
-            self._viewer = None
-        close = getattr(self.tactile, "close", None)
-        if callable(close):
-            close()
-
-    # ================================================================= internals
-    def _set_start_spread(self, spread: dict[str, Any]) -> None:
-        """Validate the reset-spread keywords and set them as instance attributes."""
-        unknown = sorted(set(spread) - set(self.start_spread_keys))
-        if unknown:
-            raise TypeError(
-                f"{type(self).__name__} got unexpected keyword argument(s) {unknown}; its "
-                f"reset-spread keywords are {list(self.start_spread_keys)}"
-            )
-        for name, value in spread.items():
-            setattr(self, name, _spread_value(name, value, getattr(type(self), name)))
-
-    def _fixture_offset_active(self) -> bool:
-        """Whether the fixed part is away from its nominal pose in the model."""
-        pos, quat = self._fixture_nominal
-        fid = self._fixture_id
-        return not (
-            np.array_equal(self.model.body_pos[fid], pos)
-            and np.array_equal(self.model.body_quat[fid], quat)
-        )
-
-    def _set_fixture(
-        self, pos: NDArray[np.float64], quat: NDArray[np.float64]
-    ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-        """Put the fixed part's body at ``pos, quat`` in the model; returns the old values."""
-        fid = self._fixture_id
-        old = (self.model.body_pos[fid].copy(), self.model.body_quat[fid].copy())
-        self.model.body_pos[fid] = pos
-        self.model.body_quat[fid] = quat
-        return old
-
-    def _offset_fixture(self, dp: NDArray[np.float64], yaw: float) -> None:
-        """Move the fixed part by ``dp`` (m, world) and turn it by ``yaw`` (rad) about the
-        vertical through its origin, from its nominal pose; the task refreshes its caches."""
-        pos, quat = self._fixture_nominal
-        R = np.zeros(9)
-        mujoco.mju_quat2Mat(R, quat)
-        c, s = math.cos(yaw), math.sin(yaw)
-        Rz = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
-        self._set_fixture(pos + dp, quat_from_matrix(Rz @ R.reshape(3, 3)))
-        mujoco.mj_kinematics(self.model, self.data)
-        self._fixture_moved()
-
-    def _place_grasp(self, T_st: NDArray[np.float64], T_to: NDArray[np.float64]) -> None:
-        self._target = T_st.copy()
-        self.controller.set_target(self.data, T_st)
-        self.physics.set_hand_pose(T_st)
-        self.physics.set_object_pose(T_st @ T_to)
-        self.physics.set_finger_opening(0.5 * self.object_width)
-        self.controller.set_grip(self.data, self.grip_force)
-        mujoco.mj_forward(self.model, self.data)
-
-    def _checked_tool_pose(self, T_st: Any) -> NDArray[np.float64]:
-        """``T_st`` as a float array, or a ValueError if it is not a rigid pose in the workspace."""
-        T = np.asarray(T_st, dtype=np.float64)
-        if T.shape != (4, 4) or not np.isfinite(T).all():
-            raise ValueError(f"T_st must be a finite 4x4 transform, got shape {T.shape}")
-        R = T[:3, :3]
-        ortho = float(np.abs(R.T @ R - np.eye(3)).max())
-        if (
-            ortho > RIGID_TOL
-            or np.linalg.det(R) < 0
-            or np.abs(T[3] - [0, 0, 0, 1]).max() > RIGID_TOL
-        ):
-            raise ValueError(
-                "T_st must be a rigid transform (orthonormal rotation with det +1, bottom row "
-                f"0 0 0 1); got |R^T R - I| = {ortho:.2e}, det R = {np.linalg.det(R):.4f}, "
-                f"bottom row {T[3].tolist()}"
-            )
-        p = T[:3, 3]
-        if np.any(p < self._ws_low - 1e-9) or np.any(p > self._ws_high + 1e-9):
-            raise ValueError(
-                f"T_st position {p.round(4).tolist()} m is outside the workspace "
-                f"{self._ws_low.tolist()} .. {self._ws_high.tolist()}"
-            )
-        return T
-
-    def _check_handoff(self, se2: NDArray[np.float64]) -> None:
-        """ValueError if the placed grasp misses a pad or parts interpenetrate (after forward)."""
-        gaps = self.physics.pad_object_gaps()
-        if np.any(gaps > MAX_PAD_GAP):
-            raise ValueError(
-                f"inhand_se2 {se2.round(4).tolist()} puts the object off the pads: it is "
-                f"{1e3 * gaps[0]:.1f} mm from the left pad and {1e3 * gaps[1]:.1f} mm from the "
-                f"right pad (at most {1e3 * MAX_PAD_GAP:.1f} mm allowed)"
-            )
-        deep = self.physics.penetrations(MAX_INITIAL_PENETRATION)
-        if deep:
-            worst = max(deep, key=lambda c: c[2])
-            raise ValueError(
-                f"the handoff interpenetrates: {len(deep)} contact(s) deeper than "
-                f"{1e3 * MAX_INITIAL_PENETRATION:.1f} mm, the deepest {1e3 * worst[2]:.2f} mm "
-                f"between geoms {worst[0]!r} and {worst[1]!r} (move T_st or inhand_se2)"
-            )
-
-    def _warning_counts(self, data: mujoco.MjData) -> list[int]:
-        return data.warning.number[self._warn_ids].tolist()
-
-    def _simulate(self, nstep: int, data: mujoco.MjData | None = None) -> str | None:
-        """Run ``nstep`` substeps; return a description of a physics error, or ``None``.
-
-        A physics error is a new MuJoCo warning of :data:`PHYSICS_ERROR_WARNINGS` or a
-        non-finite state. MuJoCo answers a bad acceleration by resetting the data (which zeroes
-        its warning counters and the time), so any change of the counters, and time going
-        backwards, count as errors too: every blow-up is reported, not only the first.
-        """
-        data = self.data if data is None else data
-        before = self._warning_counts(data)
-        t_before = data.time
-        if nstep > 0:
-            mujoco.mj_step(self.model, data, nstep)
-        after = self._warning_counts(data)
-        if after != before or data.time < t_before + 0.5 * nstep * self.model.opt.timestep:
-            names = [mujoco.mjtWarning(w).name for w, n in zip(self._warn_ids, after) if n > 0]
-            return f"MuJoCo warning(s) {names or ['auto-reset']} at t={data.time:.3f}s"
-        # (the sum is non-finite if any element is, or the state is astronomically large)
-        if not math.isfinite(float(data.qpos.sum() + data.qvel.sum() + data.qacc.sum())):
-            return f"non-finite state at t={data.time:.3f}s"
-        return None
-
-    def _simulate_until(
-        self,
-        data: mujoco.MjData,
-        done: Callable[[mujoco.MjData], bool],
-        max_steps: int,
-        chunk: int = 50,
-    ) -> str | None:
-        """Step ``data`` in chunks of ``chunk`` substeps until ``done(data)`` or ``max_steps``."""
-        steps = 0
-        while steps < max_steps:
-            n = min(chunk, max_steps - steps)
-            error = self._simulate(n, data)
-            if error is not None:
-                return error
-            steps += n
-            if done(data):
-                break
-        return None
-
-    def _action_to_target(self, action: np.ndarray) -> NDArray[np.float64]:
-        # float64 without overflow, NaN/inf, booleans, strings or complex numbers (checked)
-        a = finite_float64(action, "action")
-        expected = self.action_space.shape
-        if a.shape != expected:
-            raise ValueError(
-                f"action must have shape {expected} ({self.action_mode} mode), got {a.shape}"
-            )
-        if self.action_mode == "absolute":
-            T = pose9_to_matrix_single(a)
-        else:
-            T = apply_twist_increment(
-                self._target,
-                np.clip(a, -1.0, 1.0),
-                self.delta_rot_scale,
-                self.delta_pos_scale,
-            )
-        return clip_position(T, self._ws_low, self._ws_high)
-
-    # ================================================================== pickling
-    def __getstate__(self) -> dict[str, Any]:
-        size = mujoco.mj_stateSize(self.model, mujoco.mjtState.mjSTATE_INTEGRATION)
-        state = np.zeros(size)
-        mujoco.mj_getState(self.model, self.data, state, mujoco.mjtState.mjSTATE_INTEGRATION)
-        hook = getattr(self.tactile, "frame_hook", None)
-        if hook is not None:  # re-attached to the restored episode on load
-            self.tactile.frame_hook = None
-        try:
-            sensor = pickle.dumps(self.tactile)
-        except Exception:  # sensors holding unpicklable resources are re-referenced on load
-            sensor = None
-        finally:
-            if hook is not None:
-                self.tactile.frame_hook = hook
-        fixture = None
-        if self._fixture_id >= 0:
-            fixture = (
-                self.model.body_pos[self._fixture_id].copy(),
-                self.model.body_quat[self._fixture_id].copy(),
-            )
-        return {
-            "init_args": self._init_args,
-            "physics_state": state,
-            "target": self._target,
-            "np_random": self._np_random,
-            "np_random_seed": getattr(self, "_np_random_seed", None),
-            "last_success": self._last_success,
-            "physics_error": self._physics_error,
-            "sensor": sensor,
-            "realism_episode": self._episode,
-            "realism_rng": self._realism_rng,
-            "fixture": fixture,
-        }
-
-    def __setstate__(self, state: dict[str, Any]) -> None:
-        args, kwargs = state["init_args"]
-        self._init_args = (args, kwargs)
-        self.__init__(*args, **kwargs)
-        if state.get("fixture") is not None:
-            self._set_fixture(*state["fixture"])
-            if self._fixture_offset_active():
-                self._fixture_moved()
-        mujoco.mj_setState(
-            self.model, self.data, state["physics_state"], mujoco.mjtState.mjSTATE_INTEGRATION
-        )
-        mujoco.mj_forward(self.model, self.data)
-        self._physics_error = state.get("physics_error")
-        self._target = state["target"]
-        self._np_random = state["np_random"]
-        if state["np_random_seed"] is not None:
-            self._np_random_seed = state["np_random_seed"]
-        self._last_success = state["last_success"]
-        self._episode = state.get("realism_episode")
-        self._realism_rng = state.get("realism_rng")
-        if state["sensor"] is not None:
-            self.tactile = pickle.loads(state["sensor"])
-        if self._episode is not None and self.realism.corrupts_frames:
-            self.tactile.frame_hook = self._episode.corrupt_frame
-        if state["sensor"] is None:
-            self.tactile.reset(self.data)
