@@ -38,6 +38,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from gromp_envs.geometry_poses import (
     GRAM_SCHMIDT_EPS,
+    inhand_pose,
     inhand_se2_to_matrix,
     matrix_to_inhand_se2,
     matrix_to_pose9,
@@ -544,6 +545,7 @@ __all__ = [
     "matmul_cols",
     "matrix_to_inhand_se2",
     "matrix_to_pose9",
+    "inhand_pose",
     "object_pose",
     "pose9_to_matrix",
     "pose9_to_matrix_single",

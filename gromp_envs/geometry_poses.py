@@ -50,6 +50,13 @@ def object_pose(T_st: ArrayLike, T_to: ArrayLike) -> NDArray[np.float64]:
     return _as_float(T_st) @ _as_float(T_to)
 
 
+def inhand_pose(T_st: ArrayLike, T_so: ArrayLike) -> NDArray[np.float64]:
+    """The in-hand pose ``T_to = T_st^-1 T_so`` from tool and object world poses
+    ``(..., 4, 4)`` (broadcast): the one formula of ``T_to`` (``info["T_to"]`` and
+    :meth:`gromp_envs.core.physics.Physics.inhand_pose` both use it)."""
+    return se3_inv(T_st) @ _as_float(T_so)
+
+
 def tool_pose(T_so: ArrayLike, T_to: ArrayLike) -> NDArray[np.float64]:
     """The tool pose ``T_st = T_so T_to^-1`` that puts the object at ``T_so`` with the grasp
     ``T_to``: the inverse of :func:`object_pose` for the same ``T_to``."""
@@ -209,6 +216,7 @@ def rot_xyz(angles: ArrayLike) -> NDArray[np.float64]:
 
 __all__ = [
     "GRAM_SCHMIDT_EPS",
+    "inhand_pose",
     "inhand_se2_to_matrix",
     "matrix_to_inhand_se2",
     "matrix_to_pose9",

@@ -15,7 +15,7 @@ import mujoco
 import numpy as np
 from numpy.typing import NDArray
 
-from gromp_envs.geometry import se3_inv
+from gromp_envs.geometry import inhand_pose
 
 PAD_GEOMS = ("left_pad", "right_pad")
 FINGER_JOINTS = ("left_finger_joint", "right_finger_joint")
@@ -108,7 +108,7 @@ class Physics:
 
     def inhand_pose(self) -> NDArray[np.float64]:
         """In-hand pose ``T_to = T_st^-1 T_so`` (4x4)."""
-        return se3_inv(self.tool_pose()) @ self.object_pose()
+        return inhand_pose(self.tool_pose(), self.object_pose())
 
     def tool_velocity(self) -> NDArray[np.float64]:
         """Twist ``[omega, v]`` (world axes) of the tool site."""

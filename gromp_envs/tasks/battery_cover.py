@@ -190,9 +190,10 @@ class BatteryCoverEnv(GrompEnv):
       convex-mesh gel pads), the gel shear follows the pad load and springs back, reset
       options are validated; the pads hold the skirts by their lower edge (in-hand ``z`` 9 mm,
       was -2 mm), off the remote body, and towards the cover's back end (in-hand ``y``
-      14 mm, was 0), so the gel sees where the skirts end. Adds the realism keywords (``realism=``, all off by
-      default, see :mod:`gromp_envs.core.realism`). ``gym.make`` of the ``-v0`` id raises
-      Gymnasium's ``DeprecatedEnv`` naming ``-v1``: the v0 behaviour is not kept.
+      14 mm, was 0), so the gel sees where the skirts end. Adds the realism keywords
+      (``realism=``, all off by default, see :mod:`gromp_envs.core.realism`). ``gym.make``
+      of the ``-v0`` id raises Gymnasium's ``DeprecatedEnv`` naming ``-v1``: the v0
+      behaviour is not kept.
     * v0: initial release.
     """
 
