@@ -20,7 +20,11 @@ Arms: ``dp``, ``gromp`` (the package's default), ``gromp-paper`` (the paper's me
 that already ran with those settings instead of running it (the check that it did is the
 ``realism`` and ``dp_frame`` columns of its results).
 
-``--trials-file`` reports from the compact per-trial file a run writes
+``--trials-file F --dir RUNG:SETTING=PATH`` updates a map: the tasks of that re-run sweep
+(e.g. one task after a change of its physics) replace theirs in ``F``; everything else is kept,
+and the merged ``<out>/regime_trials.csv`` is written (``regime_map.json`` names both sources).
+
+``--trials-file`` alone reports from the compact per-trial file a run writes
 (``<out>/regime_trials.csv``; the one behind the tables in benchmarks/README.md is
 ``benchmarks/results/regime_trials.csv``, and a test re-derives the quoted tables from it).
 
@@ -128,6 +132,17 @@ def read_trials(path: Path) -> dict[tuple[str, str], list[dict]]:
             r["residual_mean"] = float(r["residual_mean"])
             runs[(r["rung"], r["setting"])].append(r)
     return dict(runs)
+
+
+def merge_tasks(old: list[dict], new: list[dict]) -> list[dict]:
+    """``old`` trials with every task that ``new`` has replaced by ``new``'s trials of it (the
+    tasks keep their first-seen order; a task only in ``new`` comes last)."""
+    replaced = {r["task"] for r in new}
+    order = list(dict.fromkeys([r["task"] for r in old] + [r["task"] for r in new]))
+    by_task: dict[str, list[dict]] = defaultdict(list)
+    for r in [r for r in old if r["task"] not in replaced] + new:
+        by_task[r["task"]].append(r)
+    return [r for t in order for r in by_task[t]]
 
 
 def report(
@@ -350,38 +365,53 @@ def main(argv: list[str] | None = None) -> int:
             for k, v in runs.items()
             if k[0] in args.rungs and k[1] in args.settings
         }
-    for rung in args.rungs if args.trials_file is None else ():
-        for setting in args.settings:
-            path = given.get((rung, setting), out / f"{rung}-{setting}")
-            if (rung, setting) not in given and not args.report_only:
-                from benchmarks import sweep
+    # With --trials-file, a --dir replaces that sweep's tasks in the file (an update of the map
+    # by re-run sweeps); without it, every (rung, setting) is read or run.
+    updating = args.trials_file is not None
+    pairs = (
+        [k for k in given if k[0] in args.rungs and k[1] in args.settings]
+        if updating
+        else [(r, s) for r in args.rungs for s in args.settings]
+    )
+    for rung, setting in pairs:
+        path = given.get((rung, setting), out / f"{rung}-{setting}")
+        if (rung, setting) not in given and not args.report_only:
+            from benchmarks import sweep
 
-                argv_s = sweep_argv(
-                    rung, setting, path, args.tasks, args.counts, args.trials, args.workers
-                )
-                print(f"== {rung} / {setting}: python -m benchmarks.sweep {' '.join(argv_s)}")
-                code = sweep.main([*argv_s, "--no-progress"])
-                if code:
-                    return code
-            if not (path / "results.csv").exists():
-                print(f"-- {rung} / {setting}: no results at {path}, skipped")
-                continue
-            rows = [r for r in load_rows(path) if r["task"] in args.tasks]
-            try:
-                check_sweep(rows, rung, setting, path)
-            except ValueError as err:
-                print(f"error: {err}", file=sys.stderr)
-                return 2
-            runs[(rung, setting)] = rows
+            argv_s = sweep_argv(
+                rung, setting, path, args.tasks, args.counts, args.trials, args.workers
+            )
+            print(f"== {rung} / {setting}: python -m benchmarks.sweep {' '.join(argv_s)}")
+            code = sweep.main([*argv_s, "--no-progress"])
+            if code:
+                return code
+        if not (path / "results.csv").exists():
+            print(f"-- {rung} / {setting}: no results at {path}, skipped")
+            continue
+        rows = [r for r in load_rows(path) if r["task"] in args.tasks]
+        try:
+            check_sweep(rows, rung, setting, path)
+        except ValueError as err:
+            print(f"error: {err}", file=sys.stderr)
+            return 2
+        if updating:
+            rows = merge_tasks(runs.get((rung, setting), []), rows)
+        runs[(rung, setting)] = rows
     if not runs:
         print("error: no sweep results to map", file=sys.stderr)
         return 2
     summary, rungs, settings, text = report(runs, args.rungs, args.settings)
     print(text)
     (out / "regime_map.md").write_text(text + "\n")
-    if args.trials_file is None:
+    if not updating or given:
         write_trials(runs, out / "regime_trials.csv")
-        sources = {f"{r}:{s}": str(given.get((r, s), out / f"{r}-{s}")) for r, s in runs}
+        if updating:
+            sources: dict[str, Any] = {
+                "trials_file": str(args.trials_file),
+                "replaced": {f"{r}:{s}": str(path) for (r, s), path in given.items()},
+            }
+        else:
+            sources = {f"{r}:{s}": str(given.get((r, s), out / f"{r}-{s}")) for r, s in runs}
         (out / "regime_map.json").write_text(json.dumps({"sources": sources}, indent=1) + "\n")
     for path in plot(summary, rungs, settings, out):
         print(f"figure: {path}")

@@ -113,3 +113,47 @@ def test_the_readme_results_are_the_maps_ideal_rows():
     runs = {k: v for k, v in regime_map.read_trials(TRIALS).items() if k[0] == "ideal"}
     quoted = regime_map.report(runs, ["ideal"], list(regime_map.SETTINGS))[3]
     assert m.group(1).strip() == quoted.strip()
+
+
+def _write_results(path: Path, rows: list[dict]) -> None:
+    """A sweep's ``results.csv`` with the columns the map reads."""
+    import csv
+
+    path.mkdir(parents=True, exist_ok=True)
+    from benchmarks.report import _INT_COLUMNS
+
+    extra = {k: 0 for k in _INT_COLUMNS if k not in rows[0]} | {"residual_final": 0.0}
+    cols = [*rows[0].keys(), *extra]
+    with (path / "results.csv").open("w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=cols)
+        w.writeheader()
+        for r in rows:
+            w.writerow({**r, **extra})
+
+
+def test_a_rerun_sweep_replaces_its_tasks_in_a_trials_file(tmp_path):
+    """``--trials-file F --dir RUNG:SETTING=D``: the tasks of D's sweep replace theirs in F,
+    every other task and (rung, setting) is kept, and the merged file is written."""
+    old = {
+        ("lab", "paper"): _rows("lab", "paper", {"dp": [1, 0], "gromp": [1, 1]}, task="peg")
+        + _rows("lab", "paper", {"dp": [0, 0], "gromp": [0, 0]}, task="battery"),
+        ("ideal", "ours"): _rows("ideal", "ours", {"dp": [0, 1], "gromp": [0, 1]}, task="battery"),
+    }
+    base = tmp_path / "trials.csv"
+    regime_map.write_trials(old, base)
+    new_battery = _rows("lab", "paper", {"dp": [1, 1], "gromp": [1, 0]}, task="battery")
+    _write_results(tmp_path / "bat-lab-a", new_battery)
+    out = tmp_path / "map"
+    code = regime_map.main(
+        ["--trials-file", str(base), "--dir", f"lab:paper={tmp_path / 'bat-lab-a'}"]
+        + ["--out", str(out)]
+    )
+    assert code == 0
+    merged = regime_map.read_trials(out / "regime_trials.csv")
+    lab = merged[("lab", "paper")]
+    assert [r["task"] for r in lab] == ["peg"] * 4 + ["battery"] * 4
+    got = {(r["task"], r["arm"], r["trial"]): r["success"] for r in lab}
+    assert got[("battery", "dp", 0)] == 1 and got[("battery", "gromp", 1)] == 0  # the re-run
+    assert got[("peg", "dp", 1)] == 0  # kept
+    assert len(merged[("ideal", "ours")]) == 4  # untouched
+    assert regime_map.merge_tasks([], new_battery) == new_battery
