@@ -76,8 +76,6 @@ from gromp_policies.lie import (
 from gromp_policies.lie import karcher_mean as karcher_mean
 from gromp_policies.lie import matmul_cols as matmul_cols
 from gromp_policies.lie import relative_log_soa as relative_log_soa
-from gromp_policies.manifold_file import _ARRAY_KEYS as _ARRAY_KEYS
-from gromp_policies.manifold_file import _TUBE_KEYS as _TUBE_KEYS
 from gromp_policies.manifold_file import FILE_KIND as FILE_KIND
 from gromp_policies.manifold_file import FORMAT_VERSION as FORMAT_VERSION
 from gromp_policies.manifold_file import MAX_REACH as MAX_REACH
@@ -91,30 +89,23 @@ from gromp_policies.manifold_fit import MIN_POSES as MIN_POSES
 from gromp_policies.manifold_fit import PAPER as PAPER
 from gromp_policies.manifold_fit import ManifoldCoverageWarning as ManifoldCoverageWarning
 from gromp_policies.manifold_fit import ManifoldPreconditionWarning as ManifoldPreconditionWarning
-from gromp_policies.manifold_fit import _fit_episodes as _fit_episodes
-from gromp_policies.manifold_fit import _resolve_spin as _resolve_spin
 from gromp_policies.manifold_fused import FUSED_MAX_BATCH as FUSED_MAX_BATCH
 from gromp_policies.manifold_fused import fused_maps
 from gromp_policies.manifold_fused import fused_project as fused_project
 from gromp_policies.manifold_inputs import FRAMES as FRAMES
-from gromp_policies.manifold_inputs import _as_pose_array as _as_pose_array
 from gromp_policies.manifold_inputs import (
-    _check_frame,
-    _check_variant,
-    _episode_ends,
-    _split_spin,
+    check_episode_ends,
+    check_frame,
+    check_variant,
+    split_spin,
 )
-from gromp_policies.manifold_inputs import _collect_episodes as _collect_episodes
-from gromp_policies.manifold_inputs import _variant_class as _variant_class
-from gromp_policies.manifold_pga import _MAX as _MAX
-from gromp_policies.manifold_pga import _QR_BLOCK as _QR_BLOCK
 from gromp_policies.manifold_pga import N_DIMS, loss_from_residuals, normalize_twists
+from gromp_policies.manifold_pga import QR_BLOCK as QR_BLOCK
 from gromp_policies.manifold_pga import SCALE_EPS as SCALE_EPS
-from gromp_policies.manifold_pga import _fix_signs as _fix_signs
-from gromp_policies.manifold_pga import _tall_qr_r as _tall_qr_r
 from gromp_policies.manifold_pga import final_pose_mean as final_pose_mean
 from gromp_policies.manifold_pga import pga as pga
 from gromp_policies.manifold_pga import pga_axes as pga_axes
+from gromp_policies.manifold_pga import tall_qr_r as tall_qr_r
 from gromp_policies.manifold_projection import ManifoldProjectionMethods
 from gromp_policies.manifold_spin import check_axis as check_axis
 from gromp_policies.manifold_spin import despin as despin
@@ -203,14 +194,14 @@ class TaskManifold(ManifoldFitMethods, ManifoldProjectionMethods, ManifoldFileMe
         tube: Sequence[Tube] | None = None,
         spin_axis: ArrayLike | None = None,
     ) -> None:
-        variant = _check_variant(variant)
+        variant = check_variant(variant)
         if get_variant(variant).load_class() is not type(self):
             own = [v for v in variant_names() if get_variant(v).load_class() is type(self)]
             raise ValueError(
                 f"{type(self).__name__} holds the variants {own}, "
                 f"not {variant!r} (use TaskManifold.fit or TaskManifold.load)"
             )
-        frame = _check_frame(frame)
+        frame = check_frame(frame)
         mean = check_rigid(np.array(mean, dtype=np.float64), name="mean")
         if mean.shape != (4, 4):
             raise ValueError(f"mean must be a (4, 4) transform, got {mean.shape}")
@@ -224,7 +215,7 @@ class TaskManifold(ManifoldFitMethods, ManifoldProjectionMethods, ManifoldFileMe
             raise ValueError(f"twists must be a non-empty (N, 6) array, got {twists.shape}")
         if not np.isfinite(twists).all():
             raise ValueError("twists contain NaN or inf")
-        ends = _episode_ends(episode_ends, twists.shape[0])
+        ends = check_episode_ends(episode_ends, twists.shape[0])
 
         self.mean = mean
         self.components = components
@@ -284,7 +275,7 @@ class TaskManifold(ManifoldFitMethods, ManifoldProjectionMethods, ManifoldFileMe
         #: ``(3, 3)`` reference rotation of the spin decomposition (None without a spin axis).
         self.spin_reference = None
         if spin_axis is not None:
-            axis, reference = _split_spin(spin_axis)
+            axis, reference = split_spin(spin_axis)
             self.spin_axis, self.spin_reference = axis, reference
             axis.flags.writeable = False
             reference.flags.writeable = False

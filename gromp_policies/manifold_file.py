@@ -21,7 +21,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 from numpy.typing import NDArray
 
-from gromp_policies.manifold_inputs import _variant_class
+from gromp_policies.manifold_inputs import variant_class
 from gromp_policies.manifold_tube import Tube
 from gromp_policies.manifold_variants import variant_names
 
@@ -157,7 +157,7 @@ class ManifoldFileMethods:
             variant, frame = str(data["variant"]), str(data["frame"])
             if variant not in variant_names():
                 raise ValueError(f"{path}: unknown manifold variant {variant!r}")
-        klass = _variant_class(variant)
+        klass = variant_class(variant)
         try:
             m = klass._from_arrays(data, variant, frame)
         except KeyError as e:

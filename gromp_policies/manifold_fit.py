@@ -26,10 +26,10 @@ from numpy.typing import ArrayLike, NDArray
 from gromp_policies.lie import KARCHER_MAX_ITER, KARCHER_TOL, karcher_mean, relative_log_soa
 from gromp_policies.manifold_inputs import (
     FRAMES,
-    _check_frame,
-    _collect_episodes,
-    _split_spin,
-    _variant_class,
+    check_frame,
+    collect_episodes,
+    split_spin,
+    variant_class,
 )
 from gromp_policies.manifold_pga import final_pose_mean, pga
 from gromp_policies.manifold_spin import check_axis, despin, spin_spread
@@ -86,9 +86,9 @@ def _fit_episodes(
     bins = opts.pop("tube_bins", DEFAULT_TUBE_BINS)
     margin = opts.pop("tube_margin", DEFAULT_TUBE_MARGIN)
     if axis is not None:
-        a, reference = _split_spin(axis)
+        a, reference = split_spin(axis)
         episodes = [despin(e, a, reference)[0] for e in episodes]
-    m = _variant_class(variant)._fit_core(episodes, variant, frame, max_iter, tol, opts)
+    m = variant_class(variant)._fit_core(episodes, variant, frame, max_iter, tol, opts)
     tube = None
     if projection == "tube":
         Y = m.normalized_twists @ m.components
@@ -226,7 +226,7 @@ class ManifoldFitMethods:
         """
         spec = get_variant(variant)
         variant = spec.name
-        frame = _check_frame(frame)
+        frame = check_frame(frame)
         if projection is None:
             projection = DEFAULT_PROJECTION if spec.tube else "hard"
         projection = check_projection(projection)
@@ -244,7 +244,7 @@ class ManifoldFitMethods:
             raise ValueError(f"TaskManifold.fit: max_iter must be >= 1, got {max_iter}")
         if tolerance is not None and not (np.isfinite(tolerance) and tolerance > 0):
             raise ValueError(f"tolerance must be a positive number or None, got {tolerance!r}")
-        episodes = _collect_episodes(trajectories, FRAMES[frame])
+        episodes = collect_episodes(trajectories, FRAMES[frame])
         n = int(sum(len(e) for e in episodes))
         if n < MIN_POSES:
             raise ValueError(

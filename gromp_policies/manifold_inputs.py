@@ -2,7 +2,7 @@
 
 :meth:`TaskManifold.fit <gromp_policies.manifold.TaskManifold.fit>` takes its demonstrations in
 several containers (one pose array, a stack of trajectories, a list of arrays or a list of
-episode dicts); :func:`_collect_episodes` turns any of them into checked per-episode
+episode dicts); :func:`collect_episodes` turns any of them into checked per-episode
 ``(T_e, 4, 4)`` rigid poses. The other checks are shared by the constructor, the fit and
 :meth:`~gromp_policies.manifold.TaskManifold.load`: the episode end indices, the variant and
 frame names (:data:`FRAMES`), the class that holds a variant, and the ``(4, 3)`` spin frame
@@ -35,7 +35,7 @@ def _as_pose_array(arr: Any, what: str) -> NDArray[np.float64]:
     return a
 
 
-def _collect_episodes(trajectories: Any, key: str) -> list[NDArray[np.float64]]:
+def collect_episodes(trajectories: Any, key: str) -> list[NDArray[np.float64]]:
     """Split the accepted containers into per-episode ``(T_e, 4, 4)`` pose arrays.
 
     An ``(N, 4, 4)`` array (or a single ``(4, 4)`` pose) is one trajectory; an array with more
@@ -78,17 +78,17 @@ def _collect_episodes(trajectories: Any, key: str) -> list[NDArray[np.float64]]:
     return [check_rigid(e, name="poses") for e in eps]
 
 
-def _check_variant(variant: Any) -> str:
+def check_variant(variant: Any) -> str:
     return get_variant(variant).name
 
 
-def _check_frame(frame: Any) -> str:
+def check_frame(frame: Any) -> str:
     if not isinstance(frame, str) or frame not in FRAMES:
         raise ValueError(f"frame must be one of {list(FRAMES)}, got {frame!r}")
     return frame
 
 
-def _episode_ends(episode_ends: Any, n: int) -> NDArray[np.int64]:
+def check_episode_ends(episode_ends: Any, n: int) -> NDArray[np.int64]:
     """Validated end indices (exclusive, increasing, last == n) of the episodes of n poses."""
     if episode_ends is None:
         ends = np.array([n], dtype=np.int64)
@@ -104,11 +104,11 @@ def _episode_ends(episode_ends: Any, n: int) -> NDArray[np.int64]:
     return ends
 
 
-def _variant_class(variant: str) -> type[TaskManifold]:
+def variant_class(variant: str) -> type[TaskManifold]:
     return get_variant(variant).load_class()
 
 
-def _split_spin(spin: ArrayLike) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+def split_spin(spin: ArrayLike) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     """``(axis (3,), reference (3, 3))`` of a ``(4, 3)`` spin frame (a bare ``(3,)`` axis: the
     identity reference)."""
     s = np.array(spin, dtype=np.float64)

@@ -30,7 +30,7 @@ N_DIMS = 7
 #: A rotation (rad) or translation (m) spread whose maximum norm is below this is degenerate.
 SCALE_EPS = 1e-12
 #: Rows per block of the tall QR factorisation in :meth:`TaskManifold.fit`.
-_QR_BLOCK = 1024
+QR_BLOCK = 1024
 
 
 def pga(
@@ -62,7 +62,7 @@ def pga_axes(Xn: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.f
     X = Xn if Xn.shape[0] >= 6 else np.vstack([Xn, np.zeros((6 - Xn.shape[0], 6))])
     # Xi* = Q R (Householder, backward stable) and R = U' Sigma P^T share Sigma and P with Xi*;
     # this is several times faster than an SVD of the tall matrix.
-    _, sv, Vt = np.linalg.svd(_tall_qr_r(X))
+    _, sv, Vt = np.linalg.svd(tall_qr_r(X))
     return _fix_signs(Vt.T), sv
 
 
@@ -78,17 +78,17 @@ def normalize_twists(
     return Xn
 
 
-def _tall_qr_r(X: NDArray[np.float64]) -> NDArray[np.float64]:
+def tall_qr_r(X: NDArray[np.float64]) -> NDArray[np.float64]:
     """R factor of a tall ``(N, 6)`` matrix (any row signs), by blocks of rows (TSQR).
 
-    Blocks of :data:`_QR_BLOCK` rows keep each LAPACK call below OpenBLAS' threading threshold:
+    Blocks of :data:`QR_BLOCK` rows keep each LAPACK call below OpenBLAS' threading threshold:
     on a busy machine its spinning helper threads make one QR of the whole matrix many times
     slower (and slow down the numpy code after it). Stacking the blocks' R factors and factoring
     again gives the R factor of ``X`` (up to row signs), with the same backward stability.
     """
-    if X.shape[0] <= _QR_BLOCK:
+    if X.shape[0] <= QR_BLOCK:
         return np.linalg.qr(X, mode="r")
-    parts = [np.linalg.qr(X[i : i + _QR_BLOCK], mode="r") for i in range(0, len(X), _QR_BLOCK)]
+    parts = [np.linalg.qr(X[i : i + QR_BLOCK], mode="r") for i in range(0, len(X), QR_BLOCK)]
     return np.linalg.qr(np.vstack(parts), mode="r")
 
 

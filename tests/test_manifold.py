@@ -7,7 +7,7 @@ import pytest
 
 import gromp_policies.manifold
 from gromp_policies.lie import se3_exp, se3_inv, se3_log
-from gromp_policies.manifold import _QR_BLOCK, FORMAT_VERSION, PAPER, TaskManifold, _tall_qr_r
+from gromp_policies.manifold import FORMAT_VERSION, PAPER, QR_BLOCK, TaskManifold, tall_qr_r
 
 PITCH = 2.5e-3  # M20 coarse thread, m per turn
 SCREW = np.array([0.0, 0.0, 1.0, 0.0, 0.0, PITCH / (2 * np.pi)])  # per rad about z
@@ -345,8 +345,8 @@ def test_short_chunk_projection_rejects_invalid_poses(screw):
 
 def test_tall_qr_matches_lapack_qr():
     rng = np.random.default_rng(4)
-    X = rng.normal(size=(3 * _QR_BLOCK + 17, 6)) * np.array([10.0, 1.0, 1.0, 0.1, 1e-3, 1e-3])
-    R = _tall_qr_r(X)
+    X = rng.normal(size=(3 * QR_BLOCK + 17, 6)) * np.array([10.0, 1.0, 1.0, 0.1, 1e-3, 1e-3])
+    R = tall_qr_r(X)
     R_ref = np.linalg.qr(X, mode="r")
     np.testing.assert_allclose(np.abs(R), np.abs(R_ref), rtol=1e-10, atol=1e-12)
     np.testing.assert_allclose(
