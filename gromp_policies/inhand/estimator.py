@@ -32,24 +32,13 @@ fingers, or a battery cover held flat). It must have no in-plane part itself
 :func:`nominal_from_T_to` on one ground-truth ``T_to`` of the object in the hand (e.g.
 ``info["T_to"]`` after a reset) to get it.
 
-Checkpoint layout (one directory, see :meth:`InHandPoseEstimator.save`)::
-
-    config.json       {"format": "gromp-ihp", "format_version": 2, "config": {...},
-                       "T_nominal": 4x4, "input_hw": [h, w], "filter": {...},
-                       "measurement_std": [3] | null}
-    normalizer.json   {"mean": [3], "std": [3]}  (targets in metres / radians)
-    weights.pt        torch state_dict of the network (IHPNet or IHPConvNet)
-    reference.npy     float32 (6, h, w) undeformed reference (input_mode="diff" only)
-
-Version-1 checkpoints (the paper's VAE without filter) load with the filter disabled.
-
-Size: one class, the estimator, with the nominal-grasp helpers it saves and loads.
+The checkpoint folder (:meth:`~InHandPoseEstimator.save`, :meth:`~InHandPoseEstimator.load`)
+is described in :mod:`gromp_policies.inhand.checkpoint`, which writes and reads it; the
+nominal-grasp helpers are in :mod:`gromp_policies.inhand.nominal`. Both are re-exported here.
 """
 
 from __future__ import annotations
 
-import dataclasses
-import json
 import os
 from collections.abc import Mapping, Sequence
 from pathlib import Path
@@ -59,11 +48,13 @@ import numpy as np
 import torch
 from numpy.typing import ArrayLike, NDArray
 
-from gromp_policies.inhand.config import (
-    IHP_FORMAT_VERSION,
-    READABLE_FORMAT_VERSIONS,
-    IHPConfig,
-)
+from gromp_policies.inhand.checkpoint import CHECKPOINT_FORMAT as CHECKPOINT_FORMAT
+from gromp_policies.inhand.checkpoint import CONFIG_FILE as CONFIG_FILE
+from gromp_policies.inhand.checkpoint import NORMALIZER_FILE as NORMALIZER_FILE
+from gromp_policies.inhand.checkpoint import REFERENCE_FILE as REFERENCE_FILE
+from gromp_policies.inhand.checkpoint import WEIGHTS_FILE as WEIGHTS_FILE
+from gromp_policies.inhand.checkpoint import read_checkpoint, write_checkpoint, write_json
+from gromp_policies.inhand.config import IHPConfig
 from gromp_policies.inhand.dataset import (
     TargetNormalizer,
     check_shear,
@@ -71,111 +62,23 @@ from gromp_policies.inhand.dataset import (
     preprocess_inputs,
 )
 from gromp_policies.inhand.filter import FilterParams, SlipFilter, run_filter, shear_increment
-from gromp_policies.inhand.model import IN_CHANNELS, IHPConvNet, IHPNet, build_net
-from gromp_policies.lie import (
-    check_rigid,
-    geodesic_mean,
-    inhand_se2_to_matrix,
-    matrix_to_inhand_se2,
-    se3_inv,
-)
+from gromp_policies.inhand.model import IN_CHANNELS, IHPConvNet, IHPNet
+from gromp_policies.inhand.nominal import NOMINAL_INPLANE_TOL as NOMINAL_INPLANE_TOL
+from gromp_policies.inhand.nominal import NOMINAL_MIN_Y_PROJECTION as NOMINAL_MIN_Y_PROJECTION
+from gromp_policies.inhand.nominal import check_nominal, spin_matrix
+from gromp_policies.inhand.nominal import mean_nominal as mean_nominal
+from gromp_policies.inhand.nominal import nominal_from_T_to as nominal_from_T_to
+from gromp_policies.inhand.nominal import spin_from_T_to as spin_from_T_to
+from gromp_policies.lie import inhand_se2_to_matrix
 
-#: Identifier written into ``config.json``.
-CHECKPOINT_FORMAT = "gromp-ihp"
-CONFIG_FILE = "config.json"
-NORMALIZER_FILE = "normalizer.json"
-WEIGHTS_FILE = "weights.pt"
-REFERENCE_FILE = "reference.npy"
+#: The name :func:`~gromp_policies.inhand.checkpoint.write_json` had here before it moved.
+_write_json = write_json
 
-#: Tolerance on the in-plane part of ``T_nominal`` (metres / radians).
-NOMINAL_INPLANE_TOL = 1e-6
-#: ``T_nominal`` must not map tool y (nearly) onto tool x: the planar angle would be undefined.
-NOMINAL_MIN_Y_PROJECTION = 1e-3
 #: Frames per network call in :meth:`InHandPoseEstimator.estimate_episode`.
 EPISODE_BATCH = 256
 #: Measurement standard deviation (m, m, rad) assumed for a network without an uncertainty
 #: output when none was calibrated (version-1 checkpoints).
 DEFAULT_MEASUREMENT_STD = (5e-4, 5e-4, np.deg2rad(1.0))
-
-
-def nominal_from_T_to(T_to: ArrayLike) -> NDArray[np.float64]:
-    """The out-of-plane part of in-hand poses: ``T_nominal`` with
-    ``T_to = inhand_se2_to_matrix(matrix_to_inhand_se2(T_to)) @ T_nominal``.
-
-    Args:
-        T_to: ground-truth ``(..., 4, 4)`` in-hand poses (e.g. ``info["T_to"]``).
-
-    Returns:
-        ``(..., 4, 4)`` transforms: translation ``(x, 0, 0)`` and the rotation that remains
-        after the in-plane rotation about tool x is removed.
-    """
-    T_to = check_rigid(T_to, "T_to")
-    S = inhand_se2_to_matrix(matrix_to_inhand_se2(T_to))
-    N = se3_inv(S) @ T_to
-    N[..., 1:3, 3] = 0.0  # exactly zero (it is zero up to round-off)
-    return N
-
-
-def mean_nominal(T_to: ArrayLike) -> NDArray[np.float64]:
-    """One ``T_nominal`` for many ground-truth in-hand poses ``(N, 4, 4)`` of one object.
-
-    The geodesic mean of the per-frame out-of-plane parts (:func:`nominal_from_T_to`), with
-    its own (round-off) in-plane part removed again.
-    """
-    N = nominal_from_T_to(T_to)
-    if N.ndim != 3 or N.shape[0] < 1:
-        raise ValueError(f"T_to must be (N, 4, 4) with N >= 1, got {np.shape(T_to)}")
-    return nominal_from_T_to(geodesic_mean(N))
-
-
-def spin_from_T_to(T_to: ArrayLike, T_nominal: ArrayLike | None = None) -> NDArray[np.float64]:
-    """Spin of the part about tool z, ``(...)`` radians, relative to ``T_nominal``.
-
-    The rotation left after the in-plane part (:func:`matrix_to_inhand_se2`) and the nominal
-    rotation are removed, ``M = R_N R_nominal^T`` with ``N = SE2(y, z, theta)^-1 T_to``, read
-    as the angle of ``M`` about tool z: ``atan2(M[1, 0], M[0, 0])``. For the nut (its thread
-    axis along tool z at the handoff) this is its turn about its own axis in the grasp.
-    """
-    T_to = check_rigid(T_to, "T_to")
-    S = inhand_se2_to_matrix(matrix_to_inhand_se2(T_to))
-    R_N = (se3_inv(S) @ T_to)[..., :3, :3]
-    R0 = np.eye(3) if T_nominal is None else np.asarray(T_nominal, dtype=np.float64)[:3, :3]
-    M = R_N @ R0.T
-    return np.arctan2(M[..., 1, 0], M[..., 0, 0])
-
-
-def spin_matrix(spin: ArrayLike, T_nominal: ArrayLike) -> NDArray[np.float64]:
-    """``T_nominal`` with its rotation turned by ``spin`` ``(...)`` about tool z (translation
-    kept), the inverse of :func:`spin_from_T_to` for a pose without in-plane part."""
-    spin = np.asarray(spin, dtype=np.float64)
-    c, s = np.cos(spin), np.sin(spin)
-    Rz = np.zeros(spin.shape + (3, 3))
-    Rz[..., 0, 0], Rz[..., 0, 1], Rz[..., 1, 0], Rz[..., 1, 1] = c, -s, s, c
-    Rz[..., 2, 2] = 1.0
-    N = np.broadcast_to(np.asarray(T_nominal, dtype=np.float64), spin.shape + (4, 4)).copy()
-    N[..., :3, :3] = Rz @ N[..., :3, :3]
-    return N
-
-
-def check_nominal(T_nominal: ArrayLike | None) -> NDArray[np.float64]:
-    """Validate ``T_nominal`` (``None`` -> identity); see the module docstring."""
-    if T_nominal is None:
-        return np.eye(4)
-    N = check_rigid(T_nominal, "T_nominal")
-    if N.shape != (4, 4):
-        raise ValueError(f"T_nominal must be a single (4, 4) transform, got {N.shape}")
-    y_axis = N[:3, 1]
-    if np.hypot(y_axis[1], y_axis[2]) < NOMINAL_MIN_Y_PROJECTION:
-        raise ValueError(
-            "T_nominal maps tool y onto tool x: the in-plane angle theta would be undefined"
-        )
-    inplane = matrix_to_inhand_se2(N)
-    if np.max(np.abs(inplane)) > NOMINAL_INPLANE_TOL:
-        raise ValueError(
-            f"T_nominal has an in-plane part (y, z, theta) = {inplane.tolist()}; it must carry "
-            "only the out-of-plane offset/rotation. Build it with nominal_from_T_to(T_to)."
-        )
-    return N.copy()
 
 
 class InHandPoseEstimator:
@@ -555,25 +458,7 @@ class InHandPoseEstimator:
         return Path(path)
 
     def _write(self, out: Path) -> None:
-        meta = {
-            "format": CHECKPOINT_FORMAT,
-            "format_version": IHP_FORMAT_VERSION,
-            "config": self.config.to_dict(),
-            "input_hw": list(self.config.input_hw),
-            "T_nominal": self.T_nominal.tolist(),
-            "filter": self.filter_params.to_dict(),
-            "measurement_std": self.measurement_std.tolist(),
-            "metadata": self.metadata,
-        }
-        _write_json(out / CONFIG_FILE, meta)
-        _write_json(out / NORMALIZER_FILE, self.normalizer.to_dict())
-        state = {k: v.detach().cpu() for k, v in self.net.state_dict().items()}
-        torch.save(state, out / WEIGHTS_FILE)
-        ref_path = out / REFERENCE_FILE
-        if self.reference is not None:
-            np.save(ref_path, self.reference)
-        elif ref_path.exists():
-            ref_path.unlink()
+        write_checkpoint(self, out)
 
     @classmethod
     def load(
@@ -597,78 +482,4 @@ class InHandPoseEstimator:
             ValueError: on another format / format version, or weights whose shapes do not
                 match the saved configuration.
         """
-        root = Path(path)
-        if not (root / CONFIG_FILE).is_file():
-            raise FileNotFoundError(f"no IHP checkpoint at {root} (missing {CONFIG_FILE})")
-        meta = json.loads((root / CONFIG_FILE).read_text(encoding="utf-8"))
-        if meta.get("format") != CHECKPOINT_FORMAT:
-            raise ValueError(
-                f"{root} is not an IHP checkpoint (format {meta.get('format')!r}, "
-                f"expected {CHECKPOINT_FORMAT!r})"
-            )
-        version = meta.get("format_version")
-        if version not in READABLE_FORMAT_VERSIONS:
-            raise ValueError(
-                f"IHP checkpoint {root} has format_version {version!r}; this version of "
-                f"gromp_policies reads format_version {list(READABLE_FORMAT_VERSIONS)}. "
-                "Retrain or convert it."
-            )
-        if version == 1:  # written before the defaults became the cnn recipe
-            names = {f.name for f in dataclasses.fields(IHPConfig)}
-            unknown = sorted(set(meta["config"]) - names)
-            if unknown:
-                raise ValueError(f"unknown IHPConfig fields: {unknown}")
-            config = IHPConfig.paper(**meta["config"])
-        else:
-            config = IHPConfig.from_dict(meta["config"])
-        if list(config.input_hw) != list(meta.get("input_hw", config.input_hw)):
-            raise ValueError(
-                f"IHP checkpoint {root}: stored input_hw {meta['input_hw']} does not match "
-                f"its config ({list(config.input_hw)})"
-            )
-        normalizer = TargetNormalizer.from_dict(
-            json.loads((root / NORMALIZER_FILE).read_text(encoding="utf-8"))
-        )
-        net = build_net(config)
-        state = torch.load(root / WEIGHTS_FILE, map_location="cpu", weights_only=True)
-        expected = net.state_dict()
-        if set(state) != set(expected):
-            raise ValueError(
-                f"IHP checkpoint {root}: weight names do not match the architecture "
-                f"(missing {sorted(set(expected) - set(state))}, "
-                f"unexpected {sorted(set(state) - set(expected))})"
-            )
-        bad = [
-            f"{k}: saved {tuple(state[k].shape)} vs model {tuple(v.shape)}"
-            for k, v in expected.items()
-            if tuple(state[k].shape) != tuple(v.shape)
-        ]
-        if bad:
-            raise ValueError(
-                f"IHP checkpoint {root}: weight shapes do not match its config: " + "; ".join(bad)
-            )
-        net.load_state_dict(state)
-        reference = None
-        if config.input_mode == "diff":
-            ref_path = root / REFERENCE_FILE
-            if not ref_path.is_file():
-                raise FileNotFoundError(f"IHP checkpoint {root}: missing {REFERENCE_FILE}")
-            reference = np.load(ref_path)
-        if T_nominal is None:
-            T_nominal = np.asarray(meta["T_nominal"], dtype=np.float64)
-        if filter_params is None and meta.get("filter") is not None:
-            filter_params = FilterParams.from_dict(meta["filter"])
-        return cls(
-            net,
-            normalizer,
-            reference,
-            T_nominal,
-            device,
-            filter_params=filter_params,
-            measurement_std=meta.get("measurement_std"),
-            metadata=meta.get("metadata") if isinstance(meta.get("metadata"), dict) else None,
-        )
-
-
-def _write_json(path: Path, obj: Any) -> None:
-    path.write_text(json.dumps(obj, indent=2, sort_keys=True) + "\n", encoding="utf-8")
+        return read_checkpoint(cls, path, T_nominal, device, filter_params)
