@@ -3,12 +3,14 @@
 The tactile estimator sees only the planar in-hand pose ``(y, z, theta)``; the rest of ``T_to``
 comes from a fixed ``T_nominal`` (``T_to = inhand_se2_to_matrix((y, z, theta)) @ T_nominal``,
 see :mod:`gromp_policies.inhand.estimator`). This module gets that transform from ground-truth
-poses (:func:`nominal_from_T_to`, :func:`mean_nominal`), checks one (:func:`check_nominal`),
-and reads or applies the spin of the part about tool z relative to it (:func:`spin_from_T_to`,
-:func:`spin_matrix`), for estimators that track it.
+poses (:func:`nominal_from_T_to`, :func:`mean_nominal`, :func:`auto_nominal` for a dataset),
+checks one (:func:`check_nominal`), and reads or applies the spin of the part about tool z
+relative to it (:func:`spin_from_T_to`, :func:`spin_matrix`), for estimators that track it.
 """
 
 from __future__ import annotations
+
+from typing import TYPE_CHECKING
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -20,6 +22,9 @@ from gromp_policies.lie import (
     matrix_to_inhand_se2,
     se3_inv,
 )
+
+if TYPE_CHECKING:
+    from gromp_policies.inhand.dataset import InHandDataset
 
 #: Tolerance on the in-plane part of ``T_nominal`` (metres / radians).
 NOMINAL_INPLANE_TOL = 1e-6
@@ -106,3 +111,21 @@ def check_nominal(T_nominal: ArrayLike | None) -> NDArray[np.float64]:
             "only the out-of-plane offset/rotation. Build it with nominal_from_T_to(T_to)."
         )
     return N.copy()
+
+
+def auto_nominal(dataset: InHandDataset) -> NDArray[np.float64] | None:
+    """``mean_nominal`` of the ground-truth ``T_to`` for a single-object dataset, else ``None``.
+
+    With sequences, only their first frames (the handoff grasps, step 0) are averaged: the
+    nominal is the grasp as it is handed over, so that a spin estimate starts from the reset
+    pose and the part's later turns in the grasp do not bias the reference.
+    """
+    if dataset.T_to is None:
+        return None
+    if dataset.tasks is not None and len(np.unique(dataset.tasks)) > 1:
+        return None  # one nominal per object; set it per task at load time
+    if dataset.steps is not None:
+        first = dataset.steps == 0
+        if first.sum() >= 5:
+            return mean_nominal(dataset.T_to[first])
+    return mean_nominal(dataset.T_to)

@@ -12,6 +12,10 @@ per coordinate for the VAE, a scale on the predicted std for the CNN) and, when 
 frame sequences, the temporal filter (:mod:`gromp_policies.inhand.filter`) is fitted on the
 validation sequences (:func:`calibrate_filter`).
 
+The error measures live in :mod:`gromp_policies.inhand.metrics` and the filter's grid search in
+:mod:`gromp_policies.inhand.calibration`; this module is the training loop and the command
+line, and re-exports their names (and :func:`~gromp_policies.inhand.nominal.auto_nominal`).
+
 CLI::
 
     python -m gromp_policies.inhand.train --dataset PATH --out DIR [--model cnn] [--epochs N]
@@ -19,8 +23,6 @@ CLI::
 ``PATH`` is an in-hand dataset (see :func:`gromp_policies.inhand.dataset.load_inhand_dataset`),
 or several (``--dataset`` repeated, concatenated); ``--synthetic N`` trains on ``N`` synthetic
 samples instead (for a smoke test).
-
-Size: the training loop, the filter calibration that needs its predictions and the CLI.
 """
 
 from __future__ import annotations
@@ -40,6 +42,15 @@ import torch
 from numpy.typing import ArrayLike, NDArray
 from tqdm.auto import tqdm
 
+from gromp_policies.inhand.calibration import MOTION_GAIN_GRID as MOTION_GAIN_GRID
+from gromp_policies.inhand.calibration import OBJECTIVE_UNITS as OBJECTIVE_UNITS
+from gromp_policies.inhand.calibration import PROCESS_STD_GRID as PROCESS_STD_GRID
+from gromp_policies.inhand.calibration import SLIP_PROB_GRID as SLIP_PROB_GRID
+from gromp_policies.inhand.calibration import SLIP_SHEAR_GAIN_GRID as SLIP_SHEAR_GAIN_GRID
+from gromp_policies.inhand.calibration import SLIP_STD_SCALE_GRID as SLIP_STD_SCALE_GRID
+from gromp_policies.inhand.calibration import SLIP_STD_UNIT as SLIP_STD_UNIT
+from gromp_policies.inhand.calibration import calibrate_filter
+from gromp_policies.inhand.checkpoint import CONFIG_FILE
 from gromp_policies.inhand.config import INPUT_MODES, MODEL_KINDS, IHPConfig
 from gromp_policies.inhand.dataset import (
     InHandDataset,
@@ -49,14 +60,18 @@ from gromp_policies.inhand.dataset import (
     preprocess_inputs,
     reference_from_images,
 )
-from gromp_policies.inhand.estimator import (
-    CONFIG_FILE,
-    InHandPoseEstimator,
-    mean_nominal,
-    spin_from_T_to,
-)
-from gromp_policies.inhand.filter import COORD_NAMES, FilterParams, run_filter, wrap_angle
+from gromp_policies.inhand.estimator import InHandPoseEstimator
+from gromp_policies.inhand.filter import FilterParams, wrap_angle
+from gromp_policies.inhand.metrics import evaluate, pose_errors, sequence_errors, targets_for
+from gromp_policies.inhand.metrics import filtered_estimates as filtered_estimates
+from gromp_policies.inhand.metrics import reset_prior as reset_prior
+from gromp_policies.inhand.metrics import sequence_motion as sequence_motion
+from gromp_policies.inhand.metrics import targets as targets
 from gromp_policies.inhand.model import IHPConvNet, IHPNet, build_net, cnn_loss, ihp_loss
+from gromp_policies.inhand.nominal import auto_nominal
+
+#: The name :func:`~gromp_policies.inhand.metrics.targets_for` had here before it moved.
+_targets = targets_for
 
 #: File with the per-epoch training history, written next to the checkpoint.
 HISTORY_FILE = "history.json"
@@ -85,230 +100,6 @@ class TrainResult:
     metrics: dict[str, float] = field(default_factory=dict)
     filter_metrics: dict[str, float] = field(default_factory=dict)
     test_metrics: dict[str, float] = field(default_factory=dict)
-
-
-def pose_errors(pred: ArrayLike, target: ArrayLike) -> dict[str, float]:
-    """Mean absolute errors of ``(N, 3)`` ``(y, z, theta)`` (or ``(N, 4)`` with the spin)
-    predictions.
-
-    Returns:
-        ``mae_y_mm``, ``mae_z_mm``, ``mae_theta_deg``, ``mae_trans_mm`` (mean Euclidean
-        in-plane position error) and, for 4 coordinates, ``mae_spin_deg``.
-    """
-    pred = np.asarray(pred, dtype=np.float64)
-    target = np.asarray(target, dtype=np.float64)
-    if pred.shape != target.shape or pred.ndim != 2 or pred.shape[1] not in (3, 4):
-        raise ValueError(
-            f"pred and target must both be (N, 3) or (N, 4), got {pred.shape}, {target.shape}"
-        )
-    err = pred - target
-    err[:, 2:] = (err[:, 2:] + math.pi) % (2 * math.pi) - math.pi
-    out = {
-        "mae_y_mm": float(np.abs(err[:, 0]).mean() * 1e3),
-        "mae_z_mm": float(np.abs(err[:, 1]).mean() * 1e3),
-        "mae_theta_deg": float(np.rad2deg(np.abs(err[:, 2]).mean())),
-        "mae_trans_mm": float(np.linalg.norm(err[:, :2], axis=1).mean() * 1e3),
-    }
-    if pred.shape[1] == 4:
-        out["mae_spin_deg"] = float(np.rad2deg(np.abs(err[:, 3]).mean()))
-    return out
-
-
-def targets(estimator: InHandPoseEstimator, dataset: InHandDataset) -> NDArray[np.float64]:
-    """The ground truth of ``estimator``'s coordinates for every frame of ``dataset``:
-    ``se2`` ``(N, 3)``, plus the spin about tool z relative to the estimator's ``T_nominal``
-    (:func:`~gromp_policies.inhand.estimator.spin_from_T_to`) for an estimator with the spin."""
-    return _targets(dataset, estimator.dims, estimator.T_nominal)
-
-
-def _targets(dataset: InHandDataset, dims: int, T_nominal: ArrayLike | None) -> NDArray:
-    if dims == 3:
-        return dataset.se2
-    if dataset.T_to is None:
-        raise ValueError("estimating the spin needs the frames' full in-hand pose T_to")
-    return np.concatenate([dataset.se2, spin_from_T_to(dataset.T_to, T_nominal)[:, None]], 1)
-
-
-def evaluate(estimator: InHandPoseEstimator, dataset: InHandDataset) -> dict[str, float]:
-    """Single-frame held-out errors of ``estimator`` on the held frames of ``dataset``."""
-    ds = dataset.held_frames()
-    pred, _ = estimator.predict_frames(ds.images, ds.shear)
-    return pose_errors(pred, targets(estimator, ds))
-
-
-def filtered_estimates(
-    estimator: InHandPoseEstimator,
-    dataset: InHandDataset,
-    params: FilterParams | None = None,
-    frames: tuple[NDArray, NDArray] | None = None,
-) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-    """Causal filtered estimates ``(N, 3)`` and stds ``(N, 3)`` for every frame of ``dataset``.
-
-    Each of :meth:`InHandDataset.sequences` is filtered from its first frame, as the estimator
-    runs online (``params`` overrides the estimator's filter). ``frames`` may pass precomputed
-    single-frame ``(estimates, stds)`` of the whole dataset.
-    """
-    params = estimator.filter_params if params is None else params
-    if frames is None:
-        frames = estimator.predict_frames(dataset.images, dataset.shear)
-    z, s = frames
-    motion = sequence_motion(dataset, estimator.dims == 4) if params.uses_motion else None
-    mean = np.empty_like(z)
-    std = np.empty_like(z)
-    for idx in dataset.sequences():
-        m, sd = run_filter(params, z[idx], s[idx], None if motion is None else motion[idx])
-        mean[idx], std[idx] = m, sd
-    return mean, std
-
-
-def sequence_motion(dataset: InHandDataset, spin: bool = False) -> NDArray[np.float64]:
-    """Shear-derived motion of every frame since the previous frame of its sequence ``(N, 3)``
-    (``(N, 4)`` with the spin)."""
-    from gromp_policies.inhand.filter import shear_increment
-
-    if dataset.shear is None:
-        raise ValueError("the dataset has no shear fields; the filter's motion model needs them")
-    out = np.zeros((len(dataset), 4 if spin else 3))
-    for idx in dataset.sequences():
-        if len(idx) > 1:
-            out[idx[1:]] = shear_increment(
-                dataset.shear[idx[:-1]], dataset.shear[idx[1:]], spin=spin
-            )
-    return out
-
-
-def sequence_errors(
-    estimator: InHandPoseEstimator,
-    dataset: InHandDataset,
-    params: FilterParams | None = None,
-    frames: tuple[NDArray, NDArray] | None = None,
-) -> dict[str, float]:
-    """:func:`pose_errors` of the filtered estimates over the held frames of ``dataset``."""
-    mean, _ = filtered_estimates(estimator, dataset, params, frames)
-    held = np.ones(len(dataset), bool) if dataset.valid is None else dataset.valid
-    return pose_errors(mean[held], targets(estimator, dataset)[held])
-
-
-def reset_prior(
-    dataset: InHandDataset, truth: NDArray[np.float64] | None = None
-) -> tuple[NDArray[np.float64], NDArray[np.float64]] | None:
-    """Mean and std of the in-hand pose at the first frame of each sequence (the reset grasp).
-
-    ``truth`` gives the coordinates per frame (default ``dataset.se2``; with the spin see
-    :func:`targets`). ``None`` when the dataset holds fewer than 5 sequences with step indices.
-    """
-    if dataset.steps is None or dataset.groups is None:
-        return None
-    firsts = [idx[0] for idx in dataset.sequences() if dataset.steps[idx[0]] == 0]
-    if len(firsts) < 5:
-        return None
-    q = (dataset.se2 if truth is None else truth)[firsts]
-    floor = np.array([1e-5, 1e-5, 1e-4, 1e-4])[: q.shape[1]]
-    return q.mean(axis=0), q.std(axis=0) + floor
-
-
-#: Candidate values of the grid search in :func:`calibrate_filter`.
-#: (The largest values make the filter follow each measurement: no worse than single frames.)
-PROCESS_STD_GRID = {
-    "y": (1e-6, 1e-5, 3e-5, 1e-4, 3e-4, 1e-3, 1e-2),
-    "z": (1e-6, 1e-5, 3e-5, 1e-4, 3e-4, 1e-3, 1e-2),
-    "theta": tuple(float(v) for v in np.deg2rad([0.001, 0.01, 0.03, 0.1, 0.3, 1.0, 10.0])),
-    "spin": tuple(float(v) for v in np.deg2rad([0.001, 0.01, 0.03, 0.1, 0.3, 1.0, 10.0])),
-}
-MOTION_GAIN_GRID = (0.0, 0.5, 1.0)
-SLIP_STD_UNIT = (1e-3, 1e-3, float(np.deg2rad(3.0)), float(np.deg2rad(3.0)))
-SLIP_STD_SCALE_GRID = (0.3, 1.0, 3.0)
-SLIP_PROB_GRID = (0.0, 0.003, 0.01, 0.03, 0.1)
-SLIP_SHEAR_GAIN_GRID = (0.0, 0.1, 0.3, 1.0)
-#: Units that make the three coordinates comparable in the calibration objective (1 mm ~ 1 deg).
-OBJECTIVE_UNITS = (1e-3, 1e-3, float(np.deg2rad(1.0)), float(np.deg2rad(1.0)))
-
-
-def calibrate_filter(
-    estimator: InHandPoseEstimator,
-    dataset: InHandDataset,
-    base: FilterParams | None = None,
-    use_prior: bool = True,
-    use_motion: bool = True,
-) -> tuple[FilterParams, dict[str, float]]:
-    """Fit the temporal filter to validation sequences by grid search.
-
-    Three passes minimise the mean absolute error of the filtered estimate over the held frames
-    (coordinates weighted 1 mm ~ 1 deg, :data:`OBJECTIVE_UNITS`): (1) per coordinate, the stick
-    random walk ``q``, the shear-motion gain ``g`` and whether the single-frame measurement is
-    used at all (a coordinate tracked better from the prior alone is left unmeasured);
-    (2) jointly, the slip branch (``slip_std`` as a multiple of :data:`SLIP_STD_UNIT`,
-    ``slip_prob``, ``slip_shear_gain``); (3) ``q`` again with the slip branch on. The prior is
-    the dataset's reset distribution (:func:`reset_prior`).
-
-    Returns:
-        ``(params, errors)``: the fitted settings and the validation errors with them.
-    """
-    base = (base or estimator.filter_params).replace(enabled=True)
-    if dataset.steps is None or dataset.groups is None:
-        raise ValueError("calibrate_filter needs frame sequences (groups and steps)")
-    truth = targets(estimator, dataset)
-    n = estimator.dims
-    prior = reset_prior(dataset, truth) if use_prior else None
-    if prior is not None:
-        base = base.replace(prior_mean=tuple(prior[0]), prior_std=tuple(prior[1]))
-    frames = estimator.predict_frames(dataset.images, dataset.shear)
-    z, s = frames
-    held = np.ones(len(dataset), bool) if dataset.valid is None else dataset.valid
-    use = use_motion and dataset.shear is not None
-    motion = sequence_motion(dataset, n == 4) if use else None
-    seqs = dataset.sequences()
-    units = np.asarray(OBJECTIVE_UNITS[:n])
-
-    def errors(params: FilterParams) -> NDArray[np.float64]:
-        err = []
-        for idx in seqs:
-            m, _ = run_filter(params, z[idx], s[idx], None if motion is None else motion[idx])
-            e = m - truth[idx]
-            e[:, 2:] = wrap_angle(e[:, 2:])
-            err.append(np.abs(e[held[idx]]))
-        return np.concatenate(err).mean(axis=0) / units
-
-    def with_dim(params: FilterParams, name: str, dim: int, value: Any) -> FilterParams:
-        vals = list(getattr(params, name))
-        vals[dim] = value
-        return params.replace(**{name: tuple(vals)})
-
-    def tune_stick(params: FilterParams) -> FilterParams:
-        for dim, name in enumerate(COORD_NAMES[:n]):
-            best = (math.inf, params)
-            for meas in [True, False] if prior is not None else [True]:
-                for q in PROCESS_STD_GRID[name]:
-                    for g in MOTION_GAIN_GRID if motion is not None else (0.0,):
-                        trial = with_dim(params, "measure", dim, meas)
-                        trial = with_dim(trial, "process_std", dim, q)
-                        trial = with_dim(trial, "motion_gain", dim, g)
-                        err = float(errors(trial)[dim])
-                        if err < best[0]:
-                            best = (err, trial)
-            params = best[1]
-        return params
-
-    params = tune_stick(base.replace(slip_prob=0.0, slip_shear_gain=0.0))
-    best = (float(errors(params).sum()), params)
-    gains = SLIP_SHEAR_GAIN_GRID if motion is not None else (0.0,)
-    for scale in SLIP_STD_SCALE_GRID:
-        for prob in SLIP_PROB_GRID:
-            for c in gains:
-                if prob == 0.0 and c == 0.0:
-                    continue
-                trial = params.replace(
-                    slip_std=tuple(scale * np.asarray(SLIP_STD_UNIT[:n])),
-                    slip_prob=prob,
-                    slip_shear_gain=c,
-                )
-                err = float(errors(trial).sum())
-                if err < best[0]:
-                    best = (err, trial)
-    params = best[1]
-    if params.slip_prob > 0 or params.slip_shear_gain > 0:
-        params = tune_stick(params)
-    return params, sequence_errors(estimator, dataset, params, frames)
 
 
 def _batched_eval(
@@ -424,24 +215,6 @@ def train_ihp(
     return result
 
 
-def auto_nominal(dataset: InHandDataset) -> NDArray[np.float64] | None:
-    """``mean_nominal`` of the ground-truth ``T_to`` for a single-object dataset, else ``None``.
-
-    With sequences, only their first frames (the handoff grasps, step 0) are averaged: the
-    nominal is the grasp as it is handed over, so that a spin estimate starts from the reset
-    pose and the part's later turns in the grasp do not bias the reference.
-    """
-    if dataset.T_to is None:
-        return None
-    if dataset.tasks is not None and len(np.unique(dataset.tasks)) > 1:
-        return None  # one nominal per object; set it per task at load time
-    if dataset.steps is not None:
-        first = dataset.steps == 0
-        if first.sum() >= 5:
-            return mean_nominal(dataset.T_to[first])
-    return mean_nominal(dataset.T_to)
-
-
 def _augment(
     xb: torch.Tensor,
     config: IHPConfig,
@@ -486,8 +259,8 @@ def _train(
     if config.input_mode == "diff":
         ref_images = dataset.reference if dataset.reference is not None else train_set.images
         reference = reference_from_images(ref_images, config.downsample, config.despeckle)
-    truth_tr = _targets(train_set, config.out_dims, T_nominal)
-    truth_va = _targets(val_set, config.out_dims, T_nominal)
+    truth_tr = targets_for(train_set, config.out_dims, T_nominal)
+    truth_va = targets_for(val_set, config.out_dims, T_nominal)
     normalizer = TargetNormalizer.fit(truth_tr)
 
     def tensors(ds: InHandDataset, truth: NDArray) -> tuple[torch.Tensor, torch.Tensor]:
