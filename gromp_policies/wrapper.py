@@ -12,19 +12,18 @@ manifold fitted to the demonstrations' ``T_st`` (the ablation the paper argues a
 Both action modes of the envs are supported: absolute pose9 commands, and ``action_mode="delta"``
 twist increments, which are composed into the absolute command before the projection.
 
-Size: one Gymnasium wrapper: the projection in both action modes, the in-hand pose it reads
-(held, gated) and the checks of what it is given; the helpers are short and share its state.
+The checks of the constructor's arguments and the mismatch warning live in
+:mod:`gromp_policies.wrapper_checks`, the in-hand gate in :mod:`gromp_policies.wrapper_inhand`;
+their names are re-exported here.
 """
 
 from __future__ import annotations
 
 import copy
-from collections.abc import Callable
 from typing import Any, SupportsFloat
 
 import gymnasium as gym
 import numpy as np
-from gymnasium import spaces
 from numpy.typing import ArrayLike, NDArray
 
 from gromp_policies.bandit import ManifoldBandit
@@ -33,60 +32,20 @@ from gromp_policies.lie import (
     matrix_to_pose9,
     object_pose,
     pose9_to_matrix,
-    se3_inv,
     so3_exp,
     so3_log,
     tool_pose,
 )
-from gromp_policies.manifold import FRAMES, TaskManifold
+from gromp_policies.manifold import TaskManifold
+from gromp_policies.wrapper_checks import RESIDUAL_WARN_FACTOR as RESIDUAL_WARN_FACTOR
+from gromp_policies.wrapper_checks import ManifoldMismatchWarning as ManifoldMismatchWarning
+from gromp_policies.wrapper_checks import check_made_for as check_made_for
+from gromp_policies.wrapper_checks import check_wrapper_args, env_identity, warn_if_foreign
+from gromp_policies.wrapper_inhand import DEFAULT_STD_GATE, estimator_gate, gated_correction
+from gromp_policies.wrapper_inhand import InHandEstimator as InHandEstimator
 
-#: Signature of an in-hand pose estimator: ``(obs, info) -> T_to`` (4, 4).
-InHandEstimator = Callable[[Any, dict[str, Any]], ArrayLike]
-
-#: Default ``std_gate`` of :class:`GrOMPWrapper`: in-hand standard deviations (m, m, rad of the
-#: in-hand ``(y, z, theta)``) above which the projection does not correct along that direction.
-DEFAULT_STD_GATE: tuple[float, float, float] = (1e-3, 1e-3, float(np.deg2rad(2.0)))
-#: A first residual this many times the demonstrations' extent (their largest residual, at
-#: least 1: the normalised twists' own range) warns when there is no metadata to check.
-RESIDUAL_WARN_FACTOR = 3.0
-
-
-class ManifoldMismatchWarning(UserWarning):
-    """Issued by :class:`GrOMPWrapper` when a manifold without task metadata sees a first pose far
-    outside its demonstrations (it may have been fitted for another task or env)."""
-
-
-def _env_identity(env: gym.Env) -> tuple[str | None, str | None]:
-    """``(task name, env id)`` of a (wrapped) env, each None when unknown."""
-    spec = getattr(env.unwrapped, "spec", None) or getattr(env, "spec", None)
-    env_id = getattr(spec, "id", None)
-    task = None
-    if env_id is not None:
-        from gromp_envs.tasks.registry import TASKS
-
-        task = next((t.name for t in TASKS.values() if t.env_id == env_id), None)
-    return task, env_id
-
-
-def check_made_for(env: gym.Env, metadata: Any, what: str) -> None:
-    """Refuse ``what`` (a manifold or estimator) whose ``metadata`` names another task or env id.
-
-    Raises:
-        ValueError: naming both tasks (or env ids).
-    """
-    if not isinstance(metadata, dict):
-        return
-    task, env_id = _env_identity(env)
-    want_task, want_id = metadata.get("task"), metadata.get("env_id")
-    if want_task is not None and task is not None and want_task != task:
-        raise ValueError(
-            f"GrOMPWrapper: the {what} was made for task {want_task!r} "
-            f"({want_id or 'env id not recorded'}), but the env is task {task!r} ({env_id})"
-        )
-    if want_id is not None and env_id is not None and want_id != env_id:
-        raise ValueError(
-            f"GrOMPWrapper: the {what} was made for env {want_id!r}, but the env is {env_id!r}"
-        )
+#: The name :func:`~gromp_policies.wrapper_checks.env_identity` had here before it moved.
+_env_identity = env_identity
 
 
 def _copy_or_share(obj: Any) -> Any:
@@ -226,58 +185,9 @@ class GrOMPWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         std_gate: ArrayLike | None = DEFAULT_STD_GATE,
     ) -> None:
         space = env.action_space
-        if not isinstance(space, spaces.Box) or space.shape not in ((9,), (6,)):
-            raise TypeError(
-                f"GrOMPWrapper needs a Box(9,) pose9 or a Box(6,) delta action space, got {space!r}"
-            )
-        delta = space.shape == (6,)
-        if delta:
-            missing = [
-                a
-                for a in ("target_pose", "delta_rot_scale", "delta_pos_scale")
-                if not hasattr(env.unwrapped, a)
-            ]
-            if missing:
-                raise TypeError(
-                    "GrOMPWrapper around a Box(6,) delta action space needs env.unwrapped."
-                    f"{', '.join(missing)} (the GrOMP envs' action_mode='delta')"
-                )
-        if not isinstance(manifold, TaskManifold):
-            raise TypeError(f"manifold must be a TaskManifold, got {type(manifold).__name__}")
-        if bandit is not None and not isinstance(bandit, ManifoldBandit):
-            raise TypeError(f"bandit must be a ManifoldBandit, got {type(bandit).__name__}")
-        if bandit is not None and dim is not None:
-            raise ValueError("give either bandit or dim, not both")
-        if dim is not None:
-            dim = TaskManifold.check_dim(dim)
-        if not (inhand == "oracle" or callable(inhand)):
-            raise TypeError(
-                f"inhand must be 'oracle' or a callable (obs, info) -> T_to, got {inhand!r}"
-            )
-        if frame not in FRAMES:
-            raise ValueError(f"frame must be one of {list(FRAMES)}, got {frame!r}")
-        if manifold.frame != frame:
-            raise ValueError(
-                f"GrOMPWrapper(frame={frame!r}) needs a manifold fitted in the {frame} frame, "
-                f"got one fitted in the {manifold.frame} frame (TaskManifold.fit(..., "
-                f"frame={frame!r}) reads the episodes' {FRAMES[frame]!r})"
-            )
-        if (
-            isinstance(inhand_every, bool)
-            or not isinstance(inhand_every, int | np.integer)
-            or inhand_every < 1
-        ):
-            raise ValueError(f"inhand_every must be an int >= 1, got {inhand_every!r}")
-        if std_gate is not None:
-            gate = np.asarray(std_gate, dtype=np.float64)
-            if gate.shape != (3,) or not np.isfinite(gate).all() or np.any(gate <= 0):
-                raise ValueError(
-                    f"std_gate must be 3 positive numbers (m, m, rad) or None, got {std_gate!r}"
-                )
-            std_gate = tuple(float(g) for g in gate)
-        check_made_for(env, manifold.metadata, "manifold")
-        if inhand != "oracle":
-            check_made_for(env, getattr(inhand, "metadata", None), "in-hand estimator")
+        delta, dim, std_gate = check_wrapper_args(
+            env, manifold, bandit, dim, inhand, frame, inhand_every, std_gate
+        )
         gym.utils.RecordConstructorArgs.__init__(
             self,
             _disable_deepcopy=True,
@@ -358,39 +268,11 @@ class GrOMPWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         return self._held_T_to, self._held_gate
 
     def _estimator_gate(self) -> NDArray[np.bool_] | None:
-        """The in-hand directions (y, z, theta) whose last reported standard deviation exceeds
-        ``std_gate``, or None (none does, no gate, or the oracle / an estimator without
-        ``last_std``). Call after the estimator was evaluated on the current observation."""
-        std = None if self.inhand == "oracle" else getattr(self.inhand, "last_std", None)
-        if self.std_gate is None or std is None:
-            return None
-        std = np.asarray(std, dtype=np.float64).reshape(-1)[:3]
-        if std.shape != (3,) or not np.isfinite(std).all():
-            return None
-        gate = std > np.asarray(self.std_gate)
-        return gate if gate.any() else None
+        """The in-hand directions (y, z, theta) gated by ``std_gate``
+        (:func:`~gromp_policies.wrapper_inhand.estimator_gate`)."""
+        return estimator_gate(self.inhand, self.std_gate)
 
-    @staticmethod
-    def _gated(
-        T_st: NDArray[np.float64], T_star: NDArray[np.float64], gate: NDArray[np.bool_] | None
-    ) -> NDArray[np.float64]:
-        """``T_star`` (..., 4, 4) without the correction along the gated in-hand directions.
-
-        The correction ``C = T_st^-1 T_star`` (tool frame) loses its y / z translation and its
-        rotation about tool x where ``gate`` (y, z, theta) is set.
-        """
-        if gate is None:
-            return T_star
-        C = se3_inv(T_st) @ T_star
-        if gate[0]:
-            C[..., 1, 3] = 0.0
-        if gate[1]:
-            C[..., 2, 3] = 0.0
-        if gate[2]:
-            w = so3_log(C[..., :3, :3])
-            w[..., 0] = 0.0
-            C[..., :3, :3] = so3_exp(w)
-        return T_st @ C
+    _gated = staticmethod(gated_correction)
 
     # ------------------------------------------------------------------ projection
 
@@ -561,34 +443,10 @@ class GrOMPWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         self._steps = 0
         if not self._checked_residual:
             self._checked_residual = True
-            self._warn_if_foreign(info)
+            warn_if_foreign(self.manifold, self._dim, info)
         info = dict(info)
         info["gromp"] = {"dim": self._dim}
         return obs, info
-
-    def _warn_if_foreign(self, info: dict[str, Any]) -> None:
-        """Warn when the first object pose lies far outside the manifold's demonstrations."""
-        T_so = info.get("T_so")
-        if T_so is None:
-            return
-        m = self.manifold
-        dim = m.best_dim if self._dim is None else self._dim
-        if dim >= 6:
-            return
-        # Normalised twists of the demonstrations reach 1 in rotation and in translation.
-        demo = max(float(m.twist_residuals(np.ascontiguousarray(m.twists.T), dim).max()), 1.0)
-        first = float(m.residual(np.asarray(T_so, dtype=np.float64), dim))
-        if first > RESIDUAL_WARN_FACTOR * demo:
-            import warnings
-
-            warnings.warn(
-                f"GrOMPWrapper: the first object pose has residual {first:.3g} at dim {dim}, "
-                f"{first / demo:.1f} times the demonstrations' extent ({demo:.3g}, normalised "
-                "twist units); the manifold has no task metadata and may have been fitted for "
-                "another task or env",
-                ManifoldMismatchWarning,
-                stacklevel=3,
-            )
 
     def step(self, action: ArrayLike) -> tuple[Any, SupportsFloat, bool, bool, dict[str, Any]]:
         """Project ``action`` onto the manifold and step the inner env with the result.
