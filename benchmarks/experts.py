@@ -22,11 +22,13 @@ from __future__ import annotations
 import argparse
 import time
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
 from .provenance import reports_provenance
 from .runner import predict_actor, run_episode
+from .study_kernel import Study, register_study
 
 
 @dataclass(frozen=True)
@@ -58,6 +60,22 @@ class ExpertStats:
         )
 
 
+def expert_episode(env: Any, expert: Any, seed: int, k: int) -> tuple[bool, int]:
+    """Episode ``k`` of collection seed ``seed`` with ``expert`` on ``env``: (success at
+    termination, steps), on the seeds of attempt ``k`` of ``gromp_envs.data.collect``."""
+    from gromp_envs.data import attempt_seeds
+
+    env_seed, expert_seed = attempt_seeds(seed, k)
+    ep = run_episode(
+        env,
+        predict_actor(expert),
+        env_seed,
+        on_reset=lambda obs, info: expert.reset(seed=expert_seed),
+        judge=False,  # success at termination, as a demonstration counts
+    )
+    return bool(ep.success), int(ep.steps)
+
+
 def evaluate_expert(
     task: str, episodes: int = 100, seed: int = 0, style: str = "clean", **env_kwargs
 ) -> ExpertStats:
@@ -65,7 +83,7 @@ def evaluate_expert(
     import gymnasium as gym
 
     import gromp_envs  # noqa: F401
-    from gromp_envs.data import attempt_seeds, get_task
+    from gromp_envs.data import get_task
     from gromp_envs.experts import make_expert
 
     info = get_task(task)
@@ -75,31 +93,151 @@ def evaluate_expert(
     t0 = time.perf_counter()
     try:
         for k in range(episodes):
-            env_seed, expert_seed = attempt_seeds(seed, k)
-            ep = run_episode(
-                env,
-                predict_actor(expert),
-                env_seed,
-                on_reset=lambda obs, info, s=expert_seed: expert.reset(seed=s),
-                judge=False,  # success at termination, as a demonstration counts
-            )
-            lengths.append(ep.steps)
-            success.append(ep.success)
+            ok, steps = expert_episode(env, expert, seed, k)
+            lengths.append(steps)
+            success.append(ok)
     finally:
         env.close()
     seconds = time.perf_counter() - t0
-    lengths_a, success_a = np.asarray(lengths, float), np.asarray(success)
+    return _stats(
+        info.name, success, lengths, seconds, style, getattr(env.unwrapped, "realism_name", "")
+    )
+
+
+def _stats(task, success, lengths, seconds, style, realism) -> ExpertStats:
+    lengths_a, success_a = np.asarray(lengths, float), np.asarray(success, bool)
     return ExpertStats(
-        task=info.name,
-        episodes=episodes,
+        task=task,
+        episodes=len(success),
         success_rate=float(success_a.mean()),
         mean_length=float(lengths_a.mean()),
         std_length=float(lengths_a.std()),
         mean_success_length=float(lengths_a[success_a].mean()) if success_a.any() else float("nan"),
         seconds=seconds,
         style=style,
-        realism=str(getattr(env.unwrapped, "realism_name", "ideal")),
+        realism=str(realism or "ideal"),
     )
+
+
+# ---------------------------------------------------------------- the study on the kernel
+@dataclass(frozen=True)
+class ExpertStudyConfig:
+    """Preset of the registered study ``experts`` (``python -m benchmarks.study experts``)."""
+
+    tasks: tuple[str, ...] = ("peg", "nut", "usb", "battery")
+    styles: tuple[str, ...] = ("clean", "kinesthetic")
+    episodes: int = 100
+    seed: int = 0
+    realism: str = "ideal"
+    tactile: str = "flow"
+
+    def __post_init__(self) -> None:
+        from gromp_envs.data.schema import EXPERT_STYLES
+        from gromp_envs.tasks.registry import task_names
+
+        object.__setattr__(self, "tasks", tuple(self.tasks))
+        object.__setattr__(self, "styles", tuple(self.styles))
+        for t in self.tasks:
+            if t not in task_names():
+                raise ValueError(f"unknown task {t!r}; choices: {list(task_names())}")
+        for st in self.styles:
+            if st not in EXPERT_STYLES:
+                raise ValueError(f"unknown expert style {st!r}; choices: {list(EXPERT_STYLES)}")
+        if self.episodes < 1:
+            raise ValueError(f"episodes must be >= 1, got {self.episodes}")
+
+
+@dataclass(frozen=True)
+class ExpertUnit:
+    """One expert episode of the study: task, style and episode index."""
+
+    task: str
+    style: str
+    episode: int
+
+    def key(self) -> str:
+        return f"{self.task}/{self.style}/{self.episode}"
+
+
+_ENVS: dict[tuple, tuple[Any, Any]] = {}
+
+
+def _env_and_expert(task: str, style: str, realism: str, tactile: str) -> tuple[Any, Any]:
+    """One env and expert per (task, style, rung, tactile) in this process, reused by units."""
+    key = (task, style, realism, tactile)
+    if key not in _ENVS:
+        import gymnasium as gym
+
+        import gromp_envs  # noqa: F401
+        from gromp_envs.data import get_task
+        from gromp_envs.experts import make_expert
+
+        env = gym.make(get_task(task).env_id, realism=realism, tactile=tactile)
+        _ENVS[key] = (env, make_expert(env, style=style))
+    return _ENVS[key]
+
+
+def _plan(config: ExpertStudyConfig) -> list[ExpertUnit]:
+    return [
+        ExpertUnit(t, st, k)
+        for t in config.tasks
+        for st in config.styles
+        for k in range(config.episodes)
+    ]
+
+
+def _run_unit(unit: ExpertUnit, config: ExpertStudyConfig) -> dict[str, Any]:
+    env, expert = _env_and_expert(unit.task, unit.style, config.realism, config.tactile)
+    t0 = time.perf_counter()
+    ok, steps = expert_episode(env, expert, config.seed, unit.episode)
+    return {"success": ok, "steps": steps, "seconds": time.perf_counter() - t0}
+
+
+def _report(config: ExpertStudyConfig, rows: list[dict[str, Any]]) -> str:
+    lines = []
+    for t in config.tasks:
+        for st in config.styles:
+            mine = [r for r in rows if r["key"].startswith(f"{t}/{st}/")]
+            stats = _stats(
+                t,
+                [r["success"] for r in mine],
+                [r["steps"] for r in mine],
+                sum(r["seconds"] for r in mine),
+                st,
+                config.realism,
+            )
+            lines.append(stats.format())
+    return "\n".join(lines)
+
+
+def _identity(config: ExpertStudyConfig) -> dict[str, Any]:
+    from gromp_envs.core.base import JUDGE_VERSION
+
+    digests = {}
+    for t in config.tasks:
+        env, _ = _env_and_expert(t, config.styles[0], config.realism, config.tactile)
+        digests[t] = env.unwrapped.physics_digest
+    return {
+        "seed": config.seed,
+        "realism": config.realism,
+        "tactile": config.tactile,
+        "judge_version": JUDGE_VERSION,
+        "physics": digests,
+    }
+
+
+EXPERT_STUDY = register_study(
+    Study(
+        name="experts",
+        description="success rate and episode lengths of the scripted experts",
+        config_cls=ExpertStudyConfig,
+        plan=_plan,
+        run_unit=_run_unit,
+        report=_report,
+        identity=_identity,
+        unit_from_dict=lambda d: ExpertUnit(**d),
+    )
+)
 
 
 def _available(task: str) -> str | None:

@@ -122,6 +122,7 @@ from .projection_study_rollouts import (
 )
 from .provenance import reports_provenance
 from .runner import predict_actor, run_episode
+from .study_kernel import check_identity as check_study_identity
 
 __all__ = [
     "Arm",
@@ -211,9 +212,7 @@ def check_identity(config: StudyConfig, out: Path, log=print) -> dict[str, Any]:
     """
     from gromp_envs.core.base import JUDGE_VERSION
 
-    path = out / "identity.json"
-    old = json.loads(path.read_text()) if path.exists() else {}
-    ident = {
+    ident: dict[str, Any] = {
         "seed": config.seed,
         "horizon": config.horizon,
         "tactile": config.tactile,
@@ -222,36 +221,20 @@ def check_identity(config: StudyConfig, out: Path, log=print) -> dict[str, Any]:
         "handoff_scale": HANDOFF_SCALE,
         "chunk": CHUNK,
         "dp_correlation": DP_CORRELATION,
-        "physics": dict(old.get("physics", {})),
+        "physics": {},
     }
     spreads = sorted({split_condition(b.condition)[0] for b in config.blocks} | {"default"})
     for task in config.tasks:
         # the env's own digest (model, configuration incl. reset spread, gel, judge, simulation
         # source) per spread, and a behavioural one (a seeded expert episode: covers the expert)
-        fps = {
-            f"{task}/{spread}": getattr(
-                study_env(task, spread, config.horizon, config.tactile, config.realism).unwrapped,
-                "physics_digest",
-                "n/a",
-            )
-            for spread in spreads
-        }
-        fps[f"{task}/expert"] = physics_fingerprint(
+        for spread in spreads:
+            env = study_env(task, spread, config.horizon, config.tactile, config.realism)
+            ident["physics"][f"{task}/{spread}"] = getattr(env.unwrapped, "physics_digest", "n/a")
+        ident["physics"][f"{task}/expert"] = physics_fingerprint(
             task, config.seed, config.tactile, config.realism
         )
-        for key, fp in fps.items():
-            if ident["physics"].get(key, fp) != fp:
-                raise ValueError(
-                    f"{out}: the simulator changed since its rollouts were recorded ({key} "
-                    f"fingerprint {ident['physics'][key]} -> {fp}); use a fresh --out"
-                )
-            ident["physics"][key] = fp
-    diff = [k for k in ident if k != "physics" and k in old and old[k] != ident[k]]
-    if diff:
-        changes = ", ".join(f"{k}: {old[k]!r} -> {ident[k]!r}" for k in diff)
-        raise ValueError(f"{out} holds a study with other settings ({changes}); use another --out")
-    path.write_text(json.dumps(ident, indent=1))
-    return ident
+    # the kernel's one identity check: a grown grid adds fingerprints, a changed one is refused
+    return check_study_identity(out, ident, merge=("physics",))
 
 
 def run_study(

@@ -14,7 +14,7 @@ import os
 import time
 import warnings
 from collections import defaultdict
-from collections.abc import Iterable, Iterator, Sequence
+from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -36,6 +36,7 @@ from .projection_study_config import (
     split_condition,
 )
 from .runner import predict_actor, run_episode
+from .study_kernel import ResultStore
 
 # ================================================================================ environments
 
@@ -405,26 +406,9 @@ def set_single_thread() -> None:
         os.environ.setdefault(var, "1")
 
 
-class RolloutStore:
-    """Append-only ``rollouts.jsonl`` of finished rollouts, keyed by :meth:`Job.key`."""
-
-    def __init__(self, path: Path) -> None:
-        self.path = path
-        self.rows: dict[str, dict[str, Any]] = {}
-        if path.exists():
-            for line in path.read_text().splitlines():
-                try:
-                    row = json.loads(line)
-                except json.JSONDecodeError:
-                    continue  # a line cut by a kill
-                self.rows[row["key"]] = row
-
-    def add(self, rows: Iterable[dict[str, Any]]) -> None:
-        with self.path.open("a") as f:
-            for row in rows:
-                self.rows[row["key"]] = row
-                f.write(json.dumps(row) + "\n")
-            f.flush()
+class RolloutStore(ResultStore):
+    """The study's ``rollouts.jsonl``: the kernel's :class:`~benchmarks.study_kernel.ResultStore`
+    (append-only, keyed by :meth:`Job.key`, resumable) with a job's outcome."""
 
     def outcome(self, job: Job) -> bool | None:
         row = self.rows.get(job.key())

@@ -1,0 +1,61 @@
+"""Run a registered study of the experiment kernel (:mod:`benchmarks.study_kernel`).
+
+Usage::
+
+    python -m benchmarks.study --list
+    python -m benchmarks.study NAME --out DIR [--set FIELD=VALUE ...] [--workers N]
+
+``NAME`` is a registered study (``--list`` prints them), its settings the study's preset with
+``--set`` changes (``--set episodes=20 --set 'tasks=["peg"]'``). The run resumes: rows already
+in ``DIR/rows.jsonl`` are reused, a ``DIR`` of other settings or another simulator is refused.
+The tables are printed and written to ``DIR/tables.md``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+from gromp_envs.configuration import add_set_argument, apply_assignments
+
+from .provenance import reports_provenance
+from .study_kernel import get_study, run_study, study_names
+
+
+@reports_provenance
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(
+        prog="python -m benchmarks.study", description=__doc__.split("\n")[0]
+    )
+    p.add_argument("name", nargs="?", help="registered study (see --list)")
+    p.add_argument("--list", action="store_true", help="list the registered studies")
+    p.add_argument("--out", default=None, help="output folder (default outputs/study-NAME)")
+    p.add_argument("--workers", type=int, default=1)
+    add_set_argument(p, "episodes=20")
+    args = p.parse_args(argv)
+    if args.list or args.name is None:
+        for name in study_names():
+            print(f"{name:20s} {get_study(name).description}")
+        return 0
+    try:
+        study = get_study(args.name)
+    except KeyError as err:
+        print(f"error: {err.args[0]}", file=sys.stderr)
+        return 2
+    try:
+        config = apply_assignments(study.config_cls(), args.set or [])
+    except (TypeError, ValueError) as err:
+        print(f"error: {err}", file=sys.stderr)
+        return 2
+    out = args.out or f"outputs/study-{study.name}"
+    try:
+        run = run_study(study, config, out, workers=args.workers)
+    except ValueError as err:
+        print(f"error: {err}", file=sys.stderr)
+        return 2
+    print(run.text)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,269 @@
+"""The experiment kernel of the studies: a registry, one result store, one identity check.
+
+A study is three functions over a frozen-dataclass configuration (a preset):
+
+- ``plan(config) -> list[Unit]``: the units of work, each with a stable ``key() -> str`` (e.g.
+  one seeded episode of one arm on one task);
+- ``run_unit(unit, config) -> dict``: run one unit (through :func:`benchmarks.runner.run_episode`
+  when it is an episode) and return a JSON-serialisable row;
+- ``report(config, rows) -> str``: the tables, from the rows of every unit of the plan.
+
+plus an ``identity(config) -> dict`` of what a row depends on besides its key (seed, horizon,
+judge version, the envs' ``physics_digest``, ...). :func:`run_study` runs a registered study
+into an output folder: it checks the identity against the folder's ``identity.json``
+(:func:`check_identity`: a folder of another identity is refused, naming what changed), runs
+only the units missing from its :class:`ResultStore` (``rows.jsonl``, append-only, so a killed
+run resumes where it stopped; optionally over worker processes), and writes ``tables.md``.
+``python -m benchmarks.study NAME --out DIR [--set FIELD=VALUE ...]`` is the command line.
+
+Adding a study takes three steps (``tests/test_study_kernel.py`` does them):
+
+1. a frozen dataclass of its settings (the preset, with its defaults);
+2. ``plan``, ``run_unit`` and ``report`` (and ``identity`` if rows depend on more than their
+   keys);
+3. ``register_study(Study(name, description, config_cls, plan, run_unit, report, identity))``
+   in a module that :data:`STUDY_MODULES` lists (or that the caller imports).
+
+The projection study and the bandit protocol keep their rollouts in a :class:`ResultStore` (as
+``RolloutStore``) behind the same identity check; the sweep has its own per-cell store
+(``benchmarks.sweep_store``) because its cells are trained policies, not rows.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import importlib
+import json
+import os
+from collections.abc import Callable, Iterable, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Protocol
+
+__all__ = [
+    "STUDIES",
+    "STUDY_MODULES",
+    "ResultStore",
+    "Study",
+    "StudyRun",
+    "Unit",
+    "check_identity",
+    "get_study",
+    "register_study",
+    "run_study",
+    "study_names",
+]
+
+
+class Unit(Protocol):
+    """A unit of a study's plan: anything with a stable string key."""
+
+    def key(self) -> str: ...
+
+
+@dataclass(frozen=True)
+class Study:
+    """A registered study (see the module docstring).
+
+    Attributes:
+        name: Registry name (``python -m benchmarks.study NAME``).
+        description: One line for ``--list``.
+        config_cls: The frozen dataclass of its settings; ``config_cls()`` is the default preset.
+        plan: ``config -> units``.
+        run_unit: ``(unit, config) -> row`` (a JSON-serialisable dict).
+        report: ``(config, rows) -> text``, ``rows`` in plan order.
+        identity: ``config -> dict`` of what a row depends on besides its key.
+        unit_from_dict: rebuilds a unit in a worker process (``dataclasses.asdict`` of a unit of
+            the plan -> the unit); needed only with ``workers > 1``.
+    """
+
+    name: str
+    description: str
+    config_cls: type
+    plan: Callable[[Any], Sequence[Unit]]
+    run_unit: Callable[[Any, Any], dict[str, Any]]
+    report: Callable[[Any, list[dict[str, Any]]], str]
+    identity: Callable[[Any], dict[str, Any]] = field(default=lambda config: {})
+    unit_from_dict: Callable[[dict[str, Any]], Unit] | None = None
+
+
+#: The registered studies, by name.
+STUDIES: dict[str, Study] = {}
+#: Modules imported on first use of the registry: each registers its studies.
+STUDY_MODULES: tuple[str, ...] = ("benchmarks.experts",)
+
+
+def register_study(study: Study) -> Study:
+    """Add ``study`` to the registry (returns it).
+
+    Raises:
+        ValueError: a name already taken by another study, or a ``config_cls`` that is not a
+            dataclass.
+    """
+    if not dataclasses.is_dataclass(study.config_cls):
+        raise ValueError(f"study {study.name!r}: config_cls must be a dataclass")
+    old = STUDIES.get(study.name)
+    if old is not None and old is not study:
+        raise ValueError(f"a study named {study.name!r} is already registered")
+    STUDIES[study.name] = study
+    return study
+
+
+def _load_registry() -> None:
+    for module in STUDY_MODULES:
+        importlib.import_module(module)
+
+
+def study_names() -> list[str]:
+    """Names of the registered studies (the modules of :data:`STUDY_MODULES` imported)."""
+    _load_registry()
+    return sorted(STUDIES)
+
+
+def get_study(name: str) -> Study:
+    """The registered study ``name``.
+
+    Raises:
+        KeyError: an unknown name (the message lists the registered ones).
+    """
+    _load_registry()
+    if name not in STUDIES:
+        raise KeyError(f"unknown study {name!r}; registered: {sorted(STUDIES)}")
+    return STUDIES[name]
+
+
+class ResultStore:
+    """Append-only JSON-lines file of finished rows, keyed by their ``"key"`` entry.
+
+    A line cut by a kill is skipped when the file is read back, so the unit it belonged to runs
+    again; a row added again under the same key replaces the earlier one.
+    """
+
+    def __init__(self, path: Path) -> None:
+        self.path = Path(path)
+        self.rows: dict[str, dict[str, Any]] = {}
+        if self.path.exists():
+            for line in self.path.read_text().splitlines():
+                try:
+                    row = json.loads(line)
+                except json.JSONDecodeError:
+                    continue  # a line cut by a kill
+                if isinstance(row, dict) and "key" in row:
+                    self.rows[str(row["key"])] = row
+
+    def __contains__(self, key: str) -> bool:
+        return key in self.rows
+
+    def add(self, rows: Iterable[dict[str, Any]]) -> None:
+        """Append ``rows`` (each with a ``"key"``) and keep them."""
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        with self.path.open("a") as f:
+            for row in rows:
+                if "key" not in row:
+                    raise ValueError(f"a result row needs a 'key' entry, got {sorted(row)}")
+                self.rows[str(row["key"])] = row
+                f.write(json.dumps(row) + "\n")
+            f.flush()
+            os.fsync(f.fileno())
+
+
+def check_identity(out: Path, ident: dict[str, Any], merge: Sequence[str] = ()) -> dict[str, Any]:
+    """Record ``ident`` in ``out/identity.json``, or refuse a folder recorded with another one.
+
+    Entries named in ``merge`` are dicts that may grow between runs (e.g. per-task fingerprints
+    of a grid that gained a task): a key present in both must agree, new keys are added.
+
+    Returns:
+        The identity as recorded.
+
+    Raises:
+        ValueError: ``out`` holds results of another identity (the message names each changed
+            entry, old -> new).
+    """
+    path = Path(out) / "identity.json"
+    old = json.loads(path.read_text()) if path.exists() else {}
+    ident = json.loads(json.dumps(ident))  # the JSON form, as it will be read back
+    for name in merge:
+        merged = dict(old.get(name, {}))
+        for k, v in ident.get(name, {}).items():
+            if k in merged and merged[k] != v:
+                raise ValueError(
+                    f"{out}: the simulator changed since its results were recorded ({name} "
+                    f"{k}: {merged[k]!r} -> {v!r}); use a fresh --out"
+                )
+            merged[k] = v
+        ident[name] = merged
+    diff = [k for k in ident if k not in merge and k in old and old[k] != ident[k]]
+    if diff:
+        changes = ", ".join(f"{k}: {old[k]!r} -> {ident[k]!r}" for k in diff)
+        raise ValueError(f"{out} holds results of other settings ({changes}); use another --out")
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(json.dumps(ident, indent=1, sort_keys=True) + "\n")
+    return ident
+
+
+@dataclass
+class StudyRun:
+    """What :func:`run_study` did: the rows in plan order, the report, how many units ran."""
+
+    rows: list[dict[str, Any]]
+    text: str
+    ran: int
+    reused: int
+
+
+def _run_in_worker(args: tuple[str, str, dict[str, Any]]) -> dict[str, Any]:
+    name, config_json, unit_dict = args
+    study = get_study(name)
+    config = study.config_cls(**json.loads(config_json))
+    assert study.unit_from_dict is not None
+    unit = study.unit_from_dict(unit_dict)
+    return {"key": unit.key(), **study.run_unit(unit, config)}
+
+
+def run_study(
+    study: str | Study, config: Any, out: Path, workers: int = 1, log: Callable = print
+) -> StudyRun:
+    """Run (or resume) ``study`` with ``config`` into ``out``: identity check, the units missing
+    from ``out/rows.jsonl``, then ``out/tables.md`` (also returned).
+
+    Raises:
+        KeyError: an unknown study name.
+        TypeError: a ``config`` of another class than the study's.
+        ValueError: ``out`` holds results of another identity (:func:`check_identity`), or
+            ``workers > 1`` for a study without ``unit_from_dict``.
+    """
+    study = get_study(study) if isinstance(study, str) else study
+    if not isinstance(config, study.config_cls):
+        raise TypeError(
+            f"study {study.name!r} takes a {study.config_cls.__name__}, got {type(config).__name__}"
+        )
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    check_identity(out, {"study": study.name, **study.identity(config)})
+    (out / "config.json").write_text(json.dumps(dataclasses.asdict(config), indent=1) + "\n")
+    store = ResultStore(out / "rows.jsonl")
+    units = list(study.plan(config))
+    keys = [u.key() for u in units]
+    if len(set(keys)) != len(keys):
+        raise ValueError(f"study {study.name!r}: its plan has repeated unit keys")
+    todo = [u for u in units if u.key() not in store]
+    log(f"{study.name}: {len(units)} units, {len(units) - len(todo)} done, {len(todo)} to run")
+    if todo and workers > 1:
+        if study.unit_from_dict is None:
+            raise ValueError(f"study {study.name!r} cannot run on workers (no unit_from_dict)")
+        import multiprocessing as mp
+        from concurrent.futures import ProcessPoolExecutor
+
+        cfg = json.dumps(dataclasses.asdict(config))
+        jobs = [(study.name, cfg, dataclasses.asdict(u)) for u in todo]
+        with ProcessPoolExecutor(workers, mp_context=mp.get_context("spawn")) as pool:
+            for row in pool.map(_run_in_worker, jobs):
+                store.add([row])
+    else:
+        for u in todo:
+            store.add([{"key": u.key(), **study.run_unit(u, config)}])
+    rows = [store.rows[k] for k in keys]
+    text = study.report(config, rows)
+    (out / "tables.md").write_text(text + "\n")
+    return StudyRun(rows=rows, text=text, ran=len(todo), reused=len(units) - len(todo))
