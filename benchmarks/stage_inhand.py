@@ -98,6 +98,41 @@ def _check_inhand_meta(
         )
 
 
+def _ensure_frames(
+    root: Path,
+    path: Path,
+    task: str,
+    config: SweepConfig,
+    want: dict[str, Any],
+    announce: str,
+    reporter: Reporter,
+    **collect_kwargs: Any,
+) -> Path:
+    """The one pattern of the sweep's in-hand frame files: under the file's lock, collect it
+    if absent (``collect_inhand`` with ``want``'s seed and count, at the sweep's tactile mode
+    and rung) and write its identity record next to it; then check it against ``want``."""
+    from gromp_envs.atomic_files import atomic_write_json
+    from gromp_envs.data import collect_inhand, collection_lock
+
+    with collection_lock(root, str(path.relative_to(root)), announce=False):
+        if not path.exists():
+            reporter(announce)
+            collect_inhand(
+                task,
+                want["sessions"],
+                want["base_seed"],
+                data_dir=root,
+                path=path,
+                resume=True,
+                env_kwargs={"tactile": config.tactile, **realism_kwargs(config)},
+                progress=False,
+                **collect_kwargs,
+            )
+            atomic_write_json(_inhand_record_path(path), want, 0o644)
+    _check_inhand_meta(path, task, config, want)
+    return path
+
+
 def ensure_inhand(
     task: str,
     config: SweepConfig,
@@ -108,27 +143,15 @@ def ensure_inhand(
     """``task``'s in-hand pose dataset (``config.ihp_sessions`` handling sessions), collected
     under its lock if absent (with an identity record naming the env's physics digest) and
     checked (env, seed, sessions, tactile mode, physics digest) when present."""
-    from gromp_envs.atomic_files import atomic_write_json
-    from gromp_envs.data import collect_inhand, collection_lock
-
-    path = inhand_path(task, config, data_dir)
-    root = data_root(data_dir)
-    with collection_lock(root, str(path.relative_to(root)), announce=False):
-        if not path.exists():
-            reporter(f"collect {config.ihp_sessions} in-hand sessions")
-            collect_inhand(
-                task,
-                config.ihp_sessions,
-                config.seed,
-                data_dir=root,
-                path=path,
-                resume=True,
-                env_kwargs={"tactile": config.tactile, **realism_kwargs(config)},
-                progress=False,
-            )
-            atomic_write_json(_inhand_record_path(path), _inhand_identity(task, config), 0o644)
-    _check_inhand_meta(path, task, config)
-    return path
+    return _ensure_frames(
+        data_root(data_dir),
+        inhand_path(task, config, data_dir),
+        task,
+        config,
+        _inhand_identity(task, config),
+        f"collect {config.ihp_sessions} in-hand sessions",
+        reporter,
+    )
 
 
 #: Rollout kinds (of :mod:`gromp_policies.inhand.rollouts`) the sweep adds to the estimator's
@@ -157,8 +180,7 @@ def ensure_inhand_rollouts(
     sweep's tactile mode and realism rung if absent and identity-checked when present."""
     if config.ihp_rollouts == 0:
         return []
-    from gromp_envs.atomic_files import atomic_write_json
-    from gromp_envs.data import collect_inhand, collection_lock, get_task
+    from gromp_envs.data import get_task
     from gromp_policies.inhand.rollouts import expert_factory
 
     digest = physics_digest_for(task, inhand_env_kwargs(config))
@@ -170,26 +192,18 @@ def ensure_inhand_rollouts(
             f"sweep-{get_task(task).slug}-{config.tactile}-{kind}-s{seed}-n{config.ihp_rollouts}"
             f"-p{digest[:8]}-v0.npz"
         )
-        path = root / "gromp" / "inhand" / name
-        want = _inhand_identity(task, config, config.ihp_rollouts, seed)
-        with collection_lock(root, str(path.relative_to(root)), announce=False):
-            if not path.exists():
-                reporter(f"record {config.ihp_rollouts} {kind} rollouts for the estimator")
-                collect_inhand(
-                    task,
-                    config.ihp_rollouts,
-                    seed,
-                    data_dir=root,
-                    path=path,
-                    resume=True,
-                    env_kwargs={"tactile": config.tactile, **realism_kwargs(config)},
-                    handler_factory=expert_factory(kind),
-                    progress=False,
-                    keep_all=True,
-                    kind=kind,
-                )
-                atomic_write_json(_inhand_record_path(path), want, 0o644)
-        _check_inhand_meta(path, task, config, want)
+        path = _ensure_frames(
+            root,
+            root / "gromp" / "inhand" / name,
+            task,
+            config,
+            _inhand_identity(task, config, config.ihp_rollouts, seed),
+            f"record {config.ihp_rollouts} {kind} rollouts for the estimator",
+            reporter,
+            handler_factory=expert_factory(kind),
+            keep_all=True,
+            kind=kind,
+        )
         paths.append(path)
     return paths
 
