@@ -49,7 +49,7 @@ from typing import Any
 import numpy as np
 
 from benchmarks import stats
-from benchmarks.report import load_rows, paired_table, success_table
+from benchmarks.report import load_rows, paired_table, read_columns, success_table
 
 from .provenance import reports_provenance
 
@@ -121,16 +121,16 @@ def read_trials(path: Path) -> dict[tuple[str, str], list[dict]]:
     Raises:
         ValueError: a file without the map's columns.
     """
-    with Path(path).open() as f:
-        reader = csv.DictReader(f)
-        if tuple(reader.fieldnames or ()) != TRIAL_COLUMNS:
-            raise ValueError(f"{path}: not a regime-map trials file (columns {TRIAL_COLUMNS})")
-        runs: dict[tuple[str, str], list[dict]] = defaultdict(list)
-        for r in reader:
-            for k in ("replication", "count", "trial", "seed", "success"):
-                r[k] = int(r[k])
-            r["residual_mean"] = float(r["residual_mean"])
-            runs[(r["rung"], r["setting"])].append(r)
+    rows = read_columns(
+        path,
+        TRIAL_COLUMNS,
+        ("replication", "count", "trial", "seed", "success"),
+        ("residual_mean",),
+        "regime-map trials file",
+    )
+    runs: dict[tuple[str, str], list[dict]] = defaultdict(list)
+    for r in rows:
+        runs[(r["rung"], r["setting"])].append(r)
     return dict(runs)
 
 

@@ -101,21 +101,41 @@ def write_trials(rows: list[dict], path: Path) -> None:
             w.writerow([r[k] for k in TRIAL_COLUMNS])
 
 
+def read_columns(
+    path: Path,
+    columns: tuple[str, ...],
+    ints: tuple[str, ...] = (),
+    floats: tuple[str, ...] = (),
+    what: str = "trials file",
+) -> list[dict]:
+    """Rows of a CSV file whose header must be exactly ``columns``, with ``ints`` and
+    ``floats`` converted: the one reader of the compact per-trial files that documents' tables
+    are checked against (this module's and the regime map's).
+
+    Raises:
+        ValueError: a file with other columns (the message names the expected ones).
+    """
+    with Path(path).open() as f:
+        reader = csv.DictReader(f)
+        if tuple(reader.fieldnames or ()) != tuple(columns):
+            raise ValueError(f"{path}: not a {what} (columns {tuple(columns)})")
+        rows = list(reader)
+    for r in rows:
+        for k in ints:
+            r[k] = int(r[k])
+        for k in floats:
+            r[k] = float(r[k])
+    return rows
+
+
 def read_trials(path: Path) -> list[dict]:
     """:func:`write_trials`' file back as rows.
 
     Raises:
         ValueError: a file without :data:`TRIAL_COLUMNS`.
     """
-    with Path(path).open() as f:
-        reader = csv.DictReader(f)
-        if tuple(reader.fieldnames or ()) != TRIAL_COLUMNS:
-            raise ValueError(f"{path}: not a trials file (columns {TRIAL_COLUMNS})")
-        rows = list(reader)
-    for r in rows:
-        for k in ("replication", "count", "trial", "seed", "success", "steps"):
-            r[k] = int(r[k])
-    return rows
+    ints = ("replication", "count", "trial", "seed", "success", "steps")
+    return read_columns(path, TRIAL_COLUMNS, ints)
 
 
 def _comparisons(rows: list[dict]) -> tuple[dict, dict, dict | None]:
