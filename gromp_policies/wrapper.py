@@ -114,7 +114,8 @@ class GrOMPWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
           more uncertain than the gate along a direction of the in-hand pose gets no correction
           along it: the correction ``T_st^-1 T_st^*`` loses its tool-frame y (z) translation, or
           its rotation about tool x, so a projection never acts on a direction the sensor cannot
-          see (the battery cover's slide along its skirts).
+          see (e.g. a part whose edge runs past both ends of the pads: sliding it along that
+          edge leaves the gel unchanged).
 
     Refusals: a manifold whose metadata names another task or env id than ``env`` is refused
     (both named); a manifold without such metadata whose residual at the first reset is more
