@@ -45,6 +45,7 @@ import numpy as np
 from . import stats
 from .projection_study import RolloutStore
 from .provenance import describe, run_provenance
+from .study_kernel import check_identity
 
 #: Arms of the outcome table: the policy alone (``None``) and every fixed dimension.
 DIMS: tuple[int, ...] = (0, 1, 2, 3, 4, 5, 6)
@@ -254,6 +255,39 @@ def plot(runs: list[dict[str, Any]], summary: dict[str, Any], path: Path) -> Non
     plt.close(fig)
 
 
+def protocol_identity(args: argparse.Namespace, config: Any, policy: Any) -> dict[str, Any]:
+    """What an outcome of the protocol depends on besides its key: the task, setting, method,
+    demonstrations, seed, profile, rung, judge version, the env's physics digest and the
+    policy's weights (a digest of its ``state_dict``)."""
+    import hashlib
+
+    import torch
+
+    from gromp_envs.core.base import JUDGE_VERSION
+
+    from .stage_base import physics_digest_for, realism_kwargs
+
+    h = hashlib.sha256()
+    for name, tensor in sorted(policy.state_dict().items()):
+        h.update(name.encode())
+        h.update(tensor.detach().to("cpu", torch.float64).numpy().tobytes())
+    return {
+        "study": "bandit_protocol",
+        "task": args.task,
+        "setting": args.setting,
+        "method": args.method,
+        "demos": args.demos,
+        "seed": args.seed,
+        "profile": args.profile,
+        "realism": config.realism,
+        "judge_version": JUDGE_VERSION,
+        "physics": physics_digest_for(
+            args.task, {"tactile": config.tactile, **realism_kwargs(config)}
+        ),
+        "policy": h.hexdigest()[:16],
+    }
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(
         prog="python -m benchmarks.bandit_protocol", description=__doc__.split("\n\n")[0]
@@ -328,6 +362,9 @@ def main(argv: list[str] | None = None) -> int:
         dp_arm=resolve_arm("dp", config),
         gromp_arm=spec,
     )
+    # the kernel's identity check: outcomes are keyed by (dim, trial, seed) only, so a folder
+    # of another policy, method, rung or simulator must be refused, not silently reused
+    check_identity(out, protocol_identity(args, config, policy))
     store = RolloutStore(out / "outcomes.jsonl")
     jobs = [
         (d, t, seeds[t])

@@ -76,3 +76,19 @@ def test_tiny_protocol_end_to_end(tmp_path, monkeypatch):
     assert bandit_protocol.main(args) == 0
     assert (out / "outcomes.jsonl").read_text().splitlines() == rows
     assert (out / "tables.md").read_text() == before
+
+
+def test_a_folder_of_another_method_is_refused(tmp_path, monkeypatch):
+    """Outcomes are keyed by (dim, trial, seed) only: the kernel's identity check refuses to
+    reuse a folder recorded with another method (or policy, rung, simulator)."""
+    import pytest
+
+    monkeypatch.setenv("MUJOCO_GL", "egl")
+    out = tmp_path / "bp"
+    args = ["--task", "peg", "--trials", "2", "--runs", "1", "--demos", "3", "--profile", "tiny"]
+    args += ["--out", str(out), "--data-dir", str(tmp_path / "data")]
+    assert bandit_protocol.main(args) == 0
+    ident = json.loads((out / "identity.json").read_text())
+    assert ident["method"] == "default" and len(ident["policy"]) == 16
+    with pytest.raises(ValueError, match="method: 'default' -> 'paper'"):
+        bandit_protocol.main([*args, "--method", "paper"])
