@@ -26,13 +26,13 @@ import gymnasium as gym
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from gromp_envs.core.controller import apply_twist_increment
 from gromp_policies.bandit import ManifoldBandit
 from gromp_policies.lie import (
     check_rigid,
     matrix_to_pose9,
     object_pose,
     pose9_to_matrix,
-    so3_exp,
     so3_log,
     tool_pose,
 )
@@ -324,12 +324,10 @@ class GrOMPWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
     # -- delta action mode
 
     def _compose(self, T_c: NDArray[np.float64], a: NDArray[np.float64]) -> NDArray[np.float64]:
-        """The absolute command the env makes of delta ``a`` from its command ``T_c``."""
+        """The absolute command the env makes of delta ``a`` from its command ``T_c`` (the env's
+        own composition, :func:`gromp_envs.core.controller.apply_twist_increment`)."""
         env = self.env.unwrapped
-        T = T_c.copy()
-        T[:3, :3] = so3_exp(env.delta_rot_scale * a[:3]) @ T_c[:3, :3]
-        T[:3, 3] = T_c[:3, 3] + env.delta_pos_scale * a[3:]
-        return T
+        return apply_twist_increment(T_c, a, env.delta_rot_scale, env.delta_pos_scale)
 
     def _delta_to(
         self, T_c: NDArray[np.float64], T_goal: NDArray[np.float64]
