@@ -52,8 +52,9 @@ def object_pose(T_st: ArrayLike, T_to: ArrayLike) -> NDArray[np.float64]:
 
 def inhand_pose(T_st: ArrayLike, T_so: ArrayLike) -> NDArray[np.float64]:
     """The in-hand pose ``T_to = T_st^-1 T_so`` from tool and object world poses
-    ``(..., 4, 4)`` (broadcast): the one formula of ``T_to`` (``info["T_to"]`` and
-    :meth:`gromp_envs.core.physics.Physics.inhand_pose` both use it)."""
+    ``(..., 4, 4)`` (broadcast), as :meth:`gromp_envs.core.physics.Physics.inhand_pose` reads
+    it. (``info["T_to"]`` writes the same product out and can differ from it in the last bit;
+    see :meth:`gromp_envs.core.task_hooks.TaskHooks._get_info`.)"""
     return se3_inv(T_st) @ _as_float(T_so)
 
 

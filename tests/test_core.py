@@ -199,13 +199,16 @@ def test_controller_target_roundtrip(env):
 
 
 def test_inhand_pose_accessor_matches_info(env):
-    """One formula of ``T_to``: the info entry, the read-out and the geometry function agree
-    bit for bit, and with the independent ``T_st^-1 T_so`` to round-off."""
+    """``T_to``: the read-out is the geometry function bit for bit; the info entry (written out,
+    as every recorded dataset holds it) and the independent ``T_st^-1 T_so`` agree to
+    round-off."""
     from gromp_envs.geometry import inhand_pose
 
     _, info = env.reset(seed=4)
-    np.testing.assert_array_equal(env.physics.inhand_pose(), info["T_to"])
-    np.testing.assert_array_equal(inhand_pose(info["T_st"], info["T_so"]), info["T_to"])
+    np.testing.assert_allclose(env.physics.inhand_pose(), info["T_to"], atol=1e-12)
+    np.testing.assert_array_equal(
+        inhand_pose(env.physics.tool_pose(), env.physics.object_pose()), env.physics.inhand_pose()
+    )
     np.testing.assert_allclose(np.linalg.inv(info["T_st"]) @ info["T_so"], info["T_to"], atol=1e-12)
     np.testing.assert_allclose(env.physics.object_pose(), info["T_so"], atol=1e-12)
     assert env.physics.state_is_finite()

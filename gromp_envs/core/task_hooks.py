@@ -79,7 +79,7 @@ from numpy.typing import NDArray
 from gromp_envs.core.controller import HandController
 from gromp_envs.core.mjcf import load_spec
 from gromp_envs.core.physics import Physics
-from gromp_envs.geometry import inhand_pose, matrix_to_inhand_se2
+from gromp_envs.geometry import matrix_to_inhand_se2
 
 __all__ = ["TaskHooks"]
 
@@ -188,7 +188,12 @@ class TaskHooks:
         """Hook: ``info`` with the ground-truth frames, in-hand pose and success flag."""
         T_st = self.physics.tool_pose()
         T_so = self.physics.object_pose()
-        T_to = inhand_pose(T_st, T_so)
+        # T_st^-1 T_so written out (not geometry.inhand_pose, the read-out's formula): the two
+        # differ in the last bit, and every recorded dataset, estimator and table holds this one
+        R = T_st[:3, :3]
+        T_to = np.eye(4)
+        T_to[:3, :3] = R.T @ T_so[:3, :3]
+        T_to[:3, 3] = R.T @ (T_so[:3, 3] - T_st[:3, 3])
         info: dict[str, Any] = {
             "T_st": T_st,
             "T_so": T_so,
