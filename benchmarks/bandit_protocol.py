@@ -259,18 +259,10 @@ def protocol_identity(args: argparse.Namespace, config: Any, policy: Any) -> dic
     """What an outcome of the protocol depends on besides its key: the task, setting, method,
     demonstrations, seed, profile, rung, judge version, the env's physics digest and the
     policy's weights (a digest of its ``state_dict``)."""
-    import hashlib
-
-    import torch
-
     from gromp_envs.core.base import JUDGE_VERSION
 
-    from .stage_base import physics_digest_for, realism_kwargs
+    from .stage_base import physics_digest_for, realism_kwargs, weights_digest
 
-    h = hashlib.sha256()
-    for name, tensor in sorted(policy.state_dict().items()):
-        h.update(name.encode())
-        h.update(tensor.detach().to("cpu", torch.float64).numpy().tobytes())
     return {
         "study": "bandit_protocol",
         "task": args.task,
@@ -284,7 +276,7 @@ def protocol_identity(args: argparse.Namespace, config: Any, policy: Any) -> dic
         "physics": physics_digest_for(
             args.task, {"tactile": config.tactile, **realism_kwargs(config)}
         ),
-        "policy": h.hexdigest()[:16],
+        "policy": weights_digest(policy),
     }
 
 

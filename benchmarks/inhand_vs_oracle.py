@@ -52,7 +52,7 @@ from gromp_envs.tasks.registry import task_index, task_names
 
 from .provenance import reports_provenance
 from .runner import predict_actor, run_episode
-from .stage_base import file_digest
+from .stage_base import file_digest, weights_digest
 from .stats import paired_comparison, wilson_interval
 from .study_kernel import Study, register_study, run_study
 
@@ -261,26 +261,18 @@ def _run_unit(unit: VsOracleUnit, config: VsOracleConfig) -> dict[str, Any]:
 
 
 def _identity(config: VsOracleConfig) -> dict[str, Any]:
-    import hashlib
-
-    import torch
-
     from gromp_envs.core.base import JUDGE_VERSION
 
     from .stage_base import physics_digest_for
 
     s = _setup(config)
-    h = hashlib.sha256()
-    for name, tensor in sorted(s["policy"].state_dict().items()):
-        h.update(name.encode())
-        h.update(tensor.detach().to("cpu", torch.float64).numpy().tobytes())
     ident = {k: v for k, v in dataclasses.asdict(config).items() if k != "trials"}
     return {
         **ident,
         "dim": s["dim"],
         "judge_version": JUDGE_VERSION,
         "physics": physics_digest_for(config.task, {"tactile": config.tactile}),
-        "policy": h.hexdigest()[:16],
+        "policy": weights_digest(s["policy"]),
         "estimator": file_digest(s["ihp_dir"]),
     }
 

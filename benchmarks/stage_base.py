@@ -81,6 +81,18 @@ def file_digest(path: str | os.PathLike, exclude: tuple[str, ...] = ()) -> str:
     return h.hexdigest()
 
 
+def weights_digest(module: Any) -> str:
+    """16 hex digits of a torch module's ``state_dict`` (names and float64 values, on the CPU):
+    what a result that ran a trained policy records of it."""
+    import torch
+
+    h = hashlib.sha256()
+    for name, tensor in sorted(module.state_dict().items()):
+        h.update(name.encode())
+        h.update(tensor.detach().to("cpu", torch.float64).numpy().tobytes())
+    return h.hexdigest()[:16]
+
+
 def realism_kwargs(config: SweepConfig) -> dict[str, Any]:
     """The ``gym.make`` keyword of the sweep's realism rung (none at ``"ideal"``, the default,
     so that ideal envs are made exactly as before the ladder existed)."""
