@@ -266,13 +266,18 @@ def _identity(config: VsOracleConfig) -> dict[str, Any]:
     from .stage_base import physics_digest_for
 
     s = _setup(config)
-    ident = {k: v for k, v in dataclasses.asdict(config).items() if k != "trials"}
+    # The folders are where the inputs lie, not what they are: the digests below name the
+    # policy, the manifold and the estimator, so a folder given relative or absolute, or moved,
+    # is the same study.
+    places = ("trials", "data_dir", "dp_dir", "ihp_dir")
+    ident = {k: v for k, v in dataclasses.asdict(config).items() if k not in places}
     return {
         **ident,
         "dim": s["dim"],
         "judge_version": JUDGE_VERSION,
         "physics": physics_digest_for(config.task, {"tactile": config.tactile}),
         "policy": weights_digest(s["policy"]),
+        "manifold": s["manifold"].digest(),
         "estimator": file_digest(s["ihp_dir"]),
     }
 

@@ -13,6 +13,7 @@ origin, a scale above :data:`MAX_SCALE`).
 
 from __future__ import annotations
 
+import hashlib
 import json
 import os
 import zipfile
@@ -58,6 +59,28 @@ class ManifoldFileMethods:
                 for k in _TUBE_KEYS:
                     out[f"tube{i}_{k}"] = getattr(t, k)
         return out
+
+    def digest(self) -> str:
+        """16 hex digits of what :meth:`save` writes (variant, frame, metadata and every array),
+        independent of where a file lies: two manifolds with one digest project alike. A result
+        records it to name the manifold it projected on.
+
+        Example:
+            >>> from gromp_policies.manifold import TaskManifold
+            >>> from gromp_policies.testing import make_synthetic_episodes
+            >>> eps = make_synthetic_episodes(3, length=16)
+            >>> TaskManifold.fit(eps).digest() == TaskManifold.fit(eps).digest()
+            True
+            >>> TaskManifold.fit(eps).digest() == TaskManifold.fit(eps[:2]).digest()
+            False
+        """
+        h = hashlib.sha256(f"{self.variant}\0{self.frame}\0".encode())
+        h.update(json.dumps(self.metadata, sort_keys=True, default=str).encode())
+        for name, a in sorted(self._arrays().items()):
+            a = np.ascontiguousarray(a)
+            h.update(f"\0{name}:{a.dtype.str}:{a.shape}\0".encode())
+            h.update(a.tobytes())
+        return h.hexdigest()[:16]
 
     @staticmethod
     def _projection_kwargs(data: dict[str, NDArray[Any]]) -> dict[str, Any]:

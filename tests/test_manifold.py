@@ -172,6 +172,19 @@ def test_save_load_round_trip(screw, tmp_path):
     assert other.exists() and not (tmp_path / "manifold.bin.npz").exists()
 
 
+def test_digest_names_what_projects_not_where_it_lies(screw, tmp_path):
+    screw.save(tmp_path / "a.npz")
+    (tmp_path / "sub").mkdir()
+    screw.save(tmp_path / "sub" / "b.npz")
+    a, b = TaskManifold.load(tmp_path / "a.npz"), TaskManifold.load(tmp_path / "sub" / "b.npz")
+    assert len(screw.digest()) == 16
+    assert a.digest() == b.digest() == screw.digest()
+    # another fit (one pose fewer), another dim's projection basis or variant: another digest
+    poses = screw_poses(np.random.default_rng(0))
+    assert paper_fit(poses).digest() != paper_fit([e[:-1] for e in poses]).digest()
+    assert TaskManifold.fit(poses, variant="goal").digest() != paper_fit(poses).digest()
+
+
 def _write(path, **arrays):
     with open(path, "wb") as f:
         np.savez(f, **arrays)
