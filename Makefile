@@ -5,11 +5,14 @@
 # CPU build (torch==2.13.0); for a CUDA machine use e.g.
 #   make test TORCH_SPEC="torch" TORCH_INDEX="--index-url https://download.pytorch.org/whl/cu124"
 # EXTRAS picks what is installed next to the package (default: everything but LeRobot).
+# LOCK pins every other package to the versions the committed tables were measured with
+# (constraints.txt); `make install LOCK=` installs the newest versions setup.cfg allows instead.
 PYTHON ?= python3
 VENV ?= .venv
 TORCH_SPEC ?= torch==2.13.0
 TORCH_INDEX ?=
 EXTRAS ?= all,test
+LOCK ?= constraints.txt
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 
@@ -36,16 +39,21 @@ LEROBOT_STAMP := $(LEROBOT_VENV)/.installed
 # Rendering picks egl, then osmesa, by itself when MUJOCO_GL is unset; the tests use egl.
 export MUJOCO_GL ?= egl
 
-.PHONY: install test test-slow check-docs test-min test-lerobot lint demo wheel wheel-check clean
+.PHONY: install lock test test-slow check-docs test-min test-lerobot lint demo wheel wheel-check clean
 
-$(STAMP): setup.cfg pyproject.toml
+$(STAMP): setup.cfg pyproject.toml $(LOCK)
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install --quiet --upgrade pip
 	$(PY) -m pip install --quiet "$(TORCH_SPEC)" $(TORCH_INDEX)
-	$(PY) -m pip install --quiet -e ".[$(EXTRAS)]"
+	$(PY) -m pip install --quiet -e ".[$(EXTRAS)]" $(if $(LOCK),-c $(LOCK))
 	touch $(STAMP)
 
 install: $(STAMP)
+
+# constraints.txt from the installed .venv (after a deliberate upgrade; then re-measure the tables)
+lock: $(STAMP)
+	{ sed -n '1,2p' constraints.txt; $(PY) -m pip freeze --exclude-editable | grep -v -E '^(torch==|#)'; } > constraints.txt.tmp
+	mv constraints.txt.tmp constraints.txt
 
 test: $(STAMP)
 	$(PY) -m pytest

@@ -19,8 +19,53 @@ from typing import Any, TypeVar
 
 R = TypeVar("R")
 
-#: Packages whose versions decide the numbers.
-PACKAGES = ("mujoco", "torch", "numpy", "gymnasium", "scipy", "opencv-python-headless")
+#: Packages whose versions decide the numbers (named in every provenance line; the
+#: environment digest covers every other installed distribution).
+PACKAGES = (
+    "mujoco",
+    "torch",
+    "numpy",
+    "gymnasium",
+    "scipy",
+    "opencv-python-headless",
+    "numba",
+    "diffusers",
+)
+
+
+def environment_digest() -> str:
+    """12 hex digits of every installed distribution's ``name==version``, sorted (the project's
+    own excluded): two runs with one digest ran on the same package set. The same code on two
+    package sets can print other per-trial outcomes (a library that changes a floating-point
+    result in its last bit changes a trained network); ``constraints.txt`` pins the set the
+    committed tables were measured with."""
+    import hashlib
+
+    names = sorted(
+        {
+            f"{(d.metadata['Name'] or '').lower()}=={d.version}"
+            for d in metadata.distributions()
+            if (d.metadata["Name"] or "").lower() not in ("", "gromp-gym")
+        }
+    )
+    return hashlib.sha256("\n".join(names).encode()).hexdigest()[:12]
+
+
+def cpu_simd() -> str | None:
+    """The widest vector instruction set the CPU reports (``avx512f``, ``avx2``, ``avx``,
+    ``sse4_2``; ``/proc/cpuinfo`` on Linux, else ``None``): the kernels BLAS, oneDNN and numba
+    pick, and so the last bits of their results, depend on it."""
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.lower().startswith("flags"):
+                flags = set(line.split(":", 1)[1].split())
+                for name in ("avx512f", "avx2", "avx", "sse4_2"):
+                    if name in flags:
+                        return name
+                return "none"
+    except OSError:
+        pass
+    return None
 
 
 def _version(name: str) -> str | None:
@@ -67,8 +112,10 @@ def run_provenance(threads: int | None = None) -> dict[str, Any]:
     rev, clean = git_revision()
     return {
         "packages": {p: _version(p) for p in PACKAGES},
+        "environment": environment_digest(),
         "python": platform.python_version(),
         "cpu": cpu_model(),
+        "simd": cpu_simd(),
         "cores": os.cpu_count(),
         "threads": threads,
         "revision": rev,
@@ -82,8 +129,11 @@ def describe(prov: dict[str, Any]) -> str:
     tree = {True: "clean tree", False: "uncommitted changes", None: "tree state unknown"}
     return (
         f"- code {prov.get('revision') or 'unknown revision'} "
-        f"({tree[prov.get('clean_tree')]}); {pk}; Python {prov.get('python')}; "
-        f"{prov.get('cpu')}, {prov.get('cores')} cores"
+        f"({tree[prov.get('clean_tree')]}); {pk}"
+        + (f" (environment {prov['environment']})" if prov.get("environment") else "")
+        + f"; Python {prov.get('python')}; {prov.get('cpu')}"
+        + (f" ({prov['simd']})" if prov.get("simd") else "")
+        + f", {prov.get('cores')} cores"
         + (f", {prov['threads']} thread(s) per worker" if prov.get("threads") else "")
     )
 

@@ -43,3 +43,42 @@ def test_every_benchmark_main_reports_provenance():
                 if "reports_provenance" not in names and not recorded:
                     missing.append(path.name)
     assert not missing, f"benchmark mains without provenance: {missing}"
+
+
+def test_provenance_names_the_package_set_and_the_vector_instructions(monkeypatch):
+    prov = provenance.run_provenance()
+    assert len(prov["environment"]) == 12
+    assert prov["environment"] == provenance.environment_digest()  # stable within a process
+    assert prov["simd"] in (None, "none", "avx512f", "avx2", "avx", "sse4_2")
+    line = provenance.describe(prov)
+    assert f"environment {prov['environment']}" in line
+    assert "numba" in prov["packages"] and "diffusers" in prov["packages"]
+
+    # another version of any one distribution is another package set
+    real = provenance.metadata.distributions
+
+    def bumped():
+        for d in real():
+            if (d.metadata["Name"] or "").lower() == "numpy":
+
+                class Other:
+                    metadata = {"Name": "numpy"}
+                    version = d.version + ".post1"
+
+                yield Other()
+            else:
+                yield d
+
+    monkeypatch.setattr(provenance.metadata, "distributions", bumped)
+    assert provenance.environment_digest() != prov["environment"]
+
+
+def test_lock_pins_every_package_but_torch_and_make_install_uses_it():
+    lock = (ROOT / "constraints.txt").read_text().splitlines()
+    pins = [line for line in lock if line and not line.startswith("#")]
+    assert pins and all("==" in line for line in pins), "constraints.txt pins exact versions"
+    names = {line.split("==")[0].lower() for line in pins}
+    assert {"numpy", "mujoco", "opencv-python-headless", "numba", "diffusers"} <= names
+    assert "torch" not in names and "gromp-gym" not in names
+    make = (ROOT / "Makefile").read_text()
+    assert "LOCK ?= constraints.txt" in make and "-c $(LOCK)" in make
