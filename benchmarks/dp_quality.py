@@ -9,7 +9,8 @@ One re-runnable command: it collects what it lacks (expert demonstrations with g
 for ``--inhand ihp`` an in-hand dataset and the tactile in-hand pose estimator trained on it,
 all under ``--out``; reused by later runs, collected and trained anew with ``--recollect``, e.g.
 after a physics change), trains the quick preset on the first ``--demos`` demonstrations (or
-loads ``--policy DIR``) and prints:
+loads ``--policy DIR``; a training of the same settings on the same demonstrations already in
+``OUT/runs`` is reused, an interrupted one continued from its checkpoint) and prints:
 
 - **offline held-out chunk error**: on ``--heldout`` further demonstrations that training never
   saw, one chunk sampled (fixed noise) at every decision point ``t = 0, 4, 8, ...`` against the
@@ -191,6 +192,21 @@ def _config(args: argparse.Namespace):
     return cfg
 
 
+def run_name(args: argparse.Namespace, cfg) -> str:
+    """The default run folder of a training: task, in-hand input, action frame, demonstrations,
+    training seed and a digest of the rest of the configuration (so that other settings, e.g.
+    ``--steps`` or ``--set``, train into a folder of their own instead of resuming another's)."""
+    import hashlib
+
+    from gromp_policies.diffusion.train_loop import comparable_config
+
+    frame = "" if cfg.policy.action_frame == "tool" else f"-{cfg.policy.action_frame}"
+    digest = hashlib.sha256(
+        json.dumps(comparable_config(cfg.to_dict()), sort_keys=True).encode()
+    ).hexdigest()[:8]
+    return f"{args.task}-{args.inhand}{frame}-n{args.demos}-s{args.train_seed}-c{digest}"
+
+
 def execution_config(
     config, sample_noise: str | None, blend_steps: int | None, rho: float | None = None
 ):
@@ -212,6 +228,7 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
     import torch
 
     from gromp_policies.diffusion import DiffusionPolicy, identity_from_dataset, train_policy
+    from gromp_policies.diffusion.train_loop import CHECKPOINT_FILE
 
     out = Path(args.out)
     data_dir = out / "data"
@@ -260,20 +277,33 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
     else:
         cfg = _config(args)
         identity = identity_from_dataset(result["dataset_id"], data_dir=data_dir)
-        frame = "" if cfg.policy.action_frame == "tool" else f"-{cfg.policy.action_frame}"
-        name = args.name or f"{args.task}-{args.inhand}{frame}-n{args.demos}-s{args.train_seed}"
+        run_dir = out / "runs" / (args.name or run_name(args, cfg))
+        # A finished (or interrupted) training of these settings on these demonstrations is
+        # continued from its checkpoint: finished, it is loaded as it was selected; train_policy
+        # refuses a checkpoint of another configuration or other data.
+        resume = (run_dir / CHECKPOINT_FILE).is_file() and not args.recollect
         t0, c0 = time.perf_counter(), time.process_time()
-        policy = train_policy(
-            train_eps, cfg, out / "runs" / name, inhand=estimator, identity=identity
-        )
-        result["train_seconds"] = time.perf_counter() - t0
-        result["train_cpu_seconds"] = time.process_time() - c0
+        try:
+            policy = train_policy(
+                train_eps, cfg, run_dir, inhand=estimator, identity=identity, resume=resume
+            )
+        except ValueError as e:
+            if not resume:
+                raise
+            raise SystemExit(
+                f"{run_dir} holds a training of other settings or data ({e}); "
+                "pass --name for a new run folder, or --recollect to train anew"
+            ) from None
+        result["train_reused"] = resume
+        # a reused training's time is not measured here (it is the run's that trained it)
+        result["train_seconds"] = None if resume else time.perf_counter() - t0
+        result["train_cpu_seconds"] = None if resume else time.process_time() - c0
         result["train_threads"] = args.threads
         result["train_steps"] = cfg.train.num_steps
         result["selected_step"] = policy.selected_step
         result["select"] = cfg.train.select
         result["config_changes"] = list(args.set)
-        result["policy_dir"] = str(out / "runs" / name / "policy")
+        result["policy_dir"] = str(run_dir / "policy")
     result["load_average"] = [
         load_before,
         os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan"),

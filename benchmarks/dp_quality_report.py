@@ -45,7 +45,12 @@ def format_result(r: dict[str, Any]) -> str:
         f"{r['seeds'][0]}-{r['seeds'][-1]} ({r['object_lost']} lost, judge version "
         f"{r['judge_version']})",
     ]
-    if r.get("train_seconds") is not None:
+    if r.get("train_reused"):
+        lines.append(
+            f"  training: reused from its checkpoint ({r['train_steps']} steps, deployed step "
+            f"{r['selected_step']}, {r['select']}); its time is that of the run that trained it"
+        )
+    elif r.get("train_seconds") is not None:
         lines.append(
             f"  training: {r['train_seconds']:.0f} s wall, {r['train_cpu_seconds']:.0f} s CPU, "
             f"{r['train_steps']} steps on {r['train_threads']} thread(s), deployed step "
@@ -77,7 +82,13 @@ TABLE_COLUMNS = (
     ),
     (
         "train s (CPU)",
-        lambda r: "-" if r.get("train_cpu_seconds") is None else f"{r['train_cpu_seconds']:.0f}",
+        lambda r: (
+            "reused"
+            if r.get("train_reused")
+            else "-"
+            if r.get("train_cpu_seconds") is None
+            else f"{r['train_cpu_seconds']:.0f}"
+        ),
     ),
 )
 

@@ -165,3 +165,24 @@ def test_format_result_labels_the_oracle():
     assert len(lines) == 4 and lines[0].count("|") == lines[2].count("|")
     assert "oracle T_to (upper bound)" in lines[2] and "10/20 [0.30, 0.70]" in lines[2]
     assert "| 250 |" in lines[2] and lines[3].endswith("| - |")
+
+
+def test_a_second_run_reuses_its_training_and_other_settings_train_anew(tmp_path, capsys):
+    """``dp_quality`` twice with the same settings trains once: the second run loads the
+    selected policy from the checkpoint and repeats every closed-loop outcome; another
+    ``--steps`` trains into a folder of its own."""
+    from benchmarks import dp_quality
+
+    base = ["--task", "peg", "--demos", "2", "--heldout", "0", "--seeds", "2", "--inhand"]
+    base += ["none", "--profile", "tiny", "--max-steps", "6", "--out", str(tmp_path)]
+    first = dp_quality.run(dp_quality.build_parser().parse_args(base))
+    second = dp_quality.run(dp_quality.build_parser().parse_args(base))
+    assert not first["train_reused"] and first["train_seconds"] > 0
+    assert second["train_reused"] and second["train_seconds"] is None
+    assert second["policy_dir"] == first["policy_dir"]
+    for key in ("per_seed_success", "selected_step", "mean_steps", "jitter_mm"):
+        assert second[key] == first[key]
+    assert "reused from its checkpoint" in dp_quality.format_result(second)
+    other = dp_quality.run(dp_quality.build_parser().parse_args(base + ["--steps", "30"]))
+    assert not other["train_reused"] and other["policy_dir"] != first["policy_dir"]
+    assert len(list((tmp_path / "runs").iterdir())) == 2

@@ -140,8 +140,9 @@ def evaluate_action_error(
     return {"action_mm": mm, "action_deg": deg, "action_score": mm + deg}
 
 
-def _comparable(d: dict[str, Any]) -> dict[str, Any]:
-    """Config dict without the fields a resumed run may change."""
+def comparable_config(d: dict[str, Any]) -> dict[str, Any]:
+    """Config dict (``DiffusionConfig.to_dict()``) without the fields a resumed run may change
+    (progress bar, threads, device, checkpoint interval): what ``resume`` requires to match."""
     d = copy.deepcopy(d)
     for key in ("progress", "num_threads", "device", "checkpoint_every"):
         d["train"].pop(key, None)
@@ -273,7 +274,7 @@ def _train(
         if not os.path.isfile(ckpt_path):
             raise FileNotFoundError(f"no checkpoint to resume at {ckpt_path!r}")
         ckpt = torch.load(ckpt_path, map_location=device, weights_only=True)
-        if _comparable(ckpt["config"]) != _comparable(config.to_dict()):
+        if comparable_config(ckpt["config"]) != comparable_config(config.to_dict()):
             raise ValueError(f"{ckpt_path!r} was written with another configuration")
         if PolicyNormalizer.from_dict(ckpt["normalizer"]) != normalizer:
             raise ValueError(f"{ckpt_path!r} was trained on other data (normaliser differs)")
