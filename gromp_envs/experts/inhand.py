@@ -206,7 +206,12 @@ def make_inhand_handler(env: Any, **kwargs: Any) -> InhandHandler:
 
 
 def _pose9_to_matrix(a: NDArray[np.float64]) -> NDArray[np.float64]:
-    """pose9 ``[p, r1, r2]`` -> 4x4 (Gram-Schmidt on the two rotation columns)."""
+    """pose9 ``[p, r1, r2]`` -> 4x4 (Gram-Schmidt on the two rotation columns).
+
+    Not :func:`gromp_envs.geometry_poses.pose9_to_matrix_single`: the same rotation, but its
+    norms (``math.hypot``) differ from these (``np.linalg.norm``) in the last bit on about 40 %
+    of poses, and the command-error expert's recorded rollouts (the in-hand estimator's
+    training frames) were made with these operations."""
     a = np.asarray(a, dtype=np.float64)
     r1 = a[3:6] / np.linalg.norm(a[3:6])
     r2 = a[6:9] - np.dot(r1, a[6:9]) * r1
