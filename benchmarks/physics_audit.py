@@ -29,7 +29,10 @@ Usage::
 
     python -m benchmarks.physics_audit [--tasks peg usb ...] [--demos 40] [--resets 50]
                                        [--replays 8] [--quick] [--json FILE]
+                                       [--physics NAME=VALUE ...]
 
+``--physics`` audits a candidate physics (:mod:`benchmarks.physics_options`: MuJoCo solver
+options such as ``noslip_iterations=5``, env keywords such as ``timestep=0.002``).
 ``--quick`` is a smoke run (few episodes and seeds). Prints Markdown tables.
 
 Size: one benchmark script: each audit is a short function, kept beside the CLI that prints
@@ -50,6 +53,7 @@ import numpy as np
 
 from gromp_envs.data.schema import EXPERT_STYLES
 
+from .physics_options import PhysicsOptions, parse_physics
 from .provenance import reports_provenance
 from .runner import predict_actor, run_episode
 from .stats import rate_interval
@@ -193,7 +197,9 @@ def _carried(u: Any, shear: np.ndarray) -> np.ndarray:
     return per.reshape(2, 2)
 
 
-def gel_response(env_id: str, mode: str, seed: int = 0) -> dict[str, float]:
+def gel_response(
+    env_id: str, mode: str, seed: int = 0, physics: PhysicsOptions | None = None
+) -> dict[str, float]:
     """Shear against the pad load at rest and at 60 % of the slip load (along the fingers),
     and the spring-back after a load-unload cycle through gross slip.
 
@@ -204,11 +210,9 @@ def gel_response(env_id: str, mode: str, seed: int = 0) -> dict[str, float]:
     (``loaded``), then 1.05 times it for 20 ms so the part slides in the grasp (``slid_mm``), then
     no load for 0.3 s (``after_unload``).
     """
-    import gymnasium as gym
-
     from gromp_envs.tactile.gel import CELL_AREA_MM2
 
-    env = gym.make(env_id, tactile=mode)
+    env = (physics or PhysicsOptions()).make(env_id, tactile=mode)
     u = env.unwrapped
     obs, info = u.reset(seed=seed)
     hold = _hold(u)
@@ -395,17 +399,24 @@ def first_failing(grid: list[float], success: list[float]) -> float:
     return next((g for g, s in zip(grid, success) if s < 0.5), math.inf)
 
 
-def audit_task(task: str, demos: int, resets: int, replays: int, seeds: int) -> dict[str, Any]:
-    """Every measurement of the module docstring for one task."""
-    import gymnasium as gym
-
+def audit_task(
+    task: str,
+    demos: int,
+    resets: int,
+    replays: int,
+    seeds: int,
+    physics: PhysicsOptions | None = None,
+) -> dict[str, Any]:
+    """Every measurement of the module docstring for one task (on a candidate ``physics``, the
+    registered one by default)."""
     import gromp_envs  # noqa: F401
     from gromp_envs.data import get_task
 
     info = get_task(task)
-    env = gym.make(info.env_id, tactile="direct")
+    physics = physics or PhysicsOptions()
+    env = physics.make(info.env_id, tactile="direct")
     u = env.unwrapped
-    out: dict[str, Any] = {"task": info.name, "env_id": info.env_id}
+    out: dict[str, Any] = {"task": info.name, "env_id": info.env_id, "physics": physics.label()}
     out["slip_load_n"] = slip_load(u)
     onset = {}
     for name, axis in (("fingers", 2), ("pads", 1)):
@@ -416,7 +427,9 @@ def audit_task(task: str, demos: int, resets: int, replays: int, seeds: int) -> 
     out["creep_60pct_mm"] = 1e3 * max(
         creep(env, 10.0, 0.6, axis, s) for s in range(seeds) for axis in (1, 2)
     )
-    out["gel"] = {mode: gel_response(info.env_id, mode) for mode in ("direct", "flow")}
+    out["gel"] = {
+        mode: gel_response(info.env_id, mode, physics=physics) for mode in ("direct", "flow")
+    }
     out["resets"] = reset_audit(env, resets)
     out["demos"] = {style: asdict(demo_audit(env, style, demos)) for style in EXPERT_STYLES}
     out["replay"] = replay_audit(env, replays) if replays > 0 else None
@@ -523,7 +536,19 @@ def main(argv: list[str] | None = None) -> list[dict[str, Any]]:
     p.add_argument("--seeds", type=int, default=3, help="seeds of the creep measurements")
     p.add_argument("--quick", action="store_true", help="smoke run: few episodes and seeds")
     p.add_argument("--json", help="also write the results to this JSON file")
+    p.add_argument(
+        "--physics",
+        nargs="+",
+        default=(),
+        metavar="NAME=VALUE",
+        help="audit a candidate physics: MuJoCo options (noslip_iterations=5) or env keywords "
+        "(timestep=0.002); see benchmarks.physics_options",
+    )
     args = p.parse_args(argv)
+    try:
+        physics = parse_physics(args.physics)
+    except ValueError as e:
+        p.error(str(e))
     if args.quick:
         args.demos, args.resets, args.replays, args.seeds = 2, 3, 1, 1
     if min(args.demos, args.resets, args.seeds) < 1 or args.replays < 0:
@@ -531,8 +556,9 @@ def main(argv: list[str] | None = None) -> list[dict[str, Any]]:
     results = []
     t0 = time.perf_counter()
     for task in args.tasks:
-        results.append(audit_task(task, args.demos, args.resets, args.replays, args.seeds))
+        results.append(audit_task(task, args.demos, args.resets, args.replays, args.seeds, physics))
         print(f"# {task} done after {time.perf_counter() - t0:.0f} s", flush=True)
+    print(f"\nphysics: {physics.label()}")
     print("\n## Grasp, gel and handoff\n")
     print(physics_table(results))
     print("\n## Demonstrations per expert style\n")

@@ -14,7 +14,10 @@ separate tactile sensor's ``update`` on the raw copy. It reports
   physics time with the scene's ``noslip_iterations`` over the same steps without it, on a
   third copy of the state),
 
-and checks the goals: direct mode within 1.25x of raw physics, flow pipeline <= 1 ms per step.
+* simulated seconds per wall second (``sim s/s``: steps per second times ``control_dt``),
+
+and checks the goals: direct mode within 1.25x of raw physics; in flow mode the tactile
+pipeline <= 0.35 ms per step (both gels) and >= 50 simulated seconds per wall second.
 
 Each (task, mode) is measured ``--repeats`` times and the repeat with the fastest ``env.step``
 is reported, as :mod:`timeit` does (slower repeats are other load on the machine; on a shared
@@ -25,11 +28,14 @@ Usage::
 
     python -m benchmarks.throughput [--tasks PegInsertion ...] [--modes direct flow] [--steps N]
                                     [--repeats R] [--clock wall|cpu] [--cv-threads N]
+                                    [--physics NAME=VALUE ...]
 
 ``--clock cpu`` times with the process's CPU time instead of wall time: on a shared machine it
 is not inflated by other processes' load (both sides of every ratio use the same clock).
 ``--cv-threads`` (default 1, as the README recommends: the gel images are too small for OpenCV's
 thread pool to pay off) calls ``cv2.setNumThreads`` first; ``0`` keeps OpenCV's default.
+``--physics`` times a candidate physics (:mod:`benchmarks.physics_options`), e.g.
+``noslip_iterations=5`` or ``timestep=0.002``.
 """
 
 from __future__ import annotations
@@ -41,19 +47,21 @@ from collections.abc import Callable
 from dataclasses import asdict, dataclass
 
 import cv2
-import gymnasium as gym
 import mujoco
 import numpy as np
 
 import gromp_envs  # noqa: F401  (registers the envs)
 from gromp_envs.core.sensing import make_tactile_sensor
 
+from .physics_options import PhysicsOptions, parse_physics
 from .provenance import reports_provenance
 
 #: Goal: env.step in direct mode costs at most this multiple of raw physics.
 DIRECT_RATIO_GOAL = 1.25
-#: Goal: tactile flow pipeline cost per control step (ms).
-FLOW_MS_GOAL = 1.0
+#: Goal: tactile flow pipeline cost per control step, both gels (ms).
+FLOW_MS_GOAL = 0.35
+#: Goal: simulated seconds per wall second with the flow sensor, on one core.
+SIM_RATE_GOAL = 50.0
 
 
 @dataclass
@@ -72,6 +80,13 @@ class Result:
     core_overhead_ms_per_step: float
     raw_ms_without_noslip: float = float("nan")
     noslip_cost: float = float("nan")
+    control_dt: float = float("nan")
+    physics: str = "registered"
+
+    @property
+    def sim_seconds_per_s(self) -> float:
+        """Simulated seconds per wall (or CPU) second."""
+        return self.env_steps_per_s * self.control_dt
 
 
 def registered_ids() -> list[str]:
@@ -107,9 +122,11 @@ def measure(
     chunk: int = 10,
     seed: int = 0,
     clock: Callable[[], float] = time.perf_counter,
+    physics: PhysicsOptions | None = None,
 ) -> Result:
-    """Interleaved timing of ``env.step``, raw ``mj_step`` and the tactile update."""
-    env = gym.make(env_id, tactile=mode).unwrapped
+    """Interleaved timing of ``env.step``, raw ``mj_step`` and the tactile update (on a
+    candidate ``physics``, the registered one by default)."""
+    env = (physics or PhysicsOptions()).make(env_id, tactile=mode).unwrapped
     model = env.model
     n_sub = env.n_substeps
     raw = mujoco.MjData(model)
@@ -176,6 +193,8 @@ def measure(
         core_overhead_ms_per_step=env_ms - raw_ms - 1e3 * t_tac / steps,
         raw_ms_without_noslip=1e3 * t_free / steps,
         noslip_cost=t_raw / t_free - 1.0 if t_free > 0 else float("nan"),
+        control_dt=float(env.control_dt),
+        physics=(physics or PhysicsOptions()).label(),
     )
 
 
@@ -198,7 +217,19 @@ def main(argv: list[str] | None = None) -> list[Result]:
         default=1,
         help="cv2.setNumThreads before measuring (default 1; 0: keep OpenCV's default)",
     )
+    parser.add_argument(
+        "--physics",
+        nargs="+",
+        default=(),
+        metavar="NAME=VALUE",
+        help="time a candidate physics: MuJoCo options (noslip_iterations=5) or env keywords "
+        "(timestep=0.002); see benchmarks.physics_options",
+    )
     args = parser.parse_args(argv)
+    try:
+        physics = parse_physics(args.physics)
+    except ValueError as e:
+        parser.error(str(e))
     if args.steps < 1 or args.repeats < 1:
         parser.error("--steps and --repeats must be >= 1")
     if args.cv_threads < 0:
@@ -208,19 +239,23 @@ def main(argv: list[str] | None = None) -> list[Result]:
     results = []
     header = (
         f"{'env id':34s} {'mode':6s} {'steps/s':>8s} {'env ms':>7s} {'raw ms':>7s} "
-        f"{'ratio':>6s} {'tactile ms':>10s} {'core ms':>7s} {'noslip %':>8s}  {'goal':30s}  "
+        f"{'ratio':>6s} {'tactile ms':>10s} {'core ms':>7s} {'noslip %':>8s} {'sim s/s':>7s}  "
+        f"{'goal':44s}  "
         "tactile ms, all repeats"
     )
     print(
         f"clock: {args.clock}, OpenCV threads: {cv2.getNumThreads()}, "
-        f"best of {args.repeats} x {args.steps} steps"
+        f"best of {args.repeats} x {args.steps} steps; physics: {physics.label()}"
     )
     print(header)
     print("-" * len(header))
     for env_id in _resolve(args.tasks):
         for mode in args.modes:
             clock = time.process_time if args.clock == "cpu" else time.perf_counter
-            runs = [measure(env_id, mode, args.steps, clock=clock) for _ in range(args.repeats)]
+            runs = [
+                measure(env_id, mode, args.steps, clock=clock, physics=physics)
+                for _ in range(args.repeats)
+            ]
             r = min(runs, key=lambda run: run.env_ms_per_step)
             spread = " ".join(f"{run.tactile_ms_per_step:.3f}" for run in runs)
             results.append(r)
@@ -228,19 +263,27 @@ def main(argv: list[str] | None = None) -> list[Result]:
                 ok = r.ratio_env_to_raw <= DIRECT_RATIO_GOAL
                 goal = f"ratio <= {DIRECT_RATIO_GOAL}: {'PASS' if ok else 'FAIL'}"
             else:
-                ok = r.tactile_ms_per_step <= FLOW_MS_GOAL
-                goal = f"tactile <= {FLOW_MS_GOAL} ms: {'PASS' if ok else 'FAIL'}"
+                ok_t = r.tactile_ms_per_step <= FLOW_MS_GOAL
+                ok_s = r.sim_seconds_per_s >= SIM_RATE_GOAL
+                goal = (
+                    f"tactile <= {FLOW_MS_GOAL} ms: {'PASS' if ok_t else 'FAIL'}, "
+                    f"sim >= {SIM_RATE_GOAL:.0f}: {'PASS' if ok_s else 'FAIL'}"
+                )
             print(
                 f"{r.env_id:34s} {r.mode:6s} {r.env_steps_per_s:8.1f} {r.env_ms_per_step:7.2f} "
                 f"{r.raw_ms_per_step:7.2f} {r.ratio_env_to_raw:6.2f} "
                 f"{r.tactile_ms_per_step:10.3f} {r.core_overhead_ms_per_step:7.3f} "
-                f"{100 * r.noslip_cost:8.0f}  {goal:30s}  "
+                f"{100 * r.noslip_cost:8.0f} {r.sim_seconds_per_s:7.1f}  {goal:44s}  "
                 f"{spread}",
                 flush=True,
             )
     if args.json:
         with open(args.json, "w") as f:
-            json.dump([asdict(r) for r in results], f, indent=2)
+            json.dump(
+                [{**asdict(r), "sim_seconds_per_s": r.sim_seconds_per_s} for r in results],
+                f,
+                indent=2,
+            )
     return results
 
 

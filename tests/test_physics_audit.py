@@ -74,3 +74,54 @@ def test_throughput_measures_env_raw_tactile_and_noslip():
     for value in (r.env_ms_per_step, r.raw_ms_per_step, r.raw_ms_without_noslip):
         assert math.isfinite(value) and value > 0
     assert r.tactile_ms_per_step >= 0 and math.isfinite(r.noslip_cost)
+
+
+def test_physics_options_split_mujoco_options_from_env_keywords_and_apply_them():
+    from benchmarks.physics_options import parse_physics
+
+    p = parse_physics(["noslip_iterations=5", "timestep=0.002", "impratio=50.0"])
+    assert p.option == {"noslip_iterations": 5, "impratio": 50.0}
+    assert p.env == {"timestep": 0.002}
+    assert p.label() == "impratio=50.0 noslip_iterations=5 timestep=0.002"
+    assert parse_physics([]).label() == "registered"
+    env = p.make("gromp_envs/PegInsertion-v1", tactile="direct")
+    u = env.unwrapped
+    assert u.model.opt.noslip_iterations == 5 and u.model.opt.impratio == 50.0
+    assert u.model.opt.timestep == 0.002 and u.n_substeps == 50  # control_dt 0.1 s
+    env.close()
+    registered = parse_physics(None).make("gromp_envs/PegInsertion-v1", tactile="direct")
+    assert registered.unwrapped.model.opt.noslip_iterations == 10  # the scene's
+    registered.close()
+
+
+@pytest.mark.parametrize(
+    "bad, message",
+    [
+        (["noslip_iterations"], "NAME=VALUE"),
+        (["=3"], "NAME=VALUE"),
+        (["gravity=0"], "not one of the scalar MuJoCo options"),
+        (["iterations=many"], "needs a number"),
+        (["iterations=5", "iterations=6"], "given twice"),
+    ],
+)
+def test_physics_options_refuse_bad_input_by_name(bad, message):
+    from benchmarks.physics_options import parse_physics
+
+    with pytest.raises(ValueError, match=message):
+        parse_physics(bad)
+
+
+def test_throughput_and_audit_run_a_candidate_physics(capsys):
+    from benchmarks.physics_options import parse_physics
+    from benchmarks.throughput import main, measure
+
+    fast = parse_physics(["noslip_iterations=3"])
+    r = measure("gromp_envs/PegInsertion-v1", "direct", steps=4, chunk=2, physics=fast)
+    assert r.physics == "noslip_iterations=3" and r.sim_seconds_per_s > 0
+    assert r.sim_seconds_per_s == pytest.approx(r.env_steps_per_s * 0.1)
+    main(["--tasks", "peg", "--modes", "direct", "--steps", "2", "--repeats", "1"])
+    assert "physics: registered" in capsys.readouterr().out
+    with pytest.raises(SystemExit):
+        main(["--tasks", "peg", "--physics", "gravity=0"])
+    slip = pa.audit_task("peg", 1, 1, 0, 1, physics=fast)
+    assert slip["physics"] == "noslip_iterations=3"
