@@ -64,6 +64,8 @@ TILT_GRID = tuple(math.radians(a) for a in (0.0, 0.5, 1.0, 1.5, 2.0, 3.0))
 #: Slip onset: in-hand travel (m) that counts as slipping, and the ramp time to 2 mu F (s).
 ONSET_TRAVEL = 5e-4
 RAMP_TIME = 10.0
+#: Spring-back: how long the part slides past the slip load (s), whatever the timestep.
+SLIDE_TIME = 0.02
 
 
 def inhand_change(T0: np.ndarray, T1: np.ndarray) -> tuple[float, float]:
@@ -235,7 +237,7 @@ def gel_response(
     (loaded_ratio, visible), loaded_shear = ratio(obs), float(np.abs(obs["shear"]).max())
     T0 = u.physics.inhand_pose()
     load.set(1.05 * full * direction)  # past the slip load: the part slides for 20 ms
-    error = u._simulate(20)
+    error = u._simulate(max(1, int(round(SLIDE_TIME / float(u.model.opt.timestep)))))
     slid = inhand_change(T0, u.physics.inhand_pose())[0]
     load.clear()
     after = float("nan")
