@@ -125,3 +125,17 @@ def test_throughput_and_audit_run_a_candidate_physics(capsys):
         main(["--tasks", "peg", "--physics", "gravity=0"])
     slip = pa.audit_task("peg", 1, 1, 0, 1, physics=fast)
     assert slip["physics"] == "noslip_iterations=3"
+
+
+def test_flow_presets_read_the_gel_displacement_coarser_binning_reads_it_worse():
+    from benchmarks.flow_presets import CANDIDATES, measure, table
+
+    rows = measure("peg", 1)
+    assert [(r["preset"], r["binning"]) for r in rows] == list(CANDIDATES)
+    registered, coarse = rows[0], rows[CANDIDATES.index(("gelslim", 4))]
+    assert registered["frames"] > 50 and registered["press_frames"] > 0
+    # the registered flow reads the loaded cells to a fraction of their displacement on presses
+    assert registered["press_rms_mm"] < 0.05
+    assert coarse["rms_mm"] > 1.5 * registered["rms_mm"]  # 4 x 4 binning: coarser, worse
+    assert coarse["ms_per_frame"] < registered["ms_per_frame"]
+    assert "(registered)" in table("peg", rows)
