@@ -62,7 +62,6 @@ def measure(task: str, episodes: int, seed: int = 100) -> list[dict[str, Any]]:
         for c in CANDIDATES
     }
     errors: dict[tuple[str, int], list[float]] = {c: [] for c in CANDIDATES}
-    strong: list[bool] = []
     seconds = dict.fromkeys(CANDIDATES, 0.0)
     signal: list[float] = []
     env = gym.make(get_task(task).env_id, tactile="direct")
@@ -78,7 +77,6 @@ def measure(task: str, episodes: int, seed: int = 100) -> list[dict[str, Any]]:
             field = np.ascontiguousarray(disp[k].transpose(1, 2, 0))  # (r, c, uv)
             truth = field[loaded]
             signal.append(float(np.abs(truth).mean()))
-            strong.append(signal[-1] > STRONG_MM)
             for c in CANDIDATES:
                 gray = renderers[k].render_gray(field, pressure[k], c[1])
                 t0 = time.process_time()
@@ -101,7 +99,7 @@ def measure(task: str, episodes: int, seed: int = 100) -> list[dict[str, Any]]:
     finally:
         env.close()
     rows = []
-    press = np.asarray(strong, dtype=bool)
+    press = np.asarray(signal) > STRONG_MM
     for c in CANDIDATES:
         e = np.asarray(errors[c])
         rows.append(

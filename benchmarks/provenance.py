@@ -55,16 +55,27 @@ def cpu_simd() -> str | None:
     """The widest vector instruction set the CPU reports (``avx512f``, ``avx2``, ``avx``,
     ``sse4_2``; ``/proc/cpuinfo`` on Linux, else ``None``): the kernels BLAS, oneDNN and numba
     pick, and so the last bits of their results, depend on it."""
+    flags = _cpuinfo_field("flags")
+    if flags is None:
+        return None
+    present = set(flags.split())
+    return next((n for n in ("avx512f", "avx2", "avx", "sse4_2") if n in present), "none")
+
+
+@functools.lru_cache(maxsize=1)
+def _cpuinfo() -> tuple[str, ...]:
+    """The lines of ``/proc/cpuinfo`` (empty where it cannot be read), read once a process."""
     try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.lower().startswith("flags"):
-                flags = set(line.split(":", 1)[1].split())
-                for name in ("avx512f", "avx2", "avx", "sse4_2"):
-                    if name in flags:
-                        return name
-                return "none"
+        return tuple(Path("/proc/cpuinfo").read_text().splitlines())
     except OSError:
-        pass
+        return ()
+
+
+def _cpuinfo_field(key: str) -> str | None:
+    """The value of the first ``/proc/cpuinfo`` line starting with ``key`` (``None``: none)."""
+    for line in _cpuinfo():
+        if line.lower().startswith(key):
+            return line.split(":", 1)[1].strip()
     return None
 
 
@@ -77,13 +88,7 @@ def _version(name: str) -> str | None:
 
 def cpu_model() -> str:
     """The CPU's model name (``/proc/cpuinfo`` on Linux, else the platform's processor)."""
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.lower().startswith("model name"):
-                return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or platform.machine()
+    return _cpuinfo_field("model name") or platform.processor() or platform.machine()
 
 
 def git_revision(root: str | os.PathLike | None = None) -> tuple[str | None, bool | None]:

@@ -126,7 +126,8 @@ def measure(
 ) -> Result:
     """Interleaved timing of ``env.step``, raw ``mj_step`` and the tactile update (on a
     candidate ``physics``, the registered one by default)."""
-    env = (physics or PhysicsOptions()).make(env_id, tactile=mode).unwrapped
+    physics = physics or PhysicsOptions()
+    env = physics.make(env_id, tactile=mode).unwrapped
     model = env.model
     n_sub = env.n_substeps
     raw = mujoco.MjData(model)
@@ -194,7 +195,7 @@ def measure(
         raw_ms_without_noslip=1e3 * t_free / steps,
         noslip_cost=t_raw / t_free - 1.0 if t_free > 0 else float("nan"),
         control_dt=float(env.control_dt),
-        physics=(physics or PhysicsOptions()).label(),
+        physics=physics.label(),
     )
 
 
