@@ -385,7 +385,11 @@ def timing_lines(out_dir: Path) -> list[str]:
     stages: dict[str, list[dict]] = defaultdict(list)
     for key, t in jobs.items():
         parts = key.split("/")
-        name = {"demos": "demonstrations", "ihp": "in-hand dataset + estimator"}.get(parts[0])
+        name = {
+            "demos": "demonstrations",
+            "frames": "in-hand frames (sessions, rollouts)",
+            "ihp": "in-hand estimator training",
+        }.get(parts[0])
         if name is None:
             name = "DP training" if parts[0] == "train" else f"rollouts `{parts[-1]}`"
         stages[name].append(t)

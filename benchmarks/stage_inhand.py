@@ -168,6 +168,49 @@ def inhand_rollouts_seed(config: SweepConfig, task: str, kind: str) -> int:
     return derive_seed(config, "ihp-rollouts", task, kind) % (2**31)
 
 
+def ensure_inhand_rollout_kind(
+    task: str,
+    config: SweepConfig,
+    data_dir: str | os.PathLike,
+    kind: str,
+    *,
+    reporter: Reporter = quiet_reporter,
+) -> Path:
+    """The frame file of ``config.ihp_rollouts`` rollouts of one of :data:`IHP_ROLLOUT_KINDS`
+    on ``task`` (every frame, labelled with the simulator's in-hand pose), recorded at the
+    sweep's tactile mode and realism rung on its own seed (:func:`inhand_rollouts_seed`) if
+    absent and identity-checked when present. Each file depends on nothing but its own
+    arguments, so the files can be recorded in any order and in separate processes."""
+    if kind not in IHP_ROLLOUT_KINDS:
+        raise ValueError(
+            f"unknown in-hand rollout kind {kind!r}; expected one of {IHP_ROLLOUT_KINDS}"
+        )
+    if config.ihp_rollouts < 1:
+        raise ValueError(f"config.ihp_rollouts is {config.ihp_rollouts}: no rollouts to record")
+    from gromp_envs.data import get_task
+    from gromp_policies.inhand.rollouts import expert_factory
+
+    digest = physics_digest_for(task, inhand_env_kwargs(config))
+    root = data_root(data_dir)
+    seed = inhand_rollouts_seed(config, task, kind)
+    name = (
+        f"sweep-{get_task(task).slug}-{config.tactile}-{kind}-s{seed}-n{config.ihp_rollouts}"
+        f"-p{digest[:8]}-v0.npz"
+    )
+    return _ensure_frames(
+        root,
+        root / "gromp" / "inhand" / name,
+        task,
+        config,
+        _inhand_identity(task, config, config.ihp_rollouts, seed),
+        f"record {config.ihp_rollouts} {kind} rollouts for the estimator",
+        reporter,
+        handler_factory=expert_factory(kind),
+        keep_all=True,
+        kind=kind,
+    )
+
+
 def ensure_inhand_rollouts(
     task: str,
     config: SweepConfig,
@@ -175,37 +218,42 @@ def ensure_inhand_rollouts(
     *,
     reporter: Reporter = quiet_reporter,
 ) -> list[Path]:
-    """The frame files of ``config.ihp_rollouts`` rollouts of each :data:`IHP_ROLLOUT_KINDS`
-    on ``task`` (every frame, labelled with the simulator's in-hand pose), recorded at the
-    sweep's tactile mode and realism rung if absent and identity-checked when present."""
+    """The frame files of every :data:`IHP_ROLLOUT_KINDS` (:func:`ensure_inhand_rollout_kind`),
+    in that order; none when ``config.ihp_rollouts`` is 0."""
     if config.ihp_rollouts == 0:
         return []
-    from gromp_envs.data import get_task
-    from gromp_policies.inhand.rollouts import expert_factory
+    return [
+        ensure_inhand_rollout_kind(task, config, data_dir, kind, reporter=reporter)
+        for kind in IHP_ROLLOUT_KINDS
+    ]
 
-    digest = physics_digest_for(task, inhand_env_kwargs(config))
-    root = data_root(data_dir)
-    paths = []
-    for kind in IHP_ROLLOUT_KINDS:
-        seed = inhand_rollouts_seed(config, task, kind)
-        name = (
-            f"sweep-{get_task(task).slug}-{config.tactile}-{kind}-s{seed}-n{config.ihp_rollouts}"
-            f"-p{digest[:8]}-v0.npz"
-        )
-        path = _ensure_frames(
-            root,
-            root / "gromp" / "inhand" / name,
-            task,
-            config,
-            _inhand_identity(task, config, config.ihp_rollouts, seed),
-            f"record {config.ihp_rollouts} {kind} rollouts for the estimator",
-            reporter,
-            handler_factory=expert_factory(kind),
-            keep_all=True,
-            kind=kind,
-        )
-        paths.append(path)
-    return paths
+
+#: The estimator's frame files as separate pieces of work: the handling sessions, then one
+#: file per rollout kind (the sweep records them as parallel jobs before training).
+FRAME_PARTS = ("sessions", *IHP_ROLLOUT_KINDS)
+
+
+def frame_parts(config: SweepConfig) -> tuple[str, ...]:
+    """The :data:`FRAME_PARTS` ``config`` records (none with a given ``ihp_dir``; the handling
+    sessions alone without rollouts)."""
+    if config.ihp_dir:
+        return ()
+    return FRAME_PARTS if config.ihp_rollouts > 0 else FRAME_PARTS[:1]
+
+
+def ensure_frame_part(
+    task: str,
+    config: SweepConfig,
+    data_dir: str | os.PathLike,
+    part: str,
+    *,
+    reporter: Reporter = quiet_reporter,
+) -> Path:
+    """One of :func:`frame_parts`: the handling sessions (:func:`ensure_inhand`) or one
+    rollout kind's file (:func:`ensure_inhand_rollout_kind`)."""
+    if part == "sessions":
+        return ensure_inhand(task, config, data_dir, reporter=reporter)
+    return ensure_inhand_rollout_kind(task, config, data_dir, part, reporter=reporter)
 
 
 def ihp_config(task: str, config: SweepConfig):

@@ -197,7 +197,7 @@ def run_sweep(
             need(key)
     for key, (job, _deps) in graph.items():
         # data jobs run whenever anything of their task runs (cheap when the data exist)
-        if job.kind in ("demos", "ihp") and any(
+        if job.kind in ("demos", "frames", "ihp") and any(
             graph[k][0].task == job.task and k in needed for k in needed
         ):
             needed.add(key)
@@ -259,6 +259,8 @@ def run_sweep(
             results[job.key] = result
         elif job.kind == "ihp":
             check_data_record(out, job.task, "estimator", result["estimator"])
+            results[job.key] = result
+        elif job.kind == "frames":
             results[job.key] = result
         elif job.kind == "train":
             assert job.cell is not None

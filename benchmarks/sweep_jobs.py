@@ -23,6 +23,7 @@ from .config import (
     resolve_arm,
 )
 from .pipeline import N_DIMS, derive_seed
+from .stage_inhand import FRAME_PARTS, ensure_frame_part, frame_parts
 
 #: Columns of ``results.csv``, in order.
 RESULT_COLUMNS = (
@@ -112,8 +113,9 @@ def trial_seed(config: SweepConfig, cell: Cell, trial: int) -> int:
 class Job:
     """One unit of work.
 
-    ``kind`` is ``"demos"`` (collect/check a task's demonstrations), ``"ihp"`` (collect the
-    in-hand dataset and train the estimator), ``"train"`` (a cell's Diffusion Policy) or
+    ``kind`` is ``"demos"`` (collect/check a task's demonstrations), ``"frames"`` (record or
+    check one ``part`` of the estimator's frames, :func:`benchmarks.stage_inhand.frame_parts`),
+    ``"ihp"`` (train the estimator on them), ``"train"`` (a cell's Diffusion Policy) or
     ``"eval"`` (one arm's trials in a cell).
     """
 
@@ -121,11 +123,14 @@ class Job:
     task: str
     cell: Cell | None = None
     arm: str | None = None
+    part: str | None = None
 
     @property
     def key(self) -> str:
         if self.kind in ("demos", "ihp"):
             return f"{self.kind}/{self.task}"
+        if self.kind == "frames":
+            return f"frames/{self.task}/{self.part}"
         assert self.cell is not None
         if self.kind == "train":
             return f"train/{self.cell.key}"
@@ -134,7 +139,7 @@ class Job:
     @property
     def label(self) -> str:
         if self.cell is None:
-            return f"{self.task} {self.kind}"
+            return f"{self.task} {self.kind}" + (f" {self.part}" if self.part else "")
         return self.cell.key + (f" {self.arm}" if self.arm else "")
 
 
@@ -154,8 +159,11 @@ def plan_jobs(config: SweepConfig) -> dict[str, tuple[Job, list[str]]]:
         demos = Job("demos", task)
         jobs[demos.key] = (demos, [])
         if needs_ihp_task:
+            parts = [Job("frames", task, part=p) for p in frame_parts(config)]
+            for part in parts:
+                jobs[part.key] = (part, [])
             ihp = Job("ihp", task)
-            jobs[ihp.key] = (ihp, [])
+            jobs[ihp.key] = (ihp, [p.key for p in parts])
     for cell in plan_cells(config):
         demos_key, ihp_key = f"demos/{cell.task}", f"ihp/{cell.task}"
         train = Job("train", cell.task, cell)
@@ -183,8 +191,10 @@ def job_priority(job: Job, config: SweepConfig) -> tuple:
     then the rest; earlier cells first within each."""
     if job.kind == "demos":
         return (0, 0, 0, job.task)
+    if job.kind == "frames":  # the largest file (the handling sessions) first
+        return (1, 0, FRAME_PARTS.index(job.part or ""), job.task)
     if job.kind == "ihp":
-        return (1, 0, 0, job.task)
+        return (1, 1, 0, job.task)
     assert job.cell is not None
     pos = (job.cell.index, job.cell.replication, job.task)
     if job.kind == "train":
@@ -372,6 +382,9 @@ def run_job(
     if job.kind == "demos":
         pool = pipeline.ensure_demos(job.task, config, data_dir, reporter=report)
         return {"demos": pool.record(), "seconds": time.perf_counter() - start}
+    if job.kind == "frames":
+        path = ensure_frame_part(job.task, config, data_dir, job.part or "", reporter=report)
+        return {"frames": str(path), "seconds": time.perf_counter() - start}
     if job.kind == "ihp":
         record = pipeline.ensure_estimator(job.task, config, data_dir, reporter=report)
         return {"estimator": record.record(), "seconds": time.perf_counter() - start}

@@ -13,6 +13,7 @@ import sys
 import time
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from benchmarks import pipeline, report, sweep
@@ -171,8 +172,18 @@ def test_job_graph_chains_only_the_bandit_arms():
     assert deps["eval/peg_r0_n003/dp"] == {"demos/peg", "train/peg_r0_n003"}
     assert deps["eval/peg_r0_n003/hold"] == {"demos/peg"}
     assert deps["eval/peg_r0_n003/expert"] == {"demos/peg"}
+    # the estimator's frame files are jobs of their own, recorded in parallel before training
+    parts = {f"frames/peg/{p}" for p in ("sessions", *pipeline.IHP_ROLLOUT_KINDS)}
+    assert deps["ihp/peg"] == parts and all(deps[p] == set() for p in parts)
+    assert deps_of(cfg.replace(ihp_rollouts=0), "ihp/peg") == {"frames/peg/sessions"}
+    assert deps_of(cfg.replace(ihp_dir="given"), "ihp/peg") == set()
     # without arms on the estimator there is no estimator job
-    assert "ihp/peg" not in sweep.plan_jobs(cfg.replace(arms=("dp", "gromp-oracle")))
+    graph = sweep.plan_jobs(cfg.replace(arms=("dp", "gromp-oracle")))
+    assert not any(k.startswith(("ihp/", "frames/")) for k in graph)
+
+
+def deps_of(cfg, key):
+    return set(sweep.plan_jobs(cfg)[key][1])
 
 
 def test_every_arm_runs_on_the_same_seeds(local_run):
@@ -639,11 +650,13 @@ def test_estimator_trains_on_expert_rollouts_of_its_own_seeds(local_run, data_di
         record.write_text(saved)
 
 
-def test_two_runs_from_nothing_give_the_same_trials(tmp_path, local_run):
+def test_two_runs_from_nothing_give_the_same_trials(tmp_path, local_run, data_dir):
     """Determinism end to end: a second tiny sweep in an empty data directory collects the
     demonstrations and the in-hand frames again, trains the estimator and the policies again,
     with another worker count, and gives every trial of every arm as the first run did, with
     the same estimator and demonstration digests."""
+    from gromp_envs.data import load_inhand
+
     _, first = local_run
     second = sweep.run_sweep(_tiny(), tmp_path / "o", data_dir=tmp_path / "d", workers=1,
                              progress=False)  # fmt: skip
@@ -651,6 +664,19 @@ def test_two_runs_from_nothing_give_the_same_trials(tmp_path, local_run):
     a = json.loads((Path(first).parent / "data.json").read_text())["peg"]
     b = json.loads((tmp_path / "o" / "data.json").read_text())["peg"]
     assert a["estimator"]["digest"] == b["estimator"]["digest"]
+    # the frame files, recorded as parallel jobs in the first run and one after another here,
+    # hold the same frames and metadata but for the collection time they record
+    second_files = sorted((tmp_path / "d" / "gromp" / "inhand").glob("*.npz"))
+    assert len(second_files) == 4
+    for path in second_files:
+        x, y = (load_inhand(p) for p in (path, Path(data_dir) / "gromp" / "inhand" / path.name))
+        assert np.array_equal(x[0], y[0]) and np.array_equal(x[1], y[1]), path.name
+        timeless = [
+            json.dumps({k: v for k, v in m[2].items() if k != "collection_seconds"},
+                       sort_keys=True, default=lambda v: np.asarray(v).tolist())
+            for m in (x, y)
+        ]  # fmt: skip
+        assert timeless[0] == timeless[1], path.name
     assert a["demos"]["digest"] == b["demos"]["digest"]
 
 
