@@ -300,6 +300,7 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         result["train_cpu_seconds"] = None if resume else time.process_time() - c0
         result["train_threads"] = args.threads
         result["train_steps"] = cfg.train.num_steps
+        result["train_batch_size"] = cfg.train.batch_size
         result["selected_step"] = policy.selected_step
         result["select"] = cfg.train.select
         result["config_changes"] = list(args.set)

@@ -11,6 +11,8 @@ from __future__ import annotations
 
 from typing import Any
 
+from .stats import paired_comparison
+
 
 def format_result(r: dict[str, Any]) -> str:
     label = {"none": "none", "ihp": "tactile IHP", "oracle": "ORACLE T_to (upper bound)"}
@@ -93,10 +95,39 @@ TABLE_COLUMNS = (
 )
 
 
+def _training(r: dict[str, Any]) -> str:
+    steps, batch = r.get("train_steps"), r.get("train_batch_size")
+    if steps is None:
+        return "-"
+    return f"{steps} x {batch}" if batch is not None else str(steps)
+
+
+def paired_with(r: dict[str, Any], first: dict[str, Any]) -> str:
+    """``r``'s success minus ``first``'s on the same seeds: Newcombe's interval, the exact
+    McNemar p and the discordant pairs (``r``-only : ``first``-only); ``other seeds`` when
+    the two were not run on the same seeds."""
+    if r is first:
+        return "(reference)"
+    if "per_seed_success" not in r or "per_seed_success" not in first:
+        return "-"
+    if list(r.get("seeds", [])) != list(first.get("seeds", [])) or not r.get("seeds"):
+        return "other seeds"
+    c = paired_comparison(r["per_seed_success"], first["per_seed_success"])
+    return (
+        f"{c.difference:+.2f} [{c.low:+.2f}, {c.high:+.2f}], "
+        f"p = {c.p_value:.2g} ({c.only_a}:{c.only_b})"
+    )
+
+
 def markdown_table(results: list[dict[str, Any]]) -> str:
-    """The README table of several ``--json`` results."""
-    head = [name for name, _ in TABLE_COLUMNS]
+    """The README table of several ``--json`` results; with more than one, the last column
+    compares each row's closed-loop success with the first row's on the same seeds
+    (:func:`paired_with`)."""
+    columns = [*TABLE_COLUMNS[:-1], ("training steps x batch", _training), TABLE_COLUMNS[-1]]
+    if len(results) > 1:
+        columns.append(("vs first row (paired)", lambda r: paired_with(r, results[0])))
+    head = [name for name, _ in columns]
     rows = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     for r in results:
-        rows.append("| " + " | ".join(str(f(r)) for _, f in TABLE_COLUMNS) + " |")
+        rows.append("| " + " | ".join(str(f(r)) for _, f in columns) + " |")
     return "\n".join(rows)

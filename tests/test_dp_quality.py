@@ -164,7 +164,17 @@ def test_format_result_labels_the_oracle():
     lines = table.splitlines()
     assert len(lines) == 4 and lines[0].count("|") == lines[2].count("|")
     assert "oracle T_to (upper bound)" in lines[2] and "10/20 [0.30, 0.70]" in lines[2]
-    assert "| 250 |" in lines[2] and lines[3].endswith("| - |")
+    assert "| 250 |" in lines[2] and "| - |" in lines[3]
+    assert lines[2].endswith("| (reference) |") and lines[3].endswith("| - |")
+    # the last column pairs each row with the first on the same seeds (exact McNemar)
+    wins = [True] * 10 + [False] * 10
+    a = {**r, "per_seed_success": wins, "train_steps": 4000, "train_batch_size": 128}
+    better = {**a, "per_seed_success": [True] * 16 + [False] * 4, "train_batch_size": 64}
+    other = {**a, "seeds": list(range(600, 620))}
+    rows = dp_quality.markdown_table([a, better, other]).splitlines()
+    assert "| 4000 x 128 |" in rows[2] and "| 4000 x 64 |" in rows[3]
+    assert rows[3].endswith("| +0.30 [+0.07, +0.49], p = 0.031 (6:0) |")
+    assert rows[4].endswith("| other seeds |")
 
 
 def test_a_second_run_reuses_its_training_and_other_settings_train_anew(tmp_path, capsys):
