@@ -195,15 +195,22 @@ def policy_config_from_dict(d: dict[str, Any]) -> PolicyConfig:
 
 
 def quick() -> DiffusionConfig:
-    """CPU preset: small U-Net, 100 forward / 10 DDIM steps, 4,000 steps of training (about
-    400 s of CPU time on one thread for 20 demonstrations); rotation channels normalised by
+    """CPU preset: small U-Net, 100 forward / 10 DDIM steps, 4,000 training steps of 64 chunks
+    (385-411 s of CPU time on one thread for 20 demonstrations with other jobs beside it,
+    where the earlier 128-chunk batch took 619-676 s); rotation channels normalised by
     their range (``DataConfig.normalize_rotations``); chunks sampled from fresh noise and
     blended over the four executed steps (``blend_steps=4``).
 
     Chosen by ``python -m benchmarks.dp_quality`` on PegInsertion (20 demos, tactile in-hand
     input, object frame; seeds 500-539): 2,000 steps with fixed noise 0/20 (it stalls at the
     mouth of the hole), with fresh noise 18/20 but 2.1 mm RMS jitter; 4,000 steps with fresh
-    noise 16/20 and 1.2 mm, with fresh noise and ``blend_steps=4`` 28/40 and 0.80 mm.
+    noise 16/20 and 1.2 mm, with fresh noise and ``blend_steps=4`` 28/40 and 0.80 mm. The
+    batch was then halved from 128 to 64 chunks: over two training seeds, on the same 40
+    trial seeds each (flow shear), 69/80 either way (4 : 4 discordant pairs) at 0.6 of the
+    CPU time, with the same jitter (0.43 / 0.45 mm RMS against 0.41); 2,000 steps instead
+    lose the offline fit (held-out chunk error 3.9-4.2 mm against the 4.0 mm of repeating the
+    current pose) and double the jitter, 32 chunks keep success (34/40, one training seed)
+    but not the offline fit (3.9 mm). ``benchmarks/README.md``, "Diffusion Policy quality".
     """
     return DiffusionConfig(
         policy=PolicyConfig(
@@ -212,7 +219,7 @@ def quick() -> DiffusionConfig:
             noise=NoiseConfig(num_train_timesteps=100, inference_scale=10, sample_noise="fresh"),
         ),
         data=DataConfig(normalize_rotations=True),
-        train=TrainConfig(num_steps=4000, batch_size=128, lr=1e-3, warmup_steps=100, val_every=250),
+        train=TrainConfig(num_steps=4000, batch_size=64, lr=1e-3, warmup_steps=100, val_every=250),
     )
 
 
