@@ -301,6 +301,7 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         result["train_threads"] = args.threads
         result["train_steps"] = cfg.train.num_steps
         result["train_batch_size"] = cfg.train.batch_size
+        result["train_seed"] = cfg.train.seed
         result["selected_step"] = policy.selected_step
         result["select"] = cfg.train.select
         result["config_changes"] = list(args.set)

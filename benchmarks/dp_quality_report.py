@@ -99,7 +99,8 @@ def _training(r: dict[str, Any]) -> str:
     steps, batch = r.get("train_steps"), r.get("train_batch_size")
     if steps is None:
         return "-"
-    return f"{steps} x {batch}" if batch is not None else str(steps)
+    text = f"{steps} x {batch}" if batch is not None else str(steps)
+    return text + (f", seed {r['train_seed']}" if r.get("train_seed") is not None else "")
 
 
 def paired_with(r: dict[str, Any], first: dict[str, Any]) -> str:
