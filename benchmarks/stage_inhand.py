@@ -256,6 +256,31 @@ def ensure_frame_part(
     return ensure_inhand_rollout_kind(task, config, data_dir, part, reporter=reporter)
 
 
+#: Metadata an in-hand frame file records that says how long it took, not what it holds.
+_TIMING_META = ("collection_seconds",)
+
+
+def frames_digest(path: str | os.PathLike) -> str:
+    """SHA-256 of what an in-hand frame file holds: its name, and every array by name, dtype,
+    shape and bytes, the metadata without the collection time it records. Two recordings of
+    the same frames have one digest (the ``.npz`` bytes differ: a zip stores write times)."""
+    import numpy as np
+
+    p = Path(path)
+    h = hashlib.sha256(p.name.encode() + b"\0")
+    with np.load(p, allow_pickle=False) as z:
+        for key in sorted(z.files):
+            a = z[key]
+            if key == "meta_json":
+                meta = json.loads(str(a))
+                for k in _TIMING_META:
+                    meta.pop(k, None)
+                a = np.array(json.dumps(meta, sort_keys=True))
+            h.update(f"{key}\0{a.dtype.str}\0{a.shape}\0".encode())
+            h.update(np.ascontiguousarray(a).tobytes())
+    return h.hexdigest()
+
+
 def ihp_config(task: str, config: SweepConfig):
     """The estimator's training configuration: the package's defaults with the task's options
     (:meth:`gromp_envs.tasks.registry.TaskSpec.inhand_options`, e.g. the nut's spin), the
@@ -311,10 +336,10 @@ def ensure_estimator(
 
     dataset = ensure_inhand(task, config, data_dir, reporter=reporter)
     rollouts = ensure_inhand_rollouts(task, config, data_dir, reporter=reporter)
-    dataset_digest = file_digest(dataset)
+    dataset_digest = frames_digest(dataset)
     if rollouts:
         dataset_digest = hashlib.sha256(
-            "".join([dataset_digest, *(file_digest(p) for p in rollouts)]).encode()
+            "".join([dataset_digest, *(frames_digest(p) for p in rollouts)]).encode()
         ).hexdigest()
     ihp = ihp_config(task, config)
     key = hashlib.sha256(

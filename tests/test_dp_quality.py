@@ -169,7 +169,12 @@ def test_format_result_labels_the_oracle():
     # the last column pairs each row with the first on the same seeds (exact McNemar)
     wins = [True] * 10 + [False] * 10
     a = {**r, "per_seed_success": wins, "train_steps": 4000, "train_batch_size": 128}
-    better = {**a, "per_seed_success": [True] * 16 + [False] * 4, "train_batch_size": 64, "train_seed": 1}
+    better = {
+        **a,
+        "per_seed_success": [True] * 16 + [False] * 4,
+        "train_batch_size": 64,
+        "train_seed": 1,
+    }
     other = {**a, "seeds": list(range(600, 620))}
     rows = dp_quality.markdown_table([a, better, other]).splitlines()
     assert "| 4000 x 128 |" in rows[2] and "| 4000 x 64, seed 1 |" in rows[3]

@@ -666,6 +666,7 @@ def test_two_runs_from_nothing_give_the_same_trials(tmp_path, local_run, data_di
     assert a["estimator"]["digest"] == b["estimator"]["digest"]
     # the frame files, recorded as parallel jobs in the first run and one after another here,
     # hold the same frames and metadata but for the collection time they record
+    assert a["estimator"]["dataset_digest"] == b["estimator"]["dataset_digest"]
     second_files = sorted((tmp_path / "d" / "gromp" / "inhand").glob("*.npz"))
     assert len(second_files) == 4
     for path in second_files:
