@@ -62,6 +62,14 @@ def format_result(r: dict[str, Any]) -> str:
     return "\n".join(lines)
 
 
+def _training(r: dict[str, Any]) -> str:
+    steps, batch = r.get("train_steps"), r.get("train_batch_size")
+    if steps is None:
+        return "-"
+    text = f"{steps} x {batch}" if batch is not None else str(steps)
+    return text + (f", seed {r['train_seed']}" if r.get("train_seed") is not None else "")
+
+
 #: Columns of :func:`markdown_table`: header, formatter.
 TABLE_COLUMNS = (
     ("task", lambda r: r["task"]),
@@ -82,6 +90,7 @@ TABLE_COLUMNS = (
         "success [95% Wilson]",
         lambda r: f"{r['successes']}/{r['trials']} [{r['wilson_low']:.2f}, {r['wilson_high']:.2f}]",
     ),
+    ("training steps x batch", _training),
     (
         "train s (CPU)",
         lambda r: (
@@ -93,14 +102,6 @@ TABLE_COLUMNS = (
         ),
     ),
 )
-
-
-def _training(r: dict[str, Any]) -> str:
-    steps, batch = r.get("train_steps"), r.get("train_batch_size")
-    if steps is None:
-        return "-"
-    text = f"{steps} x {batch}" if batch is not None else str(steps)
-    return text + (f", seed {r['train_seed']}" if r.get("train_seed") is not None else "")
 
 
 def paired_with(r: dict[str, Any], first: dict[str, Any]) -> str:
@@ -124,7 +125,7 @@ def markdown_table(results: list[dict[str, Any]]) -> str:
     """The README table of several ``--json`` results; with more than one, the last column
     compares each row's closed-loop success with the first row's on the same seeds
     (:func:`paired_with`)."""
-    columns = [*TABLE_COLUMNS[:-1], ("training steps x batch", _training), TABLE_COLUMNS[-1]]
+    columns = list(TABLE_COLUMNS)
     if len(results) > 1:
         columns.append(("vs first row (paired)", lambda r: paired_with(r, results[0])))
     head = [name for name, _ in columns]

@@ -334,8 +334,11 @@ def ensure_estimator(
         return EstimatorRecord(str(path), digest, None, None, {})
     from gromp_envs.data import collection_lock
 
-    dataset = ensure_inhand(task, config, data_dir, reporter=reporter)
-    rollouts = ensure_inhand_rollouts(task, config, data_dir, reporter=reporter)
+    # the files the sweep's frame jobs record (handling sessions first), checked here again
+    dataset, *rollouts = (
+        ensure_frame_part(task, config, data_dir, part, reporter=reporter)
+        for part in frame_parts(config)
+    )
     dataset_digest = frames_digest(dataset)
     if rollouts:
         dataset_digest = hashlib.sha256(
