@@ -39,6 +39,8 @@ CANDIDATES: tuple[tuple[str, int], ...] = (
     ("ultrafast", 2),
     ("fast", 2),
     ("gelslim", 1),
+    ("lk", 2),
+    ("lk", 1),
 )
 #: Frames whose mean displacement on the loaded cells exceeds this (mm) count as a press.
 STRONG_MM = 0.05
@@ -61,6 +63,9 @@ def measure(task: str, episodes: int, seed: int = 100) -> list[dict[str, Any]]:
         c: [ShearFlow(r.render_gray(*rest, c[1]), c[0], binning=c[1]) for r in renderers]
         for c in CANDIDATES
     }
+    for pair in flows.values():  # compile and warm up before anything is timed
+        for f in pair:
+            f.shear(f.reference)
     errors: dict[tuple[str, int], list[float]] = {c: [] for c in CANDIDATES}
     seconds = dict.fromkeys(CANDIDATES, 0.0)
     signal: list[float] = []

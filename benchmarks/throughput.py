@@ -133,7 +133,7 @@ def measure(
     raw = mujoco.MjData(model)
     raw_free = mujoco.MjData(model)  # the same steps without the no-slip post-solver
     noslip = int(model.opt.noslip_iterations)
-    sensor = make_tactile_sensor(model, mode=mode)
+    sensor = make_tactile_sensor(model, mode=mode, flow_preset=env.flow_preset)
     rng = np.random.default_rng(seed)
     obs, _ = env.reset(seed=seed)
     hold = obs["proprio"].astype(np.float32)

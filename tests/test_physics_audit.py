@@ -138,4 +138,5 @@ def test_flow_presets_read_the_gel_displacement_coarser_binning_reads_it_worse()
     assert registered["press_rms_mm"] < 0.05
     assert coarse["rms_mm"] > 1.5 * registered["rms_mm"]  # 4 x 4 binning: coarser, worse
     assert coarse["ms_per_frame"] < registered["ms_per_frame"]
+    assert rows[CANDIDATES.index(("lk", 2))]["rms_mm"] < registered["rms_mm"]  # see flow_lk
     assert "(registered)" in table("peg", rows)

@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from gromp_envs.tactile.flow import DIS_PRESETS, ShearFlow, make_dis, to_gray
+from gromp_envs.tactile.flow import FLOW_PRESETS, ShearFlow, make_dis, to_gray
 from gromp_envs.tactile.gel import GRID_COLS, GRID_ROWS
 from gromp_envs.tactile.kernels import pool_flow
 from gromp_envs.tactile.render import GelRenderer
@@ -29,7 +29,7 @@ def test_identical_frames_give_zero_shear():
     assert np.abs(est.shear(r.reference)).max() < 1e-3
 
 
-@pytest.mark.parametrize("preset", sorted(DIS_PRESETS))
+@pytest.mark.parametrize("preset", FLOW_PRESETS)
 def test_uniform_shift_is_measured_in_mm(preset):
     r = GelRenderer(seed=0)
     d = np.zeros((GRID_ROWS, GRID_COLS, 2))

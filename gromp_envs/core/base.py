@@ -123,6 +123,11 @@ class GrompEnv(
             the previous command.
         tactile: Tactile pipeline of the sensor: ``"flow"`` (optical flow on rendered gel
             images, as the paper) or ``"direct"`` (displacement field straight from the gel model).
+        flow_preset: Optical flow of the ``"flow"`` pipeline
+            (:data:`gromp_envs.tactile.flow.FLOW_PRESETS`): ``"gelslim"`` (default, OpenCV DIS)
+            or ``"lk"``, the fixed-reference Lucas-Kanade (more accurate on the gel and cheaper,
+            see ``benchmarks.flow_presets``; not the registered default because every table of
+            record was measured with DIS).
         obs_tactile_rgb: Add the raw gel images ``"tactile_rgb"`` to the observation.
         control_dt: Control period (s); each step runs ``control_dt / timestep`` substeps.
         timestep: Physics timestep (s), at most 2 ms.
@@ -197,6 +202,7 @@ class GrompEnv(
         render_mode: str | None = None,
         action_mode: str = "absolute",
         tactile: str = "flow",
+        flow_preset: str = "gelslim",
         obs_tactile_rgb: bool = False,
         control_dt: float = 0.1,
         timestep: float = 0.001,
@@ -233,6 +239,7 @@ class GrompEnv(
         self.render_mode = render_mode
         self.action_mode = action_mode
         self.tactile_mode = tactile
+        self.flow_preset = flow_preset
         self.obs_tactile_rgb = flag("obs_tactile_rgb", obs_tactile_rgb)
         self.dense_reward = flag("dense_reward", dense_reward)
         timestep = positive_number("timestep", timestep)
@@ -299,7 +306,7 @@ class GrompEnv(
         self.physics = Physics(self.model, self.data)
         self.controller = HandController(self.model)
         self.tactile = make_tactile_sensor(
-            self.model, mode=tactile, render_images=self.obs_tactile_rgb
+            self.model, mode=tactile, render_images=self.obs_tactile_rgb, flow_preset=flow_preset
         )
         self._scratch = mujoco.MjData(self.model)
         self.render_camera = self._check_camera(

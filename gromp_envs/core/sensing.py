@@ -39,15 +39,22 @@ class TactileSensorLike(Protocol):
 
 
 def make_tactile_sensor(
-    model: mujoco.MjModel, mode: str = "flow", render_images: bool = False
+    model: mujoco.MjModel,
+    mode: str = "flow",
+    render_images: bool = False,
+    flow_preset: str = "gelslim",
 ) -> TactileSensorLike:
     """Build the tactile sensor for ``model``.
 
     Raises:
-        ValueError: if ``mode`` is not one of :data:`TACTILE_MODES`.
+        ValueError: if ``mode`` is not one of :data:`TACTILE_MODES` or ``flow_preset`` not one
+            of :data:`gromp_envs.tactile.flow.FLOW_PRESETS`.
     """
     if mode not in TACTILE_MODES:
         raise ValueError(f"tactile mode must be one of {TACTILE_MODES}, got {mode!r}")
+    from gromp_envs.tactile.flow import FLOW_PRESETS
     from gromp_envs.tactile.sensor import TactileSensor
 
-    return TactileSensor(model, mode=mode, render_images=render_images)
+    if not isinstance(flow_preset, str) or flow_preset not in FLOW_PRESETS:
+        raise ValueError(f"flow_preset must be one of {list(FLOW_PRESETS)}, got {flow_preset!r}")
+    return TactileSensor(model, mode=mode, render_images=render_images, flow_preset=flow_preset)

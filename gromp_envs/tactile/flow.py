@@ -15,6 +15,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from gromp_envs.tactile.compile import njit as _jit
+from gromp_envs.tactile.flow_lk import FixedReferenceFlow
 from gromp_envs.tactile.gel import GRID_COLS, GRID_ROWS, MM_PER_PX
 
 #: DIS settings by preset name: (OpenCV base preset, finest scale of the full 104 x 144 frame,
@@ -28,6 +29,16 @@ DIS_PRESETS: dict[str, tuple[int, int, int, int, int, int]] = {
     "fast": (cv2.DISOPTICAL_FLOW_PRESET_FAST, 2, 8, 4, 16, 5),
     "medium": (cv2.DISOPTICAL_FLOW_PRESET_MEDIUM, 1, 8, 3, 25, 5),
 }
+#: Every flow preset of :class:`ShearFlow`: the DIS presets and ``"lk"``, the fixed-reference
+#: coarse-to-fine Lucas-Kanade of :mod:`gromp_envs.tactile.flow_lk` (``LK_SETTINGS``).
+FLOW_PRESETS: tuple[str, ...] = (*DIS_PRESETS, "lk")
+
+
+def _check_binning(binning: object) -> None:
+    if isinstance(binning, bool) or not isinstance(binning, int) or binning < 1:
+        raise ValueError(f"binning must be a positive int, got {binning!r}")
+    if binning & (binning - 1):
+        raise ValueError(f"binning must be a power of two, got {binning}")
 
 
 def make_dis(preset: str = "gelslim", binning: int = 1) -> cv2.DISOpticalFlow:
@@ -35,10 +46,7 @@ def make_dis(preset: str = "gelslim", binning: int = 1) -> cv2.DISOpticalFlow:
     frames binned by ``binning`` (a power of two)."""
     if preset not in DIS_PRESETS:
         raise ValueError(f"unknown DIS preset {preset!r}; choose from {sorted(DIS_PRESETS)}")
-    if isinstance(binning, bool) or not isinstance(binning, int) or binning < 1:
-        raise ValueError(f"binning must be a positive int, got {binning!r}")
-    if binning & (binning - 1):
-        raise ValueError(f"binning must be a power of two, got {binning}")
+    _check_binning(binning)
     base, finest, patch, stride, iters, var_iters = DIS_PRESETS[preset]
     dis = cv2.DISOpticalFlow_create(base)
     dis.setFinestScale(max(finest - (binning.bit_length() - 1), 0))
@@ -66,8 +74,10 @@ class ShearFlow:
 
     Args:
         reference: The undeformed frame ``I_0`` (RGB or grey uint8).
-        preset: DIS preset name from :data:`DIS_PRESETS`: ``"gelslim"`` (default, about
-            0.2-0.3 ms per frame), or OpenCV's ``"ultrafast"``, ``"fast"``, ``"medium"``.
+        preset: One of :data:`FLOW_PRESETS`: the DIS preset ``"gelslim"`` (default, about
+            0.3 ms per frame), OpenCV's ``"ultrafast"``, ``"fast"``, ``"medium"``, or ``"lk"``
+            (:class:`~gromp_envs.tactile.flow_lk.FixedReferenceFlow`, which precomputes what
+            depends on the reference frame).
         rows, cols: Output grid.
         mm_per_px: Pixel size on the gel (mm) of the full frame.
         binning: The frames are binned ``binning x binning`` (a power of two; their pixels are
@@ -90,21 +100,27 @@ class ShearFlow:
     ) -> None:
         if not mm_per_px > 0:
             raise ValueError(f"mm_per_px must be > 0, got {mm_per_px}")
+        if preset not in FLOW_PRESETS:
+            raise ValueError(f"unknown flow preset {preset!r}; choose from {list(FLOW_PRESETS)}")
+        _check_binning(binning)
         self.preset, self.binning = preset, binning
-        self._dis = make_dis(preset, binning)
+        self._dis = None if preset == "lk" else make_dis(preset, binning)
+        self._lk: FixedReferenceFlow | None = None
         self.rows, self.cols = rows, cols
         self.mm_per_px = float(mm_per_px) * binning  # of the frames given
         self.set_reference(reference)
 
     def __getstate__(self) -> dict:
-        # The OpenCV DIS object cannot be pickled; it holds no state between frames.
+        # The OpenCV DIS object cannot be pickled; it holds no state between frames (and the
+        # fixed-reference flow is rebuilt from the reference).
         state = self.__dict__.copy()
-        del state["_dis"]
+        del state["_dis"], state["_lk"]
         return state
 
     def __setstate__(self, state: dict) -> None:
         self.__dict__.update(state)
-        self._dis = make_dis(self.preset, self.binning)
+        self._dis = None if self.preset == "lk" else make_dis(self.preset, self.binning)
+        self._lk = FixedReferenceFlow(self._ref) if self.preset == "lk" else None
 
     @property
     def reference(self) -> NDArray[np.uint8]:
@@ -117,13 +133,20 @@ class ShearFlow:
         if ref.shape[0] % self.rows or ref.shape[1] % self.cols:
             raise ValueError(f"reference {ref.shape} does not tile into {self.rows}x{self.cols}")
         self._ref = np.ascontiguousarray(ref)
+        if self.preset == "lk":
+            self._lk = FixedReferenceFlow(self._ref)
 
     def pixel_flow(self, image: ArrayLike) -> NDArray[np.float32]:
         """Dense flow ``(H, W, 2)`` in pixels (x along columns, y along rows) from ``I_0``."""
         gray = to_gray(image)
         if gray.shape != self._ref.shape:
             raise ValueError(f"image {gray.shape} does not match reference {self._ref.shape}")
-        return self._dis.calc(self._ref, np.ascontiguousarray(gray), None)
+        return self._calc(np.ascontiguousarray(gray)).copy()
+
+    def _calc(self, gray: NDArray[np.uint8]) -> NDArray[np.float32]:
+        if self._lk is not None:
+            return self._lk.calc_unchecked(gray)
+        return self._dis.calc(self._ref, gray, None)
 
     def shear(self, image: ArrayLike) -> NDArray[np.float32]:
         """Shear ``(rows, cols, 2)`` in mm (u, v components) of ``image`` relative to ``I_0``."""
@@ -136,7 +159,7 @@ class ShearFlow:
     ) -> None:
         """:meth:`shear` of a C-contiguous grey frame of the reference's shape, written into
         the ``(rows, cols)`` arrays ``out_u, out_v`` (no input checks: the sensor's hot path)."""
-        pool_flow(self._dis.calc(self._ref, gray, None), self.mm_per_px, out_u, out_v)
+        pool_flow(self._calc(gray), self.mm_per_px, out_u, out_v)
 
 
 # ------------------------------------------------------------------ compiled kernels

@@ -109,7 +109,7 @@ class TactileSensor:
         sites: Names of the (left, right) gel sites.
         pads: Names of the (left, right) pad geoms.
         texture_seed: Seed of the gel speckle texture (left uses it, right ``seed + 1``).
-        flow_preset: DIS optical-flow preset (:data:`~gromp_envs.tactile.flow.DIS_PRESETS`).
+        flow_preset: Optical-flow preset (:data:`~gromp_envs.tactile.flow.FLOW_PRESETS`).
         cv_threads: OpenCV threads used inside :meth:`reset`, :meth:`update` and
             :meth:`images` (OpenCV's global setting is restored afterwards); ``None`` (the
             default) leaves OpenCV's own setting. 1 is fastest for these small images, but
