@@ -399,7 +399,15 @@ def main(argv: list[str] | None = None) -> int:
         "demos": args.demos,
         "provenance": run_provenance(threads=1),
     }
-    (out / "summary.json").write_text(json.dumps({**meta, **summary, "runs_detail": runs}))
+    record = {
+        **meta,
+        **summary,
+        # the outcome table and the prior, for replaying other rules on it (bandit_rules)
+        "table": {str(d): [bool(x) for x in table[d]] for d in (None, *DIMS)},
+        "q0": (1.0 - np.asarray(prior.projection_loss(), dtype=np.float64)).tolist(),
+        "runs_detail": runs,
+    }
+    (out / "summary.json").write_text(json.dumps(record))
     text = markdown(summary, meta)
     (out / "tables.md").write_text(text)
     plot(runs, summary, out / "bandit_protocol.png")

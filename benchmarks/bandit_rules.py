@@ -24,9 +24,11 @@ outcomes of a real policy are.
 from __future__ import annotations
 
 import argparse
+import json
 import sys
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 from numpy.typing import NDArray
@@ -126,7 +128,26 @@ def simulate(
         Per horizon ``h``: the success fraction of each run over its first ``h`` trials and the
         greedy arm of each run after them, both ``(n,)``.
     """
-    n = len(p)
+    rows = np.arange(len(p))
+    return run_rule(
+        candidate,
+        q0,
+        horizons,
+        bandit_rng,
+        lambda arm, t: outcome_rng.random(len(p)) < p[rows, arm],
+    )
+
+
+def run_rule(
+    candidate: Candidate,
+    q0: NDArray[np.float64],
+    horizons: Sequence[int],
+    bandit_rng: np.random.Generator,
+    outcome: Callable[[NDArray[np.int64], int], NDArray[np.bool_]],
+) -> dict[int, tuple[NDArray[np.float64], NDArray[np.int64]]]:
+    """:func:`simulate` with the outcomes of the chosen arms given by ``outcome(arm, t)``
+    (``(n,)`` arms at trial ``t`` -> ``(n,)`` booleans), e.g. read from a measured table."""
+    n = len(q0)
     rows = np.arange(n)
     q = np.array(q0, dtype=np.float64)
     if candidate.rule != "paper":
@@ -141,7 +162,7 @@ def simulate(
             arm = thompson_arms(a, b, bandit_rng)
         else:
             arm = ucb_arms(a, b, candidate.ucb_scale)
-        win = outcome_rng.random(n) < p[rows, arm]
+        win = np.asarray(outcome(arm, t - 1), dtype=bool)
         wins += win
         if candidate.rule == "paper":
             q[rows, arm] += PAPER_STEP_SIZE * (win - q[rows, arm])
@@ -265,15 +286,120 @@ def markdown(names: list[str], results: dict[Candidate, dict[tuple[str, int], Re
     return "\n".join(lines)
 
 
+def load_table(path: str | Path) -> tuple[str, NDArray[np.bool_], NDArray[np.float64]]:
+    """A measured outcome table of :mod:`benchmarks.bandit_protocol`: its label, the outcomes
+    ``(7, trials)`` of the fixed dims 0..6 on the protocol's seeds and the bandit's prior
+    ``Q_0``, from the protocol's ``summary.json`` (a folder or the file).
+
+    Raises:
+        ValueError: a file without the table or the prior (written before they were recorded).
+    """
+    path = Path(path)
+    file = path / "summary.json" if path.is_dir() else path
+    data = json.loads(file.read_text())
+    if "table" not in data or "q0" not in data:
+        raise ValueError(f"{file}: no outcome table and prior; rerun benchmarks.bandit_protocol")
+    table = np.array([data["table"][str(d)] for d in range(N_ARMS)], dtype=bool)
+    label = f"{data['task']} ({data['setting']}, {data['method']}, {data.get('realism', 'ideal')})"
+    return label, table, np.asarray(data["q0"], dtype=np.float64)
+
+
+def replay_tables(
+    tables: Sequence[tuple[str, NDArray[np.bool_], NDArray[np.float64]]],
+    runs: int,
+    seed: int,
+    candidates: Sequence[Candidate] = CANDIDATES,
+) -> tuple[list[str], dict[Candidate, dict[tuple[str, int], Result]]]:
+    """Every candidate replayed on measured tables (the protocol's replay, many times).
+
+    Run ``r`` visits a table's trials in its own random order; at its ``t``-th trial the arm
+    the rule picks gets that dim's measured outcome on the seed of that trial. Horizon ``h`` is
+    then the first ``h`` trials of the order (20 of 60 seeds: the sweep's chain on other
+    seeds). The gap is the best fixed dim's measured rate minus the final greedy arm's.
+    All candidates see the same orders and bandit seeds.
+    """
+    rng = np.random.default_rng(seed)
+    names = [t[0] for t in tables]
+    orders = []
+    for _, table, _ in tables:
+        orders.append(np.argsort(rng.random((runs, table.shape[1])), axis=1))
+    bandit_seed = rng.integers(2**63)
+    results: dict[Candidate, dict[tuple[str, int], Result]] = {c: {} for c in candidates}
+    for (name, table, q0), order in zip(tables, orders, strict=True):
+        horizons = tuple(h for h in HORIZONS if h <= table.shape[1]) or (table.shape[1],)
+        rates = table.mean(axis=1)
+        rows = np.arange(runs)
+        for cand in candidates:
+
+            def outcome(arm, t, table=table, order=order, rows=rows):
+                return table[arm, order[rows, t]]
+
+            sim = run_rule(
+                cand, np.tile(q0, (runs, 1)), horizons, np.random.default_rng(bandit_seed), outcome
+            )
+            for h, (success, greedy) in sim.items():
+                gap = rates.max() - rates[greedy]
+                results[cand][name, h] = Result(
+                    float(success.mean()), float(gap.mean()), float(rates.max()), greedy
+                )
+    return names, results
+
+
+def table_markdown(
+    names: list[str], results: dict[Candidate, dict[tuple[str, int], Result]]
+) -> str:
+    """Per measured table and rule: mean success over the horizon / mean final gap."""
+    cands = list(results)
+    horizons = sorted({h for r in results.values() for (_, h) in r})
+    lines = []
+    for h in horizons:
+        rows = [n for n in names if (n, h) in results[cands[0]]]
+        lines += [
+            f"### Measured tables, horizon {h}: mean success over the horizon / final gap",
+            "",
+            "| table | best fixed dim | " + " | ".join(c.label for c in cands) + " |",
+            "|---|---|" + "---|" * len(cands),
+        ]
+        for n in rows:
+            cells = [f"{results[c][n, h].success:.2f} / {results[c][n, h].gap:.2f}" for c in cands]
+            lines.append(
+                f"| {n} | {results[cands[0]][n, h].best:.2f} | " + " | ".join(cells) + " |"
+            )
+        means = [np.mean([results[c][n, h].success for n in rows]) for c in cands]
+        worst = [max(results[c][n, h].gap for n in rows) for c in cands]
+        lines.append(
+            "| **mean success / worst gap** | | "
+            + " | ".join(f"{m:.3f} / {w:.2f}" for m, w in zip(means, worst, strict=True))
+            + " |"
+        )
+        lines.append("")
+    return "\n".join(lines)
+
+
 @reports_provenance
 def main(argv: list[str] | None = None) -> int:
     """Print the tables and the chosen rule; exit status 0."""
     parser = argparse.ArgumentParser(prog="python -m benchmarks.bandit_rules", description=__doc__)
     parser.add_argument("--runs", type=int, default=4000, help="runs per scenario row")
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument(
+        "--tables",
+        nargs="+",
+        default=None,
+        metavar="DIR",
+        help="replay every rule on these benchmarks.bandit_protocol outputs instead",
+    )
     args = parser.parse_args(argv)
     if args.runs < 1:
         parser.error("--runs must be >= 1")
+    if args.tables:
+        names, results = replay_tables([load_table(t) for t in args.tables], args.runs, args.seed)
+        print(table_markdown(names, results))
+        print(
+            f"reproduce: python -m benchmarks.bandit_rules --runs {args.runs} --seed {args.seed} "
+            "--tables " + " ".join(args.tables)
+        )
+        return 0
     names, results = run_all(args.runs, args.seed)
     print(markdown(names, results))
     chosen = choose({c: summary(names, r) for c, r in results.items()})

@@ -454,6 +454,37 @@ def test_simulation_reproduces_the_class(cand):
     assert success[0] == wins / 60 and greedy[0] == b.greedy_arm
 
 
+def test_table_replay_is_the_class_on_the_measured_outcomes():
+    """Replayed on a measured table, each run is the class's run on that run's order of the
+    seeds, and horizon 20 of a 60-trial table reads the first 20 trials of the order."""
+    rng = np.random.default_rng(3)
+    table = rng.random((7, 60)) < np.array([0.0, 0.9, 0.7, 0.5, 0.5, 0.4, 0.3])[:, None]
+    q0 = bandit_rules.PRIORS["A"]
+    names, results = bandit_rules.replay_tables([("t", table, q0)], runs=40, seed=2)
+    assert names == ["t"] and set(results) == set(bandit_rules.CANDIDATES)
+    res = results[bandit_rules.DEFAULT]
+    assert res["t", 60].best == pytest.approx(table.mean(axis=1).max())
+    # one run by hand: the default (UCB, deterministic given the outcomes) on a fixed order
+    order = rng.permutation(60)
+    b = ManifoldBandit.from_prior(q0, rule="ucb", seed=0)
+    wins = []
+    for t in order:
+        arm = b.select()
+        wins.append(bool(table[arm, t]))
+        b.record(wins[-1])
+    sim = bandit_rules.run_rule(
+        bandit_rules.DEFAULT,
+        q0[None],
+        (20, 60),
+        np.random.default_rng(0),
+        lambda arm, t: table[arm, order[t]],
+    )
+    assert sim[60][0][0] == np.mean(wins) and sim[20][0][0] == np.mean(wins[:20])
+    assert sim[60][1][0] == b.greedy_arm
+    # the projection-helps table: the default ends on a projecting dim in most runs
+    assert np.mean(np.isin(res["t", 60].greedy, [1, 2])) > 0.7
+
+
 def test_simulation_default_finds_off_and_projection():
     names, results = bandit_rules.run_all(
         60, seed=0, candidates=(bandit_rules.Candidate("paper"), bandit_rules.DEFAULT)

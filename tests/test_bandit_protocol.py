@@ -3,6 +3,7 @@
 import json
 
 import numpy as np
+import pytest
 
 from benchmarks import bandit_protocol
 from gromp_policies.bandit import ManifoldBandit
@@ -76,6 +77,17 @@ def test_tiny_protocol_end_to_end(tmp_path, monkeypatch):
     assert bandit_protocol.main(args) == 0
     assert (out / "outcomes.jsonl").read_text().splitlines() == rows
     assert (out / "tables.md").read_text() == before
+    # the outcome table and the prior are kept, so other rules can be replayed on them
+    from benchmarks import bandit_rules
+
+    label, table, q0 = bandit_rules.load_table(out)
+    assert label == "peg (ours, default, ideal)" and table.shape == (7, 2) and q0.shape == (7,)
+    assert table.tolist() == [summary["table"][str(d)] for d in range(7)]
+    assert bandit_rules.main(["--runs", "5", "--tables", str(out)]) == 0
+    old = {k: v for k, v in summary.items() if k not in ("table", "q0")}
+    (tmp_path / "old.json").write_text(json.dumps(old))
+    with pytest.raises(ValueError, match="no outcome table and prior"):
+        bandit_rules.load_table(tmp_path / "old.json")
 
 
 def test_a_folder_of_another_method_is_refused(tmp_path, monkeypatch):
