@@ -37,7 +37,7 @@ from numpy.typing import ArrayLike, NDArray
 from gromp_envs.tactile.compile import njit as _jit
 
 #: Settings of the ``"lk"`` preset: pyramid levels, patch size, patch stride, iterations.
-LK_SETTINGS: dict[str, int] = {"levels": 2, "patch": 8, "stride": 8, "iterations": 3}
+LK_SETTINGS: dict[str, int] = {"levels": 2, "patch": 8, "stride": 8, "iterations": 2}
 
 
 def patch_starts(size: int, patch: int, stride: int) -> NDArray[np.int64]:
@@ -106,6 +106,8 @@ class FixedReferenceFlow:
             img = _halve(img)
         self._pyr = [np.empty_like(lv[0]) for lv in self._levels]
         self._dense = [np.empty(lv[0].shape + (2,), np.float32) for lv in self._levels]
+        self._acc = [np.empty(lv[0].shape + (3,), np.float32) for lv in self._levels]
+        self._init = [np.zeros((len(lv[5]), len(lv[6]), 2), np.float32) for lv in self._levels]
 
     @property
     def reference(self) -> NDArray[np.uint8]:
@@ -132,11 +134,22 @@ class FixedReferenceFlow:
         coarse = None
         for k in range(self.levels - 1, -1, -1):
             _, tmpl, gx, gy, hinv, ys, xs, P = self._levels[k]
-            init = np.zeros((len(ys), len(xs), 2), np.float32)
+            init = self._init[k]
             if coarse is not None:
                 _sample_init(coarse, ys, xs, P, init)
             _track_and_densify(
-                pyr[k], tmpl, gx, gy, hinv, ys, xs, P, self.iterations, init, self._dense[k]
+                pyr[k],
+                tmpl,
+                gx,
+                gy,
+                hinv,
+                ys,
+                xs,
+                P,
+                self.iterations,
+                init,
+                self._acc[k],
+                self._dense[k],
             )
             coarse = self._dense[k]
         return self._dense[0]
@@ -318,10 +331,10 @@ def _sample_init(coarse, ys, xs, P, init):
 
 
 @_jit
-def _track_and_densify(img, tmpl, gx, gy, hinv, ys, xs, P, iterations, init, dense):
+def _track_and_densify(img, tmpl, gx, gy, hinv, ys, xs, P, iterations, init, acc, dense):
     H, W = img.shape
     ny, nx = ys.shape[0], xs.shape[0]
-    acc = np.zeros((H, W, 3), np.float32)
+    acc[:] = 0.0
     warped = np.empty((P, P), np.float32)
     for i in range(ny):
         for j in range(nx):
