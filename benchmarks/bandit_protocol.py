@@ -4,6 +4,9 @@ trials, the bandit learning the manifold dimension across them.
 ``python -m benchmarks.bandit_protocol --task peg --trials 60 --runs 4 [--dp DIR] [--setting
 ours|paper] [--method default|paper] [--workers 2] [--out DIR]``
 
+``python -m benchmarks.bandit_protocol --versus-dp DIR ... [--horizon 20]``: the bandit runs of
+finished protocols against the DP alone on the same seeds, per task and pooled over them.
+
 The paper's right-hand plots: ``Q(i)`` over the trials, and success over the horizon, next to
 the Diffusion Policy alone and every fixed dimension on the same seeds.
 
@@ -226,6 +229,59 @@ def markdown(summary: dict[str, Any], meta: dict[str, Any]) -> str:
     return "\n".join(lines) + "\n"
 
 
+def versus_dp(
+    summaries: list[dict[str, Any]], horizon: int | None = None
+) -> list[tuple[str, int, stats.PairedComparison]]:
+    """The bandit runs against the Diffusion Policy alone on the same seeds.
+
+    Each replayed run visits the seeds in its own order; its outcome on a seed is paired with
+    the DP alone on that seed. ``horizon`` keeps the first trials of each run's order only (20:
+    the sweep's chain, on seeds of the protocol's own). Rows: per task and run, then pooled over
+    the tasks per run (``"all"``), each a :func:`stats.paired_comparison` (bandit minus DP).
+
+    Raises:
+        ValueError: a summary without its outcome table (written before it was recorded).
+    """
+    rows = []
+    pooled: dict[int, tuple[list[bool], list[bool]]] = {}
+    for s in summaries:
+        if "table" not in s:
+            raise ValueError(f"{s.get('task')}: summary.json has no outcome table; rerun it")
+        dp = s["table"]["None"]
+        for r, run in enumerate(s["runs_detail"]):
+            k = len(run["order"]) if horizon is None else min(horizon, len(run["order"]))
+            mine = [bool(x) for x in run["successes"][:k]]
+            base = [bool(dp[t]) for t in run["order"][:k]]
+            rows.append((s["task"], r, stats.paired_comparison(mine, base)))
+            a, b = pooled.setdefault(r, ([], []))
+            a += mine
+            b += base
+    rows += [("all", r, stats.paired_comparison(a, b)) for r, (a, b) in sorted(pooled.items())]
+    return rows
+
+
+def versus_dp_markdown(rows: list[tuple[str, int, stats.PairedComparison]], horizon) -> str:
+    """:func:`versus_dp` as a Markdown table."""
+    span = "every trial" if horizon is None else f"the first {horizon} trials of each run"
+    lines = [
+        f"Bandit run minus the DP alone on the same seeds ({span}): successes, paired "
+        "difference [95 % Newcombe], exact McNemar p (bandit-only : DP-only)",
+        "",
+        "| task | run | bandit | DP alone | difference |",
+        "|---|---|---|---|---|",
+    ]
+    for task, r, c in rows:
+        n = c.both + c.only_a + c.only_b + c.neither
+        diff = (c.only_a - c.only_b) / n
+        name = f"**{task}**" if task == "all" else task
+        lines.append(
+            f"| {name} | {r} | {c.both + c.only_a}/{n} | {c.both + c.only_b}/{n} | "
+            f"{diff:+.2f} [{c.low:+.2f}, {c.high:+.2f}], p = {c.p_value:.2g} "
+            f"({c.only_a}:{c.only_b}) |"
+        )
+    return "\n".join(lines) + "\n"
+
+
 def plot(runs: list[dict[str, Any]], summary: dict[str, Any], path: Path) -> None:
     """``Q(i)`` over the trials (mean and range over runs) and cumulative success."""
     import matplotlib
@@ -284,7 +340,15 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(
         prog="python -m benchmarks.bandit_protocol", description=__doc__.split("\n\n")[0]
     )
-    parser.add_argument("--task", required=True)
+    parser.add_argument("--task", default=None)
+    parser.add_argument(
+        "--versus-dp",
+        nargs="+",
+        default=None,
+        metavar="DIR",
+        help="print the bandit runs of these protocol outputs against the DP alone, pooled",
+    )
+    parser.add_argument("--horizon", type=int, default=None, help="with --versus-dp")
     parser.add_argument("--trials", type=int, default=60)
     parser.add_argument("--runs", type=int, default=4)
     parser.add_argument("--demos", type=int, default=20)
@@ -298,6 +362,12 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--out", type=Path, default=None)
     parser.add_argument("--data-dir", default="outputs/data")
     args = parser.parse_args(argv)
+    if args.versus_dp:
+        summaries = [json.loads((Path(d) / "summary.json").read_text()) for d in args.versus_dp]
+        print(versus_dp_markdown(versus_dp(summaries, args.horizon), args.horizon))
+        return 0
+    if args.task is None:
+        parser.error("--task is required (or --versus-dp DIR ...)")
     from gromp_policies.diffusion import DiffusionPolicy
 
     from . import pipeline

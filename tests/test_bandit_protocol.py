@@ -46,6 +46,25 @@ def test_replay_gives_each_arm_its_own_outcome_on_the_trials_seed():
     assert "fixed dim 6" in md and "DP alone" in md and "[" in md
 
 
+def test_versus_dp_pairs_each_run_with_the_dp_on_the_same_seeds():
+    dp = [False, False, True, True]
+    summary = {
+        "task": "peg",
+        "table": {"None": dp},
+        # run 0 visits seeds 3, 0, 2, 1: bandit T, T, F, F against DP T, F, T, F
+        "runs_detail": [{"order": [3, 0, 2, 1], "successes": [True, True, False, False]}],
+    }
+    rows = bandit_protocol.versus_dp([summary, {**summary, "task": "usb"}])
+    assert [(t, r) for t, r, _ in rows] == [("peg", 0), ("usb", 0), ("all", 0)]
+    peg, pooled = rows[0][2], rows[-1][2]
+    assert (peg.both, peg.only_a, peg.only_b, peg.neither) == (1, 1, 1, 1)
+    assert pooled.pairs == 8 and (pooled.only_a, pooled.only_b) == (2, 2)
+    first2 = bandit_protocol.versus_dp([summary], horizon=2)[0][2]
+    assert (first2.both, first2.only_a, first2.only_b, first2.neither) == (1, 1, 0, 0)
+    with pytest.raises(ValueError, match="no outcome table"):
+        bandit_protocol.versus_dp([{"task": "peg", "runs_detail": []}])
+
+
 def test_tiny_protocol_end_to_end(tmp_path, monkeypatch):
     monkeypatch.setenv("MUJOCO_GL", "egl")
     out = tmp_path / "bp"
@@ -84,6 +103,7 @@ def test_tiny_protocol_end_to_end(tmp_path, monkeypatch):
     assert label == "peg (ours, default, ideal)" and table.shape == (7, 2) and q0.shape == (7,)
     assert table.tolist() == [summary["table"][str(d)] for d in range(7)]
     assert bandit_rules.main(["--runs", "5", "--tables", str(out)]) == 0
+    assert bandit_protocol.main(["--versus-dp", str(out), str(out), "--horizon", "1"]) == 0
     old = {k: v for k, v in summary.items() if k not in ("table", "q0")}
     (tmp_path / "old.json").write_text(json.dumps(old))
     with pytest.raises(ValueError, match="no outcome table and prior"):
