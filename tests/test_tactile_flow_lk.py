@@ -50,6 +50,15 @@ def test_reference_and_a_uniform_brightness_change_give_no_flow():
     assert np.abs(f.calc(brighter)[8:-8, 8:-8]).max() < 0.05  # the patches are mean-normalised
 
 
+def test_a_frame_smaller_than_the_patch_at_a_coarse_level_is_still_covered():
+    tex = _texture((12, 40))
+    ref = _u8(_crop(tex, (12, 40)))
+    moved = _u8(_crop(ndimage.shift(tex, (0.0, 0.4), order=3, mode="nearest"), (12, 40)))
+    flow = FixedReferenceFlow(ref, levels=2, patch=8).calc(moved)  # coarse level: 6 x 20
+    assert np.all(flow[..., 0] != 0.0)  # every pixel got a patch
+    np.testing.assert_allclose(np.median(flow[2:-2, 4:-4, 0]), 0.4, atol=0.1)
+
+
 def test_patches_cover_the_frame_flush_with_both_borders():
     for size, patch, stride in [(52, 8, 8), (72, 8, 6), (13, 8, 8), (8, 8, 8), (5, 8, 8)]:
         s = patch_starts(size, patch, stride)

@@ -98,9 +98,9 @@ class FixedReferenceFlow:
         self._levels = []  # finest first: (template, gx, gy, hinv, ys, xs) per level
         img = ref.astype(np.float32)
         for _ in range(self.levels):
-            ys = patch_starts(img.shape[0], self.patch, self.stride)
-            xs = patch_starts(img.shape[1], self.patch, self.stride)
-            P = min(self.patch, img.shape[0], img.shape[1])
+            P = min(self.patch, img.shape[0], img.shape[1])  # smaller on a tiny coarse level
+            ys = patch_starts(img.shape[0], P, self.stride)
+            xs = patch_starts(img.shape[1], P, self.stride)
             tmpl, gx, gy, hinv = _prepare_patches(img, ys, xs, P)
             self._levels.append((img, tmpl, gx, gy, hinv, ys, xs, P))
             img = _halve(img)
