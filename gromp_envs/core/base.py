@@ -123,11 +123,8 @@ class GrompEnv(
             the previous command.
         tactile: Tactile pipeline of the sensor: ``"flow"`` (optical flow on rendered gel
             images, as the paper) or ``"direct"`` (displacement field straight from the gel model).
-        flow_preset: Optical flow of the ``"flow"`` pipeline
-            (:data:`gromp_envs.tactile.flow.FLOW_PRESETS`): ``"gelslim"`` (default, OpenCV DIS)
-            or ``"lk"``, the fixed-reference Lucas-Kanade (more accurate on the gel and cheaper,
-            see ``benchmarks.flow_presets``; not the registered default because every table of
-            record was measured with DIS).
+        flow_preset: Optical flow of ``"flow"`` (:data:`gromp_envs.tactile.flow.FLOW_PRESETS`):
+            ``"gelslim"`` (default, OpenCV DIS) or ``"lk"`` (``benchmarks.flow_presets``).
         obs_tactile_rgb: Add the raw gel images ``"tactile_rgb"`` to the observation.
         control_dt: Control period (s); each step runs ``control_dt / timestep`` substeps.
         timestep: Physics timestep (s), at most 2 ms.
