@@ -252,36 +252,52 @@ def _bilinear(img, y, x):
 
 
 @_jit
-def _warp_patch(img, y0, x0, u, v, warped):
-    """``img`` sampled bilinearly at ``(y0 + a + v, x0 + b + u)`` into ``warped`` ``(P, P)``;
-    returns its mean. One translation per patch, so the interpolation weights are shared."""
-    H, W = img.shape
-    P = warped.shape[0]
+def _shift_weights(H, W, P, y0, x0, u, v):
+    """The bilinear sampling of a ``P x P`` patch at ``(y0, x0)`` moved by ``(u, v)`` in an
+    ``H x W`` frame: integer offsets ``(iy, ix)``, the four weights (one translation per patch,
+    so they are shared by its pixels) and whether every tap lies inside the frame."""
     fy0, fx0 = np.floor(v), np.floor(u)
     iy, ix = int(fy0), int(fx0)
     fy, fx = v - fy0, u - fx0
-    w00, w01 = (1.0 - fy) * (1.0 - fx), (1.0 - fy) * fx
-    w10, w11 = fy * (1.0 - fx), fy * fx
+    inside = y0 + iy >= 0 and x0 + ix >= 0 and y0 + iy + P < H and x0 + ix + P < W
+    return (
+        iy,
+        ix,
+        (1.0 - fy) * (1.0 - fx),
+        (1.0 - fy) * fx,
+        fy * (1.0 - fx),
+        fy * fx,
+        inside,
+    )
+
+
+@_jit
+def _taps(img, r0, c0, w00, w01, w10, w11):
+    """``img`` interpolated at the 2 x 2 taps from ``(r0, c0)`` (no bounds checks)."""
+    return (
+        w00 * img[r0, c0]
+        + w01 * img[r0, c0 + 1]
+        + w10 * img[r0 + 1, c0]
+        + w11 * img[r0 + 1, c0 + 1]
+    )
+
+
+@_jit
+def _warp_patch(img, y0, x0, u, v, warped):
+    """``img`` sampled bilinearly at ``(y0 + a + v, x0 + b + u)`` into ``warped`` ``(P, P)``;
+    returns its mean."""
+    H, W = img.shape
+    P = warped.shape[0]
+    iy, ix, w00, w01, w10, w11, inside = _shift_weights(H, W, P, y0, x0, u, v)
     m = 0.0
-    if y0 + iy >= 0 and x0 + ix >= 0 and y0 + iy + P < H and x0 + ix + P < W:
-        for a in range(P):
-            r0 = y0 + iy + a
-            for b in range(P):
-                c0 = x0 + ix + b
-                w = (
-                    w00 * img[r0, c0]
-                    + w01 * img[r0, c0 + 1]
-                    + w10 * img[r0 + 1, c0]
-                    + w11 * img[r0 + 1, c0 + 1]
-                )
-                warped[a, b] = w
-                m += w
-    else:
-        for a in range(P):
-            for b in range(P):
+    for a in range(P):
+        for b in range(P):
+            if inside:
+                w = _taps(img, y0 + iy + a, x0 + ix + b, w00, w01, w10, w11)
+            else:
                 w = _bilinear(img, y0 + a + v, x0 + b + u)
-                warped[a, b] = w
-                m += w
+            warped[a, b] = w
+            m += w
     return m / (P * P)
 
 
@@ -291,31 +307,16 @@ def _gradient_dot(img, y0, x0, u, v, gx, gy):
     (bilinear), in one pass."""
     H, W = img.shape
     P = gx.shape[0]
-    fy0, fx0 = np.floor(v), np.floor(u)
-    iy, ix = int(fy0), int(fx0)
-    fy, fx = v - fy0, u - fx0
-    w00, w01 = (1.0 - fy) * (1.0 - fx), (1.0 - fy) * fx
-    w10, w11 = fy * (1.0 - fx), fy * fx
+    iy, ix, w00, w01, w10, w11, inside = _shift_weights(H, W, P, y0, x0, u, v)
     bx = by = 0.0
-    if y0 + iy >= 0 and x0 + ix >= 0 and y0 + iy + P < H and x0 + ix + P < W:
-        for a in range(P):
-            r0 = y0 + iy + a
-            for b in range(P):
-                c0 = x0 + ix + b
-                w = (
-                    w00 * img[r0, c0]
-                    + w01 * img[r0, c0 + 1]
-                    + w10 * img[r0 + 1, c0]
-                    + w11 * img[r0 + 1, c0 + 1]
-                )
-                bx += gx[a, b] * w
-                by += gy[a, b] * w
-    else:
-        for a in range(P):
-            for b in range(P):
+    for a in range(P):
+        for b in range(P):
+            if inside:
+                w = _taps(img, y0 + iy + a, x0 + ix + b, w00, w01, w10, w11)
+            else:
                 w = _bilinear(img, y0 + a + v, x0 + b + u)
-                bx += gx[a, b] * w
-                by += gy[a, b] * w
+            bx += gx[a, b] * w
+            by += gy[a, b] * w
     return bx, by
 
 
