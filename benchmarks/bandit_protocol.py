@@ -271,7 +271,7 @@ def versus_dp_markdown(rows: list[tuple[str, int, stats.PairedComparison]], hori
         "|---|---|---|---|---|",
     ]
     for task, r, c in rows:
-        n = c.both + c.only_a + c.only_b + c.neither
+        n = c.pairs
         diff = (c.only_a - c.only_b) / n
         name = f"**{task}**" if task == "all" else task
         lines.append(

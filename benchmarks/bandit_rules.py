@@ -252,23 +252,34 @@ def choose(summaries: dict[Candidate, dict[str, float]]) -> Candidate:
     return min(near, key=lambda c: summaries[c]["worst gap 60"])
 
 
+def _grid(
+    title: str,
+    heads: tuple[str, str],
+    rows: list[str],
+    h: int,
+    results: dict[Candidate, dict[tuple[str, int], Result]],
+) -> list[str]:
+    """One horizon's table: a row per scenario or measured table, ``success / gap`` per rule."""
+    cands = list(results)
+    lines = [
+        f"### {title}",
+        "",
+        f"| {heads[0]} | {heads[1]} | " + " | ".join(c.label for c in cands) + " |",
+        "|---|---|" + "---|" * len(cands),
+    ]
+    for n in rows:
+        cells = [f"{results[c][n, h].success:.2f} / {results[c][n, h].gap:.2f}" for c in cands]
+        lines.append(f"| {n} | {results[cands[0]][n, h].best:.2f} | " + " | ".join(cells) + " |")
+    return lines
+
+
 def markdown(names: list[str], results: dict[Candidate, dict[tuple[str, int], Result]]) -> str:
     """The per-scenario tables (success / final gap per rule) and the summary table."""
     cands = list(results)
     lines = []
     for h in HORIZONS:
-        lines += [
-            f"### Horizon {h}: mean success over the horizon / final gap",
-            "",
-            "| scenario | best p | " + " | ".join(c.label for c in cands) + " |",
-            "|---|---|" + "---|" * len(cands),
-        ]
-        for n in names:
-            cells = [f"{results[c][n, h].success:.2f} / {results[c][n, h].gap:.2f}" for c in cands]
-            lines.append(
-                f"| {n} | {results[cands[0]][n, h].best:.2f} | " + " | ".join(cells) + " |"
-            )
-        lines.append("")
+        title = f"Horizon {h}: mean success over the horizon / final gap"
+        lines += _grid(title, ("scenario", "best p"), names, h, results) + [""]
     summaries = {c: summary(names, r) for c, r in results.items()}
     chosen = choose(summaries)
     cols = [f"{w} {h}" for w in ("worst gap", "mean success") for h in HORIZONS]
@@ -354,17 +365,8 @@ def table_markdown(
     lines = []
     for h in horizons:
         rows = [n for n in names if (n, h) in results[cands[0]]]
-        lines += [
-            f"### Measured tables, horizon {h}: mean success over the horizon / final gap",
-            "",
-            "| table | best fixed dim | " + " | ".join(c.label for c in cands) + " |",
-            "|---|---|" + "---|" * len(cands),
-        ]
-        for n in rows:
-            cells = [f"{results[c][n, h].success:.2f} / {results[c][n, h].gap:.2f}" for c in cands]
-            lines.append(
-                f"| {n} | {results[cands[0]][n, h].best:.2f} | " + " | ".join(cells) + " |"
-            )
+        title = f"Measured tables, horizon {h}: mean success over the horizon / final gap"
+        lines += _grid(title, ("table", "best fixed dim"), rows, h, results)
         means = [np.mean([results[c][n, h].success for n in rows]) for c in cands]
         worst = [max(results[c][n, h].gap for n in rows) for c in cands]
         lines.append(
