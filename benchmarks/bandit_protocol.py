@@ -2,7 +2,8 @@
 trials, the bandit learning the manifold dimension across them.
 
 ``python -m benchmarks.bandit_protocol --task peg --trials 60 --runs 4 [--dp DIR] [--setting
-ours|paper] [--method default|paper] [--workers 2] [--out DIR]``
+ours|paper] [--method default|paper] [--projection hard|tube] [--tube-quantile Q] [--workers 2]
+[--out DIR]``
 
 ``python -m benchmarks.bandit_protocol --versus-dp DIR ... [--horizon 20]``: the bandit runs of
 finished protocols against the DP alone on the same seeds, per task and pooled over them.
@@ -14,9 +15,10 @@ How it runs: one Diffusion Policy is trained on ``--demos`` demonstrations of th
 (``ours``: the quick profile's object-frame DP on the tactile estimate, clean demonstrations;
 ``paper``: the paper's DP on shear and proprioception in the tool frame, kinesthetic
 demonstrations), or loaded with ``--dp``. The task manifold is fitted on the same
-demonstrations (``--method default``: the package's GrOMP; ``paper``: the paper's method and
-bandit exactly), and the bandit's prior on the first ``prior_demos``. Every fixed dimension
-``0..6`` and the policy alone then run on the ``--trials`` seeds with
+demonstrations (``--method default``: the package's GrOMP, its projection changed by
+``--projection`` / ``--tube-quantile`` to compare others on the same seeds; ``paper``: the
+paper's method and bandit exactly), and the bandit's prior on the first ``prior_demos``. Every
+fixed dimension ``0..6`` and the policy alone then run on the ``--trials`` seeds with
 :func:`benchmarks.pipeline.run_trial` (the sweep's one trial function). A trial is a
 deterministic function of its seed and dimension (the env, the estimator and the diffusion
 noise are seeded by the trial seed), so a bandit run is *replayed* exactly from that table: at
@@ -311,6 +313,19 @@ def plot(runs: list[dict[str, Any]], summary: dict[str, Any], path: Path) -> Non
     plt.close(fig)
 
 
+def method_options(args: argparse.Namespace) -> dict[str, Any]:
+    """``TaskManifold.fit`` options that ``--projection`` / ``--tube-quantile`` change in the
+    default method (empty: the package's default GrOMP)."""
+    options: dict[str, Any] = {}
+    if args.projection is not None:
+        options["projection"] = args.projection
+    if args.tube_quantile is not None:
+        options["tube_quantile"] = float(args.tube_quantile)
+    if options and args.method == "paper":
+        raise ValueError("--projection and --tube-quantile change the default method, not 'paper'")
+    return options
+
+
 def protocol_identity(args: argparse.Namespace, config: Any, policy: Any) -> dict[str, Any]:
     """What an outcome of the protocol depends on besides its key: the task, setting, method,
     demonstrations, seed, profile, rung, judge version, the env's physics digest and the
@@ -324,6 +339,7 @@ def protocol_identity(args: argparse.Namespace, config: Any, policy: Any) -> dic
         "task": args.task,
         "setting": args.setting,
         "method": args.method,
+        "fit_options": method_options(args),
         "demos": args.demos,
         "seed": args.seed,
         "profile": args.profile,
@@ -354,6 +370,18 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--demos", type=int, default=20)
     parser.add_argument("--setting", choices=sorted(SETTINGS), default="ours")
     parser.add_argument("--method", choices=("default", "paper"), default="default")
+    parser.add_argument(
+        "--projection",
+        choices=("hard", "tube"),
+        default=None,
+        help="the default method with this projection (default: the package's)",
+    )
+    parser.add_argument(
+        "--tube-quantile",
+        type=float,
+        default=None,
+        help="the default method with this tube quantile (default: the package's)",
+    )
     parser.add_argument("--dp", default=None, help="a saved Diffusion Policy (else trained)")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--profile", default="quick", help="sweep profile (tiny: for tests)")
@@ -378,11 +406,13 @@ def main(argv: list[str] | None = None) -> int:
         raise ValueError(f"unknown task {args.task!r}; choose from {sorted(TASK_ENV_IDS)}")
     if args.trials < 2 or args.runs < 1:
         raise ValueError("--trials must be >= 2 and --runs >= 1")
+    fit_options = method_options(args)
     config = protocol_config(
         args.task, args.setting, args.demos, args.trials, args.seed, args.profile, args.realism
     )
     rung = "" if config.realism == "ideal" else f"-{config.realism}"
-    out = args.out or Path("outputs") / f"bandit-{args.task}-{args.setting}-{args.method}{rung}"
+    label = args.method + "".join(f"-{k}{v}" for k, v in sorted(fit_options.items()))
+    out = args.out or Path("outputs") / f"bandit-{args.task}-{args.setting}-{label}{rung}"
     out.mkdir(parents=True, exist_ok=True)
     log = lambda *a: print(*a, file=sys.stderr, flush=True)  # noqa: E731
     pool = pipeline.ensure_demos(args.task, config, args.data_dir)
@@ -412,8 +442,10 @@ def main(argv: list[str] | None = None) -> int:
     spec = resolve_arm("gromp-paper" if paper else "gromp", config)
     meta_task = {"task": args.task, "env_id": TASK_ENV_IDS[args.task]}
     trajectories = list(pool.trajectories)
-    manifold = fit_arm_manifold(trajectories, spec.variant, "object", paper, meta_task)
-    prior = fit_arm_manifold(trajectories[: config.prior_demos], spec.variant, "object", paper)
+    manifold = fit_arm_manifold(trajectories, spec.variant, "object", paper, meta_task, fit_options)
+    prior = fit_arm_manifold(
+        trajectories[: config.prior_demos], spec.variant, "object", paper, None, fit_options
+    )
     seeds = [derive_seed(config, "protocol", args.task, t) for t in range(args.trials)]
     _STATE.update(
         task=args.task,
@@ -462,6 +494,7 @@ def main(argv: list[str] | None = None) -> int:
         "task": args.task,
         "setting": args.setting,
         "method": args.method,
+        "fit_options": fit_options,
         "realism": config.realism,
         "rule": "paper" if paper else config.bandit_rule,
         "trials": args.trials,

@@ -214,13 +214,17 @@ def fit_arm_manifold(
     frame: str = "object",
     paper: bool = True,
     metadata: dict[str, Any] | None = None,
+    fit_options: dict[str, Any] | None = None,
 ):
     """``TaskManifold.fit`` on pose trajectories (final poses included): the paper's method
-    (``paper``) or the package's default projection and spin handling on ``variant``; the
-    held-out coverage check is run separately where it is reported (:func:`_coverage_warning`)."""
+    (``paper``) or the package's default projection and spin handling on ``variant``, changed by
+    ``fit_options`` (e.g. ``{"tube_quantile": 0.0}``; not with ``paper``); the held-out coverage
+    check is run separately where it is reported (:func:`_coverage_warning`)."""
     from gromp_policies.manifold import PAPER, TaskManifold
 
-    options = dict(PAPER, variant=variant) if paper else {"variant": variant}
+    if paper and fit_options:
+        raise ValueError(f"the paper's method is exact: no fit options ({fit_options})")
+    options = dict(PAPER, variant=variant) if paper else {"variant": variant, **(fit_options or {})}
     return TaskManifold.fit(
         list(trajectories), frame=frame, tolerance=None, metadata=metadata, **options
     )

@@ -114,6 +114,7 @@ from gromp_policies.manifold_spin import spin_spread as spin_spread
 from gromp_policies.manifold_tube import (
     DEFAULT_TUBE_BINS,
     DEFAULT_TUBE_MARGIN,
+    DEFAULT_TUBE_QUANTILE,
     PROJECTIONS,
     Tube,
     check_projection,
@@ -176,8 +177,12 @@ class TaskManifold(ManifoldFitMethods, ManifoldProjectionMethods, ManifoldFileMe
     _fusable = True
     #: Whether ``projection="tube"`` applies (single-chart PGA variants).
     _tube_capable = True
-    #: ``(tube_bins, tube_margin)`` a refit uses (set by :meth:`fit`).
-    _tube_options: tuple[int, float] = (DEFAULT_TUBE_BINS, DEFAULT_TUBE_MARGIN)
+    #: ``(tube_bins, tube_margin, tube_quantile)`` a refit uses (set by :meth:`fit`).
+    _tube_options: tuple[int, float, float] = (
+        DEFAULT_TUBE_BINS,
+        DEFAULT_TUBE_MARGIN,
+        DEFAULT_TUBE_QUANTILE,
+    )
 
     def __init__(
         self,

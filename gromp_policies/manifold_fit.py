@@ -36,6 +36,7 @@ from gromp_policies.manifold_spin import check_axis, despin, spin_spread
 from gromp_policies.manifold_tube import (
     DEFAULT_TUBE_BINS,
     DEFAULT_TUBE_MARGIN,
+    DEFAULT_TUBE_QUANTILE,
     check_projection,
     fit_tubes,
 )
@@ -79,12 +80,14 @@ def _fit_episodes(
     options: dict[str, Any],
 ) -> TaskManifold:
     """Fit ``variant`` on checked episodes; ``options`` holds the variant's own options and
-    ``projection``, ``spin_axis`` (resolved: None or an axis), ``tube_bins``, ``tube_margin``."""
+    ``projection``, ``spin_axis`` (resolved: None or an axis), ``tube_bins``, ``tube_margin``,
+    ``tube_quantile``."""
     opts = dict(options)
     projection = opts.pop("projection", "hard")
     axis = opts.pop("spin_axis", None)
     bins = opts.pop("tube_bins", DEFAULT_TUBE_BINS)
     margin = opts.pop("tube_margin", DEFAULT_TUBE_MARGIN)
+    quantile = opts.pop("tube_quantile", DEFAULT_TUBE_QUANTILE)
     if axis is not None:
         a, reference = split_spin(axis)
         episodes = [despin(e, a, reference)[0] for e in episodes]
@@ -92,9 +95,9 @@ def _fit_episodes(
     tube = None
     if projection == "tube":
         Y = m.normalized_twists @ m.components
-        tube = fit_tubes(Y, Y[m.episode_ends - 1].mean(axis=0), bins, margin)
+        tube = fit_tubes(Y, Y[m.episode_ends - 1].mean(axis=0), bins, margin, quantile)
     m._set_projection(projection, tube, axis)
-    m._tube_options = (bins, margin)
+    m._tube_options = (bins, margin, quantile)
     return m
 
 
@@ -150,6 +153,7 @@ class ManifoldFitMethods:
         variant_options: Mapping[str, Any] | None = None,
         tube_bins: int = DEFAULT_TUBE_BINS,
         tube_margin: float = DEFAULT_TUBE_MARGIN,
+        tube_quantile: float = DEFAULT_TUBE_QUANTILE,
         tolerance: float | None = DEFAULT_TOLERANCE,
         max_iter: int = KARCHER_MAX_ITER,
         tol: float = KARCHER_TOL,
@@ -193,6 +197,9 @@ class ManifoldFitMethods:
             tube_bins: progress bins of the tube (``projection="tube"``).
             tube_margin: widening of the tube beyond the demonstrations' range, as a fraction
                 of its width (``projection="tube"``).
+            tube_quantile: ``q`` in ``[0, 0.5)``: at each progress the tube spans the
+                ``[q, 1 - q]`` quantiles of the demonstrated coordinates (``0``: all of them;
+                ``projection="tube"``, see :mod:`gromp_policies.manifold_tube`).
             tolerance: held-out check (see :meth:`coverage`): with two or more trajectories, a
                 :class:`ManifoldCoverageWarning` is issued when the prior's dimension
                 (:attr:`best_dim`) moves held-out final poses by more than ``tolerance``
@@ -253,7 +260,11 @@ class ManifoldFitMethods:
             )
         axis = _resolve_spin(episodes, spin_axis)
         options.update(
-            projection=projection, spin_axis=axis, tube_bins=tube_bins, tube_margin=tube_margin
+            projection=projection,
+            spin_axis=axis,
+            tube_bins=tube_bins,
+            tube_margin=tube_margin,
+            tube_quantile=tube_quantile,
         )
         m = _fit_episodes(episodes, variant, frame, max_iter, tol, options)
         meta = dict(metadata or {})
@@ -316,12 +327,13 @@ class ManifoldFitMethods:
 
         ``episodes`` are ``(T_i, 4, 4)`` pose arrays (the coverage check's training folds).
         """
-        bins, margin = self._tube_options
+        bins, margin, quantile = self._tube_options
         options = self._options() | {
             "projection": self.projection,
             "spin_axis": self.spin_frame,
             "tube_bins": bins,
             "tube_margin": margin,
+            "tube_quantile": quantile,
         }
         return _fit_episodes(
             episodes, self.variant, self.frame, KARCHER_MAX_ITER, KARCHER_TOL, options

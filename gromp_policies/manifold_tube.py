@@ -14,16 +14,20 @@ scatter over:
    goal-anchored manifold) in the kept coordinates only, so a pose pushed off the manifold keeps
    its progress (and its tube) instead of sliding into the wider tube of an earlier phase;
 2. ``K`` progress bins of equal size (:func:`~gromp_policies.manifold_phase.progress_phases`),
-   and per bin and axis the demonstrations' range ``[lo, hi]`` (widened to contain 0, so the
-   sub-manifold itself is inside), taken over the bin and its two neighbours, then widened on
-   each side by ``margin`` times its width (one tube per dim; ``i = 0`` has one bin);
+   and per bin and axis the demonstrations' range ``[lo, hi]``: the ``quantile`` ``q`` and
+   ``1 - q`` of their coordinates in the bin and its two neighbours (``q = 0``: all of them),
+   widened to contain 0, so the sub-manifold itself is inside, then on each side by ``margin``
+   times its width (one tube per dim; ``i = 0`` has one bin);
 3. the bounds at a pose's progress, piecewise-linear between bin centres (constant beyond);
 4. projection at dim ``i``: coordinates ``0..i-1`` are kept, coordinates ``i..5`` are clamped into
    their bounds, ``y'_j = clip(y_j, lo_j(rho_i), hi_j(rho_i))``.
 
-Properties (tested): every demonstrated pose is left exactly where it is at every dim (each lies
-inside the bounds of its own and its neighbours' bins, and the bounds interpolate between bins
-that both contain it); with zero-width bounds it is the hard projection; a pose is never moved
+Properties (tested): with ``q = 0`` every demonstrated pose is left exactly where it is at every
+dim (each lies inside the bounds of its own and its neighbours' bins, and the bounds interpolate
+between bins that both contain it); with ``q > 0`` the outer ``q`` of the demonstrations on each
+side of every axis are pulled in, so scatter that few demonstrations share (a slip, an outlier)
+does not widen the tube, and the bounds nest inside those of every smaller ``q``; with
+zero-width bounds it is the hard projection; a pose is never moved
 further from the sub-manifold (each clamped coordinate moves towards 0 or stays); it is
 continuous in the pose; ``i = 6`` is the identity.
 """
@@ -39,6 +43,8 @@ from numpy.typing import ArrayLike, NDArray
 DEFAULT_TUBE_BINS = 8
 #: Widening of each bin's range on each side, as a fraction of its width.
 DEFAULT_TUBE_MARGIN = 0.25
+#: Quantile ``q`` of the demonstrated coordinates a bin's range spans (``[q, 1 - q]``; 0: all).
+DEFAULT_TUBE_QUANTILE = 0.0
 #: Projection modes of a task manifold: the paper's hard projection and the tube.
 PROJECTIONS: tuple[str, ...] = ("hard", "tube")
 
@@ -117,9 +123,10 @@ def fit_tubes(
     goal: ArrayLike,
     n_bins: int = DEFAULT_TUBE_BINS,
     margin: float = DEFAULT_TUBE_MARGIN,
+    quantile: float = DEFAULT_TUBE_QUANTILE,
 ) -> tuple[Tube, ...]:
     """The tubes of dims ``0..5`` (progress in their kept coordinates), see :func:`fit_tube`."""
-    return tuple(fit_tube(Y, goal, n_bins, margin, n_lead=i) for i in range(6))
+    return tuple(fit_tube(Y, goal, n_bins, margin, n_lead=i, quantile=quantile) for i in range(6))
 
 
 def fit_tube(
@@ -128,33 +135,37 @@ def fit_tube(
     n_bins: int = DEFAULT_TUBE_BINS,
     margin: float = DEFAULT_TUBE_MARGIN,
     n_lead: int = 6,
+    quantile: float = DEFAULT_TUBE_QUANTILE,
 ) -> Tube:
     """The tube of demonstrated coordinates ``Y`` ``(N, 6)`` around the goal ``goal`` ``(6,)``,
     progress measured in the first ``n_lead`` coordinates.
 
+    A bin's range on each axis is ``[Q_q, Q_{1-q}]`` of the coordinates in the bin and its two
+    neighbours (``quantile = q``; ``q = 0`` is their minimum and maximum), widened to contain 0
+    and then by ``margin`` times its width on each side.
+
     Raises:
-        ValueError: on a bad ``n_bins`` or ``margin``.
+        ValueError: on a bad ``n_bins``, ``margin`` or ``quantile``.
     """
     from gromp_policies.manifold_phase import progress_phases
 
     if not (np.isfinite(margin) and margin >= 0):
         raise ValueError(f"tube margin must be a non-negative number, got {margin!r}")
+    if isinstance(quantile, bool) or not (
+        isinstance(quantile, int | float | np.floating) and 0.0 <= quantile < 0.5
+    ):
+        raise ValueError(f"tube quantile must be a number in [0, 0.5), got {quantile!r}")
     Y = np.asarray(Y, dtype=np.float64)
     goal = np.asarray(goal, dtype=np.float64)
     rho = np.linalg.norm(Y[:, :n_lead] - goal[:n_lead], axis=1)
     _, labels, centres = progress_phases(rho, n_bins if n_lead > 0 else 1)
     K = len(centres)
-    lo = np.zeros((K, 6))
-    hi = np.zeros((K, 6))
+    lo_n = np.zeros((K, 6))
+    hi_n = np.zeros((K, 6))
     for k in range(K):
-        sel = Y[labels == k]
-        lo[k] = np.minimum(sel.min(axis=0), 0.0)
-        hi[k] = np.maximum(sel.max(axis=0), 0.0)
-    lo_n, hi_n = lo.copy(), hi.copy()
-    for k in range(K):
-        nb = slice(max(k - 1, 0), min(k + 2, K))
-        lo_n[k] = lo[nb].min(axis=0)
-        hi_n[k] = hi[nb].max(axis=0)
+        sel = Y[np.abs(labels - k) <= 1]  # the bin and its two neighbours
+        lo_n[k] = np.minimum(np.quantile(sel, quantile, axis=0), 0.0)
+        hi_n[k] = np.maximum(np.quantile(sel, 1.0 - quantile, axis=0), 0.0)
     width = hi_n - lo_n
     return Tube(centres, lo_n - margin * width, hi_n + margin * width, goal, n_lead)
 

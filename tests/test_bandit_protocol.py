@@ -124,3 +124,8 @@ def test_a_folder_of_another_method_is_refused(tmp_path, monkeypatch):
     assert ident["method"] == "default" and len(ident["policy"]) == 16
     with pytest.raises(ValueError, match="method: 'default' -> 'paper'"):
         bandit_protocol.main([*args, "--method", "paper"])
+    # another projection of the default method is another identity too
+    with pytest.raises(ValueError, match="fit_options"):
+        bandit_protocol.main([*args, "--tube-quantile", "0.0"])
+    with pytest.raises(ValueError, match="change the default method, not 'paper'"):
+        bandit_protocol.main([*args, "--method", "paper", "--projection", "hard"])

@@ -135,6 +135,54 @@ def test_tube_is_continuous_and_bounds_interpolate():
         Tube(np.array([0.0]), np.ones((1, 6)), np.ones((1, 6)), np.zeros(6))
 
 
+def test_quantile_zero_is_the_demonstrations_full_range():
+    rng = np.random.default_rng(5)
+    Y = rng.normal(0, 1, (300, 6)) * [1.0, 0.5, 0.2, 0.1, 0.1, 0.05]
+    tube = fit_tube(Y, np.zeros(6), n_bins=5, margin=0.0, n_lead=2, quantile=0.0)
+    from gromp_policies.manifold_phase import progress_phases
+
+    _, labels, _ = progress_phases(np.linalg.norm(Y[:, :2], axis=1), 5)
+    for k in range(len(tube.centres)):
+        sel = Y[np.abs(labels - k) <= 1]
+        np.testing.assert_array_equal(tube.lower[k], np.minimum(sel.min(axis=0), 0.0))
+        np.testing.assert_array_equal(tube.upper[k], np.maximum(sel.max(axis=0), 0.0))
+
+
+def test_quantile_tube_nests_inside_the_full_range_and_narrows_with_q():
+    Y = np.random.default_rng(6).normal(0, 1, (500, 6))
+    tubes = [fit_tube(Y, np.zeros(6), 6, 0.0, 3, quantile=q) for q in (0.0, 0.1, 0.25, 0.45)]
+    for wide, narrow in zip(tubes, tubes[1:]):
+        assert np.all(narrow.lower >= wide.lower) and np.all(narrow.upper <= wide.upper)
+    assert np.all(tubes[-1].upper - tubes[-1].lower < 0.5 * (tubes[0].upper - tubes[0].lower))
+    # independent reference: numpy's percentile of the pooled bin samples
+    k = 2
+    from gromp_policies.manifold_phase import progress_phases
+
+    _, labels, _ = progress_phases(np.linalg.norm(Y[:, :3], axis=1), 6)
+    sel = Y[np.abs(labels - k) <= 1]
+    np.testing.assert_allclose(tubes[2].upper[k], np.maximum(np.percentile(sel, 75, axis=0), 0))
+
+
+def test_quantile_tube_pulls_in_an_outlying_demonstration_the_full_range_keeps():
+    eps = approach_demos()
+    outlier = eps[0] @ se3_exp(np.array([0, 0, 0, 0.02, -0.02, 0.0]))  # 28 mm to the side
+    eps = [*eps[1:], outlier]
+    full = TaskManifold.fit(eps, projection="tube", tube_quantile=0.0, tolerance=None)
+    inner = TaskManifold.fit(eps, projection="tube", tube_quantile=0.25, tolerance=None)
+    np.testing.assert_allclose(full.project(outlier, 1), outlier, atol=1e-9)
+    moved = np.linalg.norm(inner.project(outlier, 1)[:, :3, 3] - outlier[:, :3, 3], axis=1)
+    assert moved.max() > 5e-3
+    # the quantile survives a refit (the held-out check refits per fold)
+    assert inner.refit(eps)._tube_options == inner._tube_options
+    assert inner._tube_options[2] == 0.25
+
+
+@pytest.mark.parametrize("q", [0.5, -0.1, 1.0, float("nan"), True, "0.2"])
+def test_bad_tube_quantile_is_refused(q):
+    with pytest.raises(ValueError, match="tube quantile must be a number in"):
+        TaskManifold.fit(approach_demos(), projection="tube", tube_quantile=q, tolerance=None)
+
+
 def test_tube_round_trips_and_phase_refuses_it(tmp_path):
     eps = approach_demos()
     m = TaskManifold.fit(eps, projection="tube", tolerance=None)
