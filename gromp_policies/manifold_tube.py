@@ -44,7 +44,7 @@ DEFAULT_TUBE_BINS = 8
 #: Widening of each bin's range on each side, as a fraction of its width.
 DEFAULT_TUBE_MARGIN = 0.25
 #: Quantile ``q`` of the demonstrated coordinates a bin's range spans (``[q, 1 - q]``; 0: all).
-DEFAULT_TUBE_QUANTILE = 0.0
+DEFAULT_TUBE_QUANTILE = 0.1
 #: Projection modes of a task manifold: the paper's hard projection and the tube.
 PROJECTIONS: tuple[str, ...] = ("hard", "tube")
 

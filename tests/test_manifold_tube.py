@@ -15,7 +15,7 @@ from gromp_policies.manifold import (
     TaskManifold,
 )
 from gromp_policies.manifold_spin import despin, respin, spin_spread, swing_twist
-from gromp_policies.manifold_tube import Tube, fit_tube
+from gromp_policies.manifold_tube import DEFAULT_TUBE_QUANTILE, Tube, fit_tube
 
 GOAL = se3_exp(np.array([0.1, -0.2, 1.0, 0.3, 0.05, 0.1]))
 
@@ -60,9 +60,9 @@ def test_defaults_are_the_goal_tube_and_paper_is_the_paper():
 
 
 @pytest.mark.parametrize("variant", ["paper", "goal"])
-def test_tube_leaves_every_demonstrated_pose_where_it_is(variant):
+def test_full_range_tube_leaves_every_demonstrated_pose_where_it_is(variant):
     eps = approach_demos()
-    m = TaskManifold.fit(eps, variant, projection="tube", tolerance=None)
+    m = TaskManifold.fit(eps, variant, projection="tube", tube_quantile=0.0, tolerance=None)
     hard = TaskManifold.fit(eps, variant, projection="hard", tolerance=None)
     T = np.concatenate(eps)
     for dim in range(7):
@@ -133,6 +133,19 @@ def test_tube_is_continuous_and_bounds_interpolate():
     np.testing.assert_array_equal(one.bounds(y_off)[0], one.bounds(y)[0])
     with pytest.raises(ValueError, match="lower <= 0 <= upper"):
         Tube(np.array([0.0]), np.ones((1, 6)), np.ones((1, 6)), np.zeros(6))
+
+
+def test_default_tube_spans_the_central_80_percent():
+    assert DEFAULT_TUBE_QUANTILE == 0.1
+    eps = approach_demos()
+    m = TaskManifold.fit(eps, tolerance=None)
+    assert m._tube_options[2] == DEFAULT_TUBE_QUANTILE
+    T = np.concatenate(eps)
+    # most demonstrated poses stay put; the rest move by less than the demos' own scatter
+    moved = np.linalg.norm(m.project(T, 1)[:, :3, 3] - T[:, :3, 3], axis=1)
+    assert np.mean(moved < 1e-9) > 0.5
+    spread = np.linalg.norm(T[:, :3, 3] - T[:, :3, 3].mean(axis=0), axis=1).max()
+    assert 0 < moved.max() < spread
 
 
 def test_quantile_zero_is_the_demonstrations_full_range():
@@ -230,7 +243,8 @@ def test_multi_turn_motion_is_measured_warned_for_the_paper_and_factored_by_defa
     # dim 1 is the descent along the screw axis, not a turn
     assert np.argmax(np.abs(m.components[:, 0])) == 5
     T = np.concatenate(eps)
-    np.testing.assert_allclose(m.project(T, 1), T, atol=1e-9)  # tube: demos stay put
+    full = TaskManifold.fit(eps, tube_quantile=0.0, tolerance=None)
+    np.testing.assert_allclose(full.project(T, 1), T, atol=1e-9)  # full range: demos stay put
     # the projection never changes the commanded spin about the axis
     off = T[::5] @ se3_exp(np.array([0.02, -0.03, 0.0, 0.003, -0.002, 0.0]))
     P = m.project(off, 1)

@@ -458,9 +458,10 @@ def test_a_manifold_without_metadata_far_from_the_env_warns(manifold):
         GrOMPWrapper(make_env(), manifold, dim=1).reset(seed=0)  # its own demos: no warning
 
 
-def test_default_gromp_does_not_move_the_expert_it_was_fitted_on():
+def test_default_gromp_keeps_the_expert_it_was_fitted_on_successful():
     eps = expert_object_poses(make_env(slip_std=0.0))
-    m = TaskManifold.fit(eps, tolerance=None)  # the default: goal-anchored tube
+    m = TaskManifold.fit(eps, tolerance=None)  # the default: goal-anchored tube, central 80 %
+    full = TaskManifold.fit(eps, tube_quantile=0.0, tolerance=None)
     hard = paper_fit(eps, tolerance=None)
     for dim in range(7):
         for seed in (3, 11, 12):  # a demonstration's seed and two unseen ones
@@ -469,10 +470,13 @@ def test_default_gromp_does_not_move_the_expert_it_was_fitted_on():
             raw = np.array([i["gromp"]["raw_action"] for i in infos[1:]])
             sent = np.array([i["gromp"]["projected_action"] for i in infos[1:]], dtype=float)
             assert infos[-1]["is_success"], (dim, seed)
-            if seed == 3:
+            assert np.abs(sent - raw)[:, :3].max() < 2e-3  # at most the demos' outer scatter
+            if seed == 3 and dim in (1, 6):  # the full-range tube leaves a demonstration alone
+                env = GrOMPWrapper(make_env(slip_std=0.0), full, dim=dim)
+                infos = rollout(env, expert(env), seed=seed)
+                raw = np.array([i["gromp"]["raw_action"] for i in infos[1:]])
+                sent = np.array([i["gromp"]["projected_action"] for i in infos[1:]], dtype=float)
                 np.testing.assert_allclose(sent, raw, atol=1e-6)
-            else:
-                assert np.abs(sent - raw)[:, :3].max() < 2e-3
     # the paper's hard projection does move it at low dims
     env = GrOMPWrapper(make_env(slip_std=0.0), hard, dim=1)
     infos = rollout(env, expert(env), seed=3)
