@@ -17,7 +17,8 @@ scatter over:
    and per bin and axis the demonstrations' range ``[lo, hi]``: the ``quantile`` ``q`` and
    ``1 - q`` of their coordinates in the bin and its two neighbours (``q = 0``: all of them),
    widened to contain 0, so the sub-manifold itself is inside, then on each side by ``margin``
-   times its width (one tube per dim; ``i = 0`` has one bin);
+   times its width (one tube per dim; ``i = 0`` has one bin, the whole motion, and spans all of
+   it);
 3. the bounds at a pose's progress, piecewise-linear between bin centres (constant beyond);
 4. projection at dim ``i``: coordinates ``0..i-1`` are kept, coordinates ``i..5`` are clamped into
    their bounds, ``y'_j = clip(y_j, lo_j(rho_i), hi_j(rho_i))``.
@@ -42,7 +43,7 @@ from numpy.typing import ArrayLike, NDArray
 #: Progress bins of the tube.
 DEFAULT_TUBE_BINS = 8
 #: Widening of each bin's range on each side, as a fraction of its width.
-DEFAULT_TUBE_MARGIN = 0.25
+DEFAULT_TUBE_MARGIN = 0.0
 #: Quantile ``q`` of the demonstrated coordinates a bin's range spans (``[q, 1 - q]``; 0: all).
 DEFAULT_TUBE_QUANTILE = 0.1
 #: Projection modes of a task manifold: the paper's hard projection and the tube.
@@ -125,8 +126,15 @@ def fit_tubes(
     margin: float = DEFAULT_TUBE_MARGIN,
     quantile: float = DEFAULT_TUBE_QUANTILE,
 ) -> tuple[Tube, ...]:
-    """The tubes of dims ``0..5`` (progress in their kept coordinates), see :func:`fit_tube`."""
-    return tuple(fit_tube(Y, goal, n_bins, margin, n_lead=i, quantile=quantile) for i in range(6))
+    """The tubes of dims ``0..5`` (progress in their kept coordinates), see :func:`fit_tube`.
+
+    Dim 0 keeps no coordinate, so its one bin holds the whole motion and its tube spans all of
+    it (``quantile`` 0): trimming there would cut off the motion's ends, not the demonstrations'
+    scatter."""
+    return tuple(
+        fit_tube(Y, goal, n_bins, margin, n_lead=i, quantile=quantile if i else 0.0)
+        for i in range(6)
+    )
 
 
 def fit_tube(

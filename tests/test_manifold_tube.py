@@ -141,11 +141,17 @@ def test_default_tube_spans_the_central_80_percent():
     m = TaskManifold.fit(eps, tolerance=None)
     assert m._tube_options[2] == DEFAULT_TUBE_QUANTILE
     T = np.concatenate(eps)
-    # most demonstrated poses stay put; the rest move by less than the demos' own scatter
+    # per clamped coordinate about 80 % of the demonstrated values stay (a pose stays when all
+    # five of dim 1 do); the rest move by less than the demos' own scatter
+    y = m.components.T @ (m.anchor_twists(T) / m.twist_scale[:, None])
+    yp = m.components.T @ (m.anchor_twists(m.project(T, 1)) / m.twist_scale[:, None])
+    kept = np.isclose(yp[1:], y[1:], rtol=0, atol=1e-9).mean()
+    assert 0.7 < kept < 0.95
     moved = np.linalg.norm(m.project(T, 1)[:, :3, 3] - T[:, :3, 3], axis=1)
-    assert np.mean(moved < 1e-9) > 0.5
     spread = np.linalg.norm(T[:, :3, 3] - T[:, :3, 3].mean(axis=0), axis=1).max()
     assert 0 < moved.max() < spread
+    # dim 0 has no progress to index by: its tube spans the whole motion
+    np.testing.assert_allclose(m.project(T, 0), T, atol=1e-9)
 
 
 def test_quantile_zero_is_the_demonstrations_full_range():

@@ -470,7 +470,7 @@ def test_default_gromp_keeps_the_expert_it_was_fitted_on_successful():
             raw = np.array([i["gromp"]["raw_action"] for i in infos[1:]])
             sent = np.array([i["gromp"]["projected_action"] for i in infos[1:]], dtype=float)
             assert infos[-1]["is_success"], (dim, seed)
-            assert np.abs(sent - raw)[:, :3].max() < 2e-3  # at most the demos' outer scatter
+            assert np.abs(sent - raw)[:, :3].max() < 4e-3  # at most the demos' outer scatter
             if seed == 3 and dim in (1, 6):  # the full-range tube leaves a demonstration alone
                 env = GrOMPWrapper(make_env(slip_std=0.0), full, dim=dim)
                 infos = rollout(env, expert(env), seed=seed)
