@@ -2,8 +2,8 @@
 trials, the bandit learning the manifold dimension across them.
 
 ``python -m benchmarks.bandit_protocol --task peg --trials 60 --runs 4 [--dp DIR] [--setting
-ours|paper] [--method default|paper] [--projection hard|tube] [--tube-quantile Q] [--workers 2]
-[--out DIR]``
+ours|paper] [--method default|paper] [--projection hard|tube] [--tube-quantile Q] [--tube-margin
+M] [--workers 2] [--out DIR]``
 
 ``python -m benchmarks.bandit_protocol --versus-dp DIR ... [--horizon 20]``: the bandit runs of
 finished protocols against the DP alone on the same seeds, per task and pooled over them.
@@ -16,9 +16,10 @@ How it runs: one Diffusion Policy is trained on ``--demos`` demonstrations of th
 ``paper``: the paper's DP on shear and proprioception in the tool frame, kinesthetic
 demonstrations), or loaded with ``--dp``. The task manifold is fitted on the same
 demonstrations (``--method default``: the package's GrOMP, its projection changed by
-``--projection`` / ``--tube-quantile`` to compare others on the same seeds; ``paper``: the
-paper's method and bandit exactly), and the bandit's prior on the first ``prior_demos``. Every
-fixed dimension ``0..6`` and the policy alone then run on the ``--trials`` seeds with
+``--projection``, ``--tube-quantile`` or ``--tube-margin`` to compare others on the same seeds;
+``paper``: the paper's method and bandit exactly), and the bandit's prior on the first
+``prior_demos``. Every fixed dimension ``0..6`` and the policy alone then run on the
+``--trials`` seeds with
 :func:`benchmarks.pipeline.run_trial` (the sweep's one trial function). A trial is a
 deterministic function of its seed and dimension (the env, the estimator and the diffusion
 noise are seeded by the trial seed), so a bandit run is *replayed* exactly from that table: at
@@ -314,15 +315,19 @@ def plot(runs: list[dict[str, Any]], summary: dict[str, Any], path: Path) -> Non
 
 
 def method_options(args: argparse.Namespace) -> dict[str, Any]:
-    """``TaskManifold.fit`` options that ``--projection`` / ``--tube-quantile`` change in the
-    default method (empty: the package's default GrOMP)."""
+    """``TaskManifold.fit`` options that ``--projection``, ``--tube-quantile`` and
+    ``--tube-margin`` change in the default method (empty: the package's default GrOMP)."""
     options: dict[str, Any] = {}
     if args.projection is not None:
         options["projection"] = args.projection
     if args.tube_quantile is not None:
         options["tube_quantile"] = float(args.tube_quantile)
+    if args.tube_margin is not None:
+        options["tube_margin"] = float(args.tube_margin)
     if options and args.method == "paper":
-        raise ValueError("--projection and --tube-quantile change the default method, not 'paper'")
+        raise ValueError(
+            "--projection, --tube-quantile and --tube-margin change the default method, not 'paper'"
+        )
     return options
 
 
@@ -381,6 +386,12 @@ def main(argv: list[str] | None = None) -> int:
         type=float,
         default=None,
         help="the default method with this tube quantile (default: the package's)",
+    )
+    parser.add_argument(
+        "--tube-margin",
+        type=float,
+        default=None,
+        help="the default method with this tube margin (default: the package's)",
     )
     parser.add_argument("--dp", default=None, help="a saved Diffusion Policy (else trained)")
     parser.add_argument("--seed", type=int, default=0)

@@ -128,4 +128,6 @@ def test_a_folder_of_another_method_is_refused(tmp_path, monkeypatch):
     with pytest.raises(ValueError, match="fit_options"):
         bandit_protocol.main([*args, "--tube-quantile", "0.0"])
     with pytest.raises(ValueError, match="change the default method, not 'paper'"):
+        bandit_protocol.main([*args, "--method", "paper", "--tube-margin", "0.25"])
+    with pytest.raises(ValueError, match="change the default method, not 'paper'"):
         bandit_protocol.main([*args, "--method", "paper", "--projection", "hard"])
