@@ -178,8 +178,9 @@ class ManifoldFitMethods:
                 :class:`~gromp_policies.manifold_phase.PhaseManifold`).
             frame: ``"object"`` or ``"tool"``: which pose the trajectories hold (recorded).
             projection: ``"hard"`` (the paper: zero every coordinate off the first ``dim`` axes)
-                or ``"tube"`` (clamp them to the demonstrations' own range at the pose's
-                progress, see :mod:`gromp_policies.manifold_tube`). Default: ``"tube"`` for the
+                or ``"tube"`` (clamp them to the central ``1 - 2 tube_quantile`` of the
+                demonstrations at the pose's progress, see :mod:`gromp_policies.manifold_tube`;
+                ``tube_quantile=0``: their full range). Default: ``"tube"`` for the
                 ``"paper"`` and ``"goal"`` variants, ``"hard"`` for ``"phase"``.
             spin_axis: multi-turn motions (see :mod:`gromp_policies.manifold_spin`).
                 ``"auto"`` (default): when the demonstrations turn the part through more than
@@ -196,9 +197,10 @@ class ManifoldFitMethods:
                 options here); a key it does not take is refused.
             tube_bins: progress bins of the tube (``projection="tube"``).
             tube_margin: widening of the tube beyond the demonstrations' range, as a fraction
-                of its width (``projection="tube"``).
+                of its width (``projection="tube"``; default 0).
             tube_quantile: ``q`` in ``[0, 0.5)``: at each progress the tube spans the
-                ``[q, 1 - q]`` quantiles of the demonstrated coordinates (``0``: all of them;
+                ``[q, 1 - q]`` quantiles of the demonstrated coordinates (default 0.1, the
+                central 80 %; ``0``: all of them, the previous default with ``tube_margin=0.25``;
                 ``projection="tube"``, see :mod:`gromp_policies.manifold_tube`).
             tolerance: held-out check (see :meth:`coverage`): with two or more trajectories, a
                 :class:`ManifoldCoverageWarning` is issued when the prior's dimension
