@@ -45,6 +45,24 @@ _ARRAY_KEYS = ("mean", "components", "singular_values", "scale", "twists")
 _TUBE_KEYS = ("centres", "lower", "upper", "goal")
 
 
+def _tube_options(raw: NDArray[Any] | None) -> tuple[int, float, float]:
+    """``(bins, margin, quantile)`` of a tube file entry; a file written before the entry
+    existed was fitted with the defaults of then (8 bins, margin 0.25, the full range)."""
+    if raw is None:
+        return (8, 0.25, 0.0)
+    v = np.asarray(raw, dtype=np.float64).reshape(-1)
+    if (
+        v.shape != (3,)
+        or not np.isfinite(v).all()
+        or v[0] < 1
+        or not float(v[0]).is_integer()
+        or v[1] < 0
+        or not 0 <= v[2] < 0.5
+    ):
+        raise ValueError(f"tube_options must be (bins >= 1, margin >= 0, 0 <= q < 0.5), got {v}")
+    return (int(v[0]), float(v[1]), float(v[2]))
+
+
 class ManifoldFileMethods:
     """The persistence methods of :class:`~gromp_policies.manifold.TaskManifold` (see the module
     docstring); not used on its own."""
@@ -58,6 +76,7 @@ class ManifoldFileMethods:
             for i, t in enumerate(self.tube):
                 for k in _TUBE_KEYS:
                     out[f"tube{i}_{k}"] = getattr(t, k)
+            out["tube_options"] = np.array(self._tube_options, dtype=np.float64)
         return out
 
     def digest(self) -> str:
@@ -108,13 +127,16 @@ class ManifoldFileMethods:
         missing = [k for k in _ARRAY_KEYS if k not in data]
         if missing:
             raise KeyError(missing)
-        return cls(
+        m = cls(
             **{k: data[k] for k in _ARRAY_KEYS},
             variant=variant,
             frame=frame,
             episode_ends=data.get("episode_ends"),
             **cls._projection_kwargs(data),
         )
+        if m.tube is not None:
+            m._tube_options = _tube_options(data.get("tube_options"))
+        return m
 
     def save(self, path: str | os.PathLike[str]) -> None:
         """Write the manifold to ``path`` as an uncompressed ``.npz`` (exact path, no suffix added).

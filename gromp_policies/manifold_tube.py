@@ -31,6 +31,14 @@ does not widen the tube, and the bounds nest inside those of every smaller ``q``
 zero-width bounds it is the hard projection; a pose is never moved
 further from the sub-manifold (each clamped coordinate moves towards 0 or stays); it is
 continuous in the pose; ``i = 6`` is the identity.
+
+The default, ``q = 0.1`` with no margin (the central 80 %), was measured against the full range
+(``q = 0``, margin 0.25, the previous default), ``q = 0.25``, ``q = 0.4`` and the hard
+projection on trained Diffusion Policies (``benchmarks/README.md``, "The tube's width"): a
+policy trained on slip-rich demonstrations drifts inside their full range, so the full-range
+tube leaves it alone where pulling it towards their consensus makes the insertions succeed;
+``q = 0.25`` and above act nearly as the hard projection does on clean demonstrations and
+cost the battery cover its lowering.
 """
 
 from __future__ import annotations

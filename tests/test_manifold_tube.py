@@ -313,3 +313,22 @@ def test_load_closes_the_file_it_refuses(tmp_path):
                 TaskManifold.load(tmp_path / name)
         TaskManifold.load(tmp_path / "m.npz")
         gc.collect()
+
+
+def test_tube_options_round_trip_so_a_loaded_manifold_refits_as_fitted(tmp_path):
+    eps = approach_demos()
+    m = TaskManifold.fit(eps, tube_bins=5, tube_margin=0.25, tube_quantile=0.0, tolerance=None)
+    m.save(tmp_path / "m.npz")
+    back = TaskManifold.load(tmp_path / "m.npz")
+    assert back._tube_options == (5, 0.25, 0.0)
+    for a, b in zip(back.refit(eps).tube, m.refit(eps).tube):
+        np.testing.assert_array_equal(a.upper, b.upper)
+    # a file written before the entry existed was fitted with the defaults of then
+    data = dict(np.load(tmp_path / "m.npz"))
+    del data["tube_options"]
+    np.savez(tmp_path / "old.npz", **data)
+    assert TaskManifold.load(tmp_path / "old.npz")._tube_options == (8, 0.25, 0.0)
+    data["tube_options"] = np.array([5.0, 0.25, 0.7])
+    np.savez(tmp_path / "bad.npz", **data)
+    with pytest.raises(ValueError, match="tube_options must be"):
+        TaskManifold.load(tmp_path / "bad.npz")
