@@ -245,10 +245,13 @@ def method_options(args: argparse.Namespace) -> dict[str, Any]:
     return options
 
 
-def protocol_identity(args: argparse.Namespace, config: Any, policy: Any) -> dict[str, Any]:
-    """What an outcome of the protocol depends on besides its key: the task, setting, method,
-    demonstrations, seed, profile, rung, judge version, the env's physics digest and the
-    policy's weights (a digest of its ``state_dict``)."""
+def protocol_identity(
+    args: argparse.Namespace, config: Any, policy: Any, fit_options: dict[str, Any]
+) -> dict[str, Any]:
+    """What an outcome of the protocol depends on besides its key: the task, setting, method
+    and its ``fit_options`` (:func:`method_options`), demonstrations, seed, profile, rung, judge
+    version, the env's physics digest and the policy's weights (a digest of its
+    ``state_dict``)."""
     from gromp_envs.core.base import JUDGE_VERSION
 
     from .stage_base import physics_digest_for, realism_kwargs, weights_digest
@@ -258,7 +261,7 @@ def protocol_identity(args: argparse.Namespace, config: Any, policy: Any) -> dic
         "task": args.task,
         "setting": args.setting,
         "method": args.method,
-        "fit_options": method_options(args),
+        "fit_options": fit_options,
         "demos": args.demos,
         "seed": args.seed,
         "profile": args.profile,
@@ -272,6 +275,8 @@ def protocol_identity(args: argparse.Namespace, config: Any, policy: Any) -> dic
 
 
 def main(argv: list[str] | None = None) -> int:
+    from gromp_policies.manifold_tube import PROJECTIONS
+
     parser = argparse.ArgumentParser(
         prog="python -m benchmarks.bandit_protocol", description=__doc__.split("\n\n")[0]
     )
@@ -291,7 +296,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--method", choices=("default", "paper"), default="default")
     parser.add_argument(
         "--projection",
-        choices=("hard", "tube"),
+        choices=PROJECTIONS,
         default=None,
         help="the default method with this projection (default: the package's)",
     )
@@ -383,7 +388,7 @@ def main(argv: list[str] | None = None) -> int:
     )
     # the kernel's identity check: outcomes are keyed by (dim, trial, seed) only, so a folder
     # of another policy, method, rung or simulator must be refused, not silently reused
-    check_identity(out, protocol_identity(args, config, policy))
+    check_identity(out, protocol_identity(args, config, policy, fit_options))
     store = RolloutStore(out / "outcomes.jsonl")
     jobs = [
         (d, t, seeds[t])
