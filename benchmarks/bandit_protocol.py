@@ -53,44 +53,13 @@ from .bandit_protocol_report import markdown as markdown
 from .bandit_protocol_report import plot as plot
 from .bandit_protocol_report import versus_dp_markdown as versus_dp_markdown
 from .projection_study import RolloutStore
+from .protocol_setup import SETTINGS, protocol_config, protocol_setup
 from .provenance import run_provenance
 from .study_kernel import check_identity
 
 #: Arms of the outcome table: the policy alone (``None``) and every fixed dimension.
 DIMS: tuple[int, ...] = (0, 1, 2, 3, 4, 5, 6)
-SETTINGS = {
-    "ours": {},
-    "paper": {"dp_inhand": "none", "demo_style": "kinesthetic"},
-}
 _STATE: dict[str, Any] = {}
-
-
-def protocol_config(
-    task: str,
-    setting: str,
-    demos: int,
-    trials: int,
-    seed: int,
-    profile_name: str = "quick",
-    realism: str = "ideal",
-):
-    """The sweep configuration of the protocol (a sweep profile, one cell of ``demos``)."""
-    from .config import profile
-
-    if setting not in SETTINGS:
-        raise ValueError(f"unknown setting {setting!r}; choose from {sorted(SETTINGS)}")
-    return profile(
-        profile_name,
-        tasks=(task,),
-        demo_counts=(demos,),
-        demo_pool=demos,
-        prior_demos=min(10, demos),
-        trials_per_count=trials,
-        seed=seed,
-        arms=("dp", "gromp"),
-        realism=realism,
-        **SETTINGS[setting],
-    )
 
 
 def _trial(job: tuple[int | None, int, int]) -> dict[str, Any]:
@@ -326,11 +295,8 @@ def main(argv: list[str] | None = None) -> int:
         return 0
     if args.task is None:
         parser.error("--task is required (or --versus-dp DIR ...)")
-    from gromp_policies.diffusion import DiffusionPolicy
-
-    from . import pipeline
     from .config import TASK_ENV_IDS, resolve_arm
-    from .sweep_jobs import arm_bandit, derive_seed, fit_arm_manifold
+    from .sweep_jobs import arm_bandit, derive_seed
 
     if args.task not in TASK_ENV_IDS:
         raise ValueError(f"unknown task {args.task!r}; choose from {sorted(TASK_ENV_IDS)}")
@@ -345,37 +311,11 @@ def main(argv: list[str] | None = None) -> int:
     out = args.out or Path("outputs") / f"bandit-{args.task}-{args.setting}-{label}{rung}"
     out.mkdir(parents=True, exist_ok=True)
     log = lambda *a: print(*a, file=sys.stderr, flush=True)  # noqa: E731
-    pool = pipeline.ensure_demos(args.task, config, args.data_dir)
-    estimator = None
-    if config.needs_estimator:
-        rec = pipeline.ensure_estimator(args.task, config, args.data_dir)
-        estimator = pipeline.estimator_for(rec.record(), args.task, config, args.data_dir)
-    if args.dp:
-        from .inhand_eval import resolve_policy_dir
-
-        policy = DiffusionPolicy.load(resolve_policy_dir(args.dp))
-    elif (out / "policy" / "config.json").is_file():
-        policy = DiffusionPolicy.load(out / "policy")
-    else:
-        t0 = time.perf_counter()
-        policy = pipeline.train_policy(
-            list(pool.episodes),
-            config,
-            seed=derive_seed(config, "train", args.task, 0, args.demos),
-            estimator=estimator,
-        )
-        policy.save(out / "policy")
-        log(f"trained the DP in {time.perf_counter() - t0:.0f} s")
-    if config.dp_inhand == "ihp":
-        pipeline.attach_estimator(policy, estimator)
-    paper = args.method == "paper"
-    spec = resolve_arm("gromp-paper" if paper else "gromp", config)
-    meta_task = {"task": args.task, "env_id": TASK_ENV_IDS[args.task]}
-    trajectories = list(pool.trajectories)
-    manifold = fit_arm_manifold(trajectories, spec.variant, "object", paper, meta_task, fit_options)
-    prior = fit_arm_manifold(
-        trajectories[: config.prior_demos], spec.variant, "object", paper, None, fit_options
+    setup = protocol_setup(
+        config, args.task, args.method, fit_options, args.dp, args.data_dir, out / "policy", log
     )
+    policy, estimator, spec = setup.policy, setup.estimator, setup.spec
+    manifold, prior, paper = setup.manifold, setup.prior, setup.paper
     seeds = [derive_seed(config, "protocol", args.task, t) for t in range(args.trials)]
     _STATE.update(
         task=args.task,

@@ -213,6 +213,7 @@ class TrialOutcome:
     raw_action: list = field(default_factory=list)
     projected_action: list = field(default_factory=list)
     object_position: list = field(default_factory=list)
+    inhand_se2: list = field(default_factory=list)  # true in-hand (y, z, theta): reset, steps
 
     def residual_at(self, dim: int) -> np.ndarray:
         """Off-manifold residual of the object pose over the trial, at dimension ``dim``."""
@@ -367,6 +368,8 @@ def run_trial(
         def on_reset(obs: Any, info: dict) -> None:
             if frames is not None:
                 frames.append(env.render())
+            if "inhand_se2" in info:
+                out.inhand_se2.append(np.asarray(info["inhand_se2"], dtype=np.float64).copy())
             if arm.controller == "expert":
                 actor.reset(seed=expert_seed(seed))
             else:
@@ -392,6 +395,8 @@ def run_trial(
                 out.raw_action.append(np.asarray(action, dtype=float))
                 out.projected_action.append(np.asarray(action, dtype=float))
             out.object_position.append(np.asarray(info["T_so"])[:3, 3].copy())
+            if "inhand_se2" in info:
+                out.inhand_se2.append(np.asarray(info["inhand_se2"], dtype=np.float64).copy())
 
         # The paper's success test runs after the policy horizon (release-and-fall, lift,
         # straight insertion primitive); an episode that already succeeded keeps its success.

@@ -90,7 +90,11 @@ class Study:
 #: The registered studies, by name.
 STUDIES: dict[str, Study] = {}
 #: Modules imported on first use of the registry: each registers its studies.
-STUDY_MODULES: tuple[str, ...] = ("benchmarks.experts", "benchmarks.inhand_vs_oracle")
+STUDY_MODULES: tuple[str, ...] = (
+    "benchmarks.experts",
+    "benchmarks.inhand_vs_oracle",
+    "benchmarks.inhand_closed_loop",
+)
 
 
 def register_study(study: Study) -> Study:

@@ -1,0 +1,358 @@
+"""The in-hand estimate in the closed loop: how wrong it is where GrOMP uses it, whether its
+reported uncertainty says so, and how far the part really moves in the grasp, arm by arm.
+
+Usage::
+
+    python -m benchmarks.study inhand-closed-loop --out DIR --set task=nut --set setting=paper \\
+        --set realism=lab --set dp=outputs/SWEEP/policies/nut_r0_n020 \\
+        --set data_dir=outputs/SWEEP/data --set dim=2 --set trials=20 [--workers 2]
+
+One trained Diffusion Policy (``dp``: a saved policy, e.g. a cell the sweep kept with
+``--keep-policies``; ``data_dir``: the sweep's data folder, whose demonstrations and estimator
+it was trained with) runs on ``trials`` seeds of the study's own (none a seed of the sweep or
+the bandit protocol) in each of ``arms``, with the sweep's trial function
+(:func:`benchmarks.pipeline.run_trial`) at one fixed manifold dimension ``dim`` (default: the
+prior's best):
+
+* ``dp``: the policy alone;
+* ``gromp``: the package's default GrOMP on the sweep's tactile estimator;
+* ``gromp-oracle``: the same GrOMP on the simulator's in-hand pose.
+
+Every trial records the true in-hand pose ``(y, z, theta)`` of every step, so the report gives
+the part's *travel in the grasp* (the largest distance of the true in-hand pose from its value
+at the reset, per coordinate) in each arm and in successes and failures; the
+estimate arm also records every estimate GrOMP received with the standard deviation the
+estimator reported for it, so the report gives the closed-loop error (mean absolute and the
+95th percentile), the reported standard deviation, the share of estimates within two reported
+standard deviations (about 95 % for a calibrated estimator) and the share of steps on which the
+wrapper's ``std_gate`` left a direction uncorrected. Rows are stored by the experiment kernel
+(:mod:`benchmarks.study_kernel`: resumable; a folder of another policy, estimator, rung or
+simulator is refused).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import warnings
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from gromp_envs.tasks.registry import task_names
+
+from .stats import paired_comparison, proportion
+from .study_kernel import Study, register_study
+
+#: Arms of the study (see the module docstring).
+ARMS: tuple[str, ...] = ("dp", "gromp", "gromp-oracle")
+_COORDS = ("y (mm)", "z (mm)", "theta (deg)")
+_UNITS = np.array([1e3, 1e3, float(np.rad2deg(1.0))])
+
+
+@dataclass(frozen=True)
+class ClosedLoopConfig:
+    """Preset of the study ``inhand-closed-loop`` (see the module docstring).
+
+    Attributes:
+        task: short task name.
+        setting: ``"paper"`` or ``"ours"`` (:data:`benchmarks.protocol_setup.SETTINGS`).
+        realism: the rung (``"ideal"``, ``"lab"``, ``"field"``).
+        dp: a saved Diffusion Policy of that setting and rung (required).
+        data_dir: the data folder of the sweep that trained it.
+        demos: demonstrations of the policy's cell (the manifold is fitted on as many).
+        dim: manifold dimension of the GrOMP arms; None: the prior's best.
+        trials: seeds per arm.
+        arms: a subset of :data:`ARMS`.
+        seed: the sweep seed whose seed stream the trials draw from.
+        profile: the sweep profile of the policy.
+    """
+
+    task: str = "peg"
+    setting: str = "ours"
+    realism: str = "ideal"
+    dp: str | None = None
+    data_dir: str = "outputs/data"
+    demos: int = 20
+    dim: int | None = None
+    trials: int = 20
+    arms: tuple[str, ...] = ARMS
+    seed: int = 0
+    profile: str = "quick"
+
+    def __post_init__(self) -> None:
+        from .protocol_setup import SETTINGS
+
+        if self.task not in task_names():
+            raise ValueError(f"unknown task {self.task!r}; choices: {list(task_names())}")
+        if self.setting not in SETTINGS:
+            raise ValueError(f"unknown setting {self.setting!r}; choices: {sorted(SETTINGS)}")
+        if self.trials < 1:
+            raise ValueError(f"trials must be >= 1, got {self.trials}")
+        arms = tuple(self.arms)
+        unknown = [a for a in arms if a not in ARMS]
+        if unknown or not arms or len(set(arms)) != len(arms):
+            raise ValueError(f"arms must be distinct names from {list(ARMS)}, got {list(arms)}")
+        object.__setattr__(self, "arms", arms)
+        if self.dim is not None and not 0 <= int(self.dim) <= 6:
+            raise ValueError(f"dim must be in 0..6 or None, got {self.dim}")
+
+
+@dataclass(frozen=True)
+class ClosedLoopUnit:
+    """One trial of one arm."""
+
+    trial: int
+    arm: str
+
+    def key(self) -> str:
+        return f"{self.arm}/{self.trial}"
+
+
+class EstimateRecorder:
+    """An in-hand estimator that keeps, for every new frame it reads, its estimate, the
+    simulator's in-hand pose and the standard deviation it reported (``last_std``, or NaN)."""
+
+    def __init__(self, estimator: Any) -> None:
+        self.estimator = estimator
+        self.rows: list[np.ndarray] = []
+        self._last: Any = None
+
+    @property
+    def last_std(self) -> Any:
+        return getattr(self.estimator, "last_std", None)
+
+    def reset(self) -> None:
+        self._last = None
+        self.estimator.reset()
+
+    def __call__(self, obs: Any, info: Any) -> np.ndarray:
+        from gromp_policies.lie import matrix_to_inhand_se2
+
+        T_to = np.asarray(self.estimator(obs, info))
+        if obs is not self._last:
+            std = self.last_std
+            std = np.full(3, np.nan) if std is None else np.asarray(std, float).reshape(-1)[:3]
+            est = matrix_to_inhand_se2(T_to)
+            truth = np.asarray(info["inhand_se2"], dtype=np.float64)
+            self.rows.append(np.concatenate([est, truth, std]))
+            self._last = obs
+        return T_to
+
+
+_SETUP: dict[str, dict[str, Any]] = {}
+
+
+def _setup(config: ClosedLoopConfig) -> dict[str, Any]:
+    """The sweep configuration, policy, manifold, dim and estimator (built once per process)."""
+    key = json.dumps(dataclasses.asdict(config), sort_keys=True)
+    if key in _SETUP:
+        return _SETUP[key]
+    if not config.dp:
+        raise ValueError(
+            "inhand-closed-loop needs a trained Diffusion Policy: --set dp=DIR (e.g. a cell "
+            "kept by `python -m benchmarks.sweep ... --keep-policies`)"
+        )
+    import torch
+
+    from .protocol_setup import protocol_config, protocol_setup
+
+    torch.set_num_threads(1)
+    sweep = protocol_config(
+        config.task,
+        config.setting,
+        config.demos,
+        config.trials,
+        config.seed,
+        config.profile,
+        config.realism,
+    )
+    setup = protocol_setup(sweep, config.task, "default", {}, config.dp, config.data_dir)
+    dim = setup.prior.best_dim if config.dim is None else int(config.dim)
+    _SETUP[key] = {"sweep": sweep, "setup": setup, "dim": dim}
+    return _SETUP[key]
+
+
+def trial_seeds(config: ClosedLoopConfig) -> list[int]:
+    """The study's env seeds (a stream of their own under the sweep seed)."""
+    from .sweep_jobs import derive_seed
+
+    sweep = _setup(config)["sweep"]
+    return [derive_seed(sweep, "inhand-closed-loop", config.task, t) for t in range(config.trials)]
+
+
+def _plan(config: ClosedLoopConfig) -> list[ClosedLoopUnit]:
+    return [ClosedLoopUnit(t, arm) for t in range(config.trials) for arm in config.arms]
+
+
+def _run_unit(unit: ClosedLoopUnit, config: ClosedLoopConfig) -> dict[str, Any]:
+    from . import pipeline
+    from .config import resolve_arm
+
+    s = _setup(config)
+    setup, sweep = s["setup"], s["sweep"]
+    seed = trial_seeds(config)[unit.trial]
+    recorder = EstimateRecorder(setup.estimator) if unit.arm == "gromp" else None
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        out = pipeline.run_trial(
+            config.task,
+            resolve_arm(unit.arm, sweep),
+            sweep,
+            seed,
+            policy=setup.policy,
+            manifold=setup.manifold,
+            dim=None if unit.arm == "dp" else s["dim"],
+            estimator=recorder if recorder is not None else setup.estimator,
+        )
+    row: dict[str, Any] = {
+        "trial": unit.trial,
+        "arm": unit.arm,
+        "seed": seed,
+        "success": bool(out.success),
+        "steps": int(out.steps),
+        "travel": _travel(np.asarray(out.inhand_se2).reshape(-1, 3)).tolist(),
+    }
+    if recorder is not None:
+        row["estimates"] = np.asarray(recorder.rows).reshape(-1, 9).tolist()
+    return row
+
+
+def _travel(truth: np.ndarray) -> np.ndarray:
+    """Largest distance of the true in-hand pose from its value at the reset, ``(3,)``
+    (y mm, z mm, theta deg; angles wrapped)."""
+    if len(truth) == 0:
+        return np.zeros(3)
+    d = truth - truth[0]
+    d[:, 2] = (d[:, 2] + np.pi) % (2 * np.pi) - np.pi
+    return np.abs(d).max(axis=0) * _UNITS
+
+
+def _identity(config: ClosedLoopConfig) -> dict[str, Any]:
+    from gromp_envs.core.base import JUDGE_VERSION
+
+    from .stage_base import physics_digest_for, realism_kwargs, weights_digest
+
+    s = _setup(config)
+    sweep, setup = s["sweep"], s["setup"]
+    ident = {
+        k: v
+        for k, v in dataclasses.asdict(config).items()
+        if k not in ("trials", "arms", "dp", "data_dir")
+    }
+    return {
+        **ident,
+        "dim": s["dim"],
+        "judge_version": JUDGE_VERSION,
+        "physics": physics_digest_for(
+            config.task, {"tactile": sweep.tactile, **realism_kwargs(sweep)}
+        ),
+        "policy": weights_digest(setup.policy),
+        "manifold": setup.manifold.digest(),
+        "estimator": setup.estimator_digest,
+    }
+
+
+def estimate_summary(rows: list[dict[str, Any]]) -> dict[str, Any]:
+    """Closed-loop error statistics of the estimate arm's rows (all, or one subset).
+
+    Returns:
+        ``estimates`` (count), and per coordinate (y mm, z mm, theta deg): ``mae``, ``p95``
+        (95th percentile of the absolute error), ``std`` (mean reported standard deviation),
+        ``within_2std`` (share of estimates whose error is within two reported standard
+        deviations) and ``gated`` (share above the wrapper's default ``std_gate``).
+    """
+    from gromp_policies.wrapper_inhand import DEFAULT_STD_GATE
+
+    e = np.array([x for r in rows for x in r.get("estimates", [])], dtype=np.float64).reshape(-1, 9)
+    err = e[:, :3] - e[:, 3:6]
+    err[:, 2] = (err[:, 2] + np.pi) % (2 * np.pi) - np.pi
+    std = e[:, 6:9]
+    nan = np.full(3, np.nan)
+    if not len(e):
+        return {"estimates": 0, **{k: nan for k in ("mae", "p95", "std", "within_2std", "gated")}}
+    with np.errstate(invalid="ignore"):
+        return {
+            "estimates": len(e),
+            "mae": np.abs(err).mean(axis=0) * _UNITS,
+            "p95": np.percentile(np.abs(err), 95, axis=0) * _UNITS,
+            "std": np.nanmean(std, axis=0) * _UNITS if np.isfinite(std).any() else nan,
+            "within_2std": (np.abs(err) <= 2 * std).mean(axis=0),
+            "gated": (std > np.asarray(DEFAULT_STD_GATE)).mean(axis=0),
+        }
+
+
+def _triple(v: Any, fmt: str = "{:.2f}") -> str:
+    return " / ".join("-" if not np.isfinite(x) else fmt.format(float(x)) for x in v)
+
+
+def _report(config: ClosedLoopConfig, rows: list[dict[str, Any]]) -> str:
+    s = _setup(config)
+    by_arm = {a: [r for r in rows if r["arm"] == a] for a in config.arms}
+    n = config.trials
+    head = (
+        f"{config.task}, setting {config.setting}, rung {config.realism}, {n} trials per arm "
+        f"on the same seeds, GrOMP at dim {s['dim']}; travel in the grasp = the largest "
+        "distance of the true in-hand pose from its value at the reset"
+    )
+    lines = [
+        head,
+        "",
+        "| arm | success [95 % Wilson] | minus dp (paired) | median travel y / z (mm) / theta "
+        "(deg) | largest travel y / z / theta |",
+        "|---|---|---|---|---|",
+    ]
+    dp = [bool(r["success"]) for r in by_arm.get("dp", [])]
+    for arm, rs in by_arm.items():
+        wins = [bool(r["success"]) for r in rs]
+        vs = paired_comparison(wins, dp).format() if dp and arm != "dp" else ""
+        travel = np.array([r["travel"] for r in rs]).reshape(-1, 3)
+        lines.append(
+            f"| {arm} | {proportion(sum(wins), len(wins)).format()} | {vs} | "
+            f"{_triple(np.median(travel, axis=0))} | {_triple(travel.max(axis=0))} |"
+        )
+    if "gromp" in by_arm:
+        lines += [
+            "",
+            f"The estimate GrOMP received ({_COORDS[0]} / {_COORDS[1]} / {_COORDS[2]}), over "
+            "its trials, its successes and its failures:",
+            "",
+            "| trials | median travel | estimates | mean abs error | 95th pct abs error | "
+            "mean reported std | within 2 reported std | gated by std_gate |",
+            "|---|---|---|---|---|---|---|---|",
+        ]
+        rs = by_arm["gromp"]
+        groups = {
+            "all": rs,
+            "successes": [r for r in rs if r["success"]],
+            "failures": [r for r in rs if not r["success"]],
+        }
+        for name, group in groups.items():
+            e = estimate_summary(group)
+            travel = np.array([r["travel"] for r in group], dtype=np.float64).reshape(-1, 3)
+            med = np.median(travel, axis=0) if len(travel) else np.full(3, np.nan)
+            lines.append(
+                f"| {name} ({len(group)}) | {_triple(med)} | {e['estimates']} | "
+                f"{_triple(e['mae'])} | {_triple(e['p95'])} | {_triple(e['std'])} | "
+                f"{_triple(e['within_2std'], '{:.0%}')} | {_triple(e['gated'], '{:.0%}')} |"
+            )
+    return "\n".join(lines)
+
+
+def _unit_from_dict(d: dict[str, Any]) -> ClosedLoopUnit:
+    return ClosedLoopUnit(int(d["trial"]), str(d["arm"]))
+
+
+CLOSED_LOOP_STUDY = register_study(
+    Study(
+        name="inhand-closed-loop",
+        description="the in-hand estimate where GrOMP uses it, and the part's travel in the grasp",
+        config_cls=ClosedLoopConfig,
+        plan=_plan,
+        run_unit=_run_unit,
+        report=_report,
+        identity=_identity,
+        unit_from_dict=_unit_from_dict,
+    )
+)
