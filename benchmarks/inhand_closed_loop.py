@@ -43,7 +43,7 @@ import numpy as np
 from gromp_envs.tasks.registry import task_names
 
 from .stats import paired_comparison, proportion
-from .study_kernel import Study, register_study
+from .study_kernel import ArmTrial, Study, register_study
 
 #: Arms of the study (see the module docstring).
 ARMS: tuple[str, ...] = ("dp", "gromp", "gromp-oracle")
@@ -99,29 +99,26 @@ class ClosedLoopConfig:
             raise ValueError(f"dim must be in 0..6 or None, got {self.dim}")
 
 
-@dataclass(frozen=True)
-class ClosedLoopUnit:
-    """One trial of one arm."""
-
-    trial: int
-    arm: str
-
-    def key(self) -> str:
-        return f"{self.arm}/{self.trial}"
-
-
 class EstimateRecorder:
     """An in-hand estimator that keeps, for every new frame it reads, its estimate, the
-    simulator's in-hand pose and the standard deviation it reported (``last_std``, or NaN)."""
+    simulator's in-hand pose and the standard deviation it reported (``last_std``, or NaN):
+    ``rows``, each ``(9,)`` ``(estimate y, z, theta, truth y, z, theta, std y, z, theta)``.
 
-    def __init__(self, estimator: Any) -> None:
+    Forwards ``reset()`` (the wrapper resets the filter at every episode) and, unless
+    ``expose_std=False``, ``last_std`` (so the wrapper's ``std_gate`` acts as on the estimator
+    itself; ``False`` hides it, and the wrapper then corrects every direction); a frame read
+    twice in a row is recorded once.
+    """
+
+    def __init__(self, estimator: Any, expose_std: bool = True) -> None:
         self.estimator = estimator
+        self.expose_std = expose_std
         self.rows: list[np.ndarray] = []
         self._last: Any = None
 
     @property
     def last_std(self) -> Any:
-        return getattr(self.estimator, "last_std", None)
+        return getattr(self.estimator, "last_std", None) if self.expose_std else None
 
     def reset(self) -> None:
         self._last = None
@@ -132,7 +129,7 @@ class EstimateRecorder:
 
         T_to = np.asarray(self.estimator(obs, info))
         if obs is not self._last:
-            std = self.last_std
+            std = getattr(self.estimator, "last_std", None)
             std = np.full(3, np.nan) if std is None else np.asarray(std, float).reshape(-1)[:3]
             est = matrix_to_inhand_se2(T_to)
             truth = np.asarray(info["inhand_se2"], dtype=np.float64)
@@ -182,11 +179,11 @@ def trial_seeds(config: ClosedLoopConfig) -> list[int]:
     return [derive_seed(sweep, "inhand-closed-loop", config.task, t) for t in range(config.trials)]
 
 
-def _plan(config: ClosedLoopConfig) -> list[ClosedLoopUnit]:
-    return [ClosedLoopUnit(t, arm) for t in range(config.trials) for arm in config.arms]
+def _plan(config: ClosedLoopConfig) -> list[ArmTrial]:
+    return [ArmTrial(t, arm) for t in range(config.trials) for arm in config.arms]
 
 
-def _run_unit(unit: ClosedLoopUnit, config: ClosedLoopConfig) -> dict[str, Any]:
+def _run_unit(unit: ArmTrial, config: ClosedLoopConfig) -> dict[str, Any]:
     from . import pipeline
     from .config import resolve_arm
 
@@ -340,10 +337,6 @@ def _report(config: ClosedLoopConfig, rows: list[dict[str, Any]]) -> str:
     return "\n".join(lines)
 
 
-def _unit_from_dict(d: dict[str, Any]) -> ClosedLoopUnit:
-    return ClosedLoopUnit(int(d["trial"]), str(d["arm"]))
-
-
 CLOSED_LOOP_STUDY = register_study(
     Study(
         name="inhand-closed-loop",
@@ -353,6 +346,6 @@ CLOSED_LOOP_STUDY = register_study(
         run_unit=_run_unit,
         report=_report,
         identity=_identity,
-        unit_from_dict=_unit_from_dict,
+        unit_from_dict=ArmTrial.from_dict,
     )
 )

@@ -50,11 +50,12 @@ import numpy as np
 
 from gromp_envs.tasks.registry import task_index, task_names
 
+from .inhand_closed_loop import EstimateRecorder
 from .provenance import reports_provenance
 from .runner import predict_actor, run_episode
 from .stage_base import file_digest, weights_digest
 from .stats import paired_comparison, wilson_interval
-from .study_kernel import Study, register_study, run_study
+from .study_kernel import ArmTrial, Study, register_study, run_study
 
 #: The goal: GrOMP with the estimate within this of GrOMP with the true pose.
 GOAL_GAP = 0.1
@@ -67,32 +68,6 @@ def trial_seed(task: str, trial: int) -> int:
     key = task_index(task)
     state = np.random.SeedSequence(TRIAL_SEED_BASE + key, spawn_key=(trial,)).generate_state(1)
     return int(state[0])
-
-
-class RecordingEstimator:
-    """Wraps an estimator ``(obs, info) -> T_to`` and keeps (estimate, truth) pairs.
-
-    Forwards ``reset()`` (the wrapper resets the filter at every episode) and only records a
-    pair when the estimator saw a new frame.
-    """
-
-    def __init__(self, estimator: Any) -> None:
-        self.estimator = estimator
-        self.pairs: list[tuple[np.ndarray, np.ndarray]] = []
-        self._last: Any = None
-
-    def reset(self) -> None:
-        self._last = None
-        self.estimator.reset()
-
-    def __call__(self, obs: Any, info: Any) -> np.ndarray:
-        from gromp_policies.lie import matrix_to_inhand_se2
-
-        T_to = np.asarray(self.estimator(obs, info))
-        if obs is not self._last:
-            self.pairs.append((matrix_to_inhand_se2(T_to), np.asarray(info["inhand_se2"])))
-            self._last = obs
-        return T_to
 
 
 class ShiftedTruth:
@@ -179,17 +154,6 @@ class VsOracleConfig:
         return ("oracle", "ihp") + (() if self.truth_offset is None else ("shifted",))
 
 
-@dataclass(frozen=True)
-class VsOracleUnit:
-    """One trial of one arm (``oracle``, ``ihp`` or ``shifted``)."""
-
-    trial: int
-    arm: str
-
-    def key(self) -> str:
-        return f"{self.arm}/{self.trial}"
-
-
 _SETUP: dict[str, dict[str, Any]] = {}
 
 
@@ -234,19 +198,21 @@ def _setup(config: VsOracleConfig) -> dict[str, Any]:
     return _SETUP[key]
 
 
-def _plan(config: VsOracleConfig) -> list[VsOracleUnit]:
+def _plan(config: VsOracleConfig) -> list[ArmTrial]:
     # trial-major, arms in a fixed order: the order the trials always ran in
-    return [VsOracleUnit(t, arm) for t in range(config.trials) for arm in config.arms]
+    return [ArmTrial(t, arm) for t in range(config.trials) for arm in config.arms]
 
 
-def _run_unit(unit: VsOracleUnit, config: VsOracleConfig) -> dict[str, Any]:
+def _run_unit(unit: ArmTrial, config: VsOracleConfig) -> dict[str, Any]:
     s = _setup(config)
     seed = trial_seed(config.task, unit.trial)
     recorder = None
     if unit.arm == "oracle":
         inhand: Any = "oracle"
     elif unit.arm == "ihp":
-        inhand = recorder = RecordingEstimator(s["estimator"])
+        # the study's tables were measured with the wrapper correcting every direction (no
+        # std gate): the recorder keeps hiding the estimator's std from it
+        inhand = recorder = EstimateRecorder(s["estimator"], expose_std=False)
     else:
         y_mm, z_mm, th_deg = config.truth_offset or (0.0, 0.0, 0.0)
         inhand = ShiftedTruth(np.array([y_mm * 1e-3, z_mm * 1e-3, np.deg2rad(th_deg)]))
@@ -254,9 +220,8 @@ def _run_unit(unit: VsOracleUnit, config: VsOracleConfig) -> dict[str, Any]:
     row: dict[str, Any] = {"trial": unit.trial, "arm": unit.arm, "seed": seed, "success": ok}
     row["steps"] = steps
     if recorder is not None:
-        est = np.array([p[0] for p in recorder.pairs]).reshape(-1, 3)
-        gt = np.array([p[1] for p in recorder.pairs]).reshape(-1, 3)
-        row["errors"] = (est - gt).tolist()  # signed (y, z, theta) per estimate
+        e = np.asarray(recorder.rows).reshape(-1, 9)
+        row["errors"] = (e[:, :3] - e[:, 3:6]).tolist()  # signed (y, z, theta) per estimate
     return row
 
 

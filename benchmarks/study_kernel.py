@@ -43,6 +43,7 @@ from typing import Any, Protocol
 __all__ = [
     "STUDIES",
     "STUDY_MODULES",
+    "ArmTrial",
     "ResultStore",
     "Study",
     "StudyRun",
@@ -59,6 +60,22 @@ class Unit(Protocol):
     """A unit of a study's plan: anything with a stable string key."""
 
     def key(self) -> str: ...
+
+
+@dataclass(frozen=True)
+class ArmTrial:
+    """The common unit: trial ``trial`` (an index into the study's seeds) of arm ``arm``."""
+
+    trial: int
+    arm: str
+
+    def key(self) -> str:
+        return f"{self.arm}/{self.trial}"
+
+    @classmethod
+    def from_dict(cls, d: dict[str, Any]) -> ArmTrial:
+        """The unit of ``dataclasses.asdict(unit)`` (a :class:`Study`'s ``unit_from_dict``)."""
+        return cls(int(d["trial"]), str(d["arm"]))
 
 
 @dataclass(frozen=True)

@@ -100,3 +100,34 @@ def test_tiny_study_end_to_end(tmp_path, monkeypatch):
     other = icl.ClosedLoopConfig(**{**config.__dict__, "dim": (ident["dim"] + 1) % 7})
     with pytest.raises(ValueError, match="dim"):
         run_study("inhand-closed-loop", other, tmp_path / "out", log=lambda *a: None)
+
+
+def test_recorder_keeps_estimate_truth_and_std_and_can_hide_the_std():
+    from gromp_policies.lie import inhand_se2_to_matrix
+
+    class Fake:
+        last_std = np.array([1e-3, 2e-3, 0.1])
+        resets = 0
+
+        def reset(self):
+            self.resets += 1
+
+        def __call__(self, obs, info):
+            return inhand_se2_to_matrix(np.array([0.01, 0.02, 0.3]))
+
+    fake = Fake()
+    rec = icl.EstimateRecorder(fake)
+    info = {"inhand_se2": np.array([0.011, 0.02, 0.25])}
+    obs = {"frame": 1}
+    rec(obs, info)
+    rec(obs, info)  # the same frame twice: recorded once
+    rec({"frame": 2}, info)
+    assert len(rec.rows) == 2
+    np.testing.assert_allclose(rec.rows[0], [0.01, 0.02, 0.3, 0.011, 0.02, 0.25, 1e-3, 2e-3, 0.1])
+    assert rec.last_std is fake.last_std
+    rec.reset()
+    assert fake.resets == 1
+    hidden = icl.EstimateRecorder(fake, expose_std=False)
+    hidden(obs, info)
+    assert hidden.last_std is None  # the wrapper's std gate cannot see it ...
+    np.testing.assert_allclose(hidden.rows[0][6:], [1e-3, 2e-3, 0.1])  # ... the record still has it
