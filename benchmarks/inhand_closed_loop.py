@@ -334,7 +334,37 @@ def _report(config: ClosedLoopConfig, rows: list[dict[str, Any]]) -> str:
                 f"{_triple(e['mae'])} | {_triple(e['p95'])} | {_triple(e['std'])} | "
                 f"{_triple(e['within_2std'], '{:.0%}')} | {_triple(e['gated'], '{:.0%}')} |"
             )
+        rho = travel_error_correlation(rs)
+        lines += [
+            "",
+            "Per trial, the estimate's mean absolute error against the part's travel in the grasp "
+            f"(Spearman rank correlation, y / z / theta): {_triple(rho)}.",
+        ]
     return "\n".join(lines)
+
+
+def travel_error_correlation(rows: list[dict[str, Any]]) -> np.ndarray:
+    """Spearman rank correlation, per coordinate, between a trial's travel in the grasp and the
+    mean absolute error of the estimates it received (NaN with fewer than 3 trials or a
+    constant column)."""
+    from scipy.stats import spearmanr
+
+    travel, error = [], []
+    for r in rows:
+        e = np.asarray(r.get("estimates", []), dtype=np.float64).reshape(-1, 9)
+        if len(e):
+            err = e[:, :3] - e[:, 3:6]
+            err[:, 2] = (err[:, 2] + np.pi) % (2 * np.pi) - np.pi
+            travel.append(r["travel"])
+            error.append(np.abs(err).mean(axis=0))
+    out = np.full(3, np.nan)
+    if len(travel) < 3:
+        return out
+    t, e = np.asarray(travel), np.asarray(error)
+    for k in range(3):
+        if np.ptp(t[:, k]) > 0 and np.ptp(e[:, k]) > 0:
+            out[k] = float(spearmanr(t[:, k], e[:, k]).statistic)
+    return out
 
 
 CLOSED_LOOP_STUDY = register_study(

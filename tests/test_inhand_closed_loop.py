@@ -131,3 +131,22 @@ def test_recorder_keeps_estimate_truth_and_std_and_can_hide_the_std():
     hidden(obs, info)
     assert hidden.last_std is None  # the wrapper's std gate cannot see it ...
     np.testing.assert_allclose(hidden.rows[0][6:], [1e-3, 2e-3, 0.1])  # ... the record still has it
+
+
+def test_travel_error_correlation_is_spearmans_per_coordinate():
+    from scipy.stats import spearmanr
+
+    rng = np.random.default_rng(0)
+    rows = []
+    for _ in range(8):
+        travel = rng.uniform(0, 5, 3)
+        err = rng.normal(size=(4, 3)) * 1e-3
+        truth = rng.normal(size=(4, 3)) * 1e-3
+        std = np.full((4, 3), 1e-3)
+        rows.append({"travel": travel.tolist(), "estimates": np.c_[truth + err, truth, std]})
+    rho = icl.travel_error_correlation(rows)
+    t = np.array([r["travel"] for r in rows])
+    mae = np.array([np.abs(r["estimates"][:, :3] - r["estimates"][:, 3:6]).mean(0) for r in rows])
+    for k in range(3):
+        assert rho[k] == pytest.approx(spearmanr(t[:, k], mae[:, k]).statistic)
+    assert np.isnan(icl.travel_error_correlation(rows[:2])).all()
