@@ -171,12 +171,16 @@ def _setup(config: ClosedLoopConfig) -> dict[str, Any]:
     return _SETUP[key]
 
 
-def trial_seeds(config: ClosedLoopConfig) -> list[int]:
-    """The study's env seeds (a stream of their own under the sweep seed)."""
+def trial_seed(config: ClosedLoopConfig, trial: int) -> int:
+    """Env seed of trial ``trial`` (a stream of the study's own under the sweep seed)."""
     from .sweep_jobs import derive_seed
 
-    sweep = _setup(config)["sweep"]
-    return [derive_seed(sweep, "inhand-closed-loop", config.task, t) for t in range(config.trials)]
+    return derive_seed(_setup(config)["sweep"], "inhand-closed-loop", config.task, trial)
+
+
+def trial_seeds(config: ClosedLoopConfig) -> list[int]:
+    """The study's env seeds, one per trial."""
+    return [trial_seed(config, t) for t in range(config.trials)]
 
 
 def _plan(config: ClosedLoopConfig) -> list[ArmTrial]:
@@ -189,7 +193,7 @@ def _run_unit(unit: ArmTrial, config: ClosedLoopConfig) -> dict[str, Any]:
 
     s = _setup(config)
     setup, sweep = s["setup"], s["sweep"]
-    seed = trial_seeds(config)[unit.trial]
+    seed = trial_seed(config, unit.trial)
     recorder = EstimateRecorder(setup.estimator) if unit.arm == "gromp" else None
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
@@ -216,14 +220,26 @@ def _run_unit(unit: ArmTrial, config: ClosedLoopConfig) -> dict[str, Any]:
     return row
 
 
+def _se2_difference(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """``a - b`` of in-hand poses ``(..., 3)`` ``(y, z, theta)``, the angle wrapped."""
+    from gromp_policies.inhand.filter import wrap_angle
+
+    d = np.asarray(a, dtype=np.float64) - b
+    d[..., 2] = wrap_angle(d[..., 2])
+    return d
+
+
+def _estimate_errors(rows: np.ndarray) -> np.ndarray:
+    """Signed errors ``(N, 3)`` of :class:`EstimateRecorder` rows ``(N, 9)``."""
+    return _se2_difference(rows[:, :3], rows[:, 3:6])
+
+
 def _travel(truth: np.ndarray) -> np.ndarray:
     """Largest distance of the true in-hand pose from its value at the reset, ``(3,)``
     (y mm, z mm, theta deg; angles wrapped)."""
     if len(truth) == 0:
         return np.zeros(3)
-    d = truth - truth[0]
-    d[:, 2] = (d[:, 2] + np.pi) % (2 * np.pi) - np.pi
-    return np.abs(d).max(axis=0) * _UNITS
+    return np.abs(_se2_difference(truth, truth[0])).max(axis=0) * _UNITS
 
 
 def _identity(config: ClosedLoopConfig) -> dict[str, Any]:
@@ -263,8 +279,7 @@ def estimate_summary(rows: list[dict[str, Any]]) -> dict[str, Any]:
     from gromp_policies.wrapper_inhand import DEFAULT_STD_GATE
 
     e = np.array([x for r in rows for x in r.get("estimates", [])], dtype=np.float64).reshape(-1, 9)
-    err = e[:, :3] - e[:, 3:6]
-    err[:, 2] = (err[:, 2] + np.pi) % (2 * np.pi) - np.pi
+    err = _estimate_errors(e)
     std = e[:, 6:9]
     nan = np.full(3, np.nan)
     if not len(e):
@@ -353,10 +368,8 @@ def travel_error_correlation(rows: list[dict[str, Any]]) -> np.ndarray:
     for r in rows:
         e = np.asarray(r.get("estimates", []), dtype=np.float64).reshape(-1, 9)
         if len(e):
-            err = e[:, :3] - e[:, 3:6]
-            err[:, 2] = (err[:, 2] + np.pi) % (2 * np.pi) - np.pi
             travel.append(r["travel"])
-            error.append(np.abs(err).mean(axis=0))
+            error.append(np.abs(_estimate_errors(e)).mean(axis=0))
     out = np.full(3, np.nan)
     if len(travel) < 3:
         return out

@@ -249,13 +249,15 @@ def _identity(config: VsOracleConfig) -> dict[str, Any]:
 
 def _result(config: VsOracleConfig, rows: list[dict[str, Any]]) -> dict[str, Any]:
     """The paired comparison of the study's rows (the dict ``--json`` writes)."""
+    from gromp_policies.inhand.filter import wrap_angle
+
     s = _setup(config)
     n = config.trials
     wins = {arm: [bool(r["success"]) for r in rows if r["arm"] == arm] for arm in config.arms}
     k_or, k_ihp = sum(wins["oracle"]), sum(wins["ihp"])
     vs_ihp = paired_comparison(wins["oracle"], wins["ihp"])
     signed = np.array([e for r in rows if r["arm"] == "ihp" for e in r["errors"]]).reshape(-1, 3)
-    signed[:, 2] = (signed[:, 2] + np.pi) % (2 * np.pi) - np.pi
+    signed[:, 2] = wrap_angle(signed[:, 2])
     mae = np.abs(signed).mean(axis=0) if len(signed) else np.full(3, np.nan)
     bias = signed.mean(axis=0) if len(signed) else np.full(3, np.nan)
     lo_o, hi_o = wilson_interval(k_or, n)

@@ -365,11 +365,14 @@ def run_trial(
         scoring = manifold if score_manifold is None else score_manifold
         by_dim: list[np.ndarray] = []
 
+        def record_inhand(info: dict) -> None:
+            if "inhand_se2" in info:
+                out.inhand_se2.append(np.asarray(info["inhand_se2"], dtype=np.float64).copy())
+
         def on_reset(obs: Any, info: dict) -> None:
             if frames is not None:
                 frames.append(env.render())
-            if "inhand_se2" in info:
-                out.inhand_se2.append(np.asarray(info["inhand_se2"], dtype=np.float64).copy())
+            record_inhand(info)
             if arm.controller == "expert":
                 actor.reset(seed=expert_seed(seed))
             else:
@@ -395,8 +398,7 @@ def run_trial(
                 out.raw_action.append(np.asarray(action, dtype=float))
                 out.projected_action.append(np.asarray(action, dtype=float))
             out.object_position.append(np.asarray(info["T_so"])[:3, 3].copy())
-            if "inhand_se2" in info:
-                out.inhand_se2.append(np.asarray(info["inhand_se2"], dtype=np.float64).copy())
+            record_inhand(info)
 
         # The paper's success test runs after the policy horizon (release-and-fall, lift,
         # straight insertion primitive); an episode that already succeeded keeps its success.
