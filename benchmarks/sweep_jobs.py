@@ -233,13 +233,20 @@ def fit_arm_manifold(
 def arm_bandit(prior, config: SweepConfig, spec: ArmSpec, seed: int):
     """The arm's bandit from its prior manifold: the paper's rule for ``gromp-paper``,
     ``config.bandit_rule`` otherwise."""
+    q0 = 1.0 - np.asarray(prior.projection_loss(), dtype=np.float64)
+    return bandit_from_prior(q0, config, spec.paper, seed)
+
+
+def bandit_from_prior(q0, config: SweepConfig, paper: bool, seed: int):
+    """:func:`arm_bandit` from the prior values ``Q_0 = 1 - L_proj`` themselves (what a
+    study's summary records, so that its bandit runs can be replayed without the manifold)."""
     from gromp_policies.bandit import ManifoldBandit
 
-    rule = "paper" if spec.paper else config.bandit_rule
+    rule = "paper" if paper else config.bandit_rule
     kwargs: dict[str, Any] = {"trials_per_update": config.bandit_trials_per_update}
     if rule == "paper":
         kwargs.update(step_size=config.bandit_step_size, epsilon=config.bandit_epsilon)
-    return ManifoldBandit.from_manifold(prior, rule=rule, seed=seed, **kwargs)
+    return ManifoldBandit.from_prior(q0, rule=rule, seed=seed, **kwargs)
 
 
 def _coverage_warning(manifold) -> str | None:

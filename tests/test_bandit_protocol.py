@@ -108,6 +108,50 @@ def test_tiny_protocol_end_to_end(tmp_path, monkeypatch):
     (tmp_path / "old.json").write_text(json.dumps(old))
     with pytest.raises(ValueError, match="no outcome table and prior"):
         bandit_rules.load_table(tmp_path / "old.json")
+    # the folder as a committed record: the replay of its table is what summary.json holds
+    from benchmarks import bandit_protocol_results as results
+
+    record = results.record_from_dir(out)
+    assert record["table"]["None"] == "".join("1" if x else "0" for x in summary["table"]["None"])
+    replayed = results.summary_of(record)
+    assert replayed["bandit_greedy"] == summary["bandit_greedy"]
+    assert replayed["rates"] == summary["rates"]
+    file = tmp_path / "results.json"
+    assert results.main(["collect", "tiny", str(out), "--file", str(file)]) == 0
+    block = results.markdown(results.load(file)["tiny"])
+    assert block.startswith("| task | DP alone |") and "| peg | " in block
+    with pytest.raises(ValueError, match="no block 'other'"):
+        results.main(["markdown", "other", "--file", str(file)])
+    # a summary whose recorded runs the replay does not give is refused
+    summary["runs_detail"][0]["greedy"] = (summary["runs_detail"][0]["greedy"] + 1) % 7
+    (out / "summary.json").write_text(json.dumps(summary))
+    with pytest.raises(ValueError, match="does not give the runs summary.json recorded"):
+        results.record_from_dir(out)
+
+
+@pytest.mark.docs
+def test_the_readme_quotes_the_protocol_tables_the_committed_outcomes_give():
+    """Each ``bandit-protocol:NAME`` block of benchmarks/README.md is what the committed outcome
+    tables (benchmarks/results/bandit_protocol.json) give when the bandit is replayed on them
+    with today's code: a hand-edited or stale block, or a bandit that now learns otherwise,
+    fails here."""
+    import re
+    from pathlib import Path
+
+    from benchmarks import bandit_protocol_results as results
+
+    text = (Path(__file__).resolve().parents[1] / "benchmarks" / "README.md").read_text()
+    pattern = r"<!-- bandit-protocol:(\S+):begin -->\n(.*?)<!-- bandit-protocol:\1:end"
+    quoted = dict(re.findall(pattern, text, re.S))
+    blocks = results.load()
+    assert quoted and set(quoted) == set(blocks)
+    for name, records in blocks.items():
+        assert quoted[name] == results.markdown(records), name
+    # the check can fail: one outcome flipped changes the block
+    records = blocks["paper"]
+    t = records[0]["table"]["1"]
+    records[0]["table"]["1"] = ("1" if t[0] == "0" else "0") + t[1:]
+    assert results.markdown(records) != quoted["paper"]
 
 
 def test_a_folder_of_another_method_is_refused(tmp_path, monkeypatch):
