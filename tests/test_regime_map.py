@@ -115,6 +115,33 @@ def test_the_readme_results_are_the_maps_ideal_rows():
     assert m.group(1).strip() == quoted.strip()
 
 
+#: A rate or a paired difference with its 95 % interval, as the tables print them.
+_FIGURE = re.compile(r"(?:\d+/\d+|[-+]\d\.\d\d)? ?\[[-+]?\d\.\d\d, [-+]?\d\.\d\d\]")
+
+
+@pytest.mark.docs
+def test_the_front_readme_quotes_figures_of_the_committed_trials():
+    """Every rate or paired difference with its interval that README.md's summary ("Where the
+    benchmark stands", and the realism ladder) quotes is a figure of the regime-map tables that
+    the committed per-trial file gives: a summary left behind by a re-run table fails here."""
+    if not TRIALS.exists():
+        pytest.skip("no committed regime-map trials")
+    from gromp_envs.core.realism import RUNGS
+
+    tables = regime_map.report(
+        regime_map.read_trials(TRIALS), list(RUNGS), list(regime_map.SETTINGS)
+    )
+    generated = tables[3]
+    text = (REPO / "README.md").read_text()
+    summary = text.split("Where the benchmark stands", 1)[1].split("\n## Install", 1)[0]
+    quoted = [f.strip() for f in _FIGURE.findall(summary)]
+    assert len(quoted) >= 5, quoted
+    missing = [f for f in quoted if f not in generated]
+    assert not missing, f"README.md quotes figures no committed table gives: {missing}"
+    # the check can fail
+    assert "61/80 [0.67, 0.85]" not in generated
+
+
 def _write_results(path: Path, rows: list[dict]) -> None:
     """A sweep's ``results.csv`` with the columns the map reads."""
     import csv
