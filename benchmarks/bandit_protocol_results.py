@@ -31,6 +31,7 @@ import numpy as np
 
 from . import stats
 from .bandit_protocol import DIMS, replay_bandit, summarise, versus_dp
+from .provenance import reports_provenance
 
 #: The committed outcome tables (block name -> records, one per task).
 RESULTS = Path(__file__).resolve().parent / "results" / "bandit_protocol.json"
@@ -184,6 +185,7 @@ def load(path: Path = RESULTS) -> dict[str, list[dict[str, Any]]]:
     return json.loads(path.read_text()) if path.exists() else {}
 
 
+@reports_provenance
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(
         prog="python -m benchmarks.bandit_protocol_results", description=__doc__.split("\n\n")[0]
@@ -205,7 +207,10 @@ def main(argv: list[str] | None = None) -> int:
         print(f"{args.file}: block {args.name!r}, {len(args.dirs)} run(s)", file=sys.stderr)
     elif args.name not in blocks:
         raise ValueError(f"no block {args.name!r} in {args.file}; it has {sorted(blocks)}")
-    print(markdown(blocks[args.name]), end="")
+    records = blocks[args.name]
+    print(markdown(records), end="")
+    measured = ", ".join(f"{r['task']} {r['revision']}" for r in records)
+    print(f"\nReplayed on the outcome tables measured at: {measured}")
     return 0
 
 
