@@ -66,7 +66,7 @@ def versus_dp_markdown(rows: list[tuple[str, int, stats.PairedComparison]], hori
     ]
     for task, r, c in rows:
         n = c.pairs
-        diff = (c.only_a - c.only_b) / n
+        diff = c.difference
         name = f"**{task}**" if task == "all" else task
         lines.append(
             f"| {name} | {r} | {c.both + c.only_a}/{n} | {c.both + c.only_b}/{n} | "

@@ -29,7 +29,6 @@ from typing import Any
 
 import numpy as np
 
-from . import stats
 from .bandit_protocol import DIMS, replay_bandit, summarise, versus_dp
 from .provenance import reports_provenance
 
@@ -136,11 +135,6 @@ def _dims_row(summary: dict[str, Any], trials: int) -> str:
     )
 
 
-def _difference(c: stats.PairedComparison) -> str:
-    diff = (c.only_a - c.only_b) / c.pairs
-    return f"{diff:+.2f} [{c.low:+.2f}, {c.high:+.2f}] p {c.p_value:.2g} ({c.only_a}:{c.only_b})"
-
-
 def markdown(records: list[dict[str, Any]], horizon: int = 20) -> str:
     """The block of one set of runs (one setting, one task a record): every arm's successes
     and the bandit's end against the best fixed dim, then each replayed run against the DP
@@ -174,7 +168,7 @@ def markdown(records: list[dict[str, Any]], horizon: int = 20) -> str:
     by_span = [versus_dp(summaries, h) for h in spans]
     keys = list(dict.fromkeys(task for task, _, _ in by_span[0]))
     for task in keys:
-        cells = ["; ".join(_difference(c) for t, _, c in rows if t == task) for rows in by_span]
+        cells = ["; ".join(c.format() for t, _, c in rows if t == task) for rows in by_span]
         name = f"**{task}** (pooled)" if task == "all" else task
         lines.append(f"| {name} | " + " | ".join(cells) + " |")
     return "\n".join(lines) + "\n"
