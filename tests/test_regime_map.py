@@ -88,6 +88,14 @@ def test_sweep_command_lines_name_the_rung_and_the_dp():
     )
 
 
+def _committed_map() -> str:
+    """The regime-map tables (every rung and setting) the committed per-trial file gives."""
+    from gromp_envs.core.realism import RUNGS
+
+    runs = regime_map.read_trials(TRIALS)
+    return regime_map.report(runs, list(RUNGS), list(regime_map.SETTINGS))[3]
+
+
 @pytest.mark.docs
 def test_the_readme_quotes_the_map_its_trials_give():
     """The regime-map tables in benchmarks/README.md are the ones the committed per-trial file
@@ -97,11 +105,7 @@ def test_the_readme_quotes_the_map_its_trials_give():
     text = (REPO / "benchmarks" / "README.md").read_text()
     m = re.search(r"<!-- regime-map:begin -->\n(.*?)<!-- regime-map:end -->", text, re.S)
     assert m, "benchmarks/README.md has no regime-map block"
-    runs = regime_map.read_trials(TRIALS)
-    from gromp_envs.core.realism import RUNGS
-
-    quoted = regime_map.report(runs, list(RUNGS), list(regime_map.SETTINGS))[3]
-    assert m.group(1).strip() == quoted.strip()
+    assert m.group(1).strip() == _committed_map().strip()
 
 
 @pytest.mark.docs
@@ -122,16 +126,11 @@ _FIGURE = re.compile(r"(?:\d+/\d+|[-+]\d\.\d\d)? ?\[[-+]?\d\.\d\d, [-+]?\d\.\d\d
 @pytest.mark.docs
 def test_the_front_readme_quotes_figures_of_the_committed_trials():
     """Every rate or paired difference with its interval that README.md's summary ("Where the
-    benchmark stands", and the realism ladder) quotes is a figure of the regime-map tables that
-    the committed per-trial file gives: a summary left behind by a re-run table fails here."""
+    benchmark stands", its realism-ladder bullet included) quotes is a figure of the regime-map
+    tables the committed per-trial file gives: a summary left behind by a re-run table fails."""
     if not TRIALS.exists():
         pytest.skip("no committed regime-map trials")
-    from gromp_envs.core.realism import RUNGS
-
-    tables = regime_map.report(
-        regime_map.read_trials(TRIALS), list(RUNGS), list(regime_map.SETTINGS)
-    )
-    generated = tables[3]
+    generated = _committed_map()
     text = (REPO / "README.md").read_text()
     summary = text.split("Where the benchmark stands", 1)[1].split("\n## Install", 1)[0]
     quoted = [f.strip() for f in _FIGURE.findall(summary)]
