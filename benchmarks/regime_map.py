@@ -229,6 +229,50 @@ def markdown(summary: dict, rungs: list[str], settings: list[str]) -> str:
     return "\n".join(lines)
 
 
+def _tally(summary: dict, rung: str, setting: str, other: str) -> str:
+    """``ahead / level / behind``: the tasks whose point estimate of ``other - dp`` is
+    positive, zero or negative (R1's "ahead on at least 3 of the 4")."""
+    signs = [
+        np.sign(c.difference)
+        for task, by_rung in summary.items()
+        if task != "all"
+        for c in [by_rung.get(rung, {}).get(setting, {}).get("paired", {}).get(other)]
+        if c is not None
+    ]
+    return f"{signs.count(1)} / {signs.count(0)} / {signs.count(-1)}"
+
+
+def headline_markdown(summary: dict, rungs: list[str], settings: list[str]) -> str:
+    """The map pooled over tasks, one row per (setting, rung): the front README's table.
+
+    Columns: the DP alone, the default GrOMP, the paper's method and the default on the true
+    in-hand pose (``k/n [95 % Wilson]``), then each GrOMP minus the DP on the same seeds
+    (Newcombe interval, exact McNemar p, discordant pairs) and the tasks ahead / level / behind.
+    """
+    lines = [
+        "| DP | rung | DP alone | GrOMP (default) | GrOMP (paper's method) "
+        "| GrOMP, true in-hand pose | GrOMP - DP | tasks ahead / level / behind "
+        "| paper's method - DP | tasks ahead / level / behind |",
+        "|---|---|---|---|---|---|---|---|---|---|",
+    ]
+    pooled = summary.get("all", {})
+    for setting in settings:
+        frame = SETTINGS[setting][1]
+        for rung in rungs:
+            e = pooled.get(rung, {}).get(setting)
+            if e is None:
+                continue
+            a, pc = e["arms"], e["paired"]
+            lines.append(
+                f"| {setting} ({frame} frame) | {rung} | {_cell(a.get('dp'))} | "
+                f"{_cell(a.get('gromp'))} | {_cell(a.get('gromp-paper'))} | "
+                f"{_cell(a.get('gromp-oracle'))} | {_diff(pc.get('gromp'))} | "
+                f"{_tally(summary, rung, setting, 'gromp')} | {_diff(pc.get('gromp-paper'))} | "
+                f"{_tally(summary, rung, setting, 'gromp-paper')} |"
+            )
+    return "\n".join(lines) + "\n"
+
+
 def plot(summary: dict, rungs: list[str], settings: list[str], out: Path) -> list[Path]:
     """``regime_success.png`` and ``regime_effect.png`` (see the module docstring)."""
     import matplotlib
@@ -401,6 +445,8 @@ def main(argv: list[str] | None = None) -> int:
         print("error: no sweep results to map", file=sys.stderr)
         return 2
     summary, rungs, settings, text = report(runs, args.rungs, args.settings)
+    headline = headline_markdown(summary, rungs, settings)
+    text += "\n**Pooled over the tasks**\n\n" + headline
     print(text)
     (out / "regime_map.md").write_text(text + "\n")
     if not updating or given:

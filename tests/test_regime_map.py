@@ -119,6 +119,34 @@ def test_the_readme_results_are_the_maps_ideal_rows():
     assert m.group(1).strip() == quoted.strip()
 
 
+@pytest.mark.docs
+def test_the_front_readme_headline_is_the_pooled_map():
+    """README.md's headline table is the map pooled over the tasks, from the committed trials."""
+    if not TRIALS.exists():
+        pytest.skip("no committed regime-map trials")
+    from gromp_envs.core.realism import RUNGS
+
+    text = (REPO / "README.md").read_text()
+    m = re.search(r"<!-- headline:begin -->\n(.*?)<!-- headline:end -->", text, re.S)
+    assert m, "README.md has no headline block"
+    summary, rungs, settings, _ = regime_map.report(
+        regime_map.read_trials(TRIALS), list(RUNGS), list(regime_map.SETTINGS)
+    )
+    assert m.group(1).strip() == regime_map.headline_markdown(summary, rungs, settings).strip()
+
+
+def test_the_headline_counts_tasks_by_the_sign_of_their_difference():
+    """The ahead / level / behind column counts tasks by the sign of the paired difference."""
+    rows = []
+    for task, gromp in (("peg", [1, 1, 0]), ("nut", [0, 0, 0]), ("usb", [0, 1, 0])):
+        rows += _rows("ideal", "paper", {"dp": [0, 1, 0], "gromp": gromp}, task=task)
+    summary = regime_map.summarise({("ideal", "paper"): rows})
+    table = regime_map.headline_markdown(summary, ["ideal"], ["paper"])
+    line = table.splitlines()[2]
+    assert "| 1 / 1 / 1 |" in line, line
+    assert "3/9" in line and "| paper (tool frame) | ideal |" in line
+
+
 #: A rate or a paired difference with its 95 % interval, as the tables print them.
 _FIGURE = re.compile(r"(?:\d+/\d+|[-+]\d\.\d\d)? ?\[[-+]?\d\.\d\d, [-+]?\d\.\d\d\]")
 
