@@ -33,6 +33,23 @@ PACKAGES = (
 )
 
 
+#: The environment variable that caps the vector instructions oneDNN (PyTorch's CPU convolution
+#: kernels) dispatches to, and the cap the benchmarks set unless the user has set one. On a host
+#: with avx512f, oneDNN's AVX-512 convolutions give other last bits than its AVX2 ones, a trained
+#: Diffusion Policy carries them into its rollouts, and the same seeds print another table; with
+#: the cap an avx512f host prints the tables an avx2 host prints (``make demo``: byte for byte).
+KERNEL_ISA_ENV = "ONEDNN_MAX_CPU_ISA"
+KERNEL_ISA_DEFAULT = "AVX2"
+
+
+def pin_kernel_isa() -> str:
+    """Cap oneDNN's instruction set at :data:`KERNEL_ISA_DEFAULT` unless ``ONEDNN_MAX_CPU_ISA``
+    is already set (``ONEDNN_MAX_CPU_ISA=DEFAULT`` keeps the host's widest), and return the value
+    in force. oneDNN reads the variable at its first kernel, so this runs when the ``benchmarks``
+    package is imported, before any training; worker processes inherit it."""
+    return os.environ.setdefault(KERNEL_ISA_ENV, KERNEL_ISA_DEFAULT)
+
+
 def environment_digest() -> str:
     """12 hex digits of every installed distribution's ``name==version``, sorted (the project's
     own excluded): two runs with one digest ran on the same package set. The same code on two
@@ -121,6 +138,7 @@ def run_provenance(threads: int | None = None) -> dict[str, Any]:
         "python": platform.python_version(),
         "cpu": cpu_model(),
         "simd": cpu_simd(),
+        "kernel_isa": os.environ.get(KERNEL_ISA_ENV),
         "cores": os.cpu_count(),
         "threads": threads,
         "revision": rev,
@@ -139,6 +157,7 @@ def describe(prov: dict[str, Any]) -> str:
         + f"; Python {prov.get('python')}; {prov.get('cpu')}"
         + (f" ({prov['simd']})" if prov.get("simd") else "")
         + f", {prov.get('cores')} cores"
+        + (f", oneDNN kernels up to {prov['kernel_isa']}" if prov.get("kernel_isa") else "")
         + (f", {prov['threads']} thread(s) per worker" if prov.get("threads") else "")
     )
 

@@ -82,3 +82,37 @@ def test_lock_pins_every_package_but_torch_and_make_install_uses_it():
     assert "torch" not in names and "gromp-gym" not in names
     make = (ROOT / "Makefile").read_text()
     assert "LOCK ?= constraints.txt" in make and "-c $(LOCK)" in make
+
+
+def _imported_env(env: dict[str, str]) -> tuple[str, str]:
+    """``ONEDNN_MAX_CPU_ISA`` and the provenance line after ``import benchmarks`` in a fresh
+    interpreter with ``env``."""
+    import subprocess
+    import sys
+
+    code = (
+        "import os, benchmarks; from benchmarks import provenance as p; "
+        "print(os.environ['ONEDNN_MAX_CPU_ISA']); print(p.describe(p.run_provenance()))"
+    )
+    out = subprocess.run(
+        [sys.executable, "-c", code],
+        cwd=ROOT,
+        env=env | {"PYTHONPATH": str(ROOT)},
+        capture_output=True,
+        text=True,
+        check=True,
+    ).stdout.splitlines()
+    return out[0], out[1]
+
+
+def test_importing_the_benchmarks_caps_onednn_at_avx2_unless_the_user_chose():
+    """The cap that makes a seeded table reproduce on hosts with and without AVX-512 is set by
+    importing the package, named in the provenance line, and a value the user set is kept."""
+    import os
+
+    base = {k: v for k, v in os.environ.items() if k != provenance.KERNEL_ISA_ENV}
+    isa, line = _imported_env(base)
+    assert isa == provenance.KERNEL_ISA_DEFAULT == "AVX2"
+    assert "oneDNN kernels up to AVX2" in line
+    isa, line = _imported_env(base | {provenance.KERNEL_ISA_ENV: "DEFAULT"})
+    assert isa == "DEFAULT" and "oneDNN kernels up to DEFAULT" in line
