@@ -88,12 +88,18 @@ def test_sweep_command_lines_name_the_rung_and_the_dp():
     )
 
 
-def _committed_map() -> str:
-    """The regime-map tables (every rung and setting) the committed per-trial file gives."""
+def _committed_report() -> tuple:
+    """``regime_map.report`` (summary, rungs, settings, tables) of the committed per-trial file,
+    every rung and setting."""
     from gromp_envs.core.realism import RUNGS
 
     runs = regime_map.read_trials(TRIALS)
-    return regime_map.report(runs, list(RUNGS), list(regime_map.SETTINGS))[3]
+    return regime_map.report(runs, list(RUNGS), list(regime_map.SETTINGS))
+
+
+def _committed_map() -> str:
+    """The regime-map tables (every rung and setting) the committed per-trial file gives."""
+    return _committed_report()[3]
 
 
 @pytest.mark.docs
@@ -124,14 +130,10 @@ def test_the_front_readme_headline_is_the_pooled_map():
     """README.md's headline table is the map pooled over the tasks, from the committed trials."""
     if not TRIALS.exists():
         pytest.skip("no committed regime-map trials")
-    from gromp_envs.core.realism import RUNGS
-
     text = (REPO / "README.md").read_text()
     m = re.search(r"<!-- headline:begin -->\n(.*?)<!-- headline:end -->", text, re.S)
     assert m, "README.md has no headline block"
-    summary, rungs, settings, _ = regime_map.report(
-        regime_map.read_trials(TRIALS), list(RUNGS), list(regime_map.SETTINGS)
-    )
+    summary, rungs, settings, _ = _committed_report()
     assert m.group(1).strip() == regime_map.headline_markdown(summary, rungs, settings).strip()
 
 
