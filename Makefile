@@ -39,7 +39,7 @@ LEROBOT_STAMP := $(LEROBOT_VENV)/.installed
 # Rendering picks egl, then osmesa, by itself when MUJOCO_GL is unset; the tests use egl.
 export MUJOCO_GL ?= egl
 
-.PHONY: install lock test test-slow check-docs test-min test-lerobot lint demo wheel wheel-check clean
+.PHONY: install lock test test-slow check-docs docs test-min test-lerobot lint demo wheel wheel-check clean
 
 $(STAMP): setup.cfg pyproject.toml $(LOCK)
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
@@ -65,6 +65,11 @@ test-slow: $(STAMP)
 # (also part of `make test`).
 check-docs: $(STAMP)
 	$(PY) -m pytest -m docs
+
+# Rewrite the generated blocks of README.md and benchmarks/README.md that no longer match their
+# committed results (after a re-run; the prose around them stays the author's).
+docs: $(STAMP)
+	$(PY) -m benchmarks.doc_blocks --write
 
 # The whole default suite against mujoco, gymnasium and numpy at their lowest declared versions
 # (the other packages resolve to versions that work with those).

@@ -129,31 +129,6 @@ def test_tiny_protocol_end_to_end(tmp_path, monkeypatch):
         results.record_from_dir(out)
 
 
-@pytest.mark.docs
-def test_the_readme_quotes_the_protocol_tables_the_committed_outcomes_give():
-    """Each ``bandit-protocol:NAME`` block of benchmarks/README.md is what the committed outcome
-    tables (benchmarks/results/bandit_protocol.json) give when the bandit is replayed on them
-    with today's code: a hand-edited or stale block, or a bandit that now learns otherwise,
-    fails here."""
-    import re
-    from pathlib import Path
-
-    from benchmarks import bandit_protocol_results as results
-
-    text = (Path(__file__).resolve().parents[1] / "benchmarks" / "README.md").read_text()
-    pattern = r"<!-- bandit-protocol:(\S+):begin -->\n(.*?)<!-- bandit-protocol:\1:end"
-    quoted = dict(re.findall(pattern, text, re.S))
-    blocks = results.load()
-    assert quoted and set(quoted) == set(blocks)
-    for name, records in blocks.items():
-        assert quoted[name] == results.markdown(records), name
-    # the check can fail: one outcome flipped changes the block
-    records = blocks["paper"]
-    t = records[0]["table"]["1"]
-    records[0]["table"]["1"] = ("1" if t[0] == "0" else "0") + t[1:]
-    assert results.markdown(records) != quoted["paper"]
-
-
 def test_a_folder_of_another_method_is_refused(tmp_path, monkeypatch):
     """Outcomes are keyed by (dim, trial, seed) only: the kernel's identity check refuses to
     reuse a folder recorded with another method (or policy, rung, simulator)."""

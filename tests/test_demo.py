@@ -1,9 +1,8 @@
-"""``make demo``: the table benchmarks/README.md quotes is the one the demo's trials give, and
-(slow) a fresh demo run prints those trials again."""
+"""``make demo``: (slow) a fresh demo run prints the committed trials again (the table
+benchmarks/README.md quotes from them is checked by ``tests/test_doc_blocks.py``)."""
 
 from __future__ import annotations
 
-import re
 import sys
 from pathlib import Path
 
@@ -14,16 +13,6 @@ from benchmarks import report
 REPO = Path(__file__).resolve().parents[1]
 #: The per-trial file of the demo run the README quotes (``outputs/demo/trials.csv``).
 DEMO_TRIALS = REPO / "benchmarks" / "results" / "demo_trials.csv"
-BLOCK = re.compile(r"<!-- demo:begin -->\n(.*?)<!-- demo:end -->", re.S)
-
-
-@pytest.mark.docs
-def test_the_readme_quotes_the_demo_its_trials_give():
-    """A table edited by hand, or left stale by a change to what the demo prints, fails here."""
-    text = (REPO / "benchmarks" / "README.md").read_text()
-    m = BLOCK.search(text)
-    assert m, "benchmarks/README.md has no demo block"
-    assert m.group(1).strip() == report.tables_markdown(report.read_trials(DEMO_TRIALS)).strip()
 
 
 @pytest.mark.slow

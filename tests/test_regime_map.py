@@ -88,53 +88,12 @@ def test_sweep_command_lines_name_the_rung_and_the_dp():
     )
 
 
-def _committed_report() -> tuple:
-    """``regime_map.report`` (summary, rungs, settings, tables) of the committed per-trial file,
-    every rung and setting."""
-    from gromp_envs.core.realism import RUNGS
-
-    runs = regime_map.read_trials(TRIALS)
-    return regime_map.report(runs, list(RUNGS), list(regime_map.SETTINGS))
-
-
 def _committed_map() -> str:
-    """The regime-map tables (every rung and setting) the committed per-trial file gives."""
-    return _committed_report()[3]
+    """The regime-map tables (every rung and setting) the committed per-trial file gives (the
+    README blocks themselves are checked through :mod:`benchmarks.doc_blocks`)."""
+    from benchmarks import doc_blocks
 
-
-@pytest.mark.docs
-def test_the_readme_quotes_the_map_its_trials_give():
-    """The regime-map tables in benchmarks/README.md are the ones the committed per-trial file
-    gives: a table edited by hand, or left stale by a new run, fails here."""
-    if not TRIALS.exists():
-        pytest.skip("no committed regime-map trials")
-    text = (REPO / "benchmarks" / "README.md").read_text()
-    m = re.search(r"<!-- regime-map:begin -->\n(.*?)<!-- regime-map:end -->", text, re.S)
-    assert m, "benchmarks/README.md has no regime-map block"
-    assert m.group(1).strip() == _committed_map().strip()
-
-
-@pytest.mark.docs
-def test_the_readme_results_are_the_maps_ideal_rows():
-    """The tables of record ("Results") are the ideal rung of the same committed trials."""
-    text = (REPO / "benchmarks" / "README.md").read_text()
-    m = re.search(r"<!-- results:begin -->\n(.*?)<!-- results:end -->", text, re.S)
-    assert m, "benchmarks/README.md has no results block"
-    runs = {k: v for k, v in regime_map.read_trials(TRIALS).items() if k[0] == "ideal"}
-    quoted = regime_map.report(runs, ["ideal"], list(regime_map.SETTINGS))[3]
-    assert m.group(1).strip() == quoted.strip()
-
-
-@pytest.mark.docs
-def test_the_front_readme_headline_is_the_pooled_map():
-    """README.md's headline table is the map pooled over the tasks, from the committed trials."""
-    if not TRIALS.exists():
-        pytest.skip("no committed regime-map trials")
-    text = (REPO / "README.md").read_text()
-    m = re.search(r"<!-- headline:begin -->\n(.*?)<!-- headline:end -->", text, re.S)
-    assert m, "README.md has no headline block"
-    summary, rungs, settings, _ = _committed_report()
-    assert m.group(1).strip() == regime_map.headline_markdown(summary, rungs, settings).strip()
+    return doc_blocks.blocks()["regime-map"][1]()
 
 
 def test_the_headline_counts_tasks_by_the_sign_of_their_difference():
