@@ -376,36 +376,46 @@ def control_checks(table: dict, tasks: list[str]) -> list[str]:
     return notes
 
 
-def timing_lines(out_dir: Path) -> list[str]:
-    """Stages of the last sweep run (``timing.json``): compute per stage and the wall time."""
-    timing = load_json(Path(out_dir) / "timing.json")
-    jobs = timing.get("jobs", {})
-    if not jobs:
-        return []
+#: Stage names of the sweep's job kinds (the first part of a ``timing.json`` job key).
+_STAGE_NAMES = {
+    "demos": "demonstrations",
+    "frames": "in-hand frames (sessions, rollouts)",
+    "ihp": "in-hand estimator training",
+    "train": "DP training",
+}
+
+
+def timing_stages(out_dir: Path) -> dict[str, tuple[int, float, float]]:
+    """The stages of a sweep's last run (``timing.json``) in the order they started:
+    ``name -> (finished jobs, sum of job seconds, wall span in seconds)``; a rollout stage is
+    one arm's (``rollouts `dp```)."""
+    jobs = load_json(Path(out_dir) / "timing.json").get("jobs", {})
     stages: dict[str, list[dict]] = defaultdict(list)
     for key, t in jobs.items():
         parts = key.split("/")
-        name = {
-            "demos": "demonstrations",
-            "frames": "in-hand frames (sessions, rollouts)",
-            "ihp": "in-hand estimator training",
-        }.get(parts[0])
-        if name is None:
-            name = "DP training" if parts[0] == "train" else f"rollouts `{parts[-1]}`"
-        stages[name].append(t)
+        stages[_STAGE_NAMES.get(parts[0], f"rollouts `{parts[-1]}`")].append(t)
+    out = {}
+    for name, ts in sorted(stages.items(), key=lambda kv: min(t["start"] for t in kv[1])):
+        done = [t for t in ts if "end" in t]
+        if done:
+            span = max(t["end"] for t in done) - min(t["start"] for t in done)
+            out[name] = (len(done), sum(t.get("seconds", 0.0) for t in done), span)
+    return out
+
+
+def timing_lines(out_dir: Path) -> list[str]:
+    """Stages of the last sweep run (``timing.json``): compute per stage and the wall time."""
+    timing = load_json(Path(out_dir) / "timing.json")
+    if not timing.get("jobs"):
+        return []
     lines = [
         f"Last run: {timing['wall_seconds'] / 60:.1f} min wall on {timing['workers']} "
         f"worker(s) ({timing['backend']}){'' if timing.get('completed') else ', interrupted'}; "
         "compute per stage (jobs, sum of job seconds, wall span):",
         "",
     ]
-    for name, ts in sorted(stages.items(), key=lambda kv: min(t["start"] for t in kv[1])):
-        done = [t for t in ts if "end" in t]
-        if not done:
-            continue
-        span = max(t["end"] for t in done) - min(t["start"] for t in done)
-        total = sum(t.get("seconds", 0.0) for t in done)
-        lines.append(f"- {name}: {len(done)} job(s), {total:.0f} s, {span:.0f} s wall")
+    for name, (n, total, span) in timing_stages(out_dir).items():
+        lines.append(f"- {name}: {n} job(s), {total:.0f} s, {span:.0f} s wall")
     return lines
 
 
