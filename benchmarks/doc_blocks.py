@@ -13,15 +13,16 @@ benchmark gives its text from the per-trial files committed under ``benchmarks/r
   (:func:`benchmarks.regime_map.headline_markdown`);
 - ``regime-map`` and ``results`` (benchmarks/README.md): the map's tables, every rung and its
   ideal rung (:func:`benchmarks.regime_map.report`);
-- ``demo`` (benchmarks/README.md): ``make demo``'s table
-  (:func:`benchmarks.report.tables_markdown`);
+- ``demo`` and ``quick-sweep`` (benchmarks/README.md): ``make demo``'s table and the default
+  four-task quick sweep's (:func:`benchmarks.report.tables_markdown`);
 - ``bandit-protocol:NAME`` (benchmarks/README.md): one per committed block of
   ``benchmarks/results/bandit_protocol.json``
   (:func:`benchmarks.bandit_protocol_results.markdown`).
 
-After a re-run (a new ``regime_trials.csv``, ``demo_trials.csv`` or protocol block) ``--write``
-replaces the stale blocks and nothing else; the prose around them is the author's to update.
-``make check-docs`` (the ``docs`` tests) fails on any block this module would rewrite.
+After a re-run (a new ``regime_trials.csv``, ``demo_trials.csv``, ``quick_trials.csv`` or
+protocol block) ``--write`` replaces the stale blocks and nothing else; the prose around them
+is the author's to update. ``make check-docs`` (the ``docs`` tests) fails on any block this
+module would rewrite.
 """
 
 from __future__ import annotations
@@ -59,10 +60,13 @@ def _headline() -> str:
     return regime_map.headline_markdown(summary, rungs, settings)
 
 
-def _demo() -> str:
-    from . import report
+def _sweep_tables(trials: str) -> Callable[[], str]:
+    def render() -> str:
+        from . import report
 
-    return report.tables_markdown(report.read_trials(RESULTS / "demo_trials.csv"))
+        return report.tables_markdown(report.read_trials(RESULTS / trials))
+
+    return render
 
 
 def _protocol(name: str) -> Callable[[], str]:
@@ -82,7 +86,8 @@ def blocks() -> dict[str, tuple[Path, Callable[[], str]]]:
         "headline": (README, _headline),
         "regime-map": (BENCH_README, lambda: _regime_report()[3]),
         "results": (BENCH_README, lambda: _regime_report(("ideal",))[3]),
-        "demo": (BENCH_README, _demo),
+        "demo": (BENCH_README, _sweep_tables("demo_trials.csv")),
+        "quick-sweep": (BENCH_README, _sweep_tables("quick_trials.csv")),
     }
     for name in bandit_protocol_results.load():
         out[f"bandit-protocol:{name}"] = (BENCH_README, _protocol(name))

@@ -22,7 +22,7 @@ def test_each_quoted_block_is_what_its_committed_results_give(name):
 
 def test_every_committed_result_has_its_block():
     names = set(BLOCKS)
-    assert {"headline", "regime-map", "results", "demo"} <= names
+    assert {"headline", "regime-map", "results", "demo", "quick-sweep"} <= names
     assert {f"bandit-protocol:{n}" for n in bandit_protocol_results.load()} <= names
 
 
