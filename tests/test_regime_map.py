@@ -116,10 +116,15 @@ _FIGURE = re.compile(r"(?:\d+/\d+|[-+]\d\.\d\d)? ?\[[-+]?\d\.\d\d, [-+]?\d\.\d\d
 def test_the_front_readme_quotes_figures_of_the_committed_trials():
     """Every rate or paired difference with its interval that README.md's summary ("Where the
     benchmark stands", its realism-ladder bullet included) quotes is a figure of the regime-map
-    tables the committed per-trial file gives: a summary left behind by a re-run table fails."""
+    tables or of the default quick sweep's tables (``k/n = rate [lo, hi]`` quoted as ``k/n [lo,
+    hi]``) that the committed per-trial files give: a summary left behind by a re-run table
+    fails."""
+    from benchmarks import doc_blocks
+
     if not TRIALS.exists():
         pytest.skip("no committed regime-map trials")
-    generated = _committed_map()
+    quick = doc_blocks.blocks()["quick-sweep"][1]()
+    generated = _committed_map() + "\n" + re.sub(r"(\d+/\d+) = \d\.\d\d", r"\1", quick)
     text = (REPO / "README.md").read_text()
     summary = text.split("Where the benchmark stands", 1)[1].split("\n## Install", 1)[0]
     quoted = [f.strip() for f in _FIGURE.findall(summary)]
