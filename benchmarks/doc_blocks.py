@@ -117,11 +117,13 @@ def replace(text: str, name: str, body: str) -> str:
     return _pattern(name).sub(lambda m: m.group(1) + body.strip() + "\n" + m.group(3), text)
 
 
-def stale() -> dict[str, tuple[Path, str, str]]:
-    """The blocks whose quoted text is not what their render gives:
-    ``name -> (document, quoted, rendered)``."""
+def stale(
+    registry: dict[str, tuple[Path, Callable[[], str]]] | None = None,
+) -> dict[str, tuple[Path, str, str]]:
+    """The blocks of ``registry`` (default :func:`blocks`) whose quoted text is not what their
+    render gives: ``name -> (document, quoted, rendered)``."""
     out = {}
-    for name, (doc, render) in blocks().items():
+    for name, (doc, render) in (blocks() if registry is None else registry).items():
         have, want = quoted(doc.read_text(), name), render()
         if have.strip() != want.strip():
             out[name] = (doc, have, want)
@@ -136,11 +138,12 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--write", action="store_true", help="rewrite the stale blocks in place")
     args = p.parse_args(argv)
     try:
-        found = stale()
+        registry = blocks()
+        found = stale(registry)
     except (OSError, ValueError, KeyError) as err:
         print(f"error: {err}", file=sys.stderr)
         return 2
-    for name, (doc, _) in blocks().items():
+    for name, (doc, _) in registry.items():
         state = "stale" if name in found else "current"
         print(f"{state:8s} {doc.relative_to(REPO)}  {name}")
     if not found:

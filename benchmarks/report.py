@@ -385,21 +385,28 @@ _STAGE_NAMES = {
 }
 
 
-def timing_stages(out_dir: Path) -> dict[str, tuple[int, float, float]]:
-    """The stages of a sweep's last run (``timing.json``) in the order they started:
-    ``name -> (finished jobs, sum of job seconds, wall span in seconds)``; a rollout stage is
-    one arm's (``rollouts `dp```)."""
-    jobs = load_json(Path(out_dir) / "timing.json").get("jobs", {})
+def job_cost(jobs: list[dict]) -> tuple[int, float, float] | None:
+    """``(finished jobs, sum of their seconds, wall span from the first start to the last end)``
+    of ``timing.json`` job records; ``None`` when none finished."""
+    done = [t for t in jobs if "end" in t]
+    if not done:
+        return None
+    span = max(t["end"] for t in done) - min(t["start"] for t in done)
+    return len(done), sum(t.get("seconds", 0.0) for t in done), span
+
+
+def timing_stages(jobs: dict[str, dict]) -> dict[str, tuple[int, float, float]]:
+    """The stages of a sweep's last run (the ``jobs`` of its ``timing.json``) in the order they
+    started: ``name -> job_cost``; a rollout stage is one arm's (``rollouts `dp```)."""
     stages: dict[str, list[dict]] = defaultdict(list)
     for key, t in jobs.items():
         parts = key.split("/")
         stages[_STAGE_NAMES.get(parts[0], f"rollouts `{parts[-1]}`")].append(t)
     out = {}
     for name, ts in sorted(stages.items(), key=lambda kv: min(t["start"] for t in kv[1])):
-        done = [t for t in ts if "end" in t]
-        if done:
-            span = max(t["end"] for t in done) - min(t["start"] for t in done)
-            out[name] = (len(done), sum(t.get("seconds", 0.0) for t in done), span)
+        cost = job_cost(ts)
+        if cost is not None:
+            out[name] = cost
     return out
 
 
@@ -414,7 +421,7 @@ def timing_lines(out_dir: Path) -> list[str]:
         "compute per stage (jobs, sum of job seconds, wall span):",
         "",
     ]
-    for name, (n, total, span) in timing_stages(out_dir).items():
+    for name, (n, total, span) in timing_stages(timing["jobs"]).items():
         lines.append(f"- {name}: {n} job(s), {total:.0f} s, {span:.0f} s wall")
     return lines
 

@@ -20,25 +20,22 @@ import sys
 from pathlib import Path
 
 from .provenance import reports_provenance
-from .report import load_json, timing_stages
+from .report import job_cost, load_json, timing_stages
 
-#: Stages summed into one row, so that runs that split the work otherwise compare.
+#: Job kinds (the first part of a ``timing.json`` job key) summed into one row, so that runs
+#: that split the work otherwise compare.
 GROUPS = {
-    "in-hand data and estimator, together": ("in-hand frames", "in-hand estimator"),
-    "rollouts, every arm": ("rollouts ",),
+    "in-hand data and estimator, together": ("frames", "ihp"),
+    "rollouts, every arm": ("eval",),
 }
 
 
-def _groups(out_dir: Path) -> dict[str, tuple[int, float, float]]:
-    jobs = load_json(Path(out_dir) / "timing.json").get("jobs", {})
-    kinds = {"in-hand frames": "frames", "in-hand estimator": "ihp", "rollouts ": "eval"}
+def _groups(jobs: dict[str, dict]) -> dict[str, tuple[int, float, float]]:
     out = {}
-    for name, prefixes in GROUPS.items():
-        wanted = {kinds[p] for p in prefixes}
-        done = [t for k, t in jobs.items() if k.split("/")[0] in wanted and "end" in t]
-        if done:
-            span = max(t["end"] for t in done) - min(t["start"] for t in done)
-            out[name] = (len(done), sum(t.get("seconds", 0.0) for t in done), span)
+    for name, kinds in GROUPS.items():
+        cost = job_cost([t for k, t in jobs.items() if k.split("/")[0] in kinds])
+        if cost is not None:
+            out[name] = cost
     return out
 
 
@@ -66,10 +63,11 @@ def compare_markdown(
         if not (Path(path) / "timing.json").exists():
             raise FileNotFoundError(f"{path}: no timing.json (not a sweep output folder?)")
         timing = load_json(Path(path) / "timing.json")
-        stages = timing_stages(path)
+        jobs = timing.get("jobs", {})
+        stages = timing_stages(jobs)
         if not stages:
             raise ValueError(f"{path}: timing.json records no finished job")
-        runs.append((timing, stages, _groups(path)))
+        runs.append((timing, stages, _groups(jobs)))
     (t0, s0, g0), (t1, s1, g1) = runs
     head = f"| stage | {labels[0]}: jobs / job-s / wall | {labels[1]}: jobs / job-s / wall |"
     lines = [head + f" {labels[1]} / {labels[0]}: job-s / wall |", "|---|---|---|---|"]

@@ -46,7 +46,8 @@ def test_stages_ratios_groups_and_missing_stages(tmp_path):
         wall=330,
         revision="abc1234",
     )
-    assert report.timing_stages(new)["DP training"] == (2, 400.0, 200.0)
+    jobs = json.loads((new / "timing.json").read_text())["jobs"]
+    assert report.timing_stages(jobs)["DP training"] == (2, 400.0, 200.0)
     table = timing_compare.compare_markdown(old, new, ("old", "new"))
     rows = {line.split(" | ")[0].strip("| *"): line for line in table.splitlines()}
     assert rows["DP training"].endswith("| 2 / 800 s / 400 s | 2 / 400 s / 200 s | 0.50 / 0.50 |")
