@@ -17,7 +17,8 @@ from numpy.typing import NDArray
 
 from gromp_policies.inhand.dataset import InHandDataset
 from gromp_policies.inhand.estimator import InHandPoseEstimator
-from gromp_policies.inhand.filter import COORD_NAMES, FilterParams, run_filter, wrap_angle
+from gromp_policies.inhand.filter import COORD_NAMES, FilterParams, wrap_angle
+from gromp_policies.inhand.filter_batch import pad_sequences, run_filters
 from gromp_policies.inhand.metrics import reset_prior, sequence_errors, sequence_motion, targets
 
 #: Candidate values of the grid search in :func:`calibrate_filter`.
@@ -72,15 +73,22 @@ def calibrate_filter(
     motion = sequence_motion(dataset, n == 4) if use else None
     seqs = dataset.sequences()
     units = np.asarray(OBJECTIVE_UNITS[:n])
+    # Every sequence filtered in lock step (bit for bit the per-sequence filter); the error
+    # rows are gathered sequence by sequence, held frames in step order, as one concatenation.
+    z_pad, valid = pad_sequences(z, seqs)
+    lengths = valid.sum(axis=1)
+    s_pad, _ = pad_sequences(s, seqs)
+    u_pad = None if motion is None else pad_sequences(motion, seqs)[0]
+    rows = [(i, np.flatnonzero(held[idx])) for i, idx in enumerate(seqs)]
+    seq_of = np.concatenate([np.full(len(t), i) for i, t in rows])
+    step_of = np.concatenate([t for _, t in rows])
+    truth_rows = np.concatenate([truth[idx][held[idx]] for idx in seqs])
 
     def errors(params: FilterParams) -> NDArray[np.float64]:
-        err = []
-        for idx in seqs:
-            m, _ = run_filter(params, z[idx], s[idx], None if motion is None else motion[idx])
-            e = m - truth[idx]
-            e[:, 2:] = wrap_angle(e[:, 2:])
-            err.append(np.abs(e[held[idx]]))
-        return np.concatenate(err).mean(axis=0) / units
+        m, _ = run_filters(params, z_pad, s_pad, u_pad, lengths)
+        e = m[seq_of, step_of] - truth_rows
+        e[:, 2:] = wrap_angle(e[:, 2:])
+        return np.abs(e).mean(axis=0) / units
 
     def with_dim(params: FilterParams, name: str, dim: int, value: Any) -> FilterParams:
         vals = list(getattr(params, name))
