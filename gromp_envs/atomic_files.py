@@ -19,7 +19,8 @@ import contextlib
 import json
 import os
 import tempfile
-from collections.abc import Iterable, Iterator, Mapping
+import zipfile
+from collections.abc import Collection, Iterable, Iterator, Mapping
 from pathlib import Path
 from typing import IO, Any
 
@@ -142,10 +143,38 @@ def atomic_write_json(
     atomic_write_bytes(path, data.encode(), mode)
 
 
-def atomic_savez(path: str | os.PathLike[str], arrays: Mapping[str, np.ndarray]) -> None:
-    """Atomically write ``arrays`` as a compressed ``.npz``."""
-    with atomic_open(path, "wb") as f:
-        np.savez_compressed(f, **arrays)
+def atomic_savez(
+    path: str | os.PathLike[str],
+    arrays: Mapping[str, np.ndarray],
+    *,
+    uncompressed: bool | Collection[str] = False,
+) -> None:
+    """Atomically write ``arrays`` as an ``.npz`` that :func:`numpy.load` reads.
+
+    Args:
+        path: destination file.
+        arrays: name -> array (no object arrays: nothing is pickled).
+        uncompressed: arrays to store without compression: ``False`` deflates every array
+            (what :func:`numpy.savez_compressed` writes), ``True`` none, or the names of those
+            to store as they are (names not in ``arrays`` are ignored). Deflate costs about a
+            second per 37 MB of speckled gel images and saves under a fifth of their size, so
+            the in-hand frame files store the images raw and deflate the rest; files that are
+            read back once and deleted (a collection's per-episode parts) store everything.
+
+    The members carry a fixed time stamp, so the same arrays give the same bytes.
+    """
+    if uncompressed is False:
+        raw: set[str] = set()
+    elif uncompressed is True:
+        raw = set(arrays)
+    else:
+        raw = set(uncompressed)
+    with atomic_open(path, "wb") as f, zipfile.ZipFile(f, "w", allowZip64=True) as zf:
+        for name, value in arrays.items():
+            info = zipfile.ZipInfo(f"{name}.npy", date_time=(1980, 1, 1, 0, 0, 0))
+            info.compress_type = zipfile.ZIP_STORED if name in raw else zipfile.ZIP_DEFLATED
+            with zf.open(info, "w", force_zip64=True) as member:
+                np.lib.format.write_array(member, np.asanyarray(value), allow_pickle=False)
 
 
 @contextlib.contextmanager

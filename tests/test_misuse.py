@@ -19,6 +19,7 @@ import gromp_envs  # noqa: F401
 from gromp_envs.atomic_files import (
     atomic_dir,
     atomic_open,
+    atomic_savez,
     atomic_write_json,
     refuse_finished_output,
 )
@@ -89,6 +90,42 @@ def test_atomic_write_json_refuses_nan_on_request_before_writing(tmp_path):
     with pytest.raises(ValueError):
         atomic_write_json(path, {"a": float("nan")}, allow_nan=False)
     assert json.loads(path.read_text()) == {"a": 1}
+
+
+@pytest.mark.parametrize("uncompressed", [False, True, ("images", "absent")])
+def test_atomic_savez_round_trips_with_the_chosen_members_stored(tmp_path, uncompressed):
+    import zipfile
+
+    rng = np.random.default_rng(0)
+    arrays = {
+        "images": rng.integers(0, 255, (6, 8, 8, 3), dtype=np.uint8),
+        "pose": np.zeros((6, 3)),
+        "meta_json": np.array('{"a": 1}'),
+    }
+    path = tmp_path / "frames.npz"
+    atomic_savez(path, arrays, uncompressed=uncompressed)
+    with np.load(path, allow_pickle=False) as z:
+        assert sorted(z.files) == sorted(arrays)
+        for k, v in arrays.items():
+            np.testing.assert_array_equal(z[k], v)
+            assert z[k].dtype == v.dtype
+    with zipfile.ZipFile(path) as zf:
+        stored = {i.filename for i in zf.infolist() if i.compress_type == zipfile.ZIP_STORED}
+    want = {"False": set(), "True": set(arrays)}.get(str(uncompressed), {"images"})
+    assert stored == {f"{k}.npy" for k in want}
+    # same arrays, same bytes (fixed member time stamps)
+    again = tmp_path / "again.npz"
+    atomic_savez(again, arrays, uncompressed=uncompressed)
+    assert again.read_bytes() == path.read_bytes()
+
+
+def test_atomic_savez_refuses_object_arrays_and_keeps_the_old_file(tmp_path):
+    path = tmp_path / "frames.npz"
+    atomic_savez(path, {"a": np.arange(3)})
+    with pytest.raises(ValueError, match="pickle"):
+        atomic_savez(path, {"a": np.array([{"x": 1}], dtype=object)})
+    with np.load(path) as z:
+        np.testing.assert_array_equal(z["a"], np.arange(3))
 
 
 def test_refuse_finished_output(tmp_path):

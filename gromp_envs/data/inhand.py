@@ -118,7 +118,8 @@ def save_inhand(
             raise DatasetError(f"{path}: shear has shape {arr.shape}, expected (N, 4, 13, 18)")
         arrays[key] = arr
     path = Path(path)
-    atomic_savez(path, arrays)
+    # The speckled gel images barely deflate (by under a fifth) at a second per 37 MB.
+    atomic_savez(path, arrays, uncompressed=("tactile_rgb",))
     return path
 
 

@@ -256,7 +256,7 @@ class PartialStore:
         """Store one finished episode (arrays to its own file) and advance ``next_attempt``."""
         attempt = int(entry["attempt"])
         fname = f"episode_{self.n_episodes:05d}_attempt_{attempt:05d}.npz"
-        atomic_savez(self.path / fname, arrays)
+        atomic_savez(self.path / fname, arrays, uncompressed=True)  # read once, then deleted
         self.progress["episodes"].append({**json.loads(json.dumps(dict(entry))), "file": fname})
         self.progress["next_attempt"] = attempt + 1
         self._commit()
