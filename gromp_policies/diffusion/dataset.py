@@ -36,6 +36,8 @@ from torch.utils.data import Dataset
 from .config import SHEAR_SHAPE, DataConfig
 from .normalizer import PolicyNormalizer
 
+#: Most bytes of augmentation noise a :class:`ChunkDataset` keeps instead of drawing again.
+NOISE_CACHE_BYTES = 256 * 2**20
 #: Keys an episode needs for behaviour cloning (the contract has more; they are ignored here).
 REQUIRED_KEYS = ("proprio", "shear", "action")
 
@@ -157,6 +159,7 @@ class ChunkDataset(Dataset):
         self.seed = int(seed)
         self.copies = self.config.augment_copies if augment else 1
         self.noise_std = self.config.shear_noise_std if augment else 0.0
+        self._noise_cache: dict[int, np.ndarray] = {}
         cols: dict[str, list[np.ndarray]] = {"shear": [], "proprio": [], "action": []}
         if inhand:
             cols["inhand"] = []
@@ -209,8 +212,17 @@ class ChunkDataset(Dataset):
     def _noise(self, index: int, copy: int) -> np.ndarray | None:
         if self.noise_std == 0 or (copy == 0 and self.config.clean_first_copy):
             return None
+        cached = self._noise_cache.get(index)
+        if cached is not None:
+            return cached
         rng = np.random.default_rng([self.seed, index])
-        return rng.normal(0.0, self.noise_std, size=self.shear.shape[1:]).astype(np.float32)
+        noise = rng.normal(0.0, self.noise_std, size=self.shear.shape[1:]).astype(np.float32)
+        # Training draws each item some 30 times; its noise is a function of (seed, index), so
+        # it is kept (up to NOISE_CACHE_BYTES) rather than drawn again.
+        if (len(self._noise_cache) + 1) * noise.nbytes <= NOISE_CACHE_BYTES:
+            noise.flags.writeable = False
+            self._noise_cache[index] = noise
+        return noise
 
     def get_numpy(self, indices: Sequence[int] | np.ndarray) -> dict[str, np.ndarray]:
         """Items ``indices`` stacked into numpy arrays (the fast path of the training loop)."""
