@@ -151,10 +151,10 @@ def _run(
     n = p.dims
     n_seq, n_t = z_all.shape[:2]
     scale, floor = np.asarray(p.meas_std_scale), np.asarray(p.meas_std_floor)
-    means, stds = np.full_like(z_all, np.nan), np.full_like(z_all, np.nan)
     if not p.enabled:
         r = (scale * s_all) ** 2 + floor**2
         return z_all.copy(), np.sqrt(r)
+    means, stds = np.full_like(z_all, np.nan), np.full_like(z_all, np.nan)
     periods = [p.period(i) for i in range(n)]
     gain_u, q2 = np.asarray(p.motion_gain), np.asarray(p.process_std) ** 2
     motion_std, q_slip = np.asarray(p.motion_std), np.asarray(p.slip_std) ** 2
