@@ -1,4 +1,5 @@
-"""The batched slip filter against the one-sequence filter: bit for bit on every branch."""
+"""The online and the batched slip filter against a scalar reference: bit for bit on every
+branch."""
 
 from __future__ import annotations
 
@@ -9,6 +10,7 @@ import pytest
 
 from gromp_policies.inhand.filter import FilterParams, run_filter
 from gromp_policies.inhand.filter_batch import pad_sequences, run_filters
+from tests.reference.slip_filter import reference_run_filter
 
 _PRIOR = dict(prior_mean=(0.0, 0.01, 0.05, 0.3), prior_std=(2e-3, 2e-3, 0.05, 0.5))
 
@@ -62,7 +64,7 @@ def _sequences(dims: int, seed: int = 0):
 @pytest.mark.parametrize("name", list(PARAMS))
 @pytest.mark.parametrize("with_motion", [True, False])
 @pytest.mark.parametrize("with_lengths", [True, False])
-def test_batched_tracks_equal_the_single_sequence_filter_bit_for_bit(
+def test_online_and_batched_tracks_equal_the_scalar_reference_bit_for_bit(
     name, with_motion, with_lengths
 ):
     params = PARAMS[name]
@@ -76,6 +78,9 @@ def test_batched_tracks_equal_the_single_sequence_filter_bit_for_bit(
     assert means.shape == stds.shape == z_pad.shape
     for i, idx in enumerate(seqs):
         m, sd = run_filter(params, z[idx], s[idx], None if u is None else u[idx])
+        m_ref, sd_ref = reference_run_filter(params, z[idx], s[idx], None if u is None else u[idx])
+        np.testing.assert_array_equal(m, m_ref)
+        np.testing.assert_array_equal(sd, sd_ref)
         assert valid[i].sum() == len(idx)
         np.testing.assert_array_equal(means[i, : len(idx)], m)
         np.testing.assert_array_equal(stds[i, : len(idx)], sd)

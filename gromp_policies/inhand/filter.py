@@ -293,59 +293,32 @@ class SlipFilter:
         Returns:
             ``(mean, std)`` of the filtered estimate, each ``(D,)``.
         """
-        p = self.params
-        n = p.dims
-        z = np.asarray(measurement, dtype=np.float64).reshape(n)
-        s = np.asarray(measurement_std, dtype=np.float64).reshape(n)
-        r = (np.asarray(p.meas_std_scale) * s) ** 2 + np.asarray(p.meas_std_floor) ** 2
-        if not p.enabled:
-            self.mean, self.var = z.copy(), r
-            self.slip_weight = 0.0
-            return self.mean.copy(), np.sqrt(r)
-        measured = np.asarray(p.measure) & np.isfinite(r)
-        r = np.where(measured, r, np.inf)
-        periods = [p.period(i) for i in range(n)]
-        self.slip_weight = 0.0
-        if self.mean is None:
-            if p.prior_mean is None:
-                mean, var = z.copy(), r.copy()
-            else:
-                m = np.asarray(p.prior_mean, dtype=np.float64)
-                P = np.asarray(p.prior_std, dtype=np.float64) ** 2
-                mean, var = _update(m, P, z, r, measured, periods)
-        else:
-            u = np.zeros(n) if motion is None else np.asarray(motion, np.float64).reshape(n)
-            m = self.mean + np.asarray(p.motion_gain) * u
-            P_stick = (
-                self.var
-                + np.asarray(p.process_std) ** 2
-                + (np.asarray(p.motion_std) * np.abs(u)) ** 2
-            )
-            mean, var = _update(m, P_stick, z, r, measured, periods)
-            q_slip = np.asarray(p.slip_std) ** 2
-            if p.slip_prob > 0 or p.slip_shear_gain > 0:
-                pi = slip_probability(p, u)
-                P_slip = P_stick + q_slip
-                if measured.any() and 0.0 < pi:
-                    innov = _innovation(z, m, periods)
-                    ll_stick = _log_normal(innov[measured], P_stick[measured] + r[measured])
-                    ll_slip = _log_normal(innov[measured], P_slip[measured] + r[measured])
-                    a = math.log(pi) + ll_slip if pi > 0 else -math.inf
-                    b = math.log1p(-pi) + ll_stick if pi < 1 else -math.inf
-                    w = 1.0 / (1.0 + math.exp(min(b - a, 700.0)))
-                else:
-                    w = pi
-                if w > 0:
-                    m_slip, v_slip = _update(m, P_slip, z, r, measured, periods)
-                    merged = (1 - w) * mean + w * m_slip
-                    var = (1 - w) * (var + (mean - merged) ** 2) + w * (
-                        v_slip + (m_slip - merged) ** 2
-                    )
-                    mean = merged
-                self.slip_weight = float(w)
-        mean[2] = float(wrap_angle(mean[2]))
-        self.mean, self.var = mean, var
-        return mean.copy(), np.sqrt(var)
+        n = self.params.dims
+        z = np.asarray(measurement, dtype=np.float64).reshape(1, n)
+        s = np.asarray(measurement_std, dtype=np.float64).reshape(1, n)
+        first = self.mean is None
+        u = None if motion is None or first else np.asarray(motion, np.float64).reshape(1, n)
+        mean, var, w = step_rows(
+            self.params,
+            None if first else self.mean[None],
+            None if first else self.var[None],
+            z,
+            s,
+            u,
+        )
+        self.mean, self.var, self.slip_weight = mean[0], var[0], float(w[0])
+        return self.mean.copy(), np.sqrt(self.var)
+
+
+def slip_probability(params: FilterParams, motion: ArrayLike) -> float:
+    """Prior slip probability ``pi_t`` of a step with shear motion ``motion`` ``(D,)``."""
+    n = params.dims
+    u = np.abs(np.asarray(motion, dtype=np.float64).reshape(n)) / np.asarray(SLIP_MOTION_REF[:n])
+    return _slip_probability(params, float(u.max()))
+
+
+def _slip_probability(params: FilterParams, u_max: float) -> float:
+    return float(1.0 - (1.0 - params.slip_prob) * math.exp(-params.slip_shear_gain * u_max))
 
 
 def _innovation(
@@ -354,42 +327,126 @@ def _innovation(
     innov = z - m
     for i, period in enumerate(periods):
         if period is not None:
-            innov[i] = float(wrap_angle(innov[i], period))
+            innov[:, i] = wrap_angle(innov[:, i], period)
     return innov
-
-
-def slip_probability(params: FilterParams, motion: ArrayLike) -> float:
-    """Prior slip probability ``pi_t`` of a step with shear motion ``motion`` ``(D,)``."""
-    n = params.dims
-    u = np.abs(np.asarray(motion, dtype=np.float64).reshape(n)) / np.asarray(SLIP_MOTION_REF[:n])
-    return float(1.0 - (1.0 - params.slip_prob) * math.exp(-params.slip_shear_gain * u.max()))
-
-
-def _log_normal(x: NDArray[np.float64], var: NDArray[np.float64]) -> float:
-    return float(-0.5 * np.sum(x * x / var + np.log(2 * math.pi * var)))
 
 
 def _update(
     m: NDArray[np.float64],
     P: NDArray[np.float64],
-    z: NDArray[np.float64],
+    innov: NDArray[np.float64],
     r: NDArray[np.float64],
     measured: NDArray[np.bool_],
-    periods: list[float | None],
 ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-    """Kalman update per coordinate (``P`` may be ``inf``: the measurement is taken as is)."""
-    innov = _innovation(z, m, periods)
-    mean, var = m.copy(), P.copy()
-    for i in range(len(m)):
-        if not measured[i]:
-            continue
-        if not math.isfinite(P[i]):
-            mean[i], var[i] = m[i] + innov[i], r[i]
-            continue
-        gain = P[i] / (P[i] + r[i]) if P[i] + r[i] > 0 else 1.0
-        mean[i] = m[i] + gain * innov[i]
-        var[i] = (1.0 - gain) * P[i]
+    """Kalman update per coordinate of ``(K, D)`` rows with the innovation ``innov`` of the
+    measurement (``P`` may be ``inf``: the measurement is taken as is; unmeasured coordinates
+    keep ``m`` and ``P``); :func:`step_rows` calls it under ``np.errstate``."""
+    total = P + r
+    gain = np.where(total > 0, P / total, 1.0)
+    kal_mean = m + gain * innov
+    kal_var = (1.0 - gain) * P
+    finite = np.isfinite(P)
+    mean = np.where(measured, np.where(finite, kal_mean, m + innov), m)
+    var = np.where(measured, np.where(finite, kal_var, r), P)
     return mean, var
+
+
+def _log_normal(
+    x: NDArray[np.float64], var: NDArray[np.float64], measured: NDArray[np.bool_]
+) -> NDArray[np.float64]:
+    """Per row, the Gaussian log-likelihood over the measured coordinates."""
+    terms = x * x / var + np.log(2 * math.pi * var)
+    return -0.5 * np.where(measured, terms, 0.0).sum(axis=-1)
+
+
+def _mixture_weight(pi: float, ll_stick: float, ll_slip: float, any_measured: bool) -> float:
+    """Posterior weight of the slip branch (the prior ``pi`` without a measurement)."""
+    if not (any_measured and 0.0 < pi):
+        return pi
+    a = math.log(pi) + ll_slip if pi > 0 else -math.inf
+    b = math.log1p(-pi) + ll_stick if pi < 1 else -math.inf
+    return 1.0 / (1.0 + math.exp(min(b - a, 700.0)))
+
+
+def step_rows(
+    p: FilterParams,
+    mean: NDArray[np.float64] | None,
+    var: NDArray[np.float64] | None,
+    z: NDArray[np.float64],
+    s: NDArray[np.float64],
+    motion: NDArray[np.float64] | None,
+) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
+    """One step of ``K`` independent filters with the settings ``p``: the arithmetic of
+    :meth:`SlipFilter.step`, which calls it with one row (and
+    :func:`~gromp_policies.inhand.filter_batch.run_filters` with many).
+
+    Args:
+        p: filter settings.
+        mean, var: the tracks' state ``(K, D)``, or ``None`` at the first frame.
+        z, s: measurements and their standard deviations ``(K, D)``.
+        motion: shear-derived motion ``(K, D)`` since the previous frame (``None``: zero).
+
+    Returns:
+        ``(mean, var, slip_weight)``: the new state ``(K, D)`` and the slip branch's posterior
+        weight ``(K,)``. Every element is computed by the same IEEE operations whatever ``K``,
+        and the mixture weight with scalar ``math``, so a row's result does not depend on the
+        rows beside it.
+    """
+    # masked-out branches of the update divide inf by inf; their results are never selected
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return _step_rows(p, mean, var, z, s, motion)
+
+
+def _step_rows(
+    p: FilterParams,
+    mean: NDArray[np.float64] | None,
+    var: NDArray[np.float64] | None,
+    z: NDArray[np.float64],
+    s: NDArray[np.float64],
+    motion: NDArray[np.float64] | None,
+) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
+    k, n = z.shape
+    r = (np.asarray(p.meas_std_scale) * s) ** 2 + np.asarray(p.meas_std_floor) ** 2
+    no_slip = np.zeros(k)
+    if not p.enabled:
+        return z.copy(), r, no_slip
+    measured = np.asarray(p.measure) & np.isfinite(r)
+    r = np.where(measured, r, np.inf)
+    periods = [p.period(i) for i in range(n)]
+    w = no_slip
+    if mean is None or var is None:
+        if p.prior_mean is None:
+            mean, var = z.copy(), r.copy()
+        else:
+            m0 = np.broadcast_to(np.asarray(p.prior_mean, dtype=np.float64), z.shape)
+            P0 = np.broadcast_to(np.asarray(p.prior_std, dtype=np.float64) ** 2, z.shape)
+            mean, var = _update(m0, P0, _innovation(z, m0, periods), r, measured)
+    else:
+        u = np.zeros((k, n)) if motion is None else motion
+        m = mean + np.asarray(p.motion_gain) * u
+        P_stick = var + np.asarray(p.process_std) ** 2 + (np.asarray(p.motion_std) * np.abs(u)) ** 2
+        innov = _innovation(z, m, periods)  # the stick and the slip branch share it
+        mean, var = _update(m, P_stick, innov, r, measured)
+        if p.slip_prob > 0 or p.slip_shear_gain > 0:
+            u_max = (np.abs(u) / np.asarray(SLIP_MOTION_REF[:n])).max(axis=1)
+            pis = [_slip_probability(p, um) for um in u_max.tolist()]
+            P_slip = P_stick + np.asarray(p.slip_std) ** 2
+            ll_stick = _log_normal(innov, P_stick + r, measured).tolist()
+            ll_slip = _log_normal(innov, P_slip + r, measured).tolist()
+            m_slip, v_slip = _update(m, P_slip, innov, r, measured)
+            rows = zip(pis, ll_stick, ll_slip, measured.any(axis=1).tolist(), strict=True)
+            w = np.array([_mixture_weight(*row) for row in rows])
+            wc = w[:, None]
+            merged = (1 - wc) * mean + wc * m_slip
+            var_merged = (1 - wc) * (var + (mean - merged) ** 2) + wc * (
+                v_slip + (m_slip - merged) ** 2
+            )
+            slipped = wc > 0
+            mean = np.where(slipped, merged, mean)
+            var = np.where(slipped, var_merged, var)
+    mean = mean.copy()
+    mean[:, 2] = wrap_angle(mean[:, 2])
+    return mean, var, w
 
 
 def run_filter(

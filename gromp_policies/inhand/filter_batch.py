@@ -1,10 +1,9 @@
 """Many frame sequences through :class:`~gromp_policies.inhand.filter.SlipFilter` at once.
 
-:func:`run_filters` advances one filter per sequence in lock step, as arrays over the
-sequences, with the arithmetic of :meth:`SlipFilter.step` operation for operation: the same
-IEEE operations in the same order on every element, the scalar ``math`` functions for the slip
-branch's mixture weight, so each sequence's track is bit for bit what :func:`run_filter` gives
-it alone (tested on random data with every branch of the filter). It exists for the grid search
+:func:`run_filters` advances one filter per sequence in lock step through the step that
+:meth:`SlipFilter.step` runs on one row (:func:`~gromp_policies.inhand.filter.step_rows`), so
+each sequence's track is bit for bit what :func:`run_filter` gives it alone (tested on random
+data with every branch of the filter, against a scalar reference). It exists for the grid search
 of :func:`~gromp_policies.inhand.calibration.calibrate_filter`, which filters the validation
 sequences a few hundred times: a Python step per frame made that 25-35 s of every estimator's
 training, a step per time index over all sequences makes it a few seconds.
@@ -12,13 +11,12 @@ training, a step per time index over all sequences makes it a few seconds.
 
 from __future__ import annotations
 
-import math
 from collections.abc import Sequence
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from gromp_policies.inhand.filter import SLIP_MOTION_REF, FilterParams, wrap_angle
+from gromp_policies.inhand.filter import FilterParams, step_rows
 
 __all__ = ["pad_sequences", "run_filters"]
 
@@ -42,46 +40,6 @@ def pad_sequences(
         out[i, len(idx) :] = v[idx[-1]]
         valid[i, : len(idx)] = True
     return out, valid
-
-
-def _update(
-    m: NDArray[np.float64],
-    P: NDArray[np.float64],
-    z: NDArray[np.float64],
-    r: NDArray[np.float64],
-    measured: NDArray[np.bool_],
-    periods: list[float | None],
-) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-    """The filter's per-coordinate Kalman update over ``(S, D)`` arrays."""
-    innov = z - m
-    for i, period in enumerate(periods):
-        if period is not None:
-            innov[:, i] = wrap_angle(innov[:, i], period)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        total = P + r
-        gain = np.where(total > 0, P / total, 1.0)
-        kal_mean = m + gain * innov
-        kal_var = (1.0 - gain) * P
-    finite = np.isfinite(P)
-    mean = np.where(measured, np.where(finite, kal_mean, m + innov), m)
-    var = np.where(measured, np.where(finite, kal_var, r), P)
-    return mean, var
-
-
-def _log_normal(
-    x: NDArray[np.float64], var: NDArray[np.float64], measured: NDArray[np.bool_]
-) -> NDArray[np.float64]:
-    with np.errstate(divide="ignore", invalid="ignore"):
-        terms = x * x / var + np.log(2 * math.pi * var)
-    return -0.5 * np.where(measured, terms, 0.0).sum(axis=-1)
-
-
-def _mixture_weight(pi: float, ll_stick: float, ll_slip: float, any_measured: bool) -> float:
-    if not (any_measured and 0.0 < pi):
-        return pi
-    a = math.log(pi) + ll_slip if pi > 0 else -math.inf
-    b = math.log1p(-pi) + ll_stick if pi < 1 else -math.inf
-    return 1.0 / (1.0 + math.exp(min(b - a, 700.0)))
 
 
 def run_filters(
@@ -148,69 +106,13 @@ def _run(
     lengths_desc: NDArray[np.int64],
 ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     """:func:`run_filters` on rows sorted by decreasing length ``lengths_desc``."""
-    n = p.dims
-    n_seq, n_t = z_all.shape[:2]
-    scale, floor = np.asarray(p.meas_std_scale), np.asarray(p.meas_std_floor)
-    if not p.enabled:
-        r = (scale * s_all) ** 2 + floor**2
-        return z_all.copy(), np.sqrt(r)
     means, stds = np.full_like(z_all, np.nan), np.full_like(z_all, np.nan)
-    periods = [p.period(i) for i in range(n)]
-    gain_u, q2 = np.asarray(p.motion_gain), np.asarray(p.process_std) ** 2
-    motion_std, q_slip = np.asarray(p.motion_std), np.asarray(p.slip_std) ** 2
-    slip_on = p.slip_prob > 0 or p.slip_shear_gain > 0
-    ref = np.asarray(SLIP_MOTION_REF[:n])
-    mean = var = np.empty((n_seq, n))
-    for t in range(n_t):
+    mean = var = None
+    for t in range(z_all.shape[1]):
         k = int(np.count_nonzero(lengths_desc > t))  # the leading k rows are still running
-        if k < len(mean):
+        if mean is not None and var is not None:
             mean, var = mean[:k], var[:k]
-        z, s = z_all[:k, t], s_all[:k, t]
-        r = (scale * s) ** 2 + floor**2
-        measured = np.asarray(p.measure) & np.isfinite(r)
-        r = np.where(measured, r, np.inf)
-        if t == 0:
-            if p.prior_mean is None:
-                mean, var = z.copy(), r.copy()
-            else:
-                m0 = np.broadcast_to(np.asarray(p.prior_mean, dtype=np.float64), z.shape)
-                P0 = np.broadcast_to(np.asarray(p.prior_std, dtype=np.float64) ** 2, z.shape)
-                mean, var = _update(m0, P0, z, r, measured, periods)
-        else:
-            u = np.zeros((k, n)) if u_all is None else u_all[:k, t]
-            m = mean + gain_u * u
-            P_stick = var + q2 + (motion_std * np.abs(u)) ** 2
-            mean, var = _update(m, P_stick, z, r, measured, periods)
-            if slip_on:
-                u_max = (np.abs(u) / ref).max(axis=1)
-                pis = [
-                    float(1.0 - (1.0 - p.slip_prob) * math.exp(-p.slip_shear_gain * um))
-                    for um in u_max.tolist()
-                ]
-                P_slip = P_stick + q_slip
-                innov = z - m
-                for i, period in enumerate(periods):
-                    if period is not None:
-                        innov[:, i] = wrap_angle(innov[:, i], period)
-                ll_stick = _log_normal(innov, P_stick + r, measured).tolist()
-                ll_slip = _log_normal(innov, P_slip + r, measured).tolist()
-                any_measured = measured.any(axis=1).tolist()
-                w = np.array(
-                    [
-                        _mixture_weight(*args)
-                        for args in zip(pis, ll_stick, ll_slip, any_measured, strict=True)
-                    ]
-                )
-                m_slip, v_slip = _update(m, P_slip, z, r, measured, periods)
-                wc = w[:, None]
-                merged = (1 - wc) * mean + wc * m_slip
-                var_merged = (1 - wc) * (var + (mean - merged) ** 2) + wc * (
-                    v_slip + (m_slip - merged) ** 2
-                )
-                slipped = wc > 0
-                mean = np.where(slipped, merged, mean)
-                var = np.where(slipped, var_merged, var)
-        mean = mean.copy()
-        mean[:, 2] = wrap_angle(mean[:, 2])
+        u = None if u_all is None or t == 0 else u_all[:k, t]
+        mean, var, _ = step_rows(p, mean, var, z_all[:k, t], s_all[:k, t], u)
         means[:k, t], stds[:k, t] = mean, np.sqrt(var)
     return means, stds
