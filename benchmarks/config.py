@@ -209,6 +209,12 @@ class SweepConfig:
             to the estimator's training frames, as ``benchmarks.inhand_eval`` trains it: the
             handling sessions alone never show the part pressed into a chamfer or thread,
             where the policies take it. ``0`` trains on the sessions only.
+        ihp_wide_sessions: extra handling sessions whose regrasps spread the part twice as
+            far along the pads (:data:`benchmarks.stage_inhand.WIDE_REGRASP_WIDEN`), with the
+            estimator's training range widened to match. A drifting policy slides the part
+            beyond the default sessions' range (the nut 8 mm, the battery cover 9 mm and more
+            at the ``lab`` rung), where the estimate saturates; ``0`` (the default of every
+            profile) adds none.
         arms: the arms every cell runs (see :func:`resolve_arm`).
         manifold: manifold variant of the default GrOMP arms (``gromp``, ``gromp-oracle``,
             ``gromp-tool``; default ``"goal"``, the goal-anchored PGA; ``gromp-paper`` always
@@ -255,6 +261,7 @@ class SweepConfig:
     ihp_sessions: int = 60
     ihp_epochs: int = 40
     ihp_rollouts: int = 40
+    ihp_wide_sessions: int = 0
     arms: tuple[str, ...] = BASE_ARMS
     manifold: str = "goal"
     bandit_rule: str = ""
@@ -293,6 +300,8 @@ class SweepConfig:
                 raise ValueError(f"{name} must be >= 1, got {getattr(self, name)}")
         if self.ihp_rollouts < 0:
             raise ValueError(f"ihp_rollouts must be >= 0, got {self.ihp_rollouts}")
+        if self.ihp_wide_sessions < 0:
+            raise ValueError(f"ihp_wide_sessions must be >= 0, got {self.ihp_wide_sessions}")
         if self.inhand not in ("oracle", "ihp"):
             raise ValueError(f"inhand must be 'oracle' or 'ihp', got {self.inhand!r}")
         if self.dp_inhand not in ("none", "ihp"):
@@ -359,7 +368,12 @@ class SweepConfig:
         return dataclasses.replace(self, **changes)
 
     def to_dict(self) -> dict:
-        return dataclasses.asdict(self)
+        """The fields as a dict; ``ihp_wide_sessions`` only when set, so that the records of
+        sweeps from before the field existed (``config.json``) still match their config."""
+        d = dataclasses.asdict(self)
+        if not d["ihp_wide_sessions"]:
+            del d["ihp_wide_sessions"]
+        return d
 
 
 PROFILES: dict[str, SweepConfig] = {

@@ -67,6 +67,9 @@ class ClosedLoopConfig:
         arms: a subset of :data:`ARMS`.
         seed: the sweep seed whose seed stream the trials draw from.
         profile: the sweep profile of the policy.
+        ihp_wide_sessions: the estimator's wide handling sessions
+            (:attr:`benchmarks.config.SweepConfig.ihp_wide_sessions`; 0: the sweep's default
+            estimator).
     """
 
     task: str = "peg"
@@ -80,6 +83,7 @@ class ClosedLoopConfig:
     arms: tuple[str, ...] = ARMS
     seed: int = 0
     profile: str = "quick"
+    ihp_wide_sessions: int = 0
 
     def __post_init__(self) -> None:
         from .protocol_setup import SETTINGS
@@ -164,6 +168,7 @@ def _setup(config: ClosedLoopConfig) -> dict[str, Any]:
         config.seed,
         config.profile,
         config.realism,
+        config.ihp_wide_sessions,
     )
     setup = protocol_setup(sweep, config.task, "default", {}, config.dp, config.data_dir)
     dim = setup.prior.best_dim if config.dim is None else int(config.dim)
@@ -253,6 +258,7 @@ def _identity(config: ClosedLoopConfig) -> dict[str, Any]:
         k: v
         for k, v in dataclasses.asdict(config).items()
         if k not in ("trials", "arms", "dp", "data_dir")
+        and not (k == "ihp_wide_sessions" and not v)  # folders of before the field resume
     }
     return {
         **ident,

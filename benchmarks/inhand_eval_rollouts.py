@@ -57,13 +57,16 @@ def _errors(pred: np.ndarray, target: np.ndarray) -> dict[str, float]:
     return pose_errors(pred, target)
 
 
-def operating_range(task: str) -> tuple[np.ndarray, np.ndarray]:
+def operating_range(
+    task: str, widen: tuple[float, float, float] | None = None
+) -> tuple[np.ndarray, np.ndarray]:
     """``(centre, half_width)`` of the in-hand poses the estimator is built for on ``task``.
 
-    The reset spread of the task widened like the handling sessions' regrasps
-    (:data:`gromp_envs.experts.inhand.REGRASP_WIDEN`, e.g. peg ``y +-6 mm``, ``z 12 +-6 mm``,
-    ``theta +-30 deg``). A policy that turns the part further in the grasp has lost the task
-    (the part no longer sits between the pads as intended); such frames are scored separately.
+    The reset spread of the task widened like the handling sessions' regrasps (``widen``,
+    default :data:`gromp_envs.experts.inhand.REGRASP_WIDEN`, e.g. peg ``y +-6 mm``,
+    ``z 12 +-6 mm``, ``theta +-30 deg``). A policy that turns the part further in the grasp has
+    lost the task (the part no longer sits between the pads as intended); such frames are
+    scored separately.
     """
     import importlib
 
@@ -77,27 +80,33 @@ def operating_range(task: str) -> tuple[np.ndarray, np.ndarray]:
     module, cls = gym.spec(TASK_ENV_IDS[task]).entry_point.split(":")
     env_cls = getattr(importlib.import_module(module), cls)
     centre = np.asarray(env_cls.inhand_nominal, dtype=np.float64)
-    half = np.asarray(REGRASP_WIDEN) * np.asarray(env_cls.inhand_range, dtype=np.float64)
+    factors = REGRASP_WIDEN if widen is None else widen
+    half = np.asarray(factors) * np.asarray(env_cls.inhand_range, dtype=np.float64)
     return centre, half
 
 
-def in_range(task: str, se2: np.ndarray) -> np.ndarray:
+def in_range(
+    task: str, se2: np.ndarray, widen: tuple[float, float, float] | None = None
+) -> np.ndarray:
     """Which in-hand poses ``(N, 3)`` lie in the task's :func:`operating_range`."""
-    centre, half = operating_range(task)
+    centre, half = operating_range(task, widen)
     dev = np.asarray(se2, dtype=np.float64) - centre
     dev[:, 2] = (dev[:, 2] + math.pi) % (2 * math.pi) - math.pi
     return np.all(np.abs(dev) <= half, axis=1)
 
 
-def restrict_to_range(frames: Any, task: str) -> Any:
-    """Training frames: mark frames outside the operating range as not to be trained on.
+def restrict_to_range(
+    frames: Any, task: str, widen: tuple[float, float, float] | None = None
+) -> Any:
+    """Training frames: mark frames outside the operating range (``widen``: that of
+    :func:`operating_range`) as not to be trained on.
 
     They stay in the sequences (the filter is calibrated on whole rollouts), but neither train
     the network nor count in the validation error that selects its weights, so that a few
     frames of a part turned 80 deg in the grasp do not dominate either.
     """
     held = np.ones(len(frames), bool) if frames.valid is None else frames.valid
-    frames.valid = held & in_range(task, frames.se2)
+    frames.valid = held & in_range(task, frames.se2, widen)
     return frames
 
 

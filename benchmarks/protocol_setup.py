@@ -33,8 +33,11 @@ def protocol_config(
     seed: int,
     profile_name: str = "quick",
     realism: str = "ideal",
+    ihp_wide_sessions: int = 0,
 ):
-    """The sweep configuration of the protocol (a sweep profile, one cell of ``demos``)."""
+    """The sweep configuration of the protocol (a sweep profile, one cell of ``demos``;
+    ``ihp_wide_sessions``: that of :class:`~benchmarks.config.SweepConfig`, for the
+    estimator)."""
     from .config import profile
 
     if setting not in SETTINGS:
@@ -49,6 +52,7 @@ def protocol_config(
         seed=seed,
         arms=("dp", "gromp"),
         realism=realism,
+        ihp_wide_sessions=ihp_wide_sessions,
         **SETTINGS[setting],
     )
 

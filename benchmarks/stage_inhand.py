@@ -1,6 +1,10 @@
-"""The sweep's tactile in-hand pose estimator: its data (handling sessions plus expert,
-kinesthetic and command-error rollouts on seeds of their own, each file identity-checked) and
-its training, cached by the digest of that data and of the training configuration.
+"""The sweep's tactile in-hand pose estimator: its data (handling sessions, optionally wide
+ones, plus expert, kinesthetic and command-error rollouts on seeds of their own, each file
+identity-checked) and its training, cached by the digest of that data and of the training
+configuration.
+
+Size: one stage: the frame files and the estimator trained on them share one identity scheme
+(names, records, the digests the estimator's cache key is made of).
 """
 
 from __future__ import annotations
@@ -154,6 +158,56 @@ def ensure_inhand(
     )
 
 
+#: Regrasp spread of the wide handling sessions (``SweepConfig.ihp_wide_sessions``): twice the
+#: default along the pads (y), as the default in z and theta. At the ``lab`` rung a drifting
+#: Diffusion Policy slides the nut 8 mm and the battery cover 9 mm and more along the pads
+#: (``benchmarks/README.md``, "An estimate that saturates"), beyond the default sessions' y
+#: range (nut +-4 mm, battery cover +-6 mm), where the estimate stops following.
+WIDE_REGRASP_WIDEN = (4.0, 2.0, 6.0)
+
+
+def estimator_range_widen(config: SweepConfig) -> tuple[float, float, float] | None:
+    """The regrasp widening of the estimator's training range under ``config``
+    (:func:`benchmarks.inhand_eval_rollouts.operating_range`): :data:`WIDE_REGRASP_WIDEN`
+    with wide sessions, else ``None`` (the default range)."""
+    return WIDE_REGRASP_WIDEN if config.ihp_wide_sessions > 0 else None
+
+
+def ensure_inhand_wide(
+    task: str,
+    config: SweepConfig,
+    data_dir: str | os.PathLike,
+    *,
+    reporter: Reporter = quiet_reporter,
+) -> Path:
+    """``config.ihp_wide_sessions`` handling sessions whose regrasps spread the part over
+    :data:`WIDE_REGRASP_WIDEN`, on a seed of their own, collected if absent and identity-checked
+    when present (as :func:`ensure_inhand`)."""
+    if config.ihp_wide_sessions < 1:
+        raise ValueError("config.ihp_wide_sessions is 0: no wide sessions to record")
+    from gromp_envs.data import get_task
+    from gromp_envs.experts.inhand import InhandHandler
+
+    digest = physics_digest_for(task, inhand_env_kwargs(config))
+    root = data_root(data_dir)
+    seed = derive_seed(config, "ihp-wide", task) % (2**31)
+    widen = "x".join(f"{v:g}" for v in WIDE_REGRASP_WIDEN)
+    name = (
+        f"sweep-{get_task(task).slug}-{config.tactile}-wide{widen}-s{seed}"
+        f"-n{config.ihp_wide_sessions}-p{digest[:8]}-v0.npz"
+    )
+    return _ensure_frames(
+        root,
+        root / "gromp" / "inhand" / name,
+        task,
+        config,
+        _inhand_identity(task, config, config.ihp_wide_sessions, seed),
+        f"collect {config.ihp_wide_sessions} wide in-hand sessions",
+        reporter,
+        handler_factory=functools.partial(InhandHandler, regrasp_widen=WIDE_REGRASP_WIDEN),
+    )
+
+
 #: Rollout kinds (of :mod:`gromp_policies.inhand.rollouts`) the sweep adds to the estimator's
 #: training frames, ``config.ihp_rollouts`` of each: the scripted expert, its kinesthetic
 #: style (presses until the grasp slips) and the expert with a controller's command errors
@@ -235,10 +289,14 @@ FRAME_PARTS = ("sessions", *IHP_ROLLOUT_KINDS)
 
 def frame_parts(config: SweepConfig) -> tuple[str, ...]:
     """The :data:`FRAME_PARTS` ``config`` records (none with a given ``ihp_dir``; the handling
-    sessions alone without rollouts)."""
+    sessions alone without rollouts), with ``"sessions-wide"`` after the sessions when
+    ``config.ihp_wide_sessions`` is set."""
     if config.ihp_dir:
         return ()
-    return FRAME_PARTS if config.ihp_rollouts > 0 else FRAME_PARTS[:1]
+    parts = FRAME_PARTS if config.ihp_rollouts > 0 else FRAME_PARTS[:1]
+    if config.ihp_wide_sessions > 0:
+        parts = (parts[0], "sessions-wide", *parts[1:])
+    return parts
 
 
 def ensure_frame_part(
@@ -249,10 +307,12 @@ def ensure_frame_part(
     *,
     reporter: Reporter = quiet_reporter,
 ) -> Path:
-    """One of :func:`frame_parts`: the handling sessions (:func:`ensure_inhand`) or one
-    rollout kind's file (:func:`ensure_inhand_rollout_kind`)."""
+    """One of :func:`frame_parts`: the handling sessions (:func:`ensure_inhand`), the wide ones
+    (:func:`ensure_inhand_wide`) or one rollout kind's file (:func:`ensure_inhand_rollout_kind`)."""
     if part == "sessions":
         return ensure_inhand(task, config, data_dir, reporter=reporter)
+    if part == "sessions-wide":
+        return ensure_inhand_wide(task, config, data_dir, reporter=reporter)
     return ensure_inhand_rollout_kind(task, config, data_dir, part, reporter=reporter)
 
 
@@ -345,12 +405,15 @@ def ensure_estimator(
             "".join([dataset_digest, *(frames_digest(p) for p in rollouts)]).encode()
         ).hexdigest()
     ihp = ihp_config(task, config)
-    key = hashlib.sha256(
-        json.dumps(
-            {"dataset": dataset_digest, "config": _jsonable(ihp), "T_nominal": "auto"},
-            sort_keys=True,
-        ).encode()
-    ).hexdigest()[:16]
+    widen = estimator_range_widen(config)
+    keyed: dict[str, Any] = {
+        "dataset": dataset_digest,
+        "config": _jsonable(ihp),
+        "T_nominal": "auto",
+    }
+    if widen is not None:  # only then: the default estimators keep their cache keys
+        keyed["range_widen"] = list(widen)
+    key = hashlib.sha256(json.dumps(keyed, sort_keys=True).encode()).hexdigest()[:16]
     root = data_root(data_dir)
     target = root / "gromp" / "ihp" / f"{dataset.stem}-{key}"
     with collection_lock(root, str(target.relative_to(root)), announce=False):
@@ -363,7 +426,7 @@ def ensure_estimator(
             reporter(f"train in-hand estimator ({config.ihp_epochs} epochs)")
             tmp = Path(tempfile.mkdtemp(prefix=f".{target.name}.", dir=target.parent.parent))
             try:
-                frames = restrict_to_range(load_frames([dataset, *rollouts]), task)
+                frames = restrict_to_range(load_frames([dataset, *rollouts]), task, widen)
                 result = train_ihp(frames, ihp, tmp / "ihp", progress=False)
                 manifest = {
                     "dataset": str(dataset),

@@ -397,6 +397,13 @@ def main(argv: list[str] | None = None) -> int:
         help="expert, kinesthetic and command-error rollouts (each) added to the estimator's "
         "training frames (0: handling sessions only)",
     )
+    parser.add_argument(
+        "--ihp-wide-sessions",
+        type=int,
+        default=None,
+        help="extra handling sessions over twice the range along the pads, with the estimator's "
+        "training range widened to match (default 0)",
+    )
     parser.add_argument("--tactile", choices=TACTILE_MODES, default=None)
     parser.add_argument("--style", default=None, help="demonstration style (clean|kinesthetic)")
     parser.add_argument("--dp-steps", type=int, default=None, help="DP training steps")
@@ -448,6 +455,7 @@ def main(argv: list[str] | None = None) -> int:
             ihp_dir=args.ihp_dir,
             ihp_sessions=args.ihp_sessions,
             ihp_rollouts=args.ihp_rollouts,
+            ihp_wide_sessions=args.ihp_wide_sessions,
             ihp_epochs=args.ihp_epochs,
             tactile=args.tactile,
             demo_style=args.style,
