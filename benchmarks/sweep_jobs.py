@@ -23,7 +23,7 @@ from .config import (
     resolve_arm,
 )
 from .pipeline import N_DIMS, derive_seed
-from .stage_inhand import FRAME_PARTS, ensure_frame_part, frame_parts
+from .stage_inhand import ensure_frame_part, frame_parts
 
 #: Columns of ``results.csv``, in order.
 RESULT_COLUMNS = (
@@ -192,7 +192,7 @@ def job_priority(job: Job, config: SweepConfig) -> tuple:
     if job.kind == "demos":
         return (0, 0, 0, job.task)
     if job.kind == "frames":  # the largest file (the handling sessions) first
-        return (1, 0, FRAME_PARTS.index(job.part or ""), job.task)
+        return (1, 0, frame_parts(config).index(job.part or ""), job.task)
     if job.kind == "ihp":
         return (1, 1, 0, job.task)
     assert job.cell is not None

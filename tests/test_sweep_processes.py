@@ -314,3 +314,40 @@ def test_training_jobs_ask_ray_for_a_gpu_only_on_a_gpu_cluster_and_preset():
     assert backend.resources(train, quick) == {"num_cpus": 1.0}  # a CPU preset
     backend.gpus = 0
     assert backend.resources(train, paper) == {"num_cpus": 1.0}
+
+
+def test_wide_sessions_spread_the_part_further_along_the_pads(data_dir):
+    """``ihp_wide_sessions`` adds handling sessions whose regrasps place the part beyond the
+    default sessions' range along the pads, and widens the estimator's training range in y
+    only; at 0 (every profile's default) nothing changes: no frame part, no config field."""
+    from benchmarks import stage_inhand
+    from benchmarks.inhand_eval_rollouts import in_range, operating_range
+    from gromp_envs.data import load_inhand
+
+    cfg = _tiny(ihp_sessions=6)
+    assert "ihp_wide_sessions" not in cfg.to_dict()
+    assert "sessions-wide" not in stage_inhand.frame_parts(cfg)
+    assert stage_inhand.estimator_range_widen(cfg) is None
+    wide = cfg.replace(ihp_wide_sessions=6)
+    assert wide.to_dict()["ihp_wide_sessions"] == 6
+    assert stage_inhand.frame_parts(wide)[:2] == ("sessions", "sessions-wide")
+    assert stage_inhand.estimator_range_widen(wide) == stage_inhand.WIDE_REGRASP_WIDEN
+    with pytest.raises(ValueError, match="ihp_wide_sessions must be >= 0, got -1"):
+        cfg.replace(ihp_wide_sessions=-1)
+    with pytest.raises(ValueError, match="no wide sessions to record"):
+        stage_inhand.ensure_inhand_wide("peg", cfg, data_dir)
+
+    centre, half = operating_range("peg")
+    _, half_wide = operating_range("peg", stage_inhand.WIDE_REGRASP_WIDEN)
+    np.testing.assert_allclose(half_wide, half * [2.0, 1.0, 1.0])
+    default_path = stage_inhand.ensure_frame_part("peg", cfg, data_dir, "sessions")
+    wide_path = stage_inhand.ensure_frame_part("peg", wide, data_dir, "sessions-wide")
+    assert "-wide4x2x6-" in wide_path.name and wide_path != default_path
+    _, se2_default, _ = load_inhand(default_path)
+    _, se2_wide, meta = load_inhand(wide_path)
+    assert len(meta["session_seeds"]) == 6
+    y_default = np.abs(se2_default[:, 0] - centre[0]).max()
+    y_wide = np.abs(se2_wide[:, 0] - centre[0]).max()
+    assert y_wide > half[0] and y_wide > y_default + 1e-3  # held frames beyond the old range
+    outside = se2_wide[~in_range("peg", se2_wide)]
+    assert len(outside) and in_range("peg", outside, stage_inhand.WIDE_REGRASP_WIDEN).any()
