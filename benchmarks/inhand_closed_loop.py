@@ -34,6 +34,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import math
 import warnings
 from dataclasses import dataclass
 from typing import Any
@@ -42,6 +43,7 @@ import numpy as np
 
 from gromp_envs.tasks.registry import task_names
 
+from .inhand_eval_rollouts import operating_range
 from .stats import paired_comparison, proportion
 from .study_kernel import ArmTrial, Study, register_study
 
@@ -360,8 +362,60 @@ def _report(config: ClosedLoopConfig, rows: list[dict[str, Any]]) -> str:
             "",
             "Per trial, the estimate's mean absolute error against the part's travel in the grasp "
             f"(Spearman rank correlation, y / z / theta): {_triple(rho)}.",
+            "",
+            "The estimate of y (along the pads) against the true y, by the true offset from the "
+            "task's nominal in-hand pose in units of the default handling sessions' range "
+            f"(+-{operating_range(config.task)[1][0] * 1e3:.1f} mm; an estimator trained "
+            "inside it cannot read beyond it):",
+            "",
+            "| true offset | estimates | mean true offset (mm) | mean estimated offset (mm) | "
+            "mean abs error (mm) |",
+            "|---|---|---|---|---|",
         ]
+        for row in estimate_by_offset(rs, config.task):
+            lines.append(
+                f"| {row['bin']} | {row['estimates']} | {row['true']:+.2f} | "
+                f"{row['estimate']:+.2f} | {row['mae']:.2f} |"
+            )
     return "\n".join(lines)
+
+
+#: Bins of :func:`estimate_by_offset`: the true |y offset| as a multiple of the default range.
+OFFSET_BINS = (0.0, 0.5, 1.0, 1.5, 2.0, math.inf)
+
+
+def estimate_by_offset(rows: list[dict[str, Any]], task: str) -> list[dict[str, Any]]:
+    """The estimate of y against the truth, binned by the true offset from the task's nominal
+    in-hand pose as a multiple of the default training range
+    (:func:`benchmarks.inhand_eval_rollouts.operating_range`); empty bins are left out.
+
+    Returns:
+        One dict per bin: ``bin`` (e.g. ``"1-1.5x"``), ``estimates``, ``true`` and
+        ``estimate`` (mean signed offsets, mm: an estimate that saturates stays short of the
+        truth) and ``mae`` (mm).
+    """
+    e = np.array([x for r in rows for x in r.get("estimates", [])], dtype=np.float64).reshape(-1, 9)
+    centre, half = operating_range(task)
+    true = (e[:, 3] - centre[0]) * 1e3
+    est = (e[:, 0] - centre[0]) * 1e3
+    ratio = np.abs(true) / (half[0] * 1e3)
+    out = []
+    for lo, hi in zip(OFFSET_BINS[:-1], OFFSET_BINS[1:], strict=True):
+        m = (ratio >= lo) & (ratio < hi)
+        if not m.any():
+            continue
+        sign = np.where(true[m] < 0, -1.0, 1.0)  # fold both sides: offsets away from nominal
+        label = f"{lo:g}-{hi:g}x" if math.isfinite(hi) else f">= {lo:g}x"
+        out.append(
+            {
+                "bin": label,
+                "estimates": int(m.sum()),
+                "true": float((sign * true[m]).mean()),
+                "estimate": float((sign * est[m]).mean()),
+                "mae": float(np.abs(est[m] - true[m]).mean()),
+            }
+        )
+    return out
 
 
 def travel_error_correlation(rows: list[dict[str, Any]]) -> np.ndarray:

@@ -150,3 +150,28 @@ def test_travel_error_correlation_is_spearmans_per_coordinate():
     for k in range(3):
         assert rho[k] == pytest.approx(spearmanr(t[:, k], mae[:, k]).statistic)
     assert np.isnan(icl.travel_error_correlation(rows[:2])).all()
+
+
+def test_estimate_by_offset_shows_an_estimate_that_saturates():
+    """Binned by the true offset along the pads (units of the default training range), an
+    estimate that follows the truth inside the range and stops at its edge reads short of the
+    truth only in the bins beyond it; offsets on both sides fold together."""
+    from benchmarks.inhand_eval_rollouts import operating_range
+
+    centre, half = operating_range("nut")
+    h = half[0]
+    true_y = centre[0] + np.array([0.2, -0.2, 0.7, -0.7, 1.2, -1.2, 2.5]) * h
+    est_y = centre[0] + np.clip(true_y - centre[0], -h, h)  # saturates at the range's edge
+    rows = [
+        {"estimates": [[ey, 0.0, 0.0, ty, 0.0, 0.0, 1e-4, 1e-4, 1e-3]]}
+        for ey, ty in zip(est_y, true_y, strict=True)
+    ]
+    bins = {b["bin"]: b for b in icl.estimate_by_offset(rows, "nut")}
+    assert list(bins) == ["0-0.5x", "0.5-1x", "1-1.5x", ">= 2x"]  # the empty 1.5-2x bin is left out
+    assert bins["0-0.5x"]["estimates"] == 2 and bins[">= 2x"]["estimates"] == 1
+    for name in ("0-0.5x", "0.5-1x"):
+        assert bins[name]["mae"] == pytest.approx(0.0, abs=1e-9)
+        assert bins[name]["estimate"] == pytest.approx(bins[name]["true"])
+    assert bins["1-1.5x"]["true"] == pytest.approx(1.2 * h * 1e3)
+    assert bins["1-1.5x"]["estimate"] == pytest.approx(h * 1e3)
+    assert bins[">= 2x"]["mae"] == pytest.approx(1.5 * h * 1e3)

@@ -351,3 +351,17 @@ def test_wide_sessions_spread_the_part_further_along_the_pads(data_dir):
     assert y_wide > half[0] and y_wide > y_default + 1e-3  # held frames beyond the old range
     outside = se2_wide[~in_range("peg", se2_wide)]
     assert len(outside) and in_range("peg", outside, stage_inhand.WIDE_REGRASP_WIDEN).any()
+
+
+def test_a_sweep_with_wide_sessions_trains_its_estimator_on_them(tmp_path, data_dir):
+    """The wide sessions are a frame job of the sweep's own; its estimator trains on them
+    (listed after the handling sessions) and is cached apart from the default estimator."""
+    from benchmarks import stage_inhand
+
+    cfg = _tiny(ihp_wide_sessions=1, arms=("dp", "gromp"))
+    results = sweep.run_sweep(cfg, tmp_path, data_dir=data_dir, workers=1, progress=False)
+    assert {r["arm"] for r in _rows(results)} == {"dp", "gromp"}
+    estimator = pipeline.ensure_estimator("peg", cfg, data_dir)
+    manifest = json.loads((Path(estimator.path) / "sweep-estimator.json").read_text())
+    assert manifest["rollouts"][0] == str(stage_inhand.ensure_inhand_wide("peg", cfg, data_dir))
+    assert estimator.path != pipeline.ensure_estimator("peg", _tiny(), data_dir).path
