@@ -215,8 +215,9 @@ class SweepConfig:
             beyond the default sessions' range (the nut 8 mm, the battery cover 9 mm and more
             at the ``lab`` rung), where the estimate saturates; ``0`` (the default of every
             profile) adds none. Measured at ``lab`` in the paper's setting it helps those two
-            on the headline seeds and costs the peg and USB, 39 against 41 of 80 pooled (``benchmarks/README.md``,
-            "An estimate that saturates"): an option, not the default.
+            on the headline seeds and costs the peg and USB, 39 against 41 of 80 pooled
+            (``benchmarks/README.md``, "An estimate that saturates"): an option, not the
+            default.
         arms: the arms every cell runs (see :func:`resolve_arm`).
         manifold: manifold variant of the default GrOMP arms (``gromp``, ``gromp-oracle``,
             ``gromp-tool``; default ``"goal"``, the goal-anchored PGA; ``gromp-paper`` always
