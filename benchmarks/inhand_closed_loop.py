@@ -236,6 +236,13 @@ def _se2_difference(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return d
 
 
+def _estimates(rows: list[dict[str, Any]]) -> np.ndarray:
+    """Every :class:`EstimateRecorder` row ``(N, 9)`` of a list of trial rows."""
+    return np.array([x for r in rows for x in r.get("estimates", [])], dtype=np.float64).reshape(
+        -1, 9
+    )
+
+
 def _estimate_errors(rows: np.ndarray) -> np.ndarray:
     """Signed errors ``(N, 3)`` of :class:`EstimateRecorder` rows ``(N, 9)``."""
     return _se2_difference(rows[:, :3], rows[:, 3:6])
@@ -286,7 +293,7 @@ def estimate_summary(rows: list[dict[str, Any]]) -> dict[str, Any]:
     """
     from gromp_policies.wrapper_inhand import DEFAULT_STD_GATE
 
-    e = np.array([x for r in rows for x in r.get("estimates", [])], dtype=np.float64).reshape(-1, 9)
+    e = _estimates(rows)
     err = _estimate_errors(e)
     std = e[:, 6:9]
     nan = np.full(3, np.nan)
@@ -394,7 +401,7 @@ def estimate_by_offset(rows: list[dict[str, Any]], task: str) -> list[dict[str, 
         ``estimate`` (mean signed offsets, mm: an estimate that saturates stays short of the
         truth) and ``mae`` (mm).
     """
-    e = np.array([x for r in rows for x in r.get("estimates", [])], dtype=np.float64).reshape(-1, 9)
+    e = _estimates(rows)
     centre, half = operating_range(task)
     true = (e[:, 3] - centre[0]) * 1e3
     est = (e[:, 0] - centre[0]) * 1e3

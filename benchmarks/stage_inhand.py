@@ -42,13 +42,25 @@ def inhand_path(task: str, config: SweepConfig, data_dir: str | os.PathLike) -> 
     """File of the sweep's in-hand pose dataset of ``task`` (tactile mode, seed, number of
     sessions and the physics digest of the env it is recorded in, see :func:`demo_dataset_id`,
     in the name)."""
+    return _frames_path(task, config, data_dir, config.seed, config.ihp_sessions)
+
+
+def _frames_path(
+    task: str,
+    config: SweepConfig,
+    data_dir: str | os.PathLike,
+    seed: int,
+    n: int,
+    label: str | None = None,
+) -> Path:
+    """The one naming scheme of the sweep's in-hand frame files: task, tactile mode, ``label``
+    (a rollout kind, the wide sessions; none for the handling sessions), seed, count and the
+    physics digest of the env they are recorded in."""
     from gromp_envs.data import get_task
 
     digest = physics_digest_for(task, inhand_env_kwargs(config))
-    name = (
-        f"sweep-{get_task(task).slug}-{config.tactile}-s{config.seed}-n{config.ihp_sessions}"
-        f"-p{digest[:8]}-v0.npz"
-    )
+    kind = "" if label is None else f"-{label}"
+    name = f"sweep-{get_task(task).slug}-{config.tactile}{kind}-s{seed}-n{n}-p{digest[:8]}-v0.npz"
     return data_root(data_dir) / "gromp" / "inhand" / name
 
 
@@ -185,20 +197,14 @@ def ensure_inhand_wide(
     when present (as :func:`ensure_inhand`)."""
     if config.ihp_wide_sessions < 1:
         raise ValueError("config.ihp_wide_sessions is 0: no wide sessions to record")
-    from gromp_envs.data import get_task
     from gromp_envs.experts.inhand import InhandHandler
 
-    digest = physics_digest_for(task, inhand_env_kwargs(config))
-    root = data_root(data_dir)
     seed = derive_seed(config, "ihp-wide", task) % (2**31)
     widen = "x".join(f"{v:g}" for v in WIDE_REGRASP_WIDEN)
-    name = (
-        f"sweep-{get_task(task).slug}-{config.tactile}-wide{widen}-s{seed}"
-        f"-n{config.ihp_wide_sessions}-p{digest[:8]}-v0.npz"
-    )
+    n = config.ihp_wide_sessions
     return _ensure_frames(
-        root,
-        root / "gromp" / "inhand" / name,
+        data_root(data_dir),
+        _frames_path(task, config, data_dir, seed, n, f"wide{widen}"),
         task,
         config,
         _inhand_identity(task, config, config.ihp_wide_sessions, seed),
@@ -241,19 +247,12 @@ def ensure_inhand_rollout_kind(
         )
     if config.ihp_rollouts < 1:
         raise ValueError(f"config.ihp_rollouts is {config.ihp_rollouts}: no rollouts to record")
-    from gromp_envs.data import get_task
     from gromp_policies.inhand.rollouts import expert_factory
 
-    digest = physics_digest_for(task, inhand_env_kwargs(config))
-    root = data_root(data_dir)
     seed = inhand_rollouts_seed(config, task, kind)
-    name = (
-        f"sweep-{get_task(task).slug}-{config.tactile}-{kind}-s{seed}-n{config.ihp_rollouts}"
-        f"-p{digest[:8]}-v0.npz"
-    )
     return _ensure_frames(
-        root,
-        root / "gromp" / "inhand" / name,
+        data_root(data_dir),
+        _frames_path(task, config, data_dir, seed, config.ihp_rollouts, kind),
         task,
         config,
         _inhand_identity(task, config, config.ihp_rollouts, seed),

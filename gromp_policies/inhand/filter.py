@@ -368,6 +368,8 @@ def _mixture_weight(pi: float, ll_stick: float, ll_slip: float, any_measured: bo
     return 1.0 / (1.0 + math.exp(min(b - a, 700.0)))
 
 
+# masked-out branches of the update divide inf by inf; their results are never selected
+@np.errstate(divide="ignore", invalid="ignore")
 def step_rows(
     p: FilterParams,
     mean: NDArray[np.float64] | None,
@@ -392,19 +394,6 @@ def step_rows(
         and the mixture weight with scalar ``math``, so a row's result does not depend on the
         rows beside it.
     """
-    # masked-out branches of the update divide inf by inf; their results are never selected
-    with np.errstate(divide="ignore", invalid="ignore"):
-        return _step_rows(p, mean, var, z, s, motion)
-
-
-def _step_rows(
-    p: FilterParams,
-    mean: NDArray[np.float64] | None,
-    var: NDArray[np.float64] | None,
-    z: NDArray[np.float64],
-    s: NDArray[np.float64],
-    motion: NDArray[np.float64] | None,
-) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
     k, n = z.shape
     r = (np.asarray(p.meas_std_scale) * s) ** 2 + np.asarray(p.meas_std_floor) ** 2
     no_slip = np.zeros(k)
