@@ -218,11 +218,6 @@ class SweepConfig:
             on the headline seeds and costs the peg and USB, 39 against 41 of 80 pooled
             (``benchmarks/README.md``, "An estimate that saturates"): an option, not the
             default.
-        ihp_range_gate: the default GrOMP arms' ``GrOMPWrapper(range_gate=...)``: a direction
-            whose estimate lies further than this fraction of the estimator's training
-            half-range from its centre is not corrected (the estimate saturates short of the
-            range's edge). ``0`` (the default of every profile) sets no range gate; the paper's
-            arms never gate.
         arms: the arms every cell runs (see :func:`resolve_arm`).
         manifold: manifold variant of the default GrOMP arms (``gromp``, ``gromp-oracle``,
             ``gromp-tool``; default ``"goal"``, the goal-anchored PGA; ``gromp-paper`` always
@@ -270,7 +265,6 @@ class SweepConfig:
     ihp_epochs: int = 40
     ihp_rollouts: int = 40
     ihp_wide_sessions: int = 0
-    ihp_range_gate: float = 0.0
     arms: tuple[str, ...] = BASE_ARMS
     manifold: str = "goal"
     bandit_rule: str = ""
@@ -311,10 +305,6 @@ class SweepConfig:
             raise ValueError(f"ihp_rollouts must be >= 0, got {self.ihp_rollouts}")
         if self.ihp_wide_sessions < 0:
             raise ValueError(f"ihp_wide_sessions must be >= 0, got {self.ihp_wide_sessions}")
-        if not 0.0 <= self.ihp_range_gate <= 1.0:
-            raise ValueError(
-                f"ihp_range_gate must be in [0, 1] (0: off), got {self.ihp_range_gate}"
-            )
         if self.inhand not in ("oracle", "ihp"):
             raise ValueError(f"inhand must be 'oracle' or 'ihp', got {self.inhand!r}")
         if self.dp_inhand not in ("none", "ihp"):
@@ -381,19 +371,13 @@ class SweepConfig:
         return dataclasses.replace(self, **changes)
 
     def to_dict(self) -> dict:
-        """The fields as a dict; ``ihp_wide_sessions`` and ``ihp_range_gate`` only when set, so
-        that the records of sweeps from before the fields existed (``config.json``) still match
-        their config."""
+        """The fields as a dict; ``ihp_wide_sessions`` only when set, so that the records of
+        sweeps from before the field existed (``config.json``) still match their config."""
         d = dataclasses.asdict(self)
-        for name in OPTIONAL_FIELDS:
-            if not d[name]:
-                del d[name]
+        if not d["ihp_wide_sessions"]:
+            del d["ihp_wide_sessions"]
         return d
 
-
-#: Fields that :meth:`SweepConfig.to_dict` leaves out at their off value (0), so that sweep
-#: folders recorded before the field existed still resume.
-OPTIONAL_FIELDS = ("ihp_wide_sessions", "ihp_range_gate")
 
 PROFILES: dict[str, SweepConfig] = {
     "paper": SweepConfig(name="paper"),

@@ -43,7 +43,6 @@ import numpy as np
 
 from gromp_envs.tasks.registry import task_names
 
-from .config import OPTIONAL_FIELDS
 from .inhand_eval_rollouts import operating_range
 from .stats import paired_comparison, proportion
 from .study_kernel import ArmTrial, Study, register_study
@@ -73,8 +72,6 @@ class ClosedLoopConfig:
         ihp_wide_sessions: the estimator's wide handling sessions
             (:attr:`benchmarks.config.SweepConfig.ihp_wide_sessions`; 0: the sweep's default
             estimator).
-        ihp_range_gate: the default GrOMP's range gate
-            (:attr:`benchmarks.config.SweepConfig.ihp_range_gate`; 0: off, the default).
     """
 
     task: str = "peg"
@@ -89,7 +86,6 @@ class ClosedLoopConfig:
     seed: int = 0
     profile: str = "quick"
     ihp_wide_sessions: int = 0
-    ihp_range_gate: float = 0.0
 
     def __post_init__(self) -> None:
         from .protocol_setup import SETTINGS
@@ -116,8 +112,7 @@ class EstimateRecorder:
 
     Forwards ``reset()`` (the wrapper resets the filter at every episode) and, unless
     ``expose_std=False``, ``last_std`` (so the wrapper's ``std_gate`` acts as on the estimator
-    itself; ``False`` hides it, and the wrapper then corrects every direction), and
-    ``target_range`` / ``last_estimate`` (for the wrapper's ``range_gate``); a frame read
+    itself; ``False`` hides it, and the wrapper then corrects every direction); a frame read
     twice in a row is recorded once.
     """
 
@@ -130,14 +125,6 @@ class EstimateRecorder:
     @property
     def last_std(self) -> Any:
         return getattr(self.estimator, "last_std", None) if self.expose_std else None
-
-    @property
-    def target_range(self) -> Any:
-        return getattr(self.estimator, "target_range", None)
-
-    @property
-    def last_estimate(self) -> Any:
-        return getattr(self.estimator, "last_estimate", None)
 
     def reset(self) -> None:
         self._last = None
@@ -184,7 +171,6 @@ def _setup(config: ClosedLoopConfig) -> dict[str, Any]:
         config.profile,
         config.realism,
         config.ihp_wide_sessions,
-        config.ihp_range_gate,
     )
     setup = protocol_setup(sweep, config.task, "default", {}, config.dp, config.data_dir)
     dim = setup.prior.best_dim if config.dim is None else int(config.dim)
@@ -281,7 +267,7 @@ def _identity(config: ClosedLoopConfig) -> dict[str, Any]:
         k: v
         for k, v in dataclasses.asdict(config).items()
         if k not in ("trials", "arms", "dp", "data_dir")
-        and not (k in OPTIONAL_FIELDS and not v)  # folders of before the fields resume
+        and not (k == "ihp_wide_sessions" and not v)  # folders of before the field resume
     }
     return {
         **ident,

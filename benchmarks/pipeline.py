@@ -279,17 +279,12 @@ def wrapper_options(arm: ArmSpec, config: SweepConfig) -> dict[str, Any]:
     """``GrOMPWrapper`` keywords of a GrOMP arm: the paper reads the in-hand pose at every step
     and never gates; the default GrOMP holds it over each executed chunk
     (``actions_per_prediction`` steps, as the Diffusion Policy holds its observation) and gates
-    the directions the estimator reports as unresolved (and, with ``config.ihp_range_gate``,
-    those whose estimate nears the edge of the estimator's training range)."""
+    the directions the estimator reports as unresolved."""
     from gromp_policies.wrapper import DEFAULT_STD_GATE
 
     if arm.paper:
         return {"inhand_every": 1, "std_gate": None}
-    return {
-        "inhand_every": config.actions_per_prediction,
-        "std_gate": DEFAULT_STD_GATE,
-        "range_gate": config.ihp_range_gate or None,
-    }
+    return {"inhand_every": config.actions_per_prediction, "std_gate": DEFAULT_STD_GATE}
 
 
 def expert_seed(seed: int) -> int:

@@ -34,11 +34,10 @@ def protocol_config(
     profile_name: str = "quick",
     realism: str = "ideal",
     ihp_wide_sessions: int = 0,
-    ihp_range_gate: float = 0.0,
 ):
     """The sweep configuration of the protocol (a sweep profile, one cell of ``demos``;
-    ``ihp_wide_sessions`` and ``ihp_range_gate``: those of
-    :class:`~benchmarks.config.SweepConfig`, for the estimator and the default GrOMP)."""
+    ``ihp_wide_sessions``: that of :class:`~benchmarks.config.SweepConfig`, for the
+    estimator)."""
     from .config import profile
 
     if setting not in SETTINGS:
@@ -54,7 +53,6 @@ def protocol_config(
         arms=("dp", "gromp"),
         realism=realism,
         ihp_wide_sessions=ihp_wide_sessions,
-        ihp_range_gate=ihp_range_gate,
         **SETTINGS[setting],
     )
 

@@ -474,9 +474,7 @@ def _estimator(path: str, digest: str):
 def estimator_for(
     record: dict[str, Any], task: str, config: SweepConfig, data_dir: str | os.PathLike
 ):
-    """The estimator of a job's input ``record`` (an :class:`EstimatorRecord` as a dict), its
-    ``metadata`` naming the task and, as ``target_range``, the operating range its training
-    frames were restricted to.
+    """The estimator of a job's input ``record`` (an :class:`EstimatorRecord` as a dict).
 
     A worker without the driver's disk (a remote Ray node) builds it with
     :func:`ensure_estimator` and must arrive at the same digest.
@@ -493,15 +491,6 @@ def estimator_for(
     estimator = load_estimator(rec)
     if isinstance(getattr(estimator, "metadata", None), dict):
         estimator.metadata.setdefault("task", task)  # GrOMPWrapper refuses another task's
-        if "target_range" not in estimator.metadata:
-            # the range its training frames were restricted to (GrOMPWrapper's range_gate)
-            from .inhand_eval_rollouts import operating_range
-
-            centre, half = operating_range(task, estimator_range_widen(config))
-            estimator.metadata["target_range"] = [
-                (centre - half).tolist(),
-                (centre + half).tolist(),
-            ]
     return estimator
 
 

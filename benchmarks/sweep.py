@@ -404,13 +404,6 @@ def main(argv: list[str] | None = None) -> int:
         help="extra handling sessions over twice the range along the pads, with the estimator's "
         "training range widened to match (default 0)",
     )
-    parser.add_argument(
-        "--ihp-range-gate",
-        type=float,
-        default=None,
-        help="the default GrOMP arms do not correct a direction whose estimate lies beyond this "
-        "fraction of the estimator's training half-range (0 < f <= 1; default 0: off)",
-    )
     parser.add_argument("--tactile", choices=TACTILE_MODES, default=None)
     parser.add_argument("--style", default=None, help="demonstration style (clean|kinesthetic)")
     parser.add_argument("--dp-steps", type=int, default=None, help="DP training steps")
@@ -463,7 +456,6 @@ def main(argv: list[str] | None = None) -> int:
             ihp_sessions=args.ihp_sessions,
             ihp_rollouts=args.ihp_rollouts,
             ihp_wide_sessions=args.ihp_wide_sessions,
-            ihp_range_gate=args.ihp_range_gate,
             ihp_epochs=args.ihp_epochs,
             tactile=args.tactile,
             demo_style=args.style,

@@ -15,10 +15,6 @@ twist increments, which are composed into the absolute command before the projec
 The checks of the constructor's arguments and the mismatch warning live in
 :mod:`gromp_policies.wrapper_checks`, the in-hand gate in :mod:`gromp_policies.wrapper_inhand`;
 their names are re-exported here.
-
-Size: one module (over 500 lines) because the class docstring is the wrapper's whole contract
-(frames, action modes, dimension choice, the in-hand gates, refusals, Gymnasium re-creation);
-the code it calls lives in the two modules above.
 """
 
 from __future__ import annotations
@@ -44,19 +40,8 @@ from gromp_policies.manifold import TaskManifold
 from gromp_policies.wrapper_checks import RESIDUAL_WARN_FACTOR as RESIDUAL_WARN_FACTOR
 from gromp_policies.wrapper_checks import ManifoldMismatchWarning as ManifoldMismatchWarning
 from gromp_policies.wrapper_checks import check_made_for as check_made_for
-from gromp_policies.wrapper_checks import (
-    check_range_gate,
-    check_wrapper_args,
-    env_identity,
-    warn_if_foreign,
-)
-from gromp_policies.wrapper_inhand import (
-    DEFAULT_STD_GATE,
-    combine_gates,
-    estimator_gate,
-    gated_correction,
-    range_gate_directions,
-)
+from gromp_policies.wrapper_checks import check_wrapper_args, env_identity, warn_if_foreign
+from gromp_policies.wrapper_inhand import DEFAULT_STD_GATE, estimator_gate, gated_correction
 from gromp_policies.wrapper_inhand import InHandEstimator as InHandEstimator
 
 #: The name :func:`~gromp_policies.wrapper_checks.env_identity` had here before it moved.
@@ -131,13 +116,6 @@ class GrOMPWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
           its rotation about tool x, so a projection never acts on a direction the sensor cannot
           see (e.g. a part whose edge runs past both ends of the pads: sliding it along that
           edge leaves the gel unchanged).
-        * ``range_gate=f`` (off by default): an estimator that records the range of in-hand
-          poses it was trained on (``target_range``) and whose last estimate lies further than
-          ``f`` times that range's half-width from its centre gets no correction along that
-          direction either. Beyond its training range a network's estimate saturates short of
-          the edge while reporting a small standard deviation, so an estimate in the range's
-          outer part may stand for a part that has slid much further
-          (:func:`~gromp_policies.wrapper_inhand.range_gate_directions`).
 
     Refusals: a manifold whose metadata names another task or env id than ``env`` is refused
     (both named); a manifold without such metadata whose residual at the first reset is more
@@ -174,9 +152,6 @@ class GrOMPWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         std_gate: ``(y, z, theta)`` standard deviations (m, m, rad) above which the estimator's
             direction is not corrected, or None (no gating). Read only from an estimator with
             ``last_std``; the oracle is exact.
-        range_gate: fraction in (0, 1] of the estimator's training half-range beyond which
-            its estimate's direction is not corrected, or None (no range gate, the default).
-            Read only from an estimator with ``target_range`` and ``last_estimate``.
 
     Raises:
         TypeError: if the action space is not ``Box`` of shape ``(9,)`` or ``(6,)`` (delta, with
@@ -209,13 +184,11 @@ class GrOMPWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         frame: str = "object",
         inhand_every: int = 1,
         std_gate: ArrayLike | None = DEFAULT_STD_GATE,
-        range_gate: float | None = None,
     ) -> None:
         space = env.action_space
         delta, dim, std_gate = check_wrapper_args(
             env, manifold, bandit, dim, inhand, frame, inhand_every, std_gate
         )
-        range_gate = check_range_gate(range_gate)
         gym.utils.RecordConstructorArgs.__init__(
             self,
             _disable_deepcopy=True,
@@ -226,7 +199,6 @@ class GrOMPWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
             frame=frame,
             inhand_every=int(inhand_every),
             std_gate=std_gate,
-            range_gate=range_gate,
         )
         super().__init__(env)
         self.action_mode = "delta" if delta else "absolute"
@@ -237,7 +209,6 @@ class GrOMPWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         self.frame = frame
         self.inhand_every = int(inhand_every)
         self.std_gate = std_gate
-        self.range_gate = range_gate
         self._held_T_to: NDArray[np.float64] | None = None
         self._held_gate: NDArray[np.bool_] | None = None
         self._steps = 0
@@ -299,12 +270,8 @@ class GrOMPWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
 
     def _estimator_gate(self) -> NDArray[np.bool_] | None:
         """The in-hand directions (y, z, theta) gated by ``std_gate``
-        (:func:`~gromp_policies.wrapper_inhand.estimator_gate`) or by ``range_gate``
-        (:func:`~gromp_policies.wrapper_inhand.range_gate_directions`)."""
-        return combine_gates(
-            estimator_gate(self.inhand, self.std_gate),
-            range_gate_directions(self.inhand, self.range_gate),
-        )
+        (:func:`~gromp_policies.wrapper_inhand.estimator_gate`)."""
+        return estimator_gate(self.inhand, self.std_gate)
 
     _gated = staticmethod(gated_correction)
 

@@ -135,21 +135,6 @@ def check_wrapper_args(
     return delta, dim, std_gate
 
 
-def check_range_gate(range_gate: float | None) -> float | None:
-    """The wrapper's ``range_gate`` as a float in (0, 1], or None; anything else is refused."""
-    if range_gate is None:
-        return None
-    if isinstance(range_gate, bool) or not isinstance(range_gate, int | float | np.number):
-        raise ValueError(f"range_gate must be a number in (0, 1] or None, got {range_gate!r}")
-    f = float(range_gate)
-    if not (0.0 < f <= 1.0):
-        raise ValueError(
-            f"range_gate must be in (0, 1] (a fraction of the estimator's training half-range) "
-            f"or None, got {range_gate!r}"
-        )
-    return f
-
-
 def warn_if_foreign(manifold: TaskManifold, dim: int | None, info: dict[str, Any]) -> None:
     """Warn when the first object pose lies far outside the manifold's demonstrations.
 

@@ -35,10 +35,6 @@ fingers, or a battery cover held flat). It must have no in-plane part itself
 The checkpoint folder (:meth:`~InHandPoseEstimator.save`, :meth:`~InHandPoseEstimator.load`)
 is described in :mod:`gromp_policies.inhand.checkpoint`, which writes and reads it; the
 nominal-grasp helpers are in :mod:`gromp_policies.inhand.nominal`. Both are re-exported here.
-
-Size: one module (over 500 lines) because the single-frame, episode and online estimates share
-one preprocessing, one network call and one filter state; the checkpoint and nominal-grasp code
-already lives apart.
 """
 
 from __future__ import annotations
@@ -169,29 +165,6 @@ class InHandPoseEstimator:
         self.reset()
 
     # ------------------------------------------------------------------ properties
-    @property
-    def target_range(self) -> tuple[NDArray[np.float64], NDArray[np.float64]] | None:
-        """``(low, high)``, each ``(3,)`` ``(y, z, theta)``: the in-hand poses the network was
-        trained on, from ``metadata["target_range"]`` (``[low, high]``), or None when not
-        recorded. A regression network cannot report a pose beyond it: near its edges an
-        estimate may stand for a part that is further out (see
-        :func:`gromp_policies.wrapper_inhand.range_gate_directions`)."""
-        rng = self.metadata.get("target_range")
-        if rng is None:
-            return None
-        lo, hi = (np.asarray(r, dtype=np.float64).reshape(-1)[:3] for r in rng)
-        if lo.shape != (3,) or hi.shape != (3,) or not np.all(hi > lo):
-            raise ValueError(
-                f"metadata['target_range'] must be [low, high] of 3 numbers each with "
-                f"high > low, got {rng!r}"
-            )
-        return lo, hi
-
-    @property
-    def last_estimate(self) -> NDArray[np.float64] | None:
-        """``(3,)`` filtered ``(y, z, theta)`` of the last new frame (None before one)."""
-        return None if self._last_se2 is None else self._last_se2[:3].copy()
-
     @property
     def required_obs_keys(self) -> tuple[str, ...]:
         """Observation keys the callable reads: ``"tactile_rgb"``, and ``"shear"`` when the
