@@ -12,7 +12,8 @@ benchmark gives its text from the per-trial files committed under ``benchmarks/r
 - ``headline`` (README.md): the regime map pooled over the tasks
   (:func:`benchmarks.regime_map.headline_markdown`);
 - ``regime-map`` and ``results`` (benchmarks/README.md): the map's tables, every rung and its
-  ideal rung (:func:`benchmarks.regime_map.report`);
+  ideal rung (:func:`benchmarks.regime_map.report`); ``horizon-60`` the same tables of the
+  paper's setting over 60 trials per task (``regime_trials_t60.csv``);
 - ``demo`` and ``quick-sweep`` (benchmarks/README.md): ``make demo``'s table and the default
   four-task quick sweep's (:func:`benchmarks.report.tables_markdown`);
 - ``bandit-protocol:NAME`` (benchmarks/README.md): one per committed block of
@@ -42,12 +43,14 @@ README = REPO / "README.md"
 BENCH_README = REPO / "benchmarks" / "README.md"
 
 
-def _regime_report(rungs: tuple[str, ...] | None = None) -> tuple:
+def _regime_report(
+    rungs: tuple[str, ...] | None = None, trials: str = "regime_trials.csv"
+) -> tuple:
     from gromp_envs.core.realism import RUNGS
 
     from . import regime_map
 
-    runs = regime_map.read_trials(RESULTS / "regime_trials.csv")
+    runs = regime_map.read_trials(RESULTS / trials)
     rungs = tuple(RUNGS) if rungs is None else rungs
     runs = {k: v for k, v in runs.items() if k[0] in rungs}
     return regime_map.report(runs, list(rungs), list(regime_map.SETTINGS))
@@ -86,6 +89,10 @@ def blocks() -> dict[str, tuple[Path, Callable[[], str]]]:
         "headline": (README, _headline),
         "regime-map": (BENCH_README, lambda: _regime_report()[3]),
         "results": (BENCH_README, lambda: _regime_report(("ideal",))[3]),
+        "horizon-60": (
+            BENCH_README,
+            lambda: _regime_report(("ideal", "lab"), "regime_trials_t60.csv")[3],
+        ),
         "demo": (BENCH_README, _sweep_tables("demo_trials.csv")),
         "quick-sweep": (BENCH_README, _sweep_tables("quick_trials.csv")),
     }

@@ -116,7 +116,7 @@ _FIGURE = re.compile(r"(?:\d+/\d+|[-+]\d\.\d\d)? ?\[[-+]?\d\.\d\d, [-+]?\d\.\d\d
 def test_the_front_readme_quotes_figures_of_the_committed_trials():
     """Every rate or paired difference with its interval that README.md's summary ("Where the
     benchmark stands", its realism-ladder bullet included) quotes is a figure of the regime-map
-    tables or of the default quick sweep's tables (``k/n = rate [lo, hi]`` quoted as ``k/n [lo,
+    tables (the 60-trial ones too) or of the default quick sweep's tables (``k/n = rate [lo, hi]`` quoted as ``k/n [lo,
     hi]``) that the committed per-trial files give: a summary left behind by a re-run table
     fails."""
     from benchmarks import doc_blocks
@@ -124,7 +124,10 @@ def test_the_front_readme_quotes_figures_of_the_committed_trials():
     if not TRIALS.exists():
         pytest.skip("no committed regime-map trials")
     quick = doc_blocks.blocks()["quick-sweep"][1]()
-    generated = _committed_map() + "\n" + re.sub(r"(\d+/\d+) = \d\.\d\d", r"\1", quick)
+    horizon = doc_blocks.blocks()["horizon-60"][1]()
+    generated = "\n".join(
+        [_committed_map(), horizon, re.sub(r"(\d+/\d+) = \d\.\d\d", r"\1", quick)]
+    )
     text = (REPO / "README.md").read_text()
     summary = text.split("Where the benchmark stands", 1)[1].split("\n## Install", 1)[0]
     quoted = [f.strip() for f in _FIGURE.findall(summary)]
@@ -177,3 +180,27 @@ def test_a_rerun_sweep_replaces_its_tasks_in_a_trials_file(tmp_path):
     assert got[("peg", "dp", 1)] == 0  # kept
     assert len(merged[("ideal", "ours")]) == 4  # untouched
     assert regime_map.merge_tasks([], new_battery) == new_battery
+
+
+def test_the_60_trial_tables_begin_with_the_20_trial_tables():
+    """A cell's seeds and bandit chain do not depend on its number of trials: the first 20
+    trials of every (rung, task, arm) chain of the 60-trial sweeps are the committed 20-trial
+    rows, seed for seed and outcome for outcome."""
+    long = regime_map.read_trials(TRIALS.with_name("regime_trials_t60.csv"))
+    short = regime_map.read_trials(TRIALS)
+    assert set(long) == {("ideal", "paper"), ("lab", "paper")}
+    for key, rows in long.items():
+        first = {
+            (r["task"], r["arm"], int(r["trial"])): (int(r["seed"]), int(r["success"]))
+            for r in rows
+            if int(r["trial"]) < 20
+        }
+        committed = {
+            (r["task"], r["arm"], int(r["trial"])): (int(r["seed"]), int(r["success"]))
+            for r in short[key]
+        }
+        assert first == committed, key
+        counts: dict[tuple[str, str], int] = {}
+        for r in rows:
+            counts[r["task"], r["arm"]] = counts.get((r["task"], r["arm"]), 0) + 1
+        assert set(counts.values()) == {60} and len(counts) == 4 * 6, key
