@@ -116,9 +116,9 @@ _FIGURE = re.compile(r"(?:\d+/\d+|[-+]\d\.\d\d)? ?\[[-+]?\d\.\d\d, [-+]?\d\.\d\d
 def test_the_front_readme_quotes_figures_of_the_committed_trials():
     """Every rate or paired difference with its interval that README.md's summary ("Where the
     benchmark stands", its realism-ladder bullet included) quotes is a figure of the regime-map
-    tables (the 60-trial ones too) or of the default quick sweep's tables (``k/n = rate [lo, hi]`` quoted as ``k/n [lo,
-    hi]``) that the committed per-trial files give: a summary left behind by a re-run table
-    fails."""
+    tables (the 60-trial ones too) or of the default quick sweep's tables (``k/n = rate [lo,
+    hi]`` quoted as ``k/n [lo, hi]``) that the committed per-trial files give: a summary left
+    behind by a re-run table fails."""
     from benchmarks import doc_blocks
 
     if not TRIALS.exists():
