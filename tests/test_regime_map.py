@@ -188,7 +188,7 @@ def test_the_60_trial_tables_begin_with_the_20_trial_tables():
     rows, seed for seed and outcome for outcome."""
     long = regime_map.read_trials(TRIALS.with_name("regime_trials_t60.csv"))
     short = regime_map.read_trials(TRIALS)
-    assert set(long) == {("ideal", "paper"), ("lab", "paper")}
+    assert set(long) == {("ideal", "paper"), ("lab", "paper"), ("ideal", "ours")}
     for key, rows in long.items():
         first = {
             (r["task"], r["arm"], int(r["trial"])): (int(r["seed"]), int(r["success"]))
