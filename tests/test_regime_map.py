@@ -186,21 +186,19 @@ def test_the_60_trial_tables_begin_with_the_20_trial_tables():
     """A cell's seeds and bandit chain do not depend on its number of trials: the first 20
     trials of every (rung, task, arm) chain of the 60-trial sweeps are the committed 20-trial
     rows, seed for seed and outcome for outcome."""
+    from collections import Counter
+
+    def by_trial(rows, below=None):
+        return {
+            (r["task"], r["arm"], int(r["trial"])): (int(r["seed"]), int(r["success"]))
+            for r in rows
+            if below is None or int(r["trial"]) < below
+        }
+
     long = regime_map.read_trials(TRIALS.with_name("regime_trials_t60.csv"))
     short = regime_map.read_trials(TRIALS)
     assert set(long) == {("ideal", "paper"), ("lab", "paper"), ("ideal", "ours")}
     for key, rows in long.items():
-        first = {
-            (r["task"], r["arm"], int(r["trial"])): (int(r["seed"]), int(r["success"]))
-            for r in rows
-            if int(r["trial"]) < 20
-        }
-        committed = {
-            (r["task"], r["arm"], int(r["trial"])): (int(r["seed"]), int(r["success"]))
-            for r in short[key]
-        }
-        assert first == committed, key
-        counts: dict[tuple[str, str], int] = {}
-        for r in rows:
-            counts[r["task"], r["arm"]] = counts.get((r["task"], r["arm"]), 0) + 1
+        assert by_trial(rows, below=20) == by_trial(short[key]), key
+        counts = Counter((r["task"], r["arm"]) for r in rows)
         assert set(counts.values()) == {60} and len(counts) == 4 * 6, key
