@@ -77,6 +77,17 @@ def _episode(env, expert, env_seed: int, expert_seed: int, h) -> tuple[list, boo
     return poses, ep.success
 
 
+def expert_episode_digest(env, expert, env_seed: int, expert_seed: int) -> str:
+    """SHA-256 (hex) of one seeded episode of a scripted ``expert`` in ``env``, hashed as
+    :func:`task_digest` hashes each of its rollouts (every step's observation, info, reward and
+    end flags, then the judge): the one behavioural fingerprint of the benchmarks. A study that
+    caches rollouts records it (``benchmarks.projection_study.physics_fingerprint``) so that its
+    cache is refused once the simulator behaves otherwise."""
+    h = hashlib.sha256()
+    _episode(env, expert, env_seed, expert_seed, h)
+    return h.hexdigest()
+
+
 def task_digest(task: str, seed: int = 0) -> tuple[str, list[bool], list[int]]:
     """``(sha256 hex, successes, lengths)`` of the three seeded rollouts of ``task``."""
     import gymnasium as gym

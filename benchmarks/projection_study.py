@@ -64,8 +64,6 @@ import time
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-
 from gromp_envs.configuration import add_set_argument, apply_assignments
 from gromp_policies.manifold import VARIANTS
 
@@ -121,7 +119,6 @@ from .projection_study_rollouts import (
     trial_seeds,
 )
 from .provenance import reports_provenance
-from .runner import predict_actor, run_episode
 from .study_kernel import check_identity as check_study_identity
 
 __all__ = [
@@ -181,24 +178,19 @@ __all__ = [
 
 
 def physics_fingerprint(task: str, seed: int, tactile: str, realism: str = "ideal") -> str:
-    """Digest of one seeded, noiseless expert episode (steps and final object pose to 0.1 um):
-    cached rollouts are only valid for the simulator that produced them."""
-    import hashlib
-
+    """Behavioural fingerprint of the study's simulator: one seeded, noiseless expert episode
+    in the study's env, hashed step by step (:func:`benchmarks.behaviour_digest.
+    expert_episode_digest`); cached rollouts are only valid for the simulator that produced
+    them."""
     from gromp_envs.experts import make_expert
 
+    from .behaviour_digest import expert_episode_digest
+
     env = study_env(task, "default", 256, tactile, realism)
-    expert = make_expert(env)
-    env_seed, expert_seed = attempt_seeds(seed, 0)
-    ep = run_episode(
-        env,
-        predict_actor(expert),
-        env_seed,
-        on_reset=lambda obs, info: expert.reset(seed=expert_seed),
-        judge=False,
-    )
-    final = np.round(np.asarray(ep.info["T_so"]) * 1e7).astype(np.int64)
-    return hashlib.sha256(final.tobytes() + str(ep.steps).encode()).hexdigest()[:16]
+    try:
+        return expert_episode_digest(env, make_expert(env), *attempt_seeds(seed, 0))[:16]
+    finally:
+        env.close()
 
 
 def check_identity(config: StudyConfig, out: Path, log=print) -> dict[str, Any]:
