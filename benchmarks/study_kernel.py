@@ -26,7 +26,8 @@ Adding a study takes three steps (``tests/test_study_kernel.py`` does them):
 
 The projection study and the bandit protocol keep their rollouts in a :class:`ResultStore` (as
 ``RolloutStore``) behind the same identity check; the sweep has its own per-cell store
-(``benchmarks.sweep_store``) because its cells are trained policies, not rows.
+(``benchmarks.sweep_store``) because its cells are trained policies, not rows, and checks its
+``config.json`` and ``data.json`` with the same :func:`check_identity`.
 """
 
 from __future__ import annotations
@@ -40,6 +41,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Protocol
 
+from gromp_envs.atomic_files import atomic_write_json, read_json
+
 __all__ = [
     "STUDIES",
     "STUDY_MODULES",
@@ -49,6 +52,7 @@ __all__ = [
     "StudyRun",
     "Unit",
     "check_identity",
+    "describe_changes",
     "get_study",
     "register_study",
     "run_study",
@@ -188,39 +192,92 @@ class ResultStore:
             os.fsync(f.fileno())
 
 
-def check_identity(out: Path, ident: dict[str, Any], merge: Sequence[str] = ()) -> dict[str, Any]:
-    """Record ``ident`` in ``out/identity.json``, or refuse a folder recorded with another one.
+def describe_changes(old: dict[str, Any], new: dict[str, Any], prefix: str = "") -> str:
+    """``"a.b: old -> new; ..."``: every entry in which two (nested) JSON dicts differ."""
+    parts = []
+    for k in sorted(set(old) | set(new)):
+        a, b = old.get(k), new.get(k)
+        if isinstance(a, dict) and isinstance(b, dict):
+            sub = describe_changes(a, b, f"{prefix}{k}.")
+            if sub:
+                parts.append(sub)
+        elif a != b:
+            parts.append(f"{prefix}{k}: {a!r} -> {b!r}")
+    return "; ".join(parts)
 
-    Entries named in ``merge`` are dicts that may grow between runs (e.g. per-task fingerprints
-    of a grid that gained a task): a key present in both must agree, new keys are added.
+
+def check_identity(
+    out: Path,
+    ident: dict[str, Any],
+    merge: Sequence[str] = (),
+    *,
+    file: str = "identity.json",
+    exact: bool = False,
+    ignore: Sequence[str] = (),
+    what: str = "other settings",
+    merge_what: str = "the simulator changed since its results were recorded",
+    hint: str = "use another --out",
+) -> dict[str, Any]:
+    """Record ``ident`` in ``out/file``, or refuse a folder recorded with another one.
+
+    The one identity check of the benchmarks: the studies' ``identity.json``, the projection
+    study's and the bandit protocol's rollout caches, and the sweep's ``config.json`` and
+    ``data.json`` all go through it.
+
+    Args:
+        out: the results folder.
+        ident: what the folder's results depend on (JSON-serialisable).
+        merge: entries that are dicts which may grow between runs (e.g. per-task fingerprints
+            of a grid that gained a task): a key present in both records must agree, new keys
+            are added.
+        file: the record's file name in ``out``.
+        exact: every other entry must be the same in both records (one only one record has is
+            a change too); otherwise only the entries both records have are compared, and
+            entries only the folder's record has are kept.
+        ignore: keys (at any depth: file paths, say) that are recorded but never compared.
+        what, merge_what, hint: the wording of the refusals (``merge_what`` may name the
+            merged entry, ``{name}``, and its changed key, ``{key}``).
 
     Returns:
         The identity as recorded.
 
     Raises:
         ValueError: ``out`` holds results of another identity (the message names each changed
-            entry, old -> new).
+            entry, old -> new), or its record is corrupt.
     """
-    path = Path(out) / "identity.json"
-    old = json.loads(path.read_text()) if path.exists() else {}
+    path = Path(out) / file
+    old = read_json(path, "identity record", f"remove it or {hint}") if path.exists() else {}
     ident = json.loads(json.dumps(ident))  # the JSON form, as it will be read back
     for name in merge:
         merged = dict(old.get(name, {}))
         for k, v in ident.get(name, {}).items():
-            if k in merged and merged[k] != v:
-                raise ValueError(
-                    f"{out}: the simulator changed since its results were recorded ({name} "
-                    f"{k}: {merged[k]!r} -> {v!r}); use a fresh --out"
-                )
-            merged[k] = v
+            a, b = _without(merged.get(k), ignore), _without(v, ignore)
+            if k in merged and a != b:
+                changes = describe_changes({k: a}, {k: b})
+                said = merge_what.format(name=name, key=k)
+                raise ValueError(f"{out}: {said} ({name} {changes}); use a fresh --out")
+            merged.setdefault(k, v)  # an entry that agrees stays as the folder recorded it
         ident[name] = merged
-    diff = [k for k in ident if k not in merge and k in old and old[k] != ident[k]]
-    if diff:
-        changes = ", ".join(f"{k}: {old[k]!r} -> {ident[k]!r}" for k in diff)
-        raise ValueError(f"{out} holds results of other settings ({changes}); use another --out")
+    recorded = {k: v for k, v in _without(old, ignore).items() if k not in merge}
+    current = {k: v for k, v in _without(ident, ignore).items() if k not in merge}
+    if not exact:
+        shared = recorded.keys() & current.keys()
+        recorded = {k: recorded[k] for k in shared}
+        current = {k: current[k] for k in shared}
+        ident = {**old, **ident}
+    if old and recorded != current:
+        changes = describe_changes(recorded, current)
+        raise ValueError(f"{out} holds results of {what} ({changes}); {hint}")
     path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_text(json.dumps(ident, indent=1, sort_keys=True) + "\n")
+    atomic_write_json(path, ident, mode=0o644)  # results are for everyone to read
     return ident
+
+
+def _without(value: Any, keys: Sequence[str]) -> Any:
+    """``value`` with the dict entries named ``keys`` dropped at every depth."""
+    if not keys or not isinstance(value, dict):
+        return value
+    return {k: _without(v, keys) for k, v in value.items() if k not in keys}
 
 
 @dataclass

@@ -16,6 +16,7 @@ from .config import (
     SweepConfig,
     resolve_arm,
 )
+from .study_kernel import check_identity
 from .sweep_jobs import (
     CELL_HINT,
     RESULT_COLUMNS,
@@ -44,53 +45,31 @@ def _run_record(config: SweepConfig) -> dict[str, Any]:
 
 
 def check_or_write_config(out_dir: Path, config: SweepConfig) -> None:
-    """Write ``out_dir/config.json`` or, when it exists, refuse a different configuration."""
-    path = out_dir / "config.json"
+    """Write ``out_dir/config.json`` or, when it exists, refuse a different configuration (the
+    kernel's one identity check, :func:`benchmarks.study_kernel.check_identity`, with every
+    entry compared)."""
     record = _run_record(config)
-    if path.exists():
-        try:
-            old = read_json(path, "sweep configuration", "remove it or use another --out")
-        except ValueError as err:
-            raise SweepError(str(err)) from None
-        if old != record:
-            diff = _dict_diff(old, record)
-            raise SweepError(
-                f"{out_dir} holds results of another configuration ({diff}); use another --out "
-                "or remove it"
-            )
-    else:
-        write_result_json(path, record)
-
-
-def _dict_diff(old: dict, new: dict, prefix: str = "") -> str:
-    parts = []
-    for k in sorted(set(old) | set(new)):
-        a, b = old.get(k), new.get(k)
-        if isinstance(a, dict) and isinstance(b, dict):
-            sub = _dict_diff(a, b, f"{prefix}{k}.")
-            if sub:
-                parts.append(sub)
-        elif a != b:
-            parts.append(f"{prefix}{k}: {a!r} there, {b!r} now")
-    return "; ".join(parts)
+    _check(out_dir, record, file="config.json", exact=True, what="another configuration")
 
 
 def check_data_record(out_dir: Path, task: str, name: str, record: dict) -> None:
-    """Record the data a task's results rest on; refuse a resume on other data."""
-    path = out_dir / "data.json"
-    data = read_json(path, "data record", "remove it or use another --out") if path.exists() else {}
-    comparable = {k: v for k, v in record.items() if k not in ("path", "dataset")}
-    old = data.get(task, {}).get(name)
-    if old is not None:
-        old_cmp = {k: v for k, v in old.items() if k not in ("path", "dataset")}
-        if old_cmp != json.loads(json.dumps(comparable)):
-            raise SweepError(
-                f"the {name} of task {task!r} differ from those this sweep's results were "
-                f"computed on ({_dict_diff(old_cmp, comparable)}); use another --out"
-            )
-        return
-    data.setdefault(task, {})[name] = record
-    write_result_json(path, data)
+    """Record the data a task's results rest on in ``out_dir/data.json``; refuse a resume on
+    other data (their paths aside: a data folder may move)."""
+    _check(
+        out_dir,
+        {task: {name: record}},
+        file="data.json",
+        merge=(task,),
+        ignore=("path", "dataset"),
+        merge_what="the {key} of task {name!r} differ from those its results were computed on",
+    )
+
+
+def _check(out_dir: Path, ident: dict, **kw: Any) -> None:
+    try:
+        check_identity(out_dir, ident, hint="use another --out or remove it", **kw)
+    except ValueError as err:
+        raise SweepError(str(err)) from None
 
 
 def _scoring_dim(trials_by_arm: dict[str, dict], arm: str, trial: int, best_dim: int) -> int:

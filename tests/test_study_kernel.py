@@ -113,6 +113,49 @@ def test_another_identity_is_refused_by_name(tmp_path):
     assert got["physics"] == {"peg": "x", "nut": "z"}
 
 
+def test_identity_check_exact_ignored_and_corrupt_records(tmp_path):
+    """The options the sweep's config.json and data.json use: every entry compared, nested
+    changes named by path, ignored keys recorded but not compared, records of other keys kept,
+    and a corrupt record named."""
+    out = tmp_path / "o"
+    sk.check_identity(out, {"a": 1, "cfg": {"seed": 0, "arms": ["dp"]}}, file="c.json", exact=True)
+    with pytest.raises(ValueError, match=r"another configuration \(cfg\.seed: 0 -> 1\)"):
+        sk.check_identity(
+            out,
+            {"a": 1, "cfg": {"seed": 1, "arms": ["dp"]}},
+            file="c.json",
+            exact=True,
+            what="another configuration",
+        )
+    with pytest.raises(ValueError, match=r"a: 1 -> None"):  # a missing entry is a change
+        sk.check_identity(out, {"cfg": {"seed": 0, "arms": ["dp"]}}, file="c.json", exact=True)
+    # without exact, an entry only one record has is neither compared nor lost
+    sk.check_identity(out, {"b": 2}, file="c.json")
+    assert json.loads((out / "c.json").read_text())["a"] == 1
+    # a merged record: paths ignored (the first one kept), other fields compared, tasks added
+    rec = {"digest": "d0", "path": "/x"}
+    sk.check_identity(out, {"peg": {"demos": rec}}, merge=("peg",), ignore=("path",), file="d.json")
+    moved = {"digest": "d0", "path": "/y"}
+    sk.check_identity(
+        out, {"peg": {"demos": moved}}, merge=("peg",), ignore=("path",), file="d.json"
+    )
+    sk.check_identity(out, {"nut": {"demos": rec}}, merge=("nut",), ignore=("path",), file="d.json")
+    data = json.loads((out / "d.json").read_text())
+    assert data == {"peg": {"demos": rec}, "nut": {"demos": rec}}
+    with pytest.raises(ValueError, match=r"the demos of 'peg' .*peg demos\.digest: 'd0' -> 'd1'"):
+        sk.check_identity(
+            out,
+            {"peg": {"demos": {"digest": "d1", "path": "/x"}}},
+            merge=("peg",),
+            ignore=("path",),
+            file="d.json",
+            merge_what="the {key} of {name!r} differ",
+        )
+    (out / "c.json").write_text("{ cut")
+    with pytest.raises(ValueError, match=r"c\.json: corrupt identity record"):
+        sk.check_identity(out, {"a": 1}, file="c.json")
+
+
 def test_registry_refusals():
     with pytest.raises(KeyError, match="unknown study 'nope'; registered: .*experts"):
         sk.get_study("nope")
