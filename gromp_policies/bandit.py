@@ -44,6 +44,7 @@ their file format would drift apart.
 from __future__ import annotations
 
 import json
+import numbers
 import os
 from typing import Any
 
@@ -131,6 +132,8 @@ def _check_q(q: ArrayLike, name: str) -> NDArray[np.float64]:
 
 
 def _check_param(name: str, value: Any) -> float:
+    if isinstance(value, bool) or not isinstance(value, numbers.Real):
+        raise TypeError(f"{name} must be a real number, got {value!r}")
     x = float(value)
     ok = {
         "step_size": 0.0 < x <= 1.0,
@@ -427,7 +430,7 @@ class ManifoldBandit:
             "pending": self._pending,
             "successes": self._successes,
             "failures": self._failures,
-            "rng": {"bit_generator": type(bitgen).__name__, "state": bitgen.state},
+            "rng": {"bit_generator": type(bitgen).__name__, "state": _plain(bitgen.state)},
         }
 
     @classmethod
@@ -548,6 +551,8 @@ class ManifoldBandit:
             ValueError: naming ``path``, if the file is not valid JSON (corrupt/truncated) or
                 not a valid state.
         """
+        if os.path.isdir(path):
+            raise ValueError(f"{path}: is a folder, not a ManifoldBandit JSON file")
         try:
             with open(path, encoding="utf-8") as f:
                 state = json.load(f, parse_constant=_refuse_constant)
@@ -567,6 +572,16 @@ class ManifoldBandit:
             f"ManifoldBandit(rule={self.rule!r}, values={q}, {params}, "
             f"K={self.trials_per_update}, updates={len(self._updates)})"
         )
+
+
+def _plain(value: Any) -> Any:
+    """A bit generator's state with numpy arrays and scalars as JSON lists and numbers (MT19937,
+    Philox and SFC64 hold arrays; their ``state`` setter takes the lists back)."""
+    if isinstance(value, dict):
+        return {k: _plain(v) for k, v in value.items()}
+    if isinstance(value, np.ndarray | np.generic):
+        return value.tolist()
+    return value
 
 
 def _check_replay(history: list[NDArray[np.float64]], replay: ManifoldBandit) -> None:

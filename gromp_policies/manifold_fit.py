@@ -38,6 +38,7 @@ from gromp_policies.manifold_tube import (
     DEFAULT_TUBE_MARGIN,
     DEFAULT_TUBE_QUANTILE,
     check_projection,
+    check_tube_options,
     fit_tubes,
 )
 from gromp_policies.manifold_variants import get_variant, variant_names
@@ -260,6 +261,7 @@ class ManifoldFitMethods:
                 f"TaskManifold.fit needs at least {MIN_POSES} poses to define its "
                 f"{MIN_POSES} PGA axes, got {n} pose(s) in {len(episodes)} trajectory(ies)"
             )
+        check_tube_options(tube_bins, tube_margin, tube_quantile)
         axis = _resolve_spin(episodes, spin_axis)
         options.update(
             projection=projection,

@@ -44,6 +44,7 @@ cost the battery cover its lowering.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -127,6 +128,27 @@ class Tube:
         return out
 
 
+def check_tube_options(n_bins: Any, margin: Any, quantile: Any) -> None:
+    """Refuse a tube's bin count, margin or quantile out of range, naming it.
+
+    Raises:
+        ValueError: ``n_bins`` not an int >= 1, ``margin`` not a finite number >= 0, or
+            ``quantile`` not a number in ``[0, 0.5)``.
+    """
+    if isinstance(n_bins, bool) or not isinstance(n_bins, int | np.integer) or n_bins < 1:
+        raise ValueError(f"tube_bins must be an int >= 1, got {n_bins!r}")
+    if isinstance(margin, bool) or not (
+        isinstance(margin, int | float | np.integer | np.floating)
+        and np.isfinite(margin)
+        and margin >= 0
+    ):
+        raise ValueError(f"tube margin must be a non-negative number, got {margin!r}")
+    if isinstance(quantile, bool) or not (
+        isinstance(quantile, int | float | np.floating) and 0.0 <= quantile < 0.5
+    ):
+        raise ValueError(f"tube quantile must be a number in [0, 0.5), got {quantile!r}")
+
+
 def fit_tubes(
     Y: ArrayLike,
     goal: ArrayLike,
@@ -165,12 +187,7 @@ def fit_tube(
     """
     from gromp_policies.manifold_phase import progress_phases
 
-    if not (np.isfinite(margin) and margin >= 0):
-        raise ValueError(f"tube margin must be a non-negative number, got {margin!r}")
-    if isinstance(quantile, bool) or not (
-        isinstance(quantile, int | float | np.floating) and 0.0 <= quantile < 0.5
-    ):
-        raise ValueError(f"tube quantile must be a number in [0, 0.5), got {quantile!r}")
+    check_tube_options(n_bins, margin, quantile)
     Y = np.asarray(Y, dtype=np.float64)
     goal = np.asarray(goal, dtype=np.float64)
     rho = np.linalg.norm(Y[:, :n_lead] - goal[:n_lead], axis=1)

@@ -143,6 +143,20 @@ def test_save_load_continues_identically(tmp_path, mid_iteration):
     np.testing.assert_array_equal(d.history, b.history)
 
 
+@pytest.mark.parametrize("bit_generator", ["PCG64", "PCG64DXSM", "MT19937", "Philox", "SFC64"])
+def test_every_supported_bit_generator_saves_and_continues(tmp_path, bit_generator):
+    """MT19937, Philox and SFC64 keep numpy arrays in their state: the file holds them as JSON
+    lists and the loaded bandit draws what the saved one draws."""
+    seed = np.random.Generator(getattr(np.random, bit_generator)(5))
+    b = ManifoldBandit(Q0, epsilon=0.5, seed=seed)
+    _drive(b, 7, np.random.default_rng(3))
+    path = tmp_path / "bandit.json"
+    b.save(path)
+    c = ManifoldBandit.load(path)
+    assert type(c.rng.bit_generator).__name__ == bit_generator
+    assert _drive(c, 30, np.random.default_rng(4)) == _drive(b, 30, np.random.default_rng(4))
+
+
 def test_load_errors(tmp_path):
     b = ManifoldBandit(Q0, seed=0)
     state = b.state_dict()
@@ -250,6 +264,15 @@ def test_rule_and_parameter_refusals():
     for rule, kwargs, match in refused:
         with pytest.raises(ValueError, match=match):
             ManifoldBandit.from_prior(Q0, rule=rule, **kwargs)
+    for value in ("0.5", True, [0.1]):
+        with pytest.raises(TypeError, match=r"epsilon must be a real number, got"):
+            ManifoldBandit(Q0, epsilon=value)
+    assert ManifoldBandit(Q0, epsilon=np.float32(0.25)).epsilon == 0.25
+
+
+def test_loading_a_folder_is_refused_by_name(tmp_path):
+    with pytest.raises(ValueError, match=r"is a folder, not a ManifoldBandit JSON file"):
+        ManifoldBandit.load(tmp_path)
 
 
 def test_beta_prior_pseudo_counts_with_optimistic_off_arm():

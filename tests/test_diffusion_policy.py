@@ -414,6 +414,40 @@ def test_identity_saved_and_env_checked(episodes, tmp_path):
     assert DiffusionPolicy.load(tmp_path / "p", inhand=est).inhand is est
 
 
+@pytest.mark.parametrize(
+    "name, what",
+    [
+        ("config.json", "corrupt DiffusionPolicy config"),
+        ("normalizer.json", "corrupt policy normaliser"),
+        ("model.safetensors", "corrupt DiffusionPolicy weights"),
+    ],
+)
+@pytest.mark.parametrize("damage", ["cut", "garbage", "empty"])
+def test_a_damaged_file_is_named_in_a_value_error(policy, tmp_path, name, what, damage):
+    path = tmp_path / "p"
+    policy.save(path)
+    target = path / name
+    good = target.read_bytes()
+    bad = {"cut": good[: len(good) // 2], "garbage": b"\xa8\xff" + good[2:40], "empty": b""}
+    target.write_bytes(bad[damage])
+    with pytest.raises(ValueError, match=rf"{name}: {what} \("):
+        DiffusionPolicy.load(path)
+    target.write_bytes(good)
+    DiffusionPolicy.load(path)  # nothing else was touched
+
+
+def test_a_config_of_the_wrong_shape_is_named(policy, tmp_path):
+    path = tmp_path / "p"
+    policy.save(path)
+    (path / "config.json").write_text("[1, 2]")
+    with pytest.raises(ValueError, match=r"config.json is not a DiffusionPolicy config"):
+        DiffusionPolicy.load(path)
+    policy.save(path)
+    (path / "normalizer.json").write_text('{"proprio": 3}')
+    with pytest.raises(ValueError, match=r"normalizer.json: not a policy normaliser"):
+        DiffusionPolicy.load(path)
+
+
 def test_loads_format_version_1(policy, episodes, tmp_path):
     path = tmp_path / "v1"
     policy.save(path)

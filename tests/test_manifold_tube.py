@@ -332,3 +332,24 @@ def test_tube_options_round_trip_so_a_loaded_manifold_refits_as_fitted(tmp_path)
     np.savez(tmp_path / "bad.npz", **data)
     with pytest.raises(ValueError, match="tube_options must be"):
         TaskManifold.load(tmp_path / "bad.npz")
+
+
+@pytest.mark.parametrize(
+    "options, match",
+    [
+        ({"tube_bins": 0}, r"tube_bins must be an int >= 1, got 0"),
+        ({"tube_bins": 2.5}, r"tube_bins must be an int >= 1, got 2.5"),
+        ({"tube_bins": True}, r"tube_bins must be an int >= 1, got True"),
+        ({"tube_margin": -1.0}, r"tube margin must be a non-negative number"),
+        ({"tube_margin": float("nan")}, r"tube margin must be a non-negative number"),
+        ({"tube_quantile": 0.5}, r"tube quantile must be a number in \[0, 0.5\)"),
+    ],
+)
+def test_bad_tube_options_are_refused_by_their_own_name(options, match):
+    """The goal-anchored default fits a tube; its options are checked as themselves (not as
+    the phase variant's ``n_phases``), for a hard projection too (a refit may use them)."""
+    eps = approach_demos()
+    with pytest.raises(ValueError, match=match):
+        TaskManifold.fit(eps, **options)
+    with pytest.raises(ValueError, match=match):
+        TaskManifold.fit(eps, projection="hard", **options)

@@ -23,6 +23,8 @@ import numpy as np
 import torch
 from numpy.typing import ArrayLike, NDArray
 
+from gromp_envs.atomic_files import read_json
+
 #: Channel ranges below this are treated as constant (mm for shear, metres for translations).
 RANGE_EPS = 1e-6
 
@@ -242,8 +244,17 @@ class PolicyNormalizer:
 
     @classmethod
     def load(cls, path: str) -> PolicyNormalizer:
-        with open(path) as f:
-            return cls.from_dict(json.load(f))
+        """Read a normaliser written by :meth:`save`.
+
+        Raises:
+            FileNotFoundError: if ``path`` does not exist.
+            ValueError: naming ``path``, on a corrupt file or one that is not a normaliser.
+        """
+        d = read_json(path, "policy normaliser", "save the policy again or train it anew")
+        try:
+            return cls.from_dict(d)
+        except (KeyError, TypeError, ValueError, AttributeError) as e:
+            raise ValueError(f"{path}: not a policy normaliser ({e!r})") from None
 
     def __eq__(self, other: object) -> bool:
         return (

@@ -78,6 +78,8 @@ from diffusers import DDIMScheduler, DDPMScheduler
 from safetensors.torch import load_file, save_file
 from torch import nn
 
+from gromp_envs.atomic_files import read_json
+
 from .config import PolicyConfig, policy_config_from_dict
 from .encoder import ObservationEncoder
 from .model import ConditionalUnet1D
@@ -385,15 +387,17 @@ class DiffusionPolicy(PolicyInputsMixin, SamplingMixin, nn.Module):
 
         Raises:
             FileNotFoundError: when a file is missing.
-            ValueError: on another format or format version, or weights whose names/shapes do
-                not match the stored config.
+            ValueError: naming the file, on a corrupt or truncated file, another format or
+                format version, or weights whose names/shapes do not match the stored config.
         """
         path = os.fspath(path)
         for name in (CONFIG_FILE, WEIGHTS_FILE, NORMALIZER_FILE):
             if not os.path.isfile(os.path.join(path, name)):
                 raise FileNotFoundError(f"{path!r} is not a saved DiffusionPolicy: no {name}")
-        with open(os.path.join(path, CONFIG_FILE)) as f:
-            meta = json.load(f)
+        hint = "save the policy again or train it anew"
+        meta = read_json(os.path.join(path, CONFIG_FILE), "DiffusionPolicy config", hint)
+        if not isinstance(meta, dict):
+            raise ValueError(f"{path!r}: {CONFIG_FILE} is not a DiffusionPolicy config (a dict)")
         if meta.get("format") != FORMAT_NAME:
             raise ValueError(f"{path!r} holds format {meta.get('format')!r}, not {FORMAT_NAME!r}")
         if meta.get("format_version") not in READABLE_FORMAT_VERSIONS:
@@ -401,10 +405,18 @@ class DiffusionPolicy(PolicyInputsMixin, SamplingMixin, nn.Module):
                 f"{path!r} has format version {meta.get('format_version')!r}; this code reads "
                 f"versions {list(READABLE_FORMAT_VERSIONS)}"
             )
-        config = policy_config_from_dict(meta["policy_config"])
+        try:
+            config = policy_config_from_dict(meta["policy_config"])
+        except (KeyError, TypeError, ValueError) as e:
+            raise ValueError(f"{path!r}: invalid policy_config in {CONFIG_FILE} ({e})") from None
         normalizer = PolicyNormalizer.load(os.path.join(path, NORMALIZER_FILE))
         policy = cls(config, normalizer, inhand=inhand, identity=meta.get("identity"))
-        policy.load_weights(load_file(os.path.join(path, WEIGHTS_FILE)))
+        weights = os.path.join(path, WEIGHTS_FILE)
+        try:
+            state = load_file(weights)
+        except Exception as e:  # safetensors' own error type on a cut or overwritten file
+            raise ValueError(f"{weights}: corrupt DiffusionPolicy weights ({e}); {hint}") from None
+        policy.load_weights(state)
         return policy.to(device)
 
     def load_weights(self, state: Mapping[str, torch.Tensor]) -> None:
