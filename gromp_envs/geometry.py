@@ -462,7 +462,8 @@ def geodesic_mean(
         The ``(4, 4)`` mean transform.
 
     Raises:
-        ValueError: on no samples, bad shapes, NaN/inf, or negative / all-zero weights.
+        ValueError: on no samples, bad shapes, NaN/inf, negative / all-zero weights, or a
+            ``max_iter`` below 1 or ``tol`` not a positive number.
     """
     T = _as_float(T)
     if T.ndim < 2 or T.shape[-2:] != (4, 4):
@@ -470,6 +471,8 @@ def geodesic_mean(
     _check_finite(T, "geodesic_mean: transforms")
     if max_iter < 1:
         raise ValueError(f"geodesic_mean: max_iter must be >= 1, got {max_iter}")
+    if not (np.isfinite(tol) and tol > 0.0):
+        raise ValueError(f"geodesic_mean: tol must be a positive number, got {tol!r}")
     lead = T.shape[:-2]
     Ts = T.reshape(-1, 4, 4)
     n = Ts.shape[0]

@@ -242,6 +242,14 @@ def test_gain_keywords_reach_the_model():
 def test_reset_option_validation(env):
     with pytest.raises(ValueError, match="unknown reset options"):
         env.reset(options={"bogus": 1})
+    with pytest.raises(TypeError, match=r"reset options must be a dict .* got int"):
+        env.reset(options=5)
+    # a refused reset changes nothing: the env's generator is where it was
+    env.reset(seed=3)
+    before = env.np_random.bit_generator.state
+    with pytest.raises(ValueError, match="unknown reset options"):
+        env.reset(seed=4, options={"bogus": 1})
+    assert env.np_random.bit_generator.state == before
     with pytest.raises(ValueError, match="inhand_se2"):
         env.reset(options={"inhand_se2": [0.0, 0.0]})
     good = _free_hand_pose()

@@ -102,6 +102,26 @@ def test_expert_is_reproducible_and_varies_with_seed(env_id):
     assert np.abs(a1[:n, :3] - c[:n, :3]).max() > 1e-3
 
 
+def test_an_expert_reused_without_its_reset_plans_each_new_episode():
+    """Used like an SB3 policy (only the env is reset), the expert re-plans at the first call
+    of every episode instead of following the previous episode's plan."""
+    env = _make("gromp_envs/PegInsertion-v1", tactile="direct")
+    expert = make_expert(env)
+    for seed in (10**6 + 1, 2**31 - 1, 5):
+        obs, info = env.reset(seed=seed)
+        action, _ = expert.predict(obs, deterministic=True)
+        # the first command starts near the new episode's hand (within 5 mm here), not at the
+        # old plan's goal at the hole (3-4 cm away when the old plan is followed)
+        assert np.linalg.norm(action[:3] - obs["proprio"][:3]) < 0.01, seed
+        steps, done = 1, False
+        while not done:
+            obs, _r, term, trunc, info = env.step(action)
+            done = term or trunc
+            action, _ = expert.predict(obs, deterministic=True)
+            steps += 1
+        assert info["is_success"] and steps > 10, seed
+
+
 @pytest.mark.slow
 @pytest.mark.parametrize("style", ["clean", "kinesthetic"])
 @pytest.mark.parametrize("env_id", ALL_TASKS)

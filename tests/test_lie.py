@@ -246,6 +246,9 @@ def test_geodesic_mean_errors():
         geodesic_mean(np.tile(np.eye(4), (3, 1, 1)), weights=[1, 1])
     with pytest.raises(ValueError, match="NaN"):
         geodesic_mean(np.full((2, 4, 4), np.nan))
+    for tol in (float("nan"), -1.0, 0.0):
+        with pytest.raises(ValueError, match="tol must be a positive number"):
+            geodesic_mean(np.tile(np.eye(4), (3, 1, 1)), tol=tol)
 
 
 def test_existing_pose9_helpers_still_round_trip():

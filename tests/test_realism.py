@@ -118,6 +118,9 @@ def test_rungs_and_overrides():
         ({"tactile_dropout": 1.0}, ValueError, "tactile_dropout must be a probability < 1"),
         ({"push_duration": 0.0}, ValueError, "push_duration must be > 0"),
         ({"fixture_wobble": 1.0}, TypeError, "unexpected keyword argument"),
+        ({"tactile_noise": 0.1}, TypeError, r"did you mean \[.*'tactile_shear_noise'\]"),
+        ({"latncy": 1}, TypeError, r"\['latncy'\]; did you mean \['latency'\]\? its keywords"),
+        ({"foo": 1}, TypeError, r"\['foo'\]; its keywords are \[.*'grip_force'.*'latency'"),
     ],
 )
 def test_bad_realism_keywords_are_refused(kwargs, error, match):

@@ -318,6 +318,8 @@ class GrompEnv(
         self._physics_error: str | None = None
         self._episode: RealismEpisode | None = None
         self._realism_rng: np.random.Generator | None = None
+        #: How many times :meth:`reset` was called (a scripted expert re-plans when it grows).
+        self.reset_count = 0
         self._init_task()
         self._fixture_id = -1
         if self.fixture_body is not None:
@@ -405,11 +407,9 @@ class GrompEnv(
                 handoff in which parts interpenetrate by more than
                 :data:`MAX_INITIAL_PENETRATION` (e.g. the object inside the fixed part).
         """
+        options = self._check_reset_options(options)  # before the seed: a refusal changes nothing
         super().reset(seed=seed)
-        options = {} if options is None else dict(options)
-        unknown = set(options) - {"T_st", "inhand_se2"}
-        if unknown:
-            raise ValueError(f"unknown reset options {sorted(unknown)}; use 'T_st', 'inhand_se2'")
+        self.reset_count += 1
         mujoco.mj_resetData(self.model, self.data)
         self._physics_error = None
         ep = None

@@ -10,7 +10,10 @@ interpenetration).
 
 from __future__ import annotations
 
+import difflib
+import inspect
 import math
+from collections.abc import Mapping
 from typing import Any
 
 import mujoco
@@ -37,12 +40,45 @@ class HandoffMixin:
         """Validate the reset-spread keywords and set them as instance attributes."""
         unknown = sorted(set(spread) - set(self.start_spread_keys))
         if unknown:
+            known = self._keyword_names()
+            near = sorted({m for k in unknown for m in difflib.get_close_matches(k, known, 3)})
+            hint = f"did you mean {near}? " if near else ""
             raise TypeError(
-                f"{type(self).__name__} got unexpected keyword argument(s) {unknown}; its "
-                f"reset-spread keywords are {list(self.start_spread_keys)}"
+                f"{type(self).__name__} got unexpected keyword argument(s) {unknown}; {hint}"
+                f"its keywords are {known} (the realism ones: gromp_envs.core.realism)"
             )
         for name, value in spread.items():
             setattr(self, name, spread_value(name, value, getattr(type(self), name)))
+
+    @staticmethod
+    def _check_reset_options(options: Any) -> dict[str, Any]:
+        """``reset``'s options as a dict; refuses another type or an unknown key, naming it."""
+        if options is not None and not isinstance(options, Mapping):
+            raise TypeError(
+                f"reset options must be a dict (keys 'T_st', 'inhand_se2') or None, got "
+                f"{type(options).__name__}"
+            )
+        options = {} if options is None else dict(options)
+        unknown = set(options) - {"T_st", "inhand_se2"}
+        if unknown:
+            raise ValueError(f"unknown reset options {sorted(unknown)}; use 'T_st', 'inhand_se2'")
+        return options
+
+    @classmethod
+    def _keyword_names(cls) -> list[str]:
+        """Every keyword ``gym.make`` takes for this env: the constructors' keyword-only
+        parameters along the class hierarchy, the realism keywords and the reset spread."""
+        from gromp_envs.core.realism import REALISM_KEYS
+
+        names = set(cls.start_spread_keys) | set(REALISM_KEYS)
+        for klass in cls.__mro__:
+            init = klass.__dict__.get("__init__")
+            if init is None:
+                continue
+            for p in inspect.signature(init).parameters.values():
+                if p.kind == inspect.Parameter.KEYWORD_ONLY:
+                    names.add(p.name)
+        return sorted(names)
 
     def _fixture_offset_active(self) -> bool:
         """Whether the fixed part is away from its nominal pose in the model."""

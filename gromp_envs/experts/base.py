@@ -165,6 +165,7 @@ class ObjectPathExpert:
         self.env = env
         self.rng = np.random.default_rng()
         self._plan: list[Waypoint] | None = None
+        self._planned_at: int | None = None  # the env's reset_count when the plan was made
         self._i = 0
         self._ref: NDArray[np.float64] | None = None
         self._wait = 0
@@ -254,13 +255,16 @@ class ObjectPathExpert:
     ) -> tuple[NDArray[np.float32], Any]:
         """Next action: the commanded absolute tool pose ``T_st`` as pose9 ``(9,)`` float32.
 
-        ``obs`` is accepted for API compatibility; the expert reads privileged state.
-        ``episode_start`` true after the first step of an episode re-plans (for callers that
-        do not call :meth:`reset` between episodes). ``deterministic=True`` disables the hand
-        tremor (the plan's randomness stays).
+        ``obs`` is accepted for API compatibility; the expert reads privileged state. It
+        re-plans at the first call after the env was reset (as an SB3 policy needs no reset of
+        its own), and when ``episode_start`` is true after the first step of an episode; call
+        :meth:`reset` with a seed to make the new episode's randomness reproducible.
+        ``deterministic=True`` disables the hand tremor (the plan's randomness stays).
         """
-        if self._plan is None or (
-            episode_start is not None and bool(np.any(episode_start)) and self._steps > 0
+        if (
+            self._plan is None
+            or getattr(self.task, "reset_count", None) != self._planned_at
+            or (episode_start is not None and bool(np.any(episode_start)) and self._steps > 0)
         ):
             self._start_episode()
         self._steps += 1
@@ -317,6 +321,7 @@ class ObjectPathExpert:
         return self.command(T_cmd), state
 
     def _start_episode(self) -> None:
+        self._planned_at = getattr(self.task, "reset_count", None)
         self._i = self._wait = self._held = self._steps = 0
         self._T_to_start = None
         self._ref = self.object_pose()
