@@ -11,6 +11,7 @@ frame names (:data:`FRAMES`), the class that holds a variant, and the ``(4, 3)``
 
 from __future__ import annotations
 
+import warnings
 from collections.abc import Mapping, Sequence
 from typing import TYPE_CHECKING, Any
 
@@ -72,9 +73,15 @@ def collect_episodes(trajectories: Any, key: str) -> list[NDArray[np.float64]]:
             "TaskManifold.fit expects an (N, 4, 4) or (E, T, 4, 4) array, a list of (T_i, 4, 4) "
             f"arrays or a list of episode dicts with {key!r}, got {type(trajectories).__name__}"
         )
+    empty = [k for k, e in enumerate(eps) if e.shape[0] == 0]
     eps = [e for e in eps if e.shape[0] > 0]
     if not eps:
         raise ValueError("TaskManifold.fit: no poses given")
+    if empty:
+        warnings.warn(
+            f"TaskManifold.fit: {len(empty)} empty episode(s) ignored (indices {empty[:10]})",
+            stacklevel=3,
+        )
     return [check_rigid(e, name="poses") for e in eps]
 
 

@@ -157,6 +157,13 @@ def test_input_containers_agree():
     assert a.n_poses == 30
 
 
+def test_an_empty_episode_is_ignored_with_a_warning():
+    eps = screw_poses(np.random.default_rng(7), n_eps=3, T=10)
+    with pytest.warns(UserWarning, match=r"1 empty episode\(s\) ignored \(indices \[1\]\)"):
+        m = paper_fit([eps[0], np.zeros((0, 4, 4)), eps[1], eps[2]])
+    np.testing.assert_allclose(m.components, paper_fit(eps).components, atol=1e-12)
+
+
 def test_save_load_round_trip(screw, tmp_path):
     path = tmp_path / "manifold.npz"
     screw.save(path)
