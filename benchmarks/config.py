@@ -106,6 +106,26 @@ def default_bandit_rule() -> str:
     return str(ManifoldBandit.DEFAULT_RULE)
 
 
+def _check_bandit_settings(config: SweepConfig) -> None:
+    """Refuse bandit settings the paper's rule would refuse (every sweep runs it: gromp-paper),
+    before anything is collected or trained."""
+    from gromp_policies.bandit import ManifoldBandit
+
+    if config.bandit_trials_per_update < 1:
+        raise ValueError(
+            f"bandit_trials_per_update must be >= 1, got {config.bandit_trials_per_update}"
+        )
+    try:
+        ManifoldBandit(
+            [0.0] * 7,
+            step_size=config.bandit_step_size,
+            epsilon=config.bandit_epsilon,
+            trials_per_update=config.bandit_trials_per_update,
+        )
+    except (TypeError, ValueError) as err:
+        raise ValueError(f"bandit settings: {err}") from None
+
+
 def resolve_arm(name: str, config: SweepConfig) -> ArmSpec:
     """The :class:`ArmSpec` of arm ``name`` under ``config``.
 
@@ -301,6 +321,11 @@ class SweepConfig:
         ):
             if getattr(self, name) < 1:
                 raise ValueError(f"{name} must be >= 1, got {getattr(self, name)}")
+        if isinstance(self.seed, bool) or not isinstance(self.seed, int) or self.seed < 0:
+            raise ValueError(f"seed must be a non-negative int, got {self.seed!r}")
+        if self.dp_train_steps is not None and self.dp_train_steps < 1:
+            raise ValueError(f"dp_train_steps must be >= 1 (or None), got {self.dp_train_steps}")
+        _check_bandit_settings(self)
         if self.ihp_rollouts < 0:
             raise ValueError(f"ihp_rollouts must be >= 0, got {self.ihp_rollouts}")
         if self.ihp_wide_sessions < 0:

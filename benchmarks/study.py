@@ -2,7 +2,7 @@
 
 Usage::
 
-    python -m benchmarks.study --list
+    python -m benchmarks.study --list      # the studies, each with its --set fields and defaults
     python -m benchmarks.study NAME --out DIR [--set FIELD=VALUE ...] [--workers N]
 
 ``NAME`` is a registered study (``--list`` prints them), its settings the study's preset with
@@ -14,6 +14,7 @@ The tables are printed and written to ``DIR/tables.md``.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import sys
 
 from gromp_envs.configuration import add_set_argument, apply_assignments
@@ -33,9 +34,16 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--workers", type=int, default=1)
     add_set_argument(p, "episodes=20")
     args = p.parse_args(argv)
+    if args.workers < 1:
+        p.error(f"--workers must be >= 1, got {args.workers}")
     if args.list or args.name is None:
         for name in study_names():
-            print(f"{name:20s} {get_study(name).description}")
+            study = get_study(name)
+            print(f"{name:20s} {study.description}")
+            settings = ", ".join(
+                f"{k}={v!r}" for k, v in dataclasses.asdict(study.config_cls()).items()
+            )
+            print(f"{'':20s} --set fields: {settings}")
         return 0
     try:
         study = get_study(args.name)

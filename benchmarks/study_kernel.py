@@ -317,6 +317,8 @@ def run_study(
             f"study {study.name!r} takes a {study.config_cls.__name__}, got {type(config).__name__}"
         )
     out = Path(out)
+    if out.exists() and not out.is_dir():
+        raise ValueError(f"{out} exists and is not a folder")
     out.mkdir(parents=True, exist_ok=True)
     check_identity(out, {"study": study.name, **study.identity(config)})
     (out / "config.json").write_text(json.dumps(dataclasses.asdict(config), indent=1) + "\n")

@@ -149,6 +149,7 @@ def run_sweep(
         SweepError: ``out_dir`` holds another configuration, or the data changed.
     """
     out = Path(out_dir)
+    _check_run_arguments(out, data_dir, workers, config)  # before anything is written
     out.mkdir(parents=True, exist_ok=True)
     check_or_write_config(out, config)
     data = str(Path(data_dir).resolve() if data_dir is not None else (out / "data").resolve())
@@ -352,6 +353,19 @@ def run_sweep(
         with contextlib.suppress(OSError):
             d.rmdir()  # only when empty
     return write_results_csv(out)
+
+
+def _check_run_arguments(
+    out: Path, data_dir: str | os.PathLike | None, workers: int | None, config: SweepConfig
+) -> None:
+    """Refuse folders and counts that cannot work, before a file is written."""
+    for what, path in (("--out", out), ("--data-dir", data_dir)):
+        if path is not None and Path(path).exists() and not Path(path).is_dir():
+            raise SweepError(f"{what} {path} exists and is not a folder")
+    if workers is not None and (isinstance(workers, bool) or workers < 1):
+        raise SweepError(f"--workers must be >= 1, got {workers}")
+    if config.ihp_dir and not Path(config.ihp_dir).is_dir():
+        raise SweepError(f"--ihp-dir {config.ihp_dir}: no such folder (a trained estimator)")
 
 
 def main(argv: list[str] | None = None) -> int:

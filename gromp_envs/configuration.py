@@ -54,19 +54,48 @@ def _replace(config: Any, changes: dict[str, Any], where: str) -> Any:
     agree, e.g. counts and the pool they come from, can change together)."""
     if not dataclasses.is_dataclass(config) or isinstance(config, type):
         raise ValueError(f"--set {where.rstrip('.')}: not a configuration section")
-    names = [f.name for f in dataclasses.fields(config)]
+    fields = {f.name: f for f in dataclasses.fields(config)}
     new = {}
     for head, change in changes.items():
-        if head not in names:
+        if head not in fields:
             raise ValueError(
-                f"--set {where}{head}: unknown field {head!r}; fields here: {sorted(names)}"
+                f"--set {where}{head}: unknown field {head!r}; fields here: {sorted(fields)}"
             )
         current = getattr(config, head)
         if isinstance(change, _Section):
             new[head] = _replace(current, change, f"{where}{head}.")
         else:
             new[head] = _like(change, current)
+            _check_type(fields[head], new[head], f"{where}{head}")
     return dataclasses.replace(config, **new)
+
+
+#: What a field's annotation asks of a value given with ``--set`` (checked: the simple ones).
+_KINDS: dict[str, tuple[str, Any]] = {
+    "int": ("an integer", lambda v: isinstance(v, int) and not isinstance(v, bool)),
+    "float": ("a number", lambda v: isinstance(v, int | float) and not isinstance(v, bool)),
+    "bool": ("true or false", lambda v: isinstance(v, bool)),
+    "str": ("a string", lambda v: isinstance(v, str)),
+    "tuple": ('a JSON list, e.g. [1, 2] or ["a"]', lambda v: isinstance(v, tuple)),
+}
+
+
+def _check_type(field: dataclasses.Field, value: Any, path: str) -> None:
+    """Refuse a value of another kind than the field's annotation (``int``, ``float``,
+    ``bool``, ``str``, ``tuple[...]``, each optionally ``| None``); other annotations are left
+    to the dataclass's own validation."""
+    annotation = field.type if isinstance(field.type, str) else getattr(field.type, "__name__", "")
+    parts = [p.strip() for p in str(annotation).split("|")]
+    optional = "None" in parts
+    parts = [p for p in parts if p != "None"]
+    if len(parts) != 1:
+        return
+    base = parts[0].split("[", 1)[0]
+    if base not in _KINDS or (optional and value is None):
+        return
+    what, ok = _KINDS[base]
+    if not ok(value):
+        raise ValueError(f"--set {path}: expected {what}, got {value!r}")
 
 
 class _Section(dict):

@@ -196,3 +196,20 @@ def test_the_command_line_lists_and_refuses(capsys, tmp_path):
     )
     assert code == 0
     assert "peg      clean" in capsys.readouterr().out
+
+
+def test_the_study_command_refuses_a_file_out_bad_workers_and_lists_fields(capsys, tmp_path):
+    from benchmarks import study
+
+    f = tmp_path / "f.txt"
+    f.write_text("x")
+    assert study.main(["experts", "--out", str(f)]) == 2
+    assert f"{f} exists and is not a folder" in capsys.readouterr().err
+    with pytest.raises(SystemExit):
+        study.main(["experts", "--out", str(tmp_path / "o"), "--workers", "0"])
+    assert "--workers must be >= 1, got 0" in capsys.readouterr().err
+    assert study.main(["experts", "--out", str(tmp_path / "o"), "--set", "tasks=peg"]) == 2
+    assert "--set tasks: expected a JSON list" in capsys.readouterr().err
+    assert not (tmp_path / "o").exists()
+    assert study.main(["--list"]) == 0
+    assert "--set fields: tasks=('peg'," in capsys.readouterr().out
