@@ -79,11 +79,17 @@ def load_rows(out_dir: Path) -> list[dict]:
         rows = list(csv.DictReader(f))
     if rows and "arm" not in rows[0]:
         raise ValueError(f"{path} is from an older sweep format (no 'arm' column); rerun it")
-    for r in rows:
-        for k in _INT_COLUMNS:
-            r[k] = int(r[k])
-        for k in ("residual_mean", "residual_final"):
-            r[k] = float(r[k])
+    for line, r in enumerate(rows, start=2):
+        try:
+            for k in _INT_COLUMNS:
+                r[k] = int(r[k])
+            for k in ("residual_mean", "residual_final"):
+                r[k] = float(r[k])
+        except (TypeError, ValueError, KeyError):
+            raise ValueError(
+                f"{path}, line {line}: a row cut short or edited ({k}={r.get(k)!r}); rerun "
+                "`python -m benchmarks.sweep` with the same --out to rewrite it"
+            ) from None
     return rows
 
 
@@ -168,7 +174,9 @@ def tables_markdown(rows: list[dict], arms: list[str] | None = None) -> str:
 
 
 def load_cells(out_dir: Path) -> list[dict]:
-    return [read_json(p, "sweep cell") for p in sorted((Path(out_dir) / "cells").glob("*.json"))]
+    from .sweep_store import read_cell
+
+    return [read_cell(p) for p in sorted((Path(out_dir) / "cells").glob("*.json"))]
 
 
 def load_json(path: Path) -> dict:
@@ -507,9 +515,15 @@ def summary_markdown(out_dir: Path, rows: list[dict], cells: list[dict]) -> str:
 def make_report(out_dir: str | Path) -> dict[str, Path]:
     """Write all figures and ``summary.md``; returns their paths by name."""
     out = Path(out_dir)
+    if out.is_file():  # results.csv itself, say
+        raise ValueError(f"{out} is a file: give the sweep's output folder (holding results.csv)")
     rows, cells = load_rows(out), load_cells(out)
     if not rows:
         raise ValueError(f"{out / 'results.csv'} holds no trials yet")
+    if not cells:
+        raise ValueError(
+            f"{out / 'cells'} holds no finished cells: the report needs the sweep's whole folder"
+        )
     paths = {
         "success": out / "success_vs_demos.png",
         "bandit": out / "bandit_q.png",

@@ -84,6 +84,7 @@ from .sweep_store import (
     assemble_cell,
     check_data_record,
     check_or_write_config,
+    read_cell,
     write_result_json,
     write_results_csv,
 )
@@ -170,7 +171,7 @@ def run_sweep(
             continue
         assert job.cell is not None
         if job.cell.key in finished_cells:
-            cell_file = read_json(cells_dir / f"{job.cell.key}.json", "sweep cell", CELL_HINT)
+            cell_file = read_cell(cells_dir / f"{job.cell.key}.json", config)
             results[key] = cell_file["arms"][job.arm] | {"from_cell": True}
         elif (jobs_dir / job.cell.key / f"{job.arm}.json").exists():
             results[key] = read_json(
@@ -295,7 +296,7 @@ def run_sweep(
         cell_result["train_seconds"] = None if train is None else train["seconds"]
         write_result_json(cells_dir / f"{cell.key}.json", cell_result)
         finished_cells.add(cell.key)
-        write_results_csv(out)
+        write_results_csv(out, config)
         shutil.rmtree(jobs_dir / cell.key, ignore_errors=True)
         if not keep_policies:
             shutil.rmtree(policies_dir / cell.key, ignore_errors=True)
@@ -352,7 +353,7 @@ def run_sweep(
     for d in (jobs_dir, policies_dir):
         with contextlib.suppress(OSError):
             d.rmdir()  # only when empty
-    return write_results_csv(out)
+    return write_results_csv(out, config)
 
 
 def _check_run_arguments(

@@ -138,11 +138,50 @@ def assemble_cell(cell: Cell, config: SweepConfig, arms: dict[str, dict]) -> dic
     }
 
 
-def write_results_csv(out_dir: Path) -> Path:
+def read_cell(path: Path, config: SweepConfig | None = None) -> dict[str, Any]:
+    """A finished cell's file, checked: its entries, every row's columns, success flags and
+    arm, and with ``config`` one row per trial of every configured arm.
+
+    Raises:
+        SweepError: naming the file and what is wrong with it (a corrupt file too).
+    """
+    try:
+        cell = read_json(path, "sweep cell", CELL_HINT)
+    except ValueError as err:
+        raise SweepError(str(err)) from None
+    problem = _cell_problem(cell, config)
+    if problem:
+        raise SweepError(f"{path}: invalid sweep cell ({problem}); {CELL_HINT}")
+    return cell
+
+
+def _cell_problem(cell: Any, config: SweepConfig | None) -> str | None:
+    if not isinstance(cell, dict):
+        return "not a JSON object"
+    missing = [k for k in ("cell", "rows", "arms") if k not in cell]
+    if missing:
+        return f"misses {missing}"
+    rows, arms = cell["rows"], cell["arms"]
+    if not isinstance(rows, list) or not isinstance(arms, dict) or not rows:
+        return "'rows' must be a non-empty list and 'arms' an object"
+    for k, row in enumerate(rows):
+        if not isinstance(row, dict) or not set(RESULT_COLUMNS) <= set(row):
+            return f"row {k} misses columns"
+        if row["success"] not in (True, False) or row["arm"] not in arms:
+            return f"row {k}: success {row['success']!r} or arm {row['arm']!r} is not valid"
+    if config is not None:
+        expected = {arm: config.trials_per_count for arm in config.arms}
+        counts = {arm: sum(r["arm"] == arm for r in rows) for arm in {r["arm"] for r in rows}}
+        if counts != expected or not set(config.arms) <= set(arms):
+            return f"trials per arm {counts}, expected {expected}"
+    return None
+
+
+def write_results_csv(out_dir: Path, config: SweepConfig | None = None) -> Path:
     """Merge every finished cell's rows into ``results.csv`` (rewritten atomically)."""
     rows: list[dict] = []
     for cell_file in sorted((out_dir / "cells").glob("*.json")):
-        rows.extend(read_json(cell_file, "sweep cell", CELL_HINT)["rows"])
+        rows.extend(read_cell(cell_file, config)["rows"])
     text = io.StringIO(newline="")
     writer = csv.DictWriter(text, fieldnames=RESULT_COLUMNS)
     writer.writeheader()

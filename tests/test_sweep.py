@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import shutil
 import subprocess
 import sys
@@ -401,3 +402,52 @@ def test_concurrent_sweeps_collect_a_pool_once(tmp_path):
     assert [p.returncode for p in procs] == [0, 0], [err[-2000:] for _, err in outs]
     digests = {out.strip() for out, _ in outs}
     assert len(digests) == 1 and len(digests.pop()) == 64
+
+
+@pytest.mark.parametrize(
+    ("edit", "problem"),
+    [
+        (lambda c: {**c, "rows": []}, "'rows' must be a non-empty list"),
+        (lambda c: {k: v for k, v in c.items() if k != "rows"}, r"misses \['rows'\]"),
+        (lambda c: [], "not a JSON object"),
+        (
+            lambda c: {**c, "rows": [{**c["rows"][0], "success": "maybe"}, *c["rows"][1:]]},
+            "row 0: success 'maybe'",
+        ),
+        (lambda c: {**c, "rows": c["rows"][1:]}, "trials per arm"),
+    ],
+)
+def test_an_edited_cell_file_is_refused_by_name(local_run, data_dir, tmp_path, edit, problem):
+    """A resume, the results file and the report never take a cell whose rows are missing,
+    cut short or of the wrong kind: the file is named (not dropped, not a traceback)."""
+    out, _ = local_run
+    shutil.copytree(out, tmp_path / "o")
+    cell = sorted((tmp_path / "o" / "cells").glob("*.json"))[0]
+    cell.write_text(json.dumps(edit(json.loads(cell.read_text()))))
+    with pytest.raises(sweep.SweepError, match=rf"{cell}: invalid sweep cell \({problem}"):
+        sweep.run_sweep(_tiny(), tmp_path / "o", data_dir=data_dir, workers=1, progress=False)
+    if problem != "trials per arm":  # the report checks each file's shape (no configuration)
+        from benchmarks import report
+
+        with pytest.raises(sweep.SweepError, match=str(cell)):
+            report.load_cells(tmp_path / "o")
+
+
+def test_the_report_names_what_is_missing_or_cut(local_run, tmp_path, capsys):
+    from benchmarks import report
+
+    out, results = local_run
+    only = tmp_path / "only"
+    only.mkdir()
+    shutil.copy(results, only / "results.csv")
+    assert report.main([str(only)]) == 2
+    assert "holds no finished cells" in capsys.readouterr().err
+    assert not list(only.glob("*.png"))  # refused before any figure is drawn
+    cut = tmp_path / "cut"
+    shutil.copytree(out, cut)
+    text = (cut / "results.csv").read_text()
+    (cut / "results.csv").write_text(text[: len(text) // 2])
+    assert report.main([str(cut)]) == 2
+    assert re.search(r"results.csv, line \d+: a row cut short", capsys.readouterr().err)
+    assert report.main([str(cut / "results.csv")]) == 2
+    assert "is a file: give the sweep's output folder" in capsys.readouterr().err
