@@ -107,5 +107,24 @@ def parse_physics(assignments: Sequence[str] | None) -> PhysicsOptions:
                 f"({', '.join(MJ_OPTIONS)}); edit the task's XML for it"
             )
         else:
+            known = _env_keywords()
+            if name not in known:
+                raise ValueError(
+                    f"--physics {name}: neither a scalar MuJoCo option ({', '.join(MJ_OPTIONS)}) "
+                    "nor a keyword of the registered envs (each env's docstring lists them)"
+                )
             env[name] = value
     return PhysicsOptions(env, option)
+
+
+def _env_keywords() -> set[str]:
+    """The ``gym.make`` keywords of every registered GrOMP env."""
+    import importlib
+
+    from gromp_envs.tasks.registry import TASKS
+
+    names: set[str] = set()
+    for spec in TASKS.values():
+        module, _, cls = spec.entry_point.partition(":")
+        names.update(getattr(importlib.import_module(module), cls)._keyword_names())
+    return names

@@ -20,6 +20,7 @@ import json
 import os
 import tempfile
 import zipfile
+import zlib
 from collections.abc import Collection, Iterable, Iterator, Mapping
 from pathlib import Path
 from typing import IO, Any
@@ -34,7 +35,9 @@ __all__ = [
     "atomic_savez",
     "atomic_write_bytes",
     "atomic_write_json",
+    "open_npz",
     "read_json",
+    "read_npz",
     "refuse_finished_output",
 ]
 
@@ -238,6 +241,47 @@ def read_json(path: str | os.PathLike[str], what: str = "JSON file", hint: str =
     except (json.JSONDecodeError, UnicodeDecodeError) as err:
         tail = f"; {hint}" if hint else ""
         raise ValueError(f"{path}: corrupt {what} ({err}){tail}") from None
+
+
+@contextlib.contextmanager
+def open_npz(path: str | os.PathLike[str], what: str = "npz file", hint: str = "") -> Iterator[Any]:
+    """``np.load(path)`` of an ``.npz`` archive (read lazily), naming the file in a
+    ``ValueError`` when it cannot be opened or an array in it cannot be read.
+
+    Raises:
+        FileNotFoundError: if ``path`` does not exist.
+        ValueError: ``<path>: corrupt or truncated <what> (<error>)[; <hint>]`` for a file that
+            is not a readable npz archive (cut, overwritten, another format, pickled objects).
+    """
+    tail = f"; {hint}" if hint else ""
+
+    def refuse(err: BaseException) -> ValueError:
+        return ValueError(
+            f"{path}: corrupt or truncated {what} ({type(err).__name__}: {err}){tail}"
+        )
+
+    try:
+        z = np.load(path, allow_pickle=False)
+    except FileNotFoundError:
+        raise
+    except (zipfile.BadZipFile, EOFError, OSError, ValueError) as err:
+        raise refuse(err) from None
+    if not isinstance(z, np.lib.npyio.NpzFile):
+        raise ValueError(f"{path}: not an npz archive ({what}){tail}")
+    try:
+        yield z
+    except (zipfile.BadZipFile, EOFError, zlib.error) as err:
+        raise refuse(err) from None
+    finally:
+        z.close()
+
+
+def read_npz(
+    path: str | os.PathLike[str], what: str = "npz file", hint: str = ""
+) -> dict[str, Any]:
+    """Every array of an ``.npz`` archive (see :func:`open_npz` for the errors)."""
+    with open_npz(path, what, hint) as z:
+        return {k: z[k] for k in z.files}
 
 
 # ---------------------------------------------------------------------- finished outputs

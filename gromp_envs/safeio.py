@@ -1,7 +1,7 @@
 """Compatibility home of the project's small I/O and CLI pieces, now split by concern.
 
 * :mod:`gromp_envs.atomic_files`: atomic writes (files, ``.npz``, folders), :func:`read_json`,
-  :func:`refuse_finished_output`;
+  :func:`read_npz` / :func:`open_npz`, :func:`refuse_finished_output`;
 * :mod:`gromp_envs.checked`: :func:`finite_float64`;
 * :mod:`gromp_envs.cli_errors`: :class:`UsageError`, :func:`run_cli`, :func:`one_line`.
 
@@ -16,7 +16,9 @@ from gromp_envs.atomic_files import (
     atomic_savez,
     atomic_write_bytes,
     atomic_write_json,
+    open_npz,
     read_json,
+    read_npz,
     refuse_finished_output,
 )
 from gromp_envs.checked import finite_float64
@@ -33,7 +35,9 @@ __all__ = [
     "atomic_write_json",
     "finite_float64",
     "one_line",
+    "open_npz",
     "read_json",
+    "read_npz",
     "refuse_finished_output",
     "run_cli",
 ]

@@ -2,6 +2,7 @@
 
 import dataclasses
 import json
+import re
 
 import numpy as np
 import pytest
@@ -284,6 +285,36 @@ def test_cli_trains_saves_and_resumes(episodes, tmp_path, capsys):
     assert main(args + ["--resume"]) == 0  # already finished: reloads the checkpoint
     with pytest.raises(ValueError, match="configuration"):
         main([*args[:7], "5", *args[8:], "--resume"])
+
+
+@pytest.mark.parametrize(
+    ("extra", "message"),
+    [
+        (["--threads", "0"], "num_threads must be an int >= 1 or None, got 0"),
+        (["--device", "foo"], "device must be a torch device such as 'cpu' or 'cuda:0', got 'foo'"),
+        (["--device", "cuda:7"], "device 'cuda:7'"),
+    ],
+)
+def test_cli_refuses_a_bad_device_or_thread_count_before_reading(tmp_path, extra, message):
+    import torch
+
+    if extra[-1] == "cuda:7" and torch.cuda.device_count() > 7:
+        pytest.skip("this machine has 8 GPUs")
+    out = tmp_path / "run"
+    args = ["--dataset", str(tmp_path / "none.npz"), "--out", str(out), "--profile", "tiny"]
+    with pytest.raises(ValueError, match=re.escape(message)):
+        main([*args, *extra])  # the dataset does not exist: the check comes first
+    assert not (out / "train_config.json").exists()
+
+
+@pytest.mark.parametrize("damage", ["cut", "text"])
+def test_a_damaged_episodes_file_is_named(episodes, tmp_path, damage):
+    data = tmp_path / "eps.npz"
+    save_episodes_npz(data, episodes)
+    raw = data.read_bytes()
+    data.write_bytes(raw[: len(raw) // 2] if damage == "cut" else b"not an archive\n")
+    with pytest.raises(ValueError, match=rf"{re.escape(str(data))}: corrupt or truncated episodes"):
+        load_episodes_npz(data)
 
 
 @pytest.mark.slow

@@ -292,6 +292,20 @@ def test_cli_trains_and_saves(tmp_path, capsys):
     assert (tmp_path / "ckpt" / "history.json").is_file()
 
 
+def test_cli_refuses_a_bad_device_and_names_a_damaged_dataset(tmp_path):
+    ds = make_synthetic_dataset(10, seed=2)
+    path = tmp_path / "inhand.npz"
+    ds.save_npz(path)
+    args = ["--dataset", str(path), "--epochs", "1", "--no-progress"]
+    with pytest.raises(ValueError, match="device must be a torch device .* got 'foo'"):
+        train_main([*args, "--out", str(tmp_path / "a"), "--device", "foo"])
+    raw = path.read_bytes()
+    path.write_bytes(raw[: len(raw) // 2])
+    with pytest.raises(ValueError, match=r"inhand.npz: corrupt or truncated in-hand dataset"):
+        train_main([*args, "--out", str(tmp_path / "b")])
+    assert not (tmp_path / "a").exists() and not (tmp_path / "b").exists()
+
+
 # ----------------------------------------------------------------------------- data
 def test_dataset_validation_and_npz_round_trip(tmp_path):
     ds = make_synthetic_dataset(10, seed=0)

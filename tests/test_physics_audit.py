@@ -97,6 +97,7 @@ def test_physics_options_split_mujoco_options_from_env_keywords_and_apply_them()
 @pytest.mark.parametrize(
     "bad, message",
     [
+        (["foo=1"], "--physics foo: neither a scalar MuJoCo option"),
         (["noslip_iterations"], "NAME=VALUE"),
         (["=3"], "NAME=VALUE"),
         (["gravity=0"], "not one of the scalar MuJoCo options"),

@@ -266,7 +266,8 @@ def _digests_for(handle: DatasetHandle, verify: bool | None) -> tuple[list | Non
     if verify and per_array is None and per_episode is None:
         raise DatasetError(
             f"{handle.dataset_id} records no episode digests to verify against "
-            "(collected before digests; recollect it or pass verify=False / --no-verify)"
+            "(collected before digests; recollect it or pass verify=False / "
+            "gromp-train-dp --no-verify)"
         )
     return per_array, per_episode
 
@@ -289,7 +290,8 @@ def _verify_arrays(
             if key in recorded and array_digest(arrays[key]) != recorded[key]:
                 raise DatasetError(
                     f"{name}: {key!r} differs from the digest recorded when it was written "
-                    "(modified or corrupt file; verify=False / --no-verify skips this check)"
+                    "(modified or corrupt file; verify=False / gromp-train-dp --no-verify "
+                    "skips this check)"
                 )
         missing = sorted(set(recorded) - set(arrays)) if complete else []
         if missing:
@@ -297,7 +299,8 @@ def _verify_arrays(
     elif per_episode is not None and complete and episode_digest(arrays) != per_episode[i]:
         raise DatasetError(
             f"{name}: contents differ from the digest recorded when it was written "
-            "(modified or corrupt file; verify=False / --no-verify skips this check)"
+            "(modified or corrupt file; verify=False / gromp-train-dp --no-verify "
+            "skips this check)"
         )
 
 

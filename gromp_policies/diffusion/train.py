@@ -62,12 +62,14 @@ def load_episodes(
     *,
     data_dir: str | os.PathLike | None = None,
     include_tactile_rgb: bool = False,
+    verify: bool | None = None,
 ) -> list[dict]:
     """Load demonstration episodes for training: the single switch point of the CLI.
 
     ``dataset`` ending in ``.npz`` is read with :func:`load_episodes_npz`; anything else is a
     Minari dataset id or path read by :func:`gromp_envs.data.load_episodes` (under
-    ``data_dir``; with the gel images when ``include_tactile_rgb``).
+    ``data_dir``; with the gel images when ``include_tactile_rgb``; ``verify=False`` skips the
+    check of the arrays against the digests recorded when they were written).
     """
     path = os.fspath(dataset)
     if path.endswith(".npz"):
@@ -76,7 +78,11 @@ def load_episodes(
     from gromp_envs.data import load_episodes as load_minari
 
     return load_minari(
-        path, max_episodes=max_demos, data_dir=data_dir, include_tactile_rgb=include_tactile_rgb
+        path,
+        max_episodes=max_demos,
+        data_dir=data_dir,
+        include_tactile_rgb=include_tactile_rgb,
+        verify=verify,
     )
 
 
@@ -115,15 +121,18 @@ def load_episodes_npz(path: str | os.PathLike) -> list[dict[str, np.ndarray]]:
     """Read episodes written by :func:`save_episodes_npz`.
 
     Raises:
-        ValueError: when the file holds no ``"<field>__<index>"`` arrays.
+        ValueError: naming the file, when it is corrupt or truncated or holds no
+            ``"<field>__<index>"`` arrays.
     """
-    with np.load(path) as data:
-        episodes: dict[int, dict[str, np.ndarray]] = {}
-        for key in data.files:
-            field, sep, idx = key.rpartition("__")
-            if not sep or not idx.isdigit():
-                raise ValueError(f"{os.fspath(path)!r}: key {key!r} is not '<field>__<index>'")
-            episodes.setdefault(int(idx), {})[field] = data[key]
+    from gromp_envs.atomic_files import read_npz
+
+    data = read_npz(path, "episodes file")
+    episodes: dict[int, dict[str, np.ndarray]] = {}
+    for key, value in data.items():
+        field, sep, idx = key.rpartition("__")
+        if not sep or not idx.isdigit():
+            raise ValueError(f"{os.fspath(path)!r}: key {key!r} is not '<field>__<index>'")
+        episodes.setdefault(int(idx), {})[field] = value
     if not episodes:
         raise ValueError(f"{os.fspath(path)!r} holds no episodes")
     return [episodes[i] for i in sorted(episodes)]
@@ -144,6 +153,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", required=True, help="output directory (checkpoints, policy/)")
     p.add_argument("--profile", choices=tuple(PROFILES), default="quick")
     p.add_argument("--max-demos", type=int, default=None, help="use the first N demonstrations")
+    p.add_argument(
+        "--no-verify",
+        action="store_true",
+        help="read the demonstrations without checking them against their recorded digests",
+    )
     p.add_argument("--seed", type=int, default=None, help="training seed (default: preset's)")
     p.add_argument("--steps", type=int, default=None, help="override the number of steps")
     p.add_argument("--device", default=None, help="torch device (default: preset's)")
@@ -181,6 +195,7 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: Sequence[str] | None = None) -> int:
     from gromp_envs.atomic_files import refuse_finished_output
     from gromp_envs.cli_errors import UsageError
+    from gromp_policies.devices import check_device
 
     args = build_parser().parse_args(argv)
     if args.max_demos is not None and args.max_demos < 1:
@@ -208,6 +223,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     )
     if args.set:
         config = config.updated(dict(parse_assignment(a) for a in args.set))
+    check_device(config.train.device)  # before the data are read
     estimator = None
     if config.inhand_input == "ihp":
         if args.ihp_dir is None:
@@ -220,6 +236,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         args.max_demos,
         data_dir=args.data_dir,
         include_tactile_rgb=config.inhand_input == "ihp",
+        verify=False if args.no_verify else None,
     )
     identity = None
     if not os.fspath(args.dataset).endswith(".npz"):

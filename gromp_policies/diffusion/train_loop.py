@@ -45,6 +45,7 @@ from diffusers.optimization import get_cosine_schedule_with_warmup
 from diffusers.training_utils import EMAModel
 from tqdm.auto import tqdm
 
+from ..devices import check_device
 from .config import DiffusionConfig, get_profile
 from .dataset import ChunkDataset, split_episodes, validate_episode
 from .inhand_input import to_object_frame, with_inhand_inputs
@@ -208,6 +209,7 @@ def train_policy(
     ident = identity if isinstance(identity, PolicyIdentity) else PolicyIdentity.from_dict(identity)
     if ident.num_demos is None:
         ident = dataclasses.replace(ident, num_demos=len(episodes))
+    check_device(config.train.device)  # before any work: one clear error for a bad device
     old_threads = torch.get_num_threads()
     if config.train.num_threads is not None:
         torch.set_num_threads(config.train.num_threads)

@@ -534,7 +534,9 @@ def _load_file(path: str, data_dir: str | os.PathLike | None) -> InHandDataset:
     if not os.path.exists(path):
         # Maybe a task name: the collector's default location (FileNotFoundError otherwise).
         return _from_collected(*load_inhand(path, data_dir=data_dir))
-    with np.load(path, allow_pickle=False) as f:
+    from gromp_envs.atomic_files import open_npz
+
+    with open_npz(path, "in-hand dataset") as f:
         if "meta_json" in f.files:
             collected = True
         else:

@@ -42,6 +42,7 @@ import torch
 from numpy.typing import ArrayLike, NDArray
 from tqdm.auto import tqdm
 
+from gromp_policies.devices import check_device
 from gromp_policies.inhand.calibration import MOTION_GAIN_GRID as MOTION_GAIN_GRID
 from gromp_policies.inhand.calibration import OBJECTIVE_UNITS as OBJECTIVE_UNITS
 from gromp_policies.inhand.calibration import PROCESS_STD_GRID as PROCESS_STD_GRID
@@ -172,10 +173,11 @@ def train_ihp(
         T_nominal = auto_nominal(dataset)
     if isinstance(filter, str) and filter != "auto":
         raise ValueError(f"filter must be a FilterParams, 'auto' or None, got {filter!r}")
+    device = check_device(device)  # before any work: one clear error for a bad device
     prev_threads = torch.get_num_threads()
     torch.set_num_threads(config.num_threads)
     try:
-        result = _train(dataset, config, T_nominal, progress, torch.device(device))
+        result = _train(dataset, config, T_nominal, progress, device)
         est = result.estimator
         _, val_set = dataset.split(config.val_fraction, config.seed)
         if filter == "auto":
