@@ -110,7 +110,7 @@ def _resolve(tasks: list[str] | None) -> list[str]:
     for t in tasks:
         match = [i for i in ids if t in (i, i.split("/")[-1].split("-")[0], _short(i))]
         if not match:
-            raise SystemExit(f"unknown task {t!r}; registered: {ids}")
+            raise ValueError(f"unknown task {t!r}; registered: {ids}")
         out.extend(match)
     return out
 
@@ -235,6 +235,10 @@ def main(argv: list[str] | None = None) -> list[Result]:
         parser.error("--steps and --repeats must be >= 1")
     if args.cv_threads < 0:
         parser.error("--cv-threads must be >= 0")
+    try:
+        env_ids = _resolve(args.tasks)  # before the table's header
+    except ValueError as e:
+        parser.error(str(e))
     if args.cv_threads:
         cv2.setNumThreads(args.cv_threads)
     results = []
@@ -250,7 +254,7 @@ def main(argv: list[str] | None = None) -> list[Result]:
     )
     print(header)
     print("-" * len(header))
-    for env_id in _resolve(args.tasks):
+    for env_id in env_ids:
         for mode in args.modes:
             clock = time.process_time if args.clock == "cpu" else time.perf_counter
             runs = [

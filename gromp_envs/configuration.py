@@ -30,10 +30,14 @@ C = TypeVar("C")
 
 
 def parse_assignment(text: str) -> tuple[str, Any]:
-    """``"a.b=VALUE"`` -> ``("a.b", value)`` with ``VALUE`` read as JSON (else kept a string)."""
+    """``"a.b=VALUE"`` -> ``("a.b", value)`` with ``VALUE`` read as JSON (else kept a string).
+
+    Raises:
+        ValueError: ``text`` without ``=`` or without a path.
+    """
     path, sep, raw = text.partition("=")
     if not sep or not path:
-        raise SystemExit(f"--set expects PATH=VALUE, got {text!r}")
+        raise ValueError(f"--set expects PATH=VALUE, got {text!r}")
     try:
         return path, json.loads(raw)
     except json.JSONDecodeError:

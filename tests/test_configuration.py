@@ -20,7 +20,7 @@ def test_parse_assignment():
     assert parse_assignment("a.b=4") == ("a.b", 4)
     assert parse_assignment("tactile=flow") == ("tactile", "flow")
     assert parse_assignment("counts=[1, 2]") == ("counts", [1, 2])
-    with pytest.raises(SystemExit):
+    with pytest.raises(ValueError, match="PATH=VALUE"):
         parse_assignment("novalue")
 
 

@@ -276,5 +276,5 @@ def test_updated_changes_fields_by_dotted_path():
     assert parse_assignment("data.val_ratio=0") == ("data.val_ratio", 0)
     assert parse_assignment("train.select=final") == ("train.select", "final")
     assert parse_assignment("data.normalize_rotations=true") == ("data.normalize_rotations", True)
-    with pytest.raises(SystemExit):
+    with pytest.raises(ValueError, match="PATH=VALUE"):
         parse_assignment("novalue")

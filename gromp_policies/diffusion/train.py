@@ -227,7 +227,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     estimator = None
     if config.inhand_input == "ihp":
         if args.ihp_dir is None:
-            raise SystemExit("--inhand ihp needs --ihp-dir (a trained in-hand pose estimator)")
+            raise UsageError("--inhand ihp needs --ihp-dir (a trained in-hand pose estimator)")
         from gromp_policies.inhand import InHandPoseEstimator
 
         estimator = InHandPoseEstimator.load(args.ihp_dir)

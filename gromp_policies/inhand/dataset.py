@@ -390,9 +390,8 @@ class InHandDataset:
             raise ValueError("this dataset has no frame kinds to select from")
         mask = np.isin(self.kinds, list(names))
         if not mask.any():
-            raise ValueError(
-                f"no frames of kinds {list(names)}; available: {sorted(set(self.kinds))}"
-            )
+            have = sorted({str(k) for k in self.kinds})
+            raise ValueError(f"no frames of kinds {list(names)}; available: {have}")
         return self.subset(mask)
 
     def held_frames(self) -> InHandDataset:
@@ -421,9 +420,8 @@ class InHandDataset:
             raise ValueError("this dataset has no task names to select from")
         mask = np.isin(self.tasks, list(names))
         if not mask.any():
-            raise ValueError(
-                f"no samples for tasks {list(names)}; available: {sorted(set(self.tasks))}"
-            )
+            have = sorted({str(t) for t in self.tasks})
+            raise ValueError(f"no samples for tasks {list(names)}; available: {have}")
         return self.subset(mask)
 
     def split(self, val_fraction: float, seed: int) -> tuple[InHandDataset, InHandDataset]:
