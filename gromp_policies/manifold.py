@@ -16,8 +16,10 @@ Variants (``TaskManifold.fit(trajectories, variant=NAME)``, names in :data:`VARI
 registry, where a new variant is one ``register_variant`` call, is
 :mod:`gromp_policies.manifold_variants`):
 
-* ``"paper"`` (default): exactly the steps above.
-* ``"goal"``: the same PGA with the tangent space *anchored at the assembled pose*: ``M`` is
+* ``"paper"``: exactly the steps above (``gromp_policies.manifold.PAPER`` holds the paper's
+  fit options).
+* ``"goal"`` (the default, :data:`DEFAULT_VARIANT`, with the tube projection): the same PGA
+  with the tangent space *anchored at the assembled pose*: ``M`` is
   replaced by ``G``, the geodesic mean of the demonstrations' final poses, so
   ``xi* = log(G^-1 T_so)`` and ``proj(T) = G exp(unnorm(norm(log(G^-1 T)) P_i P_i^T))``. The goal
   ``G`` lies on every sub-manifold (``xi = 0`` projects to itself), and the projection is an

@@ -77,6 +77,13 @@ class ManifoldFileMethods:
                 for k in _TUBE_KEYS:
                     out[f"tube{i}_{k}"] = getattr(t, k)
             out["tube_options"] = np.array(self._tube_options, dtype=np.float64)
+        from gromp_policies.manifold_fit import ManifoldFitMethods
+
+        own = getattr(self, "_fit_options", None)
+        if own and type(self)._options is ManifoldFitMethods._options:
+            # a registered variant's own fit options, for a refit of the loaded manifold (the
+            # built-in variants have none, or read them back from their arrays)
+            out["variant_options"] = np.array(json.dumps(own, sort_keys=True))
         return out
 
     def digest(self) -> str:
@@ -136,18 +143,23 @@ class ManifoldFileMethods:
         )
         if m.tube is not None:
             m._tube_options = _tube_options(data.get("tube_options"))
+        if "variant_options" in data:
+            m._fit_options = json.loads(str(data["variant_options"]))
         return m
 
     def save(self, path: str | os.PathLike[str]) -> None:
         """Write the manifold to ``path`` as an uncompressed ``.npz`` (exact path, no suffix added).
 
-        Layout (``format_version`` 2): ``kind`` (str ``"gromp.TaskManifold"``),
+        Layout (``format_version`` 3): ``kind`` (str ``"gromp.TaskManifold"``),
         ``format_version`` (int), ``variant`` and ``frame`` (str), ``mean`` (4, 4),
         ``components`` (6, 6), ``singular_values`` (6,), ``scale`` (2,), ``twists`` (N, 6),
         ``episode_ends`` (E,) int64, plus the variant's own arrays (``"phase"``:
         ``phase_components`` (K, 6, 6), ``phase_singular_values`` (K, 6), ``phase_centres``
-        (K,), ``phase_edges`` (K - 1,), ``goal_radius`` ()). Version-1 files (paper variant,
-        object frame, one trajectory) are still read.
+        (K,), ``phase_edges`` (K - 1,), ``goal_radius`` ()), ``projection`` (str) and
+        ``spin_axis``, with the tube projection ``tube{i}_*`` and ``tube_options``, and a
+        registered variant's own fit options as JSON (``variant_options``). Version-1 and -2
+        files (the paper variant and a hard projection; version 1: object frame, one
+        trajectory) are still read.
 
         The file is written under a temporary name and renamed into place
         (:func:`gromp_envs.atomic_files.atomic_open`): an interrupted save leaves the previous file

@@ -99,6 +99,7 @@ def _fit_episodes(
         tube = fit_tubes(Y, Y[m.episode_ends - 1].mean(axis=0), bins, margin, quantile)
     m._set_projection(projection, tube, axis)
     m._tube_options = (bins, margin, quantile)
+    m._fit_options = dict(opts)  # the variant's own options, for refit and the coverage check
     return m
 
 
@@ -344,5 +345,7 @@ class ManifoldFitMethods:
         )
 
     def _options(self) -> dict[str, Any]:
-        """Variant options needed to refit (none for ``"paper"`` / ``"goal"``)."""
-        return {}
+        """Variant options needed to refit: those it was fitted with (none for ``"paper"`` /
+        ``"goal"``). A variant whose options can be read back from its own arrays may override
+        this (``"phase"`` does); otherwise :meth:`save` stores them."""
+        return dict(getattr(self, "_fit_options", None) or {})

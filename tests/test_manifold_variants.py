@@ -514,6 +514,11 @@ def test_a_new_variant_is_one_registration(episodes, fitted, tmp_path):
         m.save(path)
         back = TaskManifold.load(path)
         assert type(back) is ShrunkManifold and back.variant == "shrunk"
+        # its own option survives a refit (the coverage check's folds) and the file
+        for source in (m, back):
+            again = source.refit(list(episodes))
+            np.testing.assert_allclose(again.singular_values, m.singular_values, rtol=1e-12)
+        assert m.digest() == back.digest()
         # the tube projection applies to it (one set of axes), as to the built-in goal variant
         tube = TaskManifold.fit(episodes, "shrunk", spin_axis=None, tolerance=None)
         assert tube.projection == "tube"
