@@ -15,11 +15,15 @@ twist increments, which are composed into the absolute command before the projec
 The checks of the constructor's arguments and the mismatch warning live in
 :mod:`gromp_policies.wrapper_checks`, the in-hand gate in :mod:`gromp_policies.wrapper_inhand`;
 their names are re-exported here.
+
+Size: one gymnasium wrapper - its projection (absolute and delta commands, one action or a
+chunk), the bandit's episode bookkeeping and the in-hand reads - whose parts share its state.
 """
 
 from __future__ import annotations
 
 import copy
+import warnings
 from typing import Any, SupportsFloat
 
 import gymnasium as gym
@@ -39,6 +43,7 @@ from gromp_policies.lie import (
 from gromp_policies.manifold import TaskManifold
 from gromp_policies.wrapper_checks import RESIDUAL_WARN_FACTOR as RESIDUAL_WARN_FACTOR
 from gromp_policies.wrapper_checks import ManifoldMismatchWarning as ManifoldMismatchWarning
+from gromp_policies.wrapper_checks import UnrecordedEpisodeWarning as UnrecordedEpisodeWarning
 from gromp_policies.wrapper_checks import check_made_for as check_made_for
 from gromp_policies.wrapper_checks import check_wrapper_args, env_identity, warn_if_foreign
 from gromp_policies.wrapper_inhand import DEFAULT_STD_GATE, estimator_gate, gated_correction
@@ -100,8 +105,9 @@ class GrOMPWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         * ``bandit`` given: ``bandit.select()`` at every :meth:`reset`, and
           ``bandit.record(info["is_success"])`` once when an episode ends (terminated or
           truncated). An episode that is reset before it ended has no outcome and is not
-          recorded; the bandit then keeps the arm it had selected (see
-          :meth:`ManifoldBandit.select`).
+          recorded (an :class:`UnrecordedEpisodeWarning` says so; :meth:`end_episode` records
+          one that something outside the wrapper ended); the bandit then keeps the arm it had
+          selected (see :meth:`ManifoldBandit.select`).
         * neither: the prior's best arm ``argmin_i L_proj^i`` of ``manifold``, fixed.
 
     In-hand estimate (beyond the paper; ``inhand_every=1, std_gate=None`` is the paper):
@@ -428,6 +434,14 @@ class GrOMPWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
     ) -> tuple[Any, dict[str, Any]]:
         """Reset the inner env (and a stateful in-hand estimator); with a bandit, select this
         episode's dimension."""
+        if self.bandit is not None and self._episode_open and self._steps > 0:
+            warnings.warn(
+                f"GrOMPWrapper: an episode of {self._steps} step(s) was reset before the env "
+                "ended it, so the bandit did not learn from it; a TimeLimit belongs inside the "
+                "wrapper (gym.make(..., max_episode_steps=N)), or call end_episode() first",
+                UnrecordedEpisodeWarning,
+                stacklevel=2,
+            )
         obs, info = self.env.reset(seed=seed, options=options)
         reset_inhand = getattr(self.inhand, "reset", None)
         if callable(reset_inhand):
@@ -485,11 +499,23 @@ class GrOMPWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
             **extra,
         }
         if (terminated or truncated) and self._episode_open:
-            self._episode_open = False
-            if self.bandit is not None:
-                if "is_success" not in info:
-                    raise ValueError(
-                        "GrOMPWrapper with a bandit needs info['is_success'] from the env"
-                    )
-                self.bandit.record(bool(info["is_success"]))
+            if self.bandit is not None and "is_success" not in info:
+                raise ValueError("GrOMPWrapper with a bandit needs info['is_success'] from the env")
+            self.end_episode(bool(info.get("is_success", False)))
         return obs, reward, terminated, truncated, info
+
+    def end_episode(self, success: bool | None = None) -> None:
+        """End the running episode and give the bandit its outcome: ``success``, or when
+        ``None`` the env's judge ``check_success()`` on the current state (an env without one:
+        the last step's ``info["is_success"]``). :meth:`step` calls it when the inner env ends
+        an episode; call it yourself when something outside the wrapper ends one (an outer
+        ``TimeLimit``, your own step budget). A second call is a no-op."""
+        if not self._episode_open:
+            return
+        self._episode_open = False
+        if self.bandit is not None:
+            if success is None:
+                judge = getattr(self.env.unwrapped, "check_success", None)
+                last = self._last_info or {}
+                success = judge() if callable(judge) else last.get("is_success", False)
+            self.bandit.record(bool(success))

@@ -26,6 +26,12 @@ from gromp_policies.wrapper_inhand import InHandEstimator
 RESIDUAL_WARN_FACTOR = 3.0
 
 
+class UnrecordedEpisodeWarning(UserWarning):
+    """Issued by :class:`~gromp_policies.wrapper.GrOMPWrapper` with a bandit when an episode is
+    reset before the inner env ended it: the bandit learns nothing from it (e.g. a ``TimeLimit``
+    stacked *outside* the wrapper; put it inside, or call ``end_episode()`` before the reset)."""
+
+
 class ManifoldMismatchWarning(UserWarning):
     """Issued by :class:`~gromp_policies.wrapper.GrOMPWrapper` when a manifold without task
     metadata sees a first pose far outside its demonstrations (it may have been fitted for

@@ -220,12 +220,36 @@ def test_bandit_select_and_record_over_episodes(manifold):
         q[arm] += 0.5 * (float(success) - q[arm])
         np.testing.assert_allclose(bandit.values, q)
     assert len(bandit.history) == 6
-    # an episode reset before it ended is not recorded
+    # an episode reset before it ended is not recorded, and a warning says so
     env.reset(seed=0)
     env.step(env.unwrapped.expert_action())
-    env.reset(seed=1)
+    with pytest.warns(gromp_policies.wrapper.UnrecordedEpisodeWarning, match="1 step"):
+        env.reset(seed=1)
     np.testing.assert_allclose(bandit.values, q)
     assert len(bandit.history) == 6
+
+
+def test_an_outer_time_limit_ends_episodes_through_end_episode(manifold):
+    """A TimeLimit stacked outside the wrapper truncates episodes the wrapper never sees end:
+    end_episode() gives the bandit their outcome (the judge on the final state)."""
+    import warnings
+
+    q0 = 1.0 - manifold.projection_loss()
+    bandit = ManifoldBandit(q0, step_size=0.5, epsilon=0.0, seed=0)
+    gromp = GrOMPWrapper(FakeAssemblyEnv(), manifold, bandit=bandit)
+    env = TimeLimit(gromp, 3)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", gromp_policies.wrapper.UnrecordedEpisodeWarning)
+        for seed in range(3):
+            obs, info = env.reset(seed=seed)
+            done = False
+            while not done:
+                obs, _r, term, trunc, info = env.step(obs["proprio"])  # held still: fails
+                done = term or trunc
+            assert trunc and not term
+            gromp.end_episode()
+            gromp.end_episode()  # a second call is a no-op
+    assert len(bandit.updates) == 3 and all(r == 0.0 for _, r in bandit.updates)
 
 
 def test_project_chunk_equals_per_action(manifold):
