@@ -265,6 +265,7 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         "inhand": args.inhand,
         "oracle": args.inhand == "oracle",
         "demos": args.demos,
+        "profile": args.profile,
         "heldout": len(heldout),
         "tactile": args.tactile,
         "realism": args.realism,

@@ -17,7 +17,8 @@ from .stats import paired_comparison
 def format_result(r: dict[str, Any]) -> str:
     label = {"none": "none", "ihp": "tactile IHP", "oracle": "ORACLE T_to (upper bound)"}
     lines = [
-        f"{r['task']}: quick DP, {r['demos']} demos, in-hand input {label[r['inhand']]}, "
+        f"{r['task']}: {r.get('profile', 'quick')} DP, {r['demos']} demos, "
+        f"in-hand input {label[r['inhand']]}, "
         f"T_o={r['n_obs_steps']}, encoder {r['encoder']}, tactile {r['tactile']}, "
         f"{r.get('action_frame', 'tool')}-frame poses, {r.get('sample_noise', 'fixed')} noise"
         f", blend {r.get('blend_steps', 0)}",

@@ -290,10 +290,9 @@ class StudyRun:
     reused: int
 
 
-def _run_in_worker(args: tuple[str, str, dict[str, Any]]) -> dict[str, Any]:
-    name, config_json, unit_dict = args
-    study = get_study(name)
-    config = study.config_cls(**json.loads(config_json))
+def _run_in_worker(args: tuple[str, Any, dict[str, Any]]) -> dict[str, Any]:
+    name, config, unit_dict = args  # the config itself (pickled): run_unit sees what it would
+    study = get_study(name)  # in the driver, tuples and nested sections included
     assert study.unit_from_dict is not None
     unit = study.unit_from_dict(unit_dict)
     return {"key": unit.key(), **study.run_unit(unit, config)}
@@ -335,8 +334,7 @@ def run_study(
         import multiprocessing as mp
         from concurrent.futures import ProcessPoolExecutor
 
-        cfg = json.dumps(dataclasses.asdict(config))
-        jobs = [(study.name, cfg, dataclasses.asdict(u)) for u in todo]
+        jobs = [(study.name, config, dataclasses.asdict(u)) for u in todo]
         with ProcessPoolExecutor(workers, mp_context=mp.get_context("spawn")) as pool:
             for row in pool.map(_run_in_worker, jobs):
                 store.add([row])

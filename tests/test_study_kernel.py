@@ -213,3 +213,30 @@ def test_the_study_command_refuses_a_file_out_bad_workers_and_lists_fields(capsy
     assert not (tmp_path / "o").exists()
     assert study.main(["--list"]) == 0
     assert "--set fields: tasks=('peg'," in capsys.readouterr().out
+
+
+def _types_unit(unit: HoldUnit, config: HoldConfig) -> dict:
+    return {"seeds": type(config.seeds).__name__, "same": config == HoldConfig(seeds=(0, 1, 2))}
+
+
+TYPES = sk.register_study(
+    sk.Study(
+        name="test-types",
+        description="what run_unit is handed",
+        config_cls=HoldConfig,
+        plan=plan,
+        run_unit=_types_unit,
+        report=lambda config, rows: f"{len(rows)} rows",
+        unit_from_dict=lambda d: HoldUnit(int(d["seed"])),
+    )
+)
+
+
+def test_workers_hand_run_unit_the_config_itself(tmp_path):
+    """On worker processes run_unit gets the same frozen config as in the driver (tuples stay
+    tuples, it compares equal), and a study registered by the caller's own module runs there."""
+    config = HoldConfig(seeds=(0, 1, 2))
+    inline = sk.run_study(TYPES, config, tmp_path / "a", log=lambda *a: None)
+    spread = sk.run_study(TYPES, config, tmp_path / "b", workers=2, log=lambda *a: None)
+    assert [r["seeds"] for r in spread.rows] == [r["seeds"] for r in inline.rows] == ["tuple"] * 3
+    assert all(r["same"] for r in spread.rows)
