@@ -4,6 +4,7 @@ Usage::
 
     python -m benchmarks.study --list      # the studies, each with its --set fields and defaults
     python -m benchmarks.study NAME --out DIR [--set FIELD=VALUE ...] [--workers N]
+    python -m benchmarks.study NAME --import mypkg.studies ...   # a study your module registers
 
 ``NAME`` is a registered study (``--list`` prints them), its settings the study's preset with
 ``--set`` changes (``--set episodes=20 --set 'tasks=["peg"]'``). The run resumes: rows already
@@ -15,6 +16,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import importlib
 import sys
 
 from gromp_envs.configuration import add_set_argument, apply_assignments
@@ -32,10 +34,23 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--list", action="store_true", help="list the registered studies")
     p.add_argument("--out", default=None, help="output folder (default outputs/study-NAME)")
     p.add_argument("--workers", type=int, default=1)
+    p.add_argument(
+        "--import",
+        dest="modules",
+        action="append",
+        default=[],
+        metavar="MODULE",
+        help="import MODULE first (repeatable): a module of yours that registers studies",
+    )
     add_set_argument(p, "episodes=20")
     args = p.parse_args(argv)
     if args.workers < 1:
         p.error(f"--workers must be >= 1, got {args.workers}")
+    for module in args.modules:
+        try:
+            importlib.import_module(module)
+        except ImportError as err:
+            p.error(f"--import {module}: {err}")
     if args.list or args.name is None:
         for name in study_names():
             study = get_study(name)

@@ -240,3 +240,25 @@ def test_workers_hand_run_unit_the_config_itself(tmp_path):
     spread = sk.run_study(TYPES, config, tmp_path / "b", workers=2, log=lambda *a: None)
     assert [r["seeds"] for r in spread.rows] == [r["seeds"] for r in inline.rows] == ["tuple"] * 3
     assert all(r["same"] for r in spread.rows)
+
+
+def test_the_study_command_imports_a_module_that_registers_a_study(capsys, tmp_path, monkeypatch):
+    from benchmarks import study
+
+    (tmp_path / "my_probe_studies.py").write_text(
+        "from benchmarks import study_kernel as sk\n"
+        "from tests.test_study_kernel import HoldConfig, plan, _types_unit\n"
+        "sk.register_study(sk.Study('probe-mine', 'mine', HoldConfig, plan, _types_unit,\n"
+        "                           lambda config, rows: f'{len(rows)} mine'))\n"
+    )
+    monkeypatch.syspath_prepend(str(tmp_path))
+    out = str(tmp_path / "o")
+    assert study.main(["probe-mine", "--out", out]) == 2  # not registered without the import
+    assert "unknown study 'probe-mine'" in capsys.readouterr().err
+    argv = ["probe-mine", "--out", out, "--set", "seeds=[4]", "--import", "my_probe_studies"]
+    assert study.main(argv) == 0
+    assert "1 mine" in capsys.readouterr().out
+    with pytest.raises(SystemExit):
+        study.main(["probe-mine", "--out", out, "--import", "no_such_module_here"])
+    assert "--import no_such_module_here" in capsys.readouterr().err
+    sk.STUDIES.pop("probe-mine", None)
