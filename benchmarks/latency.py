@@ -38,6 +38,7 @@ import os
 import statistics
 import sys
 import time
+import warnings
 from collections.abc import Callable
 from dataclasses import dataclass
 
@@ -159,7 +160,7 @@ def load_plugins() -> None:
 @section("manifold", "TaskManifold: project one 8-pose chunk; fit 100 episodes x 256 poses")
 def manifold_section(cfg: LatencyConfig) -> list[Measurement]:
     from gromp_policies.lie import matrix_to_pose9, object_pose, pose9_to_matrix, tool_pose
-    from gromp_policies.manifold import TaskManifold
+    from gromp_policies.manifold import PAPER, ManifoldPreconditionWarning, TaskManifold
 
     from .manifold_demo import synthetic_screw_episodes
 
@@ -180,10 +181,22 @@ def manifold_section(cfg: LatencyConfig) -> list[Measurement]:
         return matrix_to_pose9(tool_pose(m.project(T_so, 2), T_to))
 
     path_s = time_call(pose9_path, cfg.repeats(201), number=50)
+    # the paper's method (hard projection, no spin factoring, no held-out check): what the
+    # goals were first set on; the default adds the tube, the spin factoring of these screw
+    # motions and the coverage check's refits
+    with warnings.catch_warnings():  # it warns that these motions spin: timed all the same
+        warnings.simplefilter("ignore", ManifoldPreconditionWarning)
+        paper = TaskManifold.fit(eps, tolerance=None, **PAPER)
+        paper_fit_s = time_call(
+            lambda: TaskManifold.fit(eps, tolerance=None, **PAPER), cfg.repeats(11)
+        )
+    paper_s = time_call(lambda: paper.project(chunk, 2), cfg.repeats(201), number=50)
     return [
         Measurement("project one 8-pose chunk (dim=2)", project_s, goal_s=50e-6),
+        Measurement("  the paper's method", paper_s, goal_s=50e-6),
         Measurement("pose9 chunk path, 8 actions (dim=2)", path_s, note="wrapper math, no env"),
         Measurement("fit 100 episodes x 256 poses", fit_s, goal_s=100e-3),
+        Measurement("  the paper's method", paper_fit_s, goal_s=100e-3),
     ]
 
 
