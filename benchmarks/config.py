@@ -368,6 +368,11 @@ class SweepConfig:
                 f"{list(manifold_variants())}"
             )
         self.arm_specs()  # every arm must resolve
+        if self.ihp_dir and not self.needs_estimator:
+            raise ValueError(
+                f"ihp_dir ({self.ihp_dir}) would not be used: no arm runs the in-hand estimator "
+                f"(inhand={self.inhand!r}, dp_inhand={self.dp_inhand!r}, arms {list(self.arms)})"
+            )
 
     def arm_specs(self) -> tuple[ArmSpec, ...]:
         """The :class:`ArmSpec` of every arm, in ``arms`` order."""

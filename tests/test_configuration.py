@@ -85,10 +85,14 @@ def test_values_of_the_right_kind_pass_the_type_check():
     [
         (["--seed", "-1"], "seed must be a non-negative int, got -1"),
         (["--dp-steps", "0"], "dp_train_steps must be >= 1"),
-        (["--ihp-dir", "/nonexistent-estimator"], "--ihp-dir /nonexistent-estimator: no such"),
+        (["--arms", "gromp", "--ihp-dir", "/nonexistent-estimator"], "--ihp-dir /nonexistent-"),
         (["--set", "bandit_epsilon=2"], r"bandit settings: epsilon must be in \[0, 1\], got 2"),
         (["--set", "bandit_trials_per_update=0"], "bandit_trials_per_update must be >= 1"),
         (["--workers", "0"], "--workers must be >= 1, got 0"),
+        (
+            ["--inhand", "oracle", "--dp-inhand", "none", "--dp-frame", "tool", "--ihp-dir", "x"],
+            r"ihp_dir \(x\) would not be used: no arm runs the in-hand estimator",
+        ),
     ],
 )
 def test_the_sweep_refuses_bad_settings_before_it_writes_anything(capsys, tmp_path, args, message):
