@@ -215,7 +215,9 @@ class ManifoldFitMethods:
                 ``n_episodes``, ``n_poses``, ``variant``, ``frame``, ``projection`` and
                 ``spin_axis``. Saved by :meth:`save` and read back by :meth:`load` as
                 :attr:`metadata`; :class:`~gromp_policies.wrapper.GrOMPWrapper` refuses an env
-                of another task or env id.
+                of another task or env id. Trajectories read from a dataset by
+                :func:`gromp_envs.data.object_pose_trajectories` bring its task, env id and
+                dataset id (``metadata`` given here overrides them).
 
         Returns:
             A new :class:`TaskManifold`.
@@ -272,7 +274,9 @@ class ManifoldFitMethods:
             tube_quantile=tube_quantile,
         )
         m = _fit_episodes(episodes, variant, frame, max_iter, tol, options)
-        meta = dict(metadata or {})
+        # a dataset's task and env id (``object_pose_trajectories``), then what the caller says
+        found = getattr(trajectories, "metadata", None)
+        meta = {**(found if isinstance(found, dict) else {}), **dict(metadata or {})}
         try:
             json.dumps(meta)
         except TypeError as e:

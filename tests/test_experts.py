@@ -221,6 +221,21 @@ def test_collect_real_peg_demos_round_trip(tmp_path):
         np.testing.assert_allclose(pose9_to_matrix(ep["proprio"]), ep["T_st"], atol=1e-5)
     trajs = object_pose_trajectories("gromp/peg-insertion/expert-v0", data_dir=tmp_path)
     assert [len(t) for t in trajs] == [len(e["action"]) + 1 for e in eps]
+    # the dataset's task travels with its trajectories into the manifold, so the wrapper
+    # refuses it on another task (the README's own path)
+    assert trajs.metadata == {
+        "task": "peg",
+        "env_id": "gromp_envs/PegInsertion-v1",
+        "dataset_id": "gromp/peg-insertion/expert-v0",
+    }
+    from gromp_policies.manifold import TaskManifold
+    from gromp_policies.wrapper import GrOMPWrapper
+
+    manifold = TaskManifold.fit(trajs, tolerance=None)
+    assert manifold.metadata["task"] == "peg"
+    with pytest.raises(ValueError, match="made for task 'peg'"):
+        GrOMPWrapper(gym.make("gromp_envs/NutThreading-v1", tactile="direct"), manifold, dim=2)
+    assert TaskManifold.fit(trajs, tolerance=None, metadata={"task": "x"}).metadata["task"] == "x"
 
 
 def _run_with_slip(env, expert, seed: int, freeze_grasp: bool, max_steps: int = 70) -> bool:

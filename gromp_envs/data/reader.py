@@ -528,4 +528,23 @@ def object_pose_trajectories(
     idx = _order_indices(handle.total_episodes, order, max_episodes)
     raws = read_raw_episodes(handle, idx, verify=verify)
     sl = slice(None) if include_final else slice(None, -1)
-    return [np.ascontiguousarray(r["info/T_so"][sl], dtype=np.float64) for r in raws]
+    out = PoseTrajectories(np.ascontiguousarray(r["info/T_so"][sl], dtype=np.float64) for r in raws)
+    ident = handle.identity
+    out.metadata = {
+        k: v
+        for k, v in (
+            ("task", ident.task),
+            ("env_id", ident.env_id),
+            ("dataset_id", handle.dataset_id),
+        )
+        if v is not None
+    }
+    return out
+
+
+class PoseTrajectories(list):
+    """The list :func:`object_pose_trajectories` returns for a dataset, with ``metadata``: the
+    dataset's task, env id and dataset id. ``TaskManifold.fit`` records them, so that
+    :class:`~gromp_policies.wrapper.GrOMPWrapper` refuses the manifold on another task."""
+
+    metadata: dict[str, Any]
