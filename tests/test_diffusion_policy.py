@@ -92,6 +92,12 @@ def test_predict_chunk_batched_and_deterministic(policy, episodes):
     np.testing.assert_array_equal(chunks, policy.predict_chunk(obs, deterministic=True))
     one = policy.predict_chunk(_obs(episodes[0]), deterministic=True)
     np.testing.assert_array_equal(one, policy.predict_chunk(_obs(episodes[0]), deterministic=True))
+    # a row's fixed-noise chunk does not depend on the batch it is sampled in (round-off aside)
+    np.testing.assert_allclose(chunks[0], one, atol=1e-4)
+    same = {k: np.stack([v, v]) for k, v in _obs(episodes[0]).items()}
+    twice = policy.predict_chunk(same, deterministic=True)
+    np.testing.assert_allclose(twice[0], twice[1], atol=1e-4)
+    np.testing.assert_allclose(twice[0], one, atol=1e-4)
     policy.seed(3)
     a = policy.predict_chunk(_obs(episodes[0]), deterministic=False)
     b = policy.predict_chunk(_obs(episodes[0]), deterministic=False)
@@ -564,8 +570,9 @@ def test_chunk_noise_modes_have_their_correlation(policy, episodes, mode, rho):
     original = policy.sample_normalized
 
     def record(batch, generator=None, noise=None):
-        if noise is None:  # fixed / fresh: draw as the policy would
-            noise = torch.randn((1, 8, 9), generator=generator)
+        if noise is None:  # fixed / fresh: draw as the policy would (fixed: one per row)
+            one = generator[0] if isinstance(generator, list) else generator
+            noise = torch.randn((1, 8, 9), generator=one)
         drawn.append(noise.reshape(-1).clone())
         return original(batch, generator, noise)
 

@@ -162,13 +162,14 @@ class SamplingMixin:
         """DDIM-sample chunks for *normalised* observations (a training batch without
         ``"action"``), returned as raw pose9 ``(B, H, 9)`` (rotations orthonormalised when
         ``config.orthonormalize_actions``). ``noise`` ``(B, H, 9)``: the initial noise (drawn
-        from ``generator`` when ``None``)."""
+        from ``generator`` when ``None``). ``generator`` may be a sequence of ``B`` generators,
+        one per row: row ``j`` then draws all its noise from its own, as it would alone."""
         dev = self.device
         cond = self._encode(batch)
         B = cond.shape[0]
         shape = (B, self.config.horizon, self.config.action_dim)
         if noise is None:
-            x = torch.randn(shape, generator=generator).to(dev)
+            x = _randn(shape, generator).to(dev)
         else:
             if tuple(noise.shape) != shape:
                 raise ValueError(f"noise must have shape {shape}, got {tuple(noise.shape)}")
@@ -178,7 +179,7 @@ class SamplingMixin:
         unet = self._inference_unet(x, cond)
         for t in sched.timesteps:
             eps = unet(x, t.to(dev).expand(B), cond)
-            variance_noise = torch.randn(shape, generator=generator).to(dev) if eta > 0 else None
+            variance_noise = _randn(shape, generator).to(dev) if eta > 0 else None
             x = sched.step(eps, int(t), x, eta=eta, variance_noise=variance_noise).prev_sample
         action = self.normalizer.action.unnormalize(x)
         if self.config.orthonormalize_actions:
@@ -219,8 +220,11 @@ class SamplingMixin:
         mode = self.config.noise.sample_noise
         if deterministic is not None:
             mode = "fixed" if deterministic else "fresh"
+        # fixed noise: one generator per row, each seeded alike, so a row's chunk does not
+        # depend on the batch it is sampled in (same observation -> same chunk)
+        rows = len(next(iter(obs.values())))
         gen = (
-            torch.Generator().manual_seed(DETERMINISTIC_SEED)
+            [torch.Generator().manual_seed(DETERMINISTIC_SEED) for _ in range(rows)]
             if mode == "fixed"
             else self._generator
         )
@@ -256,8 +260,8 @@ class SamplingMixin:
             obs: env observation dict (``"shear" (4, 13, 18)``, ``"proprio" (9,)``; extra keys
                 ignored unless the in-hand estimator reads them), or the same with a leading
                 batch dim (vector envs).
-            deterministic: ``True`` fixes the sampling noise (same observation -> same chunk),
-                ``False`` draws fresh noise; ``None``: ``config.noise.sample_noise``.
+            deterministic: ``True`` fixes the sampling noise (same observation -> same chunk,
+                in any batch), ``False`` draws fresh noise; ``None``: ``config.noise.sample_noise``.
             info: the env's info (``inhand_input="oracle"`` reads ``info["T_to"]``).
 
         Returns:
@@ -268,3 +272,15 @@ class SamplingMixin:
         window = {k: np.repeat(v[:, None], To, axis=1) for k, v in feats.items()}
         chunk = self._sample_np(window, deterministic)
         return chunk if batched else chunk[0]
+
+
+def _randn(
+    shape: tuple[int, ...], generator: torch.Generator | Sequence[torch.Generator] | None
+) -> torch.Tensor:
+    """Standard normal noise of ``shape`` from ``generator``, or row ``j`` of it from
+    ``generator[j]`` when it is a sequence of one generator per row."""
+    if isinstance(generator, Sequence):
+        if len(generator) != shape[0]:
+            raise ValueError(f"{len(generator)} generators for a batch of {shape[0]}")
+        return torch.stack([torch.randn(shape[1:], generator=g) for g in generator])
+    return torch.randn(shape, generator=generator)
