@@ -309,6 +309,23 @@ def test_existing_dataset_refused_or_overwritten(tmp_path):
     assert len(load_episodes(DS_ID, data_dir=tmp_path)) == 3
 
 
+@pytest.mark.parametrize(
+    ("n", "seed", "message"),
+    [
+        (2, -1, "seed must be a non-negative int, got -1"),
+        (1.5, 0, "n_episodes must be an int >= 1, got 1.5"),
+        (True, 0, "n_episodes must be an int >= 1, got True"),
+    ],
+)
+def test_bad_counts_and_seeds_are_refused_before_anything_is_written(tmp_path, n, seed, message):
+    with pytest.raises(ValueError, match=message):
+        _collect(tmp_path, n, seed=seed)
+    assert not any(tmp_path.rglob("*"))  # so the corrected call needs no overwrite or resume
+    _collect(tmp_path, 2, seed=0)
+    with pytest.raises(ValueError, match="max_episodes must be an int >= 0 or None, got 1.5"):
+        load_episodes(DS_ID, max_episodes=1.5, data_dir=tmp_path)
+
+
 def test_cli_refuses_existing_dataset(tmp_path, capsys):
     (tmp_path / "gromp" / "peg-insertion" / "expert-v0" / "data").mkdir(parents=True)
     rc = collect_main(

@@ -409,6 +409,15 @@ def test_identity_saved_and_env_checked(episodes, tmp_path):
         policy.check_env(_Env("gromp_envs/PegInsertion-v1", tactile="flow", rgb=True))
     with pytest.raises(ValueError, match="obs_tactile_rgb=True"):
         policy.check_env(_Env("gromp_envs/PegInsertion-v1"))
+    import gymnasium as gym
+
+    delta = _Env("gromp_envs/PegInsertion-v1", rgb=True)
+    delta.action_space, delta.action_mode = gym.spaces.Box(-1, 1, (6,)), "delta"
+    with pytest.raises(ValueError, match=r"shape \(6,\) \(action_mode='delta'\)"):
+        policy.check_env(delta)
+    vector = _Env("gromp_envs/PegInsertion-v1", rgb=True)
+    vector.action_space = gym.spaces.Box(-1, 1, (3, 9))  # a vector env of three
+    policy.check_env(vector)
     policy.save(tmp_path / "p")
     meta = json.loads((tmp_path / "p" / "config.json").read_text())
     assert meta["obs_keys"] == ["proprio", "shear", "tactile_rgb"]

@@ -75,6 +75,13 @@ def judge_version() -> int:
     return int(getattr(base, "JUDGE_VERSION", 1))
 
 
+def check_count(name: str, value: Any, minimum: int = 1) -> int:
+    """``value`` as an int, refused unless it is an integer (not a bool) ``>= minimum``."""
+    if isinstance(value, bool) or not isinstance(value, int | np.integer) or value < minimum:
+        raise ValueError(f"{name} must be an int >= {minimum}, got {value!r}")
+    return int(value)
+
+
 def attempt_seeds(base_seed: int, attempt: int) -> tuple[int, int]:
     """``(env_seed, expert_seed)`` for attempt ``attempt`` of a run with ``base_seed``."""
     if not isinstance(base_seed, int | np.integer) or base_seed < 0:
@@ -232,8 +239,8 @@ def collect_demos(
             ``resume`` nor ``overwrite`` was given.
         RuntimeError: the expert failed too often.
     """
-    if n_episodes < 1:
-        raise ValueError(f"n_episodes must be >= 1, got {n_episodes}")
+    check_count("n_episodes", n_episodes)
+    attempt_seeds(seed, 0)  # a bad seed is refused before anything is written
     if resume and overwrite:
         raise ValueError("resume and overwrite are mutually exclusive")
     if style not in EXPERT_STYLES:

@@ -339,11 +339,11 @@ def collect_inhand(
     """
     import gymnasium as gym
 
-    from gromp_envs.data.collect import attempt_seeds
+    from gromp_envs.data.collect import attempt_seeds, check_count
     from gromp_envs.data.schema import split_env_id
 
-    if n_sessions < 1:
-        raise ValueError(f"n_sessions must be >= 1, got {n_sessions}")
+    check_count("n_sessions", n_sessions)
+    attempt_seeds(seed, 0)  # a bad seed is refused before anything is written
     if resume and overwrite:
         raise ValueError("resume and overwrite are mutually exclusive")
     root = resolve_data_dir(data_dir)

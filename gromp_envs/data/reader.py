@@ -249,8 +249,12 @@ def _order_indices(n: int, order: Order, max_episodes: int | None) -> list[int]:
         if len(np.unique(idx)) != len(idx):
             raise ValueError("order has repeated indices")
     if max_episodes is not None:
-        if max_episodes < 0:
-            raise ValueError(f"max_episodes must be >= 0, got {max_episodes}")
+        if (
+            isinstance(max_episodes, bool)
+            or not isinstance(max_episodes, int | np.integer)
+            or max_episodes < 0
+        ):
+            raise ValueError(f"max_episodes must be an int >= 0 or None, got {max_episodes!r}")
         if max_episodes > len(idx):
             raise ValueError(f"max_episodes={max_episodes} but the dataset has {len(idx)}")
         idx = idx[:max_episodes]

@@ -125,8 +125,9 @@ class PolicyInputsMixin:
         """Refuse an env this policy was not trained for.
 
         Checks, where both sides are known: the env id (task and version) against
-        ``identity.env_id``, the env's tactile mode against ``identity.tactile``, and that the
-        env's observation space has every key in :attr:`required_obs_keys`.
+        ``identity.env_id``, the env's tactile mode against ``identity.tactile``, that its
+        action space takes the policy's absolute pose9 commands (not ``action_mode="delta"``),
+        and that the env's observation space has every key in :attr:`required_obs_keys`.
 
         Raises:
             ValueError: naming what the policy expects and what the env offers.
@@ -145,6 +146,14 @@ class PolicyInputsMixin:
                     f"this policy was trained on tactile={self.identity.tactile!r} shear fields "
                     f"and refuses an env with tactile={tactile!r}"
                 )
+        shape = getattr(getattr(env, "action_space", None), "shape", None)
+        if shape and shape[-1] != self.config.action_dim:
+            mode = getattr(getattr(env, "unwrapped", env), "action_mode", None)
+            raise ValueError(
+                f"this policy commands absolute pose9 targets ({self.config.action_dim} values); "
+                f"the env {got!r} takes actions of shape {tuple(shape)} (action_mode={mode!r}): "
+                "make it with action_mode='absolute'"
+            )
         space = getattr(env, "observation_space", None)
         keys = getattr(space, "spaces", None)
         if keys is not None:
