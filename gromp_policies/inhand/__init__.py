@@ -32,7 +32,19 @@ from gromp_policies.inhand.dataset import (
 )
 from gromp_policies.inhand.estimator import InHandPoseEstimator, mean_nominal, nominal_from_T_to
 from gromp_policies.inhand.model import IHPNet, ihp_loss
-from gromp_policies.inhand.train import TrainResult, evaluate, pose_errors, train_ihp
+
+#: Names of :mod:`gromp_policies.inhand.train`, imported on first use so that
+#: ``python -m gromp_policies.inhand.train`` does not find its own module already imported.
+_TRAIN_NAMES = ("TrainResult", "evaluate", "pose_errors", "train_ihp")
+
+
+def __getattr__(name: str):
+    if name in _TRAIN_NAMES:
+        from gromp_policies.inhand import train
+
+        return getattr(train, name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
 
 __all__ = [
     "IHP_FORMAT_VERSION",
