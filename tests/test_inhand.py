@@ -304,6 +304,8 @@ def test_cli_refuses_a_bad_device_and_names_a_damaged_dataset(tmp_path):
     with pytest.raises(ValueError, match=r"inhand.npz: corrupt or truncated in-hand dataset"):
         train_main([*args, "--out", str(tmp_path / "b")])
     assert not (tmp_path / "a").exists() and not (tmp_path / "b").exists()
+    with pytest.raises(ValueError, match="device must be a torch device .* got 'foo'"):
+        InHandPoseEstimator.load(tmp_path / "none", device="foo")
 
 
 # ----------------------------------------------------------------------------- data

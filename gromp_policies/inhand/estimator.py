@@ -482,4 +482,7 @@ class InHandPoseEstimator:
             ValueError: on another format / format version, or weights whose shapes do not
                 match the saved configuration.
         """
+        from gromp_policies.devices import check_device
+
+        device = check_device(device)  # a device this torch cannot use is refused by name
         return read_checkpoint(cls, path, T_nominal, device, filter_params)
