@@ -48,6 +48,8 @@ from typing import Any
 
 import numpy as np
 
+from gromp_envs.cli_args import positive_int
+
 from . import stats
 from .bandit_protocol_report import markdown as markdown
 from .bandit_protocol_report import plot as plot
@@ -211,6 +213,18 @@ def method_options(args: argparse.Namespace) -> dict[str, Any]:
         raise ValueError(
             "--projection, --tube-quantile and --tube-margin change the default method, not 'paper'"
         )
+    from gromp_policies.manifold_tube import (
+        DEFAULT_TUBE_BINS,
+        DEFAULT_TUBE_MARGIN,
+        DEFAULT_TUBE_QUANTILE,
+        check_tube_options,
+    )
+
+    check_tube_options(
+        DEFAULT_TUBE_BINS,
+        options.get("tube_margin", DEFAULT_TUBE_MARGIN),
+        options.get("tube_quantile", DEFAULT_TUBE_QUANTILE),
+    )
     return options
 
 
@@ -257,7 +271,7 @@ def main(argv: list[str] | None = None) -> int:
         metavar="DIR",
         help="print the bandit runs of these protocol outputs against the DP alone, pooled",
     )
-    parser.add_argument("--horizon", type=int, default=None, help="with --versus-dp")
+    parser.add_argument("--horizon", type=positive_int, default=None, help="with --versus-dp")
     parser.add_argument("--trials", type=int, default=60)
     parser.add_argument("--runs", type=int, default=4)
     parser.add_argument("--demos", type=int, default=20)
@@ -284,7 +298,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--dp", default=None, help="a saved Diffusion Policy (else trained)")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--profile", default="quick", help="sweep profile (tiny: for tests)")
-    parser.add_argument("--workers", type=int, default=1)
+    parser.add_argument("--workers", type=positive_int, default=1)
     parser.add_argument("--realism", default="ideal", help="realism rung (ideal, lab, field)")
     parser.add_argument("--out", type=Path, default=None)
     parser.add_argument("--data-dir", default="outputs/data")
@@ -293,6 +307,8 @@ def main(argv: list[str] | None = None) -> int:
         summaries = [json.loads((Path(d) / "summary.json").read_text()) for d in args.versus_dp]
         print(versus_dp_markdown(versus_dp(summaries, args.horizon), args.horizon))
         return 0
+    if args.horizon is not None:
+        parser.error("--horizon goes with --versus-dp")
     if args.task is None:
         parser.error("--task is required (or --versus-dp DIR ...)")
     from .config import TASK_ENV_IDS, resolve_arm
@@ -303,6 +319,10 @@ def main(argv: list[str] | None = None) -> int:
     if args.trials < 2 or args.runs < 1:
         raise ValueError("--trials must be >= 2 and --runs >= 1")
     fit_options = method_options(args)
+    if args.dp is not None:  # a wrong path fails now, not after the demos and the estimator
+        from .inhand_eval import resolve_policy_dir
+
+        args.dp = str(resolve_policy_dir(args.dp, option="--dp"))
     config = protocol_config(
         args.task, args.setting, args.demos, args.trials, args.seed, args.profile, args.realism
     )
@@ -391,4 +411,4 @@ def main(argv: list[str] | None = None) -> int:
 if __name__ == "__main__":
     from gromp_envs.cli_errors import run_cli
 
-    sys.exit(run_cli(main))
+    sys.exit(run_cli(main, prog="python -m benchmarks.bandit_protocol"))

@@ -211,4 +211,4 @@ def main(argv: list[str] | None = None) -> int:
 if __name__ == "__main__":
     from gromp_envs.cli_errors import run_cli
 
-    sys.exit(run_cli(main))
+    sys.exit(run_cli(main, prog="python -m benchmarks.bandit_protocol_results"))

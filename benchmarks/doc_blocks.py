@@ -175,4 +175,6 @@ def main(argv: list[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    raise SystemExit(main())
+    from gromp_envs.cli_errors import run_cli
+
+    sys.exit(run_cli(main, prog="python -m benchmarks.doc_blocks"))

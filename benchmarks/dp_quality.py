@@ -55,6 +55,7 @@ import time
 from pathlib import Path
 from typing import Any
 
+from gromp_envs.cli_args import nonnegative_int, output_file, positive_int
 from gromp_envs.layout import TACTILE_MODES
 from gromp_envs.tasks.registry import task_names
 
@@ -99,20 +100,26 @@ def build_parser() -> argparse.ArgumentParser:
         prog="python -m benchmarks.dp_quality", description=__doc__.split("\n\n")[0]
     )
     p.add_argument("--task", default="peg", choices=TASKS)
-    p.add_argument("--demos", type=int, default=20, help="training demonstrations")
-    p.add_argument("--heldout", type=int, default=10, help="held-out demonstrations (offline)")
-    p.add_argument("--seeds", type=int, default=20, help="closed-loop trials (env seeds)")
+    p.add_argument("--demos", type=positive_int, default=20, help="training demonstrations")
+    p.add_argument(
+        "--heldout", type=nonnegative_int, default=10, help="held-out demonstrations (offline)"
+    )
+    p.add_argument("--seeds", type=positive_int, default=20, help="closed-loop trials (env seeds)")
     p.add_argument("--seed-base", type=int, default=500, help="first env seed of the trials")
     p.add_argument("--inhand", choices=INHAND_INPUTS, default="ihp")
     p.add_argument("--policy", default=None, help="evaluate this saved policy (no training)")
     p.add_argument("--ihp-dir", default=None, help="in-hand estimator (default OUT/ihp-TASK)")
-    p.add_argument("--ihp-sessions", type=int, default=100, help="in-hand sessions to train on")
-    p.add_argument("--ihp-epochs", type=int, default=None, help="estimator epochs (its default)")
+    p.add_argument(
+        "--ihp-sessions", type=positive_int, default=100, help="in-hand sessions to train on"
+    )
+    p.add_argument(
+        "--ihp-epochs", type=positive_int, default=None, help="estimator epochs (its default)"
+    )
     p.add_argument("--tactile", choices=TACTILE_MODES, default="direct")
     p.add_argument("--realism", choices=tuple(RUNGS), default="ideal", help="realism rung")
     p.add_argument("--profile", default="quick", choices=tuple(DP_PROFILES))
-    p.add_argument("--steps", type=int, default=None, help="override the preset's steps")
-    p.add_argument("--n-obs-steps", type=int, default=None)
+    p.add_argument("--steps", type=positive_int, default=None, help="override the preset's steps")
+    p.add_argument("--n-obs-steps", type=positive_int, default=None)
     p.add_argument("--encoder", choices=ENCODER_KINDS, default=None)
     p.add_argument(
         "--action-frame",
@@ -133,8 +140,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--threads", type=int, default=1, help="torch threads for training (1 on a shared machine)"
     )
-    p.add_argument("--max-steps", type=int, default=256, help="env steps per trial")
-    p.add_argument("--spread-samples", type=int, default=8)
+    p.add_argument("--max-steps", type=positive_int, default=256, help="env steps per trial")
+    p.add_argument("--spread-samples", type=positive_int, default=8)
     p.add_argument(
         "--sample-noise",
         choices=SAMPLE_NOISE_MODES,
@@ -160,7 +167,9 @@ def build_parser() -> argparse.ArgumentParser:
         help="collect the demonstrations (and retrain the default estimator) anew, e.g. after "
         "the physics changed; otherwise what OUT holds is reused",
     )
-    p.add_argument("--json", default=None, help="write the figures to this JSON file")
+    p.add_argument(
+        "--json", type=output_file, default=None, help="write the figures to this JSON file"
+    )
     p.add_argument("--name", default=None, help="run folder under OUT/runs (default from args)")
     p.add_argument("--verbose", action="store_true", help="print every trial")
     return p
@@ -340,8 +349,6 @@ def main(argv: list[str] | None = None) -> int:
         print(markdown_table([json.loads(Path(p).read_text()) for p in argv[1:]]))
         return 0
     args = build_parser().parse_args(argv)
-    if args.demos < 1 or args.seeds < 1 or args.heldout < 0:
-        raise SystemExit("--demos and --seeds must be >= 1, --heldout >= 0")
     result = run(args)
     print(format_result(result))
     if args.json:
@@ -352,4 +359,6 @@ def main(argv: list[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    from gromp_envs.cli_errors import run_cli
+
+    sys.exit(run_cli(main, prog="python -m benchmarks.dp_quality"))

@@ -20,11 +20,15 @@ state, so they stay the ceiling there.
 from __future__ import annotations
 
 import argparse
+import sys
 import time
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any
 
 import numpy as np
+
+from gromp_envs.cli_args import positive_int
 
 from .provenance import reports_provenance
 from .runner import predict_actor, run_episode
@@ -272,7 +276,7 @@ def main(argv: list[str] | None = None) -> int:
         prog="python -m benchmarks.experts", description=__doc__.split("\n")[0]
     )
     p.add_argument("--tasks", nargs="+", choices=sorted(TASKS), default=list(TASKS))
-    p.add_argument("--episodes", type=int, default=100)
+    p.add_argument("--episodes", type=positive_int, default=100)
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--styles", nargs="+", choices=EXPERT_STYLES, default=list(EXPERT_STYLES))
     p.add_argument(
@@ -283,6 +287,10 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--realism", choices=sorted(RUNGS), default="ideal", help="realism rung")
     p.add_argument("--tactile", choices=TACTILE_MODES, default=None, help="tactile pipeline")
     args = p.parse_args(argv)
+    if args.collect_dir is not None:
+        root = Path(args.collect_dir)
+        if root.exists() and (not root.is_dir() or any(root.iterdir())):
+            p.error(f"--collect-dir {args.collect_dir!r} is not a fresh folder (absent or empty)")
     env_kwargs = {"realism": args.realism}
     if args.tactile:
         env_kwargs["tactile"] = args.tactile
@@ -310,4 +318,6 @@ def main(argv: list[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    raise SystemExit(main())
+    from gromp_envs.cli_errors import run_cli
+
+    sys.exit(run_cli(main, prog="python -m benchmarks.experts"))

@@ -23,11 +23,14 @@ The registered sensor uses ``gelslim`` on 2 x 2-binned frames (the first row).
 from __future__ import annotations
 
 import argparse
+import sys
 import time
 from typing import Any
 
 import cv2
 import numpy as np
+
+from gromp_envs.cli_args import positive_int
 
 from .provenance import reports_provenance
 from .runner import predict_actor, run_episode
@@ -149,10 +152,8 @@ def main(argv: list[str] | None = None) -> list[dict[str, Any]]:
 
     p = argparse.ArgumentParser(prog="python -m benchmarks.flow_presets", description=__doc__)
     p.add_argument("--task", default="peg", choices=task_names())
-    p.add_argument("--episodes", type=int, default=3, help="episodes per expert style")
+    p.add_argument("--episodes", type=positive_int, default=3, help="episodes per expert style")
     args = p.parse_args(argv)
-    if args.episodes < 1:
-        p.error("--episodes must be >= 1")
     cv2.setNumThreads(1)
     rows = measure(args.task, args.episodes)
     print(table(args.task, rows))
@@ -160,4 +161,6 @@ def main(argv: list[str] | None = None) -> list[dict[str, Any]]:
 
 
 if __name__ == "__main__":
-    main()
+    from gromp_envs.cli_errors import run_cli
+
+    sys.exit(run_cli(main, prog="python -m benchmarks.flow_presets"))

@@ -46,6 +46,7 @@ from typing import Any
 
 import numpy as np
 
+from gromp_envs.cli_args import output_file, positive_int
 from gromp_envs.layout import SHEAR_SHAPE
 from gromp_envs.tasks.registry import task_names
 
@@ -326,21 +327,26 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--data-dir", default="outputs/inhand", help="frames, policies, estimators")
     p.add_argument(
-        "--test-episodes", type=int, default=None, help="test rollouts per kind (default 20)"
+        "--test-episodes",
+        type=positive_int,
+        default=None,
+        help="test rollouts per kind (default 20)",
     )
     p.add_argument(
         "--train-episodes",
-        type=int,
+        type=positive_int,
         default=None,
         help="training rollouts per kind (default: sessions 80, expert kinds 60, dp 20, "
         "gromp-dp 10)",
     )
     p.add_argument("--model", choices=MODEL_KINDS, default="cnn")
     p.add_argument("--dp-dir", default=None, help="a trained Diffusion Policy for dp kinds")
-    p.add_argument("--demos", type=int, default=20, help="demonstrations of the trained DP")
+    p.add_argument(
+        "--demos", type=positive_int, default=20, help="demonstrations of the trained DP"
+    )
     p.add_argument("--dim", type=int, default=None, help="GrOMP dimension (default: prior's)")
     p.add_argument("--variant", default="goal", help="task manifold variant of gromp-dp")
-    p.add_argument("--max-steps", type=int, default=256, help="time limit of DP rollouts")
+    p.add_argument("--max-steps", type=positive_int, default=256, help="time limit of DP rollouts")
     p.add_argument("--fresh", action="store_true", help="record and train everything again")
     p.add_argument(
         "--collect-only", action="store_true", help="record the frames (and the DP), then stop"
@@ -351,15 +357,17 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--retrain", action="store_true", help="train the estimator again")
     p.add_argument("--dataset", default=None, help="--on sessions: .npz / directory / task")
     p.add_argument("--profile", choices=sorted(PROFILES), default="quick")
-    p.add_argument("--samples", type=int, default=None, help="synthetic sample count")
-    p.add_argument("--epochs", type=int, default=None)
+    p.add_argument("--samples", type=positive_int, default=None, help="synthetic sample count")
+    p.add_argument("--epochs", type=positive_int, default=None)
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--input-mode", choices=INPUT_MODES, default=None)
     p.add_argument("--ckpt", default=None, help="evaluate this trained estimator (no training)")
     p.add_argument("--out", default=None, help="save the trained estimator here")
-    p.add_argument("--threads", type=int, default=1, help="torch.set_num_threads")
-    p.add_argument("--latency-iters", type=int, default=500)
-    p.add_argument("--json", default=None, help="also write the results to this JSON file")
+    p.add_argument("--threads", type=positive_int, default=1, help="torch.set_num_threads")
+    p.add_argument("--latency-iters", type=positive_int, default=500)
+    p.add_argument(
+        "--json", type=output_file, default=None, help="also write the results to this JSON file"
+    )
     p.add_argument("--no-progress", action="store_true")
     return p
 
@@ -370,6 +378,10 @@ def main(argv: Sequence[str] | None = None) -> dict[str, Any]:
     args.command = "python -m benchmarks.inhand_eval " + " ".join(
         sys.argv[1:] if argv is None else list(argv)
     )
+    if args.out is not None and args.ckpt is None:
+        from gromp_policies.inhand.checkpoint import check_save_target
+
+        check_save_target(args.out)
     if args.inventory:
         text = inventory(args.data_dir)
         print(text)

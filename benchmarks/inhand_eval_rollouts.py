@@ -175,22 +175,26 @@ def goal_status(task: str, errors: dict[str, float]) -> tuple[bool, str]:
     return ok, text
 
 
-def resolve_policy_dir(path: str | os.PathLike) -> Path:
+def resolve_policy_dir(path: str | os.PathLike, option: str = "--dp-dir") -> Path:
     """The saved Diffusion Policy at ``path``: the policy directory itself, or a training run
     directory (``python -m gromp_policies.diffusion.train --out RUN``) that holds it under
     ``policy/``.
 
+    Args:
+        path: the folder given.
+        option: the command-line option that gave it, for the message.
+
     Raises:
-        FileNotFoundError: naming ``path`` when neither holds a saved policy.
+        FileNotFoundError: naming ``path`` and ``option`` when neither holds a saved policy.
     """
     root = Path(path)
     for candidate in (root, root / "policy"):
         if (candidate / "config.json").is_file():
             return candidate
     raise FileNotFoundError(
-        f"--dp-dir {root}: no saved Diffusion Policy there (no config.json in it or in its "
-        "policy/ folder); pass the folder DiffusionPolicy.save wrote, or leave --dp-dir out "
-        "to train one under --data-dir"
+        f"{option} {root}: no saved Diffusion Policy there (no config.json in it or in its "
+        f"policy/ folder); pass the folder DiffusionPolicy.save wrote, or leave {option} out "
+        "to train one"
     )
 
 

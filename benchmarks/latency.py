@@ -311,5 +311,8 @@ def main(argv: list[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
+    from gromp_envs.cli_errors import run_cli
+
     # Run through the canonical module so that plugins register into the same SECTIONS.
-    sys.exit(importlib.import_module(__spec__.name).main())
+    canonical = importlib.import_module(__spec__.name)
+    sys.exit(run_cli(canonical.main, prog="python -m benchmarks.latency"))

@@ -14,6 +14,7 @@ import sys
 
 import numpy as np
 
+from gromp_envs.cli_args import positive_int
 from gromp_policies.bandit import ManifoldBandit
 from gromp_policies.lie import se3_exp, se3_inv, se3_log
 from gromp_policies.manifold import TaskManifold
@@ -66,9 +67,9 @@ def simulate_bandit(bandit: ManifoldBandit, trials: int, seed: int) -> list[int]
 @reports_provenance
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m benchmarks.manifold_demo", description=__doc__)
-    parser.add_argument("--episodes", type=int, default=20)
-    parser.add_argument("--length", type=int, default=128)
-    parser.add_argument("--trials", type=int, default=240)
+    parser.add_argument("--episodes", type=positive_int, default=20)
+    parser.add_argument("--length", type=positive_int, default=128)
+    parser.add_argument("--trials", type=positive_int, default=240)
     parser.add_argument("--seed", type=int, default=0)
     args = parser.parse_args(argv)
     np.set_printoptions(precision=4, suppress=True)
@@ -113,4 +114,6 @@ def main(argv: list[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    from gromp_envs.cli_errors import run_cli
+
+    sys.exit(run_cli(main, prog="python -m benchmarks.manifold_demo"))

@@ -44,6 +44,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import sys
 import time
 from dataclasses import asdict, dataclass, field
 from typing import Any
@@ -51,6 +52,7 @@ from typing import Any
 import mujoco
 import numpy as np
 
+from gromp_envs.cli_args import output_file
 from gromp_envs.data.schema import EXPERT_STYLES
 
 from .physics_options import PhysicsOptions, parse_physics
@@ -537,7 +539,7 @@ def main(argv: list[str] | None = None) -> list[dict[str, Any]]:
     p.add_argument("--replays", type=int, default=8, help="clean demos replayed open loop")
     p.add_argument("--seeds", type=int, default=3, help="seeds of the creep measurements")
     p.add_argument("--quick", action="store_true", help="smoke run: few episodes and seeds")
-    p.add_argument("--json", help="also write the results to this JSON file")
+    p.add_argument("--json", type=output_file, help="also write the results to this JSON file")
     p.add_argument(
         "--physics",
         nargs="+",
@@ -555,6 +557,11 @@ def main(argv: list[str] | None = None) -> list[dict[str, Any]]:
         args.demos, args.resets, args.replays, args.seeds = 2, 3, 1, 1
     if min(args.demos, args.resets, args.seeds) < 1 or args.replays < 0:
         p.error("--demos, --resets and --seeds must be >= 1, --replays >= 0")
+    if physics.env or physics.option:
+        try:
+            physics.check(TASKS[args.tasks[0]].env_id, tactile="direct")
+        except ValueError as e:
+            p.error(str(e))
     results = []
     t0 = time.perf_counter()
     for task in args.tasks:
@@ -575,4 +582,6 @@ def main(argv: list[str] | None = None) -> list[dict[str, Any]]:
 
 
 if __name__ == "__main__":
-    main()
+    from gromp_envs.cli_errors import run_cli
+
+    sys.exit(run_cli(main, prog="python -m benchmarks.physics_audit"))

@@ -54,13 +54,21 @@ class PhysicsOptions:
         """``gym.make(env_id, **kwargs)`` with this candidate's settings applied.
 
         Raises:
-            ValueError: an option value MuJoCo does not accept (the message names it).
+            ValueError: an env keyword value the env refuses or an option value MuJoCo does
+                not accept (the message names it).
         """
         import gymnasium as gym
 
         import gromp_envs  # noqa: F401 (registers the ids)
 
-        env = gym.make(env_id, **kwargs, **self.env)
+        try:
+            env = gym.make(env_id, **kwargs, **self.env)
+        except TypeError as e:
+            if not self.env:
+                raise
+            raise ValueError(
+                f"physics {self.label()}: {str(e).split(' was raised from ')[0]}"
+            ) from None
         opt = env.unwrapped.model.opt
         for name, value in self.option.items():
             kind = type(getattr(opt, name))
@@ -70,6 +78,15 @@ class PhysicsOptions:
                 env.close()
                 raise ValueError(f"physics option {name}={value!r}: {e}") from None
         return env
+
+    def check(self, env_id: str, **kwargs: Any) -> None:
+        """Build and close one env with these settings, so that a bad value fails before a
+        long run starts.
+
+        Raises:
+            ValueError: as :meth:`make`.
+        """
+        self.make(env_id, **kwargs).close()
 
 
 def parse_physics(assignments: Sequence[str] | None) -> PhysicsOptions:

@@ -64,6 +64,7 @@ import time
 from pathlib import Path
 from typing import Any
 
+from gromp_envs.cli_args import positive_int
 from gromp_envs.configuration import add_set_argument, apply_assignments
 from gromp_policies.manifold import VARIANTS
 
@@ -363,8 +364,10 @@ def main(argv: list[str] | None = None) -> int:
         "--out", type=Path, default=None, help="default outputs/projection-<profile>"
     )
     parser.add_argument("--tasks", nargs="+", choices=sorted(TASK_IDS), default=None)
-    parser.add_argument("--seeds", type=int, default=None, help="trials per cell")
-    parser.add_argument("--workers", type=int, default=1, help="parallel rollout processes")
+    parser.add_argument("--seeds", type=positive_int, default=None, help="trials per cell")
+    parser.add_argument(
+        "--workers", type=positive_int, default=1, help="parallel rollout processes"
+    )
     parser.add_argument("--seed", type=int, default=None, help="base seed (demos and trials)")
     parser.add_argument("--realism", default=None, help="realism rung: ideal, lab or field")
     parser.add_argument(
@@ -405,4 +408,6 @@ def main(argv: list[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    from gromp_envs.cli_errors import run_cli
+
+    sys.exit(run_cli(main, prog="python -m benchmarks.projection_study"))

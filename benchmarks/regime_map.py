@@ -43,6 +43,7 @@ import csv
 import json
 import sys
 from collections import defaultdict
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
@@ -50,6 +51,7 @@ import numpy as np
 
 from benchmarks import stats
 from benchmarks.report import load_rows, paired_table, read_columns, success_table
+from gromp_envs.cli_args import positive_int
 
 from .provenance import reports_provenance
 
@@ -355,13 +357,29 @@ def plot(summary: dict, rungs: list[str], settings: list[str], out: Path) -> lis
     return [success_png, effect_png]
 
 
-def _parse_dirs(items: list[str]) -> dict[tuple[str, str], Path]:
-    out = {}
+def _parse_dirs(items: list[str], rungs: Sequence[str]) -> dict[tuple[str, str], Path]:
+    """``--dir RUNG:SETTING=PATH`` values as ``{(rung, setting): path}``.
+
+    Raises:
+        ValueError: a malformed item, an unknown rung or setting, a pair given twice, or a
+            path that is not a folder.
+    """
+    out: dict[tuple[str, str], Path] = {}
     for item in items:
         key, sep, path = item.partition("=")
         rung, sep2, setting = key.partition(":")
-        if not sep or not sep2 or setting not in SETTINGS:
-            raise ValueError(f"--dir expects RUNG:SETTING=PATH with SETTING in {list(SETTINGS)}")
+        if not sep or not sep2 or not path:
+            raise ValueError(f"--dir expects RUNG:SETTING=PATH, got {item!r}")
+        if rung not in rungs:
+            raise ValueError(f"--dir {item!r}: unknown rung {rung!r}; rungs: {list(rungs)}")
+        if setting not in SETTINGS:
+            raise ValueError(
+                f"--dir {item!r}: unknown setting {setting!r}; settings: {list(SETTINGS)}"
+            )
+        if (rung, setting) in out:
+            raise ValueError(f"--dir {rung}:{setting} given twice")
+        if not Path(path).is_dir():
+            raise ValueError(f"--dir {item!r}: {path!r} is not a sweep folder")
         out[(rung, setting)] = Path(path)
     return out
 
@@ -377,9 +395,9 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--rungs", nargs="+", choices=list(RUNGS), default=list(RUNGS))
     p.add_argument("--settings", nargs="+", choices=list(SETTINGS), default=list(SETTINGS))
     p.add_argument("--tasks", nargs="+", choices=list(task_names()), default=list(task_names()))
-    p.add_argument("--counts", nargs="+", type=int, default=[20])
-    p.add_argument("--trials", type=int, default=20)
-    p.add_argument("--workers", type=int, default=None)
+    p.add_argument("--counts", nargs="+", type=positive_int, default=[20])
+    p.add_argument("--trials", type=positive_int, default=20)
+    p.add_argument("--workers", type=positive_int, default=None)
     p.add_argument("--out", default="outputs/regime-map")
     p.add_argument("--dir", action="append", default=[], metavar="RUNG:SETTING=PATH")
     p.add_argument("--report-only", action="store_true", help="read the sweeps, run none")
@@ -390,13 +408,20 @@ def main(argv: list[str] | None = None) -> int:
         help="report from a regime_trials.csv (e.g. benchmarks/results/regime_trials.csv)",
     )
     args = p.parse_args(argv)
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
     try:
-        given = _parse_dirs(args.dir)
+        given = _parse_dirs(args.dir, list(RUNGS))
     except ValueError as err:
-        print(f"error: {err}", file=sys.stderr)
-        return 2
+        p.error(str(err))
+    unused = [f"{r}:{s}" for r, s in given if r not in args.rungs or s not in args.settings]
+    if unused:
+        p.error(
+            f"--dir {', '.join(unused)}: not among --rungs {args.rungs} / --settings "
+            f"{args.settings}"
+        )
+    out = Path(args.out)
+    if out.exists() and not out.is_dir():
+        p.error(f"--out {str(out)!r} is a file, not a folder")
+    out.mkdir(parents=True, exist_ok=True)
     runs: dict[tuple[str, str], list[dict]] = {}
     if args.trials_file is not None:
         try:
@@ -465,4 +490,6 @@ def main(argv: list[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    raise SystemExit(main())
+    from gromp_envs.cli_errors import run_cli
+
+    sys.exit(run_cli(main, prog="python -m benchmarks.regime_map"))

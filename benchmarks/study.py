@@ -19,6 +19,7 @@ import dataclasses
 import importlib
 import sys
 
+from gromp_envs.cli_args import positive_int
 from gromp_envs.configuration import add_set_argument, apply_assignments
 
 from .provenance import reports_provenance
@@ -33,7 +34,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("name", nargs="?", help="registered study (see --list)")
     p.add_argument("--list", action="store_true", help="list the registered studies")
     p.add_argument("--out", default=None, help="output folder (default outputs/study-NAME)")
-    p.add_argument("--workers", type=int, default=1)
+    p.add_argument("--workers", type=positive_int, default=1)
     p.add_argument(
         "--import",
         dest="modules",
@@ -44,8 +45,6 @@ def main(argv: list[str] | None = None) -> int:
     )
     add_set_argument(p, "episodes=20")
     args = p.parse_args(argv)
-    if args.workers < 1:
-        p.error(f"--workers must be >= 1, got {args.workers}")
     for module in args.modules:
         try:
             importlib.import_module(module)
@@ -81,4 +80,6 @@ def main(argv: list[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    raise SystemExit(main())
+    from gromp_envs.cli_errors import run_cli
+
+    sys.exit(run_cli(main, prog="python -m benchmarks.study"))

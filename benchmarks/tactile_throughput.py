@@ -13,11 +13,13 @@ Usage::
 from __future__ import annotations
 
 import argparse
+import sys
 import time
 
 import cv2
 import numpy as np
 
+from gromp_envs.cli_args import positive_int
 from gromp_envs.tactile import TactileSensor
 from gromp_envs.tactile.scene import PressScene
 from gromp_envs.tactile.sensor import FLOW_BINNING, opencv_threads
@@ -126,8 +128,8 @@ def time_stages(steps: int, repeats: int) -> dict[str, tuple[float, float]]:
 def main(argv: list[str] | None = None) -> None:
     """Print the per-step timings."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--steps", type=int, default=400, help="control steps per repeat")
-    parser.add_argument("--repeats", type=int, default=5, help="best of this many repeats")
+    parser.add_argument("--steps", type=positive_int, default=400, help="control steps per repeat")
+    parser.add_argument("--repeats", type=positive_int, default=5, help="best of this many repeats")
     parser.add_argument(
         "--cv-threads",
         type=int,
@@ -136,8 +138,6 @@ def main(argv: list[str] | None = None) -> None:
         "runs with its cv_threads, by default OpenCV's own setting)",
     )
     args = parser.parse_args(argv)
-    if args.steps < 1 or args.repeats < 1:
-        parser.error("--steps and --repeats must be >= 1")
     if args.cv_threads is not None:
         cv2.setNumThreads(args.cv_threads)
     print(
@@ -155,4 +155,6 @@ def main(argv: list[str] | None = None) -> None:
 
 
 if __name__ == "__main__":
-    main()
+    from gromp_envs.cli_errors import run_cli
+
+    sys.exit(run_cli(main, prog="python -m benchmarks.tactile_throughput"))

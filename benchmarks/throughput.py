@@ -42,6 +42,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import sys
 import time
 from collections.abc import Callable
 from dataclasses import asdict, dataclass
@@ -237,6 +238,8 @@ def main(argv: list[str] | None = None) -> list[Result]:
         parser.error("--cv-threads must be >= 0")
     try:
         env_ids = _resolve(args.tasks)  # before the table's header
+        if physics.env or physics.option:
+            physics.check(env_ids[0], tactile="direct")
     except ValueError as e:
         parser.error(str(e))
     if args.cv_threads:
@@ -293,4 +296,6 @@ def main(argv: list[str] | None = None) -> list[Result]:
 
 
 if __name__ == "__main__":
-    main()
+    from gromp_envs.cli_errors import run_cli
+
+    sys.exit(run_cli(main, prog="python -m benchmarks.throughput"))

@@ -20,6 +20,9 @@ from __future__ import annotations
 
 import argparse
 import os
+import sys
+
+from gromp_envs.cli_args import positive_int
 
 from .provenance import reports_provenance
 
@@ -33,10 +36,10 @@ def main(argv: list[str] | None = None) -> int:
 
     p = argparse.ArgumentParser(prog="python -m benchmarks.train_time", description=__doc__)
     p.add_argument("--profile", default="quick", choices=tuple(DP_PROFILES))
-    p.add_argument("--demos", type=int, default=10, help="synthetic demonstrations")
-    p.add_argument("--length", type=int, default=256, help="steps per demonstration")
-    p.add_argument("--steps", type=int, default=None, help="override the preset's steps")
-    p.add_argument("--threads", type=int, default=1, help="torch CPU threads")
+    p.add_argument("--demos", type=positive_int, default=10, help="synthetic demonstrations")
+    p.add_argument("--length", type=positive_int, default=256, help="steps per demonstration")
+    p.add_argument("--steps", type=positive_int, default=None, help="override the preset's steps")
+    p.add_argument("--threads", type=positive_int, default=1, help="torch CPU threads")
     p.add_argument("--device", default="cpu")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument(
@@ -73,4 +76,6 @@ def main(argv: list[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    raise SystemExit(main())
+    from gromp_envs.cli_errors import run_cli
+
+    sys.exit(run_cli(main, prog="python -m benchmarks.train_time"))

@@ -35,6 +35,7 @@ __all__ = [
     "atomic_savez",
     "atomic_write_bytes",
     "atomic_write_json",
+    "check_replaceable_dir",
     "open_npz",
     "read_json",
     "read_npz",
@@ -180,8 +181,64 @@ def atomic_savez(
                 np.lib.format.write_array(member, np.asanyarray(value), allow_pickle=False)
 
 
+def check_replaceable_dir(
+    path: str | os.PathLike[str],
+    format_name: str,
+    files: Collection[str] = (),
+    what: str = "checkpoint",
+) -> None:
+    """Refuse a destination that replacing whole (:func:`atomic_dir`) would destroy by mistake.
+
+    ``path`` may be absent, an empty folder, or an earlier ``what``: a folder whose
+    ``config.json`` names ``format_name`` as its ``"format"``, or whose entries are all among
+    ``files`` and whose ``config.json`` is missing or unreadable (a damaged checkpoint). Anything
+    else (a readable ``config.json`` of another format included) - a file, a results folder, a
+    home directory - is refused before any work is done or anything is deleted.
+
+    Args:
+        path: the folder a save would replace.
+        format_name: the ``"format"`` value of the checkpoint's ``config.json``.
+        files: the names a checkpoint of this kind holds.
+        what: how to call the checkpoint in the message.
+
+    Raises:
+        FileExistsError: ``path`` is a file, or a non-empty folder that is not a ``what``;
+            the message names the path, what it holds and what to do.
+    """
+    path = Path(path)
+    if not path.exists() and not path.is_symlink():
+        return
+    if not path.is_dir():
+        raise FileExistsError(
+            f"{str(path)!r} is a file, not a {what} folder; saving a {what} there would delete "
+            "it - choose a new or empty folder"
+        )
+    entries = sorted(e.name for e in path.iterdir())
+    if not entries:
+        return
+    try:
+        meta = json.loads((path / "config.json").read_text(encoding="utf-8"))
+    except (OSError, ValueError):  # absent or corrupt: judged by the names alone
+        meta = None
+    if isinstance(meta, dict) and meta.get("format") == format_name:
+        return
+    if meta is None and set(entries) <= set(files):
+        return
+    shown = ", ".join(entries[:3]) + (f", ... ({len(entries)} entries)" if len(entries) > 3 else "")
+    raise FileExistsError(
+        f"{str(path)!r} holds {shown} and is not a {what} (no config.json with format "
+        f"{format_name!r}); saving a {what} there would replace all of it - choose a new or "
+        "empty folder"
+    )
+
+
 @contextlib.contextmanager
-def atomic_dir(path: str | os.PathLike[str]) -> Iterator[Path]:
+def atomic_dir(
+    path: str | os.PathLike[str],
+    format_name: str | None = None,
+    files: Collection[str] = (),
+    what: str = "checkpoint",
+) -> Iterator[Path]:
     """Build a folder under a temporary name next to ``path``; on a clean exit put it in place.
 
     Yields the temporary folder to write into. On success an existing ``path`` is moved
@@ -197,13 +254,23 @@ def atomic_dir(path: str | os.PathLike[str]) -> Iterator[Path]:
 
     Args:
         path: the destination folder; its parent is created if needed.
+        format_name: when given, ``path`` is first checked with :func:`check_replaceable_dir`
+            (with ``files`` and ``what``), so that only an earlier checkpoint of this format is
+            ever replaced; without it any existing ``path`` is replaced.
+        files: the names a checkpoint of this kind holds (see :func:`check_replaceable_dir`).
+        what: how to call the checkpoint in a refusal.
 
     Yields:
         The temporary folder (empty).
+
+    Raises:
+        FileExistsError: from :func:`check_replaceable_dir`, before anything is written.
     """
     import shutil
 
     path = Path(path)
+    if format_name is not None:
+        check_replaceable_dir(path, format_name, files, what)
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = Path(tempfile.mkdtemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp"))
     try:

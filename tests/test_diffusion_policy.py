@@ -199,6 +199,18 @@ def test_save_load_round_trip(policy, episodes, tmp_path):
     assert meta["format_version"] == FORMAT_VERSION
 
 
+def test_save_refuses_a_folder_that_is_not_a_policy_and_keeps_it(policy, tmp_path):
+    work = tmp_path / "experiment"
+    work.mkdir()
+    (work / "results.csv").write_text("hours of rollouts")
+    with pytest.raises(FileExistsError, match="not a Diffusion Policy folder"):
+        policy.save(work)
+    assert (work / "results.csv").read_text() == "hours of rollouts"
+    policy.save(tmp_path / "p")
+    policy.save(tmp_path / "p")  # an earlier policy is replaced
+    assert DiffusionPolicy.load(tmp_path / "p").config == policy.config
+
+
 def test_load_rejects_other_version_and_shapes(policy, tmp_path):
     path = tmp_path / "p"
     policy.save(path)

@@ -243,6 +243,23 @@ def test_predict_rejects_bad_images(trained):
 
 
 # ----------------------------------------------------------------------------- persistence
+def test_save_refuses_a_file_or_foreign_folder_and_keeps_it(trained, tmp_path):
+    est = trained.estimator
+    notes = tmp_path / "notes.txt"
+    notes.write_text("keep")
+    other = tmp_path / "sweep"
+    other.mkdir()
+    (other / "config.json").write_text('{"study": "sweep"}')
+    for target in (notes, other):
+        with pytest.raises(FileExistsError, match="estimator checkpoint"):
+            est.save(target)
+    assert notes.read_text() == "keep"
+    assert (other / "config.json").read_text() == '{"study": "sweep"}'
+    est.save(tmp_path / "ihp")
+    est.save(tmp_path / "ihp")  # its own earlier checkpoint is replaced
+    assert InHandPoseEstimator.load(tmp_path / "ihp").config == est.config
+
+
 def test_save_load_identical_predictions(trained, synthetic, tmp_path):
     est = trained.estimator
     T_nom = nominal_from_T_to(se3_exp(np.array([0.0, 0.5, 0.0, 0.003, 0.0, 0.0])))

@@ -84,6 +84,38 @@ def test_atomic_dir_replaces_a_folder_whole_or_not_at_all(tmp_path):
     assert oct(out.stat().st_mode & 0o777) == oct(0o777 & ~_umask())
 
 
+def test_atomic_dir_with_a_format_replaces_only_an_earlier_checkpoint(tmp_path):
+    from gromp_envs.atomic_files import check_replaceable_dir
+
+    files = ("config.json", "w.bin")
+    results = tmp_path / "results"  # a folder of someone's work, not a checkpoint
+    results.mkdir()
+    (results / "table.csv").write_text("keep me")
+    a_file = tmp_path / "notes.txt"
+    a_file.write_text("keep me too")
+    for target, match in ((results, "table.csv"), (a_file, "is a file")):
+        with pytest.raises(FileExistsError, match=match):
+            with atomic_dir(target, "fmt", files, "demo checkpoint") as d:
+                (d / "w.bin").write_bytes(b"new")
+    assert (results / "table.csv").read_text() == "keep me"
+    assert a_file.read_text() == "keep me too"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["notes.txt", "results"]  # no temp
+    # an earlier checkpoint of this format, an empty folder, a config-less checkpoint: replaced
+    ckpt = tmp_path / "ckpt"
+    ckpt.mkdir()
+    check_replaceable_dir(ckpt, "fmt", files)
+    (ckpt / "config.json").write_text(json.dumps({"format": "fmt"}))
+    (ckpt / "extra.log").write_text("old")
+    with atomic_dir(ckpt, "fmt", files) as d:
+        (d / "w.bin").write_bytes(b"new")
+    assert sorted(p.name for p in ckpt.iterdir()) == ["w.bin"]
+    check_replaceable_dir(ckpt, "fmt", files)  # only checkpoint names: a lost config is fine
+    (ckpt / "config.json").write_text(json.dumps({"format": "other"}))
+    (ckpt / "x").write_text("")
+    with pytest.raises(FileExistsError, match="format 'fmt'"):
+        check_replaceable_dir(ckpt, "fmt", files)
+
+
 def test_atomic_write_json_refuses_nan_on_request_before_writing(tmp_path):
     path = tmp_path / "cell.json"
     atomic_write_json(path, {"a": 1})

@@ -207,7 +207,7 @@ def test_the_study_command_refuses_a_file_out_bad_workers_and_lists_fields(capsy
     assert f"{f} exists and is not a folder" in capsys.readouterr().err
     with pytest.raises(SystemExit):
         study.main(["experts", "--out", str(tmp_path / "o"), "--workers", "0"])
-    assert "--workers must be >= 1, got 0" in capsys.readouterr().err
+    assert "--workers: must be >= 1, got 0" in capsys.readouterr().err
     assert study.main(["experts", "--out", str(tmp_path / "o"), "--set", "tasks=peg"]) == 2
     assert "--set tasks: expected a JSON list" in capsys.readouterr().err
     assert not (tmp_path / "o").exists()

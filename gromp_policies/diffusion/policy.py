@@ -347,10 +347,13 @@ class DiffusionPolicy(PolicyInputsMixin, SamplingMixin, nn.Module):
 
         The folder is written under a temporary name and swapped in whole
         (:func:`gromp_envs.atomic_files.atomic_dir`): an interrupted save leaves the previous policy
-        (or nothing), never a mix of old and new files."""
+        (or nothing), never a mix of old and new files. ``path`` must be new, empty or an earlier
+        policy folder: a file or a folder of other things raises :class:`FileExistsError`
+        before anything is written."""
         from gromp_envs.atomic_files import atomic_dir
 
-        with atomic_dir(path) as tmp:
+        files = (CONFIG_FILE, WEIGHTS_FILE, NORMALIZER_FILE)
+        with atomic_dir(path, FORMAT_NAME, files, "Diffusion Policy folder") as tmp:
             self._write(os.fspath(tmp))
 
     def _write(self, path: str) -> None:

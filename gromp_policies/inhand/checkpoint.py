@@ -45,6 +45,25 @@ CONFIG_FILE = "config.json"
 NORMALIZER_FILE = "normalizer.json"
 WEIGHTS_FILE = "weights.pt"
 REFERENCE_FILE = "reference.npy"
+#: Training history that ``gromp-train-ihp`` writes beside the checkpoint files.
+HISTORY_FILE = "history.json"
+#: Every name a checkpoint folder holds; only such a folder (or an empty one) is replaced.
+CHECKPOINT_FILES = (CONFIG_FILE, NORMALIZER_FILE, WEIGHTS_FILE, REFERENCE_FILE, HISTORY_FILE)
+#: How a checkpoint is called in messages.
+CHECKPOINT_WHAT = "in-hand estimator checkpoint"
+
+
+def check_save_target(path: str | os.PathLike) -> None:
+    """Refuse a save destination that is neither new, empty, nor an earlier estimator checkpoint.
+
+    Commands call it before training so that a mistyped ``--out`` fails at once.
+
+    Raises:
+        FileExistsError: ``path`` is a file or a folder holding anything else (named).
+    """
+    from gromp_envs.atomic_files import check_replaceable_dir
+
+    check_replaceable_dir(path, CHECKPOINT_FORMAT, CHECKPOINT_FILES, CHECKPOINT_WHAT)
 
 
 def write_checkpoint(estimator: InHandPoseEstimator, out: Path) -> None:

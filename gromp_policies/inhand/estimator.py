@@ -450,10 +450,13 @@ class InHandPoseEstimator:
 
         The folder is built under a temporary name and swapped in whole
         (:func:`gromp_envs.atomic_files.atomic_dir`): an interrupted save leaves the previous
-        checkpoint (or nothing), never a mix; anything else in ``path`` is replaced."""
+        checkpoint (or nothing), never a mix. ``path`` must be new, empty or an earlier
+        checkpoint: a file or a folder of other things raises :class:`FileExistsError` before
+        anything is written (see :func:`~gromp_policies.inhand.checkpoint.check_save_target`)."""
         from gromp_envs.atomic_files import atomic_dir
+        from gromp_policies.inhand.checkpoint import CHECKPOINT_FILES, CHECKPOINT_WHAT
 
-        with atomic_dir(path) as tmp:
+        with atomic_dir(path, CHECKPOINT_FORMAT, CHECKPOINT_FILES, CHECKPOINT_WHAT) as tmp:
             self._write(Path(tmp))
         return Path(path)
 

@@ -51,7 +51,7 @@ from gromp_policies.inhand.calibration import SLIP_SHEAR_GAIN_GRID as SLIP_SHEAR
 from gromp_policies.inhand.calibration import SLIP_STD_SCALE_GRID as SLIP_STD_SCALE_GRID
 from gromp_policies.inhand.calibration import SLIP_STD_UNIT as SLIP_STD_UNIT
 from gromp_policies.inhand.calibration import calibrate_filter
-from gromp_policies.inhand.checkpoint import CONFIG_FILE
+from gromp_policies.inhand.checkpoint import CONFIG_FILE, HISTORY_FILE, check_save_target
 from gromp_policies.inhand.config import INPUT_MODES, MODEL_KINDS, IHPConfig
 from gromp_policies.inhand.dataset import (
     InHandDataset,
@@ -75,7 +75,6 @@ from gromp_policies.inhand.nominal import auto_nominal
 _targets = targets_for
 
 #: File with the per-epoch training history, written next to the checkpoint.
-HISTORY_FILE = "history.json"
 #: Batch size used for (no-grad) evaluation passes.
 EVAL_BATCH = 512
 
@@ -411,6 +410,7 @@ def main(argv: Sequence[str] | None = None) -> dict[str, Any]:
     refuse_finished_output(
         args.out, [CONFIG_FILE], overwrite=args.overwrite, what="estimator output folder"
     )
+    check_save_target(args.out)
     if args.dataset is not None:
         dataset = _load_many(args.dataset, args.data_dir)
     else:
