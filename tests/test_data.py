@@ -462,6 +462,23 @@ def test_cli_collects_real_demos_and_inhand(tmp_path, capsys):
     assert set(meta["task"]) == {"peg"} and meta["env_ids"] == ["gromp_envs/PegInsertion-v1"]
 
 
+def test_cli_collects_at_a_realism_rung_under_its_own_id(tmp_path, capsys):
+    from gromp_envs.core.realism import RUNGS
+
+    rung = next(r for r in RUNGS if r != "ideal")
+    args = ["--task", "peg", "--episodes", "1", "--data-dir", str(tmp_path), "--no-progress"]
+    assert collect_main([*args, "--tactile", "direct", "--realism", rung]) == 0
+    ds = f"gromp/peg-insertion/expert-{rung}-v0"
+    ident = open_dataset(ds, data_dir=tmp_path).identity
+    assert ident.realism == rung and ident.env_kwargs == {"tactile": "direct", "realism": rung}
+    assert not (tmp_path / "gromp" / "peg-insertion" / "expert-v0").exists()
+    ideal = gym.make("gromp_envs/PegInsertion-v1", tactile="direct").unwrapped.physics_digest
+    assert ident.physics_digest != ideal  # the rung's settings are in the digest
+    with pytest.raises(SystemExit):
+        collect_main([*args, "--realism", "sky"])
+    assert "invalid choice: 'sky'" in capsys.readouterr().err
+
+
 def test_real_env_collection_is_deterministic_with_tactile_images(tmp_path):
     for name in ("a", "b"):
         collect_demos("usb", 1, seed=3, data_dir=tmp_path / name, tactile_rgb=True, progress=False)

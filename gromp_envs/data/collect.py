@@ -4,14 +4,17 @@ Command line::
 
     python -m gromp_envs.data.collect --task peg --episodes 100 --seed 0 \
         [--data-dir D] [--tactile-rgb] [--tactile flow|direct] [--style clean|kinesthetic] \
-        [--kind demos|inhand] [--resume | --overwrite]
+        [--realism ideal|lab|field] [--kind demos|inhand] [--resume | --overwrite]
 
 Demonstrations (``--kind demos``, the default) go to a Minari dataset
 ``gromp/<task-slug>/expert-v0`` (``expert-rgb-v0`` with ``--tactile-rgb``) under the datasets
 root: ``--data-dir`` if given, else ``$MINARI_DATASETS_PATH``, else ``~/.minari/datasets``
 (Minari's default, so ``minari.load_dataset`` finds it). In this repository use
 ``--data-dir datasets`` (gitignored). ``--kind inhand`` writes the tactile in-hand pose dataset
-(see :mod:`gromp_envs.data.inhand`).
+(see :mod:`gromp_envs.data.inhand`). ``--realism lab`` (or ``field``) records at that rung of
+the realism ladder (:mod:`gromp_envs.core.realism`); its default id carries the rung
+(``gromp/<task-slug>/expert-lab-v0``, ``gromp/inhand/<task-slug>-lab-v0.npz``) so that it never
+meets the ideal dataset.
 
 Seeding: attempt ``k`` of a run with base seed ``s`` resets the env and the expert with seeds
 drawn from ``numpy.random.SeedSequence(s, spawn_key=(k,))``. Only successful attempts
@@ -30,8 +33,7 @@ not, expert style and version, judge version, env keyword arguments, the env's p
 and a SHA-256 digest of every episode; readers given an expected identity refuse a dataset that
 differs.
 
-Size: collection: seeding, recording, identity, resumable collection and its CLI share the per-
-attempt contract.
+The command line is :mod:`gromp_envs.data.collect_cli` (``main`` here runs it).
 """
 
 from __future__ import annotations
@@ -39,7 +41,6 @@ from __future__ import annotations
 import argparse
 import json
 import sys
-import time
 from collections.abc import Callable, Mapping
 from dataclasses import asdict, dataclass
 from pathlib import Path
@@ -47,13 +48,11 @@ from typing import Any
 
 import numpy as np
 
-from gromp_envs.cli_errors import UsageError, run_cli
 from gromp_envs.data.schema import (
     EXPERT_STYLES,
     INFO_SHAPES,
     OBS_SHAPES,
     SCHEMA_VERSION,
-    TASKS,
     DatasetIdentity,
     check_dataset_id,
     check_episode_arrays,
@@ -62,7 +61,6 @@ from gromp_envs.data.schema import (
     split_env_id,
 )
 from gromp_envs.data.writer import PartialStore, collection_lock, partial_dir, publish_dataset
-from gromp_envs.layout import TACTILE_MODES
 
 ExpertFactory = Callable[[Any], Any]
 
@@ -461,122 +459,19 @@ def _package_version() -> str:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(
-        prog="python -m gromp_envs.data.collect",
-        description="Collect GrOMP expert demonstrations or an in-hand pose dataset.",
-    )
-    p.add_argument("--task", required=True, choices=sorted(TASKS), help="assembly task")
-    p.add_argument(
-        "--episodes",
-        type=int,
-        default=100,
-        help="successful demonstrations (demos) or handling sessions (inhand)",
-    )
-    p.add_argument("--seed", type=int, default=0, help="base seed (default 0)")
-    p.add_argument(
-        "--data-dir",
-        default=None,
-        help="datasets root (default: $MINARI_DATASETS_PATH or ~/.minari/datasets)",
-    )
-    p.add_argument("--dataset-id", default=None, help="override the dataset id / output file")
-    p.add_argument(
-        "--tactile-rgb",
-        action="store_true",
-        help="also record raw gel images (demos; always on for inhand)",
-    )
-    p.add_argument(
-        "--tactile",
-        choices=TACTILE_MODES,
-        default=None,
-        help="tactile pipeline of the env (default: the env's, flow)",
-    )
-    p.add_argument(
-        "--style",
-        choices=EXPERT_STYLES,
-        default="clean",
-        help="expert style of the demonstrations (demos only; default clean)",
-    )
-    p.add_argument("--kind", choices=("demos", "inhand"), default="demos")
-    g = p.add_mutually_exclusive_group()
-    g.add_argument("--resume", action="store_true", help="continue an interrupted collection")
-    g.add_argument(
-        "--overwrite",
-        action="store_true",
-        help="discard an interrupted collection / replace an existing dataset",
-    )
-    p.add_argument("--no-progress", action="store_true", help="disable the progress bar")
-    return p
+    """The command line's parser (:mod:`gromp_envs.data.collect_cli`)."""
+    from gromp_envs.data.collect_cli import build_parser as _build
 
-
-def _check_args(args: argparse.Namespace) -> None:
-    """Validate every argument before anything is built or collected (one-line errors)."""
-    if args.episodes < 1:
-        raise UsageError(f"--episodes must be >= 1, got {args.episodes}")
-    if args.seed < 0:
-        raise UsageError(f"--seed must be >= 0, got {args.seed}")
-    if args.data_dir is not None and Path(args.data_dir).expanduser().is_file():
-        raise UsageError(f"--data-dir {args.data_dir!r} is a file, not a folder")
-    if args.dataset_id is not None:
-        if args.kind == "demos":
-            check_dataset_id(args.dataset_id, "--dataset-id")
-        elif not str(args.dataset_id).endswith(".npz") or Path(args.dataset_id).is_dir():
-            raise UsageError(
-                f"--dataset-id {args.dataset_id!r}: an in-hand dataset is an .npz file path"
-            )
-    if args.kind == "inhand" and args.style != "clean":
-        raise UsageError("--style applies to demonstrations (--kind demos) only")
-
-
-def _main(argv: list[str] | None) -> int:
-    args = build_parser().parse_args(argv)
-    _check_args(args)
-    start = time.perf_counter()
-    try:
-        if args.kind == "demos":
-            summary = collect_demos(
-                args.task,
-                args.episodes,
-                args.seed,
-                data_dir=args.data_dir,
-                dataset_id=args.dataset_id,
-                tactile_rgb=args.tactile_rgb,
-                style=args.style,
-                resume=args.resume,
-                overwrite=args.overwrite,
-                env_kwargs={"tactile": args.tactile} if args.tactile else None,
-                progress=not args.no_progress,
-            )
-            print(summary.format())
-        else:
-            from gromp_envs.data.inhand import collect_inhand
-
-            isum = collect_inhand(
-                args.task,
-                args.episodes,
-                args.seed,
-                data_dir=args.data_dir,
-                path=args.dataset_id,
-                resume=args.resume,
-                overwrite=args.overwrite,
-                env_kwargs={"tactile": args.tactile} if args.tactile else None,
-                progress=not args.no_progress,
-            )
-            print(isum.format())
-    except RuntimeError as err:  # the expert failed too often: reported like a user error
-        raise UsageError(str(err)) from None
-    print(f"done in {time.perf_counter() - start:.1f} s")
-    return 0
+    return _build()
 
 
 def main(argv: list[str] | None = None) -> int:
-    """Command line; returns the exit status (2 with one line on stderr for a user error,
-    130 when interrupted; finished episodes are kept for ``--resume``)."""
-    return run_cli(
-        _main,
-        argv,
-        prog="python -m gromp_envs.data.collect",
-        interrupted="finished episodes are kept; rerun with --resume to continue",
-    )
+    """Command line (``gromp-collect``, :mod:`gromp_envs.data.collect_cli`); returns the exit
+    status (2 with one line on stderr for a user error, 130 when interrupted; finished episodes
+    are kept for ``--resume``)."""
+    from gromp_envs.data.collect_cli import main as _main
+
+    return _main(argv)
 
 
 def summary_dict(summary: CollectionSummary) -> dict[str, Any]:
