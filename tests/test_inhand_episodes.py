@@ -103,6 +103,13 @@ def test_estimator_requires_shear_when_it_reads_it(trained_cnn, sequences):
         est.estimate_se2({"tactile_rgb": sequences.images[0]})
     with pytest.raises(ValueError, match="tactile_rgb"):
         est.estimate_episode({"shear": sequences.shear[:3]})
+    bad = np.array(sequences.shear[0], copy=True)
+    bad[1, 2, 3] = np.nan
+    before = est.estimate_se2(_obs(sequences, 0))
+    with pytest.raises(ValueError, match="shear holds 1 NaN"):
+        est.estimate_se2({"tactile_rgb": sequences.images[1], "shear": bad})
+    # the refused frame left the track as it was: the next good frame continues it
+    np.testing.assert_array_equal(est.estimate_se2(_obs(sequences, 0)), before)
 
 
 def test_filtered_checkpoint_round_trip(trained_cnn, sequences, tmp_path):

@@ -156,13 +156,21 @@ def preprocess_tactile(
 
 
 def check_shear(shear: ArrayLike) -> NDArray[np.float32]:
-    """Validate shear fields ``(..., 4, 13, 18)`` (mm) and return them as float32."""
+    """Validate shear fields ``(..., 4, 13, 18)`` (mm) and return them as float32.
+
+    Raises:
+        ValueError: a wrong shape or dtype, or a NaN / infinite value (the count is named; an
+            estimate from it would be NaN and reach the robot's commands).
+    """
     arr = np.asarray(shear)
     if arr.shape[-3:] != SHEAR_SHAPE or not np.issubdtype(arr.dtype, np.floating):
         raise ValueError(
             f"shear must be float (..., 4, 13, 18) (the env's obs['shear']), got "
             f"{arr.shape} {arr.dtype}"
         )
+    bad = arr.size - int(np.count_nonzero(np.isfinite(arr)))
+    if bad:
+        raise ValueError(f"shear holds {bad} NaN or infinite value(s) of {arr.size}")
     return arr.astype(np.float32, copy=False)
 
 

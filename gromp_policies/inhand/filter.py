@@ -469,6 +469,8 @@ def _check_shear(shear: ArrayLike, name: str) -> NDArray[np.float64]:
     a = np.asarray(shear, dtype=np.float64)
     if a.shape[-3:] != SHEAR_SHAPE:
         raise ValueError(f"{name} must be (..., 4, 13, 18) (the env's obs['shear']), got {a.shape}")
+    if not np.isfinite(a).all():
+        raise ValueError(f"{name} holds NaN or infinite values")
     return a
 
 
