@@ -28,6 +28,7 @@ def _check_info(info: dict) -> None:
         assert np.allclose(info[key][3], [0, 0, 0, 1])
     assert info["inhand_se2"].shape == (3,) and info["inhand_se2"].dtype == np.float64
     assert isinstance(info["is_success"], bool)
+    assert isinstance(info["object_lost"], bool)  # in the reset's info too: the same keys
     np.testing.assert_allclose(info["T_so"], info["T_st"] @ info["T_to"], atol=1e-9)
 
 

@@ -185,7 +185,8 @@ class TaskHooks:
         return obs
 
     def _get_info(self, success: bool) -> dict[str, Any]:
-        """Hook: ``info`` with the ground-truth frames, in-hand pose and success flag."""
+        """Hook: ``info`` with the ground-truth frames, in-hand pose and success flag, and
+        ``object_lost`` false (the step sets it; reset and a physics error report false)."""
         T_st = self.physics.tool_pose()
         T_so = self.physics.object_pose()
         # T_st^-1 T_so written out (not geometry.inhand_pose, the read-out's formula): the two
@@ -200,6 +201,7 @@ class TaskHooks:
             "T_to": T_to,
             "inhand_se2": matrix_to_inhand_se2(T_to),
             "is_success": bool(success),
+            "object_lost": False,
         }
         info.update(self._task_info())
         return info
