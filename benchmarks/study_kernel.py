@@ -135,8 +135,11 @@ def register_study(study: Study) -> Study:
 
 
 def _load_registry() -> None:
+    from gromp_envs.plugins import STUDY_GROUP, load_plugins
+
     for module in STUDY_MODULES:
         importlib.import_module(module)
+    load_plugins(STUDY_GROUP)  # studies of installed packages (entry points)
 
 
 def study_names() -> list[str]:

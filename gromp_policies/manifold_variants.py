@@ -135,6 +135,13 @@ for _spec in BUILTIN_VARIANTS:
 VARIANTS: tuple[str, ...] = tuple(s.name for s in BUILTIN_VARIANTS)
 
 
+def _load_plugin_variants() -> None:
+    """Variants of installed packages (entry-point group ``gromp_gym.variants``)."""
+    from gromp_envs.plugins import VARIANT_GROUP, load_plugins
+
+    load_plugins(VARIANT_GROUP)
+
+
 def variant_names() -> tuple[str, ...]:
     """Every registered variant's name, in registration order."""
     return tuple(_REGISTRY)
@@ -149,3 +156,6 @@ def get_variant(name: Any) -> ManifoldVariant:
     if not isinstance(name, str) or name not in _REGISTRY:
         raise ValueError(f"unknown manifold variant {name!r}; choose from {list(_REGISTRY)}")
     return _REGISTRY[name]
+
+
+_load_plugin_variants()
