@@ -191,9 +191,9 @@ def check_replaceable_dir(
 
     ``path`` may be absent, an empty folder, or an earlier ``what``: a folder whose
     ``config.json`` names ``format_name`` as its ``"format"``, or whose entries are all among
-    ``files`` and whose ``config.json`` is missing or unreadable (a damaged checkpoint). Anything
-    else (a readable ``config.json`` of another format included) - a file, a results folder, a
-    home directory - is refused before any work is done or anything is deleted.
+    ``files`` and whose ``config.json`` is missing, unreadable or not a JSON object (a damaged
+    checkpoint). Anything else - a file, a results folder, a home directory, a ``config.json``
+    object of another format - is refused before any work is done or anything is deleted.
 
     Args:
         path: the folder a save would replace.
@@ -222,8 +222,8 @@ def check_replaceable_dir(
         meta = None
     if isinstance(meta, dict) and meta.get("format") == format_name:
         return
-    if meta is None and set(entries) <= set(files):
-        return
+    if not isinstance(meta, dict) and set(entries) <= set(files):
+        return  # a damaged checkpoint: its config unreadable or not an object
     shown = ", ".join(entries[:3]) + (f", ... ({len(entries)} entries)" if len(entries) > 3 else "")
     raise FileExistsError(
         f"{str(path)!r} holds {shown} and is not a {what} (no config.json with format "

@@ -110,7 +110,11 @@ def test_atomic_dir_with_a_format_replaces_only_an_earlier_checkpoint(tmp_path):
         (d / "w.bin").write_bytes(b"new")
     assert sorted(p.name for p in ckpt.iterdir()) == ["w.bin"]
     check_replaceable_dir(ckpt, "fmt", files)  # only checkpoint names: a lost config is fine
+    (ckpt / "config.json").write_text("[1, 2")  # a damaged config: still a checkpoint
+    check_replaceable_dir(ckpt, "fmt", files)
     (ckpt / "config.json").write_text(json.dumps({"format": "other"}))
+    with pytest.raises(FileExistsError, match="format 'fmt'"):
+        check_replaceable_dir(ckpt, "fmt", files)  # another tool's config of the same name
     (ckpt / "x").write_text("")
     with pytest.raises(FileExistsError, match="format 'fmt'"):
         check_replaceable_dir(ckpt, "fmt", files)
