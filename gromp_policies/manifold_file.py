@@ -191,8 +191,12 @@ class ManifoldFileMethods:
         try:
             # the file is opened here so that it is closed when numpy refuses it (np.load on a
             # path leaves the file open on a corrupt zip)
-            with open(path, "rb") as fh, np.load(fh, allow_pickle=False) as z:
-                data = {k: z[k] for k in z.files}
+            with open(path, "rb") as fh:
+                z = np.load(fh, allow_pickle=False)
+                if not isinstance(z, np.lib.npyio.NpzFile):  # a bare .npy array
+                    raise ValueError("an array file, not an .npz archive")
+                with z:
+                    data = {k: z[k] for k in z.files}
         except FileNotFoundError:
             raise
         except (zipfile.BadZipFile, OSError, EOFError, ValueError, KeyError) as e:

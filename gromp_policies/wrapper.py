@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import copy
 import warnings
+import weakref
 from typing import Any, SupportsFloat
 
 import gymnasium as gym
@@ -45,7 +46,12 @@ from gromp_policies.wrapper_checks import RESIDUAL_WARN_FACTOR as RESIDUAL_WARN_
 from gromp_policies.wrapper_checks import ManifoldMismatchWarning as ManifoldMismatchWarning
 from gromp_policies.wrapper_checks import UnrecordedEpisodeWarning as UnrecordedEpisodeWarning
 from gromp_policies.wrapper_checks import check_made_for as check_made_for
-from gromp_policies.wrapper_checks import check_wrapper_args, env_identity, warn_if_foreign
+from gromp_policies.wrapper_checks import (
+    check_wrapper_args,
+    env_identity,
+    own_action_space,
+    warn_if_foreign,
+)
 from gromp_policies.wrapper_inhand import DEFAULT_STD_GATE, estimator_gate, gated_correction
 from gromp_policies.wrapper_inhand import InHandEstimator as InHandEstimator
 
@@ -53,12 +59,37 @@ from gromp_policies.wrapper_inhand import InHandEstimator as InHandEstimator
 _env_identity = env_identity
 
 
+class _CopiedPerWrapper:
+    """A bandit or estimator as recorded in the spec: every wrapper built from the spec
+    (``gym.make(env.spec)``, ``gym.make_vec``) starts from its own deep copy of it."""
+
+    __slots__ = ("obj",)
+
+    def __init__(self, obj: Any) -> None:
+        self.obj = obj
+
+    def __repr__(self) -> str:
+        return f"<a copy per wrapper of {self.obj!r}>"
+
+
 def _copy_or_share(obj: Any) -> Any:
-    """A deep copy of ``obj`` for a re-created wrapper, or ``obj`` itself if it cannot be copied."""
+    """What the spec records of ``obj``: a deep copy of it now, handed out as a fresh copy per
+    re-created wrapper, or ``obj`` itself (shared) if it cannot be copied."""
+    if obj is None or isinstance(obj, str):
+        return obj
     try:
-        return copy.deepcopy(obj)
+        return _CopiedPerWrapper(copy.deepcopy(obj))
     except Exception:  # e.g. an estimator holding a lock or an open file
         return obj
+
+
+def _own(obj: Any) -> Any:
+    """A constructor argument, with a spec's recorded copy turned into this wrapper's own."""
+    return copy.deepcopy(obj.obj) if isinstance(obj, _CopiedPerWrapper) else obj
+
+
+#: The wrapper running an episode with each bandit (by ``id``): one bandit, one episode at a time.
+_BANDIT_HOLDERS: dict[int, weakref.ref] = {}
 
 
 class GrOMPWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
@@ -142,7 +173,9 @@ class GrOMPWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
     (:class:`gymnasium.utils.RecordConstructorArgs`), so ``env.spec`` can re-create it (as
     ``gymnasium.utils.env_checker.check_env`` does). A re-created wrapper shares the (read-only)
     ``manifold`` and gets its own copies of ``bandit`` and ``inhand`` as they were when this
-    one was built (an estimator that cannot be deep-copied is shared).
+    one was built (an estimator that cannot be deep-copied is shared); so do the envs of
+    ``gym.make_vec(env.spec, ...)``. One bandit runs one episode at a time: a wrapper whose
+    bandit is mid-episode in another wrapper refuses to reset.
 
     Args:
         env: env following the GrOMP contract, with a ``Box(9,)`` pose9 action space, or a
@@ -164,7 +197,8 @@ class GrOMPWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
             the attributes above), ``manifold`` / ``bandit`` have the wrong type, or ``inhand``
             is neither ``"oracle"`` nor callable.
         ValueError: if both ``bandit`` and ``dim`` are given, ``dim`` is out of range, ``frame``
-            is unknown or differs from the manifold's.
+            is unknown or differs from the manifold's, or a wrapper inside changed the action
+            bounds (``RescaleAction``: it belongs outside GrOMPWrapper; ``ClipAction`` is fine).
 
     Example:
         >>> import numpy as np
@@ -191,7 +225,7 @@ class GrOMPWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         inhand_every: int = 1,
         std_gate: ArrayLike | None = DEFAULT_STD_GATE,
     ) -> None:
-        space = env.action_space
+        bandit, inhand = _own(bandit), _own(inhand)
         delta, dim, std_gate = check_wrapper_args(
             env, manifold, bandit, dim, inhand, frame, inhand_every, std_gate
         )
@@ -227,8 +261,9 @@ class GrOMPWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         self._last_obs: Any = None
         self._last_info: dict[str, Any] | None = None
         self._episode_open = False  # an episode is running and its outcome not yet recorded
-        self._low = space.low.astype(np.float64)
-        self._high = space.high.astype(np.float64)
+        bounds = own_action_space(env)  # the env's own: an inner ClipAction unbounds the outer
+        self._low = bounds.low.astype(np.float64)
+        self._high = bounds.high.astype(np.float64)
 
     # ------------------------------------------------------------------ properties
 
@@ -447,6 +482,7 @@ class GrOMPWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         if callable(reset_inhand):
             reset_inhand()
         if self.bandit is not None:
+            self._hold_bandit()
             # An episode left unfinished has no outcome: it is not recorded (select() then
             # keeps the running arm).
             self._dim = self.bandit.select()
@@ -503,6 +539,30 @@ class GrOMPWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
                 raise ValueError("GrOMPWrapper with a bandit needs info['is_success'] from the env")
             self.end_episode(bool(info.get("is_success", False)))
         return obs, reward, terminated, truncated, info
+
+    def _hold_bandit(self) -> None:
+        """Take the bandit for this wrapper's next episode; refuse one that another live
+        wrapper is running an episode with (its outcome would be recorded against this one's
+        selection, or ``record()`` called twice)."""
+        key = id(self.bandit)
+        ref = _BANDIT_HOLDERS.get(key)
+        other = ref() if ref is not None else None
+        if other is not None and other is not self and other._episode_open:
+            if getattr(other, "bandit", None) is self.bandit:
+                raise RuntimeError(
+                    "this ManifoldBandit is running an episode of another GrOMPWrapper: a "
+                    "bandit learns from one episode at a time. Give each env its own bandit "
+                    "(copy.deepcopy(bandit), or build the envs from one wrapper's env.spec, "
+                    "which copies it), or end the other episode first (end_episode())"
+                )
+        for k in [k for k, r in _BANDIT_HOLDERS.items() if r() is None]:
+            del _BANDIT_HOLDERS[k]
+        _BANDIT_HOLDERS[key] = weakref.ref(self)
+
+    def close(self) -> None:
+        """Close the inner env; an open episode ends unrecorded (its bandit is free again)."""
+        self._episode_open = False
+        super().close()
 
     def end_episode(self, success: bool | None = None) -> None:
         """End the running episode and give the bandit its outcome: ``success``, or when

@@ -71,6 +71,16 @@ def check_made_for(env: gym.Env, metadata: Any, what: str) -> None:
         )
 
 
+def own_action_space(env: gym.Env) -> spaces.Space:
+    """The action space of ``env.unwrapped`` when it is a Box of the outer space's shape (the
+    coordinates GrOMP projects in, and the bounds it clips to), else ``env.action_space``."""
+    space = env.action_space
+    inner = getattr(env.unwrapped, "action_space", space)
+    if isinstance(inner, spaces.Box) and inner.shape == getattr(space, "shape", None):
+        return inner
+    return space
+
+
 def check_wrapper_args(
     env: gym.Env,
     manifold: TaskManifold,
@@ -89,6 +99,18 @@ def check_wrapper_args(
     if not isinstance(space, spaces.Box) or space.shape not in ((9,), (6,)):
         raise TypeError(
             f"GrOMPWrapper needs a Box(9,) pose9 or a Box(6,) delta action space, got {space!r}"
+        )
+    inner = own_action_space(env)
+    unbounded = not (np.isfinite(space.low).any() or np.isfinite(space.high).any())  # ClipAction
+    if (
+        inner is not space
+        and not unbounded
+        and not (np.array_equal(inner.low, space.low) and np.array_equal(inner.high, space.high))
+    ):
+        raise ValueError(
+            "GrOMPWrapper projects poses in the env's own action coordinates, but a wrapper "
+            "inside it changed the action bounds (e.g. RescaleAction): put that wrapper outside "
+            "GrOMPWrapper, around it"
         )
     delta = space.shape == (6,)
     if delta:

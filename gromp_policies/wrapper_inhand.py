@@ -31,14 +31,29 @@ def estimator_gate(
 ) -> NDArray[np.bool_] | None:
     """The in-hand directions (y, z, theta) whose last reported standard deviation exceeds
     ``std_gate``, or None (none does, no gate, or ``inhand="oracle"`` / an estimator without
-    ``last_std``). Call it after the estimator was evaluated on the current observation."""
+    ``last_std``). Call it after the estimator was evaluated on the current observation.
+
+    ``last_std`` is ``(3,)`` (or longer: its first three entries are read) or a scalar for all
+    three; a NaN or infinite entry is an estimate of unknown quality and is gated.
+
+    Raises:
+        ValueError: a ``last_std`` of another size, or negative.
+    """
     std = None if inhand == "oracle" else getattr(inhand, "last_std", None)
     if std_gate is None or std is None:
         return None
-    std = np.asarray(std, dtype=np.float64).reshape(-1)[:3]
-    if std.shape != (3,) or not np.isfinite(std).all():
-        return None
-    gate = std > np.asarray(std_gate)
+    std = np.asarray(std, dtype=np.float64).reshape(-1)
+    if std.size == 1:
+        std = np.repeat(std, 3)
+    if std.size < 3:
+        raise ValueError(
+            f"the in-hand estimator's last_std must be (3,) (y, z, theta) or a scalar, got "
+            f"{std.size} value(s)"
+        )
+    std = std[:3]
+    if (std < 0).any():
+        raise ValueError(f"the in-hand estimator's last_std is negative: {std.tolist()}")
+    gate = ~np.isfinite(std) | (std > np.asarray(std_gate))
     return gate if gate.any() else None
 
 

@@ -84,6 +84,16 @@ def test_contract_spaces_and_info(env_id):
 
 
 @pytest.mark.parametrize("env_id", ENV_IDS)
+def test_reset_and_step_infos_have_the_same_keys(env_id):
+    for dense in (False, True):
+        env = gym.make(env_id, tactile="direct", dense_reward=dense)
+        obs, info = env.reset(seed=0)
+        step_info = env.step(_hold_action(obs))[4]
+        assert set(info) == set(step_info), (dense, set(info) ^ set(step_info))
+        env.close()
+
+
+@pytest.mark.parametrize("env_id", ENV_IDS)
 def test_handoff_grasp_holds_when_hand_holds_still(env_id):
     env = gym.make(env_id, tactile="direct")
     obs, info0 = env.reset(seed=7)
@@ -139,6 +149,10 @@ def test_pickle_roundtrip_continues_identically(env_id):
     action[2] -= 0.003
     env.step(action)
     clone = pickle.loads(pickle.dumps(env))
+    # before its next step the copy reads out (and renders) what the original does
+    for name in ("xpos", "xquat", "geom_xpos", "geom_xmat", "site_xpos", "qacc_warmstart"):
+        np.testing.assert_array_equal(getattr(clone.data, name), getattr(env.data, name), name)
+    assert clone.data.ncon == env.data.ncon
     o1, r1, t1, tr1, i1 = env.step(action)
     o2, r2, t2, tr2, i2 = clone.step(action)
     np.testing.assert_array_equal(o1["proprio"], o2["proprio"])

@@ -626,3 +626,15 @@ def test_sweep_names_a_corrupt_cell_file(tmp_path, capsys):
         with pytest.raises(ValueError, match=f"{cell}: corrupt sweep cell"):
             reader(tmp_path)
     assert cell.read_text() == '{"rows": [1, 2'
+
+
+def test_npz_loaders_name_a_bare_npy_array_file(tmp_path):
+    from gromp_envs.data.inhand import load_inhand
+    from gromp_policies.manifold import TaskManifold
+
+    path = tmp_path / "arr.npy"
+    np.save(path, np.zeros(3))
+    with pytest.raises(ValueError, match="not a readable task-manifold .npz file"):
+        TaskManifold.load(path)
+    with pytest.raises(ValueError, match="not an npz archive"):
+        load_inhand(path)

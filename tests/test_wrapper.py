@@ -445,6 +445,39 @@ def test_std_gate_leaves_unresolved_directions_alone(manifold):
         GrOMPWrapper(make_env(), manifold, dim=1, std_gate=(1e-3, 0.0, 1.0))
 
 
+def test_std_gate_treats_an_unknown_uncertainty_as_unresolved(manifold):
+    def corrections(std):
+        env = GrOMPWrapper(make_env(slip_std=0.0), manifold, dim=1, inhand=CountingEstimator())
+        env.inhand.last_std = std
+        env.reset(seed=1)
+        action = env.unwrapped.expert_action().astype(np.float64)
+        action[:3] += [0.004, 0.006, -0.003]
+        info = env.step(action)[4]
+        sent = pose9_to_matrix(info["gromp"]["projected_action"].astype(np.float64))
+        return se3_inv(pose9_to_matrix(action)) @ sent
+
+    sure = corrections(np.array([1e-4, 1e-4, 1e-3]))
+    blind = corrections(np.array([5e-3, 5e-3, 1.0]))  # every direction above the gate
+    assert abs(sure[1, 3]) > 1e-4
+    for std in ([np.inf] * 3, [np.nan] * 3, 1.0):  # infinite, unknown, a scalar for all three
+        np.testing.assert_allclose(corrections(np.array(std))[:3, 3], blind[:3, 3], atol=1e-9)
+    np.testing.assert_allclose(corrections(1e-5)[:3, 3], sure[:3, 3], atol=1e-9)
+    for bad, match in (([1e-4, 1e-4], "must be \\(3,\\)"), ([-1.0, 0, 0], "negative")):
+        with pytest.raises(ValueError, match=match):
+            corrections(np.array(bad))
+
+
+def test_an_action_wrapper_inside_that_changes_the_bounds_is_refused(manifold):
+    from gymnasium.wrappers import ClipAction, RescaleAction
+
+    with pytest.raises(ValueError, match="RescaleAction\\): put that wrapper outside"):
+        GrOMPWrapper(RescaleAction(make_env(), 0.0, 1.0), manifold, dim=1)
+    GrOMPWrapper(ClipAction(make_env()), manifold, dim=1)  # same bounds: fine
+    outside = RescaleAction(GrOMPWrapper(make_env(), manifold, dim=1), 0.0, 1.0)
+    outside.reset(seed=0)
+    outside.step((outside.unwrapped.expert_action() + 1.0) / 2.0)  # [-1, 1] -> [0, 1]
+
+
 def test_a_manifold_of_another_task_or_env_is_refused_naming_both():
     import gromp_envs  # noqa: F401
 

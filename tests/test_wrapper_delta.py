@@ -172,7 +172,48 @@ def test_recorded_arguments_copy_the_bandit(line_manifold):
     env = GrOMPWrapper(TimeLimit(FakeAssemblyEnv(), 4), line_manifold, bandit=bandit)
     saved = env._saved_kwargs
     assert saved["manifold"] is line_manifold
-    assert saved["bandit"] is not bandit and isinstance(saved["bandit"], ManifoldBandit)
+    assert saved["bandit"].obj is not bandit and isinstance(saved["bandit"].obj, ManifoldBandit)
+    # every env built from the spec learns with its own bandit, starting from the recorded one
+    a, b = (GrOMPWrapper(TimeLimit(FakeAssemblyEnv(), 4), **saved) for _ in range(2))
+    assert a.bandit is not b.bandit and a.bandit is not saved["bandit"].obj
+    assert a.bandit.state_dict() == b.bandit.state_dict() == bandit.state_dict()
+
+
+def test_a_vector_env_from_the_spec_runs_one_bandit_per_env(line_manifold):
+    from gromp_policies.bandit import ManifoldBandit
+
+    bandit = ManifoldBandit.from_manifold(line_manifold, seed=0)
+    gym.register("gromp_tests/FakeAssembly-v0", entry_point=FakeAssemblyEnv, max_episode_steps=3)
+    try:
+        env = GrOMPWrapper(gym.make("gromp_tests/FakeAssembly-v0"), line_manifold, bandit=bandit)
+        vec = gym.make_vec(env.spec, num_envs=2, vectorization_mode="sync")
+        obs, _ = vec.reset(seed=0)
+        for _ in range(7):  # two episode ends per env: each records into its own bandit
+            obs, *_ = vec.step(vec.action_space.sample())
+        bandits = [e.bandit for e in vec.envs]
+        assert bandits[0] is not bandits[1]
+        assert [len(b.updates) for b in bandits] == [2, 2]
+        assert bandit.updates == []  # the one passed in is the template, untouched
+        vec.close()
+    finally:
+        gym.registry.pop("gromp_tests/FakeAssembly-v0")
+
+
+def test_one_bandit_shared_by_two_running_wrappers_is_refused(line_manifold):
+    from gromp_policies.bandit import ManifoldBandit
+
+    bandit = ManifoldBandit.from_manifold(line_manifold, seed=0)
+    a, b = (
+        GrOMPWrapper(TimeLimit(FakeAssemblyEnv(), 4), line_manifold, bandit=bandit)
+        for _ in range(2)
+    )
+    a.reset(seed=0)
+    with pytest.raises(RuntimeError, match="running an episode of another GrOMPWrapper"):
+        b.reset(seed=1)
+    a.end_episode(False)
+    b.reset(seed=1)  # one at a time is how a bandit learns: fine
+    b.close()
+    a.reset(seed=2)  # b closed: its episode ended unrecorded
 
 
 def _expert_object_poses(env_id: str, episodes: int) -> list[np.ndarray]:

@@ -447,7 +447,8 @@ class GrompEnv(
         self._after_reset()
         if self.render_mode == "human":
             self._render_human()
-        return self._get_obs(), self._get_info(False)
+        # with the dense reward terms of the reset state: the same info keys as after a step
+        return self._get_obs(), {**self._get_info(False), **self._get_rew(False)[1]}
 
     def step(
         self, action: np.ndarray

@@ -3,8 +3,8 @@
 :class:`EnvState` is the part of :class:`~gromp_envs.core.base.GrompEnv` that identifies and
 copies its state: ``physics_digest`` (the fingerprint that datasets, cached rollouts and
 results record) with :func:`source_digest` over the simulation's source files, and pickling by
-constructor arguments plus the full MuJoCo integration state, so a copy continues
-bit-identically.
+constructor arguments plus the whole MuJoCo ``MjData`` (state and derived quantities), so a
+copy continues bit-identically and renders the same frame.
 """
 
 from __future__ import annotations
@@ -101,9 +101,6 @@ class EnvState:
         return config
 
     def __getstate__(self) -> dict[str, Any]:
-        size = mujoco.mj_stateSize(self.model, mujoco.mjtState.mjSTATE_INTEGRATION)
-        state = np.zeros(size)
-        mujoco.mj_getState(self.model, self.data, state, mujoco.mjtState.mjSTATE_INTEGRATION)
         hook = getattr(self.tactile, "frame_hook", None)
         if hook is not None:  # re-attached to the restored episode on load
             self.tactile.frame_hook = None
@@ -122,7 +119,9 @@ class EnvState:
             )
         return {
             "init_args": self._init_args,
-            "physics_state": state,
+            # the whole MjData, derived quantities included (body and geom poses, contacts),
+            # so that a copy renders and reads out what the original does before its next step
+            "data": self.data,
             "target": self._target,
             "np_random": self._np_random,
             "np_random_seed": getattr(self, "_np_random_seed", None),
@@ -142,10 +141,13 @@ class EnvState:
             self._set_fixture(*state["fixture"])
             if self._fixture_offset_active():
                 self._fixture_moved()
-        mujoco.mj_setState(
-            self.model, self.data, state["physics_state"], mujoco.mjtState.mjSTATE_INTEGRATION
-        )
-        mujoco.mj_forward(self.model, self.data)
+        if "data" in state:
+            mujoco.mj_copyData(self.data, self.model, state["data"])
+        else:  # pickled before the whole MjData was kept: the integration state
+            mujoco.mj_setState(
+                self.model, self.data, state["physics_state"], mujoco.mjtState.mjSTATE_INTEGRATION
+            )
+            mujoco.mj_forward(self.model, self.data)
         self._physics_error = state.get("physics_error")
         self._target = state["target"]
         self._np_random = state["np_random"]

@@ -162,8 +162,10 @@ def load_inhand(
     from gromp_envs.data.reader import check_env_version
 
     p = _resolve_inhand_path(path, data_dir)
+    from gromp_envs.atomic_files import open_npz
+
     try:
-        with np.load(p, allow_pickle=False) as z:
+        with open_npz(p, "in-hand dataset") as z:
             missing = {"tactile_rgb", "inhand_se2", "task", "meta_json"} - set(z.files)
             if missing:
                 raise DatasetError(f"{p}: not an in-hand dataset (missing {sorted(missing)})")

@@ -159,8 +159,7 @@ def check_shear(shear: ArrayLike) -> NDArray[np.float32]:
     """Validate shear fields ``(..., 4, 13, 18)`` (mm) and return them as float32.
 
     Raises:
-        ValueError: a wrong shape or dtype, or a NaN / infinite value (the count is named; an
-            estimate from it would be NaN and reach the robot's commands).
+        ValueError: a wrong shape or dtype, or NaN / infinite values (counted in the message).
     """
     arr = np.asarray(shear)
     if arr.shape[-3:] != SHEAR_SHAPE or not np.issubdtype(arr.dtype, np.floating):
