@@ -323,7 +323,13 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--task", action="append", choices=task_names())
     p.add_argument("--kinds", nargs="+", choices=ROLLOUT_KINDS, default=list(DEFAULT_TEST_KINDS))
     p.add_argument(
-        "--train-kinds", nargs="+", choices=ROLLOUT_KINDS, default=list(DEFAULT_TRAIN_KINDS)
+        "--train-kinds",
+        nargs="+",
+        choices=ROLLOUT_KINDS,
+        default=list(DEFAULT_TRAIN_KINDS),
+        help="rollout kinds the estimator trains on (default: "
+        + " ".join(DEFAULT_TRAIN_KINDS)
+        + "; the dp kinds train a Diffusion Policy first, the costliest step)",
     )
     p.add_argument("--data-dir", default="outputs/inhand", help="frames, policies, estimators")
     p.add_argument(
@@ -336,8 +342,9 @@ def build_parser() -> argparse.ArgumentParser:
         "--train-episodes",
         type=positive_int,
         default=None,
-        help="training rollouts per kind (default: sessions 80, expert kinds 60, dp 20, "
-        "gromp-dp 10)",
+        help="training rollouts per kind (default: "
+        + ", ".join(f"{k} {n}" for k, n in TRAIN_EPISODES.items())
+        + ")",
     )
     p.add_argument("--model", choices=MODEL_KINDS, default="cnn")
     p.add_argument("--dp-dir", default=None, help="a trained Diffusion Policy for dp kinds")

@@ -74,3 +74,18 @@ def test_write_mends_a_stale_block_and_check_fails_on_it(tmp_path, monkeypatch, 
     assert doc_blocks.main(["--write"]) == 0
     assert bench.read_text() == good
     assert doc_blocks.main([]) == 0
+
+
+def test_the_documented_results_columns_are_the_sweeps():
+    """benchmarks/README.md lists every column of ``results.csv`` (it went stale once)."""
+    import re
+    from pathlib import Path
+
+    from benchmarks.sweep_jobs import RESULT_COLUMNS
+
+    text = (Path(__file__).resolve().parents[1] / "benchmarks" / "README.md").read_text()
+    bullet = text.split("- `results.csv`:", 1)[1].split("\n- ", 1)[0]
+    named = re.findall(r"`([a-z_]+)`", bullet)
+    words = re.findall(r"[a-z_]+", bullet.split("every trial of every arm:", 1)[1].split("(", 1)[0])
+    documented = set(named) | set(words)
+    assert set(RESULT_COLUMNS) <= documented, sorted(set(RESULT_COLUMNS) - documented)
