@@ -390,6 +390,12 @@ def test_bad_array_shape_and_corrupt_file_raise(tmp_path):
     h5.write_bytes(backup[: len(backup) // 3])
     with pytest.raises(DatasetError, match="corrupt or truncated"):
         load_episodes(DS_ID, data_dir=tmp_path)
+    for offset in (1000, 4000):  # zeroed blocks: damaged headers or symbol tables
+        holed = bytearray(backup)
+        holed[offset : offset + 3000] = bytes(3000)
+        h5.write_bytes(bytes(holed))
+        with pytest.raises(DatasetError, match="corrupt"):
+            load_episodes(DS_ID, data_dir=tmp_path)
     h5.write_bytes(b"not an hdf5 file")
     with pytest.raises(DatasetError, match="corrupt"):
         object_pose_trajectories(DS_ID, data_dir=tmp_path)
@@ -477,6 +483,16 @@ def test_cli_collects_at_a_realism_rung_under_its_own_id(tmp_path, capsys):
     with pytest.raises(SystemExit):
         collect_main([*args, "--realism", "sky"])
     assert "invalid choice: 'sky'" in capsys.readouterr().err
+    # the library's default ids carry the rung too (the command adds nothing of its own)
+    s = collect_demos(
+        "peg",
+        1,
+        1,
+        data_dir=tmp_path / "api",
+        progress=False,
+        env_kwargs={"tactile": "direct", "realism": rung},
+    )
+    assert s.dataset_id == ds
 
 
 def test_real_env_collection_is_deterministic_with_tactile_images(tmp_path):

@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 import torch
 
+from gromp_envs.cli_errors import UsageError
 from gromp_policies.diffusion.config import (
     DataConfig,
     DiffusionConfig,
@@ -216,6 +217,17 @@ def test_resume_continues_identically(episodes, tmp_path):
     ]
 
 
+def test_resume_between_validations_keeps_the_running_train_loss(episodes, tmp_path):
+    cfg = _tiny(num_steps=6, val_every=4, checkpoint_every=100)
+    straight = train_policy(episodes, cfg, tmp_path / "a")
+    train_policy(episodes, cfg, tmp_path / "b", callback=lambda step, m: step == 3)
+    resumed = train_policy(episodes, cfg, tmp_path / "b", resume=True)
+    keys = ("step", "train_loss", "val_loss")
+    assert [{k: r[k] for k in keys} for r in resumed.train_history] == [
+        {k: r[k] for k in keys} for r in straight.train_history
+    ]
+
+
 def test_resume_rejects_other_config_or_data(episodes, tmp_path):
     cfg = _tiny(num_steps=3, val_every=3)
     train_policy(episodes, cfg, tmp_path)
@@ -285,6 +297,40 @@ def test_cli_trains_saves_and_resumes(episodes, tmp_path, capsys):
     assert main(args + ["--resume"]) == 0  # already finished: reloads the checkpoint
     with pytest.raises(ValueError, match="configuration"):
         main([*args[:7], "5", *args[8:], "--resume"])
+    cfg = json.loads((out / "train_config.json").read_text())  # a refused resume wrote nothing
+    assert cfg["train"]["num_steps"] == 4
+    with pytest.raises(UsageError, match="--dataset given 2 times"):
+        main(["--dataset", str(data), *args])
+    with pytest.raises(ValueError, match="max_demos=9 but .* holds 3 episode"):
+        main([*args[:9], "9", *args[10:], "--out", str(tmp_path / "other")])
+
+
+def test_cli_refuses_an_unfinished_run_and_overwrite_clears_the_old_one(
+    episodes, tmp_path, monkeypatch
+):
+    from gromp_policies.diffusion import train as train_cli
+
+    data = tmp_path / "eps.npz"
+    save_episodes_npz(data, episodes)
+    out = tmp_path / "run"
+    args = ["--dataset", str(data), "--out", str(out), "--profile", "tiny", "--steps", "4"]
+    args += ["--no-progress", "--threads", "1"]
+    assert main(args) == 0
+    (out / "policy" / "config.json").unlink()  # as if killed before the policy was written
+    (out / "policy" / "model.safetensors").unlink()
+    with pytest.raises(UsageError, match="unfinished run .*--resume"):
+        main(args)
+    assert main(args + ["--resume"]) == 0
+    assert (out / "policy" / "config.json").is_file()
+
+    def interrupted(*a, **k):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(train_cli, "train_policy", interrupted)
+    with pytest.raises(KeyboardInterrupt):
+        main(args + ["--overwrite", "--seed", "3"])
+    assert not (out / "policy").exists()  # no stale policy beside the new run's files
+    assert not (out / "checkpoint.pt").exists()
 
 
 @pytest.mark.parametrize(

@@ -638,3 +638,16 @@ def test_npz_loaders_name_a_bare_npy_array_file(tmp_path):
         TaskManifold.load(path)
     with pytest.raises(ValueError, match="not an npz archive"):
         load_inhand(path)
+
+
+def test_removing_a_published_collections_store_is_not_cut_by_ctrl_c(tmp_path):
+    import signal
+
+    from gromp_envs.data.writer import _interrupt_held_off
+
+    before = signal.getsignal(signal.SIGINT)
+    with _interrupt_held_off():
+        os.kill(os.getpid(), signal.SIGINT)  # ignored: no KeyboardInterrupt here
+        (tmp_path / "done").write_text("1")
+    assert (tmp_path / "done").exists()
+    assert signal.getsignal(signal.SIGINT) is before

@@ -65,6 +65,22 @@ from gromp_envs.data.writer import PartialStore, collection_lock, partial_dir, p
 ExpertFactory = Callable[[Any], Any]
 
 
+def rung_of(env_kwargs: Mapping[str, Any] | None) -> str:
+    """The realism ``env_kwargs`` ask for, as it goes into a default dataset id: the rung's
+    name (``"ideal"`` when none is named), ``"lab-custom"`` for a rung changed by realism
+    keywords, ``"custom"`` for a :class:`~gromp_envs.core.realism.Realism` of no rung.
+
+    Raises:
+        ValueError, TypeError: as :func:`~gromp_envs.core.realism.resolve_realism`.
+    """
+    from gromp_envs.core.realism import REALISM_KEYS, resolve_realism
+
+    kwargs = dict(env_kwargs or {})
+    overrides = {k: v for k, v in kwargs.items() if k in REALISM_KEYS}
+    name, _ = resolve_realism(kwargs.get("realism", "ideal"), overrides)
+    return name.replace("+", "-custom")
+
+
 def judge_version() -> int:
     """Version of the success test of the installed envs (``gromp_envs.core.base.JUDGE_VERSION``;
     1 for installations from before the gated judge, which had no version number)."""
@@ -248,7 +264,7 @@ def collect_demos(
     try:
         info = get_task(task)
         env_id, task_name = info.env_id, info.name
-        dataset_id = dataset_id or info.dataset_id(tactile_rgb)
+        dataset_id = dataset_id or info.dataset_id(tactile_rgb, rung=rung_of(env_kwargs))
     except ValueError:
         env_id = task_name = task
         split_env_id(env_id)

@@ -12,7 +12,7 @@ from typing import Any
 
 from gromp_envs.cli_errors import UsageError, run_cli
 from gromp_envs.data.collect import collect_demos
-from gromp_envs.data.schema import EXPERT_STYLES, TASKS, check_dataset_id, resolve_data_dir
+from gromp_envs.data.schema import EXPERT_STYLES, TASKS, check_dataset_id
 from gromp_envs.layout import TACTILE_MODES
 
 __all__ = ["build_parser", "main"]
@@ -100,21 +100,13 @@ def realism_names() -> list[str]:
 
 
 def _rung_defaults(args: argparse.Namespace) -> dict[str, Any] | None:
-    """The env keywords of ``--tactile``/``--realism``; with a rung other than ``ideal`` and
-    no ``--dataset-id``, sets the rung's default id (so it never meets the ideal dataset)."""
+    """The env keywords of ``--tactile``/``--realism`` (the default ids of a rung other than
+    ``ideal`` carry it: :meth:`~gromp_envs.tasks.registry.TaskSpec.dataset_id`)."""
     kwargs: dict[str, Any] = {}
     if args.tactile:
         kwargs["tactile"] = args.tactile
     if args.realism != "ideal":
         kwargs["realism"] = args.realism
-        if args.dataset_id is None:
-            info = TASKS[args.task]
-            if args.kind == "demos":
-                kind = "expert-rgb" if args.tactile_rgb else "expert"
-                args.dataset_id = f"gromp/{info.slug}/{kind}-{args.realism}-v0"
-            else:
-                root = resolve_data_dir(args.data_dir)
-                args.dataset_id = str(root / f"gromp/inhand/{info.slug}-{args.realism}-v0.npz")
     return kwargs or None
 
 

@@ -341,7 +341,7 @@ def collect_inhand(
     """
     import gymnasium as gym
 
-    from gromp_envs.data.collect import attempt_seeds, check_count
+    from gromp_envs.data.collect import attempt_seeds, check_count, rung_of
     from gromp_envs.data.schema import split_env_id
 
     check_count("n_sessions", n_sessions)
@@ -352,7 +352,8 @@ def collect_inhand(
     try:
         tinfo = get_task(task)
         env_id, task_name = tinfo.env_id, tinfo.name
-        out = Path(path) if path is not None else root / tinfo.inhand_relpath()
+        rung = rung_of(env_kwargs)
+        out = Path(path) if path is not None else root / tinfo.inhand_relpath(rung=rung)
     except ValueError:
         env_id, task_name = task, task
         split_env_id(env_id)

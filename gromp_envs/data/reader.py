@@ -216,7 +216,7 @@ def open_dataset(
     try:
         with h5py.File(h5, "r") as f:
             n_groups = sum(1 for k in f if k.startswith("episode_"))
-    except OSError as err:
+    except (OSError, RuntimeError) as err:  # RuntimeError: a damaged symbol table
         raise DatasetError(f"{h5} is corrupt or truncated (h5py: {err})") from None
     total = metadata.get("total_episodes")
     if n_groups != total:
@@ -362,7 +362,7 @@ def read_raw_episodes(
                 check_plausible(arrays, source=source, workspace=workspace, proprio_tol=proprio_tol)
                 arrays["seed"] = g.attrs.get("seed")
                 out.append(arrays)
-    except (OSError, KeyError) as err:
+    except (OSError, KeyError, RuntimeError) as err:
         raise DatasetError(
             f"{handle.data_path / _H5_NAME} is corrupt or truncated ({type(err).__name__}: {err})"
         ) from None
@@ -492,7 +492,7 @@ def pose_trajectories(
                 out.append(
                     {k: np.ascontiguousarray(raw[f"info/{k}"], dtype=np.float64) for k in keys}
                 )
-    except (OSError, KeyError) as err:
+    except (OSError, KeyError, RuntimeError) as err:
         raise DatasetError(
             f"{handle.data_path / _H5_NAME} is corrupt or truncated ({type(err).__name__}: {err})"
         ) from None

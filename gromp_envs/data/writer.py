@@ -286,10 +286,31 @@ class PartialStore:
         return d
 
     def remove(self) -> None:
-        """Delete the store (after the final dataset was moved into place)."""
-        shutil.rmtree(self.path, ignore_errors=True)
-        with contextlib.suppress(OSError):  # tidy the hidden parent when it is empty
-            self.path.parent.rmdir()
+        """Delete the store (after the final dataset was moved into place).
+
+        Ctrl-C is held off while it runs: the dataset is already published, and an interrupted
+        removal would leave half a store that makes the finished collection look unfinished.
+        """
+        with _interrupt_held_off():
+            shutil.rmtree(self.path, ignore_errors=True)
+            with contextlib.suppress(OSError):  # tidy the hidden parent when it is empty
+                self.path.parent.rmdir()
+
+
+@contextlib.contextmanager
+def _interrupt_held_off() -> Iterator[None]:
+    """Ignore SIGINT for the block (main thread only; elsewhere a no-op)."""
+    import signal
+    import threading
+
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    previous = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, previous)
 
 
 @contextlib.contextmanager

@@ -58,14 +58,18 @@ class TaskSpec:
         """Keywords of ``gromp_policies.inhand.IHPConfig`` this task's estimator needs."""
         return {"spin": True} if self.inhand_spin else {}
 
-    def dataset_id(self, tactile_rgb: bool = False, version: int = 0) -> str:
-        """Default Minari dataset id, e.g. ``gromp/peg-insertion/expert-v0``."""
+    def dataset_id(self, tactile_rgb: bool = False, version: int = 0, rung: str = "ideal") -> str:
+        """Default Minari dataset id, e.g. ``gromp/peg-insertion/expert-v0``; a realism rung
+        other than ``ideal`` is in it (``expert-lab-v0``), so it never meets the ideal one."""
         kind = "expert-rgb" if tactile_rgb else "expert"
-        return f"gromp/{self.slug}/{kind}-v{version}"
+        tail = "" if rung == "ideal" else f"-{rung}"
+        return f"gromp/{self.slug}/{kind}{tail}-v{version}"
 
-    def inhand_relpath(self, version: int = 0) -> str:
-        """Default in-hand dataset file, relative to the datasets root."""
-        return f"gromp/inhand/{self.slug}-v{version}.npz"
+    def inhand_relpath(self, version: int = 0, rung: str = "ideal") -> str:
+        """Default in-hand dataset file, relative to the datasets root (``<slug>-lab-v0.npz``
+        at a rung other than ``ideal``)."""
+        tail = "" if rung == "ideal" else f"-{rung}"
+        return f"gromp/inhand/{self.slug}{tail}-v{version}.npz"
 
     def env_class(self) -> type:
         """Import and return the env class (imports MuJoCo)."""

@@ -27,6 +27,7 @@ from __future__ import annotations
 
 import argparse
 import os
+import shutil
 from collections.abc import Sequence
 from typing import Any
 
@@ -74,6 +75,8 @@ def load_episodes(
     path = os.fspath(dataset)
     if path.endswith(".npz"):
         episodes = load_episodes_npz(path)
+        if max_demos is not None and max_demos > len(episodes):
+            raise ValueError(f"max_demos={max_demos} but {path} holds {len(episodes)} episode(s)")
         return episodes[:max_demos] if max_demos is not None else episodes
     from gromp_envs.data import load_episodes as load_minari
 
@@ -147,7 +150,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--dataset",
         required=True,
-        help="Minari dataset id or path (gromp_envs.data), or an .npz of episodes",
+        action="append",
+        help="Minari dataset id or path (gromp_envs.data), or an .npz of episodes (one: the "
+        "policy records its dataset's identity)",
     )
     p.add_argument("--data-dir", default=None, help="datasets root for a dataset id")
     p.add_argument("--out", required=True, help="output directory (checkpoints, policy/)")
@@ -202,6 +207,12 @@ def main(argv: Sequence[str] | None = None) -> int:
         raise UsageError("--max-demos must be >= 1")
     if args.resume and args.overwrite:
         raise UsageError("--resume and --overwrite exclude each other")
+    if len(args.dataset) > 1:
+        raise UsageError(
+            f"--dataset given {len(args.dataset)} times: a policy trains on one dataset (its "
+            "identity is recorded); to mix several, load their episodes and call train_policy"
+        )
+    args.dataset = args.dataset[0]
     if not args.resume:
         refuse_finished_output(
             args.out,
@@ -209,6 +220,11 @@ def main(argv: Sequence[str] | None = None) -> int:
             overwrite=args.overwrite,
             what="training output folder",
         )
+        if not args.overwrite and os.path.isfile(os.path.join(args.out, CHECKPOINT_FILE)):
+            raise UsageError(
+                f"training output folder {args.out!r} holds an unfinished run "
+                f"({CHECKPOINT_FILE}); pass --resume to continue it or --overwrite to start again"
+            )
     config = DiffusionConfig.preset(
         args.profile,
         n_obs_steps=args.n_obs_steps,
@@ -241,6 +257,13 @@ def main(argv: Sequence[str] | None = None) -> int:
     identity = None
     if not os.fspath(args.dataset).endswith(".npz"):
         identity = identity_from_dataset(args.dataset, data_dir=args.data_dir)
+    if args.overwrite:  # the old run goes now: an interrupted new one never sits beside it
+        for name in (POLICY_DIR, CHECKPOINT_FILE, CHECKPOINT_FILE + ".tmp", METRICS_FILE):
+            old = os.path.join(args.out, name)
+            if os.path.isdir(old):
+                shutil.rmtree(old)
+            elif os.path.exists(old):
+                os.remove(old)
     print(f"training on {len(episodes)} episodes, profile {args.profile!r} -> {args.out}")
     policy = train_policy(
         episodes,

@@ -86,6 +86,8 @@ class _State:
     best_step: int = -1
     best_state: dict[str, torch.Tensor] | None = None
     history: list[dict[str, float]] = dataclasses.field(default_factory=list)
+    running: float = 0.0  # train-loss sum since the last validation (a resumed run continues it)
+    n_running: int = 0
 
 
 def _batch_indices(n_items: int, batch_size: int, seed: int, step: int) -> np.ndarray:
@@ -268,10 +270,6 @@ def _train(
     state = _State()
 
     ckpt_path = os.path.join(out_dir, CHECKPOINT_FILE) if out_dir is not None else None
-    if out_dir is not None:
-        os.makedirs(out_dir, exist_ok=True)
-        with open(os.path.join(out_dir, TRAIN_CONFIG_FILE), "w") as f:
-            json.dump(config.to_dict(), f, indent=1)
     if resume:
         if not os.path.isfile(ckpt_path):
             raise FileNotFoundError(f"no checkpoint to resume at {ckpt_path!r}")
@@ -292,7 +290,13 @@ def _train(
             best_step=ckpt["best_step"],
             best_state=ckpt["best_state"],
             history=ckpt["history"],
+            running=float(ckpt.get("running", 0.0)),
+            n_running=int(ckpt.get("n_running", 0)),
         )
+    if out_dir is not None:  # after the resume checks: a refused resume writes nothing
+        os.makedirs(out_dir, exist_ok=True)
+        with open(os.path.join(out_dir, TRAIN_CONFIG_FILE), "w") as f:
+            json.dump(config.to_dict(), f, indent=1)
 
     def save_checkpoint() -> None:
         if ckpt_path is None:
@@ -310,6 +314,8 @@ def _train(
                 "best_step": state.best_step,
                 "best_state": state.best_state,
                 "history": state.history,
+                "running": state.running,
+                "n_running": state.n_running,
                 "config": config.to_dict(),
                 "normalizer": normalizer.to_dict(),
             },
@@ -329,7 +335,7 @@ def _train(
             )
 
     bar = tqdm(total=tc.num_steps, initial=state.step, disable=not show, desc="diffusion")
-    running, n_running, t0 = 0.0, 0, time.perf_counter()
+    t0 = time.perf_counter()
     stopped = False
     policy.train()
     while state.step < tc.num_steps and not stopped:
@@ -342,8 +348,8 @@ def _train(
         ema.step(policy.parameters())
         state.step += 1
         loss_value = float(loss.detach())
-        running += loss_value
-        n_running += 1
+        state.running += loss_value
+        state.n_running += 1
         metrics = {"train_loss": loss_value, "lr": lr_schedule.get_last_lr()[0]}
         if state.step % tc.val_every == 0 or state.step == tc.num_steps:
             ema.copy_to(ema_policy.parameters())
@@ -351,7 +357,7 @@ def _train(
             val = evaluate_loss(ema_policy, val_ds, tc.batch_size, tc.seed + _VAL_SEED_OFFSET)
             record = {
                 "step": state.step,
-                "train_loss": running / n_running,
+                "train_loss": state.running / state.n_running,
                 "val_loss": val,
                 "lr": metrics["lr"],
             }
@@ -361,7 +367,7 @@ def _train(
                 )
             record["elapsed_s"] = time.perf_counter() - t0
             state.history.append(record)
-            running, n_running = 0.0, 0
+            state.running, state.n_running = 0.0, 0
             metrics["val_loss"] = val
             score = {"val_loss": val, "final": -float(state.step)}.get(
                 select, record.get("action_score", math.inf)
