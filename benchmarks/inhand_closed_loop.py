@@ -103,6 +103,10 @@ class ClosedLoopConfig:
         object.__setattr__(self, "arms", arms)
         if self.dim is not None and not 0 <= int(self.dim) <= 6:
             raise ValueError(f"dim must be in 0..6 or None, got {self.dim}")
+        if self.dp:  # a wrong path fails at once, named as this study's setting
+            from .inhand_eval import resolve_policy_dir
+
+            resolve_policy_dir(self.dp, option="--set dp=")
 
 
 class EstimateRecorder:

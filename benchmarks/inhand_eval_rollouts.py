@@ -192,9 +192,10 @@ def resolve_policy_dir(path: str | os.PathLike, option: str = "--dp-dir") -> Pat
         if (candidate / "config.json").is_file():
             return candidate
     raise FileNotFoundError(
-        f"{option} {root}: no saved Diffusion Policy there (no config.json in it or in its "
-        f"policy/ folder); pass the folder DiffusionPolicy.save wrote, or leave {option} out "
-        "to train one"
+        f"{option}{'' if option.endswith('=') else ' '}{root}: no saved Diffusion Policy "
+        "there (no config.json in it or in its policy/ folder); pass the folder "
+        "DiffusionPolicy.save wrote"
+        + ("" if option.endswith("=") else f", or leave {option} out to train one")
     )
 
 

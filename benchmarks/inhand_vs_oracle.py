@@ -143,6 +143,10 @@ class VsOracleConfig:
             raise ValueError(f"unknown task {self.task!r}; choices: {list(task_names())}")
         if self.trials < 1:
             raise ValueError(f"trials must be >= 1, got {self.trials}")
+        from gromp_policies.inhand.config import MODEL_KINDS
+
+        if self.model not in MODEL_KINDS:
+            raise ValueError(f"unknown model {self.model!r}; choices: {list(MODEL_KINDS)}")
         if self.truth_offset is not None:
             off = tuple(float(v) for v in self.truth_offset)
             if len(off) != 3 or not np.all(np.isfinite(off)):

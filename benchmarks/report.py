@@ -290,6 +290,23 @@ def provenance(out_dir: Path, rows: list[dict]) -> list[str]:
             else " (its training steps)"
         ),
     ]
+    expected = {
+        (t, r, c)
+        for t in config.get("tasks", [])
+        for r in range(int(config.get("replications") or 1))
+        for c in config.get("demo_counts") or []
+    }
+    done = {(r["task"], int(r["replication"]), int(r["count"])) for r in rows}
+    missing = sorted(expected - done)
+    if missing:
+        shown = ", ".join(f"{t} r{r} n{c}" for t, r, c in missing[:6])
+        more = f" and {len(missing) - 6} more" if len(missing) > 6 else ""
+        lines.insert(
+            0,
+            f"- **incomplete**: {len(expected) - len(missing)} of {len(expected)} cells finished "
+            f"(missing {shown}{more}); the tables below pool the finished cells only - rerun the "
+            "sweep's command to complete them",
+        )
     lines.append(
         f"- GrOMP arms: `gromp` the package's default (manifold `{config.get('manifold')}`, its "
         f"default projection, bandit rule `{config.get('bandit_rule') or 'default'}`, the "

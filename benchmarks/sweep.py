@@ -339,17 +339,20 @@ def run_sweep(
     finally:
         display.close()
         backend.close(abort=aborted, pending=list(pending))
-        write_result_json(
-            out / "timing.json",
-            {
-                "wall_seconds": time.perf_counter() - t_start,
-                "workers": slots,
-                "backend": "ray" if ray_address is not None else f"local:{n_workers}",
-                "completed": not aborted,
-                "jobs": timing,
-                "provenance": run_provenance(threads=WORKER_THREADS),
-            },
-        )
+        # The record of the run that computed the results: a rerun that found everything done,
+        # or one refused before a job finished, leaves the earlier record (and its provenance).
+        if any("end" in t for t in timing.values()) or not (out / "timing.json").exists():
+            write_result_json(
+                out / "timing.json",
+                {
+                    "wall_seconds": time.perf_counter() - t_start,
+                    "workers": slots,
+                    "backend": "ray" if ray_address is not None else f"local:{n_workers}",
+                    "completed": not aborted,
+                    "jobs": timing,
+                    "provenance": run_provenance(threads=WORKER_THREADS),
+                },
+            )
     for d in (jobs_dir, policies_dir):
         with contextlib.suppress(OSError):
             d.rmdir()  # only when empty

@@ -161,7 +161,15 @@ class RayBackend:
             if address == "local":
                 ray.init(num_cpus=num_cpus, include_dashboard=False, log_to_driver=False)
             else:
-                ray.init(address=address, log_to_driver=False)
+                try:
+                    ray.init(address=address, log_to_driver=False)
+                except ConnectionError as err:  # no cluster at that address
+                    from gromp_envs.cli_errors import UsageError
+
+                    raise UsageError(
+                        f"--ray-address {address}: no Ray cluster to connect to ({err}); start "
+                        "one (ray start --head) or use --ray-address local"
+                    ) from None
         self.remote = ray.remote(num_cpus=1, max_retries=0)(run_job)
         self.gpus = int(self.ray.cluster_resources().get("GPU", 0))
 

@@ -7,12 +7,20 @@ as :mod:`argparse` does for a bad flag; set ``GROMP_TRACEBACK=1`` to get the tra
 
 from __future__ import annotations
 
+import errno
 import os
 import sys
 from collections.abc import Callable
 from typing import Any
 
-__all__ = ["TRACEBACK_ENV", "USER_ERRORS", "UsageError", "one_line", "run_cli"]
+__all__ = [
+    "ENVIRONMENT_ERRNOS",
+    "TRACEBACK_ENV",
+    "USER_ERRORS",
+    "UsageError",
+    "one_line",
+    "run_cli",
+]
 
 #: Environment variable that makes :func:`run_cli` re-raise user errors (full traceback).
 TRACEBACK_ENV = "GROMP_TRACEBACK"
@@ -39,6 +47,13 @@ USER_ERRORS: tuple[type[BaseException], ...] = (
 )
 
 
+#: ``OSError`` numbers that are the user's environment, not a bug (read-only file system, disk
+#: or quota full): reported as user errors too.
+ENVIRONMENT_ERRNOS: frozenset[int] = frozenset(
+    {errno.EROFS, errno.ENOSPC, errno.EDQUOT, errno.EACCES, errno.EPERM}
+)
+
+
 def one_line(message: object) -> str:
     """``message`` as one line (inner line breaks and runs of spaces collapsed)."""
     return " ".join(str(message).split())
@@ -57,7 +72,8 @@ def run_cli(
     points. ``main`` returns an exit status (an ``int``) or anything else (status 0).
 
     * a user error (:data:`USER_ERRORS`: ``ValueError`` and its subclasses such as
-      :class:`UsageError`, missing/existing files, permissions) prints
+      :class:`UsageError`, missing/existing files, permissions, and an ``OSError`` of
+      :data:`ENVIRONMENT_ERRNOS` such as a read-only file system or a full disk) prints
       ``<prog>: error: <message>`` (one line) to stderr and returns 2;
     * ``KeyboardInterrupt`` prints ``<prog>: interrupted`` and returns 130;
     * ``SystemExit`` (e.g. from :mod:`argparse`) passes through;
@@ -79,8 +95,12 @@ def run_cli(
         hint = f": {interrupted}" if interrupted else ""
         print(f"\n{prog}: interrupted{hint}", file=sys.stderr, flush=True)
         return 130
-    except USER_ERRORS as err:
-        if debug:
+    except (*USER_ERRORS, OSError) as err:
+        if debug or (
+            isinstance(err, OSError)
+            and not isinstance(err, USER_ERRORS)
+            and err.errno not in ENVIRONMENT_ERRNOS
+        ):
             raise
         msg = one_line(err)
         if isinstance(err, OSError) and err.filename is not None and str(err.filename) not in msg:

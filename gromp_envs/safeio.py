@@ -23,9 +23,17 @@ from gromp_envs.atomic_files import (
     refuse_finished_output,
 )
 from gromp_envs.checked import finite_float64
-from gromp_envs.cli_errors import TRACEBACK_ENV, USER_ERRORS, UsageError, one_line, run_cli
+from gromp_envs.cli_errors import (
+    ENVIRONMENT_ERRNOS,
+    TRACEBACK_ENV,
+    USER_ERRORS,
+    UsageError,
+    one_line,
+    run_cli,
+)
 
 __all__ = [
+    "ENVIRONMENT_ERRNOS",
     "TRACEBACK_ENV",
     "USER_ERRORS",
     "UsageError",

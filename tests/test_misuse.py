@@ -651,3 +651,39 @@ def test_removing_a_published_collections_store_is_not_cut_by_ctrl_c(tmp_path):
         (tmp_path / "done").write_text("1")
     assert (tmp_path / "done").exists()
     assert signal.getsignal(signal.SIGINT) is before
+
+
+def test_a_read_only_datasets_root_is_read_without_a_lock(tmp_path, monkeypatch):
+    import errno
+
+    from gromp_envs.data import writer
+
+    real_open = os.open
+
+    def read_only(path, *a, **k):
+        if ".gromp-locks" in str(path):
+            raise OSError(errno.EROFS, "Read-only file system", str(path))
+        return real_open(path, *a, **k)
+
+    monkeypatch.setattr(writer.os, "open", read_only)
+    with writer.collection_lock(tmp_path, "gromp/x/expert-v0", announce=False) as p:
+        assert p.name.endswith(".lock")  # no lock taken, the block runs
+
+
+def test_run_cli_reports_a_read_only_file_system_or_full_disk_in_one_line(capsys):
+    import errno
+
+    def full(argv):
+        raise OSError(errno.ENOSPC, "No space left on device", "/data/x")
+
+    assert run_cli(full, [], prog="tool") == 2
+    assert (
+        capsys.readouterr().err.strip()
+        == "tool: error: [Errno 28] No space left on device: '/data/x'"
+    )
+
+    def bug(argv):
+        raise OSError(errno.EIO, "Input/output error")
+
+    with pytest.raises(OSError):
+        run_cli(bug, [], prog="tool")

@@ -258,10 +258,13 @@ def test_quick_profile_runs_the_improved_dp_and_paper_dp_on_request():
 def test_rerun_resumes_without_recomputing(local_run, data_dir):
     out, results = local_run
     before = _rows(results)
+    timing = (out / "timing.json").read_bytes()
     ran = []
     sweep.run_sweep(_tiny(), out, data_dir=data_dir, workers=1, on_cell=ran.append, progress=False)
     assert ran == []
     assert _rows(out / "results.csv") == before
+    # a rerun that computed nothing keeps the record (and provenance) of the run that did
+    assert (out / "timing.json").read_bytes() == timing
     # a lost cell is recomputed alone, with the same numbers
     (out / "cells" / "peg_r0_n003.json").unlink()
     sweep.run_sweep(_tiny(), out, data_dir=data_dir, workers=1, on_cell=ran.append, progress=False)
@@ -451,3 +454,28 @@ def test_the_report_names_what_is_missing_or_cut(local_run, tmp_path, capsys):
     assert re.search(r"results.csv, line \d+: a row cut short", capsys.readouterr().err)
     assert report.main([str(cut / "results.csv")]) == 2
     assert "is a file: give the sweep's output folder" in capsys.readouterr().err
+    part = tmp_path / "part"  # a sweep stopped after its first cell
+    shutil.copytree(out, part)
+    cells = sorted((part / "cells").glob("*.json"))
+    assert len(cells) > 1
+    for extra in cells[1:]:
+        extra.unlink()
+    lines = (part / "results.csv").read_text().splitlines()
+    head = lines[0].split(",")
+    kept = json.loads(cells[0].read_text())["rows"][0]
+    key = [head.index(k) for k in ("task", "replication", "count")]
+    rows = [
+        ln
+        for ln in lines[1:]
+        if [ln.split(",")[i] for i in key]
+        == [str(kept[k]) for k in ("task", "replication", "count")]
+    ]
+    assert rows
+    (part / "results.csv").write_text("\n".join([lines[0], *rows]) + "\n")
+    assert report.main([str(part)]) == 0
+    summary = (part / "summary.md").read_text()
+    assert f"**incomplete**: 1 of {len(cells)} cells finished" in summary
+    full = tmp_path / "full"
+    shutil.copytree(out, full)
+    assert report.main([str(full)]) == 0
+    assert "**incomplete**" not in (full / "summary.md").read_text()

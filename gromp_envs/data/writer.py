@@ -12,6 +12,7 @@ episodes is reached the Minari dataset is built inside the partial store and mov
 from __future__ import annotations
 
 import contextlib
+import errno
 import hashlib
 import json
 import os
@@ -89,7 +90,8 @@ def collection_lock(root: Path, key: str, *, announce: bool = True) -> Iterator[
     ``<root>/.gromp-locks/<key>.lock`` (on NFS, Linux emulates it with POSIX byte-range
     locks); the kernel drops it when its holder dies, so a killed collector never leaves a
     stale lock. It is re-entrant within a process: it excludes other processes, not other
-    threads of the holder.
+    threads of the holder. On a root this process cannot write to (a read-only shared
+    datasets folder) no lock is taken: its published datasets are read as they are.
 
     Args:
         root: datasets root.
@@ -111,8 +113,19 @@ def collection_lock(root: Path, key: str, *, announce: bool = True) -> Iterator[
         else:
             reentered = False
     if not reentered:
-        path.parent.mkdir(parents=True, exist_ok=True)
-        fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o644)
+        read_only = False
+        try:
+            path.parent.mkdir(parents=True, exist_ok=True)
+            fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o644)
+        except OSError as err:
+            if err.errno not in (errno.EROFS, errno.EACCES, errno.EPERM):
+                raise
+            read_only = True
+        if read_only:
+            # A datasets root this process cannot write to is read without a lock: nothing
+            # can be collected into it from here, and what it holds is complete (published).
+            yield path
+            return
         try:
             try:
                 fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
