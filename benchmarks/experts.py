@@ -240,6 +240,7 @@ EXPERT_STUDY = register_study(
         report=_report,
         identity=_identity,
         unit_from_dict=lambda d: ExpertUnit(**d),
+        merge=("physics",),  # a folder may gain a task; its recorded tasks must not change
     )
 )
 

@@ -96,6 +96,9 @@ class Study:
         identity: ``config -> dict`` of what a row depends on besides its key.
         unit_from_dict: rebuilds a unit in a worker process (``dataclasses.asdict`` of a unit of
             the plan -> the unit); needed only with ``workers > 1``.
+        merge: identity entries that are dicts which may grow between runs (per-task
+            fingerprints: a folder may gain a task, its recorded tasks must agree), see
+            :func:`check_identity`.
     """
 
     name: str
@@ -106,6 +109,7 @@ class Study:
     report: Callable[[Any, list[dict[str, Any]]], str]
     identity: Callable[[Any], dict[str, Any]] = field(default=lambda config: {})
     unit_from_dict: Callable[[dict[str, Any]], Unit] | None = None
+    merge: tuple[str, ...] = ()
 
 
 #: The registered studies, by name.
@@ -322,7 +326,7 @@ def run_study(
     if out.exists() and not out.is_dir():
         raise ValueError(f"{out} exists and is not a folder")
     out.mkdir(parents=True, exist_ok=True)
-    check_identity(out, {"study": study.name, **study.identity(config)})
+    check_identity(out, {"study": study.name, **study.identity(config)}, study.merge)
     (out / "config.json").write_text(json.dumps(dataclasses.asdict(config), indent=1) + "\n")
     store = ResultStore(out / "rows.jsonl")
     units = list(study.plan(config))

@@ -48,7 +48,7 @@ import os
 import shutil
 import sys
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Any
 
@@ -147,11 +147,58 @@ def run_sweep(
             ``out_dir/videos/<cell>-<arm>.mp4`` (the task's default camera; needs moviepy).
 
     Raises:
-        SweepError: ``out_dir`` holds another configuration, or the data changed.
+        SweepError: ``out_dir`` holds another configuration, the data changed, or another
+            sweep is running in it (:func:`output_lock`).
     """
     out = Path(out_dir)
     _check_run_arguments(out, data_dir, workers, config)  # before anything is written
     out.mkdir(parents=True, exist_ok=True)
+    with output_lock(out):
+        return _run_sweep(
+            config, out, data_dir, workers, ray_address, on_cell, progress, keep_policies, video
+        )
+
+
+@contextlib.contextmanager
+def output_lock(out: Path) -> Iterator[None]:
+    """Hold ``out/.sweep.lock`` for a sweep's run: a second sweep on the same folder is
+    refused at once, naming the holder (the kernel drops the lock when its holder dies).
+
+    Raises:
+        SweepError: another process holds the lock.
+    """
+    import fcntl
+
+    path = out / ".sweep.lock"
+    fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o644)
+    try:
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            holder = os.pread(fd, 64, 0).decode(errors="replace").strip() or "?"
+            raise SweepError(
+                f"another sweep is writing {out} ({holder}); wait for it to finish or use "
+                "another --out"
+            ) from None
+        os.ftruncate(fd, 0)
+        os.pwrite(fd, f"pid {os.getpid()} on {os.uname().nodename}\n".encode(), 0)
+        yield
+    finally:
+        os.close(fd)  # releases the lock
+
+
+def _run_sweep(
+    config: SweepConfig,
+    out: Path,
+    data_dir: str | os.PathLike | None,
+    workers: int | None,
+    ray_address: str | None,
+    on_cell: Callable[[dict], None] | None,
+    progress: bool,
+    keep_policies: bool,
+    video: bool,
+) -> Path:
+    """:func:`run_sweep` after its checks, with the output folder locked."""
     check_or_write_config(out, config)
     data = str(Path(data_dir).resolve() if data_dir is not None else (out / "data").resolve())
     cells_dir, jobs_dir, policies_dir = out / "cells", out / "jobs", out / "policies"

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 from dataclasses import dataclass
 
@@ -179,6 +180,13 @@ def test_the_expert_study_is_the_expert_table(tmp_path):
     assert ref.success_rate == 1.0
     ident = json.loads((tmp_path / "identity.json").read_text())
     assert ident["study"] == "experts" and "peg" in ident["physics"]
+    # the folder may gain a task: the peg rows are kept, the USB rows added
+    logged = []
+    wider = dataclasses.replace(config, tasks=("peg", "usb"))
+    run = sk.run_study("experts", wider, tmp_path, log=logged.append)
+    assert "2 done, 2 to run" in logged[0]
+    assert [r["key"].split("/")[0] for r in run.rows] == ["peg", "peg", "usb", "usb"]
+    assert set(json.loads((tmp_path / "identity.json").read_text())["physics"]) == {"peg", "usb"}
     with pytest.raises(ValueError, match="unknown task 'pig'"):
         ExpertStudyConfig(tasks=("pig",))
 

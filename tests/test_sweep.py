@@ -379,6 +379,37 @@ def test_changed_data_is_refused_on_resume(local_run, data_dir, tmp_path):
         sweep.run_sweep(_tiny(), tmp_path / "o", data_dir=data_dir, workers=1, progress=False)
 
 
+def test_a_second_sweep_on_the_same_folder_is_refused_while_the_first_runs(tmp_path):
+    out = tmp_path / "o"
+    out.mkdir()
+    holder = subprocess.Popen(  # another process holding the folder's lock, as a sweep does
+        [
+            sys.executable,
+            "-c",
+            "import sys, time\n"
+            "from pathlib import Path\n"
+            "from benchmarks.sweep import output_lock\n"
+            "with output_lock(Path(sys.argv[1])):\n"
+            "    print('held', flush=True)\n"
+            "    time.sleep(60)\n",
+            str(out),
+        ],
+        cwd=REPO,
+        stdout=subprocess.PIPE,
+        text=True,
+    )
+    try:
+        assert holder.stdout.readline().strip() == "held"
+        with pytest.raises(sweep.SweepError, match=r"another sweep is writing .*pid \d+"):
+            sweep.run_sweep(_tiny(), out, data_dir=tmp_path / "d", workers=1, progress=False)
+        assert not (out / "config.json").exists()  # refused before writing anything
+    finally:
+        holder.kill()
+        holder.wait()
+    with sweep.output_lock(out):  # the dead holder's lock is gone
+        pass
+
+
 def test_concurrent_sweeps_collect_a_pool_once(tmp_path):
     # Without the collection lock the second collector finds the first one's partial store or
     # dataset and fails; with it, it waits and reads the same pool.
