@@ -170,20 +170,31 @@ def output_lock(out: Path) -> Iterator[None]:
     import fcntl
 
     path = out / ".sweep.lock"
-    fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o644)
-    try:
+    while True:
+        fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o644)
         try:
             fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
         except BlockingIOError:
             holder = os.pread(fd, 64, 0).decode(errors="replace").strip() or "?"
+            os.close(fd)
             raise SweepError(
                 f"another sweep is writing {out} ({holder}); wait for it to finish or use "
                 "another --out"
             ) from None
+        try:  # the file a finishing holder removed is not a lock: take the one now there
+            same = os.fstat(fd).st_ino == os.stat(path).st_ino
+        except FileNotFoundError:
+            same = False
+        if same:
+            break
+        os.close(fd)
+    try:
         os.ftruncate(fd, 0)
         os.pwrite(fd, f"pid {os.getpid()} on {os.uname().nodename}\n".encode(), 0)
         yield
     finally:
+        with contextlib.suppress(OSError):
+            path.unlink()  # no lock file is left in the results folder
         os.close(fd)  # releases the lock
 
 

@@ -315,14 +315,15 @@ def test_the_digest_and_the_datasets_name_the_rung(tmp_path):
         env_kwargs={"tactile": "direct", "realism": "lab"},
         progress=False,
     )
-    handle = open_dataset(TASKS["peg"].dataset_id(), data_dir=tmp_path)
+    lab_id = TASKS["peg"].dataset_id(rung="lab")  # the default id carries the rung
+    assert lab_id == "gromp/peg-insertion/expert-lab-v0"
+    assert not (tmp_path / TASKS["peg"].dataset_id()).exists()  # never the ideal one's
+    handle = open_dataset(lab_id, data_dir=tmp_path)
     assert handle.gromp["realism"] == "lab"
-    episodes = load_episodes(TASKS["peg"].dataset_id(), data_dir=tmp_path)
+    episodes = load_episodes(lab_id, data_dir=tmp_path)
     assert len(episodes) == 1  # the biased report passes the plausibility check
     with pytest.raises(DatasetMismatchError, match="realism: expected 'ideal', found 'lab'"):
-        open_dataset(
-            TASKS["peg"].dataset_id(), data_dir=tmp_path, expect=DatasetIdentity(realism="ideal")
-        )
+        open_dataset(lab_id, data_dir=tmp_path, expect=DatasetIdentity(realism="ideal"))
 
 
 def test_the_documented_table_is_the_rungs():
