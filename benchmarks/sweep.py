@@ -169,13 +169,15 @@ def output_lock(out: Path) -> Iterator[None]:
     """
     import fcntl
 
+    from gromp_envs.data.writer import lock_holder, sign_lock
+
     path = out / ".sweep.lock"
     while True:
         fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o644)
         try:
             fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
         except BlockingIOError:
-            holder = os.pread(fd, 64, 0).decode(errors="replace").strip() or "?"
+            holder = lock_holder(fd)
             os.close(fd)
             raise SweepError(
                 f"another sweep is writing {out} ({holder}); wait for it to finish or use "
@@ -189,8 +191,7 @@ def output_lock(out: Path) -> Iterator[None]:
             break
         os.close(fd)
     try:
-        os.ftruncate(fd, 0)
-        os.pwrite(fd, f"pid {os.getpid()} on {os.uname().nodename}\n".encode(), 0)
+        sign_lock(fd)
         yield
     finally:
         with contextlib.suppress(OSError):

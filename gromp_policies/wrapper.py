@@ -88,8 +88,10 @@ def _own(obj: Any) -> Any:
     return copy.deepcopy(obj.obj) if isinstance(obj, _CopiedPerWrapper) else obj
 
 
-#: The wrapper running an episode with each bandit (by ``id``): one bandit, one episode at a time.
-_BANDIT_HOLDERS: dict[int, weakref.ref] = {}
+#: The wrapper that last took each bandit for an episode: one bandit, one episode at a time.
+_BANDIT_HOLDERS: weakref.WeakKeyDictionary[ManifoldBandit, weakref.ref] = (
+    weakref.WeakKeyDictionary()
+)
 
 
 class GrOMPWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
@@ -544,20 +546,21 @@ class GrOMPWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         """Take the bandit for this wrapper's next episode; refuse one that another live
         wrapper is running an episode with (its outcome would be recorded against this one's
         selection, or ``record()`` called twice)."""
-        key = id(self.bandit)
-        ref = _BANDIT_HOLDERS.get(key)
+        ref = _BANDIT_HOLDERS.get(self.bandit)
         other = ref() if ref is not None else None
-        if other is not None and other is not self and other._episode_open:
-            if getattr(other, "bandit", None) is self.bandit:
-                raise RuntimeError(
-                    "this ManifoldBandit is running an episode of another GrOMPWrapper: a "
-                    "bandit learns from one episode at a time. Give each env its own bandit "
-                    "(copy.deepcopy(bandit), or build the envs from one wrapper's env.spec, "
-                    "which copies it), or end the other episode first (end_episode())"
-                )
-        for k in [k for k, r in _BANDIT_HOLDERS.items() if r() is None]:
-            del _BANDIT_HOLDERS[k]
-        _BANDIT_HOLDERS[key] = weakref.ref(self)
+        if (
+            other is not None
+            and other is not self
+            and other._episode_open
+            and other.bandit is self.bandit
+        ):
+            raise RuntimeError(
+                "this ManifoldBandit is running an episode of another GrOMPWrapper: a "
+                "bandit learns from one episode at a time. Give each env its own bandit "
+                "(copy.deepcopy(bandit), or build the envs from one wrapper's env.spec, "
+                "which copies it), or end the other episode first (end_episode())"
+            )
+        _BANDIT_HOLDERS[self.bandit] = weakref.ref(self)
 
     def close(self) -> None:
         """Close the inner env; an open episode ends unrecorded (its bandit is free again)."""

@@ -99,7 +99,7 @@ def realism_names() -> list[str]:
     return list(RUNGS)
 
 
-def _rung_defaults(args: argparse.Namespace) -> dict[str, Any] | None:
+def _env_kwargs(args: argparse.Namespace) -> dict[str, Any] | None:
     """The env keywords of ``--tactile``/``--realism`` (the default ids of a rung other than
     ``ideal`` carry it: :meth:`~gromp_envs.tasks.registry.TaskSpec.dataset_id`)."""
     kwargs: dict[str, Any] = {}
@@ -113,7 +113,7 @@ def _rung_defaults(args: argparse.Namespace) -> dict[str, Any] | None:
 def _main(argv: list[str] | None) -> int:
     args = build_parser().parse_args(argv)
     _check_args(args)
-    env_kwargs = _rung_defaults(args)
+    env_kwargs = _env_kwargs(args)
     start = time.perf_counter()
     try:
         if args.kind == "demos":

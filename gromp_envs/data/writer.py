@@ -131,15 +131,14 @@ def collection_lock(root: Path, key: str, *, announce: bool = True) -> Iterator[
                 fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
             except BlockingIOError:
                 if announce:
-                    holder = os.pread(fd, 64, 0).decode(errors="replace").strip() or "?"
                     print(
-                        f"waiting for another collection of {key} (lock {path}, held by {holder})",
+                        f"waiting for another collection of {key} (lock {path}, held by "
+                        f"{lock_holder(fd)})",
                         file=sys.stderr,
                         flush=True,
                     )
                 fcntl.flock(fd, fcntl.LOCK_EX)
-            os.ftruncate(fd, 0)
-            os.pwrite(fd, f"pid {os.getpid()} on {os.uname().nodename}\n".encode(), 0)
+            sign_lock(fd)
         except BaseException:
             os.close(fd)
             raise
@@ -156,6 +155,17 @@ def collection_lock(root: Path, key: str, *, announce: bool = True) -> Iterator[
                 del _LOCKS_HELD[name]
                 fcntl.flock(fd, fcntl.LOCK_UN)
                 os.close(fd)
+
+
+def sign_lock(fd: int) -> None:
+    """Write who holds the lock open on ``fd`` into its file (``pid N on HOST``)."""
+    os.ftruncate(fd, 0)
+    os.pwrite(fd, f"pid {os.getpid()} on {os.uname().nodename}\n".encode(), 0)
+
+
+def lock_holder(fd: int) -> str:
+    """Who signed the lock file open on ``fd`` (:func:`sign_lock`), or ``"?"``."""
+    return os.pread(fd, 64, 0).decode(errors="replace").strip() or "?"
 
 
 def partial_dir(root: Path, key: str) -> Path:
